@@ -1,0 +1,441 @@
+"""Every identity the paper states, proved (or refuted) by the derivation.
+
+Each check returns a Row; `all_rows()` is what `nox -s derive` writes to generated/VERIFICATION.md.
+A check decides with SymPy (simplification to 0) and, where simplification is inconclusive, at
+seeded random points; the method used is recorded in the row.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import sympy as sp
+
+from derive import kinematics as K
+from derive import plant as P
+from derive import sab
+from derive import symbols as s
+
+HOLDS, MISPRINT, CONDITIONAL = "holds", "MISPRINT", "holds under a condition"
+
+
+@dataclass(frozen=True)
+class Row:
+    eq: str
+    checked: str
+    status: str
+    printed: str = ""
+    derived: str = ""
+    consequence: str = ""
+
+
+def _points(symbols: Iterable[sp.Symbol], n: int, seed: int) -> list[dict]:
+    rng = random.Random(seed)
+    syms = sorted(set(symbols), key=str)
+    out = []
+    for _ in range(n):
+        pt = {}
+        for x in syms:
+            positive = x.is_positive or x.is_nonnegative
+            pt[x] = rng.uniform(0.2, 2.0) if positive else rng.uniform(-2.0, 2.0)
+        out.append(pt)
+    return out
+
+
+def is_zero(expr: sp.Expr | sp.Matrix, seed: int = 0) -> tuple[bool, str]:
+    """(is identically zero, method).
+
+    Seeded random points first (a non-zero result is then certain and cheap); an expression that
+    vanishes at all of them is confirmed symbolically when it is small enough to simplify."""
+    entries = list(expr) if isinstance(expr, sp.MatrixBase) else [expr]
+    symbolic = True
+    for e in entries:
+        e = sp.expand(e)
+        if e == 0:
+            continue
+        f = sp.lambdify(sorted(e.free_symbols, key=str), e, modules=["mpmath"])
+        for pt in _points(e.free_symbols, 20, seed):
+            val = complex(f(*[pt[x] for x in sorted(e.free_symbols, key=str)]))
+            if abs(val) > 1e-9:
+                return False, "numeric counter-example"
+        if sp.count_ops(e) < 400 and sp.simplify(sp.expand_trig(e)) == 0:
+            continue
+        symbolic = False
+    return True, "symbolic" if symbolic else "numeric, 20 seeded points"
+
+
+def compare(eq: str, what: str, printed, derived, consequence: str) -> Row:
+    """Row comparing a printed form with the derived one (consequence applies when they differ)."""
+    ok, method = is_zero(sp.Matrix(printed) - sp.Matrix(derived) if isinstance(printed, sp.MatrixBase) else printed - derived)
+    status = HOLDS if ok else MISPRINT
+    return Row(
+        eq,
+        f"{what} [{method}]",
+        status,
+        _fmt(printed) if not ok else "",
+        _fmt(derived) if not ok else "",
+        consequence if not ok else "",
+    )
+
+
+def _fmt(e) -> str:
+    if isinstance(e, sp.MatrixBase):
+        e = e.tolist()
+    return "`" + sp.sstr(e).replace("|", "\\|") + "`"
+
+
+# ---------------------------------------------------------------- kinematics
+
+
+def kinematic_rows() -> list[Row]:
+    vc, wc = sp.symbols("v_c w_c", real=True)
+    rows = []
+    A, B, J = P.wheel_geometry()
+    S = P.selection_matrix()
+    ok, m = is_zero(A * S)
+    rows.append(Row("(9)", f"A(q) S(theta) = 0: S spans the null space of the constraint (72) [{m}]", HOLDS if ok else MISPRINT))
+    e_printed = sp.Matrix(
+        [
+            (s.x_r - s.x) * sp.cos(s.theta) + (s.y_r - s.y) * sp.sin(s.theta),
+            -(s.x_r - s.x) * sp.sin(s.theta) + (s.y_r - s.y) * sp.cos(s.theta),
+            s.th_r - s.theta,
+        ]
+    )
+    rows.append(compare("(17)", "matrix form (17) equals (14)-(16)", e_printed, K.posture_error(), ""))
+    rows.append(
+        compare(
+            "(21)",
+            "(18)-(21): time derivative of (17) along q' = S h', q_ref' = S(theta_ref) h_ref'",
+            K.printed_error_rates(vc, wc),
+            K.posture_error_rates(vc, wc),
+            "the error dynamics used by the kinematic design would be wrong",
+        )
+    )
+    law = K.kinematic_law()
+    closed = K.posture_error_rates(law[0], law[1])
+    rows.append(compare("(23)", "(22) substituted into (21)", K.printed_closed_loop(), closed, "closed loop differs"))
+    Vk_rate = K.lyapunov_k_rate(closed)
+    printed_25 = K.ep[0] * closed[0] + K.ep[1] * closed[1] + closed[2] * sp.sin(K.ep[2]) / s.k_b
+    rows.append(compare("(25)", "derivative of V_k (24)", printed_25, Vk_rate, ""))
+    derived_26 = -s.k_a * K.ep[0] ** 2 - s.v_ref * s.k_c / s.k_b * sp.sin(K.ep[2]) ** 2
+    r = compare(
+        "(26)",
+        "V_k' along the closed loop (23)",
+        K.printed_Vk_rate(),
+        Vk_rate,
+        "the sin^2 term carries the factor v_ref: V_k' <= 0 holds only for v_ref >= 0 "
+        "(true for the paper's 0.2 m/s), and the printed rate overstates that term 1/v_ref = 5 times",
+    )
+    ok, m = is_zero(Vk_rate - derived_26)
+    rows.append(r if ok else Row("(26)", "derivation inconsistent", "ERROR"))
+    return rows
+
+
+# ---------------------------------------------------------------- plant
+
+
+def _nonadmissible_C_rows(var_p: P.Variant, var_d: P.Variant) -> list[Row]:
+    rows = [
+        compare(
+            "(67)",
+            "inertia matrix M(q) against the Hessian of the chassis kinetic energy (I_w about C)",
+            var_p.M,
+            var_d.M,
+            "M[1,2] should be m d cos(theta) (printed sin), and M[2,2] is I_w + m d^2 when I_w is the "
+            "yaw inertia about C. The printed M is not the inertia of any rigid chassis; the "
+            "'printed' plant variant uses it as printed",
+        ),
+        compare(
+            "(68)",
+            "Coriolis matrix C(q, q') against the Christoffel symbols of M",
+            var_p.C,
+            var_d.C,
+            "C[1,2] should be -m d theta' sin(theta) (printed +m d theta' cos(theta)); the printed C "
+            "is consistent with the printed M, not with the body",
+        ),
+    ]
+    return rows
+
+
+def plant_rows() -> list[Row]:
+    var_d, var_p = P.derived_variant(), P.printed_variant()
+    rows: list[Row] = []
+    M, C, T = P.lagrangian_inertia()
+    ok, m = is_zero(P.lagrange_equations(T) - (M * P.qdd + C * P.qd))
+    rows.append(Row("(27)", f"M q'' + C q' equals Lagrange's equations of the chassis kinetic energy [{m}]", HOLDS if ok else "FAILS"))
+    rows += _nonadmissible_C_rows(var_p, var_d)
+    rows.append(Row("(69)", "G(q) = 0: the motion is planar, the potential energy is constant", HOLDS))
+    rows.append(compare("(71)", "input matrix B(q) by virtual work of the wheel torques (1 = left, 2 = right)", var_p.B, var_d.B, ""))
+    rows.append(compare("(72)", "constraint A(q): zero lateral velocity of O_p", var_p.A, var_d.A, ""))
+    rows.append(
+        compare(
+            "(73)",
+            "wheel Jacobian J(q) from (1)-(4), (8), same wheel order as B (71)",
+            var_p.J,
+            var_d.J,
+            "the printed third row (+1/b, -1/b) orders the wheels (right, left) while B (71) orders "
+            "them (left, right): in the printed plant motor 1 drives the left wheel but feels the "
+            "right wheel's back-EMF and rotor inertia. With the order of (73) for both, the map "
+            "from U to h'' has a negative determinant and the decentralised law (63) cannot "
+            "stabilise it; with the order of (71) it has a positive one",
+        )
+    )
+    for var in (var_d, var_p):
+        rows += physical_rows(var)
+    rows += reduction_rows(var_d, var_p)
+    return rows
+
+
+def physical_rows(var: P.Variant) -> list[Row]:
+    rows = []
+    tag = f"[{var.name} plant]"
+    Mdot = P.ddt(var.M, P.q, P.qd)
+    ok, m = is_zero(Mdot - 2 * var.C + (Mdot - 2 * var.C).T)
+    rows.append(Row("(27)", f"{tag} M' - 2C skew-symmetric [{m}]", HOLDS if ok else "FAILS"))
+    minors = [sp.simplify(var.M[:k, :k].det()) for k in (1, 2, 3)]
+    pos = all(
+        all(float(mi.evalf(subs=pt)) > 0 for mi in minors)
+        for pt in _points(set().union(*[mi.free_symbols for mi in minors]) | {s.theta}, 50, 1)
+        for pt in [{**pt, s.m_c: 32.0, s.d: 0.265, s.I_w: 8.0}]
+    )
+    rows.append(
+        Row("(27)", f"{tag} M symmetric positive definite (leading minors at Table 1 values, 50 seeded theta)", HOLDS if (var.M == var.M.T and pos) else "FAILS")
+    )
+    red = P.reduce(var)
+    ok, m = is_zero(red.constraint_term)
+    rows.append(Row("(31)", f"{tag} the constraint force is eliminated: B-dagger A^T = 0 [{m}]", HOLDS if ok else "FAILS"))
+    rows.append(power_balance_row(var, red))
+    return rows
+
+
+def power_balance(var: P.Variant, red: P.Reduced) -> sp.Expr:
+    """U.I - (copper + friction + damping + dE/dt + disturbance power) along the plant, K_b = K_m.
+
+    E = chassis kinetic energy (from the variant's own M) + rotor kinetic energy (rotor speed
+    r_g^-1 J-dagger q') + magnetic energy 1/2 L |I|^2."""
+    qdot = red.S * P.hdot
+    omega_m = red.Jp * qdot / s.r_g
+    energy = (qdot.T * red.M * qdot)[0] / 2 + s.J_m * omega_m.dot(omega_m) / 2 + s.L_m * P.current.dot(P.current) / 2
+    state = sp.Matrix([s.theta, s.v, s.w, s.i1, s.i2])
+    rates = sp.Matrix([s.w, *red.hddot, *red.idot])
+    dE = (sp.Matrix([energy]).jacobian(state) * rates)[0]
+    losses = (
+        s.R_m * P.current.dot(P.current)
+        + qdot.dot(P.F_sym)  # viscous and Coulomb friction, whatever F is
+        + s.B_m * omega_m.dot(omega_m)
+        + qdot.dot(P.tau_d)
+        + P.current.dot(P.tau_v)
+    )
+    return (P.voltage.dot(P.current) - losses - dE).subs(s.K_b, s.K_m)
+
+
+def power_balance_row(var: P.Variant, red: P.Reduced) -> Row:
+    res = power_balance(var, red)
+    what = (
+        f"[{var.name} plant] power balance: U.I = R|I|^2 + friction + B_m|w_m|^2 + d/dt(chassis + rotor "
+        "kinetic + magnetic energy) + disturbance power, with K_b = K_m (SI units)"
+    )
+    ok, m = is_zero(res)
+    if ok:
+        return Row("(28)", f"{what} [{m}]", HOLDS)
+    pts = _points(res.free_symbols, 5, 2)
+    worst = max(abs(float(res.evalf(subs=pt))) for pt in pts)
+    return Row(
+        "(28)",
+        what,
+        "FAILS",
+        "",
+        f"residual up to {worst:.3g} W at 5 seeded states",
+        "the printed plant creates or destroys energy: its motor and wheel ordering (73) vs (71) "
+        "do not describe one machine",
+    )
+
+
+def reduction_rows(var_d: P.Variant, var_p: P.Variant) -> list[Row]:
+    rows = []
+    S = P.selection_matrix()
+    hdd = sp.Matrix([s.vd, s.wd])
+    qdot = S * P.hdot
+    qddot = P.ddt(qdot, P.q, qdot) + S * hdd
+    rows.append(compare("(30)", "q'' = S h'' + S' h' from differentiating (8)", S * hdd + P.ddt(S, P.q, qdot) * P.hdot, qddot, ""))
+    red = P.reduce(var_d)
+    ok, m = is_zero(red.JpS_dot)
+    rows.append(
+        Row("(35)", f"d(J-dagger)/dt S + J-dagger S' = 0 (J-dagger S is constant), so those terms of (32), (35) vanish [{m}]", HOLDS if ok else "FAILS")
+    )
+    H_d = P.lumped_H_derived(red)
+    # consistency of the passage: along the solved plant, H = U - h'' identically
+    sub = {s.vd: red.hddot[0], s.wd: red.hddot[1], s.di1: red.idot[0], s.di2: red.idot[1]}
+    ok, m = is_zero(H_d.subs(sub) + red.hddot - P.voltage)
+    rows.append(Row("(34)", f"(31)-(33) combine to h'' + H = U with H as derived [{m}]", HOLDS if ok else "FAILS"))
+    rows.append(
+        compare(
+            "(35)",
+            "lumped H as printed vs eliminating tau_R (31) and I (32) from (33)",
+            P.lumped_H_printed(red),
+            H_d,
+            "the back-EMF term K_b r_g^-1 J-dagger S multiplies h' (velocity), not h''; the identity "
+            "I is 2x2, not 3x3. The controller never uses H (it is estimated), so only the "
+            "diagnostic 'true H' is affected; wmrsab evaluates H as U - h'' from the plant",
+        )
+    )
+    return rows
+
+
+# ---------------------------------------------------------------- controller
+
+
+def controller_rows(law: Callable[[sab.Channel], sp.Expr] | None = None) -> list[Row]:
+    c = sab.channel(1)
+    law = law or sab.control_law
+    rows: list[Row] = []
+    H_sym, hdd = c.H, sp.Symbol("hddot_1", real=True)
+    rows.append(
+        compare(
+            "(40)",
+            "z3' = e'' with (34): e'' = h_d'' - h'' = h_d'' + H - U",
+            c.hdd_d - sp.Symbol("hdot_1", real=True),
+            c.hdd_d - hdd,
+            "printed 'h_d'' - h'' ' has a velocity where the acceleration belongs; the next equality "
+            "(h_d'' + H - U) and everything after it use the acceleration",
+        )
+    )
+    U_sym = sp.Symbol("U_1", real=True)
+    ok, m = is_zero((c.hdd_d - hdd).subs(hdd, U_sym - H_sym) - (c.hdd_d + H_sym - U_sym))
+    rows.append(Row("(40)", f"second equality h_d'' - h'' = h_d'' + H - U given (34) [{m}]", HOLDS if ok else "FAILS"))
+    total, theta = sab.taylor_sum(c)
+    rows.append(compare("(42)", "the Taylor sum (41) equals Theta^T Y with Y of (43)", total, theta.dot(sab.regressor(c)), ""))
+    ok = len(sab.regressor(c)) == sab.n_theta()
+    rows.append(Row("(43)", f"length of Y is m1 + m2 + m3 + 1 = {sab.n_theta()} for the emitted maximum orders {sab.MAX_ORDERS}", HOLDS if ok else "FAILS"))
+    H_model = c.theta.dot(sab.regressor(c)) + c.eps
+    rows.append(compare("(48)", "(40) with H of (44) substituted", c.hdd_d + H_model - U_sym, sab.error_dynamics(c, U_sym)[c.z3], ""))
+    zd_free = {c.z1: c.z2, c.z2: c.z3}
+    rows.append(compare("(51)", "V1' along z1' = z2", c.z2 * c.z1, sab.rate_along(sab.V1(c), c, {c.z1: c.z2}, sp.zeros(sab.n_theta(), 1)), ""))
+    rows.append(compare("(53)", "(51) with the virtual control (52)", -c.k1 * c.z1**2, (c.z2 * c.z1).subs(c.z2, sab.virtual_z2(c)), ""))
+    V2dot = sab.rate_along(sab.V2(c), c, zd_free, sp.zeros(sab.n_theta(), 1))
+    rows.append(compare("(57)", "V2' along (54)-(55)", c.z2 * c.z1 + (c.z2 + c.k1 * c.z1) * (c.z3 + c.k1 * c.z2), V2dot, ""))
+    printed_59 = -c.k1 * c.z1**2 - c.k2 * (c.z2 + c.k1 * c.z1) ** 2
+    rows.append(
+        compare(
+            "(58)",
+            "V2' of (57) with the printed virtual control (58) against (59)",
+            V2dot.subs(c.z3, sab.printed_virtual_z3(c)),
+            printed_59,
+            "with the printed '+ k1 z2' the cross terms do not cancel. The virtual control that gives "
+            "(59) is z3 = -(k1+k2) z2 - (1+k1 k2) z1; the printed '+ k1 z2' is the k1 z2 of (57) "
+            "carried into (58). Only (59) and (63) are used downstream, and both follow from the "
+            "derived form",
+        )
+    )
+    rows.append(compare("(59)", "V2' with the derived virtual control", V2dot.subs(c.z3, sab.virtual_z3(c)), printed_59, ""))
+    # (61): full V3 derivative along (46)-(48) with an arbitrary Theta_hat'
+    th_dot = sp.Matrix(sp.symbols(f"thetahatdot_0:{sab.n_theta()}", real=True))
+    U = law(c)
+    zd = sab.error_dynamics(c, U_sym)
+    V3dot_U = sab.rate_along(sab.V3(c), c, zd, th_dot)
+    S = sab.sliding_variable(c)
+    printed_61_rest = (
+        c.z1 * c.z2
+        + (c.z2 + c.k1 * c.z1) * (c.z3 + c.k1 * c.z2)
+        + S * (zd[c.z3] + c.k1 * c.z3 + c.z2 + c.k2 * (c.z3 + c.k1 * c.z2))
+    )
+    theta_err = c.theta - c.theta_hat
+    rows.append(
+        compare(
+            "(61)",
+            "V3' of (60) along (46)-(48)",
+            printed_61_rest - theta_err.dot(sp.zeros(sab.n_theta(), 1)) / c.gamma,  # printed: Theta' = 0
+            V3dot_U,
+            "the last term is -(1/gamma)(Theta - Theta_hat)^T Theta_hat' (printed with Theta', which is "
+            "zero for constant Theta and would make the adaptation law (65) meaningless)",
+        )
+    )
+    printed_62 = (
+        c.z1 * c.z3  # printed z1 z2'
+        + (c.z2 + c.k1 * c.z1) * (c.z3 + c.k1 * c.z2)
+        + S * (c.hdd_d + c.theta.dot(sab.regressor(c)) + c.rho - U_sym + c.k1 * c.z3 + c.z2 + c.k2 * (c.z3 + c.k1 * c.z2))
+        - theta_err.dot(th_dot) / c.gamma
+    )
+    derived_62 = V3dot_U.subs(c.eps, 0) + c.rho * sp.Abs(S)  # V3' <= this when |eps| <= rho
+    rows.append(
+        compare(
+            "(62)",
+            "upper bound of V3' using |eps| <= rho (45)",
+            printed_62,
+            derived_62,
+            "two misprints: the first sum is z1 z1' = z1 z2 (printed z1 z2'), and the bound of s eps "
+            "is rho |s|, not s rho: with s < 0 the printed right-hand side is below V3'. (64) and "
+            "(66) do not depend on (62) once the sign term of (63) is used",
+        )
+    )
+    V3dot = V3dot_U.subs(U_sym, U)
+    printed_64 = (
+        c.z1 * c.z2
+        + (c.z2 + c.k1 * c.z1) * (c.z3 + c.k1 * c.z2)
+        + S * theta_err.dot(sab.regressor(c))
+        - S
+        * (
+            c.k1 * c.z3 + c.z2 + c.k2 * (c.z3 + c.k1 * c.z2)
+            - (1 + c.k1 * c.k2) * c.z2 - (c.k1 + c.k2) * c.z3 - (c.z2 + c.k1 * c.z1) - c.k3 * S
+        )
+        - theta_err.dot(th_dot) / c.gamma
+    )  # fmt: skip
+    # with the sign of (63) written s/|s|, V3' = (64) + s eps - rho |s|; printed (64) is compared
+    # with V3' minus that remainder (which is <= 0 under (45))
+    derived_64 = V3dot - (S * c.eps - c.rho * sp.sign(S) * S)
+    rows.append(
+        compare(
+            "(64)",
+            "V3' after the control law (63), less s eps - rho |s| (which is <= 0 when |eps| <= rho)",
+            printed_64,
+            derived_64,
+            "the third sum enters with '+', not '-': s(-(z2 + k1 z1) - k3 s). As printed, the k3 "
+            "term would be +k3 s^2 and (66) could not follow; with the sign corrected (64) leads to (66)",
+        )
+    )
+    V3dot_adapt = V3dot.subs(dict(zip(th_dot, sab.adaptation_law(c))))
+    derived_66 = -c.k1 * c.z1**2 - c.k2 * (c.z2 + c.k1 * c.z1) ** 2 - c.k3 * S**2
+    ok, m = is_zero(V3dot_adapt - derived_66 - (S * c.eps - c.rho * sp.sign(S) * S))
+    rows.append(
+        Row(
+            "(66)",
+            "V3' with (63) and (65) equals (66) + s eps - rho |s|: the adaptation (65) cancels every "
+            "Theta-error term, and V3' <= (66) exactly when |eps| <= rho (45); for |eps| > rho the "
+            f"bound fails at s eps > rho |s| [{m}]",
+            CONDITIONAL if ok else "FAILS",
+            "",
+            "" if ok else _fmt(sp.simplify(V3dot_adapt - derived_66)),
+            "" if ok else "the stability proof does not go through for this law",
+        )
+    )
+    rows.append(
+        Row(
+            "(22)",
+            "h_d'' = d/dt (22) along the real robot's (v, w), from (18)-(20) with v, w in place of "
+            "v_c, w_c: derived symbolically and emitted (no printed form to compare)",
+            "derived",
+        )
+    )
+    return rows
+
+
+def all_rows() -> list[Row]:
+    return kinematic_rows() + plant_rows() + controller_rows()
+
+
+def markdown(rows: list[Row]) -> str:
+    head = (
+        "# Verification of the paper's equations\n\n"
+        "Written by `nox -s derive` from `derive/checks.py`; do not edit by hand.\n"
+        "Wheel convention: 1 = left, 2 = right. 'MISPRINT': the printed form differs from the "
+        "derivation; 'FAILS': a physical property does not hold.\n\n"
+        "| eq | checked | outcome | printed | derived | consequence |\n|---|---|---|---|---|---|\n"
+    )
+    body = "".join(
+        f"| {r.eq} | {r.checked} | {r.status} | {r.printed} | {r.derived} | {r.consequence} |\n" for r in rows
+    )
+    n_mis = sum(r.status == MISPRINT for r in rows)
+    n_fail = sum(r.status == "FAILS" for r in rows)
+    return head + body + f"\n{len(rows)} rows: {n_mis} misprints, {n_fail} failed physical checks.\n"

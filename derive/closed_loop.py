@@ -1,0 +1,121 @@
+"""The whole loop: reference robot, kinematic law (22), SAB law (63)/(65), plant, indices (77)-(80).
+
+Everything here is a SymPy expression in the closed-loop state X, the time t and the parameter
+vector P; emit.py turns it into CasADi functions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from derive import kinematics as K
+from derive import plant as P
+from derive import sab
+from derive import symbols as s
+
+
+def _vec(prefix: str, n: int) -> list[sp.Symbol]:
+    return list(sp.symbols(f"{prefix}0:{n}", real=True))
+
+
+NT = sab.n_theta()
+CH = (sab.channel(1), sab.channel(2))
+
+# closed-loop state layout
+h_d = sp.symbols("h_d1 h_d2", real=True)
+J_idx = sp.symbols("J_e1 J_e2 J_e3 J_e4", real=True)  # running integrals of (77)-(80), times T
+STATE = (
+    list(s.PLANT_STATE)
+    + [s.x_r, s.y_r, s.th_r]
+    + list(h_d)
+    + [CH[0].z1, CH[1].z1]
+    + list(CH[0].theta_hat)
+    + list(CH[1].theta_hat)
+    + list(J_idx)
+)
+STATE_NAMES = tuple(str(v) for v in STATE)
+
+KIN_PARAMS = (s.v_ref, s.w_ref, s.k_a, s.k_b, s.k_c)
+SAB_PARAMS = (*s.k1, *s.k2, *s.k3, *s.gam, *s.rho, s.eps_s, *s.e0, *s.de0, *sab.MASK)
+DIST_PARAMS = (*s.a1, *s.b1, *s.a2, *s.b2, s.w_dist)
+PARAMS = (*s.PLANT_PARAMS, *KIN_PARAMS, *SAB_PARAMS, *DIST_PARAMS, s.U_max, s.sat_on)
+PARAM_NAMES = tuple(str(p) for p in PARAMS)
+
+OUTPUT_NAMES = (
+    "e_p1", "e_p2", "e_p3",
+    "e1", "e2", "edot1", "edot2",
+    "U1", "U2", "U1_raw", "U2_raw",
+    "i1", "i2",
+    "V_k", "V3_track",
+    "thetahat_norm1", "thetahat_norm2",
+    "H1", "H2", "H_hat1", "H_hat2",
+    "hd_dot1", "hd_dot2", "hd_ddot1", "hd_ddot2",
+    "tau_R1", "tau_R2",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Loop:
+    rhs: sp.Matrix
+    outputs: sp.Matrix
+    stiff_diagonal: sp.Matrix  # the linear part exp-integrated by the step (electrical poles)
+
+
+def disturbances() -> tuple[sp.Matrix, sp.Matrix]:
+    """tau_d (74) and tau_v (75)."""
+    sn = sp.sin(s.w_dist * s.t)
+    td = sp.Matrix([a + bb * sn for a, bb in zip(s.a1, s.b1)])
+    tv = sp.Matrix([a + bb * sn for a, bb in zip(s.a2, s.b2)])
+    return td, tv
+
+
+def saturate(u: sp.Expr) -> sp.Expr:
+    clipped = sp.Max(-s.U_max, sp.Min(s.U_max, u))
+    return s.sat_on * clipped + (1 - s.sat_on) * u
+
+
+def build(variant: P.Variant) -> Loop:
+    red = P.reduce(variant)
+    ep_expr = K.posture_error()
+    ep_sub = dict(zip(K.ep, ep_expr))
+    hd_dot = K.kinematic_law().subs(ep_sub)
+    hd_ddot = K.desired_acceleration().subs(ep_sub)
+    e = sp.Matrix([h_d[0] - s.h1, h_d[1] - s.theta])
+    edot = hd_dot - P.hdot
+    U_raw, th_dot, Vt, H_hat = [], [], [], []
+    for i, c in enumerate(CH):
+        sub = {c.z2: e[i], c.z3: edot[i], c.hdd_d: hd_ddot[i]}
+        U_raw.append(sab.control_law(c, sign_fn=lambda z: sab.switch(z, s.eps_s)).subs(sub))
+        th_dot.extend(sab.adaptation_law(c).subs(sub))
+        Vt.append(sab.V3_tracking(c).subs(sub))
+        H_hat.append(c.theta_hat.dot(sab.regressor(c)).subs(sub))
+    U = sp.Matrix([saturate(u) for u in U_raw])
+    td, tv = disturbances()
+    inputs = {s.U1: U[0], s.U2: U[1], **dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
+    fric = P.friction_substitution()
+    plant = P.plant_rhs(red).subs(fric).subs(inputs)
+    qr_dot = sp.Matrix([s.v_ref * sp.cos(s.th_r), s.v_ref * sp.sin(s.th_r), s.w_ref])  # (10)
+    idx_rates = [
+        ep_expr[0] ** 2 + ep_expr[1] ** 2,
+        ep_expr[2] ** 2,
+        e[0] ** 2 + e[1] ** 2,
+        edot[0] ** 2 + edot[1] ** 2,
+    ]
+    rhs = sp.Matrix([*plant, *qr_dot, *hd_dot, *e, *th_dot, *idx_rates])
+    hddot_plant = plant[4:6, 0]
+    tau_R = red.tau_R.subs({s.vd: hddot_plant[0], s.wd: hddot_plant[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
+    Vk = K.lyapunov_k().subs(ep_sub)
+    outputs = sp.Matrix(
+        [
+            *ep_expr, *e, *edot, *U, *U_raw, s.i1, s.i2,
+            Vk, Vt[0] + Vt[1],
+            sp.sqrt(CH[0].theta_hat.dot(CH[0].theta_hat)), sp.sqrt(CH[1].theta_hat.dot(CH[1].theta_hat)),
+            U[0] - hddot_plant[0], U[1] - hddot_plant[1],  # the true H of (34), U - h''
+            *H_hat, *hd_dot, *hd_ddot, *tau_R,
+        ]
+    )  # fmt: skip
+    stiff = sp.zeros(len(STATE), 1)
+    stiff[6] = stiff[7] = -s.R_m / s.L_m
+    return Loop(rhs, outputs, stiff)

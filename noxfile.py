@@ -1,0 +1,32 @@
+"""Sessions: tests, derive (and derive -- --check), lint, bench."""
+
+import nox
+
+nox.options.sessions = ["tests", "lint"]
+nox.options.default_venv_backend = "venv"
+
+
+@nox.session
+def tests(session: nox.Session) -> None:
+    session.install(".[test,derive]")
+    session.run("pytest", *session.posargs)
+
+
+@nox.session
+def derive(session: nox.Session) -> None:
+    """Regenerate generated/ from derive/; `nox -s derive -- --check` only checks."""
+    session.install(".[derive]")
+    session.run("python", "-m", "derive", *session.posargs, env={"PYTHONHASHSEED": "0"})
+
+
+@nox.session
+def lint(session: nox.Session) -> None:
+    session.install("ruff", "mypy", ".")
+    session.run("ruff", "check", "wmrsab", "derive", "tests", "noxfile.py")
+    session.run("mypy", "wmrsab")
+
+
+@nox.session
+def bench(session: nox.Session) -> None:
+    session.install(".[test]")
+    session.run("python", "-m", "wmrsab.bench", *session.posargs)

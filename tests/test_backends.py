@@ -1,0 +1,62 @@
+"""SymPy (lambdify) vs CasADi virtual machine vs compiled C at seeded random points."""
+
+import casadi as ca
+import numpy as np
+import pytest
+import sympy as sp
+
+from derive import closed_loop as CL
+from derive import plant as P
+from wmrsab._compile import compiled_library
+from wmrsab._generated import load_model
+
+RTOL, ATOL = 1e-10, 1e-9  # same double arithmetic, different evaluation order
+
+
+def _points(rng, n, model):
+    base_x = rng.uniform(-1, 1, size=(n, len(model.state)))
+    base_p = rng.uniform(0.2, 2.0, size=(n, len(model.params)))
+    for name in ("eps_f", "eps_s"):
+        base_p[:, model.params.index(name)] = 0.05  # smooth signs: no knife-edge at 0
+    base_p[:, model.params.index("sat_on")] = 0.0
+    return base_x, base_p
+
+
+@pytest.mark.parametrize("variant", ["derived", "printed"])
+def test_closed_loop_three_back_ends_agree(variant, rng):
+    model = load_model()
+    loop = CL.build(P.derived_variant() if variant == "derived" else P.printed_variant())
+    f_sym = sp.lambdify([sp.Symbol("t", real=True), list(CL.STATE), list(CL.PARAMS)], list(loop.rhs), modules="numpy")
+    f_vm = ca.Function.load(str(model.root / "casadi" / f"closed_loop_{variant}.casadi"))
+    f_c = ca.external(f"closed_loop_{variant}", str(compiled_library(model.root)))
+    xs, ps = _points(rng, 10, model)
+    for x, p in zip(xs, ps):
+        t = float(rng.uniform(0, 100))
+        ref = np.array(f_sym(t, x, p), dtype=float)
+        vm = np.asarray(f_vm(t, x, p)).ravel()
+        cc = np.asarray(f_c(t, x, p)).ravel()
+        np.testing.assert_allclose(vm, ref, rtol=RTOL, atol=ATOL)
+        np.testing.assert_allclose(cc, vm, rtol=RTOL, atol=ATOL)
+
+
+def test_numpy_reference_module_agrees(rng):
+    import importlib.util
+
+    model = load_model()
+    spec = importlib.util.spec_from_file_location("numpy_model", model.root / "numpy_model.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    f_vm = ca.Function.load(str(model.root / "casadi" / "closed_loop_derived.casadi"))
+    xs, ps = _points(rng, 5, model)
+    for x, p in zip(xs, ps):
+        np.testing.assert_allclose(mod.closed_loop_derived(1.5, x, p), np.asarray(f_vm(1.5, x, p)).ravel(), rtol=RTOL, atol=ATOL)
+
+
+def test_parameters_are_inputs_not_constants(rng):
+    """Changing a value changes the output of the same compiled function (no recompilation)."""
+    model = load_model()
+    f_c = ca.external("closed_loop_derived", str(compiled_library(model.root)))
+    xs, ps = _points(rng, 1, model)
+    p2 = ps[0].copy()
+    p2[model.params.index("m_c")] *= 2
+    assert not np.allclose(np.asarray(f_c(0.0, xs[0], ps[0])), np.asarray(f_c(0.0, xs[0], p2)))

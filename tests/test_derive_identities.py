@@ -1,0 +1,60 @@
+"""Every identity of the paper as a test; the misprints found must stay found."""
+
+import pytest
+import sympy as sp
+
+from derive import checks, sab
+
+EXPECTED_MISPRINTS = {"(26)", "(35)", "(40)", "(58)", "(61)", "(62)", "(64)", "(67)", "(68)", "(73)"}
+MUST_HOLD = {"(9)", "(17)", "(21)", "(23)", "(25)", "(30)", "(31)", "(34)", "(42)", "(43)", "(48)", "(51)", "(53)", "(57)", "(59)", "(71)", "(72)"}
+
+
+@pytest.fixture(scope="module")
+def rows():
+    return checks.all_rows()
+
+
+def test_every_row_has_an_outcome(rows):
+    assert rows and all(r.eq.startswith("(") and r.status for r in rows)
+
+
+def test_misprints_are_reported(rows):
+    flagged = {r.eq for r in rows if r.status == checks.MISPRINT}
+    assert flagged == EXPECTED_MISPRINTS
+    for r in rows:
+        if r.status == checks.MISPRINT:
+            assert r.printed and r.derived and r.consequence, r.eq
+
+
+def test_identities_hold(rows):
+    for eq in MUST_HOLD:
+        assert any(r.eq == eq and r.status == checks.HOLDS for r in rows), eq
+    assert all(r.status != "FAILS" for r in rows if "[printed plant]" not in r.checked)
+
+
+def test_stability_of_the_law_under_the_approximation_bound(rows):
+    assert [r.status for r in rows if r.eq == "(66)"] == [checks.CONDITIONAL]
+
+
+def test_printed_plant_violates_power_balance(rows):
+    (row,) = [r for r in rows if r.eq == "(28)" and "[printed plant]" in r.checked]
+    assert row.status == "FAILS"
+    (row,) = [r for r in rows if r.eq == "(28)" and "[derived plant]" in r.checked]
+    assert row.status == checks.HOLDS
+
+
+def test_a_flipped_sign_in_the_law_is_caught():
+    """A copy of (63) with -k3 s instead of +k3 s must break (66)."""
+
+    def flipped(c):
+        return sab.control_law(c) - 2 * c.k3 * sab.sliding_variable(c)
+
+    rows = checks.controller_rows(law=flipped)
+    (row,) = [r for r in rows if r.eq == "(66)"]
+    assert row.status == "FAILS"
+
+
+def test_is_zero_detects_a_nonzero_trig_identity():
+    th = sp.Symbol("theta", real=True)
+    assert checks.is_zero(sp.sin(th) ** 2 + sp.cos(th) ** 2 - 1)[0]
+    assert not checks.is_zero(sp.sin(th) ** 2 - sp.cos(th) ** 2)[0]

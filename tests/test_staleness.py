@@ -1,0 +1,53 @@
+"""Stale generated code is detected, by `python -m derive --check` and by the runtime."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _copy_tree(tmp_path):
+    for name in ("derive", "generated", "wmrsab"):
+        shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
+    return tmp_path
+
+
+def test_check_names_stale_files_after_an_unregenerated_edit(tmp_path):
+    root = _copy_tree(tmp_path)
+    plant = root / "derive" / "plant.py"
+    src = plant.read_text()
+    edited = src.replace("s.f_v * r + s.f_c * smooth_sign(r, s.eps_f)", "s.f_v * r + s.f_c * smooth_sign(r, s.eps_f) + s.f_v * r**3")
+    assert edited != src
+    plant.write_text(edited)
+    proc = subprocess.run([sys.executable, "-m", "derive", "--check"], cwd=root, capture_output=True, text=True, env={"PYTHONHASHSEED": "0", "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 1
+    assert "derive/plant.py" in proc.stderr
+    assert "wmrsab_model.c" in proc.stderr and "numpy_model.py" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_runtime_refuses_edited_generated_code(tmp_path):
+    root = _copy_tree(tmp_path)
+    c_file = root / "generated" / "wmrsab_model.c"
+    c_file.write_text(c_file.read_text() + "\n/* hand edit */\n")
+    code = "from wmrsab._generated import load_model\nload_model()"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)
+    assert proc.returncode != 0
+    assert "wmrsab_model.c does not match" in proc.stderr
+
+
+def test_runtime_refuses_a_derive_edit(tmp_path):
+    root = _copy_tree(tmp_path)
+    (root / "derive" / "sab.py").write_text((root / "derive" / "sab.py").read_text() + "\n# edit\n")
+    proc = subprocess.run([sys.executable, "-c", "from wmrsab._generated import load_model\nload_model()"], cwd=root, capture_output=True, text=True)
+    assert proc.returncode != 0 and "derive/sab.py changed" in proc.stderr
+
+
+@pytest.mark.parametrize("module", ["wmrsab", "wmrsab.simulate", "wmrsab.cli"])
+def test_runtime_never_imports_sympy(module):
+    code = f"import sys, {module}\nassert 'sympy' not in sys.modules, 'sympy imported'"
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)

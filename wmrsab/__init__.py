@@ -1,0 +1,22 @@
+"""wmrsab: state augmented adaptive backstepping control of a wheeled mobile robot.
+
+The model and controllers are derived symbolically in derive/ (SymPy, never imported here),
+emitted as C into generated/, compiled once, and run over the whole horizon in compiled code.
+"""
+
+from wmrsab.errors import ScenarioError, StaleGeneratedCode, WmrsabError
+from wmrsab.scenario import PAPER_STARTS_76, Scenario, load, paper_scenario, with_changes
+from wmrsab.simulate import Result, simulate
+
+__all__ = [
+    "PAPER_STARTS_76",
+    "Result",
+    "Scenario",
+    "ScenarioError",
+    "StaleGeneratedCode",
+    "WmrsabError",
+    "load",
+    "paper_scenario",
+    "simulate",
+    "with_changes",
+]

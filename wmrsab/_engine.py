@@ -1,0 +1,113 @@
+"""Back ends that run a closed loop over the whole horizon: compiled C, or the CasADi VM."""
+
+from __future__ import annotations
+
+import ctypes
+import warnings
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from wmrsab._compile import compiled_library
+from wmrsab._generated import Model, load_model
+from wmrsab.errors import CompilerUnavailable
+
+_D = ctypes.POINTER(ctypes.c_double)
+
+
+@dataclass(frozen=True)
+class RawRun:
+    states: np.ndarray  # (n_done + 1, nx)
+    completed: bool
+    bad_step: int  # index of the failing step, -1 when completed
+
+
+def _ptr(a: np.ndarray):
+    return a.ctypes.data_as(_D)
+
+
+class CompiledEngine:
+    name = "compiled"
+
+    def __init__(self, model: Model) -> None:
+        self.model = model
+        self.lib = ctypes.CDLL(str(compiled_library(model.root)))
+        for v in model.variants:
+            run = getattr(self.lib, f"wmrsab_run_{v}")
+            run.restype = ctypes.c_long
+            run.argtypes = [ctypes.c_int, _D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_long, _D, ctypes.POINTER(ctypes.c_long)]
+            out = getattr(self.lib, f"wmrsab_outputs_{v}")
+            out.restype = ctypes.c_int
+            out.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_long, _D, _D, _D, _D]
+
+    def run(self, variant: str, x0: np.ndarray, p: np.ndarray, t0: float, h: float, n_out: int, sub: int) -> RawRun:
+        nx = len(x0)
+        out = np.full((n_out + 1, nx), np.nan)
+        x0 = np.ascontiguousarray(x0, float)
+        p = np.ascontiguousarray(p, float)
+        bad = ctypes.c_long(-1)
+        done = getattr(self.lib, f"wmrsab_run_{variant}")(nx, _ptr(x0), _ptr(p), t0, h, n_out, sub, _ptr(out), ctypes.byref(bad))
+        return RawRun(out[: done + 1], done == n_out, int(bad.value))
+
+    def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray) -> np.ndarray:
+        ny = len(self.model.outputs)
+        ys = np.empty((len(ts), ny))
+        ts = np.ascontiguousarray(ts, float)
+        xs = np.ascontiguousarray(xs, float)
+        p = np.ascontiguousarray(p, float)
+        flag = getattr(self.lib, f"wmrsab_outputs_{variant}")(xs.shape[1], ny, len(ts), _ptr(ts), _ptr(xs), _ptr(p), _ptr(ys))
+        if flag:
+            raise RuntimeError("evaluating outputs failed")
+        return ys
+
+
+class VMEngine:
+    """The same loop on the CasADi virtual machine (no compiler needed; slower)."""
+
+    name = "casadi-vm"
+
+    def __init__(self, model: Model) -> None:
+        import casadi as ca
+
+        self.model = model
+        self._ca = ca
+        self._step = {v: ca.Function.load(str(model.root / "casadi" / f"step_{v}.casadi")) for v in model.variants}
+        self._out = {v: ca.Function.load(str(model.root / "casadi" / f"outputs_{v}.casadi")) for v in model.variants}
+        self._acc: dict = {}
+
+    def run(self, variant: str, x0: np.ndarray, p: np.ndarray, t0: float, h: float, n_out: int, sub: int) -> RawRun:
+        key = (variant, sub)
+        if key not in self._acc:
+            self._acc[key] = self._step[variant].mapaccum("acc", sub, [1], [0])
+        acc = self._acc[key]
+        xs = [np.asarray(x0, float)]
+        x = xs[0]
+        offsets = np.arange(sub) * h
+        for k in range(n_out):
+            block = np.asarray(acc(t0 + k * sub * h + offsets, x, h, p))
+            bad = ~np.all(np.isfinite(block) & (np.abs(block) <= 1e9), axis=0)
+            if bad.any():
+                return RawRun(np.array(xs), False, k * sub + int(np.argmax(bad)))
+            x = block[:, -1]
+            xs.append(x)
+        return RawRun(np.array(xs), True, -1)
+
+    def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray) -> np.ndarray:
+        f = self._out[variant].map(len(ts))
+        return np.asarray(f(ts.reshape(1, -1), xs.T, p)).T
+
+
+@cache
+def engine(kind: str = "auto") -> CompiledEngine | VMEngine:
+    """The compiled engine; with no working C compiler, the VM after one clear warning."""
+    model = load_model()
+    if kind == "vm":
+        return VMEngine(model)
+    try:
+        return CompiledEngine(model)
+    except CompilerUnavailable as exc:
+        if kind == "compiled":
+            raise
+        warnings.warn(f"{exc}; running on the CasADi virtual machine (much slower)", RuntimeWarning, stacklevel=2)
+        return VMEngine(model)

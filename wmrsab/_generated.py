@@ -1,0 +1,70 @@
+"""Locate generated/, read its layout, and refuse stale or edited generated code."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+from wmrsab.errors import StaleGeneratedCode
+
+_PKG = Path(__file__).resolve().parent
+_SOURCE_ROOT = _PKG.parent
+
+
+def generated_dir() -> Path:
+    """generated/ of a source checkout (editable install), else the copy inside the wheel."""
+    for cand in (_SOURCE_ROOT / "generated", _PKG / "_generated"):
+        if (cand / "manifest.json").exists():
+            return cand
+    raise StaleGeneratedCode("generated code not found: run `nox -s derive` in a source checkout")
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@dataclass(frozen=True)
+class Model:
+    """The layout of the emitted functions (state, parameter and output names)."""
+
+    root: Path
+    state: tuple[str, ...]
+    params: tuple[str, ...]
+    outputs: tuple[str, ...]
+    variants: tuple[str, ...]
+    max_orders: tuple[int, int, int]
+    default_orders: tuple[int, int, int]
+    output_hashes: dict[str, str]
+
+    def index(self, names: tuple[str, ...], name: str) -> int:
+        return names.index(name)
+
+
+@cache
+def load_model() -> Model:
+    root = generated_dir()
+    manifest = json.loads((root / "manifest.json").read_text())
+    for name, digest in manifest["outputs"].items():
+        path = root / name
+        if not path.exists() or _sha(path) != digest:
+            raise StaleGeneratedCode(f"generated/{name} does not match generated/manifest.json: run `nox -s derive`")
+    derive_dir = _SOURCE_ROOT / "derive"
+    if derive_dir.is_dir() and root == _SOURCE_ROOT / "generated":
+        for name, digest in manifest["inputs"].items():
+            path = derive_dir / name
+            if not path.exists() or _sha(path) != digest:
+                raise StaleGeneratedCode(f"derive/{name} changed after generated/ was written: run `nox -s derive`")
+    m = json.loads((root / "model.json").read_text())
+    return Model(
+        root=root,
+        state=tuple(m["state"]),
+        params=tuple(m["params"]),
+        outputs=tuple(m["outputs"]),
+        variants=tuple(m["variants"]),
+        max_orders=tuple(m["max_taylor_orders"]),
+        default_orders=tuple(m["default_taylor_orders"]),
+        output_hashes=manifest["outputs"],
+    )

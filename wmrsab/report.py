@@ -1,0 +1,129 @@
+"""`wmrsab reproduce`: every scenario of Section 4 into one folder with report.md."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+from wmrsab import plots
+from wmrsab._generated import load_model
+from wmrsab.output import run_summary, write_run
+from wmrsab.scenario import PAPER_STARTS_76, Scenario, with_changes
+from wmrsab.simulate import Result, simulate
+
+
+def _fmt(v: float | None) -> str:
+    return "–" if v is None or not math.isfinite(v) else f"{v:.6g}"
+
+
+def _idx_table(rows: dict[str, dict[str, float]]) -> str:
+    lines = ["| run | e1 | e2 | e3 | e4 |", "|---|---|---|---|---|"]
+    lines += [f"| {name} | " + " | ".join(_fmt(idx.get(k)) for k in ("e1", "e2", "e3", "e4")) + " |" for name, idx in rows.items()]
+    return "\n".join(lines)
+
+
+def _q(q) -> str:
+    return "[" + ", ".join(f"{v:.4g}" for v in q) + "]"
+
+
+def step_halving(sc: Scenario) -> tuple[Result, Result, dict[str, float]]:
+    """The same run with both steps halved: the relative change of each index."""
+    sim = sc.simulation
+    half = replace(sc, simulation=replace(sim, h=sim.h / 2, h_start=sim.h_start / 2))
+    a, b = simulate(sc), simulate(half)
+    change = {k: abs(a.indices[k] - b.indices[k]) / abs(b.indices[k]) for k in a.indices}
+    return a, b, change
+
+
+def reproduce(out: Path, variant: str = "derived") -> Path:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    out.mkdir(parents=True, exist_ok=True)
+    base = with_changes(Scenario(), {"simulation": {"variant": variant}})
+    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1
+    sections: list[str] = []
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(), TimeRemainingColumn()) as bar:
+        job = bar.add_task("reproducing Section 4", total=tasks)
+
+        bar.update(job, description="main start, step halving")
+        main, main_half, change = step_halving(base)
+        write_run(main, out / "main")
+        bar.advance(job)
+
+        starts: dict[str, Result] = {}
+        for q in PAPER_STARTS_76:
+            bar.update(job, description=f"start {_q(q)}")
+            r = simulate(with_changes(base, {"initial": {"q": q}}))
+            starts[_q(q)] = r
+            (out / "fig8_runs").mkdir(exist_ok=True)
+            (out / "fig8_runs" / f"{_q(q)}.json").write_text(json.dumps(run_summary(r), indent=1) + "\n")
+            bar.advance(job)
+        plots.path_xy(list(starts.values()), list(starts), out / "fig8_paths.png", "Tracking from the six starts of (76) (Fig 8)")
+
+        other = "printed" if variant == "derived" else "derived"
+        bar.update(job, description=f"{other} plant variant")
+        alt = simulate(with_changes(base, {"simulation": {"variant": other}}))
+        write_run(alt, out / f"main_{other}")
+        bar.advance(job)
+
+        bar.update(job, description="undisturbed run")
+        calm = simulate(replace(base, disturbance=replace(base.disturbance, a1=(0.0,) * 3, b1=(0.0,) * 3, a2=(0.0, 0.0), b2=(0.0, 0.0))))
+        bar.advance(job)
+
+    d = main.diagnostics()
+    sim = base.simulation
+    sections.append(
+        "# wmrsab: reproduction of Section 4\n\n"
+        f"Plant variant: **{variant}** (matrices {'derived from first principles' if variant == 'derived' else 'as printed in (67)-(73)'}); "
+        f"engine: {main.engine}; horizon T = {sim.T:g} s; ETDRK4 with h = {sim.h:g} s "
+        f"(h = {sim.h_start:g} s over the first {sim.t_start:g} s); outputs every {sim.sample:g} s. "
+        "Wheel 1 = left, 2 = right. All numbers below come from this run of the code.\n"
+    )
+    sections.append(
+        "## Main start q(0) = " + _q(base.initial.q) + " (Figs 4-7)\n\n"
+        + _idx_table({"proposed (disturbed, (74)-(75))": main.indices, "proposed, no disturbance": calm.indices, f"proposed on the {other} plant": alt.indices})
+        + f"\n\nStatus: {main.status} ({main.message}).\n\n"
+        "![path](main/fig4_path.png)\n![posture error](main/fig5_posture_error.png)\n"
+        "![task errors](main/fig6_task_errors.png)\n![voltages](main/fig7_voltages.png)\n"
+    )
+    sections.append(
+        "## Six starts of (76) (Fig 8)\n\n" + _idx_table({k: r.indices for k, r in starts.items()}) + "\n\n![fig 8](fig8_paths.png)\n"
+    )
+    rise_k = d["V_k_first_rise_t"]
+    rise_3 = d["V3_track_first_rise_t"]
+    sections.append(
+        "## Beyond the paper\n\n"
+        f"- Peak |U| = {d['peak_abs_U']:.4g} V against U_max = {d['U_max']:g} V: "
+        f"{'exceeds U_max' if d['exceeds_U_max'] else 'within U_max'} (saturation {'on' if sim.saturation else 'off'}).\n"
+        f"- V_k(t) rises at {d['V_k_rises']} of {len(main.t) - 1} samples"
+        + (f", first at t = {rise_k:.4g} s" if rise_k is not None else "")
+        + "; (26) promises V_k' <= 0 only for the kinematic loop with h' = h_d' exactly, which the "
+        "disturbed dynamic loop does not deliver.\n"
+        f"- V3 (tracking part) rises at {d['V3_track_rises']} samples"
+        + (f", first at t = {rise_3:.4g} s" if rise_3 is not None else "")
+        + ". (66) holds only while |eps| <= rho (45):\n"
+        f"- max |H - Ĥ| = {d['max_abs_H_minus_Hhat']:.4g} V over the run and {d['max_abs_H_minus_Hhat_second_half']:.4g} V "
+        f"over its second half, against rho = {d['rho'][0]:g}: the approximation error is "
+        f"{d['max_abs_H_minus_Hhat_second_half'] / d['rho'][0]:.3g} times the bound assumed in (45) even after convergence.\n\n"
+        "![Lyapunov](main/lyapunov.png)\n![H](main/H_vs_estimate.png)\n"
+    )
+    sections.append(
+        "## Numerical convergence\n\n"
+        "The main run repeated with both steps halved; relative change of each index:\n\n"
+        "| index | h | h/2 | relative change |\n|---|---|---|---|\n"
+        + "\n".join(f"| {k} | {_fmt(main.indices[k])} | {_fmt(main_half.indices[k])} | {change[k]:.2e} |" for k in change)
+        + "\n"
+    )
+    model = load_model()
+    sections.append(
+        "## Settings\n\n"
+        f"Model: generated/ with {len(model.state)} closed-loop states and {len(model.params)} parameters; "
+        "see generated/VERIFICATION.md for every checked equation and the misprints found.\n\n"
+        "```json\n" + json.dumps(base.to_dict(), indent=1) + "\n```\n"
+    )
+    report = out / "report.md"
+    report.write_text("\n".join(sections))
+    print(f"wrote {report}")
+    return report

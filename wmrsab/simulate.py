@@ -1,0 +1,145 @@
+"""simulate(scenario) -> Result: the whole closed loop in compiled code, decimated outputs, indices."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from wmrsab._engine import engine
+from wmrsab._generated import Model, load_model
+from wmrsab.scenario import Scenario
+
+
+def parameter_vector(sc: Scenario, model: Model | None = None) -> np.ndarray:
+    """The flat parameter input of the generated functions, by name."""
+    model = model or load_model()
+    r, m, g, ref, dist, sim = sc.robot, sc.motor, sc.gains, sc.reference, sc.disturbance, sc.simulation
+    values: dict[str, float] = {
+        "b": r.b, "d": r.d, "I_w": r.I_w, "m_c": r.m_c, "r_w": r.r_w, "f_v": r.f_v, "f_c": r.f_c,
+        "R_m": m.R_m, "L_m": m.L_m, "K_b": m.K_b, "K_m": m.K_m, "J_m": m.J_m, "B_m": m.B_m, "r_g": m.r_g,
+        "eps_f": sim.eps_f if sim.friction_sign == "smooth" else 0.0,
+        "eps_s": sim.eps_s if sim.switching == "smooth" else 0.0,
+        "v_ref": ref.v_ref, "w_ref": ref.w_ref, "ka": g.ka, "kb": g.kb, "kc": g.kc,
+        "w_dist": dist.w, "U_max": m.U_max, "sat_on": 1.0 if sim.saturation else 0.0,
+    }  # fmt: skip
+    for i in (0, 1):
+        for name in ("k1", "k2", "k3", "gamma", "rho", "e0", "edot0"):
+            values[f"{name}_{i + 1}"] = getattr(g, name)[i]
+        values[f"a2_{i + 1}"], values[f"b2_{i + 1}"] = dist.a2[i], dist.b2[i]
+    for i in range(3):
+        values[f"a1_{i + 1}"], values[f"b1_{i + 1}"] = dist.a1[i], dist.b1[i]
+    mask = [1.0]
+    for order, mmax in zip((g.m1, g.m2, g.m3), model.max_orders):
+        mask += [1.0 if p <= order else 0.0 for p in range(1, mmax + 1)]
+    values.update({f"mask_{i}": v for i, v in enumerate(mask)})
+    return np.array([values[name] for name in model.params], dtype=float)
+
+
+def initial_state(sc: Scenario, model: Model | None = None) -> np.ndarray:
+    """Robot at rest at q(0), currents zero, h_d(0) = h(0) (so e(0) = 0), Theta_hat(0) = 0."""
+    model = model or load_model()
+    x = dict.fromkeys(model.state, 0.0)
+    x["x"], x["y"], x["theta"] = sc.initial.q
+    x["x_ref"], x["y_ref"], x["theta_ref"] = sc.reference.q0
+    x["h_d1"], x["h_d2"] = 0.0, sc.initial.q[2]
+    return np.array([x[n] for n in model.state], dtype=float)
+
+
+@dataclass
+class Result:
+    """Named time series of one run, its indices (77)-(80) and its status."""
+
+    scenario: Scenario
+    t: np.ndarray
+    states: np.ndarray
+    outputs: np.ndarray
+    model: Model
+    status: str  # "ok" or "diverged"
+    message: str
+    engine: str
+    indices: dict[str, float] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name in self.model.state:
+            return self.states[:, self.model.state.index(name)]
+        if name in self.model.outputs:
+            return self.outputs[:, self.model.outputs.index(name)]
+        raise KeyError(f"no series {name!r}")
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.states[:, 0:3]
+
+    @property
+    def q_ref(self) -> np.ndarray:
+        return self.states[:, 8:11]
+
+    @property
+    def series_names(self) -> tuple[str, ...]:
+        return self.model.state + self.model.outputs
+
+    def to_columns(self) -> dict[str, np.ndarray]:
+        cols = {"t": self.t}
+        cols.update({n: self[n] for n in self.series_names})
+        return cols
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Peak |U| vs U_max, Lyapunov monotonicity, and the true H against its estimate."""
+        U = np.abs(np.c_[self["U1_raw"], self["U2_raw"]])
+        umax = self.scenario.motor.U_max
+        out: dict[str, Any] = {"peak_abs_U": float(U.max()), "U_max": umax, "exceeds_U_max": bool(U.max() > umax)}
+        for name in ("V_k", "V3_track"):
+            v = self[name]
+            rises = np.flatnonzero(np.diff(v) > 1e-9 * max(1.0, float(np.abs(v).max())))
+            out[f"{name}_rises"] = int(len(rises))
+            out[f"{name}_first_rise_t"] = float(self.t[rises[0] + 1]) if len(rises) else None
+        err = np.c_[self["H1"] - self["H_hat1"], self["H2"] - self["H_hat2"]]
+        late = self.t >= self.t[-1] / 2
+        out["max_abs_H_minus_Hhat"] = float(np.abs(err).max())
+        out["max_abs_H_minus_Hhat_second_half"] = float(np.abs(err[late]).max())
+        out["rho"] = list(self.scenario.gains.rho)
+        return out
+
+
+def _indices(states: np.ndarray, model: Model, T: float) -> dict[str, float]:
+    j = [model.state.index(f"J_e{k}") for k in (1, 2, 3, 4)]
+    return {f"e{k + 1}": float(states[-1, j[k]] / T) for k in range(4)}
+
+
+def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
+    """Run one scenario over [0, T]. A run that diverges keeps its series up to that point."""
+    model = load_model()
+    eng = engine(backend)
+    sim = sc.simulation
+    p = parameter_vector(sc, model)
+    x0 = initial_state(sc, model)
+    variant = sim.variant
+    t_start = min(sim.t_start, sim.T)
+    phases = [(0.0, t_start, sim.h_start), (t_start, sim.T, sim.h)] if t_start > 0 else [(0.0, sim.T, sim.h)]
+    blocks, times = [x0[None, :]], [np.array([0.0])]
+    status, message = "ok", "completed"
+    x = x0
+    for t0, t1, h in phases:
+        n_out = round((t1 - t0) / sim.sample)
+        if n_out <= 0:
+            continue
+        sub = round(sim.sample / h)
+        raw = eng.run(variant, x, p, t0, h, n_out, sub)
+        blocks.append(raw.states[1:])
+        times.append(t0 + sim.sample * np.arange(1, len(raw.states)))
+        x = raw.states[-1]
+        if not raw.completed:
+            status = "diverged"
+            message = f"diverged at t = {t0 + raw.bad_step * h:.4g} s (non-finite or |state| > 1e9); series kept up to t = {times[-1][-1] if len(times[-1]) else t0:.4g} s"
+            break
+    states = np.vstack(blocks)
+    t = np.concatenate(times)
+    outputs = eng.outputs(variant, t, states, p)
+    result = Result(sc, t, states, outputs, model, status, message, eng.name)
+    if status == "ok":
+        result.indices = _indices(states, model, sim.T)
+    else:
+        result.indices = {k: float("nan") for k in ("e1", "e2", "e3", "e4")}
+    return result
