@@ -92,7 +92,7 @@ def _fmt(e) -> str:
 def kinematic_rows() -> list[Row]:
     vc, wc = sp.symbols("v_c w_c", real=True)
     rows = []
-    A, B, J = P.wheel_geometry()
+    A = P.wheel_geometry()[0]
     S = P.selection_matrix()
     ok, m = is_zero(A * S)
     rows.append(Row("(9)", f"A(q) S(theta) = 0: S spans the null space of the constraint (72) [{m}]", HOLDS if ok else MISPRINT))

@@ -8,13 +8,15 @@ from pathlib import Path
 
 import casadi as ca
 import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
 
-from derive import checks, kinematics as K, plant as P, sab
+from derive import checks, sab
 from derive import closed_loop as CL
+from derive import kinematics as K
+from derive import plant as P
 from derive import symbols as s
 from derive.casadi_bridge import matrix_to_casadi
 from derive.integrator import etdrk4_step
-from sympy.printing.pycode import PythonCodePrinter
 
 DERIVE_DIR = Path(__file__).resolve().parent
 C_NAME = "wmrsab_model"
@@ -124,7 +126,7 @@ def numpy_module(loops: dict[str, CL.Loop]) -> str:
         "import math",
         "",
         "def _sign(x):",
-        "    return (x > 0) - (x < 0)",
+        "    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)",
         "",
     ]
     printer = _Printer({"fully_qualified_modules": True}).doprint

@@ -2,7 +2,7 @@
 import math
 
 def _sign(x):
-    return (x > 0) - (x < 0)
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
 
 def closed_loop_derived(t, x_, p_):
     x = x_[0]

@@ -10,7 +10,7 @@ from pathlib import Path
 from wmrsab.errors import WmrsabError
 
 
-def _table(title: str, rows: dict[str, dict[str, float | None]]) -> None:
+def _table(title: str, rows: dict[str, dict[str, float]]) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -19,7 +19,7 @@ def _table(title: str, rows: dict[str, dict[str, float | None]]) -> None:
     for k in ("e1", "e2", "e3", "e4"):
         tab.add_column(k, justify="right")
     for name, idx in rows.items():
-        tab.add_row(name, *("–" if idx.get(k) is None or not math.isfinite(idx[k]) else f"{idx[k]:.6g}" for k in ("e1", "e2", "e3", "e4")))
+        tab.add_row(name, *("–" if k not in idx or not math.isfinite(idx[k]) else f"{idx[k]:.6g}" for k in ("e1", "e2", "e3", "e4")))
     Console().print(tab)
 
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from wmrsab.simulate import Result  # noqa: E402
+from wmrsab.simulate import Result
 
 
 def _save(fig, path: Path) -> Path:

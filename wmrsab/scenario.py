@@ -10,10 +10,11 @@ switching eps_s friction_sign eps_f   [initial] q
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
+
+import tomllib
 
 from wmrsab.errors import ScenarioError
 
@@ -163,7 +164,7 @@ class Simulation:
     period. switching / friction_sign: 'sign' as printed, or 'smooth' = tanh(z / eps)."""
 
     T: float = 100.0
-    h: float = 0.01
+    h: float = 0.005
     h_start: float = 0.001
     t_start: float = 1.0
     sample: float = 0.05

@@ -93,7 +93,7 @@ class Result:
         for name in ("V_k", "V3_track"):
             v = self[name]
             rises = np.flatnonzero(np.diff(v) > 1e-9 * max(1.0, float(np.abs(v).max())))
-            out[f"{name}_rises"] = int(len(rises))
+            out[f"{name}_rises"] = len(rises)
             out[f"{name}_first_rise_t"] = float(self.t[rises[0] + 1]) if len(rises) else None
         err = np.c_[self["H1"] - self["H_hat1"], self["H2"] - self["H_hat2"]]
         late = self.t >= self.t[-1] / 2

@@ -1,0 +1,70 @@
+"""The command line: outputs of a run, and one-line errors with exit code 2 for bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "wmrsab.cli", *args], cwd=cwd, capture_output=True, text=True)
+
+
+BAD = {
+    "syntax": ("[gains\nk3 = 70\n", "TOML syntax error"),
+    "unknown_key": ("[gains]\nk9 = 1\n", "gains.k9"),
+    "unknown_section": ("[gainz]\nk3 = 1\n", "[gainz]"),
+    "wrong_type": ('[gains]\nk3 = "fast"\n', "gains.k3"),
+    "non_finite": ("[robot]\nm_c = nan\n", "robot.m_c"),
+    "non_physical_r_w": ("[robot]\nr_w = 0.0\n", "robot.r_w"),
+    "non_physical_L_m": ("[motor]\nL_m = -0.001\n", "motor.L_m"),
+    "negative_gain": ("[gains]\nk1 = [0.4, -0.4]\n", "gains.k1"),
+    "bad_variant": ('[simulation]\nvariant = "exact"\n', "simulation.variant"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_scenario_is_one_line_and_exit_2(case, tmp_path):
+    text, field = BAD[case]
+    f = tmp_path / f"{case}.toml"
+    f.write_text(text)
+    proc = run("simulate", "--scenario", str(f), "--out", str(tmp_path / "out"))
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and str(f) in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_missing_file_names_the_path(tmp_path):
+    proc = run("simulate", "--scenario", str(tmp_path / "nope.toml"))
+    assert proc.returncode == 2 and "nope.toml" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_non_finite_initial_posture(tmp_path):
+    proc = run("simulate", "--ic", "nan", "0", "0", "--out", str(tmp_path))
+    assert proc.returncode == 2 and "initial.q" in proc.stderr
+
+
+def test_simulate_writes_indices_series_and_figures(tmp_path):
+    f = tmp_path / "short.toml"
+    f.write_text("[simulation]\nT = 5.0\n")
+    proc = run("simulate", "--scenario", str(f), "--ic", "1", "-1", "1.5707963", "--out", str(tmp_path / "o"))
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "o" / "indices.json").read_text())
+    assert set(data["indices"]) == {"e1", "e2", "e3", "e4"} and data["status"] == "ok"
+    assert (tmp_path / "o" / "series.csv").read_text().startswith("t,x,y,theta")
+    assert {p.name for p in (tmp_path / "o").glob("*.png")} >= {"fig4_path.png", "fig7_voltages.png"}
+    assert "e1" in proc.stdout
+
+
+def test_diverged_run_still_saves_its_series(tmp_path):
+    f = tmp_path / "coarse.toml"
+    f.write_text("[simulation]\nh = 0.05\nsample = 0.05\n")
+    proc = run("simulate", "--scenario", str(f), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 4 and "diverged at t =" in proc.stdout
+    assert json.loads((tmp_path / "o" / "indices.json").read_text())["status"] == "diverged"
+    assert len((tmp_path / "o" / "series.csv").read_text().splitlines()) > 2

@@ -1,0 +1,114 @@
+"""The compiled closed loop: convergence, an independent reference, closed-form cases, status."""
+
+import math
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import wmrsab
+from wmrsab._compile import compiled_library
+from wmrsab._engine import engine
+from wmrsab._generated import load_model
+from wmrsab.simulate import initial_state, parameter_vector
+
+SMOOTH = {"switching": "smooth", "friction_sign": "smooth"}
+
+
+def _with_sim(sc, **kw):
+    return replace(sc, simulation=replace(sc.simulation, **kw))
+
+
+def test_paper_run_converges_and_indices_are_defined_as_77_80():
+    r = wmrsab.simulate(wmrsab.paper_scenario())
+    assert r.status == "ok" and set(r.indices) == {"e1", "e2", "e3", "e4"}
+    # posture error small at the end (the disturbances leave a small oscillation)
+    assert np.max(np.abs(np.c_[r["e_p1"], r["e_p2"]][r.t > 80])) < 0.05
+    # (77)-(80) recomputed by the trapezoid rule from a densely sampled 10 s run
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation={"T": 10.0, "h": 5e-4, "h_start": 5e-4, "sample": 5e-4}))
+    T = r.scenario.simulation.T
+    checks = {
+        "e1": r["e_p1"] ** 2 + r["e_p2"] ** 2,
+        "e2": r["e_p3"] ** 2,
+        "e3": r["e1"] ** 2 + r["e2"] ** 2,
+        "e4": r["edot1"] ** 2 + r["edot2"] ** 2,
+    }
+    for k, integrand in checks.items():
+        assert np.trapezoid(integrand, r.t) / T == pytest.approx(r.indices[k], rel=1e-4), k
+
+
+def test_indices_move_less_than_0p1_percent_when_the_step_is_halved():
+    sc = wmrsab.paper_scenario()
+    half = _with_sim(sc, h=sc.simulation.h / 2, h_start=sc.simulation.h_start / 2)
+    a, b = wmrsab.simulate(sc).indices, wmrsab.simulate(half).indices
+    for k in a:
+        assert abs(a[k] - b[k]) <= 1e-3 * abs(b[k]), (k, a[k], b[k])
+
+
+def test_matches_scipy_dop853():
+    """Same model (CasADi-compiled RHS), independent integrator: DOP853 at rtol 1e-10, 20 s.
+
+    Smoothed signs: an adaptive solver at rtol 1e-10 cannot step through sign() chattering.
+    Tolerance: 1e-5 m / rad on the posture (the ETDRK4 run uses h = 5 ms)."""
+    sc = wmrsab.paper_scenario(simulation={**SMOOTH, "T": 20.0})
+    p, x0 = parameter_vector(sc), initial_state(sc)
+    f = ca.external("closed_loop_derived", str(compiled_library(load_model().root)))
+    sol = solve_ivp(lambda t, x: np.asarray(f(t, x, p)).ravel(), (0, 20.0), x0, method="DOP853", rtol=1e-10, atol=1e-10, t_eval=np.arange(0, 20.0001, 1.0))
+    assert sol.success
+    r = wmrsab.simulate(sc)
+    ours = np.array([np.interp(sol.t, r.t, r.states[:, i]) for i in range(3)])
+    assert np.max(np.abs(ours - sol.y[:3])) < 1e-5
+    for k, j in zip(("e1", "e2", "e3", "e4"), range(-4, 0)):
+        assert r.indices[k] == pytest.approx(sol.y[j, -1] / 20.0, rel=1e-4)
+
+
+def test_observed_order_of_etdrk4():
+    """Classical order 4 once h |R/L| <~ 1; lower (stiff order reduction) for larger steps."""
+    sc = wmrsab.paper_scenario(simulation=SMOOTH)
+    p, x0, eng = parameter_vector(sc), initial_state(sc), engine()
+    xs = eng.run("derived", x0, p, 0.0, 1e-4, 1, 50000).states[-1]  # past the start-up transient
+    ref = eng.run("derived", xs, p, 5.0, 5.0 / 40000, 1, 40000).states[-1]
+    hs = np.array([0.0025, 0.00125, 0.000625])
+    errs = [np.max(np.abs(eng.run("derived", xs, p, 5.0, h, 1, round(5.0 / h)).states[-1] - ref)[:8]) for h in hs]
+    orders = np.diff(np.log(errs)) / np.diff(np.log(hs))
+    assert np.all(np.diff(orders) > 0)  # approaching the asymptotic order
+    assert 3.2 < orders[-1] < 4.6
+
+
+def test_open_loop_straight_line_reaches_the_closed_form_speed():
+    """Equal constant voltages, no Coulomb friction: a linear system with a closed-form v_ss."""
+    m = load_model()
+    plant = ca.external("plant_derived", str(compiled_library(m.root)))
+    sc = wmrsab.Scenario()
+    r, mo = sc.robot, sc.motor
+    pp = np.array([r.b, r.d, r.I_w, r.m_c, r.r_w, mo.R_m, mo.L_m, mo.K_b, mo.K_m, mo.J_m, mo.B_m, mo.r_g, r.f_v, 0.0, 0.0])
+    U = 12.0
+    sol = solve_ivp(lambda t, x: np.asarray(plant(x, [U, U], [0, 0, 0], [0, 0], pp)).ravel(), (0, 5), np.zeros(8), method="Radau", rtol=1e-10, atol=1e-12)
+    k = mo.r_g * r.r_w
+    v_ss = 2 * mo.K_m * U / (k * mo.R_m) / (r.f_v + 2 * mo.B_m / k**2 + 2 * mo.K_m * mo.K_b / (k**2 * mo.R_m))
+    assert sol.y[4, -1] == pytest.approx(v_ss, rel=1e-8)
+    assert abs(sol.y[5, -1]) < 1e-12  # no turning
+
+
+def test_divergence_is_a_status_and_keeps_the_series():
+    sc = wmrsab.paper_scenario(simulation={"h": 0.05, "sample": 0.05})
+    r = wmrsab.simulate(sc)
+    assert r.status == "diverged" and "diverged at t =" in r.message
+    assert 1 < len(r.t) < 2001 and np.all(np.isfinite(r.states))
+    assert all(math.isnan(v) for v in r.indices.values())
+
+
+def test_vm_backend_agrees_with_compiled():
+    sc = wmrsab.paper_scenario(simulation={"T": 2.0})
+    a, b = wmrsab.simulate(sc), wmrsab.simulate(sc, backend="vm")
+    assert b.engine == "casadi-vm"
+    np.testing.assert_allclose(a.states, b.states, rtol=1e-9, atol=1e-9)
+
+
+def test_paper_scenario_overrides():
+    sc = wmrsab.paper_scenario(ic=(1.0, -1.0, math.pi / 2), gains={"k3": 35})
+    assert sc.initial.q == (1.0, -1.0, math.pi / 2) and sc.gains.k3 == (35.0, 35.0)
+    with pytest.raises(wmrsab.ScenarioError, match=r"gains\.k9"):
+        wmrsab.paper_scenario(gains={"k9": 1})

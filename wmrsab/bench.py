@@ -1,0 +1,67 @@
+"""`nox -s bench`: one paper run (T = 100 s) as compiled code, CasADi VM and a SciPy baseline.
+
+The SciPy baseline integrates the same model (generated/numpy_model.py, plain Python) with
+solve_ivp LSODA; its tolerance is chosen so that its indices agree with the compiled run's to
+about 1e-3 relative, which the table shows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import statistics
+import time
+from typing import Any
+
+from wmrsab._engine import engine
+from wmrsab._generated import load_model
+from wmrsab.scenario import Scenario
+from wmrsab.simulate import initial_state, parameter_vector, simulate
+
+
+def _timed(fn, repeat: int) -> tuple[float, Any]:
+    times, out = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def scipy_baseline(sc: Scenario, rtol: float) -> dict[str, float]:
+    from scipy.integrate import solve_ivp
+
+    model = load_model()
+    spec = importlib.util.spec_from_file_location("numpy_model", model.root / "numpy_model.py")
+    mod = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+    spec.loader.exec_module(mod)  # type: ignore[union-attr]
+    p, x0 = parameter_vector(sc).tolist(), initial_state(sc)
+    rhs = getattr(mod, f"closed_loop_{sc.simulation.variant}")
+    T = sc.simulation.T
+    sol = solve_ivp(lambda t, x: rhs(t, x.tolist(), p), (0.0, T), x0, method="LSODA", rtol=rtol, atol=rtol * 1e-2)
+    return {f"e{k + 1}": float(sol.y[-4 + k, -1] / T) for k in range(4)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m wmrsab.bench")
+    ap.add_argument("--repeat", type=int, default=20)
+    ap.add_argument("--rtol", type=float, default=1e-7, help="SciPy baseline tolerance")
+    args = ap.parse_args(argv)
+    sc = Scenario()
+    engine("auto")  # compile (or find) the library before timing
+    t_c, r_c = _timed(lambda: simulate(sc), args.repeat)
+    t_vm, _ = _timed(lambda: simulate(sc, backend="vm"), 1)
+    t_sp, idx_sp = _timed(lambda: scipy_baseline(sc, args.rtol), 1)
+    idx_c = r_c.indices  # type: ignore[attr-defined]
+    print(f"paper run, T = {sc.simulation.T:g} s, ETDRK4 h = {sc.simulation.h:g} s (compiled: median of {args.repeat})")
+    print(f"{'back end':<28}{'time (s)':>12}{'ratio to compiled':>20}")
+    for name, t in (("compiled C (one call)", t_c), ("CasADi virtual machine", t_vm), (f"SciPy LSODA rtol={args.rtol:g}", t_sp)):
+        print(f"{name:<28}{t:>12.4f}{t / t_c:>20.1f}")
+    print("index agreement, SciPy vs compiled (relative):")
+    for k in idx_c:
+        print(f"  {k}: compiled {idx_c[k]:.6g}  scipy {idx_sp[k]:.6g}  rel diff {abs(idx_c[k] - idx_sp[k]) / abs(idx_sp[k]):.1e}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
