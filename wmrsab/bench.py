@@ -1,8 +1,9 @@
 """`nox -s bench`: one paper run (T = 100 s) as compiled code, CasADi VM and a SciPy baseline.
 
 The SciPy baseline integrates the same model (generated/numpy_model.py, plain Python) with
-solve_ivp LSODA; its tolerance is chosen so that its indices agree with the compiled run's to
-about 1e-3 relative, which the table shows.
+solve_ivp RK45 (rtol 1e-6: its step is held near 2 ms by the electrical pole anyway, so a tighter
+tolerance costs more without a better baseline; LSODA did not finish a paper run in 12 minutes in our trial, stalled by the sign() switching). The table
+shows how closely its indices agree with the compiled run's.
 """
 
 from __future__ import annotations
@@ -38,14 +39,14 @@ def scipy_baseline(sc: Scenario, rtol: float) -> dict[str, float]:
     p, x0 = parameter_vector(sc).tolist(), initial_state(sc)
     rhs = getattr(mod, f"closed_loop_{sc.simulation.variant}")
     T = sc.simulation.T
-    sol = solve_ivp(lambda t, x: rhs(t, x.tolist(), p), (0.0, T), x0, method="LSODA", rtol=rtol, atol=rtol * 1e-2)
+    sol = solve_ivp(lambda t, x: rhs(t, x.tolist(), p), (0.0, T), x0, method="RK45", rtol=rtol, atol=rtol * 1e-2)
     return {f"e{k + 1}": float(sol.y[-4 + k, -1] / T) for k in range(4)}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m wmrsab.bench")
     ap.add_argument("--repeat", type=int, default=20)
-    ap.add_argument("--rtol", type=float, default=1e-7, help="SciPy baseline tolerance")
+    ap.add_argument("--rtol", type=float, default=1e-6, help="SciPy baseline tolerance")
     args = ap.parse_args(argv)
     sc = Scenario()
     engine("auto")  # compile (or find) the library before timing
@@ -55,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     idx_c = r_c.indices  # type: ignore[attr-defined]
     print(f"paper run, T = {sc.simulation.T:g} s, ETDRK4 h = {sc.simulation.h:g} s (compiled: median of {args.repeat})")
     print(f"{'back end':<28}{'time (s)':>12}{'ratio to compiled':>20}")
-    for name, t in (("compiled C (one call)", t_c), ("CasADi virtual machine", t_vm), (f"SciPy LSODA rtol={args.rtol:g}", t_sp)):
+    for name, t in (("compiled C (one call)", t_c), ("CasADi virtual machine", t_vm), (f"SciPy RK45 rtol={args.rtol:g}", t_sp)):
         print(f"{name:<28}{t:>12.4f}{t / t_c:>20.1f}")
     print("index agreement, SciPy vs compiled (relative):")
     for k in idx_c:
