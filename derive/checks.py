@@ -83,7 +83,7 @@ def compare(eq: str, what: str, printed, derived, consequence: str) -> Row:
 def _fmt(e) -> str:
     if isinstance(e, sp.MatrixBase):
         e = e.tolist()
-    return "`" + sp.sstr(e).replace("|", "\\|") + "`"
+    return "`" + sp.sstr(e) + "`"
 
 
 # ---------------------------------------------------------------- kinematics
@@ -433,8 +433,12 @@ def markdown(rows: list[Row]) -> str:
         "derivation; 'FAILS': a physical property does not hold.\n\n"
         "| eq | checked | outcome | printed | derived | consequence |\n|---|---|---|---|---|---|\n"
     )
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|")  # |x| in a cell must not end it
+
     body = "".join(
-        f"| {r.eq} | {r.checked} | {r.status} | {r.printed} | {r.derived} | {r.consequence} |\n" for r in rows
+        "| " + " | ".join(cell(c) for c in (r.eq, r.checked, r.status, r.printed, r.derived, r.consequence)) + " |\n"
+        for r in rows
     )
     n_mis = sum(r.status == MISPRINT for r in rows)
     n_fail = sum(r.status == "FAILS" for r in rows)
