@@ -61,6 +61,7 @@ class Loop:
     rhs: sp.Matrix
     outputs: sp.Matrix
     stiff_diagonal: sp.Matrix  # the linear part exp-integrated by the step (electrical poles)
+    reduced: P.Reduced  # the plant's reduced dynamics the loop was built from
 
 
 def disturbances() -> tuple[sp.Matrix, sp.Matrix]:
@@ -87,7 +88,7 @@ def build(variant: P.Variant) -> Loop:
     U_raw, th_dot, Vt, H_hat = [], [], [], []
     for i, c in enumerate(CH):
         sub = {c.z2: e[i], c.z3: edot[i], c.hdd_d: hd_ddot[i]}
-        U_raw.append(sab.control_law(c, sign_fn=lambda z: sab.switch(z, s.eps_s)).subs(sub))
+        U_raw.append(sab.control_law(c, sign_fn=lambda z: P.smooth_sign(z, s.eps_s)).subs(sub))
         th_dot.extend(sab.adaptation_law(c).subs(sub))
         Vt.append(sab.V3_tracking(c).subs(sub))
         H_hat.append(c.theta_hat.dot(sab.regressor(c)).subs(sub))
@@ -118,4 +119,4 @@ def build(variant: P.Variant) -> Loop:
     )  # fmt: skip
     stiff = sp.zeros(len(STATE), 1)
     stiff[6] = stiff[7] = -s.R_m / s.L_m
-    return Loop(rhs, outputs, stiff)
+    return Loop(rhs, outputs, stiff, red)

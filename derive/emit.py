@@ -54,8 +54,7 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
         td, env_td = _sx("tau_d", P.tau_d)
         tv, env_tv = _sx("tau_v", P.tau_v)
         pp, env_pp = _sx("p_plant", s.PLANT_PARAMS)
-        red = P.reduce(P.derived_variant() if name == "derived" else P.printed_variant())
-        plant = P.plant_rhs(red).subs(P.friction_substitution())
+        plant = P.plant_rhs(loop.reduced).subs(P.friction_substitution())
         env_plant = {**env_xp, **env_u, **env_td, **env_tv, **env_pp}
         out.append(
             ca.Function(
@@ -96,7 +95,7 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     th, env_th = _sx("theta_hat", list(ch[0].theta_hat) + list(ch[1].theta_hat))
     ps, env_ps = _sx("p_sab", CL.SAB_PARAMS)
     env_s = {**env_t, **env_z1, **env_z2, **env_z3, **env_hdd, **env_th, **env_ps}
-    law = sp.Matrix([sab.control_law(c, sign_fn=lambda z: sab.switch(z, s.eps_s)) for c in ch])
+    law = sp.Matrix([sab.control_law(c, sign_fn=lambda z: P.smooth_sign(z, s.eps_s)) for c in ch])
     adapt = sp.Matrix([*sab.adaptation_law(ch[0]), *sab.adaptation_law(ch[1])])
     V3t = sp.Matrix([sab.V3_tracking(ch[0]) + sab.V3_tracking(ch[1])])
     out.append(

@@ -150,11 +150,6 @@ def V3(c: Channel) -> sp.Expr:
     return V3_tracking(c) + err.dot(err) / (2 * c.gamma)
 
 
-def switch(z: sp.Expr, width: sp.Expr) -> sp.Expr:
-    """sign(z), or tanh(z / width) when a smoothing width > 0 is chosen."""
-    return sp.Piecewise((sp.sign(z), sp.Eq(width, 0)), (sp.tanh(z / sp.Max(width, 1e-300)), True))
-
-
 def control_law(c: Channel, sign_fn=sp.sign) -> sp.Expr:
     """U_i of (63)."""
     S = sliding_variable(c)
