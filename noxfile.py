@@ -23,6 +23,7 @@ def derive(session: nox.Session) -> None:
 def lint(session: nox.Session) -> None:
     session.install("ruff", "mypy", ".")
     session.run("ruff", "check", "wmrsab", "derive", "tests", "noxfile.py")
+    session.run("ruff", "format", "--check", "wmrsab", "derive", "tests", "noxfile.py")
     session.run("mypy", "wmrsab")
 
 

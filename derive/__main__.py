@@ -20,11 +20,18 @@ def stale_files(committed: Path) -> list[str]:
         fresh = Path(tmp)
         emit.write_all(fresh)
         names = {str(p.relative_to(fresh)) for p in fresh.rglob("*") if p.is_file()}
-        names |= {str(p.relative_to(committed)) for p in committed.rglob("*") if p.is_file()} if committed.exists() else set()
+        names |= (
+            {str(p.relative_to(committed)) for p in committed.rglob("*") if p.is_file()}
+            if committed.exists()
+            else set()
+        )
         stale = []
         for name in sorted(names):
             a, b = fresh / name, committed / name
-            if not (a.exists() and b.exists()) or hashlib.sha256(a.read_bytes()).digest() != hashlib.sha256(b.read_bytes()).digest():
+            if (
+                not (a.exists() and b.exists())
+                or hashlib.sha256(a.read_bytes()).digest() != hashlib.sha256(b.read_bytes()).digest()
+            ):
                 stale.append(name)
         return stale
 
@@ -46,8 +53,13 @@ def main(argv: list[str] | None = None) -> int:
         changed += sorted(k for k in recorded if k not in emit.input_hashes())
     stale = stale_files(args.out)
     if changed or stale:
-        why = f"derive inputs changed since generation: {', '.join('derive/' + c for c in changed)}; " if changed else ""
-        print(f"derive --check: generated/ is stale ({why}files that differ: {', '.join(stale) or 'none'}); run `nox -s derive`", file=sys.stderr)
+        why = (
+            f"derive inputs changed since generation: {', '.join('derive/' + c for c in changed)}; " if changed else ""
+        )
+        print(
+            f"derive --check: generated/ is stale ({why}files that differ: {', '.join(stale) or 'none'}); run `nox -s derive`",
+            file=sys.stderr,
+        )
         return 1
     print("derive --check: generated/ matches derive/")
     return 0

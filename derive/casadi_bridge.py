@@ -76,6 +76,16 @@ def to_casadi(expr: sp.Expr, env: Mapping[sp.Symbol, ca.SX], memo: dict | None =
         return out
 
     def conv_cond(c) -> ca.SX:
+        if isinstance(c, sp.Or):
+            out = conv_cond(c.args[0])
+            for a in c.args[1:]:
+                out = ca.logic_or(out, conv_cond(a))
+            return out
+        if isinstance(c, sp.And):
+            out = conv_cond(c.args[0])
+            for a in c.args[1:]:
+                out = ca.logic_and(out, conv_cond(a))
+            return out
         if isinstance(c, sp.Eq):
             return conv(c.lhs) == conv(c.rhs)
         if isinstance(c, sp.StrictGreaterThan):

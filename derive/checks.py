@@ -68,7 +68,9 @@ def is_zero(expr: sp.Expr | sp.Matrix, seed: int = 0) -> tuple[bool, str]:
 
 def compare(eq: str, what: str, printed, derived, consequence: str) -> Row:
     """Row comparing a printed form with the derived one (consequence applies when they differ)."""
-    ok, method = is_zero(sp.Matrix(printed) - sp.Matrix(derived) if isinstance(printed, sp.MatrixBase) else printed - derived)
+    ok, method = is_zero(
+        sp.Matrix(printed) - sp.Matrix(derived) if isinstance(printed, sp.MatrixBase) else printed - derived
+    )
     status = HOLDS if ok else MISPRINT
     return Row(
         eq,
@@ -95,7 +97,9 @@ def kinematic_rows() -> list[Row]:
     A = P.wheel_geometry()[0]
     S = P.selection_matrix()
     ok, m = is_zero(A * S)
-    rows.append(Row("(9)", f"A(q) S(theta) = 0: S spans the null space of the constraint (72) [{m}]", HOLDS if ok else MISPRINT))
+    rows.append(
+        Row("(9)", f"A(q) S(theta) = 0: S spans the null space of the constraint (72) [{m}]", HOLDS if ok else MISPRINT)
+    )
     e_printed = sp.Matrix(
         [
             (s.x_r - s.x) * sp.cos(s.theta) + (s.y_r - s.y) * sp.sin(s.theta),
@@ -164,10 +168,20 @@ def plant_rows() -> list[Row]:
     rows: list[Row] = []
     M, C, T = P.lagrangian_inertia()
     ok, m = is_zero(P.lagrange_equations(T) - (M * P.qdd + C * P.qd))
-    rows.append(Row("(27)", f"M q'' + C q' equals Lagrange's equations of the chassis kinetic energy [{m}]", HOLDS if ok else "FAILS"))
+    rows.append(
+        Row(
+            "(27)",
+            f"M q'' + C q' equals Lagrange's equations of the chassis kinetic energy [{m}]",
+            HOLDS if ok else "FAILS",
+        )
+    )
     rows += _nonadmissible_C_rows(var_p, var_d)
     rows.append(Row("(69)", "G(q) = 0: the motion is planar, the potential energy is constant", HOLDS))
-    rows.append(compare("(71)", "input matrix B(q) by virtual work of the wheel torques (1 = left, 2 = right)", var_p.B, var_d.B, ""))
+    rows.append(
+        compare(
+            "(71)", "input matrix B(q) by virtual work of the wheel torques (1 = left, 2 = right)", var_p.B, var_d.B, ""
+        )
+    )
     rows.append(compare("(72)", "constraint A(q): zero lateral velocity of O_p", var_p.A, var_d.A, ""))
     rows.append(
         compare(
@@ -201,11 +215,17 @@ def physical_rows(var: P.Variant) -> list[Row]:
         for pt in [{**pt, s.m_c: 32.0, s.d: 0.265, s.I_w: 8.0}]
     )
     rows.append(
-        Row("(27)", f"{tag} M symmetric positive definite (leading minors at Table 1 values, 50 seeded theta)", HOLDS if (var.M == var.M.T and pos) else "FAILS")
+        Row(
+            "(27)",
+            f"{tag} M symmetric positive definite (leading minors at Table 1 values, 50 seeded theta)",
+            HOLDS if (var.M == var.M.T and pos) else "FAILS",
+        )
     )
     red = P.reduce(var)
     ok, m = is_zero(red.constraint_term)
-    rows.append(Row("(31)", f"{tag} the constraint force is eliminated: B-dagger A^T = 0 [{m}]", HOLDS if ok else "FAILS"))
+    rows.append(
+        Row("(31)", f"{tag} the constraint force is eliminated: B-dagger A^T = 0 [{m}]", HOLDS if ok else "FAILS")
+    )
     rows.append(power_balance_row(var, red))
     return rows
 
@@ -259,11 +279,19 @@ def reduction_rows(var_d: P.Variant, var_p: P.Variant) -> list[Row]:
     hdd = sp.Matrix([s.vd, s.wd])
     qdot = S * P.hdot
     qddot = P.ddt(qdot, P.q, qdot) + S * hdd
-    rows.append(compare("(30)", "q'' = S h'' + S' h' from differentiating (8)", S * hdd + P.ddt(S, P.q, qdot) * P.hdot, qddot, ""))
+    rows.append(
+        compare(
+            "(30)", "q'' = S h'' + S' h' from differentiating (8)", S * hdd + P.ddt(S, P.q, qdot) * P.hdot, qddot, ""
+        )
+    )
     red = P.reduce(var_d)
     ok, m = is_zero(red.JpS_dot)
     rows.append(
-        Row("(35)", f"d(J-dagger)/dt S + J-dagger S' = 0 (J-dagger S is constant), so those terms of (32), (35) vanish [{m}]", HOLDS if ok else "FAILS")
+        Row(
+            "(35)",
+            f"d(J-dagger)/dt S + J-dagger S' = 0 (J-dagger S is constant), so those terms of (32), (35) vanish [{m}]",
+            HOLDS if ok else "FAILS",
+        )
     )
     H_d = P.lumped_H_derived(red)
     # consistency of the passage: along the solved plant, H = U - h'' identically
@@ -306,16 +334,46 @@ def controller_rows(law: Callable[[sab.Channel], sp.Expr] | None = None) -> list
     ok, m = is_zero((c.hdd_d - hdd).subs(hdd, U_sym - H_sym) - (c.hdd_d + H_sym - U_sym))
     rows.append(Row("(40)", f"second equality h_d'' - h'' = h_d'' + H - U given (34) [{m}]", HOLDS if ok else "FAILS"))
     total, theta = sab.taylor_sum(c)
-    rows.append(compare("(42)", "the Taylor sum (41) equals Theta^T Y with Y of (43)", total, theta.dot(sab.regressor(c)), ""))
+    rows.append(
+        compare("(42)", "the Taylor sum (41) equals Theta^T Y with Y of (43)", total, theta.dot(sab.regressor(c)), "")
+    )
     ok = len(sab.regressor(c)) == sab.n_theta()
-    rows.append(Row("(43)", f"length of Y is m1 + m2 + m3 + 1 = {sab.n_theta()} for the emitted maximum orders {sab.MAX_ORDERS}", HOLDS if ok else "FAILS"))
+    rows.append(
+        Row(
+            "(43)",
+            f"length of Y is m1 + m2 + m3 + 1 = {sab.n_theta()} for the emitted maximum orders {sab.MAX_ORDERS}",
+            HOLDS if ok else "FAILS",
+        )
+    )
     H_model = c.theta.dot(sab.regressor(c)) + c.eps
-    rows.append(compare("(48)", "(40) with H of (44) substituted", c.hdd_d + H_model - U_sym, sab.error_dynamics(c, U_sym)[c.z3], ""))
+    rows.append(
+        compare(
+            "(48)", "(40) with H of (44) substituted", c.hdd_d + H_model - U_sym, sab.error_dynamics(c, U_sym)[c.z3], ""
+        )
+    )
     zd_free = {c.z1: c.z2, c.z2: c.z3}
-    rows.append(compare("(51)", "V1' along z1' = z2", c.z2 * c.z1, sab.rate_along(sab.V1(c), c, {c.z1: c.z2}, sp.zeros(sab.n_theta(), 1)), ""))
-    rows.append(compare("(53)", "(51) with the virtual control (52)", -c.k1 * c.z1**2, (c.z2 * c.z1).subs(c.z2, sab.virtual_z2(c)), ""))
+    rows.append(
+        compare(
+            "(51)",
+            "V1' along z1' = z2",
+            c.z2 * c.z1,
+            sab.rate_along(sab.V1(c), c, {c.z1: c.z2}, sp.zeros(sab.n_theta(), 1)),
+            "",
+        )
+    )
+    rows.append(
+        compare(
+            "(53)",
+            "(51) with the virtual control (52)",
+            -c.k1 * c.z1**2,
+            (c.z2 * c.z1).subs(c.z2, sab.virtual_z2(c)),
+            "",
+        )
+    )
     V2dot = sab.rate_along(sab.V2(c), c, zd_free, sp.zeros(sab.n_theta(), 1))
-    rows.append(compare("(57)", "V2' along (54)-(55)", c.z2 * c.z1 + (c.z2 + c.k1 * c.z1) * (c.z3 + c.k1 * c.z2), V2dot, ""))
+    rows.append(
+        compare("(57)", "V2' along (54)-(55)", c.z2 * c.z1 + (c.z2 + c.k1 * c.z1) * (c.z3 + c.k1 * c.z2), V2dot, "")
+    )
     printed_59 = -c.k1 * c.z1**2 - c.k2 * (c.z2 + c.k1 * c.z1) ** 2
     rows.append(
         compare(
@@ -329,7 +387,9 @@ def controller_rows(law: Callable[[sab.Channel], sp.Expr] | None = None) -> list
             "derived form",
         )
     )
-    rows.append(compare("(59)", "V2' with the derived virtual control", V2dot.subs(c.z3, sab.virtual_z3(c)), printed_59, ""))
+    rows.append(
+        compare("(59)", "V2' with the derived virtual control", V2dot.subs(c.z3, sab.virtual_z3(c)), printed_59, "")
+    )
     # (61): full V3 derivative along (46)-(48) with an arbitrary Theta_hat'
     th_dot = sp.Matrix(sp.symbols(f"thetahatdot_0:{sab.n_theta()}", real=True))
     U = law(c)
@@ -355,7 +415,8 @@ def controller_rows(law: Callable[[sab.Channel], sp.Expr] | None = None) -> list
     printed_62 = (
         c.z1 * c.z3  # printed z1 z2'
         + (c.z2 + c.k1 * c.z1) * (c.z3 + c.k1 * c.z2)
-        + S * (c.hdd_d + c.theta.dot(sab.regressor(c)) + c.rho - U_sym + c.k1 * c.z3 + c.z2 + c.k2 * (c.z3 + c.k1 * c.z2))
+        + S
+        * (c.hdd_d + c.theta.dot(sab.regressor(c)) + c.rho - U_sym + c.k1 * c.z3 + c.z2 + c.k2 * (c.z3 + c.k1 * c.z2))
         - theta_err.dot(th_dot) / c.gamma
     )
     derived_62 = V3dot_U.subs(c.eps, 0) + c.rho * sp.Abs(S)  # V3' <= this when |eps| <= rho
@@ -422,7 +483,9 @@ def controller_rows(law: Callable[[sab.Channel], sp.Expr] | None = None) -> list
 
 
 def all_rows() -> list[Row]:
-    return kinematic_rows() + plant_rows() + controller_rows()
+    from derive.comparison_checks import comparison_rows  # it builds on this module
+
+    return kinematic_rows() + plant_rows() + controller_rows() + comparison_rows()
 
 
 def markdown(rows: list[Row]) -> str:
@@ -433,6 +496,7 @@ def markdown(rows: list[Row]) -> str:
         "derivation; 'FAILS': a physical property does not hold.\n\n"
         "| eq | checked | outcome | printed | derived | consequence |\n|---|---|---|---|---|---|\n"
     )
+
     def cell(text: str) -> str:
         return text.replace("|", "\\|")  # |x| in a cell must not end it
 

@@ -60,7 +60,6 @@ OUTPUT_NAMES = (
 class Loop:
     rhs: sp.Matrix
     outputs: sp.Matrix
-    stiff_diagonal: sp.Matrix  # the linear part exp-integrated by the step (electrical poles)
     reduced: P.Reduced  # the plant's reduced dynamics the loop was built from
 
 
@@ -117,6 +116,4 @@ def build(variant: P.Variant) -> Loop:
             *H_hat, *hd_dot, *hd_ddot, *tau_R,
         ]
     )  # fmt: skip
-    stiff = sp.zeros(len(STATE), 1)
-    stiff[6] = stiff[7] = -s.R_m / s.L_m
-    return Loop(rhs, outputs, stiff, red)
+    return Loop(rhs, outputs, red)

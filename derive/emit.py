@@ -10,13 +10,13 @@ import casadi as ca
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
-from derive import checks, sab
+from derive import checks, comparison, sab
 from derive import closed_loop as CL
 from derive import kinematics as K
 from derive import plant as P
 from derive import symbols as s
 from derive.casadi_bridge import matrix_to_casadi
-from derive.integrator import etdrk4_step
+from derive.integrator import BLOCK, COEFFICIENTS, etdrk4_step, linear_part
 
 DERIVE_DIR = Path(__file__).resolve().parent
 C_NAME = "wmrsab_model"
@@ -42,11 +42,15 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     env = {**env_t, **env_x, **env_p}
     n = len(CL.STATE)
     for name, loop in loops.items():
-        rhs = ca.Function(f"closed_loop_{name}", [t, X, Pv], [matrix_to_casadi(loop.rhs, env)], ["t", "x", "p"], ["xdot"])
-        lam = ca.Function(f"stiff_{name}", [Pv], [matrix_to_casadi(loop.stiff_diagonal, env)], ["p"], ["lambda"])
-        outputs = ca.Function(f"outputs_{name}", [t, X, Pv], [matrix_to_casadi(loop.outputs, env)], ["t", "x", "p"], ["y"])
-        step = etdrk4_step(rhs, lam, n, len(CL.PARAMS))
-        step = ca.Function(f"step_{name}", step.sx_in(), step.call(step.sx_in()), ["t", "x", "h", "p"], ["x_next"])
+        rhs = ca.Function(
+            f"closed_loop_{name}", [t, X, Pv], [matrix_to_casadi(loop.rhs, env)], ["t", "x", "p"], ["xdot"]
+        )
+        lam = linear_part(rhs, n, len(CL.PARAMS), f"stiff_{name}")
+        outputs = ca.Function(
+            f"outputs_{name}", [t, X, Pv], [matrix_to_casadi(loop.outputs, env)], ["t", "x", "p"], ["y"]
+        )
+        step = etdrk4_step(rhs, n, len(CL.PARAMS))
+        step = ca.Function(f"step_{name}", step.sx_in(), step.call(step.sx_in()), step.name_in(), step.name_out())
         out += [rhs, lam, outputs, step]
         # the plant alone
         xp, env_xp = _sx("x", s.PLANT_STATE)
@@ -107,10 +111,34 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
             ["U", "theta_hat_dot", "V3_track"],
         )
     )
+    for cl in comparison.loops():
+        out += comparison_functions(cl)
     ep_sym, env_ep = _sx("e_p", K.ep)
     pkb, env_kb = _sx("kb", [s.k_b])
-    out.append(ca.Function("lyapunov_k", [ep_sym, pkb], [matrix_to_casadi(sp.Matrix([K.lyapunov_k()]), {**env_ep, **env_kb})], ["e_p", "kb"], ["V_k"]))
+    out.append(
+        ca.Function(
+            "lyapunov_k",
+            [ep_sym, pkb],
+            [matrix_to_casadi(sp.Matrix([K.lyapunov_k()]), {**env_ep, **env_kb})],
+            ["e_p", "kb"],
+            ["V_k"],
+        )
+    )
     return out
+
+
+def comparison_functions(cl: comparison.ComparisonLoop) -> list[ca.Function]:
+    """closed_loop_, stiff_ (empty: not stiff), outputs_ and step_ (RK4) of a torque-plant loop."""
+    t = ca.SX.sym("t")
+    X, env_x = _sx("x", cl.state)
+    Pv, env_p = _sx("p", cl.params)
+    env = {s.t: t, **env_x, **env_p}
+    n, npar = len(cl.state), len(cl.params)
+    rhs = ca.Function(f"closed_loop_{cl.name}", [t, X, Pv], [matrix_to_casadi(cl.rhs, env)], ["t", "x", "p"], ["xdot"])
+    outputs = ca.Function(f"outputs_{cl.name}", [t, X, Pv], [matrix_to_casadi(cl.outputs, env)], ["t", "x", "p"], ["y"])
+    step = etdrk4_step(rhs, n, npar, block=())
+    step = ca.Function(f"step_{cl.name}", step.sx_in(), step.call(step.sx_in()), step.name_in(), step.name_out())
+    return [rhs, linear_part(rhs, n, npar, f"stiff_{cl.name}", block=()), outputs, step]
 
 
 class _Printer(PythonCodePrinter):
@@ -172,10 +200,23 @@ def write_all(out: Path) -> list[str]:
         "sab_params": [str(p) for p in CL.SAB_PARAMS],
         "outputs": list(CL.OUTPUT_NAMES),
         "variants": list(VARIANTS),
+        "stiff_block": list(BLOCK),
+        "comparison_loops": {
+            cl.name: {
+                "state": [str(v) for v in cl.state],
+                "params": [str(v) for v in cl.params],
+                "outputs": list(cl.output_names),
+            }
+            for cl in comparison.loops()
+        },
+        "step_coefficients": list(COEFFICIENTS),
         "max_taylor_orders": list(sab.MAX_ORDERS),
         "default_taylor_orders": list(sab.DEFAULT_ORDERS),
         "functions": {
-            f.name(): {"in": [[f.name_in(i), f.size1_in(i)] for i in range(f.n_in())], "out": [[f.name_out(i), f.size1_out(i)] for i in range(f.n_out())]}
+            f.name(): {
+                "in": [[f.name_in(i), f.size1_in(i)] for i in range(f.n_in())],
+                "out": [[f.name_out(i), f.size1_out(i)] for i in range(f.n_out())],
+            }
             for f in funcs
         },
     }

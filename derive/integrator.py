@@ -1,66 +1,81 @@
 """The fixed-step integrator of the closed loop: ETDRK4 (Cox & Matthews, J. Comput. Phys. 2002).
 
-Why: the armature pole -R/L (about -1600 1/s) is three orders of magnitude faster than anything
-the controller does, and the horizon is 100 s. An explicit Runge-Kutta method would need h < 2 ms
-for stability alone. ETDRK4 integrates the linear part x' = lambda x exactly (lambda diagonal:
--R_m/L_m on the two currents, 0 elsewhere, where the method reduces to classical RK4), so the
-step is chosen by accuracy, not by the electrical pole.
+Why: the armature pole -R/L (about -1600 1/s) and its coupling to the wheel speeds through the
+back-EMF and the controller's velocity feedback (entries of about 1e5 1/s in the Jacobian) are
+three orders of magnitude faster than anything the controller does, and the horizon is 100 s.
+ETDRK4 integrates a linear part x' = L x exactly and treats the rest N = f - L x explicitly.
+
+L is the Jacobian of the closed loop with respect to the electromechanical block [v, w, i1, i2]
+at the rest state (x = 0, t = 0), a function of the parameters only; every other state has L = 0,
+where the method is classical RK4. With only the diagonal -R/L in L, the coupling left in N
+costs stability (h = 20 ms diverged) and order (2-2.5 at h = 5 ms).
+
+The method is consistent for any L: the step takes L and its phi-function matrices as an input
+(`coefficients`, computed once per run by the runtime from `stiff_<variant>(p)` and h), so a
+sweep changing p never recompiles, and an L that is only approximately the Jacobian (the
+controller's adaptive terms move it by a few per cent) costs accuracy constants, not correctness.
 """
 
 from __future__ import annotations
 
 import casadi as ca
 
-SERIES_BELOW = 1.0  # |z| below which the phi functions use their Taylor series (no cancellation)
-SERIES_TERMS = 18
+BLOCK = (4, 5, 6, 7)  # v, w, i1, i2 in the closed-loop state
+# the coefficient input, in this order, each a block x block matrix stored column-major:
+# L, exp(hL), exp(hL/2), (h/2) phi1(hL/2), and the f1, f2, f3 of Cox & Matthews
+COEFFICIENTS = ("L", "E", "E_half", "P_half", "F1", "F2", "F3")
 
 
-def phi(k: int, z: ca.SX) -> ca.SX:
-    """phi_k(z) = sum_j z^j / (j + k)!, with the closed form away from 0."""
-    series = ca.SX(0)
-    fact = 1.0
-    for j in range(k):
-        fact *= j + 1  # k!
-    term_den = fact
-    zpow = ca.SX(1)
-    for j in range(SERIES_TERMS):
-        series += zpow / term_den
-        zpow = zpow * z
-        term_den *= j + k + 1
-    zc = ca.if_else(ca.fabs(z) < SERIES_BELOW, 1.0, z)  # keeps the unused branch finite
-    closed = ca.exp(zc)
-    fj = 1.0
-    zj = ca.SX(1)
-    for j in range(k):
-        closed -= zj / fj
-        zj = zj * zc
-        fj *= j + 1
-    closed = closed / zj if k > 0 else closed
-    return ca.if_else(ca.fabs(z) < SERIES_BELOW, series, closed)
+def n_coefficients(block: tuple[int, ...]) -> int:
+    return len(COEFFICIENTS) * len(block) ** 2
 
 
-def etdrk4_step(f: ca.Function, lam: ca.Function, nx: int, np_: int) -> ca.Function:
-    """One step x(t) -> x(t + h) of x' = f(t, x, p), split as lambda(p) * x + N(t, x, p)."""
+def linear_part(f: ca.Function, nx: int, np_: int, name: str, block: tuple[int, ...] = BLOCK) -> ca.Function:
+    """L(p): the Jacobian of f over block at the rest state x = 0, t = 0 (0 x 0 for no block)."""
+    t, x, p = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("p", np_)
+    blk = list(block)
+    if not blk:
+        return ca.Function(name, [p], [ca.SX(0, 0)], ["p"], ["L"])
+    jac = ca.jacobian(f(t, x, p)[blk], x[blk])
+    jac = ca.substitute(jac, ca.vertcat(t, x), ca.DM.zeros(nx + 1))
+    return ca.Function(name, [p], [jac], ["p"], ["L"])
+
+
+def etdrk4_step(f: ca.Function, nx: int, np_: int, block: tuple[int, ...] = BLOCK) -> ca.Function:
+    """One step x(t) -> x(t + h) of x' = f(t, x, p), split as L x + N(t, x, p) on block.
+
+    With an empty block (a non-stiff loop) this is classical RK4 and c is empty."""
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
     x, p = ca.SX.sym("x", nx), ca.SX.sym("p", np_)
-    L = lam(p)
+    nb = len(block)
+    c = ca.SX.sym("c", n_coefficients(block))
+    mats = {name: ca.reshape(c[k * nb * nb : (k + 1) * nb * nb], nb, nb) for k, name in enumerate(COEFFICIENTS)}
+    blk = list(block)
+    rest = [i for i in range(nx) if i not in block]
+    # on the states outside BLOCK (L = 0) the phi functions are 1, 1/2, 1/6, 1/24: plain RK4
+    scalar = {"E": 1.0, "E_half": 1.0, "P_half": h / 2, "F1": h / 6, "F2": h / 3, "F3": h / 6}
+
+    def apply(name: str, y: ca.SX) -> ca.SX:
+        out = ca.SX.zeros(nx)
+        if blk:
+            out[blk] = ca.mtimes(mats[name], y[blk])
+        out[rest] = scalar[name] * y[rest]
+        return out
 
     def N(tt, xx):
-        return f(tt, xx, p) - L * xx
+        fx = f(tt, xx, p)
+        if not blk:
+            return fx
+        lin = ca.SX.zeros(nx)
+        lin[blk] = ca.mtimes(mats["L"], xx[blk])
+        return fx - lin
 
-    z, zh = h * L, h * L / 2
-    e1, e2 = ca.exp(z), ca.exp(zh)
-    p1h = h / 2 * ca.vertcat(*[phi(1, zh[i]) for i in range(nx)])  # (e^{z/2} - 1)/lambda
-    ph = [ca.vertcat(*[phi(k, z[i]) for i in range(nx)]) for k in (1, 2, 3)]
-    f1 = h * (ph[0] - 3 * ph[1] + 4 * ph[2])
-    f2 = h * (2 * ph[1] - 4 * ph[2])
-    f3 = h * (4 * ph[2] - ph[1])
     Nu = N(t, x)
-    a = e2 * x + p1h * Nu
+    a = apply("E_half", x) + apply("P_half", Nu)
     Na = N(t + h / 2, a)
-    b = e2 * x + p1h * Na
+    b = apply("E_half", x) + apply("P_half", Na)
     Nb = N(t + h / 2, b)
-    c = e2 * a + p1h * (2 * Nb - Nu)
-    Nc = N(t + h, c)
-    x_next = e1 * x + f1 * Nu + f2 * (Na + Nb) + f3 * Nc
-    return ca.Function("step", [t, x, h, p], [x_next], ["t", "x", "h", "p"], ["x_next"])
+    c_ = apply("E_half", a) + apply("P_half", 2 * Nb - Nu)
+    Nc = N(t + h, c_)
+    x_next = apply("E", x) + apply("F1", Nu) + apply("F2", Na + Nb) + apply("F3", Nc)
+    return ca.Function("step", [t, x, h, p, c], [x_next], ["t", "x", "h", "p", "c"], ["x_next"])

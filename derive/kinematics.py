@@ -48,9 +48,7 @@ def printed_error_rates(vc: sp.Expr, wc: sp.Expr) -> sp.Matrix:
 
 def kinematic_law(e: sp.Matrix = ep) -> sp.Matrix:
     """h_d' = [v_c, w_c] of (22)."""
-    return sp.Matrix(
-        [s.v_ref * sp.cos(e[2]) + s.k_a * e[0], s.w_ref + s.v_ref * (s.k_b * e[1] + s.k_c * sp.sin(e[2]))]
-    )
+    return sp.Matrix([s.v_ref * sp.cos(e[2]) + s.k_a * e[0], s.w_ref + s.v_ref * (s.k_b * e[1] + s.k_c * sp.sin(e[2]))])
 
 
 def printed_closed_loop() -> sp.Matrix:

@@ -33,8 +33,10 @@ def smooth_sign(z: sp.Expr, width: sp.Expr) -> sp.Expr:
 
 def ddt(expr: sp.Matrix, coords: sp.Matrix, rates: sp.Matrix) -> sp.Matrix:
     """Total time derivative of expr(coords) along coords' = rates."""
-    return expr.jacobian(coords) * rates if expr.shape[1] == 1 else sp.Matrix(
-        expr.shape[0], expr.shape[1], lambda i, j: (sp.Matrix([expr[i, j]]).jacobian(coords) * rates)[0]
+    return (
+        expr.jacobian(coords) * rates
+        if expr.shape[1] == 1
+        else sp.Matrix(expr.shape[0], expr.shape[1], lambda i, j: (sp.Matrix([expr[i, j]]).jacobian(coords) * rates)[0])
     )
 
 
@@ -62,7 +64,9 @@ def lagrangian_inertia() -> tuple[sp.Matrix, sp.Matrix, sp.Expr]:
         for j in range(n):
             C[k, j] = sp.simplify(
                 sum(
-                    sp.Rational(1, 2) * (sp.diff(M[k, j], q[i]) + sp.diff(M[k, i], q[j]) - sp.diff(M[i, j], q[k])) * qd[i]
+                    sp.Rational(1, 2)
+                    * (sp.diff(M[k, j], q[i]) + sp.diff(M[k, i], q[j]) - sp.diff(M[i, j], q[k]))
+                    * qd[i]
                     for i in range(n)
                 )
             )

@@ -85,7 +85,7 @@ const casadi_int* step_derived_sparsity_in(casadi_int i);
 const casadi_int* step_derived_sparsity_out(casadi_int i);
 int step_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int step_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define step_derived_SZ_ARG 4
+#define step_derived_SZ_ARG 5
 #define step_derived_SZ_RES 1
 #define step_derived_SZ_IW 0
 #define step_derived_SZ_W 0
@@ -175,7 +175,7 @@ const casadi_int* step_printed_sparsity_in(casadi_int i);
 const casadi_int* step_printed_sparsity_out(casadi_int i);
 int step_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int step_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define step_printed_SZ_ARG 4
+#define step_printed_SZ_ARG 5
 #define step_printed_SZ_RES 1
 #define step_printed_SZ_IW 0
 #define step_printed_SZ_W 0
@@ -233,6 +233,150 @@ int sab_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw
 #define sab_law_SZ_RES 3
 #define sab_law_SZ_IW 0
 #define sab_law_SZ_W 0
+int closed_loop_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int closed_loop_asmdac_checkout(void);
+void closed_loop_asmdac_release(int mem);
+void closed_loop_asmdac_incref(void);
+void closed_loop_asmdac_decref(void);
+casadi_int closed_loop_asmdac_n_in(void);
+casadi_int closed_loop_asmdac_n_out(void);
+casadi_real closed_loop_asmdac_default_in(casadi_int i);
+const char* closed_loop_asmdac_name_in(casadi_int i);
+const char* closed_loop_asmdac_name_out(casadi_int i);
+const casadi_int* closed_loop_asmdac_sparsity_in(casadi_int i);
+const casadi_int* closed_loop_asmdac_sparsity_out(casadi_int i);
+int closed_loop_asmdac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int closed_loop_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define closed_loop_asmdac_SZ_ARG 3
+#define closed_loop_asmdac_SZ_RES 1
+#define closed_loop_asmdac_SZ_IW 0
+#define closed_loop_asmdac_SZ_W 0
+int stiff_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int stiff_asmdac_checkout(void);
+void stiff_asmdac_release(int mem);
+void stiff_asmdac_incref(void);
+void stiff_asmdac_decref(void);
+casadi_int stiff_asmdac_n_in(void);
+casadi_int stiff_asmdac_n_out(void);
+casadi_real stiff_asmdac_default_in(casadi_int i);
+const char* stiff_asmdac_name_in(casadi_int i);
+const char* stiff_asmdac_name_out(casadi_int i);
+const casadi_int* stiff_asmdac_sparsity_in(casadi_int i);
+const casadi_int* stiff_asmdac_sparsity_out(casadi_int i);
+int stiff_asmdac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int stiff_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define stiff_asmdac_SZ_ARG 1
+#define stiff_asmdac_SZ_RES 1
+#define stiff_asmdac_SZ_IW 0
+#define stiff_asmdac_SZ_W 0
+int outputs_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int outputs_asmdac_checkout(void);
+void outputs_asmdac_release(int mem);
+void outputs_asmdac_incref(void);
+void outputs_asmdac_decref(void);
+casadi_int outputs_asmdac_n_in(void);
+casadi_int outputs_asmdac_n_out(void);
+casadi_real outputs_asmdac_default_in(casadi_int i);
+const char* outputs_asmdac_name_in(casadi_int i);
+const char* outputs_asmdac_name_out(casadi_int i);
+const casadi_int* outputs_asmdac_sparsity_in(casadi_int i);
+const casadi_int* outputs_asmdac_sparsity_out(casadi_int i);
+int outputs_asmdac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int outputs_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define outputs_asmdac_SZ_ARG 3
+#define outputs_asmdac_SZ_RES 1
+#define outputs_asmdac_SZ_IW 0
+#define outputs_asmdac_SZ_W 0
+int step_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int step_asmdac_checkout(void);
+void step_asmdac_release(int mem);
+void step_asmdac_incref(void);
+void step_asmdac_decref(void);
+casadi_int step_asmdac_n_in(void);
+casadi_int step_asmdac_n_out(void);
+casadi_real step_asmdac_default_in(casadi_int i);
+const char* step_asmdac_name_in(casadi_int i);
+const char* step_asmdac_name_out(casadi_int i);
+const casadi_int* step_asmdac_sparsity_in(casadi_int i);
+const casadi_int* step_asmdac_sparsity_out(casadi_int i);
+int step_asmdac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int step_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define step_asmdac_SZ_ARG 5
+#define step_asmdac_SZ_RES 1
+#define step_asmdac_SZ_IW 0
+#define step_asmdac_SZ_W 0
+int closed_loop_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int closed_loop_asgrc_checkout(void);
+void closed_loop_asgrc_release(int mem);
+void closed_loop_asgrc_incref(void);
+void closed_loop_asgrc_decref(void);
+casadi_int closed_loop_asgrc_n_in(void);
+casadi_int closed_loop_asgrc_n_out(void);
+casadi_real closed_loop_asgrc_default_in(casadi_int i);
+const char* closed_loop_asgrc_name_in(casadi_int i);
+const char* closed_loop_asgrc_name_out(casadi_int i);
+const casadi_int* closed_loop_asgrc_sparsity_in(casadi_int i);
+const casadi_int* closed_loop_asgrc_sparsity_out(casadi_int i);
+int closed_loop_asgrc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int closed_loop_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define closed_loop_asgrc_SZ_ARG 3
+#define closed_loop_asgrc_SZ_RES 1
+#define closed_loop_asgrc_SZ_IW 0
+#define closed_loop_asgrc_SZ_W 0
+int stiff_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int stiff_asgrc_checkout(void);
+void stiff_asgrc_release(int mem);
+void stiff_asgrc_incref(void);
+void stiff_asgrc_decref(void);
+casadi_int stiff_asgrc_n_in(void);
+casadi_int stiff_asgrc_n_out(void);
+casadi_real stiff_asgrc_default_in(casadi_int i);
+const char* stiff_asgrc_name_in(casadi_int i);
+const char* stiff_asgrc_name_out(casadi_int i);
+const casadi_int* stiff_asgrc_sparsity_in(casadi_int i);
+const casadi_int* stiff_asgrc_sparsity_out(casadi_int i);
+int stiff_asgrc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int stiff_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define stiff_asgrc_SZ_ARG 1
+#define stiff_asgrc_SZ_RES 1
+#define stiff_asgrc_SZ_IW 0
+#define stiff_asgrc_SZ_W 0
+int outputs_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int outputs_asgrc_checkout(void);
+void outputs_asgrc_release(int mem);
+void outputs_asgrc_incref(void);
+void outputs_asgrc_decref(void);
+casadi_int outputs_asgrc_n_in(void);
+casadi_int outputs_asgrc_n_out(void);
+casadi_real outputs_asgrc_default_in(casadi_int i);
+const char* outputs_asgrc_name_in(casadi_int i);
+const char* outputs_asgrc_name_out(casadi_int i);
+const casadi_int* outputs_asgrc_sparsity_in(casadi_int i);
+const casadi_int* outputs_asgrc_sparsity_out(casadi_int i);
+int outputs_asgrc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int outputs_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define outputs_asgrc_SZ_ARG 3
+#define outputs_asgrc_SZ_RES 1
+#define outputs_asgrc_SZ_IW 0
+#define outputs_asgrc_SZ_W 0
+int step_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int step_asgrc_checkout(void);
+void step_asgrc_release(int mem);
+void step_asgrc_incref(void);
+void step_asgrc_decref(void);
+casadi_int step_asgrc_n_in(void);
+casadi_int step_asgrc_n_out(void);
+casadi_real step_asgrc_default_in(casadi_int i);
+const char* step_asgrc_name_in(casadi_int i);
+const char* step_asgrc_name_out(casadi_int i);
+const casadi_int* step_asgrc_sparsity_in(casadi_int i);
+const casadi_int* step_asgrc_sparsity_out(casadi_int i);
+int step_asgrc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int step_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define step_asgrc_SZ_ARG 5
+#define step_asgrc_SZ_RES 1
+#define step_asgrc_SZ_IW 0
+#define step_asgrc_SZ_W 0
 int lyapunov_k(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int lyapunov_k_checkout(void);
 void lyapunov_k_release(int mem);

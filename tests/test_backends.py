@@ -49,7 +49,9 @@ def test_numpy_reference_module_agrees(rng):
     f_vm = ca.Function.load(str(model.root / "casadi" / "closed_loop_derived.casadi"))
     xs, ps = _points(rng, 5, model)
     for x, p in zip(xs, ps):
-        np.testing.assert_allclose(mod.closed_loop_derived(1.5, x, p), np.asarray(f_vm(1.5, x, p)).ravel(), rtol=RTOL, atol=ATOL)
+        np.testing.assert_allclose(
+            mod.closed_loop_derived(1.5, x, p), np.asarray(f_vm(1.5, x, p)).ravel(), rtol=RTOL, atol=ATOL
+        )
 
 
 def test_parameters_are_inputs_not_constants(rng):

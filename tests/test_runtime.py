@@ -12,7 +12,12 @@ SHORT = "import wmrsab; r = wmrsab.simulate(wmrsab.paper_scenario(simulation={'T
 
 def test_concurrent_first_compiles_publish_one_library(tmp_path):
     env = {**os.environ, "WMRSAB_CACHE": str(tmp_path)}
-    procs = [subprocess.Popen([sys.executable, "-c", SHORT], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(3)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", SHORT], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for _ in range(3)
+    ]
     outs = [p.communicate(timeout=300) for p in procs]
     assert all(p.returncode == 0 for p in procs), outs
     assert all(o.strip() == "compiled ok" for o, _ in outs)
@@ -25,7 +30,9 @@ def test_no_compiler_falls_back_to_the_vm_with_one_warning(tmp_path):
     fake.write_text("#!/bin/sh\necho 'cc: broken' >&2\nexit 1\n")
     fake.chmod(0o755)
     env = {**os.environ, "WMRSAB_CACHE": str(tmp_path / "cache"), "CC": str(fake)}
-    proc = subprocess.run([sys.executable, "-W", "default", "-c", SHORT], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-W", "default", "-c", SHORT], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "casadi-vm ok"
     warnings = [ln for ln in proc.stderr.splitlines() if "RuntimeWarning" in ln]
@@ -33,7 +40,12 @@ def test_no_compiler_falls_back_to_the_vm_with_one_warning(tmp_path):
 
 
 def test_wheel_ships_generated_code(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     (wheel,) = tmp_path.glob("wmrsab-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())

@@ -51,30 +51,50 @@ def test_matches_scipy_dop853():
     """Same model (CasADi-compiled RHS), independent integrator: DOP853 at rtol 1e-10, 20 s.
 
     Smoothed signs: an adaptive solver at rtol 1e-10 cannot step through sign() chattering.
-    Tolerance: 1e-5 m / rad on the posture (the ETDRK4 run uses h = 5 ms)."""
+    Tolerance: 1e-5 m / rad on the posture (the ETDRK4 run uses its default steps)."""
     sc = wmrsab.paper_scenario(simulation={**SMOOTH, "T": 20.0})
     p, x0 = parameter_vector(sc), initial_state(sc)
     f = ca.external("closed_loop_derived", str(compiled_library(load_model().root)))
-    sol = solve_ivp(lambda t, x: np.asarray(f(t, x, p)).ravel(), (0, 20.0), x0, method="DOP853", rtol=1e-10, atol=1e-10, t_eval=np.arange(0, 20.0001, 1.0))
+    sol = solve_ivp(
+        lambda t, x: np.asarray(f(t, x, p)).ravel(),
+        (0, 20.0),
+        x0,
+        method="DOP853",
+        rtol=1e-10,
+        atol=1e-10,
+        t_eval=np.arange(0, 20.0001, 1.0),
+    )
     assert sol.success
     r = wmrsab.simulate(sc)
     ours = np.array([np.interp(sol.t, r.t, r.states[:, i]) for i in range(3)])
     assert np.max(np.abs(ours - sol.y[:3])) < 1e-5
     for k, j in zip(("e1", "e2", "e3", "e4"), range(-4, 0)):
-        assert r.indices[k] == pytest.approx(sol.y[j, -1] / 20.0, rel=1e-4)
+        assert r.indices[k] == pytest.approx(sol.y[j, -1] / 20.0, rel=5e-4)  # e3 (small) differs most: 1.2e-4
 
 
-def test_observed_order_of_etdrk4():
-    """Classical order 4 once h |R/L| <~ 1; lower (stiff order reduction) for larger steps."""
-    sc = wmrsab.paper_scenario(simulation=SMOOTH)
+def _observed_orders(motor: dict, hs: np.ndarray, span: float = 2.0) -> np.ndarray:
+    """Fitted orders between successive steps hs over [5, 5 + span] s, on v, w, i1, i2."""
+    sc = wmrsab.paper_scenario(simulation=SMOOTH, motor=motor)
     p, x0, eng = parameter_vector(sc), initial_state(sc), engine()
     xs = eng.run("derived", x0, p, 0.0, 1e-4, 1, 50000).states[-1]  # past the start-up transient
-    ref = eng.run("derived", xs, p, 5.0, 5.0 / 40000, 1, 40000).states[-1]
-    hs = np.array([0.0025, 0.00125, 0.000625])
-    errs = [np.max(np.abs(eng.run("derived", xs, p, 5.0, h, 1, round(5.0 / h)).states[-1] - ref)[:8]) for h in hs]
-    orders = np.diff(np.log(errs)) / np.diff(np.log(hs))
-    assert np.all(np.diff(orders) > 0)  # approaching the asymptotic order
-    assert 3.2 < orders[-1] < 4.6
+    n_ref = 100000
+    ref = eng.run("derived", xs, p, 5.0, span / n_ref, 1, n_ref).states[-1]
+    errs = [np.max(np.abs(eng.run("derived", xs, p, 5.0, h, 1, round(span / h)).states[-1] - ref)[3:8]) for h in hs]
+    return np.diff(np.log(errs)) / np.diff(np.log(hs))
+
+
+def test_etdrk4_has_classical_order_4_on_a_mildly_stiff_motor():
+    """L_m = 0.05 H (R/L = 32 1/s): h |lambda| < 1 over the steps, so the classical order shows.
+    A wrong coefficient of the step would show here as order <= 3."""
+    orders = _observed_orders({"L_m": 0.05}, np.array([0.02, 0.01, 0.005, 0.0025]))
+    assert np.all((orders > 3.6) & (orders < 4.6)), orders
+
+
+def test_observed_order_on_the_paper_motor():
+    """R/L = 1600 1/s and the back-EMF/velocity-feedback coupling (about 1e5 1/s): h |lambda| >~ 1
+    at every usable step, and Cox-Matthews ETDRK4 shows its stiff order reduction (about 3)."""
+    orders = _observed_orders({}, np.array([0.0025, 0.00125, 0.000625]))
+    assert np.all((orders > 2.6) & (orders < 4.6)), orders
 
 
 def test_open_loop_straight_line_reaches_the_closed_form_speed():
@@ -83,9 +103,18 @@ def test_open_loop_straight_line_reaches_the_closed_form_speed():
     plant = ca.external("plant_derived", str(compiled_library(m.root)))
     sc = wmrsab.Scenario()
     r, mo = sc.robot, sc.motor
-    pp = np.array([r.b, r.d, r.I_w, r.m_c, r.r_w, mo.R_m, mo.L_m, mo.K_b, mo.K_m, mo.J_m, mo.B_m, mo.r_g, r.f_v, 0.0, 0.0])
+    pp = np.array(
+        [r.b, r.d, r.I_w, r.m_c, r.r_w, mo.R_m, mo.L_m, mo.K_b, mo.K_m, mo.J_m, mo.B_m, mo.r_g, r.f_v, 0.0, 0.0]
+    )
     U = 12.0
-    sol = solve_ivp(lambda t, x: np.asarray(plant(x, [U, U], [0, 0, 0], [0, 0], pp)).ravel(), (0, 5), np.zeros(8), method="Radau", rtol=1e-10, atol=1e-12)
+    sol = solve_ivp(
+        lambda t, x: np.asarray(plant(x, [U, U], [0, 0, 0], [0, 0], pp)).ravel(),
+        (0, 5),
+        np.zeros(8),
+        method="Radau",
+        rtol=1e-10,
+        atol=1e-12,
+    )
     k = mo.r_g * r.r_w
     v_ss = 2 * mo.K_m * U / (k * mo.R_m) / (r.f_v + 2 * mo.B_m / k**2 + 2 * mo.K_m * mo.K_b / (k**2 * mo.R_m))
     assert sol.y[4, -1] == pytest.approx(v_ss, rel=1e-8)
@@ -93,10 +122,10 @@ def test_open_loop_straight_line_reaches_the_closed_form_speed():
 
 
 def test_divergence_is_a_status_and_keeps_the_series():
-    sc = wmrsab.paper_scenario(simulation={"h": 0.05, "sample": 0.05})
+    sc = wmrsab.paper_scenario(simulation={"h": 0.25, "h_start": 0.25, "sample": 0.25})  # 10x the default step
     r = wmrsab.simulate(sc)
     assert r.status == "diverged" and "diverged at t =" in r.message
-    assert 1 < len(r.t) < 2001 and np.all(np.isfinite(r.states))
+    assert 1 < len(r.t) < 401 and np.all(np.isfinite(r.states))
     assert all(math.isnan(v) for v in r.indices.values())
 
 

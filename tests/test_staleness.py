@@ -20,10 +20,18 @@ def test_check_names_stale_files_after_an_unregenerated_edit(tmp_path):
     root = _copy_tree(tmp_path)
     plant = root / "derive" / "plant.py"
     src = plant.read_text()
-    edited = src.replace("s.f_v * r + s.f_c * smooth_sign(r, s.eps_f)", "s.f_v * r + s.f_c * smooth_sign(r, s.eps_f) + s.f_v * r**3")
+    edited = src.replace(
+        "s.f_v * r + s.f_c * smooth_sign(r, s.eps_f)", "s.f_v * r + s.f_c * smooth_sign(r, s.eps_f) + s.f_v * r**3"
+    )
     assert edited != src
     plant.write_text(edited)
-    proc = subprocess.run([sys.executable, "-m", "derive", "--check"], cwd=root, capture_output=True, text=True, env={"PYTHONHASHSEED": "0", "PATH": "/usr/bin:/bin"})
+    proc = subprocess.run(
+        [sys.executable, "-m", "derive", "--check"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        env={"PYTHONHASHSEED": "0", "PATH": "/usr/bin:/bin"},
+    )
     assert proc.returncode == 1
     assert "derive/plant.py" in proc.stderr
     assert "wmrsab_model.c" in proc.stderr and "numpy_model.py" in proc.stderr
@@ -43,7 +51,12 @@ def test_runtime_refuses_edited_generated_code(tmp_path):
 def test_runtime_refuses_a_derive_edit(tmp_path):
     root = _copy_tree(tmp_path)
     (root / "derive" / "sab.py").write_text((root / "derive" / "sab.py").read_text() + "\n# edit\n")
-    proc = subprocess.run([sys.executable, "-c", "from wmrsab._generated import load_model\nload_model()"], cwd=root, capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-c", "from wmrsab._generated import load_model\nload_model()"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode != 0 and "derive/sab.py changed" in proc.stderr
 
 

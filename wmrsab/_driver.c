@@ -13,13 +13,13 @@ typedef int (*work_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
 
 /* Returns the number of samples written after the initial one (n_out when the run completed);
  * *bad_step receives the index of the failing step, or -1. */
-static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, double t0,
-                double h, long n_out, long sub, double* out, long* bad_step) {
+static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, const double* c,
+                double t0, double h, long n_out, long sub, double* out, long* bad_step) {
   casadi_int sz_arg, sz_res, sz_iw, sz_w;
   wk(&sz_arg, &sz_res, &sz_iw, &sz_w);
   casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1));
   casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1));
-  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 4 ? sz_arg : 4));
+  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 5 ? sz_arg : 5));
   casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > 1 ? sz_res : 1));
   double* x = malloc(sizeof(double) * nx);
   double* xn = malloc(sizeof(double) * nx);
@@ -33,7 +33,7 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
     for (j = 0; j < sub; ++j) {
       long n = (k - 1) * sub + j;
       t = t0 + (double)n * h; /* no accumulated round-off in t */
-      arg[0] = &t; arg[1] = x; arg[2] = &h; arg[3] = p;
+      arg[0] = &t; arg[1] = x; arg[2] = &h; arg[3] = p; arg[4] = c;
       res[0] = xn;
       if (f(arg, res, iw, w, 0)) { ok = 0; *bad_step = n; break; }
       for (i = 0; i < nx; ++i) {
@@ -71,9 +71,11 @@ static int eval_outputs(eval_t f, work_t wk, int nx, int ny, long n, const doubl
 }
 
 #define VARIANT(name)                                                                          \
-  long wmrsab_run_##name(int nx, const double* x0, const double* p, double t0, double h,     \
-                         long n_out, long sub, double* out, long* bad_step) {                \
-    return run(step_##name, step_##name##_work, nx, x0, p, t0, h, n_out, sub, out, bad_step); \
+  long wmrsab_run_##name(int nx, const double* x0, const double* p, const double* c,         \
+                         double t0, double h, long n_out, long sub, double* out,             \
+                         long* bad_step) {                                                   \
+    return run(step_##name, step_##name##_work, nx, x0, p, c, t0, h, n_out, sub, out,        \
+               bad_step);                                                                    \
   }                                                                                          \
   int wmrsab_outputs_##name(int nx, int ny, long n, const double* ts, const double* xs,      \
                             const double* p, double* ys) {                                   \
@@ -82,3 +84,5 @@ static int eval_outputs(eval_t f, work_t wk, int nx, int ny, long n, const doubl
 
 VARIANT(derived)
 VARIANT(printed)
+VARIANT(asmdac)
+VARIANT(asgrc)

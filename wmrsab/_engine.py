@@ -10,6 +10,7 @@ from functools import cache
 import numpy as np
 
 from wmrsab._compile import compiled_library
+from wmrsab._etd import coefficients
 from wmrsab._generated import Model, load_model
 from wmrsab.errors import CompilerUnavailable
 
@@ -27,16 +28,40 @@ def _ptr(a: np.ndarray):
     return a.ctypes.data_as(_D)
 
 
-class CompiledEngine:
+class _Engine:
+    def __init__(self, model: Model) -> None:
+        import casadi as ca
+
+        self.model = model
+        self._stiff = {v: ca.Function.load(str(model.root / "casadi" / f"stiff_{v}.casadi")) for v in model.loops}
+
+    def step_coefficients(self, variant: str, p: np.ndarray, h: float) -> np.ndarray:
+        """The linear part L(p) of the step and its phi matrices for this h (one call per run)."""
+        L = np.asarray(self._stiff[variant](p), float)
+        return np.ascontiguousarray(coefficients(L, h))
+
+
+class CompiledEngine(_Engine):
     name = "compiled"
 
     def __init__(self, model: Model) -> None:
-        self.model = model
+        super().__init__(model)
         self.lib = ctypes.CDLL(str(compiled_library(model.root)))
-        for v in model.variants:
+        for v in model.loops:
             run = getattr(self.lib, f"wmrsab_run_{v}")
             run.restype = ctypes.c_long
-            run.argtypes = [ctypes.c_int, _D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_long, _D, ctypes.POINTER(ctypes.c_long)]
+            run.argtypes = [
+                ctypes.c_int,
+                _D,
+                _D,
+                _D,
+                ctypes.c_double,
+                ctypes.c_double,
+                ctypes.c_long,
+                ctypes.c_long,
+                _D,
+                ctypes.POINTER(ctypes.c_long),
+            ]
             out = getattr(self.lib, f"wmrsab_outputs_{v}")
             out.restype = ctypes.c_int
             out.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_long, _D, _D, _D, _D]
@@ -46,8 +71,11 @@ class CompiledEngine:
         out = np.full((n_out + 1, nx), np.nan)
         x0 = np.ascontiguousarray(x0, float)
         p = np.ascontiguousarray(p, float)
+        c = self.step_coefficients(variant, p, h)
         bad = ctypes.c_long(-1)
-        done = getattr(self.lib, f"wmrsab_run_{variant}")(nx, _ptr(x0), _ptr(p), t0, h, n_out, sub, _ptr(out), ctypes.byref(bad))
+        done = getattr(self.lib, f"wmrsab_run_{variant}")(
+            nx, _ptr(x0), _ptr(p), _ptr(c), t0, h, n_out, sub, _ptr(out), ctypes.byref(bad)
+        )
         return RawRun(out[: done + 1], done == n_out, int(bad.value))
 
     def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -56,13 +84,15 @@ class CompiledEngine:
         ts = np.ascontiguousarray(ts, float)
         xs = np.ascontiguousarray(xs, float)
         p = np.ascontiguousarray(p, float)
-        flag = getattr(self.lib, f"wmrsab_outputs_{variant}")(xs.shape[1], ny, len(ts), _ptr(ts), _ptr(xs), _ptr(p), _ptr(ys))
+        flag = getattr(self.lib, f"wmrsab_outputs_{variant}")(
+            xs.shape[1], ny, len(ts), _ptr(ts), _ptr(xs), _ptr(p), _ptr(ys)
+        )
         if flag:
             raise RuntimeError("evaluating outputs failed")
         return ys
 
 
-class VMEngine:
+class VMEngine(_Engine):
     """The same loop on the CasADi virtual machine (no compiler needed; slower)."""
 
     name = "casadi-vm"
@@ -70,10 +100,9 @@ class VMEngine:
     def __init__(self, model: Model) -> None:
         import casadi as ca
 
-        self.model = model
-        self._ca = ca
-        self._step = {v: ca.Function.load(str(model.root / "casadi" / f"step_{v}.casadi")) for v in model.variants}
-        self._out = {v: ca.Function.load(str(model.root / "casadi" / f"outputs_{v}.casadi")) for v in model.variants}
+        super().__init__(model)
+        self._step = {v: ca.Function.load(str(model.root / "casadi" / f"step_{v}.casadi")) for v in model.loops}
+        self._out = {v: ca.Function.load(str(model.root / "casadi" / f"outputs_{v}.casadi")) for v in model.loops}
         self._acc: dict = {}
 
     def run(self, variant: str, x0: np.ndarray, p: np.ndarray, t0: float, h: float, n_out: int, sub: int) -> RawRun:
@@ -84,8 +113,9 @@ class VMEngine:
         xs = [np.asarray(x0, float)]
         x = xs[0]
         offsets = np.arange(sub) * h
+        c = self.step_coefficients(variant, p, h)
         for k in range(n_out):
-            block = np.asarray(acc(t0 + k * sub * h + offsets, x, h, p))
+            block = np.asarray(acc(t0 + k * sub * h + offsets, x, h, p, c))
             bad = ~np.all(np.isfinite(block) & (np.abs(block) <= 1e9), axis=0)
             if bad.any():
                 return RawRun(np.array(xs), False, k * sub + int(np.argmax(bad)))

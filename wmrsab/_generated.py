@@ -38,6 +38,12 @@ class Model:
     max_orders: tuple[int, int, int]
     default_orders: tuple[int, int, int]
     output_hashes: dict[str, str]
+    comparison_loops: dict[str, dict[str, tuple[str, ...]]]  # name -> state, params, outputs
+
+    @property
+    def loops(self) -> tuple[str, ...]:
+        """Every closed loop the compiled library can run: the SAB variants and the comparisons."""
+        return self.variants + tuple(self.comparison_loops)
 
     def index(self, names: tuple[str, ...], name: str) -> int:
         return names.index(name)
@@ -67,4 +73,7 @@ def load_model() -> Model:
         max_orders=tuple(m["max_taylor_orders"]),
         default_orders=tuple(m["default_taylor_orders"]),
         output_hashes=manifest["outputs"],
+        comparison_loops={
+            k: {f: tuple(v[f]) for f in ("state", "params", "outputs")} for k, v in m["comparison_loops"].items()
+        },
     )

@@ -56,11 +56,17 @@ def main(argv: list[str] | None = None) -> int:
     idx_c = r_c.indices  # type: ignore[attr-defined]
     print(f"paper run, T = {sc.simulation.T:g} s, ETDRK4 h = {sc.simulation.h:g} s (compiled: median of {args.repeat})")
     print(f"{'back end':<28}{'time (s)':>12}{'ratio to compiled':>20}")
-    for name, t in (("compiled C (one call)", t_c), ("CasADi virtual machine", t_vm), (f"SciPy RK45 rtol={args.rtol:g}", t_sp)):
+    for name, t in (
+        ("compiled C (one call)", t_c),
+        ("CasADi virtual machine", t_vm),
+        (f"SciPy RK45 rtol={args.rtol:g}", t_sp),
+    ):
         print(f"{name:<28}{t:>12.4f}{t / t_c:>20.1f}")
     print("index agreement, SciPy vs compiled (relative):")
     for k in idx_c:
-        print(f"  {k}: compiled {idx_c[k]:.6g}  scipy {idx_sp[k]:.6g}  rel diff {abs(idx_c[k] - idx_sp[k]) / abs(idx_sp[k]):.1e}")
+        print(
+            f"  {k}: compiled {idx_c[k]:.6g}  scipy {idx_sp[k]:.6g}  rel diff {abs(idx_c[k] - idx_sp[k]) / abs(idx_sp[k]):.1e}"
+        )
     return 0
 
 

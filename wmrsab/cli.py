@@ -1,4 +1,4 @@
-"""The `wmrsab` command: simulate, reproduce."""
+"""The `wmrsab` command: simulate, reproduce, compare, sweep."""
 
 from __future__ import annotations
 
@@ -19,7 +19,13 @@ def _table(title: str, rows: dict[str, dict[str, float]]) -> None:
     for k in ("e1", "e2", "e3", "e4"):
         tab.add_column(k, justify="right")
     for name, idx in rows.items():
-        tab.add_row(name, *("–" if k not in idx or not math.isfinite(idx[k]) else f"{idx[k]:.6g}" for k in ("e1", "e2", "e3", "e4")))
+        tab.add_row(
+            name,
+            *(
+                "–" if idx.get(k) is None or not math.isfinite(idx[k]) else f"{idx[k]:.6g}"
+                for k in ("e1", "e2", "e3", "e4")
+            ),
+        )
     Console().print(tab)
 
 
@@ -54,6 +60,82 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    import json
+
+    from wmrsab import compare_report
+    from wmrsab.compare import compare
+
+    sc = _scenario(args)
+    tick = None if args.json else (lambda what: print(f"running {what} ...", file=sys.stderr))
+    c = compare(sc, progress=tick)
+    out = Path(args.out)
+    compare_report.write(c, out)
+    if args.json:
+        print(json.dumps(c.tables()))
+        return 0
+    t = c.tables()
+    _table(
+        "Table 5: proposed vs ASMDAC (torque plant), main start",
+        {"proposed": t["table5"]["proposed"], "ASMDAC": t["table5"]["ASMDAC"]},
+    )
+    _table(
+        "Table 7: proposed vs ASGRC (torque plant), start [1, -1, pi/2]",
+        {"proposed": t["table7"]["proposed"], "ASGRC": t["table7"]["ASGRC"]},
+    )
+    print(f"wrote {out}/comparison.json, fig11_asmdac.png, fig12_asgrc.png")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from wmrsab import sweep_plots
+    from wmrsab.sweep import execute
+    from wmrsab.sweep_spec import load_spec
+
+    if args.workers is not None and args.workers < 1:
+        print("wmrsab: error: --workers must be >= 1", file=sys.stderr)
+        return 2
+    spec = load_spec(args.spec)
+    out = Path(args.out)
+    columns = (
+        TextColumn("sweep"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]} runs/s"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns) as bar:
+        job = bar.add_task("sweep", total=len(spec), rate="-")
+        start: list[float] = []
+
+        def tick(done: int, total: int) -> None:
+            import time
+
+            now = time.perf_counter()
+            if not start:
+                start.extend([now, float(done)])
+            rate = (done - start[1]) / (now - start[0]) if now > start[0] else 0.0
+            bar.update(job, completed=done, rate=f"{rate:.1f}")
+
+        frame = execute(spec, out, workers=args.workers, scheduler=args.scheduler, progress=tick)
+    files = sweep_plots.figures(spec, frame, out)
+    counts = frame["status"].value_counts().to_dict()
+    print(f"{len(frame)} rows in {out / 'results.parquet'} ({', '.join(f'{k}: {v}' for k, v in counts.items())})")
+    for f in files:
+        print(f"wrote {f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="wmrsab", description="State augmented adaptive backstepping control of a WMR.")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -67,6 +149,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="report", help="report folder (default: report)")
     r.add_argument("--variant", choices=["derived", "printed"])
     r.set_defaults(func=cmd_reproduce)
+    c = sub.add_parser("compare", help="Tables 5 and 7, Figs 11 and 12: proposed vs ASMDAC and ASGRC")
+    c.add_argument("--scenario", type=Path, help="scenario TOML for the shared robot, reference and disturbance")
+    c.add_argument("--out", default="wmrsab-compare", help="output folder (default: wmrsab-compare)")
+    c.add_argument("--json", action="store_true", help="print the two tables as one JSON object to stdout")
+    c.set_defaults(func=cmd_compare, ic=None)
+    w = sub.add_parser(
+        "sweep", help="a grid / Monte Carlo sweep of full runs, resumable, on every core or a Dask cluster"
+    )
+    w.add_argument("spec", type=Path, help="sweep spec TOML (see examples/sweep-ics.toml)")
+    w.add_argument("--out", required=True, type=Path, help="results folder (rerun with the same spec to resume)")
+    w.add_argument("--workers", type=int, help="local worker processes (default: every core)")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://127.0.0.1:8786")
+    w.set_defaults(func=cmd_sweep)
     return ap
 
 

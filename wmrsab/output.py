@@ -12,7 +12,9 @@ from wmrsab.simulate import Result
 
 def write_series(r: Result, path: Path) -> Path:
     cols = r.to_columns()
-    np.savetxt(path, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
+    np.savetxt(
+        path, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols), comments="", fmt="%.10g"
+    )
     return path
 
 

@@ -7,8 +7,9 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
-from wmrsab import plots
+from wmrsab import compare_report, plots
 from wmrsab._generated import load_model
+from wmrsab.compare import compare
 from wmrsab.output import run_summary, write_run
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, with_changes
 from wmrsab.simulate import Result, simulate
@@ -20,7 +21,10 @@ def _fmt(v: float | None) -> str:
 
 def _idx_table(rows: dict[str, dict[str, float]]) -> str:
     lines = ["| run | e1 | e2 | e3 | e4 |", "|---|---|---|---|---|"]
-    lines += [f"| {name} | " + " | ".join(_fmt(idx.get(k)) for k in ("e1", "e2", "e3", "e4")) + " |" for name, idx in rows.items()]
+    lines += [
+        f"| {name} | " + " | ".join(_fmt(idx.get(k)) for k in ("e1", "e2", "e3", "e4")) + " |"
+        for name, idx in rows.items()
+    ]
     return "\n".join(lines)
 
 
@@ -42,9 +46,15 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
 
     out.mkdir(parents=True, exist_ok=True)
     base = with_changes(Scenario(), {"simulation": {"variant": variant}})
-    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1
+    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1
     sections: list[str] = []
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(), TimeRemainingColumn()) as bar:
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    ) as bar:
         job = bar.add_task("reproducing Section 4", total=tasks)
 
         bar.update(job, description="main start, step halving")
@@ -60,7 +70,9 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
             (out / "fig8_runs").mkdir(exist_ok=True)
             (out / "fig8_runs" / f"{_q(q)}.json").write_text(json.dumps(run_summary(r), indent=1) + "\n")
             bar.advance(job)
-        plots.path_xy(list(starts.values()), list(starts), out / "fig8_paths.png", "Tracking from the six starts of (76) (Fig 8)")
+        plots.path_xy(
+            list(starts.values()), list(starts), out / "fig8_paths.png", "Tracking from the six starts of (76) (Fig 8)"
+        )
 
         other = "printed" if variant == "derived" else "derived"
         bar.update(job, description=f"{other} plant variant")
@@ -69,7 +81,16 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         bar.advance(job)
 
         bar.update(job, description="undisturbed run")
-        calm = simulate(replace(base, disturbance=replace(base.disturbance, a1=(0.0,) * 3, b1=(0.0,) * 3, a2=(0.0, 0.0), b2=(0.0, 0.0))))
+        calm = simulate(
+            replace(
+                base, disturbance=replace(base.disturbance, a1=(0.0,) * 3, b1=(0.0,) * 3, a2=(0.0, 0.0), b2=(0.0, 0.0))
+            )
+        )
+        bar.advance(job)
+
+        bar.update(job, description="comparisons: ASMDAC, ASGRC")
+        comparison = compare(base)
+        compare_report.write(comparison, out / "compare")
         bar.advance(job)
 
     d = main.diagnostics()
@@ -82,14 +103,24 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         "Wheel 1 = left, 2 = right. All numbers below come from this run of the code.\n"
     )
     sections.append(
-        "## Main start q(0) = " + _q(base.initial.q) + " (Figs 4-7)\n\n"
-        + _idx_table({"proposed (disturbed, (74)-(75))": main.indices, "proposed, no disturbance": calm.indices, f"proposed on the {other} plant": alt.indices})
+        "## Main start q(0) = "
+        + _q(base.initial.q)
+        + " (Figs 4-7)\n\n"
+        + _idx_table(
+            {
+                "proposed (disturbed, (74)-(75))": main.indices,
+                "proposed, no disturbance": calm.indices,
+                f"proposed on the {other} plant": alt.indices,
+            }
+        )
         + f"\n\nStatus: {main.status} ({main.message}).\n\n"
         "![path](main/fig4_path.png)\n![posture error](main/fig5_posture_error.png)\n"
         "![task errors](main/fig6_task_errors.png)\n![voltages](main/fig7_voltages.png)\n"
     )
     sections.append(
-        "## Six starts of (76) (Fig 8)\n\n" + _idx_table({k: r.indices for k, r in starts.items()}) + "\n\n![fig 8](fig8_paths.png)\n"
+        "## Six starts of (76) (Fig 8)\n\n"
+        + _idx_table({k: r.indices for k, r in starts.items()})
+        + "\n\n![fig 8](fig8_paths.png)\n"
     )
     rise_k = d["V_k_first_rise_t"]
     rise_3 = d["V3_track_first_rise_t"]
@@ -109,11 +140,14 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         f"{d['max_abs_H_minus_Hhat_second_half'] / d['rho'][0]:.3g} times the bound assumed in (45) even after convergence.\n\n"
         "![Lyapunov](main/lyapunov.png)\n![H](main/H_vs_estimate.png)\n"
     )
+    sections.append(compare_report.section(comparison, "compare"))
     sections.append(
         "## Numerical convergence\n\n"
         "The main run repeated with both steps halved; relative change of each index:\n\n"
         "| index | h | h/2 | relative change |\n|---|---|---|---|\n"
-        + "\n".join(f"| {k} | {_fmt(main.indices[k])} | {_fmt(main_half.indices[k])} | {change[k]:.2e} |" for k in change)
+        + "\n".join(
+            f"| {k} | {_fmt(main.indices[k])} | {_fmt(main_half.indices[k])} | {change[k]:.2e} |" for k in change
+        )
         + "\n"
     )
     model = load_model()

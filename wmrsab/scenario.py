@@ -164,8 +164,8 @@ class Simulation:
     period. switching / friction_sign: 'sign' as printed, or 'smooth' = tanh(z / eps)."""
 
     T: float = 100.0
-    h: float = 0.005
-    h_start: float = 0.001
+    h: float = 0.025
+    h_start: float = 0.005
     t_start: float = 1.0
     sample: float = 0.05
     variant: str = "derived"
@@ -261,7 +261,9 @@ def with_changes(base: Scenario, changes: dict[str, dict[str, Any]], origin: str
             if key not in known:
                 raise ScenarioError(f"{where}unknown key {section}.{key} (known: {', '.join(sorted(known))})")
         try:
-            sections[section] = replace(getattr(base, section), **{k: _coerce(section, k, v) for k, v in values.items()})
+            sections[section] = replace(
+                getattr(base, section), **{k: _coerce(section, k, v) for k, v in values.items()}
+            )
         except ScenarioError as exc:
             raise ScenarioError(f"{where}{exc}") from None
         except (TypeError, ValueError) as exc:
@@ -269,18 +271,22 @@ def with_changes(base: Scenario, changes: dict[str, dict[str, Any]], origin: str
     return replace(base, **sections)
 
 
-def load(path: str | Path, base: Scenario | None = None) -> Scenario:
-    """Read a scenario TOML file (only the keys it changes)."""
-    path = Path(path)
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """A TOML file as a dict; a missing file or a syntax error is one ScenarioError line."""
     if not path.is_file():
-        raise ScenarioError(f"{path}: no such scenario file")
+        raise ScenarioError(f"{path}: no such {what}")
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
     except UnicodeDecodeError:
         raise ScenarioError(f"{path}: not a UTF-8 text file") from None
-    return with_changes(base or Scenario(), data, origin=str(path))
+
+
+def load(path: str | Path, base: Scenario | None = None) -> Scenario:
+    """Read a scenario TOML file (only the keys it changes)."""
+    path = Path(path)
+    return with_changes(base or Scenario(), read_toml(path, "scenario file"), origin=str(path))
 
 
 PAPER_STARTS_76: tuple[Triple, ...] = (

@@ -1,0 +1,235 @@
+"""The comparison controllers on the torque-input plant: ASMDAC (81)-(88) and ASGRC (89)-(93).
+
+Both controllers neglect the actuators and command wheel torques, so they run on the same robot
+(same M, C, friction (70), chassis disturbance tau_d (74)) without motor electrics or rotors:
+the torque plant below. The motor voltage disturbance tau_v (75) has no counterpart there.
+
+Readings the paper leaves open (stated in README and the report):
+- ASMDAC: M0, C0, B0 are the reduced nominal model S^T M S, S^T (M S' + C S), S^T B in the
+  task coordinates h = [h1, theta] of (30), with the controller's own copy of Table 1; its e_dot is
+  e_c = eta2 - h' of (86), its h'' (needed by (85)) is the plant's acceleration.
+- ASGRC has no kinematic law: it tracks the reference robot in the same task coordinates,
+  h_r = [v_ref t, theta_ref(t)], e = h - h_r, e_dot = h' - [v_ref, w_ref]; its generalised force
+  (89) is mapped to wheel torques by B0^-1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import sympy as sp
+
+from derive import kinematics as K
+from derive import plant as P
+from derive import symbols as s
+
+tau_w = sp.Matrix(sp.symbols("tau_L tau_R", real=True))  # wheel torques, wheel 1 = left
+TORQUE_STATE = (s.x, s.y, s.theta, s.h1, s.v, s.w)
+TORQUE_PLANT_PARAMS = (s.b, s.d, s.I_w, s.m_c, s.r_w, s.f_v, s.f_c, s.eps_f)
+NOMINAL = dict(zip((s.b, s.d, s.I_w, s.m_c, s.r_w), sp.symbols("b0 d0 I_w0 m_c0 r_w0", positive=True)))
+HDD = sp.Matrix([s.vd, s.wd])
+
+
+def torque_plant_hddot(red: P.Reduced) -> sp.Matrix:
+    """h'' of the robot driven by wheel torques: (31) with tau_R = tau_w, solved for h''."""
+    torque = red.tau_R.subs(P.LAMBDA, 0)
+    D = torque.jacobian(HDD).applyfunc(sp.expand)
+    rest = (tau_w - torque.subs({s.vd: 0, s.wd: 0})).applyfunc(sp.expand)
+    return D.adjugate() * rest / D.det()
+
+
+def nominal_model(var: P.Variant) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
+    """M0, C0, B0 of the reduced model M0 h'' + C0 h' = B0 tau (true parameters)."""
+    S = P.selection_matrix()
+    Sdot = P.ddt(S, P.q, S * P.hdot)
+    C = var.C.subs(dict(zip(P.qd, S * P.hdot)))
+    M0 = (S.T * var.M * S).applyfunc(sp.simplify)
+    C0 = (S.T * (var.M * Sdot + C * S)).applyfunc(sp.simplify)
+    B0 = (S.T * var.B).applyfunc(sp.simplify)
+    return M0, C0, B0
+
+
+def _norm(vec: sp.Matrix) -> sp.Expr:
+    return sp.sqrt(sum(c**2 for c in vec))
+
+
+def _unit_or_layer(vec: sp.Matrix, outer_gain: sp.Expr, outer_when: sp.Boolean, layer: sp.Matrix) -> sp.Matrix:
+    """outer_gain * vec / |vec| where outer_when, else layer (the saturations (87) and (90))."""
+    n = sp.Max(_norm(vec), sp.Float(1e-300))
+    return sp.Matrix([sp.Piecewise((outer_gain * c / n, outer_when), (lc, True)) for c, lc in zip(vec, layer)])
+
+
+@dataclass(frozen=True)
+class ComparisonLoop:
+    name: str
+    state: tuple
+    params: tuple
+    rhs: sp.Matrix
+    outputs: sp.Matrix
+    output_names: tuple[str, ...]
+
+
+def _disturbed_plant(red: P.Reduced, torque: sp.Matrix) -> sp.Matrix:
+    from derive.closed_loop import disturbances
+
+    td, _ = disturbances()
+    hdd = (
+        torque_plant_hddot(red)
+        .subs(P.friction_substitution())
+        .subs({**dict(zip(P.tau_d, td)), **dict(zip(tau_w, torque))})
+    )
+    qdot = P.selection_matrix() * P.hdot
+    return sp.Matrix([*qdot, s.v, *hdd])
+
+
+REF_STATE = (s.x_r, s.y_r, s.th_r)
+REF_PARAMS = (s.v_ref, s.w_ref)
+DIST_PARAMS = (*s.a1, *s.b1, s.w_dist)
+J_idx = sp.symbols("J_e1 J_e2 J_e3 J_e4", real=True)
+
+
+def _reference_rates() -> sp.Matrix:
+    return sp.Matrix([s.v_ref * sp.cos(s.th_r), s.v_ref * sp.sin(s.th_r), s.w_ref])
+
+
+# --- ASMDAC (Liu et al. 2020), (81)-(88), gains of Table 4
+xi1 = sp.Symbol("xi1", real=True)
+D_hat = sp.Matrix(sp.symbols("D_hat1 D_hat2", real=True))
+k_hat = sp.Symbol("k_hat", real=True)
+ec0 = sp.Matrix(sp.symbols("ec0_1 ec0_2", real=True))  # e_c(0), constant, set by the runtime
+Qg, Pg, Ng, beta_a, zeta_a = sp.symbols("Q P N beta zeta", positive=True)
+l1, l2 = sp.symbols("l1 l2", negative=True)
+gam1, gam2, k_d, k_e, k_f = sp.symbols("gamma1 gamma2 k_d k_e k_f", positive=True)
+printed_ff = sp.Symbol("printed_81", nonnegative=True)  # 1: the feedforward of (81) as printed
+ASMDAC_GAINS = (Qg, Pg, Ng, beta_a, zeta_a, l1, l2, gam1, gam2, k_d, k_e, k_f, printed_ff)
+
+
+def eta2(e: sp.Matrix = K.ep) -> sp.Matrix:
+    """(82)."""
+    return sp.Matrix(
+        [s.v_ref * sp.cos(e[2]) + k_d * xi1, s.w_ref + k_e * s.v_ref * e[1] + k_f * s.v_ref * sp.sin(e[2])]
+    )
+
+
+def xi1_rate(e1: sp.Expr) -> sp.Expr:
+    """(83)-(84)."""
+    return -Qg * xi1 + (Pg - xi1) * sp.Max(0, e1) - (Ng + xi1) * sp.Max(0, -e1)
+
+
+def eta2_rate() -> sp.Matrix:
+    """eta2' along the real motion (v, w) and (83), in the error symbols e_p."""
+    law = eta2()
+    return (law.jacobian(K.ep) * K.posture_error_rates(s.v, s.w) + law.diff(xi1) * xi1_rate(K.ep[0])).applyfunc(
+        sp.expand
+    )
+
+
+def sliding_variable() -> sp.Matrix:
+    """s of (86), with e_c = eta2 - h'."""
+    return eta2() - P.hdot - ec0 * sp.exp(-beta_a * s.t)
+
+
+def sat87(sv: sp.Matrix) -> sp.Matrix:
+    return _unit_or_layer(sv, k_hat, k_hat * _norm(sv) >= zeta_a, k_hat**2 * sv / zeta_a)
+
+
+def asmdac_feedforward(printed: bool) -> sp.Matrix:
+    """The acceleration feedforward of (81): printed e_c(0) e^{-beta t} + eta2; derived from s' = -sat(s)."""
+    if printed:
+        return ec0 * sp.exp(-beta_a * s.t) + eta2()
+    return beta_a * ec0 * sp.exp(-beta_a * s.t) + eta2_rate()
+
+
+def asmdac_torque(var: P.Variant, feedforward: sp.Matrix, sat_term: sp.Matrix | None = None) -> sp.Matrix:
+    """(81) with the nominal model of the controller's own parameters."""
+    M0, C0, B0 = (m.subs(NOMINAL) for m in nominal_model(var))
+    sat_term = sat87(sliding_variable()) if sat_term is None else sat_term
+    return B0.inv() * M0 * (M0.inv() * C0 * P.hdot + feedforward + D_hat + sat_term)
+
+
+def asmdac_loop(red: P.Reduced, var: P.Variant) -> ComparisonLoop:
+    ep_expr = K.posture_error()
+    sub = dict(zip(K.ep, ep_expr))
+    ff = (1 - printed_ff) * asmdac_feedforward(False) + printed_ff * asmdac_feedforward(True)
+    tau = asmdac_torque(var, ff).subs(sub)
+    plant = _disturbed_plant(red, tau)
+    hdd_plant = plant[4:6, 0]
+    M0, C0, B0 = (m.subs(NOMINAL) for m in nominal_model(var))
+    L = sp.diag(l1, l2)
+    D_rate = L * D_hat - L * (-hdd_plant - M0.inv() * C0 * P.hdot + M0.inv() * B0 * tau)  # (85)
+    sv = sliding_variable().subs(sub)
+    e_c = (eta2() - P.hdot).subs(sub)
+    rates = [
+        ep_expr[0] ** 2 + ep_expr[1] ** 2,
+        ep_expr[2] ** 2,
+        sp.Integer(0),  # (79): not defined for ASMDAC (no e of its own)
+        e_c[0] ** 2 + e_c[1] ** 2,
+    ]
+    rhs = sp.Matrix(
+        [*plant, *_reference_rates(), xi1_rate(ep_expr[0]), *D_rate, gam1 * (_norm(sv) - gam2 * k_hat), 0, 0, *rates]
+    )
+    outputs = sp.Matrix([*ep_expr, *e_c, *tau, *sv, *eta2().subs(sub)])
+    names = ("e_p1", "e_p2", "e_p3", "edot1", "edot2", "tau1", "tau2", "s1", "s2", "eta2_1", "eta2_2")
+    state = (*TORQUE_STATE, *REF_STATE, xi1, *D_hat, k_hat, *ec0, *J_idx)
+    params = (*TORQUE_PLANT_PARAMS, *REF_PARAMS, *DIST_PARAMS, *NOMINAL.values(), *ASMDAC_GAINS)
+    return ComparisonLoop("asmdac", state, params, rhs, outputs, names)
+
+
+# --- ASGRC (Roy et al. 2017), (89)-(93), gains of Table 6
+h1_r = sp.Symbol("h1_ref", real=True)
+theta_hat = sp.Matrix(sp.symbols("theta_hat0:3", real=True))
+gamma_a = sp.Symbol("gamma_hat", real=True)  # the adaptive gamma of (91)
+alpha = sp.symbols("alpha0:4", positive=True)
+zeta_g, w_g, beta_g = sp.symbols("zeta_g w_g beta_g", positive=True)
+G = sp.symbols("G_1 G_2", positive=True)
+Om = sp.symbols("Omega_1 Omega_2", positive=True)
+ASGRC_GAINS = (*alpha, zeta_g, w_g, beta_g, *G, *Om)
+
+
+def asgrc_errors() -> tuple[sp.Matrix, sp.Matrix]:
+    e = sp.Matrix([s.h1 - h1_r, s.theta - s.th_r])
+    edot = sp.Matrix([s.v - s.v_ref, s.w - s.w_ref])
+    return e, edot
+
+
+def asgrc_law() -> tuple[sp.Matrix, sp.Matrix, sp.Expr]:
+    """(89)-(92): the generalised force tau, [theta_hat', gamma'] and rho_hat."""
+    e, edot = asgrc_errors()
+    ef = edot + sp.diag(*Om) * e
+    zeta = sp.Matrix([*e, *edot])
+    nz, nef = _norm(zeta), _norm(ef)
+    rho_hat = theta_hat[0] + theta_hat[1] * nz + theta_hat[2] * nz**2 + gamma_a  # (91)
+    dtau = _unit_or_layer(ef, rho_hat, nef >= w_g, rho_hat * ef / w_g)  # (90)
+    tau = -e - sp.diag(*G) * ef - dtau  # (89)
+    grow = sp.Or(e.dot(edot) > 0, theta_hat[0] <= 0, theta_hat[1] <= 0, theta_hat[2] <= 0, gamma_a <= beta_g)
+    active = nef >= w_g
+    th_rate = [
+        sp.Piecewise((0, sp.Not(active)), (alpha[j] * nz**j * nef, grow), (-alpha[j] * nz**j * nef, True))
+        for j in range(3)
+    ]
+    g_rate = sp.Piecewise((0, sp.Not(active)), (alpha[3] * nef, grow), (-zeta_g * alpha[3] * nz**4, True))
+    return tau, sp.Matrix([*th_rate, g_rate]), rho_hat
+
+
+def asgrc_loop(red: P.Reduced, var: P.Variant) -> ComparisonLoop:
+    tau_h, adapt, _ = asgrc_law()
+    _, _, B0 = nominal_model(var)
+    tau = B0.subs(NOMINAL).inv() * tau_h
+    plant = _disturbed_plant(red, tau)
+    e, edot = asgrc_errors()
+    ep_expr = K.posture_error()
+    rates = [ep_expr[0] ** 2 + ep_expr[1] ** 2, ep_expr[2] ** 2, e[0] ** 2 + e[1] ** 2, edot[0] ** 2 + edot[1] ** 2]
+    rhs = sp.Matrix([*plant, *_reference_rates(), s.v_ref, *adapt, *rates])
+    outputs = sp.Matrix([*ep_expr, *e, *edot, *tau, *tau_h])
+    names = ("e_p1", "e_p2", "e_p3", "e1", "e2", "edot1", "edot2", "tau1", "tau2", "tau_h1", "tau_h2")
+    state = (*TORQUE_STATE, *REF_STATE, h1_r, *theta_hat, gamma_a, *J_idx)
+    params = (*TORQUE_PLANT_PARAMS, *REF_PARAMS, *DIST_PARAMS, *NOMINAL.values(), *ASGRC_GAINS)
+    return ComparisonLoop("asgrc", state, params, rhs, outputs, names)
+
+
+@cache
+def loops() -> list[ComparisonLoop]:
+    var = P.derived_variant()
+    red = P.reduce(var)
+    return [asmdac_loop(red, var), asgrc_loop(red, var)]

@@ -1,0 +1,185 @@
+"""Sweeps: spec expansion and errors, resumable Parquet output, divergent rows, Dask with a killed worker."""
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from wmrsab.errors import ScenarioError
+from wmrsab.sweep import execute
+from wmrsab.sweep_spec import from_dict, load_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORT = {"simulation": {"T": 10.0}}
+
+
+def test_example_spec_expands_to_the_18_runs_of_76_times_k3():
+    sw = load_spec(ROOT / "examples" / "sweep-ics.toml")
+    assert len(sw) == 18
+    assert {sc.gains.k3 for sc in sw.scenarios} == {(35.0, 35.0), (70.0, 70.0), (140.0, 140.0)}
+    from wmrsab.scenario import PAPER_STARTS_76
+
+    assert {tuple(round(v, 9) for v in sc.initial.q) for sc in sw.scenarios} == {
+        tuple(round(v, 9) for v in q) for q in PAPER_STARTS_76
+    }
+
+
+def test_monte_carlo_is_seeded_and_percent_is_around_the_base():
+    spec = {
+        "monte_carlo": {
+            "runs": 50,
+            "seed": 3,
+            "fields": {"robot.m_c": {"percent": 10}, "motor.R_m": {"normal": [1.6, 0.01]}},
+        }
+    }
+    a, b = from_dict(spec, "t"), from_dict(spec, "t")
+    assert a.values == b.values and a.digest == b.digest
+    c = from_dict({"monte_carlo": {**spec["monte_carlo"], "seed": 4}}, "t")
+    assert c.values != a.values and c.digest != a.digest
+    m = [sc.robot.m_c for sc in a.scenarios]
+    assert 32 * 0.9 <= min(m) < max(m) <= 32 * 1.1
+
+
+@pytest.mark.parametrize(
+    ("spec", "needle"),
+    [
+        ({"grid": {"robot.mass": [1, 2]}}, '"robot.mass"'),
+        ({"grid": {"gains.k3": []}}, '"gains.k3" must be a non-empty list'),
+        ({"grid": {}}, "at least one field"),
+        ({"grid": {"simulation.variant": ["derived"]}}, "not numeric"),
+        ({"grid": {"initial.q[3]": [1.0]}}, "index out of range"),
+        ({"grid": {"robot.m_c": [-1.0]}}, "robot.m_c: must be > 0"),
+        ({"monte_carlo": {"runs": 3, "fields": {"robot.m_c": {"triangular": [1, 2]}}}}, "expected one of"),
+        ({"monte_carlo": {"runs": 3, "fields": {"robot.m_c": {"uniform": [3, 2]}}}}, "low <= high"),
+        ({"monte_carlo": {"runs": 0, "fields": {"robot.m_c": {"percent": 5}}}}, "runs must be a positive integer"),
+        ({"sweep": {}}, "unknown table"),
+    ],
+)
+def test_bad_specs_name_the_problem(spec, needle):
+    with pytest.raises(ScenarioError) as err:
+        from_dict(spec, "spec.toml")
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+def test_bad_spec_on_the_command_line_is_one_line_and_exit_2(tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text('[grid]\n"gains.k9" = [1, 2]\n')
+    proc = subprocess.run(
+        [sys.executable, "-m", "wmrsab.cli", "sweep", str(f), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "gains.k9" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_resume_computes_only_missing_runs_and_refuses_another_spec(tmp_path):
+    sw = from_dict({"base": SHORT, "grid": {"gains.k3": [35, 70], "initial.q[0]": [-1.0, 0.0, 1.0]}}, "t")
+    out = tmp_path / "sweep"
+    first = execute(sw, out, workers=1)
+    assert sorted(first["run"]) == list(range(6))
+    parts = sorted((out / "parts").glob("part-*.parquet"))
+    lost = pd.read_parquet(parts[-1])["run"].tolist()
+    parts[-1].unlink()  # as if the sweep had been interrupted before the last batch
+    seen = []
+    again = execute(sw, out, workers=1, progress=lambda done, total: seen.append(done))
+    assert seen[0] == 6 - len(lost)  # only the lost runs were computed again
+    assert sorted(again["run"]) == list(range(6)) and again["run"].is_unique
+    pd.testing.assert_frame_equal(first, again, check_exact=False, rtol=1e-12)
+    other = from_dict({"base": SHORT, "grid": {"gains.k3": [35, 140]}}, "other.toml")
+    with pytest.raises(ScenarioError, match="different sweep spec"):
+        execute(other, out, workers=1)
+
+
+def test_a_divergent_run_is_a_row_not_a_crash(tmp_path):
+    base = {"simulation": {"T": 5.0, "sample": 0.25, "t_start": 0.0}}
+    sw = from_dict({"base": base, "grid": {"simulation.h": [0.025, 0.25]}}, "t")
+    rows = execute(sw, tmp_path / "d", workers=2).set_index("simulation.h")
+    assert rows.loc[0.25, "status"] == "diverged" and rows.loc[0.025, "status"] != "diverged"
+    assert pd.isna(rows.loc[0.25, "e1"]) and pd.isna(rows.loc[0.25, "settling_time"])
+
+
+@pytest.fixture
+def cluster():
+    distributed = pytest.importorskip("distributed")
+    env = {"PYTHONPATH": str(ROOT)}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    cl = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    try:
+        yield cl
+    finally:
+        cl.close()
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def test_example_sweep_on_a_dask_scheduler_on_loopback(cluster, tmp_path):
+    out = tmp_path / "ics"
+    cmd = [
+        sys.executable,
+        "-m",
+        "wmrsab.cli",
+        "sweep",
+        str(ROOT / "examples" / "sweep-ics.toml"),
+        "--out",
+        str(out),
+        "--scheduler",
+        cluster.scheduler_address,
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    rows = pd.read_parquet(out / "results.parquet")
+    assert len(rows) == 18 and rows["run"].is_unique
+    assert set(rows.columns) >= {
+        "e1",
+        "e2",
+        "e3",
+        "e4",
+        "status",
+        "peak_abs_U",
+        "final_position_error",
+        "settling_time",
+        "gains.k3",
+    }
+
+
+def test_a_killed_dask_worker_does_not_lose_rows(cluster, tmp_path):
+    from distributed import Client
+
+    # runs slow enough (h = 2.5 ms) that the sweep is still going when a worker is killed
+    sw = from_dict(
+        {
+            "base": {"simulation": {"h": 0.0025, "h_start": 0.0025}},
+            "grid": {"gains.k3": [30 + 5 * k for k in range(40)]},
+        },
+        "t",
+    )
+    out = tmp_path / "killed"
+    result = {}
+    th = threading.Thread(
+        target=lambda: result.setdefault("rows", execute(sw, out, scheduler=cluster.scheduler_address))
+    )
+    th.start()
+    deadline = time.time() + 120
+    while not list((out / "parts").glob("part-*.parquet")) and time.time() < deadline:
+        time.sleep(0.05)
+    with Client(cluster.scheduler_address) as c:
+        pids = c.run(os.getpid)
+    victim = next(iter(pids.values()))
+    os.kill(victim, signal.SIGKILL)
+    th.join(timeout=600)
+    rows = result["rows"]
+    assert len(rows) == 40 and sorted(rows["run"]) == list(range(40))
+    assert set(rows["status"]) <= {"ok", "saturated"}
+    with Client(cluster.scheduler_address) as c:
+        assert victim not in c.run(os.getpid).values()  # the worker really died (its nanny restarted it)

@@ -1,0 +1,207 @@
+"""Running a sweep: batches of compiled runs on every core or on a Dask cluster, one Parquet part
+per finished batch, resumable (a rerun computes only the runs it lacks).
+
+DIR/sweep.json   the spec's digest and fields (a different spec in the same DIR is refused)
+DIR/parts/       part-<first run>.parquet, one per finished batch, written atomically
+DIR/results.parquet   all rows sorted by run, rewritten at the end
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.scenario import Scenario
+from wmrsab.sweep_spec import Sweep
+
+SETTLE_POSITION = 0.05  # m: settled once |(e_p1, e_p2)| stays below this ...
+SETTLE_HEADING = 0.05  # rad: ... and |e_p3| below this
+INDICES = ("e1", "e2", "e3", "e4")
+
+
+class SweepWorkerLost(WmrsabError):
+    exit_code = 5
+
+
+def run_row(run: int, sc: Scenario) -> dict[str, Any]:
+    """One run -> its row: indices, status, peak |U|, final posture error, settling time."""
+    from wmrsab.simulate import simulate
+
+    r = simulate(sc)
+    pos = np.hypot(r["e_p1"], r["e_p2"])
+    head = np.abs(r["e_p3"])
+    peak = float(np.nanmax(np.abs(np.c_[r["U1_raw"], r["U2_raw"]])))
+    status = r.status
+    if status == "ok" and peak > sc.motor.U_max:
+        status = "saturated"  # the law asked for more than U_max (clipped only if saturation is on)
+    outside = np.flatnonzero((pos > SETTLE_POSITION) | (head > SETTLE_HEADING))
+    if r.status != "ok" or (len(outside) and outside[-1] == len(r.t) - 1):
+        settling = math.nan
+    else:
+        settling = float(r.t[outside[-1] + 1]) if len(outside) else 0.0
+    return {
+        "run": run,
+        **{k: r.indices[k] for k in INDICES},
+        "status": status,
+        "peak_abs_U": peak,
+        "final_position_error": float(pos[-1]),
+        "final_heading_error": float(head[-1]),
+        "settling_time": settling,
+    }
+
+
+def run_batch(batch: list[tuple[int, Scenario]]) -> list[dict[str, Any]]:
+    """The unit of work sent to a process or a Dask worker (module-level: picklable)."""
+    return [run_row(run, sc) for run, sc in batch]
+
+
+class Store:
+    """DIR/parts/*.parquet; refuses a folder written by another spec."""
+
+    def __init__(self, out: Path, sweep: Sweep) -> None:
+        self.out, self.sweep = out, sweep
+        self.parts = out / "parts"
+        meta = out / "sweep.json"
+        info = {
+            "digest": sweep.digest,
+            "runs": len(sweep),
+            "fields": [f.name for f in sweep.fields],
+            "source": sweep.source,
+        }
+        if meta.exists():
+            old = json.loads(meta.read_text())
+            if old.get("digest") != sweep.digest:
+                raise ScenarioError(
+                    f"{out}: holds results of a different sweep spec ({old.get('source')}); use another --out"
+                )
+        else:
+            out.mkdir(parents=True, exist_ok=True)
+            meta.write_text(json.dumps(info, indent=1) + "\n")
+        self.parts.mkdir(exist_ok=True)
+
+    def done(self) -> set[int]:
+        import pyarrow.parquet as pq
+
+        runs: set[int] = set()
+        for part in sorted(self.parts.glob("part-*.parquet")):
+            runs.update(pq.read_table(part, columns=["run"]).column("run").to_pylist())
+        return runs
+
+    def write(self, rows: list[dict[str, Any]]) -> None:
+        import pandas as pd
+
+        frame = pd.DataFrame([{**_inputs(self.sweep, r["run"]), **r} for r in rows])
+        first = min(r["run"] for r in rows)
+        final = self.parts / f"part-{first:07d}.parquet"
+        tmp = self.parts / f".tmp-{first:07d}-{os.getpid()}.parquet"
+        frame.to_parquet(tmp, index=False)
+        os.replace(tmp, final)
+
+    def results(self):
+        import pandas as pd
+
+        parts = sorted(self.parts.glob("part-*.parquet"))
+        if not parts:
+            return pd.DataFrame()
+        return pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True).sort_values("run", ignore_index=True)
+
+
+def _inputs(sweep: Sweep, run: int) -> dict[str, Any]:
+    cols: dict[str, Any] = {}
+    for name, v in sweep.values[run].items():
+        if isinstance(v, (list, tuple)):
+            cols.update({f"{name}[{i}]": float(x) for i, x in enumerate(v)})
+            cols[f"{name}#"] = sweep.case(name, v)  # which of the listed vectors
+        else:
+            cols[name] = float(v)
+    return cols
+
+
+def _batches(todo: list[int], sweep: Sweep, workers: int) -> list[list[tuple[int, Scenario]]]:
+    size = max(1, min(32, math.ceil(len(todo) / (4 * max(workers, 1)))))
+    return [[(k, sweep.scenarios[k]) for k in todo[i : i + size]] for i in range(0, len(todo), size)]
+
+
+def _local(batches: list, workers: int) -> Iterator[list[dict[str, Any]]]:
+    if workers <= 1:
+        for b in batches:
+            yield run_batch(b)
+        return
+    import multiprocessing as mp
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(run_batch, b) for b in batches]
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        except BrokenProcessPool:
+            raise SweepWorkerLost("a sweep worker process died") from None
+
+
+def _dask(batches: list, address: str) -> Iterator[list[dict[str, Any]]]:
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise WmrsabError('--scheduler needs dask.distributed: pip install "wmrsab[dask]"') from None
+    try:
+        client = Client(address, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise WmrsabError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    try:
+        futures = client.map(run_batch, batches, pure=False)
+        for fut in dask_completed(futures):
+            yield fut.result()
+    finally:
+        client.close()
+
+
+def execute(
+    sweep: Sweep,
+    out: Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Any:
+    """Run the runs of sweep that DIR lacks; return all rows (a pandas DataFrame)."""
+    store = Store(out, sweep)
+    done = store.done()
+    todo = [k for k in range(len(sweep)) if k not in done]
+    workers = workers or os.cpu_count() or 1
+    tick = progress or (lambda n, total: None)
+    tick(len(done), len(sweep))
+    if todo:
+        batches = _batches(todo, sweep, workers if scheduler is None else 8)
+        stream: Iterable = _dask(batches, scheduler) if scheduler else _local(batches, workers)
+        finished = len(done)
+        try:
+            for rows in stream:
+                store.write(rows)
+                finished += len(rows)
+                tick(finished, len(sweep))
+        except SweepWorkerLost as exc:
+            n = len(store.done())
+            raise SweepWorkerLost(
+                f"{exc}; {n} of {len(sweep)} runs are saved in {out}; rerun the same command to compute the rest"
+            ) from None
+    frame = store.results()
+    frame.to_parquet(out / "results.parquet", index=False)
+    return frame
+
+
+def timed_rate(sweep: Sweep, out: Path, **kw: Any) -> float:
+    """Runs per second of one execute() into a fresh folder (for the benchmark)."""
+    t0 = time.perf_counter()
+    execute(sweep, out, **kw)
+    return len(sweep) / (time.perf_counter() - t0)

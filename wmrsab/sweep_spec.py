@@ -1,0 +1,211 @@
+"""Sweep specs: a base scenario, a grid and/or a seeded Monte Carlo part, expanded into runs.
+
+    [base]                          # optional: the paper's main scenario by default
+    scenario = "my-scenario.toml"   # relative to the spec file
+    [base.simulation]
+    T = 50.0                        # fixed changes, like a scenario file
+    [grid]                          # every combination of the listed values
+    "gains.k3" = [35, 70, 140]      # a pair field takes one number (both channels) or a pair
+    "initial.q" = [[-3, -4, 0.785], [4, -3, 1.571]]
+    "initial.q[0]" = [-2, 0, 2]     # one component of a vector field
+    [monte_carlo]                   # each grid point times `runs` seeded draws
+    runs = 20
+    seed = 1
+    [monte_carlo.fields]
+    "robot.m_c" = { uniform = [28, 36] }
+    "robot.I_w" = { normal = [8.0, 0.5] }   # mean, standard deviation
+    "motor.R_m" = { percent = 10 }          # uniform within +-10 % of the base value
+
+Any numeric scenario field can be swept. The robot and motor fields change the *plant* only:
+the proposed controller uses no model parameters, so it keeps its own design unchanged.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import re
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmrsab.errors import ScenarioError
+from wmrsab.scenario import _SECTION_TYPES, Scenario, load, read_toml, with_changes
+
+_FIELD = re.compile(r"^(\w+)\.(\w+)(?:\[(\d+)\])?$")
+DISTRIBUTIONS = ("uniform", "normal", "percent")
+
+
+@dataclass(frozen=True)
+class Field:
+    section: str
+    key: str
+    index: int | None
+
+    @property
+    def name(self) -> str:
+        return f"{self.section}.{self.key}" + ("" if self.index is None else f"[{self.index}]")
+
+    def base_value(self, sc: Scenario) -> Any:
+        v = getattr(getattr(sc, self.section), self.key)
+        return v if self.index is None else v[self.index]
+
+
+def parse_field(where: str, text: str, base: Scenario) -> Field:
+    m = _FIELD.match(text)
+    if not m:
+        raise ScenarioError(f'{where}: field "{text}" is not of the form section.key or section.key[i]')
+    section, key, idx = m.group(1), m.group(2), m.group(3)
+    if section not in _SECTION_TYPES:
+        raise ScenarioError(f'{where}: unknown field "{text}" (no section [{section}])')
+    if key not in {f.name for f in fields(_SECTION_TYPES[section])}:
+        raise ScenarioError(f'{where}: unknown field "{text}" (no key {section}.{key})')
+    value = getattr(getattr(base, section), key)
+    numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
+    vector = isinstance(value, tuple)
+    if not (numeric or vector):
+        raise ScenarioError(f'{where}: field "{text}" is not numeric and cannot be swept')
+    index = None if idx is None else int(idx)
+    if index is not None and (not vector or index >= len(value)):
+        raise ScenarioError(f'{where}: field "{text}": index out of range')
+    return Field(section, key, index)
+
+
+def apply(base: Scenario, values: dict[Field, Any], where: str) -> Scenario:
+    """base with the swept values set; the scenario types validate every value."""
+    changes: dict[str, dict[str, Any]] = {}
+    for f, v in values.items():
+        sec = changes.setdefault(f.section, {})
+        if f.index is None:
+            sec[f.key] = list(v) if isinstance(v, (list, tuple)) else v
+        else:
+            cur = list(sec.get(f.key, getattr(getattr(base, f.section), f.key)))
+            cur[f.index] = v
+            sec[f.key] = cur
+    return with_changes(base, changes, origin=where)
+
+
+def _number(where: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ScenarioError(f"{where}: expected a finite number, got {v!r}")
+    return float(v)
+
+
+def _distribution(where: str, f: Field, spec: Any, base: Scenario):
+    if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in DISTRIBUTIONS:
+        raise ScenarioError(
+            f"{where}: expected one of {{uniform = [low, high]}}, {{normal = [mean, std]}}, {{percent = p}}"
+        )
+    kind, arg = next(iter(spec.items()))
+    if kind == "percent":
+        p = _number(where, arg)
+        if p < 0:
+            raise ScenarioError(f"{where}: percent must be >= 0, got {p}")
+        centre = f.base_value(base)
+        if isinstance(centre, tuple):
+            raise ScenarioError(f"{where}: percent needs a scalar field; name one component, e.g. {f.name}[0]")
+        lo, hi = centre * (1 - p / 100), centre * (1 + p / 100)
+        return lambda rng: rng.uniform(min(lo, hi), max(lo, hi))
+    if not isinstance(arg, list) or len(arg) != 2:
+        raise ScenarioError(f"{where}: {kind} expects a list of two numbers")
+    a, b = (_number(where, x) for x in arg)
+    if kind == "uniform":
+        if a > b:
+            raise ScenarioError(f"{where}: uniform needs low <= high, got [{a}, {b}]")
+        return lambda rng: rng.uniform(a, b)
+    if b < 0:
+        raise ScenarioError(f"{where}: normal needs std >= 0, got {b}")
+    return lambda rng: rng.normal(a, b)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """The expanded sweep: one scenario per run, in a fixed order, and the swept values."""
+
+    source: str
+    base: Scenario
+    fields: tuple[Field, ...]
+    values: tuple[dict[str, Any], ...]  # per run: field name -> value
+    scenarios: tuple[Scenario, ...]
+    digest: str  # identifies the spec: a rerun into the same folder must match it
+    kinds: tuple[str, ...]  # "grid" and/or "monte_carlo"
+    grid: tuple[tuple[str, tuple], ...] = ()  # grid field name -> its listed values
+
+    def case(self, name: str, value: Any) -> int:
+        """Position of a vector value in its grid list (a categorical axis for plots)."""
+        vals = dict(self.grid)[name]
+        return [tuple(v) if isinstance(v, list) else v for v in vals].index(tuple(value))
+
+    def __len__(self) -> int:
+        return len(self.scenarios)
+
+
+def _grid(where: str, table: Any, base: Scenario) -> list[tuple[Field, list[Any]]]:
+    if not isinstance(table, dict) or not table:
+        raise ScenarioError(f"{where}: [grid] must list at least one field")
+    out = []
+    for name, vals in table.items():
+        f = parse_field(f"{where} [grid]", name, base)
+        if not isinstance(vals, list) or not vals:
+            raise ScenarioError(f'{where} [grid]: "{name}" must be a non-empty list of values')
+        out.append((f, vals))
+    return out
+
+
+def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Sweep:
+    unknown = set(data) - {"base", "grid", "monte_carlo"}
+    if unknown:
+        raise ScenarioError(f"{where}: unknown table(s) {', '.join(sorted(unknown))} (known: base, grid, monte_carlo)")
+    if "grid" not in data and "monte_carlo" not in data:
+        raise ScenarioError(f"{where}: a sweep needs a [grid] and/or a [monte_carlo] table")
+    base_tab = dict(data.get("base", {}))
+    path = base_tab.pop("scenario", None)
+    base = load((root or Path(".")) / path) if path else Scenario()
+    base = with_changes(base, base_tab, origin=f"{where} [base]")
+    grid = _grid(where, data["grid"], base) if "grid" in data else []
+    draws: list[dict[Field, Any]] = [{}]
+    if "monte_carlo" in data:
+        mc = data["monte_carlo"]
+        extra = set(mc) - {"runs", "seed", "fields"} if isinstance(mc, dict) else {"?"}
+        if extra:
+            raise ScenarioError(
+                f"{where} [monte_carlo]: unknown key(s) {', '.join(sorted(extra))} (known: runs, seed, fields)"
+            )
+        runs, seed = mc.get("runs"), mc.get("seed", 0)
+        if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+            raise ScenarioError(f"{where} [monte_carlo]: runs must be a positive integer, got {runs!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise ScenarioError(f"{where} [monte_carlo]: seed must be an integer, got {seed!r}")
+        dists = mc.get("fields")
+        if not isinstance(dists, dict) or not dists:
+            raise ScenarioError(f"{where} [monte_carlo]: fields must list at least one distribution")
+        samplers = []
+        for name, spec in dists.items():
+            f = parse_field(f"{where} [monte_carlo.fields]", name, base)
+            samplers.append((f, _distribution(f'{where} [monte_carlo.fields] "{name}"', f, spec, base)))
+        rng = np.random.default_rng(seed)
+        draws = [{f: float(draw(rng)) for f, draw in samplers} for _ in range(runs)]
+    names = [f for f, _ in grid] + list(draws[0])
+    if len({f.name for f in names}) != len(names):
+        raise ScenarioError(f"{where}: a field is both in [grid] and in [monte_carlo]")
+    values, scenarios = [], []
+    for k, point in enumerate(itertools.product(*[vals for _, vals in grid])):
+        for j, draw in enumerate(draws):
+            chosen = {**{f: v for (f, _), v in zip(grid, point)}, **draw}
+            run = k * len(draws) + j
+            scenarios.append(apply(base, chosen, f"{where} (run {run})"))
+            values.append({f.name: v for f, v in chosen.items()})
+    canon = json.dumps({"base": base.to_dict(), "values": values}, sort_keys=True, default=list)
+    digest = hashlib.sha256(canon.encode()).hexdigest()[:16]
+    kinds = tuple(k for k in ("grid", "monte_carlo") if k in data)
+    grid_lists = tuple((f.name, tuple(tuple(v) if isinstance(v, list) else v for v in vals)) for f, vals in grid)
+    return Sweep(where, base, tuple(names), tuple(values), tuple(scenarios), digest, kinds, grid_lists)
+
+
+def load_spec(path: str | Path) -> Sweep:
+    path = Path(path)
+    return from_dict(read_toml(path, "sweep spec"), str(path), path.parent)
