@@ -122,11 +122,19 @@ def test_open_loop_straight_line_reaches_the_closed_form_speed():
 
 
 def test_divergence_is_a_status_and_keeps_the_series():
-    sc = wmrsab.paper_scenario(simulation={"h": 0.25, "h_start": 0.25, "sample": 0.25})  # 10x the default step
-    r = wmrsab.simulate(sc)
+    sim = {"h": 0.25, "h_start": 0.25, "sample": 0.25, "refine_on_divergence": False}  # 25x the default step
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))
     assert r.status == "diverged" and "diverged at t =" in r.message
     assert 1 < len(r.t) < 401 and np.all(np.isfinite(r.states))
     assert all(math.isnan(v) for v in r.indices.values())
+
+
+def test_a_numerical_divergence_is_refined_at_a_quarter_step():
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation={"h": 0.25, "h_start": 0.25, "sample": 0.25}))
+    assert r.status == "ok" and r.scenario.simulation.h == 0.0625
+    assert "after a numerical divergence at h = 0.25 s" in r.message
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation={"h": 1.0, "h_start": 1.0, "sample": 1.0}))
+    assert r.status == "diverged" and "and again at a quarter of the step" in r.message
 
 
 def test_vm_backend_agrees_with_compiled():

@@ -98,7 +98,7 @@ def test_resume_computes_only_missing_runs_and_refuses_another_spec(tmp_path):
 
 
 def test_a_divergent_run_is_a_row_not_a_crash(tmp_path):
-    base = {"simulation": {"T": 5.0, "sample": 0.25, "t_start": 0.0}}
+    base = {"simulation": {"T": 5.0, "sample": 0.25, "t_start": 0.0, "refine_on_divergence": False}}
     sw = from_dict({"base": base, "grid": {"simulation.h": [0.025, 0.25]}}, "t")
     rows = execute(sw, tmp_path / "d", workers=2).set_index("simulation.h")
     assert rows.loc[0.25, "status"] == "diverged" and rows.loc[0.025, "status"] != "diverged"

@@ -1,4 +1,5 @@
-"""`nox -s bench`: one paper run (T = 100 s) as compiled code, CasADi VM and a SciPy baseline.
+"""`nox -s bench`: one paper run (T = 100 s) as compiled code, CasADi VM and a SciPy baseline;
+then sweep throughput (full runs per second) serial, on every core, and on a local Dask cluster.
 
 The SciPy baseline integrates the same model (generated/numpy_model.py, plain Python) with
 solve_ivp RK45 (rtol 1e-6: its step is held near 2 ms by the electrical pole anyway, so a tighter
@@ -43,10 +44,47 @@ def scipy_baseline(sc: Scenario, rtol: float) -> dict[str, float]:
     return {f"e{k + 1}": float(sol.y[-4 + k, -1] / T) for k in range(4)}
 
 
+def sweep_rates(n_runs: int) -> list[tuple[str, float]]:
+    """Full paper runs per second: serial, every core (processes), a local Dask cluster."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from wmrsab.sweep import timed_rate
+    from wmrsab.sweep_spec import from_dict
+
+    spec = {
+        "monte_carlo": {
+            "runs": n_runs,
+            "seed": 0,
+            "fields": {"robot.m_c": {"percent": 10}, "initial.q[0]": {"uniform": [-4, 4]}},
+        }
+    }
+    sweep = from_dict(spec, "bench")
+    cores = os.cpu_count() or 1
+    rates = []
+    with tempfile.TemporaryDirectory() as tmp:
+        rates.append(("serial (1 process)", timed_rate(sweep, Path(tmp) / "serial", workers=1)))
+        rates.append((f"all cores ({cores} processes)", timed_rate(sweep, Path(tmp) / "pool", workers=cores)))
+        try:
+            from distributed import LocalCluster
+        except ImportError:
+            return rates
+        with LocalCluster(n_workers=cores, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+            rates.append(
+                (
+                    f"local Dask cluster ({cores} workers)",
+                    timed_rate(sweep, Path(tmp) / "dask", scheduler=cluster.scheduler_address),
+                )
+            )
+    return rates
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m wmrsab.bench")
     ap.add_argument("--repeat", type=int, default=20)
     ap.add_argument("--rtol", type=float, default=1e-6, help="SciPy baseline tolerance")
+    ap.add_argument("--sweep-runs", type=int, default=200, help="runs in the sweep throughput test (0: skip)")
     args = ap.parse_args(argv)
     sc = Scenario()
     engine("auto")  # compile (or find) the library before timing
@@ -67,6 +105,12 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"  {k}: compiled {idx_c[k]:.6g}  scipy {idx_sp[k]:.6g}  rel diff {abs(idx_c[k] - idx_sp[k]) / abs(idx_sp[k]):.1e}"
         )
+    if args.sweep_runs > 0:
+        rates = sweep_rates(args.sweep_runs)
+        print(f"sweep of {args.sweep_runs} full paper runs (T = {sc.simulation.T:g} s), including process start-up:")
+        print(f"{'execution':<36}{'runs/s':>10}{'ratio to serial':>18}")
+        for name, rate in rates:
+            print(f"{name:<36}{rate:>10.1f}{rate / rates[0][1]:>18.2f}")
     return 0
 
 

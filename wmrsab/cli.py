@@ -45,8 +45,17 @@ def cmd_simulate(args) -> int:
     from wmrsab.simulate import simulate
 
     sc = _scenario(args)
-    r = simulate(sc)
     out = Path(args.out)
+    if args.plant == "mujoco":
+        from wmrsab.mujoco_report import write_run as write_mujoco
+        from wmrsab.mujoco_sim import run
+
+        mj = run(sc)
+        write_mujoco(mj, out)
+        _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, MuJoCo plant", {"proposed": mj.indices})
+        print(f"{mj.status}: {mj.message}; largest wheel slip ratio {mj.extra['max_slip_ratio']:.3g}; wrote {out}")
+        return 0 if mj.status == "ok" else 4
+    r = simulate(sc)
     write_run(r, out)
     _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, {sc.simulation.variant} plant", {"proposed": r.indices})
     print(f"{r.status}: {r.message}; wrote {out}")
@@ -143,6 +152,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenario", type=Path, help="scenario TOML (only the keys it changes)")
     s.add_argument("--ic", type=float, nargs=3, metavar=("X", "Y", "THETA"), help="initial posture")
     s.add_argument("--variant", choices=["derived", "printed"], help="plant matrices: derived (default) or as printed")
+    s.add_argument(
+        "--plant",
+        choices=["analytic", "mujoco"],
+        default="analytic",
+        help="analytic (generated) plant or the MuJoCo 3D model (needs wmrsab[mujoco])",
+    )
     s.add_argument("--out", default="wmrsab-run", help="output folder (default: wmrsab-run)")
     s.set_defaults(func=cmd_simulate)
     r = sub.add_parser("reproduce", help="every scenario of Section 4 into one report folder")

@@ -4,13 +4,29 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Protocol
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import numpy as np
 
 from wmrsab.simulate import Result
+
+
+class Run(Protocol):
+    """What a figure needs of a run (a Result, a MuJoCo run, a comparison run)."""
+
+    t: np.ndarray
+
+    @property
+    def q(self) -> np.ndarray: ...
+
+    @property
+    def q_ref(self) -> np.ndarray: ...
+
+    def __getitem__(self, name: str) -> np.ndarray: ...
 
 
 def _save(fig, path: Path) -> Path:
@@ -20,7 +36,7 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def path_xy(results: Sequence[Result], labels: Sequence[str], path: Path, title: str) -> Path:
+def path_xy(results: Sequence[Run], labels: Sequence[str], path: Path, title: str) -> Path:
     """Fig 4 / Fig 8: reference and real paths in the XY plane."""
     fig, ax = plt.subplots(figsize=(6, 6))
     ref = results[0]
@@ -37,7 +53,7 @@ def path_xy(results: Sequence[Result], labels: Sequence[str], path: Path, title:
     return _save(fig, path)
 
 
-def _series(r: Result, names: Sequence[str], ylabels: Sequence[str], path: Path, title: str) -> Path:
+def _series(r: Run, names: Sequence[str], ylabels: Sequence[str], path: Path, title: str) -> Path:
     fig, axes = plt.subplots(len(names), 1, figsize=(7, 1.9 * len(names)), sharex=True)
     for ax, name, lab in zip(axes, names, ylabels):
         ax.plot(r.t, r[name], lw=1)
@@ -48,8 +64,8 @@ def _series(r: Result, names: Sequence[str], ylabels: Sequence[str], path: Path,
     return _save(fig, path)
 
 
-def figures(r: Result, out: Path, prefix: str = "") -> list[Path]:
-    """Figs 4-7 analogues and the diagnostics of one run."""
+def paper_figures(r: Run, out: Path, prefix: str = "") -> list[Path]:
+    """Figs 4-7 analogues of one run."""
     out.mkdir(parents=True, exist_ok=True)
     files = [path_xy([r], ["robot"], out / f"{prefix}fig4_path.png", "Tracking performance (Fig 4)")]
     files.append(
@@ -79,6 +95,12 @@ def figures(r: Result, out: Path, prefix: str = "") -> list[Path]:
             "Control efforts (63) (Fig 7)",
         )
     )
+    return files
+
+
+def figures(r: Result, out: Path, prefix: str = "") -> list[Path]:
+    """Figs 4-7 analogues and the diagnostics of one run."""
+    files = paper_figures(r, out, prefix)
     files.append(
         _series(
             r,
@@ -101,7 +123,7 @@ def figures(r: Result, out: Path, prefix: str = "") -> list[Path]:
 
 
 def comparison_figure(
-    proposed: Result, other, other_label: str, error_names: Sequence[str], path: Path, title: str
+    proposed: Run, other: Run, other_label: str, error_names: Sequence[str], path: Path, title: str
 ) -> Path:
     """Figs 11 / 12: both paths against the reference, and the posture errors over time."""
     fig = plt.figure(figsize=(11, 5))

@@ -7,7 +7,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
-from wmrsab import compare_report, plots
+from wmrsab import compare_report, plots, robustness
 from wmrsab._generated import load_model
 from wmrsab.compare import compare
 from wmrsab.output import run_summary, write_run
@@ -41,12 +41,23 @@ def step_halving(sc: Scenario) -> tuple[Result, Result, dict[str, float]]:
     return a, b, change
 
 
+def _mujoco_section(out: Path, base: Scenario) -> str:
+    from wmrsab.mujoco_sim import MujocoUnavailable
+
+    try:
+        from wmrsab import mujoco_report
+
+        return mujoco_report.section(out, base)
+    except MujocoUnavailable as exc:
+        return f"## The controller on an independent 3D plant (MuJoCo)\n\nNot run: {exc}.\n"
+
+
 def reproduce(out: Path, variant: str = "derived") -> Path:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     out.mkdir(parents=True, exist_ok=True)
     base = with_changes(Scenario(), {"simulation": {"variant": variant}})
-    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1
+    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1 + 1 + 1
     sections: list[str] = []
     with Progress(
         TextColumn("{task.description}"),
@@ -91,6 +102,14 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         bar.update(job, description="comparisons: ASMDAC, ASGRC")
         comparison = compare(base)
         compare_report.write(comparison, out / "compare")
+        bar.advance(job)
+
+        bar.update(job, description="robustness sweeps")
+        robust = robustness.section(out / "robustness", {"simulation": {"variant": variant}})
+        bar.advance(job)
+
+        bar.update(job, description="MuJoCo plant: four starts")
+        three_d = _mujoco_section(out / "mujoco", base)
         bar.advance(job)
 
     d = main.diagnostics()
@@ -141,6 +160,8 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         "![Lyapunov](main/lyapunov.png)\n![H](main/H_vs_estimate.png)\n"
     )
     sections.append(compare_report.section(comparison, "compare"))
+    sections.append(robust)
+    sections.append(three_d)
     sections.append(
         "## Numerical convergence\n\n"
         "The main run repeated with both steps halved; relative change of each index:\n\n"

@@ -4,17 +4,16 @@ A TOML file needs only the keys it changes; sections and keys are the paper's sy
 [robot] b d I_w m_c r_w f_v f_c   [motor] U_max R_m L_m K_b K_m J_m B_m r_g
 [gains] k1 k2 k3 gamma rho ka kb kc m1 m2 m3 e0 edot0   [reference] v_ref w_ref q0
 [disturbance] a1 b1 a2 b2 w   [simulation] T h h_start t_start sample variant saturation
-switching eps_s friction_sign eps_f   [initial] q
+switching eps_s friction_sign eps_f refine_on_divergence   [initial] q
 """
 
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 from wmrsab.errors import ScenarioError
 
@@ -161,10 +160,11 @@ class Disturbance:
 class Simulation:
     """T: horizon; h: ETDRK4 step after t_start; h_start: the finer step over [0, t_start], where
     the start-up transient (currents from rest, the far initial posture) lives; sample: output
-    period. switching / friction_sign: 'sign' as printed, or 'smooth' = tanh(z / eps)."""
+    period. switching / friction_sign: 'sign' as printed, or 'smooth' = tanh(z / eps).
+    refine_on_divergence: recheck a divergence at a quarter of both steps (see simulate())."""
 
     T: float = 100.0
-    h: float = 0.025
+    h: float = 0.01
     h_start: float = 0.005
     t_start: float = 1.0
     sample: float = 0.05
@@ -174,16 +174,20 @@ class Simulation:
     eps_s: float = 0.01
     friction_sign: str = "sign"
     eps_f: float = 0.01
+    refine_on_divergence: bool = True
 
     def __post_init__(self) -> None:
-        _check_numbers("simulation", self, skip=("variant", "saturation", "switching", "friction_sign"))
+        _check_numbers(
+            "simulation", self, skip=("variant", "saturation", "switching", "friction_sign", "refine_on_divergence")
+        )
         _positive("simulation", self, "T h h_start sample eps_s eps_f")
         if self.t_start < 0:
             raise ScenarioError(f"simulation.t_start: must be >= 0, got {self.t_start}")
         if self.variant not in ("derived", "printed"):
             raise ScenarioError(f"simulation.variant: 'derived' or 'printed', got {self.variant!r}")
-        if not isinstance(self.saturation, bool):
-            raise ScenarioError(f"simulation.saturation: true or false, got {self.saturation!r}")
+        for name in ("saturation", "refine_on_divergence"):
+            if not isinstance(getattr(self, name), bool):
+                raise ScenarioError(f"simulation.{name}: true or false, got {getattr(self, name)!r}")
         for name in ("switching", "friction_sign"):
             if getattr(self, name) not in ("sign", "smooth"):
                 raise ScenarioError(f"simulation.{name}: 'sign' or 'smooth', got {getattr(self, name)!r}")

@@ -109,7 +109,30 @@ def _indices(states: np.ndarray, model: Model, T: float) -> dict[str, float]:
 
 
 def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
-    """Run one scenario over [0, T]. A run that diverges keeps its series up to that point."""
+    """Run one scenario over [0, T]. A run that diverges keeps its series up to that point.
+
+    With simulation.refine_on_divergence (the default) a divergence is checked once at a quarter
+    of both steps: if the finer run completes, the divergence was the integrator's (a stability
+    limit of the fixed linear part when the robot turns fast) and the finer run is returned; if it
+    diverges again, the finer run is returned with both messages."""
+    first = _simulate(sc, backend)
+    sim = sc.simulation
+    if first.status == "ok" or not sim.refine_on_divergence:
+        return first
+    from dataclasses import replace
+
+    fine_sim = replace(sim, h=sim.h / 4, h_start=sim.h_start / 4, refine_on_divergence=False)
+    fine = _simulate(replace(sc, simulation=fine_sim), backend)
+    if fine.status == "ok":
+        fine.message = (
+            f"completed at h = {fine_sim.h:g} s after a numerical divergence at h = {sim.h:g} s ({first.message})"
+        )
+    else:
+        fine.message += f" (and again at a quarter of the step, h = {fine_sim.h:g} s)"
+    return fine
+
+
+def _simulate(sc: Scenario, backend: str) -> Result:
     model = load_model()
     eng = engine(backend)
     sim = sc.simulation

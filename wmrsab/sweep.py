@@ -27,6 +27,7 @@ from wmrsab.sweep_spec import Sweep
 SETTLE_POSITION = 0.05  # m: settled once |(e_p1, e_p2)| stays below this ...
 SETTLE_HEADING = 0.05  # rad: ... and |e_p3| below this
 INDICES = ("e1", "e2", "e3", "e4")
+_ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 class SweepWorkerLost(WmrsabError):
@@ -139,13 +140,28 @@ def _local(batches: list, workers: int) -> Iterator[list[dict[str, Any]]]:
         return
     import multiprocessing as mp
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(run_batch, b) for b in batches]
-        try:
-            for fut in as_completed(futures):
-                yield fut.result()
-        except BrokenProcessPool:
-            raise SweepWorkerLost("a sweep worker process died") from None
+    # forkserver with the runtime preloaded: workers start in milliseconds (spawn re-imports
+    # numpy/CasADi/pandas in each), and nothing is forked from a parent that runs threads
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["wmrsab.simulate", "wmrsab.sweep", "wmrsab._engine"])
+    # one BLAS thread per worker (as Dask's nanny does): spinning BLAS threads of several
+    # workers otherwise fight over the cores
+    saved = {k: os.environ.get(k) for k in _ONE_THREAD}
+    os.environ.update(_ONE_THREAD)
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = [pool.submit(run_batch, b) for b in batches]
+            try:
+                for fut in as_completed(futures):
+                    yield fut.result()
+            except BrokenProcessPool:
+                raise SweepWorkerLost("a sweep worker process died") from None
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _dask(batches: list, address: str) -> Iterator[list[dict[str, Any]]]:

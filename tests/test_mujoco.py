@@ -1,0 +1,91 @@
+"""The MuJoCo plant: generated from the scenario, same open-loop speed, closed loop converges."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import wmrsab
+
+mujoco = pytest.importorskip("mujoco")
+
+from wmrsab import mujoco_sim
+from wmrsab.mujoco_model import mjcf
+from wmrsab.mujoco_report import open_loop_check
+
+
+@pytest.mark.parametrize("robot", [{}, {"m_c": 40.0, "I_w": 6.0, "d": 0.1, "b": 0.2, "r_w": 0.1}])
+def test_model_mass_inertia_and_wheels_are_the_scenarios(robot):
+    sc = wmrsab.paper_scenario(robot=robot)
+    m = mujoco.MjModel.from_xml_string(mjcf(sc))
+    r, mot = sc.robot, sc.motor
+    ch = m.body("chassis")
+    assert ch.mass[0] == pytest.approx(r.m_c)
+    assert ch.inertia[2] == pytest.approx(r.I_w)  # yaw inertia about the centre of mass
+    assert ch.ipos[0] == pytest.approx(r.d) and ch.ipos[1] == 0.0  # centre of mass d ahead of O_p
+    for name, y in (("wheel_left", r.b), ("wheel_right", -r.b)):
+        body = m.body(name)
+        assert body.pos[1] == pytest.approx(y) and body.pos[0] == 0.0
+        geom = m.geom(m.body_geomadr[body.id])
+        assert geom.size[0] == pytest.approx(r.r_w)
+    for j in ("left", "right"):
+        assert m.joint(j).armature[0] == pytest.approx(mot.J_m / mot.r_g**2)
+        assert m.joint(j).damping[0] == pytest.approx(mot.B_m / mot.r_g**2)
+    assert m.joint("base").damping[0] == pytest.approx(r.f_v)
+
+
+def test_open_loop_voltage_step_reaches_the_analytic_steady_speed():
+    """Tolerance 0.2 %: the analytic plant rolls without slip; MuJoCo's soft contact creeps a little
+    under the rolling torque (measured 0.03 %), and the wheel masses (0.1 kg) do not matter at steady speed."""
+    ol = open_loop_check(wmrsab.paper_scenario())
+    assert ol["mujoco_v"] == pytest.approx(ol["analytic_v"], rel=2e-3)
+
+
+def test_closed_loop_converges_from_the_main_start_and_matches_the_analytic_run():
+    sc = wmrsab.paper_scenario()
+    r = mujoco_sim.run(sc)
+    assert r.status == "ok"
+    late = r.t > 80
+    assert np.max(np.hypot(r["e_p1"], r["e_p2"])[late]) < 0.05
+    assert np.max(np.abs(r["e_p3"][late])) < 0.05
+    a = wmrsab.simulate(sc)
+    for k in ("e1", "e2"):
+        assert r.indices[k] == pytest.approx(a.indices[k], rel=0.01)
+
+
+def test_without_mujoco_the_command_says_how_to_get_it(tmp_path):
+    code = "import sys; sys.modules['mujoco'] = None; from wmrsab.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.run(
+        [sys.executable, "-c", code, "simulate", "--plant", "mujoco", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2
+    assert 'pip install "wmrsab[mujoco]"' in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_simulate_plant_mujoco_writes_indices_and_figures(tmp_path):
+    f = tmp_path / "short.toml"
+    f.write_text("[simulation]\nT = 5.0\n")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "wmrsab.cli",
+            "simulate",
+            "--plant",
+            "mujoco",
+            "--scenario",
+            str(f),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "o" / "indices.json").read_text())
+    assert data["plant"] == "mujoco" and set(data["indices"]) == {"e1", "e2", "e3", "e4"}
+    assert {p.name for p in (tmp_path / "o").glob("*.png")} >= {"fig4_path.png", "fig7_voltages.png"}
