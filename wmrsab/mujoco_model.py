@@ -15,6 +15,7 @@ negligible against the contact forces).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from wmrsab.scenario import Scenario
@@ -44,6 +45,24 @@ def geometry(sc: Scenario) -> Geometry:
     return Geometry(r.m_c, r.I_w, r.d, r.b, r.r_w, m.J_m / m.r_g**2, m.B_m / m.r_g**2)
 
 
+def _reference_markers(sc: Scenario, n: int = 72) -> str:
+    """Flat red discs along the reference path (visual only: no contact, no mass), for the frames."""
+    ref = sc.reference
+    if ref.w_ref == 0:
+        return ""
+    radius = ref.v_ref / ref.w_ref
+    x0, y0, th0 = ref.q0
+    cx, cy = x0 - radius * math.sin(th0), y0 + radius * math.cos(th0)
+    discs = []
+    for k in range(n):
+        a = 2 * math.pi * k / n
+        discs.append(
+            f'<geom type="cylinder" size="0.02 0.001" pos="{cx + abs(radius) * math.cos(a)} {cy + abs(radius) * math.sin(a)} 0.001" '
+            'rgba="0.9 0.1 0.1 1" contype="0" conaffinity="0" group="1"/>'
+        )
+    return "\n    ".join(discs)
+
+
 def mjcf(sc: Scenario) -> str:
     """The MJCF text of the robot on a plane, the body frame origin at O_p (axle midpoint)."""
     g = geometry(sc)
@@ -67,13 +86,14 @@ def mjcf(sc: Scenario) -> str:
     return f"""<mujoco model="wmrsab">
   <compiler angle="radian"/>
   <option timestep="{TIMESTEP}" integrator="implicitfast" cone="elliptic"/>
-  <visual><global offwidth="640" offheight="480"/></visual>
+  <visual><global offwidth="640" offheight="480"/><quality shadowsize="0"/></visual>
   <asset>
     <texture name="grid" type="2d" builtin="checker" width="512" height="512" rgb1="0.85 0.85 0.85" rgb2="0.7 0.7 0.7"/>
     <material name="grid" texture="grid" texrepeat="10 10"/>
   </asset>
   <worldbody>
     <light pos="0 0 6" dir="0 0 -1" directional="true"/>
+    {_reference_markers(sc)}
     <geom name="ground" type="plane" size="20 20 0.1" material="grid" friction="{GROUND_FRICTION} 0.005 0.0001"/>
     <body name="chassis" pos="{sc.initial.q[0]} {sc.initial.q[1]} {z_axle}" euler="0 0 {sc.initial.q[2]}">
       <joint name="base" type="free" damping="{sc.robot.f_v}" frictionloss="{sc.robot.f_c}"/>

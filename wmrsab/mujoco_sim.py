@@ -158,6 +158,7 @@ def run(
 
     m = mujoco.MjModel.from_xml_string(mjcf(sc))
     d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)  # positions of every body before the first step (frame at t = 0)
     jl, jr = m.joint("left").dofadr[0], m.joint("right").dofadr[0]
     mot, rob, ref, dist, sim = sc.motor, sc.robot, sc.reference, sc.disturbance, sc.simulation
     decay = math.exp(-mot.R_m / mot.L_m * TIMESTEP)
@@ -295,7 +296,7 @@ def _frame(mujoco, renderer, d, folder: Path, t: float) -> Path:
 
     cam = mujoco.MjvCamera()
     cam.lookat[:] = [d.qpos[0], d.qpos[1], 0.1]
-    cam.distance, cam.azimuth, cam.elevation = 2.5, 135.0, -35.0
+    cam.distance, cam.azimuth, cam.elevation = 4.0, 135.0, -50.0
     renderer.update_scene(d, camera=cam)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"frame_{t:06.1f}s.png"
