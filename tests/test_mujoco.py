@@ -89,3 +89,12 @@ def test_simulate_plant_mujoco_writes_indices_and_figures(tmp_path):
     data = json.loads((tmp_path / "o" / "indices.json").read_text())
     assert data["plant"] == "mujoco" and set(data["indices"]) == {"e1", "e2", "e3", "e4"}
     assert {p.name for p in (tmp_path / "o").glob("*.png")} >= {"fig4_path.png", "fig7_voltages.png"}
+
+
+def test_the_far_start_that_slips_diverges_at_both_control_periods():
+    """The report's claim: from [4, -3, pi/2] the law asks for 205 V; on MuJoCo the wheels slip and
+    the loop diverges, and a finer control period does not change that."""
+    sc = wmrsab.paper_scenario(ic=(4.0, -3.0, np.pi / 2), simulation={"T": 10.0})
+    for period in (0.002, 0.001):
+        assert mujoco_sim.run(sc, control_period=period).status == "diverged"
+    assert wmrsab.simulate(sc).status == "ok"

@@ -131,14 +131,20 @@ def section(out: Path, base: Scenario) -> str:
             f"(U_max = {base.motor.U_max:g} V); the analytic plant turns any torque into motion, but on MuJoCo the wheel "
             "torque beyond mu times the wheel load spins the wheel instead (slip), the tracking errors grow while the "
             "wheels slip, and the adaptive law (65) winds up until the voltages run away. This is a limit of the "
-            "controller (no traction or voltage limit in its design), not of the integration: the same start converges "
-            "on the analytic plant.\n\n"
+            "controller (no traction or voltage limit in its design): the same start converges on the analytic plant, "
+            "and halving the control period to 1 ms gives the same divergence (checked by the tests).\n\n"
         )
+    ok = [(mj, an) for _, mj, an in rows if mj.status == "ok"]
+    agree = (
+        max(abs(mj.indices[k] - an.indices[k]) / abs(an.indices[k]) for mj, an in ok for k in ("e1", "e2"))
+        if ok
+        else math.nan
+    )
     lines.append(
         "Differences where both converge: the largest wheel slip |r_w phi' - v| / |v| (while |v| > 5 cm/s) comes in the "
         "start-up bursts, when the law asks for more traction than the contact allows; the analytic plant assumes rolling "
         "without slip. e3 and e4 (the task errors) differ most, because slip and the soft contact make h' differ from the "
-        "wheel speeds the motors see; e1 and e2 agree to about 0.1 %. The castors are frictionless spheres (no castor "
+        f"wheel speeds the motors see; e1 and e2 agree within {100 * agree:.2g} %. The castors are frictionless spheres (no castor "
         "drag, no swivel dynamics), so the drag of real castors is not in this test. The open-loop check "
         f"({ol['volts']:g} V on both motors, no friction or disturbance): steady speed {ol['mujoco_v']:.6g} m/s on MuJoCo, "
         f"{ol['analytic_v']:.6g} m/s in closed form on the analytic plant.\n\n"
