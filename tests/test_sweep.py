@@ -183,3 +183,41 @@ def test_a_killed_dask_worker_does_not_lose_rows(cluster, tmp_path):
     assert set(rows["status"]) <= {"ok", "saturated"}
     with Client(cluster.scheduler_address) as c:
         assert victim not in c.run(os.getpid).values()  # the worker really died (its nanny restarted it)
+
+
+def test_a_dead_local_worker_is_one_clear_error_and_a_rerun_finishes(tmp_path):
+    psutil = pytest.importorskip("psutil")
+    from wmrsab.sweep import SweepWorkerLost
+
+    sw = from_dict(
+        {
+            "base": {"simulation": {"h": 0.0025, "h_start": 0.0025}},
+            "grid": {"gains.k3": [30 + 5 * k for k in range(40)]},
+        },
+        "t",
+    )
+    out = tmp_path / "local"
+    caught = {}
+
+    def go():
+        try:
+            execute(sw, out, workers=2)
+        except SweepWorkerLost as exc:
+            caught["error"] = str(exc)
+
+    th = threading.Thread(target=go)
+    th.start()
+    deadline = time.time() + 120
+    while not list((out / "parts").glob("part-*.parquet")) and time.time() < deadline:
+        time.sleep(0.02)
+    servers = [p for p in psutil.Process().children(recursive=True) if "forkserver" in " ".join(p.cmdline())]
+    workers = [c for s in servers for c in s.children()]
+    assert workers
+    workers[0].kill()
+    th.join(timeout=600)
+    msg = caught["error"]
+    assert "worker process died" in msg and "runs are saved" in msg and "rerun" in msg and "\n" not in msg
+    saved = len(pd.read_parquet(out / "parts"))
+    assert 0 < saved < 40
+    rows = execute(sw, out, workers=2)
+    assert sorted(rows["run"]) == list(range(40))

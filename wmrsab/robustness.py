@@ -24,7 +24,7 @@ UNCERTAINTY = {
 
 def section(out: Path, base_changes: dict) -> str:
     """Run both sweeps into out/ (resumable) and return the markdown section."""
-    lines = ["## Robustness (built-in sweeps)\n"]
+    lines = ["## Robustness (built-in sweeps)\n\n"]
     basin = from_dict({"base": base_changes, **BASIN}, "built-in basin sweep")
     rows = execute(basin, out / "basin")
     sweep_plots.figures(basin, rows, out / "basin")
@@ -43,7 +43,7 @@ def section(out: Path, base_changes: dict) -> str:
         f"\n**Plant uncertainty**: {len(rows)} seeded draws, each of m_c, I_w, d, R_m, L_m, K_m, K_b uniform within ±20 % "
         "of Table 1/2 on the plant; the controller (which uses no model parameters) is unchanged.\n\n"
         "| index | min | median | max |\n|---|---|---|---|\n"
-        + "\n".join(f"| {k} | {rows[k].min():.4g} | {rows[k].median():.4g} | {rows[k].max():.4g} |" for k in INDICES)
+        + "\n".join(f"| {k} | {rows[k].min():.6g} | {rows[k].median():.6g} | {rows[k].max():.6g} |" for k in INDICES)
         + f"\n\nStatus counts: {rows['status'].value_counts().to_dict()}.\n\n![distributions](robustness/uncertainty/distributions.png)\n"
     )
     return "".join(lines)
