@@ -221,3 +221,13 @@ def test_a_dead_local_worker_is_one_clear_error_and_a_rerun_finishes(tmp_path):
     assert 0 < saved < 40
     rows = execute(sw, out, workers=2)
     assert sorted(rows["run"]) == list(range(40))
+
+
+def test_settling_counts_a_heading_error_of_2_pi_as_settled():
+    """From [0, 3, 0] the robot turns once more than the reference: e_p3 -> 2 pi, tracking is fine."""
+    from wmrsab.scenario import Scenario, with_changes
+    from wmrsab.sweep import run_row
+
+    row = run_row(0, with_changes(Scenario(), {"initial": {"q": [0.0, 3.0, 0.0]}}))
+    assert row["final_heading_error"] < 0.05 and row["final_position_error"] < 0.05
+    assert row["settling_time"] < 100.0

@@ -40,7 +40,8 @@ def run_row(run: int, sc: Scenario) -> dict[str, Any]:
 
     r = simulate(sc)
     pos = np.hypot(r["e_p1"], r["e_p2"])
-    head = np.abs(r["e_p3"])
+    # modulo 2 pi: (22) depends on sin(e_p3), so a robot that turned once more tracks just as well
+    head = np.abs(np.angle(np.exp(1j * r["e_p3"])))
     peak = float(np.nanmax(np.abs(np.c_[r["U1_raw"], r["U2_raw"]])))
     status = r.status
     if status == "ok" and peak > sc.motor.U_max:

@@ -47,26 +47,28 @@ def heatmap(frame, fx: str, fy: str, index: str, path: Path) -> Path:
 
 
 def basin(frame, fx: str, fy: str, path: Path) -> Path:
-    """Starts coloured by outcome: settled (final posture error small), not settled, diverged."""
-    fig, ax = plt.subplots(figsize=(6, 5.5))
-    settled = frame["settling_time"].notna() & (frame["status"] != "diverged")
-    diverged = frame["status"] == "diverged"
-    other = ~settled & ~diverged
-    sc = ax.scatter(
-        frame.loc[settled, fx],
-        frame.loc[settled, fy],
-        c=frame.loc[settled, "settling_time"],
-        cmap="viridis",
-        marker="s",
-        s=60,
+    """Starts coloured by outcome, the worst case over the other swept fields at each start:
+    settling time where every run settled, a cross where one did not settle by T, red where one diverged."""
+    g = frame.assign(settled=frame["settling_time"].notna(), diverged=frame["status"] == "diverged")
+    cells = g.groupby([fx, fy]).agg(
+        settled=("settled", "all"), diverged=("diverged", "any"), worst=("settling_time", "max"), runs=("run", "size")
     )
-    ax.scatter(frame.loc[other, fx], frame.loc[other, fy], c="tab:orange", marker="x", s=60, label="not settled by T")
-    ax.scatter(frame.loc[diverged, fx], frame.loc[diverged, fy], c="tab:red", marker="X", s=60, label="diverged")
-    fig.colorbar(sc, ax=ax, label="settling time (s)")
+    cells = cells.reset_index()
+    fig, ax = plt.subplots(figsize=(6, 5.5))
+    ok = cells["settled"] & ~cells["diverged"]
+    bad = cells["diverged"]
+    slow = ~ok & ~bad
+    sc = ax.scatter(cells.loc[ok, fx], cells.loc[ok, fy], c=cells.loc[ok, "worst"], cmap="viridis", marker="s", s=70)
+    ax.scatter(
+        cells.loc[slow, fx], cells.loc[slow, fy], c="tab:orange", marker="x", s=70, label="not settled by T (some run)"
+    )
+    ax.scatter(cells.loc[bad, fx], cells.loc[bad, fy], c="tab:red", marker="X", s=70, label="diverged (some run)")
+    fig.colorbar(sc, ax=ax, label="settling time (s), worst run")
     ax.set_xlabel(fx)
     ax.set_ylabel(fy)
     ax.legend(fontsize=8, loc="upper right")
-    ax.set_title("Basin of convergence over the starts")
+    per = int(cells["runs"].max())
+    ax.set_title("Basin of convergence over the starts" + (f" (worst of {per} runs per start)" if per > 1 else ""))
     return _save(fig, path)
 
 
