@@ -23,6 +23,7 @@ import sympy as sp
 from derive import kinematics as K
 from derive import plant as P
 from derive import symbols as s
+from derive.closed_loop import disturbances
 
 tau_w = sp.Matrix(sp.symbols("tau_L tau_R", real=True))  # wheel torques, wheel 1 = left
 TORQUE_STATE = (s.x, s.y, s.theta, s.h1, s.v, s.w)
@@ -71,8 +72,6 @@ class ComparisonLoop:
 
 
 def _disturbed_plant(red: P.Reduced, torque: sp.Matrix) -> sp.Matrix:
-    from derive.closed_loop import disturbances
-
     td, _ = disturbances()
     hdd = (
         torque_plant_hddot(red)

@@ -153,26 +153,34 @@ def test_example_sweep_on_a_dask_scheduler_on_loopback(cluster, tmp_path):
     }
 
 
-def test_a_killed_dask_worker_does_not_lose_rows(cluster, tmp_path):
-    from distributed import Client
-
-    # runs slow enough (h = 2.5 ms) that the sweep is still going when a worker is killed
-    sw = from_dict(
+def _slow_sweep_of_40():
+    """Runs slow enough (h = 2.5 ms) that the sweep is still going when a worker is killed."""
+    return from_dict(
         {
             "base": {"simulation": {"h": 0.0025, "h_start": 0.0025}},
             "grid": {"gains.k3": [30 + 5 * k for k in range(40)]},
         },
         "t",
     )
+
+
+def _wait_for_a_first_part(out: Path) -> None:
+    deadline = time.time() + 120
+    while not list((out / "parts").glob("part-*.parquet")) and time.time() < deadline:
+        time.sleep(0.02)
+
+
+def test_a_killed_dask_worker_does_not_lose_rows(cluster, tmp_path):
+    from distributed import Client
+
+    sw = _slow_sweep_of_40()
     out = tmp_path / "killed"
     result = {}
     th = threading.Thread(
         target=lambda: result.setdefault("rows", execute(sw, out, scheduler=cluster.scheduler_address))
     )
     th.start()
-    deadline = time.time() + 120
-    while not list((out / "parts").glob("part-*.parquet")) and time.time() < deadline:
-        time.sleep(0.05)
+    _wait_for_a_first_part(out)
     with Client(cluster.scheduler_address) as c:
         pids = c.run(os.getpid)
     victim = next(iter(pids.values()))
@@ -189,13 +197,7 @@ def test_a_dead_local_worker_is_one_clear_error_and_a_rerun_finishes(tmp_path):
     psutil = pytest.importorskip("psutil")
     from wmrsab.sweep import SweepWorkerLost
 
-    sw = from_dict(
-        {
-            "base": {"simulation": {"h": 0.0025, "h_start": 0.0025}},
-            "grid": {"gains.k3": [30 + 5 * k for k in range(40)]},
-        },
-        "t",
-    )
+    sw = _slow_sweep_of_40()
     out = tmp_path / "local"
     caught = {}
 
@@ -207,9 +209,7 @@ def test_a_dead_local_worker_is_one_clear_error_and_a_rerun_finishes(tmp_path):
 
     th = threading.Thread(target=go)
     th.start()
-    deadline = time.time() + 120
-    while not list((out / "parts").glob("part-*.parquet")) and time.time() < deadline:
-        time.sleep(0.02)
+    _wait_for_a_first_part(out)
     servers = [p for p in psutil.Process().children(recursive=True) if "forkserver" in " ".join(p.cmdline())]
     workers = [c for s in servers for c in s.children()]
     assert workers

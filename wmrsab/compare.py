@@ -9,7 +9,7 @@ disturbance tau_v (75) has no counterpart there). See derive/comparison.py for t
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -17,8 +17,8 @@ import numpy as np
 from wmrsab._engine import engine
 from wmrsab._generated import load_model
 from wmrsab.errors import ScenarioError
-from wmrsab.scenario import Scenario, with_changes
-from wmrsab.simulate import Result, simulate
+from wmrsab.scenario import Scenario, _check_numbers, with_changes
+from wmrsab.simulate import Result, indices_from_states, parameter_values, simulate
 
 ASGRC_START = (1.0, -1.0, math.pi / 2)
 NOT_DEFINED = {"asmdac": ("e3",), "asgrc": ("e1", "e2")}  # '-' in Tables 5 and 7
@@ -44,9 +44,7 @@ class Asmdac:
     k_hat0: float = 0.0
 
     def __post_init__(self) -> None:
-        for k, v in asdict(self).items():
-            if not isinstance(v, bool) and not math.isfinite(v):
-                raise ScenarioError(f"asmdac.{k}: must be finite, got {v}")
+        _check_numbers("asmdac", self, skip=("printed_81",))
         if self.l1 >= 0 or self.l2 >= 0:
             raise ScenarioError("asmdac.l1, asmdac.l2: L of (85) must be negative definite")
 
@@ -99,15 +97,10 @@ class ComparisonRun:
 
 
 def _params(kind: str, sc: Scenario, gains: Asmdac | Asgrc) -> np.ndarray:
-    r, ref, dist, sim = sc.robot, sc.reference, sc.disturbance, sc.simulation
-    v: dict[str, float] = {
-        "b": r.b, "d": r.d, "I_w": r.I_w, "m_c": r.m_c, "r_w": r.r_w, "f_v": r.f_v, "f_c": r.f_c,
-        "eps_f": sim.eps_f if sim.friction_sign == "smooth" else 0.0,
-        "v_ref": ref.v_ref, "w_ref": ref.w_ref, "w_dist": dist.w,
-        "b0": r.b, "d0": r.d, "I_w0": r.I_w, "m_c0": r.m_c, "r_w0": r.r_w,  # the controller's nominal model
-    }  # fmt: skip
-    for i in range(3):
-        v[f"a1_{i + 1}"], v[f"b1_{i + 1}"] = dist.a1[i], dist.b1[i]
+    model = load_model()
+    v = parameter_values(sc, model)
+    r = sc.robot
+    v.update({"b0": r.b, "d0": r.d, "I_w0": r.I_w, "m_c0": r.m_c, "r_w0": r.r_w})  # the controller's nominal model
     if isinstance(gains, Asmdac):
         v.update(
             {
@@ -120,8 +113,7 @@ def _params(kind: str, sc: Scenario, gains: Asmdac | Asgrc) -> np.ndarray:
         v.update({f"alpha{j}": gains.alpha[j] for j in range(3)})
         v.update({"alpha3": gains.alpha3, "zeta_g": gains.zeta, "w_g": gains.w, "beta_g": gains.beta})
         v.update({"G_1": gains.G[0], "G_2": gains.G[1], "Omega_1": gains.Omega[0], "Omega_2": gains.Omega[1]})
-    names = load_model().comparison_loops[kind]["params"]
-    return np.array([v[n] for n in names], dtype=float)
+    return np.array([v[n] for n in model.comparison_loops[kind]["params"]], dtype=float)
 
 
 def _initial(kind: str, sc: Scenario, gains: Asmdac | Asgrc, p: np.ndarray) -> np.ndarray:
@@ -158,8 +150,7 @@ def run_comparison(kind: str, sc: Scenario, gains: Asmdac | Asgrc, h: float = 0.
     outputs = eng.outputs(kind, t, raw.states, p)
     if raw.completed:
         status, message = "ok", "completed"
-        J = [loop["state"].index(f"J_e{k}") for k in (1, 2, 3, 4)]
-        idx: dict[str, float | None] = {f"e{k + 1}": float(raw.states[-1, J[k]] / sim.T) for k in range(4)}
+        idx: dict[str, float | None] = dict(indices_from_states(raw.states, loop["state"], sim.T))
     else:
         status, message = "diverged", f"diverged at t = {raw.bad_step * h:.4g} s"
         idx = dict.fromkeys(("e1", "e2", "e3", "e4"), float("nan"))

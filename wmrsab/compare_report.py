@@ -3,23 +3,11 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 from wmrsab import plots
 from wmrsab.compare import Comparison
-
-KEYS = ("e1", "e2", "e3", "e4")
-
-
-def _cell(v: float | None) -> str:
-    return "–" if v is None or not math.isfinite(v) else f"{v:.6g}"
-
-
-def markdown_table(rows: dict[str, dict[str, float | None]]) -> str:
-    lines = ["| controller | e1 | e2 | e3 | e4 |", "|---|---|---|---|---|"]
-    lines += [f"| {name} | " + " | ".join(_cell(idx.get(k)) for k in KEYS) + " |" for name, idx in rows.items()]
-    return "\n".join(lines)
+from wmrsab.output import index_cell, index_table
 
 
 def write(c: Comparison, out: Path) -> list[Path]:
@@ -65,12 +53,12 @@ def section(c: Comparison, folder: str) -> str:
         "does not define for that controller. Both comparison controllers are integrated by classical RK4; the "
         "relative change of each index when their step is halved is given below each table.\n\n"
         "### Table 5: proposed vs ASMDAC, q(0) = [-2, 5, 7π/4]\n\n"
-        + markdown_table({"proposed": t["table5"]["proposed"], "ASMDAC": t["table5"]["ASMDAC"]})
+        + index_table({"proposed": t["table5"]["proposed"], "ASMDAC": t["table5"]["ASMDAC"]}, "controller")
         + f"\n\nASMDAC step halving: {h5}. ASMDAC with the feedforward of (81) exactly as printed "
-        f"(see VERIFICATION.md): {', '.join(f'{k} = {_cell(v)}' for k, v in c.asmdac_printed.indices.items())}.\n\n"
+        f"(see VERIFICATION.md): {', '.join(f'{k} = {index_cell(v)}' for k, v in c.asmdac_printed.indices.items())}.\n\n"
         f"![fig 11]({folder}/fig11_asmdac.png)\n\n"
         "### Table 7: proposed vs ASGRC, q(0) = [1, -1, π/2]\n\n"
-        + markdown_table({"proposed": t["table7"]["proposed"], "ASGRC": t["table7"]["ASGRC"]})
+        + index_table({"proposed": t["table7"]["proposed"], "ASGRC": t["table7"]["ASGRC"]}, "controller")
         + f"\n\nASGRC step halving: {h7}. ASGRC has no kinematic law: it tracks the reference robot in the task "
         "coordinates h = [h1, theta] (e = h - h_ref, h_ref = [v_ref t, theta_ref(t)]), so a start beside the circle "
         "leaves a lasting offset of the path while e and ė converge.\n\n"

@@ -10,6 +10,7 @@ import numpy as np
 
 from wmrsab import plots
 from wmrsab.mujoco_sim import CONTROL_PERIOD, MujocoResult, run
+from wmrsab.output import write_columns
 from wmrsab.scenario import Scenario, with_changes
 from wmrsab.simulate import simulate
 
@@ -34,15 +35,7 @@ def summary(r: MujocoResult) -> dict:
 def write_run(r: MujocoResult, out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "indices.json").write_text(json.dumps(summary(r), indent=1) + "\n")
-    names = list(r.series)
-    np.savetxt(
-        out / "series.csv",
-        np.column_stack([r.series[n] for n in names]),
-        delimiter=",",
-        header=",".join(names),
-        comments="",
-        fmt="%.10g",
-    )
+    write_columns(r.series, out / "series.csv")
     return [out / "indices.json", out / "series.csv", *plots.paper_figures(r, out)]
 
 

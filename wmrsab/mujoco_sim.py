@@ -141,7 +141,7 @@ def run(
     open_loop: constant voltages instead of the controller (for the plant-to-plant check)."""
     mujoco = _mujoco()
     from wmrsab.mujoco_model import TIMESTEP, mjcf
-    from wmrsab.simulate import parameter_vector
+    from wmrsab.simulate import parameter_values
 
     sub = round(control_period / TIMESTEP)
     if sub < 1 or abs(sub * TIMESTEP - control_period) > 1e-12:
@@ -150,8 +150,7 @@ def run(
 
     model = load_model()
     spec = json.loads((model.root / "model.json").read_text())
-    p = parameter_vector(sc, model)
-    by_name = dict(zip(model.params, p))
+    by_name = parameter_values(sc, model)
     p_kin = np.array([by_name[n] for n in spec["kin_params"]])
     p_sab = np.array([by_name[n] for n in spec["sab_params"]])
     control = _Controller(p_kin, p_sab)

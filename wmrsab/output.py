@@ -3,15 +3,37 @@
 from __future__ import annotations
 
 import json
+import math
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from wmrsab.simulate import Result
 
+INDEX_KEYS = ("e1", "e2", "e3", "e4")
+
+
+def index_cell(v: float | None) -> str:
+    """An index in a table: '–' where it is not defined or the run diverged."""
+    return "–" if v is None or not math.isfinite(v) else f"{v:.6g}"
+
+
+def index_table(rows: Mapping[str, Mapping[str, float | None]], label: str = "run") -> str:
+    """A markdown table of e1-e4, one row per named run."""
+    lines = [f"| {label} | e1 | e2 | e3 | e4 |", "|---|---|---|---|---|"]
+    lines += [
+        f"| {name} | " + " | ".join(index_cell(idx.get(k)) for k in INDEX_KEYS) + " |" for name, idx in rows.items()
+    ]
+    return "\n".join(lines)
+
 
 def write_series(r: Result, path: Path) -> Path:
-    cols = r.to_columns()
+    return write_columns(r.to_columns(), path)
+
+
+def write_columns(cols: dict[str, np.ndarray], path: Path) -> Path:
+    """Named equal-length series as one CSV with a header row."""
     np.savetxt(
         path, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols), comments="", fmt="%.10g"
     )

@@ -3,29 +3,15 @@
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import replace
 from pathlib import Path
 
 from wmrsab import compare_report, plots, robustness
 from wmrsab._generated import load_model
 from wmrsab.compare import compare
-from wmrsab.output import run_summary, write_run
+from wmrsab.output import index_cell, index_table, run_summary, write_run
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, with_changes
 from wmrsab.simulate import Result, simulate
-
-
-def _fmt(v: float | None) -> str:
-    return "–" if v is None or not math.isfinite(v) else f"{v:.6g}"
-
-
-def _idx_table(rows: dict[str, dict[str, float]]) -> str:
-    lines = ["| run | e1 | e2 | e3 | e4 |", "|---|---|---|---|---|"]
-    lines += [
-        f"| {name} | " + " | ".join(_fmt(idx.get(k)) for k in ("e1", "e2", "e3", "e4")) + " |"
-        for name, idx in rows.items()
-    ]
-    return "\n".join(lines)
 
 
 def _q(q) -> str:
@@ -125,7 +111,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         "## Main start q(0) = "
         + _q(base.initial.q)
         + " (Figs 4-7)\n\n"
-        + _idx_table(
+        + index_table(
             {
                 "proposed (disturbed, (74)-(75))": main.indices,
                 "proposed, no disturbance": calm.indices,
@@ -138,7 +124,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
     )
     sections.append(
         "## Six starts of (76) (Fig 8)\n\n"
-        + _idx_table({k: r.indices for k, r in starts.items()})
+        + index_table({k: r.indices for k, r in starts.items()})
         + "\n\n![fig 8](fig8_paths.png)\n"
     )
     rise_k = d["V_k_first_rise_t"]
@@ -167,7 +153,8 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         "The main run repeated with both steps halved; relative change of each index:\n\n"
         "| index | h | h/2 | relative change |\n|---|---|---|---|\n"
         + "\n".join(
-            f"| {k} | {_fmt(main.indices[k])} | {_fmt(main_half.indices[k])} | {change[k]:.2e} |" for k in change
+            f"| {k} | {index_cell(main.indices[k])} | {index_cell(main_half.indices[k])} | {change[k]:.2e} |"
+            for k in change
         )
         + "\n"
     )

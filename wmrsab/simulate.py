@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -12,8 +12,8 @@ from wmrsab._generated import Model, load_model
 from wmrsab.scenario import Scenario
 
 
-def parameter_vector(sc: Scenario, model: Model | None = None) -> np.ndarray:
-    """The flat parameter input of the generated functions, by name."""
+def parameter_values(sc: Scenario, model: Model | None = None) -> dict[str, float]:
+    """Every scenario value a generated function may take, by its parameter name."""
     model = model or load_model()
     r, m, g, ref, dist, sim = sc.robot, sc.motor, sc.gains, sc.reference, sc.disturbance, sc.simulation
     values: dict[str, float] = {
@@ -34,6 +34,13 @@ def parameter_vector(sc: Scenario, model: Model | None = None) -> np.ndarray:
     for order, mmax in zip((g.m1, g.m2, g.m3), model.max_orders):
         mask += [1.0 if p <= order else 0.0 for p in range(1, mmax + 1)]
     values.update({f"mask_{i}": v for i, v in enumerate(mask)})
+    return values
+
+
+def parameter_vector(sc: Scenario, model: Model | None = None) -> np.ndarray:
+    """The flat parameter input of the closed-loop functions, by name."""
+    model = model or load_model()
+    values = parameter_values(sc, model)
     return np.array([values[name] for name in model.params], dtype=float)
 
 
@@ -103,8 +110,9 @@ class Result:
         return out
 
 
-def _indices(states: np.ndarray, model: Model, T: float) -> dict[str, float]:
-    j = [model.state.index(f"J_e{k}") for k in (1, 2, 3, 4)]
+def indices_from_states(states: np.ndarray, state_names: tuple[str, ...], T: float) -> dict[str, float]:
+    """(77)-(80) from the running integrals J_e1..J_e4 at the end of a run."""
+    j = [state_names.index(f"J_e{k}") for k in (1, 2, 3, 4)]
     return {f"e{k + 1}": float(states[-1, j[k]] / T) for k in range(4)}
 
 
@@ -119,8 +127,6 @@ def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     sim = sc.simulation
     if first.status == "ok" or not sim.refine_on_divergence:
         return first
-    from dataclasses import replace
-
     fine_sim = replace(sim, h=sim.h / 4, h_start=sim.h_start / 4, refine_on_divergence=False)
     fine = _simulate(replace(sc, simulation=fine_sim), backend)
     if fine.status == "ok":
@@ -162,7 +168,7 @@ def _simulate(sc: Scenario, backend: str) -> Result:
     outputs = eng.outputs(variant, t, states, p)
     result = Result(sc, t, states, outputs, model, status, message, eng.name)
     if status == "ok":
-        result.indices = _indices(states, model, sim.T)
+        result.indices = indices_from_states(states, model.state, sim.T)
     else:
         result.indices = {k: float("nan") for k in ("e1", "e2", "e3", "e4")}
     return result
