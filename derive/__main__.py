@@ -1,4 +1,9 @@
-"""python -m derive [--check] [--out DIR]: regenerate generated/ (or check that it is current)."""
+"""python -m derive [--check] [--out DIR]: regenerate generated/ (or check that it is current).
+
+Exit codes: 0 written (or current) and every check as expected; 1 a check's outcome differs from
+derive/expected.py (rows named), or --check found stale files; 2 the model cannot be emitted
+(e.g. a symbol no parameter declares), one line naming it.
+"""
 
 from __future__ import annotations
 
@@ -7,33 +12,37 @@ import hashlib
 import json
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from derive import emit
+from derive.parameters import UndeclaredSymbol
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def stale_files(committed: Path) -> list[str]:
-    """Regenerate into a temporary folder and list every file that differs from committed/."""
-    with tempfile.TemporaryDirectory() as tmp:
-        fresh = Path(tmp)
-        emit.write_all(fresh)
-        names = {str(p.relative_to(fresh)) for p in fresh.rglob("*") if p.is_file()}
-        names |= (
-            {str(p.relative_to(committed)) for p in committed.rglob("*") if p.is_file()}
-            if committed.exists()
-            else set()
-        )
-        stale = []
-        for name in sorted(names):
-            a, b = fresh / name, committed / name
-            if (
-                not (a.exists() and b.exists())
-                or hashlib.sha256(a.read_bytes()).digest() != hashlib.sha256(b.read_bytes()).digest()
-            ):
-                stale.append(name)
-        return stale
+def _differing(fresh: Path, committed: Path) -> list[str]:
+    names = {str(p.relative_to(fresh)) for p in fresh.rglob("*") if p.is_file()}
+    if committed.exists():
+        names |= {str(p.relative_to(committed)) for p in committed.rglob("*") if p.is_file()}
+    stale = []
+    for name in sorted(names):
+        a, b = fresh / name, committed / name
+        if not (a.exists() and b.exists()) or hashlib.sha256(a.read_bytes()).digest() != hashlib.sha256(
+            b.read_bytes()
+        ).digest():
+            stale.append(name)
+    return stale
+
+
+def _report_gate(failures: list[str]) -> None:
+    print(
+        f"derive: {len(failures)} check(s) differ from the outcomes recorded in derive/expected.py "
+        "(see generated/VERIFICATION.md):",
+        file=sys.stderr,
+    )
+    for line in failures:
+        print(f"  {line}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -41,27 +50,40 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check", action="store_true", help="change nothing; exit 1 naming stale files")
     ap.add_argument("--out", type=Path, default=ROOT / "generated")
     args = ap.parse_args(argv)
-    if not args.check:
-        files = emit.write_all(args.out)
-        print(f"derive: wrote {len(files)} files to {args.out}")
-        return 0
+    start = time.perf_counter()
+    try:
+        if not args.check:
+            files, failures = emit.write_all(args.out)
+            print(f"derive: wrote {len(files)} files to {args.out} in {time.perf_counter() - start:.1f} s")
+            if failures:
+                _report_gate(failures)
+                return 1
+            return 0
+        with tempfile.TemporaryDirectory() as tmp:
+            _, failures = emit.write_all(Path(tmp))
+            stale = _differing(Path(tmp), args.out)
+    except (emit.DeriveError, UndeclaredSymbol) as exc:
+        print(f"derive: error: {exc}", file=sys.stderr)
+        return 2
     manifest = args.out / "manifest.json"
     changed = []
     if manifest.exists():
         recorded = json.loads(manifest.read_text())["inputs"]
-        changed = sorted(k for k, v in emit.input_hashes().items() if recorded.get(k) != v)
-        changed += sorted(k for k in recorded if k not in emit.input_hashes())
-    stale = stale_files(args.out)
+        current = emit.input_hashes()
+        changed = sorted(k for k, v in current.items() if recorded.get(k) != v)
+        changed += sorted(k for k in recorded if k not in current)
+    if failures:
+        _report_gate(failures)
     if changed or stale:
-        why = (
-            f"derive inputs changed since generation: {', '.join('derive/' + c for c in changed)}; " if changed else ""
-        )
+        why = f"derive inputs changed since generation: {', '.join('derive/' + c for c in changed)}; " if changed else ""
         print(
             f"derive --check: generated/ is stale ({why}files that differ: {', '.join(stale) or 'none'}); run `nox -s derive`",
             file=sys.stderr,
         )
         return 1
-    print("derive --check: generated/ matches derive/")
+    if failures:
+        return 1
+    print(f"derive --check: generated/ matches derive/ ({time.perf_counter() - start:.1f} s)")
     return 0
 
 

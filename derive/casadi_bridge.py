@@ -7,6 +7,10 @@ from collections.abc import Mapping
 import casadi as ca
 import sympy as sp
 
+class UnboundSymbol(Exception):
+    """A free symbol with no input of the function being emitted (its name is the message)."""
+
+
 _UNARY = {
     sp.sin: ca.sin,
     sp.cos: ca.cos,
@@ -28,7 +32,7 @@ def to_casadi(expr: sp.Expr, env: Mapping[sp.Symbol, ca.SX], memo: dict | None =
             return memo[e]
         if e.is_Symbol:
             if e not in env:
-                raise KeyError(f"symbol {e} has no CasADi input")
+                raise UnboundSymbol(str(e))
             out = env[e]
         elif e.is_Integer or e.is_Rational or e.is_Float or e.is_NumberSymbol:
             out = ca.SX(float(e))

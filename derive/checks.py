@@ -7,9 +7,10 @@ seeded random points; the method used is recorded in the row.
 
 from __future__ import annotations
 
+import math
 import random
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import sympy as sp
 
@@ -29,6 +30,14 @@ class Row:
     printed: str = ""
     derived: str = ""
     consequence: str = ""
+    difference: str = ""  # printed - derived, simplified, where they differ
+    group: str = ""  # plant | law | loop | comparison: set by all_rows()
+
+    @property
+    def id(self) -> str:
+        """A stable name of the check: its equation and what it checks, without the method."""
+        what = self.checked.rsplit(" [", 1)[0] if self.checked.endswith("]") else self.checked
+        return f"{self.eq} {what}"
 
 
 def _points(symbols: Iterable[sp.Symbol], n: int, seed: int) -> list[dict]:
@@ -52,40 +61,72 @@ def is_zero(expr: sp.Expr | sp.Matrix, seed: int = 0) -> tuple[bool, str]:
     entries = list(expr) if isinstance(expr, sp.MatrixBase) else [expr]
     symbolic = True
     for e in entries:
-        e = sp.expand(e)
         if e == 0:
             continue
-        f = sp.lambdify(sorted(e.free_symbols, key=str), e, modules=["mpmath"])
+        syms = sorted(e.free_symbols, key=str)
+        f = sp.lambdify(syms, e, modules=["mpmath"])
         for pt in _points(e.free_symbols, 20, seed):
-            val = complex(f(*[pt[x] for x in sorted(e.free_symbols, key=str)]))
+            val = complex(f(*[pt[x] for x in syms]))
             if abs(val) > 1e-9:
                 return False, "numeric counter-example"
-        if sp.count_ops(e) < 400 and sp.simplify(sp.expand_trig(e)) == 0:
+        if sp.count_ops(e) < 400 and sp.simplify(sp.expand_trig(sp.expand(e))) == 0:
             continue
         symbolic = False
     return True, "symbolic" if symbolic else "numeric, 20 seeded points"
 
 
 def compare(eq: str, what: str, printed, derived, consequence: str) -> Row:
-    """Row comparing a printed form with the derived one (consequence applies when they differ)."""
-    ok, method = is_zero(
-        sp.Matrix(printed) - sp.Matrix(derived) if isinstance(printed, sp.MatrixBase) else printed - derived
-    )
-    status = HOLDS if ok else MISPRINT
+    """Row comparing a printed form with the derived one (consequence applies when they differ).
+
+    Where they differ, the row shows only the differing entries: printed, derived and their
+    simplified difference, as LaTeX."""
+    matrix = isinstance(printed, sp.MatrixBase)
+    P_, D_ = (sp.Matrix(printed), sp.Matrix(derived)) if matrix else (sp.Matrix([printed]), sp.Matrix([derived]))
+    ok, method = is_zero(P_ - D_)
+    if ok:
+        return Row(eq, f"{what} [{method}]", HOLDS)
+    bad = [(i, j) for i in range(P_.rows) for j in range(P_.cols) if not is_zero(P_[i, j] - D_[i, j])[0]]
+
+    def show(m: sp.Matrix, k: tuple[int, int]) -> str:
+        where = f"[{k[0]},{k[1]}]: " if P_.shape != (1, 1) else ""
+        return where + tex(m[k], limit)
+
+    limit = TEX_LIMIT
+    printed_cell, derived_cell = "; ".join(show(P_, k) for k in bad), "; ".join(show(D_, k) for k in bad)
+    limit = 3 * TEX_LIMIT
+    diff = [show(sp.Matrix(P_.rows, P_.cols, lambda i, j: simplest(P_[i, j] - D_[i, j])), k) for k in bad]
     return Row(
         eq,
         f"{what} [{method}]",
-        status,
-        _fmt(printed) if not ok else "",
-        _fmt(derived) if not ok else "",
-        consequence if not ok else "",
+        MISPRINT,
+        printed_cell,
+        derived_cell,
+        consequence,
+        "; ".join(diff),
     )
 
 
+def simplest(e: sp.Expr) -> sp.Expr:
+    """A short form of e: simplified when that is cheap, else factored."""
+    e = sp.expand(e)
+    if sp.count_ops(e) < 150:
+        return sp.simplify(e)
+    return sp.factor_terms(e)
+
+
+TEX_LIMIT = 400
+
+
+def tex(e, limit: int = TEX_LIMIT) -> str:
+    """Inline LaTeX for a table cell on a code host ('|' would end the cell)."""
+    text = sp.latex(e)
+    if len(text) > limit:
+        return f"(a {len(text)}-character expression; see the difference)"
+    return "$" + text.replace("|", "\\vert ") + "$"
+
+
 def _fmt(e) -> str:
-    if isinstance(e, sp.MatrixBase):
-        e = e.tolist()
-    return "`" + sp.sstr(e) + "`"
+    return tex(sp.Matrix(e) if isinstance(e, sp.MatrixBase) else e)
 
 
 # ---------------------------------------------------------------- kinematics
@@ -196,6 +237,7 @@ def plant_rows() -> list[Row]:
             "stabilise it; with the order of (71) it has a positive one",
         )
     )
+    rows += dissipation_rows()
     for var in (var_d, var_p):
         rows += physical_rows(var)
     rows += reduction_rows(var_d, var_p)
@@ -252,16 +294,18 @@ def power_balance(var: P.Variant, red: P.Reduced) -> sp.Expr:
 
 
 def power_balance_row(var: P.Variant, red: P.Reduced) -> Row:
-    res = power_balance(var, red)
+    res = power_balance(var, red).subs(P.friction_substitution())
     what = (
-        f"[{var.name} plant] power balance: U.I = R|I|^2 + friction + B_m|w_m|^2 + d/dt(chassis + rotor "
-        "kinetic + magnetic energy) + disturbance power, with K_b = K_m (SI units)"
+        f"[{var.name} plant] power balance: U.I = R|I|^2 + F(q').q' + B_m|w_m|^2 + d/dt(chassis + rotor "
+        "kinetic + magnetic energy) + disturbance power, with K_b = K_m (SI units) and F the friction law "
+        "(every term of plant.friction_terms) substituted"
     )
     ok, m = is_zero(res)
     if ok:
         return Row("(28)", f"{what} [{m}]", HOLDS)
-    pts = _points(res.free_symbols, 5, 2)
-    worst = max(abs(float(res.evalf(subs=pt))) for pt in pts)
+    syms = sorted(res.free_symbols, key=str)
+    f = sp.lambdify(syms, res, modules=["mpmath"])
+    worst = max(abs(float(f(*[pt[x] for x in syms]))) for pt in _points(syms, 5, 2))
     return Row(
         "(28)",
         what,
@@ -271,6 +315,33 @@ def power_balance_row(var: P.Variant, red: P.Reduced) -> Row:
         "the printed plant creates or destroys energy: its motor and wheel ordering (73) vs (71) "
         "do not describe one machine",
     )
+
+
+def dissipation_rows() -> list[Row]:
+    """Each friction term F_k(q') dissipates: F_k . q' >= 0 for every q' and heading, with the sign
+    as printed and smoothed (tanh), at 200 seeded points with every coefficient >= 0."""
+    rows = []
+    for name, term in P.friction_terms(P.qd).items():
+        power = term.dot(P.qd)
+        worst = math.inf
+        for width in (0.0, 0.05):
+            expr = power.subs(s.eps_f, width)
+            syms = sorted(expr.free_symbols, key=str)
+            f = sp.lambdify(syms, expr, modules=["math", {"sign": lambda x: math.copysign(1.0, x) if x else 0.0}])
+            for pt in _points(syms, 100, 5):
+                worst = min(worst, float(f(*[pt[x] for x in syms])))
+        ok = worst >= -1e-12
+        rows.append(
+            Row(
+                "(70)",
+                f"{name} dissipates: F . q' >= 0 (sign and tanh, 200 seeded q', theta, coefficients >= 0)",
+                HOLDS if ok else "FAILS",
+                "",
+                "" if ok else f"F . q' = {worst:.3g} W at a seeded point",
+                "" if ok else "the term feeds energy into the robot: it is not friction",
+            )
+        )
+    return rows
 
 
 def reduction_rows(var_d: P.Variant, var_p: P.Variant) -> list[Row]:
@@ -482,28 +553,57 @@ def controller_rows(law: Callable[[sab.Channel], sp.Expr] | None = None) -> list
     return rows
 
 
+GROUPS = ("plant", "law", "loop", "comparison")
+
+
 def all_rows() -> list[Row]:
+    """Every check on the SymPy model; the checks on the emitted loop are in loop_checks."""
     from derive.comparison_checks import comparison_rows  # it builds on this module
 
-    return kinematic_rows() + plant_rows() + controller_rows() + comparison_rows()
+    def tag(rows: list[Row], group: str) -> list[Row]:
+        return [replace(r, group=group) for r in rows]
+
+    return (
+        tag(kinematic_rows(), "law")
+        + tag(plant_rows(), "plant")
+        + tag(controller_rows(), "law")
+        + tag(comparison_rows(), "comparison")
+    )
 
 
 def markdown(rows: list[Row]) -> str:
     head = (
         "# Verification of the paper's equations\n\n"
-        "Written by `nox -s derive` from `derive/checks.py`; do not edit by hand.\n"
+        "Written by `python -m derive` from `derive/checks.py` and `derive/loop_checks.py`; do not edit by hand.\n"
         "Wheel convention: 1 = left, 2 = right. 'MISPRINT': the printed form differs from the "
-        "derivation; 'FAILS': a physical property does not hold.\n\n"
-        "| eq | checked | outcome | printed | derived | consequence |\n|---|---|---|---|---|---|\n"
+        "derivation; 'FAILS': a property does not hold. Where a printed form differs, only the "
+        "differing entries [i,j] (counted from 0) are shown, with their simplified difference (printed - derived). "
+        "`python -m derive` exits non-zero when an outcome differs from the one recorded in "
+        "`derive/expected.py`.\n\n"
     )
 
     def cell(text: str) -> str:
-        return text.replace("|", "\\|")  # |x| in a cell must not end it
+        return text.replace("|", "\\|") if "$" not in text else text  # |x| in a cell must not end it
 
-    body = "".join(
-        "| " + " | ".join(cell(c) for c in (r.eq, r.checked, r.status, r.printed, r.derived, r.consequence)) + " |\n"
-        for r in rows
-    )
-    n_mis = sum(r.status == MISPRINT for r in rows)
-    n_fail = sum(r.status == "FAILS" for r in rows)
-    return head + body + f"\n{len(rows)} rows: {n_mis} misprints, {n_fail} failed physical checks.\n"
+    body = ""
+    for group in GROUPS:
+        sel = [r for r in rows if r.group == group]
+        if not sel:
+            continue
+        body += f"## {group}\n\n| eq | checked | outcome | printed | derived | printed - derived | consequence |\n"
+        body += "|---|---|---|---|---|---|---|\n"
+        body += "".join(
+            "| "
+            + " | ".join(cell(c) for c in (r.eq, r.checked, r.status, r.printed, r.derived, r.difference, r.consequence))
+            + " |\n"
+            for r in sel
+        )
+        body += "\n"
+
+    def count(group: str) -> str:
+        sel = [r for r in rows if r.group == group]
+        mis = sum(r.status == MISPRINT for r in sel)
+        fail = sum(r.status == "FAILS" for r in sel)
+        return f"{group}: {len(sel)} rows, {mis} misprints, {fail} failures"
+
+    return head + body + f"{len(rows)} rows. " + "; ".join(count(g) for g in GROUPS) + ".\n"

@@ -14,6 +14,7 @@ from derive import kinematics as K
 from derive import plant as P
 from derive import sab
 from derive import symbols as s
+from derive.parameters import declared, entry_of
 
 
 def _vec(prefix: str, n: int) -> list[sp.Symbol]:
@@ -37,10 +38,11 @@ STATE = (
 )
 STATE_NAMES = tuple(str(v) for v in STATE)
 
-KIN_PARAMS = (s.v_ref, s.w_ref, s.k_a, s.k_b, s.k_c)
-SAB_PARAMS = (*s.k1, *s.k2, *s.k3, *s.gam, *s.rho, s.eps_s, *s.e0, *s.de0, *sab.MASK)
-DIST_PARAMS = (*s.a1, *s.b1, *s.a2, *s.b2, s.w_dist)
-PARAMS = (*s.PLANT_PARAMS, *KIN_PARAMS, *SAB_PARAMS, *DIST_PARAMS, s.U_max, s.sat_on)
+# the parameter vector of the SAB loops: every declared input except the comparison controllers'
+COMPARISON_ONLY = ("asmdac", "asgrc")
+PARAMS = tuple(
+    p for p in declared() if entry_of(p).section not in COMPARISON_ONLY and entry_of(p).rule != "nominal_copy"
+)
 PARAM_NAMES = tuple(str(p) for p in PARAMS)
 
 OUTPUT_NAMES = (

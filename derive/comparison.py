@@ -24,12 +24,15 @@ from derive import kinematics as K
 from derive import plant as P
 from derive import symbols as s
 from derive.closed_loop import disturbances
+from derive.parameters import ordered, symbols
 
 tau_w = sp.Matrix(sp.symbols("tau_L tau_R", real=True))  # wheel torques, wheel 1 = left
 TORQUE_STATE = (s.x, s.y, s.theta, s.h1, s.v, s.w)
-TORQUE_PLANT_PARAMS = (s.b, s.d, s.I_w, s.m_c, s.r_w, s.f_v, s.f_c, s.eps_f)
-NOMINAL = dict(zip((s.b, s.d, s.I_w, s.m_c, s.r_w), sp.symbols("b0 d0 I_w0 m_c0 r_w0", positive=True)))
+NOMINAL = dict(zip((s.b, s.d, s.I_w, s.m_c, s.r_w), symbols("", "nominal")))
 HDD = sp.Matrix([s.vd, s.wd])
+# the scenario keys the torque plant leaves out by design (the runtime refuses any other key of
+# [robot] or [disturbance] that is not an input of these loops)
+NOT_MODELLED = ("motor.*", "disturbance.a2", "disturbance.b2", "simulation.saturation")
 
 
 def torque_plant_hddot(red: P.Reduced) -> sp.Matrix:
@@ -83,8 +86,6 @@ def _disturbed_plant(red: P.Reduced, torque: sp.Matrix) -> sp.Matrix:
 
 
 REF_STATE = (s.x_r, s.y_r, s.th_r)
-REF_PARAMS = (s.v_ref, s.w_ref)
-DIST_PARAMS = (*s.a1, *s.b1, s.w_dist)
 J_idx = sp.symbols("J_e1 J_e2 J_e3 J_e4", real=True)
 
 
@@ -97,11 +98,10 @@ xi1 = sp.Symbol("xi1", real=True)
 D_hat = sp.Matrix(sp.symbols("D_hat1 D_hat2", real=True))
 k_hat = sp.Symbol("k_hat", real=True)
 ec0 = sp.Matrix(sp.symbols("ec0_1 ec0_2", real=True))  # e_c(0), constant, set by the runtime
-Qg, Pg, Ng, beta_a, zeta_a = sp.symbols("Q P N beta zeta", positive=True)
-l1, l2 = sp.symbols("l1 l2", negative=True)
-gam1, gam2, k_d, k_e, k_f = sp.symbols("gamma1 gamma2 k_d k_e k_f", positive=True)
-printed_ff = sp.Symbol("printed_81", nonnegative=True)  # 1: the feedforward of (81) as printed
-ASMDAC_GAINS = (Qg, Pg, Ng, beta_a, zeta_a, l1, l2, gam1, gam2, k_d, k_e, k_f, printed_ff)
+Qg, Pg, Ng, beta_a, zeta_a, l1, l2, gam1, gam2, k_d, k_e, k_f = (
+    symbols("asmdac", k)[0] for k in "Q P N beta zeta l1 l2 gamma1 gamma2 k_d k_e k_f".split()
+)
+printed_ff = symbols("asmdac", "printed_81")[0]  # 1: the feedforward of (81) as printed
 
 
 def eta2(e: sp.Matrix = K.ep) -> sp.Matrix:
@@ -171,7 +171,7 @@ def asmdac_loop(red: P.Reduced, var: P.Variant) -> ComparisonLoop:
     outputs = sp.Matrix([*ep_expr, *e_c, *tau, *sv, *eta2().subs(sub)])
     names = ("e_p1", "e_p2", "e_p3", "edot1", "edot2", "tau1", "tau2", "s1", "s2", "eta2_1", "eta2_2")
     state = (*TORQUE_STATE, *REF_STATE, xi1, *D_hat, k_hat, *ec0, *J_idx)
-    params = (*TORQUE_PLANT_PARAMS, *REF_PARAMS, *DIST_PARAMS, *NOMINAL.values(), *ASMDAC_GAINS)
+    params = ordered(rhs.free_symbols | outputs.free_symbols)
     return ComparisonLoop("asmdac", state, params, rhs, outputs, names)
 
 
@@ -179,11 +179,9 @@ def asmdac_loop(red: P.Reduced, var: P.Variant) -> ComparisonLoop:
 h1_r = sp.Symbol("h1_ref", real=True)
 theta_hat = sp.Matrix(sp.symbols("theta_hat0:3", real=True))
 gamma_a = sp.Symbol("gamma_hat", real=True)  # the adaptive gamma of (91)
-alpha = sp.symbols("alpha0:4", positive=True)
-zeta_g, w_g, beta_g = sp.symbols("zeta_g w_g beta_g", positive=True)
-G = sp.symbols("G_1 G_2", positive=True)
-Om = sp.symbols("Omega_1 Omega_2", positive=True)
-ASGRC_GAINS = (*alpha, zeta_g, w_g, beta_g, *G, *Om)
+alpha = (*symbols("asgrc", "alpha"), *symbols("asgrc", "alpha3"))
+zeta_g, w_g, beta_g = (symbols("asgrc", k)[0] for k in ("zeta", "w", "beta"))
+G, Om = symbols("asgrc", "G"), symbols("asgrc", "Omega")
 
 
 def asgrc_errors() -> tuple[sp.Matrix, sp.Matrix]:
@@ -223,7 +221,7 @@ def asgrc_loop(red: P.Reduced, var: P.Variant) -> ComparisonLoop:
     outputs = sp.Matrix([*ep_expr, *e, *edot, *tau, *tau_h])
     names = ("e_p1", "e_p2", "e_p3", "e1", "e2", "edot1", "edot2", "tau1", "tau2", "tau_h1", "tau_h2")
     state = (*TORQUE_STATE, *REF_STATE, h1_r, *theta_hat, gamma_a, *J_idx)
-    params = (*TORQUE_PLANT_PARAMS, *REF_PARAMS, *DIST_PARAMS, *NOMINAL.values(), *ASGRC_GAINS)
+    params = ordered(rhs.free_symbols | outputs.free_symbols)
     return ComparisonLoop("asgrc", state, params, rhs, outputs, names)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from functools import cache
 from pathlib import Path
 
 import casadi as ca
@@ -11,16 +12,24 @@ import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
 from derive import checks, comparison, sab
+from derive.gate import unexpected
+from derive.loop_checks import loop_rows
 from derive import closed_loop as CL
 from derive import kinematics as K
 from derive import plant as P
 from derive import symbols as s
-from derive.casadi_bridge import matrix_to_casadi
+from derive.casadi_bridge import UnboundSymbol, matrix_to_casadi
+from derive.parameters import TABLE, declared, ordered
+from derive.parameters import markdown as parameters_markdown
 from derive.integrator import BLOCK, COEFFICIENTS, etdrk4_step, linear_part
 
 DERIVE_DIR = Path(__file__).resolve().parent
 C_NAME = "wmrsab_model"
 VARIANTS = ("derived", "printed")
+
+
+class DeriveError(Exception):
+    """A problem in derive/ that `python -m derive` reports in one line."""
 
 
 def _sx(name: str, syms) -> tuple[ca.SX, dict]:
@@ -32,113 +41,121 @@ def _loops() -> dict[str, CL.Loop]:
     return {"derived": CL.build(P.derived_variant()), "printed": CL.build(P.printed_variant())}
 
 
+def _params_of(*exprs: sp.Matrix, exclude=()) -> tuple[sp.Symbol, ...]:
+    """The declared parameters an expression uses, in table order (its parameter input)."""
+    free = set().union(*(e.free_symbols for e in exprs)) - set(exclude)
+    return ordered(free)
+
+
+_PARAM_INPUTS: dict[str, dict[str, tuple[str, ...]]] = {}  # function -> parameter input -> names
+
+
+def function(name: str, inputs: list[tuple[str, object]], outputs: list[tuple[str, sp.Matrix]]) -> ca.Function:
+    """A CasADi function of named inputs (each a tuple of SymPy symbols) whose
+    outputs are SymPy matrices. A free symbol bound to no input is a one-line DeriveError."""
+    sx_in, env = [], {}
+    declared_names = {str(p) for p in declared()}
+    for label, syms in inputs:
+        if syms and all(str(x) in declared_names for x in syms):
+            _PARAM_INPUTS.setdefault(name, {})[label] = tuple(str(x) for x in syms)
+        v, e = _sx(label, syms)
+        sx_in.append(v)
+        env.update(e)
+    try:
+        out = [matrix_to_casadi(m, env) for _, m in outputs]
+    except UnboundSymbol as exc:
+        raise DeriveError(
+            f"{name}: symbol {exc} is neither a state, an input nor a parameter declared in derive/parameters.py"
+        ) from None
+    return ca.Function(name, sx_in, out, [n for n, _ in inputs], [n for n, _ in outputs])
+
+
 def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     """Every emitted function. Parameters are inputs, never constants."""
     out: list[ca.Function] = []
-    t = ca.SX.sym("t")
-    env_t = {s.t: t}
-    X, env_x = _sx("x", CL.STATE)
-    Pv, env_p = _sx("p", CL.PARAMS)
-    env = {**env_t, **env_x, **env_p}
+    T = ("t", (s.t,))
     n = len(CL.STATE)
     for name, loop in loops.items():
-        rhs = ca.Function(
-            f"closed_loop_{name}", [t, X, Pv], [matrix_to_casadi(loop.rhs, env)], ["t", "x", "p"], ["xdot"]
-        )
+        ins = [T, ("x", CL.STATE), ("p", CL.PARAMS)]
+        rhs = function(f"closed_loop_{name}", ins, [("xdot", loop.rhs)])
         lam = linear_part(rhs, n, len(CL.PARAMS), f"stiff_{name}")
-        outputs = ca.Function(
-            f"outputs_{name}", [t, X, Pv], [matrix_to_casadi(loop.outputs, env)], ["t", "x", "p"], ["y"]
-        )
+        outputs = function(f"outputs_{name}", ins, [("y", loop.outputs)])
         step = etdrk4_step(rhs, n, len(CL.PARAMS))
         step = ca.Function(f"step_{name}", step.sx_in(), step.call(step.sx_in()), step.name_in(), step.name_out())
         out += [rhs, lam, outputs, step]
-        # the plant alone
-        xp, env_xp = _sx("x", s.PLANT_STATE)
-        u, env_u = _sx("U", P.voltage)
-        td, env_td = _sx("tau_d", P.tau_d)
-        tv, env_tv = _sx("tau_v", P.tau_v)
-        pp, env_pp = _sx("p_plant", s.PLANT_PARAMS)
-        plant = P.plant_rhs(loop.reduced).subs(P.friction_substitution())
-        env_plant = {**env_xp, **env_u, **env_td, **env_tv, **env_pp}
+        plant = plant_expression(loop)
         out.append(
-            ca.Function(
+            function(
                 f"plant_{name}",
-                [xp, u, td, tv, pp],
-                [matrix_to_casadi(plant, env_plant)],
-                ["x", "U", "tau_d", "tau_v", "p_plant"],
-                ["xdot"],
+                [("x", s.PLANT_STATE), ("U", tuple(P.voltage)), ("tau_d", tuple(P.tau_d)), ("tau_v", tuple(P.tau_v)),
+                 ("p_plant", plant_params())],
+                [("xdot", plant)],
             )
-        )
+        )  # fmt: skip
     # kinematic law (22) with h_d' and h_d''
-    q, env_q = _sx("q", P.q)
-    qr, env_qr = _sx("q_ref", K.q_ref)
-    hd, env_hd = _sx("hdot", P.hdot)
-    pk, env_pk = _sx("p_kin", CL.KIN_PARAMS)
     ep_expr = K.posture_error()
     sub = dict(zip(K.ep, ep_expr))
-    env_k = {**env_q, **env_qr, **env_hd, **env_pk}
+    kin = [ep_expr, K.kinematic_law().subs(sub), K.desired_acceleration().subs(sub)]
     out.append(
-        ca.Function(
+        function(
             "kinematic_law",
-            [q, qr, hd, pk],
-            [
-                matrix_to_casadi(ep_expr, env_k),
-                matrix_to_casadi(K.kinematic_law().subs(sub), env_k),
-                matrix_to_casadi(K.desired_acceleration().subs(sub), env_k),
-            ],
-            ["q", "q_ref", "hdot", "p_kin"],
-            ["e_p", "hd_dot", "hd_ddot"],
+            [("q", tuple(P.q)), ("q_ref", tuple(K.q_ref)), ("hdot", tuple(P.hdot)), ("p_kin", _params_of(*kin))],
+            list(zip(("e_p", "hd_dot", "hd_ddot"), kin)),
         )
     )
     # SAB control (63) and adaptation (65), both channels
     ch = CL.CH
-    z1, env_z1 = _sx("z1", [c.z1 for c in ch])
-    z2, env_z2 = _sx("e", [c.z2 for c in ch])
-    z3, env_z3 = _sx("edot", [c.z3 for c in ch])
-    hdd, env_hdd = _sx("hd_ddot", [c.hdd_d for c in ch])
-    th, env_th = _sx("theta_hat", list(ch[0].theta_hat) + list(ch[1].theta_hat))
-    ps, env_ps = _sx("p_sab", CL.SAB_PARAMS)
-    env_s = {**env_t, **env_z1, **env_z2, **env_z3, **env_hdd, **env_th, **env_ps}
     law = sp.Matrix([sab.control_law(c, sign_fn=lambda z: P.smooth_sign(z, s.eps_s)) for c in ch])
     adapt = sp.Matrix([*sab.adaptation_law(ch[0]), *sab.adaptation_law(ch[1])])
     V3t = sp.Matrix([sab.V3_tracking(ch[0]) + sab.V3_tracking(ch[1])])
     out.append(
-        ca.Function(
+        function(
             "sab_law",
-            [t, z1, z2, z3, hdd, th, ps],
-            [matrix_to_casadi(law, env_s), matrix_to_casadi(adapt, env_s), matrix_to_casadi(V3t, env_s)],
-            ["t", "z1", "e", "edot", "hd_ddot", "theta_hat", "p_sab"],
-            ["U", "theta_hat_dot", "V3_track"],
+            [T, ("z1", tuple(c.z1 for c in ch)), ("e", tuple(c.z2 for c in ch)), ("edot", tuple(c.z3 for c in ch)),
+             ("hd_ddot", tuple(c.hdd_d for c in ch)), ("theta_hat", (*ch[0].theta_hat, *ch[1].theta_hat)),
+             ("p_sab", _params_of(law, adapt, V3t))],
+            [("U", law), ("theta_hat_dot", adapt), ("V3_track", V3t)],
         )
-    )
+    )  # fmt: skip
     for cl in comparison.loops():
         out += comparison_functions(cl)
-    ep_sym, env_ep = _sx("e_p", K.ep)
-    pkb, env_kb = _sx("kb", [s.k_b])
     out.append(
-        ca.Function(
-            "lyapunov_k",
-            [ep_sym, pkb],
-            [matrix_to_casadi(sp.Matrix([K.lyapunov_k()]), {**env_ep, **env_kb})],
-            ["e_p", "kb"],
-            ["V_k"],
+        function(
+            "lyapunov_k", [("e_p", tuple(K.ep)), ("kb", (s.k_b,))], [("V_k", sp.Matrix([K.lyapunov_k()]))]
         )
     )
     return out
 
 
+def plant_expression(loop: CL.Loop) -> sp.Matrix:
+    return P.plant_rhs(loop.reduced).subs(P.friction_substitution())
+
+
+@cache
+def plant_params() -> tuple[sp.Symbol, ...]:
+    """The parameters of the plant functions: those either plant variant uses."""
+    return ordered(
+        set().union(*(P.plant_rhs(P.reduce(v)).subs(P.friction_substitution()).free_symbols for v in P.variants()))
+    )
+
+
 def comparison_functions(cl: comparison.ComparisonLoop) -> list[ca.Function]:
     """closed_loop_, stiff_ (empty: not stiff), outputs_ and step_ (RK4) of a torque-plant loop."""
-    t = ca.SX.sym("t")
-    X, env_x = _sx("x", cl.state)
-    Pv, env_p = _sx("p", cl.params)
-    env = {s.t: t, **env_x, **env_p}
+    ins = [("t", (s.t,)), ("x", cl.state), ("p", cl.params)]
     n, npar = len(cl.state), len(cl.params)
-    rhs = ca.Function(f"closed_loop_{cl.name}", [t, X, Pv], [matrix_to_casadi(cl.rhs, env)], ["t", "x", "p"], ["xdot"])
-    outputs = ca.Function(f"outputs_{cl.name}", [t, X, Pv], [matrix_to_casadi(cl.outputs, env)], ["t", "x", "p"], ["y"])
+    rhs = function(f"closed_loop_{cl.name}", ins, [("xdot", cl.rhs)])
+    outputs = function(f"outputs_{cl.name}", ins, [("y", cl.outputs)])
     step = etdrk4_step(rhs, n, npar, block=())
     step = ca.Function(f"step_{cl.name}", step.sx_in(), step.call(step.sx_in()), step.name_in(), step.name_out())
     return [rhs, linear_part(rhs, n, npar, f"stiff_{cl.name}", block=()), outputs, step]
+
+
+def unused_parameters(funcs: list[ca.Function], loops: dict[str, CL.Loop]) -> list[str]:
+    """Declared parameters that no emitted expression uses (a declaration with no use in the model)."""
+    used = set().union(*(lp.rhs.free_symbols | lp.outputs.free_symbols for lp in loops.values()))
+    for cl in comparison.loops():
+        used |= set(cl.params)
+    return [str(p) for p in declared() if p not in used]
 
 
 class _Printer(PythonCodePrinter):
@@ -177,8 +194,8 @@ def input_hashes() -> dict[str, str]:
     return {p.name: _sha(p) for p in sorted(DERIVE_DIR.glob("*.py"))}
 
 
-def write_all(out: Path) -> list[str]:
-    """Regenerate everything into out/. Returns the list of files written."""
+def write_all(out: Path) -> tuple[list[str], list[str]]:
+    """Regenerate everything into out/. Returns the files written and the gate's failures."""
     out.mkdir(parents=True, exist_ok=True)
     loops = _loops()
     funcs = functions(loops)
@@ -195,9 +212,10 @@ def write_all(out: Path) -> list[str]:
         "state": list(CL.STATE_NAMES),
         "params": list(CL.PARAM_NAMES),
         "plant_state": list(s.PLANT_STATE_NAMES),
-        "plant_params": [str(p) for p in s.PLANT_PARAMS],
-        "kin_params": [str(p) for p in CL.KIN_PARAMS],
-        "sab_params": [str(p) for p in CL.SAB_PARAMS],
+        "plant_params": [str(p) for p in plant_params()],
+        "kin_params": list(_PARAM_INPUTS["kinematic_law"]["p_kin"]),
+        "sab_params": list(_PARAM_INPUTS["sab_law"]["p_sab"]),
+        "parameters": [e.as_json() for e in TABLE],
         "outputs": list(CL.OUTPUT_NAMES),
         "variants": list(VARIANTS),
         "stiff_block": list(BLOCK),
@@ -206,6 +224,7 @@ def write_all(out: Path) -> list[str]:
                 "state": [str(v) for v in cl.state],
                 "params": [str(v) for v in cl.params],
                 "outputs": list(cl.output_names),
+                "not_modelled": list(comparison.NOT_MODELLED),
             }
             for cl in comparison.loops()
         },
@@ -221,13 +240,20 @@ def write_all(out: Path) -> list[str]:
         },
     }
     (out / "model.json").write_text(json.dumps(model, indent=1) + "\n")
-    (out / "VERIFICATION.md").write_text(checks.markdown(checks.all_rows()))
+    (out / "PARAMETERS.md").write_text(parameters_markdown())
+    rows = checks.all_rows() + loop_rows(funcs)
+    (out / "VERIFICATION.md").write_text(checks.markdown(rows))
+    failures = unexpected(rows) + [
+        f"parameter {name} is declared in derive/parameters.py but used by no emitted function"
+        for name in unused_parameters(funcs, loops)
+    ]
     files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file() and p.name != "manifest.json")
     manifest = {
         "inputs": input_hashes(),
         "outputs": {f: _sha(out / f) for f in files},
         "sympy": sp.__version__,
         "casadi": ca.__version__,
+        "gate_failures": failures,  # checks whose outcome differs from derive/expected.py
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
-    return files
+    return files, failures

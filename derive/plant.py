@@ -8,6 +8,7 @@ between "derived" and "printed" is where the matrices come from.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import sympy as sp
 
@@ -119,9 +120,20 @@ def printed_matrices() -> dict[str, sp.Matrix]:
 F_sym = sp.Matrix(sp.symbols("F_x F_y F_theta", real=True))
 
 
+def friction_terms(rates: sp.Matrix) -> dict[str, sp.Matrix]:
+    """Every resistive generalised force on the chassis, by name, as a function of q' (world frame).
+
+    F of (27) is their sum. Each term gets its own dissipation row (F_k . q' >= 0) in
+    VERIFICATION.md; a new resistive force of the model is one more entry here."""
+    return {
+        "viscous friction f_v q' of (70)": s.f_v * rates,
+        "Coulomb friction f_c sgn(q') of (70)": rates.applyfunc(lambda r: s.f_c * smooth_sign(r, s.eps_f)),
+    }
+
+
 def friction_law(rates: sp.Matrix) -> sp.Matrix:
-    """F(q') of (70) with its coefficients as symbols: f_v q' + f_c sgn(q')."""
-    return rates.applyfunc(lambda r: s.f_v * r + s.f_c * smooth_sign(r, s.eps_f))
+    """F(q'): the sum of friction_terms (as printed, (70) is f_v q' + f_c sgn(q'))."""
+    return sum(friction_terms(rates).values(), sp.zeros(3, 1))
 
 
 def friction_substitution() -> dict[sp.Symbol, sp.Expr]:
@@ -146,12 +158,14 @@ class Variant:
     J: sp.Matrix
 
 
+@cache
 def derived_variant() -> Variant:
     M, C, _ = lagrangian_inertia()
     A, B, J = wheel_geometry()
     return Variant("derived", M, C, A, B, J)
 
 
+@cache
 def printed_variant() -> Variant:
     p = printed_matrices()
     return Variant("printed", p["M"], p["C"], p["A"], p["B"], p["J"])
@@ -177,7 +191,22 @@ class Reduced:
     idot: sp.Matrix  # (33) solved for the current derivative
 
 
+def variants() -> tuple[Variant, Variant]:
+    return derived_variant(), printed_variant()
+
+
+_REDUCED: dict[int, tuple[Variant, Reduced]] = {}
+
+
 def reduce(var: Variant) -> Reduced:
+    """(30)-(33) for var, computed once per variant object (the reduction is the slow part)."""
+    hit = _REDUCED.get(id(var))
+    if hit is None or hit[0] is not var:
+        hit = _REDUCED[id(var)] = (var, _reduce(var))
+    return hit[1]
+
+
+def _reduce(var: Variant) -> Reduced:
     """(30)-(33): substitute q' = S h' (8) and q'' = S h'' + S' h' (30), solve for h'', I'."""
     S = selection_matrix()
     qdot_adm = S * hdot

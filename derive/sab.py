@@ -11,10 +11,11 @@ from dataclasses import dataclass
 import sympy as sp
 
 from derive import symbols as s
+from derive.parameters import MAX_TAYLOR_ORDER, symbols
 
 # Largest Taylor orders emitted. The orders m1, m2, m3 actually used are runtime inputs: a mask
 # zeroes the regressor entries above them, so changing an order never recompiles.
-MAX_ORDERS = (3, 3, 3)
+MAX_ORDERS = (MAX_TAYLOR_ORDER,) * 3
 DEFAULT_ORDERS = (1, 1, 1)
 
 
@@ -56,7 +57,7 @@ class Channel:
     de0: sp.Symbol
 
 
-MASK = sp.Matrix(sp.symbols(f"mask_0:{n_theta()}", nonnegative=True))
+MASK = sp.Matrix(symbols("", "mask"))
 
 
 def channel(i: int) -> Channel:

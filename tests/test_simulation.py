@@ -101,24 +101,22 @@ def test_open_loop_straight_line_reaches_the_closed_form_speed():
     """Equal constant voltages, no Coulomb friction: a linear system with a closed-form v_ss."""
     m = load_model()
     plant = ca.external("plant_derived", str(compiled_library(m.root)))
-    sc = wmrsab.Scenario()
+    sc = wmrsab.with_changes(wmrsab.Scenario(), {"robot": {"f_c": 0.0}})
     r, mo = sc.robot, sc.motor
-    pp = np.array(
-        [r.b, r.d, r.I_w, r.m_c, r.r_w, mo.R_m, mo.L_m, mo.K_b, mo.K_m, mo.J_m, mo.B_m, mo.r_g, r.f_v, 0.0, 0.0]
-    )
+    pp = parameter_vector(sc, m, names=m.plant_params)
     U = 12.0
     sol = solve_ivp(
         lambda t, x: np.asarray(plant(x, [U, U], [0, 0, 0], [0, 0], pp)).ravel(),
         (0, 5),
-        np.zeros(8),
+        np.zeros(len(m.plant_state)),
         method="Radau",
         rtol=1e-10,
         atol=1e-12,
     )
     k = mo.r_g * r.r_w
     v_ss = 2 * mo.K_m * U / (k * mo.R_m) / (r.f_v + 2 * mo.B_m / k**2 + 2 * mo.K_m * mo.K_b / (k**2 * mo.R_m))
-    assert sol.y[4, -1] == pytest.approx(v_ss, rel=1e-8)
-    assert abs(sol.y[5, -1]) < 1e-12  # no turning
+    assert sol.y[m.plant_state.index("v"), -1] == pytest.approx(v_ss, rel=1e-8)
+    assert abs(sol.y[m.plant_state.index("w"), -1]) < 1e-12  # no turning
 
 
 def test_divergence_is_a_status_and_keeps_the_series():

@@ -22,6 +22,22 @@ def generated_dir() -> Path:
     raise StaleGeneratedCode("generated code not found: run `nox -s derive` in a source checkout")
 
 
+@cache
+def model_json() -> dict:
+    """generated/model.json as a dict (its layout and the parameter table), without the hash checks
+    of load_model(): the scenario schema is read from it at import."""
+    path = generated_dir() / "model.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise StaleGeneratedCode(f"{path}: unreadable ({exc}): run `nox -s derive`") from None
+
+
+def manifest_digest(root: Path) -> str:
+    """A short hash identifying one generated/ (its manifest)."""
+    return hashlib.sha256((root / "manifest.json").read_bytes()).hexdigest()[:12]
+
+
 def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -39,6 +55,8 @@ class Model:
     default_orders: tuple[int, int, int]
     output_hashes: dict[str, str]
     comparison_loops: dict[str, dict[str, tuple[str, ...]]]  # name -> state, params, outputs
+    plant_params: tuple[str, ...] = ()
+    plant_state: tuple[str, ...] = ()
 
     @property
     def loops(self) -> tuple[str, ...]:
@@ -63,6 +81,12 @@ def load_model() -> Model:
             path = derive_dir / name
             if not path.exists() or _sha(path) != digest:
                 raise StaleGeneratedCode(f"derive/{name} changed after generated/ was written: run `nox -s derive`")
+    failures = manifest.get("gate_failures", [])
+    if failures:
+        raise StaleGeneratedCode(
+            f"{root} was written with {len(failures)} check(s) differing from derive/expected.py "
+            f"(first: {failures[0]}): fix derive/ and rerun `python -m derive`"
+        )
     m = json.loads((root / "model.json").read_text())
     return Model(
         root=root,
@@ -74,6 +98,9 @@ def load_model() -> Model:
         default_orders=tuple(m["default_taylor_orders"]),
         output_hashes=manifest["outputs"],
         comparison_loops={
-            k: {f: tuple(v[f]) for f in ("state", "params", "outputs")} for k, v in m["comparison_loops"].items()
+            k: {f: tuple(v[f]) for f in ("state", "params", "outputs", "not_modelled")}
+            for k, v in m["comparison_loops"].items()
         },
+        plant_params=tuple(m["plant_params"]),
+        plant_state=tuple(m["plant_state"]),
     )

@@ -17,55 +17,16 @@ import numpy as np
 from wmrsab._engine import engine
 from wmrsab._generated import load_model
 from wmrsab.errors import ScenarioError
-from wmrsab.scenario import Scenario, _check_numbers, with_changes
-from wmrsab.simulate import Result, indices_from_states, parameter_values, simulate
+from wmrsab.scenario import _SECTION_TYPES, Scenario, entries, with_changes
+from wmrsab.simulate import Result, indices_from_states, parameter_vector, simulate
 
 ASGRC_START = (1.0, -1.0, math.pi / 2)
 NOT_DEFINED = {"asmdac": ("e3",), "asgrc": ("e1", "e2")}  # '-' in Tables 5 and 7
 
 
-@dataclass(frozen=True)
-class Asmdac:
-    """Table 4, and the initial values the paper leaves open (xi1 = D_hat = k_hat = 0)."""
-
-    Q: float = 0.5
-    P: float = 1.0
-    N: float = 1.0
-    beta: float = 9.5
-    zeta: float = 0.0001
-    l1: float = -20.0
-    l2: float = -25.0
-    gamma1: float = 5.0
-    gamma2: float = 10.0
-    k_d: float = 0.365
-    k_e: float = 2.5
-    k_f: float = 1.5
-    printed_81: bool = False  # True: the feedforward of (81) exactly as printed (see VERIFICATION.md)
-    k_hat0: float = 0.0
-
-    def __post_init__(self) -> None:
-        _check_numbers("asmdac", self, skip=("printed_81",))
-        if self.l1 >= 0 or self.l2 >= 0:
-            raise ScenarioError("asmdac.l1, asmdac.l2: L of (85) must be negative definite")
-
-
-@dataclass(frozen=True)
-class Asgrc:
-    """Table 6, and the initial values (93) only bounds: theta_hat_j(0) > 0, gamma(0) > beta."""
-
-    alpha: tuple[float, float, float] = (10.0, 10.0, 10.0)
-    alpha3: float = 10.0
-    zeta: float = 0.1
-    w: float = 0.9
-    beta: float = 10.0
-    G: tuple[float, float] = (100.0, 100.0)
-    Omega: tuple[float, float] = (0.8, 0.8)
-    theta_hat0: tuple[float, float, float] = (0.1, 0.1, 0.1)
-    gamma0: float = 10.5
-
-    def __post_init__(self) -> None:
-        if min(self.theta_hat0) <= 0 or self.gamma0 <= self.beta:
-            raise ScenarioError("asgrc.theta_hat0 / gamma0: (93) needs theta_hat_j(0) > 0 and gamma(0) > beta")
+# the gains of Tables 4 and 6 are the [asmdac] and [asgrc] sections of the parameter table
+Asmdac = _SECTION_TYPES["asmdac"]
+Asgrc = _SECTION_TYPES["asgrc"]
 
 
 @dataclass
@@ -89,39 +50,42 @@ class ComparisonRun:
 
     @property
     def q(self) -> np.ndarray:
-        return self.states[:, 0:3]
+        return np.c_[self["x"], self["y"], self["theta"]]
 
     @property
     def q_ref(self) -> np.ndarray:
-        return self.states[:, 6:9]
+        return np.c_[self["x_ref"], self["y_ref"], self["theta_ref"]]
 
 
-def _params(kind: str, sc: Scenario, gains: Asmdac | Asgrc) -> np.ndarray:
-    model = load_model()
-    v = parameter_values(sc, model)
-    r = sc.robot
-    v.update({"b0": r.b, "d0": r.d, "I_w0": r.I_w, "m_c0": r.m_c, "r_w0": r.r_w})  # the controller's nominal model
-    if isinstance(gains, Asmdac):
-        v.update(
-            {
-                k: float(getattr(gains, k))
-                for k in ("Q", "P", "N", "beta", "zeta", "l1", "l2", "gamma1", "gamma2", "k_d", "k_e", "k_f")
-            }
-        )
-        v["printed_81"] = 1.0 if gains.printed_81 else 0.0
-    else:
-        v.update({f"alpha{j}": gains.alpha[j] for j in range(3)})
-        v.update({"alpha3": gains.alpha3, "zeta_g": gains.zeta, "w_g": gains.w, "beta_g": gains.beta})
-        v.update({"G_1": gains.G[0], "G_2": gains.G[1], "Omega_1": gains.Omega[0], "Omega_2": gains.Omega[1]})
-    return np.array([v[n] for n in model.comparison_loops[kind]["params"]], dtype=float)
+def refuse_unmodelled(kind: str, sc: Scenario) -> None:
+    """The torque plant implements every [robot] and [disturbance] key that is an input of its loop;
+    any other key set to a non-default value is refused (not ignored), except those it leaves out
+    by design (generated/model.json: not_modelled)."""
+    loop = load_model().comparison_loops[kind]
+    inputs, skip = set(loop["params"]), set(loop["not_modelled"])
+    for e in entries():
+        if e["section"] not in ("robot", "disturbance") or e["kind"] != "param":
+            continue
+        name = f"{e['section']}.{e['key']}"
+        if name in skip or f"{e['section']}.*" in skip or set(e["symbols"]) <= inputs:
+            continue
+        value = getattr(getattr(sc, e["section"]), e["key"])
+        if value != (tuple(e["default"]) if isinstance(e["default"], list) else e["default"]):
+            raise ScenarioError(f"{name} = {value}: not modelled by the torque-input comparison plant ({kind})")
 
 
-def _initial(kind: str, sc: Scenario, gains: Asmdac | Asgrc, p: np.ndarray) -> np.ndarray:
+def _params(kind: str, sc: Scenario, gains: Any) -> np.ndarray:
+    refuse_unmodelled(kind, sc)
+    sc = replace(sc, **{kind: gains})
+    return parameter_vector(sc, names=load_model().comparison_loops[kind]["params"])
+
+
+def _initial(kind: str, sc: Scenario, gains: Any, p: np.ndarray) -> np.ndarray:
     loop = load_model().comparison_loops[kind]
     x = dict.fromkeys(loop["state"], 0.0)
     x["x"], x["y"], x["theta"] = sc.initial.q
     x["x_ref"], x["y_ref"], x["theta_ref"] = sc.reference.q0
-    if isinstance(gains, Asmdac):
+    if kind == "asmdac":
         x["k_hat"] = gains.k_hat0
         x0 = np.array([x[n] for n in loop["state"]])
         y = engine().outputs(kind, np.zeros(1), x0[None, :], p)[0]
@@ -134,8 +98,9 @@ def _initial(kind: str, sc: Scenario, gains: Asmdac | Asgrc, p: np.ndarray) -> n
     return np.array([x[n] for n in loop["state"]], dtype=float)
 
 
-def run_comparison(kind: str, sc: Scenario, gains: Asmdac | Asgrc, h: float = 0.002) -> ComparisonRun:
+def run_comparison(kind: str, sc: Scenario, gains: Any = None, h: float = 0.002) -> ComparisonRun:
     """One torque-plant run of ASMDAC or ASGRC over [0, T] (classical RK4, step h)."""
+    gains = getattr(sc, kind) if gains is None else gains
     sim = sc.simulation
     sub = round(sim.sample / h)
     if sub < 1 or abs(sub * h - sim.sample) > 1e-9 * sim.sample:
@@ -184,14 +149,14 @@ def _rel_change(a: dict, b: dict) -> dict[str, float]:
 
 def compare(
     sc: Scenario | None = None,
-    asmdac: Asmdac | None = None,
-    asgrc: Asgrc | None = None,
+    asmdac: Any = None,
+    asgrc: Any = None,
     h: float = 0.002,
     progress=None,
 ) -> Comparison:
     """Both comparisons of Section 4, each also with its step halved."""
     sc = sc or Scenario()
-    asmdac, asgrc = asmdac or Asmdac(), asgrc or Asgrc()
+    asmdac, asgrc = asmdac or sc.asmdac, asgrc or sc.asgrc
     near = with_changes(sc, {"initial": {"q": ASGRC_START}})
     tick = progress or (lambda what: None)
     tick("proposed, main start")

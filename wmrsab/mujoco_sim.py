@@ -34,6 +34,26 @@ class MujocoUnavailable(WmrsabError):
     exit_code = 2
 
 
+# the plant keys this back end models (mujoco_model.py and the motor integration below); any
+# other key of [robot], [motor] or [disturbance] set to a non-default value is refused
+IMPLEMENTS = frozenset(
+    "robot.b robot.d robot.I_w robot.m_c robot.r_w robot.f_v robot.f_c "
+    "motor.U_max motor.R_m motor.L_m motor.K_b motor.K_m motor.J_m motor.B_m motor.r_g "
+    "disturbance.a1 disturbance.b1 disturbance.a2 disturbance.b2 disturbance.w".split()
+)
+
+
+def refuse_unmodelled(sc: Scenario) -> None:
+    from wmrsab.errors import ScenarioError
+    from wmrsab.scenario import non_default
+
+    for name, value in non_default(sc, ("robot", "motor", "disturbance")):
+        if name not in IMPLEMENTS:
+            raise ScenarioError(f"{name} = {value}: not modelled by the MuJoCo plant (--plant mujoco)")
+    if sc.simulation.variant != "derived":
+        raise ScenarioError("simulation.variant: the MuJoCo plant is the derived (physical) robot only")
+
+
 def _mujoco():
     os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering without a display
     try:
@@ -139,6 +159,7 @@ def run(
 ) -> MujocoResult:
     """One run over [0, T] on the MuJoCo plant; optional offscreen frames at the given times.
     open_loop: constant voltages instead of the controller (for the plant-to-plant check)."""
+    refuse_unmodelled(sc)
     mujoco = _mujoco()
     from wmrsab.mujoco_model import TIMESTEP, mjcf
     from wmrsab.simulate import parameter_values

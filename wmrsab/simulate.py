@@ -9,39 +9,68 @@ import numpy as np
 
 from wmrsab._engine import engine
 from wmrsab._generated import Model, load_model
-from wmrsab.scenario import Scenario
+from wmrsab.errors import StaleGeneratedCode
+from wmrsab.scenario import Scenario, entries
 
 
-def parameter_values(sc: Scenario, model: Model | None = None) -> dict[str, float]:
-    """Every scenario value a generated function may take, by its parameter name."""
-    model = model or load_model()
-    r, m, g, ref, dist, sim = sc.robot, sc.motor, sc.gains, sc.reference, sc.disturbance, sc.simulation
-    values: dict[str, float] = {
-        "b": r.b, "d": r.d, "I_w": r.I_w, "m_c": r.m_c, "r_w": r.r_w, "f_v": r.f_v, "f_c": r.f_c,
-        "R_m": m.R_m, "L_m": m.L_m, "K_b": m.K_b, "K_m": m.K_m, "J_m": m.J_m, "B_m": m.B_m, "r_g": m.r_g,
-        "eps_f": sim.eps_f if sim.friction_sign == "smooth" else 0.0,
-        "eps_s": sim.eps_s if sim.switching == "smooth" else 0.0,
-        "v_ref": ref.v_ref, "w_ref": ref.w_ref, "ka": g.ka, "kb": g.kb, "kc": g.kc,
-        "w_dist": dist.w, "U_max": m.U_max, "sat_on": 1.0 if sim.saturation else 0.0,
-    }  # fmt: skip
-    for i in (0, 1):
-        for name in ("k1", "k2", "k3", "gamma", "rho", "e0", "edot0"):
-            values[f"{name}_{i + 1}"] = getattr(g, name)[i]
-        values[f"a2_{i + 1}"], values[f"b2_{i + 1}"] = dist.a2[i], dist.b2[i]
-    for i in range(3):
-        values[f"a1_{i + 1}"], values[f"b1_{i + 1}"] = dist.a1[i], dist.b1[i]
+def _switching_width(sc: Any, e: dict) -> list[float]:
+    sim = sc.simulation
+    return [sim.eps_s if sim.switching == "smooth" else 0.0]
+
+
+def _friction_width(sc: Any, e: dict) -> list[float]:
+    sim = sc.simulation
+    return [sim.eps_f if sim.friction_sign == "smooth" else 0.0]
+
+
+def _taylor_mask(sc: Any, e: dict) -> list[float]:
+    """1 for the regressor entries (43) kept by the orders m1, m2, m3, 0 above them."""
+    g = sc.gains
+    top = (len(e["symbols"]) - 1) // 3
     mask = [1.0]
-    for order, mmax in zip((g.m1, g.m2, g.m3), model.max_orders):
-        mask += [1.0 if p <= order else 0.0 for p in range(1, mmax + 1)]
-    values.update({f"mask_{i}": v for i, v in enumerate(mask)})
+    for order in (g.m1, g.m2, g.m3):
+        mask += [1.0 if p <= order else 0.0 for p in range(1, top + 1)]
+    return mask
+
+
+def _nominal_copy(sc: Any, e: dict) -> list[float]:
+    """The comparison controllers' model b0, d0, ...: the robot's own values (no model error)."""
+    return [float(getattr(sc.robot, name[:-1])) for name in e["symbols"]]
+
+
+# how each computed input of the table is derived (the rule names are declared in derive/)
+RULES = {
+    "switching_width": _switching_width,
+    "friction_width": _friction_width,
+    "taylor_mask": _taylor_mask,
+    "nominal_copy": _nominal_copy,
+}
+
+
+def parameter_values(sc: Any, model: Model | None = None) -> dict[str, float]:
+    """Every input a generated function may take, by its symbol name, from the parameter table."""
+    values: dict[str, float] = {}
+    for e in entries():
+        if e["kind"] == "param":
+            v = getattr(getattr(sc, e["section"]), e["key"])
+            comps = v if isinstance(v, tuple) else (v,)
+            values.update({name: float(x) for name, x in zip(e["symbols"], comps)})
+        elif e["kind"] == "computed":
+            if e["rule"] not in RULES:
+                raise StaleGeneratedCode(f"generated/model.json asks for input rule {e['rule']!r}, unknown to this wmrsab")
+            values.update(dict(zip(e["symbols"], RULES[e["rule"]](sc, e))))
     return values
 
 
-def parameter_vector(sc: Scenario, model: Model | None = None) -> np.ndarray:
-    """The flat parameter input of the closed-loop functions, by name."""
+def parameter_vector(sc: Any, model: Model | None = None, names: tuple[str, ...] | None = None) -> np.ndarray:
+    """A parameter input by name: the closed loop's `p` by default, or any list of input names."""
     model = model or load_model()
     values = parameter_values(sc, model)
-    return np.array([values[name] for name in model.params], dtype=float)
+    names = model.params if names is None else names
+    missing = [n for n in names if n not in values]
+    if missing:
+        raise StaleGeneratedCode(f"generated code takes input(s) {', '.join(missing)} that no table entry declares")
+    return np.array([values[name] for name in names], dtype=float)
 
 
 def initial_state(sc: Scenario, model: Model | None = None) -> np.ndarray:
@@ -77,11 +106,11 @@ class Result:
 
     @property
     def q(self) -> np.ndarray:
-        return self.states[:, 0:3]
+        return np.c_[self["x"], self["y"], self["theta"]]
 
     @property
     def q_ref(self) -> np.ndarray:
-        return self.states[:, 8:11]
+        return np.c_[self["x_ref"], self["y_ref"], self["theta_ref"]]
 
     @property
     def series_names(self) -> tuple[str, ...]:

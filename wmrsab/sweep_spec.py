@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from wmrsab.errors import ScenarioError
-from wmrsab.scenario import _SECTION_TYPES, Scenario, load, read_toml, with_changes
+from wmrsab.scenario import _SECTION_TYPES, COMPARISON_SECTIONS, Scenario, load, read_toml, with_changes
 
 _FIELD = re.compile(r"^(\w+)\.(\w+)(?:\[(\d+)\])?$")
 DISTRIBUTIONS = ("uniform", "normal", "percent")
@@ -64,6 +64,8 @@ def parse_field(where: str, text: str, base: Scenario) -> Field:
         raise ScenarioError(f'{where}: unknown field "{text}" (no section [{section}])')
     if key not in {f.name for f in fields(_SECTION_TYPES[section])}:
         raise ScenarioError(f'{where}: unknown field "{text}" (no key {section}.{key})')
+    if section in COMPARISON_SECTIONS:
+        raise ScenarioError(f'{where}: field "{text}": a sweep runs the proposed controller, which does not read [{section}]')
     value = getattr(getattr(base, section), key)
     numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
     vector = isinstance(value, tuple)

@@ -1,0 +1,199 @@
+"""Checks on the assembled closed loop as emitted: the CasADi functions that become the C code.
+
+The identity checks in checks.py prove the pieces (plant, law, Lyapunov functions) one by one;
+these prove that the pieces were put together as the proofs assume, on the very expression graph
+that runs. Each evaluates both sides at seeded random states and parameters (sign switching,
+no saturation, every Taylor term on) and passes when they agree to 1e-9 relative.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from derive import closed_loop as CL
+from derive import sab
+from derive.checks import HOLDS, Row
+from derive.parameters import entry_of
+
+N_POINTS = 12
+RTOL = 1e-9
+
+
+def _index(names, name: str) -> int:
+    return list(names).index(name)
+
+
+def _sample_params(rng: np.random.Generator) -> np.ndarray:
+    """Defaults scaled by a random factor in [0.7, 1.3]; signs as printed (0 widths, no clipping)."""
+    p = []
+    for sym in CL.PARAMS:
+        e = entry_of(sym)
+        if e.rule == "taylor_mask":
+            p.append(1.0)
+        elif e.rule in ("switching_width", "friction_width") or e.key == "saturation":
+            p.append(0.0)
+        else:
+            k = list(e.symbol_names()).index(str(sym))
+            base = e.default[k] if isinstance(e.default, tuple) else float(e.default)
+            base = base if base != 0 else rng.uniform(-0.5, 0.5) if e.domain == "real" else rng.uniform(0.1, 0.5)
+            p.append(float(base) * rng.uniform(0.7, 1.3))
+    return np.array(p)
+
+
+def _sample_state(rng: np.random.Generator) -> np.ndarray:
+    x = rng.uniform(-1.5, 1.5, len(CL.STATE))
+    x[_index(CL.STATE_NAMES, "v")] = rng.uniform(0.05, 0.5)
+    return x
+
+
+class _Loop:
+    """Symbolic handles on one emitted loop: its state X, time t, parameters P, rhs f and outputs y."""
+
+    def __init__(self, name: str, funcs: dict[str, ca.Function]):
+        self.name = name
+        self.f_rhs, self.f_out = funcs[f"closed_loop_{name}"], funcs[f"outputs_{name}"]
+        self.f_plant = funcs[f"plant_{name}"]
+        self.t, self.X, self.P = ca.SX.sym("t"), ca.SX.sym("x", len(CL.STATE)), ca.SX.sym("p", len(CL.PARAMS))
+        self.f = self.f_rhs(self.t, self.X, self.P)
+        self.y = self.f_out(self.t, self.X, self.P)
+
+    def x(self, name: str) -> ca.SX:
+        return self.X[_index(CL.STATE_NAMES, name)]
+
+    def out(self, name: str) -> ca.SX:
+        return self.y[_index(CL.OUTPUT_NAMES, name)]
+
+    def p(self, name: str) -> ca.SX:
+        return self.P[_index(CL.PARAM_NAMES, name)]
+
+    def rate(self, expr: ca.SX) -> ca.SX:
+        """d/dt expr(t, X) along the loop's own right-hand side."""
+        return ca.jtimes(expr, self.X, self.f) + ca.jacobian(expr, self.t)
+
+
+def _agree(name: str, lhs: ca.SX, rhs: ca.SX, loop: _Loop, extra: list[ca.SX] = (), seed: int = 0) -> float:
+    """The largest relative gap |lhs - rhs| / (1 + |lhs| + |rhs|) over the seeded points."""
+    fn = ca.Function(name, [loop.t, loop.X, loop.P, *extra], [lhs, rhs])
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for _ in range(N_POINTS):
+        args = [rng.uniform(0, 10), _sample_state(rng), _sample_params(rng)]
+        args += [rng.uniform(-1, 1, e.numel()) for e in extra]
+        a, b = (np.asarray(v, float).ravel() for v in fn(*args))
+        worst = max(worst, float(np.max(np.abs(a - b) / (1 + np.abs(a) + np.abs(b)))))
+    return worst
+
+
+def _row(eq: str, what: str, gap: float, consequence: str) -> Row:
+    ok = gap <= RTOL
+    return Row(
+        eq,
+        f"{what} [emitted CasADi graph, {N_POINTS} seeded points, largest relative gap {gap:.1e}]",
+        HOLDS if ok else "FAILS",
+        "",
+        "",
+        "" if ok else consequence,
+    )
+
+
+def _channels(L: _Loop):
+    """z1, z2, z3, s, the regressor Y and the law's inputs of each channel, from the loop itself."""
+    out = []
+    for i in (1, 2):
+        k1, k2 = L.p(f"k1_{i}"), L.p(f"k2_{i}")
+        z1, z2, z3 = L.x(f"z1_{i}"), L.out(f"e{i}"), L.out(f"edot{i}")
+        sv = z3 + k1 * z2 + z1 + k2 * (z2 + k1 * z1)
+        e0, de0 = L.p(f"e0_{i}"), L.p(f"edot0_{i}")
+        m = sab.MAX_ORDERS
+        entries = [ca.SX(1)]
+        entries += [(z1 - e0 * L.t) ** q for q in range(1, m[0] + 1)]
+        entries += [(z2 - e0) ** q for q in range(1, m[1] + 1)]
+        entries += [(z3 - de0) ** q for q in range(1, m[2] + 1)]
+        Y = ca.vertcat(*[L.p(f"mask_{j}") * e for j, e in enumerate(entries)])
+        th_hat = ca.vertcat(*[L.x(f"thetahat{i}_{j}") for j in range(sab.n_theta())])
+        out.append((i, z1, z2, z3, sv, Y, th_hat))
+    return out
+
+
+def v3_row(L: _Loop) -> Row:
+    """V3' along the loop = (66) + sum_i s_i (eps_i - rho_i sign s_i), eps_i = H_i - Theta_i^T Y_i,
+    H_i = U_i - h_i'' (34), for an arbitrary constant Theta."""
+    thetas = [ca.SX.sym(f"Theta{i}", sab.n_theta()) for i in (1, 2)]
+    V3, bound = ca.SX(0), ca.SX(0)
+    hdd = {1: L.f[_index(CL.STATE_NAMES, "v")], 2: L.f[_index(CL.STATE_NAMES, "w")]}
+    for (i, z1, z2, z3, sv, Y, th_hat), Th in zip(_channels(L), thetas):
+        k1, k2, k3 = L.p(f"k1_{i}"), L.p(f"k2_{i}"), L.p(f"k3_{i}")
+        gam, rho = L.p(f"gamma_{i}"), L.p(f"rho_{i}")
+        err = Th - th_hat
+        V3 += z1**2 / 2 + (z2 + k1 * z1) ** 2 / 2 + sv**2 / 2 + ca.dot(err, err) / (2 * gam)
+        eps = (L.out(f"U{i}") - hdd[i]) - ca.dot(Th, Y)
+        bound += -k1 * z1**2 - k2 * (z2 + k1 * z1) ** 2 - k3 * sv**2 + sv * (eps - rho * ca.sign(sv))
+    gap = _agree("v3_check", L.rate(V3), bound, L, thetas, seed=1)
+    return _row(
+        "(66)",
+        f"[{L.name} loop] V3' (60) along the emitted closed loop = (66) + s (eps - rho sign s), eps = H - Theta^T Y, "
+        "H = U - h'' of the loop, for arbitrary Theta",
+        gap,
+        "the loop as assembled and emitted is not the loop the stability proof is about: check how h_d'', "
+        "the law (63), the adaptation (65) or the error states enter derive/closed_loop.py",
+    )
+
+
+def vk_row(L: _Loop) -> Row:
+    """V_k' along the loop = (26) + e_p1 e1' + sin(e_p3)/k_b e2': (26) exactly when h' = h_d'."""
+    ep = [L.out(f"e_p{k}") for k in (1, 2, 3)]
+    kb, ka, kc, vr = L.p("kb"), L.p("ka"), L.p("kc"), L.p("v_ref")
+    Vk = ep[0] ** 2 / 2 + ep[1] ** 2 / 2 + (1 - ca.cos(ep[2])) / kb
+    rhs = -ka * ep[0] ** 2 - vr * kc / kb * ca.sin(ep[2]) ** 2 + ep[0] * L.out("edot1") + ca.sin(ep[2]) / kb * L.out("edot2")
+    gap = _agree("vk_check", L.rate(Vk), rhs, L, seed=2)
+    return _row(
+        "(26)",
+        f"[{L.name} loop] V_k' (24) along the emitted closed loop = derived (26) + e_p1 e1' + sin(e_p3) e2'/k_b "
+        "(the tracking errors of the dynamic loop), so (26) when h' = h_d'",
+        gap,
+        "the reference robot, the posture error or the kinematic law of the emitted loop differ from (10)-(26)",
+    )
+
+
+def hdd_row(L: _Loop) -> Row:
+    """The loop's h_d'' equals the time derivative of its h_d' along its own right-hand side."""
+    lhs = ca.vertcat(L.out("hd_ddot1"), L.out("hd_ddot2"))
+    rhs = L.rate(ca.vertcat(L.out("hd_dot1"), L.out("hd_dot2")))
+    gap = _agree("hdd_check", lhs, rhs, L, seed=3)
+    return _row(
+        "(22)",
+        f"[{L.name} loop] the loop's h_d'' equals d/dt of its h_d' (22) along the loop's own plant and reference",
+        gap,
+        "the feedforward h_d'' is not the derivative of the kinematic law along the motion",
+    )
+
+
+def plant_rows_match(L: _Loop) -> Row:
+    """The loop's plant rows are the plant function at the loop's own U, tau_d, tau_v."""
+    from derive.emit import plant_params  # the plant function's parameter order
+
+    n_plant = L.f_plant.size1_in(0)
+    U = ca.vertcat(L.out("U1"), L.out("U2"))
+    w = L.p("w_dist")
+    tau_d = ca.vertcat(*[L.p(f"a1_{k}") + L.p(f"b1_{k}") * ca.sin(w * L.t) for k in (1, 2, 3)])
+    tau_v = ca.vertcat(*[L.p(f"a2_{k}") + L.p(f"b2_{k}") * ca.sin(w * L.t) for k in (1, 2)])
+    pp = ca.vertcat(*[L.p(str(sym)) for sym in plant_params()])
+    lhs = L.f[:n_plant]
+    rhs = L.f_plant(L.X[:n_plant], U, tau_d, tau_v, pp)
+    gap = _agree("plant_check", lhs, rhs, L, seed=4)
+    return _row(
+        "(34)",
+        f"[{L.name} loop] the loop's plant rows equal plant_{L.name}(x, U, tau_d (74), tau_v (75))",
+        gap,
+        "the loop drives a different plant from the one emitted (and checked) as plant_" + L.name,
+    )
+
+
+def loop_rows(funcs: list[ca.Function]) -> list[Row]:
+    by_name = {f.name(): f for f in funcs}
+    rows = []
+    for name in ("derived", "printed"):
+        L = _Loop(name, by_name)
+        rows += [v3_row(L), vk_row(L), hdd_row(L), plant_rows_match(L)]
+    return [Row(**{**r.__dict__, "group": "loop"}) for r in rows]

@@ -1,0 +1,273 @@
+"""The one table of every scenario key and every parameter of the emitted functions.
+
+Each entry is declared once here; `python -m derive` writes the table into generated/model.json
+(and generated/PARAMETERS.md), and the runtime builds from it the scenario sections and keys,
+their defaults, their validation and the parameter vectors of the compiled functions.
+
+Three kinds of entry:
+- `param`: a scenario key whose value is an input of the emitted functions (a symbol here);
+- `setting`: a scenario key the runtime uses itself (horizon, step, initial posture, orders);
+- `computed`: an input of the emitted functions with no key of its own; the runtime derives it
+  from settings by the named `rule` (e.g. the sign width is 0 when switching = "sign").
+
+Adding a model parameter: one `param(...)` line below, then use `symbol("name")` in the model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cache
+
+import sympy as sp
+
+# domains: the bounds a value must satisfy, and the SymPy assumption of its symbol
+DOMAINS = {"positive": (0.0, True), "nonnegative": (0.0, False), "negative": None, "real": None}
+
+
+@dataclass(frozen=True)
+class Entry:
+    key: str
+    section: str  # scenario section ("" for computed inputs)
+    kind: str  # "param" | "setting" | "computed"
+    default: object
+    unit: str
+    meaning: str
+    domain: str = "real"  # positive | nonnegative | negative | real
+    shape: int = 1  # 1: a scalar; n: n components (per channel, or x/y/theta)
+    type: str = "float"  # float | int | bool | choice
+    choices: tuple[str, ...] = ()
+    maximum: float | None = None
+    symbols: tuple[str, ...] = field(default=())  # the symbol names (default: key, or key_1..key_n)
+    rule: str = ""  # computed: how the runtime derives the value
+    broadcast: bool = True  # a vector param given one number sets every component
+
+    def symbol_names(self) -> tuple[str, ...]:
+        if self.symbols:
+            return self.symbols
+        return (self.key,) if self.shape == 1 else tuple(f"{self.key}_{i}" for i in range(1, self.shape + 1))
+
+    def as_json(self) -> dict:
+        out = {
+            "key": self.key,
+            "section": self.section,
+            "kind": self.kind,
+            "default": list(self.default) if isinstance(self.default, tuple) else self.default,
+            "unit": self.unit,
+            "meaning": self.meaning,
+            "domain": self.domain,
+            "shape": self.shape,
+            "type": self.type,
+        }
+        if self.choices:
+            out["choices"] = list(self.choices)
+        if self.maximum is not None:
+            out["maximum"] = self.maximum
+        if self.kind != "setting":
+            out["symbols"] = list(self.symbol_names())
+        if self.rule:
+            out["rule"] = self.rule
+        if self.shape > 1:
+            out["broadcast"] = self.broadcast
+        return out
+
+
+def param(key, section, default, unit, meaning, domain="real", **kw) -> Entry:
+    return Entry(key, section, "param", default, unit, meaning, domain, **kw)
+
+
+def setting(key, section, default, unit, meaning, domain="real", **kw) -> Entry:
+    return Entry(key, section, "setting", default, unit, meaning, domain, **kw)
+
+
+def computed(key, rule, meaning, domain="real", **kw) -> Entry:
+    return Entry(key, "", "computed", None, kw.pop("unit", "-"), meaning, domain, rule=rule, **kw)
+
+
+MAX_TAYLOR_ORDER = 3  # per term of (41); orders above it need new code, orders up to it do not
+N_THETA = 3 * MAX_TAYLOR_ORDER + 1
+PI = math.pi
+
+TABLE: tuple[Entry, ...] = (
+    # [robot]: Table 1 and the friction of (70)
+    param("b", "robot", 0.1, "m", "half the distance between the wheels", "positive"),
+    param("d", "robot", 0.265, "m", "distance from the axle midpoint O_p ahead to the centre of mass C", "nonnegative"),
+    param("I_w", "robot", 8.0, "kg m^2", "chassis yaw inertia about the centre of mass C", "positive"),
+    param("m_c", "robot", 32.0, "kg", "chassis mass", "positive"),
+    param("r_w", "robot", 0.125, "m", "wheel radius", "positive"),
+    param("f_v", "robot", 5.0, "N s/m", "viscous friction coefficient of (70), on q' in the world frame", "nonnegative"),
+    param("f_c", "robot", 0.5, "N", "Coulomb friction coefficient of (70), on q' in the world frame", "nonnegative"),
+    # [motor]: Table 2, both motors alike
+    param("U_max", "motor", 40.0, "V", "voltage limit (applied only with simulation.saturation)", "positive"),
+    param("R_m", "motor", 1.6, "ohm", "armature resistance", "positive"),
+    param("L_m", "motor", 0.001, "H", "armature inductance", "positive"),
+    param("K_b", "motor", 0.26, "V s/rad", "back-EMF constant", "positive"),
+    param("K_m", "motor", 0.26, "N m/A", "torque constant", "positive"),
+    param("J_m", "motor", 0.0002, "kg m^2", "rotor inertia", "positive"),
+    param("B_m", "motor", 0.001, "N m s/rad", "rotor viscous damping", "nonnegative"),
+    param("r_g", "motor", 0.05, "-", "gear ratio (rotor speed = wheel speed / r_g)", "positive"),
+    # [gains]: Table 3; per-channel gains take one number (both channels) or two
+    param("k1", "gains", (0.4, 0.4), "-", "backstepping gain k1 of (52), per channel", "positive", shape=2),
+    param("k2", "gains", (0.4, 0.4), "-", "backstepping gain k2 of (58), per channel", "positive", shape=2),
+    param("k3", "gains", (70.0, 70.0), "-", "sliding gain k3 of (63), per channel", "positive", shape=2),
+    param("gamma", "gains", (500.0, 500.0), "-", "adaptation gain of (65), per channel", "positive", shape=2),
+    param("rho", "gains", (0.01, 0.01), "-", "bound rho of the approximation error (45), per channel", "positive", shape=2),
+    param("ka", "gains", 0.1, "1/s", "kinematic gain k_a of (22)", "positive"),
+    param("kb", "gains", 7.0, "1/m^2", "kinematic gain k_b of (22)", "positive"),
+    param("kc", "gains", 7.0, "1/m", "kinematic gain k_c of (22)", "positive"),
+    setting("m1", "gains", 1, "-", "Taylor order of the integral term of (41)", "nonnegative", type="int", maximum=MAX_TAYLOR_ORDER),
+    setting("m2", "gains", 1, "-", "Taylor order of the error term of (41)", "nonnegative", type="int", maximum=MAX_TAYLOR_ORDER),
+    setting("m3", "gains", 1, "-", "Taylor order of the error-rate term of (41)", "nonnegative", type="int", maximum=MAX_TAYLOR_ORDER),
+    param("e0", "gains", (0.0, 0.0), "rad or m", "Taylor expansion point of e in (41), per channel", shape=2),
+    param("edot0", "gains", (0.0, 0.0), "rad/s or m/s", "Taylor expansion point of e' in (41), per channel", shape=2),
+    # [reference]: the reference robot (10)-(12)
+    param("v_ref", "reference", 0.2, "m/s", "reference linear speed"),
+    param("w_ref", "reference", 0.1, "rad/s", "reference angular speed"),
+    setting("q0", "reference", (2.0, 0.0, PI / 2), "m, m, rad", "reference posture [x, y, theta] at t = 0", shape=3, broadcast=False),
+    # [disturbance]: (74)-(75), "about a quarter of the maximum amplitude" (README)
+    param("a1", "disturbance", (2.25, 2.25, 2.25), "N, N, N m", "offset of tau_d (74): x force, y force, yaw torque", shape=3),
+    param("b1", "disturbance", (2.25, 2.25, 2.25), "N, N, N m", "amplitude of the sine of tau_d (74)", shape=3),
+    param("a2", "disturbance", (8.75, 8.75), "V", "offset of tau_v (75), per motor", shape=2),
+    param("b2", "disturbance", (8.75, 8.75), "V", "amplitude of the sine of tau_v (75), per motor", shape=2),
+    param("w", "disturbance", 1.0, "rad/s", "angular frequency of both sines", "nonnegative", symbols=("w_dist",)),
+    # [simulation]
+    setting("T", "simulation", 100.0, "s", "horizon, and the T of the indices (77)-(80)", "positive"),
+    setting("h", "simulation", 0.01, "s", "ETDRK4 step after t_start", "positive"),
+    setting("h_start", "simulation", 0.005, "s", "ETDRK4 step over [0, t_start] (the start-up transient)", "positive"),
+    setting("t_start", "simulation", 1.0, "s", "end of the start-up phase", "nonnegative"),
+    setting("sample", "simulation", 0.05, "s", "output period (a whole multiple of h and h_start)", "positive"),
+    setting("variant", "simulation", "derived", "-", "plant matrices: derived, or (67)-(73) as printed", type="choice", choices=("derived", "printed")),
+    param("saturation", "simulation", False, "-", "clip U at +-U_max (the paper applies U directly)", type="bool", symbols=("sat_on",)),
+    setting("switching", "simulation", "sign", "-", "the sign of (63): 'sign' as printed, or 'smooth' = tanh(s/eps_s)", type="choice", choices=("sign", "smooth")),
+    setting("eps_s", "simulation", 0.01, "-", "width of the smoothed sign of (63) (switching = 'smooth')", "positive"),
+    setting("friction_sign", "simulation", "sign", "-", "the sign of (70): 'sign', or 'smooth' = tanh(q'/eps_f)", type="choice", choices=("sign", "smooth")),
+    setting("eps_f", "simulation", 0.01, "m/s", "width of the smoothed Coulomb sign (friction_sign = 'smooth')", "positive"),
+    setting("refine_on_divergence", "simulation", True, "-", "recheck a divergence at a quarter of both steps", type="bool"),
+    # [initial]
+    setting("q", "initial", (-2.0, 5.0, 7 * PI / 4), "m, m, rad", "robot posture [x, y, theta] at t = 0 (at rest)", shape=3, broadcast=False),
+    # [asmdac]: Table 4 (wmrsab compare only)
+    param("Q", "asmdac", 0.5, "-", "Q of (83)", "positive"),
+    param("P", "asmdac", 1.0, "-", "P of (83)", "positive"),
+    param("N", "asmdac", 1.0, "-", "N of (83)", "positive"),
+    param("beta", "asmdac", 9.5, "1/s", "beta of (86)", "positive"),
+    param("zeta", "asmdac", 0.0001, "-", "boundary layer zeta of (87)", "positive"),
+    param("l1", "asmdac", -20.0, "1/s", "observer gain l1 of (85)", "negative"),
+    param("l2", "asmdac", -25.0, "1/s", "observer gain l2 of (85)", "negative"),
+    param("gamma1", "asmdac", 5.0, "-", "gamma1 of (88)", "positive"),
+    param("gamma2", "asmdac", 10.0, "-", "gamma2 of (88)", "positive"),
+    param("k_d", "asmdac", 0.365, "-", "k_d of (82)", "positive"),
+    param("k_e", "asmdac", 2.5, "-", "k_e of (82)", "positive"),
+    param("k_f", "asmdac", 1.5, "-", "k_f of (82)", "positive"),
+    param("printed_81", "asmdac", False, "-", "run the feedforward of (81) exactly as printed (a misprint)", type="bool"),
+    setting("k_hat0", "asmdac", 0.0, "-", "k_hat(0) of (88)"),
+    # [asgrc]: Table 6 (wmrsab compare only)
+    param("alpha", "asgrc", (10.0, 10.0, 10.0), "-", "alpha_0..alpha_2 of (92)", "positive", shape=3, symbols=("alpha0", "alpha1", "alpha2")),
+    param("alpha3", "asgrc", 10.0, "-", "alpha_3 of (92)", "positive"),
+    param("zeta", "asgrc", 0.1, "-", "zeta of the gamma law (92)", "positive", symbols=("zeta_g",)),
+    param("w", "asgrc", 0.9, "-", "boundary layer w of (90)", "positive", symbols=("w_g",)),
+    param("beta", "asgrc", 10.0, "-", "beta of (92)-(93)", "positive", symbols=("beta_g",)),
+    param("G", "asgrc", (100.0, 100.0), "-", "G of (89)", "positive", shape=2),
+    param("Omega", "asgrc", (0.8, 0.8), "1/s", "Omega of (89)", "positive", shape=2),
+    setting("theta_hat0", "asgrc", (0.1, 0.1, 0.1), "-", "theta_hat_j(0), > 0 by (93)", shape=3, broadcast=False),
+    setting("gamma0", "asgrc", 10.5, "-", "gamma(0), > beta by (93)"),
+    # computed inputs
+    computed("eps_s", "switching_width", "width of tanh in (63); 0 selects sign", "nonnegative", symbols=("eps_s",)),
+    computed("eps_f", "friction_width", "width of tanh in (70); 0 selects sign", "nonnegative", symbols=("eps_f",)),
+    computed("mask", "taylor_mask", "1/0 mask of the regressor entries of (43) kept by m1, m2, m3", "nonnegative",
+             shape=N_THETA, symbols=tuple(f"mask_{i}" for i in range(N_THETA))),
+    computed("nominal", "nominal_copy", "the comparison controllers' own copy of Table 1 (= robot.*)", "positive",
+             shape=5, symbols=("b0", "d0", "I_w0", "m_c0", "r_w0")),
+)  # fmt: skip
+
+SECTIONS = tuple(dict.fromkeys(e.section for e in TABLE if e.section))
+
+
+class UndeclaredSymbol(Exception):
+    """A model symbol that no entry of TABLE declares."""
+
+
+@cache
+def _by_symbol() -> dict[str, tuple[Entry, int]]:
+    out: dict[str, tuple[Entry, int]] = {}
+    for e in TABLE:
+        for i, name in enumerate(e.symbol_names() if e.kind != "setting" else ()):
+            if name in out:
+                raise ValueError(f"derive/parameters.py: symbol {name} declared twice")
+            out[name] = (e, i)
+    return out
+
+
+def _assumptions(domain: str) -> dict[str, bool]:
+    return {"positive": {"positive": True}, "nonnegative": {"nonnegative": True}, "negative": {"negative": True}}.get(
+        domain, {"real": True}
+    )
+
+
+@cache
+def symbol(name: str) -> sp.Symbol:
+    """The SymPy symbol of a declared parameter component, e.g. symbol("k1_1"), symbol("b")."""
+    if name not in _by_symbol():
+        raise UndeclaredSymbol(f"{name} is not declared in derive/parameters.py")
+    entry, _ = _by_symbol()[name]
+    return sp.Symbol(name, **_assumptions(entry.domain))
+
+
+def symbols(section: str, key: str) -> tuple[sp.Symbol, ...]:
+    """Every component symbol of one entry (section '' for computed inputs)."""
+    for e in TABLE:
+        if e.section == section and e.key == key and e.kind != "setting":
+            return tuple(symbol(n) for n in e.symbol_names())
+    raise UndeclaredSymbol(f"{section}.{key} is not declared in derive/parameters.py")
+
+
+def declared() -> tuple[sp.Symbol, ...]:
+    """Every input symbol in table order: the order of every emitted parameter vector."""
+    return tuple(symbol(n) for n in _by_symbol())
+
+
+def ordered(syms) -> tuple[sp.Symbol, ...]:
+    """The declared symbols among syms, in table order."""
+    wanted = {str(x) for x in syms}
+    return tuple(x for x in declared() if str(x) in wanted)
+
+
+def entry_of(sym: sp.Symbol) -> Entry:
+    return _by_symbol()[str(sym)][0]
+
+
+def markdown() -> str:
+    """generated/PARAMETERS.md: every scenario key, with its default, unit, bounds and meaning."""
+
+    def bounds(e: Entry) -> str:
+        if e.type == "choice":
+            return " / ".join(f"`{c}`" for c in e.choices)
+        if e.type == "bool":
+            return "true / false"
+        lo = {"positive": "> 0", "nonnegative": ">= 0", "negative": "< 0"}.get(e.domain, "finite")
+        return lo + (f", <= {e.maximum:g}" if e.maximum is not None else "") + (", integer" if e.type == "int" else "")
+
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, tuple):
+            return "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
+        return f'"{v}"' if isinstance(v, str) else f"{v:.6g}"
+
+    lines = [
+        "# Scenario keys and parameters",
+        "",
+        "Written by `python -m derive` from `derive/parameters.py`; do not edit by hand. A scenario TOML",
+        "sets any of these keys in its `[section]`; a sweep spec names them `section.key` or `section.key[i]`.",
+        "Vector keys marked 'broadcast' also take one number for every component.",
+        "",
+    ]
+    for sec in SECTIONS:
+        lines += [f"## [{sec}]", "", "| key | default | unit | allowed | meaning |", "|---|---|---|---|---|"]
+        for e in TABLE:
+            if e.section == sec:
+                shape = f" ({e.shape} components{', broadcast' if e.shape > 1 and e.broadcast else ''})" if e.shape > 1 else ""
+                lines.append(f"| `{e.key}` | {value(e.default)} | {e.unit} | {bounds(e)} | {e.meaning}{shape} |")
+        lines.append("")
+    lines += ["## Computed inputs (no key: derived by the runtime)", "", "| input | rule | meaning |", "|---|---|---|"]
+    lines += [f"| `{e.key}` | `{e.rule}` | {e.meaning} |" for e in TABLE if e.kind == "computed"]
+    return "\n".join(lines) + "\n"
