@@ -28,9 +28,10 @@ def _differing(fresh: Path, committed: Path) -> list[str]:
     stale = []
     for name in sorted(names):
         a, b = fresh / name, committed / name
-        if not (a.exists() and b.exists()) or hashlib.sha256(a.read_bytes()).digest() != hashlib.sha256(
-            b.read_bytes()
-        ).digest():
+        if (
+            not (a.exists() and b.exists())
+            or hashlib.sha256(a.read_bytes()).digest() != hashlib.sha256(b.read_bytes()).digest()
+        ):
             stale.append(name)
     return stale
 
@@ -75,7 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     if failures:
         _report_gate(failures)
     if changed or stale:
-        why = f"derive inputs changed since generation: {', '.join('derive/' + c for c in changed)}; " if changed else ""
+        why = (
+            f"derive inputs changed since generation: {', '.join('derive/' + c for c in changed)}; " if changed else ""
+        )
         print(
             f"derive --check: generated/ is stale ({why}files that differ: {', '.join(stale) or 'none'}); run `nox -s derive`",
             file=sys.stderr,

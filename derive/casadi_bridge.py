@@ -7,6 +7,7 @@ from collections.abc import Mapping
 import casadi as ca
 import sympy as sp
 
+
 class UnboundSymbol(Exception):
     """A free symbol with no input of the function being emitted (its name is the message)."""
 

@@ -594,7 +594,9 @@ def markdown(rows: list[Row]) -> str:
         body += "|---|---|---|---|---|---|---|\n"
         body += "".join(
             "| "
-            + " | ".join(cell(c) for c in (r.eq, r.checked, r.status, r.printed, r.derived, r.difference, r.consequence))
+            + " | ".join(
+                cell(c) for c in (r.eq, r.checked, r.status, r.printed, r.derived, r.difference, r.consequence)
+            )
             + " |\n"
             for r in sel
         )

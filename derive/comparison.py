@@ -99,7 +99,8 @@ D_hat = sp.Matrix(sp.symbols("D_hat1 D_hat2", real=True))
 k_hat = sp.Symbol("k_hat", real=True)
 ec0 = sp.Matrix(sp.symbols("ec0_1 ec0_2", real=True))  # e_c(0), constant, set by the runtime
 Qg, Pg, Ng, beta_a, zeta_a, l1, l2, gam1, gam2, k_d, k_e, k_f = (
-    symbols("asmdac", k)[0] for k in "Q P N beta zeta l1 l2 gamma1 gamma2 k_d k_e k_f".split()
+    symbols("asmdac", k)[0]
+    for k in ["Q", "P", "N", "beta", "zeta", "l1", "l2", "gamma1", "gamma2", "k_d", "k_e", "k_f"]
 )
 printed_ff = symbols("asmdac", "printed_81")[0]  # 1: the feedforward of (81) as printed
 

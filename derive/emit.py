@@ -12,16 +12,16 @@ import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
 from derive import checks, comparison, sab
-from derive.gate import unexpected
-from derive.loop_checks import loop_rows
 from derive import closed_loop as CL
 from derive import kinematics as K
 from derive import plant as P
 from derive import symbols as s
 from derive.casadi_bridge import UnboundSymbol, matrix_to_casadi
+from derive.gate import unexpected
+from derive.integrator import BLOCK, COEFFICIENTS, etdrk4_step, linear_part
+from derive.loop_checks import loop_rows
 from derive.parameters import TABLE, declared, ordered
 from derive.parameters import markdown as parameters_markdown
-from derive.integrator import BLOCK, COEFFICIENTS, etdrk4_step, linear_part
 
 DERIVE_DIR = Path(__file__).resolve().parent
 C_NAME = "wmrsab_model"
@@ -119,11 +119,7 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     )  # fmt: skip
     for cl in comparison.loops():
         out += comparison_functions(cl)
-    out.append(
-        function(
-            "lyapunov_k", [("e_p", tuple(K.ep)), ("kb", (s.k_b,))], [("V_k", sp.Matrix([K.lyapunov_k()]))]
-        )
-    )
+    out.append(function("lyapunov_k", [("e_p", tuple(K.ep)), ("kb", (s.k_b,))], [("V_k", sp.Matrix([K.lyapunov_k()]))]))
     return out
 
 

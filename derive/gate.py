@@ -21,5 +21,7 @@ def unexpected(rows: list[Row]) -> list[str]:
             out.append(f"[{r.group}] {r.id}: {r.status} (expected to hold)")
         elif want is not None and r.status != want:
             out.append(f"[{r.group}] {r.id}: {r.status} (expected {want})")
-    out += [f"{rid}: expected {want}, but no check of that name ran" for rid, want in EXPECTED.items() if rid not in seen]
+    out += [
+        f"{rid}: expected {want}, but no check of that name ran" for rid, want in EXPECTED.items() if rid not in seen
+    ]
     return out

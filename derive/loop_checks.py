@@ -122,7 +122,7 @@ def v3_row(L: _Loop) -> Row:
     thetas = [ca.SX.sym(f"Theta{i}", sab.n_theta()) for i in (1, 2)]
     V3, bound = ca.SX(0), ca.SX(0)
     hdd = {1: L.f[_index(CL.STATE_NAMES, "v")], 2: L.f[_index(CL.STATE_NAMES, "w")]}
-    for (i, z1, z2, z3, sv, Y, th_hat), Th in zip(_channels(L), thetas):
+    for (i, z1, z2, _z3, sv, Y, th_hat), Th in zip(_channels(L), thetas):
         k1, k2, k3 = L.p(f"k1_{i}"), L.p(f"k2_{i}"), L.p(f"k3_{i}")
         gam, rho = L.p(f"gamma_{i}"), L.p(f"rho_{i}")
         err = Th - th_hat
@@ -145,7 +145,12 @@ def vk_row(L: _Loop) -> Row:
     ep = [L.out(f"e_p{k}") for k in (1, 2, 3)]
     kb, ka, kc, vr = L.p("kb"), L.p("ka"), L.p("kc"), L.p("v_ref")
     Vk = ep[0] ** 2 / 2 + ep[1] ** 2 / 2 + (1 - ca.cos(ep[2])) / kb
-    rhs = -ka * ep[0] ** 2 - vr * kc / kb * ca.sin(ep[2]) ** 2 + ep[0] * L.out("edot1") + ca.sin(ep[2]) / kb * L.out("edot2")
+    rhs = (
+        -ka * ep[0] ** 2
+        - vr * kc / kb * ca.sin(ep[2]) ** 2
+        + ep[0] * L.out("edot1")
+        + ca.sin(ep[2]) / kb * L.out("edot2")
+    )
     gap = _agree("vk_check", L.rate(Vk), rhs, L, seed=2)
     return _row(
         "(26)",

@@ -265,7 +265,11 @@ def markdown() -> str:
         lines += [f"## [{sec}]", "", "| key | default | unit | allowed | meaning |", "|---|---|---|---|---|"]
         for e in TABLE:
             if e.section == sec:
-                shape = f" ({e.shape} components{', broadcast' if e.shape > 1 and e.broadcast else ''})" if e.shape > 1 else ""
+                shape = (
+                    f" ({e.shape} components{', broadcast' if e.shape > 1 and e.broadcast else ''})"
+                    if e.shape > 1
+                    else ""
+                )
                 lines.append(f"| `{e.key}` | {value(e.default)} | {e.unit} | {bounds(e)} | {e.meaning}{shape} |")
         lines.append("")
     lines += ["## Computed inputs (no key: derived by the runtime)", "", "| input | rule | meaning |", "|---|---|---|"]

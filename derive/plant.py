@@ -120,6 +120,16 @@ def printed_matrices() -> dict[str, sp.Matrix]:
 F_sym = sp.Matrix(sp.symbols("F_x F_y F_theta", real=True))
 
 
+def heading_vector() -> sp.Matrix:
+    """The unit vector along the robot's heading, in the world frame."""
+    return sp.Matrix([sp.cos(s.theta), sp.sin(s.theta), 0])
+
+
+def along_heading(rates: sp.Matrix) -> sp.Expr:
+    """The component of a world-frame velocity q' along the heading (v for admissible motion)."""
+    return heading_vector().dot(rates)
+
+
 def friction_terms(rates: sp.Matrix) -> dict[str, sp.Matrix]:
     """Every resistive generalised force on the chassis, by name, as a function of q' (world frame).
 

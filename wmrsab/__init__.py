@@ -4,9 +4,16 @@ The model and controllers are derived symbolically in derive/ (SymPy, never impo
 emitted as C into generated/, compiled once, and run over the whole horizon in compiled code.
 """
 
+from importlib.metadata import PackageNotFoundError, version
+
 from wmrsab.errors import ScenarioError, StaleGeneratedCode, WmrsabError
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, load, paper_scenario, with_changes
 from wmrsab.simulate import Result, simulate
+
+try:
+    __version__ = version("wmrsab")
+except PackageNotFoundError:  # a checkout on sys.path, not installed
+    __version__ = "0+unknown"
 
 __all__ = [
     "PAPER_STARTS_76",
@@ -15,6 +22,7 @@ __all__ = [
     "ScenarioError",
     "StaleGeneratedCode",
     "WmrsabError",
+    "__version__",
     "load",
     "paper_scenario",
     "simulate",

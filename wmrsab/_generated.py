@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -36,6 +37,42 @@ def model_json() -> dict:
 def manifest_digest(root: Path) -> str:
     """A short hash identifying one generated/ (its manifest)."""
     return hashlib.sha256((root / "manifest.json").read_bytes()).hexdigest()[:12]
+
+
+def _checkout_of(start: Path) -> Path | None:
+    """The wmrsab source checkout containing start (a folder with derive/, generated/ and a
+    pyproject.toml naming wmrsab), if any."""
+    for folder in (start, *start.parents):
+        pyproject = folder / "pyproject.toml"
+        if (folder / "derive").is_dir() and (folder / "generated" / "manifest.json").is_file() and pyproject.is_file():
+            try:
+                if 'name = "wmrsab"' in pyproject.read_text():
+                    return folder
+            except OSError:
+                return None
+    return None
+
+
+def refuse_other_checkout(cwd: Path | None = None) -> None:
+    """Run inside a checkout whose generated/ differs from the one in use: refuse (exit 3).
+
+    The usual cause: a non-editable install (its own copy of generated/) after `python -m derive`
+    rewrote the checkout's. WMRSAB_ANY_CHECKOUT=1 skips the check."""
+    if os.environ.get("WMRSAB_ANY_CHECKOUT") == "1":
+        return
+    checkout = _checkout_of((cwd or Path.cwd()).resolve())
+    if checkout is None:
+        return
+    theirs, ours = checkout / "generated", generated_dir()
+    if theirs.resolve() == ours.resolve():
+        return
+    a, b = manifest_digest(theirs), manifest_digest(ours)
+    if a != b:
+        raise StaleGeneratedCode(
+            f"this checkout's generated/ ({theirs}, manifest {a}) differs from the generated code this wmrsab "
+            f"runs ({ours}, manifest {b}): for model work install the checkout with `pip install -e .`, "
+            "or reinstall it with `pip install .`"
+        )
 
 
 def _sha(path: Path) -> str:

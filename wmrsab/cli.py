@@ -147,6 +147,7 @@ def cmd_sweep(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="wmrsab", description="State augmented adaptive backstepping control of a WMR.")
+    ap.add_argument("--version", action="store_true", help="print the version and the generated code in use, then exit")
     sub = ap.add_subparsers(dest="command", required=True)
     s = sub.add_parser("simulate", help="run one scenario, write indices, series and figures")
     s.add_argument("--scenario", type=Path, help="scenario TOML (only the keys it changes)")
@@ -180,9 +181,26 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def version_text() -> str:
+    """The package version and the generated code in use: its manifest hash and its folder."""
+    from wmrsab import __version__
+    from wmrsab._generated import generated_dir, manifest_digest
+
+    root = generated_dir()
+    return f"wmrsab {__version__}; generated code manifest {manifest_digest(root)} in {root}"
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    from wmrsab._generated import refuse_other_checkout
+
+    if argv is None:
+        argv = sys.argv[1:]
     try:
+        if argv[:1] == ["--version"]:
+            print(version_text())
+            return 0
+        args = build_parser().parse_args(argv)
+        refuse_other_checkout()
         return int(args.func(args))
     except WmrsabError as exc:
         print(f"wmrsab: error: {exc}", file=sys.stderr)

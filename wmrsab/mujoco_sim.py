@@ -37,9 +37,28 @@ class MujocoUnavailable(WmrsabError):
 # the plant keys this back end models (mujoco_model.py and the motor integration below); any
 # other key of [robot], [motor] or [disturbance] set to a non-default value is refused
 IMPLEMENTS = frozenset(
-    "robot.b robot.d robot.I_w robot.m_c robot.r_w robot.f_v robot.f_c "
-    "motor.U_max motor.R_m motor.L_m motor.K_b motor.K_m motor.J_m motor.B_m motor.r_g "
-    "disturbance.a1 disturbance.b1 disturbance.a2 disturbance.b2 disturbance.w".split()
+    [
+        "robot.b",
+        "robot.d",
+        "robot.I_w",
+        "robot.m_c",
+        "robot.r_w",
+        "robot.f_v",
+        "robot.f_c",
+        "motor.U_max",
+        "motor.R_m",
+        "motor.L_m",
+        "motor.K_b",
+        "motor.K_m",
+        "motor.J_m",
+        "motor.B_m",
+        "motor.r_g",
+        "disturbance.a1",
+        "disturbance.b1",
+        "disturbance.a2",
+        "disturbance.b2",
+        "disturbance.w",
+    ]
 )
 
 

@@ -12,7 +12,7 @@ import math
 import tomllib
 from dataclasses import asdict, field, fields, make_dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from wmrsab._generated import model_json
 from wmrsab.errors import ScenarioError
@@ -139,14 +139,26 @@ def _to_dict(self) -> dict[str, Any]:
     return asdict(self)
 
 
-Scenario = make_dataclass(
-    "Scenario",
-    [(name, cls, field(default_factory=cls)) for name, cls in _SECTION_TYPES.items()],
-    frozen=True,
-    namespace={"to_dict": _to_dict, "__doc__": "One run: every section of the parameter table."},
-)
-Scenario.__module__ = __name__
-SECTIONS = {f.name: f.type for f in fields(Scenario)}
+if TYPE_CHECKING:
+
+    class Scenario:
+        """What a type checker sees: the sections are built at import from the parameter table."""
+
+        __dataclass_fields__: ClassVar[dict[str, Any]]
+
+        def __init__(self, **sections: Any) -> None: ...
+        def __getattr__(self, section: str) -> Any: ...
+        def to_dict(self) -> dict[str, Any]: ...
+
+else:
+    Scenario = make_dataclass(
+        "Scenario",
+        [(name, cls, field(default_factory=cls)) for name, cls in _SECTION_TYPES.items()],
+        frozen=True,
+        namespace={"to_dict": _to_dict, "__doc__": "One run: every section of the parameter table."},
+    )
+    Scenario.__module__ = __name__
+SECTIONS = {f.name: f.type for f in fields(Scenario)}  # type: ignore[arg-type]
 globals().update({cls.__name__: cls for cls in _SECTION_TYPES.values()})  # Robot, Motor, Gains, ...
 
 

@@ -57,7 +57,9 @@ def parameter_values(sc: Any, model: Model | None = None) -> dict[str, float]:
             values.update({name: float(x) for name, x in zip(e["symbols"], comps)})
         elif e["kind"] == "computed":
             if e["rule"] not in RULES:
-                raise StaleGeneratedCode(f"generated/model.json asks for input rule {e['rule']!r}, unknown to this wmrsab")
+                raise StaleGeneratedCode(
+                    f"generated/model.json asks for input rule {e['rule']!r}, unknown to this wmrsab"
+                )
             values.update(dict(zip(e["symbols"], RULES[e["rule"]](sc, e))))
     return values
 

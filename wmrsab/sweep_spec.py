@@ -65,7 +65,9 @@ def parse_field(where: str, text: str, base: Scenario) -> Field:
     if key not in {f.name for f in fields(_SECTION_TYPES[section])}:
         raise ScenarioError(f'{where}: unknown field "{text}" (no key {section}.{key})')
     if section in COMPARISON_SECTIONS:
-        raise ScenarioError(f'{where}: field "{text}": a sweep runs the proposed controller, which does not read [{section}]')
+        raise ScenarioError(
+            f'{where}: field "{text}": a sweep runs the proposed controller, which does not read [{section}]'
+        )
     value = getattr(getattr(base, section), key)
     numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
     vector = isinstance(value, tuple)
