@@ -542,12 +542,66 @@ def controller_rows(law: Callable[[sab.Channel], sp.Expr] | None = None) -> list
             "" if ok else "the stability proof does not go through for this law",
         )
     )
+    return rows
+
+
+def time_varying_reference_rows() -> list[Row]:
+    """(21)-(26) and h_d'' with v_ref(t), w_ref(t) varying in time, and the path reference."""
+    from derive import reference as R
+
+    rows = []
+    # h_d'' against the total time derivative of (22) with e_p, v_ref, w_ref functions of t
+    E = [sp.Function(f"E{k}")(s.t) for k in (1, 2, 3)]
+    Vr, Wr = sp.Function("Vr")(s.t), sp.Function("Wr")(s.t)
+    law_t = K.kinematic_law(sp.Matrix(E)).subs({s.v_ref: Vr, s.w_ref: Wr})
+    total = law_t.diff(s.t)
+    rates = K.posture_error_rates(s.v, s.w)  # in e_p, v_ref, w_ref
+    to_t = {**dict(zip(K.ep, E)), s.v_ref: Vr, s.w_ref: Wr}
+    total = total.subs({E[k].diff(s.t): rates[k].subs(to_t) for k in range(3)})
+    total = total.subs({Vr.diff(s.t): s.vdot_ref, Wr.diff(s.t): s.wdot_ref})
+    total = total.subs({Vr: s.v_ref, Wr: s.w_ref}).subs(dict(zip(E, K.ep)))
+    ok, m = is_zero(total - K.desired_acceleration())
     rows.append(
         Row(
             "(22)",
-            "h_d'' = d/dt (22) along the real robot's (v, w), from (18)-(20) with v, w in place of "
-            "v_c, w_c: derived symbolically and emitted (no printed form to compare)",
-            "derived",
+            "h_d'' emitted = d/dt of (22) with e_p(t) along the real robot's (v, w) by (18)-(20) and v_ref(t), "
+            f"w_ref(t) varying: the explicit terms dh_d'/dv_ref v_ref' + dh_d'/dw_ref w_ref' included [{m}]",
+            HOLDS if ok else "FAILS",
+        )
+    )
+    Vk = K.lyapunov_k()
+    ok = all(sp.diff(Vk, r) == 0 for r in (s.v_ref, s.w_ref))
+    rows.append(
+        Row(
+            "(26)",
+            "with time-varying v_ref(t), w_ref(t): V_k (24) does not depend on them, so (21), (23), (25) and (26) "
+            "hold at every t (they are pointwise identities); V_k' <= 0 then needs v_ref(t) >= 0 on [0, T], "
+            "the condition the runtime checks for every reference before a run",
+            CONDITIONAL if ok else "FAILS",
+        )
+    )
+    # a path x(t), y(t) and the reference robot that follows it, on the closed-form figure-eight
+    p = R.lemniscate()
+    D = R.lemniscate_derivatives()
+    r = R.path_speeds(D)
+    th = sp.atan2(p[1].diff(s.t), p[0].diff(s.t))
+    follows = sp.Matrix([r[0] * sp.cos(th) - p[0].diff(s.t), r[0] * sp.sin(th) - p[1].diff(s.t)])
+    ok1, m1 = is_zero(follows, seed=8)
+    ok2, m2 = is_zero(sp.Matrix([th.diff(s.t) - r[1], r[0].diff(s.t) - r[2], r[1].diff(s.t) - r[3]]), seed=9)
+    rows.append(
+        Row(
+            "(10)",
+            "a path reference: the robot (10) with theta_ref = atan2(y', x'), v_ref = |p'| moves along p "
+            f"(v cos theta = x', v sin theta = y'), on the figure-eight at seeded t [{m1}]",
+            HOLDS if ok1 else "FAILS",
+        )
+    )
+    rows.append(
+        Row(
+            "(12)",
+            "w_ref = (x' y'' - y' x'')/|p'|^2 is d/dt atan2(y', x'), and the emitted v_ref', w_ref' (from "
+            f"the third derivatives of x, y) are the time derivatives of v_ref, w_ref, on the figure-eight [{m2}]",
+            HOLDS if ok2 else "FAILS",
         )
     )
     return rows
@@ -565,6 +619,7 @@ def all_rows() -> list[Row]:
 
     return (
         tag(kinematic_rows(), "law")
+        + tag(time_varying_reference_rows(), "law")
         + tag(plant_rows(), "plant")
         + tag(controller_rows(), "law")
         + tag(comparison_rows(), "comparison")

@@ -55,6 +55,7 @@ OUTPUT_NAMES = (
     "H1", "H2", "H_hat1", "H_hat2",
     "hd_dot1", "hd_dot2", "hd_ddot1", "hd_ddot2",
     "tau_R1", "tau_R2",
+    "v_ref", "w_ref",
 )  # fmt: skip
 
 
@@ -115,7 +116,7 @@ def build(variant: P.Variant) -> Loop:
             Vk, Vt[0] + Vt[1],
             sp.sqrt(CH[0].theta_hat.dot(CH[0].theta_hat)), sp.sqrt(CH[1].theta_hat.dot(CH[1].theta_hat)),
             U[0] - hddot_plant[0], U[1] - hddot_plant[1],  # the true H of (34), U - h''
-            *H_hat, *hd_dot, *hd_ddot, *tau_R,
+            *H_hat, *hd_dot, *hd_ddot, *tau_R, s.v_ref, s.w_ref,
         ]
     )  # fmt: skip
     return Loop(rhs, outputs, red)

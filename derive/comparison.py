@@ -22,6 +22,7 @@ import sympy as sp
 
 from derive import kinematics as K
 from derive import plant as P
+from derive import reference as R
 from derive import symbols as s
 from derive.closed_loop import disturbances
 from derive.parameters import ordered, symbols
@@ -120,9 +121,11 @@ def xi1_rate(e1: sp.Expr) -> sp.Expr:
 def eta2_rate() -> sp.Matrix:
     """eta2' along the real motion (v, w) and (83), in the error symbols e_p."""
     law = eta2()
-    return (law.jacobian(K.ep) * K.posture_error_rates(s.v, s.w) + law.diff(xi1) * xi1_rate(K.ep[0])).applyfunc(
-        sp.expand
-    )
+    ref = sp.Matrix([s.v_ref, s.w_ref])
+    ref_rates = law.jacobian(ref) * sp.Matrix([s.vdot_ref, s.wdot_ref])  # v_ref(t), w_ref(t) vary in time
+    return (
+        law.jacobian(K.ep) * K.posture_error_rates(s.v, s.w) + law.diff(xi1) * xi1_rate(K.ep[0]) + ref_rates
+    ).applyfunc(sp.expand)
 
 
 def sliding_variable() -> sp.Matrix:
@@ -172,7 +175,7 @@ def asmdac_loop(red: P.Reduced, var: P.Variant) -> ComparisonLoop:
     outputs = sp.Matrix([*ep_expr, *e_c, *tau, *sv, *eta2().subs(sub)])
     names = ("e_p1", "e_p2", "e_p3", "edot1", "edot2", "tau1", "tau2", "s1", "s2", "eta2_1", "eta2_2")
     state = (*TORQUE_STATE, *REF_STATE, xi1, *D_hat, k_hat, *ec0, *J_idx)
-    params = ordered(rhs.free_symbols | outputs.free_symbols)
+    params = ordered(rhs.free_symbols | outputs.free_symbols | R.free_symbols())
     return ComparisonLoop("asmdac", state, params, rhs, outputs, names)
 
 
@@ -222,7 +225,7 @@ def asgrc_loop(red: P.Reduced, var: P.Variant) -> ComparisonLoop:
     outputs = sp.Matrix([*ep_expr, *e, *edot, *tau, *tau_h])
     names = ("e_p1", "e_p2", "e_p3", "e1", "e2", "edot1", "edot2", "tau1", "tau2", "tau_h1", "tau_h2")
     state = (*TORQUE_STATE, *REF_STATE, h1_r, *theta_hat, gamma_a, *J_idx)
-    params = ordered(rhs.free_symbols | outputs.free_symbols)
+    params = ordered(rhs.free_symbols | outputs.free_symbols | R.free_symbols())
     return ComparisonLoop("asgrc", state, params, rhs, outputs, names)
 
 

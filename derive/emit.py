@@ -15,6 +15,7 @@ from derive import checks, comparison, sab
 from derive import closed_loop as CL
 from derive import kinematics as K
 from derive import plant as P
+from derive import reference as R
 from derive import symbols as s
 from derive.casadi_bridge import UnboundSymbol, matrix_to_casadi
 from derive.gate import unexpected
@@ -50,9 +51,16 @@ def _params_of(*exprs: sp.Matrix, exclude=()) -> tuple[sp.Symbol, ...]:
 _PARAM_INPUTS: dict[str, dict[str, tuple[str, ...]]] = {}  # function -> parameter input -> names
 
 
-def function(name: str, inputs: list[tuple[str, object]], outputs: list[tuple[str, sp.Matrix]]) -> ca.Function:
-    """A CasADi function of named inputs (each a tuple of SymPy symbols) whose
-    outputs are SymPy matrices. A free symbol bound to no input is a one-line DeriveError."""
+def function(
+    name: str,
+    inputs: list[tuple[str, tuple]],
+    outputs: list[tuple[str, sp.Matrix]],
+    bindings: dict[sp.Symbol, sp.Expr] | None = None,
+) -> ca.Function:
+    """A CasADi function of named inputs (each a tuple of SymPy symbols) whose outputs are SymPy
+    matrices; bindings are intermediate symbols with their expressions in the inputs (the reference
+    speeds of every shape, bound wherever the data input d is). A free symbol bound to no input is
+    a one-line DeriveError."""
     sx_in, env = [], {}
     declared_names = {str(p) for p in declared()}
     for label, syms in inputs:
@@ -61,7 +69,11 @@ def function(name: str, inputs: list[tuple[str, object]], outputs: list[tuple[st
         v, e = _sx(label, syms)
         sx_in.append(v)
         env.update(e)
+    if bindings is None:
+        bindings = R.bindings() if any(label == "d" for label, _ in inputs) else {}
     try:
+        for sym, expr in bindings.items():
+            env[sym] = matrix_to_casadi(sp.Matrix([expr]), env)[0]
         out = [matrix_to_casadi(m, env) for _, m in outputs]
     except UnboundSymbol as exc:
         raise DeriveError(
@@ -75,12 +87,13 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     out: list[ca.Function] = []
     T = ("t", (s.t,))
     n = len(CL.STATE)
+    nd = len(R.D_DATA)
     for name, loop in loops.items():
-        ins = [T, ("x", CL.STATE), ("p", CL.PARAMS)]
+        ins = [T, ("x", CL.STATE), ("p", CL.PARAMS), ("d", tuple(R.D_DATA))]
         rhs = function(f"closed_loop_{name}", ins, [("xdot", loop.rhs)])
-        lam = linear_part(rhs, n, len(CL.PARAMS), f"stiff_{name}")
+        lam = linear_part(rhs, n, len(CL.PARAMS), nd, f"stiff_{name}")
         outputs = function(f"outputs_{name}", ins, [("y", loop.outputs)])
-        step = etdrk4_step(rhs, n, len(CL.PARAMS))
+        step = etdrk4_step(rhs, n, len(CL.PARAMS), nd)
         step = ca.Function(f"step_{name}", step.sx_in(), step.call(step.sx_in()), step.name_in(), step.name_out())
         out += [rhs, lam, outputs, step]
         plant = plant_expression(loop)
@@ -92,17 +105,38 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
                 [("xdot", plant)],
             )
         )  # fmt: skip
-    # kinematic law (22) with h_d' and h_d''
+    # kinematic law (22) with h_d' and h_d'', at the reference's r = [v_ref, w_ref, v_ref', w_ref']
     ep_expr = K.posture_error()
     sub = dict(zip(K.ep, ep_expr))
     kin = [ep_expr, K.kinematic_law().subs(sub), K.desired_acceleration().subs(sub)]
     out.append(
         function(
             "kinematic_law",
-            [("q", tuple(P.q)), ("q_ref", tuple(K.q_ref)), ("hdot", tuple(P.hdot)), ("p_kin", _params_of(*kin))],
+            [("q", tuple(P.q)), ("q_ref", tuple(K.q_ref)), ("hdot", tuple(P.hdot)), ("r", s.REF_VALUES),
+             ("p_kin", _params_of(*kin, exclude=s.REF_VALUES))],
             list(zip(("e_p", "hd_dot", "hd_ddot"), kin)),
         )
+    )  # fmt: skip
+    # the reference speeds of every shape at time t (the MuJoCo controller, feasibility)
+    ref = R.reference_values()
+    qr_dot = sp.Matrix([ref[0] * sp.cos(s.th_r), ref[0] * sp.sin(s.th_r), ref[1]])  # (10)
+    out.append(
+        function(
+            "reference",
+            [T, ("theta_ref", (s.th_r,)), ("p", CL.PARAMS), ("d", tuple(R.D_DATA))],
+            [("r", ref), ("q_ref_dot", qr_dot)],
+        )
     )
+    # the plant's inverse dynamics: the voltages, currents and wheel speeds that a motion needs
+    for name, loop in loops.items():
+        U, current, phidot = P.inverse_dynamics(loop.reduced)
+        out.append(
+            function(
+                f"inverse_dynamics_{name}",
+                [("theta", (s.theta,)), ("hdot", tuple(P.hdot)), ("hddot", (s.vd, s.wd)), ("p_plant", plant_params())],
+                [("U", U), ("I", current), ("phidot", phidot)],
+            )
+        )  # fmt: skip
     # SAB control (63) and adaptation (65), both channels
     ch = CL.CH
     law = sp.Matrix([sab.control_law(c, sign_fn=lambda z: P.smooth_sign(z, s.eps_s)) for c in ch])
@@ -137,18 +171,18 @@ def plant_params() -> tuple[sp.Symbol, ...]:
 
 def comparison_functions(cl: comparison.ComparisonLoop) -> list[ca.Function]:
     """closed_loop_, stiff_ (empty: not stiff), outputs_ and step_ (RK4) of a torque-plant loop."""
-    ins = [("t", (s.t,)), ("x", cl.state), ("p", cl.params)]
-    n, npar = len(cl.state), len(cl.params)
+    ins = [("t", (s.t,)), ("x", cl.state), ("p", cl.params), ("d", tuple(R.D_DATA))]
+    n, npar, nd = len(cl.state), len(cl.params), len(R.D_DATA)
     rhs = function(f"closed_loop_{cl.name}", ins, [("xdot", cl.rhs)])
     outputs = function(f"outputs_{cl.name}", ins, [("y", cl.outputs)])
-    step = etdrk4_step(rhs, n, npar, block=())
+    step = etdrk4_step(rhs, n, npar, nd, block=())
     step = ca.Function(f"step_{cl.name}", step.sx_in(), step.call(step.sx_in()), step.name_in(), step.name_out())
-    return [rhs, linear_part(rhs, n, npar, f"stiff_{cl.name}", block=()), outputs, step]
+    return [rhs, linear_part(rhs, n, npar, nd, f"stiff_{cl.name}", block=()), outputs, step]
 
 
 def unused_parameters(funcs: list[ca.Function], loops: dict[str, CL.Loop]) -> list[str]:
     """Declared parameters that no emitted expression uses (a declaration with no use in the model)."""
-    used = set().union(*(lp.rhs.free_symbols | lp.outputs.free_symbols for lp in loops.values()))
+    used = set().union(*(lp.rhs.free_symbols | lp.outputs.free_symbols for lp in loops.values())) | R.free_symbols()
     for cl in comparison.loops():
         used |= set(cl.params)
     return [str(p) for p in declared() if p not in used]
@@ -172,9 +206,11 @@ def numpy_module(loops: dict[str, CL.Loop]) -> str:
     printer = _Printer({"fully_qualified_modules": True}).doprint
     for name, loop in loops.items():
         repl, (red,) = sp.cse(loop.rhs, symbols=sp.numbered_symbols("c"))
-        lines.append(f"def closed_loop_{name}(t, x_, p_):")
+        repl = list(R.bindings().items()) + repl  # v_ref(t), w_ref(t), ... first
+        lines.append(f"def closed_loop_{name}(t, x_, p_, d_):")
         lines += [f"    {sym} = x_[{i}]" for i, sym in enumerate(CL.STATE)]
         lines += [f"    {sym} = p_[{i}]" for i, sym in enumerate(CL.PARAMS)]
+        lines += [f"    {sym} = d_[{i}]" for i, sym in enumerate(R.D_DATA)]
         for sym, e in repl:
             lines.append(f"    {sym} = {printer(e)}")
         lines.append("    return [" + ", ".join(printer(e) for e in red) + "]")
@@ -215,6 +251,7 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
         "outputs": list(CL.OUTPUT_NAMES),
         "variants": list(VARIANTS),
         "stiff_block": list(BLOCK),
+        "reference_data": list(R.D_NAMES),  # the data input d: a path's derivatives at time t
         "comparison_loops": {
             cl.name: {
                 "state": [str(v) for v in cl.state],

@@ -30,23 +30,27 @@ def n_coefficients(block: tuple[int, ...]) -> int:
     return len(COEFFICIENTS) * len(block) ** 2
 
 
-def linear_part(f: ca.Function, nx: int, np_: int, name: str, block: tuple[int, ...] = BLOCK) -> ca.Function:
-    """L(p): the Jacobian of f over block at the rest state x = 0, t = 0 (0 x 0 for no block)."""
-    t, x, p = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("p", np_)
+def linear_part(f: ca.Function, nx: int, np_: int, nd: int, name: str, block: tuple[int, ...] = BLOCK) -> ca.Function:
+    """L(p, d0): the Jacobian of f over block at the rest state x = 0, t = 0, with the reference's
+    data input d0 at t = 0 (0 x 0 for no block)."""
+    t, x, p, d = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("p", np_), ca.SX.sym("d0", nd)
     blk = list(block)
     if not blk:
-        return ca.Function(name, [p], [ca.SX(0, 0)], ["p"], ["L"])
-    jac = ca.jacobian(f(t, x, p)[blk], x[blk])
+        return ca.Function(name, [p, d], [ca.SX(0, 0)], ["p", "d0"], ["L"])
+    jac = ca.jacobian(f(t, x, p, d)[blk], x[blk])
     jac = ca.substitute(jac, ca.vertcat(t, x), ca.DM.zeros(nx + 1))
-    return ca.Function(name, [p], [jac], ["p"], ["L"])
+    return ca.Function(name, [p, d], [jac], ["p", "d0"], ["L"])
 
 
-def etdrk4_step(f: ca.Function, nx: int, np_: int, block: tuple[int, ...] = BLOCK) -> ca.Function:
-    """One step x(t) -> x(t + h) of x' = f(t, x, p), split as L x + N(t, x, p) on block.
+def etdrk4_step(f: ca.Function, nx: int, np_: int, nd: int, block: tuple[int, ...] = BLOCK) -> ca.Function:
+    """One step x(t) -> x(t + h) of x' = f(t, x, p, d(t)), split as L x + N(t, x, p) on block.
 
-    With an empty block (a non-stiff loop) this is classical RK4 and c is empty."""
+    d is the reference's time-varying data input, given at t, t + h/2 and t + h (input `d`, 3 nd
+    values). With an empty block (a non-stiff loop) this is classical RK4 and c is empty."""
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
     x, p = ca.SX.sym("x", nx), ca.SX.sym("p", np_)
+    dd = ca.SX.sym("d", 3 * nd)
+    d_at = {0: dd[:nd], 1: dd[nd : 2 * nd], 2: dd[2 * nd :]}  # t, t + h/2, t + h
     nb = len(block)
     c = ca.SX.sym("c", n_coefficients(block))
     mats = {name: ca.reshape(c[k * nb * nb : (k + 1) * nb * nb], nb, nb) for k, name in enumerate(COEFFICIENTS)}
@@ -62,20 +66,20 @@ def etdrk4_step(f: ca.Function, nx: int, np_: int, block: tuple[int, ...] = BLOC
         out[rest] = scalar[name] * y[rest]
         return out
 
-    def N(tt, xx):
-        fx = f(tt, xx, p)
+    def N(tt, xx, stage):
+        fx = f(tt, xx, p, d_at[stage])
         if not blk:
             return fx
         lin = ca.SX.zeros(nx)
         lin[blk] = ca.mtimes(mats["L"], xx[blk])
         return fx - lin
 
-    Nu = N(t, x)
+    Nu = N(t, x, 0)
     a = apply("E_half", x) + apply("P_half", Nu)
-    Na = N(t + h / 2, a)
+    Na = N(t + h / 2, a, 1)
     b = apply("E_half", x) + apply("P_half", Na)
-    Nb = N(t + h / 2, b)
+    Nb = N(t + h / 2, b, 1)
     c_ = apply("E_half", a) + apply("P_half", 2 * Nb - Nu)
-    Nc = N(t + h, c_)
+    Nc = N(t + h, c_, 2)
     x_next = apply("E", x) + apply("F1", Nu) + apply("F2", Na + Nb) + apply("F3", Nc)
-    return ca.Function("step", [t, x, h, p, c], [x_next], ["t", "x", "h", "p", "c"], ["x_next"])
+    return ca.Function("step", [t, x, h, p, c, dd], [x_next], ["t", "x", "h", "p", "c", "d"], ["x_next"])

@@ -80,6 +80,12 @@ def printed_Vk_rate() -> sp.Expr:
 
 
 def desired_acceleration(law: sp.Matrix | None = None) -> sp.Matrix:
-    """h_d'' = d/dt (22) along the REAL robot's motion (v, w), never by finite differences."""
+    """h_d'' = d/dt (22) along the REAL robot's motion (v, w), never by finite differences.
+
+    v_ref(t), w_ref(t) vary in time: their rates v_ref', w_ref' enter through the explicit terms."""
     law = kinematic_law() if law is None else law
-    return (law.jacobian(ep) * posture_error_rates(hdot[0], hdot[1])).applyfunc(sp.expand)
+    ref = sp.Matrix([s.v_ref, s.w_ref])
+    ref_rates = sp.Matrix([s.vdot_ref, s.wdot_ref])
+    return (law.jacobian(ep) * posture_error_rates(hdot[0], hdot[1]) + law.jacobian(ref) * ref_rates).applyfunc(
+        sp.expand
+    )

@@ -12,6 +12,7 @@ import casadi as ca
 import numpy as np
 
 from derive import closed_loop as CL
+from derive import reference as R
 from derive import sab
 from derive.checks import HOLDS, Row
 from derive.parameters import entry_of
@@ -24,13 +25,16 @@ def _index(names, name: str) -> int:
     return list(names).index(name)
 
 
-def _sample_params(rng: np.random.Generator) -> np.ndarray:
-    """Defaults scaled by a random factor in [0.7, 1.3]; signs as printed (0 widths, no clipping)."""
+def _sample_params(rng: np.random.Generator, path: bool) -> np.ndarray:
+    """Defaults scaled by a random factor in [0.7, 1.3]; signs as printed (0 widths, no clipping);
+    the reference a circle, or (path) the figure-eight in closed form."""
     p = []
     for sym in CL.PARAMS:
         e = entry_of(sym)
         if e.rule == "taylor_mask":
             p.append(1.0)
+        elif e.rule == "path_mode":
+            p.append(1.0 if path else 0.0)
         elif e.rule in ("switching_width", "friction_width") or e.key == "saturation":
             p.append(0.0)
         else:
@@ -55,8 +59,9 @@ class _Loop:
         self.f_rhs, self.f_out = funcs[f"closed_loop_{name}"], funcs[f"outputs_{name}"]
         self.f_plant = funcs[f"plant_{name}"]
         self.t, self.X, self.P = ca.SX.sym("t"), ca.SX.sym("x", len(CL.STATE)), ca.SX.sym("p", len(CL.PARAMS))
-        self.f = self.f_rhs(self.t, self.X, self.P)
-        self.y = self.f_out(self.t, self.X, self.P)
+        self.D = ca.SX.zeros(len(R.D_DATA))  # no spline data: circle or the closed-form figure-eight
+        self.f = self.f_rhs(self.t, self.X, self.P, self.D)
+        self.y = self.f_out(self.t, self.X, self.P, self.D)
 
     def x(self, name: str) -> ca.SX:
         return self.X[_index(CL.STATE_NAMES, name)]
@@ -77,8 +82,8 @@ def _agree(name: str, lhs: ca.SX, rhs: ca.SX, loop: _Loop, extra: list[ca.SX] = 
     fn = ca.Function(name, [loop.t, loop.X, loop.P, *extra], [lhs, rhs])
     rng = np.random.default_rng(seed)
     worst = 0.0
-    for _ in range(N_POINTS):
-        args = [rng.uniform(0, 10), _sample_state(rng), _sample_params(rng)]
+    for k in range(N_POINTS):
+        args = [rng.uniform(0, 10), _sample_state(rng), _sample_params(rng, path=k % 2 == 1)]
         args += [rng.uniform(-1, 1, e.numel()) for e in extra]
         a, b = (np.asarray(v, float).ravel() for v in fn(*args))
         worst = max(worst, float(np.max(np.abs(a - b) / (1 + np.abs(a) + np.abs(b)))))
@@ -89,7 +94,7 @@ def _row(eq: str, what: str, gap: float, consequence: str) -> Row:
     ok = gap <= RTOL
     return Row(
         eq,
-        f"{what} [emitted CasADi graph, {N_POINTS} seeded points, largest relative gap {gap:.1e}]",
+        f"{what} [emitted CasADi graph, {N_POINTS} seeded points (circle and figure-eight), largest relative gap {gap:.1e}]",
         HOLDS if ok else "FAILS",
         "",
         "",
@@ -143,7 +148,7 @@ def v3_row(L: _Loop) -> Row:
 def vk_row(L: _Loop) -> Row:
     """V_k' along the loop = (26) + e_p1 e1' + sin(e_p3)/k_b e2': (26) exactly when h' = h_d'."""
     ep = [L.out(f"e_p{k}") for k in (1, 2, 3)]
-    kb, ka, kc, vr = L.p("kb"), L.p("ka"), L.p("kc"), L.p("v_ref")
+    kb, ka, kc, vr = L.p("kb"), L.p("ka"), L.p("kc"), L.out("v_ref")
     Vk = ep[0] ** 2 / 2 + ep[1] ** 2 / 2 + (1 - ca.cos(ep[2])) / kb
     rhs = (
         -ka * ep[0] ** 2
@@ -155,7 +160,7 @@ def vk_row(L: _Loop) -> Row:
     return _row(
         "(26)",
         f"[{L.name} loop] V_k' (24) along the emitted closed loop = derived (26) + e_p1 e1' + sin(e_p3) e2'/k_b "
-        "(the tracking errors of the dynamic loop), so (26) when h' = h_d'",
+        "(the tracking errors of the dynamic loop), so (26) when h' = h_d', with time-varying v_ref(t)",
         gap,
         "the reference robot, the posture error or the kinematic law of the emitted loop differ from (10)-(26)",
     )

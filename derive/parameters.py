@@ -41,6 +41,7 @@ class Entry:
     symbols: tuple[str, ...] = field(default=())  # the symbol names (default: key, or key_1..key_n)
     rule: str = ""  # computed: how the runtime derives the value
     broadcast: bool = True  # a vector param given one number sets every component
+    shapes: tuple[str, ...] = ()  # [reference] only: the reference shapes that read this key
 
     def symbol_names(self) -> tuple[str, ...]:
         if self.symbols:
@@ -69,6 +70,8 @@ class Entry:
             out["rule"] = self.rule
         if self.shape > 1:
             out["broadcast"] = self.broadcast
+        if self.shapes:
+            out["shapes"] = list(self.shapes)
         return out
 
 
@@ -84,6 +87,7 @@ def computed(key, rule, meaning, domain="real", **kw) -> Entry:
     return Entry(key, "", "computed", None, kw.pop("unit", "-"), meaning, domain, rule=rule, **kw)
 
 
+SHAPES = ("circle", "line", "lemniscate", "waypoints", "file")
 MAX_TAYLOR_ORDER = 3  # per term of (41); orders above it need new code, orders up to it do not
 N_THETA = 3 * MAX_TAYLOR_ORDER + 1
 PI = math.pi
@@ -120,10 +124,31 @@ TABLE: tuple[Entry, ...] = (
     setting("m3", "gains", 1, "-", "Taylor order of the error-rate term of (41)", "nonnegative", type="int", maximum=MAX_TAYLOR_ORDER),
     param("e0", "gains", (0.0, 0.0), "rad or m", "Taylor expansion point of e in (41), per channel", shape=2),
     param("edot0", "gains", (0.0, 0.0), "rad/s or m/s", "Taylor expansion point of e' in (41), per channel", shape=2),
-    # [reference]: the reference robot (10)-(12)
-    param("v_ref", "reference", 0.2, "m/s", "reference linear speed"),
-    param("w_ref", "reference", 0.1, "rad/s", "reference angular speed"),
-    setting("q0", "reference", (2.0, 0.0, PI / 2), "m, m, rad", "reference posture [x, y, theta] at t = 0", shape=3, broadcast=False),
+    # [reference]: the reference robot (10)-(12), moving with v_ref(t), w_ref(t) along one of the shapes
+    setting("shape", "reference", "circle", "-", "the reference trajectory (see README, 'Trajectories')", type="choice",
+            choices=SHAPES),
+    param("v_ref", "reference", 0.2, "m/s", "reference linear speed (circle, line)", symbols=("v_const",),
+          shapes=("circle", "line")),
+    param("w_ref", "reference", 0.1, "rad/s", "reference angular speed (circle)", symbols=("w_const",),
+          shapes=("circle",)),
+    setting("q0", "reference", (2.0, 0.0, PI / 2), "m, m, rad", "reference posture [x, y, theta] at t = 0 (circle, line)",
+            shape=3, broadcast=False, shapes=("circle", "line")),
+    setting("center", "reference", (0.0, 0.0), "m", "centre [cx, cy] of the figure-eight", shape=2, broadcast=False,
+            shapes=("lemniscate",)),
+    param("A", "reference", 2.0, "m", "x amplitude of the figure-eight: x = cx + A sin(Omega t)", "positive",
+          shapes=("lemniscate",)),
+    param("B", "reference", 2.0, "m", "y amplitude of the figure-eight: y = cy + B sin(Omega t) cos(Omega t)",
+          "positive", shapes=("lemniscate",)),
+    param("Omega", "reference", 0.125, "rad/s", "angular frequency of the figure-eight", "positive",
+          shapes=("lemniscate",)),
+    setting("points", "reference", ((0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)), "m",
+            "waypoints [[x, y], ...] of a smooth path through them", type="points", shapes=("waypoints",)),
+    setting("speed", "reference", 0.2, "m/s", "cruise speed along the waypoint path", "positive",
+            shapes=("waypoints",)),
+    setting("closed", "reference", True, "-", "the waypoint path returns to its first point (and repeats)",
+            type="bool", shapes=("waypoints",)),
+    setting("path", "reference", "", "-", "CSV file with the header t,x,y (relative to the scenario file)",
+            type="string", shapes=("file",)),
     # [disturbance]: (74)-(75), "about a quarter of the maximum amplitude" (README)
     param("a1", "disturbance", (2.25, 2.25, 2.25), "N, N, N m", "offset of tau_d (74): x force, y force, yaw torque", shape=3),
     param("b1", "disturbance", (2.25, 2.25, 2.25), "N, N, N m", "amplitude of the sine of tau_d (74)", shape=3),
@@ -173,6 +198,8 @@ TABLE: tuple[Entry, ...] = (
     # computed inputs
     computed("eps_s", "switching_width", "width of tanh in (63); 0 selects sign", "nonnegative", symbols=("eps_s",)),
     computed("eps_f", "friction_width", "width of tanh in (70); 0 selects sign", "nonnegative", symbols=("eps_f",)),
+    computed("path_on", "path_mode", "1 when the reference follows a path x(t), y(t) (lemniscate, waypoints, file)",
+             "nonnegative", symbols=("path_on",)),
     computed("mask", "taylor_mask", "1/0 mask of the regressor entries of (43) kept by m1, m2, m3", "nonnegative",
              shape=N_THETA, symbols=tuple(f"mask_{i}" for i in range(N_THETA))),
     computed("nominal", "nominal_copy", "the comparison controllers' own copy of Table 1 (= robot.*)", "positive",
@@ -243,6 +270,10 @@ def markdown() -> str:
             return " / ".join(f"`{c}`" for c in e.choices)
         if e.type == "bool":
             return "true / false"
+        if e.type == "points":
+            return "at least 3 finite [x, y]"
+        if e.type == "string":
+            return "a file path"
         lo = {"positive": "> 0", "nonnegative": ">= 0", "negative": "< 0"}.get(e.domain, "finite")
         return lo + (f", <= {e.maximum:g}" if e.maximum is not None else "") + (", integer" if e.type == "int" else "")
 
@@ -250,7 +281,7 @@ def markdown() -> str:
         if isinstance(v, bool):
             return "true" if v else "false"
         if isinstance(v, tuple):
-            return "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
+            return "[" + ", ".join(value(x) for x in v) + "]"
         return f'"{v}"' if isinstance(v, str) else f"{v:.6g}"
 
     lines = [
@@ -270,7 +301,8 @@ def markdown() -> str:
                     if e.shape > 1
                     else ""
                 )
-                lines.append(f"| `{e.key}` | {value(e.default)} | {e.unit} | {bounds(e)} | {e.meaning}{shape} |")
+                used = f" Shapes: {', '.join(e.shapes)}." if e.shapes else ""
+                lines.append(f"| `{e.key}` | {value(e.default)} | {e.unit} | {bounds(e)} | {e.meaning}{shape}{used} |")
         lines.append("")
     lines += ["## Computed inputs (no key: derived by the runtime)", "", "| input | rule | meaning |", "|---|---|---|"]
     lines += [f"| `{e.key}` | `{e.rule}` | {e.meaning} |" for e in TABLE if e.kind == "computed"]

@@ -248,6 +248,22 @@ def plant_rhs(red: Reduced) -> sp.Matrix:
     return sp.Matrix([*qdot, s.v, *red.hddot, *red.idot])
 
 
+def inverse_dynamics(red: Reduced) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
+    """(U, I, phi') that a motion (theta, h', h'') needs, undisturbed: I from (31)-(32), U from
+    (33) with L I' left out (L/R is under a millisecond), phi' = J-dagger S h' (wheel speeds)."""
+    hdd = sp.Matrix([s.vd, s.wd])
+    motor_left = (
+        s.J_m / s.r_g * red.Jp * red.S * hdd
+        + (s.J_m / s.r_g * red.JpS_dot + s.B_m / s.r_g * red.Jp * red.S) * hdot
+        + s.r_g * red.tau_R.subs(LAMBDA, 0)
+    )
+    undisturbed = {**dict(zip(tau_d, [0, 0, 0])), **friction_substitution()}
+    current = (motor_left / s.K_m).subs(undisturbed)
+    phidot = red.Jp * red.S * hdot
+    U = s.R_m * current + s.K_b / s.r_g * phidot
+    return U, current, phidot
+
+
 def lumped_H_derived(red: Reduced) -> sp.Matrix:
     """H of (34) derived: eliminate tau_R (31) and I (32) from (33), H := U - h''.
 

@@ -40,8 +40,12 @@ R_m, L_m, K_b, K_m, J_m, B_m, r_g = (symbol(n) for n in ("R_m", "L_m", "K_b", "K
 f_v, f_c = symbol("f_v"), symbol("f_c")
 eps_f = symbol("eps_f")  # width of the smoothed Coulomb sign; 0 = sign
 
-# --- reference (10)-(12)
-v_ref, w_ref = symbol("v_ref"), symbol("w_ref")
+# --- reference (10)-(12): v_ref(t), w_ref(t) and their time derivatives are time-varying inputs
+# of the derivation (the loop substitutes reference.reference_values() for them)
+v_ref, w_ref = sp.symbols("v_ref w_ref", real=True)
+vdot_ref, wdot_ref = sp.symbols("vdot_ref wdot_ref", real=True)
+REF_VALUES = (v_ref, w_ref, vdot_ref, wdot_ref)
+v_const, w_const = symbol("v_const"), symbol("w_const")  # the constant speeds of the circle and the line
 x_r, y_r, th_r = sp.symbols("x_ref y_ref theta_ref", real=True)
 
 # --- kinematic gains (22)

@@ -31,7 +31,7 @@ const casadi_int* closed_loop_derived_sparsity_in(casadi_int i);
 const casadi_int* closed_loop_derived_sparsity_out(casadi_int i);
 int closed_loop_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int closed_loop_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define closed_loop_derived_SZ_ARG 3
+#define closed_loop_derived_SZ_ARG 4
 #define closed_loop_derived_SZ_RES 1
 #define closed_loop_derived_SZ_IW 0
 #define closed_loop_derived_SZ_W 0
@@ -49,7 +49,7 @@ const casadi_int* stiff_derived_sparsity_in(casadi_int i);
 const casadi_int* stiff_derived_sparsity_out(casadi_int i);
 int stiff_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int stiff_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define stiff_derived_SZ_ARG 1
+#define stiff_derived_SZ_ARG 2
 #define stiff_derived_SZ_RES 1
 #define stiff_derived_SZ_IW 0
 #define stiff_derived_SZ_W 0
@@ -67,7 +67,7 @@ const casadi_int* outputs_derived_sparsity_in(casadi_int i);
 const casadi_int* outputs_derived_sparsity_out(casadi_int i);
 int outputs_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int outputs_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define outputs_derived_SZ_ARG 3
+#define outputs_derived_SZ_ARG 4
 #define outputs_derived_SZ_RES 1
 #define outputs_derived_SZ_IW 0
 #define outputs_derived_SZ_W 0
@@ -85,7 +85,7 @@ const casadi_int* step_derived_sparsity_in(casadi_int i);
 const casadi_int* step_derived_sparsity_out(casadi_int i);
 int step_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int step_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define step_derived_SZ_ARG 5
+#define step_derived_SZ_ARG 6
 #define step_derived_SZ_RES 1
 #define step_derived_SZ_IW 0
 #define step_derived_SZ_W 0
@@ -121,7 +121,7 @@ const casadi_int* closed_loop_printed_sparsity_in(casadi_int i);
 const casadi_int* closed_loop_printed_sparsity_out(casadi_int i);
 int closed_loop_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int closed_loop_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define closed_loop_printed_SZ_ARG 3
+#define closed_loop_printed_SZ_ARG 4
 #define closed_loop_printed_SZ_RES 1
 #define closed_loop_printed_SZ_IW 0
 #define closed_loop_printed_SZ_W 0
@@ -139,7 +139,7 @@ const casadi_int* stiff_printed_sparsity_in(casadi_int i);
 const casadi_int* stiff_printed_sparsity_out(casadi_int i);
 int stiff_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int stiff_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define stiff_printed_SZ_ARG 1
+#define stiff_printed_SZ_ARG 2
 #define stiff_printed_SZ_RES 1
 #define stiff_printed_SZ_IW 0
 #define stiff_printed_SZ_W 0
@@ -157,7 +157,7 @@ const casadi_int* outputs_printed_sparsity_in(casadi_int i);
 const casadi_int* outputs_printed_sparsity_out(casadi_int i);
 int outputs_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int outputs_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define outputs_printed_SZ_ARG 3
+#define outputs_printed_SZ_ARG 4
 #define outputs_printed_SZ_RES 1
 #define outputs_printed_SZ_IW 0
 #define outputs_printed_SZ_W 0
@@ -175,7 +175,7 @@ const casadi_int* step_printed_sparsity_in(casadi_int i);
 const casadi_int* step_printed_sparsity_out(casadi_int i);
 int step_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int step_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define step_printed_SZ_ARG 5
+#define step_printed_SZ_ARG 6
 #define step_printed_SZ_RES 1
 #define step_printed_SZ_IW 0
 #define step_printed_SZ_W 0
@@ -211,10 +211,64 @@ const casadi_int* kinematic_law_sparsity_in(casadi_int i);
 const casadi_int* kinematic_law_sparsity_out(casadi_int i);
 int kinematic_law_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int kinematic_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define kinematic_law_SZ_ARG 4
+#define kinematic_law_SZ_ARG 5
 #define kinematic_law_SZ_RES 3
 #define kinematic_law_SZ_IW 0
 #define kinematic_law_SZ_W 0
+int reference(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int reference_checkout(void);
+void reference_release(int mem);
+void reference_incref(void);
+void reference_decref(void);
+casadi_int reference_n_in(void);
+casadi_int reference_n_out(void);
+casadi_real reference_default_in(casadi_int i);
+const char* reference_name_in(casadi_int i);
+const char* reference_name_out(casadi_int i);
+const casadi_int* reference_sparsity_in(casadi_int i);
+const casadi_int* reference_sparsity_out(casadi_int i);
+int reference_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int reference_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define reference_SZ_ARG 4
+#define reference_SZ_RES 2
+#define reference_SZ_IW 0
+#define reference_SZ_W 0
+int inverse_dynamics_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int inverse_dynamics_derived_checkout(void);
+void inverse_dynamics_derived_release(int mem);
+void inverse_dynamics_derived_incref(void);
+void inverse_dynamics_derived_decref(void);
+casadi_int inverse_dynamics_derived_n_in(void);
+casadi_int inverse_dynamics_derived_n_out(void);
+casadi_real inverse_dynamics_derived_default_in(casadi_int i);
+const char* inverse_dynamics_derived_name_in(casadi_int i);
+const char* inverse_dynamics_derived_name_out(casadi_int i);
+const casadi_int* inverse_dynamics_derived_sparsity_in(casadi_int i);
+const casadi_int* inverse_dynamics_derived_sparsity_out(casadi_int i);
+int inverse_dynamics_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int inverse_dynamics_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define inverse_dynamics_derived_SZ_ARG 4
+#define inverse_dynamics_derived_SZ_RES 3
+#define inverse_dynamics_derived_SZ_IW 0
+#define inverse_dynamics_derived_SZ_W 0
+int inverse_dynamics_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int inverse_dynamics_printed_checkout(void);
+void inverse_dynamics_printed_release(int mem);
+void inverse_dynamics_printed_incref(void);
+void inverse_dynamics_printed_decref(void);
+casadi_int inverse_dynamics_printed_n_in(void);
+casadi_int inverse_dynamics_printed_n_out(void);
+casadi_real inverse_dynamics_printed_default_in(casadi_int i);
+const char* inverse_dynamics_printed_name_in(casadi_int i);
+const char* inverse_dynamics_printed_name_out(casadi_int i);
+const casadi_int* inverse_dynamics_printed_sparsity_in(casadi_int i);
+const casadi_int* inverse_dynamics_printed_sparsity_out(casadi_int i);
+int inverse_dynamics_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int inverse_dynamics_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define inverse_dynamics_printed_SZ_ARG 4
+#define inverse_dynamics_printed_SZ_RES 3
+#define inverse_dynamics_printed_SZ_IW 0
+#define inverse_dynamics_printed_SZ_W 0
 int sab_law(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int sab_law_checkout(void);
 void sab_law_release(int mem);
@@ -247,7 +301,7 @@ const casadi_int* closed_loop_asmdac_sparsity_in(casadi_int i);
 const casadi_int* closed_loop_asmdac_sparsity_out(casadi_int i);
 int closed_loop_asmdac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int closed_loop_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define closed_loop_asmdac_SZ_ARG 3
+#define closed_loop_asmdac_SZ_ARG 4
 #define closed_loop_asmdac_SZ_RES 1
 #define closed_loop_asmdac_SZ_IW 0
 #define closed_loop_asmdac_SZ_W 0
@@ -265,7 +319,7 @@ const casadi_int* stiff_asmdac_sparsity_in(casadi_int i);
 const casadi_int* stiff_asmdac_sparsity_out(casadi_int i);
 int stiff_asmdac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int stiff_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define stiff_asmdac_SZ_ARG 1
+#define stiff_asmdac_SZ_ARG 2
 #define stiff_asmdac_SZ_RES 1
 #define stiff_asmdac_SZ_IW 0
 #define stiff_asmdac_SZ_W 0
@@ -283,7 +337,7 @@ const casadi_int* outputs_asmdac_sparsity_in(casadi_int i);
 const casadi_int* outputs_asmdac_sparsity_out(casadi_int i);
 int outputs_asmdac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int outputs_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define outputs_asmdac_SZ_ARG 3
+#define outputs_asmdac_SZ_ARG 4
 #define outputs_asmdac_SZ_RES 1
 #define outputs_asmdac_SZ_IW 0
 #define outputs_asmdac_SZ_W 0
@@ -301,7 +355,7 @@ const casadi_int* step_asmdac_sparsity_in(casadi_int i);
 const casadi_int* step_asmdac_sparsity_out(casadi_int i);
 int step_asmdac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int step_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define step_asmdac_SZ_ARG 5
+#define step_asmdac_SZ_ARG 6
 #define step_asmdac_SZ_RES 1
 #define step_asmdac_SZ_IW 0
 #define step_asmdac_SZ_W 0
@@ -319,7 +373,7 @@ const casadi_int* closed_loop_asgrc_sparsity_in(casadi_int i);
 const casadi_int* closed_loop_asgrc_sparsity_out(casadi_int i);
 int closed_loop_asgrc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int closed_loop_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define closed_loop_asgrc_SZ_ARG 3
+#define closed_loop_asgrc_SZ_ARG 4
 #define closed_loop_asgrc_SZ_RES 1
 #define closed_loop_asgrc_SZ_IW 0
 #define closed_loop_asgrc_SZ_W 0
@@ -337,7 +391,7 @@ const casadi_int* stiff_asgrc_sparsity_in(casadi_int i);
 const casadi_int* stiff_asgrc_sparsity_out(casadi_int i);
 int stiff_asgrc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int stiff_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define stiff_asgrc_SZ_ARG 1
+#define stiff_asgrc_SZ_ARG 2
 #define stiff_asgrc_SZ_RES 1
 #define stiff_asgrc_SZ_IW 0
 #define stiff_asgrc_SZ_W 0
@@ -355,7 +409,7 @@ const casadi_int* outputs_asgrc_sparsity_in(casadi_int i);
 const casadi_int* outputs_asgrc_sparsity_out(casadi_int i);
 int outputs_asgrc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int outputs_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define outputs_asgrc_SZ_ARG 3
+#define outputs_asgrc_SZ_ARG 4
 #define outputs_asgrc_SZ_RES 1
 #define outputs_asgrc_SZ_IW 0
 #define outputs_asgrc_SZ_W 0
@@ -373,7 +427,7 @@ const casadi_int* step_asgrc_sparsity_in(casadi_int i);
 const casadi_int* step_asgrc_sparsity_out(casadi_int i);
 int step_asgrc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int step_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define step_asgrc_SZ_ARG 5
+#define step_asgrc_SZ_ARG 6
 #define step_asgrc_SZ_RES 1
 #define step_asgrc_SZ_IW 0
 #define step_asgrc_SZ_W 0

@@ -7,6 +7,8 @@ import sympy as sp
 
 from derive import closed_loop as CL
 from derive import plant as P
+from derive import reference as R
+from derive import symbols as S
 from wmrsab._compile import compiled_library
 from wmrsab._generated import load_model
 
@@ -19,6 +21,7 @@ def _points(rng, n, model):
     for name in ("eps_f", "eps_s"):
         base_p[:, model.params.index(name)] = 0.05  # smooth signs: no knife-edge at 0
     base_p[:, model.params.index("sat_on")] = 0.0
+    base_p[:, model.params.index("path_on")] = np.arange(n) % 2  # circle and path references
     return base_x, base_p
 
 
@@ -26,15 +29,18 @@ def _points(rng, n, model):
 def test_closed_loop_three_back_ends_agree(variant, rng):
     model = load_model()
     loop = CL.build(P.derived_variant() if variant == "derived" else P.printed_variant())
-    f_sym = sp.lambdify([sp.Symbol("t", real=True), list(CL.STATE), list(CL.PARAMS)], list(loop.rhs), modules="numpy")
+    t_sym = sp.Symbol("t", real=True)
+    f_ref = sp.lambdify([t_sym, list(CL.PARAMS), list(R.D_DATA)], list(R.reference_values()), modules="numpy")
+    f_sym = sp.lambdify([t_sym, list(CL.STATE), list(CL.PARAMS), list(S.REF_VALUES)], list(loop.rhs), modules="numpy")
     f_vm = ca.Function.load(str(model.root / "casadi" / f"closed_loop_{variant}.casadi"))
     f_c = ca.external(f"closed_loop_{variant}", str(compiled_library(model.root)))
     xs, ps = _points(rng, 10, model)
     for x, p in zip(xs, ps):
         t = float(rng.uniform(0, 100))
-        ref = np.array(f_sym(t, x, p), dtype=float)
-        vm = np.asarray(f_vm(t, x, p)).ravel()
-        cc = np.asarray(f_c(t, x, p)).ravel()
+        d = rng.uniform(-1, 1, len(R.D_DATA))
+        ref = np.array(f_sym(t, x, p, f_ref(t, p, d)), dtype=float)
+        vm = np.asarray(f_vm(t, x, p, d)).ravel()
+        cc = np.asarray(f_c(t, x, p, d)).ravel()
         np.testing.assert_allclose(vm, ref, rtol=RTOL, atol=ATOL)
         np.testing.assert_allclose(cc, vm, rtol=RTOL, atol=ATOL)
 
@@ -48,9 +54,10 @@ def test_numpy_reference_module_agrees(rng):
     spec.loader.exec_module(mod)
     f_vm = ca.Function.load(str(model.root / "casadi" / "closed_loop_derived.casadi"))
     xs, ps = _points(rng, 5, model)
-    for x, p in zip(xs, ps):
+    for k, (x, p) in enumerate(zip(xs, ps)):
+        d = rng.uniform(-1, 1, len(model.reference_data)) * (k % 2)
         np.testing.assert_allclose(
-            mod.closed_loop_derived(1.5, x, p), np.asarray(f_vm(1.5, x, p)).ravel(), rtol=RTOL, atol=ATOL
+            mod.closed_loop_derived(1.5, x, p, d), np.asarray(f_vm(1.5, x, p, d)).ravel(), rtol=RTOL, atol=ATOL
         )
 
 
@@ -61,4 +68,5 @@ def test_parameters_are_inputs_not_constants(rng):
     xs, ps = _points(rng, 1, model)
     p2 = ps[0].copy()
     p2[model.params.index("m_c")] *= 2
-    assert not np.allclose(np.asarray(f_c(0.0, xs[0], ps[0])), np.asarray(f_c(0.0, xs[0], p2)))
+    d = np.zeros(len(model.reference_data))
+    assert not np.allclose(np.asarray(f_c(0.0, xs[0], ps[0], d)), np.asarray(f_c(0.0, xs[0], p2, d)))

@@ -43,6 +43,9 @@ def _state(kind, rng):
     return x, np.array([x[n] for n in names])
 
 
+D0 = np.zeros(len(load_model().reference_data))  # the circle: no path data
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_asmdac_matches_81_88_as_printed(seed):
     rng = np.random.default_rng(seed)
@@ -54,8 +57,8 @@ def test_asmdac_matches_81_88_as_printed(seed):
     xv[list(x).index("k_hat")] = x["k_hat"]
     t = rng.uniform(0, 1)
     loop = load_model().comparison_loops["asmdac"]
-    y = dict(zip(loop["outputs"], np.asarray(_fn("outputs_asmdac")(t, xv, p)).ravel()))
-    xdot = dict(zip(loop["state"], np.asarray(_fn("closed_loop_asmdac")(t, xv, p)).ravel()))
+    y = dict(zip(loop["outputs"], np.asarray(_fn("outputs_asmdac")(t, xv, p, D0)).ravel()))
+    xdot = dict(zip(loop["state"], np.asarray(_fn("closed_loop_asmdac")(t, xv, p, D0)).ravel()))
     th = x["theta"]
     R = np.array([[math.cos(th), math.sin(th), 0], [-math.sin(th), math.cos(th), 0], [0, 0, 1]])
     e = R @ (np.array([x["x_ref"], x["y_ref"], x["theta_ref"]]) - np.array([x["x"], x["y"], th]))
@@ -93,8 +96,8 @@ def test_asgrc_matches_89_92_as_printed(seed):
         x[k] *= scale
         xv[list(x).index(k)] = x[k]
     loop = load_model().comparison_loops["asgrc"]
-    y = dict(zip(loop["outputs"], np.asarray(_fn("outputs_asgrc")(0.3, xv, p)).ravel()))
-    xdot = dict(zip(loop["state"], np.asarray(_fn("closed_loop_asgrc")(0.3, xv, p)).ravel()))
+    y = dict(zip(loop["outputs"], np.asarray(_fn("outputs_asgrc")(0.3, xv, p, D0)).ravel()))
+    xdot = dict(zip(loop["state"], np.asarray(_fn("closed_loop_asgrc")(0.3, xv, p, D0)).ravel()))
     vr, wr = sc.reference.v_ref, sc.reference.w_ref
     e = np.array([x["h1"] - x["h1_ref"], x["theta"] - x["theta_ref"]])
     ed = np.array([x["v"] - vr, x["w"] - wr])

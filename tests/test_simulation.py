@@ -12,6 +12,7 @@ import wmrsab
 from wmrsab._compile import compiled_library
 from wmrsab._engine import engine
 from wmrsab._generated import load_model
+from wmrsab.reference import build as build_reference
 from wmrsab.simulate import initial_state, parameter_vector
 
 SMOOTH = {"switching": "smooth", "friction_sign": "smooth"}
@@ -56,7 +57,7 @@ def test_matches_scipy_dop853():
     p, x0 = parameter_vector(sc), initial_state(sc)
     f = ca.external("closed_loop_derived", str(compiled_library(load_model().root)))
     sol = solve_ivp(
-        lambda t, x: np.asarray(f(t, x, p)).ravel(),
+        lambda t, x: np.asarray(f(t, x, p, np.zeros(6))).ravel(),  # the circle: no path data
         (0, 20.0),
         x0,
         method="DOP853",
@@ -75,11 +76,15 @@ def test_matches_scipy_dop853():
 def _observed_orders(motor: dict, hs: np.ndarray, span: float = 2.0) -> np.ndarray:
     """Fitted orders between successive steps hs over [5, 5 + span] s, on v, w, i1, i2."""
     sc = wmrsab.paper_scenario(simulation=SMOOTH, motor=motor)
-    p, x0, eng = parameter_vector(sc), initial_state(sc), engine()
-    xs = eng.run("derived", x0, p, 0.0, 1e-4, 1, 50000).states[-1]  # past the start-up transient
+    p, x0, eng, circle = parameter_vector(sc), initial_state(sc), engine(), build_reference(sc)
+    xs = eng.run("derived", x0, p, 0.0, 1e-4, 1, 50000, circle).states[-1]  # past the start-up transient
     n_ref = 100000
-    ref = eng.run("derived", xs, p, 5.0, span / n_ref, 1, n_ref).states[-1]
-    errs = [np.max(np.abs(eng.run("derived", xs, p, 5.0, h, 1, round(span / h)).states[-1] - ref)[3:8]) for h in hs]
+    ref = eng.run("derived", xs, p, 5.0, span / n_ref, 1, n_ref, circle).states[-1]
+    block = [load_model().state.index(n) for n in ("v", "w", "i1", "i2")]
+    errs = [
+        np.max(np.abs(eng.run("derived", xs, p, 5.0, h, 1, round(span / h), circle).states[-1] - ref)[block])
+        for h in hs
+    ]
     return np.diff(np.log(errs)) / np.diff(np.log(hs))
 
 

@@ -13,6 +13,7 @@ from wmrsab._compile import compiled_library
 from wmrsab._etd import coefficients
 from wmrsab._generated import Model, load_model
 from wmrsab.errors import CompilerUnavailable
+from wmrsab.reference import ReferenceData
 
 _D = ctypes.POINTER(ctypes.c_double)
 
@@ -28,6 +29,13 @@ def _ptr(a: np.ndarray):
     return a.ctypes.data_as(_D)
 
 
+def _pp(ref: ReferenceData) -> tuple[np.ndarray, np.ndarray]:
+    """The reference's piecewise polynomial as contiguous arrays for the driver (a dummy when empty)."""
+    if ref.n_pieces == 0:
+        return np.zeros(1), np.zeros(1)
+    return np.ascontiguousarray(ref.breaks, float), np.ascontiguousarray(ref.coefs, float)
+
+
 class _Engine:
     def __init__(self, model: Model) -> None:
         import casadi as ca
@@ -35,9 +43,9 @@ class _Engine:
         self.model = model
         self._stiff = {v: ca.Function.load(str(model.root / "casadi" / f"stiff_{v}.casadi")) for v in model.loops}
 
-    def step_coefficients(self, variant: str, p: np.ndarray, h: float) -> np.ndarray:
-        """The linear part L(p) of the step and its phi matrices for this h (one call per run)."""
-        L = np.asarray(self._stiff[variant](p), float)
+    def step_coefficients(self, variant: str, p: np.ndarray, h: float, ref: ReferenceData) -> np.ndarray:
+        """The linear part L(p, d(0)) of the step and its phi matrices for this h (one call per run)."""
+        L = np.asarray(self._stiff[variant](p, ref.d(np.zeros(1))[0]), float)
         return np.ascontiguousarray(coefficients(L, h))
 
 
@@ -55,6 +63,9 @@ class CompiledEngine(_Engine):
                 _D,
                 _D,
                 _D,
+                ctypes.c_long,
+                _D,
+                _D,
                 ctypes.c_double,
                 ctypes.c_double,
                 ctypes.c_long,
@@ -64,28 +75,38 @@ class CompiledEngine(_Engine):
             ]
             out = getattr(self.lib, f"wmrsab_outputs_{v}")
             out.restype = ctypes.c_int
-            out.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_long, _D, _D, _D, _D]
+            out.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_long, _D, _D, _D, ctypes.c_long, _D, _D, _D]
 
-    def run(self, variant: str, x0: np.ndarray, p: np.ndarray, t0: float, h: float, n_out: int, sub: int) -> RawRun:
+    def run(
+        self, variant: str, x0: np.ndarray, p: np.ndarray, t0: float, h: float, n_out: int, sub: int,
+        ref: ReferenceData,
+    ) -> RawRun:  # fmt: skip
         nx = len(x0)
         out = np.full((n_out + 1, nx), np.nan)
         x0 = np.ascontiguousarray(x0, float)
         p = np.ascontiguousarray(p, float)
-        c = self.step_coefficients(variant, p, h)
+        c = self.step_coefficients(variant, p, h, ref)
+        br, cf = _pp(ref)
         bad = ctypes.c_long(-1)
         done = getattr(self.lib, f"wmrsab_run_{variant}")(
-            nx, _ptr(x0), _ptr(p), _ptr(c), t0, h, n_out, sub, _ptr(out), ctypes.byref(bad)
-        )
+            nx, _ptr(x0), _ptr(p), _ptr(c), ref.n_pieces, _ptr(br), _ptr(cf), t0, h, n_out, sub, _ptr(out),
+            ctypes.byref(bad),
+        )  # fmt: skip
         return RawRun(out[: done + 1], done == n_out, int(bad.value))
 
-    def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray) -> np.ndarray:
-        ny = len(self.model.outputs)
+    def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray, ref: ReferenceData) -> np.ndarray:
+        ny = (
+            len(self.model.outputs)
+            if variant in self.model.variants
+            else len(self.model.comparison_loops[variant]["outputs"])
+        )
         ys = np.empty((len(ts), ny))
         ts = np.ascontiguousarray(ts, float)
         xs = np.ascontiguousarray(xs, float)
         p = np.ascontiguousarray(p, float)
+        br, cf = _pp(ref)
         flag = getattr(self.lib, f"wmrsab_outputs_{variant}")(
-            xs.shape[1], ny, len(ts), _ptr(ts), _ptr(xs), _ptr(p), _ptr(ys)
+            xs.shape[1], ny, len(ts), _ptr(ts), _ptr(xs), _ptr(p), ref.n_pieces, _ptr(br), _ptr(cf), _ptr(ys)
         )
         if flag:
             raise RuntimeError("evaluating outputs failed")
@@ -105,7 +126,10 @@ class VMEngine(_Engine):
         self._out = {v: ca.Function.load(str(model.root / "casadi" / f"outputs_{v}.casadi")) for v in model.loops}
         self._acc: dict = {}
 
-    def run(self, variant: str, x0: np.ndarray, p: np.ndarray, t0: float, h: float, n_out: int, sub: int) -> RawRun:
+    def run(
+        self, variant: str, x0: np.ndarray, p: np.ndarray, t0: float, h: float, n_out: int, sub: int,
+        ref: ReferenceData,
+    ) -> RawRun:  # fmt: skip
         key = (variant, sub)
         if key not in self._acc:
             self._acc[key] = self._step[variant].mapaccum("acc", sub, [1], [0])
@@ -113,9 +137,11 @@ class VMEngine(_Engine):
         xs = [np.asarray(x0, float)]
         x = xs[0]
         offsets = np.arange(sub) * h
-        c = self.step_coefficients(variant, p, h)
+        c = self.step_coefficients(variant, p, h, ref)
         for k in range(n_out):
-            block = np.asarray(acc(t0 + k * sub * h + offsets, x, h, p, c))
+            ts = t0 + k * sub * h + offsets
+            d = np.hstack([ref.d(ts), ref.d(ts + h / 2), ref.d(ts + h)]).T  # (18, sub): t, t + h/2, t + h
+            block = np.asarray(acc(ts, x, h, p, c, d))
             bad = ~np.all(np.isfinite(block) & (np.abs(block) <= 1e9), axis=0)
             if bad.any():
                 return RawRun(np.array(xs), False, k * sub + int(np.argmax(bad)))
@@ -123,9 +149,9 @@ class VMEngine(_Engine):
             xs.append(x)
         return RawRun(np.array(xs), True, -1)
 
-    def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray) -> np.ndarray:
+    def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray, ref: ReferenceData) -> np.ndarray:
         f = self._out[variant].map(len(ts))
-        return np.asarray(f(ts.reshape(1, -1), xs.T, p)).T
+        return np.asarray(f(ts.reshape(1, -1), xs.T, p, ref.d(ts).T)).T
 
 
 @cache

@@ -94,6 +94,7 @@ class Model:
     comparison_loops: dict[str, dict[str, tuple[str, ...]]]  # name -> state, params, outputs
     plant_params: tuple[str, ...] = ()
     plant_state: tuple[str, ...] = ()
+    reference_data: tuple[str, ...] = ()  # the data input d of every loop (a path's derivatives)
 
     @property
     def loops(self) -> tuple[str, ...]:
@@ -140,4 +141,5 @@ def load_model() -> Model:
         },
         plant_params=tuple(m["plant_params"]),
         plant_state=tuple(m["plant_state"]),
+        reference_data=tuple(m["reference_data"]),
     )

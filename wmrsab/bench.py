@@ -40,8 +40,9 @@ def scipy_baseline(sc: Scenario, rtol: float) -> dict[str, float]:
     p, x0 = parameter_vector(sc).tolist(), initial_state(sc)
     rhs = getattr(mod, f"closed_loop_{sc.simulation.variant}")
     T = sc.simulation.T
-    sol = solve_ivp(lambda t, x: rhs(t, x.tolist(), p), (0.0, T), x0, method="RK45", rtol=rtol, atol=rtol * 1e-2)
-    return {f"e{k + 1}": float(sol.y[-4 + k, -1] / T) for k in range(4)}
+    d = [0.0] * len(model.reference_data)  # the paper's circle: no path data
+    sol = solve_ivp(lambda t, x: rhs(t, x.tolist(), p, d), (0.0, T), x0, method="RK45", rtol=rtol, atol=rtol * 1e-2)
+    return {f"e{k + 1}": float(sol.y[model.state.index(f"J_e{k + 1}"), -1] / T) for k in range(4)}
 
 
 def sweep_rates(n_runs: int) -> list[tuple[str, float]]:

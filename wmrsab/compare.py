@@ -17,6 +17,8 @@ import numpy as np
 from wmrsab._engine import engine
 from wmrsab._generated import load_model
 from wmrsab.errors import ScenarioError
+from wmrsab.reference import ReferenceData
+from wmrsab.reference import build as build_reference
 from wmrsab.scenario import _SECTION_TYPES, Scenario, entries, with_changes
 from wmrsab.simulate import Result, indices_from_states, parameter_vector, simulate
 
@@ -80,15 +82,15 @@ def _params(kind: str, sc: Scenario, gains: Any) -> np.ndarray:
     return parameter_vector(sc, names=load_model().comparison_loops[kind]["params"])
 
 
-def _initial(kind: str, sc: Scenario, gains: Any, p: np.ndarray) -> np.ndarray:
+def _initial(kind: str, sc: Scenario, gains: Any, p: np.ndarray, ref: ReferenceData) -> np.ndarray:
     loop = load_model().comparison_loops[kind]
     x = dict.fromkeys(loop["state"], 0.0)
     x["x"], x["y"], x["theta"] = sc.initial.q
-    x["x_ref"], x["y_ref"], x["theta_ref"] = sc.reference.q0
+    x["x_ref"], x["y_ref"], x["theta_ref"] = ref.q0
     if kind == "asmdac":
         x["k_hat"] = gains.k_hat0
         x0 = np.array([x[n] for n in loop["state"]])
-        y = engine().outputs(kind, np.zeros(1), x0[None, :], p)[0]
+        y = engine().outputs(kind, np.zeros(1), x0[None, :], p, ref)[0]
         eta = [y[loop["outputs"].index(f"eta2_{i}")] for i in (1, 2)]
         x["ec0_1"], x["ec0_2"] = eta[0] - x["v"], eta[1] - x["w"]  # e_c(0) = eta2(0) - h'(0)
     else:
@@ -107,12 +109,13 @@ def run_comparison(kind: str, sc: Scenario, gains: Any = None, h: float = 0.002)
         raise ScenarioError(f"comparison step {h} must divide simulation.sample = {sim.sample}")
     loop = load_model().comparison_loops[kind]
     p = _params(kind, sc, gains)
-    x0 = _initial(kind, sc, gains, p)
+    ref = build_reference(sc)
+    x0 = _initial(kind, sc, gains, p, ref)
     eng = engine()
     n_out = round(sim.T / sim.sample)
-    raw = eng.run(kind, x0, p, 0.0, h, n_out, sub)
+    raw = eng.run(kind, x0, p, 0.0, h, n_out, sub, ref)
     t = sim.sample * np.arange(len(raw.states))
-    outputs = eng.outputs(kind, t, raw.states, p)
+    outputs = eng.outputs(kind, t, raw.states, p, ref)
     if raw.completed:
         status, message = "ok", "completed"
         idx: dict[str, float | None] = dict(indices_from_states(raw.states, loop["state"], sim.T))

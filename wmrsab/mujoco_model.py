@@ -15,7 +15,6 @@ negligible against the contact forces).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from wmrsab.scenario import Scenario
@@ -45,22 +44,17 @@ def geometry(sc: Scenario) -> Geometry:
     return Geometry(r.m_c, r.I_w, r.d, r.b, r.r_w, m.J_m / m.r_g**2, m.B_m / m.r_g**2)
 
 
-def _reference_markers(sc: Scenario, n: int = 72) -> str:
-    """Flat red discs along the reference path (visual only: no contact, no mass), for the frames."""
-    ref = sc.reference
-    if ref.w_ref == 0:
-        return ""
-    radius = ref.v_ref / ref.w_ref
-    x0, y0, th0 = ref.q0
-    cx, cy = x0 - radius * math.sin(th0), y0 + radius * math.cos(th0)
-    discs = []
-    for k in range(n):
-        a = 2 * math.pi * k / n
-        discs.append(
-            f'<geom type="cylinder" size="0.02 0.001" pos="{cx + abs(radius) * math.cos(a)} {cy + abs(radius) * math.sin(a)} 0.001" '
-            'rgba="0.9 0.1 0.1 1" contype="0" conaffinity="0" group="1"/>'
-        )
-    return "\n    ".join(discs)
+def _reference_markers(sc: Scenario, n: int = 80) -> str:
+    """Flat red discs along the scenario's reference path over [0, T] (visual only: no contact,
+    no mass), for the frames; any shape (the reference robot integrated from its generated speeds)."""
+    from wmrsab.reference import build, trajectory
+
+    q, _ = trajectory(sc, build(sc), sc.simulation.T / (4 * n), 4 * n)
+    return "\n    ".join(
+        f'<geom type="cylinder" size="0.02 0.001" pos="{x} {y} 0.001" '
+        'rgba="0.9 0.1 0.1 1" contype="0" conaffinity="0" group="1"/>'
+        for x, y in q[::4, :2]
+    )
 
 
 def mjcf(sc: Scenario) -> str:

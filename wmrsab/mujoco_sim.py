@@ -99,18 +99,18 @@ class _Controller:
         self.out = np.zeros(self.N_OUT)
         self.bufs = {
             k: np.zeros(n)
-            for k, n in (("q", 3), ("q_ref", 3), ("h", 2), ("hdot", 2), ("z1", 2), ("h_d", 2), ("th", 20))
+            for k, n in (("q", 3), ("q_ref", 3), ("h", 2), ("hdot", 2), ("r", 4), ("z1", 2), ("h_d", 2), ("th", 20))
         }
         model = load_model()
         try:
             lib = ctypes.CDLL(str(compiled_library(model.root)))
             self._c = lib.wmrsab_control
             D = ctypes.POINTER(ctypes.c_double)
-            self._c.argtypes = [D, D, D, D, D, ctypes.c_double, D, D, D, D, D]
+            self._c.argtypes = [D, D, D, D, D, D, ctypes.c_double, D, D, D, D, D]
             self._c.restype = ctypes.c_int
             ptr = lambda a: a.ctypes.data_as(D)
             b = self.bufs
-            self._args = [ptr(b["q"]), ptr(b["q_ref"]), ptr(b["h"]), ptr(b["hdot"]), ptr(self.p_kin)]
+            self._args = [ptr(b["q"]), ptr(b["q_ref"]), ptr(b["h"]), ptr(b["hdot"]), ptr(b["r"]), ptr(self.p_kin)]
             self._args2 = [ptr(b["z1"]), ptr(b["h_d"]), ptr(b["th"]), ptr(self.p_sab), ptr(self.out)]
             self.vm = None
         except CompilerUnavailable:
@@ -128,7 +128,7 @@ class _Controller:
             return self.out
         b = self.bufs
         ep, hd_dot, hd_ddot = (
-            np.asarray(a, float).ravel() for a in self.vm[0](b["q"], b["q_ref"], b["hdot"], self.p_kin)
+            np.asarray(a, float).ravel() for a in self.vm[0](b["q"], b["q_ref"], b["hdot"], b["r"], self.p_kin)
         )
         e, edot = b["h_d"] - b["h"], hd_dot - b["hdot"]
         U, th_dot, _ = (
@@ -199,7 +199,7 @@ def run(
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)  # positions of every body before the first step (frame at t = 0)
     jl, jr = m.joint("left").dofadr[0], m.joint("right").dofadr[0]
-    mot, rob, ref, dist, sim = sc.motor, sc.robot, sc.reference, sc.disturbance, sc.simulation
+    mot, rob, _ref, dist, sim = sc.motor, sc.robot, sc.reference, sc.disturbance, sc.simulation
     decay = math.exp(-mot.R_m / mot.L_m * TIMESTEP)
     renderer = None
     frames: list[Path] = []
@@ -211,6 +211,9 @@ def run(
     th = np.zeros(20)
     h1, theta_prev, theta_unwrapped = 0.0, sc.initial.q[2], sc.initial.q[2]
     n_ctrl = round(sim.T / control_period)
+    from wmrsab.reference import build, trajectory
+
+    ref_q, ref_r = trajectory(sc, build(sc), control_period, n_ctrl)  # the scenario's reference, any shape
     every = round(SAMPLE / control_period)
     rows: list[list[float]] = []
     J = np.zeros(4)
@@ -225,18 +228,9 @@ def run(
         x, y = float(d.qpos[0]), float(d.qpos[1])
         v = float(d.qvel[0] * math.cos(theta_unwrapped) + d.qvel[1] * math.sin(theta_unwrapped))
         w = float(d.qvel[5])
-        th_r = ref.q0[2] + ref.w_ref * t
-        rr = ref.v_ref / ref.w_ref if ref.w_ref else 0.0
-        if ref.w_ref:
-            q_ref = [
-                ref.q0[0] + rr * (math.sin(th_r) - math.sin(ref.q0[2])),
-                ref.q0[1] - rr * (math.cos(th_r) - math.cos(ref.q0[2])),
-                th_r,
-            ]
-        else:
-            q_ref = [ref.q0[0] + ref.v_ref * t * math.cos(th_r), ref.q0[1] + ref.v_ref * t * math.sin(th_r), th_r]
+        q_ref, r_ref = ref_q[k], ref_r[k]
         q = [x, y, theta_unwrapped]
-        out = control(t, q=q, q_ref=q_ref, h=(h1, theta_unwrapped), hdot=(v, w), z1=z1, h_d=h_d, th=th)
+        out = control(t, q=q, q_ref=q_ref, h=(h1, theta_unwrapped), hdot=(v, w), r=r_ref, z1=z1, h_d=h_d, th=th)
         ep, hd_dot, e, edot, U, th_dot = (
             out[0:3],
             out[3:5].copy(),

@@ -34,7 +34,9 @@ def entry(section: str, key: str) -> dict[str, Any]:
 
 def _default(e: dict[str, Any]) -> Any:
     d = e["default"]
-    return tuple(d) if isinstance(d, list) else d
+    if isinstance(d, list):
+        return tuple(tuple(x) if isinstance(x, list) else x for x in d)
+    return d
 
 
 def _is_number(v: Any) -> bool:
@@ -75,9 +77,17 @@ def check_value(section: str, e: dict[str, Any], v: Any) -> Any:
             raise ScenarioError(f"{name}: true or false, got {v!r}")
         return v
     if kind == "choice":
-        if v not in e["choices"]:
+        if not isinstance(v, str) or v not in e["choices"]:
             raise ScenarioError(f"{name}: one of {', '.join(repr(c) for c in e['choices'])}, got {v!r}")
         return v
+    if kind == "string":
+        if not isinstance(v, str):
+            raise ScenarioError(f"{name}: expected a string, got {v!r}")
+        return v
+    if kind == "points":
+        if not isinstance(v, (list, tuple)) or not all(isinstance(p, (list, tuple)) and len(p) == 2 for p in v):
+            raise ScenarioError(f"{name}: expected a list of [x, y] points, got {v!r}")
+        return tuple(tuple(_check_number(f"{name}[{i}]", e, x) for x in p) for i, p in enumerate(v))
     if shape == 1:
         if isinstance(v, (list, tuple)):
             raise ScenarioError(f"{name}: expected one number, got a list")
@@ -107,7 +117,18 @@ def _check_asgrc(g: Any) -> None:
         raise ScenarioError("asgrc.theta_hat0 / gamma0: (93) needs theta_hat_j(0) > 0 and gamma(0) > beta")
 
 
-CROSS_CHECKS = {"simulation": _check_simulation, "asgrc": _check_asgrc}
+def _check_reference(ref: Any) -> None:
+    """A key that the chosen shape does not read, set to a non-default value, is refused."""
+    for e in entries():
+        if e["section"] == "reference" and e.get("shapes") and ref.shape not in e["shapes"]:
+            if getattr(ref, e["key"]) != _default(e):
+                keys = [x["key"] for x in entries() if x["section"] == "reference" and ref.shape in x.get("shapes", ())]
+                raise ScenarioError(
+                    f"reference.{e['key']}: not a key of shape {ref.shape!r} (its keys: {', '.join(keys)})"
+                )
+
+
+CROSS_CHECKS = {"simulation": _check_simulation, "asgrc": _check_asgrc, "reference": _check_reference}
 
 
 def _section_class(section: str) -> type:
@@ -205,7 +226,11 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
 def load(path: str | Path, base: Any = None) -> Any:
     """Read a scenario TOML file (only the keys it changes)."""
     path = Path(path)
-    return with_changes(base or Scenario(), read_toml(path, "scenario file"), origin=str(path))
+    data = read_toml(path, "scenario file")
+    ref = data.get("reference")
+    if isinstance(ref, dict) and isinstance(ref.get("path"), str) and ref["path"]:
+        ref["path"] = str((path.parent / ref["path"]).resolve())  # relative to the scenario file
+    return with_changes(base or Scenario(), data, origin=str(path))
 
 
 def non_default(sc: Any, sections: tuple[str, ...]) -> list[tuple[str, Any]]:

@@ -10,6 +10,8 @@ import numpy as np
 from wmrsab._engine import engine
 from wmrsab._generated import Model, load_model
 from wmrsab.errors import StaleGeneratedCode
+from wmrsab.reference import ReferenceData
+from wmrsab.reference import build as build_reference
 from wmrsab.scenario import Scenario, entries
 
 
@@ -38,8 +40,15 @@ def _nominal_copy(sc: Any, e: dict) -> list[float]:
     return [float(getattr(sc.robot, name[:-1])) for name in e["symbols"]]
 
 
+def _path_mode(sc: Any, e: dict) -> list[float]:
+    from wmrsab.reference import PATH_SHAPES
+
+    return [1.0 if sc.reference.shape in PATH_SHAPES else 0.0]
+
+
 # how each computed input of the table is derived (the rule names are declared in derive/)
 RULES = {
+    "path_mode": _path_mode,
     "switching_width": _switching_width,
     "friction_width": _friction_width,
     "taylor_mask": _taylor_mask,
@@ -53,6 +62,8 @@ def parameter_values(sc: Any, model: Model | None = None) -> dict[str, float]:
     for e in entries():
         if e["kind"] == "param":
             v = getattr(getattr(sc, e["section"]), e["key"])
+            if e.get("shapes") and sc.reference.shape not in e["shapes"]:
+                v = 0.0  # a reference key of another shape: that part of the reference is off
             comps = v if isinstance(v, tuple) else (v,)
             values.update({name: float(x) for name, x in zip(e["symbols"], comps)})
         elif e["kind"] == "computed":
@@ -75,12 +86,14 @@ def parameter_vector(sc: Any, model: Model | None = None, names: tuple[str, ...]
     return np.array([values[name] for name in names], dtype=float)
 
 
-def initial_state(sc: Scenario, model: Model | None = None) -> np.ndarray:
-    """Robot at rest at q(0), currents zero, h_d(0) = h(0) (so e(0) = 0), Theta_hat(0) = 0."""
+def initial_state(sc: Scenario, model: Model | None = None, ref: ReferenceData | None = None) -> np.ndarray:
+    """Robot at rest at q(0), currents zero, h_d(0) = h(0) (so e(0) = 0), Theta_hat(0) = 0, the
+    reference robot at the start of its trajectory."""
     model = model or load_model()
+    ref = ref or build_reference(sc)
     x = dict.fromkeys(model.state, 0.0)
     x["x"], x["y"], x["theta"] = sc.initial.q
-    x["x_ref"], x["y_ref"], x["theta_ref"] = sc.reference.q0
+    x["x_ref"], x["y_ref"], x["theta_ref"] = ref.q0
     x["h_d1"], x["h_d2"] = 0.0, sc.initial.q[2]
     return np.array([x[n] for n in model.state], dtype=float)
 
@@ -98,6 +111,7 @@ class Result:
     message: str
     engine: str
     indices: dict[str, float] = field(default_factory=dict)
+    reference: ReferenceData | None = None
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name in self.model.state:
@@ -154,12 +168,13 @@ def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     of both steps: if the finer run completes, the divergence was the integrator's (a stability
     limit of the fixed linear part when the robot turns fast) and the finer run is returned; if it
     diverges again, the finer run is returned with both messages."""
-    first = _simulate(sc, backend)
+    ref = build_reference(sc)
+    first = _simulate(sc, backend, ref)
     sim = sc.simulation
     if first.status == "ok" or not sim.refine_on_divergence:
         return first
     fine_sim = replace(sim, h=sim.h / 4, h_start=sim.h_start / 4, refine_on_divergence=False)
-    fine = _simulate(replace(sc, simulation=fine_sim), backend)
+    fine = _simulate(replace(sc, simulation=fine_sim), backend, ref)
     if fine.status == "ok":
         fine.message = (
             f"completed at h = {fine_sim.h:g} s after a numerical divergence at h = {sim.h:g} s ({first.message})"
@@ -169,12 +184,12 @@ def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     return fine
 
 
-def _simulate(sc: Scenario, backend: str) -> Result:
+def _simulate(sc: Scenario, backend: str, ref: ReferenceData) -> Result:
     model = load_model()
     eng = engine(backend)
     sim = sc.simulation
     p = parameter_vector(sc, model)
-    x0 = initial_state(sc, model)
+    x0 = initial_state(sc, model, ref)
     variant = sim.variant
     t_start = min(sim.t_start, sim.T)
     phases = [(0.0, t_start, sim.h_start), (t_start, sim.T, sim.h)] if t_start > 0 else [(0.0, sim.T, sim.h)]
@@ -186,7 +201,7 @@ def _simulate(sc: Scenario, backend: str) -> Result:
         if n_out <= 0:
             continue
         sub = round(sim.sample / h)
-        raw = eng.run(variant, x, p, t0, h, n_out, sub)
+        raw = eng.run(variant, x, p, t0, h, n_out, sub, ref)
         blocks.append(raw.states[1:])
         times.append(t0 + sim.sample * np.arange(1, len(raw.states)))
         x = raw.states[-1]
@@ -196,8 +211,9 @@ def _simulate(sc: Scenario, backend: str) -> Result:
             break
     states = np.vstack(blocks)
     t = np.concatenate(times)
-    outputs = eng.outputs(variant, t, states, p)
+    outputs = eng.outputs(variant, t, states, p, ref)
     result = Result(sc, t, states, outputs, model, status, message, eng.name)
+    result.reference = ref
     if status == "ok":
         result.indices = indices_from_states(states, model.state, sim.T)
     else:

@@ -1,0 +1,74 @@
+"""The reference robot's speeds v_ref(t), w_ref(t) and their derivatives, for every trajectory shape.
+
+Circle and line: the constant speeds of (10)-(12). Any path p(t) = [x(t), y(t)] (the figure-eight
+in closed form, waypoints and logged trajectories as quintic splines): the reference robot that
+follows it has theta_ref = atan2(y', x'), v_ref = |p'|, w_ref = (x' y'' - y' x'') / |p'|^2, and
+their time derivatives, derived here from x(t), y(t) and expressed in the path derivatives
+D = [x', y', x'', y'', x''', y''']. D is the closed-form figure-eight plus the data input D_DATA,
+which the compiled driver evaluates from the spline (its own exact derivatives) at every stage.
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+
+from derive import symbols as s
+from derive.parameters import symbol
+
+D_NAMES = ("xdot_p", "ydot_p", "xddot_p", "yddot_p", "xdddot_p", "ydddot_p")
+D_DATA = sp.Matrix(sp.symbols(" ".join(D_NAMES), real=True))  # a spline's derivatives at time t
+path_on = symbol("path_on")
+A, B, Omega = symbol("A"), symbol("B"), symbol("Omega")
+
+
+def _path_functions():
+    X, Y = sp.Function("x_p")(s.t), sp.Function("y_p")(s.t)
+    derivs = [X.diff(s.t, k) for k in (1, 2, 3)] + [Y.diff(s.t, k) for k in (1, 2, 3)]
+    order = (0, 3, 1, 4, 2, 5)  # D order: x', y', x'', y'', x''', y'''
+    to_D = {derivs[order[i]]: sym for i, sym in enumerate(sp.Matrix(sp.symbols(" ".join(D_NAMES), real=True)))}
+    return X, Y, to_D
+
+
+def path_speeds(D: sp.Matrix | None = None) -> sp.Matrix:
+    """[v, w, v', w'] of the reference robot that follows x(t), y(t), in terms of D."""
+    X, Y, to_D = _path_functions()
+    xd, yd = X.diff(s.t), Y.diff(s.t)
+    v = sp.sqrt(xd**2 + yd**2)
+    w = (xd * Y.diff(s.t, 2) - yd * X.diff(s.t, 2)) / (xd**2 + yd**2)
+    out = sp.Matrix([v, w, v.diff(s.t), w.diff(s.t)])
+    # replace the highest derivatives first, so that x'' is not read as (x')'
+    for k in (3, 2, 1):
+        out = out.subs({d: sym for d, sym in to_D.items() if d.derivative_count == k})
+    out = out.applyfunc(sp.simplify)
+    if D is not None:
+        out = out.subs(dict(zip(sp.Matrix(sp.symbols(" ".join(D_NAMES), real=True)), D)))
+    return out
+
+
+def lemniscate() -> sp.Matrix:
+    """[x(t) - cx, y(t) - cy] of the figure-eight (Gerono): x = cx + A sin(W t), y = cy + B sin(W t) cos(W t)."""
+    return sp.Matrix([A * sp.sin(Omega * s.t), B * sp.sin(Omega * s.t) * sp.cos(Omega * s.t)])
+
+
+def lemniscate_derivatives() -> sp.Matrix:
+    p = lemniscate()
+    return sp.Matrix([p[i].diff(s.t, k) for k in (1, 2, 3) for i in (0, 1)])
+
+
+def reference_values() -> sp.Matrix:
+    """[v_ref, w_ref, v_ref', w_ref'] at time t: the constant speeds unless path_on, else the path's."""
+    D = lemniscate_derivatives() + D_DATA  # A = B = 0 for data shapes, D_DATA = 0 for the figure-eight
+    path = path_speeds(D)
+    const = sp.Matrix([s.v_const, s.w_const, 0, 0])
+    return sp.Matrix([sp.Piecewise((pv, path_on > sp.Rational(1, 2)), (cv, True)) for pv, cv in zip(path, const)])
+
+
+def bindings() -> dict[sp.Symbol, sp.Expr]:
+    """v_ref, w_ref, v_ref', w_ref' -> their values at t: bound on emission (never substituted into
+    the SymPy loop, whose other Piecewise conditions would multiply)."""
+    return dict(zip(s.REF_VALUES, reference_values()))
+
+
+def free_symbols() -> set[sp.Symbol]:
+    """The parameters the reference values depend on."""
+    return set().union(*(e.free_symbols for e in reference_values())) - {s.t, *D_DATA}
