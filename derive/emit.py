@@ -163,10 +163,13 @@ def plant_expression(loop: CL.Loop) -> sp.Matrix:
 
 @cache
 def plant_params() -> tuple[sp.Symbol, ...]:
-    """The parameters of the plant functions: those either plant variant uses."""
-    return ordered(
-        set().union(*(P.plant_rhs(P.reduce(v)).subs(P.friction_substitution()).free_symbols for v in P.variants()))
-    )
+    """The parameters of the plant functions (and their inverse dynamics): those either variant uses."""
+    used: set = set()
+    for v in P.variants():
+        red = P.reduce(v)
+        used |= P.plant_rhs(red).subs(P.friction_substitution()).free_symbols
+        used |= set().union(*(m.free_symbols for m in P.inverse_dynamics(red)))
+    return ordered(used)
 
 
 def comparison_functions(cl: comparison.ComparisonLoop) -> list[ca.Function]:

@@ -37,7 +37,32 @@ def _scenario(args):
         sc = with_changes(sc, {"initial": {"q": tuple(args.ic)}}, origin="--ic")
     if getattr(args, "variant", None):
         sc = with_changes(sc, {"simulation": {"variant": args.variant}}, origin="--variant")
+    _check_reference(sc, str(args.scenario) if args.scenario else "default scenario")
     return sc
+
+
+def _check_reference(sc, origin: str) -> None:
+    """The reference over [0, T] is valid (v_ref > 0, a readable path) before anything runs."""
+    from wmrsab.errors import ScenarioError
+    from wmrsab.reference import build
+
+    try:
+        build(sc)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{origin}: {exc}") from None
+
+
+def _warn_if_infeasible(sc) -> None:
+    """One line when tracking the reference exactly, undisturbed, would already need more than U_max."""
+    from wmrsab.reference import feasibility
+
+    f = feasibility(sc)
+    if f["reference_exceeds_U_max"]:
+        print(
+            f"wmrsab: warning: the reference alone needs up to {f['peak_abs_U_needed']:.3g} V "
+            f"(U_max = {f['U_max']:g} V; peak v_ref {f['peak_v_ref']:.3g} m/s, |w_ref| {f['peak_abs_w_ref']:.3g} rad/s)",
+            file=sys.stderr,
+        )
 
 
 def cmd_simulate(args) -> int:
@@ -50,11 +75,13 @@ def cmd_simulate(args) -> int:
         from wmrsab.mujoco_report import write_run as write_mujoco
         from wmrsab.mujoco_sim import run
 
+        _warn_if_infeasible(sc)
         mj = run(sc)
         write_mujoco(mj, out)
         _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, MuJoCo plant", {"proposed": mj.indices})
         print(f"{mj.status}: {mj.message}; largest wheel slip ratio {mj.extra['max_slip_ratio']:.3g}; wrote {out}")
         return 0 if mj.status == "ok" else 4
+    _warn_if_infeasible(sc)
     r = simulate(sc)
     write_run(r, out)
     _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, {sc.simulation.variant} plant", {"proposed": r.indices})
@@ -151,7 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     s = sub.add_parser("simulate", help="run one scenario, write indices, series and figures")
     s.add_argument("--scenario", type=Path, help="scenario TOML (only the keys it changes)")
-    s.add_argument("--ic", type=float, nargs=3, metavar=("X", "Y", "THETA"), help="initial posture")
+    s.add_argument(
+        "--ic", type=float, nargs=3, metavar=("X", "Y", "THETA"), help="initial posture: x, y in m, theta in radians"
+    )
     s.add_argument("--variant", choices=["derived", "printed"], help="plant matrices: derived (default) or as printed")
     s.add_argument(
         "--plant",

@@ -41,8 +41,11 @@ def write_columns(cols: dict[str, np.ndarray], path: Path) -> Path:
 
 
 def run_summary(r: Result) -> dict:
+    from wmrsab.reference import feasibility
+
     return {
         "status": r.status,
+        "reference": {"shape": r.scenario.reference.shape, "feasibility": feasibility(r.scenario, r.reference)},
         "message": r.message,
         "engine": r.engine,
         "variant": r.scenario.simulation.variant,

@@ -6,7 +6,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from wmrsab import compare_report, plots, robustness
+from wmrsab import compare_report, plots, robustness, trajectories
 from wmrsab._generated import load_model
 from wmrsab.compare import compare
 from wmrsab.output import index_cell, index_table, run_summary, write_run
@@ -43,7 +43,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
 
     out.mkdir(parents=True, exist_ok=True)
     base = with_changes(Scenario(), {"simulation": {"variant": variant}})
-    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1 + 1 + 1
+    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1 + 1 + 1 + 1
     sections: list[str] = []
     with Progress(
         TextColumn("{task.description}"),
@@ -88,6 +88,10 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         bar.update(job, description="comparisons: ASMDAC, ASGRC")
         comparison = compare(base)
         compare_report.write(comparison, out / "compare")
+        bar.advance(job)
+
+        bar.update(job, description="other trajectories: figure-eight, waypoints")
+        beyond = trajectories.section(out / "trajectories", base)
         bar.advance(job)
 
         bar.update(job, description="robustness sweeps")
@@ -146,6 +150,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         "![Lyapunov](main/lyapunov.png)\n![H](main/H_vs_estimate.png)\n"
     )
     sections.append(compare_report.section(comparison, "compare"))
+    sections.append(beyond)
     sections.append(robust)
     sections.append(three_d)
     sections.append(

@@ -120,12 +120,10 @@ def _check_asgrc(g: Any) -> None:
 def _check_reference(ref: Any) -> None:
     """A key that the chosen shape does not read, set to a non-default value, is refused."""
     for e in entries():
-        if e["section"] == "reference" and e.get("shapes") and ref.shape not in e["shapes"]:
-            if getattr(ref, e["key"]) != _default(e):
-                keys = [x["key"] for x in entries() if x["section"] == "reference" and ref.shape in x.get("shapes", ())]
-                raise ScenarioError(
-                    f"reference.{e['key']}: not a key of shape {ref.shape!r} (its keys: {', '.join(keys)})"
-                )
+        unused = e["section"] == "reference" and e.get("shapes") and ref.shape not in e["shapes"]
+        if unused and getattr(ref, e["key"]) != _default(e):
+            keys = [x["key"] for x in entries() if x["section"] == "reference" and ref.shape in x.get("shapes", ())]
+            raise ScenarioError(f"reference.{e['key']}: not a key of shape {ref.shape!r} (its keys: {', '.join(keys)})")
 
 
 CROSS_CHECKS = {"simulation": _check_simulation, "asgrc": _check_asgrc, "reference": _check_reference}

@@ -70,7 +70,7 @@ def parse_field(where: str, text: str, base: Scenario) -> Field:
         )
     value = getattr(getattr(base, section), key)
     numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
-    vector = isinstance(value, tuple)
+    vector = isinstance(value, tuple) and all(isinstance(v, (int, float)) for v in value)
     if not (numeric or vector):
         raise ScenarioError(f'{where}: field "{text}" is not numeric and cannot be swept')
     index = None if idx is None else int(idx)
