@@ -165,7 +165,18 @@ def test_compare_json_has_exactly_the_documented_shape(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
-    assert set(data) == {"table5", "table7"}
+    assert set(data) == {"table5", "table7", "printed", "ratio"}
+    printed, ratio = data.pop("printed"), data.pop("ratio")
+    assert printed["table5"]["proposed"]["e1"] == 1.972 and printed["table7"]["ASGRC"]["e3"] == 0.012754
+    # every ratio is the reproduced cell over the printed one, from this run
+    for tab, rows in printed.items():
+        for ctrl, cells in rows.items():
+            for k, v in cells.items():
+                rep = data[tab][ctrl][k]
+                if v is None or rep is None:
+                    assert ratio[tab][ctrl][k] is None
+                else:
+                    assert ratio[tab][ctrl][k] == pytest.approx(rep / v, rel=1e-12)
     assert set(data["table5"]) == {"proposed", "ASMDAC"} and set(data["table7"]) == {"proposed", "ASGRC"}
     for table in data.values():
         for idx in table.values():

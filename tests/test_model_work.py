@@ -112,7 +112,7 @@ def test_readme_worked_example_adds_rolling_resistance_end_to_end(tmp_path):
     proc = _run([*cli, "sweep", "crr-sweep.toml", "--out", "sweep", "--workers", "1"], root, tmp_path)
     assert proc.returncode == 0, proc.stderr
     rows = pd.read_parquet(root / "sweep" / "results.parquet")
-    assert sorted(rows["robot.c_rr"]) == [0.0, 20.0] and set(rows["status"]) <= {"ok", "saturated"}
+    assert sorted(rows["robot.c_rr"]) == [0.0, 20.0] and set(rows["status"]) <= {"ok"}
 
 
 MUTATIONS = {

@@ -188,7 +188,7 @@ def test_a_killed_dask_worker_does_not_lose_rows(cluster, tmp_path):
     th.join(timeout=600)
     rows = result["rows"]
     assert len(rows) == 40 and sorted(rows["run"]) == list(range(40))
-    assert set(rows["status"]) <= {"ok", "saturated"}
+    assert set(rows["status"]) <= {"ok"}
     with Client(cluster.scheduler_address) as c:
         assert victim not in c.run(os.getpid).values()  # the worker really died (its nanny restarted it)
 

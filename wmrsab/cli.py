@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 
 from wmrsab.errors import WmrsabError
 
 
-def _table(title: str, rows: dict[str, dict[str, float]]) -> None:
+def _table(title: str, rows: Mapping[str, Mapping[str, float | None]]) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -19,13 +19,9 @@ def _table(title: str, rows: dict[str, dict[str, float]]) -> None:
     for k in ("e1", "e2", "e3", "e4"):
         tab.add_column(k, justify="right")
     for name, idx in rows.items():
-        tab.add_row(
-            name,
-            *(
-                "–" if idx.get(k) is None or not math.isfinite(idx[k]) else f"{idx[k]:.6g}"
-                for k in ("e1", "e2", "e3", "e4")
-            ),
-        )
+        from wmrsab.output import index_cell
+
+        tab.add_row(name, *(index_cell(idx.get(k)) for k in ("e1", "e2", "e3", "e4")))
     Console().print(tab)
 
 
@@ -107,17 +103,21 @@ def cmd_compare(args) -> int:
     c = compare(sc, progress=tick)
     out = Path(args.out)
     compare_report.write(c, out)
-    if args.json:
-        print(json.dumps(c.tables()))
-        return 0
+    from wmrsab.paper_check import PRINTED, ratios
+
     t = c.tables()
+    if args.json:
+        print(json.dumps({**t, "printed": PRINTED, "ratio": ratios(t)}))
+        return 0
+    printed = {f"{k} (printed)": v for k, v in PRINTED["table5"].items()}
     _table(
         "Table 5: proposed vs ASMDAC (torque plant), main start",
-        {"proposed": t["table5"]["proposed"], "ASMDAC": t["table5"]["ASMDAC"]},
+        {"proposed": t["table5"]["proposed"], "ASMDAC": t["table5"]["ASMDAC"], **printed},
     )
+    printed = {f"{k} (printed)": v for k, v in PRINTED["table7"].items()}
     _table(
         "Table 7: proposed vs ASGRC (torque plant), start [1, -1, pi/2]",
-        {"proposed": t["table7"]["proposed"], "ASGRC": t["table7"]["ASGRC"]},
+        {"proposed": t["table7"]["proposed"], "ASGRC": t["table7"]["ASGRC"], **printed},
     )
     print(f"wrote {out}/comparison.json, fig11_asmdac.png, fig12_asgrc.png")
     return 0

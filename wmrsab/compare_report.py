@@ -14,7 +14,16 @@ def write(c: Comparison, out: Path) -> list[Path]:
     """comparison.json, fig11, fig12 under out/."""
     out.mkdir(parents=True, exist_ok=True)
     files = [out / "comparison.json"]
-    body = {**c.tables(), "step_halving_relative_change": c.halving, "asmdac_printed_81": c.asmdac_printed.indices}
+    from wmrsab.paper_check import PRINTED, ratios
+
+    t = c.tables()
+    body = {
+        **t,
+        "printed": PRINTED,
+        "ratio": ratios(t),
+        "step_halving_relative_change": c.halving,
+        "asmdac_printed_81": c.asmdac_printed.indices,
+    }
     files[0].write_text(json.dumps(body, indent=1) + "\n")
     files.append(
         plots.comparison_figure(

@@ -6,7 +6,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from wmrsab import compare_report, plots, robustness, trajectories
+from wmrsab import compare_report, paper_check, plots, robustness, trajectories
 from wmrsab._generated import load_model
 from wmrsab.compare import compare
 from wmrsab.output import index_cell, index_table, run_summary, write_run
@@ -38,12 +38,44 @@ def _mujoco_section(out: Path, base: Scenario) -> str:
         return f"## The controller on an independent 3D plant (MuJoCo)\n\nNot run: {exc}.\n"
 
 
+def _clipped_table(clipped: dict[str, Result], unclipped: dict[str, Result]) -> str:
+    lines = [
+        "| start | status unclipped | e1 | e4 | status clipped | e1 | e4 | peak \\|U\\| demanded / applied (V) | settles clipped |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, c in clipped.items():
+        u = unclipped[name]
+        d = c.diagnostics()
+        lines.append(
+            f"| {name} | {u.status} | {index_cell(u.indices['e1'])} | {index_cell(u.indices['e4'])} | {c.status} | "
+            f"{index_cell(c.indices['e1'])} | {index_cell(c.indices['e4'])} | {d['peak_abs_U']:.4g} / "
+            f"{d['peak_abs_U_applied']:.4g} | {'yes' if paper_check._settled(c) else 'no'} |"
+        )
+    return "\n".join(lines)
+
+
+def _assumption_text(r: Result) -> str:
+    a = paper_check.approximation_error(r)
+    rho = a["rho"][0]
+    return (
+        "The proof needs |eps| <= rho (45), eps = H - Theta^T Y for the *ideal* constant Theta. Estimating that "
+        "Theta by least squares of the true H (= U - h'') on the regressor Y over the main run gives max |eps| = "
+        f"{a['max_abs_eps1_run']:.3g} / {a['max_abs_eps2_run']:.3g} V (channels 1 / 2) over the run and "
+        f"{a['max_abs_eps1_second_half']:.3g} / {a['max_abs_eps2_second_half']:.3g} V over its second half, against "
+        f"rho = {rho:g}: the worst is {a['worst_eps_over_rho_second_half']:.3g} times rho even after the transient, so "
+        f"the assumption of (66) **{'holds' if a['assumption_45_holds'] else 'does not hold'}** along the paper's run. "
+        "(|H - Ĥ|, which also contains the estimation error (Theta - Theta_hat)^T Y, is "
+        f"{a['max_abs_H_minus_Hhat1_second_half']:.3g} / {a['max_abs_H_minus_Hhat2_second_half']:.3g} V over the "
+        "second half.)"
+    )
+
+
 def reproduce(out: Path, variant: str = "derived") -> Path:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     out.mkdir(parents=True, exist_ok=True)
     base = with_changes(Scenario(), {"simulation": {"variant": variant}})
-    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1 + 1 + 1 + 1
+    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1 + 1 + 1 + 1 + 1 + 1
     sections: list[str] = []
     with Progress(
         TextColumn("{task.description}"),
@@ -90,6 +122,20 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         compare_report.write(comparison, out / "compare")
         bar.advance(job)
 
+        bar.update(job, description="saturation on: main and six starts")
+        clipped = {
+            name: simulate(with_changes(base, {"initial": {"q": q}, "simulation": {"saturation": True}}))
+            for name, q in [("main " + _q(base.initial.q), base.initial.q)] + [(_q(q), q) for q in PAPER_STARTS_76]
+        }
+        bar.advance(job)
+
+        bar.update(job, description="the paper's claims: disturbance study")
+        study = paper_check.disturbance_study(base)
+        findings = paper_check.study_findings(study)
+        paper_check.study_figure(study, out / "disturbance_study.png")
+        claims = paper_check.claims(base, study, starts)
+        bar.advance(job)
+
         bar.update(job, description="other trajectories: figure-eight, waypoints")
         beyond = trajectories.section(out / "trajectories", base)
         bar.advance(job)
@@ -110,6 +156,41 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         f"engine: {main.engine}; horizon T = {sim.T:g} s; ETDRK4 with h = {sim.h:g} s "
         f"(h = {sim.h_start:g} s over the first {sim.t_start:g} s); outputs every {sim.sample:g} s. "
         "Wheel 1 = left, 2 = right. All numbers below come from this run of the code.\n"
+    )
+    t = comparison.tables()
+    sections.append(
+        "## The paper beside the reproduction\n\n"
+        "Every cell of Tables 5 and 7: the value printed in the paper, the value this run of the code gives, and "
+        "their ratio (defaults as documented: the disturbance amplitudes of (74)-(75) are 'about a quarter of the "
+        "maximum', README 'Modelling choices'; nothing is tuned toward the printed values).\n\n"
+        + paper_check.printed_table(t)
+        + "\n\n### Disturbance study\n\n"
+        "The text fixes (74)-(75) only as 'about a quarter of the maximum amplitude'. Both table scenarios, all "
+        "three controllers, with the default amplitudes a1, b1, a2, b2 scaled by s in {"
+        + ", ".join(paper_check._fmt_s(x) for x in paper_check.SCALES)
+        + "}. Dashed lines: the printed values.\n\n![disturbance study](disturbance_study.png)\n\n"
+        + paper_check.study_text(findings)
+        + "\n\n**Finding** (from these runs):\n\n"
+        + paper_check.study_summary(findings)
+        + "\n\n### The paper's claims, checked\n\n"
+        + paper_check.claims_table(claims)
+        + "\n\n### Actuators: what the law asks and what a motor can give\n\n"
+        "Peak voltage demanded by (63) and applied, peak armature current, and the time the demand spends above "
+        f"U_max = {base.motor.U_max:g} V (at the {base.simulation.sample:g} s output samples). Saturation is off "
+        "in the paper's runs (U applied as computed).\n\n"
+        + paper_check.actuator_rows(
+            {
+                "main " + _q(base.initial.q): main,
+                **{f"start {k}": r for k, r in starts.items()},
+                "Table 5 proposed": comparison.proposed_main,
+                "Table 7 proposed": comparison.proposed_near,
+            }
+        )
+        + "\n\nThe same starts with saturation on (U clipped at ±U_max), beside the unclipped indices:\n\n"
+        + _clipped_table(clipped, {"main " + _q(base.initial.q): main, **starts})
+        + "\n\n### The assumption behind (66)\n\n"
+        + _assumption_text(main)
+        + "\n"
     )
     sections.append(
         "## Main start q(0) = "
@@ -134,7 +215,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
     rise_k = d["V_k_first_rise_t"]
     rise_3 = d["V3_track_first_rise_t"]
     sections.append(
-        "## Beyond the paper\n\n"
+        "## Actuator demand and the stability assumption (beyond the paper)\n\n"
         f"- Peak |U| = {d['peak_abs_U']:.4g} V against U_max = {d['U_max']:g} V: "
         f"{'exceeds U_max' if d['exceeds_U_max'] else 'within U_max'} (saturation {'on' if sim.saturation else 'off'}).\n"
         f"- V_k(t) rises at {d['V_k_rises']} of {len(main.t) - 1} samples"

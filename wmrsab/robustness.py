@@ -33,7 +33,7 @@ def section(out: Path, base_changes: dict) -> str:
         f"**Starts**: x0, y0 in {STARTS} m, heading 0 or π, {len(rows)} runs. "
         f"{int(settled.sum())} settle (posture error below 5 cm / 0.05 rad for good) by T; "
         f"{int((rows['status'] == 'diverged').sum())} diverge; the median settling time is {rows['settling_time'].median():.3g} s "
-        f"and the longest {rows['settling_time'].max():.3g} s; {int((rows['status'] == 'saturated').sum())} runs ask for more than U_max.\n\n"
+        f"and the longest {rows['settling_time'].max():.3g} s; {int(rows['exceeds_U_max'].sum())} runs ask for more than U_max.\n\n"
         "![basin](robustness/basin/basin.png)\n"
     )
     mc = from_dict({"base": base_changes, **UNCERTAINTY}, "built-in uncertainty sweep")

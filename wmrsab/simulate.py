@@ -139,9 +139,13 @@ class Result:
 
     def diagnostics(self) -> dict[str, Any]:
         """Peak |U| vs U_max, Lyapunov monotonicity, and the true H against its estimate."""
-        U = np.abs(np.c_[self["U1_raw"], self["U2_raw"]])
-        umax = self.scenario.motor.U_max
-        out: dict[str, Any] = {"peak_abs_U": float(U.max()), "U_max": umax, "exceeds_U_max": bool(U.max() > umax)}
+        out: dict[str, Any] = actuator_summary(
+            self.t,
+            np.c_[self["U1_raw"], self["U2_raw"]],
+            np.c_[self["U1"], self["U2"]],
+            np.c_[self["i1"], self["i2"]],
+            self.scenario.motor.U_max,
+        )
         for name in ("V_k", "V3_track"):
             v = self[name]
             rises = np.flatnonzero(np.diff(v) > 1e-9 * max(1.0, float(np.abs(v).max())))
@@ -153,6 +157,23 @@ class Result:
         out["max_abs_H_minus_Hhat_second_half"] = float(np.abs(err[late]).max())
         out["rho"] = list(self.scenario.gains.rho)
         return out
+
+
+def actuator_summary(t: np.ndarray, demanded: np.ndarray, applied: np.ndarray, current: np.ndarray, U_max: float):
+    """What the law asked of the motors against what they can give: peak |U| demanded and applied,
+    peak armature current, and the time the demand spent above U_max (at the output samples).
+    exceeds_U_max is its own flag: a run's status is only ever 'ok' or 'diverged'."""
+    dem = np.nanmax(np.abs(demanded), axis=1)
+    above = dem > U_max
+    dt = np.diff(t, append=t[-1]) if len(t) > 1 else np.zeros(len(t))
+    return {
+        "peak_abs_U": float(np.nanmax(dem)),
+        "peak_abs_U_applied": float(np.nanmax(np.abs(applied))),
+        "peak_abs_I": float(np.nanmax(np.abs(current))),
+        "U_max": float(U_max),
+        "exceeds_U_max": bool(above.any()),
+        "time_above_U_max": float(np.sum(dt[above])),
+    }
 
 
 def indices_from_states(states: np.ndarray, state_names: tuple[str, ...], T: float) -> dict[str, float]:

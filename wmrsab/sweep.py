@@ -42,10 +42,7 @@ def run_row(run: int, sc: Scenario) -> dict[str, Any]:
     pos = np.hypot(r["e_p1"], r["e_p2"])
     # modulo 2 pi: (22) depends on sin(e_p3), so a robot that turned once more tracks just as well
     head = np.abs(np.angle(np.exp(1j * r["e_p3"])))
-    peak = float(np.nanmax(np.abs(np.c_[r["U1_raw"], r["U2_raw"]])))
-    status = r.status
-    if status == "ok" and peak > sc.motor.U_max:
-        status = "saturated"  # the law asked for more than U_max (clipped only if saturation is on)
+    act = r.diagnostics()
     outside = np.flatnonzero((pos > SETTLE_POSITION) | (head > SETTLE_HEADING))
     if r.status != "ok" or (len(outside) and outside[-1] == len(r.t) - 1):
         settling = math.nan
@@ -54,8 +51,12 @@ def run_row(run: int, sc: Scenario) -> dict[str, Any]:
     return {
         "run": run,
         **{k: r.indices[k] for k in INDICES},
-        "status": status,
-        "peak_abs_U": peak,
+        "status": r.status,  # ok | diverged; exceeding U_max is its own column
+        "exceeds_U_max": act["exceeds_U_max"],
+        "peak_abs_U": act["peak_abs_U"],
+        "peak_abs_U_applied": act["peak_abs_U_applied"],
+        "peak_abs_I": act["peak_abs_I"],
+        "time_above_U_max": act["time_above_U_max"],
         "final_position_error": float(pos[-1]),
         "final_heading_error": float(head[-1]),
         "settling_time": settling,

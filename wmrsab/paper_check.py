@@ -1,0 +1,410 @@
+"""The paper beside the reproduction: printed Tables 5 and 7, the disturbance study, the claims of
+Section 4 checked by measurement, and the approximation assumption (45) behind (66).
+
+The printed numbers are data from the paper (Tables 5 and 7); nothing here tunes a default toward
+them: every reproduced number comes from a run made here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmrsab.output import index_cell
+
+INDEX = ("e1", "e2", "e3", "e4")
+# Tables 5 and 7 as printed; None where the paper prints "-"
+PRINTED: dict[str, dict[str, dict[str, float | None]]] = {
+    "table5": {
+        "proposed": {"e1": 1.972, "e2": 1.454, "e3": 0.000025, "e4": 0.00012},
+        "ASMDAC": {"e1": 1.991, "e2": 1.557, "e3": None, "e4": 0.00155},
+    },
+    "table7": {
+        "proposed": {"e1": 0.07944, "e2": 0.02353, "e3": 0.000023, "e4": 0.00095},
+        "ASGRC": {"e1": None, "e2": None, "e3": 0.012754, "e4": 0.00822},
+    },
+}
+TITLES = {"table5": "Table 5 (main start, vs ASMDAC)", "table7": "Table 7 (start [1, -1, π/2], vs ASGRC)"}
+SCALES = (0.0, *np.logspace(-3, 0, 11).tolist())  # the disturbance study: 12 scalings of (74)-(75)
+AGREE = 0.10  # a reproduced value "reproduces" a printed one within 10 %
+
+
+def ratios(tables: dict) -> dict:
+    """reproduced / printed for every cell of Tables 5 and 7 (None where either is '-')."""
+    out: dict = {}
+    for tab, rows in PRINTED.items():
+        out[tab] = {}
+        for ctrl, cells in rows.items():
+            rep = tables[tab][ctrl]
+            out[tab][ctrl] = {
+                k: (None if v is None or rep.get(k) is None or v == 0 else rep[k] / v) for k, v in cells.items()
+            }
+    return out
+
+
+def printed_table(tables: dict) -> str:
+    """Markdown: printed, reproduced and their ratio for every cell of Tables 5 and 7."""
+    r = ratios(tables)
+    lines = [
+        "| table | controller | index | printed | reproduced | reproduced / printed |",
+        "|---|---|---|---|---|---|",
+    ]
+    for tab, rows in PRINTED.items():
+        for ctrl, cells in rows.items():
+            for k in INDEX:
+                ratio = r[tab][ctrl][k]
+                lines.append(
+                    f"| {TITLES[tab]} | {ctrl} | {k} | {index_cell(cells[k])} | {index_cell(tables[tab][ctrl].get(k))} "
+                    f"| {'–' if ratio is None else f'{ratio:.3g}'} |"
+                )
+    return "\n".join(lines)
+
+
+def scaled(sc: Any, s: float) -> Any:
+    """The scenario with the disturbance amplitudes a1, b1, a2, b2 of (74)-(75) scaled by s."""
+    d = sc.disturbance
+    return replace(
+        sc,
+        disturbance=replace(
+            d,
+            a1=tuple(s * x for x in d.a1),
+            b1=tuple(s * x for x in d.b1),
+            a2=tuple(s * x for x in d.a2),
+            b2=tuple(s * x for x in d.b2),
+        ),
+    )
+
+
+def disturbance_study(base: Any, progress=None) -> list[dict[str, Any]]:
+    """Both table scenarios, all three controllers, at every scaling s: one row per run."""
+    from wmrsab.compare import ASGRC_START, run_comparison
+    from wmrsab.scenario import with_changes
+    from wmrsab.simulate import simulate
+
+    rows = []
+    near = with_changes(base, {"initial": {"q": ASGRC_START}})
+    for k, s in enumerate(SCALES):
+        if progress:
+            progress(k, len(SCALES))
+        for tab, sc, other in (("table5", base, "asmdac"), ("table7", near, "asgrc")):
+            sc_s = scaled(sc, s)
+            prop = simulate(sc_s)
+            comp = run_comparison(other, sc_s)
+            rows.append({"s": s, "table": tab, "controller": "proposed", **prop.indices, "status": prop.status})
+            idx = {key: comp.indices.get(key) for key in INDEX}
+            rows.append({"s": s, "table": tab, "controller": other.upper(), **idx, "status": comp.status})
+    return rows
+
+
+def _fmt_s(s: float) -> str:
+    return "0" if s == 0 else f"{s:.3g}"
+
+
+def study_findings(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """For every printed cell: the scalings s at which the run is within 10 % of it, and the closest."""
+    out = []
+    for tab, ctrls in PRINTED.items():
+        for ctrl, cells in ctrls.items():
+            for k, printed in cells.items():
+                if printed is None:
+                    continue
+                runs = [r for r in rows if r["table"] == tab and r["controller"] == ctrl and r[k] is not None]
+                ratio = [(r["s"], r[k] / printed) for r in runs if r[k] is not None and math.isfinite(r[k])]
+                hits = [s for s, q in ratio if abs(q - 1) <= AGREE]
+                s_best, q_best = min(ratio, key=lambda sq: abs(math.log(abs(sq[1]))) if sq[1] else math.inf)
+                out.append(
+                    {
+                        "table": tab,
+                        "controller": ctrl,
+                        "index": k,
+                        "printed": printed,
+                        "ratios": dict(ratio),
+                        "within_10_percent_at": hits,
+                        "closest_s": s_best,
+                        "closest_ratio": q_best,
+                        "ratio_range": (min(q for _, q in ratio), max(q for _, q in ratio)),
+                    }
+                )
+    return out
+
+
+def study_figure(rows: list[dict[str, Any]], path: Path) -> Path:
+    from wmrsab.plots import _save, plt
+
+    fig, axes = plt.subplots(2, 4, figsize=(15, 7))
+    xpos = {s: (s if s > 0 else SCALES[1] / 3) for s in SCALES}  # s = 0 drawn left of the smallest s
+    for i, tab in enumerate(PRINTED):
+        for j, k in enumerate(INDEX):
+            ax = axes[i, j]
+            for ctrl, printed in PRINTED[tab].items():
+                pts = [(xpos[r["s"]], r[k]) for r in rows if r["table"] == tab and r["controller"] == ctrl]
+                pts = [(x, y) for x, y in pts if y is not None and math.isfinite(y)]
+                if not pts:
+                    continue
+                (line,) = ax.plot(*zip(*pts), "o-", ms=3, lw=1, label=f"{ctrl} (runs)")
+                if printed[k] is not None:
+                    ax.axhline(printed[k], color=line.get_color(), ls="--", lw=1, label=f"{ctrl} printed")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_title(f"{TITLES[tab].split(' (')[0]}: {k}")
+            ax.set_xlabel("disturbance scale s (leftmost point: s = 0)")
+            ax.grid(alpha=0.3, which="both")
+            if j == 0:
+                ax.legend(fontsize=7)
+    fig.suptitle("Indices (77)-(80) against the disturbance amplitude of (74)-(75) scaled by s (s = 1: defaults)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def study_text(findings: list[dict[str, Any]]) -> str:
+    lines = [
+        "| table | controller | index | printed | s within 10 % of it | closest: s, reproduced / printed | range of reproduced / printed over s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for f in findings:
+        hits = ", ".join(_fmt_s(s) for s in f["within_10_percent_at"]) or "none"
+        lo, hi = f["ratio_range"]
+        lines.append(
+            f"| {TITLES[f['table']].split(' (')[0]} | {f['controller']} | {f['index']} | {index_cell(f['printed'])} | {hits} "
+            f"| {_fmt_s(f['closest_s'])}: {f['closest_ratio']:.3g} | {lo:.3g} .. {hi:.3g} |"
+        )
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ claims
+
+
+def response_time(t: np.ndarray, e_p1: np.ndarray, e_p2: np.ndarray, fraction: float = 0.1) -> float:
+    """The first time the position error |(e_p1, e_p2)| falls below `fraction` of its initial value."""
+    pos = np.hypot(e_p1, e_p2)
+    below = np.flatnonzero(pos <= fraction * pos[0])
+    return float(t[below[0]]) if len(below) else math.inf
+
+
+def ripple(t: np.ndarray, x: np.ndarray, last: float = 20.0) -> tuple[float, float]:
+    """Peak |x| over the last `last` seconds and the frequency (Hz) of its largest Fourier component."""
+    sel = t >= t[-1] - last
+    seg = x[sel] - np.mean(x[sel])
+    spec = np.abs(np.fft.rfft(seg))
+    freqs = np.fft.rfftfreq(len(seg), d=float(t[1] - t[0]))
+    return float(np.max(np.abs(x[sel]))), float(freqs[1:][np.argmax(spec[1:])]) if len(spec) > 1 else 0.0
+
+
+def high_frequency_rms(t: np.ndarray, u: np.ndarray, above_hz: float = 5.0, since: float = 50.0) -> float:
+    """The RMS (same unit as u) of the part of u above `above_hz` after t = since: a chattering proxy."""
+    sel = t >= since
+    seg = u[sel] - np.mean(u[sel])
+    spec = np.fft.rfft(seg)
+    freqs = np.fft.rfftfreq(len(seg), d=float(t[1] - t[0]))
+    spec[freqs <= above_hz] = 0.0
+    return float(np.sqrt(np.mean(np.fft.irfft(spec, n=len(seg)) ** 2)))
+
+
+def _holds(ok: bool) -> str:
+    return "holds" if ok else "does not hold"
+
+
+def claims(base: Any, study: list[dict[str, Any]], starts: dict[str, Any]) -> list[dict[str, str]]:
+    """One row per claim of Section 4: the measurement, the numbers, and holds / does not hold at
+    the default disturbance (s = 1) and without it (s = 0)."""
+    from wmrsab.compare import ASGRC_START, run_comparison
+    from wmrsab.scenario import with_changes
+    from wmrsab.simulate import simulate
+
+    def idx(s, tab, ctrl):
+        (row,) = [r for r in study if r["s"] == s and r["table"] == tab and r["controller"] == ctrl]
+        return row
+
+    out = []
+    for tab, other, keys in (("table5", "ASMDAC", ("e1", "e2", "e4")), ("table7", "ASGRC", ("e3", "e4"))):
+        for k in keys:
+            cells, verdicts = [], []
+            for s in (1.0, 0.0):
+                a, b = idx(s, tab, "proposed")[k], idx(s, tab, other)[k]
+                cells.append(f"s = {_fmt_s(s)}: {a:.3g} vs {b:.3g}")
+                verdicts.append(_holds(a < b))
+            out.append(
+                {
+                    "claim": f"the proposed controller has a smaller {k} than {other} ({TITLES[tab].split(' (')[0]})",
+                    "measurement": f"{k} of (77)-(80), proposed vs {other}",
+                    "numbers": "; ".join(cells),
+                    "default": verdicts[0],
+                    "s0": verdicts[1],
+                }
+            )
+    near = with_changes(base, {"initial": {"q": ASGRC_START}})
+    cells, verdicts = [], []
+    for s in (1.0, 0.0):
+        sc = scaled(near, s)
+        p, g = simulate(sc), run_comparison("asgrc", sc)
+        tp, tg = (response_time(x.t, x["e_p1"], x["e_p2"], 0.5) for x in (p, g))
+        tp10, tg10 = (response_time(x.t, x["e_p1"], x["e_p2"], 0.1) for x in (p, g))
+        cells.append(
+            f"s = {_fmt_s(s)}: to 50 %: ASGRC {tg:.3g} s, proposed {tp:.3g} s; to 10 %: ASGRC {tg10:.3g} s, proposed {tp10:.3g} s"
+        )
+        verdicts.append(_holds(tg < tp))
+    out.append(
+        {
+            "claim": '"ASGRC has a faster response" (Table 7, Fig 12)',
+            "measurement": "response time: the first time the position error |(e_p1, e_p2)| falls below 50 % of its "
+            "initial value (and 10 %, inf = never)",
+            "numbers": "; ".join(cells),
+            "default": verdicts[0],
+            "s0": verdicts[1],
+        }
+    )
+    cells, verdicts = [], []
+    fine = {"simulation": {"sample": base.simulation.h}}  # every step: chattering is visible up to 1/(2h)
+    hf_cells, hf_verdicts, th_cells, th_verdicts = [], [], [], []
+    for s in (1.0, 0.0):
+        r = simulate(scaled(with_changes(base, fine), s))
+        peaks = [ripple(r.t, r[n]) for n in ("e1", "e2", "edot1", "edot2")]
+        worst = max(p for p, _ in peaks)
+        freq = peaks[0][1]
+        cells.append(
+            f"s = {_fmt_s(s)}: max |e|, |ė| over the last 20 s = {worst:.2g}, at {freq:.3g} Hz "
+            f"(disturbance {base.disturbance.w / (2 * math.pi):.3g} Hz)"
+        )
+        verdicts.append(_holds(worst < 1e-4))
+        hf = max(high_frequency_rms(r.t, r[n]) for n in ("U1", "U2"))
+        tv = max(float(np.sum(np.abs(np.diff(r[n][r.t >= 50])))) / (r.t[-1] - 50) for n in ("U1", "U2"))
+        hf_cells.append(f"s = {_fmt_s(s)}: RMS of U above 5 Hz {hf:.3g} V, total variation {tv:.3g} V/s (t > 50 s)")
+        hf_verdicts.append(_holds(hf < 0.1))
+        norm = np.maximum(r["thetahat_norm1"], r["thetahat_norm2"])
+        q3, q4 = norm[(r.t >= 50) & (r.t < 75)].max(), norm[r.t >= 75].max()
+        th_cells.append(f"s = {_fmt_s(s)}: max |Θ̂| {q3:.3g} over [50, 75) s, {q4:.3g} over [75, 100] s")
+        th_verdicts.append(_holds(q4 <= 1.05 * q3))
+    out.append(
+        {
+            "claim": "e and ė converge to zero asymptotically (Fig 6)",
+            "measurement": "largest |e_i|, |ė_i| over the last 20 s (holds below 1e-4) and the frequency of e_1's ripple",
+            "numbers": "; ".join(cells),
+            "default": verdicts[0],
+            "s0": verdicts[1],
+        }
+    )
+    out.append(
+        {
+            "claim": '"smooth and chattering-free" control signals (Fig 7)',
+            "measurement": "RMS of U1, U2 above 5 Hz, sampled every step (holds below 0.1 V), and their total variation",
+            "numbers": "; ".join(hf_cells),
+            "default": hf_verdicts[0],
+            "s0": hf_verdicts[1],
+        }
+    )
+    settled = [k for k, r in starts.items() if _settled(r)]
+    over = [k for k, r in starts.items() if r.diagnostics()["exceeds_U_max"]]
+    peak = max(r.diagnostics()["peak_abs_U"] for r in starts.values())
+    out.append(
+        {
+            "claim": 'all six starts of (76) tracked "without readjusting the control parameters" (Fig 8)',
+            "measurement": "final position error < 5 cm and heading error (mod 2π) < 0.05 rad; demand against U_max",
+            "numbers": f"{len(settled)}/{len(starts)} settle; {len(over)}/{len(starts)} ask for more than U_max "
+            f"(up to {peak:.3g} V)",
+            "default": _holds(len(settled) == len(starts)) + (" (only beyond U_max)" if over else ""),
+            "s0": "not run",
+        }
+    )
+    out.append(
+        {
+            "claim": "Θ̂ stays bounded (proof of (66))",
+            "measurement": "max |Θ̂_i| over the last quarter no more than 5 % above the third quarter",
+            "numbers": "; ".join(th_cells),
+            "default": th_verdicts[0],
+            "s0": th_verdicts[1],
+        }
+    )
+    return out
+
+
+def _settled(r: Any) -> bool:
+    if r.status != "ok":
+        return False
+    pos = math.hypot(r["e_p1"][-1], r["e_p2"][-1])
+    head = abs(math.remainder(float(r["e_p3"][-1]), 2 * math.pi))
+    return pos < 0.05 and head < 0.05
+
+
+def claims_table(rows: list[dict[str, str]]) -> str:
+    lines = [
+        "| claim | measurement | numbers | default disturbance | s = 0 |",
+        "|---|---|---|---|---|",
+    ]
+
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    lines += [
+        "| " + " | ".join(cell(r[k]) for k in ("claim", "measurement", "numbers", "default", "s0")) + " |" for r in rows
+    ]
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ the assumption behind (66)
+
+
+def approximation_error(r: Any) -> dict[str, Any]:
+    """|eps| = |H - Theta^T Y| for the *ideal* constant Theta (least squares of H on Y over the run,
+    and over its second half), against rho (45); |H - Ĥ| mixes that with the estimation error."""
+    g = r.scenario.gains
+    out: dict[str, Any] = {"rho": list(g.rho)}
+    for i in (1, 2):
+        z1, z2, z3 = r[f"z1_{i}"], r[f"e{i}"], r[f"edot{i}"]
+        e0, de0 = g.e0[i - 1], g.edot0[i - 1]
+        cols = [np.ones_like(z1)]
+        for order, base in zip((g.m1, g.m2, g.m3), (z1 - e0 * r.t, z2 - e0, z3 - de0)):
+            cols += [base**p for p in range(1, order + 1)]
+        Y = np.column_stack(cols)
+        H = r[f"H{i}"]
+        for label, sel in (("run", np.ones_like(r.t, bool)), ("second_half", r.t >= r.t[-1] / 2)):
+            theta, *_ = np.linalg.lstsq(Y[sel], H[sel], rcond=None)
+            eps = H[sel] - Y[sel] @ theta
+            out[f"max_abs_eps{i}_{label}"] = float(np.max(np.abs(eps)))
+        out[f"max_abs_H_minus_Hhat{i}_second_half"] = float(np.max(np.abs((H - r[f"H_hat{i}"])[r.t >= r.t[-1] / 2])))
+    worst = max(out[f"max_abs_eps{i}_second_half"] / g.rho[i - 1] for i in (1, 2))
+    out["worst_eps_over_rho_second_half"] = worst
+    out["assumption_45_holds"] = bool(worst <= 1.0)
+    return out
+
+
+def _hit_range(hits: list[float]) -> str:
+    if not hits:
+        return "at none of the scalings run"
+    if hits == list(SCALES[: len(hits)]):
+        return "for every s" if len(hits) == len(SCALES) else f"for s <= {_fmt_s(hits[-1])} only"
+    return "at s = " + ", ".join(_fmt_s(s) for s in hits)
+
+
+def study_summary(findings: list[dict[str, Any]]) -> str:
+    """The finding about the paper, one bullet per printed cell, from the runs."""
+    lines = []
+    for f in findings:
+        lines.append(
+            f"- {TITLES[f['table']].split(' (')[0]}, {f['controller']} {f['index']} (printed {index_cell(f['printed'])}): "
+            f"reproduced within 10 % {_hit_range(f['within_10_percent_at'])}; at the documented defaults (s = 1) "
+            f"the run gives {index_cell(f['printed'] * _ratio_at(f, 1.0))} ({_ratio_at(f, 1.0):.3g} times the printed value)."
+        )
+    return "\n".join(lines)
+
+
+def _ratio_at(f: dict[str, Any], s: float) -> float:
+    return f["ratios"][s]
+
+
+def actuator_rows(runs: dict[str, Any]) -> str:
+    """Peak |U| demanded and applied, peak armature current and time above U_max for named runs."""
+    lines = [
+        "| run | status | peak \\|U\\| demanded (V) | peak \\|U\\| applied (V) | peak \\|I\\| (A) | U_max (V) | exceeds U_max | time above U_max (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, r in runs.items():
+        d = r.diagnostics()
+        lines.append(
+            f"| {name} | {r.status} | {d['peak_abs_U']:.4g} | {d['peak_abs_U_applied']:.4g} | {d['peak_abs_I']:.4g} | "
+            f"{d['U_max']:g} | {'yes' if d['exceeds_U_max'] else 'no'} | {d['time_above_U_max']:.3g} |"
+        )
+    return "\n".join(lines)
