@@ -12,10 +12,11 @@ from wmrsab import plots
 from wmrsab.mujoco_sim import CONTROL_PERIOD, MujocoResult, run
 from wmrsab.output import write_columns
 from wmrsab.scenario import Scenario, with_changes
-from wmrsab.simulate import simulate
+from wmrsab.simulate import actuator_summary, simulate
 
 FIG10_STARTS = ((-2.0, 5.0, 7 * math.pi / 4), (4.0, -3.0, math.pi / 2), (-3.0, -4.0, math.pi / 4), (5.0, 1.0, math.pi))
 FRAME_TIMES = (0.0, 5.0, 10.0, 20.0, 40.0, 100.0)
+SLIP_FLAG = 0.10  # a slip ratio above this is flagged in the report
 
 
 def summary(r: MujocoResult) -> dict:
@@ -27,7 +28,13 @@ def summary(r: MujocoResult) -> dict:
         "indices": {k: (None if not np.isfinite(v) else v) for k, v in r.indices.items()},
         "control_period": r.control_period,
         "max_slip_ratio": r.extra["max_slip_ratio"],
-        "peak_abs_U": float(np.abs(np.c_[r["U1_raw"], r["U2_raw"]]).max()),
+        "actuators": actuator_summary(
+            r.t,
+            np.c_[r["U1_raw"], r["U2_raw"]],
+            np.c_[r["U1"], r["U2"]],
+            np.c_[r["i1"], r["i2"]],
+            r.scenario.motor.U_max,
+        ),
         "mujoco": r.extra["mujoco"],
     }
 
@@ -36,7 +43,7 @@ def write_run(r: MujocoResult, out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "indices.json").write_text(json.dumps(summary(r), indent=1) + "\n")
     write_columns(r.series, out / "series.csv")
-    return [out / "indices.json", out / "series.csv", *plots.paper_figures(r, out)]
+    return [out / "indices.json", out / "series.csv", *plots.paper_figures(r, out, plant="MuJoCo plant")]
 
 
 def contact_sheet(frames: list[Path], times: tuple[float, ...], path: Path) -> Path:
@@ -48,7 +55,7 @@ def contact_sheet(frames: list[Path], times: tuple[float, ...], path: Path) -> P
     for ax, f, t in zip(axes.flat, frames, times):
         ax.imshow(plt.imread(f))
         ax.set_title(f"t = {t:g} s", fontsize=9)
-    fig.suptitle("MuJoCo plant, main start: offscreen frames")
+    fig.suptitle("MuJoCo plant, main start, fixed camera: red discs = reference path, blue dots = robot trail")
     return plots._save(fig, path)
 
 
@@ -83,7 +90,7 @@ def section(out: Path, base: Scenario) -> str:
         mj_runs,
         [f"q(0) = [{q[0]:g}, {q[1]:g}, {q[2]:.3g}]" for q in FIG10_STARTS],
         out / "fig10_mujoco_paths.png",
-        "MuJoCo plant: four starts (Fig 10)",
+        "MuJoCo plant: four starts (Fig 10) — MuJoCo plant",
     )
     write_run(mj_runs[0], out / "main")
     frames = [Path(f) for f in mj_runs[0].extra["frames"]]
@@ -97,8 +104,11 @@ def section(out: Path, base: Scenario) -> str:
             "inertia and damping, two castors, a ground plane with Coulomb friction mu = 1), the DC motors of Table 2 integrated "
             f"beside it, and the compiled controller in the loop at {1 / CONTROL_PERIOD:g} Hz (MuJoCo step 1 ms).\n\n"
         ),
-        "| q(0) | plant | status | e1 | e2 | e3 | e4 | final posture error (m) | peak U demand (V) | max wheel slip ratio |\n",
-        "|---|---|---|---|---|---|---|---|---|---|\n",
+        (
+            "| q(0) | plant | status | e1 | e2 | e3 | e4 | final posture error (m) | peak \\|U\\| demand (V) | peak \\|I\\| (A) "
+            "| time above U_max (s) | max wheel slip ratio |\n"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     ]
 
     def cell(v: float) -> str:
@@ -108,15 +118,30 @@ def section(out: Path, base: Scenario) -> str:
         for name, r in (("MuJoCo", mj), ("analytic", an)):
             idx = r.indices
             fe = float(np.hypot(r["e_p1"][-1], r["e_p2"][-1]))
-            peak = float(np.nanmax(np.abs(np.c_[r["U1_raw"], r["U2_raw"]])))
-            slip = f"{mj.extra['max_slip_ratio']:.3g}" if name == "MuJoCo" else "0 (rolls)"
+            act = actuator_summary(
+                r.t, np.c_[r["U1_raw"], r["U2_raw"]], np.c_[r["U1"], r["U2"]], np.c_[r["i1"], r["i2"]],
+                base.motor.U_max,
+            )  # fmt: skip
+            ratio = mj.extra["max_slip_ratio"]
+            slip = (
+                (f"**{ratio:.3g} (> 10 %)**" if ratio > SLIP_FLAG else f"{ratio:.3g}")
+                if name == "MuJoCo"
+                else "0 (rolls)"
+            )
             lines.append(
                 f"| [{q[0]:g}, {q[1]:g}, {q[2]:.4g}] | {name} | {r.status} | "
                 + " | ".join(cell(idx[k]) for k in ("e1", "e2", "e3", "e4"))
-                + f" | {cell(fe)} | {peak:.3g} | {slip} |\n"
+                + f" | {cell(fe)} | {act['peak_abs_U']:.3g} | {act['peak_abs_I']:.3g} | {act['time_above_U_max']:.3g} | {slip} |\n"
             )
     failed = [(q, mj, an) for q, mj, an in rows if mj.status != "ok"]
+    slipping = [q for q, mj, _ in rows if mj.extra["max_slip_ratio"] > SLIP_FLAG]
     lines.append("\n")
+    if slipping:
+        lines.append(
+            "**Wheel slip above 10 %** (|r_w phi' - v| / |v| while |v| > 5 cm/s) in the runs from "
+            + ", ".join(f"[{q[0]:g}, {q[1]:g}, {q[2]:.4g}]" for q in slipping)
+            + ": there the analytic plant's rolling-without-slip assumption does not hold.\n\n"
+        )
     for q, mj, an in failed:
         demand = float(np.abs(np.r_[an["U1_raw"][:1], an["U2_raw"][:1]]).max())
         lines.append(

@@ -214,6 +214,7 @@ def run(
     from wmrsab.reference import build, trajectory
 
     ref_q, ref_r = trajectory(sc, build(sc), control_period, n_ctrl)  # the scenario's reference, any shape
+    camera = _fixed_camera(np.vstack([ref_q[:, :2], np.array(sc.initial.q[:2])[None, :]]))
     every = round(SAMPLE / control_period)
     rows: list[list[float]] = []
     J = np.zeros(4)
@@ -260,7 +261,8 @@ def run(
         if renderer is None and frames_at and frame_dir is not None:
             renderer = _renderer(mujoco, m)
         if renderer is not None and any(abs(t - ft) < control_period / 2 for ft in frames_at):
-            frames.append(_frame(mujoco, renderer, d, frame_dir, t))  # type: ignore[arg-type]
+            trail = [(row[1], row[2]) for row in rows[:: max(1, len(rows) // 200)]]
+            frames.append(_frame(mujoco, renderer, d, frame_dir, t, camera, trail))  # type: ignore[arg-type]
         if k == n_ctrl:
             break
         tau_v = [a + bb * math.sin(dist.w * t) for a, bb in zip(dist.a2, dist.b2)]
@@ -324,13 +326,30 @@ def _renderer(mujoco, m):
         return None
 
 
-def _frame(mujoco, renderer, d, folder: Path, t: float) -> Path:
+def _fixed_camera(points: np.ndarray) -> tuple[list[float], float]:
+    """A camera that sees the whole reference path and the start: (look-at point, distance)."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    centre = (lo + hi) / 2
+    return [float(centre[0]), float(centre[1]), 0.0], float(1.3 * max(hi - lo) + 1.0)
+
+
+def _frame(mujoco, renderer, d, folder: Path, t: float, camera, trail) -> Path:
+    """One offscreen frame from the fixed camera, the robot's trail so far drawn as blue dots."""
     import matplotlib.pyplot as plt
 
     cam = mujoco.MjvCamera()
-    cam.lookat[:] = [d.qpos[0], d.qpos[1], 0.1]
-    cam.distance, cam.azimuth, cam.elevation = 4.0, 135.0, -50.0
+    cam.lookat[:], cam.distance = camera
+    cam.azimuth, cam.elevation = 90.0, -75.0
     renderer.update_scene(d, camera=cam)
+    scene = renderer.scene
+    for x, y in trail:
+        if scene.ngeom >= scene.maxgeom:
+            break
+        mujoco.mjv_initGeom(
+            scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.025, 0, 0]),
+            np.array([x, y, 0.03]), np.eye(3).flatten(), np.array([0.1, 0.3, 0.9, 1.0], dtype=np.float32),
+        )  # fmt: skip
+        scene.ngeom += 1
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"frame_{t:06.1f}s.png"
     plt.imsave(path, renderer.render())

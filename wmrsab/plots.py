@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Protocol
@@ -36,45 +37,126 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _diverged(r) -> str | None:
+    """The divergence message of a run, or None when it completed."""
+    return getattr(r, "message", "diverged") if getattr(r, "status", "ok") != "ok" else None
+
+
+def draw_reference(ax, r: Run) -> None:
+    """The reference path on top of everything: dashed, its start marked, arrows for the direction."""
+    qr = r.q_ref
+    ax.plot(qr[:, 0], qr[:, 1], "k--", lw=1.6, label="reference", zorder=6)
+    ax.plot(qr[0, 0], qr[0, 1], "ks", ms=6, mfc="white", zorder=7, label="reference start")
+    n = len(qr)
+    for k in np.linspace(n // 16, n - 2, 6).astype(int) if n > 20 else []:
+        ax.annotate(
+            "", xy=qr[k + 1, :2], xytext=qr[k, :2], zorder=7,
+            arrowprops={"arrowstyle": "-|>", "color": "k", "lw": 1.2, "mutation_scale": 14},
+        )  # fmt: skip
+
+
+def draw_robot(ax, r: Run, label: str) -> None:
+    """A robot path; a diverged run is drawn dotted and grey, its last finite point marked x."""
+    q = r.q
+    ok = np.all(np.isfinite(q[:, :2]), axis=1)
+    why = _diverged(r)
+    if why is None:
+        (line,) = ax.plot(q[:, 0], q[:, 1], lw=1.2, label=label, zorder=4)
+    else:
+        (line,) = ax.plot(q[ok, 0], q[ok, 1], ":", color="0.5", lw=1.2, label=f"{label}: DIVERGED", zorder=4)
+        last = np.flatnonzero(ok)[-1]
+        ax.plot(q[last, 0], q[last, 1], "rx", ms=9, mew=2, zorder=8)
+        ax.annotate(f"diverged, t = {r.t[last]:.3g} s", q[last, :2], fontsize=7, color="r", zorder=8)
+    ax.plot(q[0, 0], q[0, 1], "o", ms=5, color=line.get_color(), zorder=5)
+
+
 def path_xy(results: Sequence[Run], labels: Sequence[str], path: Path, title: str) -> Path:
-    """Fig 4 / Fig 8: reference and real paths in the XY plane."""
+    """Fig 4 / Fig 8: reference and real paths in the XY plane (o: each robot's start)."""
     fig, ax = plt.subplots(figsize=(6, 6))
-    ref = results[0]
-    ax.plot(ref.q_ref[:, 0], ref.q_ref[:, 1], "k--", lw=1.5, label="reference")
     for r, lab in zip(results, labels):
-        ax.plot(r.q[:, 0], r.q[:, 1], lw=1.2, label=lab)
-        ax.plot(r.q[0, 0], r.q[0, 1], "o", ms=4, color=ax.lines[-1].get_color())
+        draw_robot(ax, r, lab)
+    draw_reference(ax, results[0])
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title)
+    ax.legend(fontsize=7, loc="best", framealpha=0.8)
+    ax.set_title(title + "\n(o: robot start)", fontsize=10)
     return _save(fig, path)
 
 
-def _series(r: Run, names: Sequence[str], ylabels: Sequence[str], path: Path, title: str) -> Path:
-    fig, axes = plt.subplots(len(names), 1, figsize=(7, 1.9 * len(names)), sharex=True)
-    for ax, name, lab in zip(axes, names, ylabels):
-        ax.plot(r.t, r[name], lw=1)
+def _series(
+    r: Run,
+    names: Sequence[str],
+    ylabels: Sequence[str],
+    path: Path,
+    title: str,
+    *,
+    hlines: Sequence[float] = (),
+    hline_label: str = "",
+    log: bool = False,
+    zoom: float = 0.0,
+    caption: str = "",
+) -> Path:
+    """Stacked time series; zoom > 0 adds a right column with the first `zoom` seconds, so that a
+    start-up spike does not squash the rest (the left column is then scaled to t > zoom)."""
+    cols = 2 if zoom > 0 else 1
+    fig, axes = plt.subplots(
+        len(names), cols, figsize=(7 + 3.5 * (cols - 1), 1.9 * len(names) + 0.4), squeeze=False,
+        gridspec_kw={"width_ratios": [2, 1][:cols]},
+    )  # fmt: skip
+    for k, (name, lab) in enumerate(zip(names, ylabels)):
+        y = r[name]
+        ax = axes[k, 0]
+        if log:
+            ax.semilogy(r.t, np.maximum(y, 1e-300), lw=1)
+            rises = np.flatnonzero(np.diff(y) > 1e-9 * max(1.0, float(np.nanmax(np.abs(y)))))
+            if len(rises):
+                ax.plot(r.t[rises + 1], y[rises + 1], "r.", ms=3, label=f"rises ({len(rises)})")
+                ax.legend(fontsize=7)
+        else:
+            ax.plot(r.t, y, lw=1)
+        for h in hlines:
+            ax.axhline(h, color="r", ls="--", lw=0.8, label=hline_label if h == hlines[0] else None)
+        if hlines and hline_label:
+            ax.legend(fontsize=7, loc="upper right")
+        if zoom > 0:
+            late = r.t > zoom
+            lo, hi = np.nanmin(y[late]), np.nanmax(y[late])
+            pad = 0.1 * (hi - lo) or 1e-12
+            ax.set_ylim(lo - pad, hi + pad)
+            ax.set_xlabel("") if k < len(names) - 1 else None
+            zx = axes[k, 1]
+            early = r.t <= zoom
+            zx.plot(r.t[early], y[early], lw=1, color="C1")
+            zx.grid(alpha=0.3)
+            if k == 0:
+                zx.set_title(f"first {zoom:g} s", fontsize=9)
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("t (s)")
-    axes[0].set_title(title)
+    axes[-1, 0].set_xlabel("t (s)")
+    if zoom > 0:
+        axes[-1, 1].set_xlabel("t (s)")
+    axes[0, 0].set_title(title + (f" (left: scaled to t > {zoom:g} s)" if zoom > 0 else ""), fontsize=10)
+    if caption:
+        fig.text(0.01, 0.005, caption, fontsize=7, ha="left", va="bottom")
+        fig.tight_layout(rect=(0, 0.03, 1, 1))
     return _save(fig, path)
 
 
-def paper_figures(r: Run, out: Path, prefix: str = "") -> list[Path]:
-    """Figs 4-7 analogues of one run."""
+def paper_figures(r: Run, out: Path, prefix: str = "", plant: str = "") -> list[Path]:
+    """Figs 4-7 analogues of one run; `plant` names the plant or variant in every title."""
     out.mkdir(parents=True, exist_ok=True)
-    files = [path_xy([r], ["robot"], out / f"{prefix}fig4_path.png", "Tracking performance (Fig 4)")]
+    tag = f" — {plant}" if plant else ""
+    files = [path_xy([r], ["robot"], out / f"{prefix}fig4_path.png", f"Tracking performance (Fig 4){tag}")]
     files.append(
         _series(
             r,
             ["e_p1", "e_p2", "e_p3"],
             ["e_p1 (m)", "e_p2 (m)", "e_p3 (rad)"],
             out / f"{prefix}fig5_posture_error.png",
-            "Posture tracking error (17) (Fig 5)",
+            f"Posture tracking error (17) (Fig 5){tag}",
+            caption="e_p3 = theta_ref - theta as integrated (not wrapped to (-pi, pi]), as the index e2 of (78) uses it.",
         )
     )
     files.append(
@@ -83,41 +165,49 @@ def paper_figures(r: Run, out: Path, prefix: str = "") -> list[Path]:
             ["e1", "e2", "edot1", "edot2"],
             ["e_1 (m)", "e_2 (rad)", "ė_1 (m/s)", "ė_2 (rad/s)"],
             out / f"{prefix}fig6_task_errors.png",
-            "Task-space errors e, ė (Fig 6)",
+            f"Task-space errors e, ė (Fig 6){tag}",
+            zoom=5.0,
         )
     )
+    umax = getattr(getattr(getattr(r, "scenario", None), "motor", None), "U_max", None)
     files.append(
         _series(
             r,
             ["U1", "U2"],
             ["U_1 left (V)", "U_2 right (V)"],
             out / f"{prefix}fig7_voltages.png",
-            "Control efforts (63) (Fig 7)",
+            f"Control efforts (63) (Fig 7){tag}",
+            hlines=(umax, -umax) if umax else (),
+            hline_label=f"±U_max = {umax:g} V" if umax else "",
+            zoom=5.0,
         )
     )
     return files
 
 
-def figures(r: Result, out: Path, prefix: str = "") -> list[Path]:
+def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Path]:
     """Figs 4-7 analogues and the diagnostics of one run."""
-    files = paper_figures(r, out, prefix)
+    plant = plant or f"{r.scenario.simulation.variant} plant"
+    files = paper_figures(r, out, prefix, plant)
     files.append(
         _series(
             r,
             ["V_k", "V3_track"],
-            ["V_k", "V3 (tracking part)"],
+            ["V_k (-)", "V3, tracking part (-)"],
             out / f"{prefix}lyapunov.png",
-            "Lyapunov functions along the run",
+            f"Lyapunov functions (24), (60) along the run — {plant}",
+            log=True,
         )
     )
-    fig, axes = plt.subplots(2, 1, figsize=(7, 4), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(7, 4.4), sharex=True)
     for i, ax in enumerate(axes, start=1):
         ax.plot(r.t, r[f"H{i}"], lw=1, label=f"true H_{i} = U_{i} - ḧ_{i}")
-        ax.plot(r.t, r[f"H_hat{i}"], lw=1, ls="--", label=f"estimate Ĥ_{i}")
+        ax.plot(r.t, r[f"H_hat{i}"], lw=1, ls="--", label=f"estimate Ĥ_{i} = Θ̂_i^T Y_i")
+        ax.set_ylabel(f"H_{i} (V)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     axes[-1].set_xlabel("t (s)")
-    axes[0].set_title("Lumped dynamics H (35) and its Taylor estimate (42)")
+    axes[0].set_title(f"Lumped dynamics H (35) and its Taylor estimate (42) — {plant}", fontsize=10)
     files.append(_save(fig, out / f"{prefix}H_vs_estimate.png"))
     return files
 
@@ -125,26 +215,53 @@ def figures(r: Result, out: Path, prefix: str = "") -> list[Path]:
 def comparison_figure(
     proposed: Run, other: Run, other_label: str, error_names: Sequence[str], path: Path, title: str
 ) -> Path:
-    """Figs 11 / 12: both paths against the reference, and the posture errors over time."""
-    fig = plt.figure(figsize=(11, 5))
-    ax = fig.add_subplot(1, 2, 1)
-    ax.plot(proposed.q_ref[:, 0], proposed.q_ref[:, 1], "k--", lw=1.5, label="reference")
-    ax.plot(proposed.q[:, 0], proposed.q[:, 1], lw=1.2, label="proposed (motor plant)")
-    ax.plot(other.q[:, 0], other.q[:, 1], lw=1.2, label=f"{other_label} (torque plant)")
-    ax.plot(proposed.q[0, 0], proposed.q[0, 1], "ko", ms=4)
+    """Figs 11 / 12: both paths against the reference; posture errors, task errors e, ė and the
+    control effort of each controller over time (voltages for the proposed, wheel torques for the other)."""
+    fig = plt.figure(figsize=(16, 8))
+    grid = fig.add_gridspec(4, 4, width_ratios=[1.5, 1, 1, 1])
+    ax = fig.add_subplot(grid[:, 0])
+    draw_robot(ax, proposed, "proposed (motor plant)")
+    draw_robot(ax, other, f"{other_label} (torque plant)")
+    draw_reference(ax, proposed)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title)
-    for k, name in enumerate(error_names):
-        axk = fig.add_subplot(len(error_names), 2, 2 * k + 2)
-        axk.plot(proposed.t, proposed[name], lw=1, label="proposed")
-        axk.plot(other.t, other[name], lw=1, label=other_label)
-        axk.set_ylabel(name)
-        axk.grid(alpha=0.3)
-        if k == 0:
-            axk.legend(fontsize=8)
-    fig.axes[-1].set_xlabel("t (s)")
+    ax.legend(fontsize=7)
+    ax.set_title(title, fontsize=10)
+    offset = math.hypot(float(other["e_p1"][-1]), float(other["e_p2"][-1]))
+    if _diverged(other) is None and offset > 0.05:
+        ax.text(0.02, 0.02, f"{other_label} tracks with a lasting offset:\nfinal position error {offset:.2f} m",
+                transform=ax.transAxes, fontsize=8, color="C1", va="bottom")  # fmt: skip
+    units = {"e_p1": "m", "e_p2": "m", "e_p3": "rad", "e1": "m", "e2": "rad", "edot1": "m/s", "edot2": "rad/s"}
+    other_names = set(getattr(other, "state_names", ())) | set(getattr(other, "output_names", ()))
+    columns = [list(error_names), ["e1", "e2", "edot1", "edot2"]]
+    for c, names in enumerate(columns, start=1):
+        for k, name in enumerate(names):
+            axk = fig.add_subplot(grid[k, c])
+            axk.plot(proposed.t, proposed[name], lw=1, label="proposed")
+            if not other_names or name in other_names:
+                axk.plot(other.t, other[name], lw=1, label=other_label)
+            else:
+                axk.text(0.98, 0.9, f"not defined for {other_label}", transform=axk.transAxes, fontsize=7,
+                         ha="right", va="top")  # fmt: skip
+            axk.set_ylabel(f"{name} ({units.get(name, '-')})")
+            axk.grid(alpha=0.3)
+            if k == 0:
+                axk.legend(fontsize=7)
+            if k == len(names) - 1:
+                axk.set_xlabel("t (s)")
+    axu = fig.add_subplot(grid[0:2, 3])
+    for i in (1, 2):
+        axu.plot(proposed.t, proposed[f"U{i}"], lw=1, label=f"U_{i}")
+    axu.set_ylabel("proposed: U (V)")
+    axu.grid(alpha=0.3)
+    axu.legend(fontsize=7)
+    axt = fig.add_subplot(grid[2:4, 3])
+    for i in (1, 2):
+        axt.plot(other.t, other[f"tau{i}"], lw=1, label=f"tau_{i}")
+    axt.set_ylabel(f"{other_label}: wheel torque (N m)")
+    axt.set_xlabel("t (s)")
+    axt.grid(alpha=0.3)
+    axt.legend(fontsize=7)
     return _save(fig, path)

@@ -70,6 +70,19 @@ def _assumption_text(r: Result) -> str:
     )
 
 
+def _further_figures(out: Path, text: str) -> str:
+    """Links to every figure the report wrote that the sections above do not show."""
+    rest = sorted(str(p.relative_to(out)) for p in out.rglob("*.png") if str(p.relative_to(out)) not in text)
+    if not rest:
+        return ""
+    lines = [
+        "\n## Further figures\n",
+        "Every other figure this run wrote (per-run figures of the variants and plants above):\n",
+    ]
+    lines += [f"- [{name}]({name})" for name in rest]
+    return "\n".join(lines) + "\n"
+
+
 def reproduce(out: Path, variant: str = "derived") -> Path:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -251,7 +264,8 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         "see generated/VERIFICATION.md for every checked equation and the misprints found.\n\n"
         "```json\n" + json.dumps(base.to_dict(), indent=1) + "\n```\n"
     )
+    text = "\n".join(sections)
     report = out / "report.md"
-    report.write_text("\n".join(sections))
+    report.write_text(text + _further_figures(out, text))
     print(f"wrote {report}")
     return report

@@ -26,8 +26,49 @@ def _grid_axes(sweep: Sweep, frame) -> list[str]:
     return cols
 
 
+COMPONENTS = {"initial.q": ("x(0)", "y(0)", "θ(0)"), "reference.q0": ("x_ref(0)", "y_ref(0)", "θ_ref(0)")}
+
+
 def _label(col: str) -> str:
-    return f"{col[:-1]} (position in its list)" if col.endswith("#") else col
+    """An axis label from the parameter table: the field's name (a component by its meaning) and unit."""
+    from wmrsab.scenario import entry
+
+    base = col.removesuffix("#")
+    name, _, idx = base.partition("[")
+    section, _, key = name.partition(".")
+    try:
+        e = entry(section, key)
+    except KeyError:
+        return base
+    units = [u.strip() for u in e["unit"].split(",")]
+    if idx:
+        i = int(idx.rstrip("]"))
+        label = COMPONENTS.get(name, tuple(f"{key}[{k}]" for k in range(e["shape"])))[i]
+        unit = units[i] if len(units) > i else units[0]
+    else:
+        label, unit = key, e["unit"]
+    if col.endswith("#"):
+        return f"{label} (listed values)"
+    return f"{label} ({unit})" if unit and unit != "-" else label
+
+
+def _ticks(ax, axis: str, values) -> None:
+    labels = [f"{v:.3g}" if isinstance(v, (int, float, np.floating)) else str(v) for v in values]
+    rot = 45 if len(values) > 6 or max(len(x) for x in labels) > 6 else 0
+    if axis == "x":
+        ax.set_xticks(range(len(values)), labels, rotation=rot, ha="right" if rot else "center")
+    else:
+        ax.set_yticks(range(len(values)), labels)
+
+
+def most_varying_index(frame) -> str:
+    """The index with the largest relative spread across the runs (the default heat-map index)."""
+    spread = {}
+    for k in INDICES:
+        v = frame[k].to_numpy(dtype=float)
+        v = v[np.isfinite(v)]
+        spread[k] = float(np.std(v) / abs(np.mean(v))) if len(v) > 1 and np.mean(v) else 0.0
+    return max(spread, key=spread.__getitem__)
 
 
 def heatmap(frame, fx: str, fy: str, index: str, path: Path) -> Path:
@@ -35,14 +76,14 @@ def heatmap(frame, fx: str, fy: str, index: str, path: Path) -> Path:
     table = frame.pivot_table(index=fy, columns=fx, values=index, aggfunc="mean")
     fig, ax = plt.subplots(figsize=(6, 4.5))
     im = ax.imshow(np.log10(table.to_numpy(dtype=float)), origin="lower", aspect="auto", cmap="viridis")
-    ax.set_xticks(range(len(table.columns)), [f"{v:.3g}" for v in table.columns])
-    ax.set_yticks(range(len(table.index)), [f"{v:.3g}" for v in table.index])
+    _ticks(ax, "x", list(table.columns))
+    _ticks(ax, "y", list(table.index))
     for (i, j), v in np.ndenumerate(table.to_numpy(dtype=float)):
         ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7, color="w")
     ax.set_xlabel(_label(fx))
     ax.set_ylabel(_label(fy))
     fig.colorbar(im, ax=ax, label=f"log10 {index}")
-    ax.set_title(f"{index} over {fx} and {fy}")
+    ax.set_title(f"{index} over {_label(fx)} and {_label(fy)}", fontsize=9)
     return _save(fig, path)
 
 
@@ -59,14 +100,23 @@ def basin(frame, fx: str, fy: str, path: Path) -> Path:
     bad = cells["diverged"]
     slow = ~ok & ~bad
     sc = ax.scatter(cells.loc[ok, fx], cells.loc[ok, fy], c=cells.loc[ok, "worst"], cmap="viridis", marker="s", s=70)
-    ax.scatter(
-        cells.loc[slow, fx], cells.loc[slow, fy], c="tab:orange", marker="x", s=70, label="not settled by T (some run)"
-    )
-    ax.scatter(cells.loc[bad, fx], cells.loc[bad, fy], c="tab:red", marker="X", s=70, label="diverged (some run)")
-    fig.colorbar(sc, ax=ax, label="settling time (s), worst run")
-    ax.set_xlabel(fx)
-    ax.set_ylabel(fy)
-    ax.legend(fontsize=8, loc="upper right")
+    if slow.any():
+        ax.scatter(
+            cells.loc[slow, fx],
+            cells.loc[slow, fy],
+            c="tab:orange",
+            marker="x",
+            s=70,
+            label="not settled by T (some run)",
+        )
+    if bad.any():
+        ax.scatter(cells.loc[bad, fx], cells.loc[bad, fy], c="tab:red", marker="X", s=70, label="diverged (some run)")
+    if ok.any():
+        fig.colorbar(sc, ax=ax, label="settling time (s), worst run")
+    ax.set_xlabel(_label(fx))
+    ax.set_ylabel(_label(fy))
+    if slow.any() or bad.any():  # below the axes: the legend covers no start
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     per = int(cells["runs"].max())
     ax.set_title("Basin of convergence over the starts" + (f" (worst of {per} runs per start)" if per > 1 else ""))
     return _save(fig, path)
@@ -97,5 +147,6 @@ def figures(sweep: Sweep, frame, out: Path) -> list[Path]:
         files.append(basin(frame, starts[0], starts[1], out / "basin.png"))
     others = [c for c in cols if c not in starts]
     if len(others) >= 2:
-        files.append(heatmap(frame, others[0], others[1], "e1", out / "heatmap_e1.png"))
+        index = most_varying_index(frame)
+        files.append(heatmap(frame, others[0], others[1], index, out / f"heatmap_{index}.png"))
     return files
