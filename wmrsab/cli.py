@@ -219,8 +219,16 @@ def version_text() -> str:
     return f"wmrsab {__version__}; generated code manifest {manifest_digest(root)} in {root}"
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"wmrsab: warning: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
     from wmrsab._generated import refuse_other_checkout
+
+    warnings.showwarning = _one_line_warning
 
     if argv is None:
         argv = sys.argv[1:]

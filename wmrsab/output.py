@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -65,5 +66,8 @@ def write_run(r: Result, out: Path, figures: bool = True) -> list[Path]:
     (out / "scenario.json").write_text(json.dumps(r.scenario.to_dict(), indent=1) + "\n")
     files += [out / "indices.json", out / "scenario.json"]
     if figures:
-        files += plots.figures(r, out)
+        try:
+            files += plots.figures(r, out)
+        except (ValueError, OverflowError, FloatingPointError) as exc:  # e.g. values beyond what a plot can draw
+            warnings.warn(f"figures skipped for {out}: {exc}", RuntimeWarning, stacklevel=2)
     return files

@@ -100,6 +100,7 @@ def _series(
 ) -> Path:
     """Stacked time series; zoom > 0 adds a right column with the first `zoom` seconds, so that a
     start-up spike does not squash the rest (the left column is then scaled to t > zoom)."""
+    zoom = zoom if zoom > 0 and r.t[-1] > 2 * zoom else 0.0  # a short run needs no zoom column
     cols = 2 if zoom > 0 else 1
     fig, axes = plt.subplots(
         len(names), cols, figsize=(7 + 3.5 * (cols - 1), 1.9 * len(names) + 0.4), squeeze=False,
@@ -121,10 +122,11 @@ def _series(
         if hlines and hline_label:
             ax.legend(fontsize=7, loc="upper right")
         if zoom > 0:
-            late = r.t > zoom
-            lo, hi = np.nanmin(y[late]), np.nanmax(y[late])
-            pad = 0.1 * (hi - lo) or 1e-12
-            ax.set_ylim(lo - pad, hi + pad)
+            late = y[(r.t > zoom) & np.isfinite(y)]
+            if len(late):
+                lo, hi = float(late.min()), float(late.max())
+                pad = 0.1 * (hi - lo) or 1e-12
+                ax.set_ylim(lo - pad, hi + pad)
             ax.set_xlabel("") if k < len(names) - 1 else None
             zx = axes[k, 1]
             early = r.t <= zoom
