@@ -7,6 +7,8 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
+import warnings
 from pathlib import Path
 
 from wmrsab.errors import CompilerUnavailable
@@ -16,7 +18,12 @@ DRIVER = Path(__file__).resolve().parent / "_driver.c"
 
 
 def cache_root() -> Path:
-    base = os.environ.get("WMRSAB_CACHE") or os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    base = os.environ.get("WMRSAB_CACHE") or os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        try:
+            base = str(Path.home() / ".cache")
+        except RuntimeError:  # no HOME
+            base = tempfile.gettempdir()
     return Path(base) / "wmrsab"
 
 
@@ -36,18 +43,67 @@ def library_key(sources: list[Path], compiler: str) -> str:
     return h.hexdigest()[:24]
 
 
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _verified(target: Path) -> bool:
+    """The library is the one that was built: its hash matches the hash file written beside it."""
+    stamp = target.with_suffix(".sha256")
+    try:
+        return target.is_file() and stamp.read_text().strip() == _digest(target)
+    except OSError:
+        return False
+
+
+def _clean_stale_builds(folder: Path, older_than: float = 600.0) -> None:
+    """Remove *.so.tmp files left by builds that were killed (older than ten minutes)."""
+    now = time.time()
+    for tmp in folder.glob("*.so.tmp"):
+        try:
+            if now - tmp.stat().st_mtime > older_than:
+                tmp.unlink()
+        except OSError:
+            pass
+
+
+def _writable_cache() -> Path:
+    """The cache folder, or a temporary one (with one warning) when it cannot be written."""
+    root = cache_root()
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        probe = root / f".probe-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+        return root
+    except OSError as exc:
+        fallback = Path(tempfile.gettempdir()) / f"wmrsab-cache-{os.getuid()}"
+        fallback.mkdir(parents=True, exist_ok=True)
+        warnings.warn(
+            f"compile cache {root} is not writable ({exc.strerror or exc}); using {fallback}",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return fallback / "wmrsab"
+
+
 def compiled_library(generated: Path) -> Path:
     """Path of the shared library for these generated sources, building it if needed.
 
     Several processes may start at once: each builds into its own temporary file and publishes it
-    with os.replace, so a reader never sees a half-written library."""
+    with os.replace, so a reader never sees a half-written library. A library whose bytes do not
+    match the hash written beside it (truncated, damaged) is rebuilt, never loaded."""
     compiler = find_compiler()
     c_src, header = generated / "wmrsab_model.c", generated / "wmrsab_model.h"
     key = library_key([c_src, header, DRIVER], compiler)
     target = cache_root() / key / "libwmrsab.so"
-    if target.exists():
+    if _verified(target):
+        return target
+    target = _writable_cache() / key / "libwmrsab.so"
+    if _verified(target):
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
+    _clean_stale_builds(target.parent)
     fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".so.tmp")
     os.close(fd)
     cmd = [compiler, *FLAGS, f"-I{generated}", str(c_src), str(DRIVER), "-o", tmp, "-lm"]
@@ -60,5 +116,9 @@ def compiled_library(generated: Path) -> Path:
         os.unlink(tmp)
         first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
         raise CompilerUnavailable(f"compiling generated code failed: {first}")
+    stamp = target.with_suffix(".sha256")
+    stamp_tmp = stamp.with_name(f".{stamp.name}.{os.getpid()}.tmp")
+    stamp_tmp.write_text(_digest(Path(tmp)) + "\n")
     os.replace(tmp, target)
+    os.replace(stamp_tmp, stamp)
     return target

@@ -12,7 +12,7 @@ import numpy as np
 from wmrsab._compile import compiled_library
 from wmrsab._etd import coefficients
 from wmrsab._generated import Model, load_model
-from wmrsab.errors import CompilerUnavailable
+from wmrsab.errors import CompilerUnavailable, WmrsabError
 from wmrsab.reference import ReferenceData
 
 _D = ctypes.POINTER(ctypes.c_double)
@@ -154,9 +154,14 @@ class VMEngine(_Engine):
         return np.asarray(f(ts.reshape(1, -1), xs.T, p, ref.d(ts).T)).T
 
 
+ENGINES = ("auto", "compiled", "vm")
+
+
 @cache
 def engine(kind: str = "auto") -> CompiledEngine | VMEngine:
     """The compiled engine; with no working C compiler, the VM after one clear warning."""
+    if kind not in ENGINES:
+        raise WmrsabError(f"unknown back end {kind!r} (known: {', '.join(ENGINES)})")
     model = load_model()
     if kind == "vm":
         return VMEngine(model)

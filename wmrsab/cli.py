@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -31,6 +33,14 @@ def _scenario(args):
     sc = load(args.scenario) if args.scenario else Scenario()
     if args.ic:
         sc = with_changes(sc, {"initial": {"q": tuple(args.ic)}}, origin="--ic")
+        if math.isfinite(args.ic[2]) and abs(args.ic[2]) > 2 * math.pi:
+            import warnings
+
+            warnings.warn(
+                f"--ic: theta = {args.ic[2]:g} is more than 2 pi; theta is in radians (degrees? {math.radians(args.ic[2]):.4g} rad)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
     if getattr(args, "variant", None):
         sc = with_changes(sc, {"simulation": {"variant": args.variant}}, origin="--variant")
     _check_reference(sc, str(args.scenario) if args.scenario else "default scenario")
@@ -61,12 +71,28 @@ def _warn_if_infeasible(sc) -> None:
         )
 
 
+def _check_out(path: Path) -> None:
+    """An output folder that can be written, checked before any run starts (one line, exit 1)."""
+    from wmrsab.errors import WmrsabError
+
+    if path.exists() and not path.is_dir():
+        raise WmrsabError(f"--out {path}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".wmrsab-probe-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise WmrsabError(f"--out {path}: cannot write there ({exc.strerror or exc})") from None
+
+
 def cmd_simulate(args) -> int:
     from wmrsab.output import write_run
     from wmrsab.simulate import simulate
 
     sc = _scenario(args)
     out = Path(args.out)
+    _check_out(out)
     if args.plant == "mujoco":
         from wmrsab.mujoco_report import write_run as write_mujoco
         from wmrsab.mujoco_sim import run
@@ -88,7 +114,9 @@ def cmd_simulate(args) -> int:
 def cmd_reproduce(args) -> int:
     from wmrsab.report import reproduce
 
-    reproduce(Path(args.out), variant=args.variant or "derived")
+    _check_out(Path(args.out))
+    report = reproduce(Path(args.out), variant=args.variant or "derived")
+    print(f"wrote {report}")
     return 0
 
 
@@ -99,6 +127,7 @@ def cmd_compare(args) -> int:
     from wmrsab.compare import compare
 
     sc = _scenario(args)
+    _check_out(Path(args.out))
     tick = None if args.json else (lambda what: print(f"running {what} ...", file=sys.stderr))
     c = compare(sc, progress=tick)
     out = Path(args.out)
@@ -142,6 +171,7 @@ def cmd_sweep(args) -> int:
         return 2
     spec = load_spec(args.spec)
     out = Path(args.out)
+    _check_out(out)
     columns = (
         TextColumn("sweep"),
         BarColumn(),
@@ -189,6 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="analytic (generated) plant or the MuJoCo 3D model (needs wmrsab[mujoco])",
     )
     s.add_argument("--out", default="wmrsab-run", help="output folder (default: wmrsab-run)")
+    s.add_argument("--allow-large", action="store_true", help="lift the limits on steps and stored samples")
     s.set_defaults(func=cmd_simulate)
     r = sub.add_parser("reproduce", help="every scenario of Section 4 into one report folder")
     r.add_argument("--out", default="report", help="report folder (default: report)")
@@ -206,6 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--out", required=True, type=Path, help="results folder (rerun with the same spec to resume)")
     w.add_argument("--workers", type=int, help="local worker processes (default: every core)")
     w.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://127.0.0.1:8786")
+    w.add_argument("--allow-large", action="store_true", help="lift the limits on runs, steps and stored samples")
     w.set_defaults(func=cmd_sweep)
     return ap
 
@@ -237,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
             print(version_text())
             return 0
         args = build_parser().parse_args(argv)
+        if getattr(args, "allow_large", False):
+            os.environ["WMRSAB_ALLOW_LARGE"] = "1"
         refuse_other_checkout()
         return int(args.func(args))
     except WmrsabError as exc:

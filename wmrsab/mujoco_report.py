@@ -47,13 +47,13 @@ def write_run(r: MujocoResult, out: Path) -> list[Path]:
 
 
 def contact_sheet(frames: list[Path], times: tuple[float, ...], path: Path) -> Path:
-    import matplotlib.pyplot as plt
+    from matplotlib.image import imread
 
-    fig, axes = plt.subplots(2, math.ceil(len(frames) / 2), figsize=(12, 6))
+    fig, axes = plots.subplots(2, math.ceil(len(frames) / 2), figsize=(12, 6))
     for ax in axes.flat:
         ax.axis("off")
     for ax, f, t in zip(axes.flat, frames, times):
-        ax.imshow(plt.imread(f))
+        ax.imshow(imread(f))
         ax.set_title(f"t = {t:g} s", fontsize=9)
     fig.suptitle("MuJoCo plant, main start, fixed camera: red discs = reference path, blue dots = robot trail")
     return plots._save(fig, path)

@@ -22,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from wmrsab.errors import WmrsabError
+from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.scenario import Scenario
 
 CONTROL_PERIOD = 0.002
-SAMPLE = 0.05
+
 BLOWUP_VOLTS = 1e6  # a voltage demand no motor model should be fed: the loop has diverged
 
 
@@ -140,7 +140,7 @@ class _Controller:
 
 @dataclass
 class MujocoResult:
-    """Series sampled every SAMPLE seconds, indices (77)-(80) integrated at the control rate."""
+    """Series sampled every simulation.sample seconds, indices (77)-(80) integrated at the control rate."""
 
     scenario: Scenario
     t: np.ndarray
@@ -211,11 +211,17 @@ def run(
     th = np.zeros(20)
     h1, theta_prev, theta_unwrapped = 0.0, sc.initial.q[2], sc.initial.q[2]
     n_ctrl = round(sim.T / control_period)
+    every_sample = sim.sample / control_period
+    if abs(every_sample - round(every_sample)) > 1e-9 * every_sample:
+        raise ScenarioError(
+            f"simulation.sample: the MuJoCo plant samples at multiples of its control period {control_period:g} s, "
+            f"got {sim.sample:g} s"
+        )
     from wmrsab.reference import build, trajectory
 
     ref_q, ref_r = trajectory(sc, build(sc), control_period, n_ctrl)  # the scenario's reference, any shape
     camera = _fixed_camera(np.vstack([ref_q[:, :2], np.array(sc.initial.q[:2])[None, :]]))
-    every = round(SAMPLE / control_period)
+    every = round(sim.sample / control_period)
     rows: list[list[float]] = []
     J = np.zeros(4)
     prev_rates: np.ndarray | None = None
@@ -322,7 +328,9 @@ def _renderer(mujoco, m):
     try:
         return mujoco.Renderer(m, 360, 480)
     except Exception as exc:  # noqa: BLE001  # any GL failure: frames are skipped, the run goes on
-        print(f"wmrsab: no offscreen rendering ({exc}); frames skipped")
+        import warnings
+
+        warnings.warn(f"no offscreen rendering ({exc}); frames skipped", RuntimeWarning, stacklevel=2)
         return None
 
 
@@ -335,7 +343,7 @@ def _fixed_camera(points: np.ndarray) -> tuple[list[float], float]:
 
 def _frame(mujoco, renderer, d, folder: Path, t: float, camera, trail) -> Path:
     """One offscreen frame from the fixed camera, the robot's trail so far drawn as blue dots."""
-    import matplotlib.pyplot as plt
+    from matplotlib.image import imsave
 
     cam = mujoco.MjvCamera()
     cam.lookat[:], cam.distance = camera
@@ -352,5 +360,5 @@ def _frame(mujoco, renderer, d, folder: Path, t: float, camera, trail) -> Path:
         scene.ngeom += 1
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"frame_{t:06.1f}s.png"
-    plt.imsave(path, renderer.render())
+    imsave(path, renderer.render())
     return path

@@ -133,9 +133,9 @@ def study_findings(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def study_figure(rows: list[dict[str, Any]], path: Path) -> Path:
-    from wmrsab.plots import _save, plt
+    from wmrsab.plots import _save, subplots
 
-    fig, axes = plt.subplots(2, 4, figsize=(15, 7))
+    fig, axes = subplots(2, 4, figsize=(15, 7))
     xpos = {s: (s if s > 0 else SCALES[1] / 3) for s in SCALES}  # s = 0 drawn left of the smallest s
     for i, tab in enumerate(PRINTED):
         for j, k in enumerate(INDEX):

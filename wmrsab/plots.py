@@ -7,11 +7,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Protocol
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
 from wmrsab.simulate import Result
 
@@ -30,10 +27,15 @@ class Run(Protocol):
     def __getitem__(self, name: str) -> np.ndarray: ...
 
 
+def subplots(*grid: int, figsize: tuple[float, float], **kw):
+    """A Figure object and its axes (no pyplot: the caller's matplotlib backend is left alone)."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*grid, **kw)
+
+
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -72,7 +74,7 @@ def draw_robot(ax, r: Run, label: str) -> None:
 
 def path_xy(results: Sequence[Run], labels: Sequence[str], path: Path, title: str) -> Path:
     """Fig 4 / Fig 8: reference and real paths in the XY plane (o: each robot's start)."""
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = subplots(figsize=(6, 6))
     for r, lab in zip(results, labels):
         draw_robot(ax, r, lab)
     draw_reference(ax, results[0])
@@ -102,7 +104,7 @@ def _series(
     start-up spike does not squash the rest (the left column is then scaled to t > zoom)."""
     zoom = zoom if zoom > 0 and r.t[-1] > 2 * zoom else 0.0  # a short run needs no zoom column
     cols = 2 if zoom > 0 else 1
-    fig, axes = plt.subplots(
+    fig, axes = subplots(
         len(names), cols, figsize=(7 + 3.5 * (cols - 1), 1.9 * len(names) + 0.4), squeeze=False,
         gridspec_kw={"width_ratios": [2, 1][:cols]},
     )  # fmt: skip
@@ -201,7 +203,7 @@ def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Pat
             log=True,
         )
     )
-    fig, axes = plt.subplots(2, 1, figsize=(7, 4.4), sharex=True)
+    fig, axes = subplots(2, 1, figsize=(7, 4.4), sharex=True)
     for i, ax in enumerate(axes, start=1):
         ax.plot(r.t, r[f"H{i}"], lw=1, label=f"true H_{i} = U_{i} - ḧ_{i}")
         ax.plot(r.t, r[f"H_hat{i}"], lw=1, ls="--", label=f"estimate Ĥ_{i} = Θ̂_i^T Y_i")
@@ -219,7 +221,7 @@ def comparison_figure(
 ) -> Path:
     """Figs 11 / 12: both paths against the reference; posture errors, task errors e, ė and the
     control effort of each controller over time (voltages for the proposed, wheel torques for the other)."""
-    fig = plt.figure(figsize=(16, 8))
+    fig = Figure(figsize=(16, 8))
     grid = fig.add_gridspec(4, 4, width_ratios=[1.5, 1, 1, 1])
     ax = fig.add_subplot(grid[:, 0])
     draw_robot(ax, proposed, "proposed (motor plant)")

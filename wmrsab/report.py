@@ -267,5 +267,4 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
     text = "\n".join(sections)
     report = out / "report.md"
     report.write_text(text + _further_figures(out, text))
-    print(f"wrote {report}")
     return report

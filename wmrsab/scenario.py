@@ -100,11 +100,21 @@ def check_value(section: str, e: dict[str, Any], v: Any) -> Any:
     return tuple(_check_number(f"{name}[{i}]", e, x) for i, x in enumerate(v))
 
 
+def _whole(ratio: float) -> bool:
+    return math.isfinite(ratio) and abs(ratio - round(ratio)) <= 1e-9 * max(ratio, 1.0)
+
+
 def _check_simulation(sim: Any) -> None:
-    """The integrator's own consistency: whole numbers of steps per output sample."""
+    """The integrator's own consistency: whole numbers of steps per output sample, of samples per
+    horizon (the indices integrate over exactly [0, T]), and at least one sample after t = 0."""
+    if sim.sample > sim.T or not _whole(sim.T / sim.sample):
+        raise ScenarioError(
+            f"simulation.T: must be a whole multiple of simulation.sample = {sim.sample:g} s, got T = {sim.T:g} s "
+            "(the indices (77)-(80) integrate over exactly [0, T])"
+        )
     for name in ("h", "h_start"):
         ratio = sim.sample / getattr(sim, name)
-        if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        if not _whole(ratio):
             raise ScenarioError(f"simulation.sample: must be a whole multiple of simulation.{name}")
     if sim.t_start > 0:
         ratio = sim.t_start / sim.sample
@@ -219,6 +229,38 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
         raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
     except UnicodeDecodeError:
         raise ScenarioError(f"{path}: not a UTF-8 text file") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: nested too deeply to be a {what}") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: unreadable ({exc.strerror})") from None
+
+
+# Work a single run may ask for before it starts; WMRSAB_ALLOW_LARGE=1 (or --allow-large) lifts it.
+MAX_STEPS = 50_000_000
+MAX_SAMPLE_BYTES = 2 * 1024**3
+
+
+def check_size(sc: Any, n_values: int) -> None:
+    """Refuse, before anything runs, a run whose steps or stored samples exceed the stated limits."""
+    import os
+
+    if os.environ.get("WMRSAB_ALLOW_LARGE") == "1":
+        return
+    sim = sc.simulation
+    t_start = min(sim.t_start, sim.T)
+    steps = t_start / sim.h_start + (sim.T - t_start) / sim.h
+    samples = sim.T / sim.sample + 1
+    if not steps <= MAX_STEPS:
+        raise ScenarioError(
+            f"simulation.h: {steps:.3g} integration steps over T = {sim.T:g} s exceed the limit of {MAX_STEPS:.3g} "
+            "(set WMRSAB_ALLOW_LARGE=1 or pass --allow-large to run it anyway)"
+        )
+    size = samples * n_values * 8
+    if not size <= MAX_SAMPLE_BYTES:
+        raise ScenarioError(
+            f"simulation.sample: {samples:.3g} samples of the series need {size / 1024**3:.3g} GiB, over the limit of "
+            f"{MAX_SAMPLE_BYTES / 1024**3:g} GiB (raise simulation.sample, or set WMRSAB_ALLOW_LARGE=1)"
+        )
 
 
 def load(path: str | Path, base: Any = None) -> Any:

@@ -12,7 +12,7 @@ from wmrsab._generated import Model, load_model
 from wmrsab.errors import StaleGeneratedCode
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference
-from wmrsab.scenario import Scenario, entries
+from wmrsab.scenario import Scenario, check_size, entries
 
 
 def _switching_width(sc: Any, e: dict) -> list[float]:
@@ -189,6 +189,8 @@ def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     of both steps: if the finer run completes, the divergence was the integrator's (a stability
     limit of the fixed linear part when the robot turns fast) and the finer run is returned; if it
     diverges again, the finer run is returned with both messages."""
+    model = load_model()
+    check_size(sc, len(model.state) + len(model.outputs))
     ref = build_reference(sc)
     first = _simulate(sc, backend, ref)
     sim = sc.simulation
@@ -203,6 +205,9 @@ def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     else:
         fine.message += f" (and again at a quarter of the step, h = {fine_sim.h:g} s)"
     return fine
+
+
+CHUNK_STEPS = 200_000  # about 0.3 s of compiled work per call
 
 
 def _simulate(sc: Scenario, backend: str, ref: ReferenceData) -> Result:
@@ -222,13 +227,21 @@ def _simulate(sc: Scenario, backend: str, ref: ReferenceData) -> Result:
         if n_out <= 0:
             continue
         sub = round(sim.sample / h)
-        raw = eng.run(variant, x, p, t0, h, n_out, sub, ref)
-        blocks.append(raw.states[1:])
-        times.append(t0 + sim.sample * np.arange(1, len(raw.states)))
-        x = raw.states[-1]
-        if not raw.completed:
-            status = "diverged"
-            message = f"diverged at t = {t0 + raw.bad_step * h:.4g} s (non-finite or |state| > 1e9); series kept up to t = {times[-1][-1] if len(times[-1]) else t0:.4g} s"
+        # in chunks of at most CHUNK_STEPS steps: Python sees Ctrl-C between two compiled calls
+        per_call = max(1, CHUNK_STEPS // sub)
+        for k0 in range(0, n_out, per_call):
+            k1 = min(n_out, k0 + per_call)
+            tk = t0 + k0 * sim.sample
+            raw = eng.run(variant, x, p, tk, h, k1 - k0, sub, ref)
+            blocks.append(raw.states[1:])
+            times.append(t0 + sim.sample * np.arange(k0 + 1, k0 + len(raw.states)))
+            x = raw.states[-1]
+            if not raw.completed:
+                status = "diverged"
+                last = times[-1][-1] if len(times[-1]) else tk
+                message = f"diverged at t = {tk + raw.bad_step * h:.4g} s (non-finite or |state| > 1e9); series kept up to t = {last:.4g} s"
+                break
+        if status != "ok":
             break
     states = np.vstack(blocks)
     t = np.concatenate(times)

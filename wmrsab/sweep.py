@@ -81,16 +81,40 @@ class Store:
             "fields": [f.name for f in sweep.fields],
             "source": sweep.source,
         }
+        if out.exists() and not out.is_dir():
+            raise WmrsabError(f"--out {out}: is not a folder")
         if meta.exists():
-            old = json.loads(meta.read_text())
+            try:
+                old = json.loads(meta.read_text())
+            except (ValueError, UnicodeDecodeError, OSError) as exc:
+                raise ScenarioError(f"{meta}: damaged ({exc}); remove the folder or use another --out") from None
+            if not isinstance(old, dict):
+                raise ScenarioError(f"{meta}: damaged (not a JSON object); remove the folder or use another --out")
             if old.get("digest") != sweep.digest:
                 raise ScenarioError(
                     f"{out}: holds results of a different sweep spec ({old.get('source')}); use another --out"
                 )
         else:
-            out.mkdir(parents=True, exist_ok=True)
-            meta.write_text(json.dumps(info, indent=1) + "\n")
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise WmrsabError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+            _atomic_write(meta, json.dumps(info, indent=1) + "\n")
         self.parts.mkdir(exist_ok=True)
+
+    def lock(self):
+        """An exclusive lock on the folder for this process: a second sweep into it is refused."""
+        import fcntl
+
+        fh = (self.out / ".lock").open("a")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            raise WmrsabError(
+                f"{self.out}: another sweep is writing this folder; wait for it or use another --out"
+            ) from None
+        return fh
 
     def done(self) -> set[int]:
         import pyarrow.parquet as pq
@@ -116,7 +140,15 @@ class Store:
         parts = sorted(self.parts.glob("part-*.parquet"))
         if not parts:
             return pd.DataFrame()
-        return pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True).sort_values("run", ignore_index=True)
+        frame = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
+        # one row per run whatever happened (a part rewritten after an interruption repeats rows)
+        return frame.drop_duplicates("run", keep="last").sort_values("run", ignore_index=True)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def _inputs(sweep: Sweep, run: int) -> dict[str, Any]:
@@ -194,6 +226,14 @@ def execute(
 ) -> Any:
     """Run the runs of sweep that DIR lacks; return all rows (a pandas DataFrame)."""
     store = Store(out, sweep)
+    held = store.lock()
+    try:
+        return _execute(store, sweep, out, workers, scheduler, progress)
+    finally:
+        held.close()
+
+
+def _execute(store: Store, sweep: Sweep, out: Path, workers, scheduler, progress) -> Any:
     done = store.done()
     todo = [k for k in range(len(sweep)) if k not in done]
     workers = workers or os.cpu_count() or 1
@@ -214,7 +254,9 @@ def execute(
                 f"{exc}; {n} of {len(sweep)} runs are saved in {out}; rerun the same command to compute the rest"
             ) from None
     frame = store.results()
-    frame.to_parquet(out / "results.parquet", index=False)
+    tmp = out / f".results.{os.getpid()}.parquet"
+    frame.to_parquet(tmp, index=False)
+    os.replace(tmp, out / "results.parquet")
     return frame
 
 

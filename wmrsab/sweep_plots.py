@@ -4,13 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
-from wmrsab.plots import _save
+from wmrsab.plots import _save, subplots
 from wmrsab.sweep import INDICES
 from wmrsab.sweep_spec import Sweep
 
@@ -74,7 +70,7 @@ def most_varying_index(frame) -> str:
 def heatmap(frame, fx: str, fy: str, index: str, path: Path) -> Path:
     """Mean of an index over every (fx, fy) cell (averaged over the other swept fields)."""
     table = frame.pivot_table(index=fy, columns=fx, values=index, aggfunc="mean")
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = subplots(figsize=(6, 4.5))
     im = ax.imshow(np.log10(table.to_numpy(dtype=float)), origin="lower", aspect="auto", cmap="viridis")
     _ticks(ax, "x", list(table.columns))
     _ticks(ax, "y", list(table.index))
@@ -95,7 +91,7 @@ def basin(frame, fx: str, fy: str, path: Path) -> Path:
         settled=("settled", "all"), diverged=("diverged", "any"), worst=("settling_time", "max"), runs=("run", "size")
     )
     cells = cells.reset_index()
-    fig, ax = plt.subplots(figsize=(6, 5.5))
+    fig, ax = subplots(figsize=(6, 5.5))
     ok = cells["settled"] & ~cells["diverged"]
     bad = cells["diverged"]
     slow = ~ok & ~bad
@@ -123,7 +119,7 @@ def basin(frame, fx: str, fy: str, path: Path) -> Path:
 
 
 def distributions(frame, path: Path) -> Path:
-    fig, axes = plt.subplots(1, len(INDICES), figsize=(12, 3))
+    fig, axes = subplots(1, len(INDICES), figsize=(12, 3))
     for ax, k in zip(axes, INDICES):
         vals = frame[k].to_numpy(dtype=float)
         ax.hist(vals[np.isfinite(vals)], bins=20, color="tab:blue", alpha=0.8)

@@ -118,8 +118,8 @@ def _distribution(where: str, f: Field, spec: Any, base: Scenario):
         raise ScenarioError(f"{where}: {kind} expects a list of two numbers")
     a, b = (_number(where, x) for x in arg)
     if kind == "uniform":
-        if a > b:
-            raise ScenarioError(f"{where}: uniform needs low <= high, got [{a}, {b}]")
+        if a > b or not math.isfinite(b - a):
+            raise ScenarioError(f"{where}: uniform needs finite low <= high, got [{a}, {b}]")
         return lambda rng: rng.uniform(a, b)
     if b < 0:
         raise ScenarioError(f"{where}: normal needs std >= 0, got {b}")
@@ -160,17 +160,48 @@ def _grid(where: str, table: Any, base: Scenario) -> list[tuple[Field, list[Any]
     return out
 
 
+MAX_RUNS = 1_000_000  # a sweep larger than this is refused before it is expanded (WMRSAB_ALLOW_LARGE=1 lifts it)
+
+
+def _grid_size(grid: list[tuple[Field, list[Any]]]) -> int:
+    return math.prod(len(v) for _, v in grid)
+
+
+def _check_count(where: str, what: str, n: int) -> None:
+    import os
+
+    if n > MAX_RUNS and os.environ.get("WMRSAB_ALLOW_LARGE") != "1":
+        raise ScenarioError(
+            f"{where} {what}: {n:.3g} runs exceed the limit of {MAX_RUNS:.3g} (set WMRSAB_ALLOW_LARGE=1 to run it anyway)"
+        )
+
+
+def _check_overlaps(where: str, fields_: list[Field]) -> None:
+    """Two fields that set the same value (a field twice, or a vector and one of its components)."""
+    for i, a in enumerate(fields_):
+        for b in fields_[i + 1 :]:
+            same = (a.section, a.key) == (b.section, b.key)
+            if same and (a.index is None or b.index is None or a.index == b.index):
+                raise ScenarioError(f'{where}: fields "{a.name}" and "{b.name}" set the same value; keep one')
+
+
 def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Sweep:
     unknown = set(data) - {"base", "grid", "monte_carlo"}
     if unknown:
         raise ScenarioError(f"{where}: unknown table(s) {', '.join(sorted(unknown))} (known: base, grid, monte_carlo)")
     if "grid" not in data and "monte_carlo" not in data:
         raise ScenarioError(f"{where}: a sweep needs a [grid] and/or a [monte_carlo] table")
-    base_tab = dict(data.get("base", {}))
+    base_raw = data.get("base", {})
+    if not isinstance(base_raw, dict):
+        raise ScenarioError(f'{where}: [base] must be a table (a scenario = "file.toml" and/or sections)')
+    base_tab = dict(base_raw)
     path = base_tab.pop("scenario", None)
+    if path is not None and (not isinstance(path, str) or not path.strip()):
+        raise ScenarioError(f"{where} [base]: scenario must be the path of a scenario file, got {path!r}")
     base = load((root or Path(".")) / path) if path else Scenario()
     base = with_changes(base, base_tab, origin=f"{where} [base]")
     grid = _grid(where, data["grid"], base) if "grid" in data else []
+    _check_count(where, "[grid]", _grid_size(grid))
     draws: list[dict[Field, Any]] = [{}]
     if "monte_carlo" in data:
         mc = data["monte_carlo"]
@@ -182,8 +213,9 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Swe
         runs, seed = mc.get("runs"), mc.get("seed", 0)
         if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
             raise ScenarioError(f"{where} [monte_carlo]: runs must be a positive integer, got {runs!r}")
-        if isinstance(seed, bool) or not isinstance(seed, int):
-            raise ScenarioError(f"{where} [monte_carlo]: seed must be an integer, got {seed!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+            raise ScenarioError(f"{where} [monte_carlo]: seed must be an integer in 0..2^63-1, got {seed!r}")
+        _check_count(where, "[monte_carlo] runs", runs * _grid_size(grid))
         dists = mc.get("fields")
         if not isinstance(dists, dict) or not dists:
             raise ScenarioError(f"{where} [monte_carlo]: fields must list at least one distribution")
@@ -194,8 +226,7 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Swe
         rng = np.random.default_rng(seed)
         draws = [{f: float(draw(rng)) for f, draw in samplers} for _ in range(runs)]
     names = [f for f, _ in grid] + list(draws[0])
-    if len({f.name for f in names}) != len(names):
-        raise ScenarioError(f"{where}: a field is both in [grid] and in [monte_carlo]")
+    _check_overlaps(where, names)
     values, scenarios = [], []
     for k, point in enumerate(itertools.product(*[vals for _, vals in grid])):
         for j, draw in enumerate(draws):
