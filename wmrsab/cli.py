@@ -47,11 +47,24 @@ def _scenario(args):
     return sc
 
 
+def _check_work(sc, origin: str) -> None:
+    from wmrsab._generated import load_model
+    from wmrsab.errors import ScenarioError
+    from wmrsab.scenario import check_size
+
+    model = load_model()
+    try:
+        check_size(sc, len(model.state) + len(model.outputs))
+    except ScenarioError as exc:
+        raise ScenarioError(f"{origin}: {exc}") from None
+
+
 def _check_reference(sc, origin: str) -> None:
     """The reference over [0, T] is valid (v_ref > 0, a readable path) before anything runs."""
     from wmrsab.errors import ScenarioError
     from wmrsab.reference import build
 
+    _check_work(sc, origin)
     try:
         build(sc)
     except ScenarioError as exc:

@@ -24,6 +24,7 @@ DATA_SHAPES = ("waypoints", "file")
 ND, PP_ORDER = 6, 5  # as in _driver.c: d = [x', y', x'', y'', x''', y'''], degree-4 pieces
 SPLINE_DEGREE = 5
 RESAMPLE_STEP = 0.05  # m: the arc-length spacing at which a waypoint path is resampled
+FEASIBILITY_POINTS = 20_000  # at most this many points along the reference for its demands
 
 
 @dataclass(frozen=True)
@@ -73,7 +74,7 @@ def _pieces(spl_x, spl_y, lo: float, hi: float, scale: float = 1.0, shift: float
 
 
 def _check_speed(ref: ReferenceData, T: float, where: str) -> None:
-    ts = np.linspace(0.0, T, max(2001, int(T / 0.01) + 1))
+    ts = np.linspace(0.0, T, min(max(2001, int(T / 0.01) + 1), 200_001))
     d = ref.d(ts)
     v = np.hypot(d[:, 0], d[:, 1])
     if not np.all(np.isfinite(v)):
@@ -255,7 +256,7 @@ def feasibility(sc: Any, ref: ReferenceData | None = None) -> dict[str, Any]:
 
     ref = ref or build(sc)
     sim = sc.simulation
-    n = max(1, round(sim.T / sim.sample))
+    n = max(1, min(round(sim.T / sim.sample), FEASIBILITY_POINTS))
     q, r = trajectory(sc, ref, sim.T / n, n)
     model = load_model()
     f = _generated(f"inverse_dynamics_{sim.variant}").map(n + 1)

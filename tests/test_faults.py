@@ -1,0 +1,233 @@
+"""Malformed input and environment faults: a clear line and a non-zero exit, never a wrong
+number with exit 0, never a traceback, never a lost or duplicated row."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import wmrsab
+from wmrsab.errors import ScenarioError, WmrsabError
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def cli(*args, env=None, cwd=ROOT):
+    full = {**os.environ, **(env or {})}
+    return subprocess.run(
+        [sys.executable, "-m", "wmrsab.cli", *args], cwd=cwd, capture_output=True, text=True, env=full, timeout=600
+    )
+
+
+def one_line(proc) -> str:
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    return lines[0]
+
+
+SCENARIOS = {
+    "T_not_multiple": ("[simulation]\nT = 10.03\n", "simulation.T"),
+    "T_below_sample": ("[simulation]\nT = 0.02\n", "simulation.T"),
+    "sample_above_T": ("[simulation]\nT = 1.0\nsample = 5.0\n", "simulation.T"),
+    "h_above_T": ("[simulation]\nT = 0.05\nh = 0.1\nh_start = 0.1\n", "simulation"),
+    "huge_integer": ("[robot]\nm_c = " + "9" * 400 + "\n", "robot.m_c"),
+    "list_for_scalar": ("[robot]\nm_c = [32.0, 33.0]\n", "robot.m_c"),
+    "T_list": ("[simulation]\nT = [1, 2]\n", "simulation.T"),
+    "eps_s_list": ("[simulation]\neps_s = [1, 2]\n", "simulation.eps_s"),
+    "h_underflow": ("[simulation]\nh = 1e-320\nh_start = 1e-320\n", "simulation"),
+    "tiny_step": ("[simulation]\nh = 1e-7\nh_start = 1e-7\n", "simulation.h"),
+    "huge_T": ("[simulation]\nT = 1e6\n", "simulation"),
+    "asgrc_nan": ("[asgrc]\nG = nan\n", "asgrc.G"),
+    "asgrc_negative": ("[asgrc]\nalpha = [-1, 1, 1]\n", "asgrc.alpha"),
+    "deep_nesting": ("x = " + "[" * 5000 + "]" * 5000 + "\n", "nested too deeply"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(SCENARIOS))
+def test_a_malformed_scenario_is_one_line_and_exit_2(case, tmp_path):
+    text, field = SCENARIOS[case]
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    proc = cli("simulate", "--scenario", str(f), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2, proc.stderr
+    assert field in one_line(proc)
+
+
+def test_the_limits_can_be_lifted_explicitly(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text("[simulation]\nT = 0.1\nh = 1e-6\nh_start = 1e-6\nsample = 0.05\n")
+    assert cli("simulate", "--scenario", str(f), "--out", str(tmp_path / "o")).returncode == 0  # 1e5 steps: allowed
+    sc = wmrsab.paper_scenario(simulation={"h": 1e-6, "h_start": 1e-6})
+    with pytest.raises(ScenarioError, match="limit"):
+        wmrsab.simulate(sc)
+
+
+SPECS = {
+    "base_not_table": ('base = 5\n[grid]\n"gains.k3" = [35]\n', "[base]"),
+    "base_scenario_number": ('[base]\nscenario = 5\n[grid]\n"gains.k3" = [35]\n', "scenario"),
+    "base_scenario_empty": ('[base]\nscenario = ""\n[grid]\n"gains.k3" = [35]\n', "scenario"),
+    "negative_seed": (
+        '[monte_carlo]\nruns = 2\nseed = -1\n[monte_carlo.fields]\n"robot.m_c" = { percent = 5 }\n',
+        "seed",
+    ),
+    "infinite_range": (
+        '[monte_carlo]\nruns = 2\n[monte_carlo.fields]\n"robot.m_c" = { uniform = [-1e308, 1e308] }\n',
+        "uniform",
+    ),
+    "overlap": ('[grid]\n"initial.q[0]" = [7, 8]\n"initial.q" = [[1, 1, 0]]\n', "initial.q[0]"),
+    "grid_too_big": (
+        '[grid]\n"gains.ka" = ['
+        + ", ".join(str(0.1 + k) for k in range(1000))
+        + ']\n"gains.kb" = ['
+        + ", ".join(str(1.0 + k) for k in range(1000))
+        + ']\n"gains.kc" = ['
+        + ", ".join(str(1.0 + k) for k in range(1000))
+        + "]\n",
+        "exceed the limit",
+    ),
+    "runs_too_many": (
+        '[monte_carlo]\nruns = 1000000000\n[monte_carlo.fields]\n"robot.m_c" = { percent = 5 }\n',
+        "limit",
+    ),
+    "grid_value_list": ('[grid]\n"robot.m_c" = [[1, 2]]\n', "robot.m_c"),
+    "comparison_field": ('[grid]\n"asmdac.k_d" = [0.3, 0.4]\n', "asmdac"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(SPECS))
+def test_a_malformed_sweep_spec_is_one_line_and_exit_2(case, tmp_path):
+    text, needle = SPECS[case]
+    f = tmp_path / "spec.toml"
+    f.write_text(text)
+    proc = cli("sweep", str(f), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2, proc.stderr
+    assert needle in one_line(proc)
+    if case == "overlap":
+        assert '"initial.q"' in proc.stderr
+
+
+def test_a_sweep_into_a_locked_folder_is_refused(tmp_path):
+    from wmrsab.sweep import Store
+    from wmrsab.sweep_spec import load_spec
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text('[base.simulation]\nT = 1.0\n[grid]\n"gains.k3" = [35, 70]\n')
+    held = Store(tmp_path / "o", load_spec(spec)).lock()  # another sweep, in this process
+    try:
+        proc = cli("sweep", str(spec), "--out", str(tmp_path / "o"))
+    finally:
+        held.close()
+    assert proc.returncode == 1 and "another sweep is writing" in one_line(proc)
+    assert cli("sweep", str(spec), "--out", str(tmp_path / "o")).returncode == 0  # released: it runs
+
+
+def test_two_sweeps_on_one_folder_never_duplicate_rows(tmp_path):
+    spec = tmp_path / "spec.toml"
+    starts = ", ".join(str(k / 100) for k in range(300))
+    spec.write_text('[grid]\n"initial.q[0]" = [' + starts + "]\n")
+    out = tmp_path / "o"
+    first = subprocess.Popen(
+        [sys.executable, "-m", "wmrsab.cli", "sweep", str(spec), "--out", str(out), "--workers", "1"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.time() + 60
+    while not (out / "parts").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    second = cli("sweep", str(spec), "--out", str(out), "--workers", "1")
+    first.communicate(timeout=300)
+    assert first.returncode == 0
+    assert second.returncode == 1 and "another sweep is writing" in one_line(second)
+    import pandas as pd
+
+    rows = pd.read_parquet(out / "results.parquet")
+    assert len(rows) == 300 and rows["run"].is_unique
+
+
+def test_a_damaged_sweep_json_is_one_line(tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text('[base.simulation]\nT = 1.0\n[grid]\n"gains.k3" = [35]\n')
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "sweep.json").write_text('{"digest": "abc", "ru')  # a write cut short
+    proc = cli("sweep", str(spec), "--out", str(out))
+    assert proc.returncode == 2 and "sweep.json: damaged" in one_line(proc)
+
+
+def test_a_truncated_library_in_the_cache_is_rebuilt(tmp_path, monkeypatch):
+    from wmrsab._compile import compiled_library
+    from wmrsab._generated import load_model
+
+    monkeypatch.setenv("WMRSAB_CACHE", str(tmp_path))
+    lib = compiled_library(load_model().root)
+    stale = lib.parent / "old-build.so.tmp"
+    stale.write_bytes(b"half")
+    os.utime(stale, (time.time() - 3600, time.time() - 3600))
+    lib.write_bytes(lib.read_bytes()[:1000])  # truncated by a full disk, say
+    again = compiled_library(load_model().root)
+    assert again == lib and lib.stat().st_size > 1000 and not stale.exists()
+    code = "import wmrsab; print(wmrsab.simulate(wmrsab.paper_scenario(simulation={'T': 1.0})).status)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                          env={**os.environ, "WMRSAB_CACHE": str(tmp_path)})  # fmt: skip
+    assert proc.stdout.strip() == "ok", proc.stderr
+
+
+def test_an_unwritable_cache_falls_back_with_one_warning(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    f = tmp_path / "s.toml"
+    f.write_text("[simulation]\nT = 1.0\n")
+    proc = cli("simulate", "--scenario", str(f), "--out", str(tmp_path / "o"), env={"WMRSAB_CACHE": str(blocker)})
+    assert proc.returncode == 0, proc.stderr
+    warnings = [ln for ln in proc.stderr.splitlines() if "warning" in ln]
+    assert len(warnings) == 1 and str(blocker) in warnings[0]
+
+
+@pytest.mark.parametrize("where", ["file", "devnull", "proc"])
+def test_an_unusable_out_folder_is_refused_before_the_run(where, tmp_path):
+    target = {"file": tmp_path / "a-file", "devnull": Path("/dev/null"), "proc": Path("/proc/wmrsab-out")}[where]
+    if where == "file":
+        target.write_text("x")
+    start = time.perf_counter()
+    proc = cli("simulate", "--out", str(target))
+    assert proc.returncode == 1 and str(target) in one_line(proc)
+    assert time.perf_counter() - start < 20  # refused before the 100 s run, not after it
+
+
+def test_an_unknown_engine_is_refused():
+    from wmrsab._engine import engine
+
+    with pytest.raises(WmrsabError, match="vmm"):
+        engine("vmm")
+
+
+def test_a_heading_in_degrees_is_warned_and_help_says_radians(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text("[simulation]\nT = 1.0\n")
+    proc = cli("simulate", "--scenario", str(f), "--ic", "1", "-1", "90", "--out", str(tmp_path / "o"))
+    assert proc.returncode == 0 and "radians" in proc.stderr
+    assert "radians" in cli("simulate", "--help").stdout
+
+
+SCENARIO_KEYS = [(e["section"], e["key"]) for e in wmrsab.scenario.entries() if e["section"]]
+VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=5),
+    lambda inner: st.lists(inner, max_size=4),
+    max_leaves=8,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(key=st.sampled_from(SCENARIO_KEYS), value=VALUES.filter(lambda v: v is not None))
+def test_any_value_of_any_key_validates_or_is_one_scenario_error(key, value):
+    section, name = key
+    try:
+        wmrsab.with_changes(wmrsab.Scenario(), {section: {name: value}})
+    except ScenarioError as exc:
+        assert "\n" not in str(exc)
