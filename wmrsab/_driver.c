@@ -54,6 +54,11 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
   double t;
   long k, j, done = 0;
   int i, ok = 1;
+  if (!iw || !w || !arg || !res || !x || !xn) { /* out of memory: say so, never write through NULL */
+    free(iw); free(w); free(arg); free(res); free(x); free(xn);
+    *bad_step = -1;
+    return -1;
+  }
   memcpy(x, x0, sizeof(double) * nx);
   memcpy(out, x0, sizeof(double) * nx);
   *bad_step = -1;
@@ -94,6 +99,7 @@ static int eval_outputs(eval_t f, work_t wk, int nx, int ny, long n, const doubl
   casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1));
   const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 4 ? sz_arg : 4));
   casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > 1 ? sz_res : 1));
+  if (!iw || !w || !arg || !res) flag = 2; /* out of memory */
   for (k = 0; k < n && !flag; ++k) {
     pp_eval(n_pp, breaks, coefs, ts[k], d);
     arg[0] = ts + k; arg[1] = xs + k * nx; arg[2] = p; arg[3] = d;

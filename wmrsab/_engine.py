@@ -92,6 +92,8 @@ class CompiledEngine(_Engine):
             nx, _ptr(x0), _ptr(p), _ptr(c), ref.n_pieces, _ptr(br), _ptr(cf), t0, h, n_out, sub, _ptr(out),
             ctypes.byref(bad),
         )  # fmt: skip
+        if done < 0:
+            raise WmrsabError("the compiled driver could not allocate its work memory")
         return RawRun(out[: done + 1], done == n_out, int(bad.value))
 
     def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray, ref: ReferenceData) -> np.ndarray:

@@ -43,7 +43,11 @@ def write_run(r: MujocoResult, out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "indices.json").write_text(json.dumps(summary(r), indent=1) + "\n")
     write_columns(r.series, out / "series.csv")
-    return [out / "indices.json", out / "series.csv", *plots.paper_figures(r, out, plant="MuJoCo plant")]
+    slip = plots._series(
+        r, ["slip_ratio"], ["wheel slip ratio (-)"], out / "slip.png", "Wheel slip |r_w φ' - v| / |v| over time — MuJoCo plant",
+        hlines=(SLIP_FLAG,), hline_label="10 % (flagged in the report)",
+    )  # fmt: skip
+    return [out / "indices.json", out / "series.csv", *plots.paper_figures(r, out, plant="MuJoCo plant"), slip]
 
 
 def contact_sheet(frames: list[Path], times: tuple[float, ...], path: Path) -> Path:
@@ -166,7 +170,7 @@ def section(out: Path, base: Scenario) -> str:
         "drag, no swivel dynamics), so the drag of real castors is not in this test. The open-loop check "
         f"({ol['volts']:g} V on both motors, no friction or disturbance): steady speed {ol['mujoco_v']:.6g} m/s on MuJoCo, "
         f"{ol['analytic_v']:.6g} m/s in closed form on the analytic plant.\n\n"
-        "![fig 10](mujoco/fig10_mujoco_paths.png)\n"
+        "![fig 10](mujoco/fig10_mujoco_paths.png)\n![slip of the main start](mujoco/main/slip.png)\n"
     )
     if sheet:
         lines.append("![frames](mujoco/frames.png)\n")

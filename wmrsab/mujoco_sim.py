@@ -226,7 +226,7 @@ def run(
     J = np.zeros(4)
     prev_rates: np.ndarray | None = None
     status, message = "ok", "completed"
-    slip_max = 0.0
+    slip_max, slip_now = 0.0, 0.0
     for k in range(n_ctrl + 1):
         t = k * control_period
         yaw = _yaw(d.qpos[3:7])
@@ -263,7 +263,7 @@ def run(
             status, message = "diverged", f"diverged at t = {t:.4g} s ({why})"
             break
         if k % every == 0:
-            rows.append([t, x, y, theta_unwrapped, *q_ref, *ep, *e, *edot, *U, *U_raw, *i_arm, v, w, h1])
+            rows.append([t, x, y, theta_unwrapped, *q_ref, *ep, *e, *edot, *U, *U_raw, *i_arm, v, w, h1, slip_now])
         if renderer is None and frames_at and frame_dir is not None:
             renderer = _renderer(mujoco, m)
         if renderer is not None and any(abs(t - ft) < control_period / 2 for ft in frames_at):
@@ -293,8 +293,9 @@ def run(
         v_new = float(d.qvel[0] * math.cos(theta_unwrapped) + d.qvel[1] * math.sin(theta_unwrapped))
         h1 += 0.5 * control_period * (v + v_new)
         wheel_v = rob.r_w * 0.5 * (d.qvel[jl] + d.qvel[jr])
-        if abs(v_new) > 0.05:
-            slip_max = max(slip_max, abs(wheel_v - v_new) / abs(v_new))
+        # wheel slip |r_w phi' - v| / |v| (undefined near standstill: 0 there)
+        slip_now = abs(wheel_v - v_new) / abs(v_new) if abs(v_new) > 0.05 else 0.0
+        slip_max = max(slip_max, slip_now)
     names = [
         "t",
         "x",
@@ -311,7 +312,7 @@ def run(
         "edot1",
         "edot2",
     ]
-    names += ["U1", "U2", "U1_raw", "U2_raw", "i1", "i2", "v", "w", "h1"]
+    names += ["U1", "U2", "U1_raw", "U2_raw", "i1", "i2", "v", "w", "h1", "slip_ratio"]
     arr = np.array(rows)
     series = {n: arr[:, j] for j, n in enumerate(names)}
     T_done = sim.T

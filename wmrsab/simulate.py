@@ -132,6 +132,17 @@ class Result:
     def series_names(self) -> tuple[str, ...]:
         return self.model.state + self.model.outputs
 
+    def __repr__(self) -> str:
+        idx = ", ".join(f"{k}={v:.4g}" for k, v in self.indices.items())
+        return f"<Result {self.status} T={self.scenario.simulation.T:g} s, {len(self.t)} samples, {idx}>"
+
+    def to_pandas(self):
+        """Every named series as a DataFrame indexed by t."""
+        import pandas as pd
+
+        cols = self.to_columns()
+        return pd.DataFrame({k: v for k, v in cols.items() if k != "t"}, index=pd.Index(cols["t"], name="t"))
+
     def to_columns(self) -> dict[str, np.ndarray]:
         cols = {"t": self.t}
         cols.update({n: self[n] for n in self.series_names})
