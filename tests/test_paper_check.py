@@ -119,3 +119,17 @@ def test_reproduce_writes_printed_vs_reproduced_first_and_links_every_figure(tmp
     assert "saturated" not in text
     for png in out.rglob("*.png"):
         assert str(png.relative_to(out)) in text, png
+
+
+def test_one_result_type_for_every_plant_and_controller():
+    from wmrsab.compare import run_comparison
+    from wmrsab.result import Result, Status
+
+    sc = wmrsab.paper_scenario(simulation={"T": 2.0})
+    runs = [wmrsab.simulate(sc), run_comparison("asmdac", sc), run_comparison("asgrc", sc)]
+    for r in runs:
+        assert type(r) is Result and r.status is Status.OK and r.status == "ok"
+        frame = r.to_pandas()
+        assert frame.index.name == "t" and len(frame) == len(r.t) and "e_p1" in frame.columns
+        assert r.q.shape == (len(r.t), 3) and "Result" in repr(r)
+    assert runs[1].indices["e3"] is None and runs[1].controller == "ASMDAC" and runs[1].plant == "torque-input"

@@ -7,8 +7,9 @@ emitted as C into generated/, compiled once, and run over the whole horizon in c
 from importlib.metadata import PackageNotFoundError, version
 
 from wmrsab.errors import ScenarioError, StaleGeneratedCode, WmrsabError
+from wmrsab.result import Result
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, load, paper_scenario, with_changes
-from wmrsab.simulate import Result, simulate
+from wmrsab.simulate import simulate
 
 try:
     __version__ = version("wmrsab")

@@ -43,6 +43,20 @@ class _Engine:
         self.model = model
         self._stiff = {v: ca.Function.load(str(model.root / "casadi" / f"stiff_{v}.casadi")) for v in model.loops}
 
+    def check_sizes(self, variant: str, x: np.ndarray, p: np.ndarray) -> None:
+        """Refuse arrays whose sizes differ from the loop's in model.json before any C call."""
+        if variant in self.model.variants:
+            nx, npar = len(self.model.state), len(self.model.params)
+        elif variant in self.model.comparison_loops:
+            loop = self.model.comparison_loops[variant]
+            nx, npar = len(loop["state"]), len(loop["params"])
+        else:
+            raise WmrsabError(f"no closed loop {variant!r} in generated/model.json")
+        if len(x) != nx or len(p) != npar:
+            raise WmrsabError(
+                f"loop {variant}: state of size {len(x)} and parameters of size {len(p)} given, model.json has {nx} and {npar}"
+            )
+
     def step_coefficients(self, variant: str, p: np.ndarray, h: float, ref: ReferenceData) -> np.ndarray:
         """The linear part L(p, d(0)) of the step and its phi matrices for this h (one call per run)."""
         L = np.asarray(self._stiff[variant](p, ref.d(np.zeros(1))[0]), float)
@@ -81,6 +95,7 @@ class CompiledEngine(_Engine):
         self, variant: str, x0: np.ndarray, p: np.ndarray, t0: float, h: float, n_out: int, sub: int,
         ref: ReferenceData,
     ) -> RawRun:  # fmt: skip
+        self.check_sizes(variant, x0, p)
         nx = len(x0)
         out = np.full((n_out + 1, nx), np.nan)
         x0 = np.ascontiguousarray(x0, float)
@@ -106,6 +121,7 @@ class CompiledEngine(_Engine):
         ts = np.ascontiguousarray(ts, float)
         xs = np.ascontiguousarray(xs, float)
         p = np.ascontiguousarray(p, float)
+        self.check_sizes(variant, xs[0] if len(xs) else np.zeros(0), p)
         br, cf = _pp(ref)
         flag = getattr(self.lib, f"wmrsab_outputs_{variant}")(
             xs.shape[1], ny, len(ts), _ptr(ts), _ptr(xs), _ptr(p), ref.n_pieces, _ptr(br), _ptr(cf), _ptr(ys)

@@ -9,7 +9,7 @@ disturbance tau_v (75) has no counterpart there). See derive/comparison.py for t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -19,8 +19,9 @@ from wmrsab._generated import load_model
 from wmrsab.errors import ScenarioError
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference
+from wmrsab.result import Result, Status, from_arrays, indices_from_states
 from wmrsab.scenario import _SECTION_TYPES, Scenario, entries, with_changes
-from wmrsab.simulate import Result, indices_from_states, parameter_vector, simulate
+from wmrsab.simulate import parameter_vector, simulate
 
 ASGRC_START = (1.0, -1.0, math.pi / 2)
 NOT_DEFINED = {"asmdac": ("e3",), "asgrc": ("e1", "e2")}  # '-' in Tables 5 and 7
@@ -31,32 +32,7 @@ Asmdac = _SECTION_TYPES["asmdac"]
 Asgrc = _SECTION_TYPES["asgrc"]
 
 
-@dataclass
-class ComparisonRun:
-    """Named series of one torque-plant run and its indices (77)-(80)."""
-
-    name: str
-    t: np.ndarray
-    states: np.ndarray
-    outputs: np.ndarray
-    state_names: tuple[str, ...]
-    output_names: tuple[str, ...]
-    status: str
-    message: str
-    indices: dict[str, float | None] = field(default_factory=dict)
-
-    def __getitem__(self, key: str) -> np.ndarray:
-        if key in self.state_names:
-            return self.states[:, self.state_names.index(key)]
-        return self.outputs[:, self.output_names.index(key)]
-
-    @property
-    def q(self) -> np.ndarray:
-        return np.c_[self["x"], self["y"], self["theta"]]
-
-    @property
-    def q_ref(self) -> np.ndarray:
-        return np.c_[self["x_ref"], self["y_ref"], self["theta_ref"]]
+ComparisonRun = Result  # one result type for every run (kept as a name for readers of older code)
 
 
 def refuse_unmodelled(kind: str, sc: Scenario) -> None:
@@ -100,7 +76,7 @@ def _initial(kind: str, sc: Scenario, gains: Any, p: np.ndarray, ref: ReferenceD
     return np.array([x[n] for n in loop["state"]], dtype=float)
 
 
-def run_comparison(kind: str, sc: Scenario, gains: Any = None, h: float = 0.002) -> ComparisonRun:
+def run_comparison(kind: str, sc: Scenario, gains: Any = None, h: float = 0.002) -> Result:
     """One torque-plant run of ASMDAC or ASGRC over [0, T] (classical RK4, step h)."""
     gains = getattr(sc, kind) if gains is None else gains
     sim = sc.simulation
@@ -117,23 +93,26 @@ def run_comparison(kind: str, sc: Scenario, gains: Any = None, h: float = 0.002)
     t = sim.sample * np.arange(len(raw.states))
     outputs = eng.outputs(kind, t, raw.states, p, ref)
     if raw.completed:
-        status, message = "ok", "completed"
+        status, message = Status.OK, "completed"
         idx: dict[str, float | None] = dict(indices_from_states(raw.states, loop["state"], sim.T))
     else:
-        status, message = "diverged", f"diverged at t = {raw.bad_step * h:.4g} s"
+        status, message = Status.DIVERGED, f"diverged at t = {raw.bad_step * h:.4g} s"
         idx = dict.fromkeys(("e1", "e2", "e3", "e4"), float("nan"))
     for k in NOT_DEFINED[kind]:
         idx[k] = None
-    return ComparisonRun(kind, t, raw.states, outputs, loop["state"], loop["outputs"], status, message, idx)
+    return from_arrays(
+        sc, t, raw.states, loop["state"], outputs, loop["outputs"], status, message,
+        indices=idx, controller=kind.upper(), plant="torque-input", engine=eng.name, reference=ref,
+    )  # fmt: skip
 
 
 @dataclass
 class Comparison:
     proposed_main: Result
-    asmdac: ComparisonRun
+    asmdac: Result
     proposed_near: Result
-    asgrc: ComparisonRun
-    asmdac_printed: ComparisonRun
+    asgrc: Result
+    asmdac_printed: Result
     halving: dict[str, dict[str, float]]  # relative index change with the step halved, per controller
 
     def tables(self) -> dict[str, Any]:

@@ -9,24 +9,25 @@ from pathlib import Path
 import numpy as np
 
 from wmrsab import plots
-from wmrsab.mujoco_sim import CONTROL_PERIOD, MujocoResult, run
+from wmrsab.mujoco_sim import CONTROL_PERIOD, run
 from wmrsab.output import write_columns
+from wmrsab.result import Result, actuator_summary
 from wmrsab.scenario import Scenario, with_changes
-from wmrsab.simulate import actuator_summary, simulate
+from wmrsab.simulate import simulate
 
 FIG10_STARTS = ((-2.0, 5.0, 7 * math.pi / 4), (4.0, -3.0, math.pi / 2), (-3.0, -4.0, math.pi / 4), (5.0, 1.0, math.pi))
 FRAME_TIMES = (0.0, 5.0, 10.0, 20.0, 40.0, 100.0)
 SLIP_FLAG = 0.10  # a slip ratio above this is flagged in the report
 
 
-def summary(r: MujocoResult) -> dict:
+def summary(r: Result) -> dict:
     return {
         "plant": "mujoco",
         "status": r.status,
         "message": r.message,
         "initial_q": list(r.scenario.initial.q),
         "indices": {k: (None if not np.isfinite(v) else v) for k, v in r.indices.items()},
-        "control_period": r.control_period,
+        "control_period": r.extra["control_period"],
         "max_slip_ratio": r.extra["max_slip_ratio"],
         "actuators": actuator_summary(
             r.t,
@@ -39,10 +40,10 @@ def summary(r: MujocoResult) -> dict:
     }
 
 
-def write_run(r: MujocoResult, out: Path) -> list[Path]:
+def write_run(r: Result, out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "indices.json").write_text(json.dumps(summary(r), indent=1) + "\n")
-    write_columns(r.series, out / "series.csv")
+    write_columns(r.to_columns(), out / "series.csv")
     slip = plots._series(
         r, ["slip_ratio"], ["wheel slip ratio (-)"], out / "slip.png", "Wheel slip |r_w φ' - v| / |v| over time — MuJoCo plant",
         hlines=(SLIP_FLAG,), hline_label="10 % (flagged in the report)",

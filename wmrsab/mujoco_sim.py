@@ -16,13 +16,13 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.result import Result, Status
 from wmrsab.scenario import Scenario
 
 CONTROL_PERIOD = 0.002
@@ -138,30 +138,7 @@ class _Controller:
         return self.out
 
 
-@dataclass
-class MujocoResult:
-    """Series sampled every simulation.sample seconds, indices (77)-(80) integrated at the control rate."""
-
-    scenario: Scenario
-    t: np.ndarray
-    series: dict[str, np.ndarray]
-    indices: dict[str, float]
-    status: str
-    message: str
-    control_period: float
-    extra: dict[str, Any] = field(default_factory=dict)
-    engine: str = "mujoco"
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.series[name]
-
-    @property
-    def q(self) -> np.ndarray:
-        return np.c_[self["x"], self["y"], self["theta"]]
-
-    @property
-    def q_ref(self) -> np.ndarray:
-        return np.c_[self["x_ref"], self["y_ref"], self["theta_ref"]]
+MujocoResult = Result  # one result type for every run
 
 
 def _yaw(quat: np.ndarray) -> float:
@@ -175,7 +152,7 @@ def run(
     frames_at: tuple[float, ...] = (),
     frame_dir: Path | None = None,
     open_loop: tuple[float, float] | None = None,
-) -> MujocoResult:
+) -> Result:
     """One run over [0, T] on the MuJoCo plant; optional offscreen frames at the given times.
     open_loop: constant voltages instead of the controller (for the plant-to-plant check)."""
     refuse_unmodelled(sc)
@@ -321,8 +298,17 @@ def run(
         if status == "ok"
         else dict.fromkeys(("e1", "e2", "e3", "e4"), float("nan"))
     )
-    extra = {"max_slip_ratio": slip_max, "frames": [str(f) for f in frames], "mujoco": mujoco.__version__}
-    return MujocoResult(sc, series["t"], series, indices, status, message, control_period, extra)
+    extra = {
+        "max_slip_ratio": slip_max,
+        "frames": [str(f) for f in frames],
+        "mujoco": mujoco.__version__,
+        "control_period": control_period,
+    }
+    t_series = series.pop("t")
+    return Result(
+        sc, t_series, series, Status(status), message, indices=dict(indices), plant="MuJoCo", engine="mujoco",
+        extra=extra,
+    )  # fmt: skip
 
 
 def _renderer(mujoco, m):

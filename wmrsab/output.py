@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wmrsab.simulate import Result
+from wmrsab.result import Result
 
 INDEX_KEYS = ("e1", "e2", "e3", "e4")
 

@@ -10,7 +10,7 @@ from typing import Protocol
 import numpy as np
 from matplotlib.figure import Figure
 
-from wmrsab.simulate import Result
+from wmrsab.result import Result
 
 
 class Run(Protocol):
@@ -238,7 +238,7 @@ def comparison_figure(
         ax.text(0.02, 0.02, f"{other_label} tracks with a lasting offset:\nfinal position error {offset:.2f} m",
                 transform=ax.transAxes, fontsize=8, color="C1", va="bottom")  # fmt: skip
     units = {"e_p1": "m", "e_p2": "m", "e_p3": "rad", "e1": "m", "e2": "rad", "edot1": "m/s", "edot2": "rad/s"}
-    other_names = set(getattr(other, "state_names", ())) | set(getattr(other, "output_names", ()))
+    other_names = set(getattr(other, "series_names", ()))
     columns = [list(error_names), ["e1", "e2", "edot1", "edot2"]]
     for c, names in enumerate(columns, start=1):
         for k, name in enumerate(names):

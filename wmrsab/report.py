@@ -10,8 +10,9 @@ from wmrsab import compare_report, paper_check, plots, robustness, trajectories
 from wmrsab._generated import load_model
 from wmrsab.compare import compare
 from wmrsab.output import index_cell, index_table, run_summary, write_run
+from wmrsab.result import Result
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, with_changes
-from wmrsab.simulate import Result, simulate
+from wmrsab.simulate import simulate
 
 
 def _q(q) -> str:

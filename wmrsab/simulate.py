@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -12,6 +13,7 @@ from wmrsab._generated import Model, load_model
 from wmrsab.errors import StaleGeneratedCode
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference
+from wmrsab.result import INDEX_NAMES, Result, Status, from_arrays, indices_from_states
 from wmrsab.scenario import Scenario, check_size, entries
 
 
@@ -98,101 +100,6 @@ def initial_state(sc: Scenario, model: Model | None = None, ref: ReferenceData |
     return np.array([x[n] for n in model.state], dtype=float)
 
 
-@dataclass
-class Result:
-    """Named time series of one run, its indices (77)-(80) and its status."""
-
-    scenario: Scenario
-    t: np.ndarray
-    states: np.ndarray
-    outputs: np.ndarray
-    model: Model
-    status: str  # "ok" or "diverged"
-    message: str
-    engine: str
-    indices: dict[str, float] = field(default_factory=dict)
-    reference: ReferenceData | None = None
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        if name in self.model.state:
-            return self.states[:, self.model.state.index(name)]
-        if name in self.model.outputs:
-            return self.outputs[:, self.model.outputs.index(name)]
-        raise KeyError(f"no series {name!r}")
-
-    @property
-    def q(self) -> np.ndarray:
-        return np.c_[self["x"], self["y"], self["theta"]]
-
-    @property
-    def q_ref(self) -> np.ndarray:
-        return np.c_[self["x_ref"], self["y_ref"], self["theta_ref"]]
-
-    @property
-    def series_names(self) -> tuple[str, ...]:
-        return self.model.state + self.model.outputs
-
-    def __repr__(self) -> str:
-        idx = ", ".join(f"{k}={v:.4g}" for k, v in self.indices.items())
-        return f"<Result {self.status} T={self.scenario.simulation.T:g} s, {len(self.t)} samples, {idx}>"
-
-    def to_pandas(self):
-        """Every named series as a DataFrame indexed by t."""
-        import pandas as pd
-
-        cols = self.to_columns()
-        return pd.DataFrame({k: v for k, v in cols.items() if k != "t"}, index=pd.Index(cols["t"], name="t"))
-
-    def to_columns(self) -> dict[str, np.ndarray]:
-        cols = {"t": self.t}
-        cols.update({n: self[n] for n in self.series_names})
-        return cols
-
-    def diagnostics(self) -> dict[str, Any]:
-        """Peak |U| vs U_max, Lyapunov monotonicity, and the true H against its estimate."""
-        out: dict[str, Any] = actuator_summary(
-            self.t,
-            np.c_[self["U1_raw"], self["U2_raw"]],
-            np.c_[self["U1"], self["U2"]],
-            np.c_[self["i1"], self["i2"]],
-            self.scenario.motor.U_max,
-        )
-        for name in ("V_k", "V3_track"):
-            v = self[name]
-            rises = np.flatnonzero(np.diff(v) > 1e-9 * max(1.0, float(np.abs(v).max())))
-            out[f"{name}_rises"] = len(rises)
-            out[f"{name}_first_rise_t"] = float(self.t[rises[0] + 1]) if len(rises) else None
-        err = np.c_[self["H1"] - self["H_hat1"], self["H2"] - self["H_hat2"]]
-        late = self.t >= self.t[-1] / 2
-        out["max_abs_H_minus_Hhat"] = float(np.abs(err).max())
-        out["max_abs_H_minus_Hhat_second_half"] = float(np.abs(err[late]).max())
-        out["rho"] = list(self.scenario.gains.rho)
-        return out
-
-
-def actuator_summary(t: np.ndarray, demanded: np.ndarray, applied: np.ndarray, current: np.ndarray, U_max: float):
-    """What the law asked of the motors against what they can give: peak |U| demanded and applied,
-    peak armature current, and the time the demand spent above U_max (at the output samples).
-    exceeds_U_max is its own flag: a run's status is only ever 'ok' or 'diverged'."""
-    dem = np.nanmax(np.abs(demanded), axis=1)
-    above = dem > U_max
-    dt = np.diff(t, append=t[-1]) if len(t) > 1 else np.zeros(len(t))
-    return {
-        "peak_abs_U": float(np.nanmax(dem)),
-        "peak_abs_U_applied": float(np.nanmax(np.abs(applied))),
-        "peak_abs_I": float(np.nanmax(np.abs(current))),
-        "U_max": float(U_max),
-        "exceeds_U_max": bool(above.any()),
-        "time_above_U_max": float(np.sum(dt[above])),
-    }
-
-
-def indices_from_states(states: np.ndarray, state_names: tuple[str, ...], T: float) -> dict[str, float]:
-    """(77)-(80) from the running integrals J_e1..J_e4 at the end of a run."""
-    j = [state_names.index(f"J_e{k}") for k in (1, 2, 3, 4)]
-    return {f"e{k + 1}": float(states[-1, j[k]] / T) for k in range(4)}
-
-
 def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     """Run one scenario over [0, T]. A run that diverges keeps its series up to that point.
 
@@ -257,10 +164,10 @@ def _simulate(sc: Scenario, backend: str, ref: ReferenceData) -> Result:
     states = np.vstack(blocks)
     t = np.concatenate(times)
     outputs = eng.outputs(variant, t, states, p, ref)
-    result = Result(sc, t, states, outputs, model, status, message, eng.name)
-    result.reference = ref
-    if status == "ok":
-        result.indices = indices_from_states(states, model.state, sim.T)
-    else:
-        result.indices = {k: float("nan") for k in ("e1", "e2", "e3", "e4")}
-    return result
+    indices = (
+        indices_from_states(states, model.state, sim.T) if status == "ok" else dict.fromkeys(INDEX_NAMES, math.nan)
+    )
+    return from_arrays(
+        sc, t, states, model.state, outputs, model.outputs, Status(status), message,
+        indices=indices, engine=eng.name, reference=ref, plant=f"analytic ({variant})",
+    )  # fmt: skip

@@ -1,0 +1,156 @@
+"""One result type for every run: the proposed loop on the analytic plant, the comparison
+controllers on the torque plant, the controller on the MuJoCo plant."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+BLOWUP = 1e9  # a state beyond this magnitude counts as diverged (as in the compiled driver)
+INDEX_NAMES = ("e1", "e2", "e3", "e4")
+
+
+class Status(StrEnum):
+    """How a run ended. A str: `r.status == "ok"` holds for Status.OK."""
+
+    OK = "ok"
+    DIVERGED = "diverged"
+
+
+def actuator_summary(t: np.ndarray, demanded: np.ndarray, applied: np.ndarray, current: np.ndarray, U_max: float):
+    """What the law asked of the motors against what they can give: peak |U| demanded and applied,
+    peak armature current, and the time the demand spent above U_max (at the output samples).
+    exceeds_U_max is its own flag: a run's status is only ever 'ok' or 'diverged'."""
+    dem = np.nanmax(np.abs(demanded), axis=1)
+    above = dem > U_max
+    dt = np.diff(t, append=t[-1]) if len(t) > 1 else np.zeros(len(t))
+    return {
+        "peak_abs_U": float(np.nanmax(dem)),
+        "peak_abs_U_applied": float(np.nanmax(np.abs(applied))),
+        "peak_abs_I": float(np.nanmax(np.abs(current))),
+        "U_max": float(U_max),
+        "exceeds_U_max": bool(above.any()),
+        "time_above_U_max": float(np.sum(dt[above])),
+    }
+
+
+@dataclass(repr=False)
+class Result:
+    """Named time series of one run, its indices (77)-(80) (None where a controller does not define
+    one) and its status. Series are read by name: r["e_p1"], r.q, r.q_ref, r.to_pandas()."""
+
+    scenario: Any
+    t: np.ndarray
+    columns: dict[str, np.ndarray]
+    status: Status
+    message: str
+    indices: dict[str, Any] = field(default_factory=dict)  # e1..e4; None where not defined
+    controller: str = "proposed"
+    plant: str = "analytic"
+    engine: str = ""
+    reference: Any = None
+    extra: dict[str, Any] = field(default_factory=dict)
+    state_names: tuple[str, ...] = ()  # the integrated states among the columns, in their order
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.columns[name]
+        except KeyError:
+            raise KeyError(f"no series {name!r} in this {self.controller} run") from None
+
+    @property
+    def series_names(self) -> tuple[str, ...]:
+        return tuple(self.columns)
+
+    @property
+    def q(self) -> np.ndarray:
+        return np.c_[self["x"], self["y"], self["theta"]]
+
+    @property
+    def q_ref(self) -> np.ndarray:
+        return np.c_[self["x_ref"], self["y_ref"], self["theta_ref"]]
+
+    @property
+    def states(self) -> np.ndarray:
+        """The integrated states, one column each, in the loop's order (model.json)."""
+        return np.column_stack([self.columns[n] for n in self.state_names])
+
+    def __repr__(self) -> str:
+        idx = ", ".join(f"{k}={'–' if v is None else f'{v:.4g}'}" for k, v in self.indices.items())
+        return (
+            f"<Result {self.controller} on {self.plant} plant: {self.status}, "
+            f"T={self.scenario.simulation.T:g} s, {len(self.t)} samples, {idx}>"
+        )
+
+    def to_columns(self) -> dict[str, np.ndarray]:
+        return {"t": self.t, **self.columns}
+
+    def to_pandas(self):
+        """Every named series as a DataFrame indexed by t."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns, index=pd.Index(self.t, name="t"))
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Actuator demand against U_max; for the proposed law also Lyapunov rises and H against Ĥ."""
+        out: dict[str, Any] = {}
+        if "U1_raw" in self.columns:
+            out.update(
+                actuator_summary(
+                    self.t,
+                    np.c_[self["U1_raw"], self["U2_raw"]],
+                    np.c_[self["U1"], self["U2"]],
+                    np.c_[self["i1"], self["i2"]],
+                    self.scenario.motor.U_max,
+                )
+            )
+        for name in ("V_k", "V3_track"):
+            if name in self.columns:
+                v = self[name]
+                rises = np.flatnonzero(np.diff(v) > 1e-9 * max(1.0, float(np.abs(v).max())))
+                out[f"{name}_rises"] = len(rises)
+                out[f"{name}_first_rise_t"] = float(self.t[rises[0] + 1]) if len(rises) else None
+        if "H_hat1" in self.columns:
+            err = np.c_[self["H1"] - self["H_hat1"], self["H2"] - self["H_hat2"]]
+            late = self.t >= self.t[-1] / 2
+            out["max_abs_H_minus_Hhat"] = float(np.abs(err).max())
+            out["max_abs_H_minus_Hhat_second_half"] = float(np.abs(err[late]).max())
+            out["rho"] = list(self.scenario.gains.rho)
+        return out
+
+    def plot(self, out: Path) -> list[Path]:
+        """The paper's figures of this run (Figs 4-7, and the diagnostics where they apply)."""
+        from wmrsab import plots
+
+        if "H_hat1" in self.columns:
+            return plots.figures(self, out, plant=self.plant)  # type: ignore[arg-type]
+        return plots.paper_figures(self, out, plant=self.plant)
+
+
+def indices_from_states(states: np.ndarray, state_names: tuple[str, ...], T: float) -> dict[str, float]:
+    """(77)-(80) from the running integrals J_e1..J_e4 at the end of a run."""
+    j = [state_names.index(f"J_e{k}") for k in (1, 2, 3, 4)]
+    return {f"e{k + 1}": float(states[-1, j[k]] / T) for k in range(4)}
+
+
+def from_arrays(
+    scenario: Any,
+    t: np.ndarray,
+    states: np.ndarray,
+    state_names: tuple[str, ...],
+    outputs: np.ndarray,
+    output_names: tuple[str, ...],
+    status: Status,
+    message: str,
+    **kw: Any,
+) -> Result:
+    """A Result from the compiled back end's arrays, every column named from model.json."""
+    if states.shape[1] != len(state_names) or outputs.shape[1] < len(output_names):
+        raise ValueError("series do not match the names of generated/model.json")
+    columns = dict(zip(state_names, states.T))
+    columns.update(zip(output_names, outputs[:, : len(output_names)].T))
+    return Result(scenario, t, columns, status, message, state_names=tuple(state_names), **kw)
