@@ -36,6 +36,17 @@ def _differing(fresh: Path, committed: Path) -> list[str]:
     return stale
 
 
+def _changed_inputs(manifest: Path) -> list[str]:
+    """derive/ files whose hash differs from the one recorded when generated/ was written."""
+    if not manifest.exists():
+        return ["(no manifest)"]
+    recorded = json.loads(manifest.read_text())["inputs"]
+    current = emit.input_hashes()
+    return sorted(k for k, v in current.items() if recorded.get(k) != v) + sorted(
+        k for k in recorded if k not in current
+    )
+
+
 def _report_gate(failures: list[str]) -> None:
     print(
         f"derive: {len(failures)} check(s) differ from the outcomes recorded in derive/expected.py "
@@ -60,27 +71,25 @@ def main(argv: list[str] | None = None) -> int:
                 _report_gate(failures)
                 return 1
             return 0
+        changed = _changed_inputs(args.out / "manifest.json")
+        if changed:  # an edited input means stale output: no need to regenerate to know it
+            print(
+                "derive --check: generated/ is stale (derive inputs changed since generation: "
+                f"{', '.join('derive/' + c for c in changed)}); run `nox -s derive`",
+                file=sys.stderr,
+            )
+            return 1
         with tempfile.TemporaryDirectory() as tmp:
             _, failures = emit.write_all(Path(tmp))
             stale = _differing(Path(tmp), args.out)
     except (emit.DeriveError, UndeclaredSymbol) as exc:
         print(f"derive: error: {exc}", file=sys.stderr)
         return 2
-    manifest = args.out / "manifest.json"
-    changed = []
-    if manifest.exists():
-        recorded = json.loads(manifest.read_text())["inputs"]
-        current = emit.input_hashes()
-        changed = sorted(k for k, v in current.items() if recorded.get(k) != v)
-        changed += sorted(k for k in recorded if k not in current)
     if failures:
         _report_gate(failures)
-    if changed or stale:
-        why = (
-            f"derive inputs changed since generation: {', '.join('derive/' + c for c in changed)}; " if changed else ""
-        )
+    if stale:
         print(
-            f"derive --check: generated/ is stale ({why}files that differ: {', '.join(stale) or 'none'}); run `nox -s derive`",
+            f"derive --check: generated/ is stale (files that differ: {', '.join(stale)}); run `nox -s derive`",
             file=sys.stderr,
         )
         return 1

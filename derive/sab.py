@@ -24,16 +24,6 @@ def n_theta(orders: tuple[int, int, int] = MAX_ORDERS) -> int:
     return sum(orders) + 1
 
 
-def regressor_mask(orders: tuple[int, int, int], max_orders: tuple[int, int, int] = MAX_ORDERS) -> list[float]:
-    """1 for the entries of Y (43) kept with the given orders, 0 for those above them."""
-    mask = [1.0]
-    for m, mmax in zip(orders, max_orders):
-        if not 0 <= m <= mmax:
-            raise ValueError(f"Taylor order {m} outside 0..{mmax}")
-        mask += [1.0 if p <= m else 0.0 for p in range(1, mmax + 1)]
-    return mask
-
-
 @dataclass(frozen=True)
 class Channel:
     """Symbols of channel i."""

@@ -231,3 +231,26 @@ def test_any_value_of_any_key_validates_or_is_one_scenario_error(key, value):
         wmrsab.with_changes(wmrsab.Scenario(), {section: {name: value}})
     except ScenarioError as exc:
         assert "\n" not in str(exc)
+
+
+def test_kill_9_of_a_sweep_leaves_no_worker_behind(tmp_path):
+    import signal
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text('[grid]\n"initial.q[0]" = [' + ", ".join(str(k / 1000) for k in range(4000)) + "]\n")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wmrsab.cli", "sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "2"],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.time() + 60
+    while not list((tmp_path / "o").glob("parts/part-*.parquet")) and time.time() < deadline:
+        time.sleep(0.1)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    for _ in range(50):  # the fork server and its workers follow their parent
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    pytest.fail("processes of the killed sweep are still running")

@@ -31,9 +31,22 @@ def test_check_names_stale_files_after_an_unregenerated_edit(tmp_path):
         env={"PYTHONHASHSEED": "0", "PATH": "/usr/bin:/bin"},
     )
     assert proc.returncode == 1
-    assert "derive/plant.py" in proc.stderr
-    assert "wmrsab_model.c" in proc.stderr and "numpy_model.py" in proc.stderr
+    assert "derive/plant.py" in proc.stderr  # named from the recorded input hashes, without regenerating
     assert "Traceback" not in proc.stderr
+
+
+def test_check_names_output_files_that_differ_from_a_fresh_generation(tmp_path):
+    root = _copy_tree(tmp_path)
+    edited = root / "generated" / "numpy_model.py"
+    edited.write_text(edited.read_text() + "\n# hand edit\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "derive", "--check"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        env={"PYTHONHASHSEED": "0", "PATH": "/usr/bin:/bin"},
+    )
+    assert proc.returncode == 1 and "numpy_model.py" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_runtime_refuses_edited_generated_code(tmp_path):

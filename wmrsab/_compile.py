@@ -95,7 +95,7 @@ def compiled_library(generated: Path) -> Path:
     match the hash written beside it (truncated, damaged) is rebuilt, never loaded."""
     compiler = find_compiler()
     c_src, header = generated / "wmrsab_model.c", generated / "wmrsab_model.h"
-    key = library_key([c_src, header, DRIVER], compiler)
+    key = library_key([c_src, header, generated / "wmrsab_variants.h", DRIVER], compiler)
     target = cache_root() / key / "libwmrsab.so"
     if _verified(target):
         return target

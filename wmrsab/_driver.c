@@ -125,10 +125,7 @@ static int eval_outputs(eval_t f, work_t wk, int nx, int ny, long n, const doubl
                         n_pp, breaks, coefs, ys);                                        \
   }
 
-VARIANT(derived)
-VARIANT(printed)
-VARIANT(asmdac)
-VARIANT(asgrc)
+#include "wmrsab_variants.h" /* VARIANT(name) for every emitted loop: written by derive/ */
 
 /* One control step of the proposed controller outside the closed loop (the MuJoCo plant):
  * Kanayama law (22) then the SAB law (63)/(65) from measured q, h = [h1, theta], h' and the
@@ -136,11 +133,16 @@ VARIANT(asgrc)
  * edot(2), U(2), Theta_hat'(nth)]. Returns non-zero if an evaluation failed. */
 static int call(eval_t f, work_t wk, const double** arg, double** res) {
   casadi_int sz_arg, sz_res, sz_iw, sz_w;
-  casadi_int iw[64];
-  double w[4096];
-  wk(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  if (sz_iw > 64 || sz_w > 4096) return 1;
-  return f(arg, res, iw, w, 0);
+  casadi_int* iw;
+  double* w;
+  int flag;
+  wk(&sz_arg, &sz_res, &sz_iw, &sz_w); /* the work the generated function declares */
+  iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1));
+  w = malloc(sizeof(double) * (sz_w > 0 ? sz_w : 1));
+  flag = (iw && w) ? f(arg, res, iw, w, 0) : 2;
+  free(iw);
+  free(w);
+  return flag;
 }
 
 int wmrsab_control(const double* q, const double* q_ref, const double* h, const double* hdot,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import os
 import warnings
 from dataclasses import dataclass
 from functools import cache
@@ -14,6 +15,7 @@ from wmrsab._etd import coefficients
 from wmrsab._generated import Model, load_model
 from wmrsab.errors import CompilerUnavailable, WmrsabError
 from wmrsab.reference import ReferenceData
+from wmrsab.result import BLOWUP
 
 _D = ctypes.POINTER(ctypes.c_double)
 
@@ -160,7 +162,7 @@ class VMEngine(_Engine):
             ts = t0 + k * sub * h + offsets
             d = np.hstack([ref.d(ts), ref.d(ts + h / 2), ref.d(ts + h)]).T  # (18, sub): t, t + h/2, t + h
             block = np.asarray(acc(ts, x, h, p, c, d))
-            bad = ~np.all(np.isfinite(block) & (np.abs(block) <= 1e9), axis=0)
+            bad = ~np.all(np.isfinite(block) & (np.abs(block) <= BLOWUP), axis=0)
             if bad.any():
                 return RawRun(np.array(xs), False, k * sub + int(np.argmax(bad)))
             x = block[:, -1]
@@ -188,5 +190,6 @@ def engine(kind: str = "auto") -> CompiledEngine | VMEngine:
     except CompilerUnavailable as exc:
         if kind == "compiled":
             raise
-        warnings.warn(f"{exc}; running on the CasADi virtual machine (much slower)", RuntimeWarning, stacklevel=2)
+        if os.environ.get("WMRSAB_VM_WARNED") != "1":  # a sweep warns once in its parent, not per worker
+            warnings.warn(f"{exc}; running on the CasADi virtual machine (much slower)", RuntimeWarning, stacklevel=2)
         return VMEngine(model)

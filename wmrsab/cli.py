@@ -18,12 +18,14 @@ def _table(title: str, rows: Mapping[str, Mapping[str, float | None]]) -> None:
 
     tab = Table(title=title)
     tab.add_column("run")
-    for k in ("e1", "e2", "e3", "e4"):
+    from wmrsab.result import INDEX_NAMES
+
+    for k in INDEX_NAMES:
         tab.add_column(k, justify="right")
     for name, idx in rows.items():
         from wmrsab.output import index_cell
 
-        tab.add_row(name, *(index_cell(idx.get(k)) for k in ("e1", "e2", "e3", "e4")))
+        tab.add_row(name, *(index_cell(idx.get(k)) for k in INDEX_NAMES))
     Console().print(tab)
 
 

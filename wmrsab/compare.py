@@ -19,7 +19,7 @@ from wmrsab._generated import load_model
 from wmrsab.errors import ScenarioError
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference
-from wmrsab.result import Result, Status, from_arrays, indices_from_states
+from wmrsab.result import INDEX_NAMES, Result, Status, from_arrays, indices_from_states, relative_change
 from wmrsab.scenario import _SECTION_TYPES, Scenario, entries, with_changes
 from wmrsab.simulate import parameter_vector, simulate
 
@@ -97,7 +97,7 @@ def run_comparison(kind: str, sc: Scenario, gains: Any = None, h: float = 0.002)
         idx: dict[str, float | None] = dict(indices_from_states(raw.states, loop["state"], sim.T))
     else:
         status, message = Status.DIVERGED, f"diverged at t = {raw.bad_step * h:.4g} s"
-        idx = dict.fromkeys(("e1", "e2", "e3", "e4"), float("nan"))
+        idx = dict.fromkeys(INDEX_NAMES, float("nan"))
     for k in NOT_DEFINED[kind]:
         idx[k] = None
     return from_arrays(
@@ -125,10 +125,6 @@ class Comparison:
         }
 
 
-def _rel_change(a: dict, b: dict) -> dict[str, float]:
-    return {k: abs(a[k] - b[k]) / abs(b[k]) for k in a if a[k] is not None and b[k] is not None and b[k] != 0}
-
-
 def compare(
     sc: Scenario | None = None,
     asmdac: Any = None,
@@ -153,5 +149,8 @@ def compare(
     tick("ASGRC, start [1, -1, pi/2]")
     ag = run_comparison("asgrc", near, asgrc, h)
     ag_half = run_comparison("asgrc", near, asgrc, h / 2)
-    halving = {"ASMDAC": _rel_change(am.indices, am_half.indices), "ASGRC": _rel_change(ag.indices, ag_half.indices)}
+    halving = {
+        "ASMDAC": relative_change(am.indices, am_half.indices),
+        "ASGRC": relative_change(ag.indices, ag_half.indices),
+    }
     return Comparison(prop_main, am, prop_near, ag, am_printed, halving)

@@ -11,8 +11,8 @@ import numpy as np
 from wmrsab import plots
 from wmrsab.mujoco_sim import CONTROL_PERIOD, run
 from wmrsab.output import write_columns
-from wmrsab.result import Result, actuator_summary
-from wmrsab.scenario import Scenario, with_changes
+from wmrsab.result import INDEX_NAMES, Result, actuator_summary
+from wmrsab.scenario import Scenario, undisturbed, with_changes
 from wmrsab.simulate import simulate
 
 FIG10_STARTS = ((-2.0, 5.0, 7 * math.pi / 4), (4.0, -3.0, math.pi / 2), (-3.0, -4.0, math.pi / 4), (5.0, 1.0, math.pi))
@@ -66,14 +66,7 @@ def contact_sheet(frames: list[Path], times: tuple[float, ...], path: Path) -> P
 
 def open_loop_check(base: Scenario, volts: float = 5.0) -> dict[str, float]:
     """Equal constant voltages, no friction or disturbance: steady speed on both plants."""
-    calm = with_changes(
-        base,
-        {
-            "robot": {"f_v": 0.0, "f_c": 0.0},
-            "disturbance": {"a1": [0.0] * 3, "b1": [0.0] * 3, "a2": [0.0] * 2, "b2": [0.0] * 2},
-            "simulation": {"T": 3.0},
-        },
-    )
+    calm = with_changes(undisturbed(base), {"robot": {"f_v": 0.0, "f_c": 0.0}, "simulation": {"T": 3.0}})
     mj = run(calm, open_loop=(volts, volts))
     m = calm.motor
     closed_form = calm.robot.r_w * m.K_m * volts * m.r_g / (m.R_m * m.B_m + m.K_m * m.K_b)
@@ -135,7 +128,7 @@ def section(out: Path, base: Scenario) -> str:
             )
             lines.append(
                 f"| [{q[0]:g}, {q[1]:g}, {q[2]:.4g}] | {name} | {r.status} | "
-                + " | ".join(cell(idx[k]) for k in ("e1", "e2", "e3", "e4"))
+                + " | ".join(cell(idx[k]) for k in INDEX_NAMES)
                 + f" | {cell(fe)} | {act['peak_abs_U']:.3g} | {act['peak_abs_I']:.3g} | {act['time_above_U_max']:.3g} | {slip} |\n"
             )
     failed = [(q, mj, an) for q, mj, an in rows if mj.status != "ok"]

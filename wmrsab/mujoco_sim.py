@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from wmrsab.errors import ScenarioError, WmrsabError
-from wmrsab.result import Result, Status
+from wmrsab.result import INDEX_NAMES, Result, Status
 from wmrsab.scenario import Scenario
 
 CONTROL_PERIOD = 0.002
@@ -296,7 +296,7 @@ def run(
     indices = (
         {f"e{j + 1}": float(J[j] / T_done) for j in range(4)}
         if status == "ok"
-        else dict.fromkeys(("e1", "e2", "e3", "e4"), float("nan"))
+        else dict.fromkeys(INDEX_NAMES, float("nan"))
     )
     extra = {
         "max_slip_ratio": slip_max,

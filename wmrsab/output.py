@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from wmrsab.result import Result
+from wmrsab.result import INDEX_NAMES, Result
 
-INDEX_KEYS = ("e1", "e2", "e3", "e4")
+INDEX_KEYS = INDEX_NAMES
 
 
 def index_cell(v: float | None) -> str:

@@ -8,15 +8,15 @@ them: every reproduced number comes from a run made here.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from wmrsab.output import index_cell
+from wmrsab.result import INDEX_NAMES
 
-INDEX = ("e1", "e2", "e3", "e4")
+INDEX = INDEX_NAMES
 # Tables 5 and 7 as printed; None where the paper prints "-"
 PRINTED: dict[str, dict[str, dict[str, float | None]]] = {
     "table5": {
@@ -66,17 +66,9 @@ def printed_table(tables: dict) -> str:
 
 def scaled(sc: Any, s: float) -> Any:
     """The scenario with the disturbance amplitudes a1, b1, a2, b2 of (74)-(75) scaled by s."""
-    d = sc.disturbance
-    return replace(
-        sc,
-        disturbance=replace(
-            d,
-            a1=tuple(s * x for x in d.a1),
-            b1=tuple(s * x for x in d.b1),
-            a2=tuple(s * x for x in d.a2),
-            b2=tuple(s * x for x in d.b2),
-        ),
-    )
+    from wmrsab.scenario import undisturbed
+
+    return undisturbed(sc, s)
 
 
 def disturbance_study(base: Any, progress=None) -> list[dict[str, Any]]:

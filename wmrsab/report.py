@@ -10,8 +10,8 @@ from wmrsab import compare_report, paper_check, plots, robustness, trajectories
 from wmrsab._generated import load_model
 from wmrsab.compare import compare
 from wmrsab.output import index_cell, index_table, run_summary, write_run
-from wmrsab.result import Result
-from wmrsab.scenario import PAPER_STARTS_76, Scenario, with_changes
+from wmrsab.result import Result, relative_change
+from wmrsab.scenario import PAPER_STARTS_76, Scenario, undisturbed, with_changes
 from wmrsab.simulate import simulate
 
 
@@ -24,7 +24,7 @@ def step_halving(sc: Scenario) -> tuple[Result, Result, dict[str, float]]:
     sim = sc.simulation
     half = replace(sc, simulation=replace(sim, h=sim.h / 2, h_start=sim.h_start / 2))
     a, b = simulate(sc), simulate(half)
-    change = {k: abs(a.indices[k] - b.indices[k]) / abs(b.indices[k]) for k in a.indices}
+    change = relative_change(a.indices, b.indices)
     return a, b, change
 
 
@@ -124,11 +124,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         bar.advance(job)
 
         bar.update(job, description="undisturbed run")
-        calm = simulate(
-            replace(
-                base, disturbance=replace(base.disturbance, a1=(0.0,) * 3, b1=(0.0,) * 3, a2=(0.0, 0.0), b2=(0.0, 0.0))
-            )
-        )
+        calm = simulate(undisturbed(base))
         bar.advance(job)
 
         bar.update(job, description="comparisons: ASMDAC, ASGRC")

@@ -131,6 +131,11 @@ class Result:
         return plots.paper_figures(self, out, plant=self.plant)
 
 
+def relative_change(a: dict, b: dict) -> dict[str, float]:
+    """|a - b| / |b| for every index both define (None or 0 in b: left out)."""
+    return {k: abs(a[k] - b[k]) / abs(b[k]) for k in a if a[k] is not None and b.get(k) is not None and b[k] != 0}
+
+
 def indices_from_states(states: np.ndarray, state_names: tuple[str, ...], T: float) -> dict[str, float]:
     """(77)-(80) from the running integrals J_e1..J_e4 at the end of a run."""
     j = [state_names.index(f"J_e{k}") for k in (1, 2, 3, 4)]

@@ -284,6 +284,13 @@ def non_default(sc: Any, sections: tuple[str, ...]) -> list[tuple[str, Any]]:
     return out
 
 
+def undisturbed(sc: Any, scale: float = 0.0) -> Any:
+    """sc with the disturbance amplitudes a1, b1, a2, b2 of (74)-(75) scaled (by 0: none at all)."""
+    d = sc.disturbance
+    scaled = {k: tuple(scale * x for x in getattr(d, k)) for k in ("a1", "b1", "a2", "b2")}
+    return replace(sc, disturbance=replace(d, **scaled))
+
+
 PAPER_STARTS_76: tuple[Triple, ...] = (
     (-3.0, -4.0, math.pi / 4),
     (4.0, -3.0, math.pi / 2),

@@ -13,7 +13,7 @@ from wmrsab._generated import Model, load_model
 from wmrsab.errors import StaleGeneratedCode
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference
-from wmrsab.result import INDEX_NAMES, Result, Status, from_arrays, indices_from_states
+from wmrsab.result import BLOWUP, INDEX_NAMES, Result, Status, from_arrays, indices_from_states
 from wmrsab.scenario import Scenario, check_size, entries
 
 
@@ -157,7 +157,7 @@ def _simulate(sc: Scenario, backend: str, ref: ReferenceData) -> Result:
             if not raw.completed:
                 status = "diverged"
                 last = times[-1][-1] if len(times[-1]) else tk
-                message = f"diverged at t = {tk + raw.bad_step * h:.4g} s (non-finite or |state| > 1e9); series kept up to t = {last:.4g} s"
+                message = f"diverged at t = {tk + raw.bad_step * h:.4g} s (non-finite or |state| > {BLOWUP:g}); series kept up to t = {last:.4g} s"
                 break
         if status != "ok":
             break

@@ -21,12 +21,13 @@ from typing import Any
 import numpy as np
 
 from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import Scenario
 from wmrsab.sweep_spec import Sweep
 
 SETTLE_POSITION = 0.05  # m: settled once |(e_p1, e_p2)| stays below this ...
 SETTLE_HEADING = 0.05  # rad: ... and |e_p3| below this
-INDICES = ("e1", "e2", "e3", "e4")
+INDICES = INDEX_NAMES
 _ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
@@ -167,6 +168,13 @@ def _batches(todo: list[int], sweep: Sweep, workers: int) -> list[list[tuple[int
     return [[(k, sweep.scenarios[k]) for k in todo[i : i + size]] for i in range(0, len(todo), size)]
 
 
+def _die_with_parent() -> None:
+    """Worker initializer: a worker ends when the fork server does (see _forkserver_guard)."""
+    from wmrsab._forkserver_guard import die_with_parent
+
+    die_with_parent()
+
+
 def _local(batches: list, workers: int) -> Iterator[list[dict[str, Any]]]:
     if workers <= 1:
         for b in batches:
@@ -177,13 +185,13 @@ def _local(batches: list, workers: int) -> Iterator[list[dict[str, Any]]]:
     # forkserver with the runtime preloaded: workers start in milliseconds (spawn re-imports
     # numpy/CasADi/pandas in each), and nothing is forked from a parent that runs threads
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["wmrsab.simulate", "wmrsab.sweep", "wmrsab._engine"])
+    ctx.set_forkserver_preload(["wmrsab._forkserver_guard", "wmrsab.simulate", "wmrsab.sweep", "wmrsab._engine"])
     # one BLAS thread per worker (as Dask's nanny does): spinning BLAS threads of several
     # workers otherwise fight over the cores
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
     os.environ.update(_ONE_THREAD)
     try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent) as pool:
             futures = [pool.submit(run_batch, b) for b in batches]
             try:
                 for fut in as_completed(futures):
@@ -236,6 +244,11 @@ def execute(
 def _execute(store: Store, sweep: Sweep, out: Path, workers, scheduler, progress) -> Any:
     done = store.done()
     todo = [k for k in range(len(sweep)) if k not in done]
+    if todo and scheduler is None:
+        from wmrsab._engine import VMEngine, engine
+
+        if isinstance(engine(), VMEngine):  # no compiler: said once here, not once per worker
+            os.environ["WMRSAB_VM_WARNED"] = "1"
     workers = workers or os.cpu_count() or 1
     tick = progress or (lambda n, total: None)
     tick(len(done), len(sweep))
