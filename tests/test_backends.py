@@ -9,8 +9,8 @@ from derive import closed_loop as CL
 from derive import plant as P
 from derive import reference as R
 from derive import symbols as S
-from wmrsab._compile import compiled_library
-from wmrsab._generated import load_model
+from wmrsab._runtime.compile import compiled_library
+from wmrsab._runtime.generated import load_model
 
 RTOL, ATOL = 1e-10, 1e-9  # same double arithmetic, different evaluation order
 

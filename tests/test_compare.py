@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import wmrsab
-from wmrsab._generated import load_model
+from wmrsab._runtime.generated import load_model
 from wmrsab.compare import Asgrc, Asmdac, _params, run_comparison
 
 ROBOT = {"b": 0.1, "d": 0.265, "I_w": 8.0, "m_c": 32.0, "r_w": 0.125}

@@ -115,7 +115,7 @@ def test_a_malformed_sweep_spec_is_one_line_and_exit_2(case, tmp_path):
 
 def test_a_sweep_into_a_locked_folder_is_refused(tmp_path):
     from wmrsab.sweep import Store
-    from wmrsab.sweep_spec import load_spec
+    from wmrsab.sweep.spec import load_spec
 
     spec = tmp_path / "spec.toml"
     spec.write_text('[base.simulation]\nT = 1.0\n[grid]\n"gains.k3" = [35, 70]\n')
@@ -161,8 +161,8 @@ def test_a_damaged_sweep_json_is_one_line(tmp_path):
 
 
 def test_a_truncated_library_in_the_cache_is_rebuilt(tmp_path, monkeypatch):
-    from wmrsab._compile import compiled_library
-    from wmrsab._generated import load_model
+    from wmrsab._runtime.compile import compiled_library
+    from wmrsab._runtime.generated import load_model
 
     monkeypatch.setenv("WMRSAB_CACHE", str(tmp_path))
     lib = compiled_library(load_model().root)
@@ -201,7 +201,7 @@ def test_an_unusable_out_folder_is_refused_before_the_run(where, tmp_path):
 
 
 def test_an_unknown_engine_is_refused():
-    from wmrsab._engine import engine
+    from wmrsab._runtime.engine import engine
 
     with pytest.raises(WmrsabError, match="vmm"):
         engine("vmm")

@@ -144,7 +144,9 @@ def test_the_gate_refuses_a_mutation_naming_the_check(tmp_path, name):
     assert caught_by in proc.stderr and "FAILS (expected to hold)" in proc.stderr
     assert "Traceback" not in proc.stderr
     # the runtime refuses what was written while the gate failed
-    probe = _run([sys.executable, "-c", "from wmrsab._generated import load_model; load_model()"], root, tmp_path)
+    probe = _run(
+        [sys.executable, "-c", "from wmrsab._runtime.generated import load_model; load_model()"], root, tmp_path
+    )
     assert probe.returncode != 0 and "differing from derive/expected.py" in probe.stderr
 
 

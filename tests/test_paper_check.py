@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import wmrsab
-from wmrsab import paper_check as PC
+from wmrsab.report import paper_check as PC
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -78,7 +78,7 @@ def test_exceeding_u_max_is_a_flag_never_a_status():
 
 def test_sweep_rows_keep_status_and_exceeds_apart(tmp_path):
     from wmrsab.sweep import execute
-    from wmrsab.sweep_spec import from_dict
+    from wmrsab.sweep.spec import from_dict
 
     spec = from_dict(
         {"base": {"simulation": {"T": 3.0}}, "grid": {"initial.q": [[4.0, -3.0, 1.5708], [2.0, 0.1, 1.5708]]}}, "s"

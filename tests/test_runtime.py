@@ -51,4 +51,4 @@ def test_wheel_ships_generated_code(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for f in ("manifest.json", "model.json", "wmrsab_model.c", "wmrsab_model.h", "casadi/step_derived.casadi"):
         assert f"wmrsab/_generated/{f}" in names
-    assert "wmrsab/_driver.c" in names
+    assert "wmrsab/_runtime/driver.c" in names and "wmrsab/_generated/wmrsab_variants.h" in names

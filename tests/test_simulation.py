@@ -9,9 +9,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import wmrsab
-from wmrsab._compile import compiled_library
-from wmrsab._engine import engine
-from wmrsab._generated import load_model
+from wmrsab._runtime.compile import compiled_library
+from wmrsab._runtime.engine import engine
+from wmrsab._runtime.generated import load_model
 from wmrsab.reference import build as build_reference
 from wmrsab.simulate import initial_state, parameter_vector
 

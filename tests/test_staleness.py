@@ -53,7 +53,7 @@ def test_runtime_refuses_edited_generated_code(tmp_path):
     root = _copy_tree(tmp_path)
     c_file = root / "generated" / "wmrsab_model.c"
     c_file.write_text(c_file.read_text() + "\n/* hand edit */\n")
-    code = "from wmrsab._generated import load_model\nload_model()"
+    code = "from wmrsab._runtime.generated import load_model\nload_model()"
     proc = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)
     assert proc.returncode != 0
     assert "wmrsab_model.c does not match" in proc.stderr
@@ -63,7 +63,7 @@ def test_runtime_refuses_a_derive_edit(tmp_path):
     root = _copy_tree(tmp_path)
     (root / "derive" / "sab.py").write_text((root / "derive" / "sab.py").read_text() + "\n# edit\n")
     proc = subprocess.run(
-        [sys.executable, "-c", "from wmrsab._generated import load_model\nload_model()"],
+        [sys.executable, "-c", "from wmrsab._runtime.generated import load_model\nload_model()"],
         cwd=root,
         capture_output=True,
         text=True,

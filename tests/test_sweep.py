@@ -13,7 +13,7 @@ import pytest
 
 from wmrsab.errors import ScenarioError
 from wmrsab.sweep import execute
-from wmrsab.sweep_spec import from_dict, load_spec
+from wmrsab.sweep.spec import from_dict, load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = {"simulation": {"T": 10.0}}

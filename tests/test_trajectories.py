@@ -125,7 +125,7 @@ def test_comparison_controllers_track_the_same_reference():
 
 def test_mujoco_controller_follows_the_scenarios_reference():
     pytest.importorskip("mujoco")
-    from wmrsab.mujoco_sim import run
+    from wmrsab.mujoco.sim import run
 
     sc = wmrsab.paper_scenario(reference={"shape": "lemniscate"}, initial={"q": [-0.5, -0.5, 0.0]},
                                simulation={"T": 4.0})  # fmt: skip
@@ -207,7 +207,7 @@ def test_an_infeasible_reference_is_a_one_line_warning(tmp_path):
 
 def test_a_sweep_varies_a_shape_parameter(tmp_path):
     from wmrsab.sweep import execute
-    from wmrsab.sweep_spec import from_dict
+    from wmrsab.sweep.spec import from_dict
 
     spec = from_dict(
         {

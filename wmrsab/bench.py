@@ -15,8 +15,8 @@ import statistics
 import time
 from typing import Any
 
-from wmrsab._engine import engine
-from wmrsab._generated import load_model
+from wmrsab._runtime.engine import engine
+from wmrsab._runtime.generated import load_model
 from wmrsab.scenario import Scenario
 from wmrsab.simulate import initial_state, parameter_vector, simulate
 
@@ -153,7 +153,7 @@ def sweep_rates(n_runs: int) -> list[tuple[str, float]]:
     from pathlib import Path
 
     from wmrsab.sweep import timed_rate
-    from wmrsab.sweep_spec import from_dict
+    from wmrsab.sweep.spec import from_dict
 
     spec = {
         "monte_carlo": {

@@ -23,7 +23,7 @@ def _table(title: str, rows: Mapping[str, Mapping[str, float | None]]) -> None:
     for k in INDEX_NAMES:
         tab.add_column(k, justify="right")
     for name, idx in rows.items():
-        from wmrsab.output import index_cell
+        from wmrsab.report.output import index_cell
 
         tab.add_row(name, *(index_cell(idx.get(k)) for k in INDEX_NAMES))
     Console().print(tab)
@@ -50,7 +50,7 @@ def _scenario(args):
 
 
 def _check_work(sc, origin: str) -> None:
-    from wmrsab._generated import load_model
+    from wmrsab._runtime.generated import load_model
     from wmrsab.errors import ScenarioError
     from wmrsab.scenario import check_size
 
@@ -102,15 +102,15 @@ def _check_out(path: Path) -> None:
 
 
 def cmd_simulate(args) -> int:
-    from wmrsab.output import write_run
+    from wmrsab.report.output import write_run
     from wmrsab.simulate import simulate
 
     sc = _scenario(args)
     out = Path(args.out)
     _check_out(out)
     if args.plant == "mujoco":
-        from wmrsab.mujoco_report import write_run as write_mujoco
-        from wmrsab.mujoco_sim import run
+        from wmrsab.mujoco.report import write_run as write_mujoco
+        from wmrsab.mujoco.sim import run
 
         _warn_if_infeasible(sc)
         mj = run(sc)
@@ -127,7 +127,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from wmrsab.report import reproduce
+    from wmrsab.report.build import reproduce
 
     _check_out(Path(args.out))
     report = reproduce(Path(args.out), variant=args.variant or "derived")
@@ -138,8 +138,8 @@ def cmd_reproduce(args) -> int:
 def cmd_compare(args) -> int:
     import json
 
-    from wmrsab import compare_report
     from wmrsab.compare import compare
+    from wmrsab.compare import report as compare_report
 
     sc = _scenario(args)
     _check_out(Path(args.out))
@@ -147,7 +147,7 @@ def cmd_compare(args) -> int:
     c = compare(sc, progress=tick)
     out = Path(args.out)
     compare_report.write(c, out)
-    from wmrsab.paper_check import PRINTED, ratios
+    from wmrsab.report.paper_check import PRINTED, ratios
 
     t = c.tables()
     if args.json:
@@ -177,9 +177,9 @@ def cmd_sweep(args) -> int:
         TimeRemainingColumn,
     )
 
-    from wmrsab import sweep_plots
     from wmrsab.sweep import execute
-    from wmrsab.sweep_spec import load_spec
+    from wmrsab.sweep import plots as sweep_plots
+    from wmrsab.sweep.spec import load_spec
 
     if args.workers is not None and args.workers < 1:
         print("wmrsab: error: --workers must be >= 1", file=sys.stderr)
@@ -260,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
 def version_text() -> str:
     """The package version and the generated code in use: its manifest hash and its folder."""
     from wmrsab import __version__
-    from wmrsab._generated import generated_dir, manifest_digest
+    from wmrsab._runtime.generated import generated_dir, manifest_digest
 
     root = generated_dir()
     return f"wmrsab {__version__}; generated code manifest {manifest_digest(root)} in {root}"
@@ -273,7 +273,7 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 def main(argv: list[str] | None = None) -> int:
     import warnings
 
-    from wmrsab._generated import refuse_other_checkout
+    from wmrsab._runtime.generated import refuse_other_checkout
 
     warnings.showwarning = _one_line_warning
 

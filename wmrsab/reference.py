@@ -212,7 +212,7 @@ def build(sc: Any) -> ReferenceData:
 def _generated(name: str):
     import casadi as ca
 
-    from wmrsab._generated import load_model
+    from wmrsab._runtime.generated import load_model
 
     return ca.Function.load(str(load_model().root / "casadi" / f"{name}.casadi"))
 
@@ -251,7 +251,7 @@ def feasibility(sc: Any, ref: ReferenceData | None = None) -> dict[str, Any]:
     """What tracking the reference exactly would demand of the robot, undisturbed: peak v_ref, w_ref,
     wheel speeds, armature currents and motor voltages (the plant's inverse dynamics along the
     reference, L I' left out), against U_max."""
-    from wmrsab._generated import load_model
+    from wmrsab._runtime.generated import load_model
     from wmrsab.simulate import parameter_vector
 
     ref = ref or build(sc)

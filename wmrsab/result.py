@@ -124,7 +124,7 @@ class Result:
 
     def plot(self, out: Path) -> list[Path]:
         """The paper's figures of this run (Figs 4-7, and the diagnostics where they apply)."""
-        from wmrsab import plots
+        from wmrsab.report import plots
 
         if "H_hat1" in self.columns:
             return plots.figures(self, out, plant=self.plant)  # type: ignore[arg-type]

@@ -14,7 +14,7 @@ from dataclasses import asdict, field, fields, make_dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from wmrsab._generated import model_json
+from wmrsab._runtime.generated import model_json
 from wmrsab.errors import ScenarioError
 
 Triple = tuple[float, float, float]

@@ -23,7 +23,7 @@ import numpy as np
 from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import Scenario
-from wmrsab.sweep_spec import Sweep
+from wmrsab.sweep.spec import Sweep
 
 SETTLE_POSITION = 0.05  # m: settled once |(e_p1, e_p2)| stays below this ...
 SETTLE_HEADING = 0.05  # rad: ... and |e_p3| below this
@@ -170,7 +170,7 @@ def _batches(todo: list[int], sweep: Sweep, workers: int) -> list[list[tuple[int
 
 def _die_with_parent() -> None:
     """Worker initializer: a worker ends when the fork server does (see _forkserver_guard)."""
-    from wmrsab._forkserver_guard import die_with_parent
+    from wmrsab._runtime.forkserver_guard import die_with_parent
 
     die_with_parent()
 
@@ -185,7 +185,9 @@ def _local(batches: list, workers: int) -> Iterator[list[dict[str, Any]]]:
     # forkserver with the runtime preloaded: workers start in milliseconds (spawn re-imports
     # numpy/CasADi/pandas in each), and nothing is forked from a parent that runs threads
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["wmrsab._forkserver_guard", "wmrsab.simulate", "wmrsab.sweep", "wmrsab._engine"])
+    ctx.set_forkserver_preload(
+        ["wmrsab._runtime.forkserver_guard", "wmrsab.simulate", "wmrsab.sweep.run", "wmrsab._runtime.engine"]
+    )
     # one BLAS thread per worker (as Dask's nanny does): spinning BLAS threads of several
     # workers otherwise fight over the cores
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
@@ -245,7 +247,7 @@ def _execute(store: Store, sweep: Sweep, out: Path, workers, scheduler, progress
     done = store.done()
     todo = [k for k in range(len(sweep)) if k not in done]
     if todo and scheduler is None:
-        from wmrsab._engine import VMEngine, engine
+        from wmrsab._runtime.engine import VMEngine, engine
 
         if isinstance(engine(), VMEngine):  # no compiler: said once here, not once per worker
             os.environ["WMRSAB_VM_WARNED"] = "1"

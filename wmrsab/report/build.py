@@ -6,10 +6,14 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from wmrsab import compare_report, paper_check, plots, robustness, trajectories
-from wmrsab._generated import load_model
-from wmrsab.compare import compare
-from wmrsab.output import index_cell, index_table, run_summary, write_run
+from wmrsab.compare import report as compare_report
+from wmrsab.report import paper_check
+from wmrsab.report import plots
+from wmrsab.report import robustness
+from wmrsab.report import trajectories
+from wmrsab._runtime.generated import load_model
+from wmrsab.compare.runs import compare
+from wmrsab.report.output import index_cell, index_table, run_summary, write_run
 from wmrsab.result import Result, relative_change
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, undisturbed, with_changes
 from wmrsab.simulate import simulate
@@ -29,10 +33,10 @@ def step_halving(sc: Scenario) -> tuple[Result, Result, dict[str, float]]:
 
 
 def _mujoco_section(out: Path, base: Scenario) -> str:
-    from wmrsab.mujoco_sim import MujocoUnavailable
+    from wmrsab.mujoco.sim import MujocoUnavailable
 
     try:
-        from wmrsab import mujoco_report
+        from wmrsab.mujoco import report as mujoco_report
 
         return mujoco_report.section(out, base)
     except MujocoUnavailable as exc:

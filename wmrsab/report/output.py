@@ -58,7 +58,7 @@ def run_summary(r: Result) -> dict:
 
 def write_run(r: Result, out: Path, figures: bool = True) -> list[Path]:
     """Everything about one run; the series are written even when the run diverged."""
-    from wmrsab import plots
+    from wmrsab.report import plots
 
     out.mkdir(parents=True, exist_ok=True)
     files = [write_series(r, out / "series.csv")]

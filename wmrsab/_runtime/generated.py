@@ -11,7 +11,7 @@ from pathlib import Path
 
 from wmrsab.errors import StaleGeneratedCode
 
-_PKG = Path(__file__).resolve().parent
+_PKG = Path(__file__).resolve().parent.parent  # the wmrsab package
 _SOURCE_ROOT = _PKG.parent
 
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from wmrsab import sweep_plots
-from wmrsab.sweep import INDICES, execute
-from wmrsab.sweep_spec import from_dict
+from wmrsab.sweep import plots as sweep_plots
+from wmrsab.sweep.run import INDICES, execute
+from wmrsab.sweep.spec import from_dict
 
 STARTS = [-6.0, -3.0, 0.0, 3.0, 6.0]
 BASIN = {"grid": {"initial.q[0]": STARTS, "initial.q[1]": STARTS, "initial.q[2]": [0.0, 3.141592653589793]}}

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from wmrsab import plots
-from wmrsab.mujoco_sim import CONTROL_PERIOD, run
-from wmrsab.output import write_columns
+from wmrsab.mujoco.sim import CONTROL_PERIOD, run
+from wmrsab.report import plots
+from wmrsab.report.output import write_columns
 from wmrsab.result import INDEX_NAMES, Result, actuator_summary
 from wmrsab.scenario import Scenario, undisturbed, with_changes
 from wmrsab.simulate import simulate

@@ -10,9 +10,9 @@ from functools import cache
 
 import numpy as np
 
-from wmrsab._compile import compiled_library
-from wmrsab._etd import coefficients
-from wmrsab._generated import Model, load_model
+from wmrsab._runtime.compile import compiled_library
+from wmrsab._runtime.etd import coefficients
+from wmrsab._runtime.generated import Model, load_model
 from wmrsab.errors import CompilerUnavailable, WmrsabError
 from wmrsab.reference import ReferenceData
 from wmrsab.result import BLOWUP

@@ -14,7 +14,7 @@ from pathlib import Path
 from wmrsab.errors import CompilerUnavailable
 
 FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno")
-DRIVER = Path(__file__).resolve().parent / "_driver.c"
+DRIVER = Path(__file__).resolve().parent / "driver.c"
 
 
 def cache_root() -> Path:

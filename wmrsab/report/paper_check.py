@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from wmrsab.output import index_cell
+from wmrsab.report.output import index_cell
 from wmrsab.result import INDEX_NAMES
 
 INDEX = INDEX_NAMES
@@ -73,7 +73,7 @@ def scaled(sc: Any, s: float) -> Any:
 
 def disturbance_study(base: Any, progress=None) -> list[dict[str, Any]]:
     """Both table scenarios, all three controllers, at every scaling s: one row per run."""
-    from wmrsab.compare import ASGRC_START, run_comparison
+    from wmrsab.compare.runs import ASGRC_START, run_comparison
     from wmrsab.scenario import with_changes
     from wmrsab.simulate import simulate
 
@@ -125,7 +125,7 @@ def study_findings(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def study_figure(rows: list[dict[str, Any]], path: Path) -> Path:
-    from wmrsab.plots import _save, subplots
+    from wmrsab.report.plots import _save, subplots
 
     fig, axes = subplots(2, 4, figsize=(15, 7))
     xpos = {s: (s if s > 0 else SCALES[1] / 3) for s in SCALES}  # s = 0 drawn left of the smallest s
@@ -203,7 +203,7 @@ def _holds(ok: bool) -> str:
 def claims(base: Any, study: list[dict[str, Any]], starts: dict[str, Any]) -> list[dict[str, str]]:
     """One row per claim of Section 4: the measurement, the numbers, and holds / does not hold at
     the default disturbance (s = 1) and without it (s = 0)."""
-    from wmrsab.compare import ASGRC_START, run_comparison
+    from wmrsab.compare.runs import ASGRC_START, run_comparison
     from wmrsab.scenario import with_changes
     from wmrsab.simulate import simulate
 

@@ -5,16 +5,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from wmrsab import plots
-from wmrsab.compare import Comparison
-from wmrsab.output import index_cell, index_table
+from wmrsab.compare.runs import Comparison
+from wmrsab.report import plots
+from wmrsab.report.output import index_cell, index_table
 
 
 def write(c: Comparison, out: Path) -> list[Path]:
     """comparison.json, fig11, fig12 under out/."""
     out.mkdir(parents=True, exist_ok=True)
     files = [out / "comparison.json"]
-    from wmrsab.paper_check import PRINTED, ratios
+    from wmrsab.report.paper_check import PRINTED, ratios
 
     t = c.tables()
     body = {

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from wmrsab._engine import engine
-from wmrsab._generated import load_model
+from wmrsab._runtime.engine import engine
+from wmrsab._runtime.generated import load_model
 from wmrsab.errors import ScenarioError
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference

@@ -91,8 +91,8 @@ class _Controller:
     def __init__(self, p_kin: np.ndarray, p_sab: np.ndarray) -> None:
         import ctypes
 
-        from wmrsab._compile import compiled_library
-        from wmrsab._generated import load_model
+        from wmrsab._runtime.compile import compiled_library
+        from wmrsab._runtime.generated import load_model
         from wmrsab.errors import CompilerUnavailable
 
         self.p_kin, self.p_sab = np.ascontiguousarray(p_kin), np.ascontiguousarray(p_sab)
@@ -157,13 +157,13 @@ def run(
     open_loop: constant voltages instead of the controller (for the plant-to-plant check)."""
     refuse_unmodelled(sc)
     mujoco = _mujoco()
-    from wmrsab.mujoco_model import TIMESTEP, mjcf
+    from wmrsab.mujoco.model import TIMESTEP, mjcf
     from wmrsab.simulate import parameter_values
 
     sub = round(control_period / TIMESTEP)
     if sub < 1 or abs(sub * TIMESTEP - control_period) > 1e-12:
         raise WmrsabError(f"control period {control_period} must be a multiple of the MuJoCo step {TIMESTEP}")
-    from wmrsab._generated import load_model
+    from wmrsab._runtime.generated import load_model
 
     model = load_model()
     spec = json.loads((model.root / "model.json").read_text())

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from wmrsab.plots import _save, subplots
-from wmrsab.sweep import INDICES
-from wmrsab.sweep_spec import Sweep
+from wmrsab.report.plots import _save, subplots
+from wmrsab.sweep.run import INDICES
+from wmrsab.sweep.spec import Sweep
 
 
 def _grid_axes(sweep: Sweep, frame) -> list[str]:
