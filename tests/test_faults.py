@@ -128,6 +128,7 @@ def test_a_sweep_into_a_locked_folder_is_refused(tmp_path):
     assert cli("sweep", str(spec), "--out", str(tmp_path / "o")).returncode == 0  # released: it runs
 
 
+@pytest.mark.slow
 def test_two_sweeps_on_one_folder_never_duplicate_rows(tmp_path):
     spec = tmp_path / "spec.toml"
     starts = ", ".join(str(k / 100) for k in range(300))
@@ -233,6 +234,7 @@ def test_any_value_of_any_key_validates_or_is_one_scenario_error(key, value):
         assert "\n" not in str(exc)
 
 
+@pytest.mark.slow
 def test_kill_9_of_a_sweep_leaves_no_worker_behind(tmp_path):
     import signal
 
@@ -254,3 +256,21 @@ def test_kill_9_of_a_sweep_leaves_no_worker_behind(tmp_path):
             return
         time.sleep(0.1)
     pytest.fail("processes of the killed sweep are still running")
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_a_long_compiled_run_promptly(tmp_path):
+    import signal
+
+    f = tmp_path / "long.toml"
+    f.write_text("[simulation]\nT = 20000.0\nsample = 1.0\n")  # 2 million steps, several seconds
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wmrsab.cli", "simulate", "--scenario", str(f), "--out", str(tmp_path / "o")],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    time.sleep(2.5)  # past the start-up, inside the compiled integration
+    sent = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "interrupted" in err
+    assert time.perf_counter() - sent < 2.0
