@@ -44,7 +44,7 @@ def _label(col: str) -> str:
     else:
         label, unit = key, e["unit"]
     if col.endswith("#"):
-        return f"{label} (listed values)"
+        return f"{label} [x, y, θ] as listed" if name in COMPONENTS else f"{label} (as listed)"
     return f"{label} ({unit})" if unit and unit != "-" else label
 
 
@@ -67,13 +67,21 @@ def most_varying_index(frame) -> str:
     return max(spread, key=spread.__getitem__)
 
 
-def heatmap(frame, fx: str, fy: str, index: str, path: Path) -> Path:
-    """Mean of an index over every (fx, fy) cell (averaged over the other swept fields)."""
+def heatmap(frame, fx: str, fy: str, index: str, path: Path, values: dict[str, list] | None = None) -> Path:
+    """Mean of an index over every (fx, fy) cell (averaged over the other swept fields); a field
+    listed as whole vectors is labelled by its vectors, not by their positions in the list."""
     table = frame.pivot_table(index=fy, columns=fx, values=index, aggfunc="mean")
     fig, ax = subplots(figsize=(6, 4.5))
     im = ax.imshow(np.log10(table.to_numpy(dtype=float)), origin="lower", aspect="auto", cmap="viridis")
-    _ticks(ax, "x", list(table.columns))
-    _ticks(ax, "y", list(table.index))
+    values = values or {}
+
+    def shown(col: str, keys: list) -> list:
+        if col in values:
+            return ["[" + ", ".join(f"{x:.3g}" for x in values[col][int(k)]) + "]" for k in keys]
+        return keys
+
+    _ticks(ax, "x", shown(fx, list(table.columns)))
+    _ticks(ax, "y", shown(fy, list(table.index)))
     for (i, j), v in np.ndenumerate(table.to_numpy(dtype=float)):
         ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7, color="w")
     ax.set_xlabel(_label(fx))
@@ -144,5 +152,6 @@ def figures(sweep: Sweep, frame, out: Path) -> list[Path]:
     others = [c for c in cols if c not in starts]
     if len(others) >= 2:
         index = most_varying_index(frame)
-        files.append(heatmap(frame, others[0], others[1], index, out / f"heatmap_{index}.png"))
+        listed = {f"{name}#": list(vals) for name, vals in sweep.grid if isinstance(vals[0], tuple)}
+        files.append(heatmap(frame, others[0], others[1], index, out / f"heatmap_{index}.png", listed))
     return files
