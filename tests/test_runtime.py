@@ -52,3 +52,6 @@ def test_wheel_ships_generated_code(tmp_path):
     for f in ("manifest.json", "model.json", "wmrsab_model.c", "wmrsab_model.h", "casadi/step_derived.casadi"):
         assert f"wmrsab/_generated/{f}" in names
     assert "wmrsab/_runtime/driver.c" in names and "wmrsab/_generated/wmrsab_variants.h" in names
+    # every source module ships (a .gitignore pattern once dropped wmrsab/report/__init__.py)
+    sources = {f"wmrsab/{p.relative_to(ROOT / 'wmrsab')}" for p in (ROOT / "wmrsab").rglob("*.py")}
+    assert sources <= names, sorted(sources - names)
