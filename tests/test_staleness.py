@@ -16,6 +16,16 @@ def _copy_tree(tmp_path):
     return tmp_path
 
 
+def _derive_check(root):
+    return subprocess.run(
+        [sys.executable, "-m", "derive", "--check"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        env={"PYTHONHASHSEED": "0", "PATH": "/usr/bin:/bin"},
+    )
+
+
 def test_check_names_stale_files_after_an_unregenerated_edit(tmp_path):
     root = _copy_tree(tmp_path)
     plant = root / "derive" / "plant.py"
@@ -23,13 +33,7 @@ def test_check_names_stale_files_after_an_unregenerated_edit(tmp_path):
     edited = src.replace("s.f_v * rates,", "s.f_v * rates + s.f_v * rates.applyfunc(lambda r: r**3),")
     assert edited != src
     plant.write_text(edited)
-    proc = subprocess.run(
-        [sys.executable, "-m", "derive", "--check"],
-        cwd=root,
-        capture_output=True,
-        text=True,
-        env={"PYTHONHASHSEED": "0", "PATH": "/usr/bin:/bin"},
-    )
+    proc = _derive_check(root)
     assert proc.returncode == 1
     assert "derive/plant.py" in proc.stderr  # named from the recorded input hashes, without regenerating
     assert "Traceback" not in proc.stderr
@@ -39,13 +43,7 @@ def test_check_names_output_files_that_differ_from_a_fresh_generation(tmp_path):
     root = _copy_tree(tmp_path)
     edited = root / "generated" / "numpy_model.py"
     edited.write_text(edited.read_text() + "\n# hand edit\n")
-    proc = subprocess.run(
-        [sys.executable, "-m", "derive", "--check"],
-        cwd=root,
-        capture_output=True,
-        text=True,
-        env={"PYTHONHASHSEED": "0", "PATH": "/usr/bin:/bin"},
-    )
+    proc = _derive_check(root)
     assert proc.returncode == 1 and "numpy_model.py" in proc.stderr and "Traceback" not in proc.stderr
 
 

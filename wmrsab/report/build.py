@@ -6,13 +6,10 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from wmrsab.compare import report as compare_report
-from wmrsab.report import paper_check
-from wmrsab.report import plots
-from wmrsab.report import robustness
-from wmrsab.report import trajectories
 from wmrsab._runtime.generated import load_model
+from wmrsab.compare import report as compare_report
 from wmrsab.compare.runs import compare
+from wmrsab.report import paper_check, plots, robustness, trajectories
 from wmrsab.report.output import index_cell, index_table, run_summary, write_run
 from wmrsab.result import Result, relative_change
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, undisturbed, with_changes

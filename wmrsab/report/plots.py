@@ -126,13 +126,16 @@ def _series(
         if zoom > 0:
             late = y[(r.t > zoom) & np.isfinite(y)]
             if len(late):
-                lo, hi = float(late.min()), float(late.max())
+                # the reference lines (e.g. +-U_max) stay in view: a limit off the axes says nothing
+                lo, hi = min([float(late.min()), *hlines]), max([float(late.max()), *hlines])
                 pad = 0.1 * (hi - lo) or 1e-12
                 ax.set_ylim(lo - pad, hi + pad)
             ax.set_xlabel("") if k < len(names) - 1 else None
             zx = axes[k, 1]
             early = r.t <= zoom
             zx.plot(r.t[early], y[early], lw=1, color="C1")
+            for h in hlines:
+                zx.axhline(h, color="r", ls="--", lw=0.8)
             zx.grid(alpha=0.3)
             if k == 0:
                 zx.set_title(f"first {zoom:g} s", fontsize=9)

@@ -6,10 +6,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from wmrsab.report import plots
 from wmrsab.compare.runs import ASGRC_START, run_comparison
-from wmrsab.report.output import index_table
 from wmrsab.reference import feasibility
+from wmrsab.report import plots
+from wmrsab.report.output import index_table
 from wmrsab.scenario import with_changes
 from wmrsab.simulate import simulate
 
