@@ -59,8 +59,7 @@ def function(
 ) -> ca.Function:
     """A CasADi function of named inputs (each a tuple of SymPy symbols) whose outputs are SymPy
     matrices; bindings are intermediate symbols with their expressions in the inputs (the reference
-    speeds of every shape, bound wherever the data input d is). A free symbol bound to no input is
-    a one-line DeriveError."""
+    speeds of every shape). A free symbol bound to no input is a one-line DeriveError."""
     sx_in, env = [], {}
     declared_names = {str(p) for p in declared()}
     for label, syms in inputs:
@@ -69,10 +68,8 @@ def function(
         v, e = _sx(label, syms)
         sx_in.append(v)
         env.update(e)
-    if bindings is None:
-        bindings = R.bindings() if any(label == "d" for label, _ in inputs) else {}
     try:
-        for sym, expr in bindings.items():
+        for sym, expr in (bindings or {}).items():
             env[sym] = matrix_to_casadi(sp.Matrix([expr]), env)[0]
         out = [matrix_to_casadi(m, env) for _, m in outputs]
     except UnboundSymbol as exc:
@@ -90,13 +87,13 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     nd = len(R.D_DATA)
     for name, loop in loops.items():
         ins = [T, ("x", CL.STATE), ("p", CL.PARAMS), ("d", tuple(R.D_DATA))]
-        rhs = function(f"closed_loop_{name}", ins, [("xdot", loop.rhs)])
+        rhs = function(f"closed_loop_{name}", ins, [("xdot", loop.rhs)], R.bindings())
         lam = linear_part(rhs, n, len(CL.PARAMS), nd, f"stiff_{name}")
-        outputs = function(f"outputs_{name}", ins, [("y", loop.outputs)])
+        outputs = function(f"outputs_{name}", ins, [("y", loop.outputs)], R.bindings())
         step = etdrk4_step(rhs, n, len(CL.PARAMS), nd)
         step = ca.Function(f"step_{name}", step.sx_in(), step.call(step.sx_in()), step.name_in(), step.name_out())
         out += [rhs, lam, outputs, step]
-        plant = plant_expression(loop)
+        plant = plant_expression(loop.reduced)
         out.append(
             function(
                 f"plant_{name}",
@@ -157,8 +154,9 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     return out
 
 
-def plant_expression(loop: CL.Loop) -> sp.Matrix:
-    return P.plant_rhs(loop.reduced).subs(P.friction_substitution())
+def plant_expression(red: P.Reduced) -> sp.Matrix:
+    """The plant's right-hand side with the friction law substituted."""
+    return P.plant_rhs(red).subs(P.friction_substitution())
 
 
 @cache
@@ -167,7 +165,7 @@ def plant_params() -> tuple[sp.Symbol, ...]:
     used: set = set()
     for v in P.variants():
         red = P.reduce(v)
-        used |= P.plant_rhs(red).subs(P.friction_substitution()).free_symbols
+        used |= plant_expression(red).free_symbols
         used |= set().union(*(m.free_symbols for m in P.inverse_dynamics(red)))
     return ordered(used)
 
@@ -176,14 +174,14 @@ def comparison_functions(cl: comparison.ComparisonLoop) -> list[ca.Function]:
     """closed_loop_, stiff_ (empty: not stiff), outputs_ and step_ (RK4) of a torque-plant loop."""
     ins = [("t", (s.t,)), ("x", cl.state), ("p", cl.params), ("d", tuple(R.D_DATA))]
     n, npar, nd = len(cl.state), len(cl.params), len(R.D_DATA)
-    rhs = function(f"closed_loop_{cl.name}", ins, [("xdot", cl.rhs)])
-    outputs = function(f"outputs_{cl.name}", ins, [("y", cl.outputs)])
+    rhs = function(f"closed_loop_{cl.name}", ins, [("xdot", cl.rhs)], R.bindings())
+    outputs = function(f"outputs_{cl.name}", ins, [("y", cl.outputs)], R.bindings())
     step = etdrk4_step(rhs, n, npar, nd, block=())
     step = ca.Function(f"step_{cl.name}", step.sx_in(), step.call(step.sx_in()), step.name_in(), step.name_out())
     return [rhs, linear_part(rhs, n, npar, nd, f"stiff_{cl.name}", block=()), outputs, step]
 
 
-def unused_parameters(funcs: list[ca.Function], loops: dict[str, CL.Loop]) -> list[str]:
+def unused_parameters(loops: dict[str, CL.Loop]) -> list[str]:
     """Declared parameters that no emitted expression uses (a declaration with no use in the model)."""
     used = set().union(*(lp.rhs.free_symbols | lp.outputs.free_symbols for lp in loops.values())) | R.free_symbols()
     for cl in comparison.loops():
@@ -286,7 +284,7 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
     (out / "VERIFICATION.md").write_text(checks.markdown(rows))
     failures = unexpected(rows) + [
         f"parameter {name} is declared in derive/parameters.py but used by no emitted function"
-        for name in unused_parameters(funcs, loops)
+        for name in unused_parameters(loops)
     ]
     files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file() and p.name != "manifest.json")
     manifest = {

@@ -10,6 +10,8 @@ which the compiled driver evaluates from the spline (its own exact derivatives) 
 
 from __future__ import annotations
 
+from functools import cache
+
 import sympy as sp
 
 from derive import symbols as s
@@ -21,17 +23,13 @@ path_on = symbol("path_on")
 A, B, Omega = symbol("A"), symbol("B"), symbol("Omega")
 
 
-def _path_functions():
+@cache
+def _speeds_in_D() -> sp.ImmutableMatrix:
+    """[v, w, v', w'] derived from x(t), y(t), written in the path derivatives D_DATA (derived once)."""
     X, Y = sp.Function("x_p")(s.t), sp.Function("y_p")(s.t)
     derivs = [X.diff(s.t, k) for k in (1, 2, 3)] + [Y.diff(s.t, k) for k in (1, 2, 3)]
-    order = (0, 3, 1, 4, 2, 5)  # D order: x', y', x'', y'', x''', y'''
-    to_D = {derivs[order[i]]: sym for i, sym in enumerate(sp.Matrix(sp.symbols(" ".join(D_NAMES), real=True)))}
-    return X, Y, to_D
-
-
-def path_speeds(D: sp.Matrix | None = None) -> sp.Matrix:
-    """[v, w, v', w'] of the reference robot that follows x(t), y(t), in terms of D."""
-    X, Y, to_D = _path_functions()
+    order = (0, 3, 1, 4, 2, 5)  # D order: first, then second, then third derivatives of x and y
+    to_D = {derivs[order[i]]: sym for i, sym in enumerate(D_DATA)}
     xd, yd = X.diff(s.t), Y.diff(s.t)
     v = sp.sqrt(xd**2 + yd**2)
     w = (xd * Y.diff(s.t, 2) - yd * X.diff(s.t, 2)) / (xd**2 + yd**2)
@@ -39,10 +37,13 @@ def path_speeds(D: sp.Matrix | None = None) -> sp.Matrix:
     # replace the highest derivatives first, so that x'' is not read as (x')'
     for k in (3, 2, 1):
         out = out.subs({d: sym for d, sym in to_D.items() if d.derivative_count == k})
-    out = out.applyfunc(sp.simplify)
-    if D is not None:
-        out = out.subs(dict(zip(sp.Matrix(sp.symbols(" ".join(D_NAMES), real=True)), D)))
-    return out
+    return sp.ImmutableMatrix(out.applyfunc(sp.simplify))
+
+
+def path_speeds(D: sp.Matrix | None = None) -> sp.Matrix:
+    """[v, w, v', w'] of the reference robot that follows x(t), y(t), in terms of D (D_DATA if None)."""
+    out = sp.Matrix(_speeds_in_D())
+    return out if D is None else out.subs(dict(zip(D_DATA, D)))
 
 
 def lemniscate() -> sp.Matrix:
@@ -55,12 +56,15 @@ def lemniscate_derivatives() -> sp.Matrix:
     return sp.Matrix([p[i].diff(s.t, k) for k in (1, 2, 3) for i in (0, 1)])
 
 
-def reference_values() -> sp.Matrix:
+@cache
+def reference_values() -> sp.ImmutableMatrix:
     """[v_ref, w_ref, v_ref', w_ref'] at time t: the constant speeds unless path_on, else the path's."""
     D = lemniscate_derivatives() + D_DATA  # A = B = 0 for data shapes, D_DATA = 0 for the figure-eight
     path = path_speeds(D)
     const = sp.Matrix([s.v_const, s.w_const, 0, 0])
-    return sp.Matrix([sp.Piecewise((pv, path_on > sp.Rational(1, 2)), (cv, True)) for pv, cv in zip(path, const)])
+    return sp.ImmutableMatrix(
+        [sp.Piecewise((pv, path_on > sp.Rational(1, 2)), (cv, True)) for pv, cv in zip(path, const)]
+    )
 
 
 def bindings() -> dict[sp.Symbol, sp.Expr]:

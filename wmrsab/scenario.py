@@ -191,10 +191,6 @@ SECTIONS = {f.name: f.type for f in fields(Scenario)}  # type: ignore[arg-type]
 globals().update({cls.__name__: cls for cls in _SECTION_TYPES.values()})  # Robot, Motor, Gains, ...
 
 
-def defaults(section: str) -> Any:
-    return _SECTION_TYPES[section]()
-
-
 def with_changes(base: Any, changes: dict[str, dict[str, Any]], origin: str = "") -> Any:
     """A copy of base with the given {section: {key: value}} applied; unknown names are refused."""
     where = f"{origin}: " if origin else ""

@@ -32,9 +32,6 @@ Asmdac = _SECTION_TYPES["asmdac"]
 Asgrc = _SECTION_TYPES["asgrc"]
 
 
-ComparisonRun = Result  # one result type for every run (kept as a name for readers of older code)
-
-
 def refuse_unmodelled(kind: str, sc: Scenario) -> None:
     """The torque plant implements every [robot] and [disturbance] key that is an input of its loop;
     any other key set to a non-default value is refused (not ignored), except those it leaves out

@@ -138,9 +138,6 @@ class _Controller:
         return self.out
 
 
-MujocoResult = Result  # one result type for every run
-
-
 def _yaw(quat: np.ndarray) -> float:
     w, x, y, z = quat
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
@@ -176,7 +173,7 @@ def run(
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)  # positions of every body before the first step (frame at t = 0)
     jl, jr = m.joint("left").dofadr[0], m.joint("right").dofadr[0]
-    mot, rob, _ref, dist, sim = sc.motor, sc.robot, sc.reference, sc.disturbance, sc.simulation
+    mot, rob, dist, sim = sc.motor, sc.robot, sc.disturbance, sc.simulation
     decay = math.exp(-mot.R_m / mot.L_m * TIMESTEP)
     renderer = None
     frames: list[Path] = []

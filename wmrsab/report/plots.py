@@ -130,7 +130,6 @@ def _series(
                 lo, hi = min([float(late.min()), *hlines]), max([float(late.max()), *hlines])
                 pad = 0.1 * (hi - lo) or 1e-12
                 ax.set_ylim(lo - pad, hi + pad)
-            ax.set_xlabel("") if k < len(names) - 1 else None
             zx = axes[k, 1]
             early = r.t <= zoom
             zx.plot(r.t[early], y[early], lw=1, color="C1")
