@@ -1,4 +1,5 @@
-"""The fixed-step integrator of the closed loop: ETDRK4 (Cox & Matthews, J. Comput. Phys. 2002).
+"""The integrator of the closed loop: ETDRK4 (Cox & Matthews, J. Comput. Phys. 2002), with an
+embedded error estimate for step-size control.
 
 Why: the armature pole -R/L (about -1600 1/s) and its coupling to the wheel speeds through the
 back-EMF and the controller's velocity feedback (entries of about 1e5 1/s in the Jacobian) are
@@ -14,6 +15,12 @@ The method is consistent for any L: the step takes L and its phi-function matric
 (`coefficients`, computed once per run by the runtime from `stiff_<variant>(p)` and h), so a
 sweep changing p never recompiles, and an L that is only approximately the Jacobian (the
 controller's adaptive terms move it by a few per cent) costs accuracy constants, not correctness.
+
+Error estimate: the step also returns phi1(hL) (x4 - x2), where x2 = E x + h phi1 Nu + h phi2 (Nc - Nu)
+is the second-order exponential method (ETD2RK) on the same stages. The filter phi1(hL) (Shampine's
+idea for stiff estimates, here exact for the linear part) damps the estimate on the stiff modes,
+whose local errors decay within L/R and do not propagate: unfiltered, the armature currents alone
+held the step near 12 ms in the steady state where 25 ms is accurate (measured, issue 14).
 """
 
 from __future__ import annotations
@@ -22,8 +29,8 @@ import casadi as ca
 
 BLOCK = (4, 5, 6, 7)  # v, w, i1, i2 in the closed-loop state
 # the coefficient input, in this order, each a block x block matrix stored column-major:
-# L, exp(hL), exp(hL/2), (h/2) phi1(hL/2), and the f1, f2, f3 of Cox & Matthews
-COEFFICIENTS = ("L", "E", "E_half", "P_half", "F1", "F2", "F3")
+# L, exp(hL), exp(hL/2), (h/2) phi1(hL/2), the f1, f2, f3 of Cox & Matthews, h phi1(hL), h phi2(hL)
+COEFFICIENTS = ("L", "E", "E_half", "P_half", "F1", "F2", "F3", "G1", "G2")
 
 
 def n_coefficients(block: tuple[int, ...]) -> int:
@@ -43,7 +50,8 @@ def linear_part(f: ca.Function, nx: int, np_: int, nd: int, name: str, block: tu
 
 
 def etdrk4_step(f: ca.Function, nx: int, np_: int, nd: int, block: tuple[int, ...] = BLOCK) -> ca.Function:
-    """One step x(t) -> x(t + h) of x' = f(t, x, p, d(t)), split as L x + N(t, x, p) on block.
+    """One step x(t) -> x(t + h) of x' = f(t, x, p, d(t)), split as L x + N(t, x, p) on block, and
+    the step's filtered local error estimate (see the module docstring).
 
     d is the reference's time-varying data input, given at t, t + h/2 and t + h (input `d`, 3 nd
     values). With an empty block (a non-stiff loop) this is classical RK4 and c is empty."""
@@ -57,7 +65,7 @@ def etdrk4_step(f: ca.Function, nx: int, np_: int, nd: int, block: tuple[int, ..
     blk = list(block)
     rest = [i for i in range(nx) if i not in block]
     # on the states outside BLOCK (L = 0) the phi functions are 1, 1/2, 1/6, 1/24: plain RK4
-    scalar = {"E": 1.0, "E_half": 1.0, "P_half": h / 2, "F1": h / 6, "F2": h / 3, "F3": h / 6}
+    scalar = {"E": 1.0, "E_half": 1.0, "P_half": h / 2, "F1": h / 6, "F2": h / 3, "F3": h / 6, "G1": h, "G2": h / 2}
 
     def apply(name: str, y: ca.SX) -> ca.SX:
         out = ca.SX.zeros(nx)
@@ -82,4 +90,6 @@ def etdrk4_step(f: ca.Function, nx: int, np_: int, nd: int, block: tuple[int, ..
     c_ = apply("E_half", a) + apply("P_half", 2 * Nb - Nu)
     Nc = N(t + h, c_, 2)
     x_next = apply("E", x) + apply("F1", Nu) + apply("F2", Na + Nb) + apply("F3", Nc)
-    return ca.Function("step", [t, x, h, p, c, dd], [x_next], ["t", "x", "h", "p", "c", "d"], ["x_next"])
+    x_low = apply("E", x) + apply("G1", Nu) + apply("G2", Nc - Nu)
+    err = apply("G1", x_next - x_low) / h
+    return ca.Function("step", [t, x, h, p, c, dd], [x_next, err], ["t", "x", "h", "p", "c", "d"], ["x_next", "err"])

@@ -157,9 +157,14 @@ TABLE: tuple[Entry, ...] = (
     param("w", "disturbance", 1.0, "rad/s", "angular frequency of both sines", "nonnegative", symbols=("w_dist",)),
     # [simulation]
     setting("T", "simulation", 100.0, "s", "horizon, and the T of the indices (77)-(80)", "positive"),
-    setting("h", "simulation", 0.01, "s", "ETDRK4 step after t_start", "positive"),
-    setting("h_start", "simulation", 0.005, "s", "ETDRK4 step over [0, t_start] (the start-up transient)", "positive"),
-    setting("t_start", "simulation", 1.0, "s", "end of the start-up phase", "nonnegative"),
+    setting("integrator", "simulation", "adaptive", "-", "'adaptive': error-controlled ETDRK4 steps h_max / 2^k; 'fixed': h_start, then h", type="choice", choices=("adaptive", "fixed")),
+    setting("h_max", "simulation", 0.025, "s", "largest adaptive step (sample must be a whole multiple of it)", "positive"),
+    setting("levels", "simulation", 11, "-", "halvings of h_max the adaptive step may take (smallest step h_max / 2^levels)", "nonnegative", type="int", maximum=40),
+    setting("rtol", "simulation", 0.01, "-", "relative tolerance of the adaptive step's local error estimate (second order, filtered)", "positive"),
+    setting("atol", "simulation", 1e-4, "-", "absolute tolerance of the adaptive step's local error estimate", "positive"),
+    setting("h", "simulation", 0.01, "s", "fixed ETDRK4 step after t_start (integrator = 'fixed')", "positive"),
+    setting("h_start", "simulation", 0.005, "s", "fixed ETDRK4 step over [0, t_start] (integrator = 'fixed')", "positive"),
+    setting("t_start", "simulation", 1.0, "s", "end of the fixed step's start-up phase (integrator = 'fixed')", "nonnegative"),
     setting("sample", "simulation", 0.05, "s", "output period (a whole multiple of h and h_start)", "positive"),
     setting("variant", "simulation", "derived", "-", "plant matrices: derived, or (67)-(73) as printed", type="choice", choices=("derived", "printed")),
     param("saturation", "simulation", False, "-", "clip U at +-U_max (the paper applies U directly)", type="bool", symbols=("sat_on",)),
@@ -167,7 +172,7 @@ TABLE: tuple[Entry, ...] = (
     setting("eps_s", "simulation", 0.01, "-", "width of the smoothed sign of (63) (switching = 'smooth')", "positive"),
     setting("friction_sign", "simulation", "sign", "-", "the sign of (70): 'sign', or 'smooth' = tanh(q'/eps_f)", type="choice", choices=("sign", "smooth")),
     setting("eps_f", "simulation", 0.01, "m/s", "width of the smoothed Coulomb sign (friction_sign = 'smooth')", "positive"),
-    setting("refine_on_divergence", "simulation", True, "-", "recheck a divergence at a quarter of both steps", type="bool"),
+    setting("refine_on_divergence", "simulation", True, "-", "recheck a fixed-step divergence at a quarter of both steps", type="bool"),
     # [initial]
     setting("q", "initial", (-2.0, 5.0, 7 * PI / 4), "m, m, rad", "robot posture [x, y, theta] at t = 0 (at rest)", shape=3, broadcast=False),
     # [asmdac]: Table 4 (wmrsab compare only)

@@ -63,7 +63,9 @@ def test_simulate_writes_indices_series_and_figures(tmp_path):
 
 def test_diverged_run_still_saves_its_series(tmp_path):
     f = tmp_path / "coarse.toml"
-    f.write_text("[simulation]\nh = 0.25\nh_start = 0.25\nsample = 0.25\nrefine_on_divergence = false\n")
+    f.write_text(
+        '[simulation]\nintegrator = "fixed"\nh = 0.25\nh_start = 0.25\nsample = 0.25\nrefine_on_divergence = false\n'
+    )
     proc = run("simulate", "--scenario", str(f), "--out", str(tmp_path / "o"))
     assert proc.returncode == 4 and "diverged at t =" in proc.stdout
     assert json.loads((tmp_path / "o" / "indices.json").read_text())["status"] == "diverged"

@@ -36,13 +36,18 @@ SCENARIOS = {
     "T_not_multiple": ("[simulation]\nT = 10.03\n", "simulation.T"),
     "T_below_sample": ("[simulation]\nT = 0.02\n", "simulation.T"),
     "sample_above_T": ("[simulation]\nT = 1.0\nsample = 5.0\n", "simulation.T"),
-    "h_above_T": ("[simulation]\nT = 0.05\nh = 0.1\nh_start = 0.1\n", "simulation"),
+    "h_above_T": ('[simulation]\nintegrator = "fixed"\nT = 0.05\nh = 0.1\nh_start = 0.1\n', "simulation"),
+    "h_max_above_T": ("[simulation]\nT = 0.05\nh_max = 0.1\n", "simulation"),
+    "fixed_key_when_adaptive": ("[simulation]\nh = 0.005\n", "simulation.h: applies to integrator = 'fixed' only"),
+    "adaptive_key_when_fixed": ('[simulation]\nintegrator = "fixed"\nrtol = 1e-3\n', "simulation.rtol: applies to"),
+    "levels_too_many": ("[simulation]\nlevels = 60\n", "simulation.levels"),
+    "rtol_nan": ("[simulation]\nrtol = nan\n", "simulation.rtol"),
     "huge_integer": ("[robot]\nm_c = " + "9" * 400 + "\n", "robot.m_c"),
     "list_for_scalar": ("[robot]\nm_c = [32.0, 33.0]\n", "robot.m_c"),
     "T_list": ("[simulation]\nT = [1, 2]\n", "simulation.T"),
     "eps_s_list": ("[simulation]\neps_s = [1, 2]\n", "simulation.eps_s"),
-    "h_underflow": ("[simulation]\nh = 1e-320\nh_start = 1e-320\n", "simulation"),
-    "tiny_step": ("[simulation]\nh = 1e-7\nh_start = 1e-7\n", "simulation.h"),
+    "h_underflow": ('[simulation]\nintegrator = "fixed"\nh = 1e-320\nh_start = 1e-320\n', "simulation"),
+    "tiny_step": ('[simulation]\nintegrator = "fixed"\nh = 1e-7\nh_start = 1e-7\n', "simulation.h"),
     "huge_T": ("[simulation]\nT = 1e6\n", "simulation"),
     "asgrc_nan": ("[asgrc]\nG = nan\n", "asgrc.G"),
     "asgrc_negative": ("[asgrc]\nalpha = [-1, 1, 1]\n", "asgrc.alpha"),
@@ -62,9 +67,9 @@ def test_a_malformed_scenario_is_one_line_and_exit_2(case, tmp_path):
 
 def test_the_limits_can_be_lifted_explicitly(tmp_path):
     f = tmp_path / "s.toml"
-    f.write_text("[simulation]\nT = 0.1\nh = 1e-6\nh_start = 1e-6\nsample = 0.05\n")
+    f.write_text('[simulation]\nintegrator = "fixed"\nT = 0.1\nh = 1e-6\nh_start = 1e-6\nsample = 0.05\n')
     assert cli("simulate", "--scenario", str(f), "--out", str(tmp_path / "o")).returncode == 0  # 1e5 steps: allowed
-    sc = wmrsab.paper_scenario(simulation={"h": 1e-6, "h_start": 1e-6})
+    sc = wmrsab.paper_scenario(simulation={"integrator": "fixed", "h": 1e-6, "h_start": 1e-6})
     with pytest.raises(ScenarioError, match="limit"):
         wmrsab.simulate(sc)
 

@@ -28,7 +28,8 @@ def test_paper_run_converges_and_indices_are_defined_as_77_80():
     # posture error small at the end (the disturbances leave a small oscillation)
     assert np.max(np.abs(np.c_[r["e_p1"], r["e_p2"]][r.t > 80])) < 0.05
     # (77)-(80) recomputed by the trapezoid rule from a densely sampled 10 s run
-    r = wmrsab.simulate(wmrsab.paper_scenario(simulation={"T": 10.0, "h": 5e-4, "h_start": 5e-4, "sample": 5e-4}))
+    dense = {"T": 10.0, "integrator": "fixed", "h": 5e-4, "h_start": 5e-4, "sample": 5e-4}
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation=dense))
     T = r.scenario.simulation.T
     checks = {
         "e1": r["e_p1"] ** 2 + r["e_p2"] ** 2,
@@ -41,7 +42,7 @@ def test_paper_run_converges_and_indices_are_defined_as_77_80():
 
 
 def test_indices_move_less_than_0p1_percent_when_the_step_is_halved():
-    sc = wmrsab.paper_scenario()
+    sc = wmrsab.paper_scenario(simulation={"integrator": "fixed"})
     half = _with_sim(sc, h=sc.simulation.h / 2, h_start=sc.simulation.h_start / 2)
     a, b = wmrsab.simulate(sc).indices, wmrsab.simulate(half).indices
     for k in a:
@@ -125,7 +126,7 @@ def test_open_loop_straight_line_reaches_the_closed_form_speed():
 
 
 def test_divergence_is_a_status_and_keeps_the_series():
-    sim = {"h": 0.25, "h_start": 0.25, "sample": 0.25, "refine_on_divergence": False}  # 25x the default step
+    sim = {"integrator": "fixed", "h": 0.25, "h_start": 0.25, "sample": 0.25, "refine_on_divergence": False}
     r = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))
     assert r.status == "diverged" and "diverged at t =" in r.message
     assert 1 < len(r.t) < 401 and np.all(np.isfinite(r.states))
@@ -133,10 +134,13 @@ def test_divergence_is_a_status_and_keeps_the_series():
 
 
 def test_a_numerical_divergence_is_refined_at_a_quarter_step():
-    r = wmrsab.simulate(wmrsab.paper_scenario(simulation={"h": 0.25, "h_start": 0.25, "sample": 0.25}))
+    coarse = {"integrator": "fixed", "h": 0.25, "h_start": 0.25, "sample": 0.25}
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation=coarse))
     assert r.status == "ok" and r.scenario.simulation.h == 0.0625
     assert "after a numerical divergence at h = 0.25 s" in r.message
-    r = wmrsab.simulate(wmrsab.paper_scenario(simulation={"h": 1.0, "h_start": 1.0, "sample": 1.0}))
+    r = wmrsab.simulate(
+        wmrsab.paper_scenario(simulation={"integrator": "fixed", "h": 1.0, "h_start": 1.0, "sample": 1.0})
+    )
     assert r.status == "diverged" and "and again at a quarter of the step" in r.message
 
 

@@ -98,7 +98,9 @@ def test_resume_computes_only_missing_runs_and_refuses_another_spec(tmp_path):
 
 
 def test_a_divergent_run_is_a_row_not_a_crash(tmp_path):
-    base = {"simulation": {"T": 5.0, "sample": 0.25, "t_start": 0.0, "refine_on_divergence": False}}
+    base = {
+        "simulation": {"T": 5.0, "sample": 0.25, "integrator": "fixed", "t_start": 0.0, "refine_on_divergence": False}
+    }
     sw = from_dict({"base": base, "grid": {"simulation.h": [0.025, 0.25]}}, "t")
     rows = execute(sw, tmp_path / "d", workers=2).set_index("simulation.h")
     assert rows.loc[0.25, "status"] == "diverged" and rows.loc[0.025, "status"] != "diverged"
@@ -157,7 +159,7 @@ def _slow_sweep_of_40():
     """Runs slow enough (h = 2.5 ms) that the sweep is still going when a worker is killed."""
     return from_dict(
         {
-            "base": {"simulation": {"h": 0.0025, "h_start": 0.0025}},
+            "base": {"simulation": {"integrator": "fixed", "h": 0.0025, "h_start": 0.0025}},
             "grid": {"gains.k3": [30 + 5 * k for k in range(40)]},
         },
         "t",

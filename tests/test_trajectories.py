@@ -32,7 +32,7 @@ CALM = {"a1": [0.0] * 3, "b1": [0.0] * 3, "a2": 0.0, "b2": 0.0}
 
 @pytest.mark.parametrize("start", list(CIRCLE_BEFORE))
 def test_the_circle_through_the_new_machinery_gives_the_same_indices(start):
-    r = wmrsab.simulate(wmrsab.paper_scenario(ic=start))
+    r = wmrsab.simulate(wmrsab.paper_scenario(ic=start, simulation={"integrator": "fixed"}))  # as computed then
     for k, before in zip(("e1", "e2", "e3", "e4"), CIRCLE_BEFORE[start]):
         assert r.indices[k] == pytest.approx(before, rel=1e-12), k
 

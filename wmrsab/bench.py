@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import math
 import statistics
 import time
 from typing import Any
@@ -50,7 +51,8 @@ SMOOTH = {"switching": "smooth", "friction_sign": "smooth"}
 
 def cvodes_peer(sc: Scenario, rtol: float):
     """CasADi's SUNDIALS CVODES on the generated closed loop (its expression graph, JIT-compiled with
-    its exact Jacobian), from 0 to T in one call. Returns the integrator (built before any timing)."""
+    its exact Jacobian), from 0 to T in one call with the states at every sample time. Returns the
+    integrator (built before any timing)."""
     import casadi as ca
 
     model = load_model()
@@ -65,7 +67,9 @@ def cvodes_peer(sc: Scenario, rtol: float):
         "abstol": rtol * 1e-2,
         "max_num_steps": 10**7,
     }
-    return ca.integrator("cvodes", "cvodes", dae, 0.0, [sc.simulation.T], opts)
+    sim = sc.simulation
+    grid = [sim.sample * k for k in range(1, round(sim.T / sim.sample) + 1)]  # the states at every sample, as ours
+    return ca.integrator("cvodes", "cvodes", dae, 0.0, grid, opts)
 
 
 def _indices(model, xf, T: float) -> dict[str, float]:
@@ -77,7 +81,7 @@ def run_cvodes(F, sc: Scenario) -> tuple[dict[str, float], int]:
     out = F(x0=initial_state(sc), p=parameter_vector(sc))
     import numpy as np
 
-    return _indices(model, np.asarray(out["xf"]).ravel(), sc.simulation.T), int(F.stats()["nsteps"])
+    return _indices(model, np.asarray(out["xf"])[:, -1], sc.simulation.T), int(F.stats()["nsteps"])
 
 
 def cvodes_on_sign_law(sc: Scenario, rtol: float, budget: float) -> tuple[float, int, float]:
@@ -107,42 +111,129 @@ def cvodes_on_sign_law(sc: Scenario, rtol: float, budget: float) -> tuple[float,
     return reached, steps, time.perf_counter() - start
 
 
+FIXED = {"integrator": "fixed"}  # the fixed-step schedule of the earlier releases: 5 ms over 1 s, then 10 ms
+
+
+def _error(idx: dict[str, float], ref: dict[str, float]) -> float:
+    return max(abs(idx[k] - ref[k]) / abs(ref[k]) for k in ref)
+
+
 def peer_table(repeat: int, budget: float) -> list[str]:
-    """The compiled loop against CVODES: smoothed switching (both converge) and the sign law."""
+    """The compiled loop (adaptive and fixed step) against CVODES: smoothed switching (both
+    converge) and the sign law. Every row's time is the integration to T with the states at the
+    2,001 sample times; the compiled rows' whole simulate() (outputs, Python) is the last column."""
+    import numpy as np
+
     from wmrsab.scenario import with_changes
 
     smooth = with_changes(Scenario(), {"simulation": SMOOTH})
     ref_idx, _ = run_cvodes(cvodes_peer(smooth, 1e-11), smooth)  # a tight, independent reference
-    t_c, r_c = _timed(lambda: simulate(smooth), repeat)
-    steps_c = round(smooth.simulation.t_start / smooth.simulation.h_start) + round(
-        (smooth.simulation.T - smooth.simulation.t_start) / smooth.simulation.h
-    )
-    rows = [("compiled ETDRK4 (fixed step)", t_c, steps_c, r_c.indices)]  # type: ignore[attr-defined]
+    rows = []
+    for label, changes in (("compiled ETDRK4, adaptive (default)", {}), ("compiled ETDRK4, fixed step", FIXED)):
+        sc = with_changes(smooth, {"simulation": changes})
+        integrate = _integration_only(sc)
+        t_int, (idx, steps) = _timed(integrate, repeat)
+        t_sim, _ = _timed(lambda sc=sc: simulate(sc), repeat)
+        rows.append((label, t_int, steps, idx, t_sim))
     for rtol in (1e-6, 1e-8):
         F = cvodes_peer(smooth, rtol)
         t_v, (idx, steps) = _timed(lambda F=F: run_cvodes(F, smooth), repeat)
-        rows.append((f"CVODES rtol {rtol:g} (JIT, exact Jacobian)", t_v, steps, idx))
+        rows.append((f"CVODES rtol {rtol:g} (JIT, exact Jacobian)", t_v, steps, idx, np.nan))
+    t_ref = rows[0][1]
     lines = [
         "smoothed switching and friction (tanh, eps 0.01), T = 100 s; reference: CVODES rtol 1e-11",
-        f"{'back end':<44}{'time (s)':>10}{'steps':>9}{'ratio to compiled':>19}{'worst index rel. error':>24}",
-    ]
-    for name, t, steps, idx in rows:
-        err = max(abs(idx[k] - ref_idx[k]) / abs(ref_idx[k]) for k in idx)
-        lines.append(f"{name:<44}{t:>10.4f}{steps:>9d}{t / t_c:>19.2f}{err:>24.1e}")
-    paper = Scenario()
-    t_p, _ = _timed(lambda: simulate(paper), repeat)
-    reached, steps, wall = cvodes_on_sign_law(paper, 1e-6, budget)
-    lines += [
         (
-            f"paper's sign law (63), (70): compiled ETDRK4 {t_p:.4f} s for T = {paper.simulation.T:g} s; "
-            f"CVODES rtol 1e-6 reached t = {reached:g} s in {wall:.1f} s ({steps} steps, budget {budget:g} s)"
+            f"{'back end':<44}{'time (s)':>10}{'steps':>8}{'ratio to adaptive':>19}{'worst index rel. error':>24}"
+            f"{'simulate() (s)':>16}"
         ),
     ]
+    for name, t, steps, idx, t_sim in rows:
+        lines.append(
+            f"{name:<44}{t:>10.4f}{steps:>8d}{t / t_ref:>19.2f}{_error(idx, ref_idx):>24.1e}"
+            + (f"{'-':>16}" if math.isnan(t_sim) else f"{t_sim:>16.4f}")
+        )
+    paper = Scenario()
+    t_p, (_, steps_p) = _timed(_integration_only(paper), repeat)
+    reached, steps, wall = cvodes_on_sign_law(paper, 1e-6, budget)
+    lines.append(
+        f"paper's sign law (63), (70): compiled ETDRK4 (adaptive) {t_p:.4f} s for T = {paper.simulation.T:g} s "
+        f"({steps_p} steps); CVODES rtol 1e-6 reached t = {reached:g} s in {wall:.1f} s ({steps} steps, "
+        f"budget {budget:g} s)"
+    )
     if reached > 0:
         lines.append(
             f"  CVODES projected to T: {wall * paper.simulation.T / reached:.1f} s, "
             f"{wall * paper.simulation.T / reached / t_p:.0f} x the compiled loop"
         )
+    return lines
+
+
+def _integration_only(sc: Scenario):
+    """A callable that integrates sc over [0, T] in compiled code with the states at the sample
+    times (what the CVODES rows do too): (indices, steps taken)."""
+    from wmrsab.reference import build
+    from wmrsab.simulate import integrate
+
+    model = load_model()
+
+    def run():
+        ref = build(sc)
+        states, _, _, _, extra = integrate(sc, "auto", ref)
+        return _indices(model, states[-1], sc.simulation.T), int(extra["steps_accepted"])
+
+    return run
+
+
+def paper_accuracy(repeat: int) -> list[str]:
+    """The paper run (sign law) at the defaults: its time and every index against a converged
+    fixed-step reference (h = 0.25 ms), and its change when rtol and atol are divided by 10."""
+    from wmrsab.scenario import with_changes
+
+    paper = Scenario()
+    ref = simulate(with_changes(paper, {"simulation": {"integrator": "fixed", "h": 2.5e-4, "h_start": 2.5e-4}}))
+    t_p, r = _timed(lambda: simulate(paper), repeat)
+    sim = paper.simulation
+    tight = simulate(with_changes(paper, {"simulation": {"rtol": sim.rtol / 10, "atol": sim.atol / 10}}))
+    lines = [
+        (
+            f"paper run (sign law, T = {sim.T:g} s) at the defaults: simulate() {t_p:.4f} s (median of {repeat}), "
+            f"{r.extra['steps_accepted']} steps + {r.extra['steps_rejected']} rejected, smallest "
+            f"{r.extra['h_smallest']:.3g} s"
+        ),
+        f"{'index':<8}{'adaptive':>14}{'fixed h = 0.25 ms':>20}{'rel. error':>12}{'rtol/10 change':>16}",
+    ]
+    for k in r.indices:
+        lines.append(
+            f"{k:<8}{r.indices[k]:>14.7g}{ref.indices[k]:>20.7g}"
+            f"{abs(r.indices[k] - ref.indices[k]) / abs(ref.indices[k]):>12.1e}"
+            f"{abs(r.indices[k] - tight.indices[k]) / abs(tight.indices[k]):>16.1e}"
+        )
+    return lines
+
+
+def far_start_grid() -> list[str]:
+    """147 starts up to 8 m from the reference's start (7 x 7 positions, 3 headings), adaptive
+    and at the fixed steps that diverged before (25 ms) or held (10 ms)."""
+    import itertools
+
+    import numpy as np
+
+    from wmrsab.scenario import with_changes
+
+    starts = list(itertools.product(np.linspace(-6, 10, 7), np.linspace(-8, 8, 7), (0.0, 2 * np.pi / 3, 4 * np.pi / 3)))
+    lines = [f"{len(starts)} far starts (x in [-6, 10], y in [-8, 8], three headings), T = 100 s:"]
+    for label, sim in (
+        ("adaptive (default)", {}),
+        ("fixed h = 25 ms", {"integrator": "fixed", "h": 0.025, "h_start": 0.025, "refine_on_divergence": False}),
+        ("fixed h = 10 ms", {"integrator": "fixed", "refine_on_divergence": False}),
+    ):
+        t0, diverged = time.perf_counter(), 0
+        for x, y, th in starts:
+            r = simulate(
+                with_changes(Scenario(), {"initial": {"q": [float(x), float(y), float(th)]}, "simulation": sim})
+            )
+            diverged += r.status != "ok"
+        lines.append(f"  {label:<22} diverged {diverged:>3} of {len(starts)}, {time.perf_counter() - t0:6.2f} s in all")
     return lines
 
 
@@ -188,6 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rtol", type=float, default=1e-6, help="SciPy baseline tolerance")
     ap.add_argument("--sweep-runs", type=int, default=200, help="runs in the sweep throughput test (0: skip)")
     ap.add_argument("--peer-budget", type=float, default=20.0, help="wall seconds for CVODES on the sign law (0: skip)")
+    ap.add_argument("--no-grid", dest="grid", action="store_false", help="skip the 147 far starts")
     args = ap.parse_args(argv)
     sc = Scenario()
     engine("auto")  # compile (or find) the library before timing
@@ -195,7 +287,11 @@ def main(argv: list[str] | None = None) -> int:
     t_vm, _ = _timed(lambda: simulate(sc, backend="vm"), 1)
     t_sp, idx_sp = _timed(lambda: scipy_baseline(sc, args.rtol), 1)
     idx_c = r_c.indices  # type: ignore[attr-defined]
-    print(f"paper run, T = {sc.simulation.T:g} s, ETDRK4 h = {sc.simulation.h:g} s (compiled: median of {args.repeat})")
+    sim = sc.simulation
+    print(
+        f"paper run, T = {sim.T:g} s, adaptive ETDRK4 (h_max = {sim.h_max:g} s, rtol = {sim.rtol:g}, "
+        f"atol = {sim.atol:g}; compiled: median of {args.repeat})"
+    )
     print(f"{'back end':<28}{'time (s)':>12}{'ratio to compiled':>20}")
     for name, t in (
         ("compiled C (one call)", t_c),
@@ -208,9 +304,14 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"  {k}: compiled {idx_c[k]:.6g}  scipy {idx_sp[k]:.6g}  rel diff {abs(idx_c[k] - idx_sp[k]) / abs(idx_sp[k]):.1e}"
         )
+    for line in paper_accuracy(args.repeat):
+        print(line)
     if args.peer_budget > 0:
         print("the strongest peer, CasADi's CVODES, on the same generated loop:")
         for line in peer_table(args.repeat, args.peer_budget):
+            print(line)
+    if args.grid:
+        for line in far_start_grid():
             print(line)
     if args.sweep_runs > 0:
         rates = sweep_rates(args.sweep_runs)

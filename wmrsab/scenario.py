@@ -104,6 +104,17 @@ def _whole(ratio: float) -> bool:
     return math.isfinite(ratio) and abs(ratio - round(ratio)) <= 1e-9 * max(ratio, 1.0)
 
 
+# the step settings of each integrator
+STEP_KEYS = {
+    "adaptive": ("h_max", "levels", "rtol", "atol"),
+    "fixed": ("h", "h_start", "t_start", "refine_on_divergence"),
+}
+
+
+def _entry(section: str, key: str) -> dict[str, Any]:
+    return next(e for e in entries() if e["section"] == section and e["key"] == key)
+
+
 def _check_simulation(sim: Any) -> None:
     """The integrator's own consistency: whole numbers of steps per output sample, of samples per
     horizon (the indices integrate over exactly [0, T]), and at least one sample after t = 0."""
@@ -112,11 +123,19 @@ def _check_simulation(sim: Any) -> None:
             f"simulation.T: must be a whole multiple of simulation.sample = {sim.sample:g} s, got T = {sim.T:g} s "
             "(the indices (77)-(80) integrate over exactly [0, T])"
         )
-    for name in ("h", "h_start"):
+    own = STEP_KEYS[sim.integrator]
+    for other, keys in STEP_KEYS.items():  # the other integrator's keys, set: refused, not ignored
+        for key in keys:
+            if other != sim.integrator and getattr(sim, key) != _default(_entry("simulation", key)):
+                raise ScenarioError(
+                    f"simulation.{key}: applies to integrator = '{other}' only, and integrator = "
+                    f"'{sim.integrator}' (set integrator = '{other}', or use {', '.join(own)})"
+                )
+    for name in ("h_max",) if sim.integrator == "adaptive" else ("h", "h_start"):
         ratio = sim.sample / getattr(sim, name)
         if not _whole(ratio):
             raise ScenarioError(f"simulation.sample: must be a whole multiple of simulation.{name}")
-    if sim.t_start > 0:
+    if sim.integrator == "fixed" and sim.t_start > 0:
         ratio = sim.t_start / sim.sample
         if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1):
             raise ScenarioError("simulation.t_start: must be a whole multiple of simulation.sample")
@@ -244,7 +263,8 @@ def check_size(sc: Any, n_values: int) -> None:
         return
     sim = sc.simulation
     t_start = min(sim.t_start, sim.T)
-    steps = t_start / sim.h_start + (sim.T - t_start) / sim.h
+    # adaptive: the fewest steps it may take (error control decides the rest)
+    steps = sim.T / sim.h_max if sim.integrator == "adaptive" else t_start / sim.h_start + (sim.T - t_start) / sim.h
     samples = sim.T / sim.sample + 1
     if not steps <= MAX_STEPS:
         raise ScenarioError(

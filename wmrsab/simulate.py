@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from wmrsab._runtime.engine import engine
+from wmrsab._runtime.engine import Adaptive, engine
 from wmrsab._runtime.generated import Model, load_model
 from wmrsab.errors import StaleGeneratedCode
 from wmrsab.reference import ReferenceData
@@ -103,8 +103,10 @@ def initial_state(sc: Scenario, model: Model | None = None, ref: ReferenceData |
 def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     """Run one scenario over [0, T]. A run that diverges keeps its series up to that point.
 
-    With simulation.refine_on_divergence (the default) a divergence is checked once at a quarter
-    of both steps: if the finer run completes, the divergence was the integrator's (a stability
+    The default integrator is error-controlled (steps h_max / 2^k on a dyadic grid through every
+    sample time); a divergence there is the loop's, or a step-size underflow named in the message.
+    With integrator = "fixed" and simulation.refine_on_divergence (the default) a divergence is
+    checked once at a quarter of both steps: if the finer run completes, the divergence was the integrator's (a stability
     limit of the fixed linear part when the robot turns fast) and the finer run is returned; if it
     diverges again, the finer run is returned with both messages."""
     model = load_model()
@@ -112,7 +114,7 @@ def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     ref = build_reference(sc)
     first = _simulate(sc, backend, ref)
     sim = sc.simulation
-    if first.status == "ok" or not sim.refine_on_divergence:
+    if first.status == "ok" or not sim.refine_on_divergence or sim.integrator == "adaptive":
         return first
     fine_sim = replace(sim, h=sim.h / 4, h_start=sim.h_start / 4, refine_on_divergence=False)
     fine = _simulate(replace(sc, simulation=fine_sim), backend, ref)
@@ -135,11 +137,73 @@ def _simulate(sc: Scenario, backend: str, ref: ReferenceData) -> Result:
     p = parameter_vector(sc, model)
     x0 = initial_state(sc, model, ref)
     variant = sim.variant
+    states, t, status, message, extra = integrate(sc, backend, ref, p, x0)
+    outputs = eng.outputs(variant, t, states, p, ref)
+    indices = (
+        indices_from_states(states, model.state, sim.T) if status == "ok" else dict.fromkeys(INDEX_NAMES, math.nan)
+    )
+    return from_arrays(
+        sc, t, states, model.state, outputs, model.outputs, Status(status), message,
+        indices=indices, engine=eng.name, reference=ref, plant=f"analytic ({variant})", extra=extra,
+    )  # fmt: skip
+
+
+def integrate(
+    sc: Scenario, backend: str, ref: ReferenceData, p: np.ndarray | None = None, x0: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, str, str, dict[str, Any]]:
+    """The states at the sample times over [0, T] (fewer when the run diverged): states, t, status,
+    message and the integrator's counts."""
+    model = load_model()
+    eng = engine(backend)
+    p = parameter_vector(sc, model) if p is None else p
+    x0 = initial_state(sc, model, ref) if x0 is None else x0
+    run = _run_adaptive if sc.simulation.integrator == "adaptive" else _run_fixed
+    blocks, times, status, message, extra = run(eng, sc.simulation.variant, x0, p, sc, ref)
+    return np.vstack(blocks), np.concatenate(times), status, message, extra
+
+
+def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Scenario, ref: ReferenceData):
+    sim = sc.simulation
+    a = Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol)
+    c = eng.step_ladder(variant, p, ref, a)
+    n_out = round(sim.T / sim.sample)
+    sub = round(sim.sample / sim.h_max)
+    per_call = max(1, CHUNK_STEPS // sub)
+    blocks, times = [x0[None, :]], [np.array([0.0])]
+    status, message, x = "ok", "completed", x0
+    for k0 in range(0, n_out, per_call):
+        k1 = min(n_out, k0 + per_call)
+        raw = eng.run_adaptive(variant, x, p, c, k0 * sim.sample, k1 - k0, sub, ref, a)
+        blocks.append(raw.states[1:])
+        times.append(sim.sample * np.arange(k0 + 1, k0 + len(raw.states)))
+        x = raw.states[-1]
+        if not raw.completed:
+            status = "diverged"
+            last = times[-1][-1] if len(times[-1]) else k0 * sim.sample
+            message = f"diverged at t = {a.t_fail:.4g} s (non-finite or |state| > {BLOWUP:g}); series kept up to t = {last:.4g} s"
+            break
+    if a.forced:
+        message += (
+            f"; {a.forced} steps at the smallest step h_max / 2^levels = {sim.h_max / 2**sim.levels:.3g} s were "
+            "accepted above tolerance (a discontinuity, such as the sign law's switching)"
+        )
+    extra = {
+        "integrator": "adaptive",
+        "steps_accepted": a.accepted,
+        "steps_rejected": a.rejected,
+        "steps_forced": a.forced,
+        "h_smallest": a.h_smallest,
+    }
+    return blocks, times, status, message, extra
+
+
+def _run_fixed(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Scenario, ref: ReferenceData):
+    sim = sc.simulation
     t_start = min(sim.t_start, sim.T)
     phases = [(0.0, t_start, sim.h_start), (t_start, sim.T, sim.h)] if t_start > 0 else [(0.0, sim.T, sim.h)]
     blocks, times = [x0[None, :]], [np.array([0.0])]
     status, message = "ok", "completed"
-    x = x0
+    x, steps = x0, 0
     for t0, t1, h in phases:
         n_out = round((t1 - t0) / sim.sample)
         if n_out <= 0:
@@ -159,15 +223,7 @@ def _simulate(sc: Scenario, backend: str, ref: ReferenceData) -> Result:
                 last = times[-1][-1] if len(times[-1]) else tk
                 message = f"diverged at t = {tk + raw.bad_step * h:.4g} s (non-finite or |state| > {BLOWUP:g}); series kept up to t = {last:.4g} s"
                 break
+            steps += (len(raw.states) - 1) * sub
         if status != "ok":
             break
-    states = np.vstack(blocks)
-    t = np.concatenate(times)
-    outputs = eng.outputs(variant, t, states, p, ref)
-    indices = (
-        indices_from_states(states, model.state, sim.T) if status == "ok" else dict.fromkeys(INDEX_NAMES, math.nan)
-    )
-    return from_arrays(
-        sc, t, states, model.state, outputs, model.outputs, Status(status), message,
-        indices=indices, engine=eng.name, reference=ref, plant=f"analytic ({variant})",
-    )  # fmt: skip
+    return blocks, times, status, message, {"integrator": "fixed", "steps_accepted": steps}

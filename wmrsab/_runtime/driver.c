@@ -5,6 +5,14 @@
 #include <stdlib.h>
 #include <string.h>
 #include "wmrsab_model.h"
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#define FTZ_ON() unsigned int csr_saved_ = _mm_getcsr(); _mm_setcsr(csr_saved_ | 0x8040)
+#define FTZ_OFF() _mm_setcsr(csr_saved_)
+#else
+#define FTZ_ON() do {} while (0)
+#define FTZ_OFF() do {} while (0)
+#endif
 
 typedef int (*eval_t)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
 typedef int (*work_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
@@ -48,7 +56,7 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
   casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1));
   casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1));
   const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 6 ? sz_arg : 6));
-  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > 1 ? sz_res : 1));
+  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > 2 ? sz_res : 2));
   double* x = malloc(sizeof(double) * nx);
   double* xn = malloc(sizeof(double) * nx);
   double t;
@@ -62,6 +70,7 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
   memcpy(x, x0, sizeof(double) * nx);
   memcpy(out, x0, sizeof(double) * nx);
   *bad_step = -1;
+  FTZ_ON();
   for (k = 1; k <= n_out && ok; ++k) {
     for (j = 0; j < sub; ++j) {
       long n = (k - 1) * sub + j;
@@ -70,7 +79,7 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
       pp_eval(n_pp, breaks, coefs, t + 0.5 * h, dd + ND);
       pp_eval(n_pp, breaks, coefs, t + h, dd + 2 * ND);
       arg[0] = &t; arg[1] = x; arg[2] = &h; arg[3] = p; arg[4] = c; arg[5] = dd;
-      res[0] = xn;
+      res[0] = xn; res[1] = NULL; /* the error estimate is not needed at a fixed step */
       if (f(arg, res, iw, w, 0)) { ok = 0; *bad_step = n; break; }
       for (i = 0; i < nx; ++i) {
         if (!isfinite(xn[i]) || fabs(xn[i]) > BLOWUP) { ok = 0; break; }
@@ -82,7 +91,102 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
     memcpy(out + k * nx, x, sizeof(double) * nx);
     done = k;
   }
+  FTZ_OFF();
   free(iw); free(w); free(arg); free(res); free(x); free(xn);
+  return done;
+}
+
+/* Error-controlled steps h_max / 2^k, k = 0..levels, on a dyadic grid: positions count in units
+ * of the smallest step, a step of level k starts only at a multiple of its own length, so every
+ * sample time (a multiple of h_max) is reached exactly and t carries no accumulated round-off.
+ * A step is accepted when max_i |err_i| / (atol + rtol max(|x_i|, |x_next_i|)) <= 1. The estimate
+ * is of second order (error ~ h^3): the step doubles when the norm is below 1/16 (twice below what
+ * doubling would bring back to 1/2), and a rejection halves it as often as the norm asks.
+ * c holds levels + 1 coefficient rows of ncoef values. *level carries the current level between
+ * calls. info[0..2] accumulate accepted steps, rejected steps and the smallest step taken. A step
+ * at the smallest size is accepted even above tolerance (a step floor: the sign law's switching
+ * would otherwise collapse the step) and counted in info[4]. On a non-finite or blown-up state
+ * info[3] is the time. Returns the samples written (n_out if done). */
+static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const double* p, const double* c,
+                         long ncoef, int levels, long n_pp, const double* breaks, const double* coefs,
+                         double t0, double h_max, long n_out, long sub, double rtol, double atol,
+                         double* out, int* level, double* info) {
+  double dd[3 * ND];
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  wk(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1));
+  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1));
+  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 6 ? sz_arg : 6));
+  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > 2 ? sz_res : 2));
+  double* x = malloc(sizeof(double) * nx);
+  double* xn = malloc(sizeof(double) * nx);
+  double* er = malloc(sizeof(double) * nx);
+  const long long unit = 1LL << levels;     /* smallest steps per h_max */
+  const long long per_sample = unit * sub;  /* smallest steps per output sample */
+  const double h_min = h_max / (double)unit;
+  long long pos = 0, len;
+  long k, done = 0;
+  int i, lv = *level, ok = 1;
+  double t, h, en, a, scale;
+  if (!iw || !w || !arg || !res || !x || !xn || !er) {
+    free(iw); free(w); free(arg); free(res); free(x); free(xn); free(er);
+    return -1;
+  }
+  if (lv < 0) lv = 0;
+  if (lv > levels) lv = levels;
+  memcpy(x, x0, sizeof(double) * nx);
+  memcpy(out, x0, sizeof(double) * nx);
+  FTZ_ON();
+  for (k = 1; k <= n_out && ok; ++k) {
+    const long long end = per_sample * k;
+    while (pos < end) {
+      len = 1LL << (levels - lv);
+      while (pos % len != 0 || pos + len > end) { /* not aligned for this level: a smaller step */
+        ++lv;
+        len >>= 1;
+      }
+      h = h_min * (double)len;
+      t = t0 + h_min * (double)pos;
+      pp_eval(n_pp, breaks, coefs, t, dd);
+      pp_eval(n_pp, breaks, coefs, t + 0.5 * h, dd + ND);
+      pp_eval(n_pp, breaks, coefs, t + h, dd + 2 * ND);
+      arg[0] = &t; arg[1] = x; arg[2] = &h; arg[3] = p; arg[4] = c + ncoef * lv; arg[5] = dd;
+      res[0] = xn; res[1] = er;
+      if (f(arg, res, iw, w, 0)) { ok = 0; info[3] = t; break; }
+      en = 0.0;
+      for (i = 0; i < nx; ++i) {
+        scale = atol + rtol * fmax(fabs(x[i]), fabs(xn[i]));
+        a = fabs(er[i]) / scale;
+        if (isnan(a)) { en = INFINITY; break; } /* a non-finite estimate is a rejection */
+        if (a > en) en = a;
+      }
+      if (en > 1.0 && lv >= levels) { /* the step floor: accepted and counted (a discontinuity) */
+        info[4] += 1.0;
+        en = 1.0;
+      }
+      if (en <= 1.0) {
+        for (i = 0; i < nx; ++i) {
+          if (!isfinite(xn[i]) || fabs(xn[i]) > BLOWUP) { ok = 0; break; }
+        }
+        if (!ok) { info[3] = t; break; }
+        memcpy(x, xn, sizeof(double) * nx);
+        pos += len;
+        info[0] += 1.0;
+        if (h < info[2]) info[2] = h;
+        if (en < 0.0625 && lv > 0) --lv; /* alignment is checked before the next step */
+      } else {
+        info[1] += 1.0;
+        ++lv;
+        if (en > 64.0 && lv < levels) ++lv; /* far off: the error falls 8x per halving */
+      }
+    }
+    if (!ok) break;
+    memcpy(out + k * nx, x, sizeof(double) * nx);
+    done = k;
+  }
+  FTZ_OFF();
+  *level = lv;
+  free(iw); free(w); free(arg); free(res); free(x); free(xn); free(er);
   return done;
 }
 
@@ -117,6 +221,14 @@ static int eval_outputs(eval_t f, work_t wk, int nx, int ny, long n, const doubl
                          long* bad_step) {                                               \
     return run(step_##name, step_##name##_work, nx, x0, p, c, n_pp, breaks, coefs, t0, h, \
                n_out, sub, out, bad_step);                                               \
+  }                                                                                      \
+  long wmrsab_run_adaptive_##name(int nx, const double* x0, const double* p, const double* c, \
+                                  long ncoef, int levels, long n_pp, const double* breaks, \
+                                  const double* coefs, double t0, double h_max, long n_out, \
+                                  long sub, double rtol, double atol, double* out,         \
+                                  int* level, double* info) {                              \
+    return run_adaptive(step_##name, step_##name##_work, nx, x0, p, c, ncoef, levels, n_pp, \
+                        breaks, coefs, t0, h_max, n_out, sub, rtol, atol, out, level, info); \
   }                                                                                      \
   int wmrsab_outputs_##name(int nx, int ny, long n, const double* ts, const double* xs,  \
                             const double* p, long n_pp, const double* breaks,            \

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import warnings
 from dataclasses import dataclass
@@ -11,7 +12,7 @@ from functools import cache
 import numpy as np
 
 from wmrsab._runtime.compile import compiled_library
-from wmrsab._runtime.etd import coefficients
+from wmrsab._runtime.etd import coefficients, ladder
 from wmrsab._runtime.generated import Model, load_model
 from wmrsab.errors import CompilerUnavailable, WmrsabError
 from wmrsab.reference import ReferenceData
@@ -25,6 +26,25 @@ class RawRun:
     states: np.ndarray  # (n_done + 1, nx)
     completed: bool
     bad_step: int  # index of the failing step, -1 when completed
+
+
+@dataclass
+class Adaptive:
+    """The error-controlled run's settings and its running state across chunked calls."""
+
+    h_max: float
+    levels: int
+    rtol: float
+    atol: float
+    level: int = -1  # current step level (-1: start at the middle of the ladder)
+    accepted: int = 0
+    rejected: int = 0
+    h_smallest: float = float("inf")
+    t_fail: float = float("nan")
+    forced: int = 0  # steps at the smallest size accepted above tolerance (the step floor)
+
+    def start_level(self) -> int:
+        return self.levels // 2 if self.level < 0 else self.level
 
 
 def _ptr(a: np.ndarray):
@@ -59,10 +79,16 @@ class _Engine:
                 f"loop {variant}: state of size {len(x)} and parameters of size {len(p)} given, model.json has {nx} and {npar}"
             )
 
+    def linear_part(self, variant: str, p: np.ndarray, ref: ReferenceData) -> np.ndarray:
+        return np.asarray(self._stiff[variant](p, ref.d(np.zeros(1))[0]), float)
+
     def step_coefficients(self, variant: str, p: np.ndarray, h: float, ref: ReferenceData) -> np.ndarray:
         """The linear part L(p, d(0)) of the step and its phi matrices for this h (one call per run)."""
-        L = np.asarray(self._stiff[variant](p, ref.d(np.zeros(1))[0]), float)
-        return np.ascontiguousarray(coefficients(L, h))
+        return np.ascontiguousarray(coefficients(self.linear_part(variant, p, ref), h))
+
+    def step_ladder(self, variant: str, p: np.ndarray, ref: ReferenceData, a: Adaptive) -> np.ndarray:
+        """The coefficient rows for h_max / 2^k, k = 0..levels."""
+        return np.ascontiguousarray(ladder(self.linear_part(variant, p, ref), a.h_max, a.levels))
 
 
 class CompiledEngine(_Engine):
@@ -89,6 +115,13 @@ class CompiledEngine(_Engine):
                 _D,
                 ctypes.POINTER(ctypes.c_long),
             ]
+            ad = getattr(self.lib, f"wmrsab_run_adaptive_{v}")
+            ad.restype = ctypes.c_long
+            ad.argtypes = [
+                ctypes.c_int, _D, _D, _D, ctypes.c_long, ctypes.c_int, ctypes.c_long, _D, _D,
+                ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_long, ctypes.c_double, ctypes.c_double,
+                _D, ctypes.POINTER(ctypes.c_int), _D,
+            ]  # fmt: skip
             out = getattr(self.lib, f"wmrsab_outputs_{v}")
             out.restype = ctypes.c_int
             out.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_long, _D, _D, _D, ctypes.c_long, _D, _D, _D]
@@ -112,6 +145,30 @@ class CompiledEngine(_Engine):
         if done < 0:
             raise WmrsabError("the compiled driver could not allocate its work memory")
         return RawRun(out[: done + 1], done == n_out, int(bad.value))
+
+    def run_adaptive(
+        self, variant: str, x0: np.ndarray, p: np.ndarray, c: np.ndarray, t0: float, n_out: int, sub: int,
+        ref: ReferenceData, a: Adaptive,
+    ) -> RawRun:  # fmt: skip
+        """n_out samples, each `sub` steps of h_max long, with error-controlled steps (updates a)."""
+        self.check_sizes(variant, x0, p)
+        nx = len(x0)
+        out = np.full((n_out + 1, nx), np.nan)
+        x0 = np.ascontiguousarray(x0, float)
+        p = np.ascontiguousarray(p, float)
+        br, cf = _pp(ref)
+        level = ctypes.c_int(a.start_level())
+        info = np.array([0.0, 0.0, np.inf, np.nan, 0.0])  # accepted, rejected, smallest h, t_fail, forced
+        done = getattr(self.lib, f"wmrsab_run_adaptive_{variant}")(
+            nx, _ptr(x0), _ptr(p), _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf), t0, a.h_max,
+            n_out, sub, a.rtol, a.atol, _ptr(out), ctypes.byref(level), _ptr(info),
+        )  # fmt: skip
+        if done < 0:
+            raise WmrsabError("the compiled driver could not allocate its work memory")
+        a.level, a.accepted, a.rejected = level.value, a.accepted + int(info[0]), a.rejected + int(info[1])
+        a.h_smallest = min(a.h_smallest, float(info[2]))
+        a.t_fail, a.forced = float(info[3]), a.forced + int(info[4])
+        return RawRun(out[: done + 1], done == n_out, -1)
 
     def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray, ref: ReferenceData) -> np.ndarray:
         ny = (
@@ -161,12 +218,57 @@ class VMEngine(_Engine):
         for k in range(n_out):
             ts = t0 + k * sub * h + offsets
             d = np.hstack([ref.d(ts), ref.d(ts + h / 2), ref.d(ts + h)]).T  # (18, sub): t, t + h/2, t + h
-            block = np.asarray(acc(ts, x, h, p, c, d))
+            block = np.asarray(acc(ts, x, h, p, c, d)[0])
             bad = ~np.all(np.isfinite(block) & (np.abs(block) <= BLOWUP), axis=0)
             if bad.any():
                 return RawRun(np.array(xs), False, k * sub + int(np.argmax(bad)))
             x = block[:, -1]
             xs.append(x)
+        return RawRun(np.array(xs), True, -1)
+
+    def run_adaptive(
+        self, variant: str, x0: np.ndarray, p: np.ndarray, c: np.ndarray, t0: float, n_out: int, sub: int,
+        ref: ReferenceData, a: Adaptive,
+    ) -> RawRun:  # fmt: skip
+        """The compiled driver's error-controlled loop, step by step on the VM (same rules, see driver.c)."""
+        step = self._step[variant]
+        unit = 1 << a.levels
+        h_min = a.h_max / unit
+        per_sample = unit * sub
+        pos, lv = 0, a.start_level()
+        x = np.asarray(x0, float)
+        xs = [x]
+        for k in range(1, n_out + 1):
+            end = per_sample * k
+            while pos < end:
+                length = 1 << (a.levels - lv)
+                while pos % length or pos + length > end:
+                    lv, length = lv + 1, length >> 1
+                h = h_min * length
+                t = t0 + h_min * pos
+                d = np.concatenate([ref.d(np.array([tt]))[0] for tt in (t, t + h / 2, t + h)])
+                xn, er = (np.asarray(v).ravel() for v in step(t, x, h, p, c[lv], d))
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    en = float(np.max(np.abs(er) / (a.atol + a.rtol * np.maximum(np.abs(x), np.abs(xn)))))
+                if math.isnan(en):  # a rejection, as in driver.c
+                    en = np.inf
+                if en > 1.0 and lv >= a.levels:  # the step floor, as in driver.c
+                    a.forced += 1
+                    en = 1.0
+                if en <= 1.0:
+                    if not np.all(np.isfinite(xn) & (np.abs(xn) <= BLOWUP)):
+                        a.level, a.t_fail = lv, t
+                        return RawRun(np.array(xs), False, -1)
+                    x, pos = xn, pos + length
+                    a.accepted += 1
+                    a.h_smallest = min(a.h_smallest, h)
+                    if en < 0.0625 and lv > 0:
+                        lv -= 1
+                else:
+                    a.rejected += 1
+                    lv += 2 if en > 64.0 and lv + 1 < a.levels else 1
+            xs.append(x)
+        a.level = lv
         return RawRun(np.array(xs), True, -1)
 
     def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray, ref: ReferenceData) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""The ETDRK4 step's coefficient input: L and its phi-function matrices, once per run and step."""
+"""The ETDRK4 step's coefficient input: L and its phi-function matrices, once per run, for the
+step h_max and its halvings h_max / 2^k (the step sizes the error-controlled driver may take)."""
 
 from __future__ import annotations
 
@@ -6,28 +7,45 @@ import numpy as np
 from scipy.linalg import expm
 
 
-def phi_matrices(A: np.ndarray) -> list[np.ndarray]:
-    """[exp(A), phi1(A), phi2(A), phi3(A)] from one exponential of an augmented matrix.
-
-    The top block row of exp([[A, I, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]]) is
-    [exp(A), phi1(A), phi2(A), phi3(A)] (Al-Mohy & Higham 2011); no division by A, so a
-    singular or nearly singular A is fine."""
+def _augmented_top(A: np.ndarray, t: float) -> np.ndarray:
+    """The top block row of exp(t M), M = [[A, I, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]]:
+    [exp(tA), t phi1(tA), t^2 phi2(tA), t^3 phi3(tA)] (Al-Mohy & Higham 2011), as the full exp(t M)."""
     n = A.shape[0]
     M = np.zeros((4 * n, 4 * n))
     M[:n, :n] = A
     for k in range(3):
         M[k * n : (k + 1) * n, (k + 1) * n : (k + 2) * n] = np.eye(n)
-    top = expm(M)[:n]
-    return [top[:, k * n : (k + 1) * n] for k in range(4)]
+    return expm(t * M)
+
+
+def ladder(L: np.ndarray, h_max: float, levels: int) -> np.ndarray:
+    """Row k: the step input c for h = h_max / 2^k, k = 0..levels: L, E, E_half, P_half, F1, F2,
+    F3, G1, G2, each column-major (see derive/integrator.py). Empty rows for a loop without a stiff
+    block (its step is classical RK4).
+
+    One exponential at the smallest half step, then squarings: exp(2tM) = exp(tM)^2 doubles the
+    step of every phi function at once (no division by L, so a singular L is fine)."""
+    n = L.shape[0]
+    if L.size == 0:
+        return np.zeros((levels + 1, 0))
+    tops: list[np.ndarray] = []
+    big = _augmented_top(L, h_max / 2 ** (levels + 1))
+    tops.append(big[:n])
+    for _ in range(levels + 1):
+        big = big @ big
+        tops.append(big[:n])
+    tops.reverse()  # tops[k] at h_max / 2^k, k = 0..levels + 1
+    rows = []
+    for k in range(levels + 1):
+        h = h_max / 2**k
+        top, half = tops[k], tops[k + 1]
+        E, hp1, hp2, hp3 = (top[:, j * n : (j + 1) * n] for j in range(4))
+        p2, p3 = hp2 / h, hp3 / h**2  # h phi2, h phi3
+        mats = [L, E, half[:, :n], half[:, n : 2 * n], hp1 - 3 * p2 + 4 * p3, 2 * p2 - 4 * p3, 4 * p3 - p2, hp1, p2]
+        rows.append(np.concatenate([m.ravel(order="F") for m in mats]))
+    return np.array(rows)
 
 
 def coefficients(L: np.ndarray, h: float) -> np.ndarray:
-    """The step's input c: L, E, E_half, P_half, F1, F2, F3, each column-major (see derive/integrator.py).
-
-    Empty for a loop without a stiff block (its step is classical RK4)."""
-    if L.size == 0:
-        return np.zeros(0)
-    E, p1, p2, p3 = phi_matrices(h * L)
-    E_half, q1, _, _ = phi_matrices(h * L / 2)
-    mats = [L, E, E_half, h / 2 * q1, h * (p1 - 3 * p2 + 4 * p3), h * (2 * p2 - 4 * p3), h * (4 * p3 - p2)]
-    return np.concatenate([m.ravel(order="F") for m in mats])
+    """The step input c for one step size h."""
+    return ladder(L, h, 0)[0]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from wmrsab._runtime.generated import load_model
 from wmrsab.compare import report as compare_report
@@ -20,13 +21,30 @@ def _q(q) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in q) + "]"
 
 
+def refined(sim: Any) -> Any:
+    """The integrator settings one refinement finer: the adaptive step's tolerances / 10 and h_max / 2,
+    or both fixed steps halved."""
+    if sim.integrator == "adaptive":
+        return replace(sim, rtol=sim.rtol / 10, atol=sim.atol / 10, h_max=sim.h_max / 2)
+    return replace(sim, h=sim.h / 2, h_start=sim.h_start / 2)
+
+
 def step_halving(sc: Scenario) -> tuple[Result, Result, dict[str, float]]:
-    """The same run with both steps halved: the relative change of each index."""
-    sim = sc.simulation
-    half = replace(sc, simulation=replace(sim, h=sim.h / 2, h_start=sim.h_start / 2))
+    """The same run one refinement finer (see refined): the relative change of each index."""
+    half = replace(sc, simulation=refined(sc.simulation))
     a, b = simulate(sc), simulate(half)
     change = relative_change(a.indices, b.indices)
     return a, b, change
+
+
+def _integrator_text(sim: Any, r: Result) -> str:
+    if sim.integrator == "adaptive":
+        return (
+            f"error-controlled ETDRK4 (h_max = {sim.h_max:g} s, rtol = {sim.rtol:g}, atol = {sim.atol:g}: "
+            f"{r.extra.get('steps_accepted', '?')} steps, {r.extra.get('steps_rejected', '?')} rejected, smallest "
+            f"{r.extra.get('h_smallest', float('nan')):.3g} s)"
+        )
+    return f"ETDRK4 with h = {sim.h:g} s (h = {sim.h_start:g} s over the first {sim.t_start:g} s)"
 
 
 def _mujoco_section(out: Path, base: Scenario) -> str:
@@ -164,8 +182,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
     sections.append(
         "# wmrsab: reproduction of Section 4\n\n"
         f"Plant variant: **{variant}** (matrices {'derived from first principles' if variant == 'derived' else 'as printed in (67)-(73)'}); "
-        f"engine: {main.engine}; horizon T = {sim.T:g} s; ETDRK4 with h = {sim.h:g} s "
-        f"(h = {sim.h_start:g} s over the first {sim.t_start:g} s); outputs every {sim.sample:g} s. "
+        f"engine: {main.engine}; horizon T = {sim.T:g} s; {_integrator_text(sim, main)}; outputs every {sim.sample:g} s. "
         "Wheel 1 = left, 2 = right. All numbers below come from this run of the code.\n"
     )
     t = comparison.tables()
@@ -247,8 +264,13 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
     sections.append(three_d)
     sections.append(
         "## Numerical convergence\n\n"
-        "The main run repeated with both steps halved; relative change of each index:\n\n"
-        "| index | h | h/2 | relative change |\n|---|---|---|---|\n"
+        + (
+            "The main run repeated with the adaptive step's rtol and atol divided by 10 and h_max halved; "
+            "relative change of each index:\n\n| index | defaults | refined | relative change |\n|---|---|---|---|\n"
+            if sim.integrator == "adaptive"
+            else "The main run repeated with both steps halved; relative change of each index:\n\n"
+            "| index | h | h/2 | relative change |\n|---|---|---|---|\n"
+        )
         + "\n".join(
             f"| {k} | {index_cell(main.indices[k])} | {index_cell(main_half.indices[k])} | {change[k]:.2e} |"
             for k in change

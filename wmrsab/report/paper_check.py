@@ -250,7 +250,9 @@ def claims(base: Any, study: list[dict[str, Any]], starts: dict[str, Any]) -> li
         }
     )
     cells, verdicts = [], []
-    fine = {"simulation": {"sample": base.simulation.h}}  # every step: chattering is visible up to 1/(2h)
+    sim = base.simulation
+    step = sim.h_max if sim.integrator == "adaptive" else sim.h
+    fine = {"simulation": {"sample": step}}  # every (largest) step: chattering is visible up to 1/(2 step)
     hf_cells, hf_verdicts, th_cells, th_verdicts = [], [], [], []
     for s in (1.0, 0.0):
         r = simulate(scaled(with_changes(base, fine), s))

@@ -1,0 +1,92 @@
+"""The error-controlled ETDRK4 step (the default integrator): accuracy against a converged fixed
+step, tolerance refinement, the VM mirror of the compiled loop, step-size underflow, far starts."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+import wmrsab
+from wmrsab.errors import ScenarioError
+
+FINE = {"integrator": "fixed", "h": 2.5e-4, "h_start": 2.5e-4}  # converged: 1e-8 on the indices at 5e-4
+
+
+def _worst(a: dict, b: dict) -> float:
+    return max(abs(a[k] - b[k]) / abs(b[k]) for k in b)
+
+
+@pytest.mark.parametrize("switching", ["sign", "smooth"])
+def test_defaults_are_within_1e_4_of_a_converged_fixed_step(switching):
+    sim = {"T": 20.0, "switching": switching, "friction_sign": switching}
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))
+    ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE}))
+    assert r.status == "ok" and r.extra["integrator"] == "adaptive"
+    assert _worst(r.indices, ref.indices) < 1e-4
+    # the states at every sample, not only the indices at T
+    assert np.max(np.abs(r.q - ref.q)) < 1e-4
+
+
+@pytest.mark.parametrize("switching", ["sign", "smooth"])
+def test_tightening_the_tolerance_converges_towards_the_reference(switching):
+    sim = {"T": 20.0, "switching": switching, "friction_sign": switching}
+    ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE})).indices
+    errors, steps = [], []
+    for rtol in (1e-2, 1e-3, 1e-4):
+        r = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, "rtol": rtol, "atol": rtol * 1e-2}))
+        assert r.status == "ok", r.message
+        errors.append(_worst(r.indices, ref))
+        steps.append(r.extra["steps_accepted"])
+    assert steps[0] < steps[1] < steps[2]  # the tolerance is what sets the step
+    assert errors[2] < errors[0] / 3 and errors[2] < 1e-5, errors
+
+
+def test_outputs_land_exactly_on_the_sample_times():
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation={"T": 5.0, "sample": 0.1}))
+    assert np.array_equal(r.t, 0.1 * np.arange(51))
+
+
+def test_vm_mirror_takes_the_same_steps_as_the_compiled_loop():
+    sc = wmrsab.paper_scenario(simulation={"T": 2.0})
+    a, b = wmrsab.simulate(sc), wmrsab.simulate(sc, backend="vm")
+    assert b.engine == "casadi-vm"
+    for key in ("steps_accepted", "steps_rejected", "h_smallest"):
+        assert a.extra[key] == b.extra[key], key
+    assert np.max(np.abs(a.states - b.states)) < 1e-9
+
+
+def test_a_tolerance_no_step_can_meet_is_accepted_at_the_step_floor_and_said():
+    sim = {"T": 2.0, "levels": 2, "rtol": 1e-12, "atol": 1e-14}
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))
+    assert r.status == "ok" and r.extra["steps_forced"] > 0
+    assert f"{r.extra['steps_forced']} steps at the smallest step h_max / 2^levels = 0.00625 s" in r.message
+
+
+def test_the_other_integrators_keys_are_refused_not_ignored():
+    with pytest.raises(ScenarioError, match=r"simulation.h: applies to integrator = 'fixed' only"):
+        wmrsab.paper_scenario(simulation={"h": 0.02})
+    with pytest.raises(ScenarioError, match=r"simulation.h_max: applies to integrator = 'adaptive' only"):
+        wmrsab.paper_scenario(simulation={"integrator": "fixed", "h_max": 0.05})
+    with pytest.raises(ScenarioError, match=r"simulation\.sample: must be a whole multiple of simulation\.h_max"):
+        wmrsab.paper_scenario(simulation={"h_max": 0.03})
+
+
+FAR = list(itertools.product(np.linspace(-6, 10, 7), np.linspace(-8, 8, 7), (0.0, 2 * np.pi / 3, 4 * np.pi / 3)))
+
+
+def _diverged(sim: dict) -> int:
+    out = 0
+    for x, y, th in FAR:
+        sc = wmrsab.paper_scenario(ic=(float(x), float(y), float(th)), simulation=sim)
+        out += wmrsab.simulate(sc).status != "ok"
+    return out
+
+
+def test_no_far_start_diverges_and_the_grid_can_catch_a_divergence():
+    assert len(FAR) == 147
+    assert _diverged({}) == 0
+    # the same grid with the step held at h_max (no halving allowed, a tolerance that accepts all):
+    # the fixed 25 ms step diverges on some of these starts, so the check above can fail
+    assert _diverged({"levels": 0, "rtol": 1e9, "atol": 1e9}) > 0
