@@ -59,11 +59,17 @@ OUTPUT_NAMES = (
 )  # fmt: skip
 
 
+# the sign of (63) per channel as an input: held over one integration step by the adaptive integrator
+SIGMA = sp.symbols("sigma_1 sigma_2", real=True)
+
+
 @dataclass(frozen=True)
 class Loop:
     rhs: sp.Matrix
     outputs: sp.Matrix
     reduced: P.Reduced  # the plant's reduced dynamics the loop was built from
+    rhs_held: sp.Matrix  # rhs with sign(s_i) of (63) replaced by SIGMA[i]: rhs = rhs_held at SIGMA = sign(s)
+    switching: sp.Matrix  # s_1, s_2 of (63)
 
 
 def disturbances() -> tuple[sp.Matrix, sp.Matrix]:
@@ -87,10 +93,12 @@ def build(variant: P.Variant) -> Loop:
     hd_ddot = K.desired_acceleration().subs(ep_sub)
     e = sp.Matrix([h_d[0] - s.h1, h_d[1] - s.theta])
     edot = hd_dot - P.hdot
-    U_raw, th_dot, Vt, H_hat = [], [], [], []
+    U_raw, U_held, S, th_dot, Vt, H_hat = [], [], [], [], [], []
     for i, c in enumerate(CH):
         sub = {c.z2: e[i], c.z3: edot[i], c.hdd_d: hd_ddot[i]}
         U_raw.append(sab.control_law(c, sign_fn=lambda z: P.smooth_sign(z, s.eps_s)).subs(sub))
+        U_held.append(sab.control_law(c, sign_fn=lambda z, i=i: P.smooth_sign(z, s.eps_s, SIGMA[i])).subs(sub))
+        S.append(sab.sliding_variable(c).subs(sub))
         th_dot.extend(sab.adaptation_law(c).subs(sub))
         Vt.append(sab.V3_tracking(c).subs(sub))
         H_hat.append(c.theta_hat.dot(sab.regressor(c)).subs(sub))
@@ -98,7 +106,9 @@ def build(variant: P.Variant) -> Loop:
     td, tv = disturbances()
     inputs = {s.U1: U[0], s.U2: U[1], **dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
     fric = P.friction_substitution()
-    plant = P.plant_rhs(red).subs(fric).subs(inputs)
+    plant_u = P.plant_rhs(red).subs(fric)
+    plant = plant_u.subs(inputs)
+    plant_held = plant_u.subs({**inputs, s.U1: saturate(U_held[0]), s.U2: saturate(U_held[1])})
     qr_dot = sp.Matrix([s.v_ref * sp.cos(s.th_r), s.v_ref * sp.sin(s.th_r), s.w_ref])  # (10)
     idx_rates = [
         ep_expr[0] ** 2 + ep_expr[1] ** 2,
@@ -107,6 +117,7 @@ def build(variant: P.Variant) -> Loop:
         edot[0] ** 2 + edot[1] ** 2,
     ]
     rhs = sp.Matrix([*plant, *qr_dot, *hd_dot, *e, *th_dot, *idx_rates])
+    rhs_held = sp.Matrix([*plant_held, *qr_dot, *hd_dot, *e, *th_dot, *idx_rates])
     hddot_plant = plant[4:6, 0]
     tau_R = red.tau_R.subs({s.vd: hddot_plant[0], s.wd: hddot_plant[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
     Vk = K.lyapunov_k().subs(ep_sub)
@@ -119,4 +130,4 @@ def build(variant: P.Variant) -> Loop:
             *H_hat, *hd_dot, *hd_ddot, *tau_R, s.v_ref, s.w_ref,
         ]
     )  # fmt: skip
-    return Loop(rhs, outputs, red)
+    return Loop(rhs, outputs, red, rhs_held, sp.Matrix(S))

@@ -90,7 +90,11 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
         rhs = function(f"closed_loop_{name}", ins, [("xdot", loop.rhs)], R.bindings())
         lam = linear_part(rhs, n, len(CL.PARAMS), nd, f"stiff_{name}")
         outputs = function(f"outputs_{name}", ins, [("y", loop.outputs)], R.bindings())
-        step = etdrk4_step(rhs, n, len(CL.PARAMS), nd)
+        held = (
+            function(f"closed_loop_held_{name}", [*ins, ("sigma", CL.SIGMA)], [("xdot", loop.rhs_held)], R.bindings()),
+            function(f"switching_{name}", ins, [("s", loop.switching)], R.bindings()),
+        )
+        step = etdrk4_step(rhs, n, len(CL.PARAMS), nd, held=held)
         step = ca.Function(f"step_{name}", step.sx_in(), step.call(step.sx_in()), step.name_in(), step.name_out())
         out += [rhs, lam, outputs, step]
         plant = plant_expression(loop.reduced)

@@ -49,16 +49,28 @@ def linear_part(f: ca.Function, nx: int, np_: int, nd: int, name: str, block: tu
     return ca.Function(name, [p, d], [jac], ["p", "d0"], ["L"])
 
 
-def etdrk4_step(f: ca.Function, nx: int, np_: int, nd: int, block: tuple[int, ...] = BLOCK) -> ca.Function:
+def etdrk4_step(
+    f: ca.Function, nx: int, np_: int, nd: int, block: tuple[int, ...] = BLOCK,
+    held: tuple[ca.Function, ca.Function] | None = None,
+) -> ca.Function:  # fmt: skip
     """One step x(t) -> x(t + h) of x' = f(t, x, p, d(t)), split as L x + N(t, x, p) on block, and
     the step's filtered local error estimate (see the module docstring).
+
+    held = (f_held(t, x, p, d, sigma), s(t, x, p, d)): the loop with its switching signs as an
+    input sigma, and their arguments. With the input hold = 1 the step evaluates sigma = sign(s)
+    once, at its start, and holds it over all stages, as a controller sampled at the step would:
+    inside a step the right-hand side is then smooth, so the sliding mode's switching does not
+    collapse the error-controlled step (a start on the reference took 425,570 steps with the sign
+    evaluated at every stage). hold = 0 evaluates sign(s) at every stage: the loop f itself.
 
     d is the reference's time-varying data input, given at t, t + h/2 and t + h (input `d`, 3 nd
     values). With an empty block (a non-stiff loop) this is classical RK4 and c is empty."""
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
     x, p = ca.SX.sym("x", nx), ca.SX.sym("p", np_)
     dd = ca.SX.sym("d", 3 * nd)
+    hold = ca.SX.sym("hold")
     d_at = {0: dd[:nd], 1: dd[nd : 2 * nd], 2: dd[2 * nd :]}  # t, t + h/2, t + h
+    sigma0 = ca.sign(held[1](t, x, p, d_at[0])) if held else None
     nb = len(block)
     c = ca.SX.sym("c", n_coefficients(block))
     mats = {name: ca.reshape(c[k * nb * nb : (k + 1) * nb * nb], nb, nb) for k, name in enumerate(COEFFICIENTS)}
@@ -75,7 +87,11 @@ def etdrk4_step(f: ca.Function, nx: int, np_: int, nd: int, block: tuple[int, ..
         return out
 
     def N(tt, xx, stage):
-        fx = f(tt, xx, p, d_at[stage])
+        if held:
+            sigma = hold * sigma0 + (1 - hold) * ca.sign(held[1](tt, xx, p, d_at[stage]))
+            fx = held[0](tt, xx, p, d_at[stage], sigma)
+        else:
+            fx = f(tt, xx, p, d_at[stage])
         if not blk:
             return fx
         lin = ca.SX.zeros(nx)
@@ -92,4 +108,6 @@ def etdrk4_step(f: ca.Function, nx: int, np_: int, nd: int, block: tuple[int, ..
     x_next = apply("E", x) + apply("F1", Nu) + apply("F2", Na + Nb) + apply("F3", Nc)
     x_low = apply("E", x) + apply("G1", Nu) + apply("G2", Nc - Nu)
     err = apply("G1", x_next - x_low) / h
-    return ca.Function("step", [t, x, h, p, c, dd], [x_next, err], ["t", "x", "h", "p", "c", "d"], ["x_next", "err"])
+    return ca.Function(
+        "step", [t, x, h, p, c, dd, hold], [x_next, err], ["t", "x", "h", "p", "c", "d", "hold"], ["x_next", "err"]
+    )

@@ -160,7 +160,7 @@ TABLE: tuple[Entry, ...] = (
     setting("integrator", "simulation", "adaptive", "-", "'adaptive': error-controlled ETDRK4 steps h_max / 2^k; 'fixed': h_start, then h", type="choice", choices=("adaptive", "fixed")),
     setting("h_max", "simulation", 0.025, "s", "largest adaptive step (sample must be a whole multiple of it)", "positive"),
     setting("levels", "simulation", 11, "-", "halvings of h_max the adaptive step may take (smallest step h_max / 2^levels)", "nonnegative", type="int", maximum=40),
-    setting("rtol", "simulation", 0.01, "-", "relative tolerance of the adaptive step's local error estimate (second order, filtered)", "positive"),
+    setting("rtol", "simulation", 1e-3, "-", "relative tolerance of the adaptive step's local error estimate (second order, filtered)", "positive"),
     setting("atol", "simulation", 1e-4, "-", "absolute tolerance of the adaptive step's local error estimate", "positive"),
     setting("h", "simulation", 0.01, "s", "fixed ETDRK4 step after t_start (integrator = 'fixed')", "positive"),
     setting("h_start", "simulation", 0.005, "s", "fixed ETDRK4 step over [0, t_start] (integrator = 'fixed')", "positive"),

@@ -27,9 +27,12 @@ qdd = sp.Matrix(sp.symbols("xddot yddot thetaddot", real=True))
 LAMBDA = sp.Symbol("lambda", real=True)  # constraint force of (27)
 
 
-def smooth_sign(z: sp.Expr, width: sp.Expr) -> sp.Expr:
-    """sign(z) when width == 0, tanh(z / width) otherwise (the option used by both sign terms)."""
-    return sp.Piecewise((sp.sign(z), sp.Eq(width, 0)), (sp.tanh(z / sp.Max(width, 1e-300)), True))
+def smooth_sign(z: sp.Expr, width: sp.Expr, held: sp.Expr | None = None) -> sp.Expr:
+    """sign(z) when width == 0, tanh(z / width) otherwise (the option used by both sign terms).
+    With `held`, that symbol stands for sign(z) (the value held over an integration step)."""
+    return sp.Piecewise(
+        (sp.sign(z) if held is None else held, sp.Eq(width, 0)), (sp.tanh(z / sp.Max(width, 1e-300)), True)
+    )
 
 
 def ddt(expr: sp.Matrix, coords: sp.Matrix, rates: sp.Matrix) -> sp.Matrix:

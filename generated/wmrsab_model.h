@@ -85,7 +85,7 @@ const casadi_int* step_derived_sparsity_in(casadi_int i);
 const casadi_int* step_derived_sparsity_out(casadi_int i);
 int step_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int step_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define step_derived_SZ_ARG 6
+#define step_derived_SZ_ARG 7
 #define step_derived_SZ_RES 2
 #define step_derived_SZ_IW 0
 #define step_derived_SZ_W 0
@@ -175,7 +175,7 @@ const casadi_int* step_printed_sparsity_in(casadi_int i);
 const casadi_int* step_printed_sparsity_out(casadi_int i);
 int step_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int step_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define step_printed_SZ_ARG 6
+#define step_printed_SZ_ARG 7
 #define step_printed_SZ_RES 2
 #define step_printed_SZ_IW 0
 #define step_printed_SZ_W 0
@@ -355,7 +355,7 @@ const casadi_int* step_asmdac_sparsity_in(casadi_int i);
 const casadi_int* step_asmdac_sparsity_out(casadi_int i);
 int step_asmdac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int step_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define step_asmdac_SZ_ARG 6
+#define step_asmdac_SZ_ARG 7
 #define step_asmdac_SZ_RES 2
 #define step_asmdac_SZ_IW 0
 #define step_asmdac_SZ_W 0
@@ -427,7 +427,7 @@ const casadi_int* step_asgrc_sparsity_in(casadi_int i);
 const casadi_int* step_asgrc_sparsity_out(casadi_int i);
 int step_asgrc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int step_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define step_asgrc_SZ_ARG 6
+#define step_asgrc_SZ_ARG 7
 #define step_asgrc_SZ_RES 2
 #define step_asgrc_SZ_IW 0
 #define step_asgrc_SZ_W 0

@@ -90,3 +90,31 @@ def test_no_far_start_diverges_and_the_grid_can_catch_a_divergence():
     # the same grid with the step held at h_max (no halving allowed, a tolerance that accepts all):
     # the fixed 25 ms step diverges on some of these starts, so the check above can fail
     assert _diverged({"levels": 0, "rtol": 1e9, "atol": 1e9}) > 0
+
+
+def test_the_coefficient_ladder_matches_scipy_expm_at_every_level():
+    from scipy.linalg import expm
+
+    from wmrsab._runtime.etd import ladder
+
+    rng = np.random.default_rng(0)
+    L = rng.normal(size=(4, 4)) * 300 - np.eye(4) * 1500  # of the size of the paper's block
+
+    def phis(A):
+        M = np.zeros((16, 16))
+        M[:4, :4] = A
+        for k in range(3):
+            M[4 * k : 4 * k + 4, 4 * k + 4 : 4 * k + 8] = np.eye(4)
+        top = expm(M)[:4]
+        return [top[:, 4 * j : 4 * j + 4] for j in range(4)]
+
+    rows = ladder(L, 0.025, 11)
+    for k in (0, 4, 11):
+        h = 0.025 / 2**k
+        E, p1, p2, p3 = phis(h * L)
+        E_half, q1, _, _ = phis(h * L / 2)
+        want = [L, E, E_half, h / 2 * q1, h * (p1 - 3 * p2 + 4 * p3), h * (2 * p2 - 4 * p3), h * (4 * p3 - p2)]
+        want += [h * p1, h * p2]
+        got = rows[k].reshape(9, 16)
+        for name, w, g in zip(["L", "E", "E_half", "P_half", "F1", "F2", "F3", "G1", "G2"], want, got):
+            assert np.max(np.abs(g - w.ravel(order="F"))) <= 1e-11 * np.max(np.abs(w)), (k, name)

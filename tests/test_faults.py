@@ -39,7 +39,7 @@ SCENARIOS = {
     "h_above_T": ('[simulation]\nintegrator = "fixed"\nT = 0.05\nh = 0.1\nh_start = 0.1\n', "simulation"),
     "h_max_above_T": ("[simulation]\nT = 0.05\nh_max = 0.1\n", "simulation"),
     "fixed_key_when_adaptive": ("[simulation]\nh = 0.005\n", "simulation.h: applies to integrator = 'fixed' only"),
-    "adaptive_key_when_fixed": ('[simulation]\nintegrator = "fixed"\nrtol = 1e-3\n', "simulation.rtol: applies to"),
+    "adaptive_key_when_fixed": ('[simulation]\nintegrator = "fixed"\nrtol = 1e-5\n', "simulation.rtol: applies to"),
     "levels_too_many": ("[simulation]\nlevels = 60\n", "simulation.levels"),
     "rtol_nan": ("[simulation]\nrtol = nan\n", "simulation.rtol"),
     "huge_integer": ("[robot]\nm_c = " + "9" * 400 + "\n", "robot.m_c"),

@@ -237,28 +237,30 @@ def far_start_grid() -> list[str]:
     return lines
 
 
-def sweep_rates(n_runs: int) -> list[tuple[str, float]]:
-    """Full paper runs per second: serial, every core (processes), a local Dask cluster."""
+def _sweep(n_runs: int):
+    from wmrsab.sweep.spec import from_dict
+
+    fields = {"robot.m_c": {"percent": 10}, "initial.q[0]": {"uniform": [-4, 4]}}
+    return from_dict({"monte_carlo": {"runs": n_runs, "seed": 0, "fields": fields}}, "bench")
+
+
+def sweep_rates(n_runs: int) -> list[tuple[str, int, float]]:
+    """Full paper runs per second, from process start: serial, every core (processes; also with
+    five times the runs, where the pool's start-up weighs less), a local Dask cluster."""
     import os
     import tempfile
     from pathlib import Path
 
     from wmrsab.sweep import timed_rate
-    from wmrsab.sweep.spec import from_dict
 
-    spec = {
-        "monte_carlo": {
-            "runs": n_runs,
-            "seed": 0,
-            "fields": {"robot.m_c": {"percent": 10}, "initial.q[0]": {"uniform": [-4, 4]}},
-        }
-    }
-    sweep = from_dict(spec, "bench")
+    sweep, many = _sweep(n_runs), _sweep(5 * n_runs)
     cores = os.cpu_count() or 1
     rates = []
     with tempfile.TemporaryDirectory() as tmp:
-        rates.append(("serial (1 process)", timed_rate(sweep, Path(tmp) / "serial", workers=1)))
-        rates.append((f"all cores ({cores} processes)", timed_rate(sweep, Path(tmp) / "pool", workers=cores)))
+        rates.append(("serial (1 process)", n_runs, timed_rate(sweep, Path(tmp) / "serial", workers=1)))
+        pool = f"all cores ({cores} processes)"
+        rates.append((pool, n_runs, timed_rate(sweep, Path(tmp) / "pool", workers=cores)))
+        rates.append((pool, 5 * n_runs, timed_rate(many, Path(tmp) / "pool5", workers=cores)))
         try:
             from distributed import LocalCluster
         except ImportError:
@@ -267,6 +269,7 @@ def sweep_rates(n_runs: int) -> list[tuple[str, float]]:
             rates.append(
                 (
                     f"local Dask cluster ({cores} workers)",
+                    n_runs,
                     timed_rate(sweep, Path(tmp) / "dask", scheduler=cluster.scheduler_address),
                 )
             )
@@ -315,10 +318,10 @@ def main(argv: list[str] | None = None) -> int:
             print(line)
     if args.sweep_runs > 0:
         rates = sweep_rates(args.sweep_runs)
-        print(f"sweep of {args.sweep_runs} full paper runs (T = {sc.simulation.T:g} s), including process start-up:")
-        print(f"{'execution':<36}{'runs/s':>10}{'ratio to serial':>18}")
-        for name, rate in rates:
-            print(f"{name:<36}{rate:>10.1f}{rate / rates[0][1]:>18.2f}")
+        print(f"sweeps of full paper runs (T = {sc.simulation.T:g} s), counted from process start:")
+        print(f"{'execution':<36}{'runs':>7}{'runs/s':>10}{'ratio to serial':>18}")
+        for name, n, rate in rates:
+            print(f"{name:<36}{n:>7d}{rate:>10.1f}{rate / rates[0][2]:>18.2f}")
     return 0
 
 

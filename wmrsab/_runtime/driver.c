@@ -45,28 +45,51 @@ static void pp_eval(long n, const double* breaks, const double* coefs, double t,
   }
 }
 
+/* The work memory one generated function declares, and three state vectors of nx values. */
+struct Work {
+  casadi_int* iw;
+  casadi_real* w;
+  const casadi_real** arg;
+  casadi_real** res;
+  double *x, *xn, *er;
+};
+
+static void work_close(struct Work* m) {
+  free(m->iw); free(m->w); free(m->arg); free(m->res); free(m->x); free(m->xn); free(m->er);
+}
+
+/* Non-zero when out of memory (then nothing is left allocated): say so, never write through NULL. */
+static int work_open(struct Work* m, work_t wk, int nx) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  wk(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  m->iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1));
+  m->w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1));
+  m->arg = malloc(sizeof(casadi_real*) * (sz_arg > 7 ? sz_arg : 7));
+  m->res = malloc(sizeof(casadi_real*) * (sz_res > 2 ? sz_res : 2));
+  m->x = malloc(sizeof(double) * (nx > 0 ? nx : 1));
+  m->xn = malloc(sizeof(double) * (nx > 0 ? nx : 1));
+  m->er = malloc(sizeof(double) * (nx > 0 ? nx : 1));
+  if (m->iw && m->w && m->arg && m->res && m->x && m->xn && m->er) return 0;
+  work_close(m);
+  return 1;
+}
+
 /* Returns the number of samples written after the initial one (n_out when the run completed);
  * *bad_step receives the index of the failing step, or -1. */
 static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, const double* c,
                 long n_pp, const double* breaks, const double* coefs,
                 double t0, double h, long n_out, long sub, double* out, long* bad_step) {
   double dd[3 * ND];
-  casadi_int sz_arg, sz_res, sz_iw, sz_w;
-  wk(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1));
-  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1));
-  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 6 ? sz_arg : 6));
-  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > 2 ? sz_res : 2));
-  double* x = malloc(sizeof(double) * nx);
-  double* xn = malloc(sizeof(double) * nx);
+  const double hold = 0.0; /* the sign of (63) at every stage: the loop as derived */
+  struct Work m;
   double t;
   long k, j, done = 0;
   int i, ok = 1;
-  if (!iw || !w || !arg || !res || !x || !xn) { /* out of memory: say so, never write through NULL */
-    free(iw); free(w); free(arg); free(res); free(x); free(xn);
-    *bad_step = -1;
-    return -1;
-  }
+  *bad_step = -1;
+  if (work_open(&m, wk, nx)) return -1;
+  double *x = m.x, *xn = m.xn;
+  const casadi_real** arg = m.arg;
+  casadi_real** res = m.res;
   memcpy(x, x0, sizeof(double) * nx);
   memcpy(out, x0, sizeof(double) * nx);
   *bad_step = -1;
@@ -78,9 +101,9 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
       pp_eval(n_pp, breaks, coefs, t, dd);
       pp_eval(n_pp, breaks, coefs, t + 0.5 * h, dd + ND);
       pp_eval(n_pp, breaks, coefs, t + h, dd + 2 * ND);
-      arg[0] = &t; arg[1] = x; arg[2] = &h; arg[3] = p; arg[4] = c; arg[5] = dd;
+      arg[0] = &t; arg[1] = x; arg[2] = &h; arg[3] = p; arg[4] = c; arg[5] = dd; arg[6] = &hold;
       res[0] = xn; res[1] = NULL; /* the error estimate is not needed at a fixed step */
-      if (f(arg, res, iw, w, 0)) { ok = 0; *bad_step = n; break; }
+      if (f(arg, res, m.iw, m.w, 0)) { ok = 0; *bad_step = n; break; }
       for (i = 0; i < nx; ++i) {
         if (!isfinite(xn[i]) || fabs(xn[i]) > BLOWUP) { ok = 0; break; }
       }
@@ -92,7 +115,7 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
     done = k;
   }
   FTZ_OFF();
-  free(iw); free(w); free(arg); free(res); free(x); free(xn);
+  work_close(&m);
   return done;
 }
 
@@ -112,15 +135,8 @@ static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const do
                          double t0, double h_max, long n_out, long sub, double rtol, double atol,
                          double* out, int* level, double* info) {
   double dd[3 * ND];
-  casadi_int sz_arg, sz_res, sz_iw, sz_w;
-  wk(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1));
-  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1));
-  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 6 ? sz_arg : 6));
-  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > 2 ? sz_res : 2));
-  double* x = malloc(sizeof(double) * nx);
-  double* xn = malloc(sizeof(double) * nx);
-  double* er = malloc(sizeof(double) * nx);
+  const double hold = 1.0; /* the sign of (63) held over each step (see derive/integrator.py) */
+  struct Work m;
   const long long unit = 1LL << levels;     /* smallest steps per h_max */
   const long long per_sample = unit * sub;  /* smallest steps per output sample */
   const double h_min = h_max / (double)unit;
@@ -128,10 +144,10 @@ static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const do
   long k, done = 0;
   int i, lv = *level, ok = 1;
   double t, h, en, a, scale;
-  if (!iw || !w || !arg || !res || !x || !xn || !er) {
-    free(iw); free(w); free(arg); free(res); free(x); free(xn); free(er);
-    return -1;
-  }
+  if (work_open(&m, wk, nx)) return -1;
+  double *x = m.x, *xn = m.xn, *er = m.er;
+  const casadi_real** arg = m.arg;
+  casadi_real** res = m.res;
   if (lv < 0) lv = 0;
   if (lv > levels) lv = levels;
   memcpy(x, x0, sizeof(double) * nx);
@@ -150,9 +166,9 @@ static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const do
       pp_eval(n_pp, breaks, coefs, t, dd);
       pp_eval(n_pp, breaks, coefs, t + 0.5 * h, dd + ND);
       pp_eval(n_pp, breaks, coefs, t + h, dd + 2 * ND);
-      arg[0] = &t; arg[1] = x; arg[2] = &h; arg[3] = p; arg[4] = c + ncoef * lv; arg[5] = dd;
+      arg[0] = &t; arg[1] = x; arg[2] = &h; arg[3] = p; arg[4] = c + ncoef * lv; arg[5] = dd; arg[6] = &hold;
       res[0] = xn; res[1] = er;
-      if (f(arg, res, iw, w, 0)) { ok = 0; info[3] = t; break; }
+      if (f(arg, res, m.iw, m.w, 0)) { ok = 0; info[3] = t; break; }
       en = 0.0;
       for (i = 0; i < nx; ++i) {
         scale = atol + rtol * fmax(fabs(x[i]), fabs(xn[i]));
@@ -186,7 +202,7 @@ static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const do
   }
   FTZ_OFF();
   *level = lv;
-  free(iw); free(w); free(arg); free(res); free(x); free(xn); free(er);
+  work_close(&m);
   return done;
 }
 
@@ -195,22 +211,19 @@ static int eval_outputs(eval_t f, work_t wk, int nx, int ny, long n, const doubl
                         const double* xs, const double* p, long n_pp, const double* breaks,
                         const double* coefs, double* ys) {
   double d[ND];
-  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  struct Work m;
   long k;
   int flag = 0;
-  wk(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  casadi_int* iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1));
-  casadi_real* w = malloc(sizeof(casadi_real) * (sz_w > 0 ? sz_w : 1));
-  const casadi_real** arg = malloc(sizeof(casadi_real*) * (sz_arg > 4 ? sz_arg : 4));
-  casadi_real** res = malloc(sizeof(casadi_real*) * (sz_res > 1 ? sz_res : 1));
-  if (!iw || !w || !arg || !res) flag = 2; /* out of memory */
+  if (work_open(&m, wk, 0)) return 2; /* out of memory */
+  FTZ_ON();
   for (k = 0; k < n && !flag; ++k) {
     pp_eval(n_pp, breaks, coefs, ts[k], d);
-    arg[0] = ts + k; arg[1] = xs + k * nx; arg[2] = p; arg[3] = d;
-    res[0] = ys + k * ny;
-    flag = f(arg, res, iw, w, 0);
+    m.arg[0] = ts + k; m.arg[1] = xs + k * nx; m.arg[2] = p; m.arg[3] = d;
+    m.res[0] = ys + k * ny;
+    flag = f(m.arg, m.res, m.iw, m.w, 0);
   }
-  free(iw); free(w); free(arg); free(res);
+  FTZ_OFF();
+  work_close(&m);
   return flag;
 }
 

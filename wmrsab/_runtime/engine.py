@@ -126,20 +126,21 @@ class CompiledEngine(_Engine):
             out.restype = ctypes.c_int
             out.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_long, _D, _D, _D, ctypes.c_long, _D, _D, _D]
 
+    def _buffers(self, variant: str, x0: np.ndarray, p: np.ndarray, n_out: int, ref: ReferenceData):
+        """Checked, contiguous inputs and the output array of one driver call."""
+        self.check_sizes(variant, x0, p)
+        out = np.full((n_out + 1, len(x0)), np.nan)
+        return out, np.ascontiguousarray(x0, float), np.ascontiguousarray(p, float), *_pp(ref)
+
     def run(
         self, variant: str, x0: np.ndarray, p: np.ndarray, t0: float, h: float, n_out: int, sub: int,
         ref: ReferenceData,
     ) -> RawRun:  # fmt: skip
-        self.check_sizes(variant, x0, p)
-        nx = len(x0)
-        out = np.full((n_out + 1, nx), np.nan)
-        x0 = np.ascontiguousarray(x0, float)
-        p = np.ascontiguousarray(p, float)
+        out, x0, p, br, cf = self._buffers(variant, x0, p, n_out, ref)
         c = self.step_coefficients(variant, p, h, ref)
-        br, cf = _pp(ref)
         bad = ctypes.c_long(-1)
         done = getattr(self.lib, f"wmrsab_run_{variant}")(
-            nx, _ptr(x0), _ptr(p), _ptr(c), ref.n_pieces, _ptr(br), _ptr(cf), t0, h, n_out, sub, _ptr(out),
+            len(x0), _ptr(x0), _ptr(p), _ptr(c), ref.n_pieces, _ptr(br), _ptr(cf), t0, h, n_out, sub, _ptr(out),
             ctypes.byref(bad),
         )  # fmt: skip
         if done < 0:
@@ -151,16 +152,11 @@ class CompiledEngine(_Engine):
         ref: ReferenceData, a: Adaptive,
     ) -> RawRun:  # fmt: skip
         """n_out samples, each `sub` steps of h_max long, with error-controlled steps (updates a)."""
-        self.check_sizes(variant, x0, p)
-        nx = len(x0)
-        out = np.full((n_out + 1, nx), np.nan)
-        x0 = np.ascontiguousarray(x0, float)
-        p = np.ascontiguousarray(p, float)
-        br, cf = _pp(ref)
+        out, x0, p, br, cf = self._buffers(variant, x0, p, n_out, ref)
         level = ctypes.c_int(a.start_level())
         info = np.array([0.0, 0.0, np.inf, np.nan, 0.0])  # accepted, rejected, smallest h, t_fail, forced
         done = getattr(self.lib, f"wmrsab_run_adaptive_{variant}")(
-            nx, _ptr(x0), _ptr(p), _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf), t0, a.h_max,
+            len(x0), _ptr(x0), _ptr(p), _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf), t0, a.h_max,
             n_out, sub, a.rtol, a.atol, _ptr(out), ctypes.byref(level), _ptr(info),
         )  # fmt: skip
         if done < 0:
@@ -218,7 +214,7 @@ class VMEngine(_Engine):
         for k in range(n_out):
             ts = t0 + k * sub * h + offsets
             d = np.hstack([ref.d(ts), ref.d(ts + h / 2), ref.d(ts + h)]).T  # (18, sub): t, t + h/2, t + h
-            block = np.asarray(acc(ts, x, h, p, c, d)[0])
+            block = np.asarray(acc(ts, x, h, p, c, d, 0.0)[0])  # the sign at every stage, as compiled
             bad = ~np.all(np.isfinite(block) & (np.abs(block) <= BLOWUP), axis=0)
             if bad.any():
                 return RawRun(np.array(xs), False, k * sub + int(np.argmax(bad)))
@@ -247,7 +243,7 @@ class VMEngine(_Engine):
                 h = h_min * length
                 t = t0 + h_min * pos
                 d = np.concatenate([ref.d(np.array([tt]))[0] for tt in (t, t + h / 2, t + h)])
-                xn, er = (np.asarray(v).ravel() for v in step(t, x, h, p, c[lv], d))
+                xn, er = (np.asarray(v).ravel() for v in step(t, x, h, p, c[lv], d, 1.0))  # sign held
                 with np.errstate(invalid="ignore", divide="ignore"):
                     en = float(np.max(np.abs(er) / (a.atol + a.rtol * np.maximum(np.abs(x), np.abs(xn)))))
                 if math.isnan(en):  # a rejection, as in driver.c

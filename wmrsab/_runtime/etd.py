@@ -3,19 +3,33 @@ step h_max and its halvings h_max / 2^k (the step sizes the error-controlled dri
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.linalg import expm
 
 
-def _augmented_top(A: np.ndarray, t: float) -> np.ndarray:
-    """The top block row of exp(t M), M = [[A, I, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]]:
-    [exp(tA), t phi1(tA), t^2 phi2(tA), t^3 phi3(tA)] (Al-Mohy & Higham 2011), as the full exp(t M)."""
+def _augmented(A: np.ndarray, t: float) -> tuple[np.ndarray, int]:
+    """exp(t M / 2^s) by its Taylor series and the s it was scaled by, where M = [[A, I, 0, 0],
+    [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]]: squaring it s times gives exp(t M), whose top block
+    row is [exp(tA), t phi1(tA), t^2 phi2(tA), t^3 phi3(tA)] (Al-Mohy & Higham 2011).
+
+    The scaling brings the 1-norm below 1/32, where 12 terms leave a remainder under 1e-25: the
+    same scaling and squaring as scipy.linalg.expm, without its per-call overhead (this runs once per
+    simulate, and a sweep runs thousands)."""
     n = A.shape[0]
     M = np.zeros((4 * n, 4 * n))
     M[:n, :n] = A
     for k in range(3):
         M[k * n : (k + 1) * n, (k + 1) * n : (k + 2) * n] = np.eye(n)
-    return expm(t * M)
+    X = t * M
+    norm = float(np.abs(X).sum(axis=0).max())
+    s = max(0, math.ceil(math.log2(norm * 32))) if norm > 0 else 0
+    X = X / 2**s
+    out, term = np.eye(4 * n), np.eye(4 * n)
+    for k in range(1, 13):
+        term = term @ X / k
+        out = out + term
+    return out, s
 
 
 def ladder(L: np.ndarray, h_max: float, levels: int) -> np.ndarray:
@@ -24,12 +38,15 @@ def ladder(L: np.ndarray, h_max: float, levels: int) -> np.ndarray:
     block (its step is classical RK4).
 
     One exponential at the smallest half step, then squarings: exp(2tM) = exp(tM)^2 doubles the
-    step of every phi function at once (no division by L, so a singular L is fine)."""
+    step of every phi function at once (no division by L, so a singular L is fine). Checked against
+    scipy.linalg.expm of the augmented matrix at every level by the tests."""
     n = L.shape[0]
     if L.size == 0:
         return np.zeros((levels + 1, 0))
     tops: list[np.ndarray] = []
-    big = _augmented_top(L, h_max / 2 ** (levels + 1))
+    big, s = _augmented(L, h_max / 2 ** (levels + 1))
+    for _ in range(s):
+        big = big @ big
     tops.append(big[:n])
     for _ in range(levels + 1):
         big = big @ big
