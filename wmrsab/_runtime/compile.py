@@ -13,7 +13,7 @@ from pathlib import Path
 
 from wmrsab.errors import CompilerUnavailable
 
-FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno")
+FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno", "-fno-semantic-interposition")
 DRIVER = Path(__file__).resolve().parent / "driver.c"
 
 

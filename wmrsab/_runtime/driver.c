@@ -171,7 +171,9 @@ static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const do
       if (f(arg, res, m.iw, m.w, 0)) { ok = 0; info[3] = t; break; }
       en = 0.0;
       for (i = 0; i < nx; ++i) {
-        scale = atol + rtol * fmax(fabs(x[i]), fabs(xn[i]));
+        a = fabs(x[i]);
+        scale = fabs(xn[i]);
+        scale = atol + rtol * (a > scale ? a : scale); /* not fmax: a libm call per component */
         a = fabs(er[i]) / scale;
         if (isnan(a)) { en = INFINITY; break; } /* a non-finite estimate is a rejection */
         if (a > en) en = a;

@@ -43,24 +43,31 @@ def ladder(L: np.ndarray, h_max: float, levels: int) -> np.ndarray:
     n = L.shape[0]
     if L.size == 0:
         return np.zeros((levels + 1, 0))
-    tops: list[np.ndarray] = []
     big, s = _augmented(L, h_max / 2 ** (levels + 1))
     for _ in range(s):
         big = big @ big
-    tops.append(big[:n])
+    tops = [big[:n]]
     for _ in range(levels + 1):
         big = big @ big
         tops.append(big[:n])
-    tops.reverse()  # tops[k] at h_max / 2^k, k = 0..levels + 1
-    rows = []
-    for k in range(levels + 1):
-        h = h_max / 2**k
-        top, half = tops[k], tops[k + 1]
-        E, hp1, hp2, hp3 = (top[:, j * n : (j + 1) * n] for j in range(4))
-        p2, p3 = hp2 / h, hp3 / h**2  # h phi2, h phi3
-        mats = [L, E, half[:, :n], half[:, n : 2 * n], hp1 - 3 * p2 + 4 * p3, 2 * p2 - 4 * p3, 4 * p3 - p2, hp1, p2]
-        rows.append(np.concatenate([m.ravel(order="F") for m in mats]))
-    return np.array(rows)
+    top = np.array(tops[::-1])  # top[k] at h_max / 2^k, k = 0..levels + 1
+    h = (h_max / 2.0 ** np.arange(levels + 1))[:, None, None]
+    E, hp1 = top[:-1, :, :n], top[:-1, :, n : 2 * n]
+    p2, p3 = top[:-1, :, 2 * n : 3 * n] / h, top[:-1, :, 3 * n :] / h**2  # h phi2, h phi3
+    E_half, P_half = top[1:, :, :n], top[1:, :, n : 2 * n]
+    mats = [
+        np.broadcast_to(L, E.shape),
+        E,
+        E_half,
+        P_half,
+        hp1 - 3 * p2 + 4 * p3,
+        2 * p2 - 4 * p3,
+        4 * p3 - p2,
+        hp1,
+        p2,
+    ]
+    # column-major blocks, in COEFFICIENTS order, one row per level
+    return np.stack(mats, axis=1).transpose(0, 1, 3, 2).reshape(levels + 1, -1)
 
 
 def coefficients(L: np.ndarray, h: float) -> np.ndarray:
