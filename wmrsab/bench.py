@@ -135,7 +135,7 @@ def peer_table(repeat: int, budget: float) -> list[str]:
         t_int, (idx, steps) = _timed(integrate, repeat)
         t_sim, _ = _timed(lambda sc=sc: simulate(sc), repeat)
         rows.append((label, t_int, steps, idx, t_sim))
-    for rtol in (1e-6, 1e-8):
+    for rtol in (1e-6, 1e-7, 1e-8):  # 1e-7: about the adaptive default's accuracy
         F = cvodes_peer(smooth, rtol)
         t_v, (idx, steps) = _timed(lambda F=F: run_cvodes(F, smooth), repeat)
         rows.append((f"CVODES rtol {rtol:g} (JIT, exact Jacobian)", t_v, steps, idx, np.nan))
