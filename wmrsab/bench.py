@@ -31,6 +31,19 @@ def _timed(fn, repeat: int) -> tuple[float, Any]:
     return statistics.median(times), out
 
 
+def _timed_rounds(jobs: dict[str, Any], repeat: int) -> tuple[dict[str, float], dict[str, Any]]:
+    """Median wall time of each job over `repeat` rounds, the jobs interleaved within each round:
+    a slow spell of a shared machine then slows every row alike, and the ratios hold."""
+    times: dict[str, list[float]] = {k: [] for k in jobs}
+    outs: dict[str, Any] = {}
+    for _ in range(repeat):
+        for name, fn in jobs.items():
+            t0 = time.perf_counter()
+            outs[name] = fn()
+            times[name].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in times.items()}, outs
+
+
 def scipy_baseline(sc: Scenario, rtol: float) -> dict[str, float]:
     from scipy.integrate import solve_ivp
 
@@ -128,17 +141,20 @@ def peer_table(repeat: int, budget: float) -> list[str]:
 
     smooth = with_changes(Scenario(), {"simulation": SMOOTH})
     ref_idx, _ = run_cvodes(cvodes_peer(smooth, 1e-11), smooth)  # a tight, independent reference
-    rows = []
+    jobs: dict[str, Any] = {}
     for label, changes in (("compiled ETDRK4, adaptive (default)", {}), ("compiled ETDRK4, fixed step", FIXED)):
         sc = with_changes(smooth, {"simulation": changes})
-        integrate = _integration_only(sc)
-        t_int, (idx, steps) = _timed(integrate, repeat)
-        t_sim, _ = _timed(lambda sc=sc: simulate(sc), repeat)
-        rows.append((label, t_int, steps, idx, t_sim))
+        jobs[label] = _integration_only(sc)
+        jobs[label + " simulate"] = lambda sc=sc: simulate(sc)
     for rtol in (1e-6, 1e-7, 1e-8):  # 1e-7: about the adaptive default's accuracy
         F = cvodes_peer(smooth, rtol)
-        t_v, (idx, steps) = _timed(lambda F=F: run_cvodes(F, smooth), repeat)
-        rows.append((f"CVODES rtol {rtol:g} (JIT, exact Jacobian)", t_v, steps, idx, np.nan))
+        jobs[f"CVODES rtol {rtol:g} (JIT, exact Jacobian)"] = lambda F=F: run_cvodes(F, smooth)
+    times, outs = _timed_rounds(jobs, repeat)
+    rows = []
+    for label in jobs:
+        if not label.endswith(" simulate"):
+            idx, steps = outs[label]
+            rows.append((label, times[label], steps, idx, times.get(label + " simulate", np.nan)))
     t_ref = rows[0][1]
     lines = [
         "smoothed switching and friction (tanh, eps 0.01), T = 100 s; reference: CVODES rtol 1e-11",
