@@ -1,10 +1,13 @@
 """`nox -s bench`: one paper run (T = 100 s) as compiled code, CasADi VM and a SciPy baseline;
-then sweep throughput (full runs per second) serial, on every core, and on a local Dask cluster.
+the default run's accuracy against a converged fixed step; the CVODES peer on the smoothed problem
+and on the sign law; the 147 far starts; then sweep throughput (full runs per second) serial, on
+every core, and on a local Dask cluster.
 
 The SciPy baseline integrates the same model (generated/numpy_model.py, plain Python) with
 solve_ivp RK45 (rtol 1e-6: its step is held near 2 ms by the electrical pole anyway, so a tighter
-tolerance costs more without a better baseline; LSODA did not finish a paper run in 12 minutes in our trial, stalled by the sign() switching). The table
-shows how closely its indices agree with the compiled run's.
+tolerance costs more without a better baseline; LSODA did not finish a paper run in 12 minutes in
+our trial, stalled by the sign() switching). The table shows how closely its indices agree with
+the compiled run's.
 """
 
 from __future__ import annotations
