@@ -98,3 +98,11 @@ def test_the_far_start_that_slips_diverges_at_both_control_periods():
     for period in (0.002, 0.001):
         assert mujoco_sim.run(sc, control_period=period).status == "diverged"
     assert wmrsab.simulate(sc).status == "ok"
+
+
+@pytest.mark.parametrize("sim", [{"rtol": 1e-5}, {"integrator": "fixed"}, {"integrator": "fixed", "h": 0.025}])
+def test_integrator_settings_are_refused_not_ignored(sim):
+    from wmrsab.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"the MuJoCo plant steps with its own control period"):
+        mujoco_sim.refuse_unmodelled(wmrsab.paper_scenario(simulation=sim))

@@ -71,6 +71,15 @@ def refuse_unmodelled(sc: Scenario) -> None:
             raise ScenarioError(f"{name} = {value}: not modelled by the MuJoCo plant (--plant mujoco)")
     if sc.simulation.variant != "derived":
         raise ScenarioError("simulation.variant: the MuJoCo plant is the derived (physical) robot only")
+    from wmrsab.scenario import STEP_KEYS
+
+    integrator_keys = {"simulation.integrator", *(f"simulation.{k}" for keys in STEP_KEYS.values() for k in keys)}
+    for name, value in non_default(sc, ("simulation",)):
+        if name in integrator_keys:
+            raise ScenarioError(
+                f"{name} = {value}: the MuJoCo plant steps with its own control period; the integrator settings "
+                "apply to the analytic plant only"
+            )
 
 
 def _mujoco():
