@@ -104,11 +104,12 @@ def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     """Run one scenario over [0, T]. A run that diverges keeps its series up to that point.
 
     The default integrator is error-controlled (steps h_max / 2^k on a dyadic grid through every
-    sample time); a divergence there is the loop's, or a step-size underflow named in the message.
-    With integrator = "fixed" and simulation.refine_on_divergence (the default) a divergence is
-    checked once at a quarter of both steps: if the finer run completes, the divergence was the integrator's (a stability
-    limit of the fixed linear part when the robot turns fast) and the finer run is returned; if it
-    diverges again, the finer run is returned with both messages."""
+    sample time; steps at the floor h_max / 2^levels that miss the tolerance are accepted and named
+    in the message), so a divergence there is the loop's. With integrator = "fixed" and
+    simulation.refine_on_divergence (the default) a divergence is checked once at a quarter of both
+    steps: if the finer run completes, the divergence was the integrator's (a stability limit of the
+    fixed linear part when the robot turns fast) and the finer run is returned; if it diverges
+    again, the finer run is returned with both messages."""
     model = load_model()
     check_size(sc, len(model.state) + len(model.outputs))
     ref = build_reference(sc)
