@@ -118,3 +118,27 @@ def test_the_coefficient_ladder_matches_scipy_expm_at_every_level():
         got = rows[k].reshape(9, 16)
         for name, w, g in zip(["L", "E", "E_half", "P_half", "F1", "F2", "F3", "G1", "G2"], want, got):
             assert np.max(np.abs(g - w.ravel(order="F"))) <= 1e-11 * np.max(np.abs(w)), (k, name)
+
+
+def test_the_fast_tanh_of_the_compiled_code_matches_libm(tmp_path):
+    """fast_tanh.h replaces tanh in the generated code: within 1e-13 relative of libm's tanh."""
+    import ctypes
+    import subprocess
+
+    from wmrsab._runtime.compile import FAST_TANH, find_compiler
+
+    src = tmp_path / "t.c"
+    src.write_text("double probe(double x) { return tanh(x); }\n")
+    lib = tmp_path / "t.so"
+    subprocess.run([find_compiler(), "-O2", "-fPIC", "-shared", "-include", str(FAST_TANH), str(src), "-o", str(lib), "-lm"], check=True)  # fmt: skip
+    probe = ctypes.CDLL(str(lib)).probe
+    probe.restype, probe.argtypes = ctypes.c_double, [ctypes.c_double]
+    rng = np.random.default_rng(0)
+    xs = np.concatenate(
+        [rng.uniform(-30, 30, 20000), rng.uniform(-0.02, 0.02, 20000), 10.0 ** rng.uniform(-300, 0, 2000)]
+    )
+    xs = np.concatenate([xs, -xs, [0.0, 0.01, -0.01, 1e300, -1e300, np.inf, -np.inf]])
+    got = np.array([probe(float(x)) for x in xs])
+    want = np.tanh(xs)
+    assert np.all(np.abs(got - want) <= 1e-13 * np.abs(want) + 1e-300)
+    assert np.isnan(probe(float("nan")))

@@ -15,6 +15,7 @@ from wmrsab.errors import CompilerUnavailable
 
 FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno", "-fno-semantic-interposition")
 DRIVER = Path(__file__).resolve().parent / "driver.c"
+FAST_TANH = DRIVER.with_name("fast_tanh.h")  # included before every source (see the header)
 
 
 def cache_root() -> Path:
@@ -95,7 +96,7 @@ def compiled_library(generated: Path) -> Path:
     match the hash written beside it (truncated, damaged) is rebuilt, never loaded."""
     compiler = find_compiler()
     c_src, header = generated / "wmrsab_model.c", generated / "wmrsab_model.h"
-    key = library_key([c_src, header, generated / "wmrsab_variants.h", DRIVER], compiler)
+    key = library_key([c_src, header, generated / "wmrsab_variants.h", DRIVER, FAST_TANH], compiler)
     target = cache_root() / key / "libwmrsab.so"
     if _verified(target):
         return target
@@ -106,7 +107,7 @@ def compiled_library(generated: Path) -> Path:
     _clean_stale_builds(target.parent)
     fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".so.tmp")
     os.close(fd)
-    cmd = [compiler, *FLAGS, f"-I{generated}", str(c_src), str(DRIVER), "-o", tmp, "-lm"]
+    cmd = [compiler, *FLAGS, "-include", str(FAST_TANH), f"-I{generated}", str(c_src), str(DRIVER), "-o", tmp, "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     except OSError as exc:
