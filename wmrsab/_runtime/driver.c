@@ -174,9 +174,11 @@ static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const do
         a = fabs(x[i]);
         scale = fabs(xn[i]);
         scale = atol + rtol * (a > scale ? a : scale); /* not fmax: a libm call per component */
-        a = fabs(er[i]) / scale;
-        if (isnan(a)) { en = INFINITY; break; } /* a non-finite estimate is a rejection */
-        if (a > en) en = a;
+        a = fabs(er[i]);
+        if (!(a <= en * scale)) { /* a new largest ratio (divide only then), or NaN */
+          if (isnan(a) || isnan(scale)) { en = INFINITY; break; } /* a non-finite estimate is a rejection */
+          en = a / scale;
+        }
       }
       if (en > 1.0 && lv >= levels) { /* the step floor: accepted and counted (a discontinuity) */
         info[4] += 1.0;
