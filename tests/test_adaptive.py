@@ -3,12 +3,11 @@ step, tolerance refinement, the VM mirror of the compiled loop, step-size underf
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
 
 import wmrsab
+from wmrsab.bench import far_starts
 from wmrsab.errors import ScenarioError
 
 FINE = {"integrator": "fixed", "h": 2.5e-4, "h_start": 2.5e-4}  # converged: 1e-8 on the indices at 5e-4
@@ -73,13 +72,13 @@ def test_the_other_integrators_keys_are_refused_not_ignored():
         wmrsab.paper_scenario(simulation={"h_max": 0.03})
 
 
-FAR = list(itertools.product(np.linspace(-6, 10, 7), np.linspace(-8, 8, 7), (0.0, 2 * np.pi / 3, 4 * np.pi / 3)))
+FAR = far_starts()  # the bench's grid
 
 
 def _diverged(sim: dict) -> int:
     out = 0
     for x, y, th in FAR:
-        sc = wmrsab.paper_scenario(ic=(float(x), float(y), float(th)), simulation=sim)
+        sc = wmrsab.paper_scenario(ic=(x, y, th), simulation=sim)
         out += wmrsab.simulate(sc).status != "ok"
     return out
 

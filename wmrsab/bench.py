@@ -21,6 +21,7 @@ from typing import Any
 
 from wmrsab._runtime.engine import engine
 from wmrsab._runtime.generated import load_model
+from wmrsab.result import indices_from_states, relative_change
 from wmrsab.scenario import Scenario
 from wmrsab.simulate import initial_state, parameter_vector, simulate
 
@@ -59,7 +60,7 @@ def scipy_baseline(sc: Scenario, rtol: float) -> dict[str, float]:
     T = sc.simulation.T
     d = [0.0] * len(model.reference_data)  # the paper's circle: no path data
     sol = solve_ivp(lambda t, x: rhs(t, x.tolist(), p, d), (0.0, T), x0, method="RK45", rtol=rtol, atol=rtol * 1e-2)
-    return {f"e{k + 1}": float(sol.y[model.state.index(f"J_e{k + 1}"), -1] / T) for k in range(4)}
+    return indices_from_states(sol.y.T, model.state, T)
 
 
 SMOOTH = {"switching": "smooth", "friction_sign": "smooth"}
@@ -88,16 +89,12 @@ def cvodes_peer(sc: Scenario, rtol: float):
     return ca.integrator("cvodes", "cvodes", dae, 0.0, grid, opts)
 
 
-def _indices(model, xf, T: float) -> dict[str, float]:
-    return {f"e{k}": float(xf[model.state.index(f"J_e{k}")] / T) for k in (1, 2, 3, 4)}
-
-
 def run_cvodes(F, sc: Scenario) -> tuple[dict[str, float], int]:
     model = load_model()
     out = F(x0=initial_state(sc), p=parameter_vector(sc))
     import numpy as np
 
-    return _indices(model, np.asarray(out["xf"])[:, -1], sc.simulation.T), int(F.stats()["nsteps"])
+    return indices_from_states(np.asarray(out["xf"]).T, model.state, sc.simulation.T), int(F.stats()["nsteps"])
 
 
 def cvodes_on_sign_law(sc: Scenario, rtol: float, budget: float) -> tuple[float, int, float]:
@@ -128,10 +125,6 @@ def cvodes_on_sign_law(sc: Scenario, rtol: float, budget: float) -> tuple[float,
 
 
 FIXED = {"integrator": "fixed"}  # the fixed-step schedule of the earlier releases: 5 ms over 1 s, then 10 ms
-
-
-def _error(idx: dict[str, float], ref: dict[str, float]) -> float:
-    return max(abs(idx[k] - ref[k]) / abs(ref[k]) for k in ref)
 
 
 def peer_table(repeat: int, budget: float) -> list[str]:
@@ -168,7 +161,7 @@ def peer_table(repeat: int, budget: float) -> list[str]:
     ]
     for name, t, steps, idx, t_sim in rows:
         lines.append(
-            f"{name:<44}{t:>10.4f}{steps:>8d}{t / t_ref:>19.2f}{_error(idx, ref_idx):>24.1e}"
+            f"{name:<44}{t:>10.4f}{steps:>8d}{t / t_ref:>19.2f}{max(relative_change(idx, ref_idx).values()):>24.1e}"
             + (f"{'-':>16}" if math.isnan(t_sim) else f"{t_sim:>16.4f}")
         )
     paper = Scenario()
@@ -198,7 +191,7 @@ def _integration_only(sc: Scenario):
     def run():
         ref = build(sc)
         states, _, _, _, extra = integrate(sc, "auto", ref)
-        return _indices(model, states[-1], sc.simulation.T), int(extra["steps_accepted"])
+        return indices_from_states(states, model.state, sc.simulation.T), int(extra["steps_accepted"])
 
     return run
 
@@ -221,25 +214,28 @@ def paper_accuracy(repeat: int) -> list[str]:
         ),
         f"{'index':<8}{'adaptive':>14}{'fixed h = 0.25 ms':>20}{'rel. error':>12}{'rtol/10 change':>16}",
     ]
+    error, change = relative_change(r.indices, ref.indices), relative_change(r.indices, tight.indices)
     for k in r.indices:
-        lines.append(
-            f"{k:<8}{r.indices[k]:>14.7g}{ref.indices[k]:>20.7g}"
-            f"{abs(r.indices[k] - ref.indices[k]) / abs(ref.indices[k]):>12.1e}"
-            f"{abs(r.indices[k] - tight.indices[k]) / abs(tight.indices[k]):>16.1e}"
-        )
+        lines.append(f"{k:<8}{r.indices[k]:>14.7g}{ref.indices[k]:>20.7g}{error[k]:>12.1e}{change[k]:>16.1e}")
     return lines
 
 
-def far_start_grid() -> list[str]:
-    """147 starts up to 8 m from the reference's start (7 x 7 positions, 3 headings), adaptive
-    and at the fixed steps that diverged before (25 ms) or held (10 ms)."""
+def far_starts() -> list[tuple[float, float, float]]:
+    """147 starts up to 8 m from the reference's start: x in [-6, 10], y in [-8, 8] (7 x 7), three
+    headings (also the tests' grid)."""
     import itertools
 
     import numpy as np
 
+    xs, ys = np.linspace(-6, 10, 7), np.linspace(-8, 8, 7)
+    return [(float(x), float(y), th) for x, y, th in itertools.product(xs, ys, (0.0, 2 * np.pi / 3, 4 * np.pi / 3))]
+
+
+def far_start_grid() -> list[str]:
+    """The far starts, adaptive and at the fixed steps that diverged before (25 ms) or held (10 ms)."""
     from wmrsab.scenario import with_changes
 
-    starts = list(itertools.product(np.linspace(-6, 10, 7), np.linspace(-8, 8, 7), (0.0, 2 * np.pi / 3, 4 * np.pi / 3)))
+    starts = far_starts()
     lines = [f"{len(starts)} far starts (x in [-6, 10], y in [-8, 8], three headings), T = 100 s:"]
     for label, sim in (
         ("adaptive (default)", {}),
@@ -248,9 +244,7 @@ def far_start_grid() -> list[str]:
     ):
         t0, diverged = time.perf_counter(), 0
         for x, y, th in starts:
-            r = simulate(
-                with_changes(Scenario(), {"initial": {"q": [float(x), float(y), float(th)]}, "simulation": sim})
-            )
+            r = simulate(with_changes(Scenario(), {"initial": {"q": [x, y, th]}, "simulation": sim}))
             diverged += r.status != "ok"
         lines.append(f"  {label:<22} diverged {diverged:>3} of {len(starts)}, {time.perf_counter() - t0:6.2f} s in all")
     return lines

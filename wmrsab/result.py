@@ -95,19 +95,21 @@ class Result:
 
         return pd.DataFrame(self.columns, index=pd.Index(self.t, name="t"))
 
+    def actuators(self) -> dict[str, Any]:
+        """actuator_summary of this run: the law's demand and the applied voltages against U_max."""
+        return actuator_summary(
+            self.t,
+            np.c_[self["U1_raw"], self["U2_raw"]],
+            np.c_[self["U1"], self["U2"]],
+            np.c_[self["i1"], self["i2"]],
+            self.scenario.motor.U_max,
+        )
+
     def diagnostics(self) -> dict[str, Any]:
         """Actuator demand against U_max; for the proposed law also Lyapunov rises and H against Ĥ."""
         out: dict[str, Any] = {}
         if "U1_raw" in self.columns:
-            out.update(
-                actuator_summary(
-                    self.t,
-                    np.c_[self["U1_raw"], self["U2_raw"]],
-                    np.c_[self["U1"], self["U2"]],
-                    np.c_[self["i1"], self["i2"]],
-                    self.scenario.motor.U_max,
-                )
-            )
+            out.update(self.actuators())
         for name in ("V_k", "V3_track"):
             if name in self.columns:
                 v = self[name]

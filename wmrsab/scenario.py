@@ -111,10 +111,6 @@ STEP_KEYS = {
 }
 
 
-def _entry(section: str, key: str) -> dict[str, Any]:
-    return next(e for e in entries() if e["section"] == section and e["key"] == key)
-
-
 def _check_simulation(sim: Any) -> None:
     """The integrator's own consistency: whole numbers of steps per output sample, of samples per
     horizon (the indices integrate over exactly [0, T]), and at least one sample after t = 0."""
@@ -124,13 +120,14 @@ def _check_simulation(sim: Any) -> None:
             "(the indices (77)-(80) integrate over exactly [0, T])"
         )
     own = STEP_KEYS[sim.integrator]
-    for other, keys in STEP_KEYS.items():  # the other integrator's keys, set: refused, not ignored
-        for key in keys:
-            if other != sim.integrator and getattr(sim, key) != _default(_entry("simulation", key)):
-                raise ScenarioError(
-                    f"simulation.{key}: applies to integrator = '{other}' only, and integrator = "
-                    f"'{sim.integrator}' (set integrator = '{other}', or use {', '.join(own)})"
-                )
+    other = {key: name for name, keys in STEP_KEYS.items() if name != sim.integrator for key in keys}
+    for e in entries():  # the other integrator's keys, set: refused, not ignored
+        key = e["key"]
+        if e["section"] == "simulation" and key in other and getattr(sim, key) != _default(e):
+            raise ScenarioError(
+                f"simulation.{key}: applies to integrator = '{other[key]}' only, and integrator = "
+                f"'{sim.integrator}' (set integrator = '{other[key]}', or use {', '.join(own)})"
+            )
     for name in ("h_max",) if sim.integrator == "adaptive" else ("h", "h_start"):
         ratio = sim.sample / getattr(sim, name)
         if not _whole(ratio):

@@ -157,7 +157,7 @@ static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const do
     const long long end = per_sample * k;
     while (pos < end) {
       len = 1LL << (levels - lv);
-      while (pos % len != 0 || pos + len > end) { /* not aligned for this level: a smaller step */
+      while (pos % len != 0) { /* not aligned for this level: a smaller step (end is aligned for all) */
         ++lv;
         len >>= 1;
       }

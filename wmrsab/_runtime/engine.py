@@ -238,7 +238,7 @@ class VMEngine(_Engine):
             end = per_sample * k
             while pos < end:
                 length = 1 << (a.levels - lv)
-                while pos % length or pos + length > end:
+                while pos % length:  # not aligned for this level (end is aligned for all), as in driver.c
                     lv, length = lv + 1, length >> 1
                 h = h_min * length
                 t = t0 + h_min * pos

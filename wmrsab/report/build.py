@@ -41,8 +41,8 @@ def _integrator_text(sim: Any, r: Result) -> str:
     if sim.integrator == "adaptive":
         return (
             f"error-controlled ETDRK4 (h_max = {sim.h_max:g} s, rtol = {sim.rtol:g}, atol = {sim.atol:g}: "
-            f"{r.extra.get('steps_accepted', '?')} steps, {r.extra.get('steps_rejected', '?')} rejected, smallest "
-            f"{r.extra.get('h_smallest', float('nan')):.3g} s)"
+            f"{r.extra['steps_accepted']} steps, {r.extra['steps_rejected']} rejected, smallest "
+            f"{r.extra['h_smallest']:.3g} s)"
         )
     return f"ETDRK4 with h = {sim.h:g} s (h = {sim.h_start:g} s over the first {sim.t_start:g} s)"
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from wmrsab.errors import ScenarioError, WmrsabError
-from wmrsab.result import INDEX_NAMES, actuator_summary
+from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import Scenario
 from wmrsab.sweep.spec import Sweep
 
@@ -43,9 +43,7 @@ def run_row(run: int, sc: Scenario) -> dict[str, Any]:
     pos = np.hypot(r["e_p1"], r["e_p2"])
     # modulo 2 pi: (22) depends on sin(e_p3), so a robot that turned once more tracks just as well
     head = np.abs(np.angle(np.exp(1j * r["e_p3"])))
-    act = actuator_summary(  # only what the row needs (diagnostics() also checks Lyapunov rises)
-        r.t, np.c_[r["U1_raw"], r["U2_raw"]], np.c_[r["U1"], r["U2"]], np.c_[r["i1"], r["i2"]], sc.motor.U_max
-    )
+    act = r.actuators()  # only what the row needs (diagnostics() also checks Lyapunov rises)
     outside = np.flatnonzero((pos > SETTLE_POSITION) | (head > SETTLE_HEADING))
     if r.status != "ok" or (len(outside) and outside[-1] == len(r.t) - 1):
         settling = math.nan
