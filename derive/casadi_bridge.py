@@ -24,6 +24,11 @@ _UNARY = {
 }
 
 
+def _angle_difference(arg: sp.Expr) -> bool:
+    """arg is a sum of two angles, each a symbol or minus one (theta - theta_ref)."""
+    return arg.is_Add and len(arg.args) == 2 and all(a.is_Symbol or (-a).is_Symbol for a in arg.args)
+
+
 def to_casadi(expr: sp.Expr, env: Mapping[sp.Symbol, ca.SX], memo: dict | None = None) -> ca.SX:
     """Convert one scalar SymPy expression; every free symbol must be in env."""
     memo = {} if memo is None else memo
@@ -60,6 +65,12 @@ def to_casadi(expr: sp.Expr, env: Mapping[sp.Symbol, ca.SX], memo: dict | None =
                 out = ca.sqrt(conv(base))
             else:
                 out = ca.power(conv(base), conv(ex))
+        elif isinstance(e, (sp.sin, sp.cos)) and _angle_difference(e.args[0]):
+            # sin/cos(a - b) from those of a and b, which the loop needs anyway (theta, theta_ref):
+            # one libm sincos fewer per evaluation, a few per cent of a run (measured)
+            a, b = e.args[0].args
+            sa, ca_, sb, cb = conv(sp.sin(a)), conv(sp.cos(a)), conv(sp.sin(b)), conv(sp.cos(b))
+            out = sa * cb + ca_ * sb if isinstance(e, sp.sin) else ca_ * cb - sa * sb
         elif type(e) in _UNARY:
             out = _UNARY[type(e)](conv(e.args[0]))
         elif isinstance(e, sp.Max):

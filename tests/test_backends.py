@@ -70,3 +70,26 @@ def test_parameters_are_inputs_not_constants(rng):
     p2[model.params.index("m_c")] *= 2
     d = np.zeros(len(model.reference_data))
     assert not np.allclose(np.asarray(f_c(0.0, xs[0], ps[0], d)), np.asarray(f_c(0.0, xs[0], p2, d)))
+
+
+def test_compiled_linear_part_matches_the_casadi_function(rng):
+    """The driver's L(p, d0) (dense from the generated sparse C) equals the saved CasADi function's,
+    for both SAB loops at perturbed parameters, and is empty for the torque-plant comparisons."""
+    from wmrsab._runtime.engine import CompiledEngine, VMEngine
+    from wmrsab.reference import build
+    from wmrsab.scenario import Scenario, with_changes
+    from wmrsab.simulate import parameter_vector
+
+    model = load_model()
+    compiled, vm = CompiledEngine(model), VMEngine(model)
+    for k in range(3):
+        sc = with_changes(Scenario(), {"robot": {"m_c": float(rng.uniform(10, 30))}, "motor": {"R_m": 1.0 + k}})
+        p, ref = parameter_vector(sc), build(sc)
+        for variant in model.variants:
+            got, want = compiled.linear_part(variant, p, ref), vm.linear_part(variant, p, ref)
+            assert got.shape == want.shape == (4, 4)
+            np.testing.assert_allclose(got, want, rtol=1e-14, atol=0)
+            assert not np.allclose(got, np.triu(got))  # not transposed into another layout
+    for variant, loop in model.comparison_loops.items():
+        p = rng.uniform(0.5, 2.0, len(loop["params"]))
+        assert compiled.linear_part(variant, p, build(Scenario())).shape == (0, 0)

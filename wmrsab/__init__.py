@@ -4,17 +4,24 @@ The model and controllers are derived symbolically in derive/ (SymPy, never impo
 emitted as C into generated/, compiled once, and run over the whole horizon in compiled code.
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
 from wmrsab.errors import ScenarioError, StaleGeneratedCode, WmrsabError
 from wmrsab.result import Result
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, load, paper_scenario, with_changes
 from wmrsab.simulate import simulate
 
-try:
-    __version__ = version("wmrsab")
-except PackageNotFoundError:  # a checkout on sys.path, not installed
-    __version__ = "0+unknown"
+
+def __getattr__(name: str) -> str:
+    """__version__ on first use: importlib.metadata costs 25-55 ms at import, which every sweep's
+    fork server paid before its first worker started (measured)."""
+    if name != "__version__":
+        raise AttributeError(f"module 'wmrsab' has no attribute {name!r}")
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("wmrsab")
+    except PackageNotFoundError:  # a checkout on sys.path, not installed
+        return "0+unknown"
+
 
 __all__ = [
     "PAPER_STARTS_76",

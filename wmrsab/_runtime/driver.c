@@ -231,6 +231,28 @@ static int eval_outputs(eval_t f, work_t wk, int nx, int ny, long n, const doubl
   return flag;
 }
 
+/* The step's linear part L(p, d0) (stiff_<loop>, see derive/integrator.py) as a dense column-major
+ * matrix of the n x n its sparsity declares. Returns n; -1 when n x n exceeds cap or memory ran out.
+ * In C because the CasADi virtual machine took 0.2 ms per call, once per run of every sweep. */
+static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double* p, const double* d0,
+                        double* L, long cap) {
+  const casadi_int nrow = sp[0], ncol = sp[1], *colind = sp + 2, *row = sp + 3 + ncol;
+  struct Work m;
+  double* nz;
+  casadi_int c, k;
+  int flag;
+  if (nrow * ncol > cap) return -1;
+  if (work_open(&m, wk, (int)(colind[ncol] > 0 ? colind[ncol] : 1))) return -1;
+  nz = m.x; /* colind[ncol] values: the nonzeros */
+  m.arg[0] = p; m.arg[1] = d0; m.res[0] = nz;
+  flag = f(m.arg, m.res, m.iw, m.w, 0);
+  memset(L, 0, sizeof(double) * (size_t)(nrow * ncol));
+  for (c = 0; c < ncol && !flag; ++c)
+    for (k = colind[c]; k < colind[c + 1]; ++k) L[row[k] + c * nrow] = nz[k];
+  work_close(&m);
+  return flag ? -1 : (long)nrow;
+}
+
 #define VARIANT(name)                                                                      \
   long wmrsab_run_##name(int nx, const double* x0, const double* p, const double* c,     \
                          long n_pp, const double* breaks, const double* coefs,           \
@@ -246,6 +268,10 @@ static int eval_outputs(eval_t f, work_t wk, int nx, int ny, long n, const doubl
                                   int* level, double* info) {                              \
     return run_adaptive(step_##name, step_##name##_work, nx, x0, p, c, ncoef, levels, n_pp, \
                         breaks, coefs, t0, h_max, n_out, sub, rtol, atol, out, level, info); \
+  }                                                                                      \
+  long wmrsab_stiff_##name(const double* p, const double* d0, double* L, long cap) {       \
+    return linear_part(stiff_##name, stiff_##name##_work, stiff_##name##_sparsity_out(0), p, d0, \
+                       L, cap);                                                          \
   }                                                                                      \
   int wmrsab_outputs_##name(int nx, int ny, long n, const double* ts, const double* xs,  \
                             const double* p, long n_pp, const double* breaks,            \

@@ -60,10 +60,8 @@ def _pp(ref: ReferenceData) -> tuple[np.ndarray, np.ndarray]:
 
 class _Engine:
     def __init__(self, model: Model) -> None:
-        import casadi as ca
-
         self.model = model
-        self._stiff = {v: ca.Function.load(str(model.root / "casadi" / f"stiff_{v}.casadi")) for v in model.loops}
+        self._stiff: dict = {}
 
     def check_sizes(self, variant: str, x: np.ndarray, p: np.ndarray) -> None:
         """Refuse arrays whose sizes differ from the loop's in model.json before any C call."""
@@ -80,6 +78,10 @@ class _Engine:
             )
 
     def linear_part(self, variant: str, p: np.ndarray, ref: ReferenceData) -> np.ndarray:
+        if variant not in self._stiff:
+            import casadi as ca
+
+            self._stiff[variant] = ca.Function.load(str(self.model.root / "casadi" / f"stiff_{variant}.casadi"))
         return np.asarray(self._stiff[variant](p, ref.d(np.zeros(1))[0]), float)
 
     def step_coefficients(self, variant: str, p: np.ndarray, h: float, ref: ReferenceData) -> np.ndarray:
@@ -122,9 +124,22 @@ class CompiledEngine(_Engine):
                 ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_long, ctypes.c_double, ctypes.c_double,
                 _D, ctypes.POINTER(ctypes.c_int), _D,
             ]  # fmt: skip
+            stiff = getattr(self.lib, f"wmrsab_stiff_{v}")
+            stiff.restype = ctypes.c_long
+            stiff.argtypes = [_D, _D, _D, ctypes.c_long]
             out = getattr(self.lib, f"wmrsab_outputs_{v}")
             out.restype = ctypes.c_int
             out.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_long, _D, _D, _D, ctypes.c_long, _D, _D, _D]
+
+    def linear_part(self, variant: str, p: np.ndarray, ref: ReferenceData) -> np.ndarray:
+        cap = len(self.model.state) ** 2
+        L = np.empty(cap)
+        p = np.ascontiguousarray(p, float)
+        d0 = np.ascontiguousarray(ref.d(np.zeros(1))[0], float)
+        n = getattr(self.lib, f"wmrsab_stiff_{variant}")(_ptr(p), _ptr(d0), _ptr(L), cap)
+        if n < 0:
+            raise WmrsabError(f"the compiled linear part of loop {variant} failed (out of memory?)")
+        return L[: n * n].reshape((n, n), order="F")
 
     def _buffers(self, variant: str, x0: np.ndarray, p: np.ndarray, n_out: int, ref: ReferenceData):
         """Checked, contiguous inputs and the output array of one driver call."""

@@ -7,11 +7,13 @@
 
 static inline double wmrsab_tanh(double x) {
   double a = fabs(x), y, x2;
+  if (a > 20.0) /* tanh rounds to +-1 beyond 18.7; the sign laws' tanh(z / 1e-300) lands here */
+    return x < 0 ? -1.0 : 1.0;
   if (a < 0.01) { /* x - x^3/3 + 2x^5/15 - 17x^7/315: the next term is below 3e-17 relative */
     x2 = x * x;
     return x * (1.0 + x2 * (-1.0 / 3.0 + x2 * (2.0 / 15.0 - x2 * (17.0 / 315.0))));
   }
-  y = 1.0 - 2.0 / (1.0 + exp(2.0 * a)); /* exp overflow gives 1 exactly; NaN stays NaN */
+  y = 1.0 - 2.0 / (1.0 + exp(2.0 * a)); /* NaN stays NaN: every comparison above is false */
   return x < 0 ? -y : y;
 }
 

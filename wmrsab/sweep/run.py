@@ -126,13 +126,16 @@ class Store:
         return runs
 
     def write(self, rows: list[dict[str, Any]]) -> None:
-        import pandas as pd
+        # pyarrow directly: through pandas a part took 12 ms of the parent's core, which the
+        # workers share on a laptop (measured on 2 cores)
+        import pyarrow as pa
+        import pyarrow.parquet as pq
 
-        frame = pd.DataFrame([{**_inputs(self.sweep, r["run"]), **r} for r in rows])
+        table = pa.Table.from_pylist([{**_inputs(self.sweep, r["run"]), **r} for r in rows])
         first = min(r["run"] for r in rows)
         final = self.parts / f"part-{first:07d}.parquet"
         tmp = self.parts / f".tmp-{first:07d}-{os.getpid()}.parquet"
-        frame.to_parquet(tmp, index=False)
+        pq.write_table(table, tmp)
         os.replace(tmp, final)
 
     def results(self):
@@ -186,7 +189,7 @@ def _local(batches: list, workers: int) -> Iterator[list[dict[str, Any]]]:
     # numpy/CasADi/pandas in each), and nothing is forked from a parent that runs threads
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(
-        ["wmrsab._runtime.forkserver_guard", "wmrsab.simulate", "wmrsab.sweep.run", "wmrsab._runtime.engine"]
+        ["wmrsab._runtime.forkserver_guard", "wmrsab.simulate", "wmrsab.sweep.run", "wmrsab._runtime.preload"]
     )
     # one BLAS thread per worker (as Dask's nanny does): spinning BLAS threads of several
     # workers otherwise fight over the cores
