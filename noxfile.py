@@ -31,3 +31,10 @@ def lint(session: nox.Session) -> None:
 def bench(session: nox.Session) -> None:
     session.install(".[test]")
     session.run("python", "-m", "wmrsab.bench", *session.posargs)
+
+
+@nox.session(name="bench-integrators")
+def bench_integrators(session: nox.Session) -> None:
+    """Why the adaptive step stops at 25 ms: three ETD methods, three linear parts (about 4 min)."""
+    session.install(".[test]")
+    session.run("python", "-m", "wmrsab.bench_integrators", env={"OPENBLAS_NUM_THREADS": "1"})

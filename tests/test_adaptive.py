@@ -141,3 +141,15 @@ def test_the_fast_tanh_of_the_compiled_code_matches_libm(tmp_path):
     want = np.tanh(xs)
     assert np.all(np.abs(got - want) <= 1e-13 * np.abs(want) + 1e-300)
     assert np.isnan(probe(float("nan")))
+
+
+def test_matched_accuracy_interpolates_the_peer_rows_and_never_extrapolates():
+    """The bench's CVODES time at our accuracy: exact on a power law t = c e^-k between rows,
+    the rows themselves at their errors, None outside their range."""
+    from wmrsab.bench import matched_time
+
+    rows = [(e, 3.0 * e**-0.1) for e in (1e-4, 1e-6, 1e-8)]
+    for e in (1e-4, 3e-5, 1e-6, 2e-7, 1e-8):
+        assert matched_time(e, rows[::-1]) == pytest.approx(3.0 * e**-0.1, rel=1e-12)
+    assert matched_time(2e-4, rows) is None
+    assert matched_time(1e-9, rows) is None

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import itertools
 import math
 import statistics
 import time
@@ -66,6 +67,15 @@ def scipy_baseline(sc: Scenario, rtol: float) -> dict[str, float]:
 SMOOTH = {"switching": "smooth", "friction_sign": "smooth"}
 
 
+def _peer_jit() -> dict[str, Any]:
+    """CVODES's right-hand side is JIT-compiled with the flags and the tanh of our own library:
+    the rows then compare integrators, not compilers (-O1 and -O3 timed the same, measured)."""
+    from wmrsab._runtime.compile import FAST_TANH, FLAGS
+
+    flags = [f for f in FLAGS if f not in ("-fPIC", "-shared")] + ["-include", str(FAST_TANH)]
+    return {"jit": True, "compiler": "shell", "jit_options": {"flags": flags, "verbose": False}}
+
+
 def cvodes_peer(sc: Scenario, rtol: float):
     """CasADi's SUNDIALS CVODES on the generated closed loop (its expression graph, JIT-compiled with
     its exact Jacobian), from 0 to T in one call with the states at every sample time. Returns the
@@ -77,9 +87,7 @@ def cvodes_peer(sc: Scenario, rtol: float):
     t, x, p = ca.SX.sym("t"), ca.SX.sym("x", len(model.state)), ca.SX.sym("p", len(model.params))
     dae = {"t": t, "x": x, "p": p, "ode": f(t, x, p, ca.DM.zeros(len(model.reference_data)))}
     opts: dict[str, Any] = {
-        "jit": True,
-        "compiler": "shell",
-        "jit_options": {"flags": ["-O1"], "verbose": False},
+        **_peer_jit(),
         "reltol": rtol,
         "abstol": rtol * 1e-2,
         "max_num_steps": 10**7,
@@ -109,8 +117,7 @@ def cvodes_on_sign_law(sc: Scenario, rtol: float, budget: float) -> tuple[float,
     t0 = ca.SX.sym("t0")
     # time shifted per call so that one integrator serves every interval [t0, t0 + 1]
     dae = {"t": t, "x": x, "p": ca.vertcat(p, t0), "ode": f(t + t0, x, p, ca.DM.zeros(len(model.reference_data)))}
-    opts: dict[str, Any] = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False},
-            "reltol": rtol, "abstol": rtol * 1e-2, "max_num_steps": 200_000}  # fmt: skip
+    opts: dict[str, Any] = {**_peer_jit(), "reltol": rtol, "abstol": rtol * 1e-2, "max_num_steps": 200_000}
     F = ca.integrator("cvodes_sign", "cvodes", dae, 0.0, [1.0], opts)
     xk, pk = np.asarray(initial_state(sc)), parameter_vector(sc)
     reached, steps, start = 0.0, 0, time.perf_counter()
@@ -164,6 +171,15 @@ def peer_table(repeat: int, budget: float) -> list[str]:
             f"{name:<44}{t:>10.4f}{steps:>8d}{t / t_ref:>19.2f}{max(relative_change(idx, ref_idx).values()):>24.1e}"
             + (f"{'-':>16}" if math.isnan(t_sim) else f"{t_sim:>16.4f}")
         )
+    ours = rows[0]
+    peer = [
+        (max(relative_change(idx, ref_idx).values()), t) for name, t, _, idx, _ in rows if name.startswith("CVODES")
+    ]
+    matched = matched_time(max(relative_change(ours[3], ref_idx).values()), peer)
+    lines.append(
+        "CVODES at the adaptive default's accuracy (log-log interpolation between its rows): "
+        + (f"{matched:.4f} s, {matched / ours[1]:.2f} x the adaptive default" if matched else "outside its rows")
+    )
     paper = Scenario()
     t_p, (_, steps_p) = _timed(_integration_only(paper), repeat)
     reached, steps, wall = cvodes_on_sign_law(paper, 1e-6, budget)
@@ -178,6 +194,17 @@ def peer_table(repeat: int, budget: float) -> list[str]:
             f"{wall * paper.simulation.T / reached / t_p:.0f} x the compiled loop"
         )
     return lines
+
+
+def matched_time(error: float, rows: list[tuple[float, float]]) -> float | None:
+    """The time the (error, time) rows of one integrator take at `error`: log-log interpolation
+    between the two rows that bracket it (None outside their range: never extrapolated)."""
+    pts = sorted(rows)
+    for (e0, t0), (e1, t1) in itertools.pairwise(pts):
+        if e0 <= error <= e1 and e0 > 0:
+            w = 0.0 if e1 == e0 else math.log(error / e0) / math.log(e1 / e0)
+            return math.exp(math.log(t0) + w * math.log(t1 / t0))
+    return None
 
 
 def _integration_only(sc: Scenario):
