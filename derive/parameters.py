@@ -162,6 +162,7 @@ TABLE: tuple[Entry, ...] = (
     setting("levels", "simulation", 11, "-", "halvings of h_max the adaptive step may take (smallest step h_max / 2^levels)", "nonnegative", type="int", maximum=40),
     setting("rtol", "simulation", 1e-3, "-", "relative tolerance of the adaptive step's local error estimate (second order, filtered)", "positive"),
     setting("atol", "simulation", 1e-4, "-", "absolute tolerance of the adaptive step's local error estimate", "positive"),
+    setting("index_tol", "simulation", 1e-3, "-", "rtol and atol of the index integrals (77)-(80) as a fraction of rtol and atol (they feed nothing back: a tight tolerance costs steps only where they set the step)", "positive"),
     setting("h", "simulation", 0.01, "s", "fixed ETDRK4 step after t_start (integrator = 'fixed')", "positive"),
     setting("h_start", "simulation", 0.005, "s", "fixed ETDRK4 step over [0, t_start] (integrator = 'fixed')", "positive"),
     setting("t_start", "simulation", 1.0, "s", "end of the fixed step's start-up phase (integrator = 'fixed')", "nonnegative"),

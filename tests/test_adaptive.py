@@ -33,13 +33,26 @@ def test_tightening_the_tolerance_converges_towards_the_reference(switching):
     sim = {"T": 20.0, "switching": switching, "friction_sign": switching}
     ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE})).indices
     errors, steps = [], []
-    for rtol in (1e-2, 1e-3, 1e-4):
+    for rtol in (1e-2, 1e-3, 1e-4, 1e-5):
         r = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, "rtol": rtol, "atol": rtol * 1e-2}))
         assert r.status == "ok", r.message
         errors.append(_worst(r.indices, ref))
         steps.append(r.extra["steps_accepted"])
-    assert steps[0] < steps[1] < steps[2]  # the tolerance is what sets the step
-    assert errors[2] < errors[0] / 3 and errors[2] < 1e-5, errors
+    assert steps[0] < steps[1] < steps[2] < steps[3]  # the tolerance is what sets the step
+    assert errors[3] < errors[0] / 3 and errors[3] < 1e-5, errors
+
+
+def test_the_index_integrals_tolerance_buys_their_accuracy_for_a_few_steps():
+    """index_tol holds J_e1..J_e4 (which feed nothing back) tighter than the states: on the smoothed
+    run the e4 integral's start-up error falls (measured 1.6e-5 -> 4.1e-6 at T = 20 s) for a few
+    per cent more steps; with index_tol = 1 they are held like any state."""
+    sim = {"T": 20.0, "switching": "smooth", "friction_sign": "smooth"}
+    ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE})).indices
+    loose = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, "index_tol": 1.0}))
+    tight = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))  # the default, 1e-3
+    e_loose, e_tight = (abs(r.indices["e4"] - ref["e4"]) / ref["e4"] for r in (loose, tight))
+    assert e_tight < e_loose / 2, (e_loose, e_tight)
+    assert loose.extra["steps_accepted"] < tight.extra["steps_accepted"] < 1.05 * loose.extra["steps_accepted"]
 
 
 def test_outputs_land_exactly_on_the_sample_times():

@@ -42,6 +42,11 @@ SCENARIOS = {
     "adaptive_key_when_fixed": ('[simulation]\nintegrator = "fixed"\nrtol = 1e-5\n', "simulation.rtol: applies to"),
     "levels_too_many": ("[simulation]\nlevels = 60\n", "simulation.levels"),
     "rtol_nan": ("[simulation]\nrtol = nan\n", "simulation.rtol"),
+    "index_tol_zero": ("[simulation]\nindex_tol = 0\n", "simulation.index_tol"),
+    "index_tol_when_fixed": (
+        '[simulation]\nintegrator = "fixed"\nindex_tol = 1.0\n',
+        "simulation.index_tol: applies to",
+    ),
     "huge_integer": ("[robot]\nm_c = " + "9" * 400 + "\n", "robot.m_c"),
     "list_for_scalar": ("[robot]\nm_c = [32.0, 33.0]\n", "robot.m_c"),
     "T_list": ("[simulation]\nT = [1, 2]\n", "simulation.T"),

@@ -18,6 +18,7 @@ import itertools
 import math
 import statistics
 import time
+from dataclasses import dataclass
 from typing import Any
 
 from wmrsab._runtime.engine import engine
@@ -97,12 +98,27 @@ def cvodes_peer(sc: Scenario, rtol: float):
     return ca.integrator("cvodes", "cvodes", dae, 0.0, grid, opts)
 
 
-def run_cvodes(F, sc: Scenario) -> tuple[dict[str, float], int]:
-    model = load_model()
-    out = F(x0=initial_state(sc), p=parameter_vector(sc))
+def run_cvodes(F, sc: Scenario):
+    """(the states at t = 0 and every sample, steps taken)."""
     import numpy as np
 
-    return indices_from_states(np.asarray(out["xf"]).T, model.state, sc.simulation.T), int(F.stats()["nsteps"])
+    x0 = initial_state(sc)
+    out = F(x0=x0, p=parameter_vector(sc))
+    return np.vstack([x0[None, :], np.asarray(out["xf"]).T]), int(F.stats()["nsteps"])
+
+
+def index_errors(states, ref_states, names: tuple[str, ...]) -> tuple[float, float]:
+    """The worst relative error of the index integrals J_e1..J_e4 against a reference on the same
+    samples: at T (what the indices (77)-(80) report), and the largest over [0, T] (each against
+    its final value), which errors that happen to cancel by T do not hide."""
+    import numpy as np
+
+    from wmrsab.result import INDEX_STATES
+
+    j = [names.index(n) for n in INDEX_STATES]
+    scale = np.abs(ref_states[-1, j])
+    gap = np.abs(states[:, j] - ref_states[:, j]) / scale
+    return float(gap[-1].max()), float(gap.max())
 
 
 def cvodes_on_sign_law(sc: Scenario, rtol: float, budget: float) -> tuple[float, int, float]:
@@ -134,52 +150,63 @@ def cvodes_on_sign_law(sc: Scenario, rtol: float, budget: float) -> tuple[float,
 FIXED = {"integrator": "fixed"}  # the fixed-step schedule of the earlier releases: 5 ms over 1 s, then 10 ms
 
 
+@dataclass(frozen=True)
+class _PeerRow:
+    name: str
+    time: float  # median wall time of the integration, s
+    steps: int
+    at_t: float  # worst index error at T
+    running: float  # worst index error over [0, T]
+
+
 def peer_table(repeat: int, budget: float) -> list[str]:
     """The compiled loop (adaptive and fixed step) against CVODES: smoothed switching (both
     converge) and the sign law. Every row's time is the integration to T with the states at the
     2,001 sample times; the compiled rows' whole simulate() (outputs, Python) is the last column."""
-    import numpy as np
 
     from wmrsab.scenario import with_changes
 
     smooth = with_changes(Scenario(), {"simulation": SMOOTH})
-    ref_idx, _ = run_cvodes(cvodes_peer(smooth, 1e-11), smooth)  # a tight, independent reference
+    ref_states, _ = run_cvodes(cvodes_peer(smooth, 1e-11), smooth)  # a tight, independent reference
+    names = load_model().state
     jobs: dict[str, Any] = {}
     for label, changes in (("compiled ETDRK4, adaptive (default)", {}), ("compiled ETDRK4, fixed step", FIXED)):
         sc = with_changes(smooth, {"simulation": changes})
         jobs[label] = _integration_only(sc)
         jobs[label + " simulate"] = lambda sc=sc: simulate(sc)
-    for rtol in (1e-6, 1e-7, 1e-8):  # 1e-7: about the adaptive default's accuracy
+    for rtol in (1e-6, 1e-7, 1e-8, 1e-9):  # they bracket the adaptive default's accuracy
         F = cvodes_peer(smooth, rtol)
         jobs[f"CVODES rtol {rtol:g} (JIT, exact Jacobian)"] = lambda F=F: run_cvodes(F, smooth)
     times, outs = _timed_rounds(jobs, repeat)
     rows = []
     for label in jobs:
         if not label.endswith(" simulate"):
-            idx, steps = outs[label]
-            rows.append((label, times[label], steps, idx, times.get(label + " simulate", np.nan)))
-    t_ref = rows[0][1]
+            states, steps = outs[label]
+            rows.append(_PeerRow(label, times[label], steps, *index_errors(states, ref_states, names)))
     lines = [
         "smoothed switching and friction (tanh, eps 0.01), T = 100 s; reference: CVODES rtol 1e-11",
+        "index error: the worst of J_e1..J_e4 relative to its final value, at T and the largest over [0, T]",
         (
-            f"{'back end':<44}{'time (s)':>10}{'steps':>8}{'ratio to adaptive':>19}{'worst index rel. error':>24}"
-            f"{'simulate() (s)':>16}"
+            f"{'back end':<44}{'time (s)':>10}{'steps':>8}{'ratio to adaptive':>19}{'index error at T':>18}"
+            f"{'over [0, T]':>13}{'simulate() (s)':>16}"
         ),
     ]
-    for name, t, steps, idx, t_sim in rows:
-        lines.append(
-            f"{name:<44}{t:>10.4f}{steps:>8d}{t / t_ref:>19.2f}{max(relative_change(idx, ref_idx).values()):>24.1e}"
-            + (f"{'-':>16}" if math.isnan(t_sim) else f"{t_sim:>16.4f}")
-        )
     ours = rows[0]
-    peer = [
-        (max(relative_change(idx, ref_idx).values()), t) for name, t, _, idx, _ in rows if name.startswith("CVODES")
-    ]
-    matched = matched_time(max(relative_change(ours[3], ref_idx).values()), peer)
-    lines.append(
-        "CVODES at the adaptive default's accuracy (log-log interpolation between its rows): "
-        + (f"{matched:.4f} s, {matched / ours[1]:.2f} x the adaptive default" if matched else "outside its rows")
-    )
+    for r in rows:
+        t_sim = times.get(r.name + " simulate")
+        lines.append(
+            f"{r.name:<44}{r.time:>10.4f}{r.steps:>8d}{r.time / ours.time:>19.2f}{r.at_t:>18.1e}{r.running:>13.1e}"
+            + (f"{'-':>16}" if t_sim is None else f"{t_sim:>16.4f}")
+        )
+    peer = [r for r in rows if r.name.startswith("CVODES")]
+    for attr, what in (("at_t", "at T"), ("running", "over [0, T]")):
+        error = getattr(ours, attr)
+        matched = matched_time(error, [(getattr(r, attr), r.time) for r in peer])
+        lines.append(
+            f"CVODES at the adaptive default's index error {what} ({error:.1e}), log-log interpolated between its "
+            "rows: "
+            + (f"{matched:.4f} s, {matched / ours.time:.2f} x the adaptive default" if matched else "outside its rows")
+        )
     paper = Scenario()
     t_p, (_, steps_p) = _timed(_integration_only(paper), repeat)
     reached, steps, wall = cvodes_on_sign_law(paper, 1e-6, budget)
@@ -209,16 +236,13 @@ def matched_time(error: float, rows: list[tuple[float, float]]) -> float | None:
 
 def _integration_only(sc: Scenario):
     """A callable that integrates sc over [0, T] in compiled code with the states at the sample
-    times (what the CVODES rows do too): (indices, steps taken)."""
+    times (what the CVODES rows do too): (states, steps taken)."""
     from wmrsab.reference import build
     from wmrsab.simulate import integrate
 
-    model = load_model()
-
     def run():
-        ref = build(sc)
-        states, _, _, _, extra = integrate(sc, "auto", ref)
-        return indices_from_states(states, model.state, sc.simulation.T), int(extra["steps_accepted"])
+        states, _, _, _, extra = integrate(sc, "auto", build(sc))
+        return states, int(extra["steps_accepted"])
 
     return run
 

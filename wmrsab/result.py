@@ -138,10 +138,13 @@ def relative_change(a: dict, b: dict) -> dict[str, float]:
     return {k: abs(a[k] - b[k]) / abs(b[k]) for k in a if a[k] is not None and b.get(k) is not None and b[k] != 0}
 
 
+INDEX_STATES = ("J_e1", "J_e2", "J_e3", "J_e4")  # the running integrals of (77)-(80), times T
+
+
 def indices_from_states(states: np.ndarray, state_names: tuple[str, ...], T: float) -> dict[str, float]:
     """(77)-(80) from the running integrals J_e1..J_e4 at the end of a run."""
-    j = [state_names.index(f"J_e{k}") for k in (1, 2, 3, 4)]
-    return {f"e{k + 1}": float(states[-1, j[k]] / T) for k in range(4)}
+    j = [state_names.index(name) for name in INDEX_STATES]
+    return {INDEX_NAMES[k]: float(states[-1, j[k]] / T) for k in range(4)}
 
 
 def from_arrays(

@@ -13,7 +13,7 @@ from wmrsab._runtime.generated import Model, load_model
 from wmrsab.errors import StaleGeneratedCode
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference
-from wmrsab.result import BLOWUP, INDEX_NAMES, Result, Status, from_arrays, indices_from_states
+from wmrsab.result import BLOWUP, INDEX_NAMES, INDEX_STATES, Result, Status, from_arrays, indices_from_states
 from wmrsab.scenario import Scenario, check_size, entries
 
 
@@ -163,9 +163,18 @@ def integrate(
     return np.vstack(blocks), np.concatenate(times), status, message, extra
 
 
+def index_tolerance(state: tuple[str, ...], index_tol: float) -> np.ndarray:
+    """Per state, its tolerances as a fraction of rtol and atol: index_tol on the index integrals.
+    They feed nothing back, so their error only accumulates: held 1000x tighter by default, they
+    set the step only at the start (+19 steps of 4,953 on the smoothed paper run), and the
+    smoothed run's worst index error fell from 4.7e-6 to 6.4e-7 (measured, issue 14)."""
+    return np.array([index_tol if name in INDEX_STATES else 1.0 for name in state])
+
+
 def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Scenario, ref: ReferenceData):
     sim = sc.simulation
-    a = Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol)
+    names = eng.model.state if variant in eng.model.variants else eng.model.comparison_loops[variant]["state"]
+    a = Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol, tol_scale=index_tolerance(names, sim.index_tol))
     c = eng.step_ladder(variant, p, ref, a)
     n_out = round(sim.T / sim.sample)
     sub = round(sim.sample / sim.h_max)

@@ -122,7 +122,7 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
 /* Error-controlled steps h_max / 2^k, k = 0..levels, on a dyadic grid: positions count in units
  * of the smallest step, a step of level k starts only at a multiple of its own length, so every
  * sample time (a multiple of h_max) is reached exactly and t carries no accumulated round-off.
- * A step is accepted when max_i |err_i| / (atol + rtol max(|x_i|, |x_next_i|)) <= 1. The estimate
+ * A step is accepted when max_i |err_i| / ((atol + rtol max(|x_i|, |x_next_i|)) scale_i) <= 1. The estimate
  * is of second order (error ~ h^3): the step doubles when the norm is below 1/16 (twice below what
  * doubling would bring back to 1/2), and a rejection halves it as often as the norm asks.
  * c holds levels + 1 coefficient rows of ncoef values. *level carries the current level between
@@ -133,7 +133,7 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
 static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const double* p, const double* c,
                          long ncoef, int levels, long n_pp, const double* breaks, const double* coefs,
                          double t0, double h_max, long n_out, long sub, double rtol, double atol,
-                         double* out, int* level, double* info) {
+                         const double* tol_scale, double* out, int* level, double* info) {
   double dd[3 * ND];
   const double hold = 1.0; /* the sign of (63) held over each step (see derive/integrator.py) */
   struct Work m;
@@ -173,7 +173,7 @@ static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const do
       for (i = 0; i < nx; ++i) {
         a = fabs(x[i]);
         scale = fabs(xn[i]);
-        scale = atol + rtol * (a > scale ? a : scale); /* not fmax: a libm call per component */
+        scale = (atol + rtol * (a > scale ? a : scale)) * tol_scale[i]; /* not fmax: a libm call */
         a = fabs(er[i]);
         if (!(a <= en * scale)) { /* a new largest ratio (divide only then), or NaN */
           if (isnan(a) || isnan(scale)) { en = INFINITY; break; } /* a non-finite estimate is a rejection */
@@ -264,10 +264,12 @@ static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double*
   long wmrsab_run_adaptive_##name(int nx, const double* x0, const double* p, const double* c, \
                                   long ncoef, int levels, long n_pp, const double* breaks, \
                                   const double* coefs, double t0, double h_max, long n_out, \
-                                  long sub, double rtol, double atol, double* out,         \
-                                  int* level, double* info) {                              \
+                                  long sub, double rtol, double atol,                      \
+                                  const double* tol_scale, double* out, int* level,        \
+                                  double* info) {                                          \
     return run_adaptive(step_##name, step_##name##_work, nx, x0, p, c, ncoef, levels, n_pp, \
-                        breaks, coefs, t0, h_max, n_out, sub, rtol, atol, out, level, info); \
+                        breaks, coefs, t0, h_max, n_out, sub, rtol, atol, tol_scale, out,    \
+                        level, info);                                                      \
   }                                                                                      \
   long wmrsab_stiff_##name(const double* p, const double* d0, double* L, long cap) {       \
     return linear_part(stiff_##name, stiff_##name##_work, stiff_##name##_sparsity_out(0), p, d0, \

@@ -42,6 +42,10 @@ class Adaptive:
     h_smallest: float = float("inf")
     t_fail: float = float("nan")
     forced: int = 0  # steps at the smallest size accepted above tolerance (the step floor)
+    tol_scale: np.ndarray | None = None  # per state: its tolerances as a fraction of rtol and atol (None: 1)
+
+    def scale_for(self, nx: int) -> np.ndarray:
+        return np.ones(nx) if self.tol_scale is None else np.ascontiguousarray(self.tol_scale, float)
 
     def start_level(self) -> int:
         return self.levels // 2 if self.level < 0 else self.level
@@ -122,7 +126,7 @@ class CompiledEngine(_Engine):
             ad.argtypes = [
                 ctypes.c_int, _D, _D, _D, ctypes.c_long, ctypes.c_int, ctypes.c_long, _D, _D,
                 ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_long, ctypes.c_double, ctypes.c_double,
-                _D, ctypes.POINTER(ctypes.c_int), _D,
+                _D, _D, ctypes.POINTER(ctypes.c_int), _D,
             ]  # fmt: skip
             stiff = getattr(self.lib, f"wmrsab_stiff_{v}")
             stiff.restype = ctypes.c_long
@@ -168,11 +172,12 @@ class CompiledEngine(_Engine):
     ) -> RawRun:  # fmt: skip
         """n_out samples, each `sub` steps of h_max long, with error-controlled steps (updates a)."""
         out, x0, p, br, cf = self._buffers(variant, x0, p, n_out, ref)
+        scale = a.scale_for(len(x0))
         level = ctypes.c_int(a.start_level())
         info = np.array([0.0, 0.0, np.inf, np.nan, 0.0])  # accepted, rejected, smallest h, t_fail, forced
         done = getattr(self.lib, f"wmrsab_run_adaptive_{variant}")(
             len(x0), _ptr(x0), _ptr(p), _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf), t0, a.h_max,
-            n_out, sub, a.rtol, a.atol, _ptr(out), ctypes.byref(level), _ptr(info),
+            n_out, sub, a.rtol, a.atol, _ptr(scale), _ptr(out), ctypes.byref(level), _ptr(info),
         )  # fmt: skip
         if done < 0:
             raise WmrsabError("the compiled driver could not allocate its work memory")
@@ -249,6 +254,7 @@ class VMEngine(_Engine):
         pos, lv = 0, a.start_level()
         x = np.asarray(x0, float)
         xs = [x]
+        scale = a.scale_for(len(x))
         for k in range(1, n_out + 1):
             end = per_sample * k
             while pos < end:
@@ -260,7 +266,7 @@ class VMEngine(_Engine):
                 d = np.concatenate([ref.d(np.array([tt]))[0] for tt in (t, t + h / 2, t + h)])
                 xn, er = (np.asarray(v).ravel() for v in step(t, x, h, p, c[lv], d, 1.0))  # sign held
                 with np.errstate(invalid="ignore", divide="ignore"):
-                    en = float(np.max(np.abs(er) / (a.atol + a.rtol * np.maximum(np.abs(x), np.abs(xn)))))
+                    en = float(np.max(np.abs(er) / ((a.atol + a.rtol * np.maximum(np.abs(x), np.abs(xn))) * scale)))
                 if math.isnan(en):  # a rejection, as in driver.c
                     en = np.inf
                 if en > 1.0 and lv >= a.levels:  # the step floor, as in driver.c
