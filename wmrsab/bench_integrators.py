@@ -10,7 +10,8 @@ parts, each against the converged run (compiled ETDRK4, fixed 0.25 ms):
 - the linear part: the 4 x 4 electromechanical block at rest (the default), that block's Jacobian
   at every step, and the Jacobian of all 35 non-index states, refreshed every simulated second.
 
-Here in NumPy on the CasADi VM's right-hand side, with scipy.linalg.expm for the phi functions:
+First, the compiled adaptive default at several tolerances and index_tol (seconds). The study
+itself runs in NumPy on the CasADi VM's right-hand side, with scipy.linalg.expm for the phi functions:
 slow, and only for this comparison. It prints the relative error of the indices e3 and e4 (the
 sensitive ones: e3 = integral of (theta_ref - theta)^2) and the heading error at t = 100 s.
 """
@@ -155,11 +156,36 @@ def study(steps: tuple[float, ...] = (0.025, 0.05, 0.1)) -> list[str]:
     return lines
 
 
+def tolerances() -> list[str]:
+    """The adaptive default on the smoothed problem at several tolerances and index_tol: steps and
+    index errors against CVODES at rtol 1e-11 (at T, and the largest over [0, T])."""
+    from wmrsab.bench import _integration_only, cvodes_peer, index_errors, run_cvodes
+
+    sc = with_changes(Scenario(), {"simulation": SMOOTH})
+    ref, _ = run_cvodes(cvodes_peer(sc, 1e-11), sc)
+    names = load_model().state
+    lines = [
+        "adaptive ETDRK4 on the smoothed problem, T = 100 s; index error against CVODES rtol 1e-11",
+        f"{'rtol':>8}{'atol':>8}{'index_tol':>11}{'steps':>8}{'index error at T':>18}{'over [0, T]':>13}",
+    ]
+    for rtol, index_tol in ((1e-3, 1.0), (1e-3, 1e-3), (1e-4, 1e-3), (1e-5, 1e-3), (1e-5, 1.0)):
+        states, steps = _integration_only(
+            with_changes(sc, {"simulation": {"rtol": rtol, "atol": rtol / 10, "index_tol": index_tol}})
+        )()
+        at_t, running = index_errors(states, ref, names)
+        lines.append(f"{rtol:>8g}{rtol / 10:>8g}{index_tol:>11g}{steps:>8d}{at_t:>18.1e}{running:>13.1e}")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m wmrsab.bench_integrators", description=__doc__.splitlines()[0])
-    ap.parse_args(argv)
-    for line in study():
+    ap.add_argument("--no-study", dest="study", action="store_false", help="only the tolerance table (seconds)")
+    args = ap.parse_args(argv)
+    for line in tolerances():
         print(line, flush=True)
+    if args.study:
+        for line in study():
+            print(line, flush=True)
     return 0
 
 
