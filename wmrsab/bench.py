@@ -77,16 +77,25 @@ def _peer_jit() -> dict[str, Any]:
     return {"jit": True, "compiler": "shell", "jit_options": {"flags": flags, "verbose": False}}
 
 
+def loop_graph(sc: Scenario):
+    """The scenario's generated closed loop f(t, x, p, d) (its saved CasADi graph), symbols t, x, p
+    of its sizes, and d for the paper's circle (no path data)."""
+    import casadi as ca
+
+    model = load_model()
+    f = ca.Function.load(str(model.root / "casadi" / f"closed_loop_{sc.simulation.variant}.casadi"))
+    t, x, p = ca.SX.sym("t"), ca.SX.sym("x", len(model.state)), ca.SX.sym("p", len(model.params))
+    return f, t, x, p, ca.DM.zeros(len(model.reference_data))
+
+
 def cvodes_peer(sc: Scenario, rtol: float):
     """CasADi's SUNDIALS CVODES on the generated closed loop (its expression graph, JIT-compiled with
     its exact Jacobian), from 0 to T in one call with the states at every sample time. Returns the
     integrator (built before any timing)."""
     import casadi as ca
 
-    model = load_model()
-    f = ca.Function.load(str(model.root / "casadi" / f"closed_loop_{sc.simulation.variant}.casadi"))
-    t, x, p = ca.SX.sym("t"), ca.SX.sym("x", len(model.state)), ca.SX.sym("p", len(model.params))
-    dae = {"t": t, "x": x, "p": p, "ode": f(t, x, p, ca.DM.zeros(len(model.reference_data)))}
+    f, t, x, p, d0 = loop_graph(sc)
+    dae = {"t": t, "x": x, "p": p, "ode": f(t, x, p, d0)}
     opts: dict[str, Any] = {
         **_peer_jit(),
         "reltol": rtol,
@@ -127,12 +136,10 @@ def cvodes_on_sign_law(sc: Scenario, rtol: float, budget: float) -> tuple[float,
     import casadi as ca
     import numpy as np
 
-    model = load_model()
-    f = ca.Function.load(str(model.root / "casadi" / f"closed_loop_{sc.simulation.variant}.casadi"))
-    t, x, p = ca.SX.sym("t"), ca.SX.sym("x", len(model.state)), ca.SX.sym("p", len(model.params))
+    f, t, x, p, d0 = loop_graph(sc)
     t0 = ca.SX.sym("t0")
     # time shifted per call so that one integrator serves every interval [t0, t0 + 1]
-    dae = {"t": t, "x": x, "p": ca.vertcat(p, t0), "ode": f(t + t0, x, p, ca.DM.zeros(len(model.reference_data)))}
+    dae = {"t": t, "x": x, "p": ca.vertcat(p, t0), "ode": f(t + t0, x, p, d0)}
     opts: dict[str, Any] = {**_peer_jit(), "reltol": rtol, "abstol": rtol * 1e-2, "max_num_steps": 200_000}
     F = ca.integrator("cvodes_sign", "cvodes", dae, 0.0, [1.0], opts)
     xk, pk = np.asarray(initial_state(sc)), parameter_vector(sc)

@@ -23,9 +23,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from wmrsab._runtime.generated import load_model
-from wmrsab.bench import SMOOTH
+from wmrsab._runtime.generated import load_model, model_json
+from wmrsab.bench import SMOOTH, loop_graph
 from wmrsab.reference import build
+from wmrsab.result import INDEX_STATES
 from wmrsab.scenario import Scenario, with_changes
 from wmrsab.simulate import integrate, parameter_vector
 
@@ -99,12 +100,11 @@ def study(steps: tuple[float, ...] = (0.025, 0.05, 0.1)) -> list[str]:
     fine = with_changes(sc, {"simulation": {"integrator": "fixed", "h": 2.5e-4, "h_start": 2.5e-4}})
     ref_states, ts, *_ = integrate(fine, "auto", build(fine))
     k0, k1 = int(np.argmin(abs(ts - T_START))), int(np.argmin(abs(ts - T_END)))
-    f = ca.Function.load(str(model.root / "casadi" / "closed_loop_derived.casadi"))
-    t, x = ca.SX.sym("t"), ca.SX.sym("x", nx)
-    fx = f(t, x, parameter_vector(sc), ca.DM.zeros(len(model.reference_data)))
+    f, t, x, _, d0 = loop_graph(sc)
+    fx = f(t, x, parameter_vector(sc), d0)
     fun = ca.Function("fun", [t, x], [fx, ca.jacobian(fx, x)])
-    block = [names.index(n) for n in ("v", "w", "i1", "i2")]
-    non_index = [i for i, n in enumerate(names) if not n.startswith("J_")]
+    block = list(model_json()["stiff_block"])  # the default linear part's states
+    non_index = [i for i, n in enumerate(names) if n not in INDEX_STATES]
 
     def embed(J: np.ndarray, idx: list[int]) -> np.ndarray:
         L = np.zeros((nx, nx))

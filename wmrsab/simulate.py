@@ -173,8 +173,8 @@ def index_tolerance(state: tuple[str, ...], index_tol: float) -> np.ndarray:
 
 def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Scenario, ref: ReferenceData):
     sim = sc.simulation
-    names = eng.model.state if variant in eng.model.variants else eng.model.comparison_loops[variant]["state"]
-    a = Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol, tol_scale=index_tolerance(names, sim.index_tol))
+    scale = index_tolerance(eng.model.layout(variant)["state"], sim.index_tol)
+    a = Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol, tol_scale=scale)
     c = eng.step_ladder(variant, p, ref, a)
     n_out = round(sim.T / sim.sample)
     sub = round(sim.sample / sim.h_max)

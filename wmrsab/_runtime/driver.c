@@ -233,7 +233,7 @@ static int eval_outputs(eval_t f, work_t wk, int nx, int ny, long n, const doubl
 
 /* The step's linear part L(p, d0) (stiff_<loop>, see derive/integrator.py) as a dense column-major
  * matrix of the n x n its sparsity declares. Returns n; -1 when n x n exceeds cap or memory ran out.
- * In C because the CasADi virtual machine took 0.2 ms per call, once per run of every sweep. */
+ * In C: through the CasADi virtual machine it took about 5x longer (87 against 18 us), once per run. */
 static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double* p, const double* d0,
                         double* L, long cap) {
   const casadi_int nrow = sp[0], ncol = sp[1], *colind = sp + 2, *row = sp + 3 + ncol;

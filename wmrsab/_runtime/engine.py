@@ -69,13 +69,8 @@ class _Engine:
 
     def check_sizes(self, variant: str, x: np.ndarray, p: np.ndarray) -> None:
         """Refuse arrays whose sizes differ from the loop's in model.json before any C call."""
-        if variant in self.model.variants:
-            nx, npar = len(self.model.state), len(self.model.params)
-        elif variant in self.model.comparison_loops:
-            loop = self.model.comparison_loops[variant]
-            nx, npar = len(loop["state"]), len(loop["params"])
-        else:
-            raise WmrsabError(f"no closed loop {variant!r} in generated/model.json")
+        loop = self.model.layout(variant)
+        nx, npar = len(loop["state"]), len(loop["params"])
         if len(x) != nx or len(p) != npar:
             raise WmrsabError(
                 f"loop {variant}: state of size {len(x)} and parameters of size {len(p)} given, model.json has {nx} and {npar}"
@@ -187,11 +182,7 @@ class CompiledEngine(_Engine):
         return RawRun(out[: done + 1], done == n_out, -1)
 
     def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray, ref: ReferenceData) -> np.ndarray:
-        ny = (
-            len(self.model.outputs)
-            if variant in self.model.variants
-            else len(self.model.comparison_loops[variant]["outputs"])
-        )
+        ny = len(self.model.layout(variant)["outputs"])
         ys = np.empty((len(ts), ny))
         ts = np.ascontiguousarray(ts, float)
         xs = np.ascontiguousarray(xs, float)

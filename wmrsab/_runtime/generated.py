@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
-from wmrsab.errors import StaleGeneratedCode
+from wmrsab.errors import StaleGeneratedCode, WmrsabError
 
 _PKG = Path(__file__).resolve().parent.parent  # the wmrsab package
 _SOURCE_ROOT = _PKG.parent
@@ -100,6 +100,14 @@ class Model:
     def loops(self) -> tuple[str, ...]:
         """Every closed loop the compiled library can run: the SAB variants and the comparisons."""
         return self.variants + tuple(self.comparison_loops)
+
+    def layout(self, loop: str) -> dict[str, tuple[str, ...]]:
+        """The state, params and outputs names of one closed loop: an SAB variant or a comparison."""
+        if loop in self.variants:
+            return {"state": self.state, "params": self.params, "outputs": self.outputs}
+        if loop in self.comparison_loops:
+            return self.comparison_loops[loop]
+        raise WmrsabError(f"no closed loop {loop!r} in generated/model.json")
 
     def index(self, names: tuple[str, ...], name: str) -> int:
         return names.index(name)
