@@ -254,6 +254,7 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
         "state": list(CL.STATE_NAMES),
         "params": list(CL.PARAM_NAMES),
         "plant_state": list(s.PLANT_STATE_NAMES),
+        "armature_currents": list(s.CURRENT_NAMES),
         "plant_params": [str(p) for p in plant_params()],
         "kin_params": list(_PARAM_INPUTS["kinematic_law"]["p_kin"]),
         "sab_params": list(_PARAM_INPUTS["sab_law"]["p_sab"]),

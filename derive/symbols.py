@@ -24,6 +24,8 @@ h1, v, w = sp.symbols("h1 v w", real=True)
 i1, i2 = sp.symbols("i1 i2", real=True)
 PLANT_STATE = (x, y, theta, h1, v, w, i1, i2)
 PLANT_STATE_NAMES = ("x", "y", "theta", "h1", "v", "w", "i1", "i2")
+# the fast, strongly damped states (L/R): the adaptive step holds them to simulation.current_tol
+CURRENT_NAMES = ("i1", "i2")
 
 # accelerations used when an identity is stated in terms of them
 vd, wd = sp.symbols("vdot wdot", real=True)

@@ -3,6 +3,8 @@ step, tolerance refinement, the VM mirror of the compiled loop, step-size underf
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -33,26 +35,42 @@ def test_tightening_the_tolerance_converges_towards_the_reference(switching):
     sim = {"T": 20.0, "switching": switching, "friction_sign": switching}
     ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE})).indices
     errors, steps = [], []
-    for rtol in (1e-2, 1e-3, 1e-4, 1e-5):
+    for rtol in (1e-2, 1e-3, 1e-4, 1e-5, 1e-6):
         r = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, "rtol": rtol, "atol": rtol * 1e-2}))
         assert r.status == "ok", r.message
         errors.append(_worst(r.indices, ref))
         steps.append(r.extra["steps_accepted"])
-    assert steps[0] < steps[1] < steps[2] < steps[3]  # the tolerance is what sets the step
-    assert errors[3] < errors[0] / 3 and errors[3] < 1e-5, errors
+    assert all(a < b for a, b in itertools.pairwise(steps))  # the tolerance is what sets the step
+    # not monotonic on the way (errors of either sign partly cancel by T); at 1e-6 the sign law is
+    # at 1.6e-6 (the held sign's O(h)), the smoothed run at 5e-8 (measured)
+    assert errors[-1] < errors[0] / 3 and errors[-1] < 5e-6, errors
 
 
 def test_the_index_integrals_tolerance_buys_their_accuracy_for_a_few_steps():
     """index_tol holds J_e1..J_e4 (which feed nothing back) tighter than the states: on the smoothed
-    run the e4 integral's start-up error falls (measured 1.6e-5 -> 4.1e-6 at T = 20 s) for a few
-    per cent more steps; with index_tol = 1 they are held like any state."""
+    run the e4 integral's start-up error falls (measured 5.5e-5 -> 9.1e-6 at T = 20 s) for 852 ->
+    993 steps, all at the start (4,052 -> 4,193 at T = 100 s); with index_tol = 1 they are held like
+    any state."""
     sim = {"T": 20.0, "switching": "smooth", "friction_sign": "smooth"}
     ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE})).indices
     loose = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, "index_tol": 1.0}))
     tight = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))  # the default, 1e-3
     e_loose, e_tight = (abs(r.indices["e4"] - ref["e4"]) / ref["e4"] for r in (loose, tight))
     assert e_tight < e_loose / 2, (e_loose, e_tight)
-    assert loose.extra["steps_accepted"] < tight.extra["steps_accepted"] < 1.05 * loose.extra["steps_accepted"]
+    assert loose.extra["steps_accepted"] < tight.extra["steps_accepted"] < 1.25 * loose.extra["steps_accepted"]
+
+
+@pytest.mark.parametrize("switching", ["sign", "smooth"])
+def test_the_currents_loose_tolerance_saves_steps_not_accuracy(switching):
+    """current_tol = 10 (the default) lets the armature currents, whose local errors decay within
+    L/R, stop setting the step: measured at T = 20 s, 1,834 -> 1,010 steps (sign law) and 1,702 ->
+    993 (smoothed), every index still within 1.1e-5 of the converged run."""
+    sim = {"T": 20.0, "switching": switching, "friction_sign": switching}
+    ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE})).indices
+    held = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, "current_tol": 1.0}))
+    loose = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))
+    assert loose.extra["steps_accepted"] < 0.7 * held.extra["steps_accepted"], (loose.extra, held.extra)
+    assert _worst(loose.indices, ref) < 5e-5 and _worst(held.indices, ref) < 5e-5
 
 
 def test_outputs_land_exactly_on_the_sample_times():

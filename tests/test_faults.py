@@ -47,6 +47,11 @@ SCENARIOS = {
         '[simulation]\nintegrator = "fixed"\nindex_tol = 1.0\n',
         "simulation.index_tol: applies to",
     ),
+    "current_tol_negative": ("[simulation]\ncurrent_tol = -1\n", "simulation.current_tol"),
+    "current_tol_when_fixed": (
+        '[simulation]\nintegrator = "fixed"\ncurrent_tol = 1.0\n',
+        "simulation.current_tol: applies to",
+    ),
     "huge_integer": ("[robot]\nm_c = " + "9" * 400 + "\n", "robot.m_c"),
     "list_for_scalar": ("[robot]\nm_c = [32.0, 33.0]\n", "robot.m_c"),
     "T_list": ("[simulation]\nT = [1, 2]\n", "simulation.T"),

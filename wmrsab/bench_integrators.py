@@ -10,7 +10,7 @@ parts, each against the converged run (compiled ETDRK4, fixed 0.25 ms):
 - the linear part: the 4 x 4 electromechanical block at rest (the default), that block's Jacobian
   at every step, and the Jacobian of all 35 non-index states, refreshed every simulated second.
 
-First, the compiled adaptive default at several tolerances and index_tol (seconds). The study
+First, the compiled adaptive default at several tolerances, index_tol and current_tol (seconds). The study
 itself runs in NumPy on the CasADi VM's right-hand side, with scipy.linalg.expm for the phi functions:
 slow, and only for this comparison. It prints the relative error of the indices e3 and e4 (the
 sensitive ones: e3 = integral of (theta_ref - theta)^2) and the heading error at t = 100 s.
@@ -157,7 +157,7 @@ def study(steps: tuple[float, ...] = (0.025, 0.05, 0.1)) -> list[str]:
 
 
 def tolerances() -> list[str]:
-    """The adaptive default on the smoothed problem at several tolerances and index_tol: steps and
+    """The adaptive default on the smoothed problem at several tolerances, index_tol and current_tol: steps and
     index errors against CVODES at rtol 1e-11 (at T, and the largest over [0, T])."""
     from wmrsab.bench import _integration_only, cvodes_peer, index_errors, run_cvodes
 
@@ -166,14 +166,23 @@ def tolerances() -> list[str]:
     names = load_model().state
     lines = [
         "adaptive ETDRK4 on the smoothed problem, T = 100 s; index error against CVODES rtol 1e-11",
-        f"{'rtol':>8}{'atol':>8}{'index_tol':>11}{'steps':>8}{'index error at T':>18}{'over [0, T]':>13}",
+        f"{'rtol':>8}{'atol':>8}{'index_tol':>11}{'current_tol':>13}{'steps':>8}{'index error at T':>18}{'over [0, T]':>13}",
     ]
-    for rtol, index_tol in ((1e-3, 1.0), (1e-3, 1e-3), (1e-4, 1e-3), (1e-5, 1e-3), (1e-5, 1.0)):
-        states, steps = _integration_only(
-            with_changes(sc, {"simulation": {"rtol": rtol, "atol": rtol / 10, "index_tol": index_tol}})
-        )()
+    rows = (
+        (1e-3, 1.0, 10.0),
+        (1e-3, 1e-3, 1.0),
+        (1e-3, 1e-3, 10.0),
+        (1e-4, 1e-3, 10.0),
+        (1e-5, 1e-3, 10.0),
+        (1e-6, 1e-3, 10.0),
+    )
+    for rtol, index_tol, current_tol in rows:
+        change = {"rtol": rtol, "atol": rtol / 10, "index_tol": index_tol, "current_tol": current_tol}
+        states, steps = _integration_only(with_changes(sc, {"simulation": change}))()
         at_t, running = index_errors(states, ref, names)
-        lines.append(f"{rtol:>8g}{rtol / 10:>8g}{index_tol:>11g}{steps:>8d}{at_t:>18.1e}{running:>13.1e}")
+        lines.append(
+            f"{rtol:>8g}{rtol / 10:>8g}{index_tol:>11g}{current_tol:>13g}{steps:>8d}{at_t:>18.1e}{running:>13.1e}"
+        )
     return lines
 
 

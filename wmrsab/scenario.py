@@ -106,7 +106,7 @@ def _whole(ratio: float) -> bool:
 
 # the step settings of each integrator
 STEP_KEYS = {
-    "adaptive": ("h_max", "levels", "rtol", "atol", "index_tol"),
+    "adaptive": ("h_max", "levels", "rtol", "atol", "index_tol", "current_tol"),
     "fixed": ("h", "h_start", "t_start", "refine_on_divergence"),
 }
 

@@ -163,17 +163,22 @@ def integrate(
     return np.vstack(blocks), np.concatenate(times), status, message, extra
 
 
-def index_tolerance(state: tuple[str, ...], index_tol: float) -> np.ndarray:
-    """Per state, its tolerances as a fraction of rtol and atol: index_tol on the index integrals.
-    They feed nothing back, so their error only accumulates: held 1000x tighter by default, they
-    set the step only at the start (+19 steps of 4,953 on the smoothed paper run), and the
-    smoothed run's worst index error fell from 4.7e-6 to 6.4e-7 (measured, issue 14)."""
-    return np.array([index_tol if name in INDEX_STATES else 1.0 for name in state])
+def tolerance_scale(state: tuple[str, ...], sim: Any, currents: tuple[str, ...]) -> np.ndarray:
+    """Per state, its tolerances as a multiple of rtol and atol (measured on the smoothed paper run,
+    issue 14):
+    - index_tol on the index integrals: they feed nothing back, so their error only accumulates.
+      At 1e-3 they set the step only at the start (4,052 -> 4,193 steps), and the worst index error
+      fell from 2.4e-5 to 4.9e-6 at T (from 3.5e-5 to 7.8e-6 over [0, T]).
+    - current_tol on the armature currents: their local errors decay within L/R and do not
+      propagate. At 1 they held the step at 12.5 ms from 1 s to 25 s; at 10 the run takes 4,193
+      steps instead of 4,972, for an index error over [0, T] of 7.8e-6 instead of 6.9e-6."""
+    scale = dict.fromkeys(INDEX_STATES, sim.index_tol) | dict.fromkeys(currents, sim.current_tol)
+    return np.array([scale.get(name, 1.0) for name in state])
 
 
 def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Scenario, ref: ReferenceData):
     sim = sc.simulation
-    scale = index_tolerance(eng.model.layout(variant)["state"], sim.index_tol)
+    scale = tolerance_scale(eng.model.layout(variant)["state"], sim, eng.model.currents)
     a = Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol, tol_scale=scale)
     c = eng.step_ladder(variant, p, ref, a)
     n_out = round(sim.T / sim.sample)

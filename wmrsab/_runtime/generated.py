@@ -94,6 +94,7 @@ class Model:
     comparison_loops: dict[str, dict[str, tuple[str, ...]]]  # name -> state, params, outputs
     plant_params: tuple[str, ...] = ()
     plant_state: tuple[str, ...] = ()
+    currents: tuple[str, ...] = ()  # the armature currents (simulation.current_tol)
     reference_data: tuple[str, ...] = ()  # the data input d of every loop (a path's derivatives)
 
     @property
@@ -149,5 +150,6 @@ def load_model() -> Model:
         },
         plant_params=tuple(m["plant_params"]),
         plant_state=tuple(m["plant_state"]),
+        currents=tuple(m["armature_currents"]),
         reference_data=tuple(m["reference_data"]),
     )

@@ -41,7 +41,7 @@ def _integrator_text(sim: Any, r: Result) -> str:
     if sim.integrator == "adaptive":
         return (
             f"error-controlled ETDRK4 (h_max = {sim.h_max:g} s, rtol = {sim.rtol:g}, atol = {sim.atol:g}, "
-            f"index integrals held to {sim.index_tol:g} of both: "
+            f"index integrals held to {sim.index_tol:g} of both, armature currents to {sim.current_tol:g} times: "
             f"{r.extra['steps_accepted']} steps, {r.extra['steps_rejected']} rejected, smallest "
             f"{r.extra['h_smallest']:.3g} s)"
         )
