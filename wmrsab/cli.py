@@ -195,7 +195,9 @@ def cmd_sweep(args) -> int:
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )
-    with Progress(*columns) as bar:
+    # redrawn at each finished batch, not by a thread: the sweep forks its workers only from a
+    # process without threads (sweep/run.py)
+    with Progress(*columns, auto_refresh=False) as bar:
         job = bar.add_task("sweep", total=len(spec), rate="-")
         start: list[float] = []
 
@@ -206,7 +208,7 @@ def cmd_sweep(args) -> int:
             if not start:
                 start.extend([now, float(done)])
             rate = (done - start[1]) / (now - start[0]) if now > start[0] else 0.0
-            bar.update(job, completed=done, rate=f"{rate:.1f}")
+            bar.update(job, completed=done, rate=f"{rate:.1f}", refresh=True)
 
         frame = execute(spec, out, workers=args.workers, scheduler=args.scheduler, progress=tick)
     files = sweep_plots.figures(spec, frame, out)

@@ -172,10 +172,27 @@ def _batches(todo: list[int], sweep: Sweep, workers: int) -> list[list[tuple[int
 
 
 def _die_with_parent() -> None:
-    """Worker initializer: a worker ends when the fork server does (see _forkserver_guard)."""
+    """Worker initializer: a worker ends when its parent (the sweep, or its fork server) does."""
     from wmrsab._runtime.forkserver_guard import die_with_parent
 
     die_with_parent()
+
+
+def _context():
+    """fork when this process runs no other thread: the workers start at once with the runtime
+    loaded (200 runs on 2 cores: 244-366 runs/s, against 157-247 through a fork server; measured,
+    issue 14). Otherwise a fork server with the runtime preloaded, so that nothing is forked from a
+    process that runs threads (spawn would re-import numpy/CasADi/pandas in every worker)."""
+    import multiprocessing as mp
+    import threading
+
+    if threading.active_count() == 1 and "fork" in mp.get_all_start_methods():
+        return mp.get_context("fork")
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(
+        ["wmrsab._runtime.forkserver_guard", "wmrsab.simulate", "wmrsab.sweep.run", "wmrsab._runtime.preload"]
+    )
+    return ctx
 
 
 def _local(batches: list, workers: int) -> Iterator[list[dict[str, Any]]]:
@@ -183,14 +200,7 @@ def _local(batches: list, workers: int) -> Iterator[list[dict[str, Any]]]:
         for b in batches:
             yield run_batch(b)
         return
-    import multiprocessing as mp
-
-    # forkserver with the runtime preloaded: workers start in milliseconds (spawn re-imports
-    # numpy/CasADi/pandas in each), and nothing is forked from a parent that runs threads
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(
-        ["wmrsab._runtime.forkserver_guard", "wmrsab.simulate", "wmrsab.sweep.run", "wmrsab._runtime.preload"]
-    )
+    ctx = _context()
     # one BLAS thread per worker (as Dask's nanny does): spinning BLAS threads of several
     # workers otherwise fight over the cores
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
