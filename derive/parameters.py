@@ -163,7 +163,7 @@ TABLE: tuple[Entry, ...] = (
     setting("rtol", "simulation", 1e-3, "-", "relative tolerance of the adaptive step's local error estimate (second order, filtered)", "positive"),
     setting("atol", "simulation", 1e-4, "-", "absolute tolerance of the adaptive step's local error estimate", "positive"),
     setting("index_tol", "simulation", 1e-3, "-", "rtol and atol of the index integrals (77)-(80) as a fraction of rtol and atol (they feed nothing back: a tight tolerance costs steps only where they set the step)", "positive"),
-    setting("current_tol", "simulation", 10.0, "-", "rtol and atol of the armature currents i1, i2 as a multiple of rtol and atol (their local errors decay within L/R and do not propagate: a loose tolerance saves steps where they set the step)", "positive"),
+    setting("current_tol", "simulation", 10.0, "-", "rtol and atol of the armature currents i1, i2 as a multiple of rtol and atol (their local errors mostly decay within L/R: a loose tolerance saves steps where they set the step)", "positive"),
     setting("h", "simulation", 0.01, "s", "fixed ETDRK4 step after t_start (integrator = 'fixed')", "positive"),
     setting("h_start", "simulation", 0.005, "s", "fixed ETDRK4 step over [0, t_start] (integrator = 'fixed')", "positive"),
     setting("t_start", "simulation", 1.0, "s", "end of the fixed step's start-up phase (integrator = 'fixed')", "nonnegative"),

@@ -175,6 +175,7 @@ def tolerances() -> list[str]:
         (1e-4, 1e-3, 10.0),
         (1e-5, 1e-3, 10.0),
         (1e-6, 1e-3, 10.0),
+        (1e-6, 1e-3, 1.0),
     )
     for rtol, index_tol, current_tol in rows:
         change = {"rtol": rtol, "atol": rtol / 10, "index_tol": index_tol, "current_tol": current_tol}
