@@ -87,6 +87,22 @@ def test_vm_mirror_takes_the_same_steps_as_the_compiled_loop():
     assert np.max(np.abs(a.states - b.states)) < 1e-9
 
 
+def test_the_vm_mirror_traces_every_accepted_step():
+    from wmrsab._runtime.engine import Adaptive, engine
+    from wmrsab.reference import build
+    from wmrsab.simulate import initial_state, parameter_vector
+
+    sc = wmrsab.paper_scenario(simulation={"T": 2.0})
+    sim, vm, ref = sc.simulation, engine("vm"), build(sc)
+    p, trace = parameter_vector(sc), []
+    a = Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol, trace=trace)
+    c = vm.step_ladder(sim.variant, p, ref, a)
+    vm.run_adaptive(sim.variant, initial_state(sc), p, c, 0.0, 40, round(sim.sample / sim.h_max), ref, a)
+    t, h = np.array(trace).T
+    assert len(trace) == a.accepted and a.rejected > 0
+    assert np.allclose(t[1:], t[:-1] + h[:-1]) and t[0] == 0.0 and np.isclose(t[-1] + h[-1], 2.0)
+
+
 def test_a_tolerance_no_step_can_meet_is_accepted_at_the_step_floor_and_said():
     sim = {"T": 2.0, "levels": 2, "rtol": 1e-12, "atol": 1e-14}
     r = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))

@@ -187,11 +187,38 @@ def tolerances() -> list[str]:
     return lines
 
 
+def step_sizes() -> list[str]:
+    """Where the default run's steps go: their sizes, from the VM mirror of the driver (which takes
+    the very same steps), on the smoothed problem."""
+    from wmrsab._runtime.engine import Adaptive, engine
+    from wmrsab.simulate import initial_state, tolerance_scale
+
+    sc = with_changes(Scenario(), {"simulation": SMOOTH})
+    sim, vm, ref = sc.simulation, engine("vm"), build(sc)
+    p = parameter_vector(sc)
+    scale = tolerance_scale(vm.model.layout(sim.variant)["state"], sim, vm.model.currents)
+    trace: list[tuple[float, float]] = []
+    a = Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol, tol_scale=scale, trace=trace)
+    c = vm.step_ladder(sim.variant, p, ref, a)
+    vm.run_adaptive(
+        sim.variant, initial_state(sc), p, c, 0.0, round(sim.T / sim.sample), round(sim.sample / sim.h_max), ref, a
+    )
+    t, h = np.array(trace).T
+    capped = np.isclose(h, sim.h_max)
+    below = np.flatnonzero(~capped)
+    after = t[below[-1]] + h[below[-1]] if len(below) else 0.0
+    return [
+        f"the default on the smoothed problem: {capped.sum()} of its {len(h)} steps at h_max = {sim.h_max:g} s, "
+        f"every step from t = {after:.3g} s on; steps per size (ms): "
+        + ", ".join(f"{k * 1e3:.3g}: {n}" for k, n in zip(*np.unique(h, return_counts=True), strict=True))
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m wmrsab.bench_integrators", description=__doc__.splitlines()[0])
     ap.add_argument("--no-study", dest="study", action="store_false", help="only the tolerance table (seconds)")
     args = ap.parse_args(argv)
-    for line in tolerances():
+    for line in [*step_sizes(), *tolerances()]:
         print(line, flush=True)
     if args.study:
         for line in study():

@@ -43,6 +43,7 @@ class Adaptive:
     t_fail: float = float("nan")
     forced: int = 0  # steps at the smallest size accepted above tolerance (the step floor)
     tol_scale: np.ndarray | None = None  # per state: its tolerances as a fraction of rtol and atol (None: 1)
+    trace: list[tuple[float, float]] | None = None  # the VM mirror appends (t, h) of each accepted step
 
     def scale_for(self, nx: int) -> np.ndarray:
         return np.ones(nx) if self.tol_scale is None else np.ascontiguousarray(self.tol_scale, float)
@@ -269,6 +270,8 @@ class VMEngine(_Engine):
                         return RawRun(np.array(xs), False, -1)
                     x, pos = xn, pos + length
                     a.accepted += 1
+                    if a.trace is not None:
+                        a.trace.append((t, h))
                     a.h_smallest = min(a.h_smallest, h)
                     if en < 0.0625 and lv > 0:
                         lv -= 1
