@@ -97,6 +97,19 @@ def test_resume_computes_only_missing_runs_and_refuses_another_spec(tmp_path):
         execute(other, out, workers=1)
 
 
+def test_results_keep_one_row_per_run_the_last_written_in_run_order(tmp_path):
+    from wmrsab.sweep.run import Store
+
+    sw = from_dict({"base": SHORT, "grid": {"gains.k3": [35, 70, 105]}}, "t")
+    store = Store(tmp_path / "s", sw)
+    store.write([{"run": 2, "e1": 2.0}, {"run": 0, "e1": 0.0}, {"run": 1, "e1": 1.0}])
+    store.write([{"run": 1, "e1": 10.0}])  # a part rewritten after an interruption repeats a run
+    for table in (store.results(), store.results(only_written=True)):
+        frame = table.to_pandas()
+        assert frame["run"].tolist() == [0, 1, 2] and frame["e1"].tolist() == [0.0, 10.0, 2.0]
+        assert frame["gains.k3"].tolist() == [35.0, 70.0, 105.0]
+
+
 def test_a_divergent_run_is_a_row_not_a_crash(tmp_path):
     base = {
         "simulation": {"T": 5.0, "sample": 0.25, "integrator": "fixed", "t_start": 0.0, "refine_on_divergence": False}

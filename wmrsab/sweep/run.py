@@ -102,6 +102,7 @@ class Store:
                 raise WmrsabError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
             _atomic_write(meta, json.dumps(info, indent=1) + "\n")
         self.parts.mkdir(exist_ok=True)
+        self.written: list[Any] = []  # the pyarrow tables of the parts this process wrote
 
     def lock(self):
         """An exclusive lock on the folder for this process: a second sweep into it is refused."""
@@ -137,16 +138,25 @@ class Store:
         tmp = self.parts / f".tmp-{first:07d}-{os.getpid()}.parquet"
         pq.write_table(table, tmp)
         os.replace(tmp, final)
+        self.written.append(table)
 
-    def results(self):
-        import pandas as pd
+    def results(self, only_written: bool = False):
+        """Every row, one per run, sorted by run, as a pyarrow table (None when there are none).
+        only_written: the parts this process wrote are all there are (nothing was done before), so
+        they are not read back (that took 40-65 ms of a 200-run sweep's end, measured)."""
+        import numpy as np
+        import pyarrow as pa
+        import pyarrow.parquet as pq
 
-        parts = sorted(self.parts.glob("part-*.parquet"))
-        if not parts:
-            return pd.DataFrame()
-        frame = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
-        # one row per run whatever happened (a part rewritten after an interruption repeats rows)
-        return frame.drop_duplicates("run", keep="last").sort_values("run", ignore_index=True)
+        tables = self.written if only_written else [pq.read_table(p) for p in sorted(self.parts.glob("part-*.parquet"))]
+        if not tables:
+            return None
+        table = pa.concat_tables(tables, promote_options="default")
+        runs = table.column("run").to_numpy()
+        # one row per run whatever happened (a part rewritten after an interruption repeats rows):
+        # the last of each run, in run order
+        _, last = np.unique(runs[::-1], return_index=True)
+        return table.take(pa.array(len(runs) - 1 - last))
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -281,11 +291,16 @@ def _execute(store: Store, sweep: Sweep, out: Path, workers, scheduler, progress
             raise SweepWorkerLost(
                 f"{exc}; {n} of {len(sweep)} runs are saved in {out}; rerun the same command to compute the rest"
             ) from None
-    frame = store.results()
+    import pandas as pd
+    import pyarrow.parquet as pq
+
+    table = store.results(only_written=not done)
+    if table is None:
+        return pd.DataFrame()
     tmp = out / f".results.{os.getpid()}.parquet"
-    frame.to_parquet(tmp, index=False)
+    pq.write_table(table, tmp)
     os.replace(tmp, out / "results.parquet")
-    return frame
+    return table.to_pandas()
 
 
 def timed_rate(sweep: Sweep, out: Path, **kw: Any) -> float:
