@@ -211,8 +211,9 @@ def _local(batches: list, workers: int) -> Iterator[list[dict[str, Any]]]:
             yield run_batch(b)
         return
     ctx = _context()
-    # one BLAS thread per worker (as Dask's nanny does): spinning BLAS threads of several
-    # workers otherwise fight over the cores
+    # one BLAS thread per worker of a fork server (as Dask's nanny does): spinning BLAS threads of
+    # several workers otherwise fight over the cores. Forked workers keep the parent's BLAS, which
+    # runs the loop's 16 x 16 products on one thread anyway (measured: CPU time equals wall time).
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
     os.environ.update(_ONE_THREAD)
     try:
