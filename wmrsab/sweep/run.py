@@ -12,6 +12,7 @@ import json
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -218,7 +219,12 @@ def _local(batches: list, workers: int) -> Iterator[list[dict[str, Any]]]:
     os.environ.update(_ONE_THREAD)
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent) as pool:
-            futures = [pool.submit(run_batch, b) for b in batches]
+            with warnings.catch_warnings():
+                # Python >= 3.12 warns on fork when the process has other OS threads: here only
+                # native pools such as OpenBLAS's, which handle fork themselves (pthread_atfork);
+                # no Python thread runs (checked in _context). The workers are forked here.
+                warnings.filterwarnings("ignore", r"This process .* is multi-threaded", DeprecationWarning)
+                futures = [pool.submit(run_batch, b) for b in batches]
             try:
                 for fut in as_completed(futures):
                     yield fut.result()
