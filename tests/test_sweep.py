@@ -243,25 +243,31 @@ def test_a_dead_worker_forked_by_the_cli_is_one_clear_error_and_a_rerun_finishes
     directly, not from a fork server; the test above runs the sweep in a thread (the fork server)."""
     psutil = pytest.importorskip("psutil")
     spec = tmp_path / "slow.toml"
+    n = 160  # batches of 20 runs at h = 2.5 ms: several seconds in all, so the sweep is still going
     spec.write_text(
         '[base.simulation]\nintegrator = "fixed"\nh = 0.0025\nh_start = 0.0025\n'
-        '[grid]\n"gains.k3" = [' + ", ".join(str(30 + 5 * k) for k in range(40)) + "]\n"
+        '[grid]\n"gains.k3" = [' + ", ".join(str(30 + 0.5 * k) for k in range(n)) + "]\n"
     )
     out = tmp_path / "o"
     cmd = [sys.executable, "-m", "wmrsab.cli", "sweep", str(spec), "--out", str(out), "--workers", "2"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    _wait_for_a_first_part(out)
-    parent = psutil.Process(proc.pid)
-    workers = [c for c in parent.children() if c.cmdline() == parent.cmdline()]  # forked: same command
-    assert len(workers) == 2 and not any("forkserver" in " ".join(c.cmdline()) for c in parent.children())
-    workers[0].kill()
-    _, err = proc.communicate(timeout=600)
+    try:
+        _wait_for_a_first_part(out)
+        parent = psutil.Process(proc.pid)
+        workers = [c for c in parent.children() if c.cmdline() == parent.cmdline()]  # forked: same command
+        assert len(workers) == 2 and not any("forkserver" in " ".join(c.cmdline()) for c in parent.children())
+        workers[0].kill()
+        _, err = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
     assert proc.returncode == 5, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "worker process died" in lines[0] and "rerun" in lines[0], err
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
-    assert sorted(pd.read_parquet(out / "results.parquet")["run"]) == list(range(40))
+    assert sorted(pd.read_parquet(out / "results.parquet")["run"]) == list(range(n))
 
 
 def test_settling_counts_a_heading_error_of_2_pi_as_settled():
