@@ -62,8 +62,8 @@ def test_the_index_integrals_tolerance_buys_their_accuracy_for_a_few_steps():
 
 @pytest.mark.parametrize("switching", ["sign", "smooth"])
 def test_the_currents_loose_tolerance_saves_steps_not_accuracy(switching):
-    """current_tol = 10 (the default) lets the armature currents, whose local errors decay within
-    L/R, stop setting the step: measured at T = 20 s, 1,834 -> 1,010 steps (sign law) and 1,702 ->
+    """current_tol = 10 (the default) lets the armature currents, whose local errors mostly decay
+    within L/R, stop setting the step: measured at T = 20 s, 1,834 -> 1,010 steps (sign law) and 1,702 ->
     993 (smoothed), every index still within 1.1e-5 of the converged run."""
     sim = {"T": 20.0, "switching": switching, "friction_sign": switching}
     ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE})).indices
@@ -88,14 +88,15 @@ def test_vm_mirror_takes_the_same_steps_as_the_compiled_loop():
 
 
 def test_the_vm_mirror_traces_every_accepted_step():
-    from wmrsab._runtime.engine import Adaptive, engine
+    from wmrsab._runtime.engine import engine
     from wmrsab.reference import build
-    from wmrsab.simulate import initial_state, parameter_vector
+    from wmrsab.simulate import adaptive_settings, initial_state, parameter_vector
 
     sc = wmrsab.paper_scenario(simulation={"T": 2.0})
     sim, vm, ref = sc.simulation, engine("vm"), build(sc)
     p, trace = parameter_vector(sc), []
-    a = Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol, trace=trace)
+    a = adaptive_settings(vm, sim.variant, sim)
+    a.trace = trace
     c = vm.step_ladder(sim.variant, p, ref, a)
     vm.run_adaptive(sim.variant, initial_state(sc), p, c, 0.0, 40, round(sim.sample / sim.h_max), ref, a)
     t, h = np.array(trace).T

@@ -190,15 +190,15 @@ def tolerances() -> list[str]:
 def step_sizes() -> list[str]:
     """Where the default run's steps go: their sizes, from the VM mirror of the driver (which takes
     the very same steps), on the smoothed problem."""
-    from wmrsab._runtime.engine import Adaptive, engine
-    from wmrsab.simulate import initial_state, tolerance_scale
+    from wmrsab._runtime.engine import engine
+    from wmrsab.simulate import adaptive_settings, initial_state
 
     sc = with_changes(Scenario(), {"simulation": SMOOTH})
     sim, vm, ref = sc.simulation, engine("vm"), build(sc)
     p = parameter_vector(sc)
-    scale = tolerance_scale(vm.model.layout(sim.variant)["state"], sim, vm.model.currents)
     trace: list[tuple[float, float]] = []
-    a = Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol, tol_scale=scale, trace=trace)
+    a = adaptive_settings(vm, sim.variant, sim)
+    a.trace = trace
     c = vm.step_ladder(sim.variant, p, ref, a)
     vm.run_adaptive(
         sim.variant, initial_state(sc), p, c, 0.0, round(sim.T / sim.sample), round(sim.sample / sim.h_max), ref, a

@@ -169,16 +169,23 @@ def tolerance_scale(state: tuple[str, ...], sim: Any, currents: tuple[str, ...])
     - index_tol on the index integrals: they feed nothing back, so their error only accumulates.
       At 1e-3 they set the step only at the start (4,052 -> 4,193 steps), and the worst index error
       fell from 2.4e-5 to 4.9e-6 at T (from 3.5e-5 to 7.8e-6 over [0, T]).
-    - current_tol on the armature currents: their local errors mostly decay within L/R. At 1 they held the step at 12.5 ms from 1 s to 25 s; at 10 the run takes 4,193
-      steps instead of 4,972, for an index error over [0, T] of 7.8e-6 instead of 6.9e-6."""
+    - current_tol on the armature currents: their local errors mostly decay within L/R. At 1 they
+      held the step at 12.5 ms from 1 s to 25 s; at 10 the run takes 4,193 steps instead of 4,972,
+      for an index error over [0, T] of 7.8e-6 instead of 6.9e-6."""
     scale = dict.fromkeys(INDEX_STATES, sim.index_tol) | dict.fromkeys(currents, sim.current_tol)
     return np.array([scale.get(name, 1.0) for name in state])
 
 
+def adaptive_settings(eng: Any, variant: str, sim: Any) -> Adaptive:
+    """The error-controlled run's settings for one loop: the scenario's steps and tolerances, and
+    each state's tolerance scale."""
+    scale = tolerance_scale(eng.model.layout(variant)["state"], sim, eng.model.currents)
+    return Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol, tol_scale=scale)
+
+
 def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Scenario, ref: ReferenceData):
     sim = sc.simulation
-    scale = tolerance_scale(eng.model.layout(variant)["state"], sim, eng.model.currents)
-    a = Adaptive(sim.h_max, sim.levels, sim.rtol, sim.atol, tol_scale=scale)
+    a = adaptive_settings(eng, variant, sim)
     c = eng.step_ladder(variant, p, ref, a)
     n_out = round(sim.T / sim.sample)
     sub = round(sim.sample / sim.h_max)
