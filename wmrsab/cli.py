@@ -1,4 +1,4 @@
-"""The `wmrsab` command: simulate, reproduce, compare, sweep."""
+"""The `wmrsab` command: simulate, reproduce, compare, sweep, tune."""
 
 from __future__ import annotations
 
@@ -219,6 +219,47 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_tune(args) -> int:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from wmrsab.tune import run
+    from wmrsab.tune.spec import load_spec
+
+    if args.workers is not None and args.workers < 1:
+        print("wmrsab: error: --workers must be >= 1", file=sys.stderr)
+        return 2
+    if args.trials is not None and args.trials < 1:
+        print("wmrsab: error: --trials must be >= 1", file=sys.stderr)
+        return 2
+    spec = load_spec(args.spec)
+    out = Path(args.out)
+    _check_out(out)
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("best feasible {task.fields[best]}"),
+        TimeElapsedColumn(),
+    )
+    # redrawn per finished batch, not by a thread: the workers are forked (sweep/run.py)
+    with Progress(*columns, auto_refresh=False) as bar:
+        jobs: dict[str, int] = {}
+
+        def tick(kind: str, done: int, total: int, best: float) -> None:
+            if kind not in jobs:
+                jobs[kind] = bar.add_task(kind if kind == "tuner" else "random search", total=total, best="-")
+            shown = f"{best:.4g}" if math.isfinite(best) else "-"
+            bar.update(jobs[kind], completed=done, total=total, best=shown, refresh=True)
+
+        outcome = run(spec, out, trials=args.trials, workers=args.workers, scheduler=args.scheduler, progress=tick)
+    best = outcome.best
+    names = ", ".join(f"{k} = {v:.4g}" for k, v in best.params.items())
+    print(f"best: trial {best.number}: {names}; {outcome.spec.minimize[0]} ({outcome.spec.aggregate}) {best.objectives[0]:.4g}")
+    for f in outcome.files:
+        print(f"wrote {f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="wmrsab", description="State augmented adaptive backstepping control of a WMR.")
     ap.add_argument("--version", action="store_true", help="print the version and the generated code in use, then exit")
@@ -256,6 +297,14 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://127.0.0.1:8786")
     w.add_argument("--allow-large", action="store_true", help="lift the limits on runs, steps and stored samples")
     w.set_defaults(func=cmd_sweep)
+    t = sub.add_parser("tune", help="tune gains over a set of cases within constraints (Optuna), resumable")
+    t.add_argument("spec", type=Path, help="tune spec TOML (see examples/tune-*.toml)")
+    t.add_argument("--out", required=True, type=Path, help="tune folder (rerun the same command to resume)")
+    t.add_argument("--trials", type=int, help="number of trials (default: the spec's [tune] trials)")
+    t.add_argument("--workers", type=int, help="local worker processes (default: every core)")
+    t.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://127.0.0.1:8786")
+    t.add_argument("--allow-large", action="store_true", help="lift the limits on runs, steps and stored samples")
+    t.set_defaults(func=cmd_tune)
     return ap
 
 

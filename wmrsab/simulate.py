@@ -128,6 +128,14 @@ def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     return fine
 
 
+def refined(sim: Any) -> Any:
+    """The integrator settings one refinement finer: the adaptive step's tolerances / 10 and h_max / 2,
+    or both fixed steps halved."""
+    if sim.integrator == "adaptive":
+        return replace(sim, rtol=sim.rtol / 10, atol=sim.atol / 10, h_max=sim.h_max / 2)
+    return replace(sim, h=sim.h / 2, h_start=sim.h_start / 2)
+
+
 CHUNK_STEPS = 200_000  # about 0.3 s of compiled work per call
 
 

@@ -14,19 +14,11 @@ from wmrsab.report import paper_check, plots, robustness, trajectories
 from wmrsab.report.output import index_cell, index_table, run_summary, write_run
 from wmrsab.result import Result, relative_change
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, undisturbed, with_changes
-from wmrsab.simulate import simulate
+from wmrsab.simulate import refined, simulate
 
 
 def _q(q) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in q) + "]"
-
-
-def refined(sim: Any) -> Any:
-    """The integrator settings one refinement finer: the adaptive step's tolerances / 10 and h_max / 2,
-    or both fixed steps halved."""
-    if sim.integrator == "adaptive":
-        return replace(sim, rtol=sim.rtol / 10, atol=sim.atol / 10, h_max=sim.h_max / 2)
-    return replace(sim, h=sim.h / 2, h_start=sim.h_start / 2)
 
 
 def step_halving(sc: Scenario) -> tuple[Result, Result, dict[str, float]]:

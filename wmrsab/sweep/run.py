@@ -46,6 +46,8 @@ def run_row(run: int, sc: Scenario) -> dict[str, Any]:
     head = np.abs(np.angle(np.exp(1j * r["e_p3"])))
     act = r.actuators()  # only what the row needs (diagnostics() also checks Lyapunov rises)
     outside = np.flatnonzero((pos > SETTLE_POSITION) | (head > SETTLE_HEADING))
+    # the applied voltages' energy, trapezoidal at the output samples (NaN past a divergence)
+    energy = float(np.trapezoid(r["U1"] ** 2 + r["U2"] ** 2, r.t)) if r.status == "ok" else math.nan
     if r.status != "ok" or (len(outside) and outside[-1] == len(r.t) - 1):
         settling = math.nan
     else:
@@ -59,6 +61,7 @@ def run_row(run: int, sc: Scenario) -> dict[str, Any]:
         "peak_abs_U_applied": act["peak_abs_U_applied"],
         "peak_abs_I": act["peak_abs_I"],
         "time_above_U_max": act["time_above_U_max"],
+        "control_energy": energy,
         "final_position_error": float(pos[-1]),
         "final_heading_error": float(head[-1]),
         "settling_time": settling,
@@ -68,6 +71,11 @@ def run_row(run: int, sc: Scenario) -> dict[str, Any]:
 def run_batch(batch: list[tuple[int, Scenario]]) -> list[dict[str, Any]]:
     """The unit of work sent to a process or a Dask worker (module-level: picklable)."""
     return [run_row(run, sc) for run, sc in batch]
+
+
+def stream_rows(batches: list, workers: int, scheduler: str | None = None) -> Iterator[list[dict[str, Any]]]:
+    """The rows of each batch as it finishes, on local processes or a Dask cluster (sweeps, tunes)."""
+    return _dask(batches, scheduler) if scheduler else _local(batches, workers)
 
 
 class Store:
@@ -286,7 +294,7 @@ def _execute(store: Store, sweep: Sweep, out: Path, workers, scheduler, progress
     tick(len(done), len(sweep))
     if todo:
         batches = _batches(todo, sweep, workers if scheduler is None else 8)
-        stream: Iterable = _dask(batches, scheduler) if scheduler else _local(batches, workers)
+        stream: Iterable = stream_rows(batches, workers, scheduler)
         finished = len(done)
         try:
             for rows in stream:

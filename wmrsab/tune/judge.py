@@ -1,0 +1,95 @@
+"""A candidate's case rows -> its objective(s), constraint violations and status.
+
+Per case the row of `wmrsab.sweep.run.run_row`. A case that never settles counts its horizon T
+as settling time; a diverged case makes the whole candidate 'diverged' (its objective undefined).
+Constraint values follow Optuna's convention: <= 0 is satisfied, > 0 is the violation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from wmrsab.tune.spec import TuneSpec
+
+# what the optimiser is told for a diverged candidate: worse than any finite objective it can
+# meet, finite so that every sampler ranks it (the tables keep NaN)
+DIVERGED_VALUE = 1e9
+CASE_METRICS = ("e1", "e2", "e3", "e4", "peak_abs_U", "settling_time", "control_energy", "status")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    objectives: tuple[float, ...]  # NaN when a case diverged
+    violations: dict[str, float]  # constraint name -> value (<= 0 satisfied)
+    status: str  # ok | infeasible | diverged
+    cases: list[dict[str, Any]]  # per case: CASE_METRICS
+
+    @property
+    def told(self) -> tuple[float, ...]:
+        return tuple(v if math.isfinite(v) else DIVERGED_VALUE for v in self.objectives)
+
+    @property
+    def feasible(self) -> bool:
+        return self.status == "ok"
+
+    def excess(self) -> float:
+        """The summed violation (to name the least-violating candidate when none is feasible)."""
+        return sum(max(0.0, v) for v in self.violations.values())
+
+
+def aggregate(values: np.ndarray, how: str, level: float) -> float:
+    if how == "mean":
+        return float(np.mean(values))
+    if how == "max":
+        return float(np.max(values))
+    k = max(1, math.ceil((1 - level) * len(values)))  # cvar: the mean of the worst k cases
+    return float(np.mean(np.sort(values)[-k:]))
+
+
+def _metric(row: dict[str, Any], name: str, horizon: float) -> float:
+    v = float(row[name])
+    if name == "settling_time" and not math.isfinite(v) and row["status"] == "ok":
+        return horizon  # never settled: the whole horizon
+    return v
+
+
+def judge(spec: TuneSpec, rows: list[dict[str, Any]]) -> Verdict:
+    """rows: one per case, in case order."""
+    cases = [{k: r[k] for k in CASE_METRICS} for r in rows]
+    diverged = sum(r["status"] != "ok" for r in rows)
+    objectives = []
+    for name in spec.minimize:
+        vals = np.array([_metric(r, name, c.scenario.simulation.T) for r, c in zip(rows, spec.cases)])
+        objectives.append(aggregate(vals, spec.aggregate, spec.level) if not diverged else math.nan)
+    con = spec.constraints
+    violations: dict[str, float] = {}
+    if con.peak_abs_U is not None:
+        over = []
+        for r, c in zip(rows, spec.cases):
+            limit = c.scenario.motor.U_max if con.peak_abs_U == "U_max" else float(con.peak_abs_U)
+            peak = float(r["peak_abs_U"])
+            over.append(peak - limit if math.isfinite(peak) and r["status"] == "ok" else DIVERGED_VALUE)
+        violations["peak_abs_U"] = max(over)
+    if not con.diverged:
+        violations["diverged"] = float(diverged)
+    if con.settled_by is not None:
+        late = []
+        for r, c in zip(rows, spec.cases):
+            t = float(r["settling_time"])
+            late.append((t if math.isfinite(t) else c.scenario.simulation.T + 1.0) - con.settled_by)
+        violations["settled_by"] = max(late)
+    if diverged:
+        status = "diverged"
+    elif any(v > 0 for v in violations.values()):
+        status = "infeasible"
+    else:
+        status = "ok"
+    return Verdict(tuple(objectives), violations, status, cases)
+
+
+def objective_names(spec: TuneSpec) -> tuple[str, ...]:
+    return tuple(f"{spec.aggregate}_{m}" for m in spec.minimize)

@@ -1,0 +1,109 @@
+"""A tune's figures: the optimisation history beside random search, the Pareto front of two
+objectives, and the tuned gains' runs on every case beside the base's."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmrsab.report.plots import _save, subplots
+
+
+def _best_so_far(frame, name: str) -> tuple[np.ndarray, np.ndarray]:
+    f = frame.sort_values("trial")
+    vals = np.where(f["status"] == "ok", f[name].astype(float), np.inf)
+    best = np.minimum.accumulate(vals)
+    return f["trial"].to_numpy() + 1, np.where(np.isfinite(best), best, np.nan)
+
+
+def history(frame, name: str, base_value: float | None, base_label: str, path: Path) -> Path:
+    """Best feasible objective against the number of trials, for the tuner and random search."""
+    fig, ax = subplots(1, 1, figsize=(7, 4))
+    for kind, style in (("tuner", "C0-"), ("random", "C1--")):
+        f = frame[frame["study"] == kind]
+        if len(f):
+            n, best = _best_so_far(f, name)
+            label = "tuner (TPE)" if kind == "tuner" else "random search, same budget"
+            ax.step(n, best, style, where="post", label=label)
+            ok = f["status"] == "ok"
+            ax.plot(f["trial"][ok] + 1, f[name][ok], ".", color=style[:2], alpha=0.25, ms=4)
+    if base_value is not None and math.isfinite(base_value):
+        ax.axhline(base_value, color="k", ls=":", lw=1, label=base_label)
+    ax.set_xlabel("trials")
+    ax.set_ylabel(f"best feasible {name}")
+    ax.set_yscale("log")
+    ax.set_title("Optimisation history (dots: feasible trials)")
+    ax.legend()
+    return _save(fig, path)
+
+
+def pareto(frame, names: tuple[str, str], front: list[int], base: tuple[float, ...] | None, limit, path: Path) -> Path:
+    """Every tuner trial in the plane of the two objectives, the feasible front, the base's point."""
+    f = frame[frame["study"] == "tuner"]
+    fig, ax = subplots(1, 1, figsize=(7, 5))
+    for status, style in (("ok", "C0o"), ("infeasible", "C7x")):
+        g = f[f["status"] == status]
+        ax.plot(g[names[1]], g[names[0]], style, ms=4, alpha=0.6, label=f"{status} trials")
+    g = f[f["trial"].isin(front)].sort_values(names[1])
+    ax.plot(g[names[1]], g[names[0]], "C3-o", ms=5, label="feasible Pareto front")
+    if base is not None and all(math.isfinite(v) for v in base):
+        ax.plot(base[1], base[0], "k*", ms=14, label="base gains")
+    if limit is not None and "peak_abs_U" in names[1]:
+        ax.axvline(limit, color="r", ls="--", lw=1, label=f"U_max = {limit:g} V")
+    ax.set_xlabel(names[1])
+    ax.set_ylabel(names[0])
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.set_title("Two objectives: every trial and the feasible front")
+    return _save(fig, path)
+
+
+def cases(spec, tuned: list[Any], base: list[Any], labels: tuple[str, str], folder: Path) -> list[Path]:
+    """Paths of every case (tuned solid, base dashed) and each case's voltages with ±U_max."""
+    fig, ax = subplots(1, 1, figsize=(7, 7))
+    for j, (a, b) in enumerate(zip(tuned, base)):
+        ax.plot(a.q[:, 0], a.q[:, 1], f"C{j % 10}-", lw=1.3, label=spec.cases[j].label if j < 10 else None)
+        ax.plot(b.q[:, 0], b.q[:, 1], f"C{j % 10}--", lw=0.8, alpha=0.7)
+        ax.plot(a.q[0, 0], a.q[0, 1], f"C{j % 10}o")
+    seen = set()
+    for r in tuned:
+        key = tuple(np.round(r.q_ref[:: max(1, len(r.q_ref) // 50), :2].ravel(), 6))
+        if key not in seen:
+            seen.add(key)
+            ax.plot(r.q_ref[:, 0], r.q_ref[:, 1], "k-", lw=2, alpha=0.4)
+    ax.set_aspect("equal", "datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"Paths: {labels[0]} (solid) and {labels[1]} (dashed); reference grey")
+    ax.legend(fontsize=7, loc="best")
+    paths = [_save(fig, folder / "cases_paths.png")]
+    n = len(tuned)
+    shown = min(n, 12)
+    cols = min(3, shown)
+    rows = math.ceil(shown / cols)
+    fig, axes = subplots(rows, cols, figsize=(4.2 * cols, 2.8 * rows), squeeze=False)
+    for j in range(rows * cols):
+        ax = axes[j // cols][j % cols]
+        if j >= shown:
+            ax.axis("off")
+            continue
+        a, b = tuned[j], base[j]
+        u_max = a.scenario.motor.U_max
+        for name, style in (("U1_raw", "-"), ("U2_raw", "-")):
+            ax.plot(a.t, a[name], f"C0{style}", lw=0.8, label=f"{labels[0]}" if name == "U1_raw" else None)
+            ax.plot(b.t, b[name], "C1", lw=0.6, alpha=0.6, label=f"{labels[1]}" if name == "U1_raw" else None)
+        for s in (1, -1):
+            ax.axhline(s * u_max, color="r", ls="--", lw=0.8, label="±U_max" if s == 1 else None)
+        lim = 1.6 * u_max
+        ax.set_ylim(-lim, lim)  # the base's peaks run off the top: the table gives them
+        ax.set_title(spec.cases[j].label, fontsize=8)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("demanded U (V)")
+        if j == 0:
+            ax.legend(fontsize=7)
+    paths.append(_save(fig, folder / "cases_voltages.png"))
+    return paths

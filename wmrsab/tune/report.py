@@ -1,0 +1,202 @@
+"""tune.md, best.toml and the figures of a finished tune."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from wmrsab.result import INDEX_NAMES
+from wmrsab.tune import output, plots
+from wmrsab.tune.judge import objective_names
+from wmrsab.tune.verify import TOLERANCE, pareto
+
+
+def _fmt(v: Any) -> str:
+    return output._cell(v)
+
+
+def _search_table(spec) -> str:
+    lines = ["| field | low | high | scale | base value |", "|---|---|---|---|---|"]
+    base = spec.base_params()
+    for s in spec.search:
+        kind = ("log" if s.log else "linear") + (", integer" if s.integer else "")
+        lines.append(f"| `{s.name}` | {s.low:g} | {s.high:g} | {kind} | {base[s.name]:g} |")
+    return "\n".join(lines)
+
+
+def _setting_text(spec) -> str:
+    con = spec.constraints
+    parts = []
+    if con.peak_abs_U is not None:
+        limit = "U_max of each case" if con.peak_abs_U == "U_max" else f"{con.peak_abs_U:g} V"
+        parts.append(f"peak demanded |U| <= {limit}")
+    if not con.diverged:
+        parts.append("no case diverges")
+    if con.settled_by is not None:
+        parts.append(f"every case settled (5 cm / 0.05 rad for good) by t = {con.settled_by:g} s")
+    sat = {c.scenario.simulation.saturation for c in spec.cases}
+    how = {True: "with saturation on", False: "with saturation off"}
+    agg = spec.aggregate + (f" (level {spec.level:g}: the worst {1 - spec.level:.0%} of cases)" if spec.aggregate == "cvar" else "")
+    return (
+        f"Minimise {' and '.join(spec.minimize)}, aggregated over the {len(spec.cases)} cases by {agg}, subject to "
+        f"{'; '.join(parts) or 'no constraint'}; runs judged {' and '.join(how[s] for s in sorted(sat))}. "
+        f"{spec.trials} trials in batches of {spec.batch}, sampler {spec.sampler}, seed {spec.seed}."
+    )
+
+
+def _check_table(outcome) -> str:
+    names = objective_names(outcome.spec)
+    head = ["trial", *names, *(f"refined {n}" for n in names), "largest change", "refined status", "verdict"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for c in outcome.checks:
+        cells = [str(c.number), *(_fmt(v) for v in c.objectives), *(_fmt(v) for v in c.refined.objectives)]
+        cells += [f"{max(c.change):.2%}", c.refined.status, c.reason]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _results(spec, params) -> list[Any]:
+    from wmrsab.simulate import simulate
+
+    return [simulate(c.scenario if params is None else spec.candidate(params, c.scenario)) for c in spec.cases]
+
+
+def _mujoco(spec, params) -> str:
+    """The best candidate from the base's start on the MuJoCo plant beside the analytic plant."""
+    if not spec.mujoco:
+        return "Not run ([tune] mujoco = false)."
+    from wmrsab.errors import WmrsabError
+    from wmrsab.simulate import simulate
+
+    sc = spec.candidate(params)
+    try:
+        from wmrsab.mujoco.sim import run as mujoco_run
+
+        mj = mujoco_run(sc)
+    except WmrsabError as exc:
+        return f"Not run: {exc}."
+    an = simulate(sc)
+    act_mj, act_an = mj.actuators() if "U1_raw" in mj.columns else {}, an.actuators()
+    rows = ["| plant | " + " | ".join(INDEX_NAMES) + " | peak abs U (V) | status |", "|---|---|---|---|---|---|---|"]
+    for name, r, act in (("analytic", an, act_an), ("MuJoCo", mj, act_mj)):
+        rows.append(
+            f"| {name} | " + " | ".join(_fmt(r.indices.get(k)) for k in INDEX_NAMES)
+            + f" | {_fmt(act.get('peak_abs_U'))} | {r.status} |"
+        )  # fmt: skip
+    diff = ", ".join(
+        f"{k} {mj.indices[k] / an.indices[k] - 1:+.1%}"
+        for k in INDEX_NAMES
+        if an.indices.get(k) and mj.indices.get(k) is not None and math.isfinite(mj.indices[k])
+    )
+    q = "[" + ", ".join(f"{v:.4g}" for v in sc.initial.q) + "]"
+    return (
+        f"The best candidate from the base's start q(0) = {q}, on the analytic plant and on the MuJoCo plant "
+        "(controller sampled at its 2 ms period, wheel contact and slip of the 3D model):\n\n"
+        + "\n".join(rows)
+        + f"\n\nMuJoCo against analytic: {diff or 'not comparable'}.\n"
+    )
+
+
+def _front(outcome) -> list[int]:
+    f = outcome.frame
+    t = f[(f["study"] == "tuner") & (f["status"] == "ok")]
+    names = objective_names(outcome.spec)
+    return pareto([(int(r["trial"]), tuple(r[n] for n in names)) for _, r in t.iterrows()])
+
+
+def figures(outcome, out: Path, best_runs=None, base_runs=None) -> list[Path]:
+    spec, frame = outcome.spec, outcome.frame
+    names = objective_names(spec)
+    base_obj = outcome.base.objectives
+    label = f"{outcome.base_label} gains ({outcome.base.status})"
+    files = [plots.history(frame, names[0], base_obj[0], label, out / "history.png")]
+    if len(names) == 2:
+        limit = None
+        if spec.constraints.peak_abs_U is not None:
+            limit = spec.base.motor.U_max if spec.constraints.peak_abs_U == "U_max" else spec.constraints.peak_abs_U
+        files.append(plots.pareto(frame, (names[0], names[1]), _front(outcome), base_obj, limit, out / "pareto.png"))
+    if best_runs is not None:
+        files += plots.cases(spec, best_runs, base_runs, ("tuned", outcome.base_label), out)
+    return files
+
+
+def _comparison_text(outcome) -> str:
+    if not math.isfinite(outcome.random_best) and outcome.spec.baseline:
+        return "Random search with the same budget found no feasible trial.\n"
+    if not outcome.spec.baseline or outcome.spec.sampler == "random":
+        return ""
+    best = outcome.best.objectives[0] if outcome.best else math.nan
+    return (
+        f"Random search over the same space with the same budget ({outcome.spec.trials} trials): best feasible "
+        f"{objective_names(outcome.spec)[0]} {outcome.random_best:.4g}, against {best:.4g} for the tuner's verified "
+        f"best (ratio {outcome.random_best / best:.3g}; one seed, see `nox -s bench-tune` for three).\n"
+    )
+
+
+def write(outcome, out: Path) -> list[Path]:
+    spec, best = outcome.spec, outcome.best
+    names = objective_names(spec)
+    header = (
+        f"wmrsab tune of {spec.source}: trial {best.number}, {', '.join(f'{n} = {v:.6g}' for n, v in zip(names, best.objectives))}\n"
+        f"verified one refinement finer with saturation on (objective moved {max(best.change):.2%})"
+    )
+    files = [output.write(out / "best.toml", output.best_toml(spec, best.params, header))]
+    best_runs, base_runs = _results(spec, best.params), _results(spec, None)
+    files += figures(outcome, out, best_runs, base_runs)
+    outcome.mujoco = _mujoco(spec, best.params)
+    tuner = outcome.frame[outcome.frame["study"] == "tuner"]
+    counts = tuner["status"].value_counts().to_dict()
+    lines = [
+        f"# Tune: {spec.source}\n",
+        _setting_text(spec) + "\n",
+        "## Searched\n",
+        _search_table(spec) + "\n",
+        f"## Cases ({len(spec.cases)})\n",
+        "\n".join(f"- {c.label}" for c in spec.cases) + "\n",
+        "## Result\n",
+        f"{len(tuner)} trials: " + ", ".join(f"{k} {v}" for k, v in counts.items())
+        + f"; {outcome.seconds:.0f} s on {__import__('os').cpu_count()} cores.\n",
+        f"Best (trial {best.number}), written to `best.toml`:\n",
+        "\n".join(f"- `{k}` = {v:.6g}" for k, v in best.params.items()) + "\n",
+        output.aggregate_table(spec, {"tuned": best.refined, f"{outcome.base_label}": outcome.base}).replace(
+            "| tuned |", "| tuned (refined re-run) |"
+        ) + "\n",
+        _comparison_text(outcome),
+        "### Every case: tuned beside " + outcome.base_label + "\n",
+        output.case_table(spec, {"tuned": best.refined, outcome.base_label: outcome.base}) + "\n",
+        "(The tuned rows are the refined re-run with saturation on; the "
+        + outcome.base_label + " rows the spec's own settings.)\n",
+        "![paths](cases_paths.png)\n\n![voltages](cases_voltages.png)\n\n![history](history.png)\n",
+    ]
+    if len(names) == 2:
+        lines.append("![pareto](pareto.png)\n")
+    lines += [
+        "## Verification\n",
+        f"Each reported candidate was re-run with rtol and atol / 10 and h_max / 2 (fixed steps halved) and "
+        f"saturation on; one whose objective moved by more than {TOLERANCE:.0%} or which broke a constraint is "
+        "flagged and not reported as best.\n",
+        _check_table(outcome) + "\n",
+        "## On the MuJoCo plant\n",
+        outcome.mujoco,
+    ]
+    files.append(output.write(out / "tune.md", "\n".join(lines)))
+    outcome.files = files
+    return files
+
+
+def write_failure(outcome, out: Path) -> Path:
+    spec = outcome.spec
+    figures(outcome, out)
+    tuner = outcome.frame[outcome.frame["study"] == "tuner"]
+    text = [
+        f"# Tune: {spec.source}\n",
+        _setting_text(spec) + "\n",
+        "## No candidate to report\n",
+        f"{len(tuner)} trials: " + ", ".join(f"{k} {v}" for k, v in tuner["status"].value_counts().to_dict().items()),
+        "",
+    ]
+    if outcome.checks:
+        text += ["Feasible trials that failed the refined re-run:\n", _check_table(outcome), ""]
+    text.append("![history](history.png)\n")
+    return output.write(out / "tune.md", "\n".join(text))

@@ -1,0 +1,149 @@
+"""tune(spec, out): search, verify, and write best.toml, trials.parquet, the figures and tune.md."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from wmrsab.errors import WmrsabError
+from wmrsab.sweep.run import SweepWorkerLost
+from wmrsab.tune import output, plots
+from wmrsab.tune.judge import Verdict, objective_names
+from wmrsab.tune.spec import TuneSpec, check_budget, load_spec
+from wmrsab.tune.study import RANDOM, TUNER, Candidate, Folder, Progress, evaluate, open_study, run_study
+from wmrsab.tune.verify import Check, select
+
+
+class NoFeasibleCandidate(WmrsabError):
+    """The tune ran, but no trial met the constraints (or none survived the refined re-run)."""
+
+    exit_code = 6
+
+
+@dataclass
+class Outcome:
+    spec: TuneSpec
+    frame: Any
+    base: Verdict
+    checks: list[Check]
+    best: Check | None
+    random_best: float
+    seconds: float
+    mujoco: str = ""
+    files: list[Path] = field(default_factory=list)
+
+    @property
+    def base_label(self) -> str:
+        return "Table 3" if self.spec.base.gains == type(self.spec.base.gains)() else "base"
+
+
+def tune(
+    spec: TuneSpec | str | Path,
+    out: str | Path,
+    *,
+    trials: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+) -> Any:
+    """Run (or resume) a tune into out; return its trials as a pandas DataFrame (trials.parquet)."""
+    return run(spec, out, trials=trials, workers=workers, scheduler=scheduler, progress=progress).frame
+
+
+def run(
+    spec: TuneSpec | str | Path,
+    out: str | Path,
+    *,
+    trials: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+) -> Outcome:
+    if not isinstance(spec, TuneSpec):
+        spec = load_spec(spec)
+    if trials is not None:
+        if trials < 1:
+            raise WmrsabError("--trials must be >= 1")
+        check_budget(spec.source, trials, len(spec.cases))
+        spec = replace(spec, trials=trials)
+    out = Path(out)
+    workers = workers or os.cpu_count() or 1
+    folder = Folder(out, spec)
+    try:
+        return _run(spec, out, folder, workers, scheduler, progress)
+    finally:
+        folder.close()
+
+
+def _search(spec: TuneSpec, out: Path, storage, workers: int, scheduler, progress) -> dict[str, Any]:
+    studies: dict[str, Any] = {}
+    kinds = [TUNER] + ([RANDOM] if spec.baseline and spec.sampler != "random" else [])
+    try:
+        for kind in kinds:
+            studies[kind] = open_study(storage, spec, kind)
+            run_study(storage, spec, kind, spec.trials, workers=workers, scheduler=scheduler, progress=progress)
+    except (KeyboardInterrupt, SweepWorkerLost) as exc:
+        frame = output.trials_frame(spec, studies)
+        if len(frame):
+            output.write_trials(frame, out)
+        if isinstance(exc, SweepWorkerLost):
+            raise SweepWorkerLost(
+                f"{exc}; {len(frame)} finished trials are saved in {out}; rerun the same command to resume"
+            ) from None
+        raise
+    return studies
+
+
+def _run(spec: TuneSpec, out: Path, folder: Folder, workers: int, scheduler, progress) -> Outcome:
+    t0 = time.perf_counter()
+    storage = folder.storage()
+    base = next(v for _, v in evaluate(spec, [Candidate(0, None)], workers, scheduler))
+    studies = _search(spec, out, storage, workers, scheduler, progress)
+    trials = studies[TUNER].get_trials(deepcopy=False)
+    checks = select(spec, trials, workers, scheduler)
+    frame = output.trials_frame(spec, studies, {c.number: c for c in checks})
+    output.write_trials(frame, out)
+    best = next((c for c in checks if c.passed), None)
+    random_best = math.nan
+    if RANDOM in studies:
+        from wmrsab.tune.study import best_value
+
+        random_best = best_value(studies[RANDOM].get_trials(deepcopy=False))
+    outcome = Outcome(spec, frame, base, checks, best, random_best, time.perf_counter() - t0)
+    if best is None:
+        from wmrsab.tune import report
+
+        report.write_failure(outcome, out)
+        raise NoFeasibleCandidate(_no_feasible(spec, frame, checks, out))
+    from wmrsab.tune import report
+
+    report.write(outcome, out)
+    return outcome
+
+
+def _no_feasible(spec: TuneSpec, frame, checks: list[Check], out: Path) -> str:
+    tuner = frame[frame["study"] == TUNER]
+    if checks:
+        c = checks[0]
+        return (
+            f"no feasible trial of {len(tuner)} passed the refined re-run (best: trial {c.number}, {c.reason}); "
+            f"see {out / 'tune.md'}"
+        )
+    cols = [c for c in frame if c.startswith("violation_")]
+    excess = tuner[cols].clip(lower=0).sum(axis=1) if cols else None
+    if excess is None or not len(tuner):
+        return f"no trial finished; see {out}"
+    row = tuner.loc[excess.idxmin()]
+    what = ", ".join(f"{c[len('violation_'):]} {row[c]:+.3g}" for c in cols if row[c] > 0)
+    return (
+        f"no feasible trial in {len(tuner)} (least violating: trial {int(row['trial'])}, {what}); "
+        f"widen [search] or relax [constraints]; trials in {out / 'trials.parquet'}"
+    )
+
+
+def objective_name(spec: TuneSpec) -> str:
+    return objective_names(spec)[0]

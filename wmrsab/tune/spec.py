@@ -1,0 +1,415 @@
+"""Tune specs: the fields to search, the cases every candidate runs on, the objective(s) and the
+constraints, read from TOML and checked before anything runs.
+
+    [base]                            # as in a sweep spec: a scenario file and/or fixed changes
+    scenario = "my-robot.toml"
+    [base.simulation]
+    saturation = true
+    [cases]                           # every candidate runs on every combination of these
+    starts = "paper-76"               # or [[x, y, theta], ...]; default: the base's start
+    references = [{ shape = "circle" }, { shape = "lemniscate", A = 2.0 }]   # default: the base's
+    disturbance = [0.0, 1.0]          # scalings of (74)-(75); default: [1.0]
+    [cases.uncertainty]               # optional Monte Carlo model error on the plant
+    samples = 4
+    seed = 1
+    fields = { "robot.m_c" = { percent = 10 }, "motor.R_m" = { normal = [1.6, 0.1] } }
+    [search."gains.k3"]               # any numeric field; an integer field is searched as integers
+    low = 5.0
+    high = 200.0
+    log = true
+    [objective]
+    minimize = ["e1"]                 # one or two of e1..e4, settling_time, control_energy, peak_abs_U
+    aggregate = "mean"                # over the cases: mean, max or cvar
+    level = 0.8                       # cvar only: the mean of the worst (1 - level) share of cases
+    [constraints]
+    peak_abs_U = "U_max"              # peak demanded |U| <= the case's U_max, or a number in V
+    diverged = false                  # no case may diverge (the default)
+    settled_by = 60.0                 # every case settled (5 cm / 0.05 rad for good) by this time
+    [tune]
+    trials = 300
+    batch = 24                        # candidates asked and run together (on every core)
+    seed = 0
+    sampler = "tpe"                   # or "random"
+    baseline = true                   # also run random search with the same budget (for the figures)
+    mujoco = true                     # run the best candidate on the MuJoCo plant from the base's start
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmrsab.errors import ScenarioError
+from wmrsab.scenario import PAPER_STARTS_76, Scenario, entry, load, read_toml, undisturbed, with_changes
+from wmrsab.sweep.spec import Field, _distribution, apply, parse_field
+
+METRICS = ("e1", "e2", "e3", "e4", "settling_time", "control_energy", "peak_abs_U")
+AGGREGATES = ("mean", "max", "cvar")
+SAMPLERS = ("tpe", "random")
+NAMED_STARTS = {"paper-76": PAPER_STARTS_76}
+MAX_CASE_RUNS = 10_000_000  # trials x cases beyond this is refused (WMRSAB_ALLOW_LARGE=1 lifts it)
+
+
+@dataclass(frozen=True)
+class Search:
+    field: Field
+    low: float
+    high: float
+    log: bool
+    integer: bool
+
+    @property
+    def name(self) -> str:
+        return self.field.name
+
+
+@dataclass(frozen=True)
+class Case:
+    label: str
+    scenario: Any
+
+
+@dataclass(frozen=True)
+class Constraints:
+    peak_abs_U: float | str | None  # "U_max", a limit in V, or None (no limit)
+    diverged: bool  # True: divergence allowed (not a constraint)
+    settled_by: float | None
+
+    def names(self) -> tuple[str, ...]:
+        out = []
+        if self.peak_abs_U is not None:
+            out.append("peak_abs_U")
+        if not self.diverged:
+            out.append("diverged")
+        if self.settled_by is not None:
+            out.append("settled_by")
+        return tuple(out)
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    source: str
+    base: Any
+    cases: tuple[Case, ...]
+    search: tuple[Search, ...]
+    minimize: tuple[str, ...]
+    aggregate: str
+    level: float
+    constraints: Constraints
+    trials: int
+    batch: int
+    seed: int
+    sampler: str
+    baseline: bool
+    mujoco: bool
+    digest: str
+
+    def candidate(self, params: dict[str, Any], base: Any | None = None) -> Any:
+        """base (the spec's base by default) with the searched fields set to params."""
+        return apply(base or self.base, {s.field: params[s.name] for s in self.search}, f"{self.source} candidate")
+
+    def base_params(self) -> dict[str, Any]:
+        """The base scenario's values of the searched fields (Table 3's gains for the paper base)."""
+        out = {}
+        for s in self.search:
+            v = s.field.base_value(self.base)
+            out[s.name] = v[0] if isinstance(v, tuple) else v
+        return out
+
+    def base_in_bounds(self) -> bool:
+        """The base's values can be a trial: every searched field is one number within its bounds
+        (a pair field counts when both channels are equal)."""
+        for s in self.search:
+            v = s.field.base_value(self.base)
+            if isinstance(v, tuple) and len(set(v)) != 1:
+                return False
+            x = v[0] if isinstance(v, tuple) else v
+            if not s.low <= x <= s.high:
+                return False
+        return True
+
+    def with_simulation(self, **changes: Any) -> TuneSpec:
+        """The same spec with [simulation] keys changed in every case (the refined re-run)."""
+        cases = tuple(
+            Case(c.label, replace(c.scenario, simulation=replace(c.scenario.simulation, **changes))) for c in self.cases
+        )
+        return replace(self, cases=cases)
+
+
+def _table(where: str, data: dict[str, Any], name: str, known: set[str]) -> dict[str, Any]:
+    t = data.get(name, {})
+    if not isinstance(t, dict):
+        raise ScenarioError(f"{where}: [{name}] must be a table")
+    unknown = set(t) - known
+    if unknown:
+        raise ScenarioError(
+            f"{where} [{name}]: unknown key(s) {', '.join(sorted(unknown))} (known: {', '.join(sorted(known))})"
+        )
+    return t
+
+
+def _int(where: str, v: Any, lo: int, hi: int | None = None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+        rng = f">= {lo}" if hi is None else f"in {lo}..{hi}"
+        raise ScenarioError(f"{where}: expected an integer {rng}, got {v!r}")
+    return v
+
+
+def _float(where: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ScenarioError(f"{where}: expected a finite number, got {v!r}")
+    return float(v)
+
+
+def _search(where: str, table: Any, base: Any) -> tuple[Search, ...]:
+    if not isinstance(table, dict) or not table:
+        raise ScenarioError(f"{where}: [search] must name at least one field, e.g. [search.\"gains.k3\"]")
+    out = []
+    for name, spec in table.items():
+        at = f'{where} [search] "{name}"'
+        f = parse_field(f"{where} [search]", name, base)
+        if not isinstance(spec, dict):
+            raise ScenarioError(f"{at}: expected a table {{ low = ..., high = ..., log = false }}")
+        extra = set(spec) - {"low", "high", "log"}
+        if extra or not {"low", "high"} <= set(spec):
+            raise ScenarioError(f"{at}: expected the keys low, high and optionally log, got {', '.join(sorted(spec))}")
+        low, high = _float(f"{at}.low", spec["low"]), _float(f"{at}.high", spec["high"])
+        log = spec.get("log", False)
+        if not isinstance(log, bool):
+            raise ScenarioError(f"{at}.log: true or false, got {log!r}")
+        if not low < high:
+            raise ScenarioError(f"{at}: needs low < high, got [{low:g}, {high:g}]")
+        if log and low <= 0:
+            raise ScenarioError(f"{at}: log = true needs low > 0, got {low:g}")
+        e = entry(f.section, f.key)
+        integer = e["type"] == "int"
+        if integer and not (low.is_integer() and high.is_integer()):
+            raise ScenarioError(f"{at}: {name} is an integer field; low and high must be whole numbers")
+        for bound, v in (("low", low), ("high", high)):
+            value = int(v) if integer else v
+            try:  # the parameter table's allowed range: for gains, the signs derive/ assumes for V' <= 0
+                apply(base, {f: value}, at)
+            except ScenarioError as exc:
+                why = " (derive/ assumes it for the Lyapunov decrease)" if f.section in ("gains",) else ""
+                raise ScenarioError(f"{at}: {bound} = {v:g} is outside the allowed range{why}: {exc}") from None
+        out.append(Search(f, low, high, log, integer))
+    names = [s.field for s in out]
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            if (a.section, a.key) == (b.section, b.key) and (a.index is None or b.index is None or a.index == b.index):
+                raise ScenarioError(f'{where} [search]: "{a.name}" and "{b.name}" set the same value; keep one')
+    return tuple(out)
+
+
+def _starts(where: str, v: Any, base: Any) -> list[tuple[str, tuple[float, ...]]]:
+    if v is None:
+        return [("", tuple(base.initial.q))]
+    if isinstance(v, str):
+        if v not in NAMED_STARTS:
+            raise ScenarioError(f"{where}: unknown start set {v!r} (known: {', '.join(NAMED_STARTS)})")
+        v = [list(q) for q in NAMED_STARTS[v]]
+    if not isinstance(v, list) or not v:
+        raise ScenarioError(f'{where}: expected a non-empty list of [x, y, theta] or "paper-76"')
+    out = []
+    for i, q in enumerate(v):
+        if not isinstance(q, list) or len(q) != 3:
+            raise ScenarioError(f"{where}[{i}]: expected [x, y, theta], got {q!r}")
+        q = tuple(_float(f"{where}[{i}]", x) for x in q)
+        out.append(("q0 [" + ", ".join(f"{x:.3g}" for x in q) + "]", q))
+    return out
+
+
+def _references(where: str, v: Any, root: Path) -> list[tuple[str, dict | None]]:
+    if v is None:
+        return [("", None)]
+    if not isinstance(v, list) or not v:
+        raise ScenarioError(f"{where}: expected a non-empty list of [reference] tables")
+    out = []
+    for i, ref in enumerate(v):
+        if not isinstance(ref, dict) or "shape" not in ref:
+            raise ScenarioError(f"{where}[{i}]: expected a table with a shape, e.g. {{ shape = \"circle\" }}")
+        ref = dict(ref)
+        if isinstance(ref.get("path"), str) and ref["path"]:
+            ref["path"] = str((root / ref["path"]).resolve())  # relative to the spec file
+        out.append((f"ref {ref['shape']}" + (f" #{i}" if len(v) > 1 else ""), ref))
+    return out
+
+
+def _scalings(where: str, v: Any) -> list[tuple[str, float | None]]:
+    if v is None:
+        return [("", None)]
+    if not isinstance(v, list) or not v:
+        raise ScenarioError(f"{where}: expected a non-empty list of scalings, e.g. [0.0, 1.0]")
+    return [(f"dist x{_float(f'{where}[{i}]', s):g}", float(s)) for i, s in enumerate(v)]
+
+
+def _uncertainty(where: str, u: Any, base: Any) -> list[tuple[str, dict[Field, float]]]:
+    if u is None:
+        return [("", {})]
+    if not isinstance(u, dict):
+        raise ScenarioError(f"{where}: must be a table (samples, seed, fields)")
+    extra = set(u) - {"samples", "seed", "fields"}
+    if extra:
+        raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(extra))} (known: fields, samples, seed)")
+    n = _int(f"{where}.samples", u.get("samples"), 1)
+    seed = _int(f"{where}.seed", u.get("seed", 0), 0, 2**63 - 1)
+    dists = u.get("fields")
+    if not isinstance(dists, dict) or not dists:
+        raise ScenarioError(f"{where}.fields: must list at least one distribution")
+    samplers = []
+    for name, spec in dists.items():
+        f = parse_field(f"{where}.fields", name, base)
+        if f.section != "robot" and f.section != "motor" and f.section != "disturbance":
+            raise ScenarioError(f'{where}.fields "{name}": model uncertainty is on [robot], [motor] or [disturbance]')
+        samplers.append((f, _distribution(f'{where}.fields "{name}"', f, spec, base)))
+    rng = np.random.default_rng(seed)
+    return [(f"draw {k}", {f: float(draw(rng)) for f, draw in samplers}) for k in range(n)]
+
+
+def _cases(where: str, data: dict[str, Any], base: Any, root: Path) -> tuple[Case, ...]:
+    c = _table(where, data, "cases", {"starts", "references", "disturbance", "uncertainty"})
+    if "cases" in data and not c:
+        raise ScenarioError(f"{where}: [cases] is empty; name starts, references, disturbance or uncertainty")
+    dims = [
+        _starts(f"{where} [cases] starts", c.get("starts"), base),
+        _references(f"{where} [cases] references", c.get("references"), root),
+        _scalings(f"{where} [cases] disturbance", c.get("disturbance")),
+        _uncertainty(f"{where} [cases.uncertainty]", c.get("uncertainty"), base),
+    ]
+    out = []
+    for (ls, q), (lr, ref), (ld, scale), (lu, draw) in itertools.product(*dims):
+        label = ", ".join(x for x in (ls, lr, ld, lu) if x) or "base"
+        at = f"{where} [cases] {label}"
+        sc = with_changes(base, {"initial": {"q": q}}, origin=at)
+        if ref is not None:
+            sc = replace(sc, reference=type(base.reference)())  # a new shape starts from the defaults
+            sc = with_changes(sc, {"reference": ref}, origin=at)
+        if scale is not None:
+            sc = undisturbed(sc, scale)
+        if draw:
+            sc = apply(sc, draw, at)
+        out.append(Case(label, sc))
+    return tuple(out)
+
+
+def _objective(where: str, data: dict[str, Any]) -> tuple[tuple[str, ...], str, float]:
+    if "objective" not in data:
+        raise ScenarioError(f'{where}: needs an [objective] table, e.g. minimize = ["e1"]')
+    o = _table(where, data, "objective", {"minimize", "aggregate", "level"})
+    m = o.get("minimize")
+    if isinstance(m, str):
+        m = [m]
+    if not isinstance(m, list) or not 1 <= len(m) <= 2 or len(set(map(str, m))) != len(m):
+        raise ScenarioError(f"{where} [objective] minimize: one or two distinct names of {', '.join(METRICS)}")
+    for name in m:
+        if name not in METRICS:
+            raise ScenarioError(f"{where} [objective] minimize: {name!r} names nothing (known: {', '.join(METRICS)})")
+    agg = o.get("aggregate", "mean")
+    if agg not in AGGREGATES:
+        raise ScenarioError(f"{where} [objective] aggregate: one of {', '.join(AGGREGATES)}, got {agg!r}")
+    level = o.get("level", 0.8)
+    if "level" in o and agg != "cvar":
+        raise ScenarioError(f"{where} [objective] level: applies to aggregate = 'cvar' only")
+    level = _float(f"{where} [objective] level", level)
+    if not 0 <= level < 1:
+        raise ScenarioError(f"{where} [objective] level: must be in [0, 1), got {level:g}")
+    return tuple(m), agg, level
+
+
+def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
+    c = _table(where, data, "constraints", {"peak_abs_U", "diverged", "settled_by"})
+    peak = c.get("peak_abs_U")
+    if peak is not None and peak != "U_max":
+        peak = _float(f"{where} [constraints] peak_abs_U", peak)
+        if peak <= 0:
+            raise ScenarioError(f'{where} [constraints] peak_abs_U: must be > 0 V or "U_max", got {peak:g}')
+    elif isinstance(c.get("peak_abs_U"), str) and peak != "U_max":
+        raise ScenarioError(f'{where} [constraints] peak_abs_U: a number in V or "U_max"')
+    div = c.get("diverged", False)
+    if not isinstance(div, bool):
+        raise ScenarioError(f"{where} [constraints] diverged: true (allowed) or false (refused), got {div!r}")
+    settled = c.get("settled_by")
+    if settled is not None:
+        settled = _float(f"{where} [constraints] settled_by", settled)
+        if not 0 <= settled <= base.simulation.T:
+            raise ScenarioError(
+                f"{where} [constraints] settled_by: must be within [0, T = {base.simulation.T:g}] s, got {settled:g}"
+            )
+    return Constraints(peak, div, settled)
+
+
+def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> TuneSpec:
+    root = root or Path(".")
+    unknown = set(data) - {"base", "cases", "search", "objective", "constraints", "tune"}
+    if unknown:
+        raise ScenarioError(
+            f"{where}: unknown table(s) {', '.join(sorted(unknown))} "
+            "(known: base, cases, search, objective, constraints, tune)"
+        )
+    if not isinstance(data.get("base", {}), dict):
+        raise ScenarioError(f'{where}: [base] must be a table (a scenario = "file.toml" and/or sections)')
+    base_tab = dict(data.get("base", {}))
+    path = base_tab.pop("scenario", None)
+    if path is not None and (not isinstance(path, str) or not path.strip()):
+        raise ScenarioError(f"{where} [base]: scenario must be the path of a scenario file, got {path!r}")
+    ref = base_tab.get("reference")
+    if isinstance(ref, dict) and isinstance(ref.get("path"), str) and ref["path"]:
+        base_tab["reference"] = {**ref, "path": str((root / ref["path"]).resolve())}
+    base = load(root / path) if path else Scenario()
+    base = with_changes(base, base_tab, origin=f"{where} [base]")
+    search = _search(where, data.get("search"), base)
+    cases = _cases(where, data, base, root)
+    minimize, agg, level = _objective(where, data)
+    constraints = _constraints(where, data, base)
+    t = _table(where, data, "tune", {"trials", "batch", "seed", "sampler", "baseline", "mujoco"})
+    trials = _int(f"{where} [tune] trials", t.get("trials", 100), 1)
+    batch = _int(f"{where} [tune] batch", t.get("batch", 24), 1, 10_000)
+    seed = _int(f"{where} [tune] seed", t.get("seed", 0), 0, 2**31 - 1)
+    sampler = t.get("sampler", "tpe")
+    if sampler not in SAMPLERS:
+        raise ScenarioError(f"{where} [tune] sampler: one of {', '.join(SAMPLERS)}, got {sampler!r}")
+    baseline = t.get("baseline", True)
+    if not isinstance(baseline, bool):
+        raise ScenarioError(f"{where} [tune] baseline: true or false, got {baseline!r}")
+    mujoco = t.get("mujoco", True)
+    if not isinstance(mujoco, bool):
+        raise ScenarioError(f"{where} [tune] mujoco: true or false, got {mujoco!r}")
+    check_budget(where, trials, len(cases))
+    canon = json.dumps(
+        {
+            "cases": [[c.label, c.scenario.to_dict()] for c in cases],
+            "search": [[s.name, s.low, s.high, s.log, s.integer] for s in search],
+            "objective": [minimize, agg, level],
+            "constraints": [constraints.peak_abs_U, constraints.diverged, constraints.settled_by],
+            "tune": [batch, seed, sampler],
+        },
+        sort_keys=True,
+        default=list,
+    )
+    digest = hashlib.sha256(canon.encode()).hexdigest()[:16]
+    return TuneSpec(
+        where, base, cases, search, minimize, agg, level, constraints, trials, batch, seed, sampler, baseline, mujoco,
+        digest,
+    )
+
+
+def check_budget(where: str, trials: int, cases: int) -> None:
+    import os
+
+    if trials * cases > MAX_CASE_RUNS and os.environ.get("WMRSAB_ALLOW_LARGE") != "1":
+        raise ScenarioError(
+            f"{where}: {trials} trials x {cases} cases = {trials * cases:.3g} runs exceed the limit of "
+            f"{MAX_CASE_RUNS:.3g} (set WMRSAB_ALLOW_LARGE=1 to run it anyway)"
+        )
+
+
+def load_spec(path: str | Path) -> TuneSpec:
+    path = Path(path)
+    return from_dict(read_toml(path, "tune spec"), str(path), path.parent)

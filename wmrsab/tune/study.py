@@ -1,0 +1,236 @@
+"""The search: Optuna studies in a journal file in DIR, candidates asked in batches and run, every
+case of every candidate, on every core (or a Dask cluster) through the sweep machinery.
+
+DIR/tune.json       the spec's digest (another spec in the same DIR is refused)
+DIR/journal.log     Optuna's journal: every trial, its parameters, values and case rows
+DIR/.lock           one tune per folder
+
+Resuming: a trial that was asked but not told when the last process stopped (a kill, a dead
+worker) is run again under its own number with its own parameters; each batch's sampler is
+seeded from the spec's seed and the number of trials before it, so a resumed tune asks what an
+uninterrupted one would have asked.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.tune.judge import Verdict, judge
+from wmrsab.tune.spec import TuneSpec
+
+TUNER, RANDOM = "tuner", "random"
+Progress = Callable[[str, int, int, float], None]  # study, done, total, best feasible objective
+
+
+class TuneLocked(WmrsabError):
+    exit_code = 1
+
+
+def _optuna():
+    try:
+        import optuna
+    except ImportError:
+        raise WmrsabError('wmrsab tune needs Optuna: pip install "wmrsab[tune]"') from None
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    return optuna
+
+
+class Folder:
+    """DIR: the spec's digest, the lock, the journal."""
+
+    def __init__(self, out: Path, spec: TuneSpec) -> None:
+        self.out = out
+        if out.exists() and not out.is_dir():
+            raise WmrsabError(f"--out {out}: is not a folder")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise WmrsabError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+        self._held = self._lock()
+        meta = out / "tune.json"
+        if meta.exists():
+            try:
+                old = json.loads(meta.read_text())
+                digest = old["digest"]
+            except (ValueError, UnicodeDecodeError, OSError, KeyError, TypeError) as exc:
+                self.close()
+                raise ScenarioError(f"{meta}: damaged ({exc}); remove the folder or use another --out") from None
+            if digest != spec.digest:
+                self.close()
+                raise ScenarioError(f"{out}: holds a tune of a different spec ({old.get('source')}); use another --out")
+        else:
+            atomic_write(meta, json.dumps({"digest": spec.digest, "source": spec.source}, indent=1) + "\n")
+        self.journal = out / "journal.log"
+
+    def _lock(self):
+        import fcntl
+
+        fh = (self.out / ".lock").open("a")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            raise TuneLocked(f"{self.out}: another tune is writing this folder; wait for it or use another --out") from None
+        return fh
+
+    def close(self) -> None:
+        self._held.close()
+
+    def storage(self):
+        """The journal, repaired after a kill: a last line cut short is dropped and a lock left by a
+        dead process removed (this process holds the folder's lock, so no other writer exists)."""
+        optuna = _optuna()
+        from optuna.storages.journal import JournalFileBackend
+
+        if self.journal.exists():
+            data = self.journal.read_bytes()
+            if data and not data.endswith(b"\n"):
+                with self.journal.open("r+b") as fh:
+                    fh.truncate(data.rfind(b"\n") + 1)
+        for stale in self.out.glob("journal.log.lock*"):
+            stale.unlink(missing_ok=True)
+        return optuna.storages.JournalStorage(JournalFileBackend(str(self.journal)))
+
+
+def atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def distributions(spec: TuneSpec) -> dict[str, Any]:
+    from optuna.distributions import FloatDistribution, IntDistribution
+
+    return {
+        s.name: IntDistribution(int(s.low), int(s.high), log=s.log)
+        if s.integer
+        else FloatDistribution(s.low, s.high, log=s.log)
+        for s in spec.search
+    }
+
+
+def _constraints_of(trial) -> list[float]:
+    return list(trial.user_attrs.get("violations", {}).values()) or [0.0]
+
+
+def sampler(spec: TuneSpec, kind: str, first: int):
+    """The sampler for the batch that starts at trial number `first` (seeded from the spec's seed)."""
+    optuna = _optuna()
+    seed = (spec.seed * 1_000_003 + first * 7919 + (0 if kind == TUNER else 17)) % 2**31
+    if kind == RANDOM or spec.sampler == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # constraints_func is marked experimental
+        return optuna.samplers.TPESampler(
+            seed=seed,
+            n_startup_trials=min(20, max(5, spec.trials // 10)),
+            multivariate=True,
+            constant_liar=True,
+            constraints_func=_constraints_of if spec.constraints.names() else None,
+        )
+
+
+@dataclass
+class Candidate:
+    number: int
+    params: dict[str, Any] | None  # None: the base scenario as it is (Table 3's gains for the paper)
+
+
+def case_runs(spec: TuneSpec, cands: list[Candidate], first_run: int = 0) -> list[tuple[int, Any]]:
+    """(run id, scenario) for every case of every candidate, candidate by candidate."""
+    n = len(spec.cases)
+    out = []
+    for k, c in enumerate(cands):
+        for j, case in enumerate(spec.cases):
+            sc = case.scenario if c.params is None else spec.candidate(c.params, case.scenario)
+            out.append((first_run + k * n + j, sc))
+    return out
+
+
+def _units(runs: list, workers: int) -> list[list]:
+    size = max(1, min(32, math.ceil(len(runs) / (4 * max(workers, 1)))))
+    return [runs[i : i + size] for i in range(0, len(runs), size)]
+
+
+def evaluate(
+    spec: TuneSpec, cands: list[Candidate], workers: int, scheduler: str | None
+) -> Iterator[tuple[Candidate, Verdict]]:
+    """Each candidate's verdict as soon as all its cases have run (in whatever order they finish)."""
+    from wmrsab.sweep.run import stream_rows
+
+    n = len(spec.cases)
+    runs = case_runs(spec, cands)
+    got: dict[int, dict[int, dict]] = {}
+    for rows in stream_rows(_units(runs, workers if scheduler is None else 8), workers, scheduler):
+        for row in rows:
+            k, j = divmod(row["run"], n)
+            got.setdefault(k, {})[j] = row
+            if len(got[k]) == n:
+                yield cands[k], judge(spec, [got[k][i] for i in range(n)])
+
+
+def _tell(study, storage, cand: Candidate, v: Verdict) -> None:
+    study_id = storage.get_study_id_from_name(study.study_name)
+    trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, cand.number)
+    storage.set_trial_user_attr(trial_id, "violations", v.violations)
+    storage.set_trial_user_attr(trial_id, "status", v.status)
+    storage.set_trial_user_attr(trial_id, "objectives", [None if math.isnan(x) else x for x in v.objectives])
+    storage.set_trial_user_attr(trial_id, "cases", v.cases)
+    study.tell(cand.number, list(v.told))
+
+
+def open_study(storage, spec: TuneSpec, kind: str):
+    optuna = _optuna()
+    return optuna.create_study(
+        storage=storage, study_name=kind, directions=["minimize"] * len(spec.minimize), load_if_exists=True
+    )
+
+
+def run_study(
+    storage,
+    spec: TuneSpec,
+    kind: str,
+    trials: int,
+    *,
+    workers: int,
+    scheduler: str | None,
+    progress: Progress | None = None,
+) -> Any:
+    """Bring study `kind` to `trials` finished trials (resuming); returns the Optuna study."""
+    from optuna.trial import TrialState
+
+    study = open_study(storage, spec, kind)
+    dists = distributions(spec)
+    tick = progress or (lambda *a: None)
+    while True:
+        all_trials = study.get_trials(deepcopy=False)
+        finished = [t for t in all_trials if t.state.is_finished()]
+        orphans = [Candidate(t.number, dict(t.params)) for t in all_trials if t.state == TrialState.RUNNING]
+        tick(kind, len(finished), trials, best_value(finished))
+        if orphans:  # asked before a kill or a dead worker, never told: run them again
+            batch = orphans
+        elif len(finished) >= trials:
+            return study
+        else:
+            if not all_trials and spec.base_in_bounds():
+                study.enqueue_trial(spec.base_params())  # the start point (Table 3's gains for the paper)
+            study.sampler = sampler(spec, kind, len(all_trials))
+            size = min(spec.batch, trials - len(finished))
+            asked = [study.ask(dists) for _ in range(size)]
+            batch = [Candidate(t.number, dict(t.params)) for t in asked]
+        for cand, verdict in evaluate(spec, batch, workers, scheduler):
+            _tell(study, storage, cand, verdict)
+
+
+def best_value(trials: list) -> float:
+    """The best feasible first objective among finished trials (NaN when none is feasible)."""
+    vals = [t.user_attrs["objectives"][0] for t in trials if t.user_attrs.get("status") == "ok"]
+    return min(vals) if vals else math.nan

@@ -1,0 +1,103 @@
+"""Trust the result: every candidate that would be reported is run again one refinement finer
+(rtol and atol / 10 and h_max / 2, or the fixed steps halved) and with saturation on. One whose
+objective moves by more than 1 % or which then breaks a constraint is flagged and never reported
+as best: the optimiser must not be rewarded for integration error."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+from wmrsab.simulate import refined
+from wmrsab.tune.judge import Verdict
+from wmrsab.tune.spec import Case, TuneSpec
+from wmrsab.tune.study import Candidate, evaluate
+
+TOLERANCE = 0.01  # largest relative move of an objective under refinement
+MAX_CHECKED = 12  # candidates re-run at most (single objective: best first until one passes)
+
+
+@dataclass(frozen=True)
+class Check:
+    number: int
+    params: dict[str, Any]
+    objectives: tuple[float, ...]
+    refined: Verdict
+    change: tuple[float, ...]  # relative change of each objective
+
+    @property
+    def passed(self) -> bool:
+        return self.refined.feasible and all(c <= TOLERANCE for c in self.change)
+
+    @property
+    def reason(self) -> str:
+        if self.passed:
+            return "passed"
+        why = []
+        if not self.refined.feasible:
+            broken = [k for k, v in self.refined.violations.items() if v > 0]
+            why.append(f"refined run {self.refined.status} ({', '.join(broken) or 'diverged'})")
+        moved = [f"{c:.2%}" for c in self.change if not c <= TOLERANCE]
+        if moved:
+            why.append(f"objective moved {', '.join(moved)} (> {TOLERANCE:.0%})")
+        return "; ".join(why)
+
+
+def refined_spec(spec: TuneSpec) -> TuneSpec:
+    cases = tuple(
+        Case(c.label, replace(c.scenario, simulation=replace(refined(c.scenario.simulation), saturation=True)))
+        for c in spec.cases
+    )
+    return replace(spec, cases=cases)
+
+
+def _change(a: float, b: float) -> float:
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return math.inf
+    return abs(b - a) / max(abs(a), 1e-12)
+
+
+def check(spec: TuneSpec, cands: list[tuple[Candidate, tuple[float, ...]]], workers: int, scheduler: str | None):
+    """Re-run the candidates (with their coarse objectives) refined; one Check each, in their order."""
+    fine = refined_spec(spec)
+    objectives = {c.number: obj for c, obj in cands}
+    out = {}
+    for cand, verdict in evaluate(fine, [c for c, _ in cands], workers, scheduler):
+        obj = objectives[cand.number]
+        change = tuple(_change(a, b) for a, b in zip(obj, verdict.objectives))
+        out[cand.number] = Check(cand.number, cand.params, obj, verdict, change)
+    return [out[c.number] for c, _ in cands]
+
+
+def pareto(points: list[tuple[int, tuple[float, ...]]]) -> list[int]:
+    """The numbers of the non-dominated points (all objectives minimised), by first objective."""
+    front = []
+    for n, p in points:
+        dominated = any(all(q_i <= p_i for q_i, p_i in zip(q, p)) and q != p for _, q in points)
+        if not dominated:
+            front.append((p, n))
+    return [n for _, n in sorted(front)]
+
+
+def select(spec: TuneSpec, trials: list, workers: int, scheduler: str | None) -> list[Check]:
+    """The checks of the candidates a report would show: the best feasible trials in order until one
+    passes (one objective), or the feasible Pareto front (two)."""
+    feasible = [t for t in trials if t.user_attrs.get("status") == "ok"]
+    objs = {t.number: tuple(t.user_attrs["objectives"]) for t in feasible}
+    params = {t.number: dict(t.params) for t in feasible}
+    if len(spec.minimize) == 2:
+        front = pareto(list(objs.items()))
+        if len(front) > MAX_CHECKED:  # evenly along the front
+            step = (len(front) - 1) / (MAX_CHECKED - 1)
+            front = [front[round(i * step)] for i in range(MAX_CHECKED)]
+        return check(spec, [(Candidate(n, params[n]), objs[n]) for n in front], workers, scheduler)
+    ranked = sorted(objs, key=lambda n: objs[n][0])[:MAX_CHECKED]
+    checks: list[Check] = []
+    step = 3  # a few at a time: usually the first passes
+    for i in range(0, len(ranked), step):
+        chunk = ranked[i : i + step]
+        checks += check(spec, [(Candidate(n, params[n]), objs[n]) for n in chunk], workers, scheduler)
+        if any(c.passed for c in checks):
+            break
+    return checks
