@@ -1,4 +1,4 @@
-"""Sessions: tests, derive (and derive -- --check), lint, bench."""
+"""Sessions: tests, derive (and derive -- --check), lint, bench, bench-integrators, bench-tune."""
 
 import nox
 
@@ -38,3 +38,10 @@ def bench_integrators(session: nox.Session) -> None:
     """Why the adaptive step stops at 25 ms: three ETD methods, three linear parts (about 4 min)."""
     session.install(".[test]")
     session.run("python", "-m", "wmrsab.bench_integrators", env={"OPENBLAS_NUM_THREADS": "1"})
+
+
+@nox.session(name="bench-tune")
+def bench_tune(session: nox.Session) -> None:
+    """wmrsab tune: TPE against random search (three seeds), overhead against a sweep, the report's tune."""
+    session.install(".[test]")
+    session.run("python", "benchmarks/bench_tune.py", *session.posargs, env={"OPENBLAS_NUM_THREADS": "1"})

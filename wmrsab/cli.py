@@ -8,6 +8,7 @@ import os
 import sys
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from wmrsab.errors import WmrsabError
 
@@ -243,7 +244,7 @@ def cmd_tune(args) -> int:
     )
     # redrawn per finished batch, not by a thread: the workers are forked (sweep/run.py)
     with Progress(*columns, auto_refresh=False) as bar:
-        jobs: dict[str, int] = {}
+        jobs: dict[str, Any] = {}
 
         def tick(kind: str, done: int, total: int, best: float) -> None:
             if kind not in jobs:
@@ -253,8 +254,11 @@ def cmd_tune(args) -> int:
 
         outcome = run(spec, out, trials=args.trials, workers=args.workers, scheduler=args.scheduler, progress=tick)
     best = outcome.best
+    assert best is not None and best.params is not None  # run() raises NoFeasibleCandidate otherwise
     names = ", ".join(f"{k} = {v:.4g}" for k, v in best.params.items())
-    print(f"best: trial {best.number}: {names}; {outcome.spec.minimize[0]} ({outcome.spec.aggregate}) {best.objectives[0]:.4g}")
+    print(
+        f"best: trial {best.number}: {names}; {outcome.spec.minimize[0]} ({outcome.spec.aggregate}) {best.objectives[0]:.4g}"
+    )
     for f in outcome.files:
         print(f"wrote {f}")
     return 0

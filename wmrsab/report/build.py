@@ -10,7 +10,7 @@ from typing import Any
 from wmrsab._runtime.generated import load_model
 from wmrsab.compare import report as compare_report
 from wmrsab.compare.runs import compare
-from wmrsab.report import paper_check, plots, robustness, trajectories
+from wmrsab.report import paper_check, plots, robustness, trajectories, tuning
 from wmrsab.report.output import index_cell, index_table, run_summary, write_run
 from wmrsab.result import Result, relative_change
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, undisturbed, with_changes
@@ -101,7 +101,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
 
     out.mkdir(parents=True, exist_ok=True)
     base = with_changes(Scenario(), {"simulation": {"variant": variant}})
-    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1 + 1 + 1 + 1 + 1 + 1
+    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1 + 1 + 1 + 1 + 1 + 1 + 1
     sections: list[str] = []
     with Progress(
         TextColumn("{task.description}"),
@@ -164,6 +164,10 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
 
         bar.update(job, description="robustness sweeps")
         robust = robustness.section(out / "robustness", {"simulation": {"variant": variant}})
+        bar.advance(job)
+
+        bar.update(job, description="gains within the actuator limit (wmrsab tune)")
+        within = tuning.section(out / "tune", starts, variant)
         bar.advance(job)
 
         bar.update(job, description="MuJoCo plant: four starts")
@@ -251,6 +255,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         f"{d['max_abs_H_minus_Hhat_second_half'] / d['rho'][0]:.3g} times the bound assumed in (45) even after convergence.\n\n"
         "![Lyapunov](main/lyapunov.png)\n![H](main/H_vs_estimate.png)\n"
     )
+    sections.append(within)
     sections.append(compare_report.section(comparison, "compare"))
     sections.append(beyond)
     sections.append(robust)

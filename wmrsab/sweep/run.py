@@ -40,7 +40,11 @@ def run_row(run: int, sc: Scenario) -> dict[str, Any]:
     """One run -> its row: indices, status, peak |U|, final posture error, settling time."""
     from wmrsab.simulate import simulate
 
-    r = simulate(sc)
+    return row_of(run, simulate(sc))
+
+
+def row_of(run: int, r: Any) -> dict[str, Any]:
+    """The row of a finished run (a Result of the proposed loop)."""
     pos = np.hypot(r["e_p1"], r["e_p2"])
     # modulo 2 pi: (22) depends on sin(e_p3), so a robot that turned once more tracks just as well
     head = np.abs(np.angle(np.exp(1j * r["e_p3"])))

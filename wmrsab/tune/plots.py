@@ -75,7 +75,13 @@ def cases(spec, tuned: list[Any], base: list[Any], labels: tuple[str, str], fold
         if key not in seen:
             seen.add(key)
             ax.plot(r.q_ref[:, 0], r.q_ref[:, 1], "k-", lw=2, alpha=0.4)
-    ax.set_aspect("equal", "datalim")
+    pts = np.vstack([r.q[:, :2] for r in tuned] + [r.q_ref[:, :2] for r in tuned])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = 0.1 * max(hi - lo) + 0.5
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)  # the tuned runs and the reference; a diverged base run leaves it
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(f"Paths: {labels[0]} (solid) and {labels[1]} (dashed); reference grey")

@@ -37,7 +37,9 @@ def _setting_text(spec) -> str:
         parts.append(f"every case settled (5 cm / 0.05 rad for good) by t = {con.settled_by:g} s")
     sat = {c.scenario.simulation.saturation for c in spec.cases}
     how = {True: "with saturation on", False: "with saturation off"}
-    agg = spec.aggregate + (f" (level {spec.level:g}: the worst {1 - spec.level:.0%} of cases)" if spec.aggregate == "cvar" else "")
+    agg = spec.aggregate + (
+        f" (level {spec.level:g}: the worst {1 - spec.level:.0%} of cases)" if spec.aggregate == "cvar" else ""
+    )
     return (
         f"Minimise {' and '.join(spec.minimize)}, aggregated over the {len(spec.cases)} cases by {agg}, subject to "
         f"{'; '.join(parts) or 'no constraint'}; runs judged {' and '.join(how[s] for s in sorted(sat))}. "
@@ -155,27 +157,30 @@ def write(outcome, out: Path) -> list[Path]:
         f"## Cases ({len(spec.cases)})\n",
         "\n".join(f"- {c.label}" for c in spec.cases) + "\n",
         "## Result\n",
-        f"{len(tuner)} trials: " + ", ".join(f"{k} {v}" for k, v in counts.items())
+        f"{len(tuner)} trials: "
+        + ", ".join(f"{k} {v}" for k, v in counts.items())
         + f"; {outcome.seconds:.0f} s on {__import__('os').cpu_count()} cores.\n",
         f"Best (trial {best.number}), written to `best.toml`:\n",
         "\n".join(f"- `{k}` = {v:.6g}" for k, v in best.params.items()) + "\n",
         output.aggregate_table(spec, {"tuned": best.refined, f"{outcome.base_label}": outcome.base}).replace(
             "| tuned |", "| tuned (refined re-run) |"
-        ) + "\n",
+        )
+        + "\n",
         _comparison_text(outcome),
         "### Every case: tuned beside " + outcome.base_label + "\n",
         output.case_table(spec, {"tuned": best.refined, outcome.base_label: outcome.base}) + "\n",
-        "(The tuned rows are the refined re-run with saturation on; the "
-        + outcome.base_label + " rows the spec's own settings.)\n",
+        f"(The tuned rows are the refined re-run with saturation on; the {outcome.base_label} rows the spec's own settings.)\n",
         "![paths](cases_paths.png)\n\n![voltages](cases_voltages.png)\n\n![history](history.png)\n",
     ]
     if len(names) == 2:
         lines.append("![pareto](pareto.png)\n")
     lines += [
         "## Verification\n",
-        f"Each reported candidate was re-run with rtol and atol / 10 and h_max / 2 (fixed steps halved) and "
-        f"saturation on; one whose objective moved by more than {TOLERANCE:.0%} or which broke a constraint is "
-        "flagged and not reported as best.\n",
+        (
+            "Each reported candidate was re-run with rtol and atol / 10 and h_max / 2 (fixed steps halved) and "
+            f"saturation on; one whose objective moved by more than {TOLERANCE:.0%} or which broke a constraint is "
+            "flagged and not reported as best.\n"
+        ),
         _check_table(outcome) + "\n",
         "## On the MuJoCo plant\n",
         outcome.mujoco,

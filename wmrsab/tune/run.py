@@ -9,9 +9,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from wmrsab.errors import WmrsabError
+from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.sweep.run import SweepWorkerLost
-from wmrsab.tune import output, plots
+from wmrsab.tune import output
 from wmrsab.tune.judge import Verdict, objective_names
 from wmrsab.tune.spec import TuneSpec, check_budget, load_spec
 from wmrsab.tune.study import RANDOM, TUNER, Candidate, Folder, Progress, evaluate, open_study, run_study
@@ -67,7 +67,7 @@ def run(
         spec = load_spec(spec)
     if trials is not None:
         if trials < 1:
-            raise WmrsabError("--trials must be >= 1")
+            raise ScenarioError(f"--trials must be >= 1, got {trials}")
         check_budget(spec.source, trials, len(spec.cases))
         spec = replace(spec, trials=trials)
     out = Path(out)
@@ -138,7 +138,7 @@ def _no_feasible(spec: TuneSpec, frame, checks: list[Check], out: Path) -> str:
     if excess is None or not len(tuner):
         return f"no trial finished; see {out}"
     row = tuner.loc[excess.idxmin()]
-    what = ", ".join(f"{c[len('violation_'):]} {row[c]:+.3g}" for c in cols if row[c] > 0)
+    what = ", ".join(f"{c[len('violation_') :]} {row[c]:+.3g}" for c in cols if row[c] > 0)
     return (
         f"no feasible trial in {len(tuner)} (least violating: trial {int(row['trial'])}, {what}); "
         f"widen [search] or relax [constraints]; trials in {out / 'trials.parquet'}"

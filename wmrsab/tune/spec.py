@@ -110,6 +110,7 @@ class TuneSpec:
     baseline: bool
     mujoco: bool
     digest: str
+    startup: int = 20  # random trials before TPE models (from the spec file's trials; --trials keeps it)
 
     def candidate(self, params: dict[str, Any], base: Any | None = None) -> Any:
         """base (the spec's base by default) with the searched fields set to params."""
@@ -170,7 +171,7 @@ def _float(where: str, v: Any) -> float:
 
 def _search(where: str, table: Any, base: Any) -> tuple[Search, ...]:
     if not isinstance(table, dict) or not table:
-        raise ScenarioError(f"{where}: [search] must name at least one field, e.g. [search.\"gains.k3\"]")
+        raise ScenarioError(f'{where}: [search] must name at least one field, e.g. [search."gains.k3"]')
     out = []
     for name, spec in table.items():
         at = f'{where} [search] "{name}"'
@@ -234,12 +235,13 @@ def _references(where: str, v: Any, root: Path) -> list[tuple[str, dict | None]]
     out = []
     for i, ref in enumerate(v):
         if not isinstance(ref, dict) or "shape" not in ref:
-            raise ScenarioError(f"{where}[{i}]: expected a table with a shape, e.g. {{ shape = \"circle\" }}")
+            raise ScenarioError(f'{where}[{i}]: expected a table with a shape, e.g. {{ shape = "circle" }}')
         ref = dict(ref)
         if isinstance(ref.get("path"), str) and ref["path"]:
             ref["path"] = str((root / ref["path"]).resolve())  # relative to the spec file
-        out.append((f"ref {ref['shape']}" + (f" #{i}" if len(v) > 1 else ""), ref))
-    return out
+        out.append((f"ref {ref['shape']}", ref))
+    labels = [label for label, _ in out]
+    return [(f"{label} #{i}" if labels.count(label) > 1 else label, ref) for i, (label, ref) in enumerate(out)]
 
 
 def _scalings(where: str, v: Any) -> list[tuple[str, float | None]]:
@@ -277,7 +279,7 @@ def _cases(where: str, data: dict[str, Any], base: Any, root: Path) -> tuple[Cas
     c = _table(where, data, "cases", {"starts", "references", "disturbance", "uncertainty"})
     if "cases" in data and not c:
         raise ScenarioError(f"{where}: [cases] is empty; name starts, references, disturbance or uncertainty")
-    dims = [
+    dims: list[list[tuple[str, Any]]] = [
         _starts(f"{where} [cases] starts", c.get("starts"), base),
         _references(f"{where} [cases] references", c.get("references"), root),
         _scalings(f"{where} [cases] disturbance", c.get("disturbance")),
@@ -395,8 +397,22 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
     )
     digest = hashlib.sha256(canon.encode()).hexdigest()[:16]
     return TuneSpec(
-        where, base, cases, search, minimize, agg, level, constraints, trials, batch, seed, sampler, baseline, mujoco,
+        where,
+        base,
+        cases,
+        search,
+        minimize,
+        agg,
+        level,
+        constraints,
+        trials,
+        batch,
+        seed,
+        sampler,
+        baseline,
+        mujoco,
         digest,
+        min(20, max(5, trials // 10)),
     )
 
 

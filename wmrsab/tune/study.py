@@ -78,7 +78,9 @@ class Folder:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             fh.close()
-            raise TuneLocked(f"{self.out}: another tune is writing this folder; wait for it or use another --out") from None
+            raise TuneLocked(
+                f"{self.out}: another tune is writing this folder; wait for it or use another --out"
+            ) from None
         return fh
 
     def close(self) -> None:
@@ -131,7 +133,7 @@ def sampler(spec: TuneSpec, kind: str, first: int):
         warnings.simplefilter("ignore")  # constraints_func is marked experimental
         return optuna.samplers.TPESampler(
             seed=seed,
-            n_startup_trials=min(20, max(5, spec.trials // 10)),
+            n_startup_trials=spec.startup,
             multivariate=True,
             constant_liar=True,
             constraints_func=_constraints_of if spec.constraints.names() else None,

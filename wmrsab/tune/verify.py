@@ -21,7 +21,7 @@ MAX_CHECKED = 12  # candidates re-run at most (single objective: best first unti
 @dataclass(frozen=True)
 class Check:
     number: int
-    params: dict[str, Any]
+    params: dict[str, Any] | None
     objectives: tuple[float, ...]
     refined: Verdict
     change: tuple[float, ...]  # relative change of each objective

@@ -1,0 +1,287 @@
+"""wmrsab tune: improvement within a constraint, resume after a kill, seeds, the refined re-run,
+bad input."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from wmrsab.errors import ScenarioError
+from wmrsab.tune import from_dict, load_spec, run, tune
+from wmrsab.tune.study import Candidate
+from wmrsab.tune.verify import check
+
+ROOT = Path(__file__).resolve().parents[1]
+TWO_STARTS = [[-2.0, 5.0, 5.497787143782138], [1.0, -1.0, 1.5707963267948966]]
+
+
+def small(trials=20, peak=None, **extra):
+    """T = 20 s, two starts, three gains: about 2 s of runs per 20 trials on 2 cores."""
+    spec = {
+        "base": {"simulation": {"T": 20.0, "saturation": True}},
+        "cases": {"starts": TWO_STARTS},
+        "search": {
+            "gains.k3": {"low": 1.0, "high": 200.0, "log": True},
+            "gains.kb": {"low": 0.5, "high": 50.0, "log": True},
+            "gains.kc": {"low": 0.5, "high": 50.0, "log": True},
+        },
+        "objective": {"minimize": ["e1"]},
+        "constraints": {"peak_abs_U": peak if peak is not None else "U_max"},
+        "tune": {"trials": trials, "batch": 8, "baseline": False, "mujoco": False},
+    }
+    for table, values in extra.items():
+        spec.setdefault(table, {}).update(values)
+    return spec
+
+
+def _write(tmp_path: Path, spec: dict, name="spec.toml") -> Path:
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{json.dumps(k)} = {value(x)}" for k, x in v.items()) + " }"
+        return repr(v)
+
+    lines = []
+    for table, body in spec.items():
+        flat = {k: v for k, v in body.items() if not isinstance(v, dict) or table == "search"}
+        nested = {k: v for k, v in body.items() if isinstance(v, dict) and table != "search"}
+        if table == "search":
+            for field, bounds in body.items():
+                lines += [f'[search."{field}"]', *(f"{k} = {value(v)}" for k, v in bounds.items())]
+            continue
+        lines.append(f"[{table}]")
+        lines += [f"{k} = {value(v)}" for k, v in flat.items()]
+        for k, v in nested.items():
+            lines += [f"[{table}.{k}]", *(f"{kk} = {value(vv)}" for kk, vv in v.items())]
+    path = tmp_path / name
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_a_small_tune_improves_on_its_start_point(tmp_path):
+    """With a limit the start point meets (150 V), the best candidate has a lower objective (the
+    rate index e4 (80)) than the start (Table 3's gains, trial 0) and meets the limit on every
+    case, refined too. (On e1 over 20 s Table 3's aggressive gains are hard to beat in 20 trials.)"""
+    out = run(from_dict(small(peak=150.0, objective={"minimize": ["e4"]}), "t"), tmp_path / "t", workers=2)
+    t = out.frame[out.frame["study"] == "tuner"].set_index("trial")
+    start = t.loc[0]
+    assert (start["gains.k3"], start["gains.kb"], start["gains.kc"]) == (70.0, 7.0, 7.0)
+    assert start["status"] == "ok"
+    assert out.best.objectives[0] < 0.8 * start["mean_e4"]
+    assert all(c["peak_abs_U"] <= 150.0 for c in out.best.refined.cases)
+    assert out.best.passed
+
+
+def test_a_tune_within_U_max_respects_it_where_the_start_does_not(tmp_path):
+    out = run(from_dict(small(trials=24), "t"), tmp_path / "t", workers=2)
+    t = out.frame[out.frame["study"] == "tuner"].set_index("trial")
+    assert t.loc[0, "status"] == "infeasible" and t.loc[0, "violation_peak_abs_U"] > 0  # Table 3: 91.9 V
+    ok = t[t["status"] == "ok"]
+    assert len(ok) and (ok["violation_peak_abs_U"] <= 0).all()
+    assert all(c["peak_abs_U"] <= 40.0 and c["status"] == "ok" for c in out.best.refined.cases)
+    files = {p.name for p in (tmp_path / "t").iterdir()}
+    assert {"best.toml", "trials.parquet", "tune.md", "history.png", "cases_paths.png", "cases_voltages.png"} <= files
+    # best.toml runs as a scenario, with the tuned gains
+    from wmrsab.scenario import load
+
+    sc = load(tmp_path / "t" / "best.toml")
+    assert sc.gains.k3[0] == pytest.approx(out.best.params["gains.k3"])
+    assert sc.simulation.saturation and sc.simulation.T == 20.0
+
+
+def test_the_same_seed_gives_the_same_trials_and_another_seed_others(tmp_path):
+    def params(seed, name):
+        spec = from_dict(small(trials=16, peak=150.0, tune={"seed": seed}), "t")
+        f = tune(spec, tmp_path / name, workers=2)
+        return f.sort_values("trial")[["gains.k3", "gains.kb", "gains.kc", "mean_e1"]].reset_index(drop=True)
+
+    a, b, c = params(3, "a"), params(3, "b"), params(4, "c")
+    pd.testing.assert_frame_equal(a, b)
+    assert not a.iloc[1:].equals(c.iloc[1:])  # trial 0 is the start point in both
+
+
+def _cli(spec: Path, out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "wmrsab.cli", "tune", str(spec), "--out", str(out), "--workers", "2", *extra]
+
+
+def _told(journal: Path) -> int:
+    """Trials told so far (state changes to COMPLETE in Optuna's journal)."""
+    if not journal.exists():
+        return 0
+    n = 0
+    for line in journal.read_text().splitlines():
+        try:
+            op = json.loads(line)
+        except ValueError:
+            continue
+        n += op.get("op_code") == 6 and op.get("state") == 1  # SET_TRIAL_STATE_VALUES, COMPLETE
+    return n
+
+
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGINT])
+def test_an_interrupted_tune_resumes_without_losing_or_repeating_a_trial(tmp_path, how):
+    """kill -9 (or Ctrl-C) mid-tune, rerun: trials 0..N-1 once each, with the parameters an
+    uninterrupted tune of the same seed asks."""
+    spec = _write(tmp_path, small(trials=32, peak=150.0, tune={"batch": 4}))
+    out = tmp_path / "o"
+    proc = subprocess.Popen(_cli(spec, out), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 300
+        while _told(out / "journal.log") < 6 and time.time() < deadline:
+            time.sleep(0.01)
+        proc.send_signal(how)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == (-9 if how == signal.SIGKILL else 130), err
+    if how == signal.SIGINT:
+        saved = pd.read_parquet(out / "trials.parquet")
+        assert 6 <= len(saved) < 32 and saved["trial"].is_unique
+    again = subprocess.run(_cli(spec, out), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    resumed = pd.read_parquet(out / "trials.parquet")
+    assert sorted(resumed["trial"]) == list(range(32))
+    whole = tune(load_spec(spec), tmp_path / "whole", workers=2)
+    cols = ["trial", "gains.k3", "gains.kb", "gains.kc", "mean_e1"]
+    pd.testing.assert_frame_equal(
+        resumed[cols].sort_values("trial").reset_index(drop=True),
+        whole[cols].sort_values("trial").reset_index(drop=True),
+    )
+
+
+def test_the_refined_rerun_flags_a_candidate_that_exploits_a_coarse_step():
+    """A fixed 250 ms step: the sign law of (63) chatters at the step, so e4 (80) is the step's
+    (halving it moves e4 by 99 %, measured). The same candidate on the adaptive default passes."""
+    coarse = small(peak=300.0, objective={"minimize": ["e4"]})
+    coarse["base"]["simulation"].update(
+        integrator="fixed", h=0.25, h_start=0.25, sample=0.25, refine_on_divergence=False
+    )
+    params = {"gains.k3": 70.0, "gains.kb": 7.0, "gains.kc": 7.0}
+    for spec_dict, should_pass in ((coarse, False), (small(peak=300.0, objective={"minimize": ["e4"]}), True)):
+        spec = from_dict(spec_dict, "t")
+        from wmrsab.tune.study import evaluate
+
+        _, verdict = next(iter(evaluate(spec, [Candidate(0, params)], 2, None)))
+        (c,) = check(spec, [(Candidate(0, params), verdict.objectives)], 2, None)
+        assert c.passed is should_pass, (c.change, c.reason)
+        if not should_pass:
+            assert "objective moved" in c.reason
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"search": {"gains.k9": {"low": 1.0, "high": 2.0}}}, "gains.k9"),
+        ({"search": {"gains.k3": {"low": 0.0, "high": 2.0}}}, "gains.k3"),
+        ({"search": {"gains.m1": {"low": 0, "high": 5}}}, "gains.m1"),
+        ({"search": {"gains.k3": {"low": 2.0, "high": 1.0}}}, "low < high"),
+        ({"cases": {"starts": []}}, "starts"),
+        ({"objective": {"minimize": ["e9"]}}, "e9"),
+        ({"objective": {"minimize": ["e1", "e2", "e3"]}}, "one or two"),
+        ({"constraints": {"peak_volts": 40.0}}, "peak_volts"),
+        ({"constraints": {"settled_by": 500.0}}, "settled_by"),
+        ({"tune": {"sampler": "grid"}}, "sampler"),
+        ({"cases": {"uncertainty": {"samples": 2, "fields": {"gains.k3": {"percent": 5}}}}}, "gains.k3"),
+    ],
+)
+def test_bad_specs_name_the_field(change, needle):
+    spec = small()
+    for table, values in change.items():
+        spec[table] = {**spec.get(table, {}), **values} if table != "search" else {**spec["search"], **values}
+    with pytest.raises(ScenarioError) as err:
+        from_dict(spec, "t.toml")
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_bound_outside_the_derivation_s_assumption_says_so():
+    spec = small()
+    spec["search"]["gains.ka"] = {"low": -1.0, "high": 1.0}
+    with pytest.raises(ScenarioError, match=r"gains.ka.*derive/ assumes"):
+        from_dict(spec, "t.toml")
+
+
+def test_bad_input_on_the_command_line_is_one_line_and_exit_2(tmp_path):
+    spec = small()
+    spec["objective"]["minimize"] = ["nothing"]
+    proc = subprocess.run(_cli(_write(tmp_path, spec), tmp_path / "o"), cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "nothing" in lines[0], proc.stderr
+
+
+def test_no_feasible_trial_is_one_line_naming_the_least_violating_trial(tmp_path):
+    spec = _write(tmp_path, small(trials=8, peak=1.0))
+    proc = subprocess.run(_cli(spec, tmp_path / "o"), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 6, proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert "no feasible trial in 8" in line and "least violating: trial" in line and "peak_abs_U" in line
+    assert len(pd.read_parquet(tmp_path / "o" / "trials.parquet")) == 8
+    assert (tmp_path / "o" / "tune.md").exists() and not (tmp_path / "o" / "best.toml").exists()
+
+
+def test_two_tunes_on_one_folder_and_another_spec_are_refused(tmp_path):
+    from wmrsab.tune.study import Folder, TuneLocked
+
+    spec = from_dict(small(), "t")
+    held = Folder(tmp_path / "o", spec)
+    try:
+        with pytest.raises(TuneLocked, match="another tune"):
+            Folder(tmp_path / "o", spec)
+    finally:
+        held.close()
+    other = from_dict(small(tune={"seed": 9}), "u")
+    with pytest.raises(ScenarioError, match="different spec"):
+        Folder(tmp_path / "o", other)
+
+
+def test_the_example_specs_load():
+    for path in sorted((ROOT / "examples").glob("tune-*.toml")):
+        spec = load_spec(path)
+        assert spec.cases and spec.search
+
+
+def test_cvar_is_the_mean_of_the_worst_share():
+    import numpy as np
+
+    from wmrsab.tune.judge import aggregate
+
+    v = np.array([1.0, 2.0, 3.0, 10.0])
+    assert aggregate(v, "cvar", 0.75) == 10.0
+    assert aggregate(v, "cvar", 0.5) == 6.5
+    assert aggregate(v, "max", 0) == 10.0 and aggregate(v, "mean", 0) == 4.0
+
+
+def test_a_tune_runs_on_a_dask_scheduler(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    old = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = str(ROOT)
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    try:
+        frame = tune(from_dict(small(trials=8, peak=150.0), "t"), tmp_path / "d", scheduler=cluster.scheduler_address)
+    finally:
+        cluster.close()
+        if old is None:
+            os.environ.pop("PYTHONPATH", None)
+        else:
+            os.environ["PYTHONPATH"] = old
+    assert sorted(frame["trial"]) == list(range(8))
+
+
+def test_the_report_s_tune_is_the_example_spec():
+    """examples/tune-actuator-limit.toml and the report's built-in spec are one spec."""
+    from wmrsab.report.tuning import spec
+
+    assert load_spec(ROOT / "examples" / "tune-actuator-limit.toml").digest == spec().digest
