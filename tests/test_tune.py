@@ -135,12 +135,17 @@ def test_an_interrupted_tune_resumes_without_losing_or_repeating_a_trial(tmp_pat
     uninterrupted tune of the same seed asks."""
     spec = _write(tmp_path, small(trials=32, peak=150.0, tune={"batch": 4}))
     out = tmp_path / "o"
-    proc = subprocess.Popen(_cli(spec, out), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        _cli(spec, out), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     try:
         deadline = time.time() + 300
         while _told(out / "journal.log") < 6 and time.time() < deadline:
             time.sleep(0.01)
-        proc.send_signal(how)
+        if how == signal.SIGINT:
+            os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C: the tune and its workers
+        else:
+            proc.send_signal(how)
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -148,6 +153,7 @@ def test_an_interrupted_tune_resumes_without_losing_or_repeating_a_trial(tmp_pat
             proc.communicate()
     assert proc.returncode == (-9 if how == signal.SIGKILL else 130), err
     if how == signal.SIGINT:
+        assert err.strip().splitlines()[-1] == "wmrsab: interrupted", err
         saved = pd.read_parquet(out / "trials.parquet")
         assert 6 <= len(saved) < 32 and saved["trial"].is_unique
     again = subprocess.run(_cli(spec, out), cwd=ROOT, capture_output=True, text=True, timeout=600)
@@ -285,3 +291,30 @@ def test_the_report_s_tune_is_the_example_spec():
     from wmrsab.report.tuning import spec
 
     assert load_spec(ROOT / "examples" / "tune-actuator-limit.toml").digest == spec().digest
+
+
+def test_a_dead_worker_is_one_line_and_exit_5_and_the_rerun_retries_its_trials(tmp_path):
+    psutil = pytest.importorskip("psutil")
+    spec = _write(tmp_path, small(trials=48, peak=150.0, tune={"batch": 4}))
+    out = tmp_path / "o"
+    proc = subprocess.Popen(_cli(spec, out), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 300
+        while _told(out / "journal.log") < 4 and time.time() < deadline:
+            time.sleep(0.01)
+        parent = psutil.Process(proc.pid)
+        workers = []
+        while not workers and time.time() < deadline:  # a batch's pool is up most of the time
+            workers = [c for c in parent.children() if c.cmdline() == parent.cmdline()]
+        workers[0].kill()
+        _, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 5, err
+    lines = err.strip().splitlines()
+    assert "worker process died" in lines[-1] and "rerun" in lines[-1], err
+    again = subprocess.run(_cli(spec, out), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert sorted(pd.read_parquet(out / "trials.parquet")["trial"]) == list(range(48))

@@ -12,10 +12,7 @@ import json
 import math
 import os
 import time
-import warnings
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -25,15 +22,11 @@ from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import Scenario
 from wmrsab.sweep.spec import Sweep
+from wmrsab.sweep.workers import Runner, SweepWorkerLost
 
 SETTLE_POSITION = 0.05  # m: settled once |(e_p1, e_p2)| stays below this ...
 SETTLE_HEADING = 0.05  # rad: ... and |e_p3| below this
 INDICES = INDEX_NAMES
-_ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-
-
-class SweepWorkerLost(WmrsabError):
-    exit_code = 5
 
 
 def run_row(run: int, sc: Scenario) -> dict[str, Any]:
@@ -78,8 +71,12 @@ def run_batch(batch: list[tuple[int, Scenario]]) -> list[dict[str, Any]]:
 
 
 def stream_rows(batches: list, workers: int, scheduler: str | None = None) -> Iterator[list[dict[str, Any]]]:
-    """The rows of each batch as it finishes, on local processes or a Dask cluster (sweeps, tunes)."""
-    return _dask(batches, scheduler) if scheduler else _local(batches, workers)
+    """The rows of each batch as it finishes, on local processes or a Dask cluster."""
+    with Runner(run_batch, workers, scheduler) as runner:
+        for b in batches:
+            runner.submit(b)
+        while len(runner):
+            yield runner.next_done()
 
 
 class Store:
@@ -192,80 +189,6 @@ def _inputs(sweep: Sweep, run: int) -> dict[str, Any]:
 def _batches(todo: list[int], sweep: Sweep, workers: int) -> list[list[tuple[int, Scenario]]]:
     size = max(1, min(32, math.ceil(len(todo) / (4 * max(workers, 1)))))
     return [[(k, sweep.scenarios[k]) for k in todo[i : i + size]] for i in range(0, len(todo), size)]
-
-
-def _die_with_parent() -> None:
-    """Worker initializer: a worker ends when its parent (the sweep, or its fork server) does."""
-    from wmrsab._runtime.forkserver_guard import die_with_parent
-
-    die_with_parent()
-
-
-def _context():
-    """fork when this process runs no other thread: the workers start at once with the runtime
-    loaded (200 runs on 2 cores: 244-366 runs/s, against 157-247 through a fork server; measured,
-    issue 14). Otherwise a fork server with the runtime preloaded, so that nothing is forked from a
-    process that runs threads (spawn would re-import numpy/CasADi/pandas in every worker)."""
-    import multiprocessing as mp
-    import threading
-
-    if threading.active_count() == 1 and "fork" in mp.get_all_start_methods():
-        return mp.get_context("fork")
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(
-        ["wmrsab._runtime.forkserver_guard", "wmrsab.simulate", "wmrsab.sweep.run", "wmrsab._runtime.preload"]
-    )
-    return ctx
-
-
-def _local(batches: list, workers: int) -> Iterator[list[dict[str, Any]]]:
-    if workers <= 1:
-        for b in batches:
-            yield run_batch(b)
-        return
-    ctx = _context()
-    # one BLAS thread per worker of a fork server (as Dask's nanny does): spinning BLAS threads of
-    # several workers otherwise fight over the cores. Forked workers keep the parent's BLAS, which
-    # runs the loop's 16 x 16 products on one thread anyway (measured: CPU time equals wall time).
-    saved = {k: os.environ.get(k) for k in _ONE_THREAD}
-    os.environ.update(_ONE_THREAD)
-    try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent) as pool:
-            with warnings.catch_warnings():
-                # Python >= 3.12 warns on fork when the process has other OS threads: here only
-                # native pools such as OpenBLAS's, which handle fork themselves (pthread_atfork);
-                # no Python thread runs (checked in _context). The workers are forked here.
-                warnings.filterwarnings("ignore", r"This process .* is multi-threaded", DeprecationWarning)
-                futures = [pool.submit(run_batch, b) for b in batches]
-            try:
-                for fut in as_completed(futures):
-                    yield fut.result()
-            except BrokenProcessPool:
-                raise SweepWorkerLost("a sweep worker process died") from None
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
-def _dask(batches: list, address: str) -> Iterator[list[dict[str, Any]]]:
-    try:
-        from distributed import Client
-        from distributed import as_completed as dask_completed
-    except ImportError:
-        raise WmrsabError('--scheduler needs dask.distributed: pip install "wmrsab[dask]"') from None
-    try:
-        client = Client(address, timeout="10s")
-    except (OSError, TimeoutError) as exc:
-        raise WmrsabError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
-    try:
-        futures = client.map(run_batch, batches, pure=False)
-        for fut in dask_completed(futures):
-            yield fut.result()
-    finally:
-        client.close()
 
 
 def execute(

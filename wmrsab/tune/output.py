@@ -10,7 +10,7 @@ from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import entries, non_default
 from wmrsab.tune.judge import CASE_METRICS, Verdict, objective_names
 from wmrsab.tune.spec import TuneSpec
-from wmrsab.tune.study import atomic_write
+from wmrsab.tune.study import atomic_write, verdict_of
 
 
 def trials_frame(spec: TuneSpec, studies: dict[str, Any], checks: dict[int, Any] | None = None):
@@ -25,7 +25,7 @@ def trials_frame(spec: TuneSpec, studies: dict[str, Any], checks: dict[int, Any]
         for t in study.get_trials(deepcopy=False):
             if not t.state.is_finished():
                 continue
-            a = t.user_attrs
+            a = verdict_of(t)
             status = a.get("status", "failed") if t.state.name == "COMPLETE" else "failed"
             row: dict[str, Any] = {"study": kind, "trial": t.number, "status": status}
             row.update({s.name: t.params.get(s.name) for s in spec.search})

@@ -40,7 +40,9 @@ def history(frame, name: str, base_value: float | None, base_label: str, path: P
     return _save(fig, path)
 
 
-def pareto(frame, names: tuple[str, str], front: list[int], base: tuple[float, ...] | None, limit, path: Path) -> Path:
+def pareto(
+    frame, names: tuple[str, str], front: list[int], base: tuple[float, ...], base_label: str, limit, path: Path
+) -> Path:
     """Every tuner trial in the plane of the two objectives, the feasible front, the base's point."""
     f = frame[frame["study"] == "tuner"]
     fig, ax = subplots(1, 1, figsize=(7, 5))
@@ -49,10 +51,12 @@ def pareto(frame, names: tuple[str, str], front: list[int], base: tuple[float, .
         ax.plot(g[names[1]], g[names[0]], style, ms=4, alpha=0.6, label=f"{status} trials")
     g = f[f["trial"].isin(front)].sort_values(names[1])
     ax.plot(g[names[1]], g[names[0]], "C3-o", ms=5, label="feasible Pareto front")
-    if base is not None and all(math.isfinite(v) for v in base):
-        ax.plot(base[1], base[0], "k*", ms=14, label="base gains")
-    if limit is not None and "peak_abs_U" in names[1]:
-        ax.axvline(limit, color="r", ls="--", lw=1, label=f"U_max = {limit:g} V")
+    if all(math.isfinite(v) for v in base):
+        ax.plot(base[1], base[0], "k*", ms=14, label=base_label)
+    else:
+        ax.plot([], [], "k*", ms=14, label=f"{base_label}: a case diverged, no point")
+    if "peak_abs_U" in names[1]:
+        ax.axvline(limit, color="r", ls="--", lw=1, label=f"limit {limit:g} V")
     ax.set_xlabel(names[1])
     ax.set_ylabel(names[0])
     ax.set_xscale("log")

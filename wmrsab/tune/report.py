@@ -114,10 +114,12 @@ def figures(outcome, out: Path, best_runs=None, base_runs=None) -> list[Path]:
     label = f"{outcome.base_label} gains ({outcome.base.status})"
     files = [plots.history(frame, names[0], base_obj[0], label, out / "history.png")]
     if len(names) == 2:
-        limit = None
-        if spec.constraints.peak_abs_U is not None:
-            limit = spec.base.motor.U_max if spec.constraints.peak_abs_U == "U_max" else spec.constraints.peak_abs_U
-        files.append(plots.pareto(frame, (names[0], names[1]), _front(outcome), base_obj, limit, out / "pareto.png"))
+        limit = spec.base.motor.U_max  # marked on a peak |U| axis whether or not it is a constraint
+        if isinstance(spec.constraints.peak_abs_U, float):
+            limit = spec.constraints.peak_abs_U
+        files.append(
+            plots.pareto(frame, (names[0], names[1]), _front(outcome), base_obj, label, limit, out / "pareto.png")
+        )
     if best_runs is not None:
         files += plots.cases(spec, best_runs, base_runs, ("tuned", outcome.base_label), out)
     return files

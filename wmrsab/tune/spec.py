@@ -25,6 +25,7 @@ constraints, read from TOML and checked before anything runs.
     peak_abs_U = "U_max"              # peak demanded |U| <= the case's U_max, or a number in V
     diverged = false                  # no case may diverge (the default)
     settled_by = 60.0                 # every case settled (5 cm / 0.05 rad for good) by this time
+    saturation = true                 # judge every case with U clipped at U_max (default: the base's)
     [tune]
     trials = 300
     batch = 24                        # candidates asked and run together (on every core)
@@ -326,7 +327,7 @@ def _objective(where: str, data: dict[str, Any]) -> tuple[tuple[str, ...], str, 
 
 
 def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
-    c = _table(where, data, "constraints", {"peak_abs_U", "diverged", "settled_by"})
+    c = _table(where, data, "constraints", {"peak_abs_U", "diverged", "settled_by", "saturation"})
     peak = c.get("peak_abs_U")
     if peak is not None and peak != "U_max":
         peak = _float(f"{where} [constraints] peak_abs_U", peak)
@@ -366,6 +367,12 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
         base_tab["reference"] = {**ref, "path": str((root / ref["path"]).resolve())}
     base = load(root / path) if path else Scenario()
     base = with_changes(base, base_tab, origin=f"{where} [base]")
+    con = data.get("constraints", {})
+    if isinstance(con, dict) and "saturation" in con:  # the cases are built from the base: set it there
+        sat = con["saturation"]
+        if not isinstance(sat, bool):
+            raise ScenarioError(f"{where} [constraints] saturation: true or false, got {sat!r}")
+        base = with_changes(base, {"simulation": {"saturation": sat}}, origin=f"{where} [constraints]")
     search = _search(where, data.get("search"), base)
     cases = _cases(where, data, base, root)
     minimize, agg, level = _objective(where, data)

@@ -13,9 +13,12 @@ uninterrupted one would have asked.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import signal
+import threading
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -102,6 +105,23 @@ class Folder:
         return optuna.storages.JournalStorage(JournalFileBackend(str(self.journal)))
 
 
+@contextlib.contextmanager
+def journal_write():
+    """Ctrl-C waits until the journal is written: Optuna's file lock, interrupted inside, raises
+    its own error and leaves a half-released lock (seen in a test)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    old = signal.signal(signal.SIGINT, lambda sig, frame: caught.append(sig))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if caught:
+        raise KeyboardInterrupt
+
+
 def atomic_write(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(text)
@@ -120,13 +140,13 @@ def distributions(spec: TuneSpec) -> dict[str, Any]:
 
 
 def _constraints_of(trial) -> list[float]:
-    return list(trial.user_attrs.get("violations", {}).values()) or [0.0]
+    return list(trial.user_attrs.get("verdict", {}).get("violations", {}).values()) or [0.0]
 
 
-def sampler(spec: TuneSpec, kind: str, first: int):
-    """The sampler for the batch that starts at trial number `first` (seeded from the spec's seed)."""
+def sampler(spec: TuneSpec, kind: str, number: int):
+    """The sampler that asks trial `number` (seeded from the spec's seed and the number)."""
     optuna = _optuna()
-    seed = (spec.seed * 1_000_003 + first * 7919 + (0 if kind == TUNER else 17)) % 2**31
+    seed = (spec.seed * 1_000_003 + number * 7919 + (0 if kind == TUNER else 17)) % 2**31
     if kind == RANDOM or spec.sampler == "random":
         return optuna.samplers.RandomSampler(seed=seed)
     with warnings.catch_warnings():
@@ -179,14 +199,25 @@ def evaluate(
                 yield cands[k], judge(spec, [got[k][i] for i in range(n)])
 
 
-def _tell(study, storage, cand: Candidate, v: Verdict) -> None:
+VERDICT = "verdict"  # the user attribute of a told trial: status, violations, objectives, case rows
+
+
+def verdict_of(trial) -> dict[str, Any]:
+    return trial.user_attrs.get(VERDICT, {})
+
+
+def _tell(study, storage, number: int, v: Verdict) -> None:
     study_id = storage.get_study_id_from_name(study.study_name)
-    trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, cand.number)
-    storage.set_trial_user_attr(trial_id, "violations", v.violations)
-    storage.set_trial_user_attr(trial_id, "status", v.status)
-    storage.set_trial_user_attr(trial_id, "objectives", [None if math.isnan(x) else x for x in v.objectives])
-    storage.set_trial_user_attr(trial_id, "cases", v.cases)
-    study.tell(cand.number, list(v.told))
+    trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, number)
+    record = {
+        "status": v.status,
+        "violations": v.violations,
+        "objectives": [None if math.isnan(x) else x for x in v.objectives],
+        "cases": v.cases,
+    }
+    with journal_write():
+        storage.set_trial_user_attr(trial_id, VERDICT, record)  # one journal line per trial, then the tell
+        study.tell(number, list(v.told))
 
 
 def open_study(storage, spec: TuneSpec, kind: str):
@@ -194,6 +225,84 @@ def open_study(storage, spec: TuneSpec, kind: str):
     return optuna.create_study(
         storage=storage, study_name=kind, directions=["minimize"] * len(spec.minimize), load_if_exists=True
     )
+
+
+class _Pipeline:
+    """Batches of spec.batch trials by number (batch b = trials b*B .. (b+1)*B - 1). Batch b+1 is
+    asked and queued while batch b runs, and only then is b told: every ask sees the same study
+    (batches < b told, b running), however long the runs take, so the trials do not depend on
+    timing, and a resumed tune (which rebuilds that state from the journal) asks what an
+    uninterrupted one asks. Each trial's sampler is seeded from the spec's seed and its number."""
+
+    def __init__(self, storage, spec: TuneSpec, kind: str, target: int, runner, tick) -> None:
+        self.storage, self.spec, self.kind, self.target = storage, spec, kind, target
+        self.study = open_study(storage, spec, kind)
+        self.dists = distributions(spec)
+        self.runner, self.tick = runner, tick
+        self.submitted: set[int] = set()
+        self.rows: dict[int, dict[int, dict]] = {}
+        self.ready: dict[int, Verdict] = {}  # judged, not yet told (a later batch's)
+
+    def batch_of(self, number: int) -> int:
+        return number // self.spec.batch
+
+    def _ask_until(self, end: int) -> None:
+        """Create trials up to number end - 1 (the base's values first when the study is new)."""
+        from optuna.trial import TrialState
+
+        trials = self.study.get_trials(deepcopy=False)
+        if not trials and self.spec.base_in_bounds():
+            with journal_write():
+                self.study.enqueue_trial(self.spec.base_params())  # the start point (Table 3's gains)
+        created = sum(t.state != TrialState.WAITING for t in trials)
+        for number in range(created, end):
+            self.study.sampler = sampler(self.spec, self.kind, number)
+            with journal_write():
+                t = self.study.ask(self.dists)
+            self._submit(t.number, dict(t.params))
+
+    def _submit(self, number: int, params: dict[str, Any]) -> None:
+        if number in self.submitted:
+            return
+        self.submitted.add(number)
+        runs = case_runs(self.spec, [Candidate(number, params)], first_run=number * len(self.spec.cases))
+        for i in range(0, len(runs), 32):
+            self.runner.submit(runs[i : i + 32])
+
+    def _collect(self, wanted: set[int]) -> None:
+        """Run until every trial in wanted is judged; tell those, keep the others' verdicts."""
+        n = len(self.spec.cases)
+        while not wanted <= set(self.ready):
+            for row in self.runner.next_done():
+                number, j = divmod(row["run"], n)
+                got = self.rows.setdefault(number, {})
+                got[j] = row
+                if len(got) == n:
+                    self.ready[number] = judge(self.spec, [got[i] for i in range(n)])
+                    del self.rows[number]
+        for number in sorted(wanted):
+            _tell(self.study, self.storage, number, self.ready.pop(number))
+
+    def run(self) -> None:
+        from optuna.trial import TrialState
+
+        B = self.spec.batch
+        while True:
+            trials = self.study.get_trials(deepcopy=False)
+            finished = [t for t in trials if t.state.is_finished()]
+            running = {t.number: dict(t.params) for t in trials if t.state == TrialState.RUNNING}
+            self.tick(self.kind, len(finished), self.target, best_value(finished))
+            if not running:
+                if len(finished) >= self.target:
+                    return
+                self._ask_until(min((len(trials) // B + 1) * B, self.target))
+                continue
+            b = self.batch_of(min(running))
+            for number, params in sorted(running.items()):  # asked before a kill or a dead worker: again
+                if self.batch_of(number) <= b + 1:
+                    self._submit(number, params)
+            self._ask_until(min((b + 2) * B, self.target))  # batch b + 1, while b runs
+            self._collect({n for n in running if self.batch_of(n) == b})
 
 
 def run_study(
@@ -207,32 +316,16 @@ def run_study(
     progress: Progress | None = None,
 ) -> Any:
     """Bring study `kind` to `trials` finished trials (resuming); returns the Optuna study."""
-    from optuna.trial import TrialState
+    from wmrsab.sweep.run import run_batch
+    from wmrsab.sweep.workers import Runner
 
-    study = open_study(storage, spec, kind)
-    dists = distributions(spec)
-    tick = progress or (lambda *a: None)
-    while True:
-        all_trials = study.get_trials(deepcopy=False)
-        finished = [t for t in all_trials if t.state.is_finished()]
-        orphans = [Candidate(t.number, dict(t.params)) for t in all_trials if t.state == TrialState.RUNNING]
-        tick(kind, len(finished), trials, best_value(finished))
-        if orphans:  # asked before a kill or a dead worker, never told: run them again
-            batch = orphans
-        elif len(finished) >= trials:
-            return study
-        else:
-            if not all_trials and spec.base_in_bounds():
-                study.enqueue_trial(spec.base_params())  # the start point (Table 3's gains for the paper)
-            study.sampler = sampler(spec, kind, len(all_trials))
-            size = min(spec.batch, trials - len(finished))
-            asked = [study.ask(dists) for _ in range(size)]
-            batch = [Candidate(t.number, dict(t.params)) for t in asked]
-        for cand, verdict in evaluate(spec, batch, workers, scheduler):
-            _tell(study, storage, cand, verdict)
+    with Runner(run_batch, workers, scheduler) as runner:
+        pipe = _Pipeline(storage, spec, kind, trials, runner, progress or (lambda *a: None))
+        pipe.run()
+    return pipe.study
 
 
 def best_value(trials: list) -> float:
     """The best feasible first objective among finished trials (NaN when none is feasible)."""
-    vals = [t.user_attrs["objectives"][0] for t in trials if t.user_attrs.get("status") == "ok"]
+    vals = [verdict_of(t)["objectives"][0] for t in trials if verdict_of(t).get("status") == "ok"]
     return min(vals) if vals else math.nan

@@ -12,7 +12,7 @@ from typing import Any
 from wmrsab.simulate import refined
 from wmrsab.tune.judge import Verdict
 from wmrsab.tune.spec import Case, TuneSpec
-from wmrsab.tune.study import Candidate, evaluate
+from wmrsab.tune.study import Candidate, evaluate, verdict_of
 
 TOLERANCE = 0.01  # largest relative move of an objective under refinement
 MAX_CHECKED = 12  # candidates re-run at most (single objective: best first until one passes)
@@ -83,8 +83,8 @@ def pareto(points: list[tuple[int, tuple[float, ...]]]) -> list[int]:
 def select(spec: TuneSpec, trials: list, workers: int, scheduler: str | None) -> list[Check]:
     """The checks of the candidates a report would show: the best feasible trials in order until one
     passes (one objective), or the feasible Pareto front (two)."""
-    feasible = [t for t in trials if t.user_attrs.get("status") == "ok"]
-    objs = {t.number: tuple(t.user_attrs["objectives"]) for t in feasible}
+    feasible = [t for t in trials if verdict_of(t).get("status") == "ok"]
+    objs = {t.number: tuple(verdict_of(t)["objectives"]) for t in feasible}
     params = {t.number: dict(t.params) for t in feasible}
     if len(spec.minimize) == 2:
         front = pareto(list(objs.items()))
