@@ -20,7 +20,7 @@ from wmrsab.report.tuning import spec as report_spec
 from wmrsab.sweep.run import timed_rate
 from wmrsab.sweep.spec import Sweep
 from wmrsab.tune import run
-from wmrsab.tune.study import TUNER, Candidate, Folder, best_value, case_runs, run_study
+from wmrsab.tune.study import TUNER, Candidate, Folder, best_value, case_runs, run_study, verdict_of
 
 
 def search(spec, folder: Path, workers: int) -> tuple[list, float]:
@@ -66,7 +66,7 @@ def main() -> None:
             spec = replace(base, seed=seed, sampler=sampler)
             trials, secs = search(spec, tmp / f"{sampler}-{seed}", args.workers)
             best = best_value(trials)
-            n_ok = sum(t.user_attrs.get("status") == "ok" for t in trials)
+            n_ok = sum(verdict_of(t).get("status") == "ok" for t in trials)
             results[sampler].append(best)
             feasible[sampler].append(n_ok)
             rate = len(trials) * n_cases / secs

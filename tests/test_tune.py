@@ -239,13 +239,15 @@ def test_no_feasible_trial_is_one_line_naming_the_least_violating_trial(tmp_path
 
 
 def test_two_tunes_on_one_folder_and_another_spec_are_refused(tmp_path):
-    from wmrsab.tune.study import Folder, TuneLocked
+    from wmrsab.errors import WmrsabError
+    from wmrsab.tune.study import Folder
 
     spec = from_dict(small(), "t")
     held = Folder(tmp_path / "o", spec)
     try:
-        with pytest.raises(TuneLocked, match="another tune"):
+        with pytest.raises(WmrsabError, match="another tune") as err:
             Folder(tmp_path / "o", spec)
+        assert err.value.exit_code == 1
     finally:
         held.close()
     other = from_dict(small(tune={"seed": 9}), "u")

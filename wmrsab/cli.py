@@ -168,6 +168,15 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _not_positive(args, *names: str) -> bool:
+    """Says so in one line when a count option is below 1."""
+    for name in names:
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            print(f"wmrsab: error: --{name} must be >= 1", file=sys.stderr)
+            return True
+    return False
+
+
 def cmd_sweep(args) -> int:
     from rich.progress import (
         BarColumn,
@@ -182,8 +191,7 @@ def cmd_sweep(args) -> int:
     from wmrsab.sweep import plots as sweep_plots
     from wmrsab.sweep.spec import load_spec
 
-    if args.workers is not None and args.workers < 1:
-        print("wmrsab: error: --workers must be >= 1", file=sys.stderr)
+    if _not_positive(args, "workers"):
         return 2
     spec = load_spec(args.spec)
     out = Path(args.out)
@@ -226,11 +234,7 @@ def cmd_tune(args) -> int:
     from wmrsab.tune import run
     from wmrsab.tune.spec import load_spec
 
-    if args.workers is not None and args.workers < 1:
-        print("wmrsab: error: --workers must be >= 1", file=sys.stderr)
-        return 2
-    if args.trials is not None and args.trials < 1:
-        print("wmrsab: error: --trials must be >= 1", file=sys.stderr)
+    if _not_positive(args, "workers", "trials"):
         return 2
     spec = load_spec(args.spec)
     out = Path(args.out)

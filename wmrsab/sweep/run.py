@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from wmrsab import folder
 from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import Scenario
@@ -110,23 +111,13 @@ class Store:
                 out.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
                 raise WmrsabError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
-            _atomic_write(meta, json.dumps(info, indent=1) + "\n")
+            folder.atomic_write(meta, json.dumps(info, indent=1) + "\n")
         self.parts.mkdir(exist_ok=True)
         self.written: list[Any] = []  # the pyarrow tables of the parts this process wrote
 
     def lock(self):
         """An exclusive lock on the folder for this process: a second sweep into it is refused."""
-        import fcntl
-
-        fh = (self.out / ".lock").open("a")
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.close()
-            raise WmrsabError(
-                f"{self.out}: another sweep is writing this folder; wait for it or use another --out"
-            ) from None
-        return fh
+        return folder.lock(self.out, "sweep")
 
     def done(self) -> set[int]:
         import pyarrow.parquet as pq
@@ -167,12 +158,6 @@ class Store:
         # the last of each run, in run order
         _, last = np.unique(runs[::-1], return_index=True)
         return table.take(pa.array(len(runs) - 1 - last))
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _inputs(sweep: Sweep, run: int) -> dict[str, Any]:

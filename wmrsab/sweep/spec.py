@@ -126,6 +126,23 @@ def _distribution(where: str, f: Field, spec: Any, base: Scenario):
     return lambda rng: rng.normal(a, b)
 
 
+def seeded_draws(
+    where: str, dists: Any, n: int, seed: int, base: Scenario, sections: tuple[str, ...] | None = None
+) -> list[dict[Field, float]]:
+    """n seeded draws of the fields of a `fields = {"section.key" = {distribution}}` table;
+    sections: the sections a field may belong to (None: any)."""
+    if not isinstance(dists, dict) or not dists:
+        raise ScenarioError(f"{where}: fields must list at least one distribution")
+    samplers = []
+    for name, spec in dists.items():
+        f = parse_field(f"{where} fields", name, base)
+        if sections is not None and f.section not in sections:
+            raise ScenarioError(f'{where} fields "{name}": only fields of [{"], [".join(sections)}] may be drawn here')
+        samplers.append((f, _distribution(f'{where} fields "{name}"', f, spec, base)))
+    rng = np.random.default_rng(seed)
+    return [{f: float(draw(rng)) for f, draw in samplers} for _ in range(n)]
+
+
 @dataclass(frozen=True)
 class Sweep:
     """The expanded sweep: one scenario per run, in a fixed order, and the swept values."""
@@ -216,15 +233,7 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Swe
         if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
             raise ScenarioError(f"{where} [monte_carlo]: seed must be an integer in 0..2^63-1, got {seed!r}")
         _check_count(where, "[monte_carlo] runs", runs * _grid_size(grid))
-        dists = mc.get("fields")
-        if not isinstance(dists, dict) or not dists:
-            raise ScenarioError(f"{where} [monte_carlo]: fields must list at least one distribution")
-        samplers = []
-        for name, spec in dists.items():
-            f = parse_field(f"{where} [monte_carlo.fields]", name, base)
-            samplers.append((f, _distribution(f'{where} [monte_carlo.fields] "{name}"', f, spec, base)))
-        rng = np.random.default_rng(seed)
-        draws = [{f: float(draw(rng)) for f, draw in samplers} for _ in range(runs)]
+        draws = seeded_draws(f"{where} [monte_carlo]", mc.get("fields"), runs, seed, base)
     names = [f for f, _ in grid] + list(draws[0])
     _check_overlaps(where, names)
     values, scenarios = [], []

@@ -6,11 +6,12 @@ import math
 from pathlib import Path
 from typing import Any
 
+from wmrsab.folder import atomic_write
 from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import entries, non_default
 from wmrsab.tune.judge import CASE_METRICS, Verdict, objective_names
 from wmrsab.tune.spec import TuneSpec
-from wmrsab.tune.study import atomic_write, verdict_of
+from wmrsab.tune.study import verdict_of
 
 
 def trials_frame(spec: TuneSpec, studies: dict[str, Any], checks: dict[int, Any] | None = None):

@@ -41,17 +41,10 @@ class Outcome:
         return "Table 3" if self.spec.base.gains == type(self.spec.base.gains)() else "base"
 
 
-def tune(
-    spec: TuneSpec | str | Path,
-    out: str | Path,
-    *,
-    trials: int | None = None,
-    workers: int | None = None,
-    scheduler: str | None = None,
-    progress: Progress | None = None,
-) -> Any:
-    """Run (or resume) a tune into out; return its trials as a pandas DataFrame (trials.parquet)."""
-    return run(spec, out, trials=trials, workers=workers, scheduler=scheduler, progress=progress).frame
+def tune(spec: TuneSpec | str | Path, out: str | Path, **options: Any) -> Any:
+    """Run (or resume) a tune into out; return its trials as a pandas DataFrame (trials.parquet).
+    options: trials, workers, scheduler, progress (as for run)."""
+    return run(spec, out, **options).frame
 
 
 def run(

@@ -45,11 +45,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from wmrsab.errors import ScenarioError
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, entry, load, read_toml, undisturbed, with_changes
-from wmrsab.sweep.spec import Field, _distribution, apply, parse_field
+from wmrsab.sweep.spec import Field, apply, parse_field, seeded_draws
 
 METRICS = ("e1", "e2", "e3", "e4", "settling_time", "control_energy", "peak_abs_U")
 AGGREGATES = ("mean", "max", "cvar")
@@ -263,17 +261,8 @@ def _uncertainty(where: str, u: Any, base: Any) -> list[tuple[str, dict[Field, f
         raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(extra))} (known: fields, samples, seed)")
     n = _int(f"{where}.samples", u.get("samples"), 1)
     seed = _int(f"{where}.seed", u.get("seed", 0), 0, 2**63 - 1)
-    dists = u.get("fields")
-    if not isinstance(dists, dict) or not dists:
-        raise ScenarioError(f"{where}.fields: must list at least one distribution")
-    samplers = []
-    for name, spec in dists.items():
-        f = parse_field(f"{where}.fields", name, base)
-        if f.section != "robot" and f.section != "motor" and f.section != "disturbance":
-            raise ScenarioError(f'{where}.fields "{name}": model uncertainty is on [robot], [motor] or [disturbance]')
-        samplers.append((f, _distribution(f'{where}.fields "{name}"', f, spec, base)))
-    rng = np.random.default_rng(seed)
-    return [(f"draw {k}", {f: float(draw(rng)) for f, draw in samplers}) for k in range(n)]
+    draws = seeded_draws(where, u.get("fields"), n, seed, base, ("robot", "motor", "disturbance"))
+    return [(f"draw {k}", draw) for k, draw in enumerate(draws)]
 
 
 def _cases(where: str, data: dict[str, Any], base: Any, root: Path) -> tuple[Case, ...]:

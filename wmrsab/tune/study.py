@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
 import signal
 import threading
 import warnings
@@ -25,16 +24,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from wmrsab import folder
 from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.tune.judge import Verdict, judge
 from wmrsab.tune.spec import TuneSpec
 
 TUNER, RANDOM = "tuner", "random"
 Progress = Callable[[str, int, int, float], None]  # study, done, total, best feasible objective
-
-
-class TuneLocked(WmrsabError):
-    exit_code = 1
 
 
 def _optuna():
@@ -57,7 +55,7 @@ class Folder:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise WmrsabError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
-        self._held = self._lock()
+        self._held = folder.lock(out, "tune")
         meta = out / "tune.json"
         if meta.exists():
             try:
@@ -70,21 +68,8 @@ class Folder:
                 self.close()
                 raise ScenarioError(f"{out}: holds a tune of a different spec ({old.get('source')}); use another --out")
         else:
-            atomic_write(meta, json.dumps({"digest": spec.digest, "source": spec.source}, indent=1) + "\n")
+            folder.atomic_write(meta, json.dumps({"digest": spec.digest, "source": spec.source}, indent=1) + "\n")
         self.journal = out / "journal.log"
-
-    def _lock(self):
-        import fcntl
-
-        fh = (self.out / ".lock").open("a")
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.close()
-            raise TuneLocked(
-                f"{self.out}: another tune is writing this folder; wait for it or use another --out"
-            ) from None
-        return fh
 
     def close(self) -> None:
         self._held.close()
@@ -122,12 +107,6 @@ def journal_write():
         raise KeyboardInterrupt
 
 
-def atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def distributions(spec: TuneSpec) -> dict[str, Any]:
     from optuna.distributions import FloatDistribution, IntDistribution
 
@@ -146,7 +125,9 @@ def _constraints_of(trial) -> list[float]:
 def sampler(spec: TuneSpec, kind: str, number: int):
     """The sampler that asks trial `number` (seeded from the spec's seed and the number)."""
     optuna = _optuna()
-    seed = (spec.seed * 1_000_003 + number * 7919 + (0 if kind == TUNER else 17)) % 2**31
+    # hashed, not an arithmetic sequence of seeds: TPE from seeds s + 7919 n found no feasible
+    # candidate in 300 trials on the report's spec where hashed seeds found 112 (measured)
+    seed = int(np.random.SeedSequence([spec.seed, number, 0 if kind == TUNER else 1]).generate_state(1)[0] % 2**31)
     if kind == RANDOM or spec.sampler == "random":
         return optuna.samplers.RandomSampler(seed=seed)
     with warnings.catch_warnings():

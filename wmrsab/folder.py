@@ -1,0 +1,29 @@
+"""Output folders that several commands share the rules of: one writer at a time, atomic files."""
+
+from __future__ import annotations
+
+import fcntl
+import os
+from pathlib import Path
+from typing import IO
+
+from wmrsab.errors import WmrsabError
+
+
+def lock(out: Path, what: str) -> IO[str]:
+    """An exclusive lock on out for this process (released when the handle closes); a second
+    writer is refused in one line (exit 1)."""
+    fh = (out / ".lock").open("a")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise WmrsabError(f"{out}: another {what} is writing this folder; wait for it or use another --out") from None
+    return fh
+
+
+def atomic_write(path: Path, text: str) -> None:
+    """path holds either its old text or all of the new one, whenever the process dies."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
