@@ -160,6 +160,15 @@ def test_an_interrupted_tune_resumes_without_losing_or_repeating_a_trial(tmp_pat
     assert again.returncode == 0, again.stderr
     resumed = pd.read_parquet(out / "trials.parquet")
     assert sorted(resumed["trial"]) == list(range(32))
+    # every told trial carries its constraint values for the sampler, the re-run orphans too
+    from wmrsab.tune.study import Folder, open_study
+
+    folder = Folder(out, load_spec(spec))
+    try:
+        told = open_study(folder.storage(), load_spec(spec), "tuner").get_trials(deepcopy=False)
+    finally:
+        folder.close()
+    assert all("constraints" in t.system_attrs for t in told)
     whole = tune(load_spec(spec), tmp_path / "whole", workers=2)
     cols = ["trial", "gains.k3", "gains.kb", "gains.kc", "mean_e1"]
     pd.testing.assert_frame_equal(

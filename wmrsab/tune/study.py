@@ -202,9 +202,16 @@ def _tell(study, storage, number: int, v: Verdict) -> None:
 
 
 def open_study(storage, spec: TuneSpec, kind: str):
+    """The study, with our sampler from the start: a tell runs the sampler's after_trial, which
+    records the constraint values (a resumed tune that told its orphans through Optuna's default
+    sampler lost them and then asked other trials; found by the Ctrl-C resume test)."""
     optuna = _optuna()
     return optuna.create_study(
-        storage=storage, study_name=kind, directions=["minimize"] * len(spec.minimize), load_if_exists=True
+        storage=storage,
+        study_name=kind,
+        directions=["minimize"] * len(spec.minimize),
+        sampler=sampler(spec, kind, 0),
+        load_if_exists=True,
     )
 
 
