@@ -329,3 +329,21 @@ def test_a_dead_worker_is_one_line_and_exit_5_and_the_rerun_retries_its_trials(t
     again = subprocess.run(_cli(spec, out), cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
     assert sorted(pd.read_parquet(out / "trials.parquet")["trial"]) == list(range(48))
+
+
+def test_an_orphan_told_after_reopening_keeps_its_constraint_values(tmp_path):
+    """What a resume does before it asks anything: tell a trial asked by an earlier process."""
+    from wmrsab.tune.judge import Verdict
+    from wmrsab.tune.study import Folder, _tell, distributions, open_study
+
+    spec = from_dict(small(), "t")
+    folder = Folder(tmp_path / "o", spec)
+    try:
+        storage = folder.storage()
+        number = open_study(storage, spec, "tuner").ask(distributions(spec)).number
+        again = open_study(storage, spec, "tuner")  # as a new process would
+        _tell(again, storage, number, Verdict((1.0,), {"peak_abs_U": 3.0}, "infeasible", []))
+        (t,) = again.get_trials(deepcopy=False)
+        assert t.system_attrs["constraints"] == [3.0]
+    finally:
+        folder.close()
