@@ -106,3 +106,15 @@ def test_integrator_settings_are_refused_not_ignored(sim):
 
     with pytest.raises(ScenarioError, match=r"the MuJoCo plant steps with its own control period"):
         mujoco_sim.refuse_unmodelled(wmrsab.paper_scenario(simulation=sim))
+
+
+def test_a_demand_that_blows_up_under_saturation_is_diverged():
+    """Clipped at U_max the applied voltage stays finite while the law's demand runs away: these
+    gains (a two-objective tune's lowest-e1 point) demand 1e6 V by 8.3 s on the sampled loop.
+    The check once looked at the applied voltage and called the run 'ok'."""
+    sc = wmrsab.paper_scenario(
+        gains={"k1": 1.13249, "k3": 28.7207, "ka": 0.0667936, "kb": 2.03346, "kc": 0.775064},
+        simulation={"saturation": True, "T": 20.0},
+    )
+    r = mujoco_sim.run(sc)
+    assert r.status == "diverged" and "demanded" in r.message

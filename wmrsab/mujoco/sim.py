@@ -240,9 +240,15 @@ def run(
         prev_rates = rates
         bad_qacc = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0  # MuJoCo reset the state
         if bad_qacc or not (
-            np.all(np.isfinite(U)) and np.max(np.abs(U)) < BLOWUP_VOLTS and abs(x) < 1e3 and abs(y) < 1e3
+            # the demand, not the clipped voltage: with saturation on, a law whose states blow up
+            # still applies only U_max (a run demanding 1.5e14 V was reported 'ok')
+            np.all(np.isfinite(U_raw)) and np.max(np.abs(U_raw)) < BLOWUP_VOLTS and abs(x) < 1e3 and abs(y) < 1e3
         ):
-            why = "MuJoCo reported an unstable acceleration" if bad_qacc else f"|U| = {np.max(np.abs(U)):.3g} V"
+            why = (
+                "MuJoCo reported an unstable acceleration"
+                if bad_qacc
+                else f"|U| = {np.max(np.abs(U_raw)):.3g} V demanded"
+            )
             status, message = "diverged", f"diverged at t = {t:.4g} s ({why})"
             break
         if k % every == 0:
