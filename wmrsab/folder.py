@@ -10,6 +10,16 @@ from typing import IO
 from wmrsab.errors import WmrsabError
 
 
+def create(out: Path) -> None:
+    """out as a folder (made with its parents), or one line saying why it cannot be."""
+    if out.exists() and not out.is_dir():
+        raise WmrsabError(f"--out {out}: is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise WmrsabError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+
+
 def lock(out: Path, what: str) -> IO[str]:
     """An exclusive lock on out for this process (released when the handle closes); a second
     writer is refused in one line (exit 1)."""

@@ -12,6 +12,7 @@ import numpy as np
 
 from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import PAPER_STARTS_76
+from wmrsab.tune.output import case_cells
 
 GAINS = {  # bounds: a decade or more around Table 3 on each side
     "gains.k1": (0.05, 5.0),
@@ -41,13 +42,7 @@ def spec(variant: str = "derived"):
 
 
 def _row(start: str, gains: str, case: dict[str, Any]) -> str:
-    ok = case["status"] == "ok"
-    cells = [start, gains, *(f"{case[k]:.4g}" if ok else "–" for k in INDEX_NAMES)]
-    peak, t = case["peak_abs_U"], case["settling_time"]
-    cells.append(f"{peak:.3g}" if ok and math.isfinite(peak) else "–")
-    cells.append((f"{t:.3g}" if math.isfinite(t) else "never") if ok else "–")
-    cells.append(str(case["status"]))
-    return "| " + " | ".join(cells) + " |"
+    return "| " + " | ".join([start, gains, *case_cells(case)]) + " |"
 
 
 def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -> str:

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from wmrsab import folder
-from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.errors import ScenarioError
 from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import Scenario
 from wmrsab.sweep.spec import Sweep
@@ -93,8 +93,7 @@ class Store:
             "fields": [f.name for f in sweep.fields],
             "source": sweep.source,
         }
-        if out.exists() and not out.is_dir():
-            raise WmrsabError(f"--out {out}: is not a folder")
+        folder.create(out)
         if meta.exists():
             try:
                 old = json.loads(meta.read_text())
@@ -107,10 +106,6 @@ class Store:
                     f"{out}: holds results of a different sweep spec ({old.get('source')}); use another --out"
                 )
         else:
-            try:
-                out.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise WmrsabError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
             folder.atomic_write(meta, json.dumps(info, indent=1) + "\n")
         self.parts.mkdir(exist_ok=True)
         self.written: list[Any] = []  # the pyarrow tables of the parts this process wrote

@@ -36,10 +36,6 @@ class Verdict:
     def feasible(self) -> bool:
         return self.status == "ok"
 
-    def excess(self) -> float:
-        """The summed violation (to name the least-violating candidate when none is feasible)."""
-        return sum(max(0.0, v) for v in self.violations.values())
-
 
 def aggregate(values: np.ndarray, how: str, level: float) -> float:
     if how == "mean":

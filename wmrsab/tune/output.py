@@ -84,10 +84,22 @@ def best_toml(spec: TuneSpec, params: dict[str, Any], header: str) -> str:
     return "\n".join(lines)
 
 
-def _cell(v: Any, fmt: str = ".4g") -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–" if v is None else ("never" if isinstance(v, float) and math.isnan(v) else "inf")
+def cell(v: Any, fmt: str = ".4g") -> str:
+    """A number; '–' where it is undefined (None or NaN, e.g. an index of a diverged run)."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
     return format(v, fmt) if isinstance(v, (int, float)) else str(v)
+
+
+def case_cells(case: dict[str, Any]) -> list[str]:
+    """e1-e4, peak |U|, settling time and status of one case row ('–' for a diverged run's
+    values, 'never' for a completed run that does not settle)."""
+    ok = case["status"] == "ok"
+    cells = [cell(case[k]) if ok else "–" for k in INDEX_NAMES]
+    cells.append(cell(case["peak_abs_U"], ".3g") if ok else "–")
+    t = case["settling_time"]
+    cells.append(("never" if math.isnan(t) else cell(t, ".3g")) if ok else "–")
+    return [*cells, str(case["status"])]
 
 
 def case_table(spec: TuneSpec, runs: dict[str, Verdict]) -> str:
@@ -96,11 +108,7 @@ def case_table(spec: TuneSpec, runs: dict[str, Verdict]) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for j, case in enumerate(spec.cases):
         for name, v in runs.items():
-            c = v.cases[j]
-            settle = c["settling_time"]
-            cells = [case.label, name, *(_cell(c[k]) for k in INDEX_NAMES), _cell(c["peak_abs_U"], ".3g")]
-            cells += [_cell(settle, ".3g") if c["status"] == "ok" else "–", c["status"]]
-            lines.append("| " + " | ".join(cells) + " |")
+            lines.append("| " + " | ".join([case.label, name, *case_cells(v.cases[j])]) + " |")
     return "\n".join(lines)
 
 
@@ -110,7 +118,7 @@ def aggregate_table(spec: TuneSpec, runs: dict[str, Verdict]) -> str:
     head = ["gains", *names, *(f"constraint {k}" for k in keys), "status"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, v in runs.items():
-        cells = [name, *(_cell(x) for x in v.objectives), *(_cell(v.violations.get(k), ".3g") for k in keys), v.status]
+        cells = [name, *(cell(x) for x in v.objectives), *(cell(v.violations.get(k), ".3g") for k in keys), v.status]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

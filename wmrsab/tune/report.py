@@ -12,10 +12,6 @@ from wmrsab.tune.judge import objective_names
 from wmrsab.tune.verify import TOLERANCE, pareto
 
 
-def _fmt(v: Any) -> str:
-    return output._cell(v)
-
-
 def _search_table(spec) -> str:
     lines = ["| field | low | high | scale | base value |", "|---|---|---|---|---|"]
     base = spec.base_params()
@@ -52,7 +48,11 @@ def _check_table(outcome) -> str:
     head = ["trial", *names, *(f"refined {n}" for n in names), "largest change", "refined status", "verdict"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c in outcome.checks:
-        cells = [str(c.number), *(_fmt(v) for v in c.objectives), *(_fmt(v) for v in c.refined.objectives)]
+        cells = [
+            str(c.number),
+            *(output.cell(v) for v in c.objectives),
+            *(output.cell(v) for v in c.refined.objectives),
+        ]
         cells += [f"{max(c.change):.2%}", c.refined.status, c.reason]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -83,8 +83,8 @@ def _mujoco(spec, params) -> str:
     rows = ["| plant | " + " | ".join(INDEX_NAMES) + " | peak abs U (V) | status |", "|---|---|---|---|---|---|---|"]
     for name, r, act in (("analytic", an, act_an), ("MuJoCo", mj, act_mj)):
         rows.append(
-            f"| {name} | " + " | ".join(_fmt(r.indices.get(k)) for k in INDEX_NAMES)
-            + f" | {_fmt(act.get('peak_abs_U'))} | {r.status} |"
+            f"| {name} | " + " | ".join(output.cell(r.indices.get(k)) for k in INDEX_NAMES)
+            + f" | {output.cell(act.get('peak_abs_U'))} | {r.status} |"
         )  # fmt: skip
     diff = ", ".join(
         f"{k} {mj.indices[k] / an.indices[k] - 1:+.1%}"

@@ -11,10 +11,10 @@ from typing import Any
 
 from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.sweep.run import SweepWorkerLost
-from wmrsab.tune import output
-from wmrsab.tune.judge import Verdict, objective_names
+from wmrsab.tune import output, report
+from wmrsab.tune.judge import Verdict
 from wmrsab.tune.spec import TuneSpec, check_budget, load_spec
-from wmrsab.tune.study import RANDOM, TUNER, Candidate, Folder, Progress, evaluate, open_study, run_study
+from wmrsab.tune.study import RANDOM, TUNER, Candidate, Folder, Progress, best_value, evaluate, open_study, run_study
 from wmrsab.tune.verify import Check, select
 
 
@@ -103,17 +103,11 @@ def _run(spec: TuneSpec, out: Path, folder: Folder, workers: int, scheduler, pro
     best = next((c for c in checks if c.passed), None)
     random_best = math.nan
     if RANDOM in studies:
-        from wmrsab.tune.study import best_value
-
         random_best = best_value(studies[RANDOM].get_trials(deepcopy=False))
     outcome = Outcome(spec, frame, base, checks, best, random_best, time.perf_counter() - t0)
     if best is None:
-        from wmrsab.tune import report
-
         report.write_failure(outcome, out)
         raise NoFeasibleCandidate(_no_feasible(spec, frame, checks, out))
-    from wmrsab.tune import report
-
     report.write(outcome, out)
     return outcome
 
@@ -136,7 +130,3 @@ def _no_feasible(spec: TuneSpec, frame, checks: list[Check], out: Path) -> str:
         f"no feasible trial in {len(tuner)} (least violating: trial {int(row['trial'])}, {what}); "
         f"widen [search] or relax [constraints]; trials in {out / 'trials.parquet'}"
     )
-
-
-def objective_name(spec: TuneSpec) -> str:
-    return objective_names(spec)[0]

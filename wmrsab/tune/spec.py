@@ -135,13 +135,6 @@ class TuneSpec:
                 return False
         return True
 
-    def with_simulation(self, **changes: Any) -> TuneSpec:
-        """The same spec with [simulation] keys changed in every case (the refined re-run)."""
-        cases = tuple(
-            Case(c.label, replace(c.scenario, simulation=replace(c.scenario.simulation, **changes))) for c in self.cases
-        )
-        return replace(self, cases=cases)
-
 
 def _table(where: str, data: dict[str, Any], name: str, known: set[str]) -> dict[str, Any]:
     t = data.get(name, {})

@@ -6,9 +6,10 @@ DIR/journal.log     Optuna's journal: every trial, its parameters, values and ca
 DIR/.lock           one tune per folder
 
 Resuming: a trial that was asked but not told when the last process stopped (a kill, a dead
-worker) is run again under its own number with its own parameters; each batch's sampler is
-seeded from the spec's seed and the number of trials before it, so a resumed tune asks what an
-uninterrupted one would have asked.
+worker) is run again under its own number with its own parameters; the next batch is asked while
+the current one runs, always in the same state of the study, and each trial's sampler is seeded
+from the spec's seed and the trial's number, so a resumed tune asks what an uninterrupted one
+would have asked (see _Pipeline).
 """
 
 from __future__ import annotations
@@ -39,7 +40,9 @@ def _optuna():
     try:
         import optuna
     except ImportError:
-        raise WmrsabError('wmrsab tune needs Optuna: pip install "wmrsab[tune]"') from None
+        raise WmrsabError(
+            "wmrsab tune needs Optuna, a dependency of wmrsab: reinstall wmrsab (pip install optuna)"
+        ) from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     return optuna
 
@@ -49,12 +52,7 @@ class Folder:
 
     def __init__(self, out: Path, spec: TuneSpec) -> None:
         self.out = out
-        if out.exists() and not out.is_dir():
-            raise WmrsabError(f"--out {out}: is not a folder")
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise WmrsabError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+        folder.create(out)
         self._held = folder.lock(out, "tune")
         meta = out / "tune.json"
         if meta.exists():
@@ -119,7 +117,7 @@ def distributions(spec: TuneSpec) -> dict[str, Any]:
 
 
 def _constraints_of(trial) -> list[float]:
-    return list(trial.user_attrs.get("verdict", {}).get("violations", {}).values()) or [0.0]
+    return list(verdict_of(trial).get("violations", {}).values()) or [0.0]
 
 
 def sampler(spec: TuneSpec, kind: str, number: int):
@@ -169,15 +167,23 @@ def evaluate(
     """Each candidate's verdict as soon as all its cases have run (in whatever order they finish)."""
     from wmrsab.sweep.run import stream_rows
 
-    n = len(spec.cases)
     runs = case_runs(spec, cands)
     got: dict[int, dict[int, dict]] = {}
     for rows in stream_rows(_units(runs, workers if scheduler is None else 8), workers, scheduler):
-        for row in rows:
-            k, j = divmod(row["run"], n)
-            got.setdefault(k, {})[j] = row
-            if len(got[k]) == n:
-                yield cands[k], judge(spec, [got[k][i] for i in range(n)])
+        for k, verdict in judged(spec, rows, got):
+            yield cands[k], verdict
+
+
+def judged(spec: TuneSpec, rows: list[dict], got: dict[int, dict[int, dict]]) -> Iterator[tuple[int, Verdict]]:
+    """Add case rows (run id = candidate * cases + case) to got; yield each candidate they complete."""
+    n = len(spec.cases)
+    for row in rows:
+        k, j = divmod(row["run"], n)
+        cases = got.setdefault(k, {})
+        cases[j] = row
+        if len(cases) == n:
+            yield k, judge(spec, [cases[i] for i in range(n)])
+            del got[k]
 
 
 VERDICT = "verdict"  # the user attribute of a told trial: status, violations, objectives, case rows
@@ -259,15 +265,8 @@ class _Pipeline:
 
     def _collect(self, wanted: set[int]) -> None:
         """Run until every trial in wanted is judged; tell those, keep the others' verdicts."""
-        n = len(self.spec.cases)
         while not wanted <= set(self.ready):
-            for row in self.runner.next_done():
-                number, j = divmod(row["run"], n)
-                got = self.rows.setdefault(number, {})
-                got[j] = row
-                if len(got) == n:
-                    self.ready[number] = judge(self.spec, [got[i] for i in range(n)])
-                    del self.rows[number]
+            self.ready.update(judged(self.spec, self.runner.next_done(), self.rows))
         for number in sorted(wanted):
             _tell(self.study, self.storage, number, self.ready.pop(number))
 
