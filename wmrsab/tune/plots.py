@@ -27,6 +27,8 @@ def history(frame, name: str, base_value: float | None, base_label: str, path: P
         if len(f):
             n, best = _best_so_far(f, name)
             label = "tuner (TPE)" if kind == "tuner" else "random search, same budget"
+            if np.isnan(best).all():  # nothing to draw: say so rather than show an empty legend line
+                label += ": no feasible trial"
             ax.step(n, best, style, where="post", label=label)
             ok = f["status"] == "ok"
             ax.plot(f["trial"][ok] + 1, f[name][ok], ".", color=style[:2], alpha=0.25, ms=4)
