@@ -147,6 +147,9 @@ TABLE: tuple[Entry, ...] = (
             shapes=("waypoints",)),
     setting("closed", "reference", True, "-", "the waypoint path returns to its first point (and repeats)",
             type="bool", shapes=("waypoints",)),
+    setting("corner_deviation", "reference", 0.1, "m",
+            "largest distance by which the path cuts a corner of the waypoint polygon (a smooth blend, C^4)",
+            "positive", shapes=("waypoints",)),
     setting("path", "reference", "", "-", "CSV file with the header t,x,y (relative to the scenario file)",
             type="string", shapes=("file",)),
     # [disturbance]: (74)-(75), "about a quarter of the maximum amplitude" (README)

@@ -87,6 +87,39 @@ def _warn_if_infeasible(sc) -> None:
         )
 
 
+def _say_actuators(r, label: str = "") -> None:
+    """Peak demanded and applied |U| against U_max, and a warning line when the law asks for more."""
+    a = r.actuators()
+    print(
+        f"{label}peak |U| demanded {a['peak_abs_U']:.4g} V, applied {a['peak_abs_U_applied']:.4g} V; "
+        f"U_max = {a['U_max']:g} V"
+    )
+    if a["exceeds_U_max"]:
+        how = (
+            "clipped to +-U_max"
+            if r.scenario.simulation.saturation
+            else "applied as asked, as in the paper; simulation.saturation = true clips it"
+        )
+        print(
+            f"wmrsab: warning: {label}the law asks for up to {a['peak_abs_U']:.4g} V, more than U_max = "
+            f"{a['U_max']:g} V, for {a['time_above_U_max']:.3g} s of the run ({how})",
+            file=sys.stderr,
+        )
+
+
+def _say_reference(sc) -> None:
+    """Where a waypoint path starts and how far it cuts the polygon's corners."""
+    from wmrsab.reference import build
+
+    ref = build(sc)
+    if ref.shape == "waypoints":
+        x, y, th = ref.q0
+        print(
+            f"reference: waypoint path from ({x:.4g}, {y:.4g}) heading {th:.3f} rad, within "
+            f"{ref.max_deviation:.3g} m of the polygon (reference.corner_deviation = {sc.reference.corner_deviation:g} m)"
+        )
+
+
 def _check_out(path: Path) -> None:
     """An output folder that can be written, checked before any run starts (one line, exit 1)."""
     from wmrsab.errors import WmrsabError
@@ -114,15 +147,19 @@ def cmd_simulate(args) -> int:
         from wmrsab.mujoco.sim import run
 
         _warn_if_infeasible(sc)
+        _say_reference(sc)
         mj = run(sc)
         write_mujoco(mj, out)
         _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, MuJoCo plant", {"proposed": mj.indices})
+        _say_actuators(mj)
         print(f"{mj.status}: {mj.message}; largest wheel slip ratio {mj.extra['max_slip_ratio']:.3g}; wrote {out}")
         return 0 if mj.status == "ok" else 4
     _warn_if_infeasible(sc)
+    _say_reference(sc)
     r = simulate(sc)
     write_run(r, out)
     _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, {sc.simulation.variant} plant", {"proposed": r.indices})
+    _say_actuators(r)
     print(f"{r.status}: {r.message}; wrote {out}")
     return 0 if r.status == "ok" else 4
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,9 @@ PATH_SHAPES = ("lemniscate", "waypoints", "file")
 DATA_SHAPES = ("waypoints", "file")
 ND, PP_ORDER = 6, 5  # as in _driver.c: d = [x', y', x'', y'', x''', y'''], degree-4 pieces
 SPLINE_DEGREE = 5
-RESAMPLE_STEP = 0.05  # m: the arc-length spacing at which a waypoint path is resampled
+RESAMPLE_STEP = 0.05  # m: the arc-length spacing at which a waypoint path is resampled, at most
+BLEND_SAMPLES = 16  # and at least this many samples along the shortest corner blend
+DEVIATION_SLACK = 0.01  # the spline fit may add 1 % to the blend's own cut before it is reported
 FEASIBILITY_POINTS = 20_000  # at most this many points along the reference for its demands
 
 
@@ -36,6 +39,9 @@ class ReferenceData:
     q0: tuple[float, float, float]
     breaks: np.ndarray = field(default_factory=lambda: np.zeros(1))
     coefs: np.ndarray = field(default_factory=lambda: np.zeros((0, ND, PP_ORDER)))
+    max_deviation: float | None = None  # waypoints: the path's largest distance from the polygon, m
+    polygon: np.ndarray | None = None  # waypoints: the points as given; file: the CSV's (x, y) samples
+    closed: bool = False
 
     @property
     def n_pieces(self) -> int:
@@ -97,28 +103,25 @@ def _spline(s: np.ndarray, pts: np.ndarray, periodic: bool):
 
 
 def _waypoints(ref: Any, T: float) -> ReferenceData:
-    from scipy.interpolate import CubicSpline
+    from wmrsab.waypoints import blended, deviation
 
     pts = np.array(ref.points, float)
     where = "reference.points"
     if len(pts) < 3:
         raise ScenarioError(f"{where}: a waypoint path needs at least 3 points, got {len(pts)}")
-    if ref.closed:
-        pts = np.vstack([pts, pts[:1]])
-    seg = np.hypot(*np.diff(pts, axis=0).T)
+    ring = np.vstack([pts, pts[:1]]) if ref.closed else pts
+    seg = np.hypot(*np.diff(ring, axis=0).T)
     if np.any(seg <= 1e-9):
         k = int(np.argmax(seg <= 1e-9))
-        raise ScenarioError(f"{where}: points {k} and {k + 1} coincide")
-    # a C^2 path through the points, then resampled at equal arc length and fitted by a C^4 quintic
-    u = np.concatenate([[0.0], np.cumsum(seg)])
-    path = CubicSpline(u, pts, bc_type="periodic" if ref.closed else "not-a-knot")
-    fine = np.linspace(0.0, u[-1], 200 * len(u))
-    speed_u = np.hypot(*path(fine, 1).T)
-    arc = np.concatenate([[0.0], np.cumsum(0.5 * (speed_u[1:] + speed_u[:-1]) * np.diff(fine))])
-    length = float(arc[-1])
-    n = max(math.ceil(length / RESAMPLE_STEP), 4 * len(pts))
+        raise ScenarioError(f"{where}: points {k} and {(k + 1) % len(pts)} coincide")
+    # the polygon with blended corners (C^4, waypoints.py), sampled at equal arc length, fitted by a
+    # quintic spline: the compiled driver evaluates that spline's derivatives
+    path = blended(pts, ref.closed, ref.corner_deviation, where)
+    length = path.length
+    step = min(RESAMPLE_STEP, path.shortest_blend / BLEND_SAMPLES)
+    n = max(math.ceil(length / step), 4 * len(pts))
     s = np.linspace(0.0, length, n + 1)
-    samples = path(np.interp(s, arc, fine))
+    samples = path.at(s)
     if ref.closed:
         samples[-1] = samples[0]
     sx, sy = _spline(s, samples, periodic=ref.closed)
@@ -128,13 +131,22 @@ def _waypoints(ref: Any, T: float) -> ReferenceData:
             f"{where}: the open path is {length:.4g} m long but speed * T = {need:.4g} m (set closed = true, "
             "add points or lower reference.speed)"
         )
+    fine = np.linspace(0.0, length, 8 * n + 1)
+    gap = float(deviation(path.sides(), np.c_[sx(fine), sy(fine)]).max())
+    if gap > ref.corner_deviation * (1 + DEVIATION_SLACK):
+        warnings.warn(
+            f"{where}: the path leaves the polygon by up to {gap:.3g} m, more than reference.corner_deviation = "
+            f"{ref.corner_deviation:g} m",
+            RuntimeWarning,
+            stacklevel=3,
+        )
     laps = max(1, math.ceil(need / length + 1e-9) + 1) if ref.closed else 1
     parts = [_pieces(sx, sy, 0.0, length, scale=ref.speed, shift=lap * length / ref.speed) for lap in range(laps)]
     breaks = np.concatenate([b[:-1] for b, _ in parts] + [parts[-1][0][-1:]])
     coefs = np.concatenate([c for _, c in parts])
     d0 = np.array([float(sx(0.0, 1)), float(sy(0.0, 1))])
     q0 = (float(samples[0, 0]), float(samples[0, 1]), math.atan2(d0[1], d0[0]))
-    out = ReferenceData("waypoints", q0, breaks, coefs)
+    out = ReferenceData("waypoints", q0, breaks, coefs, max_deviation=gap, polygon=pts, closed=bool(ref.closed))
     _check_speed(out, T, where)
     return out
 
@@ -187,7 +199,7 @@ def _file(ref: Any, T: float) -> ReferenceData:
     breaks, coefs = _pieces(sx, sy, t[0], t[-1], scale=1.0, shift=t[0])
     d0 = np.array([float(sx(0.0, 1)), float(sy(0.0, 1))])
     q0 = (float(sx(0.0)), float(sy(0.0)), math.atan2(d0[1], d0[0]))
-    out = ReferenceData("file", q0, breaks, coefs)
+    out = ReferenceData("file", q0, breaks, coefs, polygon=arr[:, 1:])
     _check_speed(out, T, f"reference.path: {path}")
     return out
 

@@ -297,6 +297,19 @@ def non_default(sc: Any, sections: tuple[str, ...]) -> list[tuple[str, Any]]:
     return out
 
 
+def follows_paper_reference(sc: Any) -> bool:
+    """The paper's circle over the paper's horizon: what a "(Fig N)" or a printed value refers to."""
+    paper_T = _default(entry("simulation", "T"))
+    return not non_default(sc, ("reference",)) and paper_T == sc.simulation.T
+
+
+def is_paper_setup(sc: Any) -> bool:
+    """The paper's robot, motors, gains, reference, disturbance, start and horizon: the setting in
+    which a value printed in Tables 5 and 7 can be set beside a reproduced one."""
+    sections = ("robot", "motor", "gains", "reference", "disturbance", "initial", "asmdac", "asgrc")
+    return follows_paper_reference(sc) and not non_default(sc, sections)
+
+
 def undisturbed(sc: Any, scale: float = 0.0) -> Any:
     """sc with the disturbance amplitudes a1, b1, a2, b2 of (74)-(75) scaled (by 0: none at all)."""
     d = sc.disturbance

@@ -199,7 +199,7 @@ def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Sce
     sub = round(sim.sample / sim.h_max)
     per_call = max(1, CHUNK_STEPS // sub)
     blocks, times = [x0[None, :]], [np.array([0.0])]
-    status, message, x = "ok", "completed", x0
+    status, message, x, t_diverged = "ok", "completed", x0, math.nan
     for k0 in range(0, n_out, per_call):
         k1 = min(n_out, k0 + per_call)
         raw = eng.run_adaptive(variant, x, p, c, k0 * sim.sample, k1 - k0, sub, ref, a)
@@ -210,6 +210,7 @@ def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Sce
             status = "diverged"
             last = times[-1][-1] if len(times[-1]) else k0 * sim.sample
             message = f"diverged at t = {a.t_fail:.4g} s (non-finite or |state| > {BLOWUP:g}); series kept up to t = {last:.4g} s"
+            t_diverged = a.t_fail
             break
     if a.forced:
         message += (
@@ -222,6 +223,7 @@ def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Sce
         "steps_rejected": a.rejected,
         "steps_forced": a.forced,
         "h_smallest": a.h_smallest,
+        **({"t_diverged": t_diverged} if status != "ok" else {}),
     }
     return blocks, times, status, message, extra
 
@@ -250,9 +252,13 @@ def _run_fixed(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Scenar
             if not raw.completed:
                 status = "diverged"
                 last = times[-1][-1] if len(times[-1]) else tk
-                message = f"diverged at t = {tk + raw.bad_step * h:.4g} s (non-finite or |state| > {BLOWUP:g}); series kept up to t = {last:.4g} s"
+                t_diverged = tk + raw.bad_step * h
+                message = f"diverged at t = {t_diverged:.4g} s (non-finite or |state| > {BLOWUP:g}); series kept up to t = {last:.4g} s"
                 break
             steps += (len(raw.states) - 1) * sub
         if status != "ok":
             break
-    return blocks, times, status, message, {"integrator": "fixed", "steps_accepted": steps}
+    extra = {"integrator": "fixed", "steps_accepted": steps}
+    if status != "ok":
+        extra["t_diverged"] = t_diverged
+    return blocks, times, status, message, extra

@@ -45,8 +45,10 @@ def write_run(r: Result, out: Path) -> list[Path]:
     (out / "indices.json").write_text(json.dumps(summary(r), indent=1) + "\n")
     write_columns(r.to_columns(), out / "series.csv")
     slip = plots._series(
-        r, ["slip_ratio"], ["wheel slip ratio (-)"], out / "slip.png", "Wheel slip |r_w φ' - v| / |v| over time — MuJoCo plant",
-        hlines=(SLIP_FLAG,), hline_label="10 % (flagged in the report)",
+        r, ["slip_ratio"], ["wheel slip ratio (-)"], out / "slip.png",
+        "Wheel slip ratio |r_w φ' - v| / |v|, largest per sample interval — MuJoCo plant",
+        hlines=(SLIP_FLAG,), hline_label=f"ratio {SLIP_FLAG:g} (flagged in the report)",
+        line_label="slip ratio", robust=True,
     )  # fmt: skip
     return [out / "indices.json", out / "series.csv", *plots.paper_figures(r, out, plant="MuJoCo plant"), slip]
 
@@ -88,7 +90,7 @@ def section(out: Path, base: Scenario) -> str:
         mj_runs,
         [f"q(0) = [{q[0]:g}, {q[1]:g}, {q[2]:.3g}]" for q in FIG10_STARTS],
         out / "fig10_mujoco_paths.png",
-        "MuJoCo plant: four starts (Fig 10) — MuJoCo plant",
+        "Four starts on the MuJoCo plant (Fig 10)",
     )
     write_run(mj_runs[0], out / "main")
     frames = [Path(f) for f in mj_runs[0].extra["frames"]]

@@ -208,8 +208,8 @@ def run(
     rows: list[list[float]] = []
     J = np.zeros(4)
     prev_rates: np.ndarray | None = None
-    status, message = "ok", "completed"
-    slip_max, slip_now = 0.0, 0.0
+    status, message, t_diverged = "ok", "completed", math.nan
+    slip_window = 0.0
     for k in range(n_ctrl + 1):
         t = k * control_period
         yaw = _yaw(d.qpos[3:7])
@@ -249,10 +249,12 @@ def run(
                 if bad_qacc
                 else f"|U| = {np.max(np.abs(U_raw)):.3g} V demanded"
             )
-            status, message = "diverged", f"diverged at t = {t:.4g} s ({why})"
+            status, message, t_diverged = "diverged", f"diverged at t = {t:.4g} s ({why})", t
             break
         if k % every == 0:
-            rows.append([t, x, y, theta_unwrapped, *q_ref, *ep, *e, *edot, *U, *U_raw, *i_arm, v, w, h1, slip_now])
+            # the largest slip since the previous sample: the series, its plot and max_slip_ratio agree
+            rows.append([t, x, y, theta_unwrapped, *q_ref, *ep, *e, *edot, *U, *U_raw, *i_arm, v, w, h1, slip_window])
+            slip_window = 0.0
         if renderer is None and frames_at and frame_dir is not None:
             renderer = _renderer(mujoco, m)
         if renderer is not None and any(abs(t - ft) < control_period / 2 for ft in frames_at):
@@ -284,7 +286,7 @@ def run(
         wheel_v = rob.r_w * 0.5 * (d.qvel[jl] + d.qvel[jr])
         # wheel slip |r_w phi' - v| / |v| (undefined near standstill: 0 there)
         slip_now = abs(wheel_v - v_new) / abs(v_new) if abs(v_new) > 0.05 else 0.0
-        slip_max = max(slip_max, slip_now)
+        slip_window = max(slip_window, slip_now)
     names = [
         "t",
         "x",
@@ -311,10 +313,11 @@ def run(
         else dict.fromkeys(INDEX_NAMES, float("nan"))
     )
     extra = {
-        "max_slip_ratio": slip_max,
+        "max_slip_ratio": float(np.max(series["slip_ratio"])),
         "frames": [str(f) for f in frames],
         "mujoco": mujoco.__version__,
         "control_period": control_period,
+        **({"t_diverged": t_diverged} if status != "ok" else {}),
     }
     t_series = series.pop("t")
     return Result(

@@ -5,12 +5,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from wmrsab.result import Result
+from wmrsab.scenario import follows_paper_reference
 
 
 class Run(Protocol):
@@ -25,6 +26,18 @@ class Run(Protocol):
     def q_ref(self) -> np.ndarray: ...
 
     def __getitem__(self, name: str) -> np.ndarray: ...
+
+
+def stall_torque(motor) -> float:
+    """The largest wheel torque a motor gives at U_max (at rest, no back EMF): K_m U_max / (R_m r_g),
+    the torque plant's counterpart of +-U_max."""
+    return float(motor.K_m * motor.U_max / (motor.R_m * motor.r_g))
+
+
+def draw_limit(ax, limit: float, label: str) -> None:
+    """+-limit as red dashed lines, kept in view."""
+    for k, h in enumerate((limit, -limit)):
+        ax.axhline(h, color="r", ls="--", lw=0.8, label=label if k == 0 else None)
 
 
 def subplots(*grid: int, figsize: tuple[float, float], **kw):
@@ -57,6 +70,50 @@ def draw_reference(ax, r: Run) -> None:
         )  # fmt: skip
 
 
+MAX_FILE_MARKS = 60  # a logged path's samples drawn, at most
+
+
+def draw_waypoints(ax, r: Run) -> None:
+    """The data a path was made from: a waypoint polygon with its points, or a file's samples (thinned)."""
+    ref: Any = getattr(r, "reference", None)
+    pts = getattr(ref, "polygon", None)
+    if pts is None:
+        return
+    if ref.shape == "waypoints":
+        ring = np.vstack([pts, pts[:1]]) if ref.closed else pts
+        ax.plot(ring[:, 0], ring[:, 1], color="0.6", lw=0.8, zorder=2, label="waypoint polygon")
+        ax.plot(pts[:, 0], pts[:, 1], "D", color="0.3", ms=5, zorder=7, label="waypoints")
+    else:
+        step = max(1, math.ceil(len(pts) / MAX_FILE_MARKS))
+        ax.plot(pts[::step, 0], pts[::step, 1], ".", color="0.3", ms=4, zorder=7, label=f"file samples (1 in {step})")
+
+
+def set_path_axes(ax) -> None:
+    """Equal scales, unless the path is so elongated (a lane change) that they would hide its shape."""
+    ax.relim()
+    ax.autoscale_view()
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    wide, tall = x1 - x0, y1 - y0
+    if max(wide, tall) > ELONGATED * max(min(wide, tall), 1e-12):
+        ax.set_aspect("auto")
+        ax.text(0.99, 0.01, "axes not to scale", transform=ax.transAxes, fontsize=7, ha="right", va="bottom")
+    else:
+        ax.set_aspect("equal", adjustable="datalim")
+
+
+def keep_in_view(ax, settled: Sequence[Run], first: Run) -> None:
+    """Axes set by the reference and the completed runs: a diverged path leaves the view, not stretches it."""
+    xy = np.vstack([first.q_ref[:, :2], *[r.q[:, :2] for r in settled]])
+    xy = xy[np.all(np.isfinite(xy), axis=1)]
+    lo, hi = xy.min(0), xy.max(0)
+    pad = 0.08 * float(max(hi - lo)) or 1.0
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+
+
+ELONGATED = 4.0  # a path this many times longer than wide is drawn with unequal scales
+
+
 def draw_robot(ax, r: Run, label: str) -> None:
     """A robot path; a diverged run is drawn dotted and grey, its last finite point marked x."""
     q = r.q
@@ -65,10 +122,12 @@ def draw_robot(ax, r: Run, label: str) -> None:
     if why is None:
         (line,) = ax.plot(q[:, 0], q[:, 1], lw=1.2, label=label, zorder=4)
     else:
-        (line,) = ax.plot(q[ok, 0], q[ok, 1], ":", color="0.5", lw=1.2, label=f"{label}: DIVERGED", zorder=4)
         last = np.flatnonzero(ok)[-1]
+        t_div = getattr(r, "extra", {}).get("t_diverged", r.t[last])
+        (line,) = ax.plot(
+            q[ok, 0], q[ok, 1], ":", color="0.5", lw=1.2, label=f"{label}: DIVERGED at t = {t_div:.4g} s", zorder=4
+        )
         ax.plot(q[last, 0], q[last, 1], "rx", ms=9, mew=2, zorder=8)
-        ax.annotate(f"diverged, t = {r.t[last]:.3g} s", q[last, :2], fontsize=7, color="r", zorder=8)
     ax.plot(q[0, 0], q[0, 1], "o", ms=5, color=line.get_color(), zorder=5)
 
 
@@ -78,9 +137,12 @@ def path_xy(results: Sequence[Run], labels: Sequence[str], path: Path, title: st
     for r, lab in zip(results, labels):
         draw_robot(ax, r, lab)
     draw_reference(ax, results[0])
+    draw_waypoints(ax, results[0])
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_aspect("equal", adjustable="datalim")
+    set_path_axes(ax)
+    if any(_diverged(r) for r in results):
+        keep_in_view(ax, [r for r in results if _diverged(r) is None], results[0])
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best", framealpha=0.8)
     ax.set_title(title + "\n(o: robot start)", fontsize=10)
@@ -99,6 +161,8 @@ def _series(
     log: bool = False,
     zoom: float = 0.0,
     caption: str = "",
+    line_label: str = "",
+    robust: bool = False,
 ) -> Path:
     """Stacked time series; zoom > 0 adds a right column with the first `zoom` seconds, so that a
     start-up spike does not squash the rest (the left column is then scaled to t > zoom)."""
@@ -118,10 +182,12 @@ def _series(
                 ax.plot(r.t[rises + 1], y[rises + 1], "r.", ms=3, label=f"rises ({len(rises)})")
                 ax.legend(fontsize=7)
         else:
-            ax.plot(r.t, y, lw=1)
+            ax.plot(r.t, y, lw=1, label=line_label or None)
+            if robust:
+                clip_spikes(ax, r.t, y, hlines)
         for h in hlines:
             ax.axhline(h, color="r", ls="--", lw=0.8, label=hline_label if h == hlines[0] else None)
-        if hlines and hline_label:
+        if (hlines and hline_label) or line_label:
             ax.legend(fontsize=7, loc="upper right")
         if zoom > 0:
             late = y[(r.t > zoom) & np.isfinite(y)]
@@ -132,10 +198,11 @@ def _series(
                 ax.set_ylim(lo - pad, hi + pad)
             zx = axes[k, 1]
             early = r.t <= zoom
-            zx.plot(r.t[early], y[early], lw=1, color="C1")
+            zx.plot(r.t[early], y[early], lw=1)
             for h in hlines:
                 zx.axhline(h, color="r", ls="--", lw=0.8)
             zx.grid(alpha=0.3)
+            zx.set_ylabel(lab)
             if k == 0:
                 zx.set_title(f"first {zoom:g} s", fontsize=9)
         ax.set_ylabel(lab)
@@ -143,6 +210,9 @@ def _series(
     axes[-1, 0].set_xlabel("t (s)")
     if zoom > 0:
         axes[-1, 1].set_xlabel("t (s)")
+    if _diverged(r) is not None:
+        t_div = getattr(r, "extra", {}).get("t_diverged", r.t[-1])
+        title += f" — DIVERGED at t = {t_div:.4g} s"
     axes[0, 0].set_title(title + (f" (left: scaled to t > {zoom:g} s)" if zoom > 0 else ""), fontsize=10)
     if caption:
         fig.text(0.01, 0.005, caption, fontsize=7, ha="left", va="bottom")
@@ -150,18 +220,40 @@ def _series(
     return _save(fig, path)
 
 
+def clip_spikes(ax, t: np.ndarray, y: np.ndarray, hlines: Sequence[float]) -> None:
+    """A y range set by the bulk of the samples (99.5th percentile) when a few spikes would flatten
+    the rest; the largest value is then written on the axes."""
+    finite = np.abs(y[np.isfinite(y)])
+    if len(finite) < 20:
+        return
+    bulk = float(np.percentile(finite, 99.5))
+    peak = float(finite.max())
+    top = 1.3 * max([bulk, *np.abs(hlines)])
+    if peak > 2 * top:
+        ax.set_ylim(-0.05 * top if y.min() >= 0 else -top, top)
+        k = int(np.nanargmax(np.abs(y)))
+        ax.text(0.01, 0.95, f"peak {y[k]:.3g} at t = {t[k]:.4g} s (off scale)", transform=ax.transAxes,
+                fontsize=7, va="top", color="r")  # fmt: skip
+
+
 def paper_figures(r: Run, out: Path, prefix: str = "", plant: str = "") -> list[Path]:
     """Figs 4-7 analogues of one run; `plant` names the plant or variant in every title."""
     out.mkdir(parents=True, exist_ok=True)
     tag = f" — {plant}" if plant else ""
-    files = [path_xy([r], ["robot"], out / f"{prefix}fig4_path.png", f"Tracking performance (Fig 4){tag}")]
+    sc = getattr(r, "scenario", None)
+    paper = sc is not None and follows_paper_reference(sc)
+
+    def fig(n: int) -> str:
+        return f" (Fig {n})" if paper else ""
+
+    files = [path_xy([r], ["robot"], out / f"{prefix}fig4_path.png", f"Tracking performance{fig(4)}{tag}")]
     files.append(
         _series(
             r,
             ["e_p1", "e_p2", "e_p3"],
             ["e_p1 (m)", "e_p2 (m)", "e_p3 (rad)"],
             out / f"{prefix}fig5_posture_error.png",
-            f"Posture tracking error (17) (Fig 5){tag}",
+            f"Posture tracking error (17){fig(5)}{tag}",
             caption="e_p3 = theta_ref - theta as integrated (not wrapped to (-pi, pi]), as the index e2 of (78) uses it.",
         )
     )
@@ -171,7 +263,7 @@ def paper_figures(r: Run, out: Path, prefix: str = "", plant: str = "") -> list[
             ["e1", "e2", "edot1", "edot2"],
             ["e_1 (m)", "e_2 (rad)", "ė_1 (m/s)", "ė_2 (rad/s)"],
             out / f"{prefix}fig6_task_errors.png",
-            f"Task-space errors e, ė (Fig 6){tag}",
+            f"Task-space errors e, ė{fig(6)}{tag}",
             zoom=5.0,
         )
     )
@@ -182,10 +274,11 @@ def paper_figures(r: Run, out: Path, prefix: str = "", plant: str = "") -> list[
             ["U1", "U2"],
             ["U_1 left (V)", "U_2 right (V)"],
             out / f"{prefix}fig7_voltages.png",
-            f"Control efforts (63) (Fig 7){tag}",
+            f"Control efforts (63){fig(7)}{tag}",
             hlines=(umax, -umax) if umax else (),
             hline_label=f"±U_max = {umax:g} V" if umax else "",
             zoom=5.0,
+            robust=_diverged(r) is not None,
         )
     )
     return files
@@ -229,7 +322,8 @@ def comparison_figure(
     draw_robot(ax, proposed, "proposed (motor plant)")
     draw_robot(ax, other, f"{other_label} (torque plant)")
     draw_reference(ax, proposed)
-    ax.set_aspect("equal", adjustable="datalim")
+    draw_waypoints(ax, proposed)
+    set_path_axes(ax)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(alpha=0.3)
@@ -257,15 +351,19 @@ def comparison_figure(
                 axk.legend(fontsize=7)
             if k == len(names) - 1:
                 axk.set_xlabel("t (s)")
+    motor = proposed.scenario.motor  # type: ignore[attr-defined]
     axu = fig.add_subplot(grid[0:2, 3])
     for i in (1, 2):
         axu.plot(proposed.t, proposed[f"U{i}"], lw=1, label=f"U_{i}")
+    draw_limit(axu, motor.U_max, f"±U_max = {motor.U_max:g} V")
     axu.set_ylabel("proposed: U (V)")
     axu.grid(alpha=0.3)
     axu.legend(fontsize=7)
     axt = fig.add_subplot(grid[2:4, 3])
     for i in (1, 2):
         axt.plot(other.t, other[f"tau{i}"], lw=1, label=f"tau_{i}")
+    stall = stall_torque(motor)
+    draw_limit(axt, stall, f"± wheel torque at U_max, stalled = {stall:.3g} N m")
     axt.set_ylabel(f"{other_label}: wheel torque (N m)")
     axt.set_xlabel("t (s)")
     axt.grid(alpha=0.3)
