@@ -45,7 +45,8 @@ def _blend_shape(phi: float) -> tuple[float, float]:
     mid = _unit_blend(phi, np.linspace(0.0, 1.0, 401))
     corner = np.array([a, 0.0])
     out_dir = np.array([np.cos(phi), np.sin(phi)])
-    gap = np.minimum(np.abs(mid[:, 1]), np.abs(np.cross(out_dir, mid - corner)))
+    rel = mid - corner
+    gap = np.minimum(np.abs(mid[:, 1]), np.abs(out_dir[0] * rel[:, 1] - out_dir[1] * rel[:, 0]))
     return a, float(gap.max())
 
 
@@ -120,8 +121,7 @@ def blended(points: np.ndarray, closed: bool, corner_deviation: float, where: st
     most; a side shared by two corners gives each at most half its length."""
     pts = np.asarray(points, float)
     n = len(pts)
-    nxt = np.roll(pts, -1, axis=0) if closed else pts[1:]
-    side_vec = (nxt - pts)[: n if closed else n - 1]
+    side_vec = np.roll(pts, -1, axis=0) - pts if closed else np.diff(pts, axis=0)
     side_len = np.hypot(*side_vec.T)
     side_dir = np.arctan2(side_vec[:, 1], side_vec[:, 0])
     # corner k sits between side k - 1 and side k

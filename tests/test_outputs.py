@@ -1,0 +1,135 @@
+"""Outputs a reviewer can trust (issue 21): paths inside their waypoints, U_max on screen and on
+every voltage panel, figures that say what they show."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import wmrsab
+from wmrsab import reference
+from wmrsab.errors import ScenarioError
+from wmrsab.reference import build, trajectory
+from wmrsab.report import plots
+
+ROOM = [[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]]
+
+
+def _cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "wmrsab.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def _room(**keys):
+    return wmrsab.paper_scenario(reference={"shape": "waypoints", "points": ROOM, **keys})
+
+
+@pytest.mark.parametrize("bound", [0.05, 0.1, 0.3])
+def test_a_room_path_stays_inside_the_room_and_within_its_corner_bound(bound):
+    sc = _room(corner_deviation=bound)
+    ref = build(sc)
+    q, _ = trajectory(sc, ref, 0.01, 10_000)
+    x, y = q[:, 0], q[:, 1]
+    # inside the rectangle (a mm of integration error aside), and its distance to the nearest wall
+    # never more than the bound
+    assert x.min() > -1e-3 and x.max() < 4 + 1e-3 and y.min() > -1e-3 and y.max() < 3 + 1e-3
+    to_wall = np.minimum.reduce([np.abs(x), np.abs(4 - x), np.abs(y), np.abs(3 - y)])
+    assert to_wall.max() <= bound * 1.01
+    # the corners are cut by close to the bound, unless a side is too short for a blend that long
+    # (0.3 m: a 3 m side gives each of its corners 1.5 m)
+    assert to_wall.max() > 0.9 * bound if bound < 0.3 else to_wall.max() < 0.9 * bound
+    assert ref.max_deviation == pytest.approx(to_wall.max(), rel=0.02)
+
+
+def test_a_closed_path_starts_on_its_first_side_heading_along_it():
+    x0, y0, th0 = build(_room()).q0
+    assert 0 < x0 < 4 and abs(y0) < 1e-9 and abs(th0) < 1e-4
+
+
+def test_an_open_path_starts_at_its_first_point_heading_along_the_first_side():
+    pts = [[0.0, 0.0], [12.0, 5.0], [12.0, 20.0], [30.0, 20.0]]
+    sc = wmrsab.paper_scenario(reference={"shape": "waypoints", "points": pts, "closed": False})
+    x0, y0, th0 = build(sc).q0
+    assert math.hypot(x0, y0) < 1e-9 and th0 == pytest.approx(math.atan2(5, 12), abs=1e-4)
+
+
+def test_a_path_leaving_its_bound_is_one_warning_line(monkeypatch):
+    # mutation: the fit's allowed slack made negative, so the measured deviation is "too large"
+    monkeypatch.setattr(reference, "DEVIATION_SLACK", -0.5)
+    with pytest.warns(RuntimeWarning, match=r"leaves the polygon by up to .* reference.corner_deviation = 0.1 m"):
+        build(_room())
+
+
+def test_a_path_that_turns_back_is_refused_naming_the_point():
+    sc = wmrsab.paper_scenario(
+        reference={"shape": "waypoints", "points": [[0, 0], [20, 0], [0, 0.1]], "closed": False}
+    )
+    with pytest.raises(ScenarioError, match=r"reference.points: the path turns back by 179.7 deg at point 1"):
+        build(sc)
+
+
+def test_simulate_prints_the_voltage_demand_against_U_max(tmp_path):
+    # the start of (76) that asks for the most (about 206 V), over 10 s
+    scenario = tmp_path / "short.toml"
+    scenario.write_text("[simulation]\nT = 10.0\n")
+    proc = _cli("simulate", "--scenario", str(scenario), "--ic", "4", "-3", "1.5707963", "--out", str(tmp_path / "o"))
+    assert proc.returncode == 0, proc.stderr
+    (line,) = [ln for ln in proc.stdout.splitlines() if ln.startswith("peak |U|")]
+    demanded = float(line.split("demanded ")[1].split(" V")[0])
+    assert demanded > 100 and "U_max = 40 V" in line
+    (warning,) = [ln for ln in proc.stderr.splitlines() if "the law asks for up to" in ln]
+    assert f"{demanded:.4g} V" in warning and "applied as asked" in warning
+
+
+def test_a_run_within_U_max_prints_no_warning(tmp_path):
+    scenario = tmp_path / "calm.toml"
+    scenario.write_text(
+        '[reference]\nshape = "line"\nq0 = [0, 0, 0]\n[initial]\nq = [0, 0, 0]\n[simulation]\nT = 5.0\n'
+        "[disturbance]\na1 = 0\nb1 = 0\na2 = 0\nb2 = 0\n"
+    )
+    proc = _cli("simulate", "--scenario", str(scenario), "--out", str(tmp_path / "out"))
+    assert proc.returncode == 0, proc.stderr
+    assert "peak |U| demanded" in proc.stdout and "warning" not in proc.stderr
+
+
+@pytest.fixture
+def drawn(monkeypatch):
+    """The figures the plot functions save, kept for inspection."""
+    figures: dict[str, object] = {}
+    save = plots._save
+
+    def keep(fig, path):
+        figures[path.name] = fig
+        return save(fig, path)
+
+    monkeypatch.setattr(plots, "_save", keep)
+    return figures
+
+
+def _labels(ax) -> list[str]:
+    return [h.get_label() for h in ax.get_legend_handles_labels()[0]]
+
+
+def test_path_figures_draw_the_waypoints_and_cite_the_paper_only_for_its_circle(drawn, tmp_path):
+    sc = _room()
+    short = wmrsab.with_changes(sc, {"simulation": {"T": 5.0}})
+    plots.paper_figures(wmrsab.simulate(short), tmp_path / "room")
+    ax = drawn["fig4_path.png"].axes[0]
+    assert "waypoints" in _labels(ax) and "waypoint polygon" in _labels(ax)
+    assert "(Fig" not in ax.get_title()
+    paper = wmrsab.simulate(wmrsab.paper_scenario())
+    plots.paper_figures(paper, tmp_path / "paper")
+    assert "(Fig 4)" in drawn["fig4_path.png"].axes[0].get_title()
+
+
+def test_every_voltage_panel_draws_plus_minus_U_max(drawn, tmp_path):
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation={"T": 12.0}))
+    plots.paper_figures(r, tmp_path)
+    fig = drawn["fig7_voltages.png"]
+    for ax in fig.axes:  # the left panels and the zoomed right ones
+        levels = sorted(round(float(line.get_ydata()[0]), 9) for line in ax.get_lines() if line.get_linestyle() == "--")
+        assert levels == [-40.0, 40.0], ax.get_ylabel()
+        assert ax.get_ylabel(), "every panel names its quantity"
