@@ -133,3 +133,24 @@ def test_every_voltage_panel_draws_plus_minus_U_max(drawn, tmp_path):
         levels = sorted(round(float(line.get_ydata()[0]), 9) for line in ax.get_lines() if line.get_linestyle() == "--")
         assert levels == [-40.0, 40.0], ax.get_ylabel()
         assert ax.get_ylabel(), "every panel names its quantity"
+
+
+def test_wrapped_e2_agrees_with_78_when_the_heading_never_wraps():
+    r = wmrsab.simulate(wmrsab.paper_scenario(ic=(1.0, -1.0, math.pi / 2)))  # e_p3 stays within (-pi, pi]
+    assert r.turns_off == 0 and np.max(np.abs(r["e_p3"])) < math.pi
+    # the compiled running integral against the trapezoidal rule at the 0.05 s samples
+    assert r.indices["e2_wrapped"] == pytest.approx(r.indices["e2"], rel=2e-3)
+
+
+def test_a_robot_settled_a_turn_off_is_flagged_with_e2_wrapped_beside_78(tmp_path):
+    from wmrsab.sweep.run import row_of
+
+    r = wmrsab.simulate(wmrsab.paper_scenario(ic=(0.0, 8.0, math.pi / 2)))
+    assert r.status == "ok" and r.turns_off == 1
+    assert r.indices["e2"] > 30 and r.indices["e2_wrapped"] < 2
+    row = row_of(0, r)
+    assert row["turns_off"] == 1 and row["e2_wrapped"] == r.indices["e2_wrapped"]
+    proc = _cli("simulate", "--ic", "0", "8", "1.5707963", "--out", str(tmp_path / "o"))
+    assert "e2 wrapped" in proc.stdout
+    (line,) = [ln for ln in proc.stderr.splitlines() if "turn(s) off" in ln]
+    assert "+1 turn(s)" in line and "wrapped to (-pi, pi]" in line

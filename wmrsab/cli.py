@@ -17,17 +17,31 @@ def _table(title: str, rows: Mapping[str, Mapping[str, float | None]]) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    from wmrsab.report.output import index_cell
+    from wmrsab.result import INDEX_NAMES, WRAPPED_E2
+
     tab = Table(title=title)
     tab.add_column("run")
-    from wmrsab.result import INDEX_NAMES
-
-    for k in INDEX_NAMES:
-        tab.add_column(k, justify="right")
+    names = list(INDEX_NAMES)
+    if any(WRAPPED_E2 in idx for idx in rows.values()):
+        names.insert(2, WRAPPED_E2)  # beside (78): the same integral of the heading error wrapped
+    for k in names:
+        tab.add_column("e2 wrapped" if k == WRAPPED_E2 else k, justify="right")
     for name, idx in rows.items():
-        from wmrsab.report.output import index_cell
-
-        tab.add_row(name, *(index_cell(idx.get(k)) for k in INDEX_NAMES))
+        tab.add_row(name, *(index_cell(idx.get(k)) for k in names))
     Console().print(tab)
+
+
+def _say_turns(r) -> None:
+    """A warning line for a run that settled whole turns off the reference heading."""
+    k = r.turns_off
+    if k and r.status == "ok":
+        print(
+            f"wmrsab: warning: the robot settled {k:+d} turn(s) off the reference heading: e2 (78), which "
+            f"integrates e_p3 unwrapped, is {r.indices['e2']:.4g}; wrapped to (-pi, pi] it is "
+            f"{r.indices['e2_wrapped']:.4g}",
+            file=sys.stderr,
+        )
 
 
 def _scenario(args):
@@ -152,6 +166,7 @@ def cmd_simulate(args) -> int:
         write_mujoco(mj, out)
         _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, MuJoCo plant", {"proposed": mj.indices})
         _say_actuators(mj)
+        _say_turns(mj)
         print(f"{mj.status}: {mj.message}; largest wheel slip ratio {mj.extra['max_slip_ratio']:.3g}; wrote {out}")
         return 0 if mj.status == "ok" else 4
     _warn_if_infeasible(sc)
@@ -160,6 +175,7 @@ def cmd_simulate(args) -> int:
     write_run(r, out)
     _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, {sc.simulation.variant} plant", {"proposed": r.indices})
     _say_actuators(r)
+    _say_turns(r)
     print(f"{r.status}: {r.message}; wrote {out}")
     return 0 if r.status == "ok" else 4
 

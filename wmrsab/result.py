@@ -12,6 +12,26 @@ import numpy as np
 
 BLOWUP = 1e9  # a state beyond this magnitude counts as diverged (as in the compiled driver)
 INDEX_NAMES = ("e1", "e2", "e3", "e4")
+WRAPPED_E2 = "e2_wrapped"  # (78) with e_p3 wrapped to (-pi, pi], at the output samples
+
+
+def wrap(angle: np.ndarray) -> np.ndarray:
+    """An angle wrapped to (-pi, pi]."""
+    return np.angle(np.exp(1j * np.asarray(angle, float)))
+
+
+def wrapped_e2(t: np.ndarray, e_p3: np.ndarray, T: float) -> float:
+    """(78) of the wrapped heading error, by the trapezoidal rule at the output samples. (78) as
+    printed integrates e_p3 as the loop integrates it (unwrapped), and the paper's numbers need
+    that; a robot that settles a whole turn off then has a large e2 but tracks as well, since the
+    law (22) depends on sin(e_p3) only."""
+    return float(np.trapezoid(wrap(e_p3) ** 2, t) / T)
+
+
+def turns_off(e_p3: np.ndarray) -> int:
+    """The whole turns between the robot's integrated heading and the reference's at the end of a run."""
+    last = float(e_p3[-1])
+    return round(last / (2 * np.pi)) if np.isfinite(last) else 0
 
 
 class Status(StrEnum):
@@ -55,6 +75,12 @@ class Result:
     reference: Any = None
     extra: dict[str, Any] = field(default_factory=dict)
     state_names: tuple[str, ...] = ()  # the integrated states among the columns, in their order
+
+    @property
+    def turns_off(self) -> int:
+        """Whole turns between the robot's heading and the reference's at the end: nonzero for a robot
+        that settled a multiple of 2 pi off (e2 (78) then counts (2 pi k)^2 for it)."""
+        return turns_off(self["e_p3"])
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:

@@ -13,7 +13,17 @@ from wmrsab._runtime.generated import Model, load_model
 from wmrsab.errors import StaleGeneratedCode
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference
-from wmrsab.result import BLOWUP, INDEX_NAMES, INDEX_STATES, Result, Status, from_arrays, indices_from_states
+from wmrsab.result import (
+    BLOWUP,
+    INDEX_NAMES,
+    INDEX_STATES,
+    WRAPPED_E2,
+    Result,
+    Status,
+    from_arrays,
+    indices_from_states,
+    wrapped_e2,
+)
 from wmrsab.scenario import Scenario, check_size, entries
 
 
@@ -151,6 +161,8 @@ def _simulate(sc: Scenario, backend: str, ref: ReferenceData) -> Result:
     indices = (
         indices_from_states(states, model.state, sim.T) if status == "ok" else dict.fromkeys(INDEX_NAMES, math.nan)
     )
+    e_p3 = outputs[:, model.outputs.index("e_p3")]
+    indices[WRAPPED_E2] = wrapped_e2(t, e_p3, sim.T) if status == "ok" else math.nan
     return from_arrays(
         sc, t, states, model.state, outputs, model.outputs, Status(status), message,
         indices=indices, engine=eng.name, reference=ref, plant=f"analytic ({variant})", extra=extra,

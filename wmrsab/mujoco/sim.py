@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from wmrsab.errors import ScenarioError, WmrsabError
-from wmrsab.result import INDEX_NAMES, Result, Status
+from wmrsab.result import INDEX_NAMES, WRAPPED_E2, Result, Status, wrapped_e2
 from wmrsab.scenario import Scenario
 
 CONTROL_PERIOD = 0.002
@@ -312,6 +312,7 @@ def run(
         if status == "ok"
         else dict.fromkeys(INDEX_NAMES, float("nan"))
     )
+    indices[WRAPPED_E2] = wrapped_e2(series["t"], series["e_p3"], T_done) if status == "ok" else float("nan")
     extra = {
         "max_slip_ratio": float(np.max(series["slip_ratio"])),
         "frames": [str(f) for f in frames],

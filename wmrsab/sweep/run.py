@@ -20,7 +20,7 @@ import numpy as np
 
 from wmrsab import folder
 from wmrsab.errors import ScenarioError
-from wmrsab.result import INDEX_NAMES
+from wmrsab.result import INDEX_NAMES, WRAPPED_E2
 from wmrsab.scenario import Scenario
 from wmrsab.sweep.spec import Sweep
 from wmrsab.sweep.workers import Runner, SweepWorkerLost
@@ -53,6 +53,8 @@ def row_of(run: int, r: Any) -> dict[str, Any]:
     return {
         "run": run,
         **{k: r.indices[k] for k in INDICES},
+        WRAPPED_E2: r.indices[WRAPPED_E2],
+        "turns_off": r.turns_off,  # nonzero: settled whole turns off, e2 counts (2 pi k)^2 for it
         "status": r.status,  # ok | diverged; exceeding U_max is its own column
         "exceeds_U_max": act["exceeds_U_max"],
         "peak_abs_U": act["peak_abs_U"],
