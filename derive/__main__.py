@@ -17,6 +17,7 @@ from pathlib import Path
 
 from derive import emit
 from derive.parameters import UndeclaredSymbol
+from derive.series import UndocumentedSeries
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -82,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             _, failures = emit.write_all(Path(tmp))
             stale = _differing(Path(tmp), args.out)
-    except (emit.DeriveError, UndeclaredSymbol) as exc:
+    except (emit.DeriveError, UndeclaredSymbol, UndocumentedSeries) as exc:
         print(f"derive: error: {exc}", file=sys.stderr)
         return 2
     if failures:

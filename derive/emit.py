@@ -23,10 +23,19 @@ from derive.integrator import BLOCK, COEFFICIENTS, etdrk4_step, linear_part
 from derive.loop_checks import loop_rows
 from derive.parameters import TABLE, declared, ordered
 from derive.parameters import markdown as parameters_markdown
+from derive.series import MUJOCO_EXTRA, documented
 
 DERIVE_DIR = Path(__file__).resolve().parent
 C_NAME = "wmrsab_model"
 VARIANTS = ("derived", "printed")
+
+
+def _series_names(comparison_loops) -> list[str]:
+    """Every column a run can write: t, the states and outputs of every loop, MuJoCo's extras."""
+    names = ["t", *CL.STATE_NAMES, *CL.OUTPUT_NAMES]
+    for cl in comparison_loops:
+        names += [str(v) for v in cl.state] + list(cl.output_names)
+    return list(dict.fromkeys(names + list(MUJOCO_EXTRA)))
 
 
 class DeriveError(Exception):
@@ -272,6 +281,7 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
             }
             for cl in comparison.loops()
         },
+        "series": documented(_series_names(comparison.loops())),
         "step_coefficients": list(COEFFICIENTS),
         "max_taylor_orders": list(sab.MAX_ORDERS),
         "default_taylor_orders": list(sab.DEFAULT_ORDERS),

@@ -64,9 +64,7 @@ def test_a_path_leaving_its_bound_is_one_warning_line(monkeypatch):
 
 
 def test_a_path_that_turns_back_is_refused_naming_the_point():
-    sc = wmrsab.paper_scenario(
-        reference={"shape": "waypoints", "points": [[0, 0], [20, 0], [0, 0.1]], "closed": False}
-    )
+    sc = wmrsab.paper_scenario(reference={"shape": "waypoints", "points": [[0, 0], [20, 0], [0, 0.1]], "closed": False})
     with pytest.raises(ScenarioError, match=r"reference.points: the path turns back by 179.7 deg at point 1"):
         build(sc)
 
@@ -154,3 +152,61 @@ def test_a_robot_settled_a_turn_off_is_flagged_with_e2_wrapped_beside_78(tmp_pat
     assert "e2 wrapped" in proc.stdout
     (line,) = [ln for ln in proc.stderr.splitlines() if "turn(s) off" in ln]
     assert "+1 turn(s)" in line and "wrapped to (-pi, pi]" in line
+
+
+def test_a_run_folder_loads_back_and_redraws(tmp_path):
+    import json
+
+    from wmrsab.report.output import write_run
+
+    sc = wmrsab.paper_scenario(simulation={"T": 10.0})
+    r = wmrsab.simulate(sc)
+    write_run(r, tmp_path / "run", figures=False)
+    back = wmrsab.Result.load(str(tmp_path / "run"))
+    assert back.scenario == sc and back.status == r.status
+    assert back.indices == pytest.approx(r.indices, rel=1e-9)
+    for name in r.series_names:
+        np.testing.assert_allclose(back[name], r[name], rtol=1e-9, atol=1e-12, err_msg=name)
+    np.testing.assert_allclose(back.states, r.states, rtol=1e-9, atol=1e-12)
+    files = back.plot(str(tmp_path / "again"))  # a str is a folder as well as a Path
+    assert {f.name for f in files} >= {"fig4_path.png", "fig7_voltages.png", "H_vs_estimate.png"}
+    # every column of series.csv has a unit and a meaning
+    docs = json.loads((tmp_path / "run" / "columns.json").read_text())
+    header = (tmp_path / "run" / "series.csv").read_text().splitlines()[0].split(",")
+    assert list(docs) == header and docs["t"]["unit"] == "s" and docs["U1"]["unit"] == "V"
+    assert all(d["unit"] and d["meaning"] for d in docs.values())
+
+
+def test_wmrsab_plot_redraws_a_folder_and_refuses_one_that_is_not_a_run(tmp_path):
+    proc = _cli("simulate", "--out", str(tmp_path / "run"))
+    assert proc.returncode == 0, proc.stderr
+    proc = _cli("plot", str(tmp_path / "run"), "--out", str(tmp_path / "figs"))
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "figs" / "fig4_path.png").is_file()
+    proc = _cli("plot", str(tmp_path))
+    assert proc.returncode == 1 and proc.stderr.strip().splitlines() == [
+        f"wmrsab: error: {tmp_path}: not a run folder (no series.csv, indices.json, scenario.json)"
+    ]
+
+
+def test_simulate_into_a_closed_pipe_ends_quietly(tmp_path):
+    proc = subprocess.run(
+        f"{sys.executable} -m wmrsab.cli simulate --out {tmp_path / 'o'} | head -1",
+        shell=True, capture_output=True, text=True,
+    )  # fmt: skip
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+    assert (tmp_path / "o" / "series.csv").is_file()
+
+
+def test_compare_json_on_another_reference_prints_no_paper_values_and_writes_no_folder(tmp_path):
+    import json
+
+    scenario = tmp_path / "eight.toml"
+    scenario.write_text('[reference]\nshape = "lemniscate"\n[initial]\nq = [-0.5, -0.5, 0.0]\n[simulation]\nT = 10.0\n')
+    proc = _cli("compare", "--scenario", str(scenario), "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    body = json.loads(proc.stdout)  # strict JSON: no NaN
+    assert "printed" not in body and "ratio" not in body and set(body) == {"table5", "table7"}
+    assert not (tmp_path / "wmrsab-compare").exists()
+    proc = _cli("compare", "--scenario", str(scenario), "--out", str(tmp_path / "c"), cwd=tmp_path)
+    assert "(printed)" not in proc.stdout and "peak |U| demanded" in proc.stdout

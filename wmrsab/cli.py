@@ -192,32 +192,56 @@ def cmd_reproduce(args) -> int:
 def cmd_compare(args) -> int:
     import json
 
+    import numpy as np
+
     from wmrsab.compare import compare
     from wmrsab.compare import report as compare_report
+    from wmrsab.scenario import is_paper_setup
 
     sc = _scenario(args)
-    _check_out(Path(args.out))
+    # --json alone prints and writes nothing else; a folder only when --out is given (or no --json)
+    out = Path(args.out) if args.out else (None if args.json else Path("wmrsab-compare"))
+    if out is not None:
+        _check_out(out)
     tick = None if args.json else (lambda what: print(f"running {what} ...", file=sys.stderr))
     c = compare(sc, progress=tick)
-    out = Path(args.out)
-    compare_report.write(c, out)
+    if out is not None:
+        compare_report.write(c, out)
     from wmrsab.report.paper_check import PRINTED, ratios
 
     t = c.tables()
+    paper = is_paper_setup(sc)  # the printed values belong to the paper's scenario only
     if args.json:
-        print(json.dumps({**t, "printed": PRINTED, "ratio": ratios(t)}))
+        print(json.dumps({**t, **({"printed": PRINTED, "ratio": ratios(t)} if paper else {})}, allow_nan=False))
         return 0
-    printed = {f"{k} (printed)": v for k, v in PRINTED["table5"].items()}
-    _table(
-        "Table 5: proposed vs ASMDAC (torque plant), main start",
-        {"proposed": t["table5"]["proposed"], "ASMDAC": t["table5"]["ASMDAC"], **printed},
-    )
-    printed = {f"{k} (printed)": v for k, v in PRINTED["table7"].items()}
-    _table(
-        "Table 7: proposed vs ASGRC (torque plant), start [1, -1, pi/2]",
-        {"proposed": t["table7"]["proposed"], "ASGRC": t["table7"]["ASGRC"], **printed},
-    )
-    print(f"wrote {out}/comparison.json, fig11_asmdac.png, fig12_asgrc.png")
+    for tab, other, title in (
+        ("table5", "ASMDAC", "Table 5: proposed vs ASMDAC (torque plant), main start"),
+        ("table7", "ASGRC", "Table 7: proposed vs ASGRC (torque plant), start [1, -1, pi/2]"),
+    ):
+        printed = {f"{k} (printed)": v for k, v in PRINTED[tab].items()} if paper else {}
+        _table(
+            title if paper else title.split(": ", 1)[1],
+            {"proposed": t[tab]["proposed"], other: t[tab][other], **printed},
+        )
+    for name, r in (("proposed, main start", c.proposed_main), ("proposed, start [1, -1, pi/2]", c.proposed_near)):
+        _say_actuators(r, f"{name}: ")
+    for name, r in (("ASMDAC", c.asmdac), ("ASGRC", c.asgrc)):
+        print(f"{name}: peak |tau| {float(np.nanmax(np.abs(np.c_[r['tau1'], r['tau2']]))):.4g} N m (torque plant)")
+    if not paper:
+        print("(no printed values: the scenario is not the paper's, so Tables 5 and 7 do not apply)")
+    if out is not None:
+        print(f"wrote {out}/comparison.json, fig11_asmdac.png, fig12_asgrc.png")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from wmrsab.result import Result
+
+    r = Result.load(args.folder)
+    out = Path(args.out) if args.out else Path(args.folder)
+    _check_out(out)
+    for f in r.plot(out):
+        print(f"wrote {f}")
     return 0
 
 
@@ -346,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_reproduce)
     c = sub.add_parser("compare", help="Tables 5 and 7, Figs 11 and 12: proposed vs ASMDAC and ASGRC")
     c.add_argument("--scenario", type=Path, help="scenario TOML for the shared robot, reference and disturbance")
-    c.add_argument("--out", default="wmrsab-compare", help="output folder (default: wmrsab-compare)")
+    c.add_argument("--out", help="output folder (default: wmrsab-compare; with --json: none unless given)")
     c.add_argument("--json", action="store_true", help="print the two tables as one JSON object to stdout")
     c.set_defaults(func=cmd_compare, ic=None)
     w = sub.add_parser(
@@ -366,6 +390,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://127.0.0.1:8786")
     t.add_argument("--allow-large", action="store_true", help="lift the limits on runs, steps and stored samples")
     t.set_defaults(func=cmd_tune)
+    pl = sub.add_parser("plot", help="redraw the figures of a run folder written by simulate")
+    pl.add_argument(
+        "folder", type=Path, help="a folder written by wmrsab simulate (series.csv, indices.json, scenario.json)"
+    )
+    pl.add_argument("--out", type=Path, help="where to draw them (default: the run folder itself)")
+    pl.set_defaults(func=cmd_plot)
     return ap
 
 
@@ -406,6 +436,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("wmrsab: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader (e.g. `| head`) stopped reading: quietly, with stdout pointed at nothing so
+        # that the interpreter's own flush at exit does not fail again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

@@ -150,10 +150,20 @@ class Result:
             out["rho"] = list(self.scenario.gains.rho)
         return out
 
-    def plot(self, out: Path) -> list[Path]:
-        """The paper's figures of this run (Figs 4-7, and the diagnostics where they apply)."""
+    @classmethod
+    def load(cls, folder: str | Path) -> Result:
+        """A run folder written by `wmrsab simulate` (series.csv, indices.json, scenario.json) read back."""
+        from wmrsab.run_folder import load_run
+
+        return load_run(folder)
+
+    def plot(self, out: str | Path) -> list[Path]:
+        """Draw the paper's figures of this run (Figs 4-7 analogues, and for the proposed law on the
+        analytic plant also the Lyapunov functions and H against its estimate) as PNG files into the
+        folder `out` (created); returns their paths."""
         from wmrsab.report import plots
 
+        out = Path(out)
         if "H_hat1" in self.columns:
             return plots.figures(self, out, plant=self.plant)  # type: ignore[arg-type]
         return plots.paper_figures(self, out, plant=self.plant)

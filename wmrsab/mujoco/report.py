@@ -43,6 +43,7 @@ def summary(r: Result) -> dict:
 def write_run(r: Result, out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "indices.json").write_text(json.dumps(summary(r), indent=1) + "\n")
+    (out / "scenario.json").write_text(json.dumps(r.scenario.to_dict(), indent=1) + "\n")
     write_columns(r.to_columns(), out / "series.csv")
     slip = plots._series(
         r, ["slip_ratio"], ["wheel slip ratio (-)"], out / "slip.png",
@@ -50,7 +51,8 @@ def write_run(r: Result, out: Path) -> list[Path]:
         hlines=(SLIP_FLAG,), hline_label=f"ratio {SLIP_FLAG:g} (flagged in the report)",
         line_label="slip ratio", robust=True,
     )  # fmt: skip
-    return [out / "indices.json", out / "series.csv", *plots.paper_figures(r, out, plant="MuJoCo plant"), slip]
+    return [out / "indices.json", out / "scenario.json", out / "series.csv",
+            *plots.paper_figures(r, out, plant="MuJoCo plant"), slip]  # fmt: skip
 
 
 def contact_sheet(frames: list[Path], times: tuple[float, ...], path: Path) -> Path:

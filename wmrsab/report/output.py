@@ -34,11 +34,27 @@ def write_series(r: Result, path: Path) -> Path:
 
 
 def write_columns(cols: dict[str, np.ndarray], path: Path) -> Path:
-    """Named equal-length series as one CSV with a header row."""
+    """Named equal-length series as one CSV with a header row, and beside it columns.json: the unit
+    and meaning of each column (from generated/model.json)."""
     np.savetxt(
         path, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols), comments="", fmt="%.10g"
     )
+    (path.parent / "columns.json").write_text(json.dumps(column_docs(list(cols)), indent=1) + "\n")
     return path
+
+
+def column_docs(names: list[str]) -> dict[str, dict[str, str]]:
+    """Unit and meaning of each series name, as declared in derive/series.py."""
+    from wmrsab._runtime.generated import model_json
+    from wmrsab.errors import StaleGeneratedCode
+
+    docs = model_json().get("series", {})
+    missing = [n for n in names if n not in docs]
+    if missing:
+        raise StaleGeneratedCode(
+            f"generated/model.json documents no series {', '.join(missing)} (run python -m derive)"
+        )
+    return {n: docs[n] for n in names}
 
 
 def run_summary(r: Result) -> dict:

@@ -1,0 +1,73 @@
+"""A run folder read back: `Result.load(DIR)` and `wmrsab plot DIR`.
+
+A folder written by `wmrsab simulate` (either plant) holds series.csv, indices.json and
+scenario.json; the Result rebuilt from them has the same series, indices, status and scenario, and
+redraws the same figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.result import Result, Status
+
+NEEDED = ("series.csv", "indices.json", "scenario.json")
+
+
+def _json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise WmrsabError(f"{path}: unreadable ({exc})") from None
+
+
+def _series(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    try:
+        with path.open(newline="") as fh:
+            header = next(csv.reader(fh))
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, StopIteration, ValueError, UnicodeDecodeError) as exc:
+        raise WmrsabError(f"{path}: unreadable as a series file ({exc or 'empty'})") from None
+    if data.shape[1] != len(header) or header[0] != "t":
+        raise WmrsabError(
+            f"{path}: the header names {len(header)} columns starting with t, the rows have {data.shape[1]}"
+        )
+    return data[:, 0], {name: data[:, k] for k, name in enumerate(header) if k}
+
+
+def load_run(folder: str | Path) -> Result:
+    """The Result of a run folder written by `wmrsab simulate` or `write_run`."""
+    from wmrsab._runtime.generated import load_model
+    from wmrsab.reference import build
+    from wmrsab.scenario import Scenario, with_changes
+
+    folder = Path(folder)
+    missing = [name for name in NEEDED if not (folder / name).is_file()]
+    if missing:
+        raise WmrsabError(f"{folder}: not a run folder (no {', '.join(missing)})")
+    summary = _json(folder / "indices.json")
+    try:
+        sc = with_changes(Scenario(), _json(folder / "scenario.json"), origin=str(folder / "scenario.json"))
+    except ScenarioError as exc:
+        raise WmrsabError(str(exc)) from None
+    t, columns = _series(folder / "series.csv")
+    try:
+        ref = build(sc)
+    except ScenarioError:
+        ref = None  # e.g. a path file since moved: the series still hold the reference robot
+    indices = {k: (math.nan if v is None else float(v)) for k, v in summary.get("indices", {}).items()}
+    mujoco = summary.get("plant") == "mujoco"
+    state = () if mujoco else tuple(n for n in load_model().state if n in columns)
+    extra = {k: summary[k] for k in ("control_period", "max_slip_ratio") if k in summary}
+    return Result(
+        sc, t, columns, Status(summary.get("status", "ok")), summary.get("message", ""), indices=indices,
+        plant="MuJoCo" if mujoco else f"analytic ({sc.simulation.variant})",
+        engine="mujoco" if mujoco else summary.get("engine", ""), reference=ref, extra=extra, state_names=state,
+    )  # fmt: skip
