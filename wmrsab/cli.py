@@ -345,11 +345,44 @@ def cmd_tune(args) -> int:
     return 0
 
 
+EXIT_CODES = {
+    0: "done",
+    1: "an environment fault before any run (an --out that cannot be written, a folder another command is writing)",
+    2: "bad input: one line naming the file and the field",
+    3: "the generated code is stale, edited or from another checkout",
+    4: "the run diverged (its series are still written)",
+    5: "a sweep or tune worker died (the finished work is saved; rerun the same command)",
+    6: "a tune found no feasible trial (the trials are saved)",
+    130: "interrupted (Ctrl-C)",
+    141: "the output pipe closed (e.g. | head)",
+}
+
+EXAMPLES = {
+    "simulate": "wmrsab simulate --ic 4 -3 1.5708 --out run   # the paper's scenario from another start",
+    "reproduce": "wmrsab reproduce --out report                # report/report.md and its figures",
+    "compare": "wmrsab compare --json > tables.json           # Tables 5 and 7 as JSON, no folder written",
+    "sweep": "wmrsab sweep examples/sweep-ics.toml --out ics  # rerun the same command to resume",
+    "tune": "wmrsab tune examples/tune-actuator-limit.toml --out tuned",
+    "plot": "wmrsab plot run --out figures                 # redraw a simulate folder's figures",
+}
+
+
+def _epilog(command: str, codes: tuple[int, ...]) -> str:
+    lines = ["exit codes:"] + [f"  {c:<4} {EXIT_CODES[c]}" for c in codes]
+    return "\n".join(lines + ["", "example:", f"  {EXAMPLES[command]}"])
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="wmrsab", description="State augmented adaptive backstepping control of a WMR.")
     ap.add_argument("--version", action="store_true", help="print the version and the generated code in use, then exit")
     sub = ap.add_subparsers(dest="command", required=True)
-    s = sub.add_parser("simulate", help="run one scenario, write indices, series and figures")
+    s = sub.add_parser(
+        "simulate",
+        help="run one scenario, write indices, series and figures",
+        description="run one scenario, write indices, series and figures",
+        epilog=_epilog("simulate", (0, 1, 2, 3, 4, 130, 141)),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     s.add_argument("--scenario", type=Path, help="scenario TOML (only the keys it changes)")
     s.add_argument(
         "--ic", type=float, nargs=3, metavar=("X", "Y", "THETA"), help="initial posture: x, y in m, theta in radians"
@@ -364,17 +397,37 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="wmrsab-run", help="output folder (default: wmrsab-run)")
     s.add_argument("--allow-large", action="store_true", help="lift the limits on steps and stored samples")
     s.set_defaults(func=cmd_simulate)
-    r = sub.add_parser("reproduce", help="every scenario of Section 4 into one report folder")
+    r = sub.add_parser(
+        "reproduce",
+        help="every scenario of Section 4 into one report folder",
+        description="every scenario of Section 4 into one report folder",
+        epilog=_epilog("reproduce", (0, 1, 2, 3, 130, 141)),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     r.add_argument("--out", default="report", help="report folder (default: report)")
-    r.add_argument("--variant", choices=["derived", "printed"])
+    r.add_argument(
+        "--variant",
+        choices=["derived", "printed"],
+        help="plant matrices of every run: derived from the Lagrangian (default) or (67)-(73) as printed",
+    )
     r.set_defaults(func=cmd_reproduce)
-    c = sub.add_parser("compare", help="Tables 5 and 7, Figs 11 and 12: proposed vs ASMDAC and ASGRC")
+    c = sub.add_parser(
+        "compare",
+        help="Tables 5 and 7, Figs 11 and 12: proposed vs ASMDAC and ASGRC",
+        description="Tables 5 and 7, Figs 11 and 12: proposed vs ASMDAC and ASGRC",
+        epilog=_epilog("compare", (0, 1, 2, 3, 130, 141)),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     c.add_argument("--scenario", type=Path, help="scenario TOML for the shared robot, reference and disturbance")
     c.add_argument("--out", help="output folder (default: wmrsab-compare; with --json: none unless given)")
     c.add_argument("--json", action="store_true", help="print the two tables as one JSON object to stdout")
     c.set_defaults(func=cmd_compare, ic=None)
     w = sub.add_parser(
-        "sweep", help="a grid / Monte Carlo sweep of full runs, resumable, on every core or a Dask cluster"
+        "sweep",
+        help="a grid / Monte Carlo sweep of full runs, resumable, on every core or a Dask cluster",
+        description="a grid / Monte Carlo sweep of full runs, resumable, on every core or a Dask cluster",
+        epilog=_epilog("sweep", (0, 1, 2, 3, 5, 130, 141)),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     w.add_argument("spec", type=Path, help="sweep spec TOML (see examples/sweep-ics.toml)")
     w.add_argument("--out", required=True, type=Path, help="results folder (rerun with the same spec to resume)")
@@ -382,7 +435,13 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://127.0.0.1:8786")
     w.add_argument("--allow-large", action="store_true", help="lift the limits on runs, steps and stored samples")
     w.set_defaults(func=cmd_sweep)
-    t = sub.add_parser("tune", help="tune gains over a set of cases within constraints (Optuna), resumable")
+    t = sub.add_parser(
+        "tune",
+        help="tune gains over a set of cases within constraints (Optuna), resumable",
+        description="tune gains over a set of cases within constraints (Optuna), resumable",
+        epilog=_epilog("tune", (0, 1, 2, 3, 5, 6, 130, 141)),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     t.add_argument("spec", type=Path, help="tune spec TOML (see examples/tune-*.toml)")
     t.add_argument("--out", required=True, type=Path, help="tune folder (rerun the same command to resume)")
     t.add_argument("--trials", type=int, help="number of trials (default: the spec's [tune] trials)")
@@ -390,7 +449,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://127.0.0.1:8786")
     t.add_argument("--allow-large", action="store_true", help="lift the limits on runs, steps and stored samples")
     t.set_defaults(func=cmd_tune)
-    pl = sub.add_parser("plot", help="redraw the figures of a run folder written by simulate")
+    pl = sub.add_parser(
+        "plot",
+        help="redraw the figures of a run folder written by simulate",
+        description="redraw the figures of a run folder written by simulate",
+        epilog=_epilog("plot", (0, 1, 2, 130, 141)),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     pl.add_argument(
         "folder", type=Path, help="a folder written by wmrsab simulate (series.csv, indices.json, scenario.json)"
     )

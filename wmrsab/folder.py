@@ -20,16 +20,33 @@ def create(out: Path) -> None:
         raise WmrsabError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
 
 
-def lock(out: Path, what: str) -> IO[str]:
-    """An exclusive lock on out for this process (released when the handle closes); a second
-    writer is refused in one line (exit 1)."""
-    fh = (out / ".lock").open("a")
+class Held:
+    """A folder's lock file, held: close() removes the file and releases the lock, so a finished
+    command leaves no .lock behind. (A writer arriving in the instant between the two could lock the
+    removed file while a third locks a new one; a second writer is refused, not queued, so that
+    needs three at once.)"""
+
+    def __init__(self, path: Path, fh: IO[str]) -> None:
+        self.path, self._fh = path, fh
+
+    def close(self) -> None:
+        if self._fh.closed:
+            return
+        self.path.unlink(missing_ok=True)
+        self._fh.close()
+
+
+def lock(out: Path, what: str) -> Held:
+    """An exclusive lock on out for this process (released by close()); a second writer is
+    refused in one line (exit 1)."""
+    path = out / ".lock"
+    fh = path.open("a")
     try:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         fh.close()
         raise WmrsabError(f"{out}: another {what} is writing this folder; wait for it or use another --out") from None
-    return fh
+    return Held(path, fh)
 
 
 def atomic_write(path: Path, text: str) -> None:

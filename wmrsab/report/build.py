@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,11 @@ from wmrsab.simulate import refined, simulate
 
 def _q(q) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in q) + "]"
+
+
+def _file_name(q) -> str:
+    """A start as a file name without spaces or brackets: start_-3_-4_0.7854."""
+    return "start_" + "_".join(f"{v:.4g}" for v in q)
 
 
 def step_halving(sc: Scenario) -> tuple[Result, Result, dict[str, float]]:
@@ -111,66 +117,73 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         TimeRemainingColumn(),
     ) as bar:
         job = bar.add_task("reproducing Section 4", total=tasks)
+        piped = not bar.console.is_terminal
 
-        bar.update(job, description="main start, step halving")
+        def phase(what: str) -> None:
+            """The bar's description; one line each when the output is not a terminal (no bar then)."""
+            bar.update(job, description=what)
+            if piped:
+                print(f"reproduce: {what}", file=sys.stderr, flush=True)
+
+        phase("main start, step halving")
         main, main_half, change = step_halving(base)
         write_run(main, out / "main")
         bar.advance(job)
 
         starts: dict[str, Result] = {}
         for q in PAPER_STARTS_76:
-            bar.update(job, description=f"start {_q(q)}")
+            phase(f"start {_q(q)}")
             r = simulate(with_changes(base, {"initial": {"q": q}}))
             starts[_q(q)] = r
             (out / "fig8_runs").mkdir(exist_ok=True)
-            (out / "fig8_runs" / f"{_q(q)}.json").write_text(json.dumps(run_summary(r), indent=1) + "\n")
+            (out / "fig8_runs" / f"{_file_name(q)}.json").write_text(json.dumps(run_summary(r), indent=1) + "\n")
             bar.advance(job)
         plots.path_xy(
             list(starts.values()), list(starts), out / "fig8_paths.png", "Tracking from the six starts of (76) (Fig 8)"
         )
 
         other = "printed" if variant == "derived" else "derived"
-        bar.update(job, description=f"{other} plant variant")
+        phase(f"{other} plant variant")
         alt = simulate(with_changes(base, {"simulation": {"variant": other}}))
         write_run(alt, out / f"main_{other}")
         bar.advance(job)
 
-        bar.update(job, description="undisturbed run")
+        phase("undisturbed run")
         calm = simulate(undisturbed(base))
         bar.advance(job)
 
-        bar.update(job, description="comparisons: ASMDAC, ASGRC")
+        phase("comparisons: ASMDAC, ASGRC")
         comparison = compare(base)
         compare_report.write(comparison, out / "compare")
         bar.advance(job)
 
-        bar.update(job, description="saturation on: main and six starts")
+        phase("saturation on: main and six starts")
         clipped = {
             name: simulate(with_changes(base, {"initial": {"q": q}, "simulation": {"saturation": True}}))
             for name, q in [("main " + _q(base.initial.q), base.initial.q)] + [(_q(q), q) for q in PAPER_STARTS_76]
         }
         bar.advance(job)
 
-        bar.update(job, description="the paper's claims: disturbance study")
+        phase("the paper's claims: disturbance study")
         study = paper_check.disturbance_study(base)
         findings = paper_check.study_findings(study)
         paper_check.study_figure(study, out / "disturbance_study.png")
         claims = paper_check.claims(base, study, starts)
         bar.advance(job)
 
-        bar.update(job, description="other trajectories: figure-eight, waypoints")
+        phase("other trajectories: figure-eight, waypoints")
         beyond = trajectories.section(out / "trajectories", base)
         bar.advance(job)
 
-        bar.update(job, description="robustness sweeps")
+        phase("robustness sweeps")
         robust = robustness.section(out / "robustness", {"simulation": {"variant": variant}})
         bar.advance(job)
 
-        bar.update(job, description="gains within the actuator limit (wmrsab tune)")
+        phase("gains within the actuator limit (wmrsab tune)")
         within = tuning.section(out / "tune", starts, variant)
         bar.advance(job)
 
-        bar.update(job, description="MuJoCo plant: four starts")
+        phase("MuJoCo plant: four starts")
         three_d = _mujoco_section(out / "mujoco", base)
         bar.advance(job)
 
