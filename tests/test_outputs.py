@@ -210,3 +210,21 @@ def test_compare_json_on_another_reference_prints_no_paper_values_and_writes_no_
     assert not (tmp_path / "wmrsab-compare").exists()
     proc = _cli("compare", "--scenario", str(scenario), "--out", str(tmp_path / "c"), cwd=tmp_path)
     assert "(printed)" not in proc.stdout and "peak |U| demanded" in proc.stdout
+
+
+def test_the_basin_figure_marks_U_max_and_draws_the_reference(drawn, tmp_path):
+    from wmrsab.sweep import execute
+    from wmrsab.sweep import plots as sweep_plots
+    from wmrsab.sweep.spec import from_dict
+
+    spec = from_dict(
+        {"base": {"simulation": {"T": 10.0}}, "grid": {"initial.q[0]": [-2.0, 4.0], "initial.q[1]": [-3.0, 5.0]}},
+        "test basin",
+    )
+    frame = execute(spec, tmp_path / "s", workers=1)
+    assert frame["exceeds_U_max"].any() and "turns_off" in frame and "e2_wrapped" in frame
+    sweep_plots.figures(spec, frame, tmp_path / "s")
+    ax = drawn["basin.png"].axes[0]
+    labels = _labels(ax)
+    assert "reference path" in labels and "asks for more than U_max = 40 V (some run)" in labels
+    assert not (tmp_path / "s" / ".lock").exists()  # the finished sweep leaves no lock file

@@ -297,7 +297,7 @@ def cmd_sweep(args) -> int:
             bar.update(job, completed=done, rate=f"{rate:.1f}", refresh=True)
 
         frame = execute(spec, out, workers=args.workers, scheduler=args.scheduler, progress=tick)
-    files = sweep_plots.figures(spec, frame, out)
+    files = sweep_plots.figures(spec, frame, out, index=args.index)
     counts = frame["status"].value_counts().to_dict()
     print(f"{len(frame)} rows in {out / 'results.parquet'} ({', '.join(f'{k}: {v}' for k, v in counts.items())})")
     for f in files:
@@ -434,6 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--workers", type=int, help="local worker processes (default: every core)")
     w.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://127.0.0.1:8786")
     w.add_argument("--allow-large", action="store_true", help="lift the limits on runs, steps and stored samples")
+    w.add_argument(
+        "--index", choices=["e1", "e2", "e3", "e4"], help="the heat map's index (default: the one varying most)"
+    )
     w.set_defaults(func=cmd_sweep)
     t = sub.add_parser(
         "tune",

@@ -91,67 +91,101 @@ def heatmap(frame, fx: str, fy: str, index: str, path: Path, values: dict[str, l
     return _save(fig, path)
 
 
-def basin(frame, fx: str, fy: str, path: Path) -> Path:
+def _marker_size(cells, fx: str, fy: str) -> float:
+    """A square marker about as wide as the grid's spacing on a 6-inch axes (points^2)."""
+    n = max(cells[fx].nunique(), cells[fy].nunique(), 1)
+    return float(min(900.0, (0.8 * 300.0 / n) ** 2))
+
+
+def basin(frame, fx: str, fy: str, path: Path, base=None) -> Path:
     """Starts coloured by outcome, the worst case over the other swept fields at each start:
-    settling time where every run settled, a cross where one did not settle by T, red where one diverged."""
+    settling time where every run settled, a cross where one did not settle by T, red where one
+    diverged; a black ring where a run asked for more than U_max, and the reference path of base."""
     g = frame.assign(settled=frame["settling_time"].notna(), diverged=frame["status"] == "diverged")
     cells = g.groupby([fx, fy]).agg(
-        settled=("settled", "all"), diverged=("diverged", "any"), worst=("settling_time", "max"), runs=("run", "size")
-    )
+        settled=("settled", "all"), diverged=("diverged", "any"), worst=("settling_time", "max"), runs=("run", "size"),
+        above=("exceeds_U_max", "any"),
+    )  # fmt: skip
     cells = cells.reset_index()
     fig, ax = subplots(figsize=(6, 5.5))
     ok = cells["settled"] & ~cells["diverged"]
     bad = cells["diverged"]
     slow = ~ok & ~bad
-    sc = ax.scatter(cells.loc[ok, fx], cells.loc[ok, fy], c=cells.loc[ok, "worst"], cmap="viridis", marker="s", s=70)
+    size = _marker_size(cells, fx, fy)
+    sc = ax.scatter(cells.loc[ok, fx], cells.loc[ok, fy], c=cells.loc[ok, "worst"], cmap="viridis", marker="s", s=size)
+    above = cells["above"]
+    if above.any():
+        u_max = f" = {base.motor.U_max:g} V" if base is not None else ""
+        ax.scatter(cells.loc[above, fx], cells.loc[above, fy], marker="o", s=0.35 * size, facecolors="none",
+                   edgecolors="k", linewidths=1.2, label=f"asks for more than U_max{u_max} (some run)", zorder=5)  # fmt: skip
+    if base is not None:
+        from wmrsab.reference import build, trajectory
+
+        T = base.simulation.T
+        q, _ = trajectory(base, build(base), T / 2000, 2000)
+        ax.plot(q[:, 0], q[:, 1], "w--", lw=1.4, zorder=4)
+        ax.plot(q[:, 0], q[:, 1], "k--", lw=0.8, zorder=4, label="reference path")
     if slow.any():
         ax.scatter(
             cells.loc[slow, fx],
             cells.loc[slow, fy],
             c="tab:orange",
             marker="x",
-            s=70,
+            s=0.5 * size,
             label="not settled by T (some run)",
         )
     if bad.any():
-        ax.scatter(cells.loc[bad, fx], cells.loc[bad, fy], c="tab:red", marker="X", s=70, label="diverged (some run)")
+        ax.scatter(
+            cells.loc[bad, fx], cells.loc[bad, fy], c="tab:red", marker="X", s=0.5 * size, label="diverged (some run)"
+        )
     if ok.any():
         fig.colorbar(sc, ax=ax, label="settling time (s), worst run")
     ax.set_xlabel(_label(fx))
     ax.set_ylabel(_label(fy))
-    if slow.any() or bad.any():  # below the axes: the legend covers no start
+    if slow.any() or bad.any() or above.any() or base is not None:  # below the axes: covers no start
         ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     per = int(cells["runs"].max())
     ax.set_title("Basin of convergence over the starts" + (f" (worst of {per} runs per start)" if per > 1 else ""))
     return _save(fig, path)
 
 
-def distributions(frame, path: Path) -> Path:
-    fig, axes = subplots(1, len(INDICES), figsize=(12, 3))
+INDEX_UNITS = {"e1": "m²", "e2": "rad²", "e3": "m² + rad²", "e4": "(m² + rad²)/s²"}  # of (77)-(80)
+
+
+def distributions(frame, path: Path, kinds: tuple[str, ...] = ("monte_carlo",)) -> Path:
+    """A histogram of each index over the sweep's completed runs."""
+    from matplotlib.ticker import MaxNLocator
+
+    fig, axes = subplots(1, len(INDICES), figsize=(13, 3.3))
     for ax, k in zip(axes, INDICES):
         vals = frame[k].to_numpy(dtype=float)
         ax.hist(vals[np.isfinite(vals)], bins=20, color="tab:blue", alpha=0.8)
-        ax.set_xlabel(k)
+        ax.set_xlabel(f"{k} ({INDEX_UNITS[k]})")
+        ax.xaxis.set_major_locator(MaxNLocator(4))
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4), useOffset=False)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("runs")
-    fig.suptitle("Indices under Monte Carlo uncertainty")
+    names: dict[tuple[str, ...], str] = {("monte_carlo",): "seeded Monte Carlo draws", ("grid",): "grid points"}
+    what = names.get(kinds, "grid x Monte Carlo runs")
+    fig.suptitle(f"Indices (77)-(80) over the {len(frame)} runs ({what})")
     return _save(fig, path)
 
 
-def figures(sweep: Sweep, frame, out: Path) -> list[Path]:
-    """The figures that apply to this sweep's shape."""
+def figures(sweep: Sweep, frame, out: Path, index: str | None = None) -> list[Path]:
+    """The figures that apply to this sweep's shape; `index` is the heat map's (default: the one
+    that varies most across the runs)."""
     files: list[Path] = []
     if frame.empty:
         return files
     if "monte_carlo" in sweep.kinds:
-        files.append(distributions(frame, out / "distributions.png"))
+        files.append(distributions(frame, out / "distributions.png", tuple(sweep.kinds)))
     cols = _grid_axes(sweep, frame)
     starts = [c for c in ("initial.q[0]", "initial.q[1]") if c in cols]
     if len(starts) == 2:
-        files.append(basin(frame, starts[0], starts[1], out / "basin.png"))
+        files.append(basin(frame, starts[0], starts[1], out / "basin.png", sweep.base))
     others = [c for c in cols if c not in starts]
     if len(others) >= 2:
-        index = most_varying_index(frame)
+        index = index or most_varying_index(frame)
         listed = {f"{name}#": list(vals) for name, vals in sweep.grid if isinstance(vals[0], tuple)}
         files.append(heatmap(frame, others[0], others[1], index, out / f"heatmap_{index}.png", listed))
     return files
