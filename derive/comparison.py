@@ -73,6 +73,7 @@ class ComparisonLoop:
     rhs: sp.Matrix
     outputs: sp.Matrix
     output_names: tuple[str, ...]
+    not_modelled: tuple[str, ...] = NOT_MODELLED
 
 
 def _disturbed_plant(red: P.Reduced, torque: sp.Matrix) -> sp.Matrix:
@@ -179,6 +180,27 @@ def asmdac_loop(red: P.Reduced, var: P.Variant) -> ComparisonLoop:
     return ComparisonLoop("asmdac", state, params, rhs, outputs, names)
 
 
+def asmdac_kinematic_loop() -> ComparisonLoop:
+    """ASMDAC's kinematic law (82)-(84) with perfect velocity tracking: the robot moves with
+    (v, w) = eta2 exactly, whatever its dynamics. Its e1, e2 of (77)-(78) are what (82)-(84) give
+    on their own, a floor that no dynamic controller under them can go below by tracking eta2."""
+    ep_expr = K.posture_error()
+    sub = dict(zip(K.ep, ep_expr))
+    v_c, w_c = eta2().subs(sub)
+    rates = [ep_expr[0] ** 2 + ep_expr[1] ** 2, ep_expr[2] ** 2, sp.Integer(0), sp.Integer(0)]
+    rhs = sp.Matrix(
+        [v_c * sp.cos(s.theta), v_c * sp.sin(s.theta), w_c, *_reference_rates(), xi1_rate(ep_expr[0]), *rates]
+    )
+    outputs = sp.Matrix([*ep_expr, v_c, w_c])
+    names = ("e_p1", "e_p2", "e_p3", "eta2_1", "eta2_2")
+    state = (s.x, s.y, s.theta, *REF_STATE, xi1, *J_idx)
+    params = ordered(rhs.free_symbols | outputs.free_symbols | R.free_symbols())
+    # no plant at all: the robot, its disturbances and its motors are left out by design
+    return ComparisonLoop(
+        "asmdac_kinematic", state, params, rhs, outputs, names, ("robot.*", "disturbance.*", *NOT_MODELLED)
+    )
+
+
 # --- ASGRC (Roy et al. 2017), (89)-(93), gains of Table 6
 h1_r = sp.Symbol("h1_ref", real=True)
 theta_hat = sp.Matrix(sp.symbols("theta_hat0:3", real=True))
@@ -233,4 +255,4 @@ def asgrc_loop(red: P.Reduced, var: P.Variant) -> ComparisonLoop:
 def loops() -> list[ComparisonLoop]:
     var = P.derived_variant()
     red = P.reduce(var)
-    return [asmdac_loop(red, var), asgrc_loop(red, var)]
+    return [asmdac_loop(red, var), asgrc_loop(red, var), asmdac_kinematic_loop()]

@@ -277,7 +277,7 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
                 "state": [str(v) for v in cl.state],
                 "params": [str(v) for v in cl.params],
                 "outputs": list(cl.output_names),
-                "not_modelled": list(comparison.NOT_MODELLED),
+                "not_modelled": list(cl.not_modelled),
             }
             for cl in comparison.loops()
         },

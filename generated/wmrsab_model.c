@@ -46,6 +46,10 @@ extern "C" {
 #define casadi_f21 CASADI_PREFIX(f21)
 #define casadi_f22 CASADI_PREFIX(f22)
 #define casadi_f23 CASADI_PREFIX(f23)
+#define casadi_f24 CASADI_PREFIX(f24)
+#define casadi_f25 CASADI_PREFIX(f25)
+#define casadi_f26 CASADI_PREFIX(f26)
+#define casadi_f27 CASADI_PREFIX(f27)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
@@ -68,6 +72,8 @@ extern "C" {
 #define casadi_s18 CASADI_PREFIX(s18)
 #define casadi_s19 CASADI_PREFIX(s19)
 #define casadi_s2 CASADI_PREFIX(s2)
+#define casadi_s20 CASADI_PREFIX(s20)
+#define casadi_s21 CASADI_PREFIX(s21)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
@@ -147,6 +153,8 @@ static const casadi_int casadi_s16[3] = {0, 0, 1};
 static const casadi_int casadi_s17[3] = {11, 1, 1};
 static const casadi_int casadi_s18[3] = {0, 1, 1};
 static const casadi_int casadi_s19[3] = {34, 1, 1};
+static const casadi_int casadi_s20[3] = {12, 1, 1};
+static const casadi_int casadi_s21[3] = {5, 1, 1};
 
 /* closed_loop_derived:(t,x[39],p[62],d[6])->(xdot[39]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -26549,8 +26557,1286 @@ CASADI_SYMBOL_EXPORT int step_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-/* lyapunov_k:(e_p[3],kb)->(V_k) */
+/* closed_loop_asmdac_kinematic:(t,x[11],p[12],d[6])->(xdot[11]) */
 static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18;
+  a00=5.0000000000000000e-01;
+  a01=arg[2]? arg[2][11] : 0;
+  a02=(a00<a01);
+  a03=arg[3]? arg[3][0] : 0;
+  a04=arg[2]? arg[2][2] : 0;
+  a05=arg[2]? arg[2][4] : 0;
+  a06=(a04*a05);
+  a07=arg[0]? arg[0][0] : 0;
+  a08=(a07*a05);
+  a09=cos(a08);
+  a06=(a06*a09);
+  a06=(a03+a06);
+  a06=casadi_sq(a06);
+  a10=arg[3]? arg[3][1] : 0;
+  a11=arg[2]? arg[2][3] : 0;
+  a12=(a11*a05);
+  a09=casadi_sq(a09);
+  a12=(a12*a09);
+  a12=(a10+a12);
+  a09=(a11*a05);
+  a08=sin(a08);
+  a08=casadi_sq(a08);
+  a09=(a09*a08);
+  a12=(a12-a09);
+  a12=casadi_sq(a12);
+  a06=(a06+a12);
+  a06=sqrt(a06);
+  a06=(a02?a06:0);
+  a02=(!a02);
+  a12=arg[2]? arg[2][0] : 0;
+  a02=(a02?a12:0);
+  a06=(a06+a02);
+  a02=arg[1]? arg[1][2] : 0;
+  a12=cos(a02);
+  a09=arg[1]? arg[1][5] : 0;
+  a08=cos(a09);
+  a13=(a12*a08);
+  a14=sin(a02);
+  a15=sin(a09);
+  a16=(a14*a15);
+  a13=(a13+a16);
+  a13=(a06*a13);
+  a16=arg[1]? arg[1][6] : 0;
+  a17=arg[2]? arg[2][8] : 0;
+  a17=(a16*a17);
+  a13=(a13+a17);
+  a17=(a13*a12);
+  if (res[0]!=0) res[0][0]=a17;
+  a13=(a13*a14);
+  if (res[0]!=0) res[0][1]=a13;
+  a00=(a00<a01);
+  a01=(a04*a05);
+  a07=(a07*a05);
+  a13=cos(a07);
+  a01=(a01*a13);
+  a03=(a03+a01);
+  a01=arg[3]? arg[3][3] : 0;
+  a17=-4.;
+  a17=(a17*a11);
+  a18=casadi_sq(a05);
+  a17=(a17*a18);
+  a17=(a17*a13);
+  a07=sin(a07);
+  a17=(a17*a07);
+  a01=(a01+a17);
+  a01=(a03*a01);
+  a17=arg[3]? arg[3][2] : 0;
+  a04=(a04*a18);
+  a04=(a04*a07);
+  a17=(a17-a04);
+  a04=(a11*a05);
+  a13=casadi_sq(a13);
+  a04=(a04*a13);
+  a10=(a10+a04);
+  a11=(a11*a05);
+  a07=casadi_sq(a07);
+  a11=(a11*a07);
+  a10=(a10-a11);
+  a17=(a17*a10);
+  a01=(a01-a17);
+  a03=casadi_sq(a03);
+  a10=casadi_sq(a10);
+  a03=(a03+a10);
+  a01=(a01/a03);
+  a01=(a00?a01:0);
+  a00=(!a00);
+  a03=arg[2]? arg[2][1] : 0;
+  a00=(a00?a03:0);
+  a01=(a01+a00);
+  a00=arg[2]? arg[2][9] : 0;
+  a00=(a06*a00);
+  a03=arg[1]? arg[1][4] : 0;
+  a10=arg[1]? arg[1][1] : 0;
+  a03=(a03-a10);
+  a10=(a03*a12);
+  a17=arg[1]? arg[1][3] : 0;
+  a11=arg[1]? arg[1][0] : 0;
+  a17=(a17-a11);
+  a11=(a17*a14);
+  a10=(a10-a11);
+  a00=(a00*a10);
+  a00=(a01+a00);
+  a11=arg[2]? arg[2][10] : 0;
+  a11=(a06*a11);
+  a07=(a14*a08);
+  a05=(a12*a15);
+  a07=(a07-a05);
+  a11=(a11*a07);
+  a00=(a00-a11);
+  if (res[0]!=0) res[0][2]=a00;
+  a08=(a06*a08);
+  if (res[0]!=0) res[0][3]=a08;
+  a06=(a06*a15);
+  if (res[0]!=0) res[0][4]=a06;
+  if (res[0]!=0) res[0][5]=a01;
+  a01=arg[2]? arg[2][6] : 0;
+  a01=(a01-a16);
+  a06=0.;
+  a15=(a17*a12);
+  a08=(a03*a14);
+  a15=(a15+a08);
+  a08=casadi_fmax(a06,a15);
+  a01=(a01*a08);
+  a08=arg[2]? arg[2][5] : 0;
+  a08=(a16*a08);
+  a01=(a01-a08);
+  a08=arg[2]? arg[2][7] : 0;
+  a16=(a16+a08);
+  a17=(a17*a12);
+  a03=(a03*a14);
+  a17=(a17+a03);
+  a17=(-a17);
+  a17=casadi_fmax(a06,a17);
+  a16=(a16*a17);
+  a01=(a01-a16);
+  if (res[0]!=0) res[0][6]=a01;
+  a15=casadi_sq(a15);
+  a10=casadi_sq(a10);
+  a15=(a15+a10);
+  if (res[0]!=0) res[0][7]=a15;
+  a09=(a09-a02);
+  a09=casadi_sq(a09);
+  if (res[0]!=0) res[0][8]=a09;
+  if (res[0]!=0) res[0][9]=a06;
+  if (res[0]!=0) res[0][10]=a06;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f23(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void closed_loop_asmdac_kinematic_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void closed_loop_asmdac_kinematic_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void closed_loop_asmdac_kinematic_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int closed_loop_asmdac_kinematic_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int closed_loop_asmdac_kinematic_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real closed_loop_asmdac_kinematic_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* closed_loop_asmdac_kinematic_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "p";
+    case 3: return "d";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* closed_loop_asmdac_kinematic_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "xdot";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_kinematic_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s17;
+    case 2: return casadi_s20;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_kinematic_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s17;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* stiff_asmdac_kinematic:(p[12],d0[6])->(L[]) */
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f24(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void stiff_asmdac_kinematic_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void stiff_asmdac_kinematic_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void stiff_asmdac_kinematic_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int stiff_asmdac_kinematic_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int stiff_asmdac_kinematic_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real stiff_asmdac_kinematic_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* stiff_asmdac_kinematic_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "p";
+    case 1: return "d0";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* stiff_asmdac_kinematic_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "L";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_kinematic_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_kinematic_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s16;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* outputs_asmdac_kinematic:(t,x[11],p[12],d[6])->(y[5]) */
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16;
+  a00=arg[1]? arg[1][3] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a00=(a00-a01);
+  a01=arg[1]? arg[1][2] : 0;
+  a02=cos(a01);
+  a03=(a00*a02);
+  a04=arg[1]? arg[1][4] : 0;
+  a05=arg[1]? arg[1][1] : 0;
+  a04=(a04-a05);
+  a05=sin(a01);
+  a06=(a04*a05);
+  a03=(a03+a06);
+  if (res[0]!=0) res[0][0]=a03;
+  a04=(a04*a02);
+  a00=(a00*a05);
+  a04=(a04-a00);
+  if (res[0]!=0) res[0][1]=a04;
+  a00=arg[1]? arg[1][5] : 0;
+  a01=(a00-a01);
+  if (res[0]!=0) res[0][2]=a01;
+  a01=5.0000000000000000e-01;
+  a03=arg[2]? arg[2][11] : 0;
+  a06=(a01<a03);
+  a07=arg[3]? arg[3][0] : 0;
+  a08=arg[2]? arg[2][2] : 0;
+  a09=arg[2]? arg[2][4] : 0;
+  a10=(a08*a09);
+  a11=arg[0]? arg[0][0] : 0;
+  a12=(a11*a09);
+  a13=cos(a12);
+  a10=(a10*a13);
+  a10=(a07+a10);
+  a10=casadi_sq(a10);
+  a14=arg[3]? arg[3][1] : 0;
+  a15=arg[2]? arg[2][3] : 0;
+  a16=(a15*a09);
+  a13=casadi_sq(a13);
+  a16=(a16*a13);
+  a16=(a14+a16);
+  a13=(a15*a09);
+  a12=sin(a12);
+  a12=casadi_sq(a12);
+  a13=(a13*a12);
+  a16=(a16-a13);
+  a16=casadi_sq(a16);
+  a10=(a10+a16);
+  a10=sqrt(a10);
+  a10=(a06?a10:0);
+  a06=(!a06);
+  a16=arg[2]? arg[2][0] : 0;
+  a06=(a06?a16:0);
+  a10=(a10+a06);
+  a06=cos(a00);
+  a16=(a02*a06);
+  a00=sin(a00);
+  a13=(a05*a00);
+  a16=(a16+a13);
+  a16=(a10*a16);
+  a13=arg[1]? arg[1][6] : 0;
+  a12=arg[2]? arg[2][8] : 0;
+  a13=(a13*a12);
+  a16=(a16+a13);
+  if (res[0]!=0) res[0][3]=a16;
+  a01=(a01<a03);
+  a03=(a08*a09);
+  a11=(a11*a09);
+  a16=cos(a11);
+  a03=(a03*a16);
+  a07=(a07+a03);
+  a03=arg[3]? arg[3][3] : 0;
+  a13=-4.;
+  a13=(a13*a15);
+  a12=casadi_sq(a09);
+  a13=(a13*a12);
+  a13=(a13*a16);
+  a11=sin(a11);
+  a13=(a13*a11);
+  a03=(a03+a13);
+  a03=(a07*a03);
+  a13=arg[3]? arg[3][2] : 0;
+  a08=(a08*a12);
+  a08=(a08*a11);
+  a13=(a13-a08);
+  a08=(a15*a09);
+  a16=casadi_sq(a16);
+  a08=(a08*a16);
+  a14=(a14+a08);
+  a15=(a15*a09);
+  a11=casadi_sq(a11);
+  a15=(a15*a11);
+  a14=(a14-a15);
+  a13=(a13*a14);
+  a03=(a03-a13);
+  a07=casadi_sq(a07);
+  a14=casadi_sq(a14);
+  a07=(a07+a14);
+  a03=(a03/a07);
+  a03=(a01?a03:0);
+  a01=(!a01);
+  a07=arg[2]? arg[2][1] : 0;
+  a01=(a01?a07:0);
+  a03=(a03+a01);
+  a01=arg[2]? arg[2][9] : 0;
+  a01=(a10*a01);
+  a01=(a01*a04);
+  a03=(a03+a01);
+  a01=arg[2]? arg[2][10] : 0;
+  a10=(a10*a01);
+  a05=(a05*a06);
+  a02=(a02*a00);
+  a05=(a05-a02);
+  a10=(a10*a05);
+  a03=(a03-a10);
+  if (res[0]!=0) res[0][4]=a03;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f25(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void outputs_asmdac_kinematic_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void outputs_asmdac_kinematic_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void outputs_asmdac_kinematic_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int outputs_asmdac_kinematic_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int outputs_asmdac_kinematic_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real outputs_asmdac_kinematic_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* outputs_asmdac_kinematic_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "p";
+    case 3: return "d";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* outputs_asmdac_kinematic_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "y";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_kinematic_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s17;
+    case 2: return casadi_s20;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_kinematic_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s21;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* step_asmdac_kinematic:(t,x[11],h,p[12],c[0],d[18],hold)->(x_next[11],err[11]) */
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80;
+  a00=arg[1]? arg[1][0] : 0;
+  a01=arg[2]? arg[2][0] : 0;
+  a02=6.;
+  a03=(a01/a02);
+  a04=5.0000000000000000e-01;
+  a05=arg[3]? arg[3][11] : 0;
+  a06=(a04<a05);
+  a07=arg[5]? arg[5][0] : 0;
+  a08=arg[3]? arg[3][2] : 0;
+  a09=arg[3]? arg[3][4] : 0;
+  a10=(a08*a09);
+  a11=arg[0]? arg[0][0] : 0;
+  a12=(a11*a09);
+  a13=cos(a12);
+  a10=(a10*a13);
+  a10=(a07+a10);
+  a10=casadi_sq(a10);
+  a14=arg[5]? arg[5][1] : 0;
+  a15=arg[3]? arg[3][3] : 0;
+  a16=(a15*a09);
+  a13=casadi_sq(a13);
+  a16=(a16*a13);
+  a16=(a14+a16);
+  a13=(a15*a09);
+  a12=sin(a12);
+  a12=casadi_sq(a12);
+  a13=(a13*a12);
+  a16=(a16-a13);
+  a16=casadi_sq(a16);
+  a10=(a10+a16);
+  a10=sqrt(a10);
+  a10=(a06?a10:0);
+  a06=(!a06);
+  a16=arg[3]? arg[3][0] : 0;
+  a06=(a06?a16:0);
+  a10=(a10+a06);
+  a06=arg[1]? arg[1][2] : 0;
+  a13=cos(a06);
+  a12=arg[1]? arg[1][5] : 0;
+  a17=cos(a12);
+  a18=(a13*a17);
+  a19=sin(a06);
+  a20=sin(a12);
+  a21=(a19*a20);
+  a18=(a18+a21);
+  a18=(a10*a18);
+  a21=arg[1]? arg[1][6] : 0;
+  a22=arg[3]? arg[3][8] : 0;
+  a23=(a21*a22);
+  a18=(a18+a23);
+  a23=(a18*a13);
+  a24=(a03*a23);
+  a24=(a00+a24);
+  a25=3.;
+  a25=(a01/a25);
+  a26=(a04<a05);
+  a27=arg[5]? arg[5][6] : 0;
+  a28=(a08*a09);
+  a29=2.;
+  a30=(a01/a29);
+  a30=(a11+a30);
+  a31=(a30*a09);
+  a32=cos(a31);
+  a28=(a28*a32);
+  a28=(a27+a28);
+  a28=casadi_sq(a28);
+  a33=arg[5]? arg[5][7] : 0;
+  a34=(a15*a09);
+  a32=casadi_sq(a32);
+  a34=(a34*a32);
+  a34=(a33+a34);
+  a32=(a15*a09);
+  a31=sin(a31);
+  a31=casadi_sq(a31);
+  a32=(a32*a31);
+  a34=(a34-a32);
+  a34=casadi_sq(a34);
+  a28=(a28+a34);
+  a28=sqrt(a28);
+  a28=(a26?a28:0);
+  a26=(!a26);
+  a26=(a26?a16:0);
+  a28=(a28+a26);
+  a26=(a01/a29);
+  a34=(a04<a05);
+  a32=(a08*a09);
+  a31=(a11*a09);
+  a35=cos(a31);
+  a32=(a32*a35);
+  a07=(a07+a32);
+  a32=arg[5]? arg[5][3] : 0;
+  a36=-4.;
+  a37=(a36*a15);
+  a38=casadi_sq(a09);
+  a37=(a37*a38);
+  a37=(a37*a35);
+  a31=sin(a31);
+  a37=(a37*a31);
+  a32=(a32+a37);
+  a32=(a07*a32);
+  a37=arg[5]? arg[5][2] : 0;
+  a38=(a08*a38);
+  a38=(a38*a31);
+  a37=(a37-a38);
+  a38=(a15*a09);
+  a35=casadi_sq(a35);
+  a38=(a38*a35);
+  a14=(a14+a38);
+  a38=(a15*a09);
+  a31=casadi_sq(a31);
+  a38=(a38*a31);
+  a14=(a14-a38);
+  a37=(a37*a14);
+  a32=(a32-a37);
+  a07=casadi_sq(a07);
+  a14=casadi_sq(a14);
+  a07=(a07+a14);
+  a32=(a32/a07);
+  a32=(a34?a32:0);
+  a34=(!a34);
+  a07=arg[3]? arg[3][1] : 0;
+  a34=(a34?a07:0);
+  a32=(a32+a34);
+  a34=arg[3]? arg[3][9] : 0;
+  a14=(a10*a34);
+  a37=arg[1]? arg[1][4] : 0;
+  a38=arg[1]? arg[1][1] : 0;
+  a31=(a37-a38);
+  a35=(a31*a13);
+  a39=arg[1]? arg[1][3] : 0;
+  a40=(a39-a00);
+  a41=(a40*a19);
+  a35=(a35-a41);
+  a14=(a14*a35);
+  a14=(a32+a14);
+  a41=arg[3]? arg[3][10] : 0;
+  a42=(a10*a41);
+  a43=(a19*a17);
+  a44=(a13*a20);
+  a43=(a43-a44);
+  a42=(a42*a43);
+  a14=(a14-a42);
+  a42=(a26*a14);
+  a42=(a06+a42);
+  a43=cos(a42);
+  a44=(a26*a32);
+  a44=(a12+a44);
+  a45=cos(a44);
+  a46=(a43*a45);
+  a47=sin(a42);
+  a48=sin(a44);
+  a49=(a47*a48);
+  a46=(a46+a49);
+  a46=(a28*a46);
+  a49=arg[3]? arg[3][6] : 0;
+  a50=(a49-a21);
+  a51=0.;
+  a52=(a40*a13);
+  a53=(a31*a19);
+  a52=(a52+a53);
+  a53=casadi_fmax(a51,a52);
+  a50=(a50*a53);
+  a53=arg[3]? arg[3][5] : 0;
+  a54=(a21*a53);
+  a50=(a50-a54);
+  a54=arg[3]? arg[3][7] : 0;
+  a55=(a21+a54);
+  a40=(a40*a13);
+  a31=(a31*a19);
+  a40=(a40+a31);
+  a40=(-a40);
+  a40=casadi_fmax(a51,a40);
+  a55=(a55*a40);
+  a50=(a50-a55);
+  a55=(a26*a50);
+  a55=(a21+a55);
+  a40=(a55*a22);
+  a46=(a46+a40);
+  a40=(a46*a43);
+  a31=(a04<a05);
+  a13=(a08*a09);
+  a56=(a01/a29);
+  a56=(a11+a56);
+  a57=(a56*a09);
+  a58=cos(a57);
+  a13=(a13*a58);
+  a13=(a27+a13);
+  a13=casadi_sq(a13);
+  a59=(a15*a09);
+  a58=casadi_sq(a58);
+  a59=(a59*a58);
+  a59=(a33+a59);
+  a58=(a15*a09);
+  a57=sin(a57);
+  a57=casadi_sq(a57);
+  a58=(a58*a57);
+  a59=(a59-a58);
+  a59=casadi_sq(a59);
+  a13=(a13+a59);
+  a13=sqrt(a13);
+  a13=(a31?a13:0);
+  a31=(!a31);
+  a31=(a31?a16:0);
+  a13=(a13+a31);
+  a31=(a04<a05);
+  a59=(a08*a09);
+  a30=(a30*a09);
+  a58=cos(a30);
+  a59=(a59*a58);
+  a59=(a27+a59);
+  a57=arg[5]? arg[5][9] : 0;
+  a60=(a36*a15);
+  a61=casadi_sq(a09);
+  a60=(a60*a61);
+  a60=(a60*a58);
+  a30=sin(a30);
+  a60=(a60*a30);
+  a60=(a57+a60);
+  a60=(a59*a60);
+  a62=arg[5]? arg[5][8] : 0;
+  a61=(a08*a61);
+  a61=(a61*a30);
+  a61=(a62-a61);
+  a63=(a15*a09);
+  a58=casadi_sq(a58);
+  a63=(a63*a58);
+  a63=(a33+a63);
+  a58=(a15*a09);
+  a30=casadi_sq(a30);
+  a58=(a58*a30);
+  a63=(a63-a58);
+  a61=(a61*a63);
+  a60=(a60-a61);
+  a59=casadi_sq(a59);
+  a63=casadi_sq(a63);
+  a59=(a59+a63);
+  a60=(a60/a59);
+  a60=(a31?a60:0);
+  a31=(!a31);
+  a31=(a31?a07:0);
+  a60=(a60+a31);
+  a31=(a28*a34);
+  a20=(a10*a20);
+  a59=(a26*a20);
+  a59=(a37+a59);
+  a18=(a18*a19);
+  a19=(a26*a18);
+  a19=(a38+a19);
+  a63=(a59-a19);
+  a61=(a63*a43);
+  a10=(a10*a17);
+  a17=(a26*a10);
+  a17=(a39+a17);
+  a58=(a26*a23);
+  a58=(a00+a58);
+  a30=(a17-a58);
+  a64=(a30*a47);
+  a61=(a61-a64);
+  a31=(a31*a61);
+  a31=(a60+a31);
+  a64=(a28*a41);
+  a65=(a47*a45);
+  a66=(a43*a48);
+  a65=(a65-a66);
+  a64=(a64*a65);
+  a31=(a31-a64);
+  a64=(a26*a31);
+  a64=(a06+a64);
+  a65=cos(a64);
+  a66=(a26*a60);
+  a66=(a12+a66);
+  a67=cos(a66);
+  a68=(a65*a67);
+  a69=sin(a64);
+  a70=sin(a66);
+  a71=(a69*a70);
+  a68=(a68+a71);
+  a68=(a13*a68);
+  a71=(a49-a55);
+  a72=(a30*a43);
+  a73=(a63*a47);
+  a72=(a72+a73);
+  a73=casadi_fmax(a51,a72);
+  a71=(a71*a73);
+  a73=(a55*a53);
+  a71=(a71-a73);
+  a73=(a55+a54);
+  a30=(a30*a43);
+  a63=(a63*a47);
+  a30=(a30+a63);
+  a30=(-a30);
+  a30=casadi_fmax(a51,a30);
+  a73=(a73*a30);
+  a71=(a71-a73);
+  a73=(a26*a71);
+  a73=(a21+a73);
+  a30=(a73*a22);
+  a68=(a68+a30);
+  a30=(a68*a65);
+  a63=(a40+a30);
+  a63=(a25*a63);
+  a24=(a24+a63);
+  a02=(a01/a02);
+  a63=(a04<a05);
+  a43=arg[5]? arg[5][12] : 0;
+  a74=(a08*a09);
+  a11=(a11+a01);
+  a75=(a11*a09);
+  a76=cos(a75);
+  a74=(a74*a76);
+  a74=(a43+a74);
+  a74=casadi_sq(a74);
+  a77=arg[5]? arg[5][13] : 0;
+  a78=(a15*a09);
+  a76=casadi_sq(a76);
+  a78=(a78*a76);
+  a78=(a77+a78);
+  a76=(a15*a09);
+  a75=sin(a75);
+  a75=casadi_sq(a75);
+  a76=(a76*a75);
+  a78=(a78-a76);
+  a78=casadi_sq(a78);
+  a74=(a74+a78);
+  a74=sqrt(a74);
+  a74=(a63?a74:0);
+  a63=(!a63);
+  a63=(a63?a16:0);
+  a74=(a74+a63);
+  a63=(a04<a05);
+  a16=(a08*a09);
+  a56=(a56*a09);
+  a78=cos(a56);
+  a16=(a16*a78);
+  a27=(a27+a16);
+  a16=(a36*a15);
+  a76=casadi_sq(a09);
+  a16=(a16*a76);
+  a16=(a16*a78);
+  a56=sin(a56);
+  a16=(a16*a56);
+  a57=(a57+a16);
+  a57=(a27*a57);
+  a76=(a08*a76);
+  a76=(a76*a56);
+  a62=(a62-a76);
+  a76=(a15*a09);
+  a78=casadi_sq(a78);
+  a76=(a76*a78);
+  a33=(a33+a76);
+  a76=(a15*a09);
+  a56=casadi_sq(a56);
+  a76=(a76*a56);
+  a33=(a33-a76);
+  a62=(a62*a33);
+  a57=(a57-a62);
+  a27=casadi_sq(a27);
+  a33=casadi_sq(a33);
+  a27=(a27+a33);
+  a57=(a57/a27);
+  a57=(a63?a57:0);
+  a63=(!a63);
+  a63=(a63?a07:0);
+  a57=(a57+a63);
+  a63=(a13*a34);
+  a48=(a28*a48);
+  a27=(a26*a48);
+  a27=(a37+a27);
+  a46=(a46*a47);
+  a47=(a26*a46);
+  a47=(a38+a47);
+  a27=(a27-a47);
+  a47=(a27*a65);
+  a28=(a28*a45);
+  a45=(a26*a28);
+  a45=(a39+a45);
+  a40=(a26*a40);
+  a40=(a00+a40);
+  a45=(a45-a40);
+  a40=(a45*a69);
+  a47=(a47-a40);
+  a63=(a63*a47);
+  a63=(a57+a63);
+  a40=(a13*a41);
+  a33=(a69*a67);
+  a62=(a65*a70);
+  a33=(a33-a62);
+  a40=(a40*a33);
+  a63=(a63-a40);
+  a40=(2.*a63);
+  a40=(a40-a14);
+  a40=(a26*a40);
+  a40=(a42+a40);
+  a33=cos(a40);
+  a62=(2.*a57);
+  a62=(a62-a32);
+  a62=(a26*a62);
+  a62=(a44+a62);
+  a76=cos(a62);
+  a56=(a33*a76);
+  a78=sin(a40);
+  a16=sin(a62);
+  a75=(a78*a16);
+  a56=(a56+a75);
+  a56=(a74*a56);
+  a75=(a49-a73);
+  a79=(a45*a65);
+  a80=(a27*a69);
+  a79=(a79+a80);
+  a80=casadi_fmax(a51,a79);
+  a75=(a75*a80);
+  a80=(a73*a53);
+  a75=(a75-a80);
+  a73=(a73+a54);
+  a45=(a45*a65);
+  a27=(a27*a69);
+  a45=(a45+a27);
+  a45=(-a45);
+  a45=casadi_fmax(a51,a45);
+  a73=(a73*a45);
+  a75=(a75-a73);
+  a73=(2.*a75);
+  a73=(a73-a50);
+  a73=(a26*a73);
+  a55=(a55+a73);
+  a22=(a55*a22);
+  a56=(a56+a22);
+  a22=(a56*a33);
+  a73=(a02*a22);
+  a24=(a24+a73);
+  if (res[0]!=0) res[0][0]=a24;
+  a73=(a03*a18);
+  a73=(a38+a73);
+  a68=(a68*a69);
+  a46=(a46+a68);
+  a46=(a25*a46);
+  a73=(a73+a46);
+  a56=(a56*a78);
+  a46=(a02*a56);
+  a73=(a73+a46);
+  if (res[0]!=0) res[0][1]=a73;
+  a46=(a03*a14);
+  a46=(a06+a46);
+  a31=(a31+a63);
+  a31=(a25*a31);
+  a46=(a46+a31);
+  a04=(a04<a05);
+  a05=(a08*a09);
+  a11=(a11*a09);
+  a31=cos(a11);
+  a05=(a05*a31);
+  a43=(a43+a05);
+  a05=arg[5]? arg[5][15] : 0;
+  a36=(a36*a15);
+  a63=casadi_sq(a09);
+  a36=(a36*a63);
+  a36=(a36*a31);
+  a11=sin(a11);
+  a36=(a36*a11);
+  a05=(a05+a36);
+  a05=(a43*a05);
+  a36=arg[5]? arg[5][14] : 0;
+  a08=(a08*a63);
+  a08=(a08*a11);
+  a36=(a36-a08);
+  a08=(a15*a09);
+  a31=casadi_sq(a31);
+  a08=(a08*a31);
+  a77=(a77+a08);
+  a15=(a15*a09);
+  a11=casadi_sq(a11);
+  a15=(a15*a11);
+  a77=(a77-a15);
+  a36=(a36*a77);
+  a05=(a05-a36);
+  a43=casadi_sq(a43);
+  a77=casadi_sq(a77);
+  a43=(a43+a77);
+  a05=(a05/a43);
+  a05=(a04?a05:0);
+  a04=(!a04);
+  a04=(a04?a07:0);
+  a05=(a05+a04);
+  a34=(a74*a34);
+  a70=(a13*a70);
+  a04=(2.*a70);
+  a04=(a04-a20);
+  a04=(a26*a04);
+  a59=(a59+a04);
+  a68=(2.*a68);
+  a68=(a68-a18);
+  a68=(a26*a68);
+  a19=(a19+a68);
+  a59=(a59-a19);
+  a19=(a59*a33);
+  a13=(a13*a67);
+  a67=(2.*a13);
+  a67=(a67-a10);
+  a67=(a26*a67);
+  a17=(a17+a67);
+  a30=(2.*a30);
+  a30=(a30-a23);
+  a26=(a26*a30);
+  a58=(a58+a26);
+  a17=(a17-a58);
+  a58=(a17*a78);
+  a19=(a19-a58);
+  a34=(a34*a19);
+  a34=(a05+a34);
+  a41=(a74*a41);
+  a58=(a78*a76);
+  a26=(a33*a16);
+  a58=(a58-a26);
+  a41=(a41*a58);
+  a34=(a34-a41);
+  a41=(a02*a34);
+  a46=(a46+a41);
+  if (res[0]!=0) res[0][2]=a46;
+  a41=(a03*a10);
+  a41=(a39+a41);
+  a28=(a28+a13);
+  a28=(a25*a28);
+  a41=(a41+a28);
+  a76=(a74*a76);
+  a28=(a02*a76);
+  a41=(a41+a28);
+  if (res[0]!=0) res[0][3]=a41;
+  a28=(a03*a20);
+  a28=(a37+a28);
+  a48=(a48+a70);
+  a48=(a25*a48);
+  a28=(a28+a48);
+  a74=(a74*a16);
+  a16=(a02*a74);
+  a28=(a28+a16);
+  if (res[0]!=0) res[0][4]=a28;
+  a16=(a03*a32);
+  a16=(a12+a16);
+  a60=(a60+a57);
+  a60=(a25*a60);
+  a16=(a16+a60);
+  a60=(a02*a05);
+  a16=(a16+a60);
+  if (res[0]!=0) res[0][5]=a16;
+  a60=(a03*a50);
+  a60=(a21+a60);
+  a71=(a71+a75);
+  a71=(a25*a71);
+  a60=(a60+a71);
+  a49=(a49-a55);
+  a71=(a17*a33);
+  a75=(a59*a78);
+  a71=(a71+a75);
+  a75=casadi_fmax(a51,a71);
+  a49=(a49*a75);
+  a53=(a55*a53);
+  a49=(a49-a53);
+  a55=(a55+a54);
+  a17=(a17*a33);
+  a59=(a59*a78);
+  a17=(a17+a59);
+  a17=(-a17);
+  a17=casadi_fmax(a51,a17);
+  a55=(a55*a17);
+  a49=(a49-a55);
+  a55=(a02*a49);
+  a60=(a60+a55);
+  if (res[0]!=0) res[0][6]=a60;
+  a55=arg[1]? arg[1][7] : 0;
+  a52=casadi_sq(a52);
+  a35=casadi_sq(a35);
+  a52=(a52+a35);
+  a35=(a03*a52);
+  a35=(a55+a35);
+  a72=casadi_sq(a72);
+  a61=casadi_sq(a61);
+  a72=(a72+a61);
+  a79=casadi_sq(a79);
+  a47=casadi_sq(a47);
+  a79=(a79+a47);
+  a72=(a72+a79);
+  a72=(a25*a72);
+  a35=(a35+a72);
+  a71=casadi_sq(a71);
+  a19=casadi_sq(a19);
+  a71=(a71+a19);
+  a19=(a02*a71);
+  a35=(a35+a19);
+  if (res[0]!=0) res[0][7]=a35;
+  a19=arg[1]? arg[1][8] : 0;
+  a72=(a12-a06);
+  a72=casadi_sq(a72);
+  a03=(a03*a72);
+  a03=(a19+a03);
+  a44=(a44-a42);
+  a44=casadi_sq(a44);
+  a66=(a66-a64);
+  a66=casadi_sq(a66);
+  a44=(a44+a66);
+  a25=(a25*a44);
+  a03=(a03+a25);
+  a62=(a62-a40);
+  a62=casadi_sq(a62);
+  a02=(a02*a62);
+  a03=(a03+a02);
+  if (res[0]!=0) res[0][8]=a03;
+  a02=arg[1]? arg[1][9] : 0;
+  if (res[0]!=0) res[0][9]=a02;
+  a02=arg[1]? arg[1][10] : 0;
+  if (res[0]!=0) res[0][10]=a02;
+  a02=(a01*a23);
+  a00=(a00+a02);
+  a29=(a01/a29);
+  a22=(a22-a23);
+  a22=(a29*a22);
+  a00=(a00+a22);
+  a24=(a24-a00);
+  if (res[1]!=0) res[1][0]=a24;
+  a24=(a01*a18);
+  a38=(a38+a24);
+  a56=(a56-a18);
+  a56=(a29*a56);
+  a38=(a38+a56);
+  a73=(a73-a38);
+  if (res[1]!=0) res[1][1]=a73;
+  a73=(a01*a14);
+  a06=(a06+a73);
+  a34=(a34-a14);
+  a34=(a29*a34);
+  a06=(a06+a34);
+  a46=(a46-a06);
+  if (res[1]!=0) res[1][2]=a46;
+  a46=(a01*a10);
+  a39=(a39+a46);
+  a76=(a76-a10);
+  a76=(a29*a76);
+  a39=(a39+a76);
+  a41=(a41-a39);
+  if (res[1]!=0) res[1][3]=a41;
+  a41=(a01*a20);
+  a37=(a37+a41);
+  a74=(a74-a20);
+  a74=(a29*a74);
+  a37=(a37+a74);
+  a28=(a28-a37);
+  if (res[1]!=0) res[1][4]=a28;
+  a28=(a01*a32);
+  a12=(a12+a28);
+  a05=(a05-a32);
+  a05=(a29*a05);
+  a12=(a12+a05);
+  a16=(a16-a12);
+  if (res[1]!=0) res[1][5]=a16;
+  a16=(a01*a50);
+  a21=(a21+a16);
+  a49=(a49-a50);
+  a49=(a29*a49);
+  a21=(a21+a49);
+  a60=(a60-a21);
+  if (res[1]!=0) res[1][6]=a60;
+  a60=(a01*a52);
+  a55=(a55+a60);
+  a71=(a71-a52);
+  a71=(a29*a71);
+  a55=(a55+a71);
+  a35=(a35-a55);
+  if (res[1]!=0) res[1][7]=a35;
+  a01=(a01*a72);
+  a19=(a19+a01);
+  a62=(a62-a72);
+  a29=(a29*a62);
+  a19=(a19+a29);
+  a03=(a03-a19);
+  if (res[1]!=0) res[1][8]=a03;
+  if (res[1]!=0) res[1][9]=a51;
+  if (res[1]!=0) res[1][10]=a51;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int step_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f26(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int step_asmdac_kinematic_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void step_asmdac_kinematic_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void step_asmdac_kinematic_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void step_asmdac_kinematic_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int step_asmdac_kinematic_n_in(void) { return 7;}
+
+CASADI_SYMBOL_EXPORT casadi_int step_asmdac_kinematic_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real step_asmdac_kinematic_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* step_asmdac_kinematic_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "h";
+    case 3: return "p";
+    case 4: return "c";
+    case 5: return "d";
+    case 6: return "hold";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* step_asmdac_kinematic_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "err";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_kinematic_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s17;
+    case 2: return casadi_s0;
+    case 3: return casadi_s20;
+    case 4: return casadi_s18;
+    case 5: return casadi_s7;
+    case 6: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_kinematic_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s17;
+    case 1: return casadi_s17;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int step_asmdac_kinematic_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 7;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int step_asmdac_kinematic_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* lyapunov_k:(e_p[3],kb)->(V_k) */
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2;
   a0=5.0000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
@@ -26572,7 +27858,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int lyapunov_k(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int lyapunov_k_checkout(void) {

@@ -431,6 +431,78 @@ int step_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
 #define step_asgrc_SZ_RES 2
 #define step_asgrc_SZ_IW 0
 #define step_asgrc_SZ_W 0
+int closed_loop_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int closed_loop_asmdac_kinematic_checkout(void);
+void closed_loop_asmdac_kinematic_release(int mem);
+void closed_loop_asmdac_kinematic_incref(void);
+void closed_loop_asmdac_kinematic_decref(void);
+casadi_int closed_loop_asmdac_kinematic_n_in(void);
+casadi_int closed_loop_asmdac_kinematic_n_out(void);
+casadi_real closed_loop_asmdac_kinematic_default_in(casadi_int i);
+const char* closed_loop_asmdac_kinematic_name_in(casadi_int i);
+const char* closed_loop_asmdac_kinematic_name_out(casadi_int i);
+const casadi_int* closed_loop_asmdac_kinematic_sparsity_in(casadi_int i);
+const casadi_int* closed_loop_asmdac_kinematic_sparsity_out(casadi_int i);
+int closed_loop_asmdac_kinematic_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int closed_loop_asmdac_kinematic_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define closed_loop_asmdac_kinematic_SZ_ARG 4
+#define closed_loop_asmdac_kinematic_SZ_RES 1
+#define closed_loop_asmdac_kinematic_SZ_IW 0
+#define closed_loop_asmdac_kinematic_SZ_W 0
+int stiff_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int stiff_asmdac_kinematic_checkout(void);
+void stiff_asmdac_kinematic_release(int mem);
+void stiff_asmdac_kinematic_incref(void);
+void stiff_asmdac_kinematic_decref(void);
+casadi_int stiff_asmdac_kinematic_n_in(void);
+casadi_int stiff_asmdac_kinematic_n_out(void);
+casadi_real stiff_asmdac_kinematic_default_in(casadi_int i);
+const char* stiff_asmdac_kinematic_name_in(casadi_int i);
+const char* stiff_asmdac_kinematic_name_out(casadi_int i);
+const casadi_int* stiff_asmdac_kinematic_sparsity_in(casadi_int i);
+const casadi_int* stiff_asmdac_kinematic_sparsity_out(casadi_int i);
+int stiff_asmdac_kinematic_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int stiff_asmdac_kinematic_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define stiff_asmdac_kinematic_SZ_ARG 2
+#define stiff_asmdac_kinematic_SZ_RES 1
+#define stiff_asmdac_kinematic_SZ_IW 0
+#define stiff_asmdac_kinematic_SZ_W 0
+int outputs_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int outputs_asmdac_kinematic_checkout(void);
+void outputs_asmdac_kinematic_release(int mem);
+void outputs_asmdac_kinematic_incref(void);
+void outputs_asmdac_kinematic_decref(void);
+casadi_int outputs_asmdac_kinematic_n_in(void);
+casadi_int outputs_asmdac_kinematic_n_out(void);
+casadi_real outputs_asmdac_kinematic_default_in(casadi_int i);
+const char* outputs_asmdac_kinematic_name_in(casadi_int i);
+const char* outputs_asmdac_kinematic_name_out(casadi_int i);
+const casadi_int* outputs_asmdac_kinematic_sparsity_in(casadi_int i);
+const casadi_int* outputs_asmdac_kinematic_sparsity_out(casadi_int i);
+int outputs_asmdac_kinematic_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int outputs_asmdac_kinematic_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define outputs_asmdac_kinematic_SZ_ARG 4
+#define outputs_asmdac_kinematic_SZ_RES 1
+#define outputs_asmdac_kinematic_SZ_IW 0
+#define outputs_asmdac_kinematic_SZ_W 0
+int step_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int step_asmdac_kinematic_checkout(void);
+void step_asmdac_kinematic_release(int mem);
+void step_asmdac_kinematic_incref(void);
+void step_asmdac_kinematic_decref(void);
+casadi_int step_asmdac_kinematic_n_in(void);
+casadi_int step_asmdac_kinematic_n_out(void);
+casadi_real step_asmdac_kinematic_default_in(casadi_int i);
+const char* step_asmdac_kinematic_name_in(casadi_int i);
+const char* step_asmdac_kinematic_name_out(casadi_int i);
+const casadi_int* step_asmdac_kinematic_sparsity_in(casadi_int i);
+const casadi_int* step_asmdac_kinematic_sparsity_out(casadi_int i);
+int step_asmdac_kinematic_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int step_asmdac_kinematic_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define step_asmdac_kinematic_SZ_ARG 7
+#define step_asmdac_kinematic_SZ_RES 2
+#define step_asmdac_kinematic_SZ_IW 0
+#define step_asmdac_kinematic_SZ_W 0
 int lyapunov_k(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int lyapunov_k_checkout(void);
 void lyapunov_k_release(int mem);

@@ -87,7 +87,7 @@ def test_simulate_plant_mujoco_writes_indices_and_figures(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     data = json.loads((tmp_path / "o" / "indices.json").read_text())
-    assert data["plant"] == "mujoco" and set(data["indices"]) == {"e1", "e2", "e3", "e4"}
+    assert data["plant"] == "mujoco" and set(data["indices"]) == {"e1", "e2", "e3", "e4", "e2_wrapped"}
     assert {p.name for p in (tmp_path / "o").glob("*.png")} >= {"fig4_path.png", "fig7_voltages.png"}
 
 

@@ -32,11 +32,13 @@ def test_ratio_cells_are_reproduced_over_printed():
     assert "| Table 5 (main start, vs ASMDAC) | proposed | e1 | 1.972 | 2 | 1.01 |" in text
 
 
-def test_response_time_ripple_and_chattering_proxies_on_closed_forms():
+def test_settling_time_ripple_and_chattering_proxies_on_closed_forms():
     t = np.arange(0.0, 100.0, 0.01)
     decay = np.exp(-t / 10.0)
-    assert PC.response_time(t, decay, 0 * t, 0.5) == pytest.approx(10 * math.log(2), abs=0.01)
-    assert PC.response_time(t, np.ones_like(t), 0 * t) == math.inf
+    # e1 = e^(-t/10) is within 0.01 from t = 10 ln 100 on; a constant error never settles
+    assert PC.task_settling_time(t, decay, 0 * t, 0.01, 0.01) == pytest.approx(10 * math.log(100), abs=0.01)
+    assert PC.task_settling_time(t, 0 * t, np.ones_like(t), 0.01, 0.01) == math.inf
+    assert PC.task_settling_time(t, 0 * t, 0 * t, 0.01, 0.01) == 0.0
     peak, freq = PC.ripple(t, 0.01 * np.sin(2 * math.pi * 0.25 * t))
     assert peak == pytest.approx(0.01, rel=1e-3) and freq == pytest.approx(0.25, abs=0.05)
     u = 3.0 * np.sin(2 * math.pi * 0.2 * t) + 0.5 * np.sin(2 * math.pi * 20.0 * t)

@@ -28,10 +28,17 @@ def wrapped_e2(t: np.ndarray, e_p3: np.ndarray, T: float) -> float:
     return float(np.trapezoid(wrap(e_p3) ** 2, t) / T)
 
 
+HEADING_SETTLED = 0.05  # rad: a final heading error this close to a multiple of 2 pi counts as settled there
+
+
 def turns_off(e_p3: np.ndarray) -> int:
-    """The whole turns between the robot's integrated heading and the reference's at the end of a run."""
+    """The whole turns k by which a run ended settled off the reference heading: e_p3(T) within
+    HEADING_SETTLED of 2 pi k, k != 0. 0 when it settled on it, or has not settled at all."""
     last = float(e_p3[-1])
-    return round(last / (2 * np.pi)) if np.isfinite(last) else 0
+    if not np.isfinite(last):
+        return 0
+    k = round(last / (2 * np.pi))
+    return k if abs(last - 2 * np.pi * k) <= HEADING_SETTLED else 0
 
 
 class Status(StrEnum):

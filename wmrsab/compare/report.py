@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 from wmrsab.compare.runs import Comparison
 from wmrsab.report import plots
-from wmrsab.report.output import index_cell, index_table
+from wmrsab.report.output import index_table
 
 
 def write(c: Comparison, out: Path) -> list[Path]:
@@ -22,7 +23,12 @@ def write(c: Comparison, out: Path) -> list[Path]:
         "printed": PRINTED,
         "ratio": ratios(t),
         "step_halving_relative_change": c.halving,
-        "asmdac_printed_81": c.asmdac_printed.indices,
+        "asmdac_printed_81": {
+            "verdict": c.printed_81_verdict(),
+            "indices": {
+                k: (None if v is None or not math.isfinite(v) else v) for k, v in c.asmdac_printed.indices.items()
+            },
+        },
     }
     files[0].write_text(json.dumps(body, indent=1) + "\n")
     files.append(
@@ -52,6 +58,7 @@ def section(c: Comparison, folder: str) -> str:
     """The report section; figure links relative to the report."""
     t = c.tables()
     h5 = ", ".join(f"{k} {v:.1e}" for k, v in c.halving["ASMDAC"].items())
+    printed_81 = c.printed_81_verdict()
     h7 = ", ".join(f"{k} {v:.1e}" for k, v in c.halving["ASGRC"].items())
     return (
         "## Comparisons (Tables 5 and 7, Figs 11 and 12)\n\n"
@@ -64,7 +71,7 @@ def section(c: Comparison, folder: str) -> str:
         "### Table 5: proposed vs ASMDAC, q(0) = [-2, 5, 7π/4]\n\n"
         + index_table({"proposed": t["table5"]["proposed"], "ASMDAC": t["table5"]["ASMDAC"]}, "controller")
         + f"\n\nASMDAC step halving: {h5}. ASMDAC with the feedforward of (81) exactly as printed "
-        f"(see VERIFICATION.md): {', '.join(f'{k} = {index_cell(v)}' for k, v in c.asmdac_printed.indices.items())}.\n\n"
+        f"(see VERIFICATION.md): {printed_81}.\n\n"
         f"![fig 11]({folder}/fig11_asmdac.png)\n\n"
         "### Table 7: proposed vs ASGRC, q(0) = [1, -1, π/2]\n\n"
         + index_table({"proposed": t["table7"]["proposed"], "ASGRC": t["table7"]["ASGRC"]}, "controller")

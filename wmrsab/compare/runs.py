@@ -24,7 +24,8 @@ from wmrsab.scenario import _SECTION_TYPES, Scenario, entries, with_changes
 from wmrsab.simulate import parameter_vector, simulate
 
 ASGRC_START = (1.0, -1.0, math.pi / 2)
-NOT_DEFINED = {"asmdac": ("e3",), "asgrc": ("e1", "e2")}  # '-' in Tables 5 and 7
+HALVING_TOLERANCE = 0.01  # an index that changes by more than 1 % with the step halved has not converged
+NOT_DEFINED = {"asmdac": ("e3",), "asgrc": ("e1", "e2"), "asmdac_kinematic": ("e3", "e4")}  # '-' in Tables 5 and 7
 
 
 # the gains of Tables 4 and 6 are the [asmdac] and [asgrc] sections of the parameter table
@@ -51,7 +52,7 @@ def refuse_unmodelled(kind: str, sc: Scenario) -> None:
 
 def _params(kind: str, sc: Scenario, gains: Any) -> np.ndarray:
     refuse_unmodelled(kind, sc)
-    sc = replace(sc, **{kind: gains})
+    sc = replace(sc, **{"asmdac" if kind == "asmdac_kinematic" else kind: gains})
     return parameter_vector(sc, names=load_model().comparison_loops[kind]["params"])
 
 
@@ -60,7 +61,9 @@ def _initial(kind: str, sc: Scenario, gains: Any, p: np.ndarray, ref: ReferenceD
     x = dict.fromkeys(loop["state"], 0.0)
     x["x"], x["y"], x["theta"] = sc.initial.q
     x["x_ref"], x["y_ref"], x["theta_ref"] = ref.q0
-    if kind == "asmdac":
+    if kind == "asmdac_kinematic":
+        pass  # the kinematic law's only state, xi1, starts at 0 as in the full ASMDAC loop
+    elif kind == "asmdac":
         x["k_hat"] = gains.k_hat0
         x0 = np.array([x[n] for n in loop["state"]])
         y = engine().outputs(kind, np.zeros(1), x0[None, :], p, ref)[0]
@@ -74,8 +77,10 @@ def _initial(kind: str, sc: Scenario, gains: Any, p: np.ndarray, ref: ReferenceD
 
 
 def run_comparison(kind: str, sc: Scenario, gains: Any = None, h: float = 0.002) -> Result:
-    """One torque-plant run of ASMDAC or ASGRC over [0, T] (classical RK4, step h)."""
-    gains = getattr(sc, kind) if gains is None else gains
+    """One torque-plant run of ASMDAC or ASGRC over [0, T] (classical RK4, step h); kind
+    "asmdac_kinematic" runs ASMDAC's kinematic law (82)-(84) alone, with perfect velocity tracking."""
+    section = "asmdac" if kind == "asmdac_kinematic" else kind
+    gains = getattr(sc, section) if gains is None else gains
     sim = sc.simulation
     sub = round(sim.sample / h)
     if sub < 1 or abs(sub * h - sim.sample) > 1e-9 * sim.sample:
@@ -99,7 +104,8 @@ def run_comparison(kind: str, sc: Scenario, gains: Any = None, h: float = 0.002)
         idx[k] = None
     return from_arrays(
         sc, t, raw.states, loop["state"], outputs, loop["outputs"], status, message,
-        indices=idx, controller=kind.upper(), plant="torque-input", engine=eng.name, reference=ref,
+        indices=idx, controller=kind.upper(), plant="none (kinematics only)" if kind == "asmdac_kinematic"
+        else "torque-input", engine=eng.name, reference=ref,
     )  # fmt: skip
 
 
@@ -112,9 +118,23 @@ class Comparison:
     asmdac_printed: Result
     halving: dict[str, dict[str, float]]  # relative index change with the step halved, per controller
 
+    def printed_81_verdict(self) -> str:
+        """The printed-(81) ASMDAC run in words: its indices only when they converge under step
+        halving; a run whose heading wanders by whole turns gives numbers that mean nothing."""
+        r, change = self.asmdac_printed, self.halving.get("ASMDAC (81) as printed", {})
+        if r.status != "ok":
+            return f"diverges ({r.message})"
+        worst = max(change.values(), default=0.0)
+        if worst > HALVING_TOLERANCE:
+            return (
+                f"does not converge: with the step halved its indices change by up to {worst:.0%} "
+                f"(its heading ends {r.turns_off:+d} turns off the reference's)"
+            )
+        return ", ".join(f"{k} = {v:.6g}" for k, v in r.indices.items() if v is not None)
+
     def tables(self) -> dict[str, Any]:
-        def idx(d):
-            return {k: (None if v is None or not math.isfinite(v) else v) for k, v in d.items()}
+        def idx(d):  # the four indices of Tables 5 and 7 (e2_wrapped is the Result's, not the tables')
+            return {k: (None if d.get(k) is None or not math.isfinite(d[k]) else d[k]) for k in INDEX_NAMES}
 
         return {
             "table5": {"proposed": idx(self.proposed_main.indices), "ASMDAC": idx(self.asmdac.indices)},
@@ -141,6 +161,7 @@ def compare(
     am_half = run_comparison("asmdac", sc, asmdac, h / 2)
     tick("ASMDAC with (81) as printed")
     am_printed = run_comparison("asmdac", sc, replace(asmdac, printed_81=True), h)
+    am_printed_half = run_comparison("asmdac", sc, replace(asmdac, printed_81=True), h / 2)
     tick("proposed, start [1, -1, pi/2]")
     prop_near = simulate(near)
     tick("ASGRC, start [1, -1, pi/2]")
@@ -149,5 +170,6 @@ def compare(
     halving = {
         "ASMDAC": relative_change(am.indices, am_half.indices),
         "ASGRC": relative_change(ag.indices, ag_half.indices),
+        "ASMDAC (81) as printed": relative_change(am_printed.indices, am_printed_half.indices),
     }
     return Comparison(prop_main, am, prop_near, ag, am_printed, halving)

@@ -73,9 +73,10 @@ def _clipped_table(clipped: dict[str, Result], unclipped: dict[str, Result]) -> 
     return "\n".join(lines)
 
 
-def _assumption_text(r: Result) -> str:
+def _assumption_text(r: Result, out: Path) -> str:
     a = paper_check.approximation_error(r)
     rho = a["rho"][0]
+    paper_check.approximation_figure(r, out / "main" / "eps_vs_rho.png")
     return (
         "The proof needs |eps| <= rho (45), eps = H - Theta^T Y for the *ideal* constant Theta. Estimating that "
         "Theta by least squares of the true H (= U - h'') on the regressor Y over the main run gives max |eps| = "
@@ -85,7 +86,7 @@ def _assumption_text(r: Result) -> str:
         f"the assumption of (66) **{'holds' if a['assumption_45_holds'] else 'does not hold'}** along the paper's run. "
         "(|H - Ĥ|, which also contains the estimation error (Theta - Theta_hat)^T Y, is "
         f"{a['max_abs_H_minus_Hhat1_second_half']:.3g} / {a['max_abs_H_minus_Hhat2_second_half']:.3g} V over the "
-        "second half.)"
+        "second half; it is not the quantity (45) bounds.)\n\n![eps against rho](main/eps_vs_rho.png)\n"
     )
 
 
@@ -169,6 +170,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         findings = paper_check.study_findings(study)
         paper_check.study_figure(study, out / "disturbance_study.png")
         claims = paper_check.claims(base, study, starts)
+        kinematic = paper_check.kinematic_asmdac(base)
         bar.advance(job)
 
         phase("other trajectories: figure-eight, waypoints")
@@ -210,6 +212,8 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         + paper_check.study_text(findings)
         + "\n\n**Finding** (from these runs):\n\n"
         + paper_check.study_summary(findings)
+        + "\n\n"
+        + paper_check.study_conclusion(findings, kinematic)
         + "\n\n### The paper's claims, checked\n\n"
         + paper_check.claims_table(claims)
         + "\n\n### Actuators: what the law asks and what a motor can give\n\n"
@@ -227,7 +231,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         + "\n\nThe same starts with saturation on (U clipped at ±U_max), beside the unclipped indices:\n\n"
         + _clipped_table(clipped, {"main " + _q(base.initial.q): main, **starts})
         + "\n\n### The assumption behind (66)\n\n"
-        + _assumption_text(main)
+        + _assumption_text(main, out)
         + "\n"
     )
     sections.append(
@@ -262,10 +266,11 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         "disturbed dynamic loop does not deliver.\n"
         f"- V3 (tracking part) rises at {d['V3_track_rises']} samples"
         + (f", first at t = {rise_3:.4g} s" if rise_3 is not None else "")
-        + ". (66) holds only while |eps| <= rho (45):\n"
+        + ". (66) holds only while |eps| <= rho (45), eps = H - Theta^T Y for the ideal constant Theta "
+        "(measured in 'The assumption behind (66)' above, and drawn in `main/eps_vs_rho.png`).\n"
         f"- max |H - Ĥ| = {d['max_abs_H_minus_Hhat']:.4g} V over the run and {d['max_abs_H_minus_Hhat_second_half']:.4g} V "
-        f"over its second half, against rho = {d['rho'][0]:g}: the approximation error is "
-        f"{d['max_abs_H_minus_Hhat_second_half'] / d['rho'][0]:.3g} times the bound assumed in (45) even after convergence.\n\n"
+        "over its second half: how far the running estimate Ĥ is from H. This adds the estimation error "
+        "(Theta - Theta_hat)^T Y to eps, so it is not the quantity (45) bounds.\n\n"
         "![Lyapunov](main/lyapunov.png)\n![H](main/H_vs_estimate.png)\n"
     )
     sections.append(within)

@@ -124,11 +124,18 @@ def study_findings(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def study_figure(rows: list[dict[str, Any]], path: Path) -> Path:
-    from wmrsab.report.plots import _save, subplots
+COLOURS = {"proposed": "C0", "ASMDAC": "C1", "ASGRC": "C2"}
 
-    fig, axes = subplots(2, 4, figsize=(15, 7))
+
+def study_figure(rows: list[dict[str, Any]], path: Path) -> Path:
+    from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
+
+    from wmrsab.report.plots import subplots
+    from wmrsab.sweep.plots import INDEX_UNITS
+
+    fig, axes = subplots(2, 4, figsize=(15, 7.5))
     xpos = {s: (s if s > 0 else SCALES[1] / 3) for s in SCALES}  # s = 0 drawn left of the smallest s
+    handles: dict[str, Any] = {}
     for i, tab in enumerate(PRINTED):
         for j, k in enumerate(INDEX):
             ax = axes[i, j]
@@ -137,19 +144,38 @@ def study_figure(rows: list[dict[str, Any]], path: Path) -> Path:
                 pts = [(x, y) for x, y in pts if y is not None and math.isfinite(y)]
                 if not pts:
                     continue
-                (line,) = ax.plot(*zip(*pts), "o-", ms=3, lw=1, label=f"{ctrl} (runs)")
+                colour = COLOURS[ctrl]  # the same controller, the same colour in every panel
+                (line,) = ax.plot(*zip(*pts), "o-", ms=3, lw=1, color=colour, label=f"{ctrl} (runs)")
+                handles.setdefault(line.get_label(), line)
                 if printed[k] is not None:
-                    ax.axhline(printed[k], color=line.get_color(), ls="--", lw=1, label=f"{ctrl} printed")
+                    ref = ax.axhline(printed[k], color=colour, ls="--", lw=1, label=f"{ctrl} printed")
+                    handles.setdefault(ref.get_label(), ref)
             ax.set_xscale("log")
-            ax.set_yscale("log")
-            ax.set_title(f"{TITLES[tab].split(' (')[0]}: {k}")
-            ax.set_xlabel("disturbance scale s (leftmost point: s = 0)")
+            ax.xaxis.set_major_locator(LogLocator(numticks=4))
+            ax.xaxis.set_minor_formatter(NullFormatter())
+            lo, hi = (float(v) for v in ax.dataLim.intervaly)
+            if lo > 0 and hi / lo > 10:  # log only where the values span more than a decade
+                ax.set_yscale("log")
+                # a span of under two decades gets a few minor labels too (2, 5), not a bare axis
+                ax.yaxis.set_minor_formatter(LogFormatterSciNotation(labelOnlyBase=False, minor_thresholds=(2, 0.5)))
+            ax.set_title(f"{TITLES[tab].split(' (')[0]}: {k}", fontsize=10)
+            ax.set_ylabel(f"{k} ({INDEX_UNITS[k]})")
+            ax.set_xlabel("disturbance scale s")
             ax.grid(alpha=0.3, which="both")
-            if j == 0:
-                ax.legend(fontsize=7)
-    fig.suptitle("Indices (77)-(80) against the disturbance amplitude of (74)-(75) scaled by s (s = 1: defaults)")
-    fig.tight_layout()
-    return _save(fig, path)
+    fig.suptitle(
+        "Indices (77)-(80) against the disturbance amplitudes of (74)-(75) scaled by s "
+        "(s = 1: the documented defaults; the leftmost point of each line: s = 0)",
+        fontsize=11,
+    )
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=len(handles), fontsize=8)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    return _save_laid_out(fig, path)
+
+
+def _save_laid_out(fig, path: Path) -> Path:
+    """Save a figure whose layout is already set (a figure legend below the panels)."""
+    fig.savefig(path, dpi=110)
+    return path
 
 
 def study_text(findings: list[dict[str, Any]]) -> str:
@@ -170,11 +196,15 @@ def study_text(findings: list[dict[str, Any]]) -> str:
 # ------------------------------------------------------------------ claims
 
 
-def response_time(t: np.ndarray, e_p1: np.ndarray, e_p2: np.ndarray, fraction: float = 0.1) -> float:
-    """The first time the position error |(e_p1, e_p2)| falls below `fraction` of its initial value."""
-    pos = np.hypot(e_p1, e_p2)
-    below = np.flatnonzero(pos <= fraction * pos[0])
-    return float(t[below[0]]) if len(below) else math.inf
+TASK_BAND = (0.01, 0.01)  # m, rad: the band of the task error's settling time
+
+
+def task_settling_time(t: np.ndarray, e1: np.ndarray, e2: np.ndarray, band1: float, band2: float) -> float:
+    """The time from which on |e1| <= band1 and |e2| <= band2 for the rest of the run (inf: never)."""
+    outside = np.flatnonzero((np.abs(e1) > band1) | (np.abs(e2) > band2))
+    if not len(outside):
+        return 0.0
+    return math.inf if outside[-1] == len(t) - 1 else float(t[outside[-1] + 1])
 
 
 def ripple(t: np.ndarray, x: np.ndarray, last: float = 20.0) -> tuple[float, float]:
@@ -233,17 +263,20 @@ def claims(base: Any, study: list[dict[str, Any]], starts: dict[str, Any]) -> li
     for s in (1.0, 0.0):
         sc = scaled(near, s)
         p, g = simulate(sc), run_comparison("asgrc", sc)
-        tp, tg = (response_time(x.t, x["e_p1"], x["e_p2"], 0.5) for x in (p, g))
-        tp10, tg10 = (response_time(x.t, x["e_p1"], x["e_p2"], 0.1) for x in (p, g))
+        tp, tg = (task_settling_time(x.t, x["e1"], x["e2"], *TASK_BAND) for x in (p, g))
+        tp2, tg2 = (task_settling_time(x.t, x["e1"], x["e2"], *(2 * b for b in TASK_BAND)) for x in (p, g))
         cells.append(
-            f"s = {_fmt_s(s)}: to 50 %: ASGRC {tg:.3g} s, proposed {tp:.3g} s; to 10 %: ASGRC {tg10:.3g} s, proposed {tp10:.3g} s"
+            f"s = {_fmt_s(s)}: into the band: ASGRC {tg:.3g} s, proposed {tp:.3g} s; into twice the band: "
+            f"ASGRC {tg2:.3g} s, proposed {tp2:.3g} s"
         )
         verdicts.append(_holds(tg < tp))
     out.append(
         {
             "claim": '"ASGRC has a faster response" (Table 7, Fig 12)',
-            "measurement": "response time: the first time the position error |(e_p1, e_p2)| falls below 50 % of its "
-            "initial value (and 10 %, inf = never)",
+            "measurement": "settling time of each controller's own task error e = (e1, e2) (ASGRC: h - h_ref, which it "
+            f"controls; proposed: h - h_d): from when on |e1| <= {TASK_BAND[0]:g} m and |e2| <= {TASK_BAND[1]:g} rad "
+            "for the rest of the run (inf = never). The position error is not used: in this reading ASGRC never "
+            "reduces it (it tracks h, not the path)",
             "numbers": "; ".join(cells),
             "default": verdicts[0],
             "s0": verdicts[1],
@@ -341,28 +374,62 @@ def claims_table(rows: list[dict[str, str]]) -> str:
 # ------------------------------------------------------------------ the assumption behind (66)
 
 
+def _regressor(r: Any, i: int) -> np.ndarray:
+    """Y of (43) for channel i along the run, with the scenario's Taylor orders and expansion points."""
+    g = r.scenario.gains
+    z1, z2, z3 = r[f"z1_{i}"], r[f"e{i}"], r[f"edot{i}"]
+    e0, de0 = g.e0[i - 1], g.edot0[i - 1]
+    cols = [np.ones_like(z1)]
+    for order, base in zip((g.m1, g.m2, g.m3), (z1 - e0 * r.t, z2 - e0, z3 - de0)):
+        cols += [base**p for p in range(1, order + 1)]
+    return np.column_stack(cols)
+
+
+def ideal_eps(r: Any, i: int, sel: np.ndarray | None = None) -> np.ndarray:
+    """eps = H - Theta^T Y along the run for the ideal constant Theta of (45): the least-squares
+    Theta of the true H on Y over the samples `sel` (all by default)."""
+    Y, H = _regressor(r, i), r[f"H{i}"]
+    sel = np.ones_like(r.t, bool) if sel is None else sel
+    theta, *_ = np.linalg.lstsq(Y[sel], H[sel], rcond=None)
+    return H - Y @ theta
+
+
 def approximation_error(r: Any) -> dict[str, Any]:
     """|eps| = |H - Theta^T Y| for the *ideal* constant Theta (least squares of H on Y over the run,
     and over its second half), against rho (45); |H - Ĥ| mixes that with the estimation error."""
     g = r.scenario.gains
     out: dict[str, Any] = {"rho": list(g.rho)}
     for i in (1, 2):
-        z1, z2, z3 = r[f"z1_{i}"], r[f"e{i}"], r[f"edot{i}"]
-        e0, de0 = g.e0[i - 1], g.edot0[i - 1]
-        cols = [np.ones_like(z1)]
-        for order, base in zip((g.m1, g.m2, g.m3), (z1 - e0 * r.t, z2 - e0, z3 - de0)):
-            cols += [base**p for p in range(1, order + 1)]
-        Y = np.column_stack(cols)
-        H = r[f"H{i}"]
         for label, sel in (("run", np.ones_like(r.t, bool)), ("second_half", r.t >= r.t[-1] / 2)):
-            theta, *_ = np.linalg.lstsq(Y[sel], H[sel], rcond=None)
-            eps = H[sel] - Y[sel] @ theta
+            eps = ideal_eps(r, i, sel)[sel]
             out[f"max_abs_eps{i}_{label}"] = float(np.max(np.abs(eps)))
-        out[f"max_abs_H_minus_Hhat{i}_second_half"] = float(np.max(np.abs((H - r[f"H_hat{i}"])[r.t >= r.t[-1] / 2])))
+        out[f"max_abs_H_minus_Hhat{i}_second_half"] = float(
+            np.max(np.abs((r[f"H{i}"] - r[f"H_hat{i}"])[r.t >= r.t[-1] / 2]))
+        )
     worst = max(out[f"max_abs_eps{i}_second_half"] / g.rho[i - 1] for i in (1, 2))
     out["worst_eps_over_rho_second_half"] = worst
     out["assumption_45_holds"] = bool(worst <= 1.0)
     return out
+
+
+def approximation_figure(r: Any, path: Path) -> Path:
+    """|eps| of (45) for the ideal Theta (fitted over the run) against rho, per channel, with
+    |H - Ĥ| for contrast: the quantity (45) bounds is eps, not H - Ĥ."""
+    from wmrsab.report.plots import _save, subplots
+
+    rho = r.scenario.gains.rho
+    fig, axes = subplots(2, 1, figsize=(7, 5), sharex=True)
+    for i, ax in enumerate(axes, start=1):
+        ax.semilogy(r.t, np.maximum(np.abs(ideal_eps(r, i)), 1e-12), lw=1, label="|eps|, ideal Theta (bounded by (45))")
+        ax.semilogy(r.t, np.maximum(np.abs(r[f"H{i}"] - r[f"H_hat{i}"]), 1e-12), lw=0.8, alpha=0.7,
+                    label="|H - Ĥ| (adds the estimation error)")  # fmt: skip
+        ax.axhline(rho[i - 1], color="r", ls="--", lw=1, label=f"rho_{i} = {rho[i - 1]:g}")
+        ax.set_ylabel(f"channel {i} (V)")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title("The approximation error of (45) against its assumed bound rho", fontsize=10)
+    return _save(fig, path)
 
 
 def _hit_range(hits: list[float]) -> str:
@@ -383,6 +450,69 @@ def study_summary(findings: list[dict[str, Any]]) -> str:
             f"the run gives {index_cell(f['printed'] * _ratio_at(f, 1.0))} ({_ratio_at(f, 1.0):.3g} times the printed value)."
         )
     return "\n".join(lines)
+
+
+def kinematic_asmdac(base: Any) -> dict[str, Any]:
+    """ASMDAC's kinematic law (82)-(84) alone, with perfect velocity tracking, on the main start: its
+    e1, e2 at Table 4's k_d, and the k_d at which its e1 equals the printed one (bisection). No
+    dynamics enter, so no dynamic controller under (82)-(84) that tracks eta2 changes these."""
+    from wmrsab.compare.runs import run_comparison
+    from wmrsab.scenario import undisturbed, with_changes
+
+    calm = undisturbed(base)  # the disturbances act on the plant, which this loop does not have
+
+    def e1_at(k_d: float) -> float:
+        return float(run_comparison("asmdac_kinematic", with_changes(calm, {"asmdac": {"k_d": k_d}})).indices["e1"])
+
+    table_kd = float(base.asmdac.k_d)
+    at_table = run_comparison("asmdac_kinematic", calm).indices
+    printed = PRINTED["table5"]["ASMDAC"]["e1"]
+    assert printed is not None
+    lo, hi = table_kd, 4 * table_kd  # e1 falls as k_d grows over this range (measured)
+    matched: float | None = None
+    if e1_at(hi) < printed < e1_at(lo):
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if e1_at(mid) > printed else (lo, mid)
+        matched = 0.5 * (lo + hi)
+    return {
+        "k_d": table_kd,
+        "e1": at_table["e1"],
+        "e2": at_table["e2"],
+        "printed_e1": printed,
+        "k_d_for_printed": matched,
+    }
+
+
+def study_conclusion(findings: list[dict[str, Any]], kinematic: dict[str, Any]) -> str:
+    """What the study says about the paper's amplitudes, and why ASMDAC's e1 is off at every s."""
+    close = [f for f in findings if f["controller"] == "proposed" and f["index"] in ("e3", "e4")]
+    s_close = [f["closest_s"] for f in close if f["closest_s"] > 0]
+    s_typ = float(np.exp(np.mean(np.log(s_close)))) if s_close else math.nan
+    cells = "; ".join(
+        f"{TITLES[f['table']].split(' (')[0]} {f['index']}: closest at s = {_fmt_s(f['closest_s'])} "
+        f"({f['closest_ratio']:.3g} times the print)"
+        for f in close
+    )
+    (am,) = [f for f in findings if f["controller"] == "ASMDAC" and f["index"] == "e1"]
+    lo, hi = am["ratio_range"]
+    kd = kinematic["k_d_for_printed"]
+    kd_text = (
+        f"k_d = {kd:.3g} gives the printed {kinematic['printed_e1']:g}"
+        if kd is not None
+        else "no k_d between Table 4's and 4 times it gives the printed value"
+    )
+    return (
+        f"**Conclusion.** The proposed controller's printed e3 and e4, the indices the disturbance drives, are "
+        f"matched best at small scalings ({cells}), about s ≈ {s_typ:.2g} (geometric mean): the paper's "
+        f"disturbances would then be about {s_typ:.2g} times the amplitudes documented here (README, 'Modelling "
+        f"choices'), not 'a quarter of the maximum' read as these defaults. ASMDAC's e1 is {lo:.3g}..{hi:.3g} times "
+        f"the printed value at every s, so the disturbance does not explain it. ASMDAC's kinematic law (82)-(84) "
+        f"alone, with the robot moving at (v, w) = eta2 exactly (no dynamics; the loop `asmdac_kinematic`), gives "
+        f"e1 = {kinematic['e1']:.3g} at Table 4's k_d = {kinematic['k_d']:g}, whatever the dynamics under it; "
+        f"{kd_text}. Tables 4 and 5 are therefore inconsistent with each other: the printed ASMDAC e1 needs a "
+        "larger k_d than Table 4 lists."
+    )
 
 
 def _ratio_at(f: dict[str, Any], s: float) -> float:

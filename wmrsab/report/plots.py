@@ -47,7 +47,8 @@ def subplots(*grid: int, figsize: tuple[float, float], **kw):
 
 
 def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
     fig.savefig(path, dpi=110)
     return path
 
@@ -298,13 +299,18 @@ def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Pat
             log=True,
         )
     )
-    fig, axes = subplots(2, 1, figsize=(7, 4.4), sharex=True)
-    for i, ax in enumerate(axes, start=1):
+    fig, axes = subplots(4, 1, figsize=(7, 7.5), sharex=True)
+    for i in (1, 2):
+        ax, dx = axes[2 * i - 2], axes[2 * i - 1]
         ax.plot(r.t, r[f"H{i}"], lw=1, label=f"true H_{i} = U_{i} - ḧ_{i}")
         ax.plot(r.t, r[f"H_hat{i}"], lw=1, ls="--", label=f"estimate Ĥ_{i} = Θ̂_i^T Y_i")
         ax.set_ylabel(f"H_{i} (V)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+        # the two curves agree to within a line's width: their difference on its own scale
+        dx.plot(r.t, r[f"H{i}"] - r[f"H_hat{i}"], lw=1, color="C2")
+        dx.set_ylabel(f"H_{i} - Ĥ_{i} (V)")
+        dx.grid(alpha=0.3)
     axes[-1].set_xlabel("t (s)")
     axes[0].set_title(f"Lumped dynamics H (35) and its Taylor estimate (42) — {plant}", fontsize=10)
     files.append(_save(fig, out / f"{prefix}H_vs_estimate.png"))
@@ -316,8 +322,9 @@ def comparison_figure(
 ) -> Path:
     """Figs 11 / 12: both paths against the reference; posture errors, task errors e, ė and the
     control effort of each controller over time (voltages for the proposed, wheel torques for the other)."""
-    fig = Figure(figsize=(16, 8))
-    grid = fig.add_gridspec(4, 4, width_ratios=[1.5, 1, 1, 1])
+    fig = Figure(figsize=(16, 8), layout="constrained")  # tight_layout cannot lay out unequal spans
+    rows = 12  # a common multiple of the panels per column (3 posture errors, 4 task errors, 2 efforts)
+    grid = fig.add_gridspec(rows, 4, width_ratios=[1.5, 1, 1, 1])
     ax = fig.add_subplot(grid[:, 0])
     draw_robot(ax, proposed, "proposed (motor plant)")
     draw_robot(ax, other, f"{other_label} (torque plant)")
@@ -330,36 +337,38 @@ def comparison_figure(
     ax.legend(fontsize=7)
     ax.set_title(title, fontsize=10)
     offset = math.hypot(float(other["e_p1"][-1]), float(other["e_p2"][-1]))
-    if _diverged(other) is None and offset > 0.05:
-        ax.text(0.02, 0.02, f"{other_label} tracks with a lasting offset:\nfinal position error {offset:.2f} m",
-                transform=ax.transAxes, fontsize=8, color="C1", va="bottom")  # fmt: skip
-    units = {"e_p1": "m", "e_p2": "m", "e_p3": "rad", "e1": "m", "e2": "rad", "edot1": "m/s", "edot2": "rad/s"}
+    if _diverged(other) is None and offset > 0.05:  # in the title: a note on the axes covers the legend
+        ax.set_title(f"{title}\n{other_label} tracks with a lasting offset: final position error {offset:.2f} m",
+                     fontsize=10)  # fmt: skip
+    shown = {"e_p1": "e_p1 (m)", "e_p2": "e_p2 (m)", "e_p3": "e_p3 (rad)", "e1": "e_1 (m)", "e2": "e_2 (rad)",
+             "edot1": "ė_1 (m/s)", "edot2": "ė_2 (rad/s)"}  # fmt: skip
     other_names = set(getattr(other, "series_names", ()))
     columns = [list(error_names), ["e1", "e2", "edot1", "edot2"]]
     for c, names in enumerate(columns, start=1):
+        span = rows // len(names)
         for k, name in enumerate(names):
-            axk = fig.add_subplot(grid[k, c])
+            axk = fig.add_subplot(grid[k * span : (k + 1) * span, c])
             axk.plot(proposed.t, proposed[name], lw=1, label="proposed")
             if not other_names or name in other_names:
                 axk.plot(other.t, other[name], lw=1, label=other_label)
             else:
-                axk.text(0.98, 0.9, f"not defined for {other_label}", transform=axk.transAxes, fontsize=7,
-                         ha="right", va="top")  # fmt: skip
-            axk.set_ylabel(f"{name} ({units.get(name, '-')})")
+                axk.text(0.98, 0.04, f"not defined for {other_label}", transform=axk.transAxes, fontsize=7,
+                         ha="right", va="bottom")  # fmt: skip
+            axk.set_ylabel(shown.get(name, name))
             axk.grid(alpha=0.3)
             if k == 0:
                 axk.legend(fontsize=7)
             if k == len(names) - 1:
                 axk.set_xlabel("t (s)")
     motor = proposed.scenario.motor  # type: ignore[attr-defined]
-    axu = fig.add_subplot(grid[0:2, 3])
+    axu = fig.add_subplot(grid[: rows // 2, 3])
     for i in (1, 2):
         axu.plot(proposed.t, proposed[f"U{i}"], lw=1, label=f"U_{i}")
     draw_limit(axu, motor.U_max, f"±U_max = {motor.U_max:g} V")
     axu.set_ylabel("proposed: U (V)")
     axu.grid(alpha=0.3)
     axu.legend(fontsize=7)
-    axt = fig.add_subplot(grid[2:4, 3])
+    axt = fig.add_subplot(grid[rows // 2 :, 3])
     for i in (1, 2):
         axt.plot(other.t, other[f"tau{i}"], lw=1, label=f"tau_{i}")
     stall = stall_torque(motor)
@@ -367,5 +376,5 @@ def comparison_figure(
     axt.set_ylabel(f"{other_label}: wheel torque (N m)")
     axt.set_xlabel("t (s)")
     axt.grid(alpha=0.3)
-    axt.legend(fontsize=7)
+    axt.legend(fontsize=7, loc="lower right")
     return _save(fig, path)

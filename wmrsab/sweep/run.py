@@ -20,13 +20,13 @@ import numpy as np
 
 from wmrsab import folder
 from wmrsab.errors import ScenarioError
-from wmrsab.result import INDEX_NAMES, WRAPPED_E2
+from wmrsab.result import HEADING_SETTLED, INDEX_NAMES, WRAPPED_E2
 from wmrsab.scenario import Scenario
 from wmrsab.sweep.spec import Sweep
 from wmrsab.sweep.workers import Runner, SweepWorkerLost
 
 SETTLE_POSITION = 0.05  # m: settled once |(e_p1, e_p2)| stays below this ...
-SETTLE_HEADING = 0.05  # rad: ... and |e_p3| below this
+SETTLE_HEADING = HEADING_SETTLED  # rad: ... and |e_p3| (wrapped) below this
 INDICES = INDEX_NAMES
 
 
