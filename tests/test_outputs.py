@@ -228,3 +228,127 @@ def test_the_basin_figure_marks_U_max_and_draws_the_reference(drawn, tmp_path):
     labels = _labels(ax)
     assert "reference path" in labels and "asks for more than U_max = 40 V (some run)" in labels
     assert not (tmp_path / "s" / ".lock").exists()  # the finished sweep leaves no lock file
+
+
+def test_asmdac_kinematic_law_alone_matches_an_independent_integration():
+    """(82)-(84) with (v, w) = eta2, transcribed here and integrated by DOP853, against the generated
+    loop `asmdac_kinematic`; and the e1 it gives does not depend on the disturbance."""
+    from scipy.integrate import solve_ivp
+
+    from wmrsab.compare.runs import run_comparison
+    from wmrsab.scenario import undisturbed
+
+    sc = wmrsab.paper_scenario()
+    g, ref = sc.asmdac, sc.reference
+    vr, wr = ref.v_ref, ref.w_ref
+
+    def rhs(t, z):
+        x, y, th, xr, yr, thr, xi, _, _ = z
+        c, s_ = math.cos(th), math.sin(th)
+        e1 = c * (xr - x) + s_ * (yr - y)
+        e2 = -s_ * (xr - x) + c * (yr - y)
+        e3 = thr - th
+        v = vr * math.cos(e3) + g.k_d * xi
+        w = wr + g.k_e * vr * e2 + g.k_f * vr * math.sin(e3)
+        xi_dot = -g.Q * xi + (g.P - xi) * max(0.0, e1) - (g.N + xi) * max(0.0, -e1)
+        return [v * c, v * s_, w, vr * math.cos(thr), vr * math.sin(thr), wr, xi_dot, e1**2 + e2**2, e3**2]
+
+    z0 = [*sc.initial.q, *ref.q0, 0.0, 0.0, 0.0]
+    sol = solve_ivp(rhs, (0.0, 100.0), z0, method="DOP853", rtol=1e-10, atol=1e-12)
+    r = run_comparison("asmdac_kinematic", sc)
+    assert r.indices["e1"] == pytest.approx(sol.y[7, -1] / 100.0, rel=1e-6)
+    assert r.indices["e2"] == pytest.approx(sol.y[8, -1] / 100.0, rel=1e-6)
+    assert r.indices["e3"] is None and r.indices["e4"] is None
+    calm = run_comparison("asmdac_kinematic", undisturbed(sc))
+    assert calm.indices["e1"] == r.indices["e1"]
+
+
+def test_the_kinematic_floor_explains_asmdac_s_e1_and_finds_the_k_d_of_the_print():
+    from wmrsab.report import paper_check as PC
+
+    k = PC.kinematic_asmdac(wmrsab.paper_scenario())
+    assert k["e1"] / k["printed_e1"] == pytest.approx(1.35, abs=0.01)
+    assert 0.45 < k["k_d_for_printed"] < 0.55
+    from wmrsab.compare.runs import run_comparison
+
+    matched = wmrsab.with_changes(wmrsab.paper_scenario(), {"asmdac": {"k_d": k["k_d_for_printed"]}})
+    assert run_comparison("asmdac_kinematic", matched).indices["e1"] == pytest.approx(k["printed_e1"], rel=1e-4)
+
+
+def test_a_printed_81_run_that_does_not_converge_says_so(tmp_path):
+    from wmrsab.compare.runs import Comparison
+
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation={"T": 5.0}))
+    c = Comparison(r, r, r, r, r, {"ASMDAC": {}, "ASGRC": {}, "ASMDAC (81) as printed": {"e1": 0.01, "e2": 1.65}})
+    assert c.printed_81_verdict().startswith("does not converge: with the step halved its indices change by up to 165%")
+    c.halving["ASMDAC (81) as printed"] = {"e1": 1e-5}
+    assert c.printed_81_verdict().startswith("e1 = ")
+
+
+def test_the_comparison_figure_has_no_empty_panel_and_names_each_quantity(drawn, tmp_path):
+    from wmrsab.compare.runs import run_comparison
+
+    sc = wmrsab.paper_scenario(simulation={"T": 10.0})
+    plots.comparison_figure(wmrsab.simulate(sc), run_comparison("asmdac", sc), "ASMDAC",
+                            ("e_p1", "e_p2", "e_p3"), tmp_path / "f.png", "t")  # fmt: skip
+    axes = drawn["f.png"].axes
+    assert all(ax.get_lines() for ax in axes)  # no empty grid slot
+    labels = {ax.get_ylabel() for ax in axes}
+    assert {"ė_1 (m/s)", "ė_2 (rad/s)", "e_p3 (rad)", "proposed: U (V)"} <= labels
+
+
+def test_the_eps_figure_draws_what_45_bounds_against_rho(drawn, tmp_path):
+    from wmrsab.report import paper_check as PC
+
+    r = wmrsab.simulate(wmrsab.paper_scenario(simulation={"T": 20.0}))
+    PC.approximation_figure(r, tmp_path / "eps.png")
+    for i, ax in enumerate(drawn["eps.png"].axes, start=1):
+        labels = _labels(ax)
+        assert labels[0].startswith("|eps|, ideal Theta") and labels[-1] == f"rho_{i} = {r.scenario.gains.rho[i - 1]:g}"
+        eps, diff = (line.get_ydata() for line in ax.get_lines()[:2])
+        assert not np.allclose(eps, diff)  # the bounded quantity is not |H - Ĥ|
+    plots.figures(r, tmp_path / "f")
+    assert "H_1 - Ĥ_1 (V)" in {ax.get_ylabel() for ax in drawn["H_vs_estimate.png"].axes}
+
+
+def test_the_disturbance_study_figure_has_one_legend_and_units(monkeypatch, tmp_path):
+    from wmrsab.report import paper_check as PC
+
+    kept = {}
+    monkeypatch.setattr(PC, "_save_laid_out", lambda fig, path: kept.setdefault("fig", fig) and path)
+    rows = [
+        {"s": s, "table": tab, "controller": ctrl, "e1": 1 + s, "e2": 1.0, "e3": 1e-5 * (1 + 100 * s), "e4": 1e-4}
+        for s in PC.SCALES
+        for tab, ctrls in PC.PRINTED.items()
+        for ctrl in ctrls
+    ]
+    PC.study_figure(rows, tmp_path / "d.png")
+    fig = kept["fig"]
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == [
+        "proposed (runs)", "proposed printed", "ASMDAC (runs)", "ASMDAC printed", "ASGRC (runs)", "ASGRC printed"
+    ]  # fmt: skip
+    assert all("(" in ax.get_ylabel() for ax in fig.axes)  # every index with its unit
+    # a span under a decade on a linear axis, the e3 span of three decades on a log one
+    assert fig.axes[0].get_yscale() == "linear" and fig.axes[2].get_yscale() == "log"
+
+
+def test_the_heat_map_index_comes_from_the_spec_and_marks_U_max(drawn, tmp_path):
+    from wmrsab.errors import ScenarioError as SpecError
+    from wmrsab.sweep import execute
+    from wmrsab.sweep import plots as sweep_plots
+    from wmrsab.sweep.spec import from_dict
+
+    table = {
+        "base": {"simulation": {"T": 5.0}, "initial": {"q": [4.0, -3.0, math.pi / 2]}},  # asks for ~200 V
+        "grid": {"gains.ka": [0.05, 0.1], "gains.kb": [5.0, 7.0]},
+        "plots": {"index": "e3"},
+    }
+    spec = from_dict(table, "test heat map")
+    frame = execute(spec, tmp_path / "s", workers=1)
+    files = sweep_plots.figures(spec, frame, tmp_path / "s")
+    assert [f.name for f in files] == ["heatmap_e3.png"]
+    ax = drawn["heatmap_e3.png"].axes[0]
+    assert all(t.get_text().endswith("*") for t in ax.texts) and "more than U_max" in ax.get_title()
+    with pytest.raises(SpecError, match=r"\[plots\]: index must be one of e1, e2, e3, e4, got 'e9'"):
+        from_dict({**table, "plots": {"index": "e9"}}, "test heat map")

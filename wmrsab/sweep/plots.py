@@ -82,12 +82,14 @@ def heatmap(frame, fx: str, fy: str, index: str, path: Path, values: dict[str, l
 
     _ticks(ax, "x", shown(fx, list(table.columns)))
     _ticks(ax, "y", shown(fy, list(table.index)))
+    above = frame.pivot_table(index=fy, columns=fx, values="exceeds_U_max", aggfunc="any").to_numpy(dtype=bool)
     for (i, j), v in np.ndenumerate(table.to_numpy(dtype=float)):
-        ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7, color="w")
+        ax.text(j, i, f"{v:.3g}" + ("*" if above[i, j] else ""), ha="center", va="center", fontsize=7, color="w")
     ax.set_xlabel(_label(fx))
     ax.set_ylabel(_label(fy))
     fig.colorbar(im, ax=ax, label=f"log10 {index}")
-    ax.set_title(f"{index} over {_label(fx)} and {_label(fy)}", fontsize=9)
+    note = "\n*: a run of the cell asks for more than U_max" if above.any() else ""
+    ax.set_title(f"{index} over {_label(fx)} and {_label(fy)}{note}", fontsize=9)
     return _save(fig, path)
 
 
@@ -185,7 +187,7 @@ def figures(sweep: Sweep, frame, out: Path, index: str | None = None) -> list[Pa
         files.append(basin(frame, starts[0], starts[1], out / "basin.png", sweep.base))
     others = [c for c in cols if c not in starts]
     if len(others) >= 2:
-        index = index or most_varying_index(frame)
+        index = index or sweep.heatmap_index or most_varying_index(frame)
         listed = {f"{name}#": list(vals) for name, vals in sweep.grid if isinstance(vals[0], tuple)}
         files.append(heatmap(frame, others[0], others[1], index, out / f"heatmap_{index}.png", listed))
     return files

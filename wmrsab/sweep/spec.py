@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from wmrsab.errors import ScenarioError
+from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import _SECTION_TYPES, COMPARISON_SECTIONS, Scenario, load, read_toml, with_changes
 
 _FIELD = re.compile(r"^(\w+)\.(\w+)(?:\[(\d+)\])?$")
@@ -155,6 +156,7 @@ class Sweep:
     digest: str  # identifies the spec: a rerun into the same folder must match it
     kinds: tuple[str, ...]  # "grid" and/or "monte_carlo"
     grid: tuple[tuple[str, tuple], ...] = ()  # grid field name -> its listed values
+    heatmap_index: str | None = None  # [plots] index: the heat map's index (default: the most varying)
 
     def case(self, name: str, value: Any) -> int:
         """Position of a vector value in its grid list (a categorical axis for plots)."""
@@ -203,9 +205,12 @@ def _check_overlaps(where: str, fields_: list[Field]) -> None:
 
 
 def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Sweep:
-    unknown = set(data) - {"base", "grid", "monte_carlo"}
+    unknown = set(data) - {"base", "grid", "monte_carlo", "plots"}
     if unknown:
-        raise ScenarioError(f"{where}: unknown table(s) {', '.join(sorted(unknown))} (known: base, grid, monte_carlo)")
+        raise ScenarioError(
+            f"{where}: unknown table(s) {', '.join(sorted(unknown))} (known: base, grid, monte_carlo, plots)"
+        )
+    heatmap_index = _plots(where, data.get("plots", {}))
     if "grid" not in data and "monte_carlo" not in data:
         raise ScenarioError(f"{where}: a sweep needs a [grid] and/or a [monte_carlo] table")
     base_raw = data.get("base", {})
@@ -247,7 +252,20 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Swe
     digest = hashlib.sha256(canon.encode()).hexdigest()[:16]
     kinds = tuple(k for k in ("grid", "monte_carlo") if k in data)
     grid_lists = tuple((f.name, tuple(tuple(v) if isinstance(v, list) else v for v in vals)) for f, vals in grid)
-    return Sweep(where, base, tuple(names), tuple(values), tuple(scenarios), digest, kinds, grid_lists)
+    return Sweep(where, base, tuple(names), tuple(values), tuple(scenarios), digest, kinds, grid_lists, heatmap_index)
+
+
+def _plots(where: str, table: Any) -> str | None:
+    """[plots] index = "e1".."e4": the heat map's index (figures only: not part of the digest)."""
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{where}: [plots] must be a table")
+    extra = set(table) - {"index"}
+    if extra:
+        raise ScenarioError(f"{where} [plots]: unknown key(s) {', '.join(sorted(extra))} (known: index)")
+    index = table.get("index")
+    if index is not None and index not in INDEX_NAMES:
+        raise ScenarioError(f"{where} [plots]: index must be one of {', '.join(INDEX_NAMES)}, got {index!r}")
+    return index
 
 
 def load_spec(path: str | Path) -> Sweep:
