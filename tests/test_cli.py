@@ -55,7 +55,7 @@ def test_simulate_writes_indices_series_and_figures(tmp_path):
     proc = run("simulate", "--scenario", str(f), "--ic", "1", "-1", "1.5707963", "--out", str(tmp_path / "o"))
     assert proc.returncode == 0, proc.stderr
     data = json.loads((tmp_path / "o" / "indices.json").read_text())
-    assert set(data["indices"]) == {"e1", "e2", "e3", "e4"} and data["status"] == "ok"
+    assert set(data["indices"]) == {"e1", "e2", "e3", "e4", "e2_wrapped"} and data["status"] == "ok"
     assert (tmp_path / "o" / "series.csv").read_text().startswith("t,x,y,theta")
     assert {p.name for p in (tmp_path / "o").glob("*.png")} >= {"fig4_path.png", "fig7_voltages.png"}
     assert "e1" in proc.stdout

@@ -24,7 +24,7 @@ def _with_sim(sc, **kw):
 
 def test_paper_run_converges_and_indices_are_defined_as_77_80():
     r = wmrsab.simulate(wmrsab.paper_scenario())
-    assert r.status == "ok" and set(r.indices) == {"e1", "e2", "e3", "e4"}
+    assert r.status == "ok" and set(r.indices) == {"e1", "e2", "e3", "e4", "e2_wrapped"}
     # posture error small at the end (the disturbances leave a small oscillation)
     assert np.max(np.abs(np.c_[r["e_p1"], r["e_p2"]][r.t > 80])) < 0.05
     # (77)-(80) recomputed by the trapezoid rule from a densely sampled 10 s run

@@ -486,33 +486,55 @@ def kinematic_asmdac(base: Any) -> dict[str, Any]:
 
 def study_conclusion(findings: list[dict[str, Any]], kinematic: dict[str, Any]) -> str:
     """What the study says about the paper's amplitudes, and why ASMDAC's e1 is off at every s."""
+
+    def name(f: dict[str, Any]) -> str:
+        return f"{TITLES[f['table']].split(' (')[0]} {f['index']}"
+
     close = [f for f in findings if f["controller"] == "proposed" and f["index"] in ("e3", "e4")]
-    s_close = [f["closest_s"] for f in close if f["closest_s"] > 0]
-    s_typ = float(np.exp(np.mean(np.log(s_close)))) if s_close else math.nan
-    cells = "; ".join(
-        f"{TITLES[f['table']].split(' (')[0]} {f['index']}: closest at s = {_fmt_s(f['closest_s'])} "
-        f"({f['closest_ratio']:.3g} times the print)"
-        for f in close
-    )
+    hit = [f for f in close if abs(f["closest_ratio"] - 1) <= AGREE]
+    miss = [f for f in close if f not in hit]
+    parts = [
+        (
+            f"**Conclusion.** Of the proposed controller's printed e3 and e4, the indices the disturbance drives, "
+            f"{len(hit)} of {len(close)} are reproduced within 10 % at some scaling"
+        )
+    ]
+    if hit:
+        cells = "; ".join(
+            f"{name(f)} at s = {_fmt_s(f['closest_s'])} ({f['closest_ratio']:.3g} times the print)" for f in hit
+        )
+        s_hit = [f["closest_s"] for f in hit]
+        parts.append(
+            f": {cells}. The paper's disturbances would then be about {_fmt_s(min(s_hit))}"
+            + (f"..{_fmt_s(max(s_hit))}" if max(s_hit) > min(s_hit) else "")
+            + " times the amplitudes documented here (README, 'Modelling choices'), far below 'a quarter of the "
+            "maximum' read as these defaults"
+        )
+    if miss:
+        parts.append(
+            "; "
+            + "; ".join(
+                f"{name(f)} is not (closest: {f['closest_ratio']:.3g} times the print at s = {_fmt_s(f['closest_s'])})"
+                for f in miss
+            )
+        )
     (am,) = [f for f in findings if f["controller"] == "ASMDAC" and f["index"] == "e1"]
     lo, hi = am["ratio_range"]
+    spread = f"{lo:.3g}" if f"{lo:.3g}" == f"{hi:.3g}" else f"{lo:.3g}..{hi:.3g}"
     kd = kinematic["k_d_for_printed"]
     kd_text = (
         f"k_d = {kd:.3g} gives the printed {kinematic['printed_e1']:g}"
         if kd is not None
         else "no k_d between Table 4's and 4 times it gives the printed value"
     )
-    return (
-        f"**Conclusion.** The proposed controller's printed e3 and e4, the indices the disturbance drives, are "
-        f"matched best at small scalings ({cells}), about s ≈ {s_typ:.2g} (geometric mean): the paper's "
-        f"disturbances would then be about {s_typ:.2g} times the amplitudes documented here (README, 'Modelling "
-        f"choices'), not 'a quarter of the maximum' read as these defaults. ASMDAC's e1 is {lo:.3g}..{hi:.3g} times "
-        f"the printed value at every s, so the disturbance does not explain it. ASMDAC's kinematic law (82)-(84) "
-        f"alone, with the robot moving at (v, w) = eta2 exactly (no dynamics; the loop `asmdac_kinematic`), gives "
-        f"e1 = {kinematic['e1']:.3g} at Table 4's k_d = {kinematic['k_d']:g}, whatever the dynamics under it; "
-        f"{kd_text}. Tables 4 and 5 are therefore inconsistent with each other: the printed ASMDAC e1 needs a "
-        "larger k_d than Table 4 lists."
+    parts.append(
+        f". ASMDAC's e1 is {spread} times the printed value at every s, so the disturbance does not explain it. "
+        f"ASMDAC's kinematic law (82)-(84) alone, with the robot moving at (v, w) = eta2 exactly (no dynamics; the "
+        f"generated loop `asmdac_kinematic`), gives e1 = {kinematic['e1']:.3g} at Table 4's k_d = {kinematic['k_d']:g}, "
+        f"whatever the dynamics under it; {kd_text}. Tables 4 and 5 are therefore inconsistent with each other: the "
+        "printed ASMDAC e1 needs a larger k_d than Table 4 lists."
     )
+    return "".join(parts)
 
 
 def _ratio_at(f: dict[str, Any], s: float) -> float:

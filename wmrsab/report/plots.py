@@ -110,6 +110,8 @@ def keep_in_view(ax, settled: Sequence[Run], first: Run) -> None:
     pad = 0.08 * float(max(hi - lo)) or 1.0
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
     ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    if ax.get_aspect() == 1.0:  # equal scales kept by the box, not by the (now fixed) limits
+        ax.set_aspect("equal", adjustable="box")
 
 
 ELONGATED = 4.0  # a path this many times longer than wide is drawn with unequal scales
