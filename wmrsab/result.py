@@ -172,8 +172,8 @@ class Result:
 
         out = Path(out)
         if "H_hat1" in self.columns:
-            return plots.figures(self, out, plant=self.plant)  # type: ignore[arg-type]
-        return plots.paper_figures(self, out, plant=self.plant)
+            return plots.figures(self, out)  # titled by the plant variant, as `wmrsab simulate` draws them
+        return plots.paper_figures(self, out, plant=f"{self.plant} plant")
 
 
 def relative_change(a: dict, b: dict) -> dict[str, float]:

@@ -65,7 +65,7 @@ def load_run(folder: str | Path) -> Result:
     indices = {k: (math.nan if v is None else float(v)) for k, v in summary.get("indices", {}).items()}
     mujoco = summary.get("plant") == "mujoco"
     state = () if mujoco else tuple(n for n in load_model().state if n in columns)
-    extra = {k: summary[k] for k in ("control_period", "max_slip_ratio") if k in summary}
+    extra = {k: summary[k] for k in ("control_period", "max_slip_ratio", "t_diverged") if k in summary}
     return Result(
         sc, t, columns, Status(summary.get("status", "ok")), summary.get("message", ""), indices=indices,
         plant="MuJoCo" if mujoco else f"analytic ({sc.simulation.variant})",

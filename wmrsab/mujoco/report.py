@@ -29,6 +29,7 @@ def summary(r: Result) -> dict:
         "indices": {k: (None if not np.isfinite(v) else v) for k, v in r.indices.items()},
         "control_period": r.extra["control_period"],
         "max_slip_ratio": r.extra["max_slip_ratio"],
+        **({"t_diverged": r.extra["t_diverged"]} if "t_diverged" in r.extra else {}),
         "actuators": actuator_summary(
             r.t,
             np.c_[r["U1_raw"], r["U2_raw"]],
@@ -47,7 +48,7 @@ def write_run(r: Result, out: Path) -> list[Path]:
     write_columns(r.to_columns(), out / "series.csv")
     slip = plots._series(
         r, ["slip_ratio"], ["wheel slip ratio (-)"], out / "slip.png",
-        "Wheel slip ratio |r_w φ' - v| / |v|, largest per sample interval — MuJoCo plant",
+        "Wheel slip ratio |r_w φ' - v| / |v| (largest per sample) — MuJoCo plant",
         hlines=(SLIP_FLAG,), hline_label=f"ratio {SLIP_FLAG:g} (flagged in the report)",
         line_label="slip ratio", robust=True,
     )  # fmt: skip

@@ -68,6 +68,7 @@ def run_summary(r: Result) -> dict:
         "variant": r.scenario.simulation.variant,
         "initial_q": list(r.scenario.initial.q),
         "indices": {k: (None if not np.isfinite(v) else v) for k, v in r.indices.items()},
+        **({"t_diverged": r.extra["t_diverged"]} if "t_diverged" in r.extra else {}),
         "diagnostics": r.diagnostics(),
     }
 

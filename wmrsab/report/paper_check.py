@@ -196,7 +196,17 @@ def study_text(findings: list[dict[str, Any]]) -> str:
 # ------------------------------------------------------------------ claims
 
 
-TASK_BAND = (0.01, 0.01)  # m, rad: the band of the task error's settling time
+TASK_FLOOR = (1e-3, 1e-3)  # m, rad: the narrowest band of a task error's settling time
+STEADY_WINDOW = 20.0  # s: the end of the run whose ripple sets the band ...
+STEADY_MARGIN = 1.2  # ... widened by this factor
+
+
+def steady_band(r: Any) -> tuple[float, float]:
+    """The band a run's task error (e1, e2) ends in: STEADY_MARGIN times its largest magnitude over
+    the last STEADY_WINDOW seconds, at least TASK_FLOOR."""
+    late = r.t >= r.t[-1] - STEADY_WINDOW
+    b1, b2 = (STEADY_MARGIN * float(np.max(np.abs(r[n][late]))) for n in ("e1", "e2"))
+    return max(b1, TASK_FLOOR[0]), max(b2, TASK_FLOOR[1])
 
 
 def task_settling_time(t: np.ndarray, e1: np.ndarray, e2: np.ndarray, band1: float, band2: float) -> float:
@@ -263,20 +273,21 @@ def claims(base: Any, study: list[dict[str, Any]], starts: dict[str, Any]) -> li
     for s in (1.0, 0.0):
         sc = scaled(near, s)
         p, g = simulate(sc), run_comparison("asgrc", sc)
-        tp, tg = (task_settling_time(x.t, x["e1"], x["e2"], *TASK_BAND) for x in (p, g))
-        tp2, tg2 = (task_settling_time(x.t, x["e1"], x["e2"], *(2 * b for b in TASK_BAND)) for x in (p, g))
+        tp, tg = (task_settling_time(x.t, x["e1"], x["e2"], *steady_band(x)) for x in (p, g))
+        bp, bg = steady_band(p), steady_band(g)
         cells.append(
-            f"s = {_fmt_s(s)}: into the band: ASGRC {tg:.3g} s, proposed {tp:.3g} s; into twice the band: "
-            f"ASGRC {tg2:.3g} s, proposed {tp2:.3g} s"
+            f"s = {_fmt_s(s)}: ASGRC {tg:.3g} s (band {bg[0]:.2g} m, {bg[1]:.2g} rad), "
+            f"proposed {tp:.3g} s (band {bp[0]:.2g} m, {bp[1]:.2g} rad)"
         )
         verdicts.append(_holds(tg < tp))
     out.append(
         {
             "claim": '"ASGRC has a faster response" (Table 7, Fig 12)',
             "measurement": "settling time of each controller's own task error e = (e1, e2) (ASGRC: h - h_ref, which it "
-            f"controls; proposed: h - h_d): from when on |e1| <= {TASK_BAND[0]:g} m and |e2| <= {TASK_BAND[1]:g} rad "
-            "for the rest of the run (inf = never). The position error is not used: in this reading ASGRC never "
-            "reduces it (it tracks h, not the path)",
+            "controls; proposed: h - h_d): from when on |e1| and |e2| stay within their steady band for the rest of "
+            f"the run (the band: {STEADY_MARGIN:g} times the largest |e_i| over the last {STEADY_WINDOW:g} s, at least "
+            f"{TASK_FLOOR[0]:g} m / {TASK_FLOOR[1]:g} rad; inf = never). The position error is not used: in this "
+            "reading ASGRC never reduces it (it tracks h, not the path)",
             "numbers": "; ".join(cells),
             "default": verdicts[0],
             "s0": verdicts[1],

@@ -186,7 +186,19 @@ def _series(
                 ax.legend(fontsize=7)
         else:
             ax.plot(r.t, y, lw=1, label=line_label or None)
-            if robust:
+            if robust and hlines and _diverged(r) is not None:
+                # a blow-up: linear within the limits, logarithmic beyond, so both stay readable
+                limit, peak = float(max(np.abs(hlines))), float(np.nanmax(np.abs(y)))
+                if peak > 10 * limit and float(np.nanmin(y)) >= 0:  # a ratio: log scale
+                    ax.set_yscale("log")
+                    ax.set_ylim(bottom=0.1 * limit)
+                elif peak > 10 * limit:
+                    ax.set_yscale("symlog", linthresh=limit)
+                    decades = [
+                        10.0**k for k in range(math.ceil(math.log10(limit)) + 1, math.ceil(math.log10(peak)) + 1, 2)
+                    ]
+                    ax.set_yticks([-d for d in reversed(decades)] + [-limit, 0.0, limit] + decades)
+            elif robust:
                 clip_spikes(ax, r.t, y, hlines)
         for h in hlines:
             ax.axhline(h, color="r", ls="--", lw=0.8, label=hline_label if h == hlines[0] else None)
@@ -215,7 +227,7 @@ def _series(
         axes[-1, 1].set_xlabel("t (s)")
     if _diverged(r) is not None:
         t_div = getattr(r, "extra", {}).get("t_diverged", r.t[-1])
-        title += f" — DIVERGED at t = {t_div:.4g} s"
+        title += f"\nDIVERGED at t = {t_div:.4g} s"
     axes[0, 0].set_title(title + (f" (left: scaled to t > {zoom:g} s)" if zoom > 0 else ""), fontsize=10)
     if caption:
         fig.text(0.01, 0.005, caption, fontsize=7, ha="left", va="bottom")
