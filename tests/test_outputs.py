@@ -352,3 +352,71 @@ def test_the_heat_map_index_comes_from_the_spec_and_marks_U_max(drawn, tmp_path)
     assert all(t.get_text().endswith("*") for t in ax.texts) and "more than U_max" in ax.get_title()
     with pytest.raises(SpecError, match=r"\[plots\]: index must be one of e1, e2, e3, e4, got 'e9'"):
         from_dict({**table, "plots": {"index": "e9"}}, "test heat map")
+
+
+def test_mujoco_slip_has_one_definition_and_a_diverged_run_is_flagged_on_every_figure(drawn, tmp_path):
+    pytest.importorskip("mujoco")
+    from wmrsab.mujoco.report import write_run
+    from wmrsab.mujoco.sim import run
+
+    # the far start that slips and diverges at about 2.7 s
+    r = run(wmrsab.paper_scenario(ic=(4.0, -3.0, math.pi / 2), simulation={"T": 5.0}))
+    assert r.status == "diverged"
+    assert r.extra["max_slip_ratio"] == float(np.max(r["slip_ratio"]))  # the series' own maximum
+    t_div = r.extra["t_diverged"]
+    assert f"{t_div:.4g} s" in r.message
+    write_run(r, tmp_path / "o")
+    volts = drawn["fig7_voltages.png"].axes
+    assert f"DIVERGED at t = {t_div:.4g} s" in volts[0].get_title()
+    assert all(ax.get_yscale() == "symlog" for ax in volts[:2])  # the blow-up and ±U_max both readable
+    slip = drawn["slip.png"].axes[0]
+    assert "slip ratio" in _labels(slip) and "ratio 0.1 (flagged in the report)" in _labels(slip)
+    assert slip.get_yscale() == "log"
+    (label,) = [lab for lab in _labels(drawn["fig4_path.png"].axes[0]) if "DIVERGED" in lab]
+    assert label.endswith(f"DIVERGED at t = {t_div:.4g} s")
+
+
+def test_a_diverged_path_does_not_stretch_the_axes_of_the_others(drawn, tmp_path):
+    ok = wmrsab.simulate(wmrsab.paper_scenario(simulation={"T": 20.0}))
+    bad = wmrsab.simulate(wmrsab.paper_scenario(simulation={"T": 20.0}))
+    bad.status = wmrsab.result.Status.DIVERGED
+    bad.columns["x"] = bad["x"] + np.linspace(0.0, 500.0, len(bad.t))  # runs far away
+    plots.path_xy([ok, bad], ["ok", "far"], tmp_path / "p.png", "two starts")
+    ax = drawn["p.png"].axes[0]
+    assert ax.get_xlim()[1] < 10 and ax.get_title().count("two starts") == 1
+
+
+def test_a_lane_change_is_drawn_on_axes_that_show_it_with_its_samples(drawn, tmp_path):
+    root = plots.Path(__file__).resolve().parent.parent
+    sc = wmrsab.load(root / "examples" / "logged-path.toml")
+    plots.paper_figures(wmrsab.simulate(sc), tmp_path)
+    ax = drawn["fig4_path.png"].axes[0]
+    assert ax.get_aspect() == "auto" and any(t.get_text() == "axes not to scale" for t in ax.texts)
+    assert [lab for lab in _labels(ax) if lab.startswith("file samples")]
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert (y1 - y0) < 0.25 * (x1 - x0)  # the weave fills the height instead of a 30 m square
+
+
+def test_distributions_have_units_and_mark_runs_above_U_max(drawn, tmp_path):
+    import pandas as pd
+
+    from wmrsab.sweep import plots as sweep_plots
+
+    frame = pd.DataFrame(
+        {"e1": [1.0, 2.0, 3.0], "e2": [1.0, 1.1, 1.2], "e3": [1e-5, 2e-5, 3e-5], "e4": [1e-4, 1e-4, 2e-4],
+         "exceeds_U_max": [False, True, False]}
+    )  # fmt: skip
+    sweep_plots.distributions(frame, tmp_path / "d.png", ("grid",))
+    fig = drawn["d.png"]
+    assert [ax.get_xlabel() for ax in fig.axes] == ["e1 (m²)", "e2 (rad²)", "e3 (m² + rad²)", "e4 ((m² + rad²)/s²)"]
+    assert "grid points" in fig._suptitle.get_text() and "Monte Carlo" not in fig._suptitle.get_text()
+    assert "runs asking for more than U_max" in _labels(fig.axes[0])
+    assert not fig.axes[2].xaxis.get_major_formatter().get_useOffset()
+
+
+def test_every_command_s_help_lists_exit_codes_and_an_example():
+    for command in ("simulate", "reproduce", "compare", "sweep", "tune", "plot"):
+        proc = _cli(command, "--help")
+        assert proc.returncode == 0
+        assert "exit codes:" in proc.stdout and "example:" in proc.stdout and "  2    bad input" in proc.stdout, command
+    assert "Lagrangian" in _cli("reproduce", "--help").stdout  # what --variant does

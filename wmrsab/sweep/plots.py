@@ -161,12 +161,19 @@ def distributions(frame, path: Path, kinds: tuple[str, ...] = ("monte_carlo",)) 
     fig, axes = subplots(1, len(INDICES), figsize=(13, 3.3))
     for ax, k in zip(axes, INDICES):
         vals = frame[k].to_numpy(dtype=float)
-        ax.hist(vals[np.isfinite(vals)], bins=20, color="tab:blue", alpha=0.8)
+        ok = np.isfinite(vals)
+        above = frame["exceeds_U_max"].to_numpy(dtype=bool) & ok
+        edges = np.histogram_bin_edges(vals[ok], bins=20) if ok.any() else 20
+        ax.hist(vals[ok], bins=edges, color="tab:blue", alpha=0.8, label="all runs")
+        if above.any():
+            ax.hist(vals[above], bins=edges, color="tab:red", alpha=0.6, label="runs asking for more than U_max")
         ax.set_xlabel(f"{k} ({INDEX_UNITS[k]})")
         ax.xaxis.set_major_locator(MaxNLocator(4))
         ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4), useOffset=False)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("runs")
+    if frame["exceeds_U_max"].any():
+        axes[0].legend(fontsize=7)
     names: dict[tuple[str, ...], str] = {("monte_carlo",): "seeded Monte Carlo draws", ("grid",): "grid points"}
     what = names.get(kinds, "grid x Monte Carlo runs")
     fig.suptitle(f"Indices (77)-(80) over the {len(frame)} runs ({what})")
