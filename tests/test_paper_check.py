@@ -121,6 +121,20 @@ def test_reproduce_writes_printed_vs_reproduced_first_and_links_every_figure(tmp
     assert "saturated" not in text
     for png in out.rglob("*.png"):
         assert str(png.relative_to(out)) in text, png
+    # issue 21: the study ends with its conclusion, (45) is stated once and correctly, ASGRC's
+    # response is judged by its task error, the printed (81) is not given digits
+    assert (
+        "**Conclusion.**" in text and "asmdac_kinematic" in text and "Tables 4 and 5 are therefore inconsistent" in text
+    )
+    assert "times the bound assumed in (45)" not in text and "it is not the quantity (45) bounds" in text
+    (row,) = [ln for ln in text.splitlines() if ln.startswith('| "ASGRC has a faster response"')]
+    assert "own task error" in row and "position error |(e_p1, e_p2)| falls" not in row
+    assert "exactly as printed (see VERIFICATION.md): does not converge" in text
+    # no lock files, no file names with spaces or brackets; one line per phase on a pipe
+    assert not list(out.rglob(".lock"))
+    assert not [p for p in out.rglob("*") if re.search(r"[\[\] ]", p.name)]
+    phases = [ln for ln in proc.stderr.splitlines() if ln.startswith("reproduce: ")]
+    assert len(phases) >= 10 and "reproduce: MuJoCo plant: four starts" in phases
 
 
 def test_one_result_type_for_every_plant_and_controller():
