@@ -165,8 +165,9 @@ def test_compare_json_has_exactly_the_documented_shape(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
-    assert set(data) == {"table5", "table7", "printed", "ratio"}
-    printed, ratio = data.pop("printed"), data.pop("ratio")
+    assert set(data) == {"table5", "table7", "status", "printed", "ratio"}
+    printed, ratio, status = data.pop("printed"), data.pop("ratio"), data.pop("status")
+    assert status == {"table5": {"proposed": "ok", "ASMDAC": "ok"}, "table7": {"proposed": "ok", "ASGRC": "ok"}}
     assert printed["table5"]["proposed"]["e1"] == 1.972 and printed["table7"]["ASGRC"]["e3"] == 0.012754
     # every ratio is the reproduced cell over the printed one, from this run
     for tab, rows in printed.items():

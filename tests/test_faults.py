@@ -62,6 +62,41 @@ SCENARIOS = {
     "asgrc_nan": ("[asgrc]\nG = nan\n", "asgrc.G"),
     "asgrc_negative": ("[asgrc]\nalpha = [-1, 1, 1]\n", "asgrc.alpha"),
     "deep_nesting": ("x = " + "[" * 5000 + "]" * 5000 + "\n", "nested too deeply"),
+    # issue 22, the third round
+    "index_tol_subnormal": ("[simulation]\nindex_tol = 5e-324\n", "simulation.index_tol: 5e-324 is subnormal"),
+    "L_m_subnormal": ("[motor]\nL_m = 5e-324\n", "motor.L_m: 5e-324 is subnormal"),
+    "tolerance_product_flushes": ("[simulation]\natol = 1e-200\nindex_tol = 1e-150\n", "simulation.index_tol: atol x"),
+    "h_max_huge": ("[simulation]\nh_max = 1e8\n", "simulation.h_max: must be <= simulation.sample"),
+    "h_fixed_huge": ('[simulation]\nintegrator = "fixed"\nh = 1e300\n', "simulation.h: must be <= simulation.sample"),
+    "h_max_frozen": ("[simulation]\nh_max = 1e-300\n", "cannot advance t in double precision"),
+    "rtol_unreachable": ("[simulation]\nrtol = 1e-300\nlevels = 20\n", "simulation.rtol: must be >= 1e-13"),
+    "lemniscate_still": ('[reference]\nshape = "lemniscate"\nOmega = 1e-300\n', "reference.Omega"),
+    "lemniscate_huge": ('[reference]\nshape = "lemniscate"\nA = 1e300\n', "figure-eight's centre and amplitudes"),
+    "waypoints_1e300": (
+        '[reference]\nshape = "waypoints"\npoints = [[0, 0], [1e300, 0], [1e300, 1e154]]\n',
+        "reference.points[1]: coordinates must be within",
+    ),
+    "waypoints_1e12": (
+        '[reference]\nshape = "waypoints"\npoints = [[0, 0], [1e12, 0], [1e12, 1e12]]\n',
+        "reference.points[1]",
+    ),
+    "waypoints_1e6": (
+        '[reference]\nshape = "waypoints"\npoints = [[0, 0], [1e6, 0], [1e6, 1e6], [0, 1e6]]\n',
+        "spline pieces",
+    ),
+    "waypoints_tiny_square": (
+        '[reference]\nshape = "waypoints"\npoints = [[0, 0], [1e-5, 0], [1e-5, 1e-5], [0, 1e-5]]\n',
+        "laps",
+    ),
+    "waypoints_fast": ('[reference]\nshape = "waypoints"\nspeed = 1e7\n', "laps"),
+    "waypoints_closed_twice": (
+        '[reference]\nshape = "waypoints"\npoints = [[0, 0], [4, 0], [4, 3], [0, 3], [0, 0]]\n',
+        "the last point repeats the first",
+    ),
+    "waypoints_reversal": (
+        '[reference]\nshape = "waypoints"\nclosed = false\nspeed = 0.01\npoints = [[0, 0], [3, 0], [1, 0]]\n',
+        "the path turns back by 180.0 deg at point 1",
+    ),
 }
 
 

@@ -206,7 +206,7 @@ def test_compare_json_on_another_reference_prints_no_paper_values_and_writes_no_
     proc = _cli("compare", "--scenario", str(scenario), "--json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     body = json.loads(proc.stdout)  # strict JSON: no NaN
-    assert "printed" not in body and "ratio" not in body and set(body) == {"table5", "table7"}
+    assert "printed" not in body and "ratio" not in body and set(body) == {"table5", "table7", "status"}
     assert not (tmp_path / "wmrsab-compare").exists()
     proc = _cli("compare", "--scenario", str(scenario), "--out", str(tmp_path / "c"), cwd=tmp_path)
     assert "(printed)" not in proc.stdout and "peak |U| demanded" in proc.stdout

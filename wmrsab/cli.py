@@ -13,7 +13,7 @@ from typing import Any
 from wmrsab.errors import WmrsabError
 
 
-def _table(title: str, rows: Mapping[str, Mapping[str, float | None]]) -> None:
+def _table(title: str, rows: Mapping[str, Mapping[str, float | None]], diverged: tuple[str, ...] = ()) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -28,7 +28,8 @@ def _table(title: str, rows: Mapping[str, Mapping[str, float | None]]) -> None:
     for k in names:
         tab.add_column("e2 wrapped" if k == WRAPPED_E2 else k, justify="right")
     for name, idx in rows.items():
-        tab.add_row(name, *(index_cell(idx.get(k)) for k in names))
+        # a diverged run has no indices: its own mark, not '–' (the paper's "not defined")
+        tab.add_row(name, *("diverged" if name in diverged else index_cell(idx.get(k)) for k in names))
     Console().print(tab)
 
 
@@ -199,6 +200,15 @@ def cmd_compare(args) -> int:
     from wmrsab.scenario import is_paper_setup
 
     sc = _scenario(args)
+    from wmrsab.scenario import non_default
+
+    motor = [name for name, _ in non_default(sc, ("motor",)) if name != "motor.U_max"]
+    if motor:  # the comparison plant has no motors by design: said, not ignored silently
+        print(
+            f"wmrsab: warning: {', '.join(motor)} set: they apply to the proposed controller only; ASMDAC and "
+            "ASGRC run on the torque-input plant, which has no motors",
+            file=sys.stderr,
+        )
     # --json alone prints and writes nothing else; a folder only when --out is given (or no --json)
     out = Path(args.out) if args.out else (None if args.json else Path("wmrsab-compare"))
     if out is not None:
@@ -209,11 +219,13 @@ def cmd_compare(args) -> int:
         compare_report.write(c, out)
     from wmrsab.report.paper_check import PRINTED, ratios
 
-    t = c.tables()
+    t, status = c.tables(), c.statuses()
     paper = is_paper_setup(sc)  # the printed values belong to the paper's scenario only
+    code = 4 if any(v != "ok" for tab in status.values() for v in tab.values()) else 0
     if args.json:
-        print(json.dumps({**t, **({"printed": PRINTED, "ratio": ratios(t)} if paper else {})}, allow_nan=False))
-        return 0
+        extra = {"printed": PRINTED, "ratio": ratios(t)} if paper else {}
+        print(json.dumps({**t, "status": status, **extra}, allow_nan=False))
+        return code
     for tab, other, title in (
         ("table5", "ASMDAC", "Table 5: proposed vs ASMDAC (torque plant), main start"),
         ("table7", "ASGRC", "Table 7: proposed vs ASGRC (torque plant), start [1, -1, pi/2]"),
@@ -222,6 +234,7 @@ def cmd_compare(args) -> int:
         _table(
             title if paper else title.split(": ", 1)[1],
             {"proposed": t[tab]["proposed"], other: t[tab][other], **printed},
+            diverged=tuple(name for name, v in status[tab].items() if v != "ok"),
         )
     for name, r in (("proposed, main start", c.proposed_main), ("proposed, start [1, -1, pi/2]", c.proposed_near)):
         _say_actuators(r, f"{name}: ")
@@ -231,7 +244,9 @@ def cmd_compare(args) -> int:
         print("(no printed values: the scenario is not the paper's, so Tables 5 and 7 do not apply)")
     if out is not None:
         print(f"wrote {out}/comparison.json, fig11_asmdac.png, fig12_asgrc.png")
-    return 0
+    if code:
+        print("wmrsab: a run diverged (marked 'diverged' above); exit 4", file=sys.stderr)
+    return code
 
 
 def cmd_plot(args) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +28,8 @@ SPLINE_DEGREE = 5
 RESAMPLE_STEP = 0.05  # m: the arc-length spacing at which a waypoint path is resampled, at most
 BLEND_SAMPLES = 16  # and at least this many samples along the shortest corner blend
 DEVIATION_SLACK = 0.01  # the spline fit may add 1 % to the blend's own cut before it is reported
+MAX_COORDINATE = 1e7  # m: waypoints beyond this are a unit error, and their arc lengths lose precision
+MAX_PATH_PIECES = 2_000_000  # spline pieces over all laps (about 0.5 GB); --allow-large lifts it
 FEASIBILITY_POINTS = 20_000  # at most this many points along the reference for its demands
 
 
@@ -109,6 +112,14 @@ def _waypoints(ref: Any, T: float) -> ReferenceData:
     where = "reference.points"
     if len(pts) < 3:
         raise ScenarioError(f"{where}: a waypoint path needs at least 3 points, got {len(pts)}")
+    if ref.closed and np.hypot(*(pts[-1] - pts[0])) <= 1e-9:
+        raise ScenarioError(
+            f"{where}: the last point repeats the first; a closed path returns to its first point by itself "
+            f"(drop point {len(pts) - 1})"
+        )
+    if np.max(np.abs(pts)) > MAX_COORDINATE:
+        k = int(np.argmax(np.max(np.abs(pts), axis=1)))
+        raise ScenarioError(f"{where}[{k}]: coordinates must be within ±{MAX_COORDINATE:g} m, got {list(pts[k])}")
     ring = np.vstack([pts, pts[:1]]) if ref.closed else pts
     seg = np.hypot(*np.diff(ring, axis=0).T)
     if np.any(seg <= 1e-9):
@@ -120,6 +131,14 @@ def _waypoints(ref: Any, T: float) -> ReferenceData:
     length = path.length
     step = min(RESAMPLE_STEP, path.shortest_blend / BLEND_SAMPLES)
     n = max(math.ceil(length / step), 4 * len(pts))
+    laps = max(1, math.ceil(ref.speed * T / length + 1e-9) + 1) if ref.closed else 1
+    pieces = n * laps
+    if pieces > MAX_PATH_PIECES and os.environ.get("WMRSAB_ALLOW_LARGE") != "1":
+        raise ScenarioError(
+            f"{where}: the path needs {n:,} spline pieces x {laps:,} laps = {pieces:.3g}, over the limit of "
+            f"{MAX_PATH_PIECES:.3g} (a path {length:.3g} m long at speed * T = {ref.speed * T:.3g} m; "
+            "set WMRSAB_ALLOW_LARGE=1 or pass --allow-large to run it anyway)"
+        )
     s = np.linspace(0.0, length, n + 1)
     samples = path.at(s)
     if ref.closed:
@@ -140,7 +159,6 @@ def _waypoints(ref: Any, T: float) -> ReferenceData:
             RuntimeWarning,
             stacklevel=3,
         )
-    laps = max(1, math.ceil(need / length + 1e-9) + 1) if ref.closed else 1
     parts = [_pieces(sx, sy, 0.0, length, scale=ref.speed, shift=lap * length / ref.speed) for lap in range(laps)]
     breaks = np.concatenate([b[:-1] for b, _ in parts] + [parts[-1][0][-1:]])
     coefs = np.concatenate([c for _, c in parts])
@@ -153,10 +171,14 @@ def _waypoints(ref: Any, T: float) -> ReferenceData:
 
 def read_path_csv(path: Path) -> np.ndarray:
     """The rows (t, x, y) of a CSV with the header t,x,y; any fault is one line naming file and row."""
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except OSError as exc:  # a name over the system's limit, a symlink loop
+        raise ScenarioError(f"reference.path: {path}: {exc.strerror or exc}") from None
+    if not found:
         raise ScenarioError(f"reference.path: no such file {path}")
     try:
-        with path.open(newline="") as fh:
+        with path.open(newline="", encoding="utf-8-sig") as fh:  # a byte order mark is not part of the header
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise ScenarioError(f"reference.path: {path}: unreadable ({exc})") from None
@@ -215,6 +237,18 @@ def build(sc: Any) -> ReferenceData:
         return ReferenceData(ref.shape, tuple(ref.q0))
     if ref.shape == "lemniscate":
         cx, cy = ref.center
+        # v = Omega sqrt(A^2 cos^2(Omega t) + B^2 cos^2(2 Omega t)) >= 0.66 Omega min(A, B) (0.661 at
+        # A = B, measured on 2e6 points of a period), and the posture must stay finite
+        slowest = 0.66 * ref.Omega * min(ref.A, ref.B)
+        if not slowest > 1e-6:
+            raise ScenarioError(
+                f"reference.Omega: the figure-eight's v_ref drops to about {slowest:.3g} m/s (0.66 Omega min(A, B)); "
+                "the kinematic law (22) needs v_ref > 0 (raise Omega, A or B)"
+            )
+        if not max(abs(cx), abs(cy), ref.A, ref.B) <= MAX_COORDINATE:
+            raise ScenarioError(
+                f"reference: the figure-eight's centre and amplitudes must be within ±{MAX_COORDINATE:g} m"
+            )
         return ReferenceData("lemniscate", (cx, cy, math.atan2(ref.B, ref.A)))
     if ref.shape == "waypoints":
         return _waypoints(ref, T)

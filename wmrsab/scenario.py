@@ -9,6 +9,7 @@ line naming `section.key`.
 from __future__ import annotations
 
 import math
+import sys
 import tomllib
 from dataclasses import asdict, field, fields, make_dataclass, replace
 from pathlib import Path
@@ -52,6 +53,9 @@ def _check_number(name: str, e: dict[str, Any], v: Any) -> float | int:
         raise ScenarioError(f"{name}: must be finite, got a {len(str(v))}-digit integer") from None
     if not math.isfinite(x):
         raise ScenarioError(f"{name}: must be finite, got {v}")
+    if x != 0 and abs(x) < sys.float_info.min:
+        # a subnormal: the compiled code flushes it to 0 (FTZ/DAZ), so it would not be the value set
+        raise ScenarioError(f"{name}: {v} is subnormal (below {sys.float_info.min:.3g}); use 0 or a normal number")
     domain = e.get("domain", "real")
     if domain == "positive" and x <= 0:
         raise ScenarioError(f"{name}: must be > 0, got {v}")
@@ -129,13 +133,45 @@ def _check_simulation(sim: Any) -> None:
                 f"'{sim.integrator}' (set integrator = '{other[key]}', or use {', '.join(own)})"
             )
     for name in ("h_max",) if sim.integrator == "adaptive" else ("h", "h_start"):
-        ratio = sim.sample / getattr(sim, name)
+        step = getattr(sim, name)
+        if step > sim.sample:
+            raise ScenarioError(f"simulation.{name}: must be <= simulation.sample = {sim.sample:g} s, got {step:g} s")
+        ratio = sim.sample / step
         if not _whole(ratio):
             raise ScenarioError(f"simulation.sample: must be a whole multiple of simulation.{name}")
+    smallest = sim.h_max / 2**sim.levels if sim.integrator == "adaptive" else min(sim.h, sim.h_start)
+    if smallest <= TIME_RESOLUTION * sim.T:
+        which = "h_max / 2^levels" if sim.integrator == "adaptive" else "h"
+        raise ScenarioError(
+            f"simulation.{'h_max' if sim.integrator == 'adaptive' else 'h'}: the smallest step {which} = {smallest:.3g} s "
+            f"cannot advance t in double precision up to T = {sim.T:g} s (needs > {TIME_RESOLUTION * sim.T:.3g} s)"
+        )
+    if sim.integrator == "adaptive":
+        _check_tolerances(sim)
     if sim.integrator == "fixed" and sim.t_start > 0:
         ratio = sim.t_start / sim.sample
         if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1):
             raise ScenarioError("simulation.t_start: must be a whole multiple of simulation.sample")
+
+
+TIME_RESOLUTION = 1e-12  # a step below T times this adds nothing to t near T (double precision)
+FINEST_RTOL = 1e-13  # no double-precision step meets a relative tolerance below this
+
+
+def _check_tolerances(sim: Any) -> None:
+    """Tolerances the error control can meet in double precision, and none that the scales
+    index_tol and current_tol turn into a subnormal (which the compiled code flushes to 0)."""
+    if sim.rtol < FINEST_RTOL:
+        raise ScenarioError(
+            f"simulation.rtol: must be >= {FINEST_RTOL:g} (double precision cannot meet a finer one), got {sim.rtol:g}"
+        )
+    for scale in ("index_tol", "current_tol"):
+        for tol in ("rtol", "atol"):
+            product = getattr(sim, tol) * getattr(sim, scale)
+            if product < 1e-300:
+                raise ScenarioError(
+                    f"simulation.{scale}: {tol} x {scale} = {product:.3g} is below 1e-300 (flushed to 0 in the compiled code)"
+                )
 
 
 def _check_asgrc(g: Any) -> None:
@@ -233,7 +269,11 @@ def with_changes(base: Any, changes: dict[str, dict[str, Any]], origin: str = ""
 
 def read_toml(path: Path, what: str) -> dict[str, Any]:
     """A TOML file as a dict; a missing file or a syntax error is one ScenarioError line."""
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except OSError as exc:  # a name over the system's limit, a symlink loop
+        raise ScenarioError(f"{str(path)[:80]}...: {exc.strerror or exc}") from None
+    if not found:
         raise ScenarioError(f"{path}: no such {what}")
     try:
         return tomllib.loads(path.read_text())
@@ -280,10 +320,19 @@ def load(path: str | Path, base: Any = None) -> Any:
     """Read a scenario TOML file (only the keys it changes)."""
     path = Path(path)
     data = read_toml(path, "scenario file")
-    ref = data.get("reference")
-    if isinstance(ref, dict) and isinstance(ref.get("path"), str) and ref["path"]:
-        ref["path"] = str((path.parent / ref["path"]).resolve())  # relative to the scenario file
+    resolve_path_key(data, path.parent, str(path))  # relative to the scenario file
     return with_changes(base or Scenario(), data, origin=str(path))
+
+
+def resolve_path_key(data: Any, root: Path, origin: str) -> None:
+    """A relative [reference] path of a TOML table, made absolute against root (the folder of the
+    file that names it), in place; an unresolvable one (a symlink loop) is one ScenarioError line."""
+    ref = data.get("reference") if isinstance(data, dict) else None
+    if isinstance(ref, dict) and isinstance(ref.get("path"), str) and ref["path"]:
+        try:
+            ref["path"] = str((root / ref["path"]).resolve())
+        except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop (Python 3.11)
+            raise ScenarioError(f"{origin}: reference.path: {ref['path']}: {exc}") from None
 
 
 def non_default(sc: Any, sections: tuple[str, ...]) -> list[tuple[str, Any]]:

@@ -20,6 +20,7 @@ def write(c: Comparison, out: Path) -> list[Path]:
     t = c.tables()
     body = {
         **t,
+        "status": c.statuses(),
         "printed": PRINTED,
         "ratio": ratios(t),
         "step_halving_relative_change": c.halving,

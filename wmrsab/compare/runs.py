@@ -132,6 +132,13 @@ class Comparison:
             )
         return ", ".join(f"{k} = {v:.6g}" for k, v in r.indices.items() if v is not None)
 
+    def statuses(self) -> dict[str, dict[str, str]]:
+        """ok | diverged of each run of Tables 5 and 7 (a diverged run's cells are null, not '–')."""
+        return {
+            "table5": {"proposed": str(self.proposed_main.status), "ASMDAC": str(self.asmdac.status)},
+            "table7": {"proposed": str(self.proposed_near.status), "ASGRC": str(self.asgrc.status)},
+        }
+
     def tables(self) -> dict[str, Any]:
         def idx(d):  # the four indices of Tables 5 and 7 (e2_wrapped is the Result's, not the tables')
             return {k: (None if d.get(k) is None or not math.isfinite(d[k]) else d[k]) for k in INDEX_NAMES}

@@ -82,6 +82,9 @@ def stream_rows(batches: list, workers: int, scheduler: str | None = None) -> It
             yield runner.next_done()
 
 
+PART_KEY = b"wmrsab_sweep_digest"  # Parquet metadata: the digest of the spec a part's rows belong to
+
+
 class Store:
     """DIR/parts/*.parquet; refuses a folder written by another spec."""
 
@@ -94,6 +97,7 @@ class Store:
             "runs": len(sweep),
             "fields": [f.name for f in sweep.fields],
             "source": sweep.source,
+            "files": dict(sweep.files),
         }
         folder.create(out)
         if meta.exists():
@@ -107,6 +111,12 @@ class Store:
                 raise ScenarioError(
                     f"{out}: holds results of a different sweep spec ({old.get('source')}); use another --out"
                 )
+            for path, digest in sweep.files:
+                if old.get("files", {}).get(path) != digest:
+                    raise ScenarioError(
+                        f"{out}: {path} changed since this sweep's rows were computed; its rows would mix two "
+                        "trajectories (restore the file, or use another --out)"
+                    )
         else:
             folder.atomic_write(meta, json.dumps(info, indent=1) + "\n")
         self.parts.mkdir(exist_ok=True)
@@ -116,11 +126,25 @@ class Store:
         """An exclusive lock on the folder for this process: a second sweep into it is refused."""
         return folder.lock(self.out, "sweep")
 
+    def _own(self, part: Path) -> None:
+        """A part written for this spec (its digest in the Parquet metadata), or one line saying not."""
+        import pyarrow.parquet as pq
+
+        try:
+            meta = pq.read_metadata(part).metadata or {}
+        except (OSError, ValueError) as exc:  # pyarrow raises ArrowInvalid (a ValueError) for a truncated file
+            raise ScenarioError(f"{part}: damaged ({exc}); delete it and rerun to recompute its runs") from None
+        if meta.get(PART_KEY, b"").decode() != self.sweep.digest:
+            raise ScenarioError(
+                f"{part}: rows of another sweep spec (or of an older wmrsab); use another --out, or delete the part"
+            )
+
     def done(self) -> set[int]:
         import pyarrow.parquet as pq
 
         runs: set[int] = set()
         for part in sorted(self.parts.glob("part-*.parquet")):
+            self._own(part)
             runs.update(pq.read_table(part, columns=["run"]).column("run").to_pylist())
         return runs
 
@@ -131,6 +155,7 @@ class Store:
         import pyarrow.parquet as pq
 
         table = pa.Table.from_pylist([{**_inputs(self.sweep, r["run"]), **r} for r in rows])
+        table = table.replace_schema_metadata({PART_KEY: self.sweep.digest})  # whose rows these are
         first = min(r["run"] for r in rows)
         final = self.parts / f"part-{first:07d}.parquet"
         tmp = self.parts / f".tmp-{first:07d}-{os.getpid()}.parquet"
@@ -146,7 +171,10 @@ class Store:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        tables = self.written if only_written else [pq.read_table(p) for p in sorted(self.parts.glob("part-*.parquet"))]
+        parts = sorted(self.parts.glob("part-*.parquet"))
+        for p in parts if not only_written else []:
+            self._own(p)
+        tables = self.written if only_written else [pq.read_table(p) for p in parts]
         if not tables:
             return None
         table = pa.concat_tables(tables, promote_options="default")

@@ -35,7 +35,15 @@ import numpy as np
 
 from wmrsab.errors import ScenarioError
 from wmrsab.result import INDEX_NAMES
-from wmrsab.scenario import _SECTION_TYPES, COMPARISON_SECTIONS, Scenario, load, read_toml, with_changes
+from wmrsab.scenario import (
+    _SECTION_TYPES,
+    COMPARISON_SECTIONS,
+    Scenario,
+    load,
+    read_toml,
+    resolve_path_key,
+    with_changes,
+)
 
 _FIELD = re.compile(r"^(\w+)\.(\w+)(?:\[(\d+)\])?$")
 DISTRIBUTIONS = ("uniform", "normal", "percent")
@@ -95,7 +103,11 @@ def apply(base: Scenario, values: dict[Field, Any], where: str) -> Scenario:
 
 
 def _number(where: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    try:
+        ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+    except OverflowError:  # an integer too large for a float
+        raise ScenarioError(f"{where}: expected a finite number, got a {len(str(v))}-digit integer") from None
+    if not ok:
         raise ScenarioError(f"{where}: expected a finite number, got {v!r}")
     return float(v)
 
@@ -157,6 +169,7 @@ class Sweep:
     kinds: tuple[str, ...]  # "grid" and/or "monte_carlo"
     grid: tuple[tuple[str, tuple], ...] = ()  # grid field name -> its listed values
     heatmap_index: str | None = None  # [plots] index: the heat map's index (default: the most varying)
+    files: tuple[tuple[str, str], ...] = ()  # (path, sha256) of every file the runs read (reference CSVs)
 
     def case(self, name: str, value: Any) -> int:
         """Position of a vector value in its grid list (a categorical axis for plots)."""
@@ -216,7 +229,8 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Swe
     base_raw = data.get("base", {})
     if not isinstance(base_raw, dict):
         raise ScenarioError(f'{where}: [base] must be a table (a scenario = "file.toml" and/or sections)')
-    base_tab = dict(base_raw)
+    base_tab = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base_raw.items()}
+    resolve_path_key(base_tab, root or Path("."), f"{where} [base]")  # a CSV relative to the spec's folder
     path = base_tab.pop("scenario", None)
     if path is not None and (not isinstance(path, str) or not path.strip()):
         raise ScenarioError(f"{where} [base]: scenario must be the path of a scenario file, got {path!r}")
@@ -248,11 +262,27 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Swe
             run = k * len(draws) + j
             scenarios.append(apply(base, chosen, f"{where} (run {run})"))
             values.append({f.name: v for f, v in chosen.items()})
+    _check_references(where, scenarios)
     canon = json.dumps({"base": base.to_dict(), "values": values}, sort_keys=True, default=list)
     digest = hashlib.sha256(canon.encode()).hexdigest()[:16]
     kinds = tuple(k for k in ("grid", "monte_carlo") if k in data)
     grid_lists = tuple((f.name, tuple(tuple(v) if isinstance(v, list) else v for v in vals)) for f, vals in grid)
-    return Sweep(where, base, tuple(names), tuple(values), tuple(scenarios), digest, kinds, grid_lists, heatmap_index)
+    files = _file_hashes(scenarios)
+    return Sweep(
+        where, base, tuple(names), tuple(values), tuple(scenarios), digest, kinds, grid_lists, heatmap_index, files
+    )
+
+
+def _file_hashes(scenarios: list[Scenario]) -> tuple[tuple[str, str], ...]:
+    """The sha256 of each distinct reference file: a resume after one changed is refused (Store)."""
+    paths = sorted({sc.reference.path for sc in scenarios if sc.reference.shape == "file" and sc.reference.path})
+    out = []
+    for path in paths:
+        try:
+            out.append((path, hashlib.sha256(Path(path).read_bytes()).hexdigest()))
+        except OSError as exc:
+            raise ScenarioError(f"reference.path: {path}: unreadable ({exc.strerror or exc})") from None
+    return tuple(out)
 
 
 def _plots(where: str, table: Any) -> str | None:
@@ -266,6 +296,23 @@ def _plots(where: str, table: Any) -> str | None:
     if index is not None and index not in INDEX_NAMES:
         raise ScenarioError(f"{where} [plots]: index must be one of {', '.join(INDEX_NAMES)}, got {index!r}")
     return index
+
+
+def _check_references(where: str, scenarios: list[Scenario]) -> None:
+    """Every run's reference valid before the first run starts (each distinct one built once):
+    a bad one is one line naming the spec and the first run that has it."""
+    from wmrsab.reference import build
+
+    seen: set[str] = set()
+    for run, sc in enumerate(scenarios):
+        key = json.dumps([sc.reference.__dict__, sc.simulation.T], sort_keys=True, default=list)
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            build(sc)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{where} (run {run}): {exc}") from None
 
 
 def load_spec(path: str | Path) -> Sweep:

@@ -46,7 +46,16 @@ from pathlib import Path
 from typing import Any
 
 from wmrsab.errors import ScenarioError
-from wmrsab.scenario import PAPER_STARTS_76, Scenario, entry, load, read_toml, undisturbed, with_changes
+from wmrsab.scenario import (
+    PAPER_STARTS_76,
+    Scenario,
+    entry,
+    load,
+    read_toml,
+    resolve_path_key,
+    undisturbed,
+    with_changes,
+)
 from wmrsab.sweep.spec import Field, apply, parse_field, seeded_draws
 
 METRICS = ("e1", "e2", "e3", "e4", "settling_time", "control_energy", "peak_abs_U")
@@ -228,9 +237,9 @@ def _references(where: str, v: Any, root: Path) -> list[tuple[str, dict | None]]
     for i, ref in enumerate(v):
         if not isinstance(ref, dict) or "shape" not in ref:
             raise ScenarioError(f'{where}[{i}]: expected a table with a shape, e.g. {{ shape = "circle" }}')
-        ref = dict(ref)
-        if isinstance(ref.get("path"), str) and ref["path"]:
-            ref["path"] = str((root / ref["path"]).resolve())  # relative to the spec file
+        holder = {"reference": dict(ref)}
+        resolve_path_key(holder, root, f"{where}[{i}]")  # relative to the spec file
+        ref = holder["reference"]
         out.append((f"ref {ref['shape']}", ref))
     labels = [label for label, _ in out]
     return [(f"{label} #{i}" if labels.count(label) > 1 else label, ref) for i, (label, ref) in enumerate(out)]
@@ -344,9 +353,8 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
     path = base_tab.pop("scenario", None)
     if path is not None and (not isinstance(path, str) or not path.strip()):
         raise ScenarioError(f"{where} [base]: scenario must be the path of a scenario file, got {path!r}")
-    ref = base_tab.get("reference")
-    if isinstance(ref, dict) and isinstance(ref.get("path"), str) and ref["path"]:
-        base_tab["reference"] = {**ref, "path": str((root / ref["path"]).resolve())}
+    base_tab = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base_tab.items()}
+    resolve_path_key(base_tab, root, f"{where} [base]")  # relative to the spec file
     base = load(root / path) if path else Scenario()
     base = with_changes(base, base_tab, origin=f"{where} [base]")
     con = data.get("constraints", {})
