@@ -25,11 +25,12 @@ def _index(names, name: str) -> int:
     return list(names).index(name)
 
 
-def _sample_params(rng: np.random.Generator, path: bool) -> np.ndarray:
+def _sample_params(rng: np.random.Generator, path: bool, symbols=None) -> np.ndarray:
     """Defaults scaled by a random factor in [0.7, 1.3]; signs as printed (0 widths, no clipping);
-    the reference a circle, or (path) the figure-eight in closed form."""
+    the reference a circle, or (path) the figure-eight in closed form. symbols: the loop's
+    parameters by default, or any list of declared inputs."""
     p = []
-    for sym in CL.PARAMS:
+    for sym in CL.PARAMS if symbols is None else symbols:
         e = entry_of(sym)
         if e.rule == "taylor_mask":
             p.append(1.0)
@@ -200,10 +201,71 @@ def plant_rows_match(L: _Loop) -> Row:
     )
 
 
+def saturation_row(L: _Loop) -> Row:
+    """With saturation on, the applied U is the demanded U clipped to [-U_max, U_max] (both signs):
+    U_max set well inside the demands, so that both bounds are hit at the seeded points."""
+    u_lim = ca.SX.sym("u_lim")
+    sat, umax = L.P[_index(CL.PARAM_NAMES, "sat_on")], L.P[_index(CL.PARAM_NAMES, "U_max")]
+    limit = 0.01 + 0.2 * ca.fabs(u_lim)
+    gaps = []
+    for i in (1, 2):
+        applied = ca.substitute(ca.substitute(L.out(f"U{i}"), sat, ca.SX(1)), umax, limit)
+        demand = ca.substitute(L.out(f"U{i}_raw"), umax, limit)
+        gaps.append(_agree(f"sat_check{i}", applied, ca.fmin(ca.fmax(demand, -limit), limit), L, [u_lim], seed=5))
+    return _row(
+        "(63)",
+        f"[{L.name} loop] with simulation.saturation on, the applied U_i is the demanded U_i of (63) clipped to "
+        "[-U_max, U_max]",
+        max(gaps),
+        "the saturation of the emitted loop is not the symmetric clip at +-U_max the scenario documents",
+    )
+
+
+def named_outputs_row(L: _Loop) -> Row:
+    """Every output that bears a state's name is that state (e.g. i1, i2): not a swapped or other one."""
+    both = [n for n in CL.OUTPUT_NAMES if n in CL.STATE_NAMES]
+    lhs = ca.vertcat(*[L.out(n) for n in both])
+    rhs = ca.vertcat(*[L.x(n) for n in both])
+    return _row(
+        "(29)",
+        f"[{L.name} loop] the outputs named like states ({', '.join(both)}) equal those states",
+        _agree("named_outputs", lhs, rhs, L, seed=6),
+        "an output column carries another quantity than its name says (e.g. the wheels' currents swapped)",
+    )
+
+
+def inverse_dynamics_row(name: str, by_name: dict[str, ca.Function]) -> Row:
+    """The plant driven by inverse_dynamics' U, at its current I and the motion's (theta, h'),
+    undisturbed, has the motion's h'' and I' = 0 (L I' is what the inverse leaves out)."""
+    from derive.emit import plant_params
+
+    inv, plant = by_name[f"inverse_dynamics_{name}"], by_name[f"plant_{name}"]
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for _ in range(N_POINTS):
+        pp = _sample_params(rng, path=False, symbols=plant_params())
+        theta, hdot, hddot = rng.uniform(-3, 3), rng.uniform([-0.5, -1.0], [0.5, 1.0]), rng.uniform(-1, 1, 2)
+        U, current, _ = (np.asarray(v, float).ravel() for v in inv(theta, hdot, hddot, pp))
+        x = np.array([0.0, 0.0, theta, 0.0, *hdot, *current])
+        rates = np.asarray(plant(x, U, np.zeros(3), np.zeros(2), pp), float).ravel()
+        want = np.array([*hddot, 0.0, 0.0])
+        got = rates[4:8]
+        worst = max(worst, float(np.max(np.abs(got - want) / (1 + np.abs(got) + np.abs(want)))))
+    return _row(
+        "(33)",
+        f"[{name} plant] the plant driven by inverse_dynamics_{name}'s U at its I reproduces the motion's h'' "
+        "with I' = 0 (the reference's feasibility figures rest on it)",
+        worst,
+        "the inverse dynamics is not the inverse of the plant (a sign or a factor of the back-EMF, the friction, "
+        "the gear ratio): the reference's voltage demands are wrong",
+    )
+
+
 def loop_rows(funcs: list[ca.Function]) -> list[Row]:
     by_name = {f.name(): f for f in funcs}
     rows = []
     for name in ("derived", "printed"):
         L = _Loop(name, by_name)
-        rows += [v3_row(L), vk_row(L), hdd_row(L), plant_rows_match(L)]
+        rows += [v3_row(L), vk_row(L), hdd_row(L), plant_rows_match(L), saturation_row(L), named_outputs_row(L)]
+        rows.append(inverse_dynamics_row(name, by_name))
     return [Row(**{**r.__dict__, "group": "loop"}) for r in rows]

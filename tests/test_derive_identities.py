@@ -46,7 +46,7 @@ def test_every_outcome_is_the_recorded_one(rows, emitted):
 
 def test_the_loop_checks_run_on_both_variants(emitted):
     loop = loop_rows(emitted)
-    assert len(loop) == 8 and all(r.group == "loop" for r in loop)
+    assert len(loop) == 14 and all(r.group == "loop" for r in loop)
     assert not [r.id for r in loop if r.status != checks.HOLDS]
 
 
@@ -104,3 +104,64 @@ def test_is_zero_detects_a_nonzero_trig_identity():
     th = sp.Symbol("theta", real=True)
     assert checks.is_zero(sp.sin(th) ** 2 + sp.cos(th) ** 2 - 1)[0]
     assert not checks.is_zero(sp.sin(th) ** 2 - sp.cos(th) ** 2)[0]
+
+
+# --- the gate's new rows (issue 22), each shown able to fail on the bug it is there for
+
+
+def _loop(emitted):
+    from derive.loop_checks import _Loop
+
+    return _Loop("derived", {f.name(): f for f in emitted})
+
+
+def _set_output(L, name: str, expr) -> None:
+    from derive import closed_loop as CL
+
+    L.y[list(CL.OUTPUT_NAMES).index(name)] = expr
+
+
+def test_the_saturation_row_fails_on_a_clip_to_zero_and_U_max(emitted):
+    import casadi as ca
+
+    from derive import closed_loop as CL
+    from derive.loop_checks import saturation_row
+
+    L = _loop(emitted)
+    assert saturation_row(L).status == checks.HOLDS
+    sat, umax = (L.P[list(CL.PARAM_NAMES).index(n)] for n in ("sat_on", "U_max"))
+    for i in (1, 2):  # the mutation: [0, U_max] instead of [-U_max, U_max]
+        raw = L.out(f"U{i}_raw")
+        _set_output(L, f"U{i}", sat * ca.fmin(ca.fmax(raw, 0), umax) + (1 - sat) * raw)
+    row = saturation_row(L)
+    assert row.status == "FAILS" and "symmetric clip" in row.consequence
+
+
+def test_the_named_outputs_row_fails_on_swapped_currents(emitted):
+    from derive.loop_checks import named_outputs_row
+
+    L = _loop(emitted)
+    assert named_outputs_row(L).status == checks.HOLDS
+    i1, i2 = L.out("i1"), L.out("i2")
+    _set_output(L, "i1", i2)
+    _set_output(L, "i2", i1)
+    assert named_outputs_row(L).status == "FAILS"
+
+
+def test_the_inverse_dynamics_row_fails_on_a_wrong_back_emf_sign(emitted):
+    import casadi as ca
+
+    from derive.emit import plant_params
+    from derive.loop_checks import inverse_dynamics_row
+
+    by_name = {f.name(): f for f in emitted}
+    assert inverse_dynamics_row("derived", by_name).status == checks.HOLDS
+    inv = by_name["inverse_dynamics_derived"]
+    args = [ca.SX.sym(inv.name_in(k), inv.size1_in(k)) for k in range(inv.n_in())]
+    U, current, phidot = inv(*args)
+    names = [str(p) for p in plant_params()]
+    kb, rg = (args[3][names.index(n)] for n in ("K_b", "r_g"))
+    wrong = U - 2 * kb / rg * phidot  # the back-EMF term with its sign flipped
+    by_name["inverse_dynamics_derived"] = ca.Function("mutant", args, [wrong, current, phidot])
+    row = inverse_dynamics_row("derived", by_name)
+    assert row.status == "FAILS" and "back-EMF" in row.consequence

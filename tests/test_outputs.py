@@ -104,6 +104,9 @@ def drawn(monkeypatch):
         return save(fig, path)
 
     monkeypatch.setattr(plots, "_save", keep)
+    from wmrsab.sweep import plots as sweep_plots
+
+    monkeypatch.setattr(sweep_plots, "_save", keep)  # imported there by name
     return figures
 
 
