@@ -158,3 +158,87 @@ def test_a_closed_pipe_ends_quietly(command, tmp_path):
         f"{sys.executable} -m wmrsab.cli {args} | head -c 1", shell=True, cwd=tmp_path, capture_output=True, text=True
     )
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_a_sweep_stops_the_workers_at_once_and_keeps_what_finished(tmp_path):
+    import signal
+    import time
+
+    import pandas as pd
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        '[base.simulation]\nT = 20.0\n[grid]\n"gains.k3" = [' + ", ".join(str(30 + k) for k in range(300)) + "]\n"
+    )
+    out = tmp_path / "o"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wmrsab.cli", "sweep", str(spec), "--out", str(out), "--workers", "2"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.perf_counter() + 120
+    while not list((out / "parts").glob("part-*.parquet")) if (out / "parts").exists() else True:
+        assert time.perf_counter() < deadline and proc.poll() is None
+        time.sleep(0.05)
+    sent = time.perf_counter()
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
+    _, err = proc.communicate(timeout=60)
+    took = time.perf_counter() - sent
+    assert proc.returncode == 130 and "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert took < 3.0, took  # the running batches are stopped, not run to their end
+    saved = pd.concat([pd.read_parquet(p) for p in (out / "parts").glob("part-*.parquet")])
+    assert 0 < len(saved) < 300 and saved["run"].is_unique
+    # the rerun computes only the rest, and nothing twice
+    again = cli("sweep", str(spec), "--out", str(out), "--workers", "2")
+    assert again.returncode == 0, again.stderr
+    rows = pd.read_parquet(out / "results.parquet")
+    assert sorted(rows["run"]) == list(range(300))
+
+
+def test_a_folder_where_series_csv_goes_is_one_line(tmp_path):
+    (tmp_path / "o" / "series.csv").mkdir(parents=True)
+    proc = cli("simulate", "--out", str(tmp_path / "o"))
+    assert proc.returncode == 1 and one_line(proc).endswith("series.csv: Is a directory")
+
+
+def test_a_file_size_limit_while_writing_is_one_line(tmp_path):
+    proc = subprocess.run(
+        f"ulimit -f 64; {sys.executable} -m wmrsab.cli simulate --out {tmp_path / 'o'}",
+        shell=True, cwd=ROOT, capture_output=True, text=True,
+    )  # fmt: skip
+    assert proc.returncode == 1 and "File too large" in one_line(proc)
+
+
+def test_a_deleted_working_folder_is_one_line(tmp_path):
+    gone = tmp_path / "gone"
+    gone.mkdir()
+    proc = subprocess.run(
+        f"cd {gone} && rmdir {gone} && {sys.executable} -m wmrsab.cli simulate --out {tmp_path / 'o'}",
+        shell=True, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )  # fmt: skip
+    assert proc.returncode == 1 and "the working folder no longer exists" in one_line(proc)
+
+
+def test_a_garbage_library_with_a_matching_hash_is_one_line(tmp_path):
+    from wmrsab._runtime.compile import _digest, compiled_library
+    from wmrsab._runtime.generated import generated_dir
+
+    env = {"WMRSAB_CACHE": str(tmp_path / "cache")}
+    probe = cli("simulate", "--scenario", str(_short(tmp_path)), "--out", str(tmp_path / "o"), env=env)
+    assert probe.returncode == 0, probe.stderr
+    old = os.environ.get("WMRSAB_CACHE")
+    os.environ["WMRSAB_CACHE"] = env["WMRSAB_CACHE"]
+    try:
+        lib = compiled_library(generated_dir())
+    finally:
+        os.environ.pop("WMRSAB_CACHE") if old is None else os.environ.__setitem__("WMRSAB_CACHE", old)
+    lib.write_bytes(b"not a shared library")
+    lib.with_suffix(".sha256").write_text(_digest(lib) + "\n")
+    proc = cli("simulate", "--scenario", str(_short(tmp_path)), "--out", str(tmp_path / "o2"), env=env)
+    assert proc.returncode == 3 and "cannot be loaded" in one_line(proc) and "to rebuild it" in one_line(proc)
+
+
+def _short(tmp_path: Path) -> Path:
+    f = tmp_path / "short.toml"
+    f.write_text("[simulation]\nT = 1.0\n")
+    return f

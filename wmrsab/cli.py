@@ -508,6 +508,10 @@ def main(argv: list[str] | None = None) -> int:
         if argv[:1] == ["--version"]:
             print(version_text())
             return 0
+        try:
+            os.getcwd()
+        except FileNotFoundError:
+            raise WmrsabError("the working folder no longer exists (deleted while in it); cd to an existing one") from None
         args = build_parser().parse_args(argv)
         if getattr(args, "allow_large", False):
             os.environ["WMRSAB_ALLOW_LARGE"] = "1"
@@ -525,6 +529,13 @@ def main(argv: list[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except OSError as exc:
+        # the environment failed under a command that had started: a full disk or a file size
+        # limit, a file where a folder should be (or the reverse), a deleted working folder. Every
+        # file written before stays (parts, rows); one line names the file and the cause.
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"wmrsab: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ import numpy as np
 from wmrsab._runtime.compile import compiled_library
 from wmrsab._runtime.etd import coefficients, ladder
 from wmrsab._runtime.generated import Model, load_model
-from wmrsab.errors import CompilerUnavailable, WmrsabError
+from wmrsab.errors import CompilerUnavailable, StaleGeneratedCode, WmrsabError
 from wmrsab.reference import ReferenceData
 from wmrsab.result import BLOWUP
 
@@ -98,7 +98,13 @@ class CompiledEngine(_Engine):
 
     def __init__(self, model: Model) -> None:
         super().__init__(model)
-        self.lib = ctypes.CDLL(str(compiled_library(model.root)))
+        path = compiled_library(model.root)
+        try:
+            self.lib = ctypes.CDLL(str(path))
+        except OSError as exc:  # e.g. a damaged library whose hash file was rewritten to match it
+            raise StaleGeneratedCode(
+                f"the compiled library {path} cannot be loaded ({exc}); delete {path.parent} to rebuild it"
+            ) from None
         for v in model.loops:
             run = getattr(self.lib, f"wmrsab_run_{v}")
             run.restype = ctypes.c_long

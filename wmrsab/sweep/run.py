@@ -78,8 +78,12 @@ def stream_rows(batches: list, workers: int, scheduler: str | None = None) -> It
     with Runner(run_batch, workers, scheduler) as runner:
         for b in batches:
             runner.submit(b)
-        while len(runner):
-            yield runner.next_done()
+        try:
+            while len(runner):
+                yield runner.next_done()
+        except KeyboardInterrupt:
+            yield from runner.finished()  # what finished before Ctrl-C is saved, then the workers stop
+            raise
 
 
 PART_KEY = b"wmrsab_sweep_digest"  # Parquet metadata: the digest of the spec a part's rows belong to

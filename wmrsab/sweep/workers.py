@@ -25,9 +25,14 @@ class SweepWorkerLost(WmrsabError):
 
 
 def _die_with_parent() -> None:
-    """Worker initializer: a worker ends when its parent (the sweep, or its fork server) does."""
+    """Worker initializer: a worker ends when its parent (the sweep, or its fork server) does, and
+    leaves Ctrl-C to the parent (which keeps the finished units and ends the workers), so that no
+    worker prints a KeyboardInterrupt traceback."""
+    import signal
+
     from wmrsab._runtime.forkserver_guard import die_with_parent
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent()
 
 
@@ -123,9 +128,22 @@ class Runner:
         except BrokenProcessPool:
             raise SweepWorkerLost("a sweep worker process died") from None
 
+    def finished(self) -> list[Any]:
+        """The results of the units that have finished but were not collected yet (no waiting):
+        what an interrupted run keeps."""
+        if self._pool is None:
+            return []
+        done = [f for f in self.pending if f.done() and not f.cancelled() and f.exception() is None]
+        self.pending.difference_update(done)
+        return [f.result() for f in done]
+
     def __exit__(self, kind, exc, tb) -> None:
         if self._pool is not None:
-            # on an error or Ctrl-C the queued units are dropped, not run to the end
+            if kind is not None:
+                # on an error or Ctrl-C: the queued units are dropped and the running ones stopped
+                # now (they would otherwise run to their end, 11-18 s on a sweep, issue 22)
+                for proc in list(getattr(self._pool, "_processes", {}).values()):  # no public API for this
+                    proc.terminate()
             self._pool.shutdown(wait=True, cancel_futures=kind is not None)
             for k, v in self._saved.items():
                 if v is None:
