@@ -30,11 +30,39 @@ CIRCLE_BEFORE = {
 CALM = {"a1": [0.0] * 3, "b1": [0.0] * 3, "a2": 0.0, "b2": 0.0}
 
 
+def changed_defaults() -> list[str]:
+    """The parameter-table defaults that differ from those the golden values were computed with
+    (tests/golden_defaults.json): a golden value then says what changed instead of a bare number."""
+    import json
+
+    recorded = json.loads((ROOT / "tests" / "golden_defaults.json").read_text())
+    now = {f"{e['section']}.{e['key']}": e["default"] for e in wmrsab.scenario.entries() if e["section"]}
+    return [
+        f"{k}: {recorded.get(k, '(none)')} -> {now.get(k, '(none)')}"
+        for k in sorted(set(recorded) | set(now))
+        if recorded.get(k) != now.get(k)
+    ]
+
+
 @pytest.mark.parametrize("start", list(CIRCLE_BEFORE))
 def test_the_circle_through_the_new_machinery_gives_the_same_indices(start):
+    changed = changed_defaults()
+    if changed:
+        pytest.fail(
+            "the golden indices were computed with other defaults; changed since: "
+            + "; ".join(changed)
+            + " (re-record CIRCLE_BEFORE and tests/golden_defaults.json if the change is meant)"
+        )
     r = wmrsab.simulate(wmrsab.paper_scenario(ic=start, simulation={"integrator": "fixed"}))  # as computed then
     for k, before in zip(("e1", "e2", "e3", "e4"), CIRCLE_BEFORE[start]):
         assert r.indices[k] == pytest.approx(before, rel=1e-12), k
+
+
+def test_a_changed_default_is_named_by_the_golden_value_check(monkeypatch):
+    original = wmrsab.scenario.entries()
+    edited = [{**e, "default": 2.0} if (e["section"], e["key"]) == ("motor", "R_m") else e for e in original]
+    monkeypatch.setattr(wmrsab.scenario, "entries", lambda: edited)
+    assert changed_defaults() == ["motor.R_m: 1.6 -> 2.0"]
 
 
 def _circle_csv(path: Path) -> Path:
