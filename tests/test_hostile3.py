@@ -242,3 +242,33 @@ def _short(tmp_path: Path) -> Path:
     f = tmp_path / "short.toml"
     f.write_text("[simulation]\nT = 1.0\n")
     return f
+
+
+def _two_run_spec(tmp_path: Path) -> Path:
+    spec = tmp_path / "two.toml"
+    spec.write_text('[base.simulation]\nT = 1.0\n[grid]\n"gains.k3" = [70.0, 35.0]\n')
+    return spec
+
+
+def test_a_truncated_part_is_one_line_naming_it(tmp_path):
+    out = tmp_path / "o"
+    assert cli("sweep", str(_two_run_spec(tmp_path)), "--out", str(out), "--workers", "1").returncode == 0
+    (part,) = list((out / "parts").glob("part-*.parquet"))[:1] or [None]
+    part.write_bytes(part.read_bytes()[:40])
+    proc = cli("sweep", str(_two_run_spec(tmp_path)), "--out", str(out), "--workers", "1")
+    assert proc.returncode == 2 and f"{part}: damaged" in one_line(proc)
+
+
+@pytest.mark.parametrize("what", ["parts_is_a_file", "lock_is_a_folder", "out_name_too_long"])
+def test_a_damaged_sweep_folder_is_one_line(what, tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    if what == "parts_is_a_file":
+        (out / "parts").write_text("x")
+    elif what == "lock_is_a_folder":
+        (out / ".lock").mkdir()
+    else:
+        out = tmp_path / ("o" * 300)
+    proc = cli("sweep", str(_two_run_spec(tmp_path)), "--out", str(out), "--workers", "1")
+    assert proc.returncode == 1, proc.stderr
+    assert one_line(proc).startswith("wmrsab: error: ")
