@@ -511,7 +511,9 @@ def main(argv: list[str] | None = None) -> int:
         try:
             os.getcwd()
         except FileNotFoundError:
-            raise WmrsabError("the working folder no longer exists (deleted while in it); cd to an existing one") from None
+            raise WmrsabError(
+                "the working folder no longer exists (deleted while in it); cd to an existing one"
+            ) from None
         args = build_parser().parse_args(argv)
         if getattr(args, "allow_large", False):
             os.environ["WMRSAB_ALLOW_LARGE"] = "1"
