@@ -13,17 +13,26 @@ import csv
 import math
 import os
 import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from wmrsab._runtime.inputs import DATA_SHAPES, ND, PATH_SHAPES, PP_ORDER, ReferenceData
 from wmrsab.errors import ScenarioError
 
-PATH_SHAPES = ("lemniscate", "waypoints", "file")
-DATA_SHAPES = ("waypoints", "file")
-ND, PP_ORDER = 6, 5  # as in _driver.c: d = [x', y', x'', y'', x''', y'''], degree-4 pieces
+__all__ = [
+    "DATA_SHAPES",
+    "ND",
+    "PATH_SHAPES",
+    "PP_ORDER",
+    "ReferenceData",
+    "build",
+    "feasibility",
+    "speeds",
+    "trajectory",
+]
+
 SPLINE_DEGREE = 5
 RESAMPLE_STEP = 0.05  # m: the arc-length spacing at which a waypoint path is resampled, at most
 BLEND_SAMPLES = 16  # and at least this many samples along the shortest corner blend
@@ -31,37 +40,6 @@ DEVIATION_SLACK = 0.01  # the spline fit may add 1 % to the blend's own cut befo
 MAX_COORDINATE = 1e7  # m: waypoints beyond this are a unit error, and their arc lengths lose precision
 MAX_PATH_PIECES = 2_000_000  # spline pieces over all laps (about 0.5 GB); --allow-large lifts it
 FEASIBILITY_POINTS = 20_000  # at most this many points along the reference for its demands
-
-
-@dataclass(frozen=True)
-class ReferenceData:
-    """What a run needs of its reference beyond the parameters: the start posture, and the data
-    input d(t) as a piecewise polynomial (no pieces for closed-form shapes)."""
-
-    shape: str
-    q0: tuple[float, float, float]
-    breaks: np.ndarray = field(default_factory=lambda: np.zeros(1))
-    coefs: np.ndarray = field(default_factory=lambda: np.zeros((0, ND, PP_ORDER)))
-    max_deviation: float | None = None  # waypoints: the path's largest distance from the polygon, m
-    polygon: np.ndarray | None = None  # waypoints: the points as given; file: the CSV's (x, y) samples
-    closed: bool = False
-
-    @property
-    def n_pieces(self) -> int:
-        return len(self.coefs)
-
-    def d(self, ts: np.ndarray) -> np.ndarray:
-        """d(t) at the given times, shape (len(ts), 6); zeros for closed-form shapes."""
-        ts = np.atleast_1d(np.asarray(ts, float))
-        if self.n_pieces == 0:
-            return np.zeros((len(ts), ND))
-        idx = np.clip(np.searchsorted(self.breaks, ts, side="right") - 1, 0, self.n_pieces - 1)
-        u = ts - self.breaks[idx]
-        c = self.coefs[idx]  # (n, ND, PP_ORDER)
-        out = c[:, :, 0].copy()
-        for k in range(1, PP_ORDER):
-            out = out * u[:, None] + c[:, :, k]
-        return out
 
 
 def _pieces(spl_x, spl_y, lo: float, hi: float, scale: float = 1.0, shift: float = 0.0):
@@ -265,7 +243,7 @@ def _generated(name: str):
 
 def speeds(sc: Any, ref: ReferenceData, ts: np.ndarray) -> np.ndarray:
     """r = [v_ref, w_ref, v_ref', w_ref'] at the given times (generated `reference`), shape (n, 4)."""
-    from wmrsab.simulate import parameter_vector
+    from wmrsab.parameters import parameter_vector
 
     ts = np.asarray(ts, float)
     f = _generated("reference").map(len(ts))
@@ -298,7 +276,7 @@ def feasibility(sc: Any, ref: ReferenceData | None = None) -> dict[str, Any]:
     wheel speeds, armature currents and motor voltages (the plant's inverse dynamics along the
     reference, L I' left out), against U_max."""
     from wmrsab._runtime.generated import load_model
-    from wmrsab.simulate import parameter_vector
+    from wmrsab.parameters import parameter_vector
 
     ref = ref or build(sc)
     sim = sc.simulation

@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 
-BLOWUP = 1e9  # a state beyond this magnitude counts as diverged (as in the compiled driver)
 INDEX_NAMES = ("e1", "e2", "e3", "e4")
 WRAPPED_E2 = "e2_wrapped"  # (78) with e_p3 wrapped to (-pi, pi], at the output samples
 
@@ -160,9 +159,10 @@ class Result:
     @classmethod
     def load(cls, folder: str | Path) -> Result:
         """A run folder written by `wmrsab simulate` (series.csv, indices.json, scenario.json) read back."""
-        from wmrsab.run_folder import load_run
+        from wmrsab.run_folder import read_run
 
-        return load_run(folder)
+        pieces = read_run(folder)
+        return cls(**{**pieces, "status": Status(pieces["status"])})
 
     def plot(self, out: str | Path) -> list[Path]:
         """Draw the paper's figures of this run (Figs 4-7 analogues, and for the proposed law on the

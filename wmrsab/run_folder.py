@@ -1,4 +1,4 @@
-"""A run folder read back: `Result.load(DIR)` and `wmrsab plot DIR`.
+"""A run folder read back: what `Result.load(DIR)` and `wmrsab plot DIR` build a Result from.
 
 A folder written by `wmrsab simulate` (either plant) holds series.csv, indices.json and
 scenario.json; the Result rebuilt from them has the same series, indices, status and scenario, and
@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 
 from wmrsab.errors import ScenarioError, WmrsabError
-from wmrsab.result import Result, Status
 
 NEEDED = ("series.csv", "indices.json", "scenario.json")
 
@@ -42,8 +41,9 @@ def _series(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return data[:, 0], {name: data[:, k] for k, name in enumerate(header) if k}
 
 
-def load_run(folder: str | Path) -> Result:
-    """The Result of a run folder written by `wmrsab simulate` or `write_run`."""
+def read_run(folder: str | Path) -> dict[str, Any]:
+    """The pieces of a Result from a run folder written by `wmrsab simulate` or `write_run`: the
+    keyword arguments of Result (status as its string)."""
     from wmrsab._runtime.generated import load_model
     from wmrsab.reference import build
     from wmrsab.scenario import Scenario, with_changes
@@ -66,8 +66,10 @@ def load_run(folder: str | Path) -> Result:
     mujoco = summary.get("plant") == "mujoco"
     state = () if mujoco else tuple(n for n in load_model().state if n in columns)
     extra = {k: summary[k] for k in ("control_period", "max_slip_ratio", "t_diverged") if k in summary}
-    return Result(
-        sc, t, columns, Status(summary.get("status", "ok")), summary.get("message", ""), indices=indices,
-        plant="MuJoCo" if mujoco else f"analytic ({sc.simulation.variant})",
-        engine="mujoco" if mujoco else summary.get("engine", ""), reference=ref, extra=extra, state_names=state,
-    )  # fmt: skip
+    return {
+        "scenario": sc, "t": t, "columns": columns, "status": summary.get("status", "ok"),
+        "message": summary.get("message", ""), "indices": indices,
+        "plant": "MuJoCo" if mujoco else f"analytic ({sc.simulation.variant})",
+        "engine": "mujoco" if mujoco else summary.get("engine", ""), "reference": ref, "extra": extra,
+        "state_names": state,
+    }  # fmt: skip

@@ -14,9 +14,8 @@ import numpy as np
 from wmrsab._runtime.compile import compiled_library
 from wmrsab._runtime.etd import coefficients, ladder
 from wmrsab._runtime.generated import Model, load_model
+from wmrsab._runtime.inputs import BLOWUP, ReferenceData
 from wmrsab.errors import CompilerUnavailable, StaleGeneratedCode, WmrsabError
-from wmrsab.reference import ReferenceData
-from wmrsab.result import BLOWUP
 
 _D = ctypes.POINTER(ctypes.c_double)
 

@@ -17,11 +17,12 @@ import numpy as np
 from wmrsab._runtime.engine import engine
 from wmrsab._runtime.generated import load_model
 from wmrsab.errors import ScenarioError
+from wmrsab.parameters import parameter_vector
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference
 from wmrsab.result import INDEX_NAMES, Result, Status, from_arrays, indices_from_states, relative_change
 from wmrsab.scenario import _SECTION_TYPES, Scenario, entries, with_changes
-from wmrsab.simulate import parameter_vector, simulate
+from wmrsab.simulate import simulate
 
 ASGRC_START = (1.0, -1.0, math.pi / 2)
 HALVING_TOLERANCE = 0.01  # an index that changes by more than 1 % with the step halved has not converged

@@ -164,7 +164,7 @@ def run(
     refuse_unmodelled(sc)
     mujoco = _mujoco()
     from wmrsab.mujoco.model import TIMESTEP, mjcf
-    from wmrsab.simulate import parameter_values
+    from wmrsab.parameters import parameter_values
 
     sub = round(control_period / TIMESTEP)
     if sub < 1 or abs(sub * TIMESTEP - control_period) > 1e-12:

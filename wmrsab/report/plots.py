@@ -5,13 +5,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from wmrsab.result import Result
 from wmrsab.scenario import follows_paper_reference
+
+if TYPE_CHECKING:
+    from wmrsab.result import Result
 
 
 class Run(Protocol):
