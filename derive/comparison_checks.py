@@ -7,7 +7,7 @@ import sympy as sp
 from derive import comparison as CMP
 from derive import plant as P
 from derive import symbols as s
-from derive.checks import HOLDS, MISPRINT, Row, _fmt, is_zero
+from derive.verification import HOLDS, MISPRINT, Row, _fmt, is_zero
 
 TRUE = {v: k for k, v in CMP.NOMINAL.items()}  # nominal parameters -> the plant's own
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-from functools import cache
 from pathlib import Path
 
 import casadi as ca
@@ -23,6 +22,7 @@ from derive.integrator import BLOCK, COEFFICIENTS, etdrk4_step, linear_part
 from derive.loop_checks import loop_rows
 from derive.parameters import TABLE, declared, ordered
 from derive.parameters import markdown as parameters_markdown
+from derive.plant_inputs import plant_expression, plant_params
 from derive.series import MUJOCO_EXTRA, documented
 
 DERIVE_DIR = Path(__file__).resolve().parent
@@ -165,22 +165,6 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
         out += comparison_functions(cl)
     out.append(function("lyapunov_k", [("e_p", tuple(K.ep)), ("kb", (s.k_b,))], [("V_k", sp.Matrix([K.lyapunov_k()]))]))
     return out
-
-
-def plant_expression(red: P.Reduced) -> sp.Matrix:
-    """The plant's right-hand side with the friction law substituted."""
-    return P.plant_rhs(red).subs(P.friction_substitution())
-
-
-@cache
-def plant_params() -> tuple[sp.Symbol, ...]:
-    """The parameters of the plant functions (and their inverse dynamics): those either variant uses."""
-    used: set = set()
-    for v in P.variants():
-        red = P.reduce(v)
-        used |= plant_expression(red).free_symbols
-        used |= set().union(*(m.free_symbols for m in P.inverse_dynamics(red)))
-    return ordered(used)
 
 
 def comparison_functions(cl: comparison.ComparisonLoop) -> list[ca.Function]:

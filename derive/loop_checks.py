@@ -14,8 +14,8 @@ import numpy as np
 from derive import closed_loop as CL
 from derive import reference as R
 from derive import sab
-from derive.checks import HOLDS, Row
 from derive.parameters import entry_of
+from derive.verification import HOLDS, Row
 
 N_POINTS = 12
 RTOL = 1e-9
@@ -182,7 +182,7 @@ def hdd_row(L: _Loop) -> Row:
 
 def plant_rows_match(L: _Loop) -> Row:
     """The loop's plant rows are the plant function at the loop's own U, tau_d, tau_v."""
-    from derive.emit import plant_params  # the plant function's parameter order
+    from derive.plant_inputs import plant_params  # the plant function's parameter order
 
     n_plant = L.f_plant.size1_in(0)
     U = ca.vertcat(L.out("U1"), L.out("U2"))
@@ -237,7 +237,7 @@ def named_outputs_row(L: _Loop) -> Row:
 def inverse_dynamics_row(name: str, by_name: dict[str, ca.Function]) -> Row:
     """The plant driven by inverse_dynamics' U, at its current I and the motion's (theta, h'),
     undisturbed, has the motion's h'' and I' = 0 (L I' is what the inverse leaves out)."""
-    from derive.emit import plant_params
+    from derive.plant_inputs import plant_params
 
     inv, plant = by_name[f"inverse_dynamics_{name}"], by_name[f"plant_{name}"]
     rng = np.random.default_rng(7)

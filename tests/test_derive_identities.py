@@ -151,8 +151,8 @@ def test_the_named_outputs_row_fails_on_swapped_currents(emitted):
 def test_the_inverse_dynamics_row_fails_on_a_wrong_back_emf_sign(emitted):
     import casadi as ca
 
-    from derive.emit import plant_params
     from derive.loop_checks import inverse_dynamics_row
+    from derive.plant_inputs import plant_params
 
     by_name = {f.name(): f for f in emitted}
     assert inverse_dynamics_row("derived", by_name).status == checks.HOLDS

@@ -7,7 +7,7 @@ Loop, per control period (2 ms by default; MuJoCo steps 1 ms):
 Per MuJoCo step: the armature currents L i' = U - R i - K_b phi'/r_g are advanced exactly for the
 step with the wheel speeds frozen (L/R = 0.6 ms is shorter than the step), the wheel torques
 K_m i / r_g drive the hinge joints, and the chassis disturbance (74) acts at O_p (friction (70) is
-part of the model, see mujoco_model.py).
+part of the model, see wmrsab/mujoco/model.py).
 The controller's own states (h_d, z1, Theta_hat) are advanced by explicit Euler at the control rate.
 """
 
@@ -34,7 +34,7 @@ class MujocoUnavailable(WmrsabError):
     exit_code = 2
 
 
-# the plant keys this back end models (mujoco_model.py and the motor integration below); any
+# the plant keys this back end models (model.py and the motor integration below); any
 # other key of [robot], [motor] or [disturbance] set to a non-default value is refused
 IMPLEMENTS = frozenset(
     [
@@ -92,7 +92,7 @@ def _mujoco():
 
 
 class _Controller:
-    """Kanayama law + SAB law for one control step: one C call (wmrsab_control in _driver.c), or
+    """Kanayama law + SAB law for one control step: one C call (wmrsab_control in _runtime/driver.c), or
     the CasADi VM functions when no compiler is available."""
 
     N_OUT = 13 + 20
