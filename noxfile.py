@@ -30,14 +30,14 @@ def lint(session: nox.Session) -> None:
 @nox.session
 def bench(session: nox.Session) -> None:
     session.install(".[test]")
-    session.run("python", "-m", "wmrsab.bench", *session.posargs)
+    session.run("python", "benchmarks/bench.py", *session.posargs)
 
 
 @nox.session(name="bench-integrators")
 def bench_integrators(session: nox.Session) -> None:
     """Why the adaptive step stops at 25 ms: three ETD methods, three linear parts (about 4 min)."""
     session.install(".[test]")
-    session.run("python", "-m", "wmrsab.bench_integrators", env={"OPENBLAS_NUM_THREADS": "1"})
+    session.run("python", "benchmarks/bench_integrators.py", env={"OPENBLAS_NUM_THREADS": "1"})
 
 
 @nox.session(name="bench-tune")

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 import wmrsab
-from wmrsab.bench import far_starts
 from wmrsab.errors import ScenarioError
 
 FINE = {"integrator": "fixed", "h": 2.5e-4, "h_start": 2.5e-4}  # converged: 1e-8 on the indices at 5e-4
@@ -120,7 +119,13 @@ def test_the_other_integrators_keys_are_refused_not_ignored():
         wmrsab.paper_scenario(simulation={"h_max": 0.03})
 
 
-FAR = far_starts()  # the bench's grid
+# 147 starts up to 8 m from the reference's start (the grid of benchmarks/bench.py: far_starts)
+FAR = [
+    (float(x), float(y), th)
+    for x, y, th in itertools.product(
+        np.linspace(-6, 10, 7), np.linspace(-8, 8, 7), (0.0, 2 * np.pi / 3, 4 * np.pi / 3)
+    )
+]
 
 
 def _diverged(sim: dict) -> int:
@@ -189,15 +194,3 @@ def test_the_fast_tanh_of_the_compiled_code_matches_libm(tmp_path):
     want = np.tanh(xs)
     assert np.all(np.abs(got - want) <= 1e-13 * np.abs(want) + 1e-300)
     assert np.isnan(probe(float("nan")))
-
-
-def test_matched_accuracy_interpolates_the_peer_rows_and_never_extrapolates():
-    """The bench's CVODES time at our accuracy: exact on a power law t = c e^-k between rows,
-    the rows themselves at their errors, None outside their range."""
-    from wmrsab.bench import matched_time
-
-    rows = [(e, 3.0 * e**-0.1) for e in (1e-4, 1e-6, 1e-8)]
-    for e in (1e-4, 3e-5, 1e-6, 2e-7, 1e-8):
-        assert matched_time(e, rows[::-1]) == pytest.approx(3.0 * e**-0.1, rel=1e-12)
-    assert matched_time(2e-4, rows) is None
-    assert matched_time(1e-9, rows) is None

@@ -1,4 +1,4 @@
-"""`python -m wmrsab.bench_integrators`: why the adaptive ETDRK4 step stops at 25 ms (issue 14).
+"""`python benchmarks/bench_integrators.py` (`nox -s bench-integrators`): why the adaptive ETDRK4 step stops at 25 ms (issue 14).
 
 On the smoothed problem's steady state (t = 40..100 s, started from the converged run's state at
 40 s), fixed steps of 25, 50 and 100 ms of three exponential Runge-Kutta methods and three linear
@@ -22,9 +22,9 @@ import argparse
 from collections.abc import Callable
 
 import numpy as np
+from bench import SMOOTH, loop_graph  # benchmarks/bench.py, beside this file
 
 from wmrsab._runtime.generated import load_model, model_json
-from wmrsab.bench import SMOOTH, loop_graph
 from wmrsab.reference import build
 from wmrsab.result import INDEX_STATES
 from wmrsab.scenario import Scenario, with_changes
@@ -159,7 +159,7 @@ def study(steps: tuple[float, ...] = (0.025, 0.05, 0.1)) -> list[str]:
 def tolerances() -> list[str]:
     """The adaptive default on the smoothed problem at several tolerances, index_tol and current_tol: steps and
     index errors against CVODES at rtol 1e-11 (at T, and the largest over [0, T])."""
-    from wmrsab.bench import _integration_only, cvodes_peer, index_errors, run_cvodes
+    from bench import _integration_only, cvodes_peer, index_errors, run_cvodes
 
     sc = with_changes(Scenario(), {"simulation": SMOOTH})
     ref, _ = run_cvodes(cvodes_peer(sc, 1e-11), sc)
@@ -215,7 +215,7 @@ def step_sizes() -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m wmrsab.bench_integrators", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python benchmarks/bench_integrators.py", description=__doc__.splitlines()[0])
     ap.add_argument("--no-study", dest="study", action="store_false", help="only the tolerance table (seconds)")
     args = ap.parse_args(argv)
     for line in [*step_sizes(), *tolerances()]:

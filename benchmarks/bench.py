@@ -347,8 +347,19 @@ def sweep_rates(n_runs: int) -> list[tuple[str, int, float]]:
     return rates
 
 
+def _check_matched_time() -> None:
+    """matched_time on a power law t = c e^-k: exact between rows, None outside them (it was a unit
+    test while this file lived in the package; the benchmark now checks it before it relies on it)."""
+    rows = [(e, 3.0 * e**-0.1) for e in (1e-4, 1e-6, 1e-8)]
+    for e in (1e-4, 3e-5, 1e-6, 2e-7, 1e-8):
+        got = matched_time(e, rows[::-1])
+        assert got is not None and abs(got / (3.0 * e**-0.1) - 1) < 1e-12, e
+    assert matched_time(2e-4, rows) is None and matched_time(1e-9, rows) is None
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m wmrsab.bench")
+    _check_matched_time()
+    ap = argparse.ArgumentParser(prog="python benchmarks/bench.py")
     ap.add_argument("--repeat", type=int, default=20)
     ap.add_argument("--rtol", type=float, default=1e-6, help="SciPy baseline tolerance")
     ap.add_argument("--sweep-runs", type=int, default=200, help="runs in the sweep throughput test (0: skip)")
