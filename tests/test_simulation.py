@@ -156,3 +156,17 @@ def test_paper_scenario_overrides():
     assert sc.initial.q == (1.0, -1.0, math.pi / 2) and sc.gains.k3 == (35.0, 35.0)
     with pytest.raises(wmrsab.ScenarioError, match=r"gains\.k9"):
         wmrsab.paper_scenario(gains={"k9": 1})
+
+
+def test_results_keep_states_and_outputs_apart_and_refuse_a_mismatch():
+    from wmrsab.result import Status, from_arrays
+
+    sc = wmrsab.paper_scenario()
+    t = np.array([0.0, 1.0])
+    states, outputs = np.array([[1.0, 2.0], [3.0, 4.0]]), np.array([[1.0, 9.0], [3.0, 9.0]])
+    r = from_arrays(sc, t, states, ("i1", "x"), outputs, ("i1", "U1"), Status.OK, "ok")
+    assert list(r.columns) == ["i1", "x", "U1"] and np.array_equal(r.states, states)
+    with pytest.raises(ValueError, match="the output i1 differs from the state i1"):
+        from_arrays(sc, t, states, ("i1", "x"), outputs[:, ::-1], ("i1", "U1"), Status.OK, "ok")
+    with pytest.raises(ValueError, match="3 outputs for 2 names"):  # no silent truncation
+        from_arrays(sc, t, states, ("i1", "x"), np.c_[outputs, outputs[:, :1]], ("i1", "U1"), Status.OK, "ok")

@@ -202,8 +202,16 @@ def from_arrays(
     **kw: Any,
 ) -> Result:
     """A Result from the compiled back end's arrays, every column named from model.json."""
-    if states.shape[1] != len(state_names) or outputs.shape[1] < len(output_names):
-        raise ValueError("series do not match the names of generated/model.json")
+    if states.shape[1] != len(state_names) or outputs.shape[1] != len(output_names):
+        raise ValueError(
+            f"series do not match the names of generated/model.json: {states.shape[1]} states for "
+            f"{len(state_names)} names, {outputs.shape[1]} outputs for {len(output_names)} names"
+        )
     columns = dict(zip(state_names, states.T))
-    columns.update(zip(output_names, outputs[:, : len(output_names)].T))
+    for name, values in zip(output_names, outputs.T):
+        # an output named like a state (i1, i2) is that state (a gate row of derive/ proves it);
+        # a difference would be a wrong model, not something to overwrite silently
+        if name in columns and not np.allclose(values, columns[name], rtol=1e-9, atol=1e-12, equal_nan=True):
+            raise ValueError(f"the output {name} differs from the state {name}: the generated outputs are wrong")
+        columns.setdefault(name, values)
     return Result(scenario, t, columns, status, message, state_names=tuple(state_names), **kw)
