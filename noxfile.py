@@ -21,9 +21,9 @@ def derive(session: nox.Session) -> None:
 
 @nox.session
 def lint(session: nox.Session) -> None:
-    session.install("ruff", "mypy", ".")
-    session.run("ruff", "check", "wmrsab", "derive", "tests", "noxfile.py")
-    session.run("ruff", "format", "--check", "wmrsab", "derive", "tests", "noxfile.py")
+    session.install("ruff==0.17.7", "mypy==2.4.1", ".")  # as .ci/run
+    session.run("ruff", "check", "wmrsab", "derive", "tests", "noxfile.py", "benchmarks")
+    session.run("ruff", "format", "--check", "wmrsab", "derive", "tests", "noxfile.py", "benchmarks")
     session.run("mypy", "wmrsab")
 
 
