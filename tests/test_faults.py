@@ -245,10 +245,9 @@ def test_an_unusable_out_folder_is_refused_before_the_run(where, tmp_path):
     target = {"file": tmp_path / "a-file", "devnull": Path("/dev/null"), "proc": Path("/proc/wmrsab-out")}[where]
     if where == "file":
         target.write_text("x")
-    start = time.perf_counter()
     proc = cli("simulate", "--out", str(target))
     assert proc.returncode == 1 and str(target) in one_line(proc)
-    assert time.perf_counter() - start < 20  # refused before the 100 s run, not after it
+    assert "indices (77)-(80)" not in proc.stdout  # refused before the run, not after it
 
 
 def test_an_unknown_engine_is_refused():

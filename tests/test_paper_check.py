@@ -147,5 +147,7 @@ def test_one_result_type_for_every_plant_and_controller():
         assert type(r) is Result and r.status is Status.OK and r.status == "ok"
         frame = r.to_pandas()
         assert frame.index.name == "t" and len(frame) == len(r.t) and "e_p1" in frame.columns
-        assert r.q.shape == (len(r.t), 3) and "Result" in repr(r)
+        assert r.q.shape == (len(r.t), 3) and repr(r).startswith(f"<Result {r.controller} on {r.plant} plant: ok")
+        e1 = r.indices["e1"]
+        assert ("e1=–" if e1 is None else f"e1={e1:.4g}") in repr(r)
     assert runs[1].indices["e3"] is None and runs[1].controller == "ASMDAC" and runs[1].plant == "torque-input"

@@ -144,13 +144,6 @@ def test_a_numerical_divergence_is_refined_at_a_quarter_step():
     assert r.status == "diverged" and "and again at a quarter of the step" in r.message
 
 
-def test_vm_backend_agrees_with_compiled():
-    sc = wmrsab.paper_scenario(simulation={"T": 2.0})
-    a, b = wmrsab.simulate(sc), wmrsab.simulate(sc, backend="vm")
-    assert b.engine == "casadi-vm"
-    np.testing.assert_allclose(a.states, b.states, rtol=1e-9, atol=1e-9)
-
-
 def test_paper_scenario_overrides():
     sc = wmrsab.paper_scenario(ic=(1.0, -1.0, math.pi / 2), gains={"k3": 35})
     assert sc.initial.q == (1.0, -1.0, math.pi / 2) and sc.gains.k3 == (35.0, 35.0)

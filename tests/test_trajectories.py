@@ -55,7 +55,8 @@ def test_the_circle_through_the_new_machinery_gives_the_same_indices(start):
         )
     r = wmrsab.simulate(wmrsab.paper_scenario(ic=start, simulation={"integrator": "fixed"}))  # as computed then
     for k, before in zip(("e1", "e2", "e3", "e4"), CIRCLE_BEFORE[start]):
-        assert r.indices[k] == pytest.approx(before, rel=1e-12), k
+        # 1e-9: the physics, not the bits (another compiler or libm moves the last digits)
+        assert r.indices[k] == pytest.approx(before, rel=1e-9), k
 
 
 def test_a_changed_default_is_named_by_the_golden_value_check(monkeypatch):
