@@ -163,3 +163,41 @@ def test_results_keep_states_and_outputs_apart_and_refuse_a_mismatch():
         from_arrays(sc, t, states, ("i1", "x"), outputs[:, ::-1], ("i1", "U1"), Status.OK, "ok")
     with pytest.raises(ValueError, match="3 outputs for 2 names"):  # no silent truncation
         from_arrays(sc, t, states, ("i1", "x"), np.c_[outputs, outputs[:, :1]], ("i1", "U1"), Status.OK, "ok")
+
+
+@pytest.mark.parametrize("orders", [(1, 1, 1), (3, 2, 0)])
+def test_the_emitted_law_63_and_adaptation_65_match_a_transcription_of_the_paper(orders):
+    """(63) and (65) as printed, with Y of (43), written out here in NumPy independently of derive/,
+    against the generated sab_law at seeded random inputs (sign switching: eps_s = 0)."""
+    import json
+
+    m1, m2, m3 = orders
+    sc = wmrsab.paper_scenario(gains={"m1": m1, "m2": m2, "m3": m3, "e0": [0.1, -0.2], "edot0": [0.05, 0.3]})
+    model = load_model()
+    names = json.loads((model.root / "model.json").read_text())["sab_params"]
+    p = parameter_vector(sc, model, names=tuple(names))
+    law = ca.Function.load(str(model.root / "casadi" / "sab_law.casadi"))
+    g, top = sc.gains, 3  # MAX_TAYLOR_ORDER: Y has 1 + 3 * 3 entries, the unused ones masked
+    rng = np.random.default_rng(63)
+    for _ in range(20):
+        t = rng.uniform(0, 100)
+        z1, z2, z3, hdd = (rng.uniform(-2, 2, 2) for _ in range(4))
+        theta_hat = rng.uniform(-1, 1, 2 * (1 + 3 * top))
+        U, theta_dot, _ = (np.asarray(v, float).ravel() for v in law(t, z1, z2, z3, hdd, theta_hat, p))
+        for i in (0, 1):
+            k1, k2, k3 = g.k1[i], g.k2[i], g.k3[i]
+            Y = [1.0]
+            Y += [(z1[i] - g.e0[i] * t) ** q if q <= m1 else 0.0 for q in range(1, top + 1)]
+            Y += [(z2[i] - g.e0[i]) ** q if q <= m2 else 0.0 for q in range(1, top + 1)]
+            Y += [(z3[i] - g.edot0[i]) ** q if q <= m3 else 0.0 for q in range(1, top + 1)]
+            Y = np.array(Y)
+            th = theta_hat[i * len(Y) : (i + 1) * len(Y)]
+            S = z3[i] + k1 * z2[i] + z1[i] + k2 * (z2[i] + k1 * z1[i])
+            want_U = (
+                hdd[i] + (1 + k1 * k2) * z2[i] + (k1 + k2) * z3[i] + (z2[i] + k1 * z1[i]) + k3 * S + th @ Y
+                + g.rho[i] * np.sign(S)
+            )  # fmt: skip
+            assert U[i] == pytest.approx(want_U, rel=1e-10, abs=1e-10)
+            np.testing.assert_allclose(
+                theta_dot[i * len(Y) : (i + 1) * len(Y)], g.gamma[i] * S * Y, rtol=1e-10, atol=1e-10
+            )
