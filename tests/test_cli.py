@@ -70,3 +70,16 @@ def test_diverged_run_still_saves_its_series(tmp_path):
     assert proc.returncode == 4 and "diverged at t =" in proc.stdout
     assert json.loads((tmp_path / "o" / "indices.json").read_text())["status"] == "diverged"
     assert len((tmp_path / "o" / "series.csv").read_text().splitlines()) > 2
+
+
+def test_main_in_process_leaves_warnings_and_the_environment_as_it_found_them(tmp_path, capsys):
+    import os
+    import warnings
+
+    from wmrsab.cli import main
+
+    before = warnings.showwarning
+    os.environ.pop("WMRSAB_ALLOW_LARGE", None)
+    assert main(["simulate", "--allow-large", "--ic", "1", "-1", "1.5707963", "--out", str(tmp_path / "o")]) == 0
+    assert warnings.showwarning is before and "WMRSAB_ALLOW_LARGE" not in os.environ
+    assert "peak |U| demanded" in capsys.readouterr().out

@@ -496,14 +496,25 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line; leaves the caller's warning display and environment as it found them
+    (so that tests and other programs can call it in-process)."""
     import warnings
 
+    with warnings.catch_warnings():
+        warnings.showwarning = _one_line_warning
+        saved = os.environ.get("WMRSAB_ALLOW_LARGE")
+        try:
+            return _main(sys.argv[1:] if argv is None else argv)
+        finally:
+            if saved is None:
+                os.environ.pop("WMRSAB_ALLOW_LARGE", None)
+            else:
+                os.environ["WMRSAB_ALLOW_LARGE"] = saved
+
+
+def _main(argv: list[str]) -> int:
     from wmrsab._runtime.generated import refuse_other_checkout
 
-    warnings.showwarning = _one_line_warning
-
-    if argv is None:
-        argv = sys.argv[1:]
     try:
         if argv[:1] == ["--version"]:
             print(version_text())
@@ -516,7 +527,7 @@ def main(argv: list[str] | None = None) -> int:
             ) from None
         args = build_parser().parse_args(argv)
         if getattr(args, "allow_large", False):
-            os.environ["WMRSAB_ALLOW_LARGE"] = "1"
+            os.environ["WMRSAB_ALLOW_LARGE"] = "1"  # read by the size checks, and by forked workers
         refuse_other_checkout()
         return int(args.func(args))
     except WmrsabError as exc:
