@@ -1,4 +1,4 @@
-"""Sessions: tests, derive (and derive -- --check), lint, bench, bench-integrators, bench-tune."""
+"""Sessions: tests, derive (and derive -- --check), lint, docs, bench, bench-integrators, bench-tune."""
 
 import nox
 
@@ -25,6 +25,16 @@ def lint(session: nox.Session) -> None:
     session.run("ruff", "check", "wmrsab", "derive", "tests", "noxfile.py", "benchmarks")
     session.run("ruff", "format", "--check", "wmrsab", "derive", "tests", "noxfile.py", "benchmarks")
     session.run("mypy", "wmrsab")
+
+
+@nox.session
+def docs(session: nox.Session) -> None:
+    """The docs site (docs/, the API from the docstrings), warnings as errors: `nox -s docs -- serve` to browse."""
+    session.install(".[docs]")
+    if session.posargs[:1] == ["serve"]:
+        session.run("mkdocs", "serve", env={"NO_MKDOCS_2_WARNING": "1"})
+    else:
+        session.run("mkdocs", "build", "--strict", env={"NO_MKDOCS_2_WARNING": "1"})
 
 
 @nox.session

@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-README = (ROOT / "README.md").read_text()
-MODEL_WORK = README[README.index("## Model work") :]
+PAGE = (ROOT / "docs" / "model-work.md").read_text()  # moved out of the README (issue 23)
+MODEL_WORK = PAGE[PAGE.index("## Model work") :]
 MODEL_WORK = MODEL_WORK[: MODEL_WORK.index("\n## ", 5)]
 
 

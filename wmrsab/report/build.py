@@ -202,7 +202,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         "## The paper beside the reproduction\n\n"
         "Every cell of Tables 5 and 7: the value printed in the paper, the value this run of the code gives, and "
         "their ratio (defaults as documented: the disturbance amplitudes of (74)-(75) are 'about a quarter of the "
-        "maximum', README 'Modelling choices'; nothing is tuned toward the printed values).\n\n"
+        "maximum', docs/modelling.md; nothing is tuned toward the printed values).\n\n"
         + paper_check.printed_table(t)
         + "\n\n### Disturbance study\n\n"
         "The text fixes (74)-(75) only as 'about a quarter of the maximum amplitude'. Both table scenarios, all "

@@ -518,7 +518,7 @@ def study_conclusion(findings: list[dict[str, Any]], kinematic: dict[str, Any]) 
         parts.append(
             f": {cells}. The paper's disturbances would then be about {_fmt_s(min(s_hit))}"
             + (f"..{_fmt_s(max(s_hit))}" if max(s_hit) > min(s_hit) else "")
-            + " times the amplitudes documented here (README, 'Modelling choices'), far below 'a quarter of the "
+            + " times the amplitudes documented here (docs/modelling.md), far below 'a quarter of the "
             "maximum' read as these defaults"
         )
     if miss:
