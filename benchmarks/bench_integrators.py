@@ -190,19 +190,19 @@ def tolerances() -> list[str]:
 def step_sizes() -> list[str]:
     """Where the default run's steps go: their sizes, from the VM mirror of the driver (which takes
     the very same steps), on the smoothed problem."""
-    from wmrsab._runtime.engine import engine
+    from wmrsab._runtime.engine import StepStats, engine
     from wmrsab.simulate import adaptive_settings, initial_state
 
     sc = with_changes(Scenario(), {"simulation": SMOOTH})
     sim, vm, ref = sc.simulation, engine("vm"), build(sc)
     p = parameter_vector(sc)
     trace: list[tuple[float, float]] = []
-    a = adaptive_settings(vm, sim.variant, sim)
-    a.trace = trace
+    a, stats = adaptive_settings(vm, sim.variant, sim), StepStats(trace=trace)
     c = vm.step_ladder(sim.variant, p, ref, a)
     vm.run_adaptive(
-        sim.variant, initial_state(sc), p, c, 0.0, round(sim.T / sim.sample), round(sim.sample / sim.h_max), ref, a
-    )
+        sim.variant, initial_state(sc), p, c, 0.0, round(sim.T / sim.sample), round(sim.sample / sim.h_max), ref, a,
+        stats,
+    )  # fmt: skip
     t, h = np.array(trace).T
     capped = np.isclose(h, sim.h_max)
     below = np.flatnonzero(~capped)

@@ -87,19 +87,18 @@ def test_vm_mirror_takes_the_same_steps_as_the_compiled_loop():
 
 
 def test_the_vm_mirror_traces_every_accepted_step():
-    from wmrsab._runtime.engine import engine
+    from wmrsab._runtime.engine import StepStats, engine
     from wmrsab.reference import build
     from wmrsab.simulate import adaptive_settings, initial_state, parameter_vector
 
     sc = wmrsab.paper_scenario(simulation={"T": 2.0})
     sim, vm, ref = sc.simulation, engine("vm"), build(sc)
     p, trace = parameter_vector(sc), []
-    a = adaptive_settings(vm, sim.variant, sim)
-    a.trace = trace
+    a, stats = adaptive_settings(vm, sim.variant, sim), StepStats(trace=trace)
     c = vm.step_ladder(sim.variant, p, ref, a)
-    vm.run_adaptive(sim.variant, initial_state(sc), p, c, 0.0, 40, round(sim.sample / sim.h_max), ref, a)
+    vm.run_adaptive(sim.variant, initial_state(sc), p, c, 0.0, 40, round(sim.sample / sim.h_max), ref, a, stats)
     t, h = np.array(trace).T
-    assert len(trace) == a.accepted and a.rejected > 0
+    assert len(trace) == stats.accepted and stats.rejected > 0
     assert np.allclose(t[1:], t[:-1] + h[:-1]) and t[0] == 0.0 and np.isclose(t[-1] + h[-1], 2.0)
 
 

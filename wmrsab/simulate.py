@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from wmrsab._runtime.engine import Adaptive, engine
+from wmrsab._runtime.engine import Adaptive, StepStats, engine
 from wmrsab._runtime.generated import Model, load_model
 from wmrsab._runtime.inputs import BLOWUP
 from wmrsab.parameters import RULES, parameter_values, parameter_vector
@@ -100,18 +100,28 @@ def _simulate(sc: Scenario, backend: str, ref: ReferenceData) -> Result:
     )  # fmt: skip
 
 
+class Integration(NamedTuple):
+    """What integrating a scenario gives: the states at the sample times over [0, T] (fewer when the
+    run diverged), those times, ok | diverged, a message, and the integrator's statistics."""
+
+    states: np.ndarray
+    t: np.ndarray
+    status: str
+    message: str
+    stats: dict[str, Any]
+
+
 def integrate(
     sc: Scenario, backend: str, ref: ReferenceData, p: np.ndarray | None = None, x0: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray, str, str, dict[str, Any]]:
-    """The states at the sample times over [0, T] (fewer when the run diverged): states, t, status,
-    message and the integrator's counts."""
+) -> Integration:
+    """The scenario integrated over [0, T] in compiled code (see Integration)."""
     model = load_model()
     eng = engine(backend)
     p = parameter_vector(sc, model) if p is None else p
     x0 = initial_state(sc, model, ref) if x0 is None else x0
     run = _run_adaptive if sc.simulation.integrator == "adaptive" else _run_fixed
     blocks, times, status, message, extra = run(eng, sc.simulation.variant, x0, p, sc, ref)
-    return np.vstack(blocks), np.concatenate(times), status, message, extra
+    return Integration(np.vstack(blocks), np.concatenate(times), status, message, extra)
 
 
 def tolerance_scale(state: tuple[str, ...], sim: Any, currents: tuple[str, ...]) -> np.ndarray:
@@ -138,6 +148,7 @@ def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Sce
     sim = sc.simulation
     a = adaptive_settings(eng, variant, sim)
     c = eng.step_ladder(variant, p, ref, a)
+    stats = StepStats()
     n_out = round(sim.T / sim.sample)
     sub = round(sim.sample / sim.h_max)
     per_call = max(1, CHUNK_STEPS // sub)
@@ -145,27 +156,27 @@ def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Sce
     status, message, x, t_diverged = "ok", "completed", x0, math.nan
     for k0 in range(0, n_out, per_call):
         k1 = min(n_out, k0 + per_call)
-        raw = eng.run_adaptive(variant, x, p, c, k0 * sim.sample, k1 - k0, sub, ref, a)
+        raw = eng.run_adaptive(variant, x, p, c, k0 * sim.sample, k1 - k0, sub, ref, a, stats)
         blocks.append(raw.states[1:])
         times.append(sim.sample * np.arange(k0 + 1, k0 + len(raw.states)))
         x = raw.states[-1]
         if not raw.completed:
             status = "diverged"
             last = times[-1][-1] if len(times[-1]) else k0 * sim.sample
-            message = f"diverged at t = {a.t_fail:.4g} s (non-finite or |state| > {BLOWUP:g}); series kept up to t = {last:.4g} s"
-            t_diverged = a.t_fail
+            message = f"diverged at t = {stats.t_fail:.4g} s (non-finite or |state| > {BLOWUP:g}); series kept up to t = {last:.4g} s"
+            t_diverged = stats.t_fail
             break
-    if a.forced:
+    if stats.forced:
         message += (
-            f"; {a.forced} steps at the smallest step h_max / 2^levels = {sim.h_max / 2**sim.levels:.3g} s were "
+            f"; {stats.forced} steps at the smallest step h_max / 2^levels = {sim.h_max / 2**sim.levels:.3g} s were "
             "accepted above tolerance (a discontinuity, such as the sign law's switching)"
         )
     extra = {
         "integrator": "adaptive",
-        "steps_accepted": a.accepted,
-        "steps_rejected": a.rejected,
-        "steps_forced": a.forced,
-        "h_smallest": a.h_smallest,
+        "steps_accepted": stats.accepted,
+        "steps_rejected": stats.rejected,
+        "steps_forced": stats.forced,
+        "h_smallest": stats.h_smallest,
         **({"t_diverged": t_diverged} if status != "ok" else {}),
     }
     return blocks, times, status, message, extra

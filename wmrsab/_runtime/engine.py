@@ -27,28 +27,36 @@ class RawRun:
     bad_step: int  # index of the failing step, -1 when completed
 
 
-@dataclass
+@dataclass(frozen=True)
 class Adaptive:
-    """The error-controlled run's settings and its running state across chunked calls."""
+    """The error-controlled run's settings (fixed for a run)."""
 
     h_max: float
     levels: int
     rtol: float
     atol: float
+    tol_scale: np.ndarray | None = None  # per state: its tolerances as a fraction of rtol and atol (None: 1)
+
+    def scale_for(self, nx: int) -> np.ndarray:
+        return np.ones(nx) if self.tol_scale is None else np.ascontiguousarray(self.tol_scale, float)
+
+
+@dataclass
+class StepStats:
+    """What an error-controlled run did, carried across its chunked calls and filled by the engines
+    (as diffrax's Solution.stats): the current level, the step counts, the smallest step, where it
+    failed."""
+
     level: int = -1  # current step level (-1: start at the middle of the ladder)
     accepted: int = 0
     rejected: int = 0
     h_smallest: float = float("inf")
     t_fail: float = float("nan")
     forced: int = 0  # steps at the smallest size accepted above tolerance (the step floor)
-    tol_scale: np.ndarray | None = None  # per state: its tolerances as a fraction of rtol and atol (None: 1)
     trace: list[tuple[float, float]] | None = None  # the VM mirror appends (t, h) of each accepted step
 
-    def scale_for(self, nx: int) -> np.ndarray:
-        return np.ones(nx) if self.tol_scale is None else np.ascontiguousarray(self.tol_scale, float)
-
-    def start_level(self) -> int:
-        return self.levels // 2 if self.level < 0 else self.level
+    def start_level(self, levels: int) -> int:
+        return levels // 2 if self.level < 0 else self.level
 
 
 def _ptr(a: np.ndarray):
@@ -169,12 +177,12 @@ class CompiledEngine(_Engine):
 
     def run_adaptive(
         self, variant: str, x0: np.ndarray, p: np.ndarray, c: np.ndarray, t0: float, n_out: int, sub: int,
-        ref: ReferenceData, a: Adaptive,
+        ref: ReferenceData, a: Adaptive, stats: StepStats,
     ) -> RawRun:  # fmt: skip
-        """n_out samples, each `sub` steps of h_max long, with error-controlled steps (updates a)."""
+        """n_out samples, each `sub` steps of h_max long, with error-controlled steps (updates stats)."""
         out, x0, p, br, cf = self._buffers(variant, x0, p, n_out, ref)
         scale = a.scale_for(len(x0))
-        level = ctypes.c_int(a.start_level())
+        level = ctypes.c_int(stats.start_level(a.levels))
         info = np.array([0.0, 0.0, np.inf, np.nan, 0.0])  # accepted, rejected, smallest h, t_fail, forced
         done = getattr(self.lib, f"wmrsab_run_adaptive_{variant}")(
             len(x0), _ptr(x0), _ptr(p), _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf), t0, a.h_max,
@@ -182,9 +190,9 @@ class CompiledEngine(_Engine):
         )  # fmt: skip
         if done < 0:
             raise WmrsabError("the compiled driver could not allocate its work memory")
-        a.level, a.accepted, a.rejected = level.value, a.accepted + int(info[0]), a.rejected + int(info[1])
-        a.h_smallest = min(a.h_smallest, float(info[2]))
-        a.t_fail, a.forced = float(info[3]), a.forced + int(info[4])
+        stats.level, stats.accepted = level.value, stats.accepted + int(info[0])
+        stats.rejected, stats.h_smallest = stats.rejected + int(info[1]), min(stats.h_smallest, float(info[2]))
+        stats.t_fail, stats.forced = float(info[3]), stats.forced + int(info[4])
         return RawRun(out[: done + 1], done == n_out, -1)
 
     def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray, ref: ReferenceData) -> np.ndarray:
@@ -241,14 +249,14 @@ class VMEngine(_Engine):
 
     def run_adaptive(
         self, variant: str, x0: np.ndarray, p: np.ndarray, c: np.ndarray, t0: float, n_out: int, sub: int,
-        ref: ReferenceData, a: Adaptive,
+        ref: ReferenceData, a: Adaptive, stats: StepStats,
     ) -> RawRun:  # fmt: skip
         """The compiled driver's error-controlled loop, step by step on the VM (same rules, see driver.c)."""
         step = self._step[variant]
         unit = 1 << a.levels
         h_min = a.h_max / unit
         per_sample = unit * sub
-        pos, lv = 0, a.start_level()
+        pos, lv = 0, stats.start_level(a.levels)
         x = np.asarray(x0, float)
         xs = [x]
         scale = a.scale_for(len(x))
@@ -267,24 +275,24 @@ class VMEngine(_Engine):
                 if math.isnan(en):  # a rejection, as in driver.c
                     en = np.inf
                 if en > 1.0 and lv >= a.levels:  # the step floor, as in driver.c
-                    a.forced += 1
+                    stats.forced += 1
                     en = 1.0
                 if en <= 1.0:
                     if not np.all(np.isfinite(xn) & (np.abs(xn) <= BLOWUP)):
-                        a.level, a.t_fail = lv, t
+                        stats.level, stats.t_fail = lv, t
                         return RawRun(np.array(xs), False, -1)
                     x, pos = xn, pos + length
-                    a.accepted += 1
-                    if a.trace is not None:
-                        a.trace.append((t, h))
-                    a.h_smallest = min(a.h_smallest, h)
+                    stats.accepted += 1
+                    if stats.trace is not None:
+                        stats.trace.append((t, h))
+                    stats.h_smallest = min(stats.h_smallest, h)
                     if en < 0.0625 and lv > 0:
                         lv -= 1
                 else:
-                    a.rejected += 1
+                    stats.rejected += 1
                     lv += 2 if en > 64.0 and lv + 1 < a.levels else 1
             xs.append(x)
-        a.level = lv
+        stats.level = lv
         return RawRun(np.array(xs), True, -1)
 
     def outputs(self, variant: str, ts: np.ndarray, xs: np.ndarray, p: np.ndarray, ref: ReferenceData) -> np.ndarray:
