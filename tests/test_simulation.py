@@ -25,8 +25,14 @@ def _with_sim(sc, **kw):
 def test_paper_run_converges_and_indices_are_defined_as_77_80():
     r = wmrsab.simulate(wmrsab.paper_scenario())
     assert r.status == "ok" and set(r.indices) == {"e1", "e2", "e3", "e4", "e2_wrapped"}
-    # posture error small at the end (the disturbances leave a small oscillation)
-    assert np.max(np.abs(np.c_[r["e_p1"], r["e_p2"]][r.t > 80])) < 0.05
+    # posture error small at the end (the disturbances leave a small oscillation), and that late
+    # oscillation is the model's, not the integrator's: a run one refinement finer draws the same one
+    late = r.t > 80
+    assert np.max(np.abs(np.c_[r["e_p1"], r["e_p2"]][late])) < 0.05
+    from wmrsab.simulate import refined
+
+    fine = wmrsab.simulate(replace(r.scenario, simulation=refined(r.scenario.simulation)))
+    assert np.max(np.abs(np.c_[r["e_p1"], r["e_p2"]][late] - np.c_[fine["e_p1"], fine["e_p2"]][late])) < 1e-4
     # (77)-(80) recomputed by the trapezoid rule from a densely sampled 10 s run
     dense = {"T": 10.0, "integrator": "fixed", "h": 5e-4, "h_start": 5e-4, "sample": 5e-4}
     r = wmrsab.simulate(wmrsab.paper_scenario(simulation=dense))
@@ -93,14 +99,14 @@ def test_etdrk4_has_classical_order_4_on_a_mildly_stiff_motor():
     """L_m = 0.05 H (R/L = 32 1/s): h |lambda| < 1 over the steps, so the classical order shows.
     A wrong coefficient of the step would show here as order <= 3."""
     orders = _observed_orders({"L_m": 0.05}, np.array([0.02, 0.01, 0.005, 0.0025]))
-    assert np.all((orders > 3.6) & (orders < 4.6)), orders
+    assert np.all((orders > 3.8) & (orders < 4.3)), orders  # measured 4.11, 3.94, 3.96
 
 
 def test_observed_order_on_the_paper_motor():
     """R/L = 1600 1/s and the back-EMF/velocity-feedback coupling (about 1e5 1/s): h |lambda| >~ 1
     at every usable step, and Cox-Matthews ETDRK4 shows its stiff order reduction (about 3)."""
     orders = _observed_orders({}, np.array([0.0025, 0.00125, 0.000625]))
-    assert np.all((orders > 2.6) & (orders < 4.6)), orders
+    assert np.all((orders > 2.9) & (orders < 3.5)), orders  # measured 3.26, 3.10: order 3, not 4
 
 
 def test_open_loop_straight_line_reaches_the_closed_form_speed():
