@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -103,13 +103,51 @@ def _further_figures(out: Path, text: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+@dataclass
+class Runs:
+    """Everything `reproduce` computes, before a line of the report is written."""
+
+    out: Path
+    base: Any
+    variant: str
+    main: Result
+    main_half: Result
+    change: dict[str, float]
+    starts: dict[str, Result]
+    other: str
+    alt: Result
+    calm: Result
+    comparison: Any
+    clipped: dict[str, Result]
+    findings: list[dict[str, Any]]
+    claims: list[dict[str, str]]
+    kinematic: dict[str, Any]
+    beyond: str
+    robust: str
+    within: str
+    three_d: str
+
+
 def reproduce(out: Path, variant: str = "derived") -> Path:
+    """Every scenario of Section 4 run into out/, then report.md written from the runs."""
+    out.mkdir(parents=True, exist_ok=True)
+    runs = _run_all(out, with_changes(Scenario(), {"simulation": {"variant": variant}}), variant)
+    sections = [
+        _title_section(runs), _paper_section(runs), _main_section(runs), _starts_section(runs),
+        _stability_section(runs), runs.within, compare_report.section(runs.comparison, "compare"), runs.beyond,
+        runs.robust, runs.three_d, _convergence_section(runs), _settings_section(runs),
+    ]  # fmt: skip
+    text = "\n".join(sections)
+    report = out / "report.md"
+    report.write_text(text + _further_figures(out, text))
+    return report
+
+
+def _run_all(out: Path, base: Any, variant: str) -> Runs:
+    """The runs of the report, phase by phase, with a progress bar (one line per phase on a pipe)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    out.mkdir(parents=True, exist_ok=True)
-    base = with_changes(Scenario(), {"simulation": {"variant": variant}})
     tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1 + 1 + 1 + 1 + 1 + 1 + 1
-    sections: list[str] = []
     with Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -188,17 +226,29 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         phase("MuJoCo plant: four starts")
         three_d = _mujoco_section(out / "mujoco", base)
         bar.advance(job)
+    return Runs(
+        out, base, variant, main, main_half, change, starts, other, alt, calm, comparison, clipped, findings, claims,
+        kinematic, beyond, robust, within, three_d,
+    )  # fmt: skip
 
-    d = main.diagnostics()
-    sim = base.simulation
-    sections.append(
+
+def _title_section(r: Runs) -> str:
+    sim = r.base.simulation
+    kind = "derived from first principles" if r.variant == "derived" else "as printed in (67)-(73)"
+    return (
         "# wmrsab: reproduction of Section 4\n\n"
-        f"Plant variant: **{variant}** (matrices {'derived from first principles' if variant == 'derived' else 'as printed in (67)-(73)'}); "
-        f"engine: {main.engine}; horizon T = {sim.T:g} s; {_integrator_text(sim, main)}; outputs every {sim.sample:g} s. "
+        f"Plant variant: **{r.variant}** (matrices {kind}); "
+        f"engine: {r.main.engine}; horizon T = {sim.T:g} s; {_integrator_text(sim, r.main)}; outputs every {sim.sample:g} s. "
         "Wheel 1 = left, 2 = right. All numbers below come from this run of the code.\n"
     )
+
+
+def _paper_section(r: Runs) -> str:
+    """The paper beside the reproduction: Tables 5 and 7, the disturbance study, the claims, actuators, (45)."""
+    base, main, starts, comparison = r.base, r.main, r.starts, r.comparison
     t = comparison.tables()
-    sections.append(
+    findings, claims, clipped, out = r.findings, r.claims, r.clipped, r.out
+    return (
         "## The paper beside the reproduction\n\n"
         "Every cell of Tables 5 and 7: the value printed in the paper, the value this run of the code gives, and "
         "their ratio (defaults as documented: the disturbance amplitudes of (74)-(75) are 'about a quarter of the "
@@ -213,7 +263,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         + "\n\n**Finding** (from these runs):\n\n"
         + paper_check.study_summary(findings)
         + "\n\n"
-        + paper_check.study_conclusion(findings, kinematic)
+        + paper_check.study_conclusion(findings, r.kinematic)
         + "\n\n### The paper's claims, checked\n\n"
         + paper_check.claims_table(claims)
         + "\n\n### Actuators: what the law asks and what a motor can give\n\n"
@@ -234,29 +284,45 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         + _assumption_text(main, out)
         + "\n"
     )
-    sections.append(
+
+
+def _main_section(r: Runs) -> str:
+    """The main start (Figs 4-7): disturbed, undisturbed and on the other plant variant."""
+    base, main = r.base, r.main
+    return (
         "## Main start q(0) = "
         + _q(base.initial.q)
         + " (Figs 4-7)\n\n"
         + index_table(
             {
                 "proposed (disturbed, (74)-(75))": main.indices,
-                "proposed, no disturbance": calm.indices,
-                f"proposed on the {other} plant": alt.indices,
+                "proposed, no disturbance": r.calm.indices,
+                f"proposed on the {r.other} plant": r.alt.indices,
             }
         )
         + f"\n\nStatus: {main.status} ({main.message}).\n\n"
         "![path](main/fig4_path.png)\n![posture error](main/fig5_posture_error.png)\n"
         "![task errors](main/fig6_task_errors.png)\n![voltages](main/fig7_voltages.png)\n"
     )
-    sections.append(
+
+
+def _starts_section(r: Runs) -> str:
+    """The six starts of (76) (Fig 8)."""
+    starts = r.starts
+    return (
         "## Six starts of (76) (Fig 8)\n\n"
         + index_table({k: r.indices for k, r in starts.items()})
         + "\n\n![fig 8](fig8_paths.png)\n"
     )
+
+
+def _stability_section(r: Runs) -> str:
+    """Actuator demand and the stability assumption of the main run."""
+    base, main = r.base, r.main
+    d, sim = main.diagnostics(), base.simulation
     rise_k = d["V_k_first_rise_t"]
     rise_3 = d["V3_track_first_rise_t"]
-    sections.append(
+    return (
         "## Actuator demand and the stability assumption (beyond the paper)\n\n"
         f"- Peak |U| = {d['peak_abs_U']:.4g} V against U_max = {d['U_max']:g} V: "
         f"{'exceeds U_max' if d['exceeds_U_max'] else 'within U_max'} (saturation {'on' if sim.saturation else 'off'}).\n"
@@ -273,12 +339,12 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         "(Theta - Theta_hat)^T Y to eps, so it is not the quantity (45) bounds.\n\n"
         "![Lyapunov](main/lyapunov.png)\n![H](main/H_vs_estimate.png)\n"
     )
-    sections.append(within)
-    sections.append(compare_report.section(comparison, "compare"))
-    sections.append(beyond)
-    sections.append(robust)
-    sections.append(three_d)
-    sections.append(
+
+
+def _convergence_section(r: Runs) -> str:
+    """The main run one refinement finer."""
+    main, main_half, change, sim = r.main, r.main_half, r.change, r.base.simulation
+    return (
         "## Numerical convergence\n\n"
         + (
             "The main run repeated with the adaptive step's rtol and atol divided by 10 and h_max halved; "
@@ -293,14 +359,15 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
         )
         + "\n"
     )
+
+
+def _settings_section(r: Runs) -> str:
+    """The model in use and the scenario's every setting."""
+    base = r.base
     model = load_model()
-    sections.append(
+    return (
         "## Settings\n\n"
         f"Model: generated/ with {len(model.state)} closed-loop states and {len(model.params)} parameters; "
         "see generated/VERIFICATION.md for every checked equation and the misprints found.\n\n"
         "```json\n" + json.dumps(base.to_dict(), indent=1) + "\n```\n"
     )
-    text = "\n".join(sections)
-    report = out / "report.md"
-    report.write_text(text + _further_figures(out, text))
-    return report
