@@ -118,3 +118,46 @@ def test_a_demand_that_blows_up_under_saturation_is_diverged():
     )
     r = mujoco_sim.run(sc)
     assert r.status == "diverged" and "demanded" in r.message
+
+
+@pytest.mark.parametrize("vm", [False, True])
+def test_the_mujoco_controller_call_gives_the_loop_s_U_at_the_loop_s_state(vm, monkeypatch):
+    """The controller the MuJoCo plant calls (one C call, or the VM functions without a compiler),
+    fed the analytic loop's own states at its samples, demands the loop's own U (its outputs)."""
+    import json
+
+    import numpy as np
+
+    import wmrsab
+    from wmrsab._runtime.generated import load_model
+    from wmrsab.mujoco.sim import _Controller
+    from wmrsab.parameters import parameter_vector
+
+    sc = wmrsab.paper_scenario(simulation={"T": 10.0})
+    r, model = wmrsab.simulate(sc), load_model()
+    if vm:
+        from wmrsab._runtime import compile as comp
+        from wmrsab.errors import CompilerUnavailable
+
+        def no_compiler(_root):
+            raise CompilerUnavailable("test: no compiler")
+
+        monkeypatch.setattr(comp, "compiled_library", no_compiler)
+    spec = json.loads((model.root / "model.json").read_text())
+    ctl = _Controller(*(parameter_vector(sc, model, names=tuple(spec[k])) for k in ("kin_params", "sab_params")))
+    assert (ctl.vm is not None) == vm
+    n_theta = sum(1 for n in model.state if n.startswith("thetahat1_"))
+    for k in range(5, len(r.t), 17):  # samples across the run, past t = 0
+        out = ctl(
+            float(r.t[k]),
+            q=[r["x"][k], r["y"][k], r["theta"][k]],
+            q_ref=[r["x_ref"][k], r["y_ref"][k], r["theta_ref"][k]],
+            h=[r["h1"][k], r["theta"][k]],
+            hdot=[r["v"][k], r["w"][k]],
+            r=[r["v_ref"][k], r["w_ref"][k], 0.0, 0.0],  # the circle: constant speeds
+            z1=[r["z1_1"][k], r["z1_2"][k]],
+            h_d=[r["h_d1"][k], r["h_d2"][k]],
+            th=[r[f"thetahat{i}_{j}"][k] for i in (1, 2) for j in range(n_theta)],
+        )
+        U = out[11:13]
+        np.testing.assert_allclose(U, [r["U1_raw"][k], r["U2_raw"][k]], rtol=1e-9, atol=1e-9, err_msg=f"t = {r.t[k]}")
