@@ -387,17 +387,19 @@ def _epilog(command: str, codes: tuple[int, ...]) -> str:
     return "\n".join(lines + ["", "example:", f"  {EXAMPLES[command]}"])
 
 
+def _command(sub, name: str, summary: str, codes: tuple[int, ...]) -> argparse.ArgumentParser:
+    """A subcommand whose --help gives its summary, its exit codes and an example."""
+    return sub.add_parser(
+        name, help=summary, description=summary, epilog=_epilog(name, codes),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # fmt: skip
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="wmrsab", description="State augmented adaptive backstepping control of a WMR.")
     ap.add_argument("--version", action="store_true", help="print the version and the generated code in use, then exit")
     sub = ap.add_subparsers(dest="command", required=True)
-    s = sub.add_parser(
-        "simulate",
-        help="run one scenario, write indices, series and figures",
-        description="run one scenario, write indices, series and figures",
-        epilog=_epilog("simulate", (0, 1, 2, 3, 4, 130, 141)),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    s = _command(sub, "simulate", "run one scenario, write indices, series and figures", (0, 1, 2, 3, 4, 130, 141))
     s.add_argument("--scenario", type=Path, help="scenario TOML (only the keys it changes)")
     s.add_argument(
         "--ic", type=float, nargs=3, metavar=("X", "Y", "THETA"), help="initial posture: x, y in m, theta in radians"
@@ -412,13 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="wmrsab-run", help="output folder (default: wmrsab-run)")
     s.add_argument("--allow-large", action="store_true", help="lift the limits on steps and stored samples")
     s.set_defaults(func=cmd_simulate)
-    r = sub.add_parser(
-        "reproduce",
-        help="every scenario of Section 4 into one report folder",
-        description="every scenario of Section 4 into one report folder",
-        epilog=_epilog("reproduce", (0, 1, 2, 3, 130, 141)),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    r = _command(sub, "reproduce", "every scenario of Section 4 into one report folder", (0, 1, 2, 3, 130, 141))
     r.add_argument("--out", default="report", help="report folder (default: report)")
     r.add_argument(
         "--variant",
@@ -426,23 +422,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="plant matrices of every run: derived from the Lagrangian (default) or (67)-(73) as printed",
     )
     r.set_defaults(func=cmd_reproduce)
-    c = sub.add_parser(
-        "compare",
-        help="Tables 5 and 7, Figs 11 and 12: proposed vs ASMDAC and ASGRC",
-        description="Tables 5 and 7, Figs 11 and 12: proposed vs ASMDAC and ASGRC",
-        epilog=_epilog("compare", (0, 1, 2, 3, 130, 141)),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    c = _command(sub, "compare", "Tables 5 and 7, Figs 11 and 12: proposed vs ASMDAC and ASGRC", (0, 1, 2, 3, 130, 141))
     c.add_argument("--scenario", type=Path, help="scenario TOML for the shared robot, reference and disturbance")
     c.add_argument("--out", help="output folder (default: wmrsab-compare; with --json: none unless given)")
     c.add_argument("--json", action="store_true", help="print the two tables as one JSON object to stdout")
     c.set_defaults(func=cmd_compare, ic=None)
-    w = sub.add_parser(
+    w = _command(
+        sub,
         "sweep",
-        help="a grid / Monte Carlo sweep of full runs, resumable, on every core or a Dask cluster",
-        description="a grid / Monte Carlo sweep of full runs, resumable, on every core or a Dask cluster",
-        epilog=_epilog("sweep", (0, 1, 2, 3, 5, 130, 141)),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        "a grid / Monte Carlo sweep of full runs, resumable, on every core or a Dask cluster",
+        (0, 1, 2, 3, 5, 130, 141),
     )
     w.add_argument("spec", type=Path, help="sweep spec TOML (see examples/sweep-ics.toml)")
     w.add_argument("--out", required=True, type=Path, help="results folder (rerun with the same spec to resume)")
@@ -453,12 +442,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--index", choices=["e1", "e2", "e3", "e4"], help="the heat map's index (default: the one varying most)"
     )
     w.set_defaults(func=cmd_sweep)
-    t = sub.add_parser(
+    t = _command(
+        sub,
         "tune",
-        help="tune gains over a set of cases within constraints (Optuna), resumable",
-        description="tune gains over a set of cases within constraints (Optuna), resumable",
-        epilog=_epilog("tune", (0, 1, 2, 3, 5, 6, 130, 141)),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        "tune gains over a set of cases within constraints (Optuna), resumable",
+        (0, 1, 2, 3, 5, 6, 130, 141),
     )
     t.add_argument("spec", type=Path, help="tune spec TOML (see examples/tune-*.toml)")
     t.add_argument("--out", required=True, type=Path, help="tune folder (rerun the same command to resume)")
@@ -467,13 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://127.0.0.1:8786")
     t.add_argument("--allow-large", action="store_true", help="lift the limits on runs, steps and stored samples")
     t.set_defaults(func=cmd_tune)
-    pl = sub.add_parser(
-        "plot",
-        help="redraw the figures of a run folder written by simulate",
-        description="redraw the figures of a run folder written by simulate",
-        epilog=_epilog("plot", (0, 1, 2, 130, 141)),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    pl = _command(sub, "plot", "redraw the figures of a run folder written by simulate", (0, 1, 2, 130, 141))
     pl.add_argument(
         "folder", type=Path, help="a folder written by wmrsab simulate (series.csv, indices.json, scenario.json)"
     )
