@@ -312,9 +312,10 @@ def test_ctrl_c_ends_a_long_compiled_run_promptly(tmp_path):
     import signal
 
     f = tmp_path / "long.toml"
-    f.write_text("[simulation]\nT = 20000.0\nsample = 1.0\n")  # 2 million steps, several seconds
+    # 2e8 fixed steps, minutes: the signal lands inside the compiled integration on any machine
+    f.write_text('[simulation]\nT = 20000.0\nsample = 1.0\nintegrator = "fixed"\nh = 1e-4\n')
     proc = subprocess.Popen(
-        [sys.executable, "-m", "wmrsab.cli", "simulate", "--scenario", str(f), "--out", str(tmp_path / "o")],
+        [sys.executable, "-m", "wmrsab.cli", "simulate", "--scenario", str(f), "--allow-large", "--out", str(tmp_path / "o")],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     time.sleep(2.5)  # past the start-up, inside the compiled integration
@@ -323,3 +324,27 @@ def test_ctrl_c_ends_a_long_compiled_run_promptly(tmp_path):
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and "interrupted" in err
     assert time.perf_counter() - sent < 2.0
+
+
+def test_ctrl_c_inside_a_casadi_call_is_an_interrupt_not_a_traceback(monkeypatch, capsys):
+    """CasADi's SWIG wrapper reports a Ctrl-C that lands inside a call as a SystemError chained to
+    the KeyboardInterrupt (seen in CI: exit 1 with a traceback); an unrelated SystemError stays one."""
+    from wmrsab import cli
+    from wmrsab._runtime import generated
+
+    def interrupted_call() -> None:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise SystemError("<method 'get' of 'dict' objects> returned a result with an exception set")  # noqa: B904
+
+    monkeypatch.setattr(generated, "refuse_other_checkout", interrupted_call)
+    assert cli.main(["simulate"]) == 130
+    assert capsys.readouterr().err.strip() == "wmrsab: interrupted"
+
+    def other() -> None:
+        raise SystemError("a real bug")
+
+    monkeypatch.setattr(generated, "refuse_other_checkout", other)
+    with pytest.raises(SystemError, match="a real bug"):
+        cli.main(["simulate"])

@@ -518,6 +518,13 @@ def _main(argv: list[str]) -> int:
     except KeyboardInterrupt:
         print("wmrsab: interrupted", file=sys.stderr)
         return 130
+    except SystemError as exc:
+        # Ctrl-C inside a CasADi call: its SWIG wrapper turns the pending KeyboardInterrupt into
+        # "returned a result with an exception set", chained to the interrupt
+        if not isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+            raise
+        print("wmrsab: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:
         # the reader (e.g. `| head`) stopped reading: quietly, with stdout pointed at nothing so
         # that the interpreter's own flush at exit does not fail again
