@@ -177,6 +177,27 @@ def test_an_interrupted_tune_resumes_without_losing_or_repeating_a_trial(tmp_pat
     )
 
 
+def test_a_kill_inside_an_ask_resumes_with_the_parameters_an_uninterrupted_tune_asks(tmp_path):
+    """Optuna writes a new trial and its parameters as separate journal lines: a kill -9 between
+    them (seen in CI) left a trial with one parameter and the resume failed with KeyError. Here the
+    journal of a finished tune is cut right after the first parameter of trial 12."""
+    spec = load_spec(_write(tmp_path, small(trials=16, peak=150.0, tune={"batch": 4})))
+    whole = tune(spec, tmp_path / "whole", workers=2)
+    lines = (tmp_path / "whole" / "journal.log").read_bytes().splitlines(keepends=True)
+    creates = [i for i, line in enumerate(lines) if json.loads(line)["op_code"] == 4]
+    cut = next(i for i in range(creates[12], len(lines)) if json.loads(lines[i])["op_code"] == 5)
+    out = tmp_path / "cut"
+    out.mkdir()
+    (out / "journal.log").write_bytes(b"".join(lines[: cut + 1]))
+    (out / "tune.json").write_bytes((tmp_path / "whole" / "tune.json").read_bytes())
+    resumed = tune(spec, out, workers=2)
+    cols = ["trial", "gains.k3", "gains.kb", "gains.kc", "mean_e1"]
+    pd.testing.assert_frame_equal(
+        resumed[cols].sort_values("trial").reset_index(drop=True),
+        whole[cols].sort_values("trial").reset_index(drop=True),
+    )
+
+
 def test_the_refined_rerun_flags_a_candidate_that_exploits_a_coarse_step():
     """A fixed 250 ms step: the sign law of (63) chatters at the step, so e4 (80) is the step's
     (halving it moves e4 by 99 %, measured). The same candidate on the adaptive default passes."""

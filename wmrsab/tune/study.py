@@ -68,6 +68,7 @@ class Folder:
         else:
             folder.atomic_write(meta, json.dumps({"digest": spec.digest, "source": spec.source}, indent=1) + "\n")
         self.journal = out / "journal.log"
+        self.spec = spec
 
     def close(self) -> None:
         self._held.close()
@@ -80,12 +81,40 @@ class Folder:
 
         if self.journal.exists():
             data = self.journal.read_bytes()
-            if data and not data.endswith(b"\n"):
+            keep = data.rfind(b"\n") + 1
+            keep = _before_an_unfinished_ask(data[:keep], len(self.spec.search))
+            if keep < len(data):
                 with self.journal.open("r+b") as fh:
-                    fh.truncate(data.rfind(b"\n") + 1)
+                    fh.truncate(keep)
         for stale in self.out.glob("journal.log.lock*"):
             stale.unlink(missing_ok=True)
         return optuna.storages.JournalStorage(JournalFileBackend(str(self.journal)))
+
+
+_CREATE_TRIAL, _SET_TRIAL_PARAM = 4, 5  # optuna.storages.journal JournalOperation codes
+
+
+def _before_an_unfinished_ask(data: bytes, n_params: int) -> int:
+    """The journal's length without an ask that a kill -9 cut short: Optuna writes a new trial and
+    then its parameters one line each, so a kill between them leaves a trial with only some. When
+    the journal ends with such a trial (its lines only), dropping them restores the state before
+    that ask, and the resumed tune asks it again with the same seed: the same parameters."""
+    lines = data.splitlines(keepends=True)
+    try:
+        ops = [json.loads(line) for line in lines]
+    except ValueError:
+        return len(data)
+    creates = [i for i, op in enumerate(ops) if op.get("op_code") == _CREATE_TRIAL]
+    if not creates:
+        return len(data)
+    last, trial_id = creates[-1], len(creates) - 1  # the journal numbers trials in creation order
+    after = ops[last + 1 :]
+    if any(op.get("trial_id") != trial_id for op in after):
+        return len(data)  # another trial written after it: not a cut-short ask
+    params = len(ops[last].get("params", {})) + sum(op.get("op_code") == _SET_TRIAL_PARAM for op in after)
+    if params >= n_params:
+        return len(data)
+    return sum(len(line) for line in lines[:last])
 
 
 @contextlib.contextmanager
