@@ -16,7 +16,7 @@ import sympy as sp
 from derive import kinematics as K
 from derive import plant as P
 from derive import sab
-from derive import symbols as s
+from derive import symbols as sym
 from derive.verification import (  # noqa: F401  (re-exported: the checks' vocabulary)
     CONDITIONAL,
     HOLDS,
@@ -45,9 +45,9 @@ def kinematic_rows() -> list[Row]:
     )
     e_printed = sp.Matrix(
         [
-            (s.x_r - s.x) * sp.cos(s.theta) + (s.y_r - s.y) * sp.sin(s.theta),
-            -(s.x_r - s.x) * sp.sin(s.theta) + (s.y_r - s.y) * sp.cos(s.theta),
-            s.th_r - s.theta,
+            (sym.x_r - sym.x) * sp.cos(sym.theta) + (sym.y_r - sym.y) * sp.sin(sym.theta),
+            -(sym.x_r - sym.x) * sp.sin(sym.theta) + (sym.y_r - sym.y) * sp.cos(sym.theta),
+            sym.th_r - sym.theta,
         ]
     )
     rows.append(compare("(17)", "matrix form (17) equals (14)-(16)", e_printed, K.posture_error(), ""))
@@ -64,9 +64,9 @@ def kinematic_rows() -> list[Row]:
     closed = K.posture_error_rates(law[0], law[1])
     rows.append(compare("(23)", "(22) substituted into (21)", K.printed_closed_loop(), closed, "closed loop differs"))
     Vk_rate = K.lyapunov_k_rate(closed)
-    printed_25 = K.ep[0] * closed[0] + K.ep[1] * closed[1] + closed[2] * sp.sin(K.ep[2]) / s.k_b
+    printed_25 = K.ep[0] * closed[0] + K.ep[1] * closed[1] + closed[2] * sp.sin(K.ep[2]) / sym.k_b
     rows.append(compare("(25)", "derivative of V_k (24)", printed_25, Vk_rate, ""))
-    derived_26 = -s.k_a * K.ep[0] ** 2 - s.v_ref * s.k_c / s.k_b * sp.sin(K.ep[2]) ** 2
+    derived_26 = -sym.k_a * K.ep[0] ** 2 - sym.v_ref * sym.k_c / sym.k_b * sp.sin(K.ep[2]) ** 2
     r = compare(
         "(26)",
         "V_k' along the closed loop (23)",
@@ -155,8 +155,8 @@ def physical_rows(var: P.Variant) -> list[Row]:
     minors = [sp.simplify(var.M[:k, :k].det()) for k in (1, 2, 3)]
     pos = all(
         all(float(mi.evalf(subs=pt)) > 0 for mi in minors)
-        for pt in _points(set().union(*[mi.free_symbols for mi in minors]) | {s.theta}, 50, 1)
-        for pt in [{**pt, s.m_c: 32.0, s.d: 0.265, s.I_w: 8.0}]
+        for pt in _points(set().union(*[mi.free_symbols for mi in minors]) | {sym.theta}, 50, 1)
+        for pt in [{**pt, sym.m_c: 32.0, sym.d: 0.265, sym.I_w: 8.0}]
     )
     rows.append(
         Row(
@@ -180,19 +180,21 @@ def power_balance(var: P.Variant, red: P.Reduced) -> sp.Expr:
     E = chassis kinetic energy (from the variant's own M) + rotor kinetic energy (rotor speed
     r_g^-1 J-dagger q') + magnetic energy 1/2 L |I|^2."""
     qdot = red.S * P.hdot
-    omega_m = red.Jp * qdot / s.r_g
-    energy = (qdot.T * red.M * qdot)[0] / 2 + s.J_m * omega_m.dot(omega_m) / 2 + s.L_m * P.current.dot(P.current) / 2
-    state = sp.Matrix([s.theta, s.v, s.w, s.i1, s.i2])
-    rates = sp.Matrix([s.w, *red.hddot, *red.idot])
+    omega_m = red.Jp * qdot / sym.r_g
+    energy = (
+        (qdot.T * red.M * qdot)[0] / 2 + sym.J_m * omega_m.dot(omega_m) / 2 + sym.L_m * P.current.dot(P.current) / 2
+    )
+    state = sp.Matrix([sym.theta, sym.v, sym.w, sym.i1, sym.i2])
+    rates = sp.Matrix([sym.w, *red.hddot, *red.idot])
     dE = (sp.Matrix([energy]).jacobian(state) * rates)[0]
     losses = (
-        s.R_m * P.current.dot(P.current)
+        sym.R_m * P.current.dot(P.current)
         + qdot.dot(P.F_sym)  # viscous and Coulomb friction, whatever F is
-        + s.B_m * omega_m.dot(omega_m)
+        + sym.B_m * omega_m.dot(omega_m)
         + qdot.dot(P.tau_d)
         + P.current.dot(P.tau_v)
     )
-    return (P.voltage.dot(P.current) - losses - dE).subs(s.K_b, s.K_m)
+    return (P.voltage.dot(P.current) - losses - dE).subs(sym.K_b, sym.K_m)
 
 
 def power_balance_row(var: P.Variant, red: P.Reduced) -> Row:
@@ -227,7 +229,7 @@ def dissipation_rows() -> list[Row]:
         power = term.dot(P.qd)
         worst = math.inf
         for width in (0.0, 0.05):
-            expr = power.subs(s.eps_f, width)
+            expr = power.subs(sym.eps_f, width)
             syms = sorted(expr.free_symbols, key=str)
             f = sp.lambdify(syms, expr, modules=["math", {"sign": lambda x: math.copysign(1.0, x) if x else 0.0}])
             for pt in _points(syms, 100, 5):
@@ -249,7 +251,7 @@ def dissipation_rows() -> list[Row]:
 def reduction_rows(var_d: P.Variant, var_p: P.Variant) -> list[Row]:
     rows = []
     S = P.selection_matrix()
-    hdd = sp.Matrix([s.vd, s.wd])
+    hdd = sp.Matrix([sym.vd, sym.wd])
     qdot = S * P.hdot
     qddot = P.ddt(qdot, P.q, qdot) + S * hdd
     rows.append(
@@ -268,7 +270,7 @@ def reduction_rows(var_d: P.Variant, var_p: P.Variant) -> list[Row]:
     )
     H_d = P.lumped_H_derived(red)
     # consistency of the passage: along the solved plant, H = U - h'' identically
-    sub = {s.vd: red.hddot[0], s.wd: red.hddot[1], s.di1: red.idot[0], s.di2: red.idot[1]}
+    sub = {sym.vd: red.hddot[0], sym.wd: red.hddot[1], sym.di1: red.idot[0], sym.di2: red.idot[1]}
     ok, m = is_zero(H_d.subs(sub) + red.hddot - P.voltage)
     rows.append(Row("(34)", f"(31)-(33) combine to h'' + H = U with H as derived [{m}]", HOLDS if ok else "FAILS"))
     rows.append(
@@ -453,15 +455,15 @@ def time_varying_reference_rows() -> list[Row]:
 
     rows = []
     # h_d'' against the total time derivative of (22) with e_p, v_ref, w_ref functions of t
-    E = [sp.Function(f"E{k}")(s.t) for k in (1, 2, 3)]
-    Vr, Wr = sp.Function("Vr")(s.t), sp.Function("Wr")(s.t)
-    law_t = K.kinematic_law(sp.Matrix(E)).subs({s.v_ref: Vr, s.w_ref: Wr})
-    total = law_t.diff(s.t)
-    rates = K.posture_error_rates(s.v, s.w)  # in e_p, v_ref, w_ref
-    to_t = {**dict(zip(K.ep, E)), s.v_ref: Vr, s.w_ref: Wr}
-    total = total.subs({E[k].diff(s.t): rates[k].subs(to_t) for k in range(3)})
-    total = total.subs({Vr.diff(s.t): s.vdot_ref, Wr.diff(s.t): s.wdot_ref})
-    total = total.subs({Vr: s.v_ref, Wr: s.w_ref}).subs(dict(zip(E, K.ep)))
+    E = [sp.Function(f"E{k}")(sym.t) for k in (1, 2, 3)]
+    Vr, Wr = sp.Function("Vr")(sym.t), sp.Function("Wr")(sym.t)
+    law_t = K.kinematic_law(sp.Matrix(E)).subs({sym.v_ref: Vr, sym.w_ref: Wr})
+    total = law_t.diff(sym.t)
+    rates = K.posture_error_rates(sym.v, sym.w)  # in e_p, v_ref, w_ref
+    to_t = {**dict(zip(K.ep, E)), sym.v_ref: Vr, sym.w_ref: Wr}
+    total = total.subs({E[k].diff(sym.t): rates[k].subs(to_t) for k in range(3)})
+    total = total.subs({Vr.diff(sym.t): sym.vdot_ref, Wr.diff(sym.t): sym.wdot_ref})
+    total = total.subs({Vr: sym.v_ref, Wr: sym.w_ref}).subs(dict(zip(E, K.ep)))
     ok, m = is_zero(total - K.desired_acceleration())
     rows.append(
         Row(
@@ -472,7 +474,7 @@ def time_varying_reference_rows() -> list[Row]:
         )
     )
     Vk = K.lyapunov_k()
-    ok = all(sp.diff(Vk, r) == 0 for r in (s.v_ref, s.w_ref))
+    ok = all(sp.diff(Vk, r) == 0 for r in (sym.v_ref, sym.w_ref))
     rows.append(
         Row(
             "(26)",
@@ -486,10 +488,10 @@ def time_varying_reference_rows() -> list[Row]:
     p = R.lemniscate()
     D = R.lemniscate_derivatives()
     r = R.path_speeds(D)
-    th = sp.atan2(p[1].diff(s.t), p[0].diff(s.t))
-    follows = sp.Matrix([r[0] * sp.cos(th) - p[0].diff(s.t), r[0] * sp.sin(th) - p[1].diff(s.t)])
+    th = sp.atan2(p[1].diff(sym.t), p[0].diff(sym.t))
+    follows = sp.Matrix([r[0] * sp.cos(th) - p[0].diff(sym.t), r[0] * sp.sin(th) - p[1].diff(sym.t)])
     ok1, m1 = is_zero(follows, seed=8)
-    ok2, m2 = is_zero(sp.Matrix([th.diff(s.t) - r[1], r[0].diff(s.t) - r[2], r[1].diff(s.t) - r[3]]), seed=9)
+    ok2, m2 = is_zero(sp.Matrix([th.diff(sym.t) - r[1], r[0].diff(sym.t) - r[2], r[1].diff(sym.t) - r[3]]), seed=9)
     rows.append(
         Row(
             "(10)",

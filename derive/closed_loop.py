@@ -13,7 +13,7 @@ import sympy as sp
 from derive import kinematics as K
 from derive import plant as P
 from derive import sab
-from derive import symbols as s
+from derive import symbols as sym
 from derive.parameters import declared, entry_of
 
 
@@ -28,8 +28,8 @@ CH = (sab.channel(1), sab.channel(2))
 h_d = sp.symbols("h_d1 h_d2", real=True)
 J_idx = sp.symbols("J_e1 J_e2 J_e3 J_e4", real=True)  # running integrals of (77)-(80), times T
 STATE = (
-    list(s.PLANT_STATE)
-    + [s.x_r, s.y_r, s.th_r]
+    list(sym.PLANT_STATE)
+    + [sym.x_r, sym.y_r, sym.th_r]
     + list(h_d)
     + [CH[0].z1, CH[1].z1]
     + list(CH[0].theta_hat)
@@ -74,15 +74,15 @@ class Loop:
 
 def disturbances() -> tuple[sp.Matrix, sp.Matrix]:
     """tau_d (74) and tau_v (75)."""
-    sn = sp.sin(s.w_dist * s.t)
-    td = sp.Matrix([a + bb * sn for a, bb in zip(s.a1, s.b1)])
-    tv = sp.Matrix([a + bb * sn for a, bb in zip(s.a2, s.b2)])
+    sn = sp.sin(sym.w_dist * sym.t)
+    td = sp.Matrix([a + bb * sn for a, bb in zip(sym.a1, sym.b1)])
+    tv = sp.Matrix([a + bb * sn for a, bb in zip(sym.a2, sym.b2)])
     return td, tv
 
 
 def saturate(u: sp.Expr) -> sp.Expr:
-    clipped = sp.Max(-s.U_max, sp.Min(s.U_max, u))
-    return s.sat_on * clipped + (1 - s.sat_on) * u
+    clipped = sp.Max(-sym.U_max, sp.Min(sym.U_max, u))
+    return sym.sat_on * clipped + (1 - sym.sat_on) * u
 
 
 def build(variant: P.Variant) -> Loop:
@@ -91,25 +91,25 @@ def build(variant: P.Variant) -> Loop:
     ep_sub = dict(zip(K.ep, ep_expr))
     hd_dot = K.kinematic_law().subs(ep_sub)
     hd_ddot = K.desired_acceleration().subs(ep_sub)
-    e = sp.Matrix([h_d[0] - s.h1, h_d[1] - s.theta])
+    e = sp.Matrix([h_d[0] - sym.h1, h_d[1] - sym.theta])
     edot = hd_dot - P.hdot
     U_raw, U_held, S, th_dot, Vt, H_hat = [], [], [], [], [], []
     for i, c in enumerate(CH):
         sub = {c.z2: e[i], c.z3: edot[i], c.hdd_d: hd_ddot[i]}
-        U_raw.append(sab.control_law(c, sign_fn=lambda z: P.smooth_sign(z, s.eps_s)).subs(sub))
-        U_held.append(sab.control_law(c, sign_fn=lambda z, i=i: P.smooth_sign(z, s.eps_s, SIGMA[i])).subs(sub))
+        U_raw.append(sab.control_law(c, sign_fn=lambda z: P.smooth_sign(z, sym.eps_s)).subs(sub))
+        U_held.append(sab.control_law(c, sign_fn=lambda z, i=i: P.smooth_sign(z, sym.eps_s, SIGMA[i])).subs(sub))
         S.append(sab.sliding_variable(c).subs(sub))
         th_dot.extend(sab.adaptation_law(c).subs(sub))
         Vt.append(sab.V3_tracking(c).subs(sub))
         H_hat.append(c.theta_hat.dot(sab.regressor(c)).subs(sub))
     U = sp.Matrix([saturate(u) for u in U_raw])
     td, tv = disturbances()
-    inputs = {s.U1: U[0], s.U2: U[1], **dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
+    inputs = {sym.U1: U[0], sym.U2: U[1], **dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
     fric = P.friction_substitution()
     plant_u = P.plant_rhs(red).subs(fric)
     plant = plant_u.subs(inputs)
-    plant_held = plant_u.subs({**inputs, s.U1: saturate(U_held[0]), s.U2: saturate(U_held[1])})
-    qr_dot = sp.Matrix([s.v_ref * sp.cos(s.th_r), s.v_ref * sp.sin(s.th_r), s.w_ref])  # (10)
+    plant_held = plant_u.subs({**inputs, sym.U1: saturate(U_held[0]), sym.U2: saturate(U_held[1])})
+    qr_dot = sp.Matrix([sym.v_ref * sp.cos(sym.th_r), sym.v_ref * sp.sin(sym.th_r), sym.w_ref])  # (10)
     idx_rates = [
         ep_expr[0] ** 2 + ep_expr[1] ** 2,
         ep_expr[2] ** 2,
@@ -119,15 +119,15 @@ def build(variant: P.Variant) -> Loop:
     rhs = sp.Matrix([*plant, *qr_dot, *hd_dot, *e, *th_dot, *idx_rates])
     rhs_held = sp.Matrix([*plant_held, *qr_dot, *hd_dot, *e, *th_dot, *idx_rates])
     hddot_plant = plant[4:6, 0]
-    tau_R = red.tau_R.subs({s.vd: hddot_plant[0], s.wd: hddot_plant[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
+    tau_R = red.tau_R.subs({sym.vd: hddot_plant[0], sym.wd: hddot_plant[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
     Vk = K.lyapunov_k().subs(ep_sub)
     outputs = sp.Matrix(
         [
-            *ep_expr, *e, *edot, *U, *U_raw, s.i1, s.i2,
+            *ep_expr, *e, *edot, *U, *U_raw, sym.i1, sym.i2,
             Vk, Vt[0] + Vt[1],
             sp.sqrt(CH[0].theta_hat.dot(CH[0].theta_hat)), sp.sqrt(CH[1].theta_hat.dot(CH[1].theta_hat)),
             U[0] - hddot_plant[0], U[1] - hddot_plant[1],  # the true H of (34), U - h''
-            *H_hat, *hd_dot, *hd_ddot, *tau_R, s.v_ref, s.w_ref,
+            *H_hat, *hd_dot, *hd_ddot, *tau_R, sym.v_ref, sym.w_ref,
         ]
     )  # fmt: skip
     return Loop(rhs, outputs, red, rhs_held, sp.Matrix(S))

@@ -23,14 +23,14 @@ import sympy as sp
 from derive import kinematics as K
 from derive import plant as P
 from derive import reference as R
-from derive import symbols as s
+from derive import symbols as sym
 from derive.closed_loop import disturbances
 from derive.parameters import ordered, symbols
 
 tau_w = sp.Matrix(sp.symbols("tau_L tau_R", real=True))  # wheel torques, wheel 1 = left
-TORQUE_STATE = (s.x, s.y, s.theta, s.h1, s.v, s.w)
-NOMINAL = dict(zip((s.b, s.d, s.I_w, s.m_c, s.r_w), symbols("", "nominal")))
-HDD = sp.Matrix([s.vd, s.wd])
+TORQUE_STATE = (sym.x, sym.y, sym.theta, sym.h1, sym.v, sym.w)
+NOMINAL = dict(zip((sym.b, sym.d, sym.I_w, sym.m_c, sym.r_w), symbols("", "nominal")))
+HDD = sp.Matrix([sym.vd, sym.wd])
 # the scenario keys the torque plant leaves out by design (the runtime refuses any other key of
 # [robot] or [disturbance] that is not an input of these loops)
 NOT_MODELLED = ("motor.*", "disturbance.a2", "disturbance.b2", "simulation.saturation")
@@ -40,7 +40,7 @@ def torque_plant_hddot(red: P.Reduced) -> sp.Matrix:
     """h'' of the robot driven by wheel torques: (31) with tau_R = tau_w, solved for h''."""
     torque = red.tau_R.subs(P.LAMBDA, 0)
     D = torque.jacobian(HDD).applyfunc(sp.expand)
-    rest = (tau_w - torque.subs({s.vd: 0, s.wd: 0})).applyfunc(sp.expand)
+    rest = (tau_w - torque.subs({sym.vd: 0, sym.wd: 0})).applyfunc(sp.expand)
     return D.adjugate() * rest / D.det()
 
 
@@ -84,15 +84,15 @@ def _disturbed_plant(red: P.Reduced, torque: sp.Matrix) -> sp.Matrix:
         .subs({**dict(zip(P.tau_d, td)), **dict(zip(tau_w, torque))})
     )
     qdot = P.selection_matrix() * P.hdot
-    return sp.Matrix([*qdot, s.v, *hdd])
+    return sp.Matrix([*qdot, sym.v, *hdd])
 
 
-REF_STATE = (s.x_r, s.y_r, s.th_r)
+REF_STATE = (sym.x_r, sym.y_r, sym.th_r)
 J_idx = sp.symbols("J_e1 J_e2 J_e3 J_e4", real=True)
 
 
 def _reference_rates() -> sp.Matrix:
-    return sp.Matrix([s.v_ref * sp.cos(s.th_r), s.v_ref * sp.sin(s.th_r), s.w_ref])
+    return sp.Matrix([sym.v_ref * sp.cos(sym.th_r), sym.v_ref * sp.sin(sym.th_r), sym.w_ref])
 
 
 # --- ASMDAC (Liu et al. 2020), (81)-(88), gains of Table 4
@@ -110,7 +110,7 @@ printed_ff = symbols("asmdac", "printed_81")[0]  # 1: the feedforward of (81) as
 def eta2(e: sp.Matrix = K.ep) -> sp.Matrix:
     """(82)."""
     return sp.Matrix(
-        [s.v_ref * sp.cos(e[2]) + k_d * xi1, s.w_ref + k_e * s.v_ref * e[1] + k_f * s.v_ref * sp.sin(e[2])]
+        [sym.v_ref * sp.cos(e[2]) + k_d * xi1, sym.w_ref + k_e * sym.v_ref * e[1] + k_f * sym.v_ref * sp.sin(e[2])]
     )
 
 
@@ -122,16 +122,16 @@ def xi1_rate(e1: sp.Expr) -> sp.Expr:
 def eta2_rate() -> sp.Matrix:
     """eta2' along the real motion (v, w) and (83), in the error symbols e_p."""
     law = eta2()
-    ref = sp.Matrix([s.v_ref, s.w_ref])
-    ref_rates = law.jacobian(ref) * sp.Matrix([s.vdot_ref, s.wdot_ref])  # v_ref(t), w_ref(t) vary in time
+    ref = sp.Matrix([sym.v_ref, sym.w_ref])
+    ref_rates = law.jacobian(ref) * sp.Matrix([sym.vdot_ref, sym.wdot_ref])  # v_ref(t), w_ref(t) vary in time
     return (
-        law.jacobian(K.ep) * K.posture_error_rates(s.v, s.w) + law.diff(xi1) * xi1_rate(K.ep[0]) + ref_rates
+        law.jacobian(K.ep) * K.posture_error_rates(sym.v, sym.w) + law.diff(xi1) * xi1_rate(K.ep[0]) + ref_rates
     ).applyfunc(sp.expand)
 
 
 def sliding_variable() -> sp.Matrix:
     """s of (86), with e_c = eta2 - h'."""
-    return eta2() - P.hdot - ec0 * sp.exp(-beta_a * s.t)
+    return eta2() - P.hdot - ec0 * sp.exp(-beta_a * sym.t)
 
 
 def sat87(sv: sp.Matrix) -> sp.Matrix:
@@ -141,8 +141,8 @@ def sat87(sv: sp.Matrix) -> sp.Matrix:
 def asmdac_feedforward(printed: bool) -> sp.Matrix:
     """The acceleration feedforward of (81): printed e_c(0) e^{-beta t} + eta2; derived from s' = -sat(s)."""
     if printed:
-        return ec0 * sp.exp(-beta_a * s.t) + eta2()
-    return beta_a * ec0 * sp.exp(-beta_a * s.t) + eta2_rate()
+        return ec0 * sp.exp(-beta_a * sym.t) + eta2()
+    return beta_a * ec0 * sp.exp(-beta_a * sym.t) + eta2_rate()
 
 
 def asmdac_torque(var: P.Variant, feedforward: sp.Matrix, sat_term: sp.Matrix | None = None) -> sp.Matrix:
@@ -189,11 +189,11 @@ def asmdac_kinematic_loop() -> ComparisonLoop:
     v_c, w_c = eta2().subs(sub)
     rates = [ep_expr[0] ** 2 + ep_expr[1] ** 2, ep_expr[2] ** 2, sp.Integer(0), sp.Integer(0)]
     rhs = sp.Matrix(
-        [v_c * sp.cos(s.theta), v_c * sp.sin(s.theta), w_c, *_reference_rates(), xi1_rate(ep_expr[0]), *rates]
+        [v_c * sp.cos(sym.theta), v_c * sp.sin(sym.theta), w_c, *_reference_rates(), xi1_rate(ep_expr[0]), *rates]
     )
     outputs = sp.Matrix([*ep_expr, v_c, w_c])
     names = ("e_p1", "e_p2", "e_p3", "eta2_1", "eta2_2")
-    state = (s.x, s.y, s.theta, *REF_STATE, xi1, *J_idx)
+    state = (sym.x, sym.y, sym.theta, *REF_STATE, xi1, *J_idx)
     params = ordered(rhs.free_symbols | outputs.free_symbols | R.free_symbols())
     # no plant at all: the robot, its disturbances and its motors are left out by design
     return ComparisonLoop(
@@ -211,8 +211,8 @@ G, Om = symbols("asgrc", "G"), symbols("asgrc", "Omega")
 
 
 def asgrc_errors() -> tuple[sp.Matrix, sp.Matrix]:
-    e = sp.Matrix([s.h1 - h1_r, s.theta - s.th_r])
-    edot = sp.Matrix([s.v - s.v_ref, s.w - s.w_ref])
+    e = sp.Matrix([sym.h1 - h1_r, sym.theta - sym.th_r])
+    edot = sp.Matrix([sym.v - sym.v_ref, sym.w - sym.w_ref])
     return e, edot
 
 
@@ -243,7 +243,7 @@ def asgrc_loop(red: P.Reduced, var: P.Variant) -> ComparisonLoop:
     e, edot = asgrc_errors()
     ep_expr = K.posture_error()
     rates = [ep_expr[0] ** 2 + ep_expr[1] ** 2, ep_expr[2] ** 2, e[0] ** 2 + e[1] ** 2, edot[0] ** 2 + edot[1] ** 2]
-    rhs = sp.Matrix([*plant, *_reference_rates(), s.v_ref, *adapt, *rates])
+    rhs = sp.Matrix([*plant, *_reference_rates(), sym.v_ref, *adapt, *rates])
     outputs = sp.Matrix([*ep_expr, *e, *edot, *tau, *tau_h])
     names = ("e_p1", "e_p2", "e_p3", "e1", "e2", "edot1", "edot2", "tau1", "tau2", "tau_h1", "tau_h2")
     state = (*TORQUE_STATE, *REF_STATE, h1_r, *theta_hat, gamma_a, *J_idx)

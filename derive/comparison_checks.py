@@ -6,7 +6,7 @@ import sympy as sp
 
 from derive import comparison as CMP
 from derive import plant as P
-from derive import symbols as s
+from derive import symbols as sym
 from derive.verification import HOLDS, MISPRINT, Row, _fmt, is_zero
 
 TRUE = {v: k for k, v in CMP.NOMINAL.items()}  # nominal parameters -> the plant's own
@@ -26,7 +26,7 @@ def feedforward_rows(var: P.Variant) -> list[Row]:
     """s' of (86) on the nominal plant (D = 0) under (81): -sat(s) - D_hat needs the derived feedforward."""
     M0, C0, B0 = CMP.nominal_model(var)
     sig = sp.Matrix(sp.symbols("sat_1 sat_2", real=True))
-    ec0_term = CMP.beta_a * CMP.ec0 * sp.exp(-CMP.beta_a * s.t)
+    ec0_term = CMP.beta_a * CMP.ec0 * sp.exp(-CMP.beta_a * sym.t)
     rows = []
     for printed in (False, True):
         ff = CMP.asmdac_feedforward(printed)

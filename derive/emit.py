@@ -15,7 +15,7 @@ from derive import closed_loop as CL
 from derive import kinematics as K
 from derive import plant as P
 from derive import reference as R
-from derive import symbols as s
+from derive import symbols as sym
 from derive.casadi_bridge import UnboundSymbol, matrix_to_casadi
 from derive.gate import unexpected
 from derive.integrator import BLOCK, COEFFICIENTS, etdrk4_step, linear_part
@@ -78,8 +78,8 @@ def function(
         sx_in.append(v)
         env.update(e)
     try:
-        for sym, expr in (bindings or {}).items():
-            env[sym] = matrix_to_casadi(sp.Matrix([expr]), env)[0]
+        for bound, expr in (bindings or {}).items():
+            env[bound] = matrix_to_casadi(sp.Matrix([expr]), env)[0]
         out = [matrix_to_casadi(m, env) for _, m in outputs]
     except UnboundSymbol as exc:
         raise DeriveError(
@@ -91,7 +91,7 @@ def function(
 def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     """Every emitted function. Parameters are inputs, never constants."""
     out: list[ca.Function] = []
-    T = ("t", (s.t,))
+    T = ("t", (sym.t,))
     n = len(CL.STATE)
     nd = len(R.D_DATA)
     for name, loop in loops.items():
@@ -110,7 +110,7 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
         out.append(
             function(
                 f"plant_{name}",
-                [("x", s.PLANT_STATE), ("U", tuple(P.voltage)), ("tau_d", tuple(P.tau_d)), ("tau_v", tuple(P.tau_v)),
+                [("x", sym.PLANT_STATE), ("U", tuple(P.voltage)), ("tau_d", tuple(P.tau_d)), ("tau_v", tuple(P.tau_v)),
                  ("p_plant", plant_params())],
                 [("xdot", plant)],
             )
@@ -122,18 +122,18 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     out.append(
         function(
             "kinematic_law",
-            [("q", tuple(P.q)), ("q_ref", tuple(K.q_ref)), ("hdot", tuple(P.hdot)), ("r", s.REF_VALUES),
-             ("p_kin", _params_of(*kin, exclude=s.REF_VALUES))],
+            [("q", tuple(P.q)), ("q_ref", tuple(K.q_ref)), ("hdot", tuple(P.hdot)), ("r", sym.REF_VALUES),
+             ("p_kin", _params_of(*kin, exclude=sym.REF_VALUES))],
             list(zip(("e_p", "hd_dot", "hd_ddot"), kin)),
         )
     )  # fmt: skip
     # the reference speeds of every shape at time t (the MuJoCo controller, feasibility)
     ref = R.reference_values()
-    qr_dot = sp.Matrix([ref[0] * sp.cos(s.th_r), ref[0] * sp.sin(s.th_r), ref[1]])  # (10)
+    qr_dot = sp.Matrix([ref[0] * sp.cos(sym.th_r), ref[0] * sp.sin(sym.th_r), ref[1]])  # (10)
     out.append(
         function(
             "reference",
-            [T, ("theta_ref", (s.th_r,)), ("p", CL.PARAMS), ("d", tuple(R.D_DATA))],
+            [T, ("theta_ref", (sym.th_r,)), ("p", CL.PARAMS), ("d", tuple(R.D_DATA))],
             [("r", ref), ("q_ref_dot", qr_dot)],
         )
     )
@@ -143,13 +143,13 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
         out.append(
             function(
                 f"inverse_dynamics_{name}",
-                [("theta", (s.theta,)), ("hdot", tuple(P.hdot)), ("hddot", (s.vd, s.wd)), ("p_plant", plant_params())],
+                [("theta", (sym.theta,)), ("hdot", tuple(P.hdot)), ("hddot", (sym.vd, sym.wd)), ("p_plant", plant_params())],
                 [("U", U), ("I", current), ("phidot", phidot)],
             )
         )  # fmt: skip
     # SAB control (63) and adaptation (65), both channels
     ch = CL.CH
-    law = sp.Matrix([sab.control_law(c, sign_fn=lambda z: P.smooth_sign(z, s.eps_s)) for c in ch])
+    law = sp.Matrix([sab.control_law(c, sign_fn=lambda z: P.smooth_sign(z, sym.eps_s)) for c in ch])
     adapt = sp.Matrix([*sab.adaptation_law(ch[0]), *sab.adaptation_law(ch[1])])
     V3t = sp.Matrix([sab.V3_tracking(ch[0]) + sab.V3_tracking(ch[1])])
     out.append(
@@ -163,13 +163,15 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     )  # fmt: skip
     for cl in comparison.loops():
         out += comparison_functions(cl)
-    out.append(function("lyapunov_k", [("e_p", tuple(K.ep)), ("kb", (s.k_b,))], [("V_k", sp.Matrix([K.lyapunov_k()]))]))
+    out.append(
+        function("lyapunov_k", [("e_p", tuple(K.ep)), ("kb", (sym.k_b,))], [("V_k", sp.Matrix([K.lyapunov_k()]))])
+    )
     return out
 
 
 def comparison_functions(cl: comparison.ComparisonLoop) -> list[ca.Function]:
     """closed_loop_, stiff_ (empty: not stiff), outputs_ and step_ (RK4) of a torque-plant loop."""
-    ins = [("t", (s.t,)), ("x", cl.state), ("p", cl.params), ("d", tuple(R.D_DATA))]
+    ins = [("t", (sym.t,)), ("x", cl.state), ("p", cl.params), ("d", tuple(R.D_DATA))]
     n, npar, nd = len(cl.state), len(cl.params), len(R.D_DATA)
     rhs = function(f"closed_loop_{cl.name}", ins, [("xdot", cl.rhs)], R.bindings())
     outputs = function(f"outputs_{cl.name}", ins, [("y", cl.outputs)], R.bindings())
@@ -206,11 +208,11 @@ def numpy_module(loops: dict[str, CL.Loop]) -> str:
         repl, (red,) = sp.cse(loop.rhs, symbols=sp.numbered_symbols("c"))
         repl = list(R.bindings().items()) + repl  # v_ref(t), w_ref(t), ... first
         lines.append(f"def closed_loop_{name}(t, x_, p_, d_):")
-        lines += [f"    {sym} = x_[{i}]" for i, sym in enumerate(CL.STATE)]
-        lines += [f"    {sym} = p_[{i}]" for i, sym in enumerate(CL.PARAMS)]
-        lines += [f"    {sym} = d_[{i}]" for i, sym in enumerate(R.D_DATA)]
-        for sym, e in repl:
-            lines.append(f"    {sym} = {printer(e)}")
+        lines += [f"    {x} = x_[{i}]" for i, x in enumerate(CL.STATE)]
+        lines += [f"    {x} = p_[{i}]" for i, x in enumerate(CL.PARAMS)]
+        lines += [f"    {x} = d_[{i}]" for i, x in enumerate(R.D_DATA)]
+        for x, e in repl:
+            lines.append(f"    {x} = {printer(e)}")
         lines.append("    return [" + ", ".join(printer(e) for e in red) + "]")
         lines.append("")
     return "\n".join(lines) + "\n"
@@ -246,8 +248,8 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
         "wheel_convention": "1 = left, 2 = right",
         "state": list(CL.STATE_NAMES),
         "params": list(CL.PARAM_NAMES),
-        "plant_state": list(s.PLANT_STATE_NAMES),
-        "armature_currents": list(s.CURRENT_NAMES),
+        "plant_state": list(sym.PLANT_STATE_NAMES),
+        "armature_currents": list(sym.CURRENT_NAMES),
         "plant_params": [str(p) for p in plant_params()],
         "kin_params": list(_PARAM_INPUTS["kinematic_law"]["p_kin"]),
         "sab_params": list(_PARAM_INPUTS["sab_law"]["p_sab"]),

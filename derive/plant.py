@@ -12,14 +12,14 @@ from functools import cache
 
 import sympy as sp
 
-from derive import symbols as s
+from derive import symbols as sym
 
-q = sp.Matrix([s.x, s.y, s.theta])
-hdot = sp.Matrix([s.v, s.w])
-current = sp.Matrix([s.i1, s.i2])
-voltage = sp.Matrix([s.U1, s.U2])
-tau_d = sp.Matrix([s.td1, s.td2, s.td3])
-tau_v = sp.Matrix([s.tv1, s.tv2])
+q = sp.Matrix([sym.x, sym.y, sym.theta])
+hdot = sp.Matrix([sym.v, sym.w])
+current = sp.Matrix([sym.i1, sym.i2])
+voltage = sp.Matrix([sym.U1, sym.U2])
+tau_d = sp.Matrix([sym.td1, sym.td2, sym.td3])
+tau_v = sp.Matrix([sym.tv1, sym.tv2])
 
 # symbols for q', q'' when a matrix is stated for an arbitrary (not necessarily admissible) motion
 qd = sp.Matrix(sp.symbols("xdot ydot thetadot", real=True))
@@ -46,7 +46,7 @@ def ddt(expr: sp.Matrix, coords: sp.Matrix, rates: sp.Matrix) -> sp.Matrix:
 
 def selection_matrix() -> sp.Matrix:
     """S(theta) of (9): q' = S h' for h' = [v, w] (5)-(8)."""
-    c, si = sp.cos(s.theta), sp.sin(s.theta)
+    c, si = sp.cos(sym.theta), sp.sin(sym.theta)
     return sp.Matrix([[c, 0], [si, 0], [0, 1]])
 
 
@@ -57,10 +57,10 @@ def lagrangian_inertia() -> tuple[sp.Matrix, sp.Matrix, sp.Expr]:
     C is built from the Christoffel symbols of M, the choice that makes M' - 2C skew-symmetric.
     Returns (M, C, T) with T the kinetic energy in q, q'.
     """
-    th = s.theta
-    xc_dot = qd[0] - s.d * sp.sin(th) * qd[2]
-    yc_dot = qd[1] + s.d * sp.cos(th) * qd[2]
-    kinetic = sp.Rational(1, 2) * s.m_c * (xc_dot**2 + yc_dot**2) + sp.Rational(1, 2) * s.I_w * qd[2] ** 2
+    th = sym.theta
+    xc_dot = qd[0] - sym.d * sp.sin(th) * qd[2]
+    yc_dot = qd[1] + sym.d * sp.cos(th) * qd[2]
+    kinetic = sp.Rational(1, 2) * sym.m_c * (xc_dot**2 + yc_dot**2) + sp.Rational(1, 2) * sym.I_w * qd[2] ** 2
     M = sp.hessian(kinetic, list(qd)).applyfunc(sp.simplify)
     n = 3
     C = sp.zeros(n, n)
@@ -91,30 +91,30 @@ def wheel_geometry() -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
     A: the lateral velocity of O_p is zero. B: the generalised force of the wheel torques by virtual
     work, B = (d phi'/d q')^T. J: q' = J phi' from (1)-(4) and (8).
     """
-    th = s.theta
+    th = sym.theta
     heading = qd[0] * sp.cos(th) + qd[1] * sp.sin(th)
     lateral = -qd[0] * sp.sin(th) + qd[1] * sp.cos(th)
     A = sp.Matrix([lateral]).jacobian(qd)
     # the left wheel sits at +b along the body y axis, the right wheel at -b
-    phid = sp.Matrix([heading - s.b * qd[2], heading + s.b * qd[2]]) / s.r_w
+    phid = sp.Matrix([heading - sym.b * qd[2], heading + sym.b * qd[2]]) / sym.r_w
     B = phid.jacobian(qd).T
     pl, pr = sp.symbols("phidot_L phidot_R", real=True)
-    v_of_phi = s.r_w * (pr + pl) / 2  # (1)-(3)
-    w_of_phi = s.r_w * (pr - pl) / (2 * s.b)  # (1), (2), (4)
+    v_of_phi = sym.r_w * (pr + pl) / 2  # (1)-(3)
+    w_of_phi = sym.r_w * (pr - pl) / (2 * sym.b)  # (1), (2), (4)
     J = (selection_matrix() * sp.Matrix([v_of_phi, w_of_phi])).jacobian(sp.Matrix([pl, pr]))
     return A, B, J
 
 
 def printed_matrices() -> dict[str, sp.Matrix]:
     """(67)-(73) exactly as printed (m_w read as m_c, the only mass of Table 1)."""
-    th, m, dd = s.theta, s.m_c, s.d
+    th, m, dd = sym.theta, sym.m_c, sym.d
     c, si = sp.cos(th), sp.sin(th)
     return {
-        "M": sp.Matrix([[m, 0, -m * dd * si], [0, m, m * dd * si], [-m * dd * si, m * dd * si, s.I_w]]),
+        "M": sp.Matrix([[m, 0, -m * dd * si], [0, m, m * dd * si], [-m * dd * si, m * dd * si, sym.I_w]]),
         "C": sp.Matrix([[0, 0, -m * dd * qd[2] * c], [0, 0, m * dd * qd[2] * c], [0, 0, 0]]),
-        "B": sp.Matrix([[c, c], [si, si], [-s.b, s.b]]) / s.r_w,
+        "B": sp.Matrix([[c, c], [si, si], [-sym.b, sym.b]]) / sym.r_w,
         "A": sp.Matrix([[-si, c, 0]]),
-        "J": s.r_w / 2 * sp.Matrix([[c, c], [si, si], [1 / s.b, -1 / s.b]]),
+        "J": sym.r_w / 2 * sp.Matrix([[c, c], [si, si], [1 / sym.b, -1 / sym.b]]),
     }
 
 
@@ -125,7 +125,7 @@ F_sym = sp.Matrix(sp.symbols("F_x F_y F_theta", real=True))
 
 def heading_vector() -> sp.Matrix:
     """The unit vector along the robot's heading, in the world frame."""
-    return sp.Matrix([sp.cos(s.theta), sp.sin(s.theta), 0])
+    return sp.Matrix([sp.cos(sym.theta), sp.sin(sym.theta), 0])
 
 
 def along_heading(rates: sp.Matrix) -> sp.Expr:
@@ -139,8 +139,8 @@ def friction_terms(rates: sp.Matrix) -> dict[str, sp.Matrix]:
     F of (27) is their sum. Each term gets its own dissipation row (F_k . q' >= 0) in
     VERIFICATION.md; a new resistive force of the model is one more entry here."""
     return {
-        "viscous friction f_v q' of (70)": s.f_v * rates,
-        "Coulomb friction f_c sgn(q') of (70)": rates.applyfunc(lambda r: s.f_c * smooth_sign(r, s.eps_f)),
+        "viscous friction f_v q' of (70)": sym.f_v * rates,
+        "Coulomb friction f_c sgn(q') of (70)": rates.applyfunc(lambda r: sym.f_c * smooth_sign(r, sym.eps_f)),
     }
 
 
@@ -229,41 +229,41 @@ def _reduce(var: Variant) -> Reduced:
     JpS_dot = (ddt(Jp, q, qdot_adm) * S + Jp * Sdot).applyfunc(sp.simplify)
     C = var.C.subs(sub)
     F = F_sym
-    hdd = sp.Matrix([s.vd, s.wd])
+    hdd = sp.Matrix([sym.vd, sym.wd])
     # the constraint force enters (31) as B-dagger A^T lambda; simplify it on its own so that its
     # elimination is exact (and checked) rather than hidden in the big expression
     constraint_term = (Bp * var.A.T).applyfunc(sp.simplify) * LAMBDA
     tau_R = Bp * (var.M * S * hdd + (var.M * Sdot + C * S) * hdot + F + tau_d) + constraint_term  # (31)
-    inv_rg, Jm, Bm = 1 / s.r_g, s.J_m, s.B_m
-    motor_left = Jm * inv_rg * Jp * S * hdd + (Jm * inv_rg * JpS_dot + Bm * inv_rg * Jp * S) * hdot + s.r_g * tau_R
+    inv_rg, Jm, Bm = 1 / sym.r_g, sym.J_m, sym.B_m
+    motor_left = Jm * inv_rg * Jp * S * hdd + (Jm * inv_rg * JpS_dot + Bm * inv_rg * Jp * S) * hdot + sym.r_g * tau_R
     # (32): motor_left = K_m I; it is linear in h''
     D = motor_left.jacobian(hdd).applyfunc(sp.expand)
-    rhs = (s.K_m * current - motor_left.subs({s.vd: 0, s.wd: 0})).applyfunc(sp.expand)
+    rhs = (sym.K_m * current - motor_left.subs({sym.vd: 0, sym.wd: 0})).applyfunc(sp.expand)
     # the 2x2 inverse by its adjugate: exact, and cheap for SymPy (no simplification needed)
     hddot = D.adjugate() * rhs / D.det()
-    idot = (voltage - s.R_m * current - s.K_b * inv_rg * Jp * S * hdot - tau_v) / s.L_m  # (33)
+    idot = (voltage - sym.R_m * current - sym.K_b * inv_rg * Jp * S * hdot - tau_v) / sym.L_m  # (33)
     return Reduced(S, Sdot, Bp, Jp, JpS_dot, var.M, C, F, constraint_term, tau_R, rhs, D, hddot, idot)
 
 
 def plant_rhs(red: Reduced) -> sp.Matrix:
     """x' for the plant state [x, y, theta, h1, v, w, i1, i2]."""
     qdot = red.S * hdot
-    return sp.Matrix([*qdot, s.v, *red.hddot, *red.idot])
+    return sp.Matrix([*qdot, sym.v, *red.hddot, *red.idot])
 
 
 def inverse_dynamics(red: Reduced) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
     """(U, I, phi') that a motion (theta, h', h'') needs, undisturbed: I from (31)-(32), U from
     (33) with L I' left out (L/R is under a millisecond), phi' = J-dagger S h' (wheel speeds)."""
-    hdd = sp.Matrix([s.vd, s.wd])
+    hdd = sp.Matrix([sym.vd, sym.wd])
     motor_left = (
-        s.J_m / s.r_g * red.Jp * red.S * hdd
-        + (s.J_m / s.r_g * red.JpS_dot + s.B_m / s.r_g * red.Jp * red.S) * hdot
-        + s.r_g * red.tau_R.subs(LAMBDA, 0)
+        sym.J_m / sym.r_g * red.Jp * red.S * hdd
+        + (sym.J_m / sym.r_g * red.JpS_dot + sym.B_m / sym.r_g * red.Jp * red.S) * hdot
+        + sym.r_g * red.tau_R.subs(LAMBDA, 0)
     )
     undisturbed = {**dict(zip(tau_d, [0, 0, 0])), **friction_substitution()}
-    current = (motor_left / s.K_m).subs(undisturbed)
+    current = (motor_left / sym.K_m).subs(undisturbed)
     phidot = red.Jp * red.S * hdot
-    U = s.R_m * current + s.K_b / s.r_g * phidot
+    U = sym.R_m * current + sym.K_b / sym.r_g * phidot
     return U, current, phidot
 
 
@@ -271,26 +271,26 @@ def lumped_H_derived(red: Reduced) -> sp.Matrix:
     """H of (34) derived: eliminate tau_R (31) and I (32) from (33), H := U - h''.
 
     Stated with h'' and I' as free symbols, like the printed (35)."""
-    hdd = sp.Matrix([s.vd, s.wd])
-    idt = sp.Matrix([s.di1, s.di2])
+    hdd = sp.Matrix([sym.vd, sym.wd])
+    idt = sp.Matrix([sym.di1, sym.di2])
     motor_left = (
-        s.J_m / s.r_g * red.Jp * red.S * hdd
-        + (s.J_m / s.r_g * red.JpS_dot + s.B_m / s.r_g * red.Jp * red.S) * hdot
-        + s.r_g * red.tau_R
+        sym.J_m / sym.r_g * red.Jp * red.S * hdd
+        + (sym.J_m / sym.r_g * red.JpS_dot + sym.B_m / sym.r_g * red.Jp * red.S) * hdot
+        + sym.r_g * red.tau_R
     )
-    I_of = motor_left / s.K_m  # (32) solved for I
-    U_of = s.L_m * idt + s.R_m * I_of + s.K_b / s.r_g * red.Jp * red.S * hdot + tau_v  # (33)
+    I_of = motor_left / sym.K_m  # (32) solved for I
+    U_of = sym.L_m * idt + sym.R_m * I_of + sym.K_b / sym.r_g * red.Jp * red.S * hdot + tau_v  # (33)
     return (U_of - hdd).applyfunc(sp.expand)
 
 
 def lumped_H_printed(red: Reduced) -> sp.Matrix:
     """H exactly as printed in (35) (identity of the right size; the paper says 3x3)."""
-    hdd = sp.Matrix([s.vd, s.wd])
-    idt = sp.Matrix([s.di1, s.di2])
-    Jm, Bm, rg, RK = s.J_m, s.B_m, s.r_g, s.R_m / s.K_m
+    hdd = sp.Matrix([sym.vd, sym.wd])
+    idt = sp.Matrix([sym.di1, sym.di2])
+    Jm, Bm, rg, RK = sym.J_m, sym.B_m, sym.r_g, sym.R_m / sym.K_m
     JpS = red.Jp * red.S
     term_v = RK * (Jm / rg * red.JpS_dot + Bm / rg * JpS + rg * red.Bp * (red.M * red.Sdot + red.C * red.S))
-    term_emf = s.K_b / rg * JpS  # printed as multiplying h'' -- kept as printed
+    term_emf = sym.K_b / rg * JpS  # printed as multiplying h'' -- kept as printed
     term_a = RK * (Jm / rg * JpS + rg * red.Bp * red.M * red.S) - sp.eye(2)
-    rest = RK * rg * (red.constraint_term + red.Bp * (red.F + tau_d)) + s.L_m * idt + tau_v
+    rest = RK * rg * (red.constraint_term + red.Bp * (red.F + tau_d)) + sym.L_m * idt + tau_v
     return (term_v * hdot + term_emf * hdd + term_a * hdd + rest).applyfunc(sp.expand)

@@ -14,7 +14,7 @@ from functools import cache
 
 import sympy as sp
 
-from derive import symbols as s
+from derive import symbols as sym
 from derive.parameters import symbol
 
 D_NAMES = ("xdot_p", "ydot_p", "xddot_p", "yddot_p", "xdddot_p", "ydddot_p")
@@ -26,14 +26,14 @@ A, B, Omega = symbol("A"), symbol("B"), symbol("Omega")
 @cache
 def _speeds_in_D() -> sp.ImmutableMatrix:
     """[v, w, v', w'] derived from x(t), y(t), written in the path derivatives D_DATA (derived once)."""
-    X, Y = sp.Function("x_p")(s.t), sp.Function("y_p")(s.t)
-    derivs = [X.diff(s.t, k) for k in (1, 2, 3)] + [Y.diff(s.t, k) for k in (1, 2, 3)]
+    X, Y = sp.Function("x_p")(sym.t), sp.Function("y_p")(sym.t)
+    derivs = [X.diff(sym.t, k) for k in (1, 2, 3)] + [Y.diff(sym.t, k) for k in (1, 2, 3)]
     order = (0, 3, 1, 4, 2, 5)  # D order: first, then second, then third derivatives of x and y
     to_D = {derivs[order[i]]: sym for i, sym in enumerate(D_DATA)}
-    xd, yd = X.diff(s.t), Y.diff(s.t)
+    xd, yd = X.diff(sym.t), Y.diff(sym.t)
     v = sp.sqrt(xd**2 + yd**2)
-    w = (xd * Y.diff(s.t, 2) - yd * X.diff(s.t, 2)) / (xd**2 + yd**2)
-    out = sp.Matrix([v, w, v.diff(s.t), w.diff(s.t)])
+    w = (xd * Y.diff(sym.t, 2) - yd * X.diff(sym.t, 2)) / (xd**2 + yd**2)
+    out = sp.Matrix([v, w, v.diff(sym.t), w.diff(sym.t)])
     # replace the highest derivatives first, so that x'' is not read as (x')'
     for k in (3, 2, 1):
         out = out.subs({d: sym for d, sym in to_D.items() if d.derivative_count == k})
@@ -48,12 +48,12 @@ def path_speeds(D: sp.Matrix | None = None) -> sp.Matrix:
 
 def lemniscate() -> sp.Matrix:
     """[x(t) - cx, y(t) - cy] of the figure-eight (Gerono): x = cx + A sin(W t), y = cy + B sin(W t) cos(W t)."""
-    return sp.Matrix([A * sp.sin(Omega * s.t), B * sp.sin(Omega * s.t) * sp.cos(Omega * s.t)])
+    return sp.Matrix([A * sp.sin(Omega * sym.t), B * sp.sin(Omega * sym.t) * sp.cos(Omega * sym.t)])
 
 
 def lemniscate_derivatives() -> sp.Matrix:
     p = lemniscate()
-    return sp.Matrix([p[i].diff(s.t, k) for k in (1, 2, 3) for i in (0, 1)])
+    return sp.Matrix([p[i].diff(sym.t, k) for k in (1, 2, 3) for i in (0, 1)])
 
 
 @cache
@@ -61,7 +61,7 @@ def reference_values() -> sp.ImmutableMatrix:
     """[v_ref, w_ref, v_ref', w_ref'] at time t: the constant speeds unless path_on, else the path's."""
     D = lemniscate_derivatives() + D_DATA  # A = B = 0 for data shapes, D_DATA = 0 for the figure-eight
     path = path_speeds(D)
-    const = sp.Matrix([s.v_const, s.w_const, 0, 0])
+    const = sp.Matrix([sym.v_const, sym.w_const, 0, 0])
     return sp.ImmutableMatrix(
         [sp.Piecewise((pv, path_on > sp.Rational(1, 2)), (cv, True)) for pv, cv in zip(path, const)]
     )
@@ -70,9 +70,9 @@ def reference_values() -> sp.ImmutableMatrix:
 def bindings() -> dict[sp.Symbol, sp.Expr]:
     """v_ref, w_ref, v_ref', w_ref' -> their values at t: bound on emission (never substituted into
     the SymPy loop, whose other Piecewise conditions would multiply)."""
-    return dict(zip(s.REF_VALUES, reference_values()))
+    return dict(zip(sym.REF_VALUES, reference_values()))
 
 
 def free_symbols() -> set[sp.Symbol]:
     """The parameters the reference values depend on."""
-    return set().union(*(e.free_symbols for e in reference_values())) - {s.t, *D_DATA}
+    return set().union(*(e.free_symbols for e in reference_values())) - {sym.t, *D_DATA}

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from derive import symbols as s
+from derive import symbols as sym
 from derive.parameters import MAX_TAYLOR_ORDER, symbols
 
 # Largest Taylor orders emitted. The orders m1, m2, m3 actually used are runtime inputs: a mask
@@ -63,20 +63,20 @@ def channel(i: int) -> Channel:
         theta_hat=sp.Matrix(sp.symbols(f"thetahat{i}_0:{n}", real=True)),
         theta=sp.Matrix(sp.symbols(f"Theta{i}_0:{n}", real=True)),
         mask=MASK,
-        k1=s.k1[i - 1],
-        k2=s.k2[i - 1],
-        k3=s.k3[i - 1],
-        gamma=s.gam[i - 1],
-        rho=s.rho[i - 1],
-        e0=s.e0[i - 1],
-        de0=s.de0[i - 1],
+        k1=sym.k1[i - 1],
+        k2=sym.k2[i - 1],
+        k3=sym.k3[i - 1],
+        gamma=sym.gam[i - 1],
+        rho=sym.rho[i - 1],
+        e0=sym.e0[i - 1],
+        de0=sym.de0[i - 1],
     )
 
 
 def regressor(c: Channel) -> sp.Matrix:
     """Y_i of (43), masked to the orders in use. The integral of (e - e0) is z1 - e0 t."""
     m1, m2, m3 = MAX_ORDERS
-    integ, err, rate = c.z1 - c.e0 * s.t, c.z2 - c.e0, c.z3 - c.de0
+    integ, err, rate = c.z1 - c.e0 * sym.t, c.z2 - c.e0, c.z3 - c.de0
     entries = [sp.Integer(1)]
     entries += [integ**p for p in range(1, m1 + 1)]
     entries += [err**p for p in range(1, m2 + 1)]
@@ -88,7 +88,7 @@ def taylor_sum(c: Channel) -> tuple[sp.Expr, sp.Matrix]:
     """(41) written as a sum with Taylor coefficients a_p / p!, and the coefficients that make it
     equal Theta^T Y (42): returns (sum, the Theta that (42) implies)."""
     m1, m2, m3 = MAX_ORDERS
-    integ, err, rate = c.z1 - c.e0 * s.t, c.z2 - c.e0, c.z3 - c.de0
+    integ, err, rate = c.z1 - c.e0 * sym.t, c.z2 - c.e0, c.z3 - c.de0
     a = sp.symbols(f"a{c.i}_0:{m1 + 1}")
     bb = sp.symbols(f"b{c.i}_1:{m2 + 1}")
     cc = sp.symbols(f"c{c.i}_1:{m3 + 1}")

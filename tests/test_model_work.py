@@ -75,7 +75,7 @@ def test_readme_worked_example_adds_rolling_resistance_end_to_end(tmp_path):
     (root / "derive" / "parameters.py").write_text(src.replace(anchor, anchor + param_line))
     _edit(
         root / "derive" / "plant.py",
-        '"Coulomb friction f_c sgn(q\') of (70)": rates.applyfunc(lambda r: s.f_c * smooth_sign(r, s.eps_f)),\n',
+        '"Coulomb friction f_c sgn(q\') of (70)": rates.applyfunc(lambda r: sym.f_c * smooth_sign(r, sym.eps_f)),\n',
         term_line,
     )
     proc = _derive(root, tmp_path)
@@ -125,7 +125,7 @@ MUTATIONS = {
     ),
     "back-EMF dropped from the plant": (
         "derive/plant.py",
-        " - s.K_b * inv_rg * Jp * S * hdot",
+        " - sym.K_b * inv_rg * Jp * S * hdot",
         "",
         "[derived plant] power balance",
     ),
@@ -154,8 +154,8 @@ def test_an_undeclared_symbol_is_one_line_naming_it_and_the_function(tmp_path):
     root = _copy(tmp_path)
     _edit(
         root / "derive" / "plant.py",
-        '"viscous friction f_v q\' of (70)": s.f_v * rates,',
-        '"viscous friction f_v q\' of (70)": s.f_v * rates + sp.Symbol("c_xx") * rates,',
+        '"viscous friction f_v q\' of (70)": sym.f_v * rates,',
+        '"viscous friction f_v q\' of (70)": sym.f_v * rates + sp.Symbol("c_xx") * rates,',
         after=False,
     )
     proc = _derive(root, tmp_path)

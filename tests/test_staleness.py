@@ -30,7 +30,7 @@ def test_check_names_stale_files_after_an_unregenerated_edit(tmp_path):
     root = _copy_tree(tmp_path)
     plant = root / "derive" / "plant.py"
     src = plant.read_text()
-    edited = src.replace("s.f_v * rates,", "s.f_v * rates + s.f_v * rates.applyfunc(lambda r: r**3),")
+    edited = src.replace("sym.f_v * rates,", "sym.f_v * rates + sym.f_v * rates.applyfunc(lambda r: r**3),")
     assert edited != src
     plant.write_text(edited)
     proc = _derive_check(root)
