@@ -12,8 +12,8 @@ import wmrsab
 mujoco = pytest.importorskip("mujoco")
 
 from wmrsab.mujoco import sim as mujoco_sim
+from wmrsab.mujoco.checks import open_loop_check
 from wmrsab.mujoco.model import mjcf
-from wmrsab.mujoco.report import open_loop_check
 
 
 @pytest.mark.parametrize("robot", [{}, {"m_c": 40.0, "I_w": 6.0, "d": 0.1, "b": 0.2, "r_w": 0.1}])

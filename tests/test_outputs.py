@@ -359,8 +359,8 @@ def test_the_heat_map_index_comes_from_the_spec_and_marks_U_max(drawn, tmp_path)
 
 def test_mujoco_slip_has_one_definition_and_a_diverged_run_is_flagged_on_every_figure(drawn, tmp_path):
     pytest.importorskip("mujoco")
-    from wmrsab.mujoco.report import write_run
     from wmrsab.mujoco.sim import run
+    from wmrsab.report.output import write_run
 
     # the far start that slips and diverges at about 2.7 s
     r = run(wmrsab.paper_scenario(ic=(4.0, -3.0, math.pi / 2), simulation={"T": 5.0}))

@@ -158,13 +158,12 @@ def cmd_simulate(args) -> int:
     out = Path(args.out)
     _check_out(out)
     if args.plant == "mujoco":
-        from wmrsab.mujoco.report import write_run as write_mujoco
         from wmrsab.mujoco.sim import run
 
         _warn_if_infeasible(sc)
         _say_reference(sc)
         mj = run(sc)
-        write_mujoco(mj, out)
+        write_run(mj, out)
         _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, MuJoCo plant", {"proposed": mj.indices})
         _say_actuators(mj)
         _say_turns(mj)
@@ -196,7 +195,7 @@ def cmd_compare(args) -> int:
     import numpy as np
 
     from wmrsab.compare import compare
-    from wmrsab.compare import report as compare_report
+    from wmrsab.report import comparison as comparison_report
     from wmrsab.scenario import is_paper_setup
 
     sc = _scenario(args)
@@ -216,7 +215,7 @@ def cmd_compare(args) -> int:
     tick = None if args.json else (lambda what: print(f"running {what} ...", file=sys.stderr))
     c = compare(sc, progress=tick)
     if out is not None:
-        compare_report.write(c, out)
+        comparison_report.write(c, out)
     from wmrsab.report.paper_check import PRINTED, ratios
 
     t, status = c.tables(), c.statuses()

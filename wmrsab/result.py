@@ -171,8 +171,8 @@ class Result:
         from wmrsab.report import plots
 
         out = Path(out)
-        if "H_hat1" in self.columns:
-            return plots.figures(self, out)  # titled by the plant variant, as `wmrsab simulate` draws them
+        if "H_hat1" in self.columns or self.engine == "mujoco":
+            return plots.figures(self, out)  # as `wmrsab simulate` draws them
         return plots.paper_figures(self, out, plant=f"{self.plant} plant")
 
 

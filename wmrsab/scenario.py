@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import sys
 import tomllib
+from collections.abc import Container
 from dataclasses import asdict, field, fields, make_dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -344,6 +345,14 @@ def non_default(sc: Any, sections: tuple[str, ...]) -> list[tuple[str, Any]]:
             if value != _default(e):
                 out.append((f"{e['section']}.{e['key']}", value))
     return out
+
+
+def refuse_unmodelled_keys(sc: Any, sections: tuple[str, ...], modelled: Container[str], backend: str) -> None:
+    """A back end's refusal of what it does not model: a key of these sections outside `modelled`,
+    set to a non-default value, is one ScenarioError line naming it and the back end (never ignored)."""
+    for name, value in non_default(sc, sections):
+        if name not in modelled:
+            raise ScenarioError(f"{name} = {value}: not modelled by {backend}")
 
 
 def follows_paper_reference(sc: Any) -> bool:

@@ -21,7 +21,7 @@ from wmrsab.parameters import parameter_vector
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference
 from wmrsab.result import INDEX_NAMES, Result, Status, from_arrays, indices_from_states, relative_change
-from wmrsab.scenario import _SECTION_TYPES, Scenario, entries, with_changes
+from wmrsab.scenario import _SECTION_TYPES, Scenario, entries, refuse_unmodelled_keys, with_changes
 from wmrsab.simulate import simulate
 
 ASGRC_START = (1.0, -1.0, math.pi / 2)
@@ -40,15 +40,15 @@ def refuse_unmodelled(kind: str, sc: Scenario) -> None:
     by design (generated/model.json: not_modelled)."""
     loop = load_model().comparison_loops[kind]
     inputs, skip = set(loop["params"]), set(loop["not_modelled"])
-    for e in entries():
-        if e["section"] not in ("robot", "disturbance") or e["kind"] != "param":
-            continue
-        name = f"{e['section']}.{e['key']}"
-        if name in skip or f"{e['section']}.*" in skip or set(e["symbols"]) <= inputs:
-            continue
-        value = getattr(getattr(sc, e["section"]), e["key"])
-        if value != (tuple(e["default"]) if isinstance(e["default"], list) else e["default"]):
-            raise ScenarioError(f"{name} = {value}: not modelled by the torque-input comparison plant ({kind})")
+    sections = ("robot", "disturbance")
+    modelled = {
+        f"{e['section']}.{e['key']}"
+        for e in entries()
+        if e["section"] in sections
+        and (e["kind"] != "param" or f"{e['section']}.{e['key']}" in skip or f"{e['section']}.*" in skip
+             or set(e["symbols"]) <= inputs)
+    }  # fmt: skip
+    refuse_unmodelled_keys(sc, sections, modelled, f"the torque-input comparison plant ({kind})")
 
 
 def _params(kind: str, sc: Scenario, gains: Any) -> np.ndarray:

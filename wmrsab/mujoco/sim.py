@@ -63,12 +63,11 @@ IMPLEMENTS = frozenset(
 
 
 def refuse_unmodelled(sc: Scenario) -> None:
+    """The keys this plant does not model, and the analytic plant's settings, refused in one line."""
     from wmrsab.errors import ScenarioError
-    from wmrsab.scenario import non_default
+    from wmrsab.scenario import non_default, refuse_unmodelled_keys
 
-    for name, value in non_default(sc, ("robot", "motor", "disturbance")):
-        if name not in IMPLEMENTS:
-            raise ScenarioError(f"{name} = {value}: not modelled by the MuJoCo plant (--plant mujoco)")
+    refuse_unmodelled_keys(sc, ("robot", "motor", "disturbance"), IMPLEMENTS, "the MuJoCo plant (--plant mujoco)")
     if sc.simulation.variant != "derived":
         raise ScenarioError("simulation.variant: the MuJoCo plant is the derived (physical) robot only")
     from wmrsab.scenario import STEP_KEYS

@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from wmrsab._runtime.generated import load_model
-from wmrsab.compare import report as compare_report
 from wmrsab.compare.runs import compare
+from wmrsab.report import comparison as comparison_report
 from wmrsab.report import paper_check, plots, robustness, trajectories, tuning
 from wmrsab.report.output import index_cell, index_table, run_summary, write_run
 from wmrsab.result import Result, relative_change
@@ -50,7 +50,7 @@ def _mujoco_section(out: Path, base: Scenario) -> str:
     from wmrsab.mujoco.sim import MujocoUnavailable
 
     try:
-        from wmrsab.mujoco import report as mujoco_report
+        from wmrsab.report import mujoco as mujoco_report
 
         return mujoco_report.section(out, base)
     except MujocoUnavailable as exc:
@@ -134,7 +134,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
     runs = _run_all(out, with_changes(Scenario(), {"simulation": {"variant": variant}}), variant)
     sections = [
         _title_section(runs), _paper_section(runs), _main_section(runs), _starts_section(runs),
-        _stability_section(runs), runs.within, compare_report.section(runs.comparison, "compare"), runs.beyond,
+        _stability_section(runs), runs.within, comparison_report.section(runs.comparison, "compare"), runs.beyond,
         runs.robust, runs.three_d, _convergence_section(runs), _settings_section(runs),
     ]  # fmt: skip
     text = "\n".join(sections)
@@ -193,7 +193,7 @@ def _run_all(out: Path, base: Any, variant: str) -> Runs:
 
         phase("comparisons: ASMDAC, ASGRC")
         comparison = compare(base)
-        compare_report.write(comparison, out / "compare")
+        comparison_report.write(comparison, out / "compare")
         bar.advance(job)
 
         phase("saturation on: main and six starts")

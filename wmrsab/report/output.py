@@ -58,6 +58,16 @@ def column_docs(names: list[str]) -> dict[str, dict[str, str]]:
 
 
 def run_summary(r: Result) -> dict:
+    """indices.json of one run of either plant (what `Result.load` reads back)."""
+    indices = {k: (None if not np.isfinite(v) else v) for k, v in r.indices.items()}
+    diverged = {"t_diverged": r.extra["t_diverged"]} if "t_diverged" in r.extra else {}
+    if r.engine == "mujoco":
+        return {
+            "plant": "mujoco", "status": r.status, "message": r.message, "initial_q": list(r.scenario.initial.q),
+            "indices": indices, "control_period": r.extra["control_period"],
+            "max_slip_ratio": r.extra["max_slip_ratio"], **diverged, "actuators": r.actuators(),
+            "mujoco": r.extra["mujoco"],
+        }  # fmt: skip
     from wmrsab.reference import feasibility
 
     return {
@@ -67,8 +77,8 @@ def run_summary(r: Result) -> dict:
         "engine": r.engine,
         "variant": r.scenario.simulation.variant,
         "initial_q": list(r.scenario.initial.q),
-        "indices": {k: (None if not np.isfinite(v) else v) for k, v in r.indices.items()},
-        **({"t_diverged": r.extra["t_diverged"]} if "t_diverged" in r.extra else {}),
+        "indices": indices,
+        **diverged,
         "diagnostics": r.diagnostics(),
     }
 

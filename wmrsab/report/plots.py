@@ -301,8 +301,22 @@ def paper_figures(r: Run, out: Path, prefix: str = "", plant: str = "") -> list[
     return files
 
 
+def slip_figure(r: Result, path: Path) -> Path:
+    """The MuJoCo plant's wheel slip ratio, with the level the report flags."""
+    from wmrsab.mujoco import SLIP_FLAG
+
+    return _series(
+        r, ["slip_ratio"], ["wheel slip ratio (-)"], path,
+        "Wheel slip ratio |r_w φ' - v| / |v| (largest per sample) — MuJoCo plant",
+        hlines=(SLIP_FLAG,), hline_label=f"ratio {SLIP_FLAG:g} (flagged in the report)",
+        line_label="slip ratio", robust=True,
+    )  # fmt: skip
+
+
 def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Path]:
-    """Figs 4-7 analogues and the diagnostics of one run."""
+    """Figs 4-7 analogues and the diagnostics of one run (of the MuJoCo plant: and its slip)."""
+    if r.engine == "mujoco":
+        return [*paper_figures(r, out, prefix, "MuJoCo plant"), slip_figure(r, out / f"{prefix}slip.png")]
     plant = plant or f"{r.scenario.simulation.variant} plant"
     files = paper_figures(r, out, prefix, plant)
     files.append(

@@ -1,59 +1,23 @@
-"""The MuJoCo plant in the CLI and in the report (the paper's Fig 10 test, done with MuJoCo)."""
+"""The report section of the MuJoCo plant: the paper's Fig 10 test, done with MuJoCo."""
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from wmrsab.mujoco import SLIP_FLAG
+from wmrsab.mujoco.checks import open_loop_check
 from wmrsab.mujoco.sim import CONTROL_PERIOD, run
 from wmrsab.report import plots
-from wmrsab.report.output import write_columns
-from wmrsab.result import INDEX_NAMES, Result, actuator_summary
-from wmrsab.scenario import Scenario, undisturbed, with_changes
+from wmrsab.report.output import write_run
+from wmrsab.result import INDEX_NAMES
+from wmrsab.scenario import Scenario, with_changes
 from wmrsab.simulate import simulate
 
 FIG10_STARTS = ((-2.0, 5.0, 7 * math.pi / 4), (4.0, -3.0, math.pi / 2), (-3.0, -4.0, math.pi / 4), (5.0, 1.0, math.pi))
 FRAME_TIMES = (0.0, 5.0, 10.0, 20.0, 40.0, 100.0)
-SLIP_FLAG = 0.10  # a slip ratio above this is flagged in the report
-
-
-def summary(r: Result) -> dict:
-    return {
-        "plant": "mujoco",
-        "status": r.status,
-        "message": r.message,
-        "initial_q": list(r.scenario.initial.q),
-        "indices": {k: (None if not np.isfinite(v) else v) for k, v in r.indices.items()},
-        "control_period": r.extra["control_period"],
-        "max_slip_ratio": r.extra["max_slip_ratio"],
-        **({"t_diverged": r.extra["t_diverged"]} if "t_diverged" in r.extra else {}),
-        "actuators": actuator_summary(
-            r.t,
-            np.c_[r["U1_raw"], r["U2_raw"]],
-            np.c_[r["U1"], r["U2"]],
-            np.c_[r["i1"], r["i2"]],
-            r.scenario.motor.U_max,
-        ),
-        "mujoco": r.extra["mujoco"],
-    }
-
-
-def write_run(r: Result, out: Path) -> list[Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "indices.json").write_text(json.dumps(summary(r), indent=1) + "\n")
-    (out / "scenario.json").write_text(json.dumps(r.scenario.to_dict(), indent=1) + "\n")
-    write_columns(r.to_columns(), out / "series.csv")
-    slip = plots._series(
-        r, ["slip_ratio"], ["wheel slip ratio (-)"], out / "slip.png",
-        "Wheel slip ratio |r_w φ' - v| / |v| (largest per sample) — MuJoCo plant",
-        hlines=(SLIP_FLAG,), hline_label=f"ratio {SLIP_FLAG:g} (flagged in the report)",
-        line_label="slip ratio", robust=True,
-    )  # fmt: skip
-    return [out / "indices.json", out / "scenario.json", out / "series.csv",
-            *plots.paper_figures(r, out, plant="MuJoCo plant"), slip]  # fmt: skip
 
 
 def contact_sheet(frames: list[Path], times: tuple[float, ...], path: Path) -> Path:
@@ -67,15 +31,6 @@ def contact_sheet(frames: list[Path], times: tuple[float, ...], path: Path) -> P
         ax.set_title(f"t = {t:g} s", fontsize=9)
     fig.suptitle("MuJoCo plant, main start, fixed camera: red discs = reference path, blue dots = robot trail")
     return plots._save(fig, path)
-
-
-def open_loop_check(base: Scenario, volts: float = 5.0) -> dict[str, float]:
-    """Equal constant voltages, no friction or disturbance: steady speed on both plants."""
-    calm = with_changes(undisturbed(base), {"robot": {"f_v": 0.0, "f_c": 0.0}, "simulation": {"T": 3.0}})
-    mj = run(calm, open_loop=(volts, volts))
-    m = calm.motor
-    closed_form = calm.robot.r_w * m.K_m * volts * m.r_g / (m.R_m * m.B_m + m.K_m * m.K_b)
-    return {"volts": volts, "mujoco_v": float(mj["v"][-1]), "analytic_v": closed_form}
 
 
 def section(out: Path, base: Scenario) -> str:
@@ -121,10 +76,7 @@ def section(out: Path, base: Scenario) -> str:
         for name, r in (("MuJoCo", mj), ("analytic", an)):
             idx = r.indices
             fe = float(np.hypot(r["e_p1"][-1], r["e_p2"][-1]))
-            act = actuator_summary(
-                r.t, np.c_[r["U1_raw"], r["U2_raw"]], np.c_[r["U1"], r["U2"]], np.c_[r["i1"], r["i2"]],
-                base.motor.U_max,
-            )  # fmt: skip
+            act = r.actuators()
             ratio = mj.extra["max_slip_ratio"]
             slip = (
                 (f"**{ratio:.3g} (> 10 %)**" if ratio > SLIP_FLAG else f"{ratio:.3g}")
