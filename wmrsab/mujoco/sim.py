@@ -151,6 +151,124 @@ def _yaw(quat: np.ndarray) -> float:
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+SERIES = (
+    "t", "x", "y", "theta", "x_ref", "y_ref", "theta_ref", "e_p1", "e_p2", "e_p3", "e1", "e2", "edot1", "edot2",
+    "U1", "U2", "U1_raw", "U2_raw", "i1", "i2", "v", "w", "h1", "slip_ratio",
+)  # fmt: skip
+
+
+class _Plant:
+    """MuJoCo's robot with the two DC motors beside it, and what the controller measures of it."""
+
+    def __init__(self, mujoco, sc: Scenario, sub: int) -> None:
+        from wmrsab.mujoco.model import TIMESTEP, mjcf
+
+        self.mujoco, self.sub, self.dt = mujoco, sub, TIMESTEP
+        self.m = mujoco.MjModel.from_xml_string(mjcf(sc))
+        self.d = mujoco.MjData(self.m)
+        mujoco.mj_forward(self.m, self.d)  # positions of every body before the first step (frame at t = 0)
+        self.wheels = (self.m.joint("left").dofadr[0], self.m.joint("right").dofadr[0])
+        mot = sc.motor
+        self.motor, self.dist, self.r_w = mot, sc.disturbance, sc.robot.r_w
+        self.decay = math.exp(-mot.R_m / mot.L_m * TIMESTEP)
+        self.emf, self.torque_per_amp = mot.K_b / mot.r_g, mot.K_m / mot.r_g
+        self.i_arm = [0.0, 0.0]
+        self.theta_prev = self.theta = sc.initial.q[2]  # theta unwrapped
+
+    def measure(self) -> tuple[float, float, float, float, float]:
+        """x, y, theta (unwrapped), v, w of O_p."""
+        d = self.d
+        yaw = _yaw(d.qpos[3:7])
+        self.theta += (yaw - self.theta_prev + math.pi) % (2 * math.pi) - math.pi
+        self.theta_prev = yaw
+        return float(d.qpos[0]), float(d.qpos[1]), self.theta, self.forward_speed(), float(d.qvel[5])
+
+    def forward_speed(self) -> float:
+        d = self.d
+        return float(d.qvel[0] * math.cos(self.theta) + d.qvel[1] * math.sin(self.theta))
+
+    def wheel_speed(self) -> float:
+        jl, jr = self.wheels
+        return self.r_w * 0.5 * (self.d.qvel[jl] + self.d.qvel[jr])
+
+    def unstable(self) -> bool:
+        return self.d.warning[self.mujoco.mjtWarning.mjWARN_BADQACC].number > 0  # MuJoCo reset the state
+
+    def hold(self, U: np.ndarray, t: float) -> None:
+        """U (and the voltage disturbance (75)) held over one control period of MuJoCo steps."""
+        d, dist, mot = self.d, self.dist, self.motor
+        tau_v = [a + bb * math.sin(dist.w * t) for a, bb in zip(dist.a2, dist.b2)]
+        u = [float(U[0]) - tau_v[0], float(U[1]) - tau_v[1]]
+        for j in range(self.sub):
+            # armature currents exact over the step with the wheel speeds frozen
+            for n, dof in enumerate(self.wheels):
+                i_ss = (u[n] - self.emf * d.qvel[dof]) / mot.R_m
+                self.i_arm[n] = i_ss + (self.i_arm[n] - i_ss) * self.decay
+                d.ctrl[n] = self.torque_per_amp * self.i_arm[n]
+            # chassis disturbance (74) as a generalised force on the free joint: world-frame force
+            # at O_p and yaw torque (friction (70) is the joint's damping and friction loss)
+            sn = math.sin(dist.w * (t + j * self.dt))
+            d.qfrc_applied[0] = -(dist.a1[0] + dist.b1[0] * sn)
+            d.qfrc_applied[1] = -(dist.a1[1] + dist.b1[1] * sn)
+            d.qfrc_applied[5] = -(dist.a1[2] + dist.b1[2] * sn)
+            self.mujoco.mj_step(self.m, d)
+
+
+class _LawStates:
+    """The controller's own states (h_d, z1, Theta_hat), Euler at the control rate, and the
+    travelled arc h1 (trapezoidal in v)."""
+
+    def __init__(self, sc: Scenario) -> None:
+        self.h_d = np.array([0.0, sc.initial.q[2]])
+        self.z1 = np.zeros(2)
+        self.th = np.zeros(20)
+        self.h1 = 0.0
+
+    def advance(self, dt: float, hd_dot, e, th_dot, v: float, v_new: float) -> None:
+        self.h_d = self.h_d + dt * hd_dot
+        self.z1 = self.z1 + dt * e
+        self.th = self.th + dt * th_dot
+        self.h1 += 0.5 * dt * (v + v_new)
+
+
+def _steps(sim: Any, control_period: float) -> tuple[int, int, int]:
+    """MuJoCo steps per control period, control periods over T, control periods per sample."""
+    from wmrsab.mujoco.model import TIMESTEP
+
+    sub = round(control_period / TIMESTEP)
+    if sub < 1 or abs(sub * TIMESTEP - control_period) > 1e-12:
+        raise WmrsabError(f"control period {control_period} must be a multiple of the MuJoCo step {TIMESTEP}")
+    every_sample = sim.sample / control_period
+    if abs(every_sample - round(every_sample)) > 1e-9 * every_sample:
+        raise ScenarioError(
+            f"simulation.sample: the MuJoCo plant samples at multiples of its control period {control_period:g} s, "
+            f"got {sim.sample:g} s"
+        )
+    return sub, round(sim.T / control_period), round(sim.sample / control_period)
+
+
+def _controller(sc: Scenario) -> _Controller:
+    from wmrsab._runtime.generated import load_model
+    from wmrsab.parameters import parameter_values
+
+    model = load_model()
+    spec = json.loads((model.root / "model.json").read_text())
+    by_name = parameter_values(sc, model)
+    return _Controller(
+        np.array([by_name[n] for n in spec["kin_params"]]), np.array([by_name[n] for n in spec["sab_params"]])
+    )
+
+
+def _divergence(U_raw: np.ndarray, x: float, y: float, unstable: bool) -> str | None:
+    """Why the loop has diverged, or None. The demand, not the clipped voltage: with saturation on, a
+    law whose states blow up still applies only U_max (a run demanding 1.5e14 V was reported 'ok')."""
+    if unstable:
+        return "MuJoCo reported an unstable acceleration"
+    if not (np.all(np.isfinite(U_raw)) and np.max(np.abs(U_raw)) < BLOWUP_VOLTS and abs(x) < 1e3 and abs(y) < 1e3):
+        return f"|U| = {np.max(np.abs(U_raw)):.3g} V demanded"
+    return None
+
+
 def run(
     sc: Scenario,
     control_period: float = CONTROL_PERIOD,
@@ -162,48 +280,16 @@ def run(
     open_loop: constant voltages instead of the controller (for the plant-to-plant check)."""
     refuse_unmodelled(sc)
     mujoco = _mujoco()
-    from wmrsab.mujoco.model import TIMESTEP, mjcf
-    from wmrsab.parameters import parameter_values
-
-    sub = round(control_period / TIMESTEP)
-    if sub < 1 or abs(sub * TIMESTEP - control_period) > 1e-12:
-        raise WmrsabError(f"control period {control_period} must be a multiple of the MuJoCo step {TIMESTEP}")
-    from wmrsab._runtime.generated import load_model
-
-    model = load_model()
-    spec = json.loads((model.root / "model.json").read_text())
-    by_name = parameter_values(sc, model)
-    p_kin = np.array([by_name[n] for n in spec["kin_params"]])
-    p_sab = np.array([by_name[n] for n in spec["sab_params"]])
-    control = _Controller(p_kin, p_sab)
-
-    m = mujoco.MjModel.from_xml_string(mjcf(sc))
-    d = mujoco.MjData(m)
-    mujoco.mj_forward(m, d)  # positions of every body before the first step (frame at t = 0)
-    jl, jr = m.joint("left").dofadr[0], m.joint("right").dofadr[0]
-    mot, rob, dist, sim = sc.motor, sc.robot, sc.disturbance, sc.simulation
-    decay = math.exp(-mot.R_m / mot.L_m * TIMESTEP)
-    renderer = None
-    frames: list[Path] = []
-
-    i_arm = [0.0, 0.0]
-    emf, torque_per_amp = mot.K_b / mot.r_g, mot.K_m / mot.r_g
-    h_d = np.array([0.0, sc.initial.q[2]])
-    z1 = np.zeros(2)
-    th = np.zeros(20)
-    h1, theta_prev, theta_unwrapped = 0.0, sc.initial.q[2], sc.initial.q[2]
-    n_ctrl = round(sim.T / control_period)
-    every_sample = sim.sample / control_period
-    if abs(every_sample - round(every_sample)) > 1e-9 * every_sample:
-        raise ScenarioError(
-            f"simulation.sample: the MuJoCo plant samples at multiples of its control period {control_period:g} s, "
-            f"got {sim.sample:g} s"
-        )
     from wmrsab.reference import build, trajectory
 
+    sim, mot = sc.simulation, sc.motor
+    sub, n_ctrl, every = _steps(sim, control_period)
+    control = _controller(sc)
+    plant, law = _Plant(mujoco, sc, sub), _LawStates(sc)
     ref_q, ref_r = trajectory(sc, build(sc), control_period, n_ctrl)  # the scenario's reference, any shape
     camera = _fixed_camera(np.vstack([ref_q[:, :2], np.array(sc.initial.q[:2])[None, :]]))
-    every = round(sim.sample / control_period)
+    renderer = None
+    frames: list[Path] = []
     rows: list[list[float]] = []
     J = np.zeros(4)
     prev_rates: np.ndarray | None = None
@@ -211,15 +297,12 @@ def run(
     slip_window = 0.0
     for k in range(n_ctrl + 1):
         t = k * control_period
-        yaw = _yaw(d.qpos[3:7])
-        theta_unwrapped += (yaw - theta_prev + math.pi) % (2 * math.pi) - math.pi
-        theta_prev = yaw
-        x, y = float(d.qpos[0]), float(d.qpos[1])
-        v = float(d.qvel[0] * math.cos(theta_unwrapped) + d.qvel[1] * math.sin(theta_unwrapped))
-        w = float(d.qvel[5])
+        x, y, theta, v, w = plant.measure()
         q_ref, r_ref = ref_q[k], ref_r[k]
-        q = [x, y, theta_unwrapped]
-        out = control(t, q=q, q_ref=q_ref, h=(h1, theta_unwrapped), hdot=(v, w), r=r_ref, z1=z1, h_d=h_d, th=th)
+        out = control(
+            t, q=[x, y, theta], q_ref=q_ref, h=(law.h1, theta), hdot=(v, w), r=r_ref, z1=law.z1, h_d=law.h_d,
+            th=law.th,
+        )  # fmt: skip
         ep, hd_dot, e, edot, U, th_dot = (
             out[0:3],
             out[3:5].copy(),
@@ -237,93 +320,46 @@ def run(
         if prev_rates is not None:
             J += 0.5 * control_period * (rates + prev_rates)
         prev_rates = rates
-        bad_qacc = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0  # MuJoCo reset the state
-        if bad_qacc or not (
-            # the demand, not the clipped voltage: with saturation on, a law whose states blow up
-            # still applies only U_max (a run demanding 1.5e14 V was reported 'ok')
-            np.all(np.isfinite(U_raw)) and np.max(np.abs(U_raw)) < BLOWUP_VOLTS and abs(x) < 1e3 and abs(y) < 1e3
-        ):
-            why = (
-                "MuJoCo reported an unstable acceleration"
-                if bad_qacc
-                else f"|U| = {np.max(np.abs(U_raw)):.3g} V demanded"
-            )
+        why = _divergence(U_raw, x, y, plant.unstable())
+        if why is not None:
             status, message, t_diverged = "diverged", f"diverged at t = {t:.4g} s ({why})", t
             break
         if k % every == 0:
             # the largest slip since the previous sample: the series, its plot and max_slip_ratio agree
-            rows.append([t, x, y, theta_unwrapped, *q_ref, *ep, *e, *edot, *U, *U_raw, *i_arm, v, w, h1, slip_window])
+            rows.append([t, x, y, theta, *q_ref, *ep, *e, *edot, *U, *U_raw, *plant.i_arm, v, w, law.h1, slip_window])
             slip_window = 0.0
         if renderer is None and frames_at and frame_dir is not None:
-            renderer = _renderer(mujoco, m)
+            renderer = _renderer(mujoco, plant.m)
         if renderer is not None and any(abs(t - ft) < control_period / 2 for ft in frames_at):
             trail = [(row[1], row[2]) for row in rows[:: max(1, len(rows) // 200)]]
-            frames.append(_frame(mujoco, renderer, d, frame_dir, t, camera, trail))  # type: ignore[arg-type]
+            frames.append(_frame(mujoco, renderer, plant.d, frame_dir, t, camera, trail))  # type: ignore[arg-type]
         if k == n_ctrl:
             break
-        tau_v = [a + bb * math.sin(dist.w * t) for a, bb in zip(dist.a2, dist.b2)]
-        u = [float(U[0]) - tau_v[0], float(U[1]) - tau_v[1]]
-        for j in range(sub):
-            # armature currents exact over the step with the wheel speeds frozen
-            for n, dof in ((0, jl), (1, jr)):
-                i_ss = (u[n] - emf * d.qvel[dof]) / mot.R_m
-                i_arm[n] = i_ss + (i_arm[n] - i_ss) * decay
-                d.ctrl[n] = torque_per_amp * i_arm[n]
-            # chassis disturbance (74) as a generalised force on the free joint: world-frame force
-            # at O_p and yaw torque (friction (70) is the joint's damping and friction loss)
-            sn = math.sin(dist.w * (t + j * TIMESTEP))
-            d.qfrc_applied[0] = -(dist.a1[0] + dist.b1[0] * sn)
-            d.qfrc_applied[1] = -(dist.a1[1] + dist.b1[1] * sn)
-            d.qfrc_applied[5] = -(dist.a1[2] + dist.b1[2] * sn)
-            mujoco.mj_step(m, d)
-        # controller states (Euler at the control rate) and the travelled arc h1' = v
-        h_d = h_d + control_period * hd_dot
-        z1 = z1 + control_period * e
-        th = th + control_period * th_dot
-        v_new = float(d.qvel[0] * math.cos(theta_unwrapped) + d.qvel[1] * math.sin(theta_unwrapped))
-        h1 += 0.5 * control_period * (v + v_new)
-        wheel_v = rob.r_w * 0.5 * (d.qvel[jl] + d.qvel[jr])
+        plant.hold(U, t)
+        v_new = plant.forward_speed()  # with the heading measured at t, as h1 has always been
+        law.advance(control_period, hd_dot, e, th_dot, v, v_new)
         # wheel slip |r_w phi' - v| / |v| (undefined near standstill: 0 there)
-        slip_now = abs(wheel_v - v_new) / abs(v_new) if abs(v_new) > 0.05 else 0.0
+        slip_now = abs(plant.wheel_speed() - v_new) / abs(v_new) if abs(v_new) > 0.05 else 0.0
         slip_window = max(slip_window, slip_now)
-    names = [
-        "t",
-        "x",
-        "y",
-        "theta",
-        "x_ref",
-        "y_ref",
-        "theta_ref",
-        "e_p1",
-        "e_p2",
-        "e_p3",
-        "e1",
-        "e2",
-        "edot1",
-        "edot2",
-    ]
-    names += ["U1", "U2", "U1_raw", "U2_raw", "i1", "i2", "v", "w", "h1", "slip_ratio"]
-    arr = np.array(rows)
-    series = {n: arr[:, j] for j, n in enumerate(names)}
-    T_done = sim.T
-    indices = (
-        {f"e{j + 1}": float(J[j] / T_done) for j in range(4)}
-        if status == "ok"
-        else dict.fromkeys(INDEX_NAMES, float("nan"))
-    )
-    indices[WRAPPED_E2] = wrapped_e2(series["t"], series["e_p3"], T_done) if status == "ok" else float("nan")
     extra = {
-        "max_slip_ratio": float(np.max(series["slip_ratio"])),
-        "frames": [str(f) for f in frames],
-        "mujoco": mujoco.__version__,
-        "control_period": control_period,
+        "frames": [str(f) for f in frames], "mujoco": mujoco.__version__, "control_period": control_period,
         **({"t_diverged": t_diverged} if status != "ok" else {}),
-    }
+    }  # fmt: skip
+    return _result(sc, np.array(rows), J, Status(status), message, extra)
+
+
+def _result(sc: Scenario, rows: np.ndarray, J: np.ndarray, status: Status, message: str, extra: dict) -> Result:
+    """The run's Result: the sampled series, the indices (77)-(80) from the trapezoidal integrals J."""
+    series = {n: rows[:, j] for j, n in enumerate(SERIES)}
+    T = sc.simulation.T
+    ok = status == "ok"
+    indices = {f"e{j + 1}": float(J[j] / T) for j in range(4)} if ok else dict.fromkeys(INDEX_NAMES, float("nan"))
+    indices[WRAPPED_E2] = wrapped_e2(series["t"], series["e_p3"], T) if ok else float("nan")
+    extra = {"max_slip_ratio": float(np.max(series["slip_ratio"])), **extra}
     t_series = series.pop("t")
     return Result(
-        sc, t_series, series, Status(status), message, indices=dict(indices), plant="MuJoCo", engine="mujoco",
-        extra=extra,
-    )  # fmt: skip
+        sc, t_series, series, status, message, indices=dict(indices), plant="MuJoCo", engine="mujoco", extra=extra
+    )
 
 
 def _renderer(mujoco, m):
