@@ -24,7 +24,7 @@ def lint(session: nox.Session) -> None:
     session.install("ruff==0.17.7", "mypy==2.4.1", ".")  # as .ci/run
     session.run("ruff", "check", "wmrsab", "derive", "tests", "noxfile.py", "benchmarks")
     session.run("ruff", "format", "--check", "wmrsab", "derive", "tests", "noxfile.py", "benchmarks")
-    session.run("mypy", "wmrsab")
+    session.run("mypy", "wmrsab", "tests/typing")
 
 
 @nox.session

@@ -15,7 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from derive import emit
+from derive import emit, sections
 from derive.parameters import UndeclaredSymbol
 from derive.series import UndocumentedSeries
 
@@ -65,8 +65,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     start = time.perf_counter()
     try:
+        typed = args.out.resolve().parent / sections.RUNTIME_PATH
         if not args.check:
             files, failures = emit.write_all(args.out)
+            if typed.parent.is_dir():  # a checkout's wmrsab/ beside the generated folder
+                typed.write_text(sections.source())
             print(f"derive: wrote {len(files)} files to {args.out} in {time.perf_counter() - start:.1f} s")
             if failures:
                 _report_gate(failures)
@@ -83,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             _, failures = emit.write_all(Path(tmp))
             stale = _differing(Path(tmp), args.out)
+            if typed.parent.is_dir() and (not typed.is_file() or typed.read_text() != sections.source()):
+                stale.append(str(sections.RUNTIME_PATH))
     except (emit.DeriveError, UndeclaredSymbol, UndocumentedSeries) as exc:
         print(f"derive: error: {exc}", file=sys.stderr)
         return 2

@@ -43,8 +43,34 @@ def test_check_names_output_files_that_differ_from_a_fresh_generation(tmp_path):
     root = _copy_tree(tmp_path)
     edited = root / "generated" / "numpy_model.py"
     edited.write_text(edited.read_text() + "\n# hand edit\n")
+    typed = root / "wmrsab" / "_sections.py"  # the typed sections derive writes beside generated/
+    typed.write_text(typed.read_text() + "\n# hand edit\n")
     proc = _derive_check(root)
-    assert proc.returncode == 1 and "numpy_model.py" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert "numpy_model.py" in proc.stderr and "wmrsab/_sections.py" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "named"),
+    [
+        ("    k3: tuple[float, float] = (70.0, 70.0)\n", "    k3: tuple[float, float] = (60.0, 70.0)\n", "[gains] k3"),
+        ('    U_max: float = 40.0\n    """voltage limit', '    """voltage limit', "[motor] U_max"),
+    ],
+)
+def test_runtime_refuses_typed_sections_that_differ_from_the_table(tmp_path, old, new, named):
+    """A default changed or a key removed by hand in wmrsab/_sections.py: one line, exit 3."""
+    root = _copy_tree(tmp_path)
+    typed = root / "wmrsab" / "_sections.py"
+    src = typed.read_text()
+    assert src.count(old) == 1
+    typed.write_text(src.replace(old, new))
+    proc = subprocess.run(
+        [sys.executable, "-m", "wmrsab.cli", "simulate"], cwd=root, capture_output=True, text=True,
+        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(root), "WMRSAB_ANY_CHECKOUT": "1"},
+    )  # fmt: skip
+    assert proc.returncode == 3, proc.stderr
+    (line,) = proc.stderr.strip().splitlines()
+    assert named in line and "wmrsab/_sections.py" in line and "python -m derive" in line
 
 
 def test_runtime_refuses_edited_generated_code(tmp_path):
