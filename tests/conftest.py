@@ -1,5 +1,15 @@
+import contextlib
+import io
+import os
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
 import numpy as np
 import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -19,3 +29,33 @@ def private_compile_cache(tmp_path_factory):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
+
+
+def run_cli(
+    *args: str, cwd: Path | str | None = None, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
+    """`wmrsab ARGS` as a user runs it: exit code, stdout and stderr. It runs in this process
+    (cli.main, in the working folder cwd, with the default warning filters of a fresh interpreter),
+    which saves an interpreter start per call; a changed environment gets its own process, as do
+    the tests that need one (signals, pipes, another checkout), which start it themselves."""
+    args = tuple(str(a) for a in args)
+    if env:
+        return subprocess.run(
+            [sys.executable, "-m", "wmrsab.cli", *args], cwd=cwd or ROOT, capture_output=True, text=True,
+            timeout=600, env={**os.environ, **env},
+        )  # fmt: skip
+    from wmrsab import cli
+
+    out, err = io.StringIO(), io.StringIO()
+    before = os.getcwd()
+    try:
+        os.chdir(cwd or ROOT)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
+            warnings.simplefilter("default")  # as `python -m wmrsab.cli` starts (pytest's are "error")
+            try:
+                code = cli.main(list(args))
+            except SystemExit as exc:  # argparse: --help, a usage error
+                code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    finally:
+        os.chdir(before)
+    return subprocess.CompletedProcess(["wmrsab", *args], code, out.getvalue(), err.getvalue())

@@ -6,26 +6,8 @@ import sympy as sp
 from derive import checks, emit, gate, sab
 from derive.loop_checks import loop_rows
 
-EXPECTED_MISPRINTS = {"(26)", "(35)", "(40)", "(58)", "(61)", "(62)", "(64)", "(67)", "(68)", "(73)", "(81)"}
-MUST_HOLD = {
-    "(9)",
-    "(17)",
-    "(21)",
-    "(23)",
-    "(25)",
-    "(30)",
-    "(31)",
-    "(34)",
-    "(42)",
-    "(43)",
-    "(48)",
-    "(51)",
-    "(53)",
-    "(57)",
-    "(59)",
-    "(71)",
-    "(72)",
-}
+# Which row is a misprint and which must hold is recorded once, in derive/expected.py; the gate
+# (first test) compares every row with it. The tests below check properties the record cannot.
 
 
 @pytest.fixture(scope="module")
@@ -62,18 +44,15 @@ def test_every_row_has_an_outcome(rows):
     assert rows and all(r.eq.startswith("(") and r.status for r in rows)
 
 
-def test_misprints_are_reported(rows):
-    flagged = {r.eq for r in rows if r.status == checks.MISPRINT}
-    assert flagged == EXPECTED_MISPRINTS
-    for r in rows:
-        if r.status == checks.MISPRINT:
-            assert r.printed and r.derived and r.consequence, r.id
-            assert len(r.printed) < 2000 and len(r.derived) < 2000, r.id  # compact, not expanded
+def test_every_misprint_is_reported_with_its_printed_and_derived_forms_and_consequence(rows):
+    misprints = [r for r in rows if r.status == checks.MISPRINT]
+    assert misprints
+    for r in misprints:
+        assert r.printed and r.derived and r.consequence, r.id
+        assert len(r.printed) < 2000 and len(r.derived) < 2000, r.id  # compact, not expanded
 
 
-def test_identities_hold(rows):
-    for eq in MUST_HOLD:
-        assert any(r.eq == eq and r.status == checks.HOLDS for r in rows), eq
+def test_only_the_printed_plant_fails(rows):
     failing = [r.id for r in rows if r.status == "FAILS" and "[printed plant]" not in r.checked]
     assert not failing, failing
 

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import run_cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -20,10 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def cli(*args, env=None, cwd=ROOT):
-    full = {**os.environ, **(env or {})}
-    return subprocess.run(
-        [sys.executable, "-m", "wmrsab.cli", *args], cwd=cwd, capture_output=True, text=True, env=full, timeout=600
-    )
+    return run_cli(*args, cwd=cwd, env=env)
 
 
 def one_line(proc) -> str:

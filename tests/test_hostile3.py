@@ -10,16 +10,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_cli
 
 ROOT = Path(__file__).resolve().parent.parent
 CSV = ROOT / "examples" / "logged-path.csv"
 
 
 def cli(*args, cwd=ROOT, env=None):
-    return subprocess.run(
-        [sys.executable, "-m", "wmrsab.cli", *args], cwd=cwd, capture_output=True, text=True, timeout=600,
-        env={**os.environ, **(env or {})},
-    )  # fmt: skip
+    return run_cli(*args, cwd=cwd, env=env)
 
 
 def one_line(proc) -> str:

@@ -4,13 +4,12 @@ shape, a closed-form line, every back end on the same reference, and one-line in
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import sympy as sp
+from conftest import run_cli
 
 import wmrsab
 from wmrsab.compare import run_comparison
@@ -164,7 +163,7 @@ def test_mujoco_controller_follows_the_scenarios_reference():
 
 
 def _cli(*args, cwd=ROOT):
-    return subprocess.run([sys.executable, "-m", "wmrsab.cli", *args], cwd=cwd, capture_output=True, text=True)
+    return run_cli(*args, cwd=cwd)
 
 
 BAD_CSV = {
