@@ -167,7 +167,8 @@ def test_ctrl_c_on_a_sweep_stops_the_workers_at_once_and_keeps_what_finished(tmp
 
     spec = tmp_path / "s.toml"
     spec.write_text(
-        '[base.simulation]\nT = 20.0\n[grid]\n"gains.k3" = [' + ", ".join(str(30 + k) for k in range(300)) + "]\n"
+        # about 15 s of runs on 2 cores (T = 20 s ran all 300 before the signal on an idle machine)
+        '[base.simulation]\nT = 200.0\n[grid]\n"gains.k3" = [' + ", ".join(str(30 + k) for k in range(300)) + "]\n"
     )
     out = tmp_path / "o"
     proc = subprocess.Popen(
