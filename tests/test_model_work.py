@@ -150,6 +150,7 @@ def test_the_gate_refuses_a_mutation_naming_the_check(tmp_path, name):
     assert probe.returncode != 0 and "differing from derive/expected.py" in probe.stderr
 
 
+@pytest.mark.slow  # a derivation up to the failing function
 def test_an_undeclared_symbol_is_one_line_naming_it_and_the_function(tmp_path):
     root = _copy(tmp_path)
     _edit(

@@ -39,6 +39,7 @@ def test_check_names_stale_files_after_an_unregenerated_edit(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow  # a full derivation
 def test_check_names_output_files_that_differ_from_a_fresh_generation(tmp_path):
     root = _copy_tree(tmp_path)
     edited = root / "generated" / "numpy_model.py"
