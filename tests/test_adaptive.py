@@ -3,6 +3,7 @@ step, tolerance refinement, the VM mirror of the compiled loop, step-size underf
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import numpy as np
@@ -14,6 +15,13 @@ from wmrsab.errors import ScenarioError
 FINE = {"integrator": "fixed", "h": 2.5e-4, "h_start": 2.5e-4}  # converged: 1e-8 on the indices at 5e-4
 
 
+@functools.cache
+def _converged(switching: str) -> wmrsab.Result:
+    """The fixed 0.25 ms run over 20 s that four tests compare with: computed once per switching law."""
+    sim = {"T": 20.0, "switching": switching, "friction_sign": switching}
+    return wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE}))
+
+
 def _worst(a: dict, b: dict) -> float:
     return max(abs(a[k] - b[k]) / abs(b[k]) for k in b)
 
@@ -22,7 +30,7 @@ def _worst(a: dict, b: dict) -> float:
 def test_defaults_are_within_1e_4_of_a_converged_fixed_step(switching):
     sim = {"T": 20.0, "switching": switching, "friction_sign": switching}
     r = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))
-    ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE}))
+    ref = _converged(switching)
     assert r.status == "ok" and r.extra["integrator"] == "adaptive"
     assert _worst(r.indices, ref.indices) < 1e-4
     # the states at every sample, not only the indices at T
@@ -32,7 +40,7 @@ def test_defaults_are_within_1e_4_of_a_converged_fixed_step(switching):
 @pytest.mark.parametrize("switching", ["sign", "smooth"])
 def test_tightening_the_tolerance_converges_towards_the_reference(switching):
     sim = {"T": 20.0, "switching": switching, "friction_sign": switching}
-    ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE})).indices
+    ref = _converged(sim["switching"]).indices
     errors, steps = [], []
     for rtol in (1e-2, 1e-3, 1e-4, 1e-5, 1e-6):
         r = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, "rtol": rtol, "atol": rtol * 1e-2}))
@@ -51,7 +59,7 @@ def test_the_index_integrals_tolerance_buys_their_accuracy_for_a_few_steps():
     993 steps, all at the start (4,052 -> 4,193 at T = 100 s); with index_tol = 1 they are held like
     any state."""
     sim = {"T": 20.0, "switching": "smooth", "friction_sign": "smooth"}
-    ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE})).indices
+    ref = _converged(sim["switching"]).indices
     loose = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, "index_tol": 1.0}))
     tight = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))  # the default, 1e-3
     e_loose, e_tight = (abs(r.indices["e4"] - ref["e4"]) / ref["e4"] for r in (loose, tight))
@@ -65,7 +73,7 @@ def test_the_currents_loose_tolerance_saves_steps_not_accuracy(switching):
     within L/R, stop setting the step: measured at T = 20 s, 1,834 -> 1,010 steps (sign law) and 1,702 ->
     993 (smoothed), every index still within 1.1e-5 of the converged run."""
     sim = {"T": 20.0, "switching": switching, "friction_sign": switching}
-    ref = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, **FINE})).indices
+    ref = _converged(sim["switching"]).indices
     held = wmrsab.simulate(wmrsab.paper_scenario(simulation={**sim, "current_tol": 1.0}))
     loose = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))
     assert loose.extra["steps_accepted"] < 0.7 * held.extra["steps_accepted"], (loose.extra, held.extra)
