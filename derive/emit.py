@@ -10,7 +10,7 @@ import casadi as ca
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
-from derive import checks, comparison, sab
+from derive import checks, comparison, sab, sampled
 from derive import closed_loop as CL
 from derive import kinematics as K
 from derive import plant as P
@@ -115,6 +115,8 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
                 [("xdot", plant)],
             )
         )  # fmt: skip
+    # the controller as a robot runs it: one forward-Euler step per control period (sampled.py)
+    out.append(controller_step(loops["derived"]))
     # kinematic law (22) with h_d' and h_d'', at the reference's r = [v_ref, w_ref, v_ref', w_ref']
     ep_expr = K.posture_error()
     sub = dict(zip(K.ep, ep_expr))
@@ -167,6 +169,19 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
         function("lyapunov_k", [("e_p", tuple(K.ep)), ("kb", (sym.k_b,))], [("V_k", sp.Matrix([K.lyapunov_k()]))])
     )
     return out
+
+
+def controller_step(loop: CL.Loop) -> ca.Function:
+    """controller_step(t_k, xc_k, m_k, p, d_k, T_c) -> (U_k, xc_{k+1}); the controller reads no
+    plant state but the measured ones (a DeriveError otherwise)."""
+    try:
+        sampled.check_free_of_the_plant(loop)
+    except ValueError as exc:
+        raise DeriveError(f"controller_step: {exc}") from None
+    U, nxt = sampled.step(loop)
+    ins = [("t", (sym.t,)), ("xc", sampled.STATE), ("m", sampled.MEASURED), ("p", CL.PARAMS),
+           ("d", tuple(R.D_DATA)), ("T_c", (sampled.T_c,))]  # fmt: skip
+    return function("controller_step", ins, [("U", U), ("xc_next", nxt)], R.bindings())
 
 
 def comparison_functions(cl: comparison.ComparisonLoop) -> list[ca.Function]:
@@ -268,6 +283,12 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
             for cl in comparison.loops()
         },
         "series": documented(_series_names(comparison.loops())),
+        "controller": {  # the discrete controller step (sampled.py): its state, measurement and outputs
+            "function": "controller_step",
+            "state": list(sampled.STATE_NAMES),
+            "measured": list(sampled.MEASURED_NAMES),
+            "outputs": list(sampled.OUTPUT_NAMES),
+        },
         "step_coefficients": list(COEFFICIENTS),
         "max_taylor_orders": list(sab.MAX_ORDERS),
         "default_taylor_orders": list(sab.DEFAULT_ORDERS),

@@ -261,6 +261,46 @@ def inverse_dynamics_row(name: str, by_name: dict[str, ca.Function]) -> Row:
     )
 
 
+def _sampled_call(L: _Loop, step: ca.Function) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+    """The emitted controller step at the loop's state: its measurement and state read from X
+    (the controller's arc is the plant's h1), a symbolic period T_c; returns (U, xc, xc_next, T_c)."""
+    from derive import sampled
+
+    T_c = ca.SX.sym("T_c")
+    arc = {str(sampled.ARC): "h1"}
+    xc = ca.vertcat(*[L.x(arc.get(n, n)) for n in sampled.STATE_NAMES])
+    m = ca.vertcat(*[L.x(n) for n in sampled.MEASURED_NAMES])
+    U, nxt = step(L.t, xc, m, L.P, L.D, T_c)
+    return U, xc, nxt, T_c
+
+
+def sampled_rows(L: _Loop, step: ca.Function) -> list[Row]:
+    """The discrete controller against the continuous loop it discretises: the same voltages at
+    the same state, and forward Euler of the loop's own rates (consistent: order 1 as T_c -> 0)."""
+    from derive import sampled
+
+    U, xc, nxt, T_c = _sampled_call(L, step)
+    loop_U = ca.vertcat(*[L.out(n) for n in sampled.OUTPUT_NAMES])
+    law_rates = ca.vertcat(*[L.f[_index(CL.STATE_NAMES, n)] for n in sampled.STATE_NAMES[:-1]], L.x("v"))
+    return [
+        _row(
+            "(63)",
+            f"[sampled, {L.name} loop] controller_step's U_k and U_raw_k equal the loop's U, U_raw at the same state "
+            "(measured pose and speeds, the controller's arc as h1)",
+            _agree("sampled_U", U, loop_U, L, seed=8),
+            "the emitted controller step reads another quantity than it measures (a swapped speed, the wrong arc), "
+            "or applies another law than the loop",
+        ),
+        _row(
+            "(65)",
+            f"[sampled, {L.name} loop] controller_step is forward Euler of the loop: (xc_{{k+1}} - xc_k) / T_c equals the "
+            "loop's rates of q_ref, h_d, z1, Theta_hat and h1' = v (consistent: order 1 as T_c -> 0)",
+            _agree("sampled_euler", (nxt - xc) / T_c, law_rates, L, extra=[T_c], seed=9),
+            "the discrete controller does not converge to the continuous one as the period shrinks",
+        ),
+    ]
+
+
 def loop_rows(funcs: list[ca.Function]) -> list[Row]:
     by_name = {f.name(): f for f in funcs}
     rows = []
@@ -268,4 +308,5 @@ def loop_rows(funcs: list[ca.Function]) -> list[Row]:
         L = _Loop(name, by_name)
         rows += [v3_row(L), vk_row(L), hdd_row(L), plant_rows_match(L), saturation_row(L), named_outputs_row(L)]
         rows.append(inverse_dynamics_row(name, by_name))
+        rows += sampled_rows(L, by_name["controller_step"])  # one controller for both plant variants
     return [Row(**{**r.__dict__, "group": "loop"}) for r in rows]

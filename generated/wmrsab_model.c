@@ -50,6 +50,7 @@ extern "C" {
 #define casadi_f25 CASADI_PREFIX(f25)
 #define casadi_f26 CASADI_PREFIX(f26)
 #define casadi_f27 CASADI_PREFIX(f27)
+#define casadi_f28 CASADI_PREFIX(f28)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
@@ -74,6 +75,7 @@ extern "C" {
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s20 CASADI_PREFIX(s20)
 #define casadi_s21 CASADI_PREFIX(s21)
+#define casadi_s22 CASADI_PREFIX(s22)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
@@ -145,16 +147,17 @@ static const casadi_int casadi_s8[3] = {8, 1, 1};
 static const casadi_int casadi_s9[3] = {2, 1, 1};
 static const casadi_int casadi_s10[3] = {3, 1, 1};
 static const casadi_int casadi_s11[3] = {15, 1, 1};
-static const casadi_int casadi_s12[3] = {4, 1, 1};
-static const casadi_int casadi_s13[3] = {20, 1, 1};
-static const casadi_int casadi_s14[3] = {25, 1, 1};
-static const casadi_int casadi_s15[3] = {19, 1, 1};
-static const casadi_int casadi_s16[3] = {0, 0, 1};
-static const casadi_int casadi_s17[3] = {11, 1, 1};
-static const casadi_int casadi_s18[3] = {0, 1, 1};
-static const casadi_int casadi_s19[3] = {34, 1, 1};
-static const casadi_int casadi_s20[3] = {12, 1, 1};
-static const casadi_int casadi_s21[3] = {5, 1, 1};
+static const casadi_int casadi_s12[3] = {28, 1, 1};
+static const casadi_int casadi_s13[3] = {5, 1, 1};
+static const casadi_int casadi_s14[3] = {4, 1, 1};
+static const casadi_int casadi_s15[3] = {20, 1, 1};
+static const casadi_int casadi_s16[3] = {25, 1, 1};
+static const casadi_int casadi_s17[3] = {19, 1, 1};
+static const casadi_int casadi_s18[3] = {0, 0, 1};
+static const casadi_int casadi_s19[3] = {11, 1, 1};
+static const casadi_int casadi_s20[3] = {0, 1, 1};
+static const casadi_int casadi_s21[3] = {34, 1, 1};
+static const casadi_int casadi_s22[3] = {12, 1, 1};
 
 /* closed_loop_derived:(t,x[39],p[62],d[6])->(xdot[39]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -17588,8 +17591,795 @@ CASADI_SYMBOL_EXPORT int plant_printed_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* kinematic_law:(q[3],q_ref[3],hdot[2],r[4],p_kin[3])->(e_p[3],hd_dot[2],hd_ddot[2]) */
+/* controller_step:(t,xc[28],m[5],p[62],d[6],T_c)->(U[4],xc_next[28]) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  a00=arg[3]? arg[3][48] : 0;
+  a01=arg[3]? arg[3][7] : 0;
+  a02=(-a01);
+  a03=arg[1]? arg[1][3] : 0;
+  a04=arg[1]? arg[1][27] : 0;
+  a05=(a03-a04);
+  a06=arg[1]? arg[1][7] : 0;
+  a07=arg[3]? arg[3][52] : 0;
+  a08=(a06*a07);
+  a05=(a05+a08);
+  a08=5.0000000000000000e-01;
+  a09=arg[3]? arg[3][51] : 0;
+  a10=(a08<a09);
+  a11=arg[4]? arg[4][0] : 0;
+  a12=arg[3]? arg[3][34] : 0;
+  a13=arg[3]? arg[3][36] : 0;
+  a14=(a12*a13);
+  a15=arg[0]? arg[0][0] : 0;
+  a16=(a15*a13);
+  a17=cos(a16);
+  a14=(a14*a17);
+  a14=(a11+a14);
+  a18=casadi_sq(a14);
+  a19=arg[4]? arg[4][1] : 0;
+  a20=arg[3]? arg[3][35] : 0;
+  a21=(a20*a13);
+  a22=casadi_sq(a17);
+  a21=(a21*a22);
+  a21=(a19+a21);
+  a22=(a20*a13);
+  a16=sin(a16);
+  a23=casadi_sq(a16);
+  a22=(a22*a23);
+  a21=(a21-a22);
+  a22=casadi_sq(a21);
+  a18=(a18+a22);
+  a22=-5.0000000000000000e-01;
+  a18=pow(a18,a22);
+  a22=arg[4]? arg[4][2] : 0;
+  a23=casadi_sq(a13);
+  a24=(a12*a23);
+  a24=(a24*a16);
+  a24=(a22-a24);
+  a24=(a24*a14);
+  a14=arg[4]? arg[4][3] : 0;
+  a25=-4.;
+  a26=(a25*a20);
+  a26=(a26*a23);
+  a26=(a26*a17);
+  a26=(a26*a16);
+  a26=(a14+a26);
+  a26=(a26*a21);
+  a24=(a24+a26);
+  a18=(a18*a24);
+  a24=arg[2]? arg[2][2] : 0;
+  a26=cos(a24);
+  a21=arg[1]? arg[1][2] : 0;
+  a16=cos(a21);
+  a17=(a26*a16);
+  a23=sin(a24);
+  a27=sin(a21);
+  a28=(a23*a27);
+  a17=(a17+a28);
+  a28=(a18*a17);
+  a28=(a10?a28:0);
+  a05=(a05+a28);
+  a28=arg[1]? arg[1][5] : 0;
+  a29=arg[3]? arg[3][15] : 0;
+  a30=(a28*a29);
+  a05=(a05+a30);
+  a31=arg[3]? arg[3][19] : 0;
+  a32=arg[2]? arg[2][3] : 0;
+  a33=(a28-a32);
+  a34=(a08<a09);
+  a35=(a12*a13);
+  a36=(a15*a13);
+  a37=cos(a36);
+  a35=(a35*a37);
+  a35=(a11+a35);
+  a35=casadi_sq(a35);
+  a38=(a20*a13);
+  a37=casadi_sq(a37);
+  a38=(a38*a37);
+  a38=(a19+a38);
+  a37=(a20*a13);
+  a36=sin(a36);
+  a36=casadi_sq(a36);
+  a37=(a37*a36);
+  a38=(a38-a37);
+  a38=casadi_sq(a38);
+  a35=(a35+a38);
+  a35=sqrt(a35);
+  a35=(a34?a35:0);
+  a34=(!a34);
+  a38=arg[3]? arg[3][32] : 0;
+  a34=(a34?a38:0);
+  a35=(a35+a34);
+  a34=(a35*a17);
+  a33=(a33+a34);
+  a38=(a03-a04);
+  a37=(a29*a38);
+  a33=(a33+a37);
+  a37=arg[3]? arg[3][17] : 0;
+  a36=(a03-a04);
+  a36=(a36+a30);
+  a36=(a37*a36);
+  a33=(a33+a36);
+  a36=arg[3]? arg[3][25] : 0;
+  a30=arg[1]? arg[1][0] : 0;
+  a39=arg[2]? arg[2][0] : 0;
+  a40=(a30-a39);
+  a41=(a40*a26);
+  a42=arg[1]? arg[1][1] : 0;
+  a43=arg[2]? arg[2][1] : 0;
+  a44=(a42-a43);
+  a45=(a44*a23);
+  a41=(a41+a45);
+  a45=(a36*a41);
+  a33=(a33+a45);
+  a31=(a31*a33);
+  a05=(a05+a31);
+  a31=arg[3]? arg[3][23] : 0;
+  a46=arg[3]? arg[3][49] : 0;
+  a47=0.;
+  a48=(a46==a47);
+  a49=casadi_sign(a33);
+  a49=(a48?a49:0);
+  a48=(!a48);
+  a50=1.0000000000000000e-300;
+  a50=casadi_fmax(a50,a46);
+  a33=(a33/a50);
+  a33=tanh(a33);
+  a48=(a48?a33:0);
+  a49=(a49+a48);
+  a31=(a31*a49);
+  a05=(a05+a31);
+  a31=1.;
+  a49=(a29*a37);
+  a49=(a31+a49);
+  a49=(a49*a38);
+  a05=(a05+a49);
+  a49=(a29+a37);
+  a38=(a34-a32);
+  a38=(a38+a45);
+  a49=(a49*a38);
+  a05=(a05+a49);
+  a49=(a32*a36);
+  a05=(a05-a49);
+  a49=arg[1]? arg[1][8] : 0;
+  a38=arg[3]? arg[3][53] : 0;
+  a48=(a49*a38);
+  a33=arg[3]? arg[3][28] : 0;
+  a51=(a33*a15);
+  a51=(a28-a51);
+  a48=(a48*a51);
+  a05=(a05+a48);
+  a48=arg[1]? arg[1][9] : 0;
+  a52=arg[3]? arg[3][54] : 0;
+  a53=(a48*a52);
+  a54=casadi_sq(a51);
+  a53=(a53*a54);
+  a05=(a05+a53);
+  a53=arg[1]? arg[1][10] : 0;
+  a54=arg[3]? arg[3][55] : 0;
+  a55=(a53*a54);
+  a56=casadi_sq(a51);
+  a56=(a56*a51);
+  a55=(a55*a56);
+  a05=(a05+a55);
+  a55=arg[1]? arg[1][11] : 0;
+  a56=arg[3]? arg[3][56] : 0;
+  a51=(a55*a56);
+  a57=(a03-a33);
+  a57=(a57-a04);
+  a51=(a51*a57);
+  a05=(a05+a51);
+  a51=arg[1]? arg[1][12] : 0;
+  a58=arg[3]? arg[3][57] : 0;
+  a59=(a51*a58);
+  a60=casadi_sq(a57);
+  a59=(a59*a60);
+  a05=(a05+a59);
+  a59=arg[1]? arg[1][13] : 0;
+  a60=arg[3]? arg[3][58] : 0;
+  a61=(a59*a60);
+  a62=casadi_sq(a57);
+  a62=(a62*a57);
+  a61=(a61*a62);
+  a05=(a05+a61);
+  a61=arg[1]? arg[1][14] : 0;
+  a62=arg[3]? arg[3][59] : 0;
+  a57=(a61*a62);
+  a63=arg[3]? arg[3][30] : 0;
+  a64=(a63+a32);
+  a34=(a34-a64);
+  a34=(a34+a45);
+  a57=(a57*a34);
+  a05=(a05+a57);
+  a57=arg[1]? arg[1][15] : 0;
+  a45=arg[3]? arg[3][60] : 0;
+  a64=(a57*a45);
+  a65=casadi_sq(a34);
+  a64=(a64*a65);
+  a05=(a05+a64);
+  a64=arg[1]? arg[1][16] : 0;
+  a65=arg[3]? arg[3][61] : 0;
+  a66=(a64*a65);
+  a67=casadi_sq(a34);
+  a67=(a67*a34);
+  a66=(a66*a67);
+  a05=(a05+a66);
+  a66=(a08<a09);
+  a67=(a12*a13);
+  a34=(a15*a13);
+  a68=cos(a34);
+  a67=(a67*a68);
+  a67=(a11+a67);
+  a69=(a25*a20);
+  a70=casadi_sq(a13);
+  a69=(a69*a70);
+  a69=(a69*a68);
+  a34=sin(a34);
+  a69=(a69*a34);
+  a69=(a14+a69);
+  a69=(a67*a69);
+  a70=(a12*a70);
+  a70=(a70*a34);
+  a70=(a22-a70);
+  a71=(a20*a13);
+  a68=casadi_sq(a68);
+  a71=(a71*a68);
+  a71=(a19+a71);
+  a68=(a20*a13);
+  a34=casadi_sq(a34);
+  a68=(a68*a34);
+  a71=(a71-a68);
+  a70=(a70*a71);
+  a69=(a69-a70);
+  a67=casadi_sq(a67);
+  a71=casadi_sq(a71);
+  a67=(a67+a71);
+  a69=(a69/a67);
+  a69=(a66?a69:0);
+  a66=(!a66);
+  a67=arg[3]? arg[3][33] : 0;
+  a66=(a66?a67:0);
+  a69=(a69+a66);
+  a66=(a35*a69);
+  a16=(a23*a16);
+  a27=(a26*a27);
+  a16=(a16-a27);
+  a66=(a66*a16);
+  a05=(a05+a66);
+  a66=(a35*a36);
+  a66=(a66*a17);
+  a05=(a05+a66);
+  a66=arg[2]? arg[2][4] : 0;
+  a27=(a66*a36);
+  a44=(a44*a26);
+  a40=(a40*a23);
+  a44=(a44-a40);
+  a27=(a27*a44);
+  a05=(a05+a27);
+  a27=(a35*a66);
+  a27=(a27*a16);
+  a05=(a05-a27);
+  a27=casadi_fmin(a01,a05);
+  a27=casadi_fmax(a02,a27);
+  a27=(a00*a27);
+  a40=(a31-a00);
+  a23=(a40*a05);
+  a27=(a27+a23);
+  if (res[0]!=0) res[0][0]=a27;
+  a27=arg[1]? arg[1][4] : 0;
+  a08=(a08<a09);
+  a09=(a12*a13);
+  a23=(a15*a13);
+  a26=cos(a23);
+  a09=(a09*a26);
+  a11=(a11+a09);
+  a09=casadi_sq(a11);
+  a67=(a20*a13);
+  a71=casadi_sq(a26);
+  a67=(a67*a71);
+  a19=(a19+a67);
+  a67=(a20*a13);
+  a23=sin(a23);
+  a70=casadi_sq(a23);
+  a67=(a67*a70);
+  a19=(a19-a67);
+  a67=casadi_sq(a19);
+  a09=(a09+a67);
+  a67=arg[4]? arg[4][5] : 0;
+  a68=4.;
+  a68=(a68*a20);
+  a34=casadi_sq(a13);
+  a34=(a34*a13);
+  a68=(a68*a34);
+  a70=(a70-a71);
+  a68=(a68*a70);
+  a67=(a67+a68);
+  a67=(a11*a67);
+  a68=arg[4]? arg[4][4] : 0;
+  a34=(a12*a34);
+  a34=(a34*a26);
+  a68=(a68-a34);
+  a68=(a68*a19);
+  a67=(a67-a68);
+  a67=(a09*a67);
+  a13=casadi_sq(a13);
+  a12=(a12*a13);
+  a12=(a12*a23);
+  a22=(a22-a12);
+  a12=(a22*a11);
+  a25=(a25*a20);
+  a25=(a25*a13);
+  a25=(a25*a26);
+  a25=(a25*a23);
+  a14=(a14+a25);
+  a25=(a14*a19);
+  a12=(a12+a25);
+  a12=(2.*a12);
+  a22=(a22*a19);
+  a11=(a11*a14);
+  a22=(a22-a11);
+  a12=(a12*a22);
+  a67=(a67+a12);
+  a09=casadi_sq(a09);
+  a67=(a67/a09);
+  a08=(a08?a67:0);
+  a08=(a27+a08);
+  a08=(a08-a24);
+  a67=arg[1]? arg[1][17] : 0;
+  a09=(a67*a07);
+  a08=(a08+a09);
+  a09=arg[1]? arg[1][6] : 0;
+  a12=arg[3]? arg[3][16] : 0;
+  a22=(a09*a12);
+  a08=(a08+a22);
+  a11=arg[3]? arg[3][20] : 0;
+  a14=(a69+a09);
+  a14=(a14-a66);
+  a19=arg[3]? arg[3][26] : 0;
+  a25=(a19*a44);
+  a23=arg[3]? arg[3][27] : 0;
+  a26=(a23*a16);
+  a25=(a25-a26);
+  a25=(a35*a25);
+  a14=(a14+a25);
+  a26=(a27-a24);
+  a13=(a12*a26);
+  a14=(a14+a13);
+  a13=arg[3]? arg[3][18] : 0;
+  a20=(a27-a24);
+  a20=(a20+a22);
+  a20=(a13*a20);
+  a14=(a14+a20);
+  a11=(a11*a14);
+  a08=(a08+a11);
+  a11=arg[3]? arg[3][24] : 0;
+  a46=(a46==a47);
+  a47=casadi_sign(a14);
+  a47=(a46?a47:0);
+  a46=(!a46);
+  a14=(a14/a50);
+  a14=tanh(a14);
+  a46=(a46?a14:0);
+  a47=(a47+a46);
+  a11=(a11*a47);
+  a08=(a08+a11);
+  a11=(a12*a13);
+  a31=(a31+a11);
+  a31=(a31*a26);
+  a08=(a08+a31);
+  a31=(a12+a13);
+  a26=(a69-a66);
+  a26=(a26+a25);
+  a31=(a31*a26);
+  a08=(a08+a31);
+  a31=arg[1]? arg[1][18] : 0;
+  a26=(a31*a38);
+  a11=arg[3]? arg[3][29] : 0;
+  a47=(a11*a15);
+  a47=(a09-a47);
+  a26=(a26*a47);
+  a08=(a08+a26);
+  a26=arg[1]? arg[1][19] : 0;
+  a46=(a26*a52);
+  a14=casadi_sq(a47);
+  a46=(a46*a14);
+  a08=(a08+a46);
+  a46=arg[1]? arg[1][20] : 0;
+  a14=(a46*a54);
+  a50=casadi_sq(a47);
+  a50=(a50*a47);
+  a14=(a14*a50);
+  a08=(a08+a14);
+  a14=arg[1]? arg[1][21] : 0;
+  a50=(a14*a56);
+  a47=(a27-a11);
+  a47=(a47-a24);
+  a50=(a50*a47);
+  a08=(a08+a50);
+  a50=arg[1]? arg[1][22] : 0;
+  a20=(a50*a58);
+  a22=casadi_sq(a47);
+  a20=(a20*a22);
+  a08=(a08+a20);
+  a20=arg[1]? arg[1][23] : 0;
+  a22=(a20*a60);
+  a68=casadi_sq(a47);
+  a68=(a68*a47);
+  a22=(a22*a68);
+  a08=(a08+a22);
+  a22=arg[1]? arg[1][24] : 0;
+  a68=(a22*a62);
+  a47=arg[3]? arg[3][31] : 0;
+  a34=(a69-a47);
+  a34=(a34-a66);
+  a34=(a34+a25);
+  a68=(a68*a34);
+  a08=(a08+a68);
+  a68=arg[1]? arg[1][25] : 0;
+  a25=(a68*a45);
+  a70=casadi_sq(a34);
+  a25=(a25*a70);
+  a08=(a08+a25);
+  a25=arg[1]? arg[1][26] : 0;
+  a70=(a25*a65);
+  a71=casadi_sq(a34);
+  a71=(a71*a34);
+  a70=(a70*a71);
+  a08=(a08+a70);
+  a70=(a18*a19);
+  a70=(a70*a44);
+  a70=(a10?a70:0);
+  a08=(a08+a70);
+  a18=(a18*a23);
+  a18=(a18*a16);
+  a18=(-a18);
+  a10=(a10?a18:0);
+  a08=(a08+a10);
+  a10=casadi_sq(a35);
+  a10=(a19*a10);
+  a10=(a10*a16);
+  a08=(a08-a10);
+  a10=(a35*a69);
+  a10=(a10*a23);
+  a10=(a10*a17);
+  a08=(a08+a10);
+  a10=(a35*a66);
+  a10=(a10*a19);
+  a10=(a10*a41);
+  a08=(a08-a10);
+  a10=(a35*a66);
+  a10=(a10*a23);
+  a10=(a10*a17);
+  a08=(a08-a10);
+  a01=casadi_fmin(a01,a08);
+  a02=casadi_fmax(a02,a01);
+  a00=(a00*a02);
+  a40=(a40*a08);
+  a00=(a00+a40);
+  if (res[0]!=0) res[0][1]=a00;
+  if (res[0]!=0) res[0][2]=a05;
+  if (res[0]!=0) res[0][3]=a08;
+  a08=arg[5]? arg[5][0] : 0;
+  a05=(a35*a08);
+  a00=cos(a21);
+  a05=(a05*a00);
+  a05=(a30+a05);
+  if (res[1]!=0) res[1][0]=a05;
+  a05=(a35*a08);
+  a40=sin(a21);
+  a05=(a05*a40);
+  a05=(a42+a05);
+  if (res[1]!=0) res[1][1]=a05;
+  a05=(a69*a08);
+  a21=(a21+a05);
+  if (res[1]!=0) res[1][2]=a21;
+  a21=cos(a24);
+  a05=(a21*a00);
+  a02=sin(a24);
+  a01=(a02*a40);
+  a05=(a05+a01);
+  a05=(a35*a05);
+  a30=(a30-a39);
+  a39=(a30*a21);
+  a42=(a42-a43);
+  a43=(a42*a02);
+  a39=(a39+a43);
+  a36=(a36*a39);
+  a39=(a05+a36);
+  a39=(a08*a39);
+  a39=(a03+a39);
+  if (res[1]!=0) res[1][3]=a39;
+  a42=(a42*a21);
+  a30=(a30*a02);
+  a42=(a42-a30);
+  a19=(a19*a42);
+  a02=(a02*a00);
+  a21=(a21*a40);
+  a02=(a02-a21);
+  a23=(a23*a02);
+  a19=(a19-a23);
+  a35=(a35*a19);
+  a19=(a69+a35);
+  a19=(a08*a19);
+  a19=(a27+a19);
+  if (res[1]!=0) res[1][4]=a19;
+  a19=(a03-a04);
+  a23=(a08*a19);
+  a23=(a28+a23);
+  if (res[1]!=0) res[1][5]=a23;
+  a23=(a27-a24);
+  a02=(a08*a23);
+  a02=(a09+a02);
+  if (res[1]!=0) res[1][6]=a02;
+  a02=(a07*a08);
+  a21=arg[3]? arg[3][21] : 0;
+  a02=(a02*a21);
+  a40=(a28-a32);
+  a40=(a40+a05);
+  a19=(a29*a19);
+  a40=(a40+a19);
+  a19=(a03-a04);
+  a29=(a28*a29);
+  a19=(a19+a29);
+  a37=(a37*a19);
+  a40=(a40+a37);
+  a40=(a40+a36);
+  a02=(a02*a40);
+  a06=(a06+a02);
+  if (res[1]!=0) res[1][7]=a06;
+  a06=(a38*a08);
+  a06=(a06*a21);
+  a02=(a33*a15);
+  a28=(a28-a02);
+  a06=(a06*a28);
+  a06=(a06*a40);
+  a49=(a49+a06);
+  if (res[1]!=0) res[1][8]=a49;
+  a49=(a52*a08);
+  a49=(a49*a21);
+  a06=casadi_sq(a28);
+  a49=(a49*a06);
+  a49=(a49*a40);
+  a48=(a48+a49);
+  if (res[1]!=0) res[1][9]=a48;
+  a48=(a54*a08);
+  a48=(a48*a21);
+  a49=casadi_sq(a28);
+  a49=(a49*a28);
+  a48=(a48*a49);
+  a48=(a48*a40);
+  a53=(a53+a48);
+  if (res[1]!=0) res[1][10]=a53;
+  a53=(a56*a08);
+  a53=(a53*a21);
+  a03=(a03-a33);
+  a03=(a03-a04);
+  a53=(a53*a03);
+  a53=(a53*a40);
+  a55=(a55+a53);
+  if (res[1]!=0) res[1][11]=a55;
+  a55=(a58*a08);
+  a55=(a55*a21);
+  a53=casadi_sq(a03);
+  a55=(a55*a53);
+  a55=(a55*a40);
+  a51=(a51+a55);
+  if (res[1]!=0) res[1][12]=a51;
+  a51=(a60*a08);
+  a51=(a51*a21);
+  a55=casadi_sq(a03);
+  a55=(a55*a03);
+  a51=(a51*a55);
+  a51=(a51*a40);
+  a59=(a59+a51);
+  if (res[1]!=0) res[1][13]=a59;
+  a59=(a62*a08);
+  a59=(a59*a21);
+  a63=(a63+a32);
+  a05=(a05-a63);
+  a05=(a05+a36);
+  a59=(a59*a05);
+  a59=(a59*a40);
+  a61=(a61+a59);
+  if (res[1]!=0) res[1][14]=a61;
+  a61=(a45*a08);
+  a61=(a61*a21);
+  a59=casadi_sq(a05);
+  a61=(a61*a59);
+  a61=(a61*a40);
+  a57=(a57+a61);
+  if (res[1]!=0) res[1][15]=a57;
+  a57=(a65*a08);
+  a57=(a57*a21);
+  a21=casadi_sq(a05);
+  a21=(a21*a05);
+  a57=(a57*a21);
+  a57=(a57*a40);
+  a64=(a64+a57);
+  if (res[1]!=0) res[1][16]=a64;
+  a07=(a07*a08);
+  a64=arg[3]? arg[3][22] : 0;
+  a07=(a07*a64);
+  a57=(a69+a09);
+  a57=(a57-a66);
+  a57=(a57+a35);
+  a23=(a12*a23);
+  a57=(a57+a23);
+  a23=(a27-a24);
+  a12=(a09*a12);
+  a23=(a23+a12);
+  a13=(a13*a23);
+  a57=(a57+a13);
+  a07=(a07*a57);
+  a67=(a67+a07);
+  if (res[1]!=0) res[1][17]=a67;
+  a38=(a38*a08);
+  a38=(a38*a64);
+  a15=(a11*a15);
+  a09=(a09-a15);
+  a38=(a38*a09);
+  a38=(a38*a57);
+  a31=(a31+a38);
+  if (res[1]!=0) res[1][18]=a31;
+  a52=(a52*a08);
+  a52=(a52*a64);
+  a31=casadi_sq(a09);
+  a52=(a52*a31);
+  a52=(a52*a57);
+  a26=(a26+a52);
+  if (res[1]!=0) res[1][19]=a26;
+  a54=(a54*a08);
+  a54=(a54*a64);
+  a26=casadi_sq(a09);
+  a26=(a26*a09);
+  a54=(a54*a26);
+  a54=(a54*a57);
+  a46=(a46+a54);
+  if (res[1]!=0) res[1][20]=a46;
+  a56=(a56*a08);
+  a56=(a56*a64);
+  a27=(a27-a11);
+  a27=(a27-a24);
+  a56=(a56*a27);
+  a56=(a56*a57);
+  a14=(a14+a56);
+  if (res[1]!=0) res[1][21]=a14;
+  a58=(a58*a08);
+  a58=(a58*a64);
+  a14=casadi_sq(a27);
+  a58=(a58*a14);
+  a58=(a58*a57);
+  a50=(a50+a58);
+  if (res[1]!=0) res[1][22]=a50;
+  a60=(a60*a08);
+  a60=(a60*a64);
+  a50=casadi_sq(a27);
+  a50=(a50*a27);
+  a60=(a60*a50);
+  a60=(a60*a57);
+  a20=(a20+a60);
+  if (res[1]!=0) res[1][23]=a20;
+  a62=(a62*a08);
+  a62=(a62*a64);
+  a69=(a69-a47);
+  a69=(a69-a66);
+  a69=(a69+a35);
+  a62=(a62*a69);
+  a62=(a62*a57);
+  a22=(a22+a62);
+  if (res[1]!=0) res[1][24]=a22;
+  a45=(a45*a08);
+  a45=(a45*a64);
+  a22=casadi_sq(a69);
+  a45=(a45*a22);
+  a45=(a45*a57);
+  a68=(a68+a45);
+  if (res[1]!=0) res[1][25]=a68;
+  a65=(a65*a08);
+  a65=(a65*a64);
+  a64=casadi_sq(a69);
+  a64=(a64*a69);
+  a65=(a65*a64);
+  a65=(a65*a57);
+  a25=(a25+a65);
+  if (res[1]!=0) res[1][26]=a25;
+  a32=(a32*a08);
+  a04=(a04+a32);
+  if (res[1]!=0) res[1][27]=a04;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int controller_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f10(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int controller_step_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void controller_step_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void controller_step_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void controller_step_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int controller_step_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int controller_step_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real controller_step_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* controller_step_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "xc";
+    case 2: return "m";
+    case 3: return "p";
+    case 4: return "d";
+    case 5: return "T_c";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* controller_step_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "U";
+    case 1: return "xc_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* controller_step_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s12;
+    case 2: return casadi_s13;
+    case 3: return casadi_s2;
+    case 4: return casadi_s3;
+    case 5: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* controller_step_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s14;
+    case 1: return casadi_s12;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int controller_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int controller_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* kinematic_law:(q[3],q_ref[3],hdot[2],r[4],p_kin[3])->(e_p[3],hd_dot[2],hd_ddot[2]) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
   a00=arg[1]? arg[1][0] : 0;
@@ -17710,7 +18500,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int kinematic_law(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f10(arg, res, iw, w, mem);
+  return casadi_f11(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int kinematic_law_checkout(void) {
@@ -17761,7 +18551,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* kinematic_law_sparsity_in(casadi_int i) {
     case 0: return casadi_s10;
     case 1: return casadi_s10;
     case 2: return casadi_s9;
-    case 3: return casadi_s12;
+    case 3: return casadi_s14;
     case 4: return casadi_s10;
     default: return 0;
   }
@@ -17793,7 +18583,7 @@ CASADI_SYMBOL_EXPORT int kinematic_law_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* reference:(t,theta_ref,p[62],d[6])->(r[4],q_ref_dot[3]) */
-static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25;
@@ -17943,7 +18733,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int reference(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f11(arg, res, iw, w, mem);
+  return casadi_f12(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int reference_checkout(void) {
@@ -17999,7 +18789,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* reference_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* reference_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s12;
+    case 0: return casadi_s14;
     case 1: return casadi_s10;
     default: return 0;
   }
@@ -18022,7 +18812,7 @@ CASADI_SYMBOL_EXPORT int reference_work_bytes(casadi_int *sz_arg, casadi_int* sz
 }
 
 /* inverse_dynamics_derived:(theta,hdot[2],hddot[2],p_plant[15])->(U[2],I[2],phidot[2]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -18390,7 +19180,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f12(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_derived_checkout(void) {
@@ -18471,7 +19261,7 @@ CASADI_SYMBOL_EXPORT int inverse_dynamics_derived_work_bytes(casadi_int *sz_arg,
 }
 
 /* inverse_dynamics_printed:(theta,hdot[2],hddot[2],p_plant[15])->(U[2],I[2],phidot[2]) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -18851,7 +19641,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_printed_checkout(void) {
@@ -18932,7 +19722,7 @@ CASADI_SYMBOL_EXPORT int inverse_dynamics_printed_work_bytes(casadi_int *sz_arg,
 }
 
 /* sab_law:(t,z1[2],e[2],edot[2],hd_ddot[2],theta_hat[20],p_sab[25])->(U[2],theta_hat_dot[20],V3_track) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30;
@@ -19291,7 +20081,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int sab_law(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int sab_law_checkout(void) {
@@ -19346,8 +20136,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* sab_law_sparsity_in(casadi_int i) {
     case 2: return casadi_s9;
     case 3: return casadi_s9;
     case 4: return casadi_s9;
-    case 5: return casadi_s13;
-    case 6: return casadi_s14;
+    case 5: return casadi_s15;
+    case 6: return casadi_s16;
     default: return 0;
   }
 }
@@ -19355,7 +20145,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* sab_law_sparsity_in(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* sab_law_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
-    case 1: return casadi_s13;
+    case 1: return casadi_s15;
     case 2: return casadi_s0;
     default: return 0;
   }
@@ -19378,7 +20168,7 @@ CASADI_SYMBOL_EXPORT int sab_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
 }
 
 /* closed_loop_asmdac:(t,x[19],p[39],d[6])->(xdot[19]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -20028,7 +20818,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac_checkout(void) {
@@ -20074,7 +20864,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_asmdac_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s15;
+    case 1: return casadi_s17;
     case 2: return casadi_s1;
     case 3: return casadi_s3;
     default: return 0;
@@ -20083,7 +20873,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_sparsity_in(casadi_int
 
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s17;
     default: return 0;
   }
 }
@@ -20105,12 +20895,12 @@ CASADI_SYMBOL_EXPORT int closed_loop_asmdac_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* stiff_asmdac:(p[39],d0[6])->(L[]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f17(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac_checkout(void) {
@@ -20161,7 +20951,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s16;
+    case 0: return casadi_s18;
     default: return 0;
   }
 }
@@ -20183,7 +20973,7 @@ CASADI_SYMBOL_EXPORT int stiff_asmdac_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* outputs_asmdac:(t,x[19],p[39],d[6])->(y[11]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -20567,7 +21357,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac_checkout(void) {
@@ -20613,7 +21403,7 @@ CASADI_SYMBOL_EXPORT const char* outputs_asmdac_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s15;
+    case 1: return casadi_s17;
     case 2: return casadi_s1;
     case 3: return casadi_s3;
     default: return 0;
@@ -20622,7 +21412,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_sparsity_in(casadi_int i) 
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s17;
+    case 0: return casadi_s19;
     default: return 0;
   }
 }
@@ -20644,7 +21434,7 @@ CASADI_SYMBOL_EXPORT int outputs_asmdac_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* step_asmdac:(t,x[19],h,p[39],c[0],d[18],hold)->(x_next[19],err[19]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -23309,7 +24099,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f19(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac_checkout(void) {
@@ -23359,10 +24149,10 @@ CASADI_SYMBOL_EXPORT const char* step_asmdac_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s15;
+    case 1: return casadi_s17;
     case 2: return casadi_s0;
     case 3: return casadi_s1;
-    case 4: return casadi_s18;
+    case 4: return casadi_s20;
     case 5: return casadi_s7;
     case 6: return casadi_s0;
     default: return 0;
@@ -23371,8 +24161,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
-    case 1: return casadi_s15;
+    case 0: return casadi_s17;
+    case 1: return casadi_s17;
     default: return 0;
   }
 }
@@ -23394,7 +24184,7 @@ CASADI_SYMBOL_EXPORT int step_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* closed_loop_asgrc:(t,x[18],p[34],d[6])->(xdot[18]) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -23893,7 +24683,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asgrc_checkout(void) {
@@ -23940,7 +24730,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asgrc_sparsity_in(casadi_int 
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s7;
-    case 2: return casadi_s19;
+    case 2: return casadi_s21;
     case 3: return casadi_s3;
     default: return 0;
   }
@@ -23970,12 +24760,12 @@ CASADI_SYMBOL_EXPORT int closed_loop_asgrc_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* stiff_asgrc:(p[34],d0[6])->(L[]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asgrc_checkout(void) {
@@ -24018,7 +24808,7 @@ CASADI_SYMBOL_EXPORT const char* stiff_asgrc_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_asgrc_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s19;
+    case 0: return casadi_s21;
     case 1: return casadi_s3;
     default: return 0;
   }
@@ -24026,7 +24816,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* stiff_asgrc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_asgrc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s16;
+    case 0: return casadi_s18;
     default: return 0;
   }
 }
@@ -24048,7 +24838,7 @@ CASADI_SYMBOL_EXPORT int stiff_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* outputs_asgrc:(t,x[18],p[34],d[6])->(y[11]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
   a00=arg[1]? arg[1][6] : 0;
@@ -24235,7 +25025,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asgrc_checkout(void) {
@@ -24282,7 +25072,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_asgrc_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s7;
-    case 2: return casadi_s19;
+    case 2: return casadi_s21;
     case 3: return casadi_s3;
     default: return 0;
   }
@@ -24290,7 +25080,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_asgrc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asgrc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s17;
+    case 0: return casadi_s19;
     default: return 0;
   }
 }
@@ -24312,7 +25102,7 @@ CASADI_SYMBOL_EXPORT int outputs_asgrc_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* step_asgrc:(t,x[18],h,p[34],c[0],d[18],hold)->(x_next[18],err[18]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -26473,7 +27263,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_asgrc_checkout(void) {
@@ -26525,8 +27315,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_asgrc_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s7;
     case 2: return casadi_s0;
-    case 3: return casadi_s19;
-    case 4: return casadi_s18;
+    case 3: return casadi_s21;
+    case 4: return casadi_s20;
     case 5: return casadi_s7;
     case 6: return casadi_s0;
     default: return 0;
@@ -26558,7 +27348,7 @@ CASADI_SYMBOL_EXPORT int step_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* closed_loop_asmdac_kinematic:(t,x[11],p[12],d[6])->(xdot[11]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18;
   a00=5.0000000000000000e-01;
@@ -26710,7 +27500,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic_checkout(void) {
@@ -26756,8 +27546,8 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_asmdac_kinematic_name_out(casadi_in
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_kinematic_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s17;
-    case 2: return casadi_s20;
+    case 1: return casadi_s19;
+    case 2: return casadi_s22;
     case 3: return casadi_s3;
     default: return 0;
   }
@@ -26765,7 +27555,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_kinematic_sparsity_in(
 
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_kinematic_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s17;
+    case 0: return casadi_s19;
     default: return 0;
   }
 }
@@ -26787,12 +27577,12 @@ CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic_work_bytes(casadi_int *sz_
 }
 
 /* stiff_asmdac_kinematic:(p[12],d0[6])->(L[]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic_checkout(void) {
@@ -26835,7 +27625,7 @@ CASADI_SYMBOL_EXPORT const char* stiff_asmdac_kinematic_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_kinematic_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s20;
+    case 0: return casadi_s22;
     case 1: return casadi_s3;
     default: return 0;
   }
@@ -26843,7 +27633,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_kinematic_sparsity_in(casadi
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_kinematic_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s16;
+    case 0: return casadi_s18;
     default: return 0;
   }
 }
@@ -26865,7 +27655,7 @@ CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic_work_bytes(casadi_int *sz_arg, c
 }
 
 /* outputs_asmdac_kinematic:(t,x[11],p[12],d[6])->(y[5]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
   a00=arg[1]? arg[1][3] : 0;
@@ -26986,7 +27776,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f25(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic_checkout(void) {
@@ -27032,8 +27822,8 @@ CASADI_SYMBOL_EXPORT const char* outputs_asmdac_kinematic_name_out(casadi_int i)
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_kinematic_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s17;
-    case 2: return casadi_s20;
+    case 1: return casadi_s19;
+    case 2: return casadi_s22;
     case 3: return casadi_s3;
     default: return 0;
   }
@@ -27041,7 +27831,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_kinematic_sparsity_in(casa
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_kinematic_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s21;
+    case 0: return casadi_s13;
     default: return 0;
   }
 }
@@ -27063,7 +27853,7 @@ CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic_work_bytes(casadi_int *sz_arg,
 }
 
 /* step_asmdac_kinematic:(t,x[11],h,p[12],c[0],d[18],hold)->(x_next[11],err[11]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -27751,7 +28541,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac_kinematic_checkout(void) {
@@ -27801,10 +28591,10 @@ CASADI_SYMBOL_EXPORT const char* step_asmdac_kinematic_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_kinematic_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s17;
+    case 1: return casadi_s19;
     case 2: return casadi_s0;
-    case 3: return casadi_s20;
-    case 4: return casadi_s18;
+    case 3: return casadi_s22;
+    case 4: return casadi_s20;
     case 5: return casadi_s7;
     case 6: return casadi_s0;
     default: return 0;
@@ -27813,8 +28603,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_kinematic_sparsity_in(casadi_
 
 CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_kinematic_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s17;
-    case 1: return casadi_s17;
+    case 0: return casadi_s19;
+    case 1: return casadi_s19;
     default: return 0;
   }
 }
@@ -27836,7 +28626,7 @@ CASADI_SYMBOL_EXPORT int step_asmdac_kinematic_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* lyapunov_k:(e_p[3],kb)->(V_k) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2;
   a0=5.0000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
@@ -27858,7 +28648,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int lyapunov_k(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f27(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int lyapunov_k_checkout(void) {

@@ -197,6 +197,24 @@ int plant_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define plant_printed_SZ_RES 1
 #define plant_printed_SZ_IW 0
 #define plant_printed_SZ_W 0
+int controller_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int controller_step_checkout(void);
+void controller_step_release(int mem);
+void controller_step_incref(void);
+void controller_step_decref(void);
+casadi_int controller_step_n_in(void);
+casadi_int controller_step_n_out(void);
+casadi_real controller_step_default_in(casadi_int i);
+const char* controller_step_name_in(casadi_int i);
+const char* controller_step_name_out(casadi_int i);
+const casadi_int* controller_step_sparsity_in(casadi_int i);
+const casadi_int* controller_step_sparsity_out(casadi_int i);
+int controller_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int controller_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define controller_step_SZ_ARG 6
+#define controller_step_SZ_RES 2
+#define controller_step_SZ_IW 0
+#define controller_step_SZ_W 0
 int kinematic_law(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int kinematic_law_checkout(void);
 void kinematic_law_release(int mem);

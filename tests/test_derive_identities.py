@@ -144,3 +144,31 @@ def test_the_inverse_dynamics_row_fails_on_a_wrong_back_emf_sign(emitted):
     by_name["inverse_dynamics_derived"] = ca.Function("mutant", args, [wrong, current, phidot])
     row = inverse_dynamics_row("derived", by_name)
     assert row.status == "FAILS" and "back-EMF" in row.consequence
+
+
+# --- the discrete controller (issue 24): both rows shown able to fail
+
+
+@pytest.mark.parametrize(
+    ("mutation", "failing"),
+    [
+        ("v and w swapped in the measurement", "U_k and U_raw_k equal"),
+        ("the arc h1 not advanced by v", "forward Euler"),
+    ],
+)
+def test_the_sampled_rows_catch_a_miswired_controller_step(emitted, mutation, failing):
+    import casadi as ca
+
+    from derive.loop_checks import sampled_rows
+
+    good = {f.name(): f for f in emitted}["controller_step"]
+    t, xc, m, p, d, T_c = (ca.SX.sym(good.name_in(i), good.size1_in(i)) for i in range(good.n_in()))
+    U, nxt = good(t, xc, m, p, d, T_c)
+    if mutation.startswith("v and w"):
+        U, nxt = good(t, xc, ca.vertcat(m[0], m[1], m[2], m[4], m[3]), p, d, T_c)
+    else:
+        nxt = ca.vertcat(nxt[:-1], xc[-1])
+    bad = ca.Function("controller_step", [t, xc, m, p, d, T_c], [U, nxt])
+    rows = sampled_rows(_loop(emitted), bad)
+    assert [r.status for r in rows if failing in r.checked] == ["FAILS"]
+    assert all(r.status == checks.HOLDS for r in sampled_rows(_loop(emitted), good))
