@@ -172,15 +172,15 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
 
 
 def controller_step(loop: CL.Loop) -> ca.Function:
-    """controller_step(t_k, xc_k, m_k, p, d_k, T_c) -> (U_k, xc_{k+1}); the controller reads no
+    """controller_step(t_k, xc_k, m_k, q_ref_k, p, d_k, T_c) -> (U_k, xc_{k+1}); the controller reads no
     plant state but the measured ones (a DeriveError otherwise)."""
     try:
         sampled.check_free_of_the_plant(loop)
     except ValueError as exc:
         raise DeriveError(f"controller_step: {exc}") from None
     U, nxt = sampled.step(loop)
-    ins = [("t", (sym.t,)), ("xc", sampled.STATE), ("m", sampled.MEASURED), ("p", CL.PARAMS),
-           ("d", tuple(R.D_DATA)), ("T_c", (sampled.T_c,))]  # fmt: skip
+    ins = [("t", (sym.t,)), ("xc", sampled.STATE), ("m", sampled.MEASURED), ("q_ref", sampled.REFERENCE),
+           ("p", CL.PARAMS), ("d", tuple(R.D_DATA)), ("T_c", (sampled.T_c,))]  # fmt: skip
     return function("controller_step", ins, [("U", U), ("xc_next", nxt)], R.bindings())
 
 
@@ -287,6 +287,7 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
             "function": "controller_step",
             "state": list(sampled.STATE_NAMES),
             "measured": list(sampled.MEASURED_NAMES),
+            "reference": list(sampled.REFERENCE_NAMES),
             "outputs": list(sampled.OUTPUT_NAMES),
         },
         "step_coefficients": list(COEFFICIENTS),

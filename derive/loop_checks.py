@@ -270,7 +270,8 @@ def _sampled_call(L: _Loop, step: ca.Function) -> tuple[ca.SX, ca.SX, ca.SX, ca.
     arc = {str(sampled.ARC): "h1"}
     xc = ca.vertcat(*[L.x(arc.get(n, n)) for n in sampled.STATE_NAMES])
     m = ca.vertcat(*[L.x(n) for n in sampled.MEASURED_NAMES])
-    U, nxt = step(L.t, xc, m, L.P, L.D, T_c)
+    q_ref = ca.vertcat(*[L.x(n) for n in sampled.REFERENCE_NAMES])
+    U, nxt = step(L.t, xc, m, q_ref, L.P, L.D, T_c)
     return U, xc, nxt, T_c
 
 
@@ -294,7 +295,7 @@ def sampled_rows(L: _Loop, step: ca.Function) -> list[Row]:
         _row(
             "(65)",
             f"[sampled, {L.name} loop] controller_step is forward Euler of the loop: (xc_{{k+1}} - xc_k) / T_c equals the "
-            "loop's rates of q_ref, h_d, z1, Theta_hat and h1' = v (consistent: order 1 as T_c -> 0)",
+            "loop's rates of h_d, z1, Theta_hat and h1' = v (consistent: order 1 as T_c -> 0)",
             _agree("sampled_euler", (nxt - xc) / T_c, law_rates, L, extra=[T_c], seed=9),
             "the discrete controller does not converge to the continuous one as the period shrinks",
         ),

@@ -1,17 +1,18 @@
 """The controller as a robot runs it: one discrete step per control period T_c (issue 24).
 
 The continuous loop acts on the exact state at every instant. A robot samples the pose
-q = [x, y, theta] and the speeds h' = [v, w] at t_k = k T_c, computes the voltages U_k from them
-and from the controller's own state, and holds U_k until t_{k+1}. The controller's state is what
-its integrators carry: the reference robot q_ref of (10), h_d of (22), z1 (the integral of e in
-(37)), the Taylor coefficients Theta_hat of both channels (65), and the travelled arc h1, which a
-robot knows only as the integral of its measured v (odometry).
+q = [x, y, theta] and the speeds h' = [v, w] at t_k = k T_c, computes the voltages U_k from them,
+from the reference posture q_ref(t_k) and from the controller's own state, and holds U_k until
+t_{k+1}. The controller's state is what its integrators carry: h_d of (22), z1 (the integral of e
+in (37)), the Taylor coefficients Theta_hat of both channels (65), and the travelled arc h1, which a
+robot knows only as the integral of its measured v (odometry). The reference robot (10) is not
+part of it: q_ref(t) is the trajectory's own (the caller's reference generator), as a robot reads
+it from its planned path.
 
 Discretisation: forward Euler for every integrator, xc_{k+1} = xc_k + T_c f(t_k, xc_k, m_k), as
 firmware does. Its local error is O(T_c^2), so the sampled loop converges to the continuous one at
-order 1 in T_c. The exact alternatives (the unicycle arc for q_ref at constant speeds, the
-trapezoid for h1) would buy accuracy only in the reference robot and the arc, while the held U
-(zero-order hold) is first order anyway. f is the continuous loop's own right-hand side for these
+order 1 in T_c (the held U, a zero-order hold, is first order too, so a higher-order rule for the
+integrators would not raise the order). f is the continuous loop's own right-hand side for these
 states, with h1' = v; loop_checks.sampled_rows proves the emitted step against the emitted loop.
 """
 
@@ -26,17 +27,21 @@ T_c = sp.Symbol("T_c", positive=True)  # the control period: an input of the ste
 
 MEASURED = (sym.x, sym.y, sym.theta, sym.v, sym.w)  # what the controller reads at t_k
 ARC = sp.Symbol("h1_odo", real=True)  # the controller's own h1: the Euler integral of the measured v
-LAW_STATES = tuple(CL.STATE[len(sym.PLANT_STATE) : len(CL.STATE) - len(CL.J_idx)])  # q_ref, h_d, z1, Theta_hat
+REFERENCE = (sym.x_r, sym.y_r, sym.th_r)  # q_ref(t_k): an input, from the trajectory
+LAW_STATES = tuple(
+    CL.STATE[len(sym.PLANT_STATE) + len(REFERENCE) : len(CL.STATE) - len(CL.J_idx)]
+)  # h_d, z1, Theta_hat
 STATE = (*LAW_STATES, ARC)
 STATE_NAMES = tuple(str(v) for v in STATE)
 MEASURED_NAMES = tuple(str(v) for v in MEASURED)
+REFERENCE_NAMES = tuple(str(v) for v in REFERENCE)
 OUTPUT_NAMES = ("U1", "U2", "U1_raw", "U2_raw")
 
 
 def rates(loop: CL.Loop) -> sp.Matrix:
     """f(t, xc, m): the continuous loop's rows of the controller's states, and h1' = v, in the
     measurement and the controller's arc (the plant's h1 replaced by ARC)."""
-    first = len(sym.PLANT_STATE)
+    first = len(sym.PLANT_STATE) + len(REFERENCE)
     rows = loop.rhs[first : first + len(LAW_STATES), 0]
     return sp.Matrix([*rows, sym.v]).subs(sym.h1, ARC)
 

@@ -75,7 +75,6 @@ extern "C" {
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s20 CASADI_PREFIX(s20)
 #define casadi_s21 CASADI_PREFIX(s21)
-#define casadi_s22 CASADI_PREFIX(s22)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
@@ -147,17 +146,16 @@ static const casadi_int casadi_s8[3] = {8, 1, 1};
 static const casadi_int casadi_s9[3] = {2, 1, 1};
 static const casadi_int casadi_s10[3] = {3, 1, 1};
 static const casadi_int casadi_s11[3] = {15, 1, 1};
-static const casadi_int casadi_s12[3] = {28, 1, 1};
+static const casadi_int casadi_s12[3] = {25, 1, 1};
 static const casadi_int casadi_s13[3] = {5, 1, 1};
 static const casadi_int casadi_s14[3] = {4, 1, 1};
 static const casadi_int casadi_s15[3] = {20, 1, 1};
-static const casadi_int casadi_s16[3] = {25, 1, 1};
-static const casadi_int casadi_s17[3] = {19, 1, 1};
-static const casadi_int casadi_s18[3] = {0, 0, 1};
-static const casadi_int casadi_s19[3] = {11, 1, 1};
-static const casadi_int casadi_s20[3] = {0, 1, 1};
-static const casadi_int casadi_s21[3] = {34, 1, 1};
-static const casadi_int casadi_s22[3] = {12, 1, 1};
+static const casadi_int casadi_s16[3] = {19, 1, 1};
+static const casadi_int casadi_s17[3] = {0, 0, 1};
+static const casadi_int casadi_s18[3] = {11, 1, 1};
+static const casadi_int casadi_s19[3] = {0, 1, 1};
+static const casadi_int casadi_s20[3] = {34, 1, 1};
+static const casadi_int casadi_s21[3] = {12, 1, 1};
 
 /* closed_loop_derived:(t,x[39],p[62],d[6])->(xdot[39]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -17591,7 +17589,7 @@ CASADI_SYMBOL_EXPORT int plant_printed_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* controller_step:(t,xc[28],m[5],p[62],d[6],T_c)->(U[4],xc_next[28]) */
+/* controller_step:(t,xc[25],m[5],q_ref[3],p[62],d[6],T_c)->(U[4],xc_next[25]) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -17599,22 +17597,22 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
   casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
   casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
-  a00=arg[3]? arg[3][48] : 0;
-  a01=arg[3]? arg[3][7] : 0;
+  a00=arg[4]? arg[4][48] : 0;
+  a01=arg[4]? arg[4][7] : 0;
   a02=(-a01);
-  a03=arg[1]? arg[1][3] : 0;
-  a04=arg[1]? arg[1][27] : 0;
+  a03=arg[1]? arg[1][0] : 0;
+  a04=arg[1]? arg[1][24] : 0;
   a05=(a03-a04);
-  a06=arg[1]? arg[1][7] : 0;
-  a07=arg[3]? arg[3][52] : 0;
+  a06=arg[1]? arg[1][4] : 0;
+  a07=arg[4]? arg[4][52] : 0;
   a08=(a06*a07);
   a05=(a05+a08);
   a08=5.0000000000000000e-01;
-  a09=arg[3]? arg[3][51] : 0;
+  a09=arg[4]? arg[4][51] : 0;
   a10=(a08<a09);
-  a11=arg[4]? arg[4][0] : 0;
-  a12=arg[3]? arg[3][34] : 0;
-  a13=arg[3]? arg[3][36] : 0;
+  a11=arg[5]? arg[5][0] : 0;
+  a12=arg[4]? arg[4][34] : 0;
+  a13=arg[4]? arg[4][36] : 0;
   a14=(a12*a13);
   a15=arg[0]? arg[0][0] : 0;
   a16=(a15*a13);
@@ -17622,8 +17620,8 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a14=(a14*a17);
   a14=(a11+a14);
   a18=casadi_sq(a14);
-  a19=arg[4]? arg[4][1] : 0;
-  a20=arg[3]? arg[3][35] : 0;
+  a19=arg[5]? arg[5][1] : 0;
+  a20=arg[4]? arg[4][35] : 0;
   a21=(a20*a13);
   a22=casadi_sq(a17);
   a21=(a21*a22);
@@ -17637,13 +17635,13 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a18=(a18+a22);
   a22=-5.0000000000000000e-01;
   a18=pow(a18,a22);
-  a22=arg[4]? arg[4][2] : 0;
+  a22=arg[5]? arg[5][2] : 0;
   a23=casadi_sq(a13);
   a24=(a12*a23);
   a24=(a24*a16);
   a24=(a22-a24);
   a24=(a24*a14);
-  a14=arg[4]? arg[4][3] : 0;
+  a14=arg[5]? arg[5][3] : 0;
   a25=-4.;
   a26=(a25*a20);
   a26=(a26*a23);
@@ -17655,7 +17653,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a18=(a18*a24);
   a24=arg[2]? arg[2][2] : 0;
   a26=cos(a24);
-  a21=arg[1]? arg[1][2] : 0;
+  a21=arg[3]? arg[3][2] : 0;
   a16=cos(a21);
   a17=(a26*a16);
   a23=sin(a24);
@@ -17665,11 +17663,11 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a28=(a18*a17);
   a28=(a10?a28:0);
   a05=(a05+a28);
-  a28=arg[1]? arg[1][5] : 0;
-  a29=arg[3]? arg[3][15] : 0;
+  a28=arg[1]? arg[1][2] : 0;
+  a29=arg[4]? arg[4][15] : 0;
   a30=(a28*a29);
   a05=(a05+a30);
-  a31=arg[3]? arg[3][19] : 0;
+  a31=arg[4]? arg[4][19] : 0;
   a32=arg[2]? arg[2][3] : 0;
   a33=(a28-a32);
   a34=(a08<a09);
@@ -17693,7 +17691,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a35=sqrt(a35);
   a35=(a34?a35:0);
   a34=(!a34);
-  a38=arg[3]? arg[3][32] : 0;
+  a38=arg[4]? arg[4][32] : 0;
   a34=(a34?a38:0);
   a35=(a35+a34);
   a34=(a35*a17);
@@ -17701,17 +17699,17 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a38=(a03-a04);
   a37=(a29*a38);
   a33=(a33+a37);
-  a37=arg[3]? arg[3][17] : 0;
+  a37=arg[4]? arg[4][17] : 0;
   a36=(a03-a04);
   a36=(a36+a30);
   a36=(a37*a36);
   a33=(a33+a36);
-  a36=arg[3]? arg[3][25] : 0;
-  a30=arg[1]? arg[1][0] : 0;
+  a36=arg[4]? arg[4][25] : 0;
+  a30=arg[3]? arg[3][0] : 0;
   a39=arg[2]? arg[2][0] : 0;
   a40=(a30-a39);
   a41=(a40*a26);
-  a42=arg[1]? arg[1][1] : 0;
+  a42=arg[3]? arg[3][1] : 0;
   a43=arg[2]? arg[2][1] : 0;
   a44=(a42-a43);
   a45=(a44*a23);
@@ -17720,8 +17718,8 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a33=(a33+a45);
   a31=(a31*a33);
   a05=(a05+a31);
-  a31=arg[3]? arg[3][23] : 0;
-  a46=arg[3]? arg[3][49] : 0;
+  a31=arg[4]? arg[4][23] : 0;
+  a46=arg[4]? arg[4][49] : 0;
   a47=0.;
   a48=(a46==a47);
   a49=casadi_sign(a33);
@@ -17747,64 +17745,64 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a05=(a05+a49);
   a49=(a32*a36);
   a05=(a05-a49);
-  a49=arg[1]? arg[1][8] : 0;
-  a38=arg[3]? arg[3][53] : 0;
+  a49=arg[1]? arg[1][5] : 0;
+  a38=arg[4]? arg[4][53] : 0;
   a48=(a49*a38);
-  a33=arg[3]? arg[3][28] : 0;
+  a33=arg[4]? arg[4][28] : 0;
   a51=(a33*a15);
   a51=(a28-a51);
   a48=(a48*a51);
   a05=(a05+a48);
-  a48=arg[1]? arg[1][9] : 0;
-  a52=arg[3]? arg[3][54] : 0;
+  a48=arg[1]? arg[1][6] : 0;
+  a52=arg[4]? arg[4][54] : 0;
   a53=(a48*a52);
   a54=casadi_sq(a51);
   a53=(a53*a54);
   a05=(a05+a53);
-  a53=arg[1]? arg[1][10] : 0;
-  a54=arg[3]? arg[3][55] : 0;
+  a53=arg[1]? arg[1][7] : 0;
+  a54=arg[4]? arg[4][55] : 0;
   a55=(a53*a54);
   a56=casadi_sq(a51);
   a56=(a56*a51);
   a55=(a55*a56);
   a05=(a05+a55);
-  a55=arg[1]? arg[1][11] : 0;
-  a56=arg[3]? arg[3][56] : 0;
+  a55=arg[1]? arg[1][8] : 0;
+  a56=arg[4]? arg[4][56] : 0;
   a51=(a55*a56);
   a57=(a03-a33);
   a57=(a57-a04);
   a51=(a51*a57);
   a05=(a05+a51);
-  a51=arg[1]? arg[1][12] : 0;
-  a58=arg[3]? arg[3][57] : 0;
+  a51=arg[1]? arg[1][9] : 0;
+  a58=arg[4]? arg[4][57] : 0;
   a59=(a51*a58);
   a60=casadi_sq(a57);
   a59=(a59*a60);
   a05=(a05+a59);
-  a59=arg[1]? arg[1][13] : 0;
-  a60=arg[3]? arg[3][58] : 0;
+  a59=arg[1]? arg[1][10] : 0;
+  a60=arg[4]? arg[4][58] : 0;
   a61=(a59*a60);
   a62=casadi_sq(a57);
   a62=(a62*a57);
   a61=(a61*a62);
   a05=(a05+a61);
-  a61=arg[1]? arg[1][14] : 0;
-  a62=arg[3]? arg[3][59] : 0;
+  a61=arg[1]? arg[1][11] : 0;
+  a62=arg[4]? arg[4][59] : 0;
   a57=(a61*a62);
-  a63=arg[3]? arg[3][30] : 0;
+  a63=arg[4]? arg[4][30] : 0;
   a64=(a63+a32);
   a34=(a34-a64);
   a34=(a34+a45);
   a57=(a57*a34);
   a05=(a05+a57);
-  a57=arg[1]? arg[1][15] : 0;
-  a45=arg[3]? arg[3][60] : 0;
+  a57=arg[1]? arg[1][12] : 0;
+  a45=arg[4]? arg[4][60] : 0;
   a64=(a57*a45);
   a65=casadi_sq(a34);
   a64=(a64*a65);
   a05=(a05+a64);
-  a64=arg[1]? arg[1][16] : 0;
-  a65=arg[3]? arg[3][61] : 0;
+  a64=arg[1]? arg[1][13] : 0;
+  a65=arg[4]? arg[4][61] : 0;
   a66=(a64*a65);
   a67=casadi_sq(a34);
   a67=(a67*a34);
@@ -17843,7 +17841,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a69=(a69/a67);
   a69=(a66?a69:0);
   a66=(!a66);
-  a67=arg[3]? arg[3][33] : 0;
+  a67=arg[4]? arg[4][33] : 0;
   a66=(a66?a67:0);
   a69=(a69+a66);
   a66=(a35*a69);
@@ -17872,7 +17870,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a23=(a40*a05);
   a27=(a27+a23);
   if (res[0]!=0) res[0][0]=a27;
-  a27=arg[1]? arg[1][4] : 0;
+  a27=arg[1]? arg[1][1] : 0;
   a08=(a08<a09);
   a09=(a12*a13);
   a23=(a15*a13);
@@ -17891,7 +17889,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a19=(a19-a67);
   a67=casadi_sq(a19);
   a09=(a09+a67);
-  a67=arg[4]? arg[4][5] : 0;
+  a67=arg[5]? arg[5][5] : 0;
   a68=4.;
   a68=(a68*a20);
   a34=casadi_sq(a13);
@@ -17901,7 +17899,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a68=(a68*a70);
   a67=(a67+a68);
   a67=(a11*a67);
-  a68=arg[4]? arg[4][4] : 0;
+  a68=arg[5]? arg[5][4] : 0;
   a34=(a12*a34);
   a34=(a34*a26);
   a68=(a68-a34);
@@ -17931,19 +17929,19 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a08=(a08?a67:0);
   a08=(a27+a08);
   a08=(a08-a24);
-  a67=arg[1]? arg[1][17] : 0;
+  a67=arg[1]? arg[1][14] : 0;
   a09=(a67*a07);
   a08=(a08+a09);
-  a09=arg[1]? arg[1][6] : 0;
-  a12=arg[3]? arg[3][16] : 0;
+  a09=arg[1]? arg[1][3] : 0;
+  a12=arg[4]? arg[4][16] : 0;
   a22=(a09*a12);
   a08=(a08+a22);
-  a11=arg[3]? arg[3][20] : 0;
+  a11=arg[4]? arg[4][20] : 0;
   a14=(a69+a09);
   a14=(a14-a66);
-  a19=arg[3]? arg[3][26] : 0;
+  a19=arg[4]? arg[4][26] : 0;
   a25=(a19*a44);
-  a23=arg[3]? arg[3][27] : 0;
+  a23=arg[4]? arg[4][27] : 0;
   a26=(a23*a16);
   a25=(a25-a26);
   a25=(a35*a25);
@@ -17951,14 +17949,14 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a26=(a27-a24);
   a13=(a12*a26);
   a14=(a14+a13);
-  a13=arg[3]? arg[3][18] : 0;
+  a13=arg[4]? arg[4][18] : 0;
   a20=(a27-a24);
   a20=(a20+a22);
   a20=(a13*a20);
   a14=(a14+a20);
   a11=(a11*a14);
   a08=(a08+a11);
-  a11=arg[3]? arg[3][24] : 0;
+  a11=arg[4]? arg[4][24] : 0;
   a46=(a46==a47);
   a47=casadi_sign(a14);
   a47=(a46?a47:0);
@@ -17978,55 +17976,55 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a26=(a26+a25);
   a31=(a31*a26);
   a08=(a08+a31);
-  a31=arg[1]? arg[1][18] : 0;
+  a31=arg[1]? arg[1][15] : 0;
   a26=(a31*a38);
-  a11=arg[3]? arg[3][29] : 0;
+  a11=arg[4]? arg[4][29] : 0;
   a47=(a11*a15);
   a47=(a09-a47);
   a26=(a26*a47);
   a08=(a08+a26);
-  a26=arg[1]? arg[1][19] : 0;
+  a26=arg[1]? arg[1][16] : 0;
   a46=(a26*a52);
   a14=casadi_sq(a47);
   a46=(a46*a14);
   a08=(a08+a46);
-  a46=arg[1]? arg[1][20] : 0;
+  a46=arg[1]? arg[1][17] : 0;
   a14=(a46*a54);
   a50=casadi_sq(a47);
   a50=(a50*a47);
   a14=(a14*a50);
   a08=(a08+a14);
-  a14=arg[1]? arg[1][21] : 0;
+  a14=arg[1]? arg[1][18] : 0;
   a50=(a14*a56);
   a47=(a27-a11);
   a47=(a47-a24);
   a50=(a50*a47);
   a08=(a08+a50);
-  a50=arg[1]? arg[1][22] : 0;
+  a50=arg[1]? arg[1][19] : 0;
   a20=(a50*a58);
   a22=casadi_sq(a47);
   a20=(a20*a22);
   a08=(a08+a20);
-  a20=arg[1]? arg[1][23] : 0;
+  a20=arg[1]? arg[1][20] : 0;
   a22=(a20*a60);
   a68=casadi_sq(a47);
   a68=(a68*a47);
   a22=(a22*a68);
   a08=(a08+a22);
-  a22=arg[1]? arg[1][24] : 0;
+  a22=arg[1]? arg[1][21] : 0;
   a68=(a22*a62);
-  a47=arg[3]? arg[3][31] : 0;
+  a47=arg[4]? arg[4][31] : 0;
   a34=(a69-a47);
   a34=(a34-a66);
   a34=(a34+a25);
   a68=(a68*a34);
   a08=(a08+a68);
-  a68=arg[1]? arg[1][25] : 0;
+  a68=arg[1]? arg[1][22] : 0;
   a25=(a68*a45);
   a70=casadi_sq(a34);
   a25=(a25*a70);
   a08=(a08+a25);
-  a25=arg[1]? arg[1][26] : 0;
+  a25=arg[1]? arg[1][23] : 0;
   a70=(a25*a65);
   a71=casadi_sq(a34);
   a71=(a71*a34);
@@ -18065,146 +18063,135 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   if (res[0]!=0) res[0][1]=a00;
   if (res[0]!=0) res[0][2]=a05;
   if (res[0]!=0) res[0][3]=a08;
-  a08=arg[5]? arg[5][0] : 0;
-  a05=(a35*a08);
+  a08=arg[6]? arg[6][0] : 0;
+  a05=cos(a24);
   a00=cos(a21);
-  a05=(a05*a00);
-  a05=(a30+a05);
-  if (res[1]!=0) res[1][0]=a05;
-  a05=(a35*a08);
-  a40=sin(a21);
-  a05=(a05*a40);
-  a05=(a42+a05);
-  if (res[1]!=0) res[1][1]=a05;
-  a05=(a69*a08);
-  a21=(a21+a05);
-  if (res[1]!=0) res[1][2]=a21;
-  a21=cos(a24);
-  a05=(a21*a00);
+  a40=(a05*a00);
   a02=sin(a24);
-  a01=(a02*a40);
-  a05=(a05+a01);
-  a05=(a35*a05);
+  a21=sin(a21);
+  a01=(a02*a21);
+  a40=(a40+a01);
+  a40=(a35*a40);
   a30=(a30-a39);
-  a39=(a30*a21);
+  a39=(a30*a05);
   a42=(a42-a43);
   a43=(a42*a02);
   a39=(a39+a43);
   a36=(a36*a39);
-  a39=(a05+a36);
+  a39=(a40+a36);
   a39=(a08*a39);
   a39=(a03+a39);
-  if (res[1]!=0) res[1][3]=a39;
-  a42=(a42*a21);
+  if (res[1]!=0) res[1][0]=a39;
+  a42=(a42*a05);
   a30=(a30*a02);
   a42=(a42-a30);
   a19=(a19*a42);
   a02=(a02*a00);
-  a21=(a21*a40);
-  a02=(a02-a21);
+  a05=(a05*a21);
+  a02=(a02-a05);
   a23=(a23*a02);
   a19=(a19-a23);
   a35=(a35*a19);
   a19=(a69+a35);
   a19=(a08*a19);
   a19=(a27+a19);
-  if (res[1]!=0) res[1][4]=a19;
+  if (res[1]!=0) res[1][1]=a19;
   a19=(a03-a04);
   a23=(a08*a19);
   a23=(a28+a23);
-  if (res[1]!=0) res[1][5]=a23;
+  if (res[1]!=0) res[1][2]=a23;
   a23=(a27-a24);
   a02=(a08*a23);
   a02=(a09+a02);
-  if (res[1]!=0) res[1][6]=a02;
+  if (res[1]!=0) res[1][3]=a02;
   a02=(a07*a08);
-  a21=arg[3]? arg[3][21] : 0;
-  a02=(a02*a21);
-  a40=(a28-a32);
-  a40=(a40+a05);
+  a05=arg[4]? arg[4][21] : 0;
+  a02=(a02*a05);
+  a21=(a28-a32);
+  a21=(a21+a40);
   a19=(a29*a19);
-  a40=(a40+a19);
+  a21=(a21+a19);
   a19=(a03-a04);
   a29=(a28*a29);
   a19=(a19+a29);
   a37=(a37*a19);
-  a40=(a40+a37);
-  a40=(a40+a36);
-  a02=(a02*a40);
+  a21=(a21+a37);
+  a21=(a21+a36);
+  a02=(a02*a21);
   a06=(a06+a02);
-  if (res[1]!=0) res[1][7]=a06;
+  if (res[1]!=0) res[1][4]=a06;
   a06=(a38*a08);
-  a06=(a06*a21);
+  a06=(a06*a05);
   a02=(a33*a15);
   a28=(a28-a02);
   a06=(a06*a28);
-  a06=(a06*a40);
+  a06=(a06*a21);
   a49=(a49+a06);
-  if (res[1]!=0) res[1][8]=a49;
+  if (res[1]!=0) res[1][5]=a49;
   a49=(a52*a08);
-  a49=(a49*a21);
+  a49=(a49*a05);
   a06=casadi_sq(a28);
   a49=(a49*a06);
-  a49=(a49*a40);
+  a49=(a49*a21);
   a48=(a48+a49);
-  if (res[1]!=0) res[1][9]=a48;
+  if (res[1]!=0) res[1][6]=a48;
   a48=(a54*a08);
-  a48=(a48*a21);
+  a48=(a48*a05);
   a49=casadi_sq(a28);
   a49=(a49*a28);
   a48=(a48*a49);
-  a48=(a48*a40);
+  a48=(a48*a21);
   a53=(a53+a48);
-  if (res[1]!=0) res[1][10]=a53;
+  if (res[1]!=0) res[1][7]=a53;
   a53=(a56*a08);
-  a53=(a53*a21);
+  a53=(a53*a05);
   a03=(a03-a33);
   a03=(a03-a04);
   a53=(a53*a03);
-  a53=(a53*a40);
+  a53=(a53*a21);
   a55=(a55+a53);
-  if (res[1]!=0) res[1][11]=a55;
+  if (res[1]!=0) res[1][8]=a55;
   a55=(a58*a08);
-  a55=(a55*a21);
+  a55=(a55*a05);
   a53=casadi_sq(a03);
   a55=(a55*a53);
-  a55=(a55*a40);
+  a55=(a55*a21);
   a51=(a51+a55);
-  if (res[1]!=0) res[1][12]=a51;
+  if (res[1]!=0) res[1][9]=a51;
   a51=(a60*a08);
-  a51=(a51*a21);
+  a51=(a51*a05);
   a55=casadi_sq(a03);
   a55=(a55*a03);
   a51=(a51*a55);
-  a51=(a51*a40);
+  a51=(a51*a21);
   a59=(a59+a51);
-  if (res[1]!=0) res[1][13]=a59;
+  if (res[1]!=0) res[1][10]=a59;
   a59=(a62*a08);
-  a59=(a59*a21);
-  a63=(a63+a32);
-  a05=(a05-a63);
-  a05=(a05+a36);
   a59=(a59*a05);
+  a63=(a63+a32);
+  a40=(a40-a63);
+  a40=(a40+a36);
   a59=(a59*a40);
+  a59=(a59*a21);
   a61=(a61+a59);
-  if (res[1]!=0) res[1][14]=a61;
+  if (res[1]!=0) res[1][11]=a61;
   a61=(a45*a08);
-  a61=(a61*a21);
-  a59=casadi_sq(a05);
+  a61=(a61*a05);
+  a59=casadi_sq(a40);
   a61=(a61*a59);
-  a61=(a61*a40);
+  a61=(a61*a21);
   a57=(a57+a61);
-  if (res[1]!=0) res[1][15]=a57;
+  if (res[1]!=0) res[1][12]=a57;
   a57=(a65*a08);
+  a57=(a57*a05);
+  a05=casadi_sq(a40);
+  a05=(a05*a40);
+  a57=(a57*a05);
   a57=(a57*a21);
-  a21=casadi_sq(a05);
-  a21=(a21*a05);
-  a57=(a57*a21);
-  a57=(a57*a40);
   a64=(a64+a57);
-  if (res[1]!=0) res[1][16]=a64;
+  if (res[1]!=0) res[1][13]=a64;
   a07=(a07*a08);
-  a64=arg[3]? arg[3][22] : 0;
+  a64=arg[4]? arg[4][22] : 0;
   a07=(a07*a64);
   a57=(a69+a09);
   a57=(a57-a66);
@@ -18218,7 +18205,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a57=(a57+a13);
   a07=(a07*a57);
   a67=(a67+a07);
-  if (res[1]!=0) res[1][17]=a67;
+  if (res[1]!=0) res[1][14]=a67;
   a38=(a38*a08);
   a38=(a38*a64);
   a15=(a11*a15);
@@ -18226,14 +18213,14 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a38=(a38*a09);
   a38=(a38*a57);
   a31=(a31+a38);
-  if (res[1]!=0) res[1][18]=a31;
+  if (res[1]!=0) res[1][15]=a31;
   a52=(a52*a08);
   a52=(a52*a64);
   a31=casadi_sq(a09);
   a52=(a52*a31);
   a52=(a52*a57);
   a26=(a26+a52);
-  if (res[1]!=0) res[1][19]=a26;
+  if (res[1]!=0) res[1][16]=a26;
   a54=(a54*a08);
   a54=(a54*a64);
   a26=casadi_sq(a09);
@@ -18241,7 +18228,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a54=(a54*a26);
   a54=(a54*a57);
   a46=(a46+a54);
-  if (res[1]!=0) res[1][20]=a46;
+  if (res[1]!=0) res[1][17]=a46;
   a56=(a56*a08);
   a56=(a56*a64);
   a27=(a27-a11);
@@ -18249,14 +18236,14 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a56=(a56*a27);
   a56=(a56*a57);
   a14=(a14+a56);
-  if (res[1]!=0) res[1][21]=a14;
+  if (res[1]!=0) res[1][18]=a14;
   a58=(a58*a08);
   a58=(a58*a64);
   a14=casadi_sq(a27);
   a58=(a58*a14);
   a58=(a58*a57);
   a50=(a50+a58);
-  if (res[1]!=0) res[1][22]=a50;
+  if (res[1]!=0) res[1][19]=a50;
   a60=(a60*a08);
   a60=(a60*a64);
   a50=casadi_sq(a27);
@@ -18264,7 +18251,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a60=(a60*a50);
   a60=(a60*a57);
   a20=(a20+a60);
-  if (res[1]!=0) res[1][23]=a20;
+  if (res[1]!=0) res[1][20]=a20;
   a62=(a62*a08);
   a62=(a62*a64);
   a69=(a69-a47);
@@ -18273,14 +18260,14 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a62=(a62*a69);
   a62=(a62*a57);
   a22=(a22+a62);
-  if (res[1]!=0) res[1][24]=a22;
+  if (res[1]!=0) res[1][21]=a22;
   a45=(a45*a08);
   a45=(a45*a64);
   a22=casadi_sq(a69);
   a45=(a45*a22);
   a45=(a45*a57);
   a68=(a68+a45);
-  if (res[1]!=0) res[1][25]=a68;
+  if (res[1]!=0) res[1][22]=a68;
   a65=(a65*a08);
   a65=(a65*a64);
   a64=casadi_sq(a69);
@@ -18288,10 +18275,10 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a65=(a65*a64);
   a65=(a65*a57);
   a25=(a25+a65);
-  if (res[1]!=0) res[1][26]=a25;
+  if (res[1]!=0) res[1][23]=a25;
   a32=(a32*a08);
   a04=(a04+a32);
-  if (res[1]!=0) res[1][27]=a04;
+  if (res[1]!=0) res[1][24]=a04;
   return 0;
 }
 
@@ -18312,7 +18299,7 @@ CASADI_SYMBOL_EXPORT void controller_step_incref(void) {
 CASADI_SYMBOL_EXPORT void controller_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int controller_step_n_in(void) { return 6;}
+CASADI_SYMBOL_EXPORT casadi_int controller_step_n_in(void) { return 7;}
 
 CASADI_SYMBOL_EXPORT casadi_int controller_step_n_out(void) { return 2;}
 
@@ -18327,9 +18314,10 @@ CASADI_SYMBOL_EXPORT const char* controller_step_name_in(casadi_int i) {
     case 0: return "t";
     case 1: return "xc";
     case 2: return "m";
-    case 3: return "p";
-    case 4: return "d";
-    case 5: return "T_c";
+    case 3: return "q_ref";
+    case 4: return "p";
+    case 5: return "d";
+    case 6: return "T_c";
     default: return 0;
   }
 }
@@ -18347,9 +18335,10 @@ CASADI_SYMBOL_EXPORT const casadi_int* controller_step_sparsity_in(casadi_int i)
     case 0: return casadi_s0;
     case 1: return casadi_s12;
     case 2: return casadi_s13;
-    case 3: return casadi_s2;
-    case 4: return casadi_s3;
-    case 5: return casadi_s0;
+    case 3: return casadi_s10;
+    case 4: return casadi_s2;
+    case 5: return casadi_s3;
+    case 6: return casadi_s0;
     default: return 0;
   }
 }
@@ -18363,7 +18352,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* controller_step_sparsity_out(casadi_int i
 }
 
 CASADI_SYMBOL_EXPORT int controller_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 6;
+  if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -18371,7 +18360,7 @@ CASADI_SYMBOL_EXPORT int controller_step_work(casadi_int *sz_arg, casadi_int* sz
 }
 
 CASADI_SYMBOL_EXPORT int controller_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
@@ -20137,7 +20126,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* sab_law_sparsity_in(casadi_int i) {
     case 3: return casadi_s9;
     case 4: return casadi_s9;
     case 5: return casadi_s15;
-    case 6: return casadi_s16;
+    case 6: return casadi_s12;
     default: return 0;
   }
 }
@@ -20864,7 +20853,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_asmdac_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s17;
+    case 1: return casadi_s16;
     case 2: return casadi_s1;
     case 3: return casadi_s3;
     default: return 0;
@@ -20873,7 +20862,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_sparsity_in(casadi_int
 
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s17;
+    case 0: return casadi_s16;
     default: return 0;
   }
 }
@@ -20951,7 +20940,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
+    case 0: return casadi_s17;
     default: return 0;
   }
 }
@@ -21403,7 +21392,7 @@ CASADI_SYMBOL_EXPORT const char* outputs_asmdac_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s17;
+    case 1: return casadi_s16;
     case 2: return casadi_s1;
     case 3: return casadi_s3;
     default: return 0;
@@ -21412,7 +21401,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_sparsity_in(casadi_int i) 
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s19;
+    case 0: return casadi_s18;
     default: return 0;
   }
 }
@@ -24149,10 +24138,10 @@ CASADI_SYMBOL_EXPORT const char* step_asmdac_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s17;
+    case 1: return casadi_s16;
     case 2: return casadi_s0;
     case 3: return casadi_s1;
-    case 4: return casadi_s20;
+    case 4: return casadi_s19;
     case 5: return casadi_s7;
     case 6: return casadi_s0;
     default: return 0;
@@ -24161,8 +24150,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s17;
-    case 1: return casadi_s17;
+    case 0: return casadi_s16;
+    case 1: return casadi_s16;
     default: return 0;
   }
 }
@@ -24730,7 +24719,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asgrc_sparsity_in(casadi_int 
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s7;
-    case 2: return casadi_s21;
+    case 2: return casadi_s20;
     case 3: return casadi_s3;
     default: return 0;
   }
@@ -24808,7 +24797,7 @@ CASADI_SYMBOL_EXPORT const char* stiff_asgrc_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_asgrc_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s21;
+    case 0: return casadi_s20;
     case 1: return casadi_s3;
     default: return 0;
   }
@@ -24816,7 +24805,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* stiff_asgrc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_asgrc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
+    case 0: return casadi_s17;
     default: return 0;
   }
 }
@@ -25072,7 +25061,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_asgrc_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s7;
-    case 2: return casadi_s21;
+    case 2: return casadi_s20;
     case 3: return casadi_s3;
     default: return 0;
   }
@@ -25080,7 +25069,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_asgrc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asgrc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s19;
+    case 0: return casadi_s18;
     default: return 0;
   }
 }
@@ -27315,8 +27304,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_asgrc_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s7;
     case 2: return casadi_s0;
-    case 3: return casadi_s21;
-    case 4: return casadi_s20;
+    case 3: return casadi_s20;
+    case 4: return casadi_s19;
     case 5: return casadi_s7;
     case 6: return casadi_s0;
     default: return 0;
@@ -27546,8 +27535,8 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_asmdac_kinematic_name_out(casadi_in
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_kinematic_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s19;
-    case 2: return casadi_s22;
+    case 1: return casadi_s18;
+    case 2: return casadi_s21;
     case 3: return casadi_s3;
     default: return 0;
   }
@@ -27555,7 +27544,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_kinematic_sparsity_in(
 
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_kinematic_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s19;
+    case 0: return casadi_s18;
     default: return 0;
   }
 }
@@ -27625,7 +27614,7 @@ CASADI_SYMBOL_EXPORT const char* stiff_asmdac_kinematic_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_kinematic_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s22;
+    case 0: return casadi_s21;
     case 1: return casadi_s3;
     default: return 0;
   }
@@ -27633,7 +27622,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_kinematic_sparsity_in(casadi
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_asmdac_kinematic_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
+    case 0: return casadi_s17;
     default: return 0;
   }
 }
@@ -27822,8 +27811,8 @@ CASADI_SYMBOL_EXPORT const char* outputs_asmdac_kinematic_name_out(casadi_int i)
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_kinematic_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s19;
-    case 2: return casadi_s22;
+    case 1: return casadi_s18;
+    case 2: return casadi_s21;
     case 3: return casadi_s3;
     default: return 0;
   }
@@ -28591,10 +28580,10 @@ CASADI_SYMBOL_EXPORT const char* step_asmdac_kinematic_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_kinematic_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s19;
+    case 1: return casadi_s18;
     case 2: return casadi_s0;
-    case 3: return casadi_s22;
-    case 4: return casadi_s20;
+    case 3: return casadi_s21;
+    case 4: return casadi_s19;
     case 5: return casadi_s7;
     case 6: return casadi_s0;
     default: return 0;
@@ -28603,8 +28592,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_kinematic_sparsity_in(casadi_
 
 CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_kinematic_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s19;
-    case 1: return casadi_s19;
+    case 0: return casadi_s18;
+    case 1: return casadi_s18;
     default: return 0;
   }
 }

@@ -211,7 +211,7 @@ const casadi_int* controller_step_sparsity_in(casadi_int i);
 const casadi_int* controller_step_sparsity_out(casadi_int i);
 int controller_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int controller_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define controller_step_SZ_ARG 6
+#define controller_step_SZ_ARG 7
 #define controller_step_SZ_RES 2
 #define controller_step_SZ_IW 0
 #define controller_step_SZ_W 0

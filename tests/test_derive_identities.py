@@ -162,13 +162,13 @@ def test_the_sampled_rows_catch_a_miswired_controller_step(emitted, mutation, fa
     from derive.loop_checks import sampled_rows
 
     good = {f.name(): f for f in emitted}["controller_step"]
-    t, xc, m, p, d, T_c = (ca.SX.sym(good.name_in(i), good.size1_in(i)) for i in range(good.n_in()))
-    U, nxt = good(t, xc, m, p, d, T_c)
+    t, xc, m, q_ref, p, d, T_c = (ca.SX.sym(good.name_in(i), good.size1_in(i)) for i in range(good.n_in()))
+    U, nxt = good(t, xc, m, q_ref, p, d, T_c)
     if mutation.startswith("v and w"):
-        U, nxt = good(t, xc, ca.vertcat(m[0], m[1], m[2], m[4], m[3]), p, d, T_c)
+        U, nxt = good(t, xc, ca.vertcat(m[0], m[1], m[2], m[4], m[3]), q_ref, p, d, T_c)
     else:
         nxt = ca.vertcat(nxt[:-1], xc[-1])
-    bad = ca.Function("controller_step", [t, xc, m, p, d, T_c], [U, nxt])
+    bad = ca.Function("controller_step", [t, xc, m, q_ref, p, d, T_c], [U, nxt])
     rows = sampled_rows(_loop(emitted), bad)
     assert [r.status for r in rows if failing in r.checked] == ["FAILS"]
     assert all(r.status == checks.HOLDS for r in sampled_rows(_loop(emitted), good))
