@@ -181,7 +181,7 @@ def controller_step(loop: CL.Loop) -> ca.Function:
     U, nxt = sampled.step(loop)
     ins = [("t", (sym.t,)), ("xc", sampled.STATE), ("m", sampled.MEASURED), ("q_ref", sampled.REFERENCE),
            ("p", CL.PARAMS), ("d", tuple(R.D_DATA)), ("T_c", (sampled.T_c,))]  # fmt: skip
-    return function("controller_step", ins, [("U", U), ("xc_next", nxt)], R.bindings())
+    return function("controller_step", ins, [("y", U), ("xc_next", nxt)], R.bindings())
 
 
 def comparison_functions(cl: comparison.ComparisonLoop) -> list[ca.Function]:

@@ -286,8 +286,8 @@ def sampled_rows(L: _Loop, step: ca.Function) -> list[Row]:
     return [
         _row(
             "(63)",
-            f"[sampled, {L.name} loop] controller_step's U_k and U_raw_k equal the loop's U, U_raw at the same state "
-            "(measured pose and speeds, the controller's arc as h1)",
+            f"[sampled, {L.name} loop] controller_step's outputs ({', '.join(sampled.OUTPUT_NAMES)}) equal the loop's "
+            "at the same state (measured pose and speeds, the controller's arc as h1)",
             _agree("sampled_U", U, loop_U, L, seed=8),
             "the emitted controller step reads another quantity than it measures (a swapped speed, the wrong arc), "
             "or applies another law than the loop",

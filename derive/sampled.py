@@ -35,7 +35,8 @@ STATE = (*LAW_STATES, ARC)
 STATE_NAMES = tuple(str(v) for v in STATE)
 MEASURED_NAMES = tuple(str(v) for v in MEASURED)
 REFERENCE_NAMES = tuple(str(v) for v in REFERENCE)
-OUTPUT_NAMES = ("U1", "U2", "U1_raw", "U2_raw")
+# what the step returns at t_k: the voltages to hold, and the errors the indices (77)-(80) integrate
+OUTPUT_NAMES = ("U1", "U2", "U1_raw", "U2_raw", "e_p1", "e_p2", "e_p3", "e1", "e2", "edot1", "edot2")
 
 
 def rates(loop: CL.Loop) -> sp.Matrix:
@@ -46,16 +47,17 @@ def rates(loop: CL.Loop) -> sp.Matrix:
     return sp.Matrix([*rows, sym.v]).subs(sym.h1, ARC)
 
 
-def voltages(loop: CL.Loop) -> sp.Matrix:
-    """U_k (saturated when the scenario says so) and the law's demand U_raw, as the loop outputs them."""
+def outputs(loop: CL.Loop) -> sp.Matrix:
+    """U_k (saturated when the scenario says so), the law's demand U_raw and the errors at t_k, as
+    the loop outputs them."""
     out = [loop.outputs[CL.OUTPUT_NAMES.index(n), 0] for n in OUTPUT_NAMES]
     return sp.Matrix(out).subs(sym.h1, ARC)
 
 
 def step(loop: CL.Loop) -> tuple[sp.Matrix, sp.Matrix]:
-    """(U_k and U_raw_k, xc_{k+1}): one forward-Euler step of the controller."""
+    """(the outputs y_k, xc_{k+1}): one forward-Euler step of the controller."""
     xc = sp.Matrix(STATE)
-    return voltages(loop), xc + T_c * rates(loop)
+    return outputs(loop), xc + T_c * rates(loop)
 
 
 def check_free_of_the_plant(loop: CL.Loop) -> None:

@@ -152,7 +152,7 @@ def test_the_inverse_dynamics_row_fails_on_a_wrong_back_emf_sign(emitted):
 @pytest.mark.parametrize(
     ("mutation", "failing"),
     [
-        ("v and w swapped in the measurement", "U_k and U_raw_k equal"),
+        ("v and w swapped in the measurement", "outputs (U1"),
         ("the arc h1 not advanced by v", "forward Euler"),
     ],
 )

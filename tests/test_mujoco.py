@@ -121,16 +121,15 @@ def test_a_demand_that_blows_up_under_saturation_is_diverged():
 
 
 @pytest.mark.parametrize("vm", [False, True])
-def test_the_mujoco_controller_call_gives_the_loop_s_U_at_the_loop_s_state(vm, monkeypatch):
-    """The controller the MuJoCo plant calls (one C call, or the VM functions without a compiler),
-    fed the analytic loop's own states at its samples, demands the loop's own U (its outputs)."""
-    import json
-
+def test_the_discrete_controller_gives_the_loop_s_outputs_at_the_loop_s_state(vm, monkeypatch):
+    """The controller step the MuJoCo plant calls (one C call, or the VM without a compiler), fed
+    the analytic loop's own states at its samples, returns the loop's own U, U_raw and errors, and
+    advances its states by forward Euler of the loop's rates."""
     import numpy as np
 
     import wmrsab
+    from wmrsab._runtime.controller import DiscreteController
     from wmrsab._runtime.generated import load_model
-    from wmrsab.mujoco.sim import _Controller
     from wmrsab.parameters import parameter_vector
 
     sc = wmrsab.paper_scenario(simulation={"T": 10.0})
@@ -143,21 +142,19 @@ def test_the_mujoco_controller_call_gives_the_loop_s_U_at_the_loop_s_state(vm, m
             raise CompilerUnavailable("test: no compiler")
 
         monkeypatch.setattr(comp, "compiled_library", no_compiler)
-    spec = json.loads((model.root / "model.json").read_text())
-    ctl = _Controller(*(parameter_vector(sc, model, names=tuple(spec[k])) for k in ("kin_params", "sab_params")))
-    assert (ctl.vm is not None) == vm
-    n_theta = sum(1 for n in model.state if n.startswith("thetahat1_"))
-    for k in range(5, len(r.t), 17):  # samples across the run, past t = 0
-        out = ctl(
-            float(r.t[k]),
-            q=[r["x"][k], r["y"][k], r["theta"][k]],
-            q_ref=[r["x_ref"][k], r["y_ref"][k], r["theta_ref"][k]],
-            h=[r["h1"][k], r["theta"][k]],
-            hdot=[r["v"][k], r["w"][k]],
-            r=[r["v_ref"][k], r["w_ref"][k], 0.0, 0.0],  # the circle: constant speeds
-            z1=[r["z1_1"][k], r["z1_2"][k]],
-            h_d=[r["h_d1"][k], r["h_d2"][k]],
-            th=[r[f"thetahat{i}_{j}"][k] for i in (1, 2) for j in range(n_theta)],
-        )
-        U = out[11:13]
-        np.testing.assert_allclose(U, [r["U1_raw"][k], r["U2_raw"][k]], rtol=1e-9, atol=1e-9, err_msg=f"t = {r.t[k]}")
+    ctl = DiscreteController(parameter_vector(sc, model))
+    assert (ctl._vm is not None) == vm
+    column = {n: ("h1" if n == "h1_odo" else n) for n in ctl.state_names}
+    for k in range(5, len(r.t) - 1, 17):  # samples across the run, past t = 0
+        xc = np.array([r[column[n]][k] for n in ctl.state_names])
+        m = np.array([r[n][k] for n in ctl.measured])
+        q_ref = np.array([r[n][k] for n in ctl.reference])
+        y, nxt = ctl.step(float(r.t[k]), xc, m, q_ref, np.zeros(6), 1e-3)  # the circle: no path data
+        want = np.array([r[n][k] for n in ctl.outputs])
+        np.testing.assert_allclose(y, want, rtol=1e-9, atol=1e-9, err_msg=f"t = {r.t[k]}")
+        # forward Euler of the loop's rates: h_d' = the law's hd_dot, z1' = e, h1' = v (Theta_hat':
+        # the gate's row in VERIFICATION.md)
+        rate = dict(zip(ctl.state_names, (nxt - xc) / 1e-3))
+        got = [rate["h_d1"], rate["h_d2"], rate["z1_1"], rate["z1_2"], rate["h1_odo"]]
+        want = [r[n][k] for n in ("hd_dot1", "hd_dot2", "e1", "e2", "v")]
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9, err_msg=f"t = {r.t[k]}")

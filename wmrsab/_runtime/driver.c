@@ -284,46 +284,19 @@ static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double*
 
 #include "wmrsab_variants.h" /* VARIANT(name) for every emitted loop: written by derive/ */
 
-/* One control step of the proposed controller outside the closed loop (the MuJoCo plant):
- * Kanayama law (22) then the SAB law (63)/(65) from measured q, h = [h1, theta], h' and the
- * controller's own states h_d, z1, Theta_hat. out = [e_p(3), hd_dot(2), hd_ddot(2), e(2),
- * edot(2), U(2), Theta_hat'(nth)]. Returns non-zero if an evaluation failed. */
-static int call(eval_t f, work_t wk, const double** arg, double** res) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w;
-  casadi_int* iw;
-  double* w;
+/* One period of the discrete controller (derive/sampled.py): y_k and xc_{k+1} from xc_k, the
+ * measurement m_k, q_ref(t_k) and the path data d(t_k). Sizes are the emitted function's (model.json
+ * "controller"). Returns non-zero if out of memory or the evaluation failed. */
+int wmrsab_controller_step(double t, const double* xc, const double* m, const double* q_ref, const double* p,
+                           const double* d, double T_c, double* y, double* xc_next) {
+  struct Work w;
   int flag;
-  wk(&sz_arg, &sz_res, &sz_iw, &sz_w); /* the work the generated function declares */
-  iw = malloc(sizeof(casadi_int) * (sz_iw > 0 ? sz_iw : 1));
-  w = malloc(sizeof(double) * (sz_w > 0 ? sz_w : 1));
-  flag = (iw && w) ? f(arg, res, iw, w, 0) : 2;
-  free(iw);
-  free(w);
+  if (work_open(&w, controller_step_work, 0)) return 2;
+  w.arg[0] = &t; w.arg[1] = xc; w.arg[2] = m; w.arg[3] = q_ref; w.arg[4] = p; w.arg[5] = d; w.arg[6] = &T_c;
+  w.res[0] = y; w.res[1] = xc_next;
+  FTZ_ON();
+  flag = controller_step(w.arg, w.res, w.iw, w.w, 0);
+  FTZ_OFF();
+  work_close(&w);
   return flag;
-}
-
-int wmrsab_control(const double* q, const double* q_ref, const double* h, const double* hdot,
-                   const double* r, const double* p_kin, double t, const double* z1,
-                   const double* h_d, const double* theta_hat, const double* p_sab, double* out) {
-  const double* arg[8];
-  double* res[3];
-  double* ep = out;
-  double* hd_dot = out + 3;
-  double* hd_ddot = out + 5;
-  double* e = out + 7;
-  double* edot = out + 9;
-  double* U = out + 11;
-  double V3;
-  int i;
-  arg[0] = q; arg[1] = q_ref; arg[2] = hdot; arg[3] = r; arg[4] = p_kin;
-  res[0] = ep; res[1] = hd_dot; res[2] = hd_ddot;
-  if (call(kinematic_law, kinematic_law_work, arg, res)) return 1;
-  for (i = 0; i < 2; ++i) {
-    e[i] = h_d[i] - h[i];
-    edot[i] = hd_dot[i] - hdot[i];
-  }
-  arg[0] = &t; arg[1] = z1; arg[2] = e; arg[3] = edot; arg[4] = hd_ddot; arg[5] = theta_hat;
-  arg[6] = p_sab;
-  res[0] = U; res[1] = out + 13; res[2] = &V3;
-  return call(sab_law, sab_law_work, arg, res);
 }

@@ -1,19 +1,19 @@
 """The compiled controller against the MuJoCo plant (the paper's Simscape test, Figs 9-10).
 
 Loop, per control period (2 ms by default; MuJoCo steps 1 ms):
-  measure q = [x, y, theta] of O_p (theta unwrapped), h' = [v, w] from the chassis velocity, and
-  h1 = the integral of v; evaluate the generated Kanayama law (22) and SAB law (63)/(65);
-  hold the voltages U (plus the voltage disturbance (75)) for the period.
+  measure q = [x, y, theta] of O_p (theta unwrapped) and h' = [v, w] from the chassis velocity;
+  call the generated discrete controller (derive/sampled.py: the Kanayama law (22) and the SAB law
+  (63)/(65), its states h_d, z1, Theta_hat and the odometry arc h1 advanced by forward Euler), with
+  q_ref(t_k) from the scenario's trajectory; hold the voltages U (plus the voltage disturbance (75))
+  for the period.
 Per MuJoCo step: the armature currents L i' = U - R i - K_b phi'/r_g are advanced exactly for the
 step with the wheel speeds frozen (L/R = 0.6 ms is shorter than the step), the wheel torques
 K_m i / r_g drive the hinge joints, and the chassis disturbance (74) acts at O_p (friction (70) is
 part of the model, see wmrsab/mujoco/model.py).
-The controller's own states (h_d, z1, Theta_hat) are advanced by explicit Euler at the control rate.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
@@ -90,62 +90,6 @@ def _mujoco():
     return mujoco
 
 
-class _Controller:
-    """Kanayama law + SAB law for one control step: one C call (wmrsab_control in _runtime/driver.c), or
-    the CasADi VM functions when no compiler is available."""
-
-    N_OUT = 13 + 20
-
-    def __init__(self, p_kin: np.ndarray, p_sab: np.ndarray) -> None:
-        import ctypes
-
-        from wmrsab._runtime.compile import compiled_library
-        from wmrsab._runtime.generated import load_model
-        from wmrsab.errors import CompilerUnavailable
-
-        self.p_kin, self.p_sab = np.ascontiguousarray(p_kin), np.ascontiguousarray(p_sab)
-        self.out = np.zeros(self.N_OUT)
-        self.bufs = {
-            k: np.zeros(n)
-            for k, n in (("q", 3), ("q_ref", 3), ("h", 2), ("hdot", 2), ("r", 4), ("z1", 2), ("h_d", 2), ("th", 20))
-        }
-        model = load_model()
-        try:
-            lib = ctypes.CDLL(str(compiled_library(model.root)))
-            self._c = lib.wmrsab_control
-            D = ctypes.POINTER(ctypes.c_double)
-            self._c.argtypes = [D, D, D, D, D, D, ctypes.c_double, D, D, D, D, D]
-            self._c.restype = ctypes.c_int
-            ptr = lambda a: a.ctypes.data_as(D)
-            b = self.bufs
-            self._args = [ptr(b["q"]), ptr(b["q_ref"]), ptr(b["h"]), ptr(b["hdot"]), ptr(b["r"]), ptr(self.p_kin)]
-            self._args2 = [ptr(b["z1"]), ptr(b["h_d"]), ptr(b["th"]), ptr(self.p_sab), ptr(self.out)]
-            self.vm = None
-        except CompilerUnavailable:
-            import casadi as ca
-
-            load = lambda n: ca.Function.load(str(model.root / "casadi" / f"{n}.casadi"))
-            self.vm = (load("kinematic_law"), load("sab_law"))
-
-    def __call__(self, t: float, **values: Any) -> np.ndarray:
-        for k, v in values.items():
-            self.bufs[k][:] = v
-        if self.vm is None:
-            if self._c(*self._args, t, *self._args2):
-                raise WmrsabError("the generated controller failed to evaluate")
-            return self.out
-        b = self.bufs
-        ep, hd_dot, hd_ddot = (
-            np.asarray(a, float).ravel() for a in self.vm[0](b["q"], b["q_ref"], b["hdot"], b["r"], self.p_kin)
-        )
-        e, edot = b["h_d"] - b["h"], hd_dot - b["hdot"]
-        U, th_dot, _ = (
-            np.asarray(a, float).ravel() for a in self.vm[1](t, b["z1"], e, edot, hd_ddot, b["th"], self.p_sab)
-        )
-        self.out[:] = np.r_[ep, hd_dot, hd_ddot, e, edot, U, th_dot]
-        return self.out
-
-
 def _yaw(quat: np.ndarray) -> float:
     w, x, y, z = quat
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
@@ -214,23 +158,6 @@ class _Plant:
             self.mujoco.mj_step(self.m, d)
 
 
-class _LawStates:
-    """The controller's own states (h_d, z1, Theta_hat), Euler at the control rate, and the
-    travelled arc h1 (trapezoidal in v)."""
-
-    def __init__(self, sc: Scenario) -> None:
-        self.h_d = np.array([0.0, sc.initial.q[2]])
-        self.z1 = np.zeros(2)
-        self.th = np.zeros(20)
-        self.h1 = 0.0
-
-    def advance(self, dt: float, hd_dot, e, th_dot, v: float, v_new: float) -> None:
-        self.h_d = self.h_d + dt * hd_dot
-        self.z1 = self.z1 + dt * e
-        self.th = self.th + dt * th_dot
-        self.h1 += 0.5 * dt * (v + v_new)
-
-
 def _steps(sim: Any, control_period: float) -> tuple[int, int, int]:
     """MuJoCo steps per control period, control periods over T, control periods per sample."""
     from wmrsab.mujoco.model import TIMESTEP
@@ -247,16 +174,17 @@ def _steps(sim: Any, control_period: float) -> tuple[int, int, int]:
     return sub, round(sim.T / control_period), round(sim.sample / control_period)
 
 
-def _controller(sc: Scenario) -> _Controller:
+def _controller(sc: Scenario, ref: Any) -> tuple[Any, np.ndarray]:
+    """The discrete controller (derive/sampled.py) with the scenario's parameters, and its state at
+    t = 0 (that of the analytic loop: h_d(0) = h(0), z1 = 0, Theta_hat = 0)."""
+    from wmrsab._runtime.controller import DiscreteController
     from wmrsab._runtime.generated import load_model
-    from wmrsab.parameters import parameter_values
+    from wmrsab.parameters import parameter_vector
+    from wmrsab.simulate import initial_state
 
     model = load_model()
-    spec = json.loads((model.root / "model.json").read_text())
-    by_name = parameter_values(sc, model)
-    return _Controller(
-        np.array([by_name[n] for n in spec["kin_params"]]), np.array([by_name[n] for n in spec["sab_params"]])
-    )
+    control = DiscreteController(parameter_vector(sc, model))
+    return control, control.initial_state(dict(zip(model.state, initial_state(sc, model, ref))))
 
 
 def _divergence(U_raw: np.ndarray, x: float, y: float, unstable: bool) -> str | None:
@@ -282,11 +210,17 @@ def run(
     mujoco = _mujoco()
     from wmrsab.reference import build, trajectory
 
-    sim, mot = sc.simulation, sc.motor
+    sim = sc.simulation
     sub, n_ctrl, every = _steps(sim, control_period)
-    control = _controller(sc)
-    plant, law = _Plant(mujoco, sc, sub), _LawStates(sc)
-    ref_q, ref_r = trajectory(sc, build(sc), control_period, n_ctrl)  # the scenario's reference, any shape
+    ref = build(sc)
+    control, xc = _controller(sc, ref)
+    out_at = {n: i for i, n in enumerate(control.outputs)}
+    U_at, raw_at = [out_at["U1"], out_at["U2"]], [out_at["U1_raw"], out_at["U2_raw"]]
+    ep_at, e_at = [out_at[f"e_p{i}"] for i in (1, 2, 3)], [out_at["e1"], out_at["e2"]]
+    edot_at, arc = [out_at["edot1"], out_at["edot2"]], control.state_names.index("h1_odo")
+    plant = _Plant(mujoco, sc, sub)
+    ref_q, _ = trajectory(sc, ref, control_period, n_ctrl)  # the scenario's reference, any shape
+    path_data = ref.d(control_period * np.arange(n_ctrl + 1))
     camera = _fixed_camera(np.vstack([ref_q[:, :2], np.array(sc.initial.q[:2])[None, :]]))
     renderer = None
     frames: list[Path] = []
@@ -298,24 +232,12 @@ def run(
     for k in range(n_ctrl + 1):
         t = k * control_period
         x, y, theta, v, w = plant.measure()
-        q_ref, r_ref = ref_q[k], ref_r[k]
-        out = control(
-            t, q=[x, y, theta], q_ref=q_ref, h=(law.h1, theta), hdot=(v, w), r=r_ref, z1=law.z1, h_d=law.h_d,
-            th=law.th,
-        )  # fmt: skip
-        ep, hd_dot, e, edot, U, th_dot = (
-            out[0:3],
-            out[3:5].copy(),
-            out[7:9],
-            out[9:11],
-            out[11:13].copy(),
-            out[13:].copy(),
-        )
+        q_ref = ref_q[k]
+        out, xc_next = control.step(t, xc, np.array([x, y, theta, v, w]), q_ref, path_data[k], control_period)
+        ep, e, edot = out[ep_at], out[e_at], out[edot_at]
+        U, U_raw = out[U_at], out[raw_at]
         if open_loop is not None:
-            U = np.array(open_loop, float)
-        U_raw = U.copy()
-        if sim.saturation:
-            U = np.clip(U, -mot.U_max, mot.U_max)
+            U = U_raw = np.array(open_loop, float)
         rates = np.array([ep[0] ** 2 + ep[1] ** 2, ep[2] ** 2, e @ e, edot @ edot])
         if prev_rates is not None:
             J += 0.5 * control_period * (rates + prev_rates)
@@ -326,7 +248,7 @@ def run(
             break
         if k % every == 0:
             # the largest slip since the previous sample: the series, its plot and max_slip_ratio agree
-            rows.append([t, x, y, theta, *q_ref, *ep, *e, *edot, *U, *U_raw, *plant.i_arm, v, w, law.h1, slip_window])
+            rows.append([t, x, y, theta, *q_ref, *ep, *e, *edot, *U, *U_raw, *plant.i_arm, v, w, xc[arc], slip_window])
             slip_window = 0.0
         if renderer is None and frames_at and frame_dir is not None:
             renderer = _renderer(mujoco, plant.m)
@@ -336,8 +258,8 @@ def run(
         if k == n_ctrl:
             break
         plant.hold(U, t)
-        v_new = plant.forward_speed()  # with the heading measured at t, as h1 has always been
-        law.advance(control_period, hd_dot, e, th_dot, v, v_new)
+        xc = xc_next.copy()  # the controller's own states at t_{k+1} (forward Euler, derive/sampled.py)
+        v_new = plant.forward_speed()  # with the heading measured at t
         # wheel slip |r_w phi' - v| / |v| (undefined near standstill: 0 there)
         slip_now = abs(plant.wheel_speed() - v_new) / abs(v_new) if abs(v_new) > 0.05 else 0.0
         slip_window = max(slip_window, slip_now)
