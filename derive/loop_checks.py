@@ -275,6 +275,25 @@ def _sampled_call(L: _Loop, step: ca.Function) -> tuple[ca.SX, ca.SX, ca.SX, ca.
     return U, xc, nxt, T_c
 
 
+def held_row(L: _Loop, held: ca.Function) -> Row:
+    """The plant with U held (what the driver integrates between updates), given the loop's own U,
+    moves as the loop's plant and reference robot do."""
+    from derive import sampled
+
+    X = ca.vertcat(*[L.x(n) for n in sampled.ZOH_STATE_NAMES])
+    p = ca.vertcat(L.P, L.out("U1"), L.out("U2"))
+    lhs = held(L.t, X, p, L.D)
+    rhs = ca.vertcat(*[L.f[_index(CL.STATE_NAMES, n)] for n in sampled.ZOH_STATE_NAMES])
+    return _row(
+        "(29)",
+        f"[sampled, {L.name} loop] the plant with U held (closed_loop_zoh_{L.name}), given the loop's U, has the "
+        "loop's plant and reference-robot rates",
+        _agree("held_plant", lhs, rhs, L, seed=10),
+        "the sampled loop integrates another plant than the continuous one (a voltage, disturbance or friction "
+        "term lost or swapped when U is held)",
+    )
+
+
 def sampled_rows(L: _Loop, step: ca.Function) -> list[Row]:
     """The discrete controller against the continuous loop it discretises: the same voltages at
     the same state, and forward Euler of the loop's own rates (consistent: order 1 as T_c -> 0)."""
@@ -310,4 +329,5 @@ def loop_rows(funcs: list[ca.Function]) -> list[Row]:
         rows += [v3_row(L), vk_row(L), hdd_row(L), plant_rows_match(L), saturation_row(L), named_outputs_row(L)]
         rows.append(inverse_dynamics_row(name, by_name))
         rows += sampled_rows(L, by_name["controller_step"])  # one controller for both plant variants
+        rows.append(held_row(L, by_name[f"closed_loop_zoh_{name}"]))
     return [Row(**{**r.__dict__, "group": "loop"}) for r in rows]

@@ -180,6 +180,13 @@ TABLE: tuple[Entry, ...] = (
     setting("refine_on_divergence", "simulation", True, "-", "recheck a fixed-step divergence at a quarter of both steps", type="bool"),
     # [initial]
     setting("q", "initial", (-2.0, 5.0, 7 * PI / 4), "m, m, rad", "robot posture [x, y, theta] at t = 0 (at rest)", shape=3, broadcast=False),
+    # [controller]: the controller as a robot runs it (derive/sampled.py)
+    setting("period", "controller", 0.0, "s",
+            "control period T_c: 0 runs the continuous law; > 0 the discrete step of derive/sampled.py every T_c s, "
+            "U held in between (a divisor of simulation.sample)", "nonnegative"),
+    setting("delay", "controller", 0, "-",
+            "control delay in periods: 0, or 1 (U_k computed at t_k is applied over [t_k+1, t_k+2))", "nonnegative",
+            type="int", maximum=1),
     # [asmdac]: Table 4 (wmrsab compare only)
     param("Q", "asmdac", 0.5, "-", "Q of (83)", "positive"),
     param("P", "asmdac", 1.0, "-", "P of (83)", "positive"),

@@ -21,6 +21,7 @@ from __future__ import annotations
 import sympy as sp
 
 from derive import closed_loop as CL
+from derive import plant as P
 from derive import symbols as sym
 
 T_c = sp.Symbol("T_c", positive=True)  # the control period: an input of the step, not a parameter
@@ -67,3 +68,22 @@ def check_free_of_the_plant(loop: CL.Loop) -> None:
     hidden = (U.free_symbols | nxt.free_symbols) & (set(sym.PLANT_STATE) - set(MEASURED))
     if hidden:
         raise ValueError(f"the controller step reads unmeasured plant states: {sorted(map(str, hidden))}")
+
+
+# --- the plant between updates: U held (a zero-order hold), the reference robot beside it
+
+U_HOLD = sp.symbols("U1_hold U2_hold", real=True)  # appended to the loop's parameters: set per period
+ZOH_STATE = (*sym.PLANT_STATE, *REFERENCE)
+ZOH_STATE_NAMES = tuple(str(v) for v in ZOH_STATE)
+ZOH_PARAMS = (*CL.PARAMS, *U_HOLD)
+ZOH_PARAM_NAMES = tuple(str(v) for v in ZOH_PARAMS)
+
+
+def held_loop(loop: CL.Loop) -> sp.Matrix:
+    """The plant of the loop with the voltages U_HOLD (already saturated by the controller), the
+    disturbances (74)-(75) and friction (70), and the reference robot (10): smooth between updates."""
+    td, tv = CL.disturbances()
+    inputs = {sym.U1: U_HOLD[0], sym.U2: U_HOLD[1], **dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
+    plant = P.plant_rhs(loop.reduced).subs(P.friction_substitution()).subs(inputs)
+    qr_dot = sp.Matrix([sym.v_ref * sp.cos(sym.th_r), sym.v_ref * sp.sin(sym.th_r), sym.w_ref])  # (10)
+    return sp.Matrix([*plant, *qr_dot])

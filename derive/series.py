@@ -20,6 +20,7 @@ SERIES: dict[str, tuple[str, str]] = {
     "y": ("m", "robot position y"),
     "theta": ("rad", "robot heading, as integrated (not wrapped)"),
     "h1": ("m", "distance travelled, the integral of v"),
+    "h1_odo": ("m", "the sampled controller's own h1: the forward-Euler integral of the measured v (odometry)"),
     "v": ("m/s", "robot linear speed"),
     "w": ("rad/s", "robot angular speed"),
     "i1": ("A", "left armature current"),

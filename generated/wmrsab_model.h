@@ -215,6 +215,150 @@ int controller_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 #define controller_step_SZ_RES 2
 #define controller_step_SZ_IW 0
 #define controller_step_SZ_W 0
+int closed_loop_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int closed_loop_zoh_derived_checkout(void);
+void closed_loop_zoh_derived_release(int mem);
+void closed_loop_zoh_derived_incref(void);
+void closed_loop_zoh_derived_decref(void);
+casadi_int closed_loop_zoh_derived_n_in(void);
+casadi_int closed_loop_zoh_derived_n_out(void);
+casadi_real closed_loop_zoh_derived_default_in(casadi_int i);
+const char* closed_loop_zoh_derived_name_in(casadi_int i);
+const char* closed_loop_zoh_derived_name_out(casadi_int i);
+const casadi_int* closed_loop_zoh_derived_sparsity_in(casadi_int i);
+const casadi_int* closed_loop_zoh_derived_sparsity_out(casadi_int i);
+int closed_loop_zoh_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int closed_loop_zoh_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define closed_loop_zoh_derived_SZ_ARG 4
+#define closed_loop_zoh_derived_SZ_RES 1
+#define closed_loop_zoh_derived_SZ_IW 0
+#define closed_loop_zoh_derived_SZ_W 0
+int stiff_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int stiff_zoh_derived_checkout(void);
+void stiff_zoh_derived_release(int mem);
+void stiff_zoh_derived_incref(void);
+void stiff_zoh_derived_decref(void);
+casadi_int stiff_zoh_derived_n_in(void);
+casadi_int stiff_zoh_derived_n_out(void);
+casadi_real stiff_zoh_derived_default_in(casadi_int i);
+const char* stiff_zoh_derived_name_in(casadi_int i);
+const char* stiff_zoh_derived_name_out(casadi_int i);
+const casadi_int* stiff_zoh_derived_sparsity_in(casadi_int i);
+const casadi_int* stiff_zoh_derived_sparsity_out(casadi_int i);
+int stiff_zoh_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int stiff_zoh_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define stiff_zoh_derived_SZ_ARG 2
+#define stiff_zoh_derived_SZ_RES 1
+#define stiff_zoh_derived_SZ_IW 0
+#define stiff_zoh_derived_SZ_W 0
+int outputs_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int outputs_zoh_derived_checkout(void);
+void outputs_zoh_derived_release(int mem);
+void outputs_zoh_derived_incref(void);
+void outputs_zoh_derived_decref(void);
+casadi_int outputs_zoh_derived_n_in(void);
+casadi_int outputs_zoh_derived_n_out(void);
+casadi_real outputs_zoh_derived_default_in(casadi_int i);
+const char* outputs_zoh_derived_name_in(casadi_int i);
+const char* outputs_zoh_derived_name_out(casadi_int i);
+const casadi_int* outputs_zoh_derived_sparsity_in(casadi_int i);
+const casadi_int* outputs_zoh_derived_sparsity_out(casadi_int i);
+int outputs_zoh_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int outputs_zoh_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define outputs_zoh_derived_SZ_ARG 4
+#define outputs_zoh_derived_SZ_RES 1
+#define outputs_zoh_derived_SZ_IW 0
+#define outputs_zoh_derived_SZ_W 0
+int step_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int step_zoh_derived_checkout(void);
+void step_zoh_derived_release(int mem);
+void step_zoh_derived_incref(void);
+void step_zoh_derived_decref(void);
+casadi_int step_zoh_derived_n_in(void);
+casadi_int step_zoh_derived_n_out(void);
+casadi_real step_zoh_derived_default_in(casadi_int i);
+const char* step_zoh_derived_name_in(casadi_int i);
+const char* step_zoh_derived_name_out(casadi_int i);
+const casadi_int* step_zoh_derived_sparsity_in(casadi_int i);
+const casadi_int* step_zoh_derived_sparsity_out(casadi_int i);
+int step_zoh_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int step_zoh_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define step_zoh_derived_SZ_ARG 7
+#define step_zoh_derived_SZ_RES 2
+#define step_zoh_derived_SZ_IW 0
+#define step_zoh_derived_SZ_W 0
+int closed_loop_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int closed_loop_zoh_printed_checkout(void);
+void closed_loop_zoh_printed_release(int mem);
+void closed_loop_zoh_printed_incref(void);
+void closed_loop_zoh_printed_decref(void);
+casadi_int closed_loop_zoh_printed_n_in(void);
+casadi_int closed_loop_zoh_printed_n_out(void);
+casadi_real closed_loop_zoh_printed_default_in(casadi_int i);
+const char* closed_loop_zoh_printed_name_in(casadi_int i);
+const char* closed_loop_zoh_printed_name_out(casadi_int i);
+const casadi_int* closed_loop_zoh_printed_sparsity_in(casadi_int i);
+const casadi_int* closed_loop_zoh_printed_sparsity_out(casadi_int i);
+int closed_loop_zoh_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int closed_loop_zoh_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define closed_loop_zoh_printed_SZ_ARG 4
+#define closed_loop_zoh_printed_SZ_RES 1
+#define closed_loop_zoh_printed_SZ_IW 0
+#define closed_loop_zoh_printed_SZ_W 0
+int stiff_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int stiff_zoh_printed_checkout(void);
+void stiff_zoh_printed_release(int mem);
+void stiff_zoh_printed_incref(void);
+void stiff_zoh_printed_decref(void);
+casadi_int stiff_zoh_printed_n_in(void);
+casadi_int stiff_zoh_printed_n_out(void);
+casadi_real stiff_zoh_printed_default_in(casadi_int i);
+const char* stiff_zoh_printed_name_in(casadi_int i);
+const char* stiff_zoh_printed_name_out(casadi_int i);
+const casadi_int* stiff_zoh_printed_sparsity_in(casadi_int i);
+const casadi_int* stiff_zoh_printed_sparsity_out(casadi_int i);
+int stiff_zoh_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int stiff_zoh_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define stiff_zoh_printed_SZ_ARG 2
+#define stiff_zoh_printed_SZ_RES 1
+#define stiff_zoh_printed_SZ_IW 0
+#define stiff_zoh_printed_SZ_W 0
+int outputs_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int outputs_zoh_printed_checkout(void);
+void outputs_zoh_printed_release(int mem);
+void outputs_zoh_printed_incref(void);
+void outputs_zoh_printed_decref(void);
+casadi_int outputs_zoh_printed_n_in(void);
+casadi_int outputs_zoh_printed_n_out(void);
+casadi_real outputs_zoh_printed_default_in(casadi_int i);
+const char* outputs_zoh_printed_name_in(casadi_int i);
+const char* outputs_zoh_printed_name_out(casadi_int i);
+const casadi_int* outputs_zoh_printed_sparsity_in(casadi_int i);
+const casadi_int* outputs_zoh_printed_sparsity_out(casadi_int i);
+int outputs_zoh_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int outputs_zoh_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define outputs_zoh_printed_SZ_ARG 4
+#define outputs_zoh_printed_SZ_RES 1
+#define outputs_zoh_printed_SZ_IW 0
+#define outputs_zoh_printed_SZ_W 0
+int step_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int step_zoh_printed_checkout(void);
+void step_zoh_printed_release(int mem);
+void step_zoh_printed_incref(void);
+void step_zoh_printed_decref(void);
+casadi_int step_zoh_printed_n_in(void);
+casadi_int step_zoh_printed_n_out(void);
+casadi_real step_zoh_printed_default_in(casadi_int i);
+const char* step_zoh_printed_name_in(casadi_int i);
+const char* step_zoh_printed_name_out(casadi_int i);
+const casadi_int* step_zoh_printed_sparsity_in(casadi_int i);
+const casadi_int* step_zoh_printed_sparsity_out(casadi_int i);
+int step_zoh_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int step_zoh_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define step_zoh_printed_SZ_ARG 7
+#define step_zoh_printed_SZ_RES 2
+#define step_zoh_printed_SZ_IW 0
+#define step_zoh_printed_SZ_W 0
 int kinematic_law(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int kinematic_law_checkout(void);
 void kinematic_law_release(int mem);

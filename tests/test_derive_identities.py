@@ -172,3 +172,17 @@ def test_the_sampled_rows_catch_a_miswired_controller_step(emitted, mutation, fa
     rows = sampled_rows(_loop(emitted), bad)
     assert [r.status for r in rows if failing in r.checked] == ["FAILS"]
     assert all(r.status == checks.HOLDS for r in sampled_rows(_loop(emitted), good))
+
+
+def test_the_held_plant_row_catches_swapped_voltages(emitted):
+    import casadi as ca
+
+    from derive.loop_checks import held_row
+
+    good = {f.name(): f for f in emitted}["closed_loop_zoh_derived"]
+    t, x, p, d = (ca.SX.sym(good.name_in(i), good.size1_in(i)) for i in range(good.n_in()))
+    n = p.numel()
+    swapped = ca.vertcat(p[: n - 2], p[n - 1], p[n - 2])
+    bad = ca.Function("closed_loop_zoh_derived", [t, x, p, d], [good(t, x, swapped, d)])
+    assert held_row(_loop(emitted), good).status == checks.HOLDS
+    assert held_row(_loop(emitted), bad).status == "FAILS"

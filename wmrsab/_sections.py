@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 from wmrsab.validation import validate
 
-__all__ = ['Robot', 'Motor', 'Gains', 'Reference', 'Disturbance', 'Simulation', 'Initial', 'Asmdac', 'Asgrc', 'Scenario']
+__all__ = ['Robot', 'Motor', 'Gains', 'Reference', 'Disturbance', 'Simulation', 'Initial', 'Controller', 'Asmdac', 'Asgrc', 'Scenario']
 
 
 @dataclass(frozen=True)
@@ -211,6 +211,19 @@ class Initial:
 
 
 @dataclass(frozen=True)
+class Controller:
+    """[controller] of a scenario."""
+
+    period: float = 0.0
+    """control period T_c: 0 runs the continuous law; > 0 the discrete step of derive/sampled.py every T_c s, U held in between (a divisor of simulation.sample) (s)"""
+    delay: int = 0
+    """control delay in periods: 0, or 1 (U_k computed at t_k is applied over [t_k+1, t_k+2))"""
+
+    def __post_init__(self) -> None:
+        validate("controller", self)
+
+
+@dataclass(frozen=True)
 class Asmdac:
     """[asmdac] of a scenario."""
 
@@ -285,6 +298,7 @@ class Scenario:
     disturbance: Disturbance = field(default_factory=Disturbance)
     simulation: Simulation = field(default_factory=Simulation)
     initial: Initial = field(default_factory=Initial)
+    controller: Controller = field(default_factory=Controller)
     asmdac: Asmdac = field(default_factory=Asmdac)
     asgrc: Asgrc = field(default_factory=Asgrc)
 

@@ -18,6 +18,7 @@ from typing import Any
 from wmrsab._sections import (
     Asgrc,
     Asmdac,
+    Controller,
     Disturbance,
     Gains,
     Initial,
@@ -39,7 +40,7 @@ from wmrsab.validation import (
 )
 
 __all__ = [
-    "FINEST_RTOL", "STEP_KEYS", "TIME_RESOLUTION", "Asgrc", "Asmdac", "Disturbance", "Gains", "Initial", "Motor",
+    "FINEST_RTOL", "STEP_KEYS", "TIME_RESOLUTION", "Asgrc", "Asmdac", "Controller", "Disturbance", "Gains", "Initial", "Motor",
     "Reference", "Robot", "Scenario", "Simulation", "check_value", "entries", "entry",
 ]  # fmt: skip
 

@@ -54,6 +54,10 @@ def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     model = load_model()
     check_size(sc, len(model.state) + len(model.outputs))
     ref = build_reference(sc)
+    from wmrsab.sampled import is_sampled, simulate_sampled
+
+    if is_sampled(sc):
+        return simulate_sampled(sc, backend, ref)
     first = _simulate(sc, backend, ref)
     sim = sc.simulation
     if first.status == "ok" or not sim.refine_on_divergence or sim.integrator == "adaptive":

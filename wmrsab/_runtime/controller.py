@@ -65,7 +65,11 @@ class DiscreteController:
 
     def initial_state(self, x0: dict[str, float]) -> np.ndarray:
         """xc(0) from the continuous loop's initial state by name (the arc from its h1)."""
-        return np.array([x0["h1" if n == "h1_odo" else n] for n in self.state_names], float)
+        return self.initial_state_of(self.state_names, x0)
+
+    @staticmethod
+    def initial_state_of(names: tuple[str, ...], x0: dict[str, float]) -> np.ndarray:
+        return np.array([x0["h1" if n == "h1_odo" else n] for n in names], float)
 
     def step(
         self, t: float, xc: np.ndarray, m: np.ndarray, q_ref: np.ndarray, d: np.ndarray, T_c: float

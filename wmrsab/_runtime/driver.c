@@ -130,84 +130,172 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
  * at the smallest size is accepted even above tolerance (a step floor: the sign law's switching
  * would otherwise collapse the step) and counted in info[4]. On a non-finite or blown-up state
  * info[3] is the time. Returns the samples written (n_out if done). */
+/* Advance x from smallest-step position *pos to end (positions in units of h_min from t0) by
+ * error-controlled steps; *lv carries the level. Returns 0, or 1 on a failed evaluation or a
+ * non-finite or blown-up state (info[3] = its time). */
+static int adaptive_segment(eval_t f, struct Work* m, int nx, const double* p, const double* c, long ncoef,
+                            int levels, long n_pp, const double* breaks, const double* coefs, double t0,
+                            double h_min, long long* pos, long long end, double rtol, double atol,
+                            const double* tol_scale, int* level, double* info) {
+  double dd[3 * ND];
+  const double hold = 1.0; /* the sign of (63) held over each step (see derive/integrator.py) */
+  double *x = m->x, *xn = m->xn, *er = m->er;
+  const casadi_real** arg = m->arg;
+  casadi_real** res = m->res;
+  long long len;
+  int i, lv = *level, ok = 1;
+  double t, h, en, a, scale;
+  while (*pos < end) {
+    len = 1LL << (levels - lv);
+    while (*pos % len != 0) { /* not aligned for this level: a smaller step (end is aligned for all) */
+      ++lv;
+      len >>= 1;
+    }
+    h = h_min * (double)len;
+    t = t0 + h_min * (double)*pos;
+    pp_eval(n_pp, breaks, coefs, t, dd);
+    pp_eval(n_pp, breaks, coefs, t + 0.5 * h, dd + ND);
+    pp_eval(n_pp, breaks, coefs, t + h, dd + 2 * ND);
+    arg[0] = &t; arg[1] = x; arg[2] = &h; arg[3] = p; arg[4] = c + ncoef * lv; arg[5] = dd; arg[6] = &hold;
+    res[0] = xn; res[1] = er;
+    if (f(arg, res, m->iw, m->w, 0)) { ok = 0; info[3] = t; break; }
+    en = 0.0;
+    for (i = 0; i < nx; ++i) {
+      a = fabs(x[i]);
+      scale = fabs(xn[i]);
+      scale = (atol + rtol * (a > scale ? a : scale)) * tol_scale[i]; /* not fmax: a libm call */
+      a = fabs(er[i]);
+      if (!(a <= en * scale)) { /* a new largest ratio (divide only then), or NaN */
+        if (isnan(a) || isnan(scale)) { en = INFINITY; break; } /* a non-finite estimate is a rejection */
+        en = a / scale;
+      }
+    }
+    if (en > 1.0 && lv >= levels) { /* the step floor: accepted and counted (a discontinuity) */
+      info[4] += 1.0;
+      en = 1.0;
+    }
+    if (en <= 1.0) {
+      for (i = 0; i < nx; ++i) {
+        if (!isfinite(xn[i]) || fabs(xn[i]) > BLOWUP) { ok = 0; break; }
+      }
+      if (!ok) { info[3] = t; break; }
+      memcpy(x, xn, sizeof(double) * nx);
+      *pos += len;
+      info[0] += 1.0;
+      if (h < info[2]) info[2] = h;
+      if (en < 0.0625 && lv > 0) --lv; /* alignment is checked before the next step */
+    } else {
+      info[1] += 1.0;
+      ++lv;
+      if (en > 64.0 && lv < levels) ++lv; /* far off: the error falls 8x per halving */
+    }
+  }
+  *level = lv;
+  return ok ? 0 : 1;
+}
+
 static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const double* p, const double* c,
                          long ncoef, int levels, long n_pp, const double* breaks, const double* coefs,
                          double t0, double h_max, long n_out, long sub, double rtol, double atol,
                          const double* tol_scale, double* out, int* level, double* info) {
-  double dd[3 * ND];
-  const double hold = 1.0; /* the sign of (63) held over each step (see derive/integrator.py) */
   struct Work m;
   const long long unit = 1LL << levels;     /* smallest steps per h_max */
   const long long per_sample = unit * sub;  /* smallest steps per output sample */
   const double h_min = h_max / (double)unit;
-  long long pos = 0, len;
+  long long pos = 0;
   long k, done = 0;
-  int i, lv = *level, ok = 1;
-  double t, h, en, a, scale;
+  int lv = *level;
   if (work_open(&m, wk, nx)) return -1;
-  double *x = m.x, *xn = m.xn, *er = m.er;
-  const casadi_real** arg = m.arg;
-  casadi_real** res = m.res;
   if (lv < 0) lv = 0;
   if (lv > levels) lv = levels;
-  memcpy(x, x0, sizeof(double) * nx);
+  memcpy(m.x, x0, sizeof(double) * nx);
   memcpy(out, x0, sizeof(double) * nx);
   FTZ_ON();
-  for (k = 1; k <= n_out && ok; ++k) {
-    const long long end = per_sample * k;
-    while (pos < end) {
-      len = 1LL << (levels - lv);
-      while (pos % len != 0) { /* not aligned for this level: a smaller step (end is aligned for all) */
-        ++lv;
-        len >>= 1;
-      }
-      h = h_min * (double)len;
-      t = t0 + h_min * (double)pos;
-      pp_eval(n_pp, breaks, coefs, t, dd);
-      pp_eval(n_pp, breaks, coefs, t + 0.5 * h, dd + ND);
-      pp_eval(n_pp, breaks, coefs, t + h, dd + 2 * ND);
-      arg[0] = &t; arg[1] = x; arg[2] = &h; arg[3] = p; arg[4] = c + ncoef * lv; arg[5] = dd; arg[6] = &hold;
-      res[0] = xn; res[1] = er;
-      if (f(arg, res, m.iw, m.w, 0)) { ok = 0; info[3] = t; break; }
-      en = 0.0;
-      for (i = 0; i < nx; ++i) {
-        a = fabs(x[i]);
-        scale = fabs(xn[i]);
-        scale = (atol + rtol * (a > scale ? a : scale)) * tol_scale[i]; /* not fmax: a libm call */
-        a = fabs(er[i]);
-        if (!(a <= en * scale)) { /* a new largest ratio (divide only then), or NaN */
-          if (isnan(a) || isnan(scale)) { en = INFINITY; break; } /* a non-finite estimate is a rejection */
-          en = a / scale;
-        }
-      }
-      if (en > 1.0 && lv >= levels) { /* the step floor: accepted and counted (a discontinuity) */
-        info[4] += 1.0;
-        en = 1.0;
-      }
-      if (en <= 1.0) {
-        for (i = 0; i < nx; ++i) {
-          if (!isfinite(xn[i]) || fabs(xn[i]) > BLOWUP) { ok = 0; break; }
-        }
-        if (!ok) { info[3] = t; break; }
-        memcpy(x, xn, sizeof(double) * nx);
-        pos += len;
-        info[0] += 1.0;
-        if (h < info[2]) info[2] = h;
-        if (en < 0.0625 && lv > 0) --lv; /* alignment is checked before the next step */
-      } else {
-        info[1] += 1.0;
-        ++lv;
-        if (en > 64.0 && lv < levels) ++lv; /* far off: the error falls 8x per halving */
-      }
-    }
-    if (!ok) break;
-    memcpy(out + k * nx, x, sizeof(double) * nx);
+  for (k = 1; k <= n_out; ++k) {
+    if (adaptive_segment(f, &m, nx, p, c, ncoef, levels, n_pp, breaks, coefs, t0, h_min, &pos, per_sample * k,
+                         rtol, atol, tol_scale, &lv, info))
+      break;
+    memcpy(out + k * nx, m.x, sizeof(double) * nx);
     done = k;
   }
   FTZ_OFF();
   *level = lv;
   work_close(&m);
   return done;
+}
+
+/* The sampled loop: at t_k = k T_c the discrete controller (controller_step, derive/sampled.py)
+ * reads the measured states of x (indices io[0..4]) and the reference robot (io[5..7]), returns y_k
+ * and its next state; U_k (y[io[8..9]], or U_{k-1} with delay = 1, 0 before the first) is held over
+ * [t_k, t_{k+1}), which the loop f (the plant with U as its last two parameters) crosses by
+ * error-controlled steps landing on t_{k+1}. The indices (77)-(80) are the trapezoidal integrals of
+ * the controller's e_p (y[io[12..14]]), e (io[15..16]) and e' (io[17..18]) over the updates, in
+ * info[5..8]; info[0..4] as run_adaptive. Rows every `every` updates: x, xc and y. Returns the
+ * rows written after the first, or -1 when out of memory. */
+static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p, int np_ctrl, const double* c,
+                        long ncoef, int levels, long n_pp, const double* breaks, const double* coefs, double T_c,
+                        long n_ctrl, long every, long sub, double rtol, double atol, const double* tol_scale,
+                        const int* io, int nxc, const double* xc0, int ny, int delay, double* out_x,
+                        double* out_xc, double* out_y, int* level, double* info) {
+  struct Work m, w;
+  const long long unit = 1LL << levels;
+  const long long per_period = unit * sub;
+  const double h_min = T_c / (double)sub / (double)unit;
+  long long pos = 0;
+  long k, rows = -1;
+  int i, lv = *level, bad = 0;
+  double t, d[ND], meas[5], qref[3], rate[4], prev[4], held[2] = {0.0, 0.0};
+  double *xc, *xcn, *y;
+  if (work_open(&m, wk, nx)) return -1;
+  if (work_open(&w, controller_step_work, nxc > ny ? nxc : ny)) { work_close(&m); return -1; }
+  xc = w.x; xcn = w.xn; y = w.er;
+  if (lv < 0) lv = 0;
+  if (lv > levels) lv = levels;
+  memcpy(m.x, x0, sizeof(double) * nx);
+  memcpy(xc, xc0, sizeof(double) * nxc);
+  FTZ_ON();
+  for (k = 0; k <= n_ctrl; ++k) {
+    t = h_min * (double)pos; /* the plant's own clock: no accumulated round-off */
+    for (i = 0; i < 5; ++i) meas[i] = m.x[io[i]];
+    for (i = 0; i < 3; ++i) qref[i] = m.x[io[5 + i]];
+    pp_eval(n_pp, breaks, coefs, t, d);
+    w.arg[0] = &t; w.arg[1] = xc; w.arg[2] = meas; w.arg[3] = qref; w.arg[4] = p; w.arg[5] = d; w.arg[6] = &T_c;
+    w.res[0] = y; w.res[1] = xcn;
+    if (controller_step(w.arg, w.res, w.iw, w.w, 0)) { info[3] = t; break; }
+    for (i = 0; i < ny; ++i) if (!isfinite(y[i]) || fabs(y[i]) > BLOWUP) bad = 1;
+    for (i = 0; i < nxc; ++i) if (!isfinite(xcn[i]) || fabs(xcn[i]) > BLOWUP) bad = 1;
+    if (bad) { info[3] = t; break; }
+    rate[0] = y[io[12]] * y[io[12]] + y[io[13]] * y[io[13]];
+    rate[1] = y[io[14]] * y[io[14]];
+    rate[2] = y[io[15]] * y[io[15]] + y[io[16]] * y[io[16]];
+    rate[3] = y[io[17]] * y[io[17]] + y[io[18]] * y[io[18]];
+    if (k > 0)
+      for (i = 0; i < 4; ++i) info[5 + i] += 0.5 * T_c * (rate[i] + prev[i]);
+    memcpy(prev, rate, sizeof rate);
+    if (k % every == 0) {
+      ++rows;
+      memcpy(out_x + rows * nx, m.x, sizeof(double) * nx);
+      memcpy(out_xc + rows * nxc, xc, sizeof(double) * nxc);
+      memcpy(out_y + rows * ny, y, sizeof(double) * ny);
+    }
+    if (k == n_ctrl) break;
+    if (delay) {
+      p[np_ctrl] = held[0]; p[np_ctrl + 1] = held[1];
+      held[0] = y[io[8]]; held[1] = y[io[9]];
+    } else {
+      p[np_ctrl] = y[io[8]]; p[np_ctrl + 1] = y[io[9]];
+    }
+    if (adaptive_segment(f, &m, nx, p, c, ncoef, levels, n_pp, breaks, coefs, 0.0, h_min, &pos, per_period * (k + 1),
+                         rtol, atol, tol_scale, &lv, info))
+      break;
+    memcpy(xc, xcn, sizeof(double) * nxc);
+  }
+  FTZ_OFF();
+  info[9] = (double)k; /* updates done (n_ctrl when the run completed) */
+  *level = lv;
+  work_close(&w);
+  work_close(&m);
+  return rows;
 }
 
 /* y_k = outputs(t_k, x_k, p, d(t_k)) for k < n. */
@@ -270,6 +358,17 @@ static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double*
     return run_adaptive(step_##name, step_##name##_work, nx, x0, p, c, ncoef, levels, n_pp, \
                         breaks, coefs, t0, h_max, n_out, sub, rtol, atol, tol_scale, out,    \
                         level, info);                                                      \
+  }                                                                                      \
+  long wmrsab_run_sampled_##name(int nx, const double* x0, double* p, int np_ctrl, const double* c, \
+                                 long ncoef, int levels, long n_pp, const double* breaks,  \
+                                 const double* coefs, double T_c, long n_ctrl, long every, \
+                                 long sub, double rtol, double atol, const double* tol_scale, \
+                                 const int* io, int nxc, const double* xc0, int ny, int delay, \
+                                 double* out_x, double* out_xc, double* out_y, int* level,  \
+                                 double* info) {                                           \
+    return run_sampled(step_##name, step_##name##_work, nx, x0, p, np_ctrl, c, ncoef, levels, n_pp, \
+                       breaks, coefs, T_c, n_ctrl, every, sub, rtol, atol, tol_scale, io, nxc, xc0, \
+                       ny, delay, out_x, out_xc, out_y, level, info);                      \
   }                                                                                      \
   long wmrsab_stiff_##name(const double* p, const double* d0, double* L, long cap) {       \
     return linear_part(stiff_##name, stiff_##name##_work, stiff_##name##_sparsity_out(0), p, d0, \

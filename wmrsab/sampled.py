@@ -1,0 +1,94 @@
+"""The controller as a robot runs it (`[controller] period > 0`): the discrete step of
+derive/sampled.py every T_c, U held in between, on the analytic plant (compiled).
+
+The plant with U held is smooth between updates, so the error-controlled ETDRK4 steps cross each
+period without the held-sign device of the continuous loop and land on every update time; the
+step's largest size is T_c divided by the smallest whole number that keeps it within h_max. The
+indices (77)-(80) are the trapezoidal integrals of the controller's own e_p, e and e' over the
+updates (as on the MuJoCo plant).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from wmrsab._runtime.engine import Adaptive, CompiledEngine, StepStats, engine
+from wmrsab._runtime.generated import load_model
+from wmrsab._runtime.inputs import BLOWUP
+from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.parameters import parameter_vector
+from wmrsab.reference import ReferenceData
+from wmrsab.result import INDEX_NAMES, WRAPPED_E2, Result, Status, from_arrays, wrapped_e2
+
+
+def is_sampled(sc: Any) -> bool:
+    return sc.controller.period > 0
+
+
+def check_sampled(sc: Any) -> None:
+    """What the sampled loop needs of the rest of the scenario: one line naming the key otherwise."""
+    period, sim = sc.controller.period, sc.simulation
+    if period > sim.T:
+        raise ScenarioError(f"controller.period: must be <= simulation.T = {sim.T:g} s, got {period:g} s")
+    ratio = sim.sample / period
+    if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0) or round(ratio) < 1:
+        raise ScenarioError(
+            f"controller.period: must divide simulation.sample = {sim.sample:g} s (the samples fall on updates), "
+            f"got {period:g} s"
+        )
+    if sim.integrator != "adaptive":
+        raise ScenarioError(
+            "controller.period: the sampled loop crosses each period by the adaptive integrator; "
+            "integrator = 'fixed' is not implemented for it"
+        )
+
+
+def simulate_sampled(sc: Any, backend: str, ref: ReferenceData) -> Result:
+    from wmrsab._runtime.controller import DiscreteController
+    from wmrsab._runtime.sampled import SampledLayout, run_sampled
+    from wmrsab.simulate import initial_state, tolerance_scale
+
+    check_sampled(sc)
+    eng = engine(backend)
+    if not isinstance(eng, CompiledEngine):
+        raise WmrsabError("controller.period > 0: the sampled loop runs in compiled code only (no C compiler here)")
+    sim, T_c = sc.simulation, sc.controller.period
+    model = load_model()
+    lay = SampledLayout.of(sim.variant)
+    x_by_name = dict(zip(model.state, initial_state(sc, model, ref)))
+    x0 = np.array([x_by_name[n] for n in lay.state])
+    xc0 = DiscreteController.initial_state_of(lay.controller_state, x_by_name)
+    p = np.r_[parameter_vector(sc, model), 0.0, 0.0]
+    sub = max(1, math.ceil(T_c / sim.h_max - 1e-9))
+    a = Adaptive(T_c / sub, sim.levels, sim.rtol, sim.atol, tol_scale=tolerance_scale(lay.state, sim, model.currents))
+    stats = StepStats()
+    n_ctrl, every = round(sim.T / T_c), round(sim.sample / T_c)
+    raw = run_sampled(eng, lay, x0, p, xc0, ref, T_c, n_ctrl, every, a, sc.controller.delay, stats)
+    t = sim.sample * np.arange(len(raw.states))
+    status, message = "ok", "completed"
+    if not raw.completed:
+        status = "diverged"
+        message = (
+            f"diverged at t = {stats.t_fail:.4g} s (non-finite or |value| > {BLOWUP:g}); series kept up to "
+            f"t = {t[-1] if len(t) else 0.0:.4g} s"
+        )
+    indices = (
+        {f"e{j + 1}": float(raw.J[j] / sim.T) for j in range(4)}
+        if status == "ok"
+        else dict.fromkeys(INDEX_NAMES, math.nan)
+    )
+    e_p3 = raw.outputs[:, lay.outputs.index("e_p3")]
+    indices[WRAPPED_E2] = wrapped_e2(t, e_p3, sim.T) if status == "ok" else math.nan
+    extra = {
+        "integrator": "adaptive", "control_period": T_c, "delay": sc.controller.delay, "updates": raw.updates,
+        "steps_accepted": stats.accepted, "steps_rejected": stats.rejected, "steps_forced": stats.forced,
+        "h_smallest": stats.h_smallest, **({"t_diverged": stats.t_fail} if status != "ok" else {}),
+    }  # fmt: skip
+    return from_arrays(
+        sc, t, np.hstack([raw.states, raw.controller]), (*lay.state, *lay.controller_state), raw.outputs,
+        lay.outputs, Status(status), message, indices=indices, engine=f"{eng.name}, sampled",
+        reference=ref, plant=f"analytic ({sim.variant}), controller every {T_c:g} s", extra=extra,
+    )  # fmt: skip
