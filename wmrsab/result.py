@@ -171,7 +171,7 @@ class Result:
         from wmrsab.report import plots
 
         out = Path(out)
-        if "H_hat1" in self.columns or self.engine == "mujoco":
+        if "H_hat1" in self.columns or self.engine == "mujoco" or "h1_odo" in self.columns:
             return plots.figures(self, out)  # as `wmrsab simulate` draws them
         return plots.paper_figures(self, out, plant=f"{self.plant} plant")
 

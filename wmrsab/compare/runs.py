@@ -159,6 +159,11 @@ def compare(
 ) -> Comparison:
     """Both comparisons of Section 4, each also with its step halved."""
     sc = sc or Scenario()
+    if sc.controller.period > 0:
+        raise ScenarioError(
+            "controller.period: the comparisons run every controller in continuous time (ASMDAC and ASGRC have no "
+            "discrete form here); set it to 0"
+        )
     asmdac, asgrc = asmdac or sc.asmdac, asgrc or sc.asgrc
     near = with_changes(sc, {"initial": {"q": ASGRC_START}})
     tick = progress or (lambda what: None)

@@ -164,7 +164,10 @@ def _steps(sim: Any, control_period: float) -> tuple[int, int, int]:
 
     sub = round(control_period / TIMESTEP)
     if sub < 1 or abs(sub * TIMESTEP - control_period) > 1e-12:
-        raise WmrsabError(f"control period {control_period} must be a multiple of the MuJoCo step {TIMESTEP}")
+        raise ScenarioError(
+            f"controller.period: the MuJoCo plant steps {TIMESTEP:g} s, so its control period must be a multiple "
+            f"of that, got {control_period:g} s"
+        )
     every_sample = sim.sample / control_period
     if abs(every_sample - round(every_sample)) > 1e-9 * every_sample:
         raise ScenarioError(
@@ -205,8 +208,11 @@ def run(
     open_loop: tuple[float, float] | None = None,
 ) -> Result:
     """One run over [0, T] on the MuJoCo plant; optional offscreen frames at the given times.
-    open_loop: constant voltages instead of the controller (for the plant-to-plant check)."""
+    open_loop: constant voltages instead of the controller (for the plant-to-plant check). The
+    scenario's controller.period, when set, replaces control_period; controller.delay holds each
+    U one period longer, as on the analytic plant."""
     refuse_unmodelled(sc)
+    control_period = sc.controller.period or control_period
     mujoco = _mujoco()
     from wmrsab.reference import build, trajectory
 
@@ -229,6 +235,7 @@ def run(
     prev_rates: np.ndarray | None = None
     status, message, t_diverged = "ok", "completed", math.nan
     slip_window = 0.0
+    held = np.zeros(2)
     for k in range(n_ctrl + 1):
         t = k * control_period
         x, y, theta, v, w = plant.measure()
@@ -257,6 +264,8 @@ def run(
             frames.append(_frame(mujoco, renderer, plant.d, frame_dir, t, camera, trail))  # type: ignore[arg-type]
         if k == n_ctrl:
             break
+        if sc.controller.delay:
+            U, held = held, U.copy()  # U_k waits one period: U_{k-1} (0 before the first) is applied
         plant.hold(U, t)
         xc = xc_next.copy()  # the controller's own states at t_{k+1} (forward Euler, derive/sampled.py)
         v_new = plant.forward_speed()  # with the heading measured at t

@@ -319,6 +319,8 @@ def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Pat
         return [*paper_figures(r, out, prefix, "MuJoCo plant"), slip_figure(r, out / f"{prefix}slip.png")]
     plant = plant or f"{r.scenario.simulation.variant} plant"
     files = paper_figures(r, out, prefix, plant)
+    if "V_k" not in r.columns:  # a sampled run: the controller's outputs only (derive/sampled.py)
+        return files
     files.append(
         _series(
             r,

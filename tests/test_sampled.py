@@ -1,0 +1,135 @@
+"""The controller as a robot runs it ([controller] period, delay): the sampled loop converges to
+the continuous one at the order of its discretisation, refuses what it cannot run, and every back
+end honours the keys or refuses them in one line."""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+import wmrsab
+
+INDICES = ("e1", "e2", "e3", "e4")
+
+
+@cache
+def _continuous() -> dict[str, float]:
+    return wmrsab.simulate(wmrsab.paper_scenario()).indices
+
+
+def _sampled(period: float, **controller) -> wmrsab.Result:
+    return wmrsab.simulate(wmrsab.paper_scenario(controller={"period": period, **controller}))
+
+
+def _rel(a: dict, b: dict) -> dict[str, float]:
+    return {k: abs(a[k] - b[k]) / abs(b[k]) for k in INDICES}
+
+
+def test_a_period_of_0_1_ms_gives_the_continuous_indices_within_0_5_percent():
+    r = _sampled(1e-4)
+    assert r.status == "ok" and r.extra["control_period"] == 1e-4 and r.extra["updates"] == 1_000_000
+    worst = max(_rel(r.indices, _continuous()).values())
+    assert worst < 5e-3, worst  # measured 3.1e-4 (e3, e4 move most)
+
+
+def test_the_sampled_loop_converges_at_order_one_as_forward_euler_and_the_hold_are():
+    periods = (2.5e-3, 1.25e-3, 6.25e-4)
+    errors = np.array([[_rel(_sampled(T_c).indices, _continuous())[k] for k in INDICES] for T_c in periods])
+    orders = np.diff(np.log(errors), axis=0) / np.diff(np.log(periods))[:, None]
+    assert np.all((orders > 0.9) & (orders < 1.1)), orders  # measured 0.99-1.01
+
+
+def test_period_0_is_the_continuous_loop():
+    sc = wmrsab.paper_scenario(controller={"period": 0.0}, simulation={"T": 10.0})
+    r, ref = wmrsab.simulate(sc), wmrsab.simulate(wmrsab.paper_scenario(simulation={"T": 10.0}))
+    assert r.indices == ref.indices and "V_k" in r.columns and "h1_odo" not in r.columns
+
+
+def test_a_one_period_delay_runs_differs_and_vanishes_as_the_period_does():
+    plain, late = _sampled(1e-2), _sampled(1e-2, delay=1)
+    assert plain.status == late.status == "ok"
+    assert max(_rel(late.indices, plain.indices).values()) > 1e-3  # the delay changes the run
+    assert max(_rel(_sampled(1e-4, delay=1).indices, _continuous()).values()) < 5e-3
+
+
+def test_the_series_hold_the_controller_state_and_outputs_with_units():
+    r = _sampled(1e-3)
+    for name in ("h_d1", "z1_1", "thetahat1_0", "h1_odo", "U1", "U1_raw", "e_p1", "edot2", "x_ref", "i1"):
+        assert name in r.columns, name
+    # the controller's arc is the Euler integral of the measured v: within v T_c / 2 per update of the true h1
+    assert np.max(np.abs(r["h1_odo"] - r["h1"])) < 0.2 * 1e-3 * 100
+    assert not math.isnan(r.indices["e2_wrapped"])
+
+
+BAD = {
+    "not_a_divisor": ("[controller]\nperiod = 0.003\n", "controller.period", "divide simulation.sample"),
+    "above_T": (
+        "[controller]\nperiod = 2.0\n[simulation]\nT = 1.0\nsample = 1.0\nh_max = 0.025\n",
+        "controller.period",
+        "simulation.T",
+    ),
+    "negative": ("[controller]\nperiod = -0.001\n", "controller.period", ">= 0"),
+    "delay_2": ("[controller]\nperiod = 0.001\ndelay = 2\n", "controller.delay", "<= 1"),
+    "fixed": ('[controller]\nperiod = 0.001\n[simulation]\nintegrator = "fixed"\n', "controller.period", "fixed"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_controller_keys_are_one_line_and_exit_2(tmp_path, case):
+    text, key, needle = BAD[case]
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    proc = run_cli("simulate", "--scenario", f, "--out", tmp_path / "o")
+    assert proc.returncode == 2, proc.stderr
+    (line,) = proc.stderr.strip().splitlines()
+    assert key in line and needle in line, line
+
+
+def test_compare_refuses_a_period_in_one_line(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text("[controller]\nperiod = 0.001\n")
+    proc = run_cli("compare", "--scenario", f, "--json")
+    assert proc.returncode == 2
+    (line,) = proc.stderr.strip().splitlines()
+    assert "controller.period" in line and "continuous" in line
+
+
+def test_the_mujoco_plant_runs_at_the_scenario_s_period_and_refuses_one_it_cannot_step():
+    pytest.importorskip("mujoco")
+    from wmrsab.errors import ScenarioError
+    from wmrsab.mujoco.sim import run
+
+    r = run(wmrsab.paper_scenario(controller={"period": 0.005}, simulation={"T": 2.0}))
+    assert r.status == "ok" and r.extra["control_period"] == 0.005
+    late = run(wmrsab.paper_scenario(controller={"period": 0.005, "delay": 1}, simulation={"T": 2.0}))
+    assert late.indices["e1"] != r.indices["e1"]
+    with pytest.raises(ScenarioError, match=r"controller.period.*multiple"):
+        run(wmrsab.paper_scenario(controller={"period": 0.0025}, simulation={"T": 2.0}))
+
+
+def test_simulate_writes_a_sampled_run_and_plot_redraws_it(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text("[controller]\nperiod = 0.001\n[simulation]\nT = 10.0\n")
+    proc = run_cli("simulate", "--scenario", f, "--out", tmp_path / "o")
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    docs = json.loads((tmp_path / "o" / "columns.json").read_text())
+    assert "h1_odo" in docs and docs["h1_odo"]["unit"] == "m"
+    back = wmrsab.Result.load(tmp_path / "o")
+    assert back.indices == pytest.approx(wmrsab.simulate(wmrsab.load(f)).indices, rel=1e-12)
+    assert run_cli("plot", tmp_path / "o").returncode == 0
+
+
+def test_a_sweep_varies_the_period(tmp_path):
+    from wmrsab.sweep import execute
+    from wmrsab.sweep.spec import from_dict
+
+    spec = from_dict({"base": {"simulation": {"T": 5.0}}, "grid": {"controller.period": [0.0, 0.01, 0.001]}}, "s")
+    rows = execute(spec, tmp_path / "sw", workers=1)
+    assert list(rows.sort_values("controller.period")["status"]) == ["ok"] * 3
+    assert rows["mean_e1" if "mean_e1" in rows else "e1"].nunique() == 3
