@@ -187,6 +187,19 @@ TABLE: tuple[Entry, ...] = (
     setting("delay", "controller", 0, "-",
             "control delay in periods: 0, or 1 (U_k computed at t_k is applied over [t_k+1, t_k+2))", "nonnegative",
             type="int", maximum=1),
+    setting("counts", "controller", 0, "-",
+            "encoder counts per wheel revolution: 0 reads the exact wheel speeds; > 0 the count differences over "
+            "each period", "nonnegative", type="int"),
+    setting("pose", "controller", "true", "-",
+            "the pose the controller reads: 'true' (an external sensor, with noise_pose) or 'odometry' (dead "
+            "reckoning from the measured wheel speeds, from q(0))", type="choice", choices=("true", "odometry")),
+    setting("noise_pose", "controller", (0.0, 0.0, 0.0), "m, m, rad",
+            "sigma of the Gaussian noise on the measured pose x, y, theta (pose = 'true')", "nonnegative",
+            shape=3, broadcast=False),
+    setting("noise_speed", "controller", (0.0, 0.0), "rad/s",
+            "sigma of the Gaussian noise on the measured wheel speeds, left and right", "nonnegative", shape=2),
+    setting("seed", "controller", 0, "-", "seed of the sensor noise (numpy's default generator)", "nonnegative",
+            type="int"),
     # [asmdac]: Table 4 (wmrsab compare only)
     param("Q", "asmdac", 0.5, "-", "Q of (83)", "positive"),
     param("P", "asmdac", 1.0, "-", "P of (83)", "positive"),

@@ -28,7 +28,8 @@ def test_every_outcome_is_the_recorded_one(rows, emitted):
 
 def test_the_loop_checks_run_on_both_variants(emitted):
     loop = loop_rows(emitted)
-    assert len(loop) == 14 and all(r.group == "loop" for r in loop)
+    assert len(loop) == 20 and all(r.group == "loop" for r in loop)  # 10 per plant variant
+    assert sum("derived loop]" in r.checked or "[derived" in r.checked for r in loop) == 10
     assert not [r.id for r in loop if r.status != checks.HOLDS]
 
 

@@ -133,3 +133,55 @@ def test_a_sweep_varies_the_period(tmp_path):
     rows = execute(spec, tmp_path / "sw", workers=1)
     assert list(rows.sort_values("controller.period")["status"]) == ["ok"] * 3
     assert rows["mean_e1" if "mean_e1" in rows else "e1"].nunique() == 3
+
+
+# --- the sensor model (driver.c sensor_measure): encoders, an odometry pose, seeded noise
+
+
+def test_fine_encoders_and_exact_odometry_converge_to_the_exact_states():
+    """At 0.1 ms: 1e9 counts per revolution (a speed quantum of 6e-5 rad/s) and dead reckoning from
+    exact wheel speeds stay within 0.5 % of the continuous loop (measured 4.1e-4 and 3.2e-4)."""
+    for controller in ({"counts": 10**9}, {"pose": "odometry"}):
+        r = _sampled(1e-4, **controller)
+        assert r.status == "ok" and max(_rel(r.indices, _continuous()).values()) < 5e-3, controller
+
+
+def test_coarse_encoders_are_felt_and_the_noise_is_seeded():
+    exact, coarse = _sampled(1e-3), _sampled(1e-3, counts=10**6)
+    assert max(_rel(coarse.indices, exact.indices).values()) > 1e-3  # 6 mrad/s steps: e4 moves
+    a, b, c = (_sampled(1e-3, noise_pose=[0.01, 0.01, 0.01], seed=s) for s in (3, 3, 4))
+    assert a.indices == b.indices and a.indices != c.indices
+    assert max(_rel(a.indices, exact.indices).values()) > 1e-3
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("[controller]\ncounts = 1024\n", "controller.counts"),
+        ("[controller]\nnoise_speed = 0.1\n", "controller.noise_speed"),
+        ('[controller]\nperiod = 0.001\npose = "odometry"\nnoise_pose = [0.01, 0.0, 0.0]\n', "controller.noise_pose"),
+    ],
+)
+def test_sensor_keys_that_cannot_act_are_refused(tmp_path, text, key):
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    proc = run_cli("simulate", "--scenario", f, "--out", tmp_path / "o")
+    assert proc.returncode == 2
+    (line,) = proc.stderr.strip().splitlines()
+    assert key in line, line
+
+
+def test_the_mujoco_plant_reads_its_own_wheels_through_the_same_sensor_model():
+    """On the reference (no start-up slip) the MuJoCo run with encoders differs from the exact one,
+    and both converge (e1 2.8e-4 and 2.9e-4 at T = 20 s, measured)."""
+    pytest.importorskip("mujoco")
+    from wmrsab.mujoco.sim import run
+
+    on_ref = (2.0, 0.0, math.pi / 2)
+    exact, counted = (
+        run(wmrsab.paper_scenario(ic=on_ref, controller={"period": 0.002, **c}, simulation={"T": 20.0}))
+        for c in ({}, {"counts": 81920})
+    )
+    assert exact.status == counted.status == "ok"
+    assert exact.indices["e4"] != counted.indices["e4"]
+    assert counted.indices["e1"] < 1e-3

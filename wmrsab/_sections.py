@@ -218,6 +218,16 @@ class Controller:
     """control period T_c: 0 runs the continuous law; > 0 the discrete step of derive/sampled.py every T_c s, U held in between (a divisor of simulation.sample) (s)"""
     delay: int = 0
     """control delay in periods: 0, or 1 (U_k computed at t_k is applied over [t_k+1, t_k+2))"""
+    counts: int = 0
+    """encoder counts per wheel revolution: 0 reads the exact wheel speeds; > 0 the count differences over each period"""
+    pose: Literal['true', 'odometry'] = 'true'
+    """the pose the controller reads: 'true' (an external sensor, with noise_pose) or 'odometry' (dead reckoning from the measured wheel speeds, from q(0))"""
+    noise_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """sigma of the Gaussian noise on the measured pose x, y, theta (pose = 'true') (m, m, rad)"""
+    noise_speed: tuple[float, float] = (0.0, 0.0)
+    """sigma of the Gaussian noise on the measured wheel speeds, left and right (rad/s)"""
+    seed: int = 0
+    """seed of the sensor noise (numpy's default generator)"""
 
     def __post_init__(self) -> None:
         validate("controller", self)

@@ -28,6 +28,24 @@ def is_sampled(sc: Any) -> bool:
     return sc.controller.period > 0
 
 
+def sensor_settings(sc: Any) -> np.ndarray | None:
+    """[counts, odometry, r_w, b] of the driver's sensor model, or None when the controller reads
+    the exact states (no encoder, the true pose, no noise)."""
+    c = sc.controller
+    if c.counts == 0 and c.pose == "true" and not any(c.noise_pose) and not any(c.noise_speed):
+        return None
+    return np.array([float(c.counts), 1.0 if c.pose == "odometry" else 0.0, sc.robot.r_w, sc.robot.b])
+
+
+def sensor_noise(sc: Any, n_ctrl: int) -> np.ndarray | None:
+    """The seeded additions to x, y, theta and both wheel speeds at each update, or None."""
+    c = sc.controller
+    sigma = np.array([*c.noise_pose, *c.noise_speed], float)
+    if not sigma.any():
+        return None
+    return np.random.default_rng(c.seed).standard_normal((n_ctrl + 1, 5)) * sigma
+
+
 def check_sampled(sc: Any) -> None:
     """What the sampled loop needs of the rest of the scenario: one line naming the key otherwise."""
     period, sim = sc.controller.period, sc.simulation
@@ -66,7 +84,10 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData) -> Result:
     a = Adaptive(T_c / sub, sim.levels, sim.rtol, sim.atol, tol_scale=tolerance_scale(lay.state, sim, model.currents))
     stats = StepStats()
     n_ctrl, every = round(sim.T / T_c), round(sim.sample / T_c)
-    raw = run_sampled(eng, lay, x0, p, xc0, ref, T_c, n_ctrl, every, a, sc.controller.delay, stats)
+    raw = run_sampled(
+        eng, lay, x0, p, xc0, ref, T_c, n_ctrl, every, a, sc.controller.delay, stats,
+        sensor=sensor_settings(sc), noise=sensor_noise(sc, n_ctrl),
+    )  # fmt: skip
     t = sim.sample * np.arange(len(raw.states))
     status, message = "ok", "completed"
     if not raw.completed:

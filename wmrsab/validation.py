@@ -182,7 +182,27 @@ def _check_reference(ref: Any) -> None:
             raise ScenarioError(f"reference.{e['key']}: not a key of shape {ref.shape!r} (its keys: {', '.join(keys)})")
 
 
-CROSS_CHECKS = {"simulation": _check_simulation, "asgrc": _check_asgrc, "reference": _check_reference}
+SENSOR_KEYS = ("counts", "pose", "noise_pose", "noise_speed", "seed")
+
+
+def _check_controller(c: Any) -> None:
+    """Sensor settings act on the sampled controller only, and pose noise on the true pose only."""
+    if c.period == 0:
+        for key in SENSOR_KEYS + ("delay",):
+            if getattr(c, key) != default_of(entry("controller", key)):
+                raise ScenarioError(
+                    f"controller.{key}: the continuous loop (period = 0) reads the exact states; set controller.period > 0"
+                )
+    if c.pose == "odometry" and any(c.noise_pose):
+        raise ScenarioError("controller.noise_pose: applies to pose = 'true'; an odometry pose drifts on its own")
+
+
+CROSS_CHECKS = {
+    "controller": _check_controller,
+    "simulation": _check_simulation,
+    "asgrc": _check_asgrc,
+    "reference": _check_reference,
+}
 
 
 _DECLARED: set[type] = set()  # section classes whose keys and defaults have been compared with the table

@@ -83,3 +83,36 @@ class DiscreteController:
         if self._c(t, *(self._ptr(a) for a in args[:3]), self._p, self._ptr(args[3]), T_c, *self._out):
             raise WmrsabError("the generated controller step failed to evaluate")
         return self.y, self.xc_next
+
+
+class Sensor:
+    """The driver's sensor model (sensor_measure in driver.c) called per update: the plant passes
+    its true pose, wheel angles and wheel speeds; the controller gets the measurement (encoder
+    counts, an odometry pose, seeded noise). None of it in Python: one model for every plant."""
+
+    def __init__(self, settings: np.ndarray, noise: np.ndarray | None, T_c: float) -> None:
+        from wmrsab._runtime.compile import compiled_library
+
+        lib = ctypes.CDLL(str(compiled_library(load_model().root)))
+        D = ctypes.POINTER(ctypes.c_double)
+        self._c = lib.wmrsab_measure
+        self._c.argtypes = [D, D, ctypes.c_long, ctypes.c_double, D, D, D, D, D]
+        self._c.restype = ctypes.c_int
+        self.cfg = np.ascontiguousarray(settings, float)
+        self.noise = None if noise is None else np.ascontiguousarray(noise, float)
+        self.memory, self.m, self.T_c = np.zeros(5), np.zeros(5), T_c
+        self._ptr = lambda a: a.ctypes.data_as(D)
+
+    def __call__(self, k: int, pose: np.ndarray, phi: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        args = [np.ascontiguousarray(a, float) for a in (pose, phi, omega)]
+        noise = None if self.noise is None else self._ptr(self.noise[k])
+        self._c(
+            self._ptr(self.cfg),
+            self._ptr(self.memory),
+            k,
+            self.T_c,
+            *(self._ptr(a) for a in args),
+            noise,
+            self._ptr(self.m),
+        )
+        return self.m

@@ -224,19 +224,65 @@ static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const do
   return done;
 }
 
+/* What the controller measures at update k (the order of model.json's controller "measured":
+ * x, y, theta, v, w). cfg: counts per wheel revolution (0: exact wheel speeds), pose source (0: the
+ * true pose, 1: odometry from q(0)), r_w, b. st: the sensor's memory, 5 values (the last counts of
+ * both wheels, the odometry pose), set at k = 0. pose: the true [x, y, theta]; phi: the wheel
+ * angles (1 = left, 2 = right); omega: the true wheel speeds; noise: 5 values added to x, y, theta
+ * and both wheel speeds (NULL: none). Wheel speeds come from count differences over the period,
+ * the chassis speeds from the wheel speeds, an odometry pose by Euler from them. */
+static void sensor_measure(const double* cfg, double* st, long k, double T_c, const double* pose,
+                           const double* phi, const double* omega, const double* noise, double* m) {
+  const double two_pi = 6.283185307179586, counts = cfg[0], r_w = cfg[2], b = cfg[3];
+  double om[2], n;
+  int i;
+  for (i = 0; i < 2; ++i) {
+    if (counts > 0) {
+      n = floor(phi[i] * counts / two_pi);
+      om[i] = k == 0 ? 0.0 : (n - st[i]) * two_pi / (counts * T_c); /* at rest at t = 0 */
+      st[i] = n;
+    } else {
+      om[i] = omega[i];
+    }
+    if (noise) om[i] += noise[3 + i];
+  }
+  m[3] = r_w * 0.5 * (om[1] + om[0]);
+  m[4] = r_w * (om[1] - om[0]) / (2.0 * b);
+  if (cfg[1] > 0) { /* odometry: the start is known, the rest is dead reckoning */
+    if (k == 0) {
+      st[2] = pose[0]; st[3] = pose[1]; st[4] = pose[2];
+    } else {
+      st[2] += T_c * m[3] * cos(st[4]);
+      st[3] += T_c * m[3] * sin(st[4]);
+      st[4] += T_c * m[4];
+    }
+    m[0] = st[2]; m[1] = st[3]; m[2] = st[4];
+  } else {
+    for (i = 0; i < 3; ++i) m[i] = pose[i] + (noise ? noise[i] : 0.0);
+  }
+}
+
+int wmrsab_measure(const double* cfg, double* st, long k, double T_c, const double* pose, const double* phi,
+                   const double* omega, const double* noise, double* m) {
+  sensor_measure(cfg, st, k, T_c, pose, phi, omega, noise, m);
+  return 0;
+}
+
 /* The sampled loop: at t_k = k T_c the discrete controller (controller_step, derive/sampled.py)
  * reads the measured states of x (indices io[0..4]) and the reference robot (io[5..7]), returns y_k
  * and its next state; U_k (y[io[8..9]], or U_{k-1} with delay = 1, 0 before the first) is held over
  * [t_k, t_{k+1}), which the loop f (the plant with U as its last two parameters) crosses by
  * error-controlled steps landing on t_{k+1}. The indices (77)-(80) are the trapezoidal integrals of
  * the controller's e_p (y[io[12..14]]), e (io[15..16]) and e' (io[17..18]) over the updates, in
- * info[5..8]; info[0..4] as run_adaptive. Rows every `every` updates: x, xc and y. Returns the
- * rows written after the first, or -1 when out of memory. */
+ * info[5..8]; info[0..4] as run_adaptive. Rows every `every` updates: x, xc and y. sensor (NULL:
+ * the exact states) is the cfg of sensor_measure, noise its (n_ctrl + 1) x 5 additions (or NULL).
+ * Returns the rows written after the first, or -1 when out of memory. */
 static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p, int np_ctrl, const double* c,
                         long ncoef, int levels, long n_pp, const double* breaks, const double* coefs, double T_c,
                         long n_ctrl, long every, long sub, double rtol, double atol, const double* tol_scale,
-                        const int* io, int nxc, const double* xc0, int ny, int delay, double* out_x,
-                        double* out_xc, double* out_y, int* level, double* info) {
+                        const int* io, int nxc, const double* xc0, int ny, int delay, const double* sensor,
+                        const double* noise, double* out_x, double* out_xc, double* out_y, int* level,
+                        double* info) {
   struct Work m, w;
   const long long unit = 1LL << levels;
   const long long per_period = unit * sub;
@@ -244,7 +290,7 @@ static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p
   long long pos = 0;
   long k, rows = -1;
   int i, lv = *level, bad = 0;
-  double t, d[ND], meas[5], qref[3], rate[4], prev[4], held[2] = {0.0, 0.0};
+  double t, d[ND], meas[5], qref[3], rate[4], prev[4], held[2] = {0.0, 0.0}, sensor_state[5] = {0.0};
   double *xc, *xcn, *y;
   if (work_open(&m, wk, nx)) return -1;
   if (work_open(&w, controller_step_work, nxc > ny ? nxc : ny)) { work_close(&m); return -1; }
@@ -256,7 +302,18 @@ static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p
   FTZ_ON();
   for (k = 0; k <= n_ctrl; ++k) {
     t = h_min * (double)pos; /* the plant's own clock: no accumulated round-off */
-    for (i = 0; i < 5; ++i) meas[i] = m.x[io[i]];
+    if (sensor) { /* io[0..2] x, y, theta; io[3], io[4] v, w; io[19] h1 */
+      double pose[3], phi[2], omega[2];
+      const double b = sensor[3], r_w = sensor[2];
+      for (i = 0; i < 3; ++i) pose[i] = m.x[io[i]];
+      phi[0] = (m.x[io[19]] - b * m.x[io[2]]) / r_w; /* rolling without slip: h1 and theta give the wheels */
+      phi[1] = (m.x[io[19]] + b * m.x[io[2]]) / r_w;
+      omega[0] = (m.x[io[3]] - b * m.x[io[4]]) / r_w;
+      omega[1] = (m.x[io[3]] + b * m.x[io[4]]) / r_w;
+      sensor_measure(sensor, sensor_state, k, T_c, pose, phi, omega, noise ? noise + 5 * k : NULL, meas);
+    } else {
+      for (i = 0; i < 5; ++i) meas[i] = m.x[io[i]];
+    }
     for (i = 0; i < 3; ++i) qref[i] = m.x[io[5 + i]];
     pp_eval(n_pp, breaks, coefs, t, d);
     w.arg[0] = &t; w.arg[1] = xc; w.arg[2] = meas; w.arg[3] = qref; w.arg[4] = p; w.arg[5] = d; w.arg[6] = &T_c;
@@ -364,11 +421,11 @@ static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double*
                                  const double* coefs, double T_c, long n_ctrl, long every, \
                                  long sub, double rtol, double atol, const double* tol_scale, \
                                  const int* io, int nxc, const double* xc0, int ny, int delay, \
-                                 double* out_x, double* out_xc, double* out_y, int* level,  \
-                                 double* info) {                                           \
+                                 const double* sensor, const double* noise, double* out_x,  \
+                                 double* out_xc, double* out_y, int* level, double* info) { \
     return run_sampled(step_##name, step_##name##_work, nx, x0, p, np_ctrl, c, ncoef, levels, n_pp, \
                        breaks, coefs, T_c, n_ctrl, every, sub, rtol, atol, tol_scale, io, nxc, xc0, \
-                       ny, delay, out_x, out_xc, out_y, level, info);                      \
+                       ny, delay, sensor, noise, out_x, out_xc, out_y, level, info);       \
   }                                                                                      \
   long wmrsab_stiff_##name(const double* p, const double* d0, double* L, long cap) {       \
     return linear_part(stiff_##name, stiff_##name##_work, stiff_##name##_sparsity_out(0), p, d0, \

@@ -18,11 +18,12 @@ from wmrsab._runtime.engine import Adaptive, CompiledEngine, StepStats, _pp, _pt
 from wmrsab._runtime.etd import ladder
 from wmrsab._runtime.generated import model_json
 from wmrsab._runtime.inputs import ReferenceData
-from wmrsab.errors import WmrsabError
+from wmrsab.errors import StaleGeneratedCode, WmrsabError
 
 _D = ctypes.POINTER(ctypes.c_double)
 # the outputs the driver reads, in the order of its index array after the measured and reference states
 DRIVER_OUTPUTS = ("U1", "U2", "U1_raw", "U2_raw", "e_p1", "e_p2", "e_p3", "e1", "e2", "edot1", "edot2")
+SENSOR_ORDER = ("x", "y", "theta", "v", "w")  # what sensor_measure in driver.c writes
 
 
 @dataclass(frozen=True)
@@ -45,9 +46,15 @@ class SampledLayout:
         )  # fmt: skip
 
     def driver_indices(self) -> np.ndarray:
-        """io of run_sampled: the measured and reference states in the held state, then the outputs."""
+        """io of run_sampled: the measured and reference states in the held state, the outputs, h1."""
+        if self.measured != SENSOR_ORDER:
+            raise StaleGeneratedCode(
+                f"model.json: the controller measures {', '.join(self.measured)}; the driver's sensor model "
+                f"writes {', '.join(SENSOR_ORDER)} (run python -m derive, or update driver.c)"
+            )
         where = [self.state.index(n) for n in (*self.measured, *self.reference)]
         where += [self.outputs.index(n) for n in DRIVER_OUTPUTS]
+        where.append(self.state.index("h1"))
         return np.array(where, dtype=np.intc)
 
 
@@ -61,13 +68,27 @@ class SampledRun:
     updates: int  # controller updates done
 
 
+def _opt(a: np.ndarray | None, size: int):
+    """A checked contiguous array for the driver, or NULL."""
+    if a is None:
+        return None
+    a = np.ascontiguousarray(a, float)
+    if a.size != size:
+        raise WmrsabError(f"the sampled loop's driver expects {size} values, got {a.size}")
+    _KEEP.append(a)  # alive until the call returns (cleared at the next call)
+    return _ptr(a)
+
+
+_KEEP: list[np.ndarray] = []
+
+
 def _bind(lib: ctypes.CDLL, loop: str):
     run = getattr(lib, f"wmrsab_run_sampled_{loop}")
     run.restype = ctypes.c_long
     run.argtypes = [
         ctypes.c_int, _D, _D, ctypes.c_int, _D, ctypes.c_long, ctypes.c_int, ctypes.c_long, _D, _D,
         ctypes.c_double, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_double, ctypes.c_double, _D,
-        ctypes.POINTER(ctypes.c_int), ctypes.c_int, _D, ctypes.c_int, ctypes.c_int, _D, _D, _D,
+        ctypes.POINTER(ctypes.c_int), ctypes.c_int, _D, ctypes.c_int, ctypes.c_int, _D, _D, _D, _D, _D,
         ctypes.POINTER(ctypes.c_int), _D,
     ]  # fmt: skip
     stiff = getattr(lib, f"wmrsab_stiff_{loop}")
@@ -79,12 +100,16 @@ def _bind(lib: ctypes.CDLL, loop: str):
 def run_sampled(
     eng: CompiledEngine, lay: SampledLayout, x0: np.ndarray, p: np.ndarray, xc0: np.ndarray, ref: ReferenceData,
     T_c: float, n_ctrl: int, every: int, a: Adaptive, delay: int, stats: StepStats,
+    sensor: np.ndarray | None = None, noise: np.ndarray | None = None,
 ) -> SampledRun:  # fmt: skip
     """n_ctrl updates of period T_c from (x0, xc0); rows every `every` updates. a.h_max: the
-    largest step between updates (T_c / a whole number)."""
+    largest step between updates (T_c / a whole number). sensor: [counts, odometry, r_w, b] of the
+    driver's sensor model (None: the exact states); noise: (n_ctrl + 1, 5) additions to x, y, theta
+    and the wheel speeds."""
     if len(x0) != len(lay.state) or len(p) != len(lay.params) or len(xc0) != len(lay.controller_state):
         raise WmrsabError(f"loop {lay.loop}: sizes given differ from model.json's")
     run, stiff = _bind(eng.lib, lay.loop)
+    _KEEP.clear()
     p = np.ascontiguousarray(p, float).copy()  # the driver writes the held U into its last two entries
     x0, xc0 = np.ascontiguousarray(x0, float), np.ascontiguousarray(xc0, float)
     cap = len(x0) ** 2
@@ -106,7 +131,7 @@ def run_sampled(
         len(x0), _ptr(x0), _ptr(p), len(p) - 2, _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf),
         T_c, n_ctrl, every, sub, a.rtol, a.atol, _ptr(a.scale_for(len(x0))),
         io.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), len(xc0), _ptr(xc0), len(lay.outputs), delay,
-        _ptr(xs), _ptr(xcs), _ptr(ys), ctypes.byref(level), _ptr(info),
+        _opt(sensor, 4), _opt(noise, 5 * (n_ctrl + 1)), _ptr(xs), _ptr(xcs), _ptr(ys), ctypes.byref(level), _ptr(info),
     )  # fmt: skip
     if done < -1 or (done == -1 and math.isnan(info[3])):
         raise WmrsabError("the compiled sampled loop could not allocate its work memory")

@@ -131,6 +131,12 @@ class _Plant:
         d = self.d
         return float(d.qvel[0] * math.cos(self.theta) + d.qvel[1] * math.sin(self.theta))
 
+    def encoders(self) -> tuple[np.ndarray, np.ndarray]:
+        """The wheel angles and speeds (1 = left, 2 = right): what the encoders see, slip included."""
+        m, d = self.m, self.d
+        angles = np.array([d.qpos[m.joint(n).qposadr[0]] for n in ("left", "right")])
+        return angles, np.array([d.qvel[dof] for dof in self.wheels])
+
     def wheel_speed(self) -> float:
         jl, jr = self.wheels
         return self.r_w * 0.5 * (self.d.qvel[jl] + self.d.qvel[jr])
@@ -190,6 +196,15 @@ def _controller(sc: Scenario, ref: Any) -> tuple[Any, np.ndarray]:
     return control, control.initial_state(dict(zip(model.state, initial_state(sc, model, ref))))
 
 
+def _sensor(sc: Scenario, n_ctrl: int, T_c: float):
+    """The sensor model of the scenario's [controller] on the MuJoCo wheels, or None (exact states)."""
+    from wmrsab._runtime.controller import Sensor
+    from wmrsab.sampled import sensor_noise, sensor_settings
+
+    settings = sensor_settings(sc)
+    return None if settings is None else Sensor(settings, sensor_noise(sc, n_ctrl), T_c)
+
+
 def _divergence(U_raw: np.ndarray, x: float, y: float, unstable: bool) -> str | None:
     """Why the loop has diverged, or None. The demand, not the clipped voltage: with saturation on, a
     law whose states blow up still applies only U_max (a run demanding 1.5e14 V was reported 'ok')."""
@@ -236,11 +251,13 @@ def run(
     status, message, t_diverged = "ok", "completed", math.nan
     slip_window = 0.0
     held = np.zeros(2)
+    sensor = _sensor(sc, n_ctrl, control_period)
     for k in range(n_ctrl + 1):
         t = k * control_period
         x, y, theta, v, w = plant.measure()
         q_ref = ref_q[k]
-        out, xc_next = control.step(t, xc, np.array([x, y, theta, v, w]), q_ref, path_data[k], control_period)
+        m = np.array([x, y, theta, v, w]) if sensor is None else sensor(k, np.array([x, y, theta]), *plant.encoders())
+        out, xc_next = control.step(t, xc, m, q_ref, path_data[k], control_period)
         ep, e, edot = out[ep_at], out[e_at], out[edot_at]
         U, U_raw = out[U_at], out[raw_at]
         if open_loop is not None:
