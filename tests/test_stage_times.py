@@ -79,11 +79,13 @@ print(adaptive_vs_fixed_gap())
 
 def test_the_stage_time_check_fails_on_a_driver_that_reads_the_midpoint_data_at_t_plus_h(tmp_path):
     source = (ROOT / "wmrsab" / "_runtime" / "driver.c").read_text()
-    head, tail = source.split("run_adaptive(", 1)
+    head, tail = source.split("static int adaptive_segment(", 1)
     right = "pp_eval(n_pp, breaks, coefs, t + 0.5 * h, dd + ND);"
     assert right in tail
     mutant = tmp_path / "driver.c"
-    mutant.write_text(head + "run_adaptive(" + tail.replace(right, "pp_eval(n_pp, breaks, coefs, t + h, dd + ND);", 1))
+    mutant.write_text(
+        head + "static int adaptive_segment(" + tail.replace(right, "pp_eval(n_pp, breaks, coefs, t + h, dd + ND);", 1)
+    )
     for header in ("fast_tanh.h",):  # the driver's own includes, beside it
         (tmp_path / header).write_text((ROOT / "wmrsab" / "_runtime" / header).read_text())
     proc = subprocess.run(

@@ -105,6 +105,7 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData) -> Result:
     indices[WRAPPED_E2] = wrapped_e2(t, e_p3, sim.T) if status == "ok" else math.nan
     extra = {
         "integrator": "adaptive", "control_period": T_c, "delay": sc.controller.delay, "updates": raw.updates,
+        "chatter_rms": max(raw.chatter) if status == "ok" else math.nan,
         "steps_accepted": stats.accepted, "steps_rejected": stats.rejected, "steps_forced": stats.forced,
         "h_smallest": stats.h_smallest, **({"t_diverged": stats.t_fail} if status != "ok" else {}),
     }  # fmt: skip

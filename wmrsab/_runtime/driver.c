@@ -18,6 +18,7 @@ typedef int (*eval_t)(const casadi_real**, casadi_real**, casadi_int*, casadi_re
 typedef int (*work_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
 
 #define BLOWUP 1e9
+#define CHATTER_HZ 5.0 /* the sampled loop's chattering: the RMS of U above this frequency */
 #define ND 6       /* the reference data input d: the first three derivatives of x(t), y(t) of a path */
 #define PP_ORDER 5 /* coefficients per polynomial piece of each d component (degree 4) */
 
@@ -274,7 +275,8 @@ int wmrsab_measure(const double* cfg, double* st, long k, double T_c, const doub
  * [t_k, t_{k+1}), which the loop f (the plant with U as its last two parameters) crosses by
  * error-controlled steps landing on t_{k+1}. The indices (77)-(80) are the trapezoidal integrals of
  * the controller's e_p (y[io[12..14]]), e (io[15..16]) and e' (io[17..18]) over the updates, in
- * info[5..8]; info[0..4] as run_adaptive. Rows every `every` updates: x, xc and y. sensor (NULL:
+ * info[5..8]; info[0..4] as run_adaptive; info[10..11] the RMS of U1, U2 above CHATTER_HZ over
+ * [T/2, T] (two first-order high-pass filters). Rows every `every` updates: x, xc and y. sensor (NULL:
  * the exact states) is the cfg of sensor_measure, noise its (n_ctrl + 1) x 5 additions (or NULL).
  * Returns the rows written after the first, or -1 when out of memory. */
 static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p, int np_ctrl, const double* c,
@@ -291,6 +293,10 @@ static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p
   long k, rows = -1;
   int i, lv = *level, bad = 0;
   double t, d[ND], meas[5], qref[3], rate[4], prev[4], held[2] = {0.0, 0.0}, sensor_state[5] = {0.0};
+  /* chattering: U through two first-order high-pass filters at CHATTER_HZ, mean square over [T/2, T] */
+  const double tau = 1.0 / (2.0 * 3.141592653589793 * CHATTER_HZ), a_hp = tau / (tau + T_c);
+  double hp1[2] = {0.0, 0.0}, hp2[2] = {0.0, 0.0}, u_prev[2] = {0.0, 0.0}, hp1_prev[2], ms[2] = {0.0, 0.0};
+  long n_ms = 0;
   double *xc, *xcn, *y;
   if (work_open(&m, wk, nx)) return -1;
   if (work_open(&w, controller_step_work, nxc > ny ? nxc : ny)) { work_close(&m); return -1; }
@@ -329,6 +335,14 @@ static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p
     if (k > 0)
       for (i = 0; i < 4; ++i) info[5 + i] += 0.5 * T_c * (rate[i] + prev[i]);
     memcpy(prev, rate, sizeof rate);
+    for (i = 0; i < 2; ++i) {
+      hp1_prev[i] = hp1[i];
+      hp1[i] = k == 0 ? 0.0 : a_hp * (hp1[i] + y[io[8 + i]] - u_prev[i]);
+      hp2[i] = k == 0 ? 0.0 : a_hp * (hp2[i] + hp1[i] - hp1_prev[i]);
+      u_prev[i] = y[io[8 + i]];
+      if (2 * k >= n_ctrl) ms[i] += hp2[i] * hp2[i];
+    }
+    if (2 * k >= n_ctrl) ++n_ms;
     if (k % every == 0) {
       ++rows;
       memcpy(out_x + rows * nx, m.x, sizeof(double) * nx);
@@ -349,6 +363,8 @@ static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p
   }
   FTZ_OFF();
   info[9] = (double)k; /* updates done (n_ctrl when the run completed) */
+  info[10] = n_ms ? sqrt(ms[0] / (double)n_ms) : NAN; /* RMS of U1, U2 above CHATTER_HZ, second half */
+  info[11] = n_ms ? sqrt(ms[1] / (double)n_ms) : NAN;
   *level = lv;
   work_close(&w);
   work_close(&m);

@@ -66,6 +66,7 @@ class SampledRun:
     J: np.ndarray  # (4,) the trapezoidal integrals of (77)-(80) over the updates, times T
     completed: bool
     updates: int  # controller updates done
+    chatter: tuple[float, float]  # RMS of U1, U2 above 5 Hz over [T/2, T] (driver.c CHATTER_HZ)
 
 
 def _opt(a: np.ndarray | None, size: int):
@@ -125,7 +126,7 @@ def run_sampled(
     io = lay.driver_indices()
     br, cf = _pp(ref)
     level = ctypes.c_int(stats.start_level(a.levels))
-    info = np.array([0.0, 0.0, np.inf, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    info = np.array([0.0, 0.0, np.inf, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.nan, np.nan])
     sub = round(T_c / a.h_max)
     done = run(
         len(x0), _ptr(x0), _ptr(p), len(p) - 2, _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf),
@@ -146,4 +147,7 @@ def run_sampled(
         stats.forced + int(info[4]),
     )
     kept = done + 1
-    return SampledRun(xs[:kept], xcs[:kept], ys[:kept], info[5:9].copy(), int(info[9]) == n_ctrl, int(info[9]))
+    return SampledRun(
+        xs[:kept], xcs[:kept], ys[:kept], info[5:9].copy(), int(info[9]) == n_ctrl, int(info[9]),
+        (float(info[10]), float(info[11])),
+    )  # fmt: skip

@@ -11,7 +11,7 @@ from typing import Any
 from wmrsab._runtime.generated import load_model
 from wmrsab.compare.runs import compare
 from wmrsab.report import comparison as comparison_report
-from wmrsab.report import paper_check, plots, robustness, trajectories, tuning
+from wmrsab.report import paper_check, plots, robustness, sampling, trajectories, tuning
 from wmrsab.report.output import index_cell, index_table, run_summary, write_run
 from wmrsab.result import Result, relative_change
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, undisturbed, with_changes
@@ -126,6 +126,7 @@ class Runs:
     robust: str
     within: str
     three_d: str
+    sampled: str
 
 
 def reproduce(out: Path, variant: str = "derived") -> Path:
@@ -135,7 +136,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
     sections = [
         _title_section(runs), _paper_section(runs), _main_section(runs), _starts_section(runs),
         _stability_section(runs), runs.within, comparison_report.section(runs.comparison, "compare"), runs.beyond,
-        runs.robust, runs.three_d, _convergence_section(runs), _settings_section(runs),
+        runs.robust, runs.sampled, runs.three_d, _convergence_section(runs), _settings_section(runs),
     ]  # fmt: skip
     text = "\n".join(sections)
     report = out / "report.md"
@@ -147,7 +148,7 @@ def _run_all(out: Path, base: Any, variant: str) -> Runs:
     """The runs of the report, phase by phase, with a progress bar (one line per phase on a pipe)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1 + 1 + 1 + 1 + 1 + 1 + 1
+    tasks = 1 + len(PAPER_STARTS_76) + 1 + 1 + 1 + 1 + 1 + 1 + 1 + 1 + 1 + 1
     with Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -226,10 +227,20 @@ def _run_all(out: Path, base: Any, variant: str) -> Runs:
         phase("MuJoCo plant: four starts")
         three_d = _mujoco_section(out / "mujoco", base)
         bar.advance(job)
+
+        phase("the sampled controller: 0.1 ms to 50 ms")
+        sampled = _sampled_section(out / "sampling", base, variant)
+        bar.advance(job)
     return Runs(
         out, base, variant, main, main_half, change, starts, other, alt, calm, comparison, clipped, findings, claims,
-        kinematic, beyond, robust, within, three_d,
+        kinematic, beyond, robust, within, three_d, sampled,
     )  # fmt: skip
+
+
+def _sampled_section(out: Path, base: Any, variant: str) -> str:
+    study = sampling.study(out, base, {"simulation": {"variant": variant}})
+    sampling.figure(study, out / "sampling.png", base.motor.U_max)
+    return sampling.section(study, "sampling", base.motor.U_max)
 
 
 def _title_section(r: Runs) -> str:

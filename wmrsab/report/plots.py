@@ -168,9 +168,11 @@ def _series(
     caption: str = "",
     line_label: str = "",
     robust: bool = False,
+    ratio: bool = False,
 ) -> Path:
     """Stacked time series; zoom > 0 adds a right column with the first `zoom` seconds, so that a
-    start-up spike does not squash the rest (the left column is then scaled to t > zoom)."""
+    start-up spike does not squash the rest (the left column is then scaled to t > zoom). A blown-up
+    series (robust) is drawn on a log axis when it is a ratio (>= 0 by nature), else symlog."""
     zoom = zoom if zoom > 0 and r.t[-1] > 2 * zoom else 0.0  # a short run needs no zoom column
     cols = 2 if zoom > 0 else 1
     fig, axes = subplots(
@@ -191,7 +193,7 @@ def _series(
             if robust and hlines and _diverged(r) is not None:
                 # a blow-up: linear within the limits, logarithmic beyond, so both stay readable
                 limit, peak = float(max(np.abs(hlines))), float(np.nanmax(np.abs(y)))
-                if peak > 10 * limit and float(np.nanmin(y)) >= 0:  # a ratio: log scale
+                if peak > 10 * limit and ratio:  # a ratio: log scale (a voltage may be all positive too)
                     ax.set_yscale("log")
                     ax.set_ylim(bottom=0.1 * limit)
                 elif peak > 10 * limit:
@@ -309,7 +311,7 @@ def slip_figure(r: Result, path: Path) -> Path:
         r, ["slip_ratio"], ["wheel slip ratio (-)"], path,
         "Wheel slip ratio |r_w φ' - v| / |v| (largest per sample) — MuJoCo plant",
         hlines=(SLIP_FLAG,), hline_label=f"ratio {SLIP_FLAG:g} (flagged in the report)",
-        line_label="slip ratio", robust=True,
+        line_label="slip ratio", robust=True, ratio=True,
     )  # fmt: skip
 
 

@@ -65,6 +65,8 @@ def row_of(run: int, r: Any) -> dict[str, Any]:
         "final_position_error": float(pos[-1]),
         "final_heading_error": float(head[-1]),
         "settling_time": settling,
+        # the sampled controller's chattering (RMS of U above 5 Hz, second half); NaN in continuous time
+        "chatter_rms": float(r.extra.get("chatter_rms", math.nan)),
     }
 
 
