@@ -9,6 +9,7 @@ nav:
   - Model work: model-work.md
   - Modelling choices: modelling.md
   - Numerics: numerics.md
+  - Sampled controller: sampled.md
   - Benchmark: benchmark.md
   - API: api.md
 plugins:

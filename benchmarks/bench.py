@@ -357,6 +357,31 @@ def _check_matched_time() -> None:
     assert matched_time(2e-4, rows) is None and matched_time(1e-9, rows) is None
 
 
+def sampled_table(repeat: int) -> list[str]:
+    """The paper run with the discrete controller at 1 kHz and 100 Hz against the continuous run,
+    interleaved in one process (issue 24 aims at <= 2x the continuous time at 1 kHz)."""
+    from wmrsab.scenario import paper_scenario
+
+    jobs = {
+        "continuous law": lambda: simulate(paper_scenario()),
+        "sampled, 1 kHz": lambda: simulate(paper_scenario(controller={"period": 1e-3})),
+        "sampled, 100 Hz": lambda: simulate(paper_scenario(controller={"period": 1e-2})),
+    }
+    times, outs = _timed_rounds(jobs, repeat)
+    base = times["continuous law"]
+    lines = [
+        f"the discrete controller (derive/sampled.py) on the paper run, median of {repeat}, interleaved:",
+        f"{'loop':<20}{'time (s)':>10}{'ratio':>8}{'steps':>10}{'updates':>10}  e1",
+    ]
+    for name, t in times.items():
+        r = outs[name]
+        lines.append(
+            f"{name:<20}{t:>10.4f}{t / base:>8.2f}{r.extra['steps_accepted']:>10d}{r.extra.get('updates', 0):>10d}"
+            f"  {r.indices['e1']:.6g}"
+        )
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     _check_matched_time()
     ap = argparse.ArgumentParser(prog="python benchmarks/bench.py")
@@ -390,6 +415,8 @@ def main(argv: list[str] | None = None) -> int:
             f"  {k}: compiled {idx_c[k]:.6g}  scipy {idx_sp[k]:.6g}  rel diff {abs(idx_c[k] - idx_sp[k]) / abs(idx_sp[k]):.1e}"
         )
     for line in paper_accuracy(args.repeat):
+        print(line)
+    for line in sampled_table(args.repeat):
         print(line)
     if args.peer_budget > 0:
         print("the strongest peer, CasADi's CVODES, on the same generated loop:")
