@@ -55,6 +55,20 @@ def test_closed_loop_converges_from_the_main_start_and_matches_the_analytic_run(
         assert r.indices[k] == pytest.approx(a.indices[k], rel=0.01)
 
 
+def test_at_the_same_period_the_analytic_and_mujoco_loops_agree_within_what_the_3d_plant_explains():
+    """Both plants run the same discrete step every 2 ms from the main start. Measured: e1 and e2
+    agree to 7e-5 and 4e-5; e3 and e4 (the task errors h_d - h and their rate) differ by 0.9 % and
+    9 %, because the start-up wheel slip (ratio 5.8) and the soft contact make the chassis motion
+    differ from the rolling the analytic plant assumes, and e4 integrates the rate of that difference."""
+    sc = wmrsab.paper_scenario(controller={"period": 0.002})
+    mj, an = mujoco_sim.run(sc), wmrsab.simulate(sc)
+    assert mj.status == an.status == "ok"
+    rel = {k: abs(mj.indices[k] / an.indices[k] - 1) for k in ("e1", "e2", "e3", "e4")}
+    assert rel["e1"] < 1e-3 and rel["e2"] < 1e-3, rel
+    assert rel["e3"] < 0.03 and rel["e4"] < 0.2, rel
+    assert mj.extra["max_slip_ratio"] > 1  # the cause named above is there
+
+
 def test_without_mujoco_the_command_says_how_to_get_it(tmp_path):
     code = "import sys; sys.modules['mujoco'] = None; from wmrsab.cli import main; sys.exit(main(sys.argv[1:]))"
     proc = subprocess.run(

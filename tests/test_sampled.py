@@ -185,3 +185,16 @@ def test_the_mujoco_plant_reads_its_own_wheels_through_the_same_sensor_model():
     assert exact.status == counted.status == "ok"
     assert exact.indices["e4"] != counted.indices["e4"]
     assert counted.indices["e1"] < 1e-3
+
+
+def test_a_tune_tunes_the_gains_of_the_sampled_controller(tmp_path):
+    from test_tune import small
+
+    from wmrsab.tune import from_dict, tune
+
+    spec = small(trials=8, peak=150.0, tune={"batch": 4})
+    spec["base"]["controller"] = {"period": 0.002}
+    rows = tune(from_dict(spec, "sampled tune"), tmp_path / "t", workers=2)
+    assert len(rows) == 8 and rows["mean_e1"].notna().all()
+    continuous = tune(from_dict(small(trials=8, peak=150.0, tune={"batch": 4}), "tune"), tmp_path / "c", workers=2)
+    assert not rows["mean_e1"].equals(continuous["mean_e1"])  # the period reached the runs
