@@ -75,6 +75,8 @@ BAD = {
     "negative": ("[controller]\nperiod = -0.001\n", "controller.period", ">= 0"),
     "delay_2": ("[controller]\nperiod = 0.001\ndelay = 2\n", "controller.delay", "<= 1"),
     "fixed": ('[controller]\nperiod = 0.001\n[simulation]\nintegrator = "fixed"\n', "controller.period", "fixed"),
+    "too_many_updates": ("[controller]\nperiod = 1e-6\n", "controller.period", "--allow-large"),
+    "negative_noise": ("[controller]\nperiod = 0.001\nnoise_speed = [-0.1, 0.0]\n", "controller.noise_speed", ">= 0"),
 }
 
 

@@ -67,7 +67,7 @@ def check_sampled(sc: Any) -> None:
 def simulate_sampled(sc: Any, backend: str, ref: ReferenceData) -> Result:
     from wmrsab._runtime.controller import DiscreteController
     from wmrsab._runtime.sampled import SampledLayout, run_sampled
-    from wmrsab.simulate import initial_state, tolerance_scale
+    from wmrsab.run_inputs import initial_state, tolerance_scale
 
     check_sampled(sc)
     eng = engine(backend)

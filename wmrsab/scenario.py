@@ -111,6 +111,14 @@ def check_size(sc: Any, n_values: int) -> None:
     t_start = min(sim.t_start, sim.T)
     # adaptive: the fewest steps it may take (error control decides the rest)
     steps = sim.T / sim.h_max if sim.integrator == "adaptive" else t_start / sim.h_start + (sim.T - t_start) / sim.h
+    period = sc.controller.period
+    if period > 0 and sim.T / period > steps:  # the sampled loop steps at least once per update
+        if not sim.T / period <= MAX_STEPS:
+            raise ScenarioError(
+                f"controller.period: {sim.T / period:.3g} controller updates over T = {sim.T:g} s exceed the limit "
+                f"of {MAX_STEPS:.3g} (set WMRSAB_ALLOW_LARGE=1 or pass --allow-large to run it anyway)"
+            )
+        steps = sim.T / period
     samples = sim.T / sim.sample + 1
     if not steps <= MAX_STEPS:
         raise ScenarioError(

@@ -189,7 +189,7 @@ def _controller(sc: Scenario, ref: Any) -> tuple[Any, np.ndarray]:
     from wmrsab._runtime.controller import DiscreteController
     from wmrsab._runtime.generated import load_model
     from wmrsab.parameters import parameter_vector
-    from wmrsab.simulate import initial_state
+    from wmrsab.run_inputs import initial_state
 
     model = load_model()
     control = DiscreteController(parameter_vector(sc, model))
