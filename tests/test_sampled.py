@@ -200,3 +200,14 @@ def test_a_tune_tunes_the_gains_of_the_sampled_controller(tmp_path):
     assert len(rows) == 8 and rows["mean_e1"].notna().all()
     continuous = tune(from_dict(small(trials=8, peak=150.0, tune={"batch": 4}), "tune"), tmp_path / "c", workers=2)
     assert not rows["mean_e1"].equals(continuous["mean_e1"])  # the period reached the runs
+
+
+@pytest.mark.parametrize("shape", ["lemniscate", "waypoints", "line"])
+def test_every_reference_shape_converges_at_0_1_ms(shape):
+    """The held loop integrates the reference robot from the path data (the spline in the driver),
+    as the continuous loop does: within 0.5 % at 0.1 ms (measured 1e-5 to 5e-4)."""
+    changes = {"reference": {"shape": shape}, "simulation": {"T": 60.0}, "initial": {"q": [0.1, 0.1, 0.0]}}
+    c = wmrsab.simulate(wmrsab.paper_scenario(**changes))
+    s = wmrsab.simulate(wmrsab.paper_scenario(**changes, controller={"period": 1e-4}))
+    assert c.status == s.status == "ok"
+    assert max(_rel(s.indices, c.indices).values()) < 5e-3
