@@ -20,6 +20,12 @@ FIG10_STARTS = ((-2.0, 5.0, 7 * math.pi / 4), (4.0, -3.0, math.pi / 2), (-3.0, -
 FRAME_TIMES = (0.0, 5.0, 10.0, 20.0, 40.0, 100.0)
 
 
+def _gap(a, b, keys: tuple[str, ...]) -> float:
+    """The largest relative difference of these indices between two runs (0 when either diverged)."""
+    gaps = [abs(a.indices[k] / b.indices[k] - 1) for k in keys if np.isfinite(a.indices[k] / b.indices[k])]
+    return max(gaps, default=0.0)
+
+
 def contact_sheet(frames: list[Path], times: tuple[float, ...], path: Path) -> Path:
     from matplotlib.image import imread
 
@@ -54,13 +60,16 @@ def section(out: Path, base: Scenario) -> str:
     frames = [Path(f) for f in mj_runs[0].extra["frames"]]
     sheet = contact_sheet(frames, FRAME_TIMES, out / "frames.png") if frames else None
     ol = open_loop_check(base)
+    # the same discrete controller at the same period on the analytic plant: what the 3D plant adds
+    same = simulate(with_changes(base, {"controller": {"period": CONTROL_PERIOD}}))
     lines = [
         "## The controller on an independent 3D plant (MuJoCo, Fig 10)\n\n",
         (
             f"MuJoCo {mj_runs[0].extra['mujoco']}: the robot of Table 1 as a multibody model generated from the scenario "
             "(chassis with its centre of mass d ahead of the axle, two driven wheels on hinge joints with the rotor's reflected "
             "inertia and damping, two castors, a ground plane with Coulomb friction mu = 1), the DC motors of Table 2 integrated "
-            f"beside it, and the compiled controller in the loop at {1 / CONTROL_PERIOD:g} Hz (MuJoCo step 1 ms).\n\n"
+            f"beside it, and the compiled discrete controller of `derive/sampled.py` in the loop at {1 / CONTROL_PERIOD:g} Hz "
+            "(MuJoCo step 1 ms); the analytic rows run the continuous law.\n\n"
         ),
         (
             "| q(0) | plant | status | e1 | e2 | e3 | e4 | final posture error (m) | peak \\|U\\| demand (V) | peak \\|I\\| (A) "
@@ -120,8 +129,18 @@ def section(out: Path, base: Scenario) -> str:
         f"wheel speeds the motors see; e1 and e2 agree within {100 * agree:.2g} %. The castors are frictionless spheres (no castor "
         "drag, no swivel dynamics), so the drag of real castors is not in this test. The open-loop check "
         f"({ol['volts']:g} V on both motors, no friction or disturbance): steady speed {ol['mujoco_v']:.6g} m/s on MuJoCo, "
-        f"{ol['analytic_v']:.6g} m/s in closed form on the analytic plant.\n\n"
-        "![fig 10](mujoco/fig10_mujoco_paths.png)\n![slip of the main start](mujoco/main/slip.png)\n"
+        f"{ol['analytic_v']:.6g} m/s in closed form on the analytic plant. The same discrete controller at the same "
+        f"{CONTROL_PERIOD * 1e3:g} ms period on the analytic plant, from the main start: "
+        + ", ".join(
+            f"{k} {same.indices[k]:.5g} ({100 * (mj_runs[0].indices[k] / same.indices[k] - 1):+.2g} % on MuJoCo)"
+            for k in INDEX_NAMES[:4]
+        )
+        + (
+            ": the 3D plant's slip and contact show in the task errors e3, e4 more than in the posture indices.\n\n"
+            if _gap(mj_runs[0], same, ("e3", "e4")) > _gap(mj_runs[0], same, ("e1", "e2"))
+            else ".\n\n"
+        )
+        + "![fig 10](mujoco/fig10_mujoco_paths.png)\n![slip of the main start](mujoco/main/slip.png)\n"
     )
     if sheet:
         lines.append("![frames](mujoco/frames.png)\n")
