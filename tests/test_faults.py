@@ -209,6 +209,7 @@ def test_a_damaged_sweep_json_is_one_line(tmp_path):
     assert proc.returncode == 2 and "sweep.json: damaged" in one_line(proc)
 
 
+@pytest.mark.slow  # a compile of the generated C
 def test_a_truncated_library_in_the_cache_is_rebuilt(tmp_path, monkeypatch):
     from wmrsab._runtime.compile import compiled_library
     from wmrsab._runtime.generated import load_model

@@ -218,6 +218,7 @@ def test_a_deleted_working_folder_is_one_line(tmp_path):
     assert proc.returncode == 1 and "the working folder no longer exists" in one_line(proc)
 
 
+@pytest.mark.slow  # a compile of the generated C
 def test_a_garbage_library_with_a_matching_hash_is_one_line(tmp_path):
     from wmrsab._runtime.compile import _digest, compiled_library
     from wmrsab._runtime.generated import generated_dir
