@@ -259,6 +259,15 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from wmrsab.export import export
+
+    sc = _scenario(args)
+    info = export(sc, Path(args.out), precision=args.precision)
+    print(f"wrote {args.out} ({info['precision']} precision, T_c = {info['period']:g} s): make -C {args.out} check")
+    return 0
+
+
 def _not_positive(args, *names: str) -> bool:
     """Says so in one line when a count option is below 1."""
     for name in names:
@@ -378,6 +387,7 @@ EXAMPLES = {
     "sweep": "wmrsab sweep examples/sweep-ics.toml --out ics  # rerun the same command to resume",
     "tune": "wmrsab tune examples/tune-actuator-limit.toml --out tuned",
     "plot": "wmrsab plot run --out figures                 # redraw a simulate folder's figures",
+    "export": "wmrsab export --scenario examples/sampled-1khz.toml --out ctrl && make -C ctrl check",
 }
 
 
@@ -460,6 +470,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pl.add_argument("--out", type=Path, help="where to draw them (default: the run folder itself)")
     pl.set_defaults(func=cmd_plot)
+    ex = _command(
+        sub,
+        "export",
+        "write the discrete controller as dependency-free C, with a replay harness",
+        (0, 1, 2, 3, 130, 141),
+    )
+    ex.add_argument("--scenario", type=Path, help="scenario TOML whose parameters and period the export carries")
+    ex.add_argument("--variant", choices=["derived", "printed"], help="plant matrices of the replay run")
+    ex.add_argument("--precision", choices=["double", "single"], default="double", help="the C real type")
+    ex.add_argument("--out", type=Path, required=True, help="the export folder (new, or an earlier export)")
+    ex.set_defaults(func=cmd_export, ic=None)
     return ap
 
 

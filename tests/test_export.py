@@ -1,0 +1,99 @@
+"""`wmrsab export`: the discrete controller as dependency-free C that builds pedantically, carries
+no allocation, and replays a simulated run bit for bit (double) or within a stated error (single)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+from conftest import run_cli
+
+pytestmark = pytest.mark.skipif(not (shutil.which("gcc") and shutil.which("make")), reason="needs gcc and make")
+
+
+def _export(tmp_path: Path, *extra: str, text: str = "[controller]\nperiod = 0.001\n", name: str = "ctrl") -> Path:
+    f = tmp_path / f"{name}.toml"
+    f.write_text(text)
+    out = tmp_path / name
+    proc = run_cli("export", "--scenario", f, "--out", out, *extra)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def _make(folder: Path, *target: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["make", "-C", str(folder), *target], capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory) -> Path:
+    return _export(tmp_path_factory.mktemp("export"))
+
+
+def test_the_export_builds_pedantically_and_replays_the_simulation_bit_for_bit(exported):
+    proc = _make(exported, "check")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "-std=c99 -Wall -Wextra -Werror -pedantic -O2" in proc.stdout
+    assert "2001 steps, largest error of U relative to 1 + |U|: 0.000e+00" in proc.stdout
+
+
+def test_the_export_is_clean_under_address_and_undefined_behaviour_sanitizers(exported):
+    proc = _make(exported, "sanitize")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "runtime error" not in proc.stderr and "ERROR: AddressSanitizer" not in proc.stderr
+
+
+def test_the_controller_objects_need_nothing_but_libm(exported):
+    assert _make(exported, "controller.o").returncode == 0
+    nm = subprocess.run(
+        ["nm", "-u", str(exported / "controller.o"), str(exported / "wmrsab_core.o")], capture_output=True, text=True
+    )
+    undefined = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip() and not line.endswith(":")}
+    undefined -= {"wmrsab_controller_step"}  # the core, defined in the other object
+    assert not undefined & {"malloc", "calloc", "realloc", "free", "printf", "fopen"}, undefined
+    assert undefined <= {"fmax", "fmin", "pow", "sincos", "sin", "cos", "sqrt", "tanh", "fabs", "exp", "atan2"}
+
+
+def test_single_precision_builds_and_states_its_error(tmp_path):
+    out = _export(tmp_path, "--precision", "single", name="single")
+    assert "typedef float wmrsab_real;" in (out / "wmrsab_controller.h").read_text()
+    strict = _make(out, "check")
+    assert strict.returncode != 0  # not within 1e-12: single precision
+    loose = _make(out, "check", "TOL=1e-2")
+    assert loose.returncode == 0, loose.stdout + loose.stderr
+    error = float(loose.stdout.split("1 + |U|: ")[1].split()[0])
+    assert 1e-8 < error < 1e-2  # measured 5.7e-4 over 2 s at 1 kHz
+
+
+def test_a_tuned_scenario_exports_its_gains_as_is(tmp_path):
+    out = _export(tmp_path, text="[controller]\nperiod = 0.002\n[gains]\nk3 = [35.5, 36.25]\n", name="tuned")
+    params = (out / "params.h").read_text()
+    assert "35.5,  /* k3_1 */" in params and "36.25,  /* k3_2 */" in params
+    assert json.loads((out / "wmrsab-export.json").read_text())["period"] == 0.002
+    assert _make(out, "check").returncode == 0
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "needle"),
+    [
+        (("--precision", "half"), 2, "--precision"),
+        (("--scenario", "SENSED"), 2, "controller"),
+        (("--out", "FILE"), 1, "not an export folder"),
+    ],
+)
+def test_bad_export_requests_are_one_line(tmp_path, args, code, needle):
+    sensed = tmp_path / "sensed.toml"
+    sensed.write_text("[controller]\nperiod = 0.001\ncounts = 4096\n")
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "notes.txt").write_text("mine")
+    swap = {"SENSED": str(sensed), "FILE": str(busy)}
+    args = tuple(swap.get(a, a) for a in args)
+    if "--out" not in args:
+        args = (*args, "--out", str(tmp_path / "o"))
+    proc = run_cli("export", *args)
+    assert proc.returncode == code, proc.stderr
+    assert needle in proc.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in proc.stderr

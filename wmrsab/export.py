@@ -1,0 +1,313 @@
+"""`wmrsab export`: the verified discrete controller (derive/sampled.py) as dependency-free C.
+
+The folder holds CasADi's generated core of `controller_step` (only `<math.h>`, no allocation, no
+globals but read-only tables), a thin written interface with named structs (`wmrsab_controller.h`),
+the scenario's parameters (`params.h`), a replay of a simulated run (`replay.csv`, every update),
+`harness.c`, which steps the exported controller through the replay and checks U against the
+simulation, a Makefile and a README. Every size and name comes from generated/model.json.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmrsab.errors import ScenarioError, WmrsabError
+
+PRECISIONS = {"double": "double", "single": "float"}
+MARKER = "wmrsab-export.json"  # names a folder as an export (one that exists and is not is refused)
+REPLAY_T = 2.0  # s of the simulated run the replay holds (every update)
+
+
+def _c_name(name: str) -> str:
+    if not name.replace("_", "a").isalnum() or name[0].isdigit():
+        raise WmrsabError(f"export: {name!r} is not a C identifier (rename it in derive/)")
+    return name
+
+
+def _struct(type_name: str, fields: tuple[str, ...], doc: str) -> str:
+    body = "".join(f"  wmrsab_real {_c_name(f)};\n" for f in fields)
+    return f"/* {doc} */\ntypedef struct {{\n{body}}} {type_name};\n"
+
+
+def _header(spec: dict, sizes: dict[str, int], params: tuple[str, ...], real: str) -> str:
+    meas = (*spec["measured"], *spec["reference"])
+    return f"""/* wmrsab_controller.h: the discrete controller of derive/sampled.py, exported by `wmrsab export`.
+ * Call wmrsab_init once, then wmrsab_step every control period T_c. No allocation, no globals,
+ * no I/O; re-entrant (each robot its own wmrsab_state). Only <math.h>. */
+#ifndef WMRSAB_CONTROLLER_H
+#define WMRSAB_CONTROLLER_H
+
+typedef {real} wmrsab_real;
+
+#define WMRSAB_N_STATE {sizes["xc"]}
+#define WMRSAB_N_MEASURED {sizes["m"]}
+#define WMRSAB_N_REFERENCE {sizes["q_ref"]}
+#define WMRSAB_N_PATH {sizes["d"]}
+#define WMRSAB_N_PARAMS {sizes["p"]}
+#define WMRSAB_N_OUTPUTS {sizes["y"]}
+
+{_struct("wmrsab_state", tuple(spec["state"]), "the controller's own state: its integrators (forward Euler)")}
+{_struct("wmrsab_params", params, "the scenario's parameters and gains (params.h holds one)")}
+/* what the controller reads at t_k: the measured pose and speeds, the planned posture q_ref(t_k),
+ * and the path's derivatives d(t_k) = [x', y', x'', y'', x''', y'''] (zeros for a circle or a line) */
+typedef struct {{
+{"".join(f"  wmrsab_real {_c_name(f)};{chr(10)}" for f in meas)}  wmrsab_real d[WMRSAB_N_PATH];
+}} wmrsab_measurement;
+
+{_struct("wmrsab_output", tuple(spec["outputs"]), "U to hold until t_k+1 (saturated when the scenario says so), the law's demand, the errors")}
+/* h_d(0) = [0, theta(0)], z1 = 0, Theta_hat = 0, the arc 0: as the simulation starts */
+void wmrsab_init(wmrsab_state* state, const wmrsab_params* params, const wmrsab_real q0[3]);
+
+/* One period: the outputs at t_k, and the state advanced to t_k+1. Returns 0, or non-zero when the
+ * evaluation failed. */
+int wmrsab_step(wmrsab_state* state, const wmrsab_params* params, wmrsab_real t_k,
+                const wmrsab_measurement* m, wmrsab_real T_c, wmrsab_output* out);
+
+#endif
+"""
+
+
+def _source(spec: dict, sizes: dict[str, int], params: tuple[str, ...], work: int) -> str:
+    def copy(dst: str, src: str, names) -> str:
+        return "".join(f"  {dst}[{i}] = {src}->{n};\n" for i, n in enumerate(names))
+
+    def back(dst: str, src: str, names) -> str:
+        return "".join(f"  {dst}->{n} = {src}[{i}];\n" for i, n in enumerate(names))
+
+    init = "".join(
+        f"  state->{n} = {'q0[2]' if n == 'h_d2' else '0'};\n" for n in spec["state"]
+    )  # run_inputs.initial_state: h_d(0) = h(0) = [0, theta(0)], every other state 0
+    meas = tuple(spec["measured"])
+    ref = tuple(spec["reference"])
+    return f"""/* wmrsab_controller.c: the interface around CasADi's generated core (wmrsab_core.c). */
+#include "wmrsab_controller.h"
+#include "wmrsab_core.h"
+
+/* the structs are copied field by field: no assumption about their layout */
+typedef char wmrsab_sizes_match[(WMRSAB_CORE_SZ_W <= {work}) ? 1 : -1];
+
+void wmrsab_init(wmrsab_state* state, const wmrsab_params* params, const wmrsab_real q0[3]) {{
+  (void)params;
+{init}}}
+
+int wmrsab_step(wmrsab_state* state, const wmrsab_params* params, wmrsab_real t_k,
+                const wmrsab_measurement* m, wmrsab_real T_c, wmrsab_output* out) {{
+  wmrsab_real xc[WMRSAB_N_STATE], xn[WMRSAB_N_STATE], meas[WMRSAB_N_MEASURED], q_ref[WMRSAB_N_REFERENCE];
+  wmrsab_real p[WMRSAB_N_PARAMS], y[WMRSAB_N_OUTPUTS], w[{work}];
+  const wmrsab_real* arg[{max(7, sizes["sz_arg"])}];
+  wmrsab_real* res[{max(2, sizes["sz_res"])}];
+  int flag;
+{copy("xc", "state", spec["state"])}{copy("meas", "m", meas)}{copy("q_ref", "m", ref)}{copy("p", "params", params)}  arg[0] = &t_k; arg[1] = xc; arg[2] = meas; arg[3] = q_ref; arg[4] = p; arg[5] = m->d; arg[6] = &T_c;
+  res[0] = y; res[1] = xn;
+  flag = wmrsab_controller_step(arg, res, 0, w, 0);
+  if (flag) return flag;
+{back("out", "y", spec["outputs"])}{back("state", "xn", spec["state"])}  return 0;
+}}
+"""
+
+
+def _params_h(sc: Any, params: tuple[str, ...], values: np.ndarray) -> str:
+    lines = "".join(f"  {v!r},  /* {n} */\n" for n, v in zip(params, values.tolist()))
+    return f"""/* params.h: the parameters and gains of the exported scenario ({sc.simulation.variant} plant), in the
+ * field order of wmrsab_params. Include it once: static const wmrsab_params WMRSAB_PARAMS. */
+#ifndef WMRSAB_PARAMS_H
+#define WMRSAB_PARAMS_H
+#include "wmrsab_controller.h"
+static const wmrsab_params WMRSAB_PARAMS = {{
+{lines}}};
+#endif
+"""
+
+
+HARNESS = r"""/* harness.c: steps the exported controller through replay.csv (a simulated run, every update) and
+ * checks U against the simulation. Usage: ./harness replay.csv [tolerance]; exit 0 when every U
+ * agrees within the tolerance (default 1e-12 relative to 1 + |U|). Prints the largest error. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include "params.h"
+#include "wmrsab_controller.h"
+
+#define N_COLS (1 + WMRSAB_N_MEASURED + WMRSAB_N_REFERENCE + WMRSAB_N_PATH + 4)
+
+int main(int argc, char** argv) {
+  FILE* f;
+  char line[8192];
+  double v[N_COLS], T_c = 0.0, tol = argc > 2 ? atof(argv[2]) : 1e-12, worst = 0.0, e;
+  wmrsab_state st;
+  wmrsab_measurement m;
+  wmrsab_output out;
+  wmrsab_real q0[3];
+  long k = 0;
+  int i, n;
+  if (argc < 2 || !(f = fopen(argv[1], "r"))) { fprintf(stderr, "usage: harness replay.csv [tol]\n"); return 2; }
+  if (!fgets(line, sizeof line, f) || sscanf(line, "# T_c = %lf", &T_c) != 1) { fprintf(stderr, "no T_c line\n"); return 2; }
+  if (!fgets(line, sizeof line, f)) return 2; /* the header */
+  while (fgets(line, sizeof line, f)) {
+    char* s = line;
+    for (n = 0; n < N_COLS; ++n) v[n] = strtod(s, &s), s += (*s == ',');
+@FIELDS@
+    for (i = 0; i < WMRSAB_N_PATH; ++i) m.d[i] = (wmrsab_real)v[1 + WMRSAB_N_MEASURED + WMRSAB_N_REFERENCE + i];
+    if (k == 0) {
+      q0[0] = (wmrsab_real)v[1]; q0[1] = (wmrsab_real)v[2]; q0[2] = (wmrsab_real)v[3]; /* x, y, theta */
+      wmrsab_init(&st, &WMRSAB_PARAMS, q0);
+    }
+    if (wmrsab_step(&st, &WMRSAB_PARAMS, (wmrsab_real)v[0], &m, (wmrsab_real)T_c, &out)) {
+      fprintf(stderr, "step %ld failed\n", k);
+      return 1;
+    }
+    e = fabs((double)out.U1 - v[N_COLS - 4]) / (1.0 + fabs(v[N_COLS - 4]));
+    if (e > worst) worst = e;
+    e = fabs((double)out.U2 - v[N_COLS - 3]) / (1.0 + fabs(v[N_COLS - 3]));
+    if (e > worst) worst = e;
+    ++k;
+  }
+  fclose(f);
+  printf("%ld steps, largest error of U relative to 1 + |U|: %.3e (tolerance %.1e)\n", k, worst, tol);
+  return worst <= tol ? 0 : 1;
+}
+"""
+
+MAKEFILE = """# make: the harness; make check: replay the simulated run; make sanitize: the same with ASan/UBSan
+CC ?= gcc
+CFLAGS ?= -std=c99 -Wall -Wextra -Werror -pedantic -O2
+SRC = wmrsab_controller.c wmrsab_core.c
+
+harness: harness.c $(SRC) wmrsab_controller.h wmrsab_core.h params.h
+\t$(CC) $(CFLAGS) -o $@ harness.c $(SRC) -lm
+
+check: harness
+\t./harness replay.csv $(TOL)
+
+sanitize: harness.c $(SRC)
+\t$(CC) $(CFLAGS) -g -fsanitize=address,undefined -fno-sanitize-recover=all -o harness-san harness.c $(SRC) -lm
+\t./harness-san replay.csv $(TOL)
+
+controller.o: $(SRC)
+\t$(CC) $(CFLAGS) -c -o wmrsab_core.o wmrsab_core.c
+\t$(CC) $(CFLAGS) -c -o controller.o wmrsab_controller.c
+
+.PHONY: check sanitize
+"""
+
+
+def _readme(sc: Any, spec: dict, precision: str, period: float) -> str:
+    return f"""# The wmrsab controller, exported
+
+The discrete controller derived in `derive/sampled.py` (the Kanayama law (22), the SAB law (63)
+and the adaptation (65), their integrators and the odometry arc by forward Euler), exported by
+`wmrsab export` in **{precision}** precision for the {sc.simulation.variant} plant's scenario.
+
+- `wmrsab_controller.h` / `.c`: the interface (`wmrsab_init`, `wmrsab_step`, named structs);
+- `wmrsab_core.h` / `.c`: CasADi's generated code of `controller_step` (only `<math.h>`);
+- `params.h`: the scenario's parameters and gains (`WMRSAB_PARAMS`);
+- `replay.csv`: {REPLAY_T:g} s of a simulated run at T_c = {period:g} s, every update: t, the
+  measurement, q_ref, the path data, and the simulated U1, U2, U1_raw, U2_raw;
+- `harness.c`: steps the controller through the replay and checks U (`make check`).
+
+State ({len(spec["state"])}): {", ".join(spec["state"])}.
+Measured: {", ".join(spec["measured"])}; reference: {", ".join(spec["reference"])}.
+
+    make check        # gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2, then the replay
+    make sanitize     # the same under AddressSanitizer and UndefinedBehaviorSanitizer
+"""
+
+
+def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
+    """Write the export folder; returns what export.json records."""
+    import casadi as ca
+
+    from wmrsab._runtime.generated import load_model, model_json
+    from wmrsab.parameters import parameter_vector
+    from wmrsab.sampled import check_sampled, is_sampled, sensor_settings, simulate_sampled
+
+    if precision not in PRECISIONS:
+        raise ScenarioError(f"--precision: one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / MARKER).is_file())):
+        raise WmrsabError(f"--out {out}: exists and is not an export folder (no {MARKER}); use another")
+    period = sc.controller.period if is_sampled(sc) else 0.002
+    if sensor_settings(sc) is not None or sc.controller.delay:
+        raise ScenarioError(
+            "controller: the export's replay runs the exact states without delay; set counts, pose, noise and delay "
+            "to their defaults (the exported step is the same)"
+        )
+    from wmrsab.scenario import with_changes
+
+    replay_sc = with_changes(
+        sc, {"controller": {"period": period}, "simulation": {"T": REPLAY_T, "sample": period, "h_max": period}}
+    )
+    check_sampled(replay_sc)
+    model = load_model()
+    spec = model_json()["controller"]
+    f = ca.Function.load(str(model.root / "casadi" / f"{spec['function']}.casadi"))
+    sig = model_json()["functions"][spec["function"]]
+    sizes = {**dict(sig["in"] + sig["out"]), "sz_arg": f.sz_arg(), "sz_res": f.sz_res()}
+    params = tuple(model.params)
+    if len(params) != sizes["p"] or f.sz_iw() != 0:
+        raise WmrsabError("export: controller_step's parameters or integer work differ from model.json's")
+    out.mkdir(parents=True, exist_ok=True)
+    core = ca.Function(f"wmrsab_{spec['function']}", f.sx_in(), f.call(f.sx_in()), f.name_in(), f.name_out())
+    gen = ca.CodeGenerator(
+        "wmrsab_core.c",
+        {"with_header": True, "casadi_real": PRECISIONS[precision], "casadi_int": "long int", "prefix": "wmrsab_"},
+    )
+    gen.add(core)
+    gen.generate(str(out) + "/")
+    (out / "wmrsab_core.c").write_text(_used_parameters((out / "wmrsab_core.c").read_text()))
+    head = (out / "wmrsab_core.h").read_text()
+    (out / "wmrsab_core.h").write_text(head + f"\n#define WMRSAB_CORE_SZ_W {f.sz_w()}\n")
+    (out / "wmrsab_controller.h").write_text(_header(spec, sizes, params, PRECISIONS[precision]))
+    (out / "wmrsab_controller.c").write_text(_source(spec, sizes, params, f.sz_w()))
+    (out / "params.h").write_text(_params_h(sc, params, parameter_vector(sc, model)))
+    fields = "\n".join(
+        f"    m.{n} = (wmrsab_real)v[{1 + i}];" for i, n in enumerate((*spec["measured"], *spec["reference"]))
+    )
+    if tuple(spec["measured"][:3]) != ("x", "y", "theta"):
+        raise WmrsabError("export: the harness takes q0 from the measured x, y, theta; model.json measures otherwise")
+    (out / "harness.c").write_text(HARNESS.replace("@FIELDS@", fields))
+    (out / "Makefile").write_text(MAKEFILE)
+    (out / "README.md").write_text(_readme(sc, spec, precision, period))
+    run = simulate_sampled(replay_sc, "compiled", _reference(replay_sc))
+    _write_replay(out / "replay.csv", run, spec, period)
+    info = {"precision": precision, "period": period, "variant": sc.simulation.variant, "replay_status": run.status}
+    (out / MARKER).write_text(json.dumps(info, indent=1) + "\n")
+    return info
+
+
+def _used_parameters(c_source: str) -> str:
+    """CasADi's generated functions leave some parameters unused (iw, mem, ...): each definition gets
+    `(void)name;` for every parameter, so that -Wall -Wextra -Werror builds it unchanged otherwise."""
+    import re
+
+    def touch(m: re.Match) -> str:
+        names = [p.strip().split()[-1].lstrip("*") for p in m.group(2).split(",") if p.strip() not in ("", "void")]
+        return m.group(0) + "".join(f" (void){n};" for n in names)
+
+    return re.sub(
+        r"^((?:static |CASADI_SYMBOL_EXPORT )?[\w ]+\**\s*\w+)\(([^()]*)\) \{$", touch, c_source, flags=re.MULTILINE
+    )
+
+
+def _reference(sc: Any):
+    from wmrsab.reference import build
+
+    return build(sc)
+
+
+def _write_replay(path: Path, r: Any, spec: dict, period: float) -> None:
+    cols = [*spec["measured"], *spec["reference"]]
+    d = r.reference.d(r.t)  # the path data at every update (zeros for a circle or a line)
+    table = np.column_stack([r.t, *(r[c] for c in cols), d, r["U1"], r["U2"], r["U1_raw"], r["U2_raw"]])
+    if not np.all(np.isfinite(table)):
+        raise WmrsabError("export: the replay run diverged; export a scenario that converges")
+    header = ",".join(["t", *cols, *(f"d{i}" for i in range(d.shape[1])), "U1", "U2", "U1_raw", "U2_raw"])
+    with path.open("w") as fh:
+        fh.write(f"# T_c = {period!r}\n{header}\n")
+        np.savetxt(fh, table, delimiter=",", fmt="%.17g")
+    if not math.isfinite(period):
+        raise WmrsabError("export: no period")
