@@ -33,7 +33,7 @@ def exported(tmp_path_factory) -> Path:
 
 
 def test_the_export_builds_pedantically_and_replays_the_simulation_bit_for_bit(exported):
-    proc = _make(exported, "check")
+    proc = _make(exported, "-B", "check")  # -B: rebuilt here, not the build the export measured
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "-std=c99 -Wall -Wextra -Werror -pedantic -O2" in proc.stdout
     assert "2001 steps, largest error of U relative to 1 + |U|: 0.000e+00" in proc.stdout
@@ -59,7 +59,7 @@ def test_the_controller_objects_need_nothing_but_libm(exported):
 def test_single_precision_builds_and_states_its_error(tmp_path):
     out = _export(tmp_path, "--precision", "single", name="single")
     assert "typedef float wmrsab_real;" in (out / "wmrsab_controller.h").read_text()
-    strict = _make(out, "check")
+    strict = _make(out, "-B", "check")
     assert strict.returncode != 0  # not within 1e-12: single precision
     loose = _make(out, "check", "TOL=1e-2")
     assert loose.returncode == 0, loose.stdout + loose.stderr
@@ -97,3 +97,18 @@ def test_bad_export_requests_are_one_line(tmp_path, args, code, needle):
     assert proc.returncode == code, proc.stderr
     assert needle in proc.stderr.strip().splitlines()[-1]
     assert "Traceback" not in proc.stderr
+
+
+def test_the_export_readme_states_the_measured_step_time(exported):
+    readme = (exported / "README.md").read_text()
+    assert "## Measured at export" in readme and "step time: median" in readme
+    assert "largest error of U relative to 1 + |U|: 0.000e+00" in readme
+
+
+@pytest.mark.skipif(not shutil.which("arm-none-eabi-gcc"), reason="no arm-none-eabi-gcc (Debian: gcc-arm-none-eabi)")
+def test_the_export_cross_compiles_for_a_cortex_m4f_and_states_size_and_stack(exported):
+    proc = _make(exported, "m4")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "wmrsab_core.m4.o" in proc.stdout and "wmrsab_step" in proc.stdout
+    readme = (exported / "README.md").read_text()
+    assert "Cortex-M4F" in readme and "stack (bytes, -fstack-usage)" in readme

@@ -126,14 +126,56 @@ static const wmrsab_params WMRSAB_PARAMS = {{
 
 HARNESS = r"""/* harness.c: steps the exported controller through replay.csv (a simulated run, every update) and
  * checks U against the simulation. Usage: ./harness replay.csv [tolerance]; exit 0 when every U
- * agrees within the tolerance (default 1e-12 relative to 1 + |U|). Prints the largest error. */
+ * agrees within the tolerance (default 1e-12 relative to 1 + |U|). Prints the largest error, then
+ * the time of one step (median and worst over 20 replays of every step, this machine's clock). */
+#define _POSIX_C_SOURCE 199309L /* clock_gettime */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
+#include <time.h>
 #include "params.h"
 #include "wmrsab_controller.h"
 
 #define N_COLS (1 + WMRSAB_N_MEASURED + WMRSAB_N_REFERENCE + WMRSAB_N_PATH + 4)
+#define MAX_ROWS 200000
+#define PASSES 20
+
+static wmrsab_measurement rows[MAX_ROWS];
+static double times[MAX_ROWS];
+
+static int by_value(const void* a, const void* b) {
+  double x = *(const double*)a, y = *(const double*)b;
+  return (x > y) - (x < y);
+}
+
+/* median and worst time of one step, replaying the rows PASSES times from the start */
+static void time_steps(long n, wmrsab_real T_c) {
+  static double ns[MAX_ROWS];
+  wmrsab_state st;
+  wmrsab_output out;
+  wmrsab_real q0[3];
+  struct timespec a, b;
+  double worst = 0.0;
+  long k;
+  int pass;
+  for (k = 0; k < n; ++k) ns[k] = 1e300;
+  for (pass = 0; pass < PASSES; ++pass) {
+    q0[0] = rows[0].x; q0[1] = rows[0].y; q0[2] = rows[0].theta;
+    wmrsab_init(&st, &WMRSAB_PARAMS, q0);
+    for (k = 0; k < n; ++k) {
+      double d;
+      clock_gettime(CLOCK_MONOTONIC, &a);
+      wmrsab_step(&st, &WMRSAB_PARAMS, (wmrsab_real)times[k], &rows[k], T_c, &out);
+      clock_gettime(CLOCK_MONOTONIC, &b);
+      d = (double)(b.tv_sec - a.tv_sec) * 1e9 + (double)(b.tv_nsec - a.tv_nsec);
+      if (d < ns[k]) ns[k] = d; /* the fastest of the passes: this step's own cost, not the machine's noise */
+    }
+  }
+  for (k = 0; k < n; ++k) if (ns[k] > worst) worst = ns[k];
+  qsort(ns, (size_t)n, sizeof ns[0], by_value);
+  printf("step time: median %.0f ns, worst %.0f ns (fastest of %d replays per step)\n", ns[n / 2], worst, PASSES);
+}
 
 int main(int argc, char** argv) {
   FILE* f;
@@ -153,6 +195,7 @@ int main(int argc, char** argv) {
     for (n = 0; n < N_COLS; ++n) v[n] = strtod(s, &s), s += (*s == ',');
 @FIELDS@
     for (i = 0; i < WMRSAB_N_PATH; ++i) m.d[i] = (wmrsab_real)v[1 + WMRSAB_N_MEASURED + WMRSAB_N_REFERENCE + i];
+    if (k < MAX_ROWS) { rows[k] = m; times[k] = v[0]; }
     if (k == 0) {
       q0[0] = (wmrsab_real)v[1]; q0[1] = (wmrsab_real)v[2]; q0[2] = (wmrsab_real)v[3]; /* x, y, theta */
       wmrsab_init(&st, &WMRSAB_PARAMS, q0);
@@ -169,6 +212,7 @@ int main(int argc, char** argv) {
   }
   fclose(f);
   printf("%ld steps, largest error of U relative to 1 + |U|: %.3e (tolerance %.1e)\n", k, worst, tol);
+  if (k > 0) time_steps(k < MAX_ROWS ? k : MAX_ROWS, (wmrsab_real)T_c);
   return worst <= tol ? 0 : 1;
 }
 """
@@ -192,7 +236,16 @@ controller.o: $(SRC)
 \t$(CC) $(CFLAGS) -c -o wmrsab_core.o wmrsab_core.c
 \t$(CC) $(CFLAGS) -c -o controller.o wmrsab_controller.c
 
-.PHONY: check sanitize
+# the controller for a Cortex-M4F (Debian's gcc-arm-none-eabi): code size and stack use
+ARM_CC ?= arm-none-eabi-gcc
+ARM_FLAGS = -std=c99 -Wall -Wextra -Werror -pedantic -O2 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16 -mfloat-abi=hard -mthumb
+m4: $(SRC)
+\t$(ARM_CC) $(ARM_FLAGS) -fstack-usage -c -o wmrsab_core.m4.o wmrsab_core.c
+\t$(ARM_CC) $(ARM_FLAGS) -fstack-usage -c -o wmrsab_controller.m4.o wmrsab_controller.c
+\tarm-none-eabi-size wmrsab_core.m4.o wmrsab_controller.m4.o
+\tcat wmrsab_core.m4.su wmrsab_controller.m4.su
+
+.PHONY: check sanitize m4
 """
 
 
@@ -275,8 +328,43 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     run = simulate_sampled(replay_sc, "compiled", _reference(replay_sc))
     _write_replay(out / "replay.csv", run, spec, period)
     info = {"precision": precision, "period": period, "variant": sc.simulation.variant, "replay_status": run.status}
+    info["measured"] = measure(out)
+    with (out / "README.md").open("a") as fh:
+        fh.write("\n## Measured at export, on the exporting machine\n\n" + "\n".join(info["measured"]["lines"]) + "\n")
     (out / MARKER).write_text(json.dumps(info, indent=1) + "\n")
     return info
+
+
+def measure(out: Path) -> dict[str, Any]:
+    """Build and replay (make check), and the Cortex-M4F build (make m4): what they print, or why not."""
+    import shutil
+    import subprocess
+
+    lines: list[str] = []
+    result: dict[str, Any] = {"lines": lines}
+    if not (shutil.which("make") and shutil.which("gcc")):
+        lines.append("- not measured: no make or gcc on the exporting machine")
+        return result
+    check = subprocess.run(["make", "-C", str(out), "check", "TOL=1"], capture_output=True, text=True, timeout=600)
+    for line in check.stdout.splitlines():
+        if "step" in line:  # the replay's error (whatever the precision) and the step's time
+            lines.append(f"- host{'' if check.returncode == 0 else ' (failed)'}: {line.split(' (tolerance')[0]}")
+    if shutil.which("arm-none-eabi-gcc"):
+        m4 = subprocess.run(["make", "-C", str(out), "m4"], capture_output=True, text=True, timeout=600)
+        printed = m4.stdout.splitlines()
+        size = [line for line in printed if line.strip().startswith(("text", *"0123456789"))]
+        stack = [
+            line
+            for line in printed
+            if line.split("\t")[0].rsplit(":", 1)[-1] in ("wmrsab_step", "wmrsab_controller_step")
+        ]
+        lines.append("- Cortex-M4F (arm-none-eabi-gcc -O2 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16 -mfloat-abi=hard), bytes:")
+        lines += [f"      {line}" for line in size]
+        lines += [f"- stack (bytes, -fstack-usage): `{line}`" for line in stack]
+        result["m4"] = m4.returncode == 0
+    else:
+        lines.append("- Cortex-M4F: not built (no arm-none-eabi-gcc; Debian: apt-get install gcc-arm-none-eabi)")
+    return result
 
 
 def _used_parameters(c_source: str) -> str:
