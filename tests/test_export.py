@@ -112,3 +112,32 @@ def test_the_export_cross_compiles_for_a_cortex_m4f_and_states_size_and_stack(ex
     assert "wmrsab_core.m4.o" in proc.stdout and "wmrsab_step" in proc.stdout
     readme = (exported / "README.md").read_text()
     assert "Cortex-M4F" in readme and "stack (bytes, -fstack-usage)" in readme
+
+
+def test_the_mujoco_plant_runs_the_exported_c_bit_for_bit_with_the_built_in_step(tmp_path):
+    """Software in the loop: the export's own C (init, step, its params.h) at the same period gives
+    the same run as the built-in controller, every sample of every series, in double precision."""
+    pytest.importorskip("mujoco")
+    import numpy as np
+
+    import wmrsab
+    from wmrsab.export import export
+    from wmrsab.mujoco.sim import run
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.002}, simulation={"T": 10.0})
+    export(sc, tmp_path / "ctrl")
+    built_in, exported = run(sc), run(sc, controller=tmp_path / "ctrl")
+    assert built_in.status == exported.status == "ok"
+    assert built_in.indices == exported.indices
+    assert all(np.array_equal(built_in[c], exported[c]) for c in built_in.columns)
+    other = wmrsab.paper_scenario(controller={"period": 0.002}, simulation={"T": 10.0}, gains={"k3": 35.0})
+    with pytest.raises(wmrsab.ScenarioError, match="other parameters than this scenario"):
+        run(other, controller=tmp_path / "ctrl")
+
+
+def test_controller_is_refused_on_the_analytic_plant_and_for_a_folder_that_is_no_export(tmp_path):
+    proc = run_cli("simulate", "--controller", tmp_path, "--out", tmp_path / "o")
+    assert proc.returncode == 1 and "--plant mujoco" in proc.stderr.strip().splitlines()[-1]
+    pytest.importorskip("mujoco")
+    proc = run_cli("simulate", "--plant", "mujoco", "--controller", tmp_path, "--out", tmp_path / "o")
+    assert proc.returncode == 1 and "not an export folder" in proc.stderr.strip().splitlines()[-1]

@@ -183,16 +183,22 @@ def _steps(sim: Any, control_period: float) -> tuple[int, int, int]:
     return sub, round(sim.T / control_period), round(sim.sample / control_period)
 
 
-def _controller(sc: Scenario, ref: Any) -> tuple[Any, np.ndarray]:
+def _controller(sc: Scenario, ref: Any, exported: Path | None = None) -> tuple[Any, np.ndarray]:
     """The discrete controller (derive/sampled.py) with the scenario's parameters, and its state at
-    t = 0 (that of the analytic loop: h_d(0) = h(0), z1 = 0, Theta_hat = 0)."""
+    t = 0 (that of the analytic loop: h_d(0) = h(0), z1 = 0, Theta_hat = 0); or, exported: the
+    C of a `wmrsab export` folder, built and called per period (software in the loop)."""
     from wmrsab._runtime.controller import DiscreteController
     from wmrsab._runtime.generated import load_model
     from wmrsab.parameters import parameter_vector
     from wmrsab.run_inputs import initial_state
 
     model = load_model()
-    control = DiscreteController(parameter_vector(sc, model))
+    if exported is not None:
+        from wmrsab.export import ExportedController
+
+        control: Any = ExportedController(exported, parameter_vector(sc, model))
+    else:
+        control = DiscreteController(parameter_vector(sc, model))
     return control, control.initial_state(dict(zip(model.state, initial_state(sc, model, ref))))
 
 
@@ -221,9 +227,11 @@ def run(
     frames_at: tuple[float, ...] = (),
     frame_dir: Path | None = None,
     open_loop: tuple[float, float] | None = None,
+    controller: Path | None = None,
 ) -> Result:
     """One run over [0, T] on the MuJoCo plant; optional offscreen frames at the given times.
-    open_loop: constant voltages instead of the controller (for the plant-to-plant check). The
+    open_loop: constant voltages instead of the controller (for the plant-to-plant check);
+    controller: a `wmrsab export` folder whose C runs in the loop instead of the built-in step. The
     scenario's controller.period, when set, replaces control_period; controller.delay holds each
     U one period longer, as on the analytic plant."""
     refuse_unmodelled(sc)
@@ -234,7 +242,7 @@ def run(
     sim = sc.simulation
     sub, n_ctrl, every = _steps(sim, control_period)
     ref = build(sc)
-    control, xc = _controller(sc, ref)
+    control, xc = _controller(sc, ref, controller)
     out_at = {n: i for i, n in enumerate(control.outputs)}
     U_at, raw_at = [out_at["U1"], out_at["U2"]], [out_at["U1_raw"], out_at["U2_raw"]]
     ep_at, e_at = [out_at[f"e_p{i}"] for i in (1, 2, 3)], [out_at["e1"], out_at["e2"]]
