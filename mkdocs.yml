@@ -10,6 +10,7 @@ nav:
   - Modelling choices: modelling.md
   - Numerics: numerics.md
   - Sampled controller: sampled.md
+  - Export: export.md
   - Benchmark: benchmark.md
   - API: api.md
 plugins:
