@@ -211,3 +211,18 @@ def test_every_reference_shape_converges_at_0_1_ms(shape):
     s = wmrsab.simulate(wmrsab.paper_scenario(**changes, controller={"period": 1e-4}))
     assert c.status == s.status == "ok"
     assert max(_rel(s.indices, c.indices).values()) < 5e-3
+
+
+def test_a_controller_layout_the_driver_does_not_know_stops_in_one_line(monkeypatch):
+    """Sizes flow from model.json or stop: a measurement the driver's sensor model does not write."""
+    from dataclasses import replace
+
+    from wmrsab._runtime import sampled as rs
+    from wmrsab.errors import StaleGeneratedCode
+
+    lay = rs.SampledLayout.of("derived")
+    assert len(lay.driver_indices()) == 20
+    with pytest.raises(StaleGeneratedCode, match="measures x, y, theta, v, w, i1"):
+        replace(lay, measured=(*lay.measured, "i1")).driver_indices()
+    with pytest.raises(StaleGeneratedCode, match="reference posture or path data"):
+        replace(lay, reference=lay.reference[:2]).driver_indices()

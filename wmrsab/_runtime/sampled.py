@@ -47,6 +47,13 @@ class SampledLayout:
 
     def driver_indices(self) -> np.ndarray:
         """io of run_sampled: the measured and reference states in the held state, the outputs, h1."""
+        from wmrsab._runtime.inputs import ND
+
+        if len(self.reference) != 3 or len(model_json()["reference_data"]) != ND:
+            raise StaleGeneratedCode(
+                "model.json: the controller's reference posture or path data differ in size from the driver's "
+                f"(3 and {ND}); run python -m derive, or update driver.c"
+            )
         if self.measured != SENSOR_ORDER:
             raise StaleGeneratedCode(
                 f"model.json: the controller measures {', '.join(self.measured)}; the driver's sensor model "
