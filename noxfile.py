@@ -38,6 +38,22 @@ def docs(session: nox.Session) -> None:
 
 
 @nox.session
+def export(session: nox.Session) -> None:
+    """`wmrsab export` of examples/sampled-1khz.toml into a temporary folder, replayed, sanitized and,
+    when Debian's gcc-arm-none-eabi is installed, built for a Cortex-M4F (code size, stack use)."""
+    import shutil
+
+    session.install(".")
+    out = session.create_tmp() + "/controller"
+    session.run("wmrsab", "export", "--scenario", "examples/sampled-1khz.toml", "--out", out)
+    session.run("make", "-C", out, "check", "sanitize", external=True)
+    if shutil.which("arm-none-eabi-gcc"):
+        session.run("make", "-C", out, "m4", external=True)
+    else:
+        session.log("no arm-none-eabi-gcc: the Cortex-M4F build is skipped (apt-get install gcc-arm-none-eabi)")
+
+
+@nox.session
 def bench(session: nox.Session) -> None:
     session.install(".[test]")
     session.run("python", "benchmarks/bench.py", *session.posargs)

@@ -79,17 +79,17 @@ def test_a_tuned_scenario_exports_its_gains_as_is(tmp_path):
     ("args", "code", "needle"),
     [
         (("--precision", "half"), 2, "--precision"),
-        (("--scenario", "SENSED"), 2, "controller"),
+        (("--scenario", "FIXED"), 2, "controller.period"),
         (("--out", "FILE"), 1, "not an export folder"),
     ],
 )
 def test_bad_export_requests_are_one_line(tmp_path, args, code, needle):
-    sensed = tmp_path / "sensed.toml"
-    sensed.write_text("[controller]\nperiod = 0.001\ncounts = 4096\n")
+    fixed = tmp_path / "fixed.toml"
+    fixed.write_text('[controller]\nperiod = 0.001\n[simulation]\nintegrator = "fixed"\n')
     busy = tmp_path / "busy"
     busy.mkdir()
     (busy / "notes.txt").write_text("mine")
-    swap = {"SENSED": str(sensed), "FILE": str(busy)}
+    swap = {"FIXED": str(fixed), "FILE": str(busy)}
     args = tuple(swap.get(a, a) for a in args)
     if "--out" not in args:
         args = (*args, "--out", str(tmp_path / "o"))

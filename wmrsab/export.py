@@ -260,7 +260,8 @@ and the adaptation (65), their integrators and the odometry arc by forward Euler
 - `wmrsab_core.h` / `.c`: CasADi's generated code of `controller_step` (only `<math.h>`);
 - `params.h`: the scenario's parameters and gains (`WMRSAB_PARAMS`);
 - `replay.csv`: {REPLAY_T:g} s of a simulated run at T_c = {period:g} s, every update: t, the
-  measurement, q_ref, the path data, and the simulated U1, U2, U1_raw, U2_raw;
+  measurement, q_ref, the path data, and the simulated U1, U2, U1_raw, U2_raw (exact states and no
+  delay: the scenario's sensors and latency are the robot's, the step is the same);
 - `harness.c`: steps the controller through the replay and checks U (`make check`).
 
 State ({len(spec["state"])}): {", ".join(spec["state"])}.
@@ -284,16 +285,17 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / MARKER).is_file())):
         raise WmrsabError(f"--out {out}: exists and is not an export folder (no {MARKER}); use another")
     period = sc.controller.period if is_sampled(sc) else 0.002
-    if sensor_settings(sc) is not None or sc.controller.delay:
-        raise ScenarioError(
-            "controller: the export's replay runs the exact states without delay; set counts, pose, noise and delay "
-            "to their defaults (the exported step is the same)"
-        )
-    from wmrsab.scenario import with_changes
+    from wmrsab.scenario import entry, with_changes
+    from wmrsab.validation import SENSOR_KEYS, default_of
 
+    # the step is the same whatever the robot's sensors and latency: the replay runs exact states, no delay
+    exact = {k: default_of(entry("controller", k)) for k in (*SENSOR_KEYS, "delay")}
+    check_sampled(with_changes(sc, {"controller": {**exact, "period": period}}))  # what the scenario's own keys allow
     replay_sc = with_changes(
-        sc, {"controller": {"period": period}, "simulation": {"T": REPLAY_T, "sample": period, "h_max": period}}
+        sc,
+        {"controller": {**exact, "period": period}, "simulation": {"T": REPLAY_T, "sample": period, "h_max": period}},
     )
+    del sensor_settings
     check_sampled(replay_sc)
     model = load_model()
     spec = model_json()["controller"]
