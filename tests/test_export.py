@@ -56,9 +56,23 @@ def test_the_controller_objects_need_nothing_but_libm(exported):
     assert undefined <= {"fmax", "fmin", "pow", "sincos", "sin", "cos", "sqrt", "tanh", "fabs", "exp", "atan2"}
 
 
-def test_single_precision_builds_and_states_its_error(tmp_path):
-    out = _export(tmp_path, "--precision", "single", name="single")
+def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
+    pytest.importorskip("mujoco")
+    out = _export(
+        tmp_path, "--precision", "single", name="single", text="[controller]\nperiod = 0.002\n[simulation]\nT = 20.0\n"
+    )
     assert "typedef float wmrsab_real;" in (out / "wmrsab_controller.h").read_text()
+    # the float controller in the MuJoCo loop against the double one: its index change, stated
+    info = json.loads((out / "wmrsab-export.json").read_text())
+    moved = info["single_in_the_loop"]["moved"]
+    assert set(moved) == {"e1", "e2", "e3", "e4"} and max(moved.values()) < 0.5
+    assert "single precision in the loop (MuJoCo, T = 20 s)" in (out / "README.md").read_text()
+    from wmrsab import export as ex
+    from wmrsab.scenario import paper_scenario
+
+    monkeypatch.setattr(ex, "SINGLE_TOLERANCE", 0.0)  # any move is then said, in one warning line
+    with pytest.warns(RuntimeWarning, match=r"in single precision e\d moves by .* against the double"):
+        ex.single_in_the_loop(paper_scenario(simulation={"T": 20.0}), out, 0.002)
     strict = _make(out, "-B", "check")
     assert strict.returncode != 0  # not within 1e-12: single precision
     loose = _make(out, "check", "TOL=1e-2")

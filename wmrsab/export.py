@@ -330,7 +330,11 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     run = simulate_sampled(replay_sc, "compiled", _reference(replay_sc))
     _write_replay(out / "replay.csv", run, spec, period)
     info = {"precision": precision, "period": period, "variant": sc.simulation.variant, "replay_status": run.status}
+    (out / MARKER).write_text(json.dumps(info, indent=1) + "\n")  # an export from here on (the loop run below)
     info["measured"] = measure(out)
+    if precision == "single":
+        info["single_in_the_loop"] = single_in_the_loop(sc, out, period)
+        info["measured"]["lines"].append(info["single_in_the_loop"]["line"])
     with (out / "README.md").open("a") as fh:
         fh.write("\n## Measured at export, on the exporting machine\n\n" + "\n".join(info["measured"]["lines"]) + "\n")
     (out / MARKER).write_text(json.dumps(info, indent=1) + "\n")
@@ -367,6 +371,46 @@ def measure(out: Path) -> dict[str, Any]:
     else:
         lines.append("- Cortex-M4F: not built (no arm-none-eabi-gcc; Debian: apt-get install gcc-arm-none-eabi)")
     return result
+
+
+SINGLE_TOLERANCE = 0.01  # an index that moves by more than this with the float controller is said
+
+
+def single_in_the_loop(sc: Any, out: Path, period: float) -> dict[str, Any]:
+    """The single-precision build in the MuJoCo loop against the built-in double step, over the
+    scenario's horizon: how far each index moves; a warning line above 1 %."""
+    import warnings
+
+    from wmrsab.scenario import with_changes
+
+    try:
+        from wmrsab.mujoco.sim import MujocoUnavailable, run
+    except ImportError:  # pragma: no cover - the module imports mujoco lazily
+        return {"line": "- single precision in the loop: not measured (no MuJoCo)"}
+    run_sc = with_changes(sc, {"controller": {"period": period}})
+    try:
+        double, single = run(run_sc), run(run_sc, controller=out)
+    except MujocoUnavailable:
+        return {"line": '- single precision in the loop: not measured (pip install "wmrsab[mujoco]")'}
+    if double.status != "ok" or single.status != "ok":
+        line = (
+            f"- single precision in the loop (MuJoCo): built-in double {double.status}, exported single {single.status}"
+        )
+        warnings.warn(f"export: {line[2:]}", RuntimeWarning, stacklevel=3)
+        return {"line": line, "moved": None}
+    moved = {k: abs(single.indices[k] / double.indices[k] - 1) for k in ("e1", "e2", "e3", "e4")}
+    line = f"- single precision in the loop (MuJoCo, T = {sc.simulation.T:g} s): the indices move by " + ", ".join(
+        f"{k} {100 * v:.2g} %" for k, v in moved.items()
+    )
+    worst = max(moved, key=lambda k: moved[k])
+    if moved[worst] > SINGLE_TOLERANCE:
+        warnings.warn(
+            f"export: in single precision {worst} moves by {100 * moved[worst]:.3g} % (more than "
+            f"{100 * SINGLE_TOLERANCE:g} %) against the double-precision controller on the MuJoCo plant",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    return {"line": line, "moved": moved}
 
 
 def _used_parameters(c_source: str) -> str:
