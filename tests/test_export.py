@@ -67,9 +67,12 @@ def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
     moved = info["single_in_the_loop"]["moved"]
     assert set(moved) == {"e1", "e2", "e3", "e4"} and max(moved.values()) < 0.5
     assert "single precision in the loop (MuJoCo, T = 20 s)" in (out / "README.md").read_text()
+    import wmrsab
     from wmrsab import export as ex
     from wmrsab.scenario import paper_scenario
 
+    with pytest.raises(wmrsab.WmrsabError, match="double-precision export only"):
+        wmrsab.simulate(paper_scenario(controller={"period": 0.002}, simulation={"T": 2.0}), controller=out)
     monkeypatch.setattr(ex, "SINGLE_TOLERANCE", 0.0)  # any move is then said, in one warning line
     with pytest.warns(RuntimeWarning, match=r"in single precision e\d moves by .* against the double"):
         ex.single_in_the_loop(paper_scenario(simulation={"T": 20.0}), out, 0.002)
@@ -149,9 +152,22 @@ def test_the_mujoco_plant_runs_the_exported_c_bit_for_bit_with_the_built_in_step
         run(other, controller=tmp_path / "ctrl")
 
 
-def test_controller_is_refused_on_the_analytic_plant_and_for_a_folder_that_is_no_export(tmp_path):
-    proc = run_cli("simulate", "--controller", tmp_path, "--out", tmp_path / "o")
-    assert proc.returncode == 1 and "--plant mujoco" in proc.stderr.strip().splitlines()[-1]
+def test_the_analytic_sampled_loop_runs_the_exported_c_bit_for_bit(exported, tmp_path):
+    """The compiled driver calls the export's wmrsab_step instead of the built-in step: the whole
+    paper run at 1 kHz (100 s) is the same, every sample of every series."""
+    import numpy as np
+
+    import wmrsab
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.001})
+    built_in, sil = wmrsab.simulate(sc), wmrsab.simulate(sc, controller=exported)
+    assert built_in.status == sil.status == "ok" and built_in.indices == sil.indices
+    assert all(np.array_equal(built_in[c], sil[c]) for c in built_in.columns)
+
+
+def test_controller_is_refused_without_a_period_and_for_a_folder_that_is_no_export(tmp_path, exported):
+    proc = run_cli("simulate", "--controller", exported, "--out", tmp_path / "o")
+    assert proc.returncode == 1 and "controller.period > 0" in proc.stderr.strip().splitlines()[-1]
     pytest.importorskip("mujoco")
     proc = run_cli("simulate", "--plant", "mujoco", "--controller", tmp_path, "--out", tmp_path / "o")
     assert proc.returncode == 1 and "not an export folder" in proc.stderr.strip().splitlines()[-1]

@@ -169,13 +169,9 @@ def cmd_simulate(args) -> int:
         _say_turns(mj)
         print(f"{mj.status}: {mj.message}; largest wheel slip ratio {mj.extra['max_slip_ratio']:.3g}; wrote {out}")
         return 0 if mj.status == "ok" else 4
-    if args.controller is not None:
-        raise WmrsabError(
-            "--controller: the analytic plant runs the built-in step inside its compiled loop; use --plant mujoco"
-        )
     _warn_if_infeasible(sc)
     _say_reference(sc)
-    r = simulate(sc)
+    r = simulate(sc, controller=args.controller)
     write_run(r, out)
     _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, {sc.simulation.variant} plant", {"proposed": r.indices})
     _say_actuators(r)
@@ -427,7 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="wmrsab-run", help="output folder (default: wmrsab-run)")
     s.add_argument(
         "--controller", type=Path, metavar="EXPORT_DIR",
-        help="run the C of a `wmrsab export` folder in the loop (software in the loop; --plant mujoco)",
+        help="run the C of a `wmrsab export` folder in the loop (software in the loop; a sampled run)",
     )  # fmt: skip
     s.add_argument("--allow-large", action="store_true", help="lift the limits on steps and stored samples")
     s.set_defaults(func=cmd_simulate)

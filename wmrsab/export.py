@@ -480,7 +480,7 @@ class ExportedController:
         if built.returncode:
             first = (built.stderr.strip().splitlines() or ["no output"])[0]
             raise WmrsabError(f"--controller {folder}: the export does not build: {first}")
-        lib = ctypes.CDLL(str(lib_path))
+        lib = self._lib = ctypes.CDLL(str(lib_path))
 
         def struct(name: str, fields) -> type:
             return type(name, (ctypes.Structure,), {"_fields_": [(f, real) for f in fields]})
@@ -504,6 +504,12 @@ class ExportedController:
         self._step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, real, ctypes.c_void_p, real, ctypes.c_void_p]
         self._real, self.precision = real, info["precision"]
         self._state, self._m, self._out = self._State(), self._Meas(), self._Out()
+
+    def address(self, symbol: str) -> int:
+        """The address of one of the export's functions (for the compiled driver)."""
+        import ctypes
+
+        return int(ctypes.cast(getattr(self._lib, symbol), ctypes.c_void_p).value or 0)
 
     def initial_state(self, x0: dict[str, float]) -> np.ndarray:
         import ctypes

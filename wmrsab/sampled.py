@@ -64,7 +64,9 @@ def check_sampled(sc: Any) -> None:
         )
 
 
-def simulate_sampled(sc: Any, backend: str, ref: ReferenceData) -> Result:
+def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any = None) -> Result:
+    """The sampled loop; controller: a `wmrsab export` folder whose C (double precision) runs in
+    the loop instead of the built-in step, with its own parameters (software in the loop)."""
     from wmrsab._runtime.controller import DiscreteController
     from wmrsab._runtime.sampled import SampledLayout, run_sampled
     from wmrsab.run_inputs import initial_state, tolerance_scale
@@ -80,13 +82,22 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData) -> Result:
     x0 = np.array([x_by_name[n] for n in lay.state])
     xc0 = DiscreteController.initial_state_of(lay.controller_state, x_by_name)
     p = np.r_[parameter_vector(sc, model), 0.0, 0.0]
+    exported = None
+    if controller is not None:
+        from wmrsab.export import ExportedController
+
+        ext = ExportedController(controller, p[:-2])
+        if ext.precision != "double":
+            raise WmrsabError(f"--controller {controller}: the analytic plant runs a double-precision export only")
+        exported = ext.address("wmrsab_step")
+        xc0 = ext.initial_state(x_by_name)
     sub = max(1, math.ceil(T_c / sim.h_max - 1e-9))
     a = Adaptive(T_c / sub, sim.levels, sim.rtol, sim.atol, tol_scale=tolerance_scale(lay.state, sim, model.currents))
     stats = StepStats()
     n_ctrl, every = round(sim.T / T_c), round(sim.sample / T_c)
     raw = run_sampled(
         eng, lay, x0, p, xc0, ref, T_c, n_ctrl, every, a, sc.controller.delay, stats,
-        sensor=sensor_settings(sc), noise=sensor_noise(sc, n_ctrl),
+        sensor=sensor_settings(sc), noise=sensor_noise(sc, n_ctrl), exported=exported,
     )  # fmt: skip
     t = sim.sample * np.arange(len(raw.states))
     status, message = "ok", "completed"

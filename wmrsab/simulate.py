@@ -11,6 +11,7 @@ import numpy as np
 from wmrsab._runtime.engine import Adaptive, StepStats, engine
 from wmrsab._runtime.generated import load_model
 from wmrsab._runtime.inputs import BLOWUP
+from wmrsab.errors import WmrsabError
 from wmrsab.parameters import RULES, parameter_values, parameter_vector
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference
@@ -32,7 +33,7 @@ __all__ = [
 ]  # fmt: skip
 
 
-def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
+def simulate(sc: Scenario, *, backend: str = "auto", controller: Any = None) -> Result:
     """Run one scenario over [0, T]. A run that diverges keeps its series up to that point.
 
     The default integrator is error-controlled (steps h_max / 2^k on a dyadic grid through every
@@ -48,7 +49,9 @@ def simulate(sc: Scenario, *, backend: str = "auto") -> Result:
     from wmrsab.sampled import is_sampled, simulate_sampled
 
     if is_sampled(sc):
-        return simulate_sampled(sc, backend, ref)
+        return simulate_sampled(sc, backend, ref, controller)
+    if controller is not None:
+        raise WmrsabError("--controller: an exported controller runs sampled; set controller.period > 0")
     first = _simulate(sc, backend, ref)
     sim = sc.simulation
     if first.status == "ok" or not sim.refine_on_divergence or sim.integrator == "adaptive":

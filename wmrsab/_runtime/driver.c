@@ -16,6 +16,10 @@
 
 typedef int (*eval_t)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
 typedef int (*work_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
+/* wmrsab_step of a `wmrsab export` folder (double precision): its structs are all doubles, in the
+ * order of model.json's names, so arrays stand for them (software in the loop) */
+typedef int (*exported_step_t)(double* state, const double* params, double t_k, const double* m, double T_c,
+                               double* out);
 
 #define BLOWUP 1e9
 #define CHATTER_HZ 5.0 /* the sampled loop's chattering: the RMS of U above this frequency */
@@ -277,14 +281,15 @@ int wmrsab_measure(const double* cfg, double* st, long k, double T_c, const doub
  * the controller's e_p (y[io[12..14]]), e (io[15..16]) and e' (io[17..18]) over the updates, in
  * info[5..8]; info[0..4] as run_adaptive; info[10..11] the RMS of U1, U2 above CHATTER_HZ over
  * [T/2, T] (two first-order high-pass filters). Rows every `every` updates: x, xc and y. sensor (NULL:
- * the exact states) is the cfg of sensor_measure, noise its (n_ctrl + 1) x 5 additions (or NULL).
+ * the exact states) is the cfg of sensor_measure, noise its (n_ctrl + 1) x 5 additions (or NULL);
+ * exported (NULL: the built-in step) an exported controller's wmrsab_step.
  * Returns the rows written after the first, or -1 when out of memory. */
 static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p, int np_ctrl, const double* c,
                         long ncoef, int levels, long n_pp, const double* breaks, const double* coefs, double T_c,
                         long n_ctrl, long every, long sub, double rtol, double atol, const double* tol_scale,
                         const int* io, int nxc, const double* xc0, int ny, int delay, const double* sensor,
-                        const double* noise, double* out_x, double* out_xc, double* out_y, int* level,
-                        double* info) {
+                        const double* noise, exported_step_t exported, double* out_x, double* out_xc,
+                        double* out_y, int* level, double* info) {
   struct Work m, w;
   const long long unit = 1LL << levels;
   const long long per_period = unit * sub;
@@ -324,7 +329,17 @@ static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p
     pp_eval(n_pp, breaks, coefs, t, d);
     w.arg[0] = &t; w.arg[1] = xc; w.arg[2] = meas; w.arg[3] = qref; w.arg[4] = p; w.arg[5] = d; w.arg[6] = &T_c;
     w.res[0] = y; w.res[1] = xcn;
-    if (controller_step(w.arg, w.res, w.iw, w.w, 0)) { info[3] = t; break; }
+    if (exported) { /* the exported C: it advances its state in place; the measurement is m, q_ref, d */
+      double em[5 + 3 + ND];
+      memcpy(em, meas, sizeof meas);
+      memcpy(em + 5, qref, sizeof qref);
+      memcpy(em + 8, d, sizeof d);
+      memcpy(xcn, xc, sizeof(double) * nxc);
+      if (exported(xcn, p, t, em, T_c, y)) { info[3] = t; break; }
+    } else if (controller_step(w.arg, w.res, w.iw, w.w, 0)) {
+      info[3] = t;
+      break;
+    }
     for (i = 0; i < ny; ++i) if (!isfinite(y[i]) || fabs(y[i]) > BLOWUP) bad = 1;
     for (i = 0; i < nxc; ++i) if (!isfinite(xcn[i]) || fabs(xcn[i]) > BLOWUP) bad = 1;
     if (bad) { info[3] = t; break; }
@@ -437,11 +452,13 @@ static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double*
                                  const double* coefs, double T_c, long n_ctrl, long every, \
                                  long sub, double rtol, double atol, const double* tol_scale, \
                                  const int* io, int nxc, const double* xc0, int ny, int delay, \
-                                 const double* sensor, const double* noise, double* out_x,  \
-                                 double* out_xc, double* out_y, int* level, double* info) { \
+                                 const double* sensor, const double* noise, exported_step_t exported, \
+                                 double* out_x, double* out_xc, double* out_y, int* level,  \
+                                 double* info) {                                           \
     return run_sampled(step_##name, step_##name##_work, nx, x0, p, np_ctrl, c, ncoef, levels, n_pp, \
                        breaks, coefs, T_c, n_ctrl, every, sub, rtol, atol, tol_scale, io, nxc, xc0, \
-                       ny, delay, sensor, noise, out_x, out_xc, out_y, level, info);       \
+                       ny, delay, sensor, noise, exported, out_x, out_xc, out_y, \
+                       level, info);                                                       \
   }                                                                                      \
   long wmrsab_stiff_##name(const double* p, const double* d0, double* L, long cap) {       \
     return linear_part(stiff_##name, stiff_##name##_work, stiff_##name##_sparsity_out(0), p, d0, \
