@@ -84,7 +84,7 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any 
     p = np.r_[parameter_vector(sc, model), 0.0, 0.0]
     exported = None
     if controller is not None:
-        from wmrsab.export import ExportedController
+        from wmrsab.exported import ExportedController
 
         ext = ExportedController(controller, p[:-2])
         if ext.precision != "double":

@@ -194,7 +194,7 @@ def _controller(sc: Scenario, ref: Any, exported: Path | None = None) -> tuple[A
 
     model = load_model()
     if exported is not None:
-        from wmrsab.export import ExportedController
+        from wmrsab.exported import ExportedController
 
         control: Any = ExportedController(exported, parameter_vector(sc, model))
     else:
