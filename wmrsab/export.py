@@ -10,7 +10,6 @@ simulation, a Makefile and a README. Every size and name comes from generated/mo
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -278,7 +277,7 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
 
     from wmrsab._runtime.generated import load_model, model_json
     from wmrsab.parameters import parameter_vector
-    from wmrsab.sampled import check_sampled, is_sampled, sensor_settings, simulate_sampled
+    from wmrsab.sampled import check_sampled, is_sampled, simulate_sampled
 
     if precision not in PRECISIONS:
         raise ScenarioError(f"--precision: one of {', '.join(PRECISIONS)}, got {precision!r}")
@@ -295,7 +294,6 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
         sc,
         {"controller": {**exact, "period": period}, "simulation": {"T": REPLAY_T, "sample": period, "h_max": period}},
     )
-    del sensor_settings
     check_sampled(replay_sc)
     model = load_model()
     spec = model_json()["controller"]
@@ -443,5 +441,3 @@ def _write_replay(path: Path, r: Any, spec: dict, period: float) -> None:
     with path.open("w") as fh:
         fh.write(f"# T_c = {period!r}\n{header}\n")
         np.savetxt(fh, table, delimiter=",", fmt="%.17g")
-    if not math.isfinite(period):
-        raise WmrsabError("export: no period")

@@ -22,6 +22,7 @@ from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.parameters import parameter_vector
 from wmrsab.reference import ReferenceData
 from wmrsab.result import INDEX_NAMES, WRAPPED_E2, Result, Status, from_arrays, wrapped_e2
+from wmrsab.validation import is_whole
 
 
 def is_sampled(sc: Any) -> bool:
@@ -51,8 +52,8 @@ def check_sampled(sc: Any) -> None:
     period, sim = sc.controller.period, sc.simulation
     if period > sim.T:
         raise ScenarioError(f"controller.period: must be <= simulation.T = {sim.T:g} s, got {period:g} s")
-    ratio = sim.sample / period
-    if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0) or round(ratio) < 1:
+    per_sample = sim.sample / period
+    if not is_whole(per_sample) or round(per_sample) < 1:
         raise ScenarioError(
             f"controller.period: must divide simulation.sample = {sim.sample:g} s (the samples fall on updates), "
             f"got {period:g} s"

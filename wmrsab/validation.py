@@ -98,7 +98,7 @@ def check_value(section: str, e: dict[str, Any], v: Any) -> Any:
     return tuple(_check_number(f"{name}[{i}]", e, x) for i, x in enumerate(v))
 
 
-def _whole(ratio: float) -> bool:
+def is_whole(ratio: float) -> bool:
     return math.isfinite(ratio) and abs(ratio - round(ratio)) <= 1e-9 * max(ratio, 1.0)
 
 
@@ -112,7 +112,7 @@ STEP_KEYS = {
 def _check_simulation(sim: Any) -> None:
     """The integrator's own consistency: whole numbers of steps per output sample, of samples per
     horizon (the indices integrate over exactly [0, T]), and at least one sample after t = 0."""
-    if sim.sample > sim.T or not _whole(sim.T / sim.sample):
+    if sim.sample > sim.T or not is_whole(sim.T / sim.sample):
         raise ScenarioError(
             f"simulation.T: must be a whole multiple of simulation.sample = {sim.sample:g} s, got T = {sim.T:g} s "
             "(the indices (77)-(80) integrate over exactly [0, T])"
@@ -131,7 +131,7 @@ def _check_simulation(sim: Any) -> None:
         if step > sim.sample:
             raise ScenarioError(f"simulation.{name}: must be <= simulation.sample = {sim.sample:g} s, got {step:g} s")
         ratio = sim.sample / step
-        if not _whole(ratio):
+        if not is_whole(ratio):
             raise ScenarioError(f"simulation.sample: must be a whole multiple of simulation.{name}")
     smallest = sim.h_max / 2**sim.levels if sim.integrator == "adaptive" else min(sim.h, sim.h_start)
     if smallest <= TIME_RESOLUTION * sim.T:

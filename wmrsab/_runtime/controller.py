@@ -11,11 +11,20 @@ import ctypes
 
 import numpy as np
 
+from wmrsab._runtime.engine import _ptr
 from wmrsab._runtime.generated import load_model, model_json
 from wmrsab.errors import CompilerUnavailable, StaleGeneratedCode, WmrsabError
 
+_D = ctypes.POINTER(ctypes.c_double)
 INPUTS = ("t", "xc", "m", "q_ref", "p", "d", "T_c")  # the order of wmrsab_controller_step's arguments
 OUTPUTS = ("y", "xc_next")
+
+
+def _library() -> ctypes.CDLL:
+    """The compiled library (driver.c with the generated code); CompilerUnavailable without gcc."""
+    from wmrsab._runtime.compile import compiled_library  # looked up per call: the tests replace it
+
+    return ctypes.CDLL(str(compiled_library(load_model().root)))
 
 
 class DiscreteController:
@@ -48,16 +57,11 @@ class DiscreteController:
         model = load_model()
         self._vm = None
         try:
-            from wmrsab._runtime.compile import compiled_library
-
-            lib = ctypes.CDLL(str(compiled_library(model.root)))
-            D = ctypes.POINTER(ctypes.c_double)
-            self._c = lib.wmrsab_controller_step
-            self._c.argtypes = [ctypes.c_double, D, D, D, D, D, ctypes.c_double, D, D]
+            self._c = _library().wmrsab_controller_step
+            self._c.argtypes = [ctypes.c_double, _D, _D, _D, _D, _D, ctypes.c_double, _D, _D]
             self._c.restype = ctypes.c_int
-            self._ptr = lambda a: a.ctypes.data_as(D)
-            self._out = (self._ptr(self.y), self._ptr(self.xc_next))
-            self._p = self._ptr(self.p)
+            self._out = (_ptr(self.y), _ptr(self.xc_next))
+            self._p = _ptr(self.p)
         except CompilerUnavailable:
             import casadi as ca
 
@@ -80,7 +84,7 @@ class DiscreteController:
             self.y[:], self.xc_next[:] = np.asarray(y, float).ravel(), np.asarray(nxt, float).ravel()
             return self.y, self.xc_next
         args = [np.ascontiguousarray(a, float) for a in (xc, m, q_ref, d)]
-        if self._c(t, *(self._ptr(a) for a in args[:3]), self._p, self._ptr(args[3]), T_c, *self._out):
+        if self._c(t, *(_ptr(a) for a in args[:3]), self._p, _ptr(args[3]), T_c, *self._out):
             raise WmrsabError("the generated controller step failed to evaluate")
         return self.y, self.xc_next
 
@@ -91,28 +95,23 @@ class Sensor:
     counts, an odometry pose, seeded noise). None of it in Python: one model for every plant."""
 
     def __init__(self, settings: np.ndarray, noise: np.ndarray | None, T_c: float) -> None:
-        from wmrsab._runtime.compile import compiled_library
-
-        lib = ctypes.CDLL(str(compiled_library(load_model().root)))
-        D = ctypes.POINTER(ctypes.c_double)
-        self._c = lib.wmrsab_measure
-        self._c.argtypes = [D, D, ctypes.c_long, ctypes.c_double, D, D, D, D, D]
+        self._c = _library().wmrsab_measure
+        self._c.argtypes = [_D, _D, ctypes.c_long, ctypes.c_double, _D, _D, _D, _D, _D]
         self._c.restype = ctypes.c_int
         self.cfg = np.ascontiguousarray(settings, float)
         self.noise = None if noise is None else np.ascontiguousarray(noise, float)
         self.memory, self.m, self.T_c = np.zeros(5), np.zeros(5), T_c
-        self._ptr = lambda a: a.ctypes.data_as(D)
 
     def __call__(self, k: int, pose: np.ndarray, phi: np.ndarray, omega: np.ndarray) -> np.ndarray:
         args = [np.ascontiguousarray(a, float) for a in (pose, phi, omega)]
-        noise = None if self.noise is None else self._ptr(self.noise[k])
+        noise = None if self.noise is None else _ptr(self.noise[k])
         self._c(
-            self._ptr(self.cfg),
-            self._ptr(self.memory),
+            _ptr(self.cfg),
+            _ptr(self.memory),
             k,
             self.T_c,
-            *(self._ptr(a) for a in args),
+            *(_ptr(a) for a in args),
             noise,
-            self._ptr(self.m),
+            _ptr(self.m),
         )
         return self.m

@@ -76,18 +76,14 @@ class SampledRun:
     chatter: tuple[float, float]  # RMS of U1, U2 above 5 Hz over [T/2, T] (driver.c CHATTER_HZ)
 
 
-def _opt(a: np.ndarray | None, size: int):
-    """A checked contiguous array for the driver, or NULL."""
+def _checked(a: np.ndarray | None, size: int) -> np.ndarray | None:
+    """A contiguous array of the size the driver reads, or None (NULL)."""
     if a is None:
         return None
     a = np.ascontiguousarray(a, float)
     if a.size != size:
         raise WmrsabError(f"the sampled loop's driver expects {size} values, got {a.size}")
-    _KEEP.append(a)  # alive until the call returns (cleared at the next call)
-    return _ptr(a)
-
-
-_KEEP: list[np.ndarray] = []
+    return a
 
 
 def _bind(lib: ctypes.CDLL, loop: str):
@@ -118,7 +114,7 @@ def run_sampled(
     if len(x0) != len(lay.state) or len(p) != len(lay.params) or len(xc0) != len(lay.controller_state):
         raise WmrsabError(f"loop {lay.loop}: sizes given differ from model.json's")
     run, stiff = _bind(eng.lib, lay.loop)
-    _KEEP.clear()
+    sensor, noise = _checked(sensor, 4), _checked(noise, 5 * (n_ctrl + 1))
     p = np.ascontiguousarray(p, float).copy()  # the driver writes the held U into its last two entries
     x0, xc0 = np.ascontiguousarray(x0, float), np.ascontiguousarray(xc0, float)
     cap = len(x0) ** 2
@@ -140,7 +136,7 @@ def run_sampled(
         len(x0), _ptr(x0), _ptr(p), len(p) - 2, _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf),
         T_c, n_ctrl, every, sub, a.rtol, a.atol, _ptr(a.scale_for(len(x0))),
         io.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), len(xc0), _ptr(xc0), len(lay.outputs), delay,
-        _opt(sensor, 4), _opt(noise, 5 * (n_ctrl + 1)), exported, _ptr(xs), _ptr(xcs), _ptr(ys), ctypes.byref(level),
+        None if sensor is None else _ptr(sensor), None if noise is None else _ptr(noise), exported, _ptr(xs), _ptr(xcs), _ptr(ys), ctypes.byref(level),
         _ptr(info),
     )  # fmt: skip
     if done < -1 or (done == -1 and math.isnan(info[3])):

@@ -47,10 +47,8 @@ def study(out: Path, base: Any, base_changes: dict) -> dict[str, Any]:
 def _start_of(rows: pd.DataFrame, starts: list[list[float]]) -> pd.Series:
     """The index in starts of each row's initial posture."""
     keys = [tuple(round(v, 9) for v in q) for q in starts]
-    cols = [f"initial.q[{i}]" for i in range(3)]
-    if all(c in rows for c in cols):
-        return rows[cols].apply(lambda r: keys.index(tuple(round(v, 9) for v in r)), axis=1)
-    return rows["initial.q"].apply(lambda q: keys.index(tuple(round(v, 9) for v in q)))
+    cols = [f"initial.q[{i}]" for i in range(3)]  # a sweep row spells a vector field out by component
+    return rows[cols].apply(lambda r: keys.index(tuple(round(v, 9) for v in r)), axis=1)
 
 
 def all_six_settle(rows: pd.DataFrame, starts: list[list[float]]) -> list[float]:
