@@ -424,3 +424,16 @@ def test_every_command_s_help_lists_exit_codes_and_an_example():
         assert proc.returncode == 0
         assert "exit codes:" in proc.stdout and "example:" in proc.stdout and "  2    bad input" in proc.stdout, command
     assert "Lagrangian" in _cli("reproduce", "--help").stdout  # what --variant does
+
+
+def test_a_sampled_run_s_figures_say_the_control_period(drawn, tmp_path):
+    """The figures of a sampled run are not mistaken for the continuous law's: every title names
+    the period, and only what the controller outputs is drawn (no Lyapunov or H panels)."""
+    from wmrsab.report.output import write_run
+
+    r = wmrsab.simulate(wmrsab.paper_scenario(controller={"period": 0.001}, simulation={"T": 10.0}))
+    write_run(r, tmp_path / "o")
+    assert {"fig4_path.png", "fig7_voltages.png"} <= set(drawn) and "lyapunov.png" not in drawn
+    for name, fig in drawn.items():
+        title = fig._suptitle.get_text() if fig._suptitle else fig.axes[0].get_title()
+        assert "controller every 1 ms" in title, (name, title)

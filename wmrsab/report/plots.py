@@ -320,9 +320,9 @@ def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Pat
     if r.engine == "mujoco":
         return [*paper_figures(r, out, prefix, "MuJoCo plant"), slip_figure(r, out / f"{prefix}slip.png")]
     plant = plant or f"{r.scenario.simulation.variant} plant"
+    if r.scenario.controller.period > 0:  # a sampled run: said in every title, and only its outputs drawn
+        return paper_figures(r, out, prefix, f"{plant}, controller every {r.scenario.controller.period * 1e3:g} ms")
     files = paper_figures(r, out, prefix, plant)
-    if "V_k" not in r.columns:  # a sampled run: the controller's outputs only (derive/sampled.py)
-        return files
     files.append(
         _series(
             r,
