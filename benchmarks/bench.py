@@ -1,5 +1,6 @@
 """`nox -s bench`: one paper run (T = 100 s) as compiled code, CasADi VM and a SciPy baseline;
-the default run's accuracy against a converged fixed step; the CVODES peer on the smoothed problem
+the default run's accuracy against a converged fixed step; the sampled controller and the exported
+C (bench_export.py); the CVODES peer on the smoothed problem
 and on the sign law; the 147 far starts; then sweep throughput (full runs per second) serial, on
 every core, and on a local Dask cluster.
 
@@ -417,6 +418,10 @@ def main(argv: list[str] | None = None) -> int:
     for line in paper_accuracy(args.repeat):
         print(line)
     for line in sampled_table(args.repeat):
+        print(line)
+    from bench_export import export_table  # beside this file
+
+    for line in export_table(args.repeat):
         print(line)
     if args.peer_budget > 0:
         print("the strongest peer, CasADi's CVODES, on the same generated loop:")

@@ -73,6 +73,8 @@ def to_casadi(expr: sp.Expr, env: Mapping[sp.Symbol, ca.SX], memo: dict | None =
             out = sa * cb + ca_ * sb if isinstance(e, sp.sin) else ca_ * cb - sa * sb
         elif type(e) in _UNARY:
             out = _UNARY[type(e)](conv(e.args[0]))
+        elif isinstance(e, sp.atan2):
+            out = ca.atan2(conv(e.args[0]), conv(e.args[1]))
         elif isinstance(e, sp.Max):
             out = conv(e.args[0])
             for a in e.args[1:]:

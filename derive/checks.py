@@ -517,6 +517,7 @@ GROUPS = ("plant", "law", "loop", "comparison")
 def all_rows() -> list[Row]:
     """Every check on the SymPy model; the checks on the emitted loop are in loop_checks."""
     from derive.comparison_checks import comparison_rows  # it builds on this module
+    from derive.generator_checks import generator_rows
 
     def tag(rows: list[Row], group: str) -> list[Row]:
         return [replace(r, group=group) for r in rows]
@@ -524,6 +525,7 @@ def all_rows() -> list[Row]:
     return (
         tag(kinematic_rows(), "law")
         + tag(time_varying_reference_rows(), "law")
+        + tag(generator_rows(), "law")
         + tag(plant_rows(), "plant")
         + tag(controller_rows(), "law")
         + tag(comparison_rows(), "comparison")

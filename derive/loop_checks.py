@@ -321,6 +321,35 @@ def sampled_rows(L: _Loop, step: ca.Function) -> list[Row]:
     ]
 
 
+def generator_rows(L: _Loop, gen: ca.Function, reference: ca.Function) -> list[Row]:
+    """The emitted reference generator against the emitted reference robot (10): its time
+    derivative is (10) at its own heading, and at t = 0 it is the trajectory's start."""
+    start, before = ca.SX.sym("q_ref0", 3), ca.SX.sym("theta_ref_prev")
+    no_pos = ca.SX.zeros(2)
+    q = gen(L.t, start, before, L.P, L.D, no_pos)
+    _, q_dot = reference(L.t, q[2], L.P, L.D)
+    # the figure-eight starts heading atan2(B, A) (reference.build), a circle or a line as given
+    heading0 = ca.if_else(L.p("path_on") > 0.5, ca.atan2(L.p("B"), L.p("A")), start[2])
+    s0 = ca.vertcat(start[0], start[1], heading0)
+    q0 = gen(0, s0, heading0, L.P, L.D, no_pos)
+    what = "[reference generator] reference_posture"
+    return [
+        _row(
+            "(10)",
+            f"{what}: d/dt q_ref(t) equals the reference robot (10) (reference's q_ref_dot) at its own heading, "
+            "from any start and any last heading",
+            _agree("generator_rate", ca.jacobian(q, L.t), q_dot, L, extra=[start, before], seed=11),
+            "the controller tracks another trajectory than the continuous loop's reference robot",
+        ),
+        _row(
+            "(10)",
+            f"{what}: q_ref(0) is the trajectory's start",
+            _agree("generator_start", q0, s0, L, extra=[start], seed=12),
+            "the exported controller starts its reference elsewhere than the simulation",
+        ),
+    ]
+
+
 def loop_rows(funcs: list[ca.Function]) -> list[Row]:
     by_name = {f.name(): f for f in funcs}
     rows = []
@@ -330,4 +359,5 @@ def loop_rows(funcs: list[ca.Function]) -> list[Row]:
         rows.append(inverse_dynamics_row(name, by_name))
         rows += sampled_rows(L, by_name["controller_step"])  # one controller for both plant variants
         rows.append(held_row(L, by_name[f"closed_loop_zoh_{name}"]))
+    rows += generator_rows(L, by_name["reference_posture"], by_name["reference"])  # one generator for both
     return [Row(**{**r.__dict__, "group": "loop"}) for r in rows]

@@ -76,3 +76,47 @@ def bindings() -> dict[sp.Symbol, sp.Expr]:
 def free_symbols() -> set[sp.Symbol]:
     """The parameters the reference values depend on."""
     return set().union(*(e.free_symbols for e in reference_values())) - {sym.t, *D_DATA}
+
+
+# --- the reference generator: q_ref(t_k) as a robot's controller computes it (the export, the sampled loops)
+
+START = sp.Matrix(sp.symbols("x_ref0 y_ref0 theta_ref0", real=True))  # q_ref(0): the trajectory's start
+HEADING_BEFORE = sp.Symbol("theta_ref_prev", real=True)  # the generator's last heading: it unwraps atan2
+P_NAMES = ("x_p", "y_p")
+P_DATA = sp.Matrix(sp.symbols(" ".join(P_NAMES), real=True))  # a spline's position at t less its start
+SINC_SERIES_BELOW = 1e-4  # |u| below which sin(u)/u is 1 - u^2/6 (error u^4/120 < 1e-17)
+
+
+def sinc(u: sp.Expr) -> sp.Expr:
+    return sp.Piecewise((1 - u**2 / 6, sp.Abs(u) < SINC_SERIES_BELOW), (sp.sin(u) / u, True))
+
+
+def constant_speed_posture(sinc_of=sinc) -> sp.Matrix:
+    """(10) integrated in closed form from START with v_const, w_const: the arc's chord, written
+    through sinc(w t / 2) so that the line (w = 0) is the same expression, with no 0/0."""
+    u = sym.w_const * sym.t / 2
+    chord = sym.v_const * sym.t * sinc_of(u)
+    return sp.Matrix([START[0] + chord * sp.cos(START[2] + u), START[1] + chord * sp.sin(START[2] + u),
+                      START[2] + 2 * u])  # fmt: skip
+
+
+def path_posture() -> sp.Matrix:
+    """A path p(t) = START + figure-eight + P_DATA, heading atan2(y', x') unwrapped next to the
+    generator's last heading (the step's own turn, |w_ref| T_c, is far below pi)."""
+    D = lemniscate_derivatives() + D_DATA
+    turn = sp.atan2(D[1], D[0]) - HEADING_BEFORE
+    p = lemniscate()
+    return sp.Matrix([START[0] + p[0] + P_DATA[0], START[1] + p[1] + P_DATA[1],
+                      HEADING_BEFORE + sp.atan2(sp.sin(turn), sp.cos(turn))])  # fmt: skip
+
+
+def posture() -> sp.Matrix:
+    """q_ref(t): the constant speeds' closed form unless path_on, else the path's."""
+    const, path = constant_speed_posture(), path_posture()
+    return sp.Matrix([sp.Piecewise((pv, path_on > sp.Rational(1, 2)), (cv, True)) for pv, cv in zip(path, const)])
+
+
+def generator_free_symbols() -> set[sp.Symbol]:
+    """The parameters the generator reads (beyond t, its start, its last heading and the path data)."""
+    inputs = {sym.t, HEADING_BEFORE, *START, *D_DATA, *P_DATA}
+    return posture().free_symbols - inputs

@@ -60,12 +60,14 @@ extern "C" {
 #define casadi_f34 CASADI_PREFIX(f34)
 #define casadi_f35 CASADI_PREFIX(f35)
 #define casadi_f36 CASADI_PREFIX(f36)
+#define casadi_f37 CASADI_PREFIX(f37)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
 #define casadi_f9 CASADI_PREFIX(f9)
+#define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_s0 CASADI_PREFIX(s0)
@@ -128,6 +130,15 @@ casadi_real casadi_fmin(casadi_real x, casadi_real y) {
   return x<y ? x : y;
 #else
   return fmin(x, y);
+#endif
+}
+
+casadi_real casadi_fabs(casadi_real x) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>0 ? x : -x;
+#else
+  return fabs(x);
 #endif
 }
 
@@ -18386,8 +18397,192 @@ CASADI_SYMBOL_EXPORT int controller_step_work_bytes(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-/* closed_loop_zoh_derived:(t,x[11],p[64],d[6])->(xdot[11]) */
+/* reference_posture:(t,q_ref0[3],theta_ref_prev,p[62],d[6],p_pos[2])->(q_ref[3]) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17;
+  a00=5.0000000000000000e-01;
+  a01=arg[3]? arg[3][51] : 0;
+  a02=(a00<a01);
+  a03=arg[5]? arg[5][0] : 0;
+  a04=arg[1]? arg[1][0] : 0;
+  a03=(a03+a04);
+  a05=arg[3]? arg[3][34] : 0;
+  a06=arg[0]? arg[0][0] : 0;
+  a07=arg[3]? arg[3][36] : 0;
+  a08=(a06*a07);
+  a09=sin(a08);
+  a10=(a05*a09);
+  a03=(a03+a10);
+  a03=(a02?a03:0);
+  a02=(!a02);
+  a10=arg[3]? arg[3][32] : 0;
+  a11=(a06*a10);
+  a12=arg[3]? arg[3][33] : 0;
+  a13=(a06*a12);
+  a14=casadi_fabs(a13);
+  a15=2.0000000000000001e-04;
+  a14=(a14<a15);
+  a15=1.;
+  a16=-4.1666666666666664e-02;
+  a17=casadi_sq(a06);
+  a16=(a16*a17);
+  a17=casadi_sq(a12);
+  a16=(a16*a17);
+  a15=(a15+a16);
+  a15=(a14?a15:0);
+  a14=(!a14);
+  a16=2.;
+  a16=(a16/a06);
+  a16=(a16/a12);
+  a17=(a00*a06);
+  a17=(a17*a12);
+  a12=sin(a17);
+  a16=(a16*a12);
+  a14=(a14?a16:0);
+  a15=(a15+a14);
+  a11=(a11*a15);
+  a14=arg[1]? arg[1][2] : 0;
+  a17=(a14+a17);
+  a16=cos(a17);
+  a11=(a11*a16);
+  a04=(a04+a11);
+  a02=(a02?a04:0);
+  a03=(a03+a02);
+  if (res[0]!=0) res[0][0]=a03;
+  a03=(a00<a01);
+  a02=arg[5]? arg[5][1] : 0;
+  a04=arg[1]? arg[1][1] : 0;
+  a02=(a02+a04);
+  a11=arg[3]? arg[3][35] : 0;
+  a08=cos(a08);
+  a16=(a11*a08);
+  a16=(a16*a09);
+  a02=(a02+a16);
+  a02=(a03?a02:0);
+  a03=(!a03);
+  a06=(a06*a10);
+  a06=(a06*a15);
+  a17=sin(a17);
+  a06=(a06*a17);
+  a04=(a04+a06);
+  a03=(a03?a04:0);
+  a02=(a02+a03);
+  if (res[0]!=0) res[0][1]=a02;
+  a00=(a00<a01);
+  a01=arg[2]? arg[2][0] : 0;
+  a02=arg[4]? arg[4][1] : 0;
+  a03=(a11*a07);
+  a04=casadi_sq(a08);
+  a03=(a03*a04);
+  a02=(a02+a03);
+  a11=(a11*a07);
+  a09=casadi_sq(a09);
+  a11=(a11*a09);
+  a02=(a02-a11);
+  a11=arg[4]? arg[4][0] : 0;
+  a05=(a05*a07);
+  a05=(a05*a08);
+  a11=(a11+a05);
+  a02=atan2(a02,a11);
+  a02=(a01-a02);
+  a11=sin(a02);
+  a11=(-a11);
+  a02=cos(a02);
+  a11=atan2(a11,a02);
+  a01=(a01+a11);
+  a01=(a00?a01:0);
+  a00=(!a00);
+  a14=(a14+a13);
+  a00=(a00?a14:0);
+  a01=(a01+a00);
+  if (res[0]!=0) res[0][2]=a01;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int reference_posture(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f11(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int reference_posture_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void reference_posture_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void reference_posture_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void reference_posture_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int reference_posture_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int reference_posture_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real reference_posture_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* reference_posture_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "q_ref0";
+    case 2: return "theta_ref_prev";
+    case 3: return "p";
+    case 4: return "d";
+    case 5: return "p_pos";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* reference_posture_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q_ref";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* reference_posture_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s10;
+    case 2: return casadi_s0;
+    case 3: return casadi_s2;
+    case 4: return casadi_s3;
+    case 5: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* reference_posture_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int reference_posture_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int reference_posture_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* closed_loop_zoh_derived:(t,x[11],p[64],d[6])->(xdot[11]) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -18868,7 +19063,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f11(arg, res, iw, w, mem);
+  return casadi_f12(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_zoh_derived_checkout(void) {
@@ -18945,7 +19140,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_zoh_derived_work_bytes(casadi_int *sz_arg, 
 }
 
 /* stiff_zoh_derived:(p[64],d0[6])->(L[4x4,14nz]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
   a00=arg[0]? arg[0][0] : 0;
@@ -19136,7 +19331,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int stiff_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f12(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_zoh_derived_checkout(void) {
@@ -19209,7 +19404,7 @@ CASADI_SYMBOL_EXPORT int stiff_zoh_derived_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* outputs_zoh_derived:(t,x[11],p[64],d[6])->(y[11]) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[1]? arg[1][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -19237,7 +19432,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_zoh_derived_checkout(void) {
@@ -19314,7 +19509,7 @@ CASADI_SYMBOL_EXPORT int outputs_zoh_derived_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* step_zoh_derived:(t,x[11],h,p[64],c[144],d[18],hold)->(x_next[11],err[11]) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -21898,7 +22093,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_zoh_derived_checkout(void) {
@@ -21983,7 +22178,7 @@ CASADI_SYMBOL_EXPORT int step_zoh_derived_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* closed_loop_zoh_printed:(t,x[11],p[64],d[6])->(xdot[11]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -22504,7 +22699,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_zoh_printed_checkout(void) {
@@ -22581,7 +22776,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_zoh_printed_work_bytes(casadi_int *sz_arg, 
 }
 
 /* stiff_zoh_printed:(p[64],d0[6])->(L[4x4,14nz]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   a00=arg[0]? arg[0][0] : 0;
@@ -22755,7 +22950,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int stiff_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f17(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_zoh_printed_checkout(void) {
@@ -22828,7 +23023,7 @@ CASADI_SYMBOL_EXPORT int stiff_zoh_printed_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* outputs_zoh_printed:(t,x[11],p[64],d[6])->(y[11]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[1]? arg[1][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -22856,7 +23051,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_zoh_printed_checkout(void) {
@@ -22933,7 +23128,7 @@ CASADI_SYMBOL_EXPORT int outputs_zoh_printed_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* step_zoh_printed:(t,x[11],h,p[64],c[144],d[18],hold)->(x_next[11],err[11]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -25677,7 +25872,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f19(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_zoh_printed_checkout(void) {
@@ -25762,7 +25957,7 @@ CASADI_SYMBOL_EXPORT int step_zoh_printed_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* kinematic_law:(q[3],q_ref[3],hdot[2],r[4],p_kin[3])->(e_p[3],hd_dot[2],hd_ddot[2]) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
   a00=arg[1]? arg[1][0] : 0;
@@ -25883,7 +26078,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int kinematic_law(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int kinematic_law_checkout(void) {
@@ -25966,7 +26161,7 @@ CASADI_SYMBOL_EXPORT int kinematic_law_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* reference:(t,theta_ref,p[62],d[6])->(r[4],q_ref_dot[3]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25;
@@ -26116,7 +26311,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int reference(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int reference_checkout(void) {
@@ -26195,7 +26390,7 @@ CASADI_SYMBOL_EXPORT int reference_work_bytes(casadi_int *sz_arg, casadi_int* sz
 }
 
 /* inverse_dynamics_derived:(theta,hdot[2],hddot[2],p_plant[15])->(U[2],I[2],phidot[2]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -26563,7 +26758,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_derived_checkout(void) {
@@ -26644,7 +26839,7 @@ CASADI_SYMBOL_EXPORT int inverse_dynamics_derived_work_bytes(casadi_int *sz_arg,
 }
 
 /* inverse_dynamics_printed:(theta,hdot[2],hddot[2],p_plant[15])->(U[2],I[2],phidot[2]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -27024,7 +27219,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_printed_checkout(void) {
@@ -27105,7 +27300,7 @@ CASADI_SYMBOL_EXPORT int inverse_dynamics_printed_work_bytes(casadi_int *sz_arg,
 }
 
 /* sab_law:(t,z1[2],e[2],edot[2],hd_ddot[2],theta_hat[20],p_sab[25])->(U[2],theta_hat_dot[20],V3_track) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30;
@@ -27464,7 +27659,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int sab_law(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int sab_law_checkout(void) {
@@ -27551,7 +27746,7 @@ CASADI_SYMBOL_EXPORT int sab_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
 }
 
 /* closed_loop_asmdac:(t,x[19],p[39],d[6])->(xdot[19]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -28201,7 +28396,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac_checkout(void) {
@@ -28278,12 +28473,12 @@ CASADI_SYMBOL_EXPORT int closed_loop_asmdac_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* stiff_asmdac:(p[39],d0[6])->(L[]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f25(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac_checkout(void) {
@@ -28356,7 +28551,7 @@ CASADI_SYMBOL_EXPORT int stiff_asmdac_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* outputs_asmdac:(t,x[19],p[39],d[6])->(y[11]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -28740,7 +28935,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac_checkout(void) {
@@ -28817,7 +29012,7 @@ CASADI_SYMBOL_EXPORT int outputs_asmdac_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* step_asmdac:(t,x[19],h,p[39],c[0],d[18],hold)->(x_next[19],err[19]) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -31482,7 +31677,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f27(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac_checkout(void) {
@@ -31567,7 +31762,7 @@ CASADI_SYMBOL_EXPORT int step_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* closed_loop_asgrc:(t,x[18],p[34],d[6])->(xdot[18]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -32066,7 +32261,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asgrc_checkout(void) {
@@ -32143,12 +32338,12 @@ CASADI_SYMBOL_EXPORT int closed_loop_asgrc_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* stiff_asgrc:(p[34],d0[6])->(L[]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f29(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asgrc_checkout(void) {
@@ -32221,7 +32416,7 @@ CASADI_SYMBOL_EXPORT int stiff_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* outputs_asgrc:(t,x[18],p[34],d[6])->(y[11]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
   a00=arg[1]? arg[1][6] : 0;
@@ -32408,7 +32603,7 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f30(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asgrc_checkout(void) {
@@ -32485,7 +32680,7 @@ CASADI_SYMBOL_EXPORT int outputs_asgrc_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* step_asgrc:(t,x[18],h,p[34],c[0],d[18],hold)->(x_next[18],err[18]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -34646,7 +34841,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_asgrc_checkout(void) {
@@ -34731,7 +34926,7 @@ CASADI_SYMBOL_EXPORT int step_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* closed_loop_asmdac_kinematic:(t,x[11],p[12],d[6])->(xdot[11]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18;
   a00=5.0000000000000000e-01;
@@ -34883,7 +35078,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic_checkout(void) {
@@ -34960,12 +35155,12 @@ CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic_work_bytes(casadi_int *sz_
 }
 
 /* stiff_asmdac_kinematic:(p[12],d0[6])->(L[]) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f33(arg, res, iw, w, mem);
+  return casadi_f34(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic_checkout(void) {
@@ -35038,7 +35233,7 @@ CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic_work_bytes(casadi_int *sz_arg, c
 }
 
 /* outputs_asmdac_kinematic:(t,x[11],p[12],d[6])->(y[5]) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
   a00=arg[1]? arg[1][3] : 0;
@@ -35159,7 +35354,7 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f34(arg, res, iw, w, mem);
+  return casadi_f35(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic_checkout(void) {
@@ -35236,7 +35431,7 @@ CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic_work_bytes(casadi_int *sz_arg,
 }
 
 /* step_asmdac_kinematic:(t,x[11],h,p[12],c[0],d[18],hold)->(x_next[11],err[11]) */
-static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -35924,7 +36119,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f35(arg, res, iw, w, mem);
+  return casadi_f36(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac_kinematic_checkout(void) {
@@ -36009,7 +36204,7 @@ CASADI_SYMBOL_EXPORT int step_asmdac_kinematic_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* lyapunov_k:(e_p[3],kb)->(V_k) */
-static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2;
   a0=5.0000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
@@ -36031,7 +36226,7 @@ static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int lyapunov_k(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f36(arg, res, iw, w, mem);
+  return casadi_f37(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int lyapunov_k_checkout(void) {

@@ -215,6 +215,24 @@ int controller_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 #define controller_step_SZ_RES 2
 #define controller_step_SZ_IW 0
 #define controller_step_SZ_W 0
+int reference_posture(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int reference_posture_checkout(void);
+void reference_posture_release(int mem);
+void reference_posture_incref(void);
+void reference_posture_decref(void);
+casadi_int reference_posture_n_in(void);
+casadi_int reference_posture_n_out(void);
+casadi_real reference_posture_default_in(casadi_int i);
+const char* reference_posture_name_in(casadi_int i);
+const char* reference_posture_name_out(casadi_int i);
+const casadi_int* reference_posture_sparsity_in(casadi_int i);
+const casadi_int* reference_posture_sparsity_out(casadi_int i);
+int reference_posture_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int reference_posture_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define reference_posture_SZ_ARG 6
+#define reference_posture_SZ_RES 1
+#define reference_posture_SZ_IW 0
+#define reference_posture_SZ_W 0
 int closed_loop_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int closed_loop_zoh_derived_checkout(void);
 void closed_loop_zoh_derived_release(int mem);

@@ -28,8 +28,9 @@ def test_every_outcome_is_the_recorded_one(rows, emitted):
 
 def test_the_loop_checks_run_on_both_variants(emitted):
     loop = loop_rows(emitted)
-    assert len(loop) == 20 and all(r.group == "loop" for r in loop)  # 10 per plant variant
+    assert len(loop) == 22 and all(r.group == "loop" for r in loop)  # 10 per plant variant, 2 of the generator
     assert sum("derived loop]" in r.checked or "[derived" in r.checked for r in loop) == 10
+    assert sum(r.checked.startswith("[reference generator]") for r in loop) == 2
     assert not [r.id for r in loop if r.status != checks.HOLDS]
 
 
@@ -187,3 +188,60 @@ def test_the_held_plant_row_catches_swapped_voltages(emitted):
     bad = ca.Function("closed_loop_zoh_derived", [t, x, p, d], [good(t, x, swapped, d)])
     assert held_row(_loop(emitted), good).status == checks.HOLDS
     assert held_row(_loop(emitted), bad).status == "FAILS"
+
+
+# --- the reference generator (issue 25): its rows shown able to fail
+
+
+@pytest.mark.parametrize(
+    ("mutation", "failing"),
+    [("the chord's half angle doubled", "d/dt q_ref(t)"), ("the start moved by 1 cm", "q_ref(0) is")],
+)
+def test_the_generator_rows_catch_a_wrong_reference_posture(emitted, mutation, failing):
+    import casadi as ca
+
+    from derive.loop_checks import generator_rows
+
+    funcs = {f.name(): f for f in emitted}
+    good, reference = funcs["reference_posture"], funcs["reference"]
+    args = [ca.SX.sym(good.name_in(i), good.size1_in(i)) for i in range(good.n_in())]
+    t, start, before, p, d, pos = args
+    if mutation.startswith("the chord"):
+        q = good(2 * t, start, before, p, d, pos)  # every angle and arc at twice the time
+    else:
+        q = good(t, start, before, p, d, pos) + ca.vertcat(0.01, 0, 0)
+    bad = ca.Function("reference_posture", args, [q])
+    rows = generator_rows(_loop(emitted), bad, reference)
+    assert [r.status for r in rows if failing in r.checked] == ["FAILS"]
+    assert all(r.status == checks.HOLDS for r in generator_rows(_loop(emitted), good, reference))
+
+
+@pytest.mark.parametrize("mutation", ["no half angle", "no unwrap"])
+def test_the_symbolic_generator_rows_catch_a_wrong_closed_form(monkeypatch, mutation):
+    import sympy as sp
+
+    from derive import generator_checks
+    from derive import reference as R
+    from derive import symbols as sym
+
+    assert all(r.status == checks.HOLDS for r in generator_checks.generator_rows())
+    if mutation == "no half angle":
+        good = R.constant_speed_posture
+
+        def wrong(sinc_of=R.sinc):
+            q = good(sinc_of)
+            return q.subs(R.START[2] + sym.w_const * sym.t / 2, R.START[2])
+
+        monkeypatch.setattr(R, "constant_speed_posture", wrong)
+        failing = "circle and line"
+    else:
+        good_path = R.path_posture
+
+        def wrong_path():
+            q = good_path()
+            return sp.Matrix([q[0], q[1], R.HEADING_BEFORE + 0 * q[2]])  # the heading frozen
+
+        monkeypatch.setattr(R, "path_posture", wrong_path)
+        failing = "paths"
+    rows = generator_checks.generator_rows()
+    assert [r.status for r in rows if failing in r.checked] == ["FAILS"]

@@ -36,7 +36,7 @@ def test_the_export_builds_pedantically_and_replays_the_simulation_bit_for_bit(e
     proc = _make(exported, "-B", "check")  # -B: rebuilt here, not the build the export measured
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "-std=c99 -Wall -Wextra -Werror -pedantic -O2" in proc.stdout
-    assert "2001 steps, largest error of U relative to 1 + |U|: 0.000e+00" in proc.stdout
+    assert "2001 steps, largest error of U and q_ref relative to 1 + |value|: 0.000e+00" in proc.stdout
 
 
 def test_the_export_is_clean_under_address_and_undefined_behaviour_sanitizers(exported):
@@ -51,7 +51,7 @@ def test_the_controller_objects_need_nothing_but_libm(exported):
         ["nm", "-u", str(exported / "controller.o"), str(exported / "wmrsab_core.o")], capture_output=True, text=True
     )
     undefined = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip() and not line.endswith(":")}
-    undefined -= {"wmrsab_controller_step"}  # the core, defined in the other object
+    undefined -= {"wmrsab_controller_step", "wmrsab_reference_posture"}  # the core, defined in the other object
     assert not undefined & {"malloc", "calloc", "realloc", "free", "printf", "fopen"}, undefined
     assert undefined <= {"fmax", "fmin", "pow", "sincos", "sin", "cos", "sqrt", "tanh", "fabs", "exp", "atan2"}
 
@@ -80,7 +80,7 @@ def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
     assert strict.returncode != 0  # not within 1e-12: single precision
     loose = _make(out, "check", "TOL=1e-2")
     assert loose.returncode == 0, loose.stdout + loose.stderr
-    error = float(loose.stdout.split("1 + |U|: ")[1].split()[0])
+    error = float(loose.stdout.split("1 + |value|: ")[1].split()[0])
     assert 1e-8 < error < 1e-2  # measured 5.7e-4 over 2 s at 1 kHz
 
 
@@ -119,7 +119,7 @@ def test_bad_export_requests_are_one_line(tmp_path, args, code, needle):
 def test_the_export_readme_states_the_measured_step_time(exported):
     readme = (exported / "README.md").read_text()
     assert "## Measured at export" in readme and "step time: median" in readme
-    assert "largest error of U relative to 1 + |U|: 0.000e+00" in readme
+    assert "largest error of U and q_ref relative to 1 + |value|: 0.000e+00" in readme
 
 
 @pytest.mark.skipif(not shutil.which("arm-none-eabi-gcc"), reason="no arm-none-eabi-gcc (Debian: gcc-arm-none-eabi)")
@@ -171,3 +171,34 @@ def test_controller_is_refused_without_a_period_and_for_a_folder_that_is_no_expo
     pytest.importorskip("mujoco")
     proc = run_cli("simulate", "--plant", "mujoco", "--controller", tmp_path, "--out", tmp_path / "o")
     assert proc.returncode == 1 and "not an export folder" in proc.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("example", ["figure-eight", "waypoints"])
+def test_a_path_exports_its_reference_generator_and_replays_bit_for_bit(tmp_path, example):
+    """The export computes q_ref(t_k) itself: the figure-eight in closed form, a waypoint path from
+    the spline's pieces as read-only tables (reference.h); the replay checks q_ref and U."""
+    from pathlib import Path
+
+    text = (Path(__file__).parent.parent / "examples" / f"{example}.toml").read_text()
+    out = _export(tmp_path, text=text + "\n[controller]\nperiod = 0.002\n", name=example)
+    reference = (out / "reference.h").read_text()
+    info = json.loads((out / "wmrsab-export.json").read_text())
+    assert ("WMRSAB_PATH_POS" in reference) == (example == "waypoints") == (info["path_pieces"] > 0)
+    assert "wmrsab_measurement" in (out / "wmrsab_controller.h").read_text()
+    assert (
+        "x_ref"
+        not in (out / "wmrsab_controller.h").read_text().split("wmrsab_measurement;")[0].split("wmrsab_reference;")[1]
+    )
+    proc = _make(out, "-B", "check")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "largest error of U and q_ref relative to 1 + |value|: 0.000e+00" in proc.stdout
+    sanitized = _make(out, "sanitize")
+    assert sanitized.returncode == 0 and "runtime error" not in sanitized.stderr
+
+
+def test_an_export_for_another_trajectory_is_refused_in_the_loop(exported):
+    import wmrsab
+
+    moved = wmrsab.paper_scenario(controller={"period": 0.001}, reference={"q0": [2.0, 0.5, 1.5707963267948966]})
+    with pytest.raises(wmrsab.ScenarioError, match="another trajectory than this scenario"):
+        wmrsab.simulate(moved, controller=exported)

@@ -248,3 +248,49 @@ def test_a_sweep_varies_a_shape_parameter(tmp_path):
     )
     rows = execute(spec, tmp_path / "sweep", workers=1)
     assert sorted(rows["reference.Omega"]) == [0.1, 0.2] and rows["e1"].nunique() == 2
+
+
+@pytest.mark.parametrize("shape", ["circle", "line", "lemniscate", "waypoints", "file"])
+def test_the_reference_generator_is_the_reference_robot_of_every_shape(shape):
+    """q_ref(t_k) as the controller computes it (reference_posture: closed forms, or the spline's
+    position pieces) against the reference robot (10) integrated by RK4 at 10 ms; and the spline's
+    position pieces are the integral of its derivative pieces."""
+    from wmrsab._runtime.controller import ReferenceGenerator
+    from wmrsab.parameters import parameter_vector
+
+    keys = {"shape": shape}
+    if shape == "file":
+        keys["path"] = str(ROOT / "examples" / "logged-path.csv")
+    if shape == "lemniscate":
+        keys.update(A=2.0, B=2.0, Omega=0.125)
+    sc = wmrsab.paper_scenario(reference=keys)
+    ref = build(sc)
+    dt, n = 0.01, 10_000
+    q, _ = trajectory(sc, ref, dt, n)
+    gen = ReferenceGenerator(parameter_vector(sc), ref)
+    ts = dt * np.arange(n + 1)
+    g = gen.along(ts)
+    np.testing.assert_allclose(g[:, :2], q[:, :2], atol=1e-6)
+    np.testing.assert_allclose(g[:, 2], q[:, 2], atol=1e-6)  # unwrapped as the integrated heading
+    np.testing.assert_allclose(g[0], np.array(ref.q0), rtol=0, atol=1e-15)  # atan2 of the spline: one ulp
+    if ref.n_pieces:
+        pos = ref.position(ts)
+        np.testing.assert_allclose(np.gradient(pos[:, 0], dt)[5:-5], ref.d(ts)[5:-5, 0], atol=1e-4)
+
+
+def test_the_reference_generator_without_a_compiler_is_the_compiled_one(monkeypatch):
+    from wmrsab._runtime import controller as C
+    from wmrsab.errors import CompilerUnavailable
+    from wmrsab.parameters import parameter_vector
+
+    sc = wmrsab.paper_scenario(reference={"shape": "waypoints"})
+    ref = build(sc)
+    ts = np.linspace(0.0, 100.0, 301)
+    compiled = C.ReferenceGenerator(parameter_vector(sc), ref).along(ts)
+
+    def no_compiler():
+        raise CompilerUnavailable("no C compiler found")
+
+    monkeypatch.setattr(C, "_library", no_compiler)
+    vm = C.ReferenceGenerator(parameter_vector(sc), ref).along(ts)
+    np.testing.assert_allclose(vm, compiled, rtol=0, atol=1e-12)

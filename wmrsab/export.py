@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from wmrsab._runtime.inputs import POS_ORDER, PP_ORDER
 from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.exported import MARKER
 
@@ -34,10 +35,12 @@ def _struct(type_name: str, fields: tuple[str, ...], doc: str) -> str:
 
 
 def _header(spec: dict, sizes: dict[str, int], params: tuple[str, ...], real: str) -> str:
-    meas = (*spec["measured"], *spec["reference"])
-    return f"""/* wmrsab_controller.h: the discrete controller of derive/sampled.py, exported by `wmrsab export`.
- * Call wmrsab_init once, then wmrsab_step every control period T_c. No allocation, no globals,
- * no I/O; re-entrant (each robot its own wmrsab_state). Only <math.h>. */
+    gen = spec["generator"]
+    state = (*spec["state"], gen["carried"])
+    return f"""/* wmrsab_controller.h: the discrete controller of derive/sampled.py and its reference generator
+ * (derive/reference.py), exported by `wmrsab export`. Call wmrsab_init once, then wmrsab_step every
+ * control period T_c. No allocation, no globals, no I/O; re-entrant (each robot its own
+ * wmrsab_state). Only <math.h>. */
 #ifndef WMRSAB_CONTROLLER_H
 #define WMRSAB_CONTROLLER_H
 
@@ -47,42 +50,54 @@ typedef {real} wmrsab_real;
 #define WMRSAB_N_MEASURED {sizes["m"]}
 #define WMRSAB_N_REFERENCE {sizes["q_ref"]}
 #define WMRSAB_N_PATH {sizes["d"]}
+#define WMRSAB_N_POSITION {sizes["p_pos"]}
 #define WMRSAB_N_PARAMS {sizes["p"]}
 #define WMRSAB_N_OUTPUTS {sizes["y"]}
+#define WMRSAB_PP_ORDER {PP_ORDER} /* coefficients per piece of each path derivative (highest power first) */
+#define WMRSAB_POS_ORDER {POS_ORDER} /* and of each position component */
 
-{_struct("wmrsab_state", tuple(spec["state"]), "the controller's own state: its integrators (forward Euler)")}
+{_struct("wmrsab_state", state, "the controller's own state: its integrators (forward Euler), and the reference generator's last heading")}
 {_struct("wmrsab_params", params, "the scenario's parameters and gains (params.h holds one)")}
-/* what the controller reads at t_k: the measured pose and speeds, the planned posture q_ref(t_k),
- * and the path's derivatives d(t_k) = [x', y', x'', y'', x''', y'''] (zeros for a circle or a line) */
+/* the trajectory: its start q_ref(0) and, for a path given as data (waypoints, a file), the spline's
+ * pieces: breaks[n_pieces + 1], d_coefs[n_pieces][WMRSAB_N_PATH][WMRSAB_PP_ORDER] (x', y', x'', y'',
+ * x''', y'''), pos_coefs[n_pieces][WMRSAB_N_POSITION][WMRSAB_POS_ORDER] (x, y less the start).
+ * n_pieces = 0 for the closed forms (circle, line, figure-eight), whose parameters are in params. */
 typedef struct {{
-{"".join(f"  wmrsab_real {_c_name(f)};{chr(10)}" for f in meas)}  wmrsab_real d[WMRSAB_N_PATH];
-}} wmrsab_measurement;
+{"".join(f"  wmrsab_real {_c_name(f)};{chr(10)}" for f in gen["start"])}  long n_pieces;
+  const wmrsab_real* breaks;
+  const wmrsab_real* d_coefs;
+  const wmrsab_real* pos_coefs;
+}} wmrsab_reference;
 
-{_struct("wmrsab_output", tuple(spec["outputs"]), "U to hold until t_k+1 (saturated when the scenario says so), the law's demand, the errors")}
-/* h_d(0) = [0, theta(0)], z1 = 0, Theta_hat = 0, the arc 0: as the simulation starts */
-void wmrsab_init(wmrsab_state* state, const wmrsab_params* params, const wmrsab_real q0[3]);
+{_struct("wmrsab_measurement", tuple(spec["measured"]), "what the controller reads at t_k: the measured pose and speeds")}
+{_struct("wmrsab_output", (*spec["outputs"], *spec["reference"]), "U to hold until t_k+1 (saturated when the scenario says so), the law's demand, the errors, and q_ref(t_k)")}
+/* h_d(0) = [0, theta(0)], z1 = 0, Theta_hat = 0, the arc 0, the generator at the start's heading:
+ * as the simulation starts. q0: the robot's pose [x, y, theta] at t = 0. */
+void wmrsab_init(wmrsab_state* state, const wmrsab_params* params, const wmrsab_reference* reference,
+                 const wmrsab_real q0[3]);
 
-/* One period: the outputs at t_k, and the state advanced to t_k+1. Returns 0, or non-zero when the
- * evaluation failed. */
-int wmrsab_step(wmrsab_state* state, const wmrsab_params* params, wmrsab_real t_k,
-                const wmrsab_measurement* m, wmrsab_real T_c, wmrsab_output* out);
+/* One period: q_ref(t_k) from the reference, the outputs at t_k, and the state advanced to t_k+1.
+ * Returns 0, or non-zero when the evaluation failed. */
+int wmrsab_step(wmrsab_state* state, const wmrsab_params* params, const wmrsab_reference* reference,
+                wmrsab_real t_k, const wmrsab_measurement* m, wmrsab_real T_c, wmrsab_output* out);
 
 #endif
 """
 
 
-def _source(spec: dict, sizes: dict[str, int], params: tuple[str, ...], work: int) -> str:
+def _source(spec: dict, sizes: dict[str, int], params: tuple[str, ...], work: int, sz_arg: int, sz_res: int) -> str:
     def copy(dst: str, src: str, names) -> str:
         return "".join(f"  {dst}[{i}] = {src}->{n};\n" for i, n in enumerate(names))
 
     def back(dst: str, src: str, names) -> str:
         return "".join(f"  {dst}->{n} = {src}[{i}];\n" for i, n in enumerate(names))
 
+    gen = spec["generator"]
     init = "".join(
         f"  state->{n} = {'q0[2]' if n == 'h_d2' else '0'};\n" for n in spec["state"]
     )  # run_inputs.initial_state: h_d(0) = h(0) = [0, theta(0)], every other state 0
+    init += f"  state->{gen['carried']} = reference->{gen['start'][2]};\n"
     meas = tuple(spec["measured"])
-    ref = tuple(spec["reference"])
     return f"""/* wmrsab_controller.c: the interface around CasADi's generated core (wmrsab_core.c). */
 #include "wmrsab_controller.h"
 #include "wmrsab_core.h"
@@ -90,23 +105,84 @@ def _source(spec: dict, sizes: dict[str, int], params: tuple[str, ...], work: in
 /* the structs are copied field by field: no assumption about their layout */
 typedef char wmrsab_sizes_match[(WMRSAB_CORE_SZ_W <= {work}) ? 1 : -1];
 
-void wmrsab_init(wmrsab_state* state, const wmrsab_params* params, const wmrsab_real q0[3]) {{
+/* ncomp values at t of pieces coefs[n][ncomp][order] after breaks[n + 1] (the driver's rule) */
+static void wmrsab_pieces(long n, const wmrsab_real* breaks, const wmrsab_real* coefs, int ncomp, int order,
+                          wmrsab_real t, wmrsab_real* out) {{
+  long lo = 0, hi = n - 1, mid;
+  int j, k;
+  wmrsab_real u, v;
+  const wmrsab_real* c;
+  if (n <= 0) {{
+    for (j = 0; j < ncomp; ++j) out[j] = 0;
+    return;
+  }}
+  while (lo < hi) {{ /* the last piece whose start is <= t */
+    mid = (lo + hi + 1) / 2;
+    if (breaks[mid] <= t) lo = mid; else hi = mid - 1;
+  }}
+  u = t - breaks[lo];
+  for (j = 0; j < ncomp; ++j) {{
+    c = coefs + (lo * ncomp + j) * order;
+    v = c[0];
+    for (k = 1; k < order; ++k) v = v * u + c[k];
+    out[j] = v;
+  }}
+}}
+
+void wmrsab_init(wmrsab_state* state, const wmrsab_params* params, const wmrsab_reference* reference,
+                 const wmrsab_real q0[3]) {{
   (void)params;
 {init}}}
 
-int wmrsab_step(wmrsab_state* state, const wmrsab_params* params, wmrsab_real t_k,
-                const wmrsab_measurement* m, wmrsab_real T_c, wmrsab_output* out) {{
+int wmrsab_step(wmrsab_state* state, const wmrsab_params* params, const wmrsab_reference* reference,
+                wmrsab_real t_k, const wmrsab_measurement* m, wmrsab_real T_c, wmrsab_output* out) {{
   wmrsab_real xc[WMRSAB_N_STATE], xn[WMRSAB_N_STATE], meas[WMRSAB_N_MEASURED], q_ref[WMRSAB_N_REFERENCE];
-  wmrsab_real p[WMRSAB_N_PARAMS], y[WMRSAB_N_OUTPUTS], w[{work}];
-  const wmrsab_real* arg[{max(7, sizes["sz_arg"])}];
-  wmrsab_real* res[{max(2, sizes["sz_res"])}];
+  wmrsab_real p[WMRSAB_N_PARAMS], y[WMRSAB_N_OUTPUTS], d[WMRSAB_N_PATH], pos[WMRSAB_N_POSITION], w[{work}];
+  wmrsab_real start[WMRSAB_N_REFERENCE], heading = state->{gen["carried"]};
+  const wmrsab_real* arg[{max(7, sz_arg)}];
+  wmrsab_real* res[{max(2, sz_res)}];
   int flag;
-{copy("xc", "state", spec["state"])}{copy("meas", "m", meas)}{copy("q_ref", "m", ref)}{copy("p", "params", params)}  arg[0] = &t_k; arg[1] = xc; arg[2] = meas; arg[3] = q_ref; arg[4] = p; arg[5] = m->d; arg[6] = &T_c;
+{copy("p", "params", params)}{copy("start", "reference", gen["start"])}  /* the reference generator (reference_posture) */
+  wmrsab_pieces(reference->n_pieces, reference->breaks, reference->d_coefs, WMRSAB_N_PATH, WMRSAB_PP_ORDER, t_k, d);
+  wmrsab_pieces(reference->n_pieces, reference->breaks, reference->pos_coefs, WMRSAB_N_POSITION, WMRSAB_POS_ORDER,
+                t_k, pos);
+  arg[0] = &t_k; arg[1] = start; arg[2] = &heading; arg[3] = p; arg[4] = d; arg[5] = pos;
+  res[0] = q_ref;
+  flag = wmrsab_reference_posture(arg, res, 0, w, 0);
+  if (flag) return flag;
+  /* the controller (controller_step) */
+{copy("xc", "state", spec["state"])}{copy("meas", "m", meas)}  arg[0] = &t_k; arg[1] = xc; arg[2] = meas; arg[3] = q_ref; arg[4] = p; arg[5] = d; arg[6] = &T_c;
   res[0] = y; res[1] = xn;
   flag = wmrsab_controller_step(arg, res, 0, w, 0);
   if (flag) return flag;
-{back("out", "y", spec["outputs"])}{back("state", "xn", spec["state"])}  return 0;
+{back("out", "y", spec["outputs"])}{back("out", "q_ref", spec["reference"])}{back("state", "xn", spec["state"])}  state->{gen["carried"]} = q_ref[2];
+  return 0;
 }}
+"""
+
+
+def _table(name: str, values: np.ndarray) -> str:
+    flat = np.asarray(values, float).ravel()
+    body = ",\n".join("  " + ", ".join(repr(float(v)) for v in flat[i : i + 4]) for i in range(0, len(flat), 4))
+    return f"static const wmrsab_real {name}[{len(flat)}] = {{\n{body}\n}};\n"
+
+
+def _reference_h(sc: Any, spec: dict, ref: Any) -> str:
+    start = "".join(f"  {v!r},  /* {n} */\n" for n, v in zip(spec["generator"]["start"], map(float, ref.q0)))
+    if ref.n_pieces:
+        tables = _table("WMRSAB_PATH_BREAKS", ref.breaks) + _table("WMRSAB_PATH_D", ref.coefs)
+        tables += _table("WMRSAB_PATH_POS", ref.pos_coefs)
+        pieces = f"  {ref.n_pieces}L, WMRSAB_PATH_BREAKS, WMRSAB_PATH_D, WMRSAB_PATH_POS\n"
+    else:
+        tables, pieces = "", "  0L, 0, 0, 0  /* a closed form: its parameters are in WMRSAB_PARAMS */\n"
+    return f"""/* reference.h: the trajectory of the exported scenario ({sc.reference.shape}), in the field order of
+ * wmrsab_reference. Include it once: static const wmrsab_reference WMRSAB_REFERENCE. */
+#ifndef WMRSAB_REFERENCE_H
+#define WMRSAB_REFERENCE_H
+#include "wmrsab_controller.h"
+{tables}static const wmrsab_reference WMRSAB_REFERENCE = {{
+{start}{pieces}}};
+#endif
 """
 
 
@@ -124,9 +200,10 @@ static const wmrsab_params WMRSAB_PARAMS = {{
 
 
 HARNESS = r"""/* harness.c: steps the exported controller through replay.csv (a simulated run, every update) and
- * checks U against the simulation. Usage: ./harness replay.csv [tolerance]; exit 0 when every U
- * agrees within the tolerance (default 1e-12 relative to 1 + |U|). Prints the largest error, then
- * the time of one step (median and worst over 20 replays of every step, this machine's clock). */
+ * checks U and q_ref against the simulation. Usage: ./harness replay.csv [tolerance]; exit 0 when
+ * every value agrees within the tolerance (default 1e-12 relative to 1 + |value|). Prints the largest
+ * error, then the time of one step (median and worst over 20 replays of every step, this machine's
+ * clock). */
 #define _POSIX_C_SOURCE 199309L /* clock_gettime */
 #include <math.h>
 #include <stdio.h>
@@ -134,9 +211,11 @@ HARNESS = r"""/* harness.c: steps the exported controller through replay.csv (a 
 #include <string.h>
 #include <time.h>
 #include "params.h"
+#include "reference.h"
 #include "wmrsab_controller.h"
 
-#define N_COLS (1 + WMRSAB_N_MEASURED + WMRSAB_N_REFERENCE + WMRSAB_N_PATH + 4)
+#define N_CHECKED (WMRSAB_N_REFERENCE + 4) /* q_ref, U1, U2, U1_raw, U2_raw */
+#define N_COLS (1 + WMRSAB_N_MEASURED + N_CHECKED)
 #define MAX_ROWS 200000
 #define PASSES 20
 
@@ -148,24 +227,28 @@ static int by_value(const void* a, const void* b) {
   return (x > y) - (x < y);
 }
 
+static void start(wmrsab_state* st, const wmrsab_measurement* first) {
+  wmrsab_real q0[3];
+  q0[0] = first->x; q0[1] = first->y; q0[2] = first->theta;
+  wmrsab_init(st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, q0);
+}
+
 /* median and worst time of one step, replaying the rows PASSES times from the start */
 static void time_steps(long n, wmrsab_real T_c) {
   static double ns[MAX_ROWS];
   wmrsab_state st;
   wmrsab_output out;
-  wmrsab_real q0[3];
   struct timespec a, b;
   double worst = 0.0;
   long k;
   int pass;
   for (k = 0; k < n; ++k) ns[k] = 1e300;
   for (pass = 0; pass < PASSES; ++pass) {
-    q0[0] = rows[0].x; q0[1] = rows[0].y; q0[2] = rows[0].theta;
-    wmrsab_init(&st, &WMRSAB_PARAMS, q0);
+    start(&st, &rows[0]);
     for (k = 0; k < n; ++k) {
       double d;
       clock_gettime(CLOCK_MONOTONIC, &a);
-      wmrsab_step(&st, &WMRSAB_PARAMS, (wmrsab_real)times[k], &rows[k], T_c, &out);
+      wmrsab_step(&st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, (wmrsab_real)times[k], &rows[k], T_c, &out);
       clock_gettime(CLOCK_MONOTONIC, &b);
       d = (double)(b.tv_sec - a.tv_sec) * 1e9 + (double)(b.tv_nsec - a.tv_nsec);
       if (d < ns[k]) ns[k] = d; /* the fastest of the passes: this step's own cost, not the machine's noise */
@@ -179,11 +262,10 @@ static void time_steps(long n, wmrsab_real T_c) {
 int main(int argc, char** argv) {
   FILE* f;
   char line[8192];
-  double v[N_COLS], T_c = 0.0, tol = argc > 2 ? atof(argv[2]) : 1e-12, worst = 0.0, e;
+  double v[N_COLS], got[N_CHECKED], T_c = 0.0, tol = argc > 2 ? atof(argv[2]) : 1e-12, worst = 0.0, e;
   wmrsab_state st;
   wmrsab_measurement m;
   wmrsab_output out;
-  wmrsab_real q0[3];
   long k = 0;
   int i, n;
   if (argc < 2 || !(f = fopen(argv[1], "r"))) { fprintf(stderr, "usage: harness replay.csv [tol]\n"); return 2; }
@@ -193,24 +275,21 @@ int main(int argc, char** argv) {
     char* s = line;
     for (n = 0; n < N_COLS; ++n) v[n] = strtod(s, &s), s += (*s == ',');
 @FIELDS@
-    for (i = 0; i < WMRSAB_N_PATH; ++i) m.d[i] = (wmrsab_real)v[1 + WMRSAB_N_MEASURED + WMRSAB_N_REFERENCE + i];
     if (k < MAX_ROWS) { rows[k] = m; times[k] = v[0]; }
-    if (k == 0) {
-      q0[0] = (wmrsab_real)v[1]; q0[1] = (wmrsab_real)v[2]; q0[2] = (wmrsab_real)v[3]; /* x, y, theta */
-      wmrsab_init(&st, &WMRSAB_PARAMS, q0);
-    }
-    if (wmrsab_step(&st, &WMRSAB_PARAMS, (wmrsab_real)v[0], &m, (wmrsab_real)T_c, &out)) {
+    if (k == 0) start(&st, &m);
+    if (wmrsab_step(&st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, (wmrsab_real)v[0], &m, (wmrsab_real)T_c, &out)) {
       fprintf(stderr, "step %ld failed\n", k);
       return 1;
     }
-    e = fabs((double)out.U1 - v[N_COLS - 4]) / (1.0 + fabs(v[N_COLS - 4]));
-    if (e > worst) worst = e;
-    e = fabs((double)out.U2 - v[N_COLS - 3]) / (1.0 + fabs(v[N_COLS - 3]));
-    if (e > worst) worst = e;
+@CHECKED@
+    for (i = 0; i < N_CHECKED; ++i) {
+      e = fabs(got[i] - v[1 + WMRSAB_N_MEASURED + i]) / (1.0 + fabs(v[1 + WMRSAB_N_MEASURED + i]));
+      if (e > worst) worst = e;
+    }
     ++k;
   }
   fclose(f);
-  printf("%ld steps, largest error of U relative to 1 + |U|: %.3e (tolerance %.1e)\n", k, worst, tol);
+  printf("%ld steps, largest error of U and q_ref relative to 1 + |value|: %.3e (tolerance %.1e)\n", k, worst, tol);
   if (k > 0) time_steps(k < MAX_ROWS ? k : MAX_ROWS, (wmrsab_real)T_c);
   return worst <= tol ? 0 : 1;
 }
@@ -221,7 +300,7 @@ CC ?= gcc
 CFLAGS ?= -std=c99 -Wall -Wextra -Werror -pedantic -O2
 SRC = wmrsab_controller.c wmrsab_core.c
 
-harness: harness.c $(SRC) wmrsab_controller.h wmrsab_core.h params.h
+harness: harness.c $(SRC) wmrsab_controller.h wmrsab_core.h params.h reference.h
 \t$(CC) $(CFLAGS) -o $@ harness.c $(SRC) -lm
 
 check: harness
@@ -249,26 +328,60 @@ m4: $(SRC)
 
 
 def _readme(sc: Any, spec: dict, precision: str, period: float) -> str:
+    gen = spec["generator"]
     return f"""# The wmrsab controller, exported
 
 The discrete controller derived in `derive/sampled.py` (the Kanayama law (22), the SAB law (63)
-and the adaptation (65), their integrators and the odometry arc by forward Euler), exported by
-`wmrsab export` in **{precision}** precision for the {sc.simulation.variant} plant's scenario.
+and the adaptation (65), their integrators and the odometry arc by forward Euler) and its
+reference generator (`derive/reference.py`: q_ref(t) in closed form for a circle, a line and the
+figure-eight, from the spline's pieces for waypoints and files), exported by `wmrsab export` in
+**{precision}** precision for the {sc.simulation.variant} plant's scenario ({sc.reference.shape}).
 
 - `wmrsab_controller.h` / `.c`: the interface (`wmrsab_init`, `wmrsab_step`, named structs);
-- `wmrsab_core.h` / `.c`: CasADi's generated code of `controller_step` (only `<math.h>`);
+- `wmrsab_core.h` / `.c`: CasADi's generated code of `controller_step` and `reference_posture`
+  (only `<math.h>`);
 - `params.h`: the scenario's parameters and gains (`WMRSAB_PARAMS`);
+- `reference.h`: its trajectory (`WMRSAB_REFERENCE`: the start and, for a path given as data, the
+  spline's pieces as read-only tables);
 - `replay.csv`: {REPLAY_T:g} s of a simulated run at T_c = {period:g} s, every update: t, the
-  measurement, q_ref, the path data, and the simulated U1, U2, U1_raw, U2_raw (exact states and no
-  delay: the scenario's sensors and latency are the robot's, the step is the same);
-- `harness.c`: steps the controller through the replay and checks U (`make check`).
+  measurement, and the simulated q_ref, U1, U2, U1_raw, U2_raw (exact states and no delay: the
+  scenario's sensors and latency are the robot's, the step is the same);
+- `harness.c`: steps the controller through the replay and checks U and q_ref (`make check`).
 
-State ({len(spec["state"])}): {", ".join(spec["state"])}.
-Measured: {", ".join(spec["measured"])}; reference: {", ".join(spec["reference"])}.
+State ({len(spec["state"]) + 1}): {", ".join(spec["state"])}, {gen["carried"]} (the generator's last heading).
+Measured: {", ".join(spec["measured"])}. Outputs: {", ".join(spec["outputs"])}, {", ".join(spec["reference"])}.
+
+    wmrsab_state st;
+    wmrsab_output out;
+    wmrsab_init(&st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, q0);      /* q0: the robot's pose at t = 0 */
+    /* every T_c: read the sensors into a wmrsab_measurement m, then */
+    wmrsab_step(&st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, t_k, &m, T_c, &out);  /* apply out.U1, out.U2 */
+
+The generator unwraps the heading atan2(y', x') next to its last value, so the reference may turn
+by less than pi per period (|w_ref| T_c < pi).
 
     make check        # gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2, then the replay
     make sanitize     # the same under AddressSanitizer and UndefinedBehaviorSanitizer
 """
+
+
+def _core(out: Path, functions: list[Any], precision: str) -> int:
+    """CasADi's C of the exported functions (prefixed wmrsab_) in wmrsab_core.c/.h; returns the
+    work array size both need."""
+    import casadi as ca
+
+    gen = ca.CodeGenerator(
+        "wmrsab_core.c",
+        {"with_header": True, "casadi_real": PRECISIONS[precision], "casadi_int": "long int", "prefix": "wmrsab_"},
+    )
+    for f in functions:
+        gen.add(ca.Function(f"wmrsab_{f.name()}", f.sx_in(), f.call(f.sx_in()), f.name_in(), f.name_out()))
+    gen.generate(str(out) + "/")
+    work = max(f.sz_w() for f in functions)
+    (out / "wmrsab_core.c").write_text(_used_parameters((out / "wmrsab_core.c").read_text()))
+    head = (out / "wmrsab_core.h").read_text()
+    (out / "wmrsab_core.h").write_text(head + f"\n#define WMRSAB_CORE_SZ_W {work}\n")
+    return work
 
 
 def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
@@ -297,37 +410,37 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     check_sampled(replay_sc)
     model = load_model()
     spec = model_json()["controller"]
-    f = ca.Function.load(str(model.root / "casadi" / f"{spec['function']}.casadi"))
-    sig = model_json()["functions"][spec["function"]]
-    sizes = {**dict(sig["in"] + sig["out"]), "sz_arg": f.sz_arg(), "sz_res": f.sz_res()}
+    names = (spec["function"], spec["generator"]["function"])
+    funcs = [ca.Function.load(str(model.root / "casadi" / f"{n}.casadi")) for n in names]
+    sizes: dict[str, int] = {}
+    for n in names:
+        sig = model_json()["functions"][n]
+        sizes.update(dict(sig["in"] + sig["out"]))
     params = tuple(model.params)
-    if len(params) != sizes["p"] or f.sz_iw() != 0:
-        raise WmrsabError("export: controller_step's parameters or integer work differ from model.json's")
-    out.mkdir(parents=True, exist_ok=True)
-    core = ca.Function(f"wmrsab_{spec['function']}", f.sx_in(), f.call(f.sx_in()), f.name_in(), f.name_out())
-    gen = ca.CodeGenerator(
-        "wmrsab_core.c",
-        {"with_header": True, "casadi_real": PRECISIONS[precision], "casadi_int": "long int", "prefix": "wmrsab_"},
-    )
-    gen.add(core)
-    gen.generate(str(out) + "/")
-    (out / "wmrsab_core.c").write_text(_used_parameters((out / "wmrsab_core.c").read_text()))
-    head = (out / "wmrsab_core.h").read_text()
-    (out / "wmrsab_core.h").write_text(head + f"\n#define WMRSAB_CORE_SZ_W {f.sz_w()}\n")
-    (out / "wmrsab_controller.h").write_text(_header(spec, sizes, params, PRECISIONS[precision]))
-    (out / "wmrsab_controller.c").write_text(_source(spec, sizes, params, f.sz_w()))
-    (out / "params.h").write_text(_params_h(sc, params, parameter_vector(sc, model)))
-    fields = "\n".join(
-        f"    m.{n} = (wmrsab_real)v[{1 + i}];" for i, n in enumerate((*spec["measured"], *spec["reference"]))
-    )
+    if len(params) != sizes["p"] or any(f.sz_iw() != 0 for f in funcs):
+        raise WmrsabError("export: the exported functions' parameters or integer work differ from model.json's")
     if tuple(spec["measured"][:3]) != ("x", "y", "theta"):
         raise WmrsabError("export: the harness takes q0 from the measured x, y, theta; model.json measures otherwise")
-    (out / "harness.c").write_text(HARNESS.replace("@FIELDS@", fields))
+    out.mkdir(parents=True, exist_ok=True)
+    work = _core(out, funcs, precision)
+    sz_arg, sz_res = max(f.sz_arg() for f in funcs), max(f.sz_res() for f in funcs)
+    ref = _reference(sc)
+    (out / "wmrsab_controller.h").write_text(_header(spec, sizes, params, PRECISIONS[precision]))
+    (out / "wmrsab_controller.c").write_text(_source(spec, sizes, params, work, sz_arg, sz_res))
+    (out / "params.h").write_text(_params_h(sc, params, parameter_vector(sc, model)))
+    (out / "reference.h").write_text(_reference_h(sc, spec, ref))
+    fields = "\n".join(f"    m.{n} = (wmrsab_real)v[{1 + i}];" for i, n in enumerate(spec["measured"]))
+    checked = [f"out.{n}" for n in (*spec["reference"], "U1", "U2", "U1_raw", "U2_raw")]
+    got = "\n".join(f"    got[{i}] = (double){c};" for i, c in enumerate(checked))
+    (out / "harness.c").write_text(HARNESS.replace("@FIELDS@", fields).replace("@CHECKED@", got))
     (out / "Makefile").write_text(MAKEFILE)
     (out / "README.md").write_text(_readme(sc, spec, precision, period))
     run = simulate_sampled(replay_sc, "compiled", _reference(replay_sc))
     _write_replay(out / "replay.csv", run, spec, period)
-    info = {"precision": precision, "period": period, "variant": sc.simulation.variant, "replay_status": run.status}
+    info = {
+        "precision": precision, "period": period, "variant": sc.simulation.variant, "shape": sc.reference.shape,
+        "path_pieces": ref.n_pieces, "replay_status": run.status,
+    }  # fmt: skip
     (out / MARKER).write_text(json.dumps(info, indent=1) + "\n")  # an export from here on (the loop run below)
     info["measured"] = measure(out)
     if precision == "single":
@@ -360,7 +473,8 @@ def measure(out: Path) -> dict[str, Any]:
         stack = [
             line
             for line in printed
-            if line.split("\t")[0].rsplit(":", 1)[-1] in ("wmrsab_step", "wmrsab_controller_step")
+            if line.split("\t")[0].rsplit(":", 1)[-1]
+            in ("wmrsab_step", "wmrsab_controller_step", "wmrsab_reference_posture")
         ]
         lines.append("- Cortex-M4F (arm-none-eabi-gcc -O2 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16 -mfloat-abi=hard), bytes:")
         lines += [f"      {line}" for line in size]
@@ -432,12 +546,10 @@ def _reference(sc: Any):
 
 
 def _write_replay(path: Path, r: Any, spec: dict, period: float) -> None:
-    cols = [*spec["measured"], *spec["reference"]]
-    d = r.reference.d(r.t)  # the path data at every update (zeros for a circle or a line)
-    table = np.column_stack([r.t, *(r[c] for c in cols), d, r["U1"], r["U2"], r["U1_raw"], r["U2_raw"]])
+    cols = [*spec["measured"], *spec["reference"], "U1", "U2", "U1_raw", "U2_raw"]
+    table = np.column_stack([r.t, *(r[c] for c in cols)])
     if not np.all(np.isfinite(table)):
         raise WmrsabError("export: the replay run diverged; export a scenario that converges")
-    header = ",".join(["t", *cols, *(f"d{i}" for i in range(d.shape[1])), "U1", "U2", "U1_raw", "U2_raw"])
     with path.open("w") as fh:
-        fh.write(f"# T_c = {period!r}\n{header}\n")
+        fh.write(f"# T_c = {period!r}\n{','.join(['t', *cols])}\n")
         np.savetxt(fh, table, delimiter=",", fmt="%.17g")

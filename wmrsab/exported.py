@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -15,10 +16,11 @@ MARKER = "wmrsab-export.json"  # names a folder as an export (one that exists an
 
 class ExportedController:
     """An export folder's controller, built as a shared library and called per period (software in
-    the loop): the same interface as the built-in DiscreteController, running the exported C
-    (wmrsab_init, wmrsab_step) with the export's own parameters (params.h)."""
+    the loop): the interface of the built-in DiscreteController's update, running the exported C
+    (wmrsab_init, wmrsab_step, its own reference generator) with the export's own parameters and
+    trajectory (params.h, reference.h)."""
 
-    def __init__(self, folder: Path, p: np.ndarray) -> None:
+    def __init__(self, folder: Path, p: np.ndarray, ref: Any) -> None:
         import ctypes
         import subprocess
 
@@ -29,14 +31,12 @@ class ExportedController:
             raise WmrsabError(f"--controller {folder}: not an export folder (no {MARKER}); run wmrsab export")
         info = json.loads((folder / MARKER).read_text())
         spec = model_json()["controller"]
+        gen = spec["generator"]
         self.state_names, self.measured = tuple(spec["state"]), tuple(spec["measured"])
         self.reference, self.outputs = tuple(spec["reference"]), tuple(spec["outputs"])
         real = ctypes.c_double if info["precision"] == "double" else ctypes.c_float
         lib_path = folder / "libwmrsab_controller.so"
-        (folder / "sil.c").write_text(
-            '#include "params.h"\nvoid wmrsab_sil_params(wmrsab_params* p);\n'
-            "void wmrsab_sil_params(wmrsab_params* p) { *p = WMRSAB_PARAMS; }\n"
-        )
+        (folder / "sil.c").write_text(SIL_SOURCE)
         cmd = ["gcc", "-std=c99", "-O2", "-shared", "-fPIC", "-o", str(lib_path), "wmrsab_controller.c", "wmrsab_core.c",
                "sil.c", "-lm"]  # fmt: skip
         try:
@@ -51,23 +51,32 @@ class ExportedController:
         def struct(name: str, fields) -> type:
             return type(name, (ctypes.Structure,), {"_fields_": [(f, real) for f in fields]})
 
-        self._State = struct("State", self.state_names)
+        self._carried = gen["carried"]
+        self._State = struct("State", (*self.state_names, self._carried))
         Params = struct("Params", p_names())  # the field order of wmrsab_params: model.json's parameters
-        self._Meas = type(
-            "Measurement", (ctypes.Structure,),
-            {"_fields_": [(f, real) for f in (*self.measured, *self.reference)] + [("d", real * 6)]},
+        ptr = ctypes.POINTER(real)
+        Reference = type(
+            "Reference", (ctypes.Structure,),
+            {"_fields_": [(f, real) for f in gen["start"]]
+             + [("n_pieces", ctypes.c_long), ("breaks", ptr), ("d_coefs", ptr), ("pos_coefs", ptr)]},
         )  # fmt: skip
-        self._Out = struct("Output", self.outputs)
-        self.params = Params()
+        self._Meas, self._Out = struct("Measurement", self.measured), struct("Output", (*self.outputs, *self.reference))
+        self.params, self.ref = Params(), Reference()
         lib.wmrsab_sil_params(ctypes.byref(self.params))
+        lib.wmrsab_sil_reference(ctypes.byref(self.ref))
         exported = np.array([getattr(self.params, f) for f in p_names()])
         if len(exported) != len(p) or not np.array_equal(exported, np.asarray(p, real)):
             raise ScenarioError(
                 f"--controller {folder}: the export carries other parameters than this scenario; export this scenario"
             )
+        if not _same_reference(self.ref, gen["start"], ref, real):
+            raise ScenarioError(
+                f"--controller {folder}: the export carries another trajectory than this scenario; export this scenario"
+            )
         self._init, self._step = lib.wmrsab_init, lib.wmrsab_step
         self._step.restype = ctypes.c_int
-        self._step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, real, ctypes.c_void_p, real, ctypes.c_void_p]
+        self._step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, real, ctypes.c_void_p, real,
+                               ctypes.c_void_p]  # fmt: skip
         self._real, self.precision = real, info["precision"]
         self._state, self._m, self._out = self._State(), self._Meas(), self._Out()
 
@@ -81,22 +90,59 @@ class ExportedController:
         import ctypes
 
         q0 = (self._real * 3)(x0["x"], x0["y"], x0["theta"])
-        self._init(ctypes.byref(self._state), ctypes.byref(self.params), q0)
+        self._init(ctypes.byref(self._state), ctypes.byref(self.params), ctypes.byref(self.ref), q0)
         return np.array([getattr(self._state, n) for n in self.state_names], float)
 
-    def step(self, t, xc, m, q_ref, d, T_c) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, t: float, xc: np.ndarray, m: np.ndarray, T_c: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(y_k, xc_{k+1}, q_ref(t_k)), as DiscreteController.update; the export carries its heading."""
         import ctypes
 
         for n, v in zip(self.state_names, xc):
             setattr(self._state, n, v)
-        for n, v in zip((*self.measured, *self.reference), (*m, *q_ref)):
+        for n, v in zip(self.measured, m):
             setattr(self._m, n, v)
-        self._m.d[:] = list(d)
-        if self._step(ctypes.byref(self._state), ctypes.byref(self.params), t, ctypes.byref(self._m), T_c,
-                      ctypes.byref(self._out)):  # fmt: skip
+        if self._step(ctypes.byref(self._state), ctypes.byref(self.params), ctypes.byref(self.ref), t,
+                      ctypes.byref(self._m), T_c, ctypes.byref(self._out)):  # fmt: skip
             raise WmrsabError("the exported controller step failed to evaluate")
         y = np.array([getattr(self._out, n) for n in self.outputs], float)
-        return y, np.array([getattr(self._state, n) for n in self.state_names], float)
+        q_ref = np.array([getattr(self._out, n) for n in self.reference], float)
+        return y, np.array([getattr(self._state, n) for n in self.state_names], float), q_ref
+
+
+# what ExportedController adds to an export to call it: its parameters and trajectory, and a step
+# on arrays for the compiled driver (double precision: the structs are all doubles, in order)
+SIL_SOURCE = """#include "params.h"
+#include "reference.h"
+void wmrsab_sil_params(wmrsab_params* p);
+void wmrsab_sil_reference(wmrsab_reference* r);
+int wmrsab_sil_step(wmrsab_real* state, double t, const wmrsab_real* m, double T_c, wmrsab_real* out);
+void wmrsab_sil_params(wmrsab_params* p) { *p = WMRSAB_PARAMS; }
+void wmrsab_sil_reference(wmrsab_reference* r) { *r = WMRSAB_REFERENCE; }
+int wmrsab_sil_step(wmrsab_real* state, double t, const wmrsab_real* m, double T_c, wmrsab_real* out) {
+  return wmrsab_step((wmrsab_state*)(void*)state, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, (wmrsab_real)t,
+                     (const wmrsab_measurement*)(const void*)m, (wmrsab_real)T_c, (wmrsab_output*)(void*)out);
+}
+"""
+
+
+def _same_reference(exported: Any, start_names: list[str], ref: Any, real: Any) -> bool:
+    """The export's start and path pieces are the scenario's (in the export's precision)."""
+    import ctypes
+
+    start = np.array([getattr(exported, n) for n in start_names])
+    if not np.array_equal(start, np.asarray(ref.q0, real)) or exported.n_pieces != ref.n_pieces:
+        return False
+    n = ref.n_pieces
+    if n == 0:
+        return True
+
+    def table(name: str, size: int) -> np.ndarray:
+        return np.ctypeslib.as_array(ctypes.cast(getattr(exported, name), ctypes.POINTER(real)), shape=(size,))
+
+    return all(
+        np.array_equal(table(name, a.size), np.asarray(a, real).ravel())
+        for name, a in (("breaks", ref.breaks), ("d_coefs", ref.coefs), ("pos_coefs", ref.pos_coefs))
+    )
 
 
 def p_names() -> tuple[str, ...]:

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from wmrsab._runtime.inputs import DATA_SHAPES, ND, PATH_SHAPES, PP_ORDER, ReferenceData
+from wmrsab._runtime.inputs import DATA_SHAPES, N_POSITION, ND, PATH_SHAPES, POS_ORDER, PP_ORDER, ReferenceData
 from wmrsab.errors import ScenarioError
 
 __all__ = [
@@ -43,21 +43,34 @@ FEASIBILITY_POINTS = 20_000  # at most this many points along the reference for 
 
 
 def _pieces(spl_x, spl_y, lo: float, hi: float, scale: float = 1.0, shift: float = 0.0):
-    """Breaks and d-coefficients of the splines x(s), y(s) on [lo, hi], in t = (s - lo) / scale + shift."""
+    """Breaks, d-coefficients and position coefficients of the splines x(s), y(s) on [lo, hi], in
+    t = (s - lo) / scale + shift (the position's pieces as they are: the caller subtracts the start)."""
     from scipy.interpolate import PPoly
 
     px, py = PPoly.from_spline(spl_x), PPoly.from_spline(spl_y)
     keep = (np.diff(px.x) > 0) & (px.x[:-1] >= lo - 1e-12) & (px.x[1:] <= hi + 1e-12)
     starts = px.x[:-1][keep]
     coefs = np.zeros((int(keep.sum()), ND, PP_ORDER))
-    for j, (pp, order) in enumerate([(px, 1), (py, 1), (px, 2), (py, 2), (px, 3), (py, 3)]):
-        c = pp.derivative(order).c[:, keep]  # (degree - order + 1, n), highest power first, in s
+    pos = np.zeros((int(keep.sum()), N_POSITION, POS_ORDER))
+    parts = [
+        (coefs, j, pp, order) for j, (pp, order) in enumerate([(px, 1), (py, 1), (px, 2), (py, 2), (px, 3), (py, 3)])
+    ]
+    parts += [(pos, 0, px, 0), (pos, 1, py, 0)]
+    for out, j, pp, order in parts:
+        c = (pp.derivative(order) if order else pp).c[:, keep]  # (degree - order + 1, n), highest power first, in s
         deg = c.shape[0] - 1
         # in t: (s - s_i) = scale (t - t_i), and d/dt = scale^order d/ds
         powers = scale ** (deg - np.arange(deg + 1) + order)
-        coefs[:, j, PP_ORDER - deg - 1 :] = (c * powers[:, None]).T
+        out[:, j, out.shape[2] - deg - 1 :] = (c * powers[:, None]).T
     breaks = np.append((starts - lo) / scale + shift, (hi - lo) / scale + shift)
-    return breaks, coefs
+    return breaks, coefs, pos
+
+
+def _less_start(pos: np.ndarray, q0: tuple[float, float, float]) -> np.ndarray:
+    """The position's pieces less the start: the reference generator adds q0 itself."""
+    out = pos.copy()
+    out[:, :, -1] -= np.asarray(q0[:N_POSITION])
+    return out
 
 
 def _check_speed(ref: ReferenceData, T: float, where: str) -> None:
@@ -138,11 +151,14 @@ def _waypoints(ref: Any, T: float) -> ReferenceData:
             stacklevel=3,
         )
     parts = [_pieces(sx, sy, 0.0, length, scale=ref.speed, shift=lap * length / ref.speed) for lap in range(laps)]
-    breaks = np.concatenate([b[:-1] for b, _ in parts] + [parts[-1][0][-1:]])
-    coefs = np.concatenate([c for _, c in parts])
+    breaks = np.concatenate([b[:-1] for b, _, _ in parts] + [parts[-1][0][-1:]])
+    coefs = np.concatenate([c for _, c, _ in parts])
+    pos = np.concatenate([p for _, _, p in parts])
     d0 = np.array([float(sx(0.0, 1)), float(sy(0.0, 1))])
     q0 = (float(samples[0, 0]), float(samples[0, 1]), math.atan2(d0[1], d0[0]))
-    out = ReferenceData("waypoints", q0, breaks, coefs, max_deviation=gap, polygon=pts, closed=bool(ref.closed))
+    out = ReferenceData(
+        "waypoints", q0, breaks, coefs, _less_start(pos, q0), max_deviation=gap, polygon=pts, closed=bool(ref.closed)
+    )
     _check_speed(out, T, where)
     return out
 
@@ -196,10 +212,10 @@ def _file(ref: Any, T: float) -> ReferenceData:
             f"reference.path: {path}: the rows cover t = {t[0]:g}..{t[-1]:g} s, the run needs 0..{T:g} s"
         )
     sx, sy = _spline(t, arr[:, 1:], periodic=False)
-    breaks, coefs = _pieces(sx, sy, t[0], t[-1], scale=1.0, shift=t[0])
+    breaks, coefs, pos = _pieces(sx, sy, t[0], t[-1], scale=1.0, shift=t[0])
     d0 = np.array([float(sx(0.0, 1)), float(sy(0.0, 1))])
     q0 = (float(sx(0.0)), float(sy(0.0)), math.atan2(d0[1], d0[0]))
-    out = ReferenceData("file", q0, breaks, coefs, polygon=arr[:, 1:])
+    out = ReferenceData("file", q0, breaks, coefs, _less_start(pos, q0), polygon=arr[:, 1:])
     _check_speed(out, T, f"reference.path: {path}")
     return out
 

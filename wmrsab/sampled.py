@@ -87,10 +87,10 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any 
     if controller is not None:
         from wmrsab.exported import ExportedController
 
-        ext = ExportedController(controller, p[:-2])
+        ext = ExportedController(controller, p[:-2], ref)
         if ext.precision != "double":
             raise WmrsabError(f"--controller {controller}: the analytic plant runs a double-precision export only")
-        exported = ext.address("wmrsab_step")
+        exported = ext.address("wmrsab_sil_step")
         xc0 = ext.initial_state(x_by_name)
     sub = max(1, math.ceil(T_c / sim.h_max - 1e-9))
     a = Adaptive(T_c / sub, sim.levels, sim.rtol, sim.atol, tol_scale=tolerance_scale(lay.state, sim, model.currents))

@@ -11,9 +11,11 @@ import time
 import warnings
 from pathlib import Path
 
+from wmrsab._runtime.inputs import PP_ORDER
 from wmrsab.errors import CompilerUnavailable
 
-FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno", "-fno-semantic-interposition")
+# the spline's piece size is the runtime's (inputs.py), handed to driver.c rather than typed into it
+FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno", "-fno-semantic-interposition", f"-DWMRSAB_PP_ORDER={PP_ORDER}")
 DRIVER = Path(__file__).resolve().parent / "driver.c"
 FAST_TANH = DRIVER.with_name("fast_tanh.h")  # included before every source (see the header)
 
@@ -96,7 +98,8 @@ def compiled_library(generated: Path) -> Path:
     match the hash written beside it (truncated, damaged) is rebuilt, never loaded."""
     compiler = find_compiler()
     c_src, header = generated / "wmrsab_model.c", generated / "wmrsab_model.h"
-    key = library_key([c_src, header, generated / "wmrsab_variants.h", DRIVER, FAST_TANH], compiler)
+    headers = [generated / "wmrsab_variants.h", generated / "wmrsab_layout.h"]
+    key = library_key([c_src, header, *headers, DRIVER, FAST_TANH], compiler)
     target = cache_root() / key / "libwmrsab.so"
     if _verified(target):
         return target

@@ -1,5 +1,7 @@
 """The discrete controller (derive/sampled.py) called once per control period: one C call
-(wmrsab_controller_step in driver.c), or the CasADi virtual machine when no C compiler is available.
+(wmrsab_controller_step in driver.c), or the CasADi virtual machine when no C compiler is available;
+and the reference generator beside it (reference_posture, derive/reference.py), q_ref(t_k) as a
+robot's controller computes it.
 
 Every size and name comes from generated/model.json ("controller", and "functions" for the sizes):
 a change of the controller's state in derive/ flows here, or stops with one line.
@@ -11,8 +13,9 @@ import ctypes
 
 import numpy as np
 
-from wmrsab._runtime.engine import _ptr
+from wmrsab._runtime.engine import _pp, _ptr
 from wmrsab._runtime.generated import load_model, model_json
+from wmrsab._runtime.inputs import ReferenceData
 from wmrsab.errors import CompilerUnavailable, StaleGeneratedCode, WmrsabError
 
 _D = ctypes.POINTER(ctypes.c_double)
@@ -27,10 +30,65 @@ def _library() -> ctypes.CDLL:
     return ctypes.CDLL(str(compiled_library(load_model().root)))
 
 
-class DiscreteController:
-    """step(t_k, xc_k, m_k, q_ref_k, d_k, T_c) -> (y_k, xc_{k+1}) with the loop's parameter vector p."""
+GENERATOR_INPUTS = ("t", "q_ref0", "theta_ref_prev", "p", "d", "p_pos")  # reference_posture's arguments
 
-    def __init__(self, p: np.ndarray) -> None:
+
+class ReferenceGenerator:
+    """q_ref(t_k) of the trajectory (reference_posture), with the path's derivatives d(t_k): the
+    driver's own helper (wmrsab_reference_at, the one the compiled sampled loop calls), or the CasADi
+    virtual machine without a C compiler. Calls go forward in time: it carries its last heading."""
+
+    def __init__(self, p: np.ndarray, ref: ReferenceData) -> None:
+        spec = model_json()["controller"]["generator"]
+        sig = model_json()["functions"][spec["function"]]
+        if [n for n, _ in sig["in"]] != list(GENERATOR_INPUTS):
+            raise StaleGeneratedCode(f"{spec['function']}: its inputs differ from the driver's (run python -m derive)")
+        self.ref, self.p = ref, np.ascontiguousarray(p, float)
+        self.start = np.ascontiguousarray(ref.q0, float)
+        self.heading = np.array([ref.q0[2]])
+        self.q, self.d = np.zeros(3), np.zeros(len(model_json()["reference_data"]))
+        self._br, self._cf = _pp(ref)
+        self._pos = np.ascontiguousarray(ref.pos_coefs if ref.n_pieces else np.zeros(1), float)
+        self._vm = None
+        try:
+            self._c = _library().wmrsab_reference_at
+            self._c.argtypes = [ctypes.c_double, _D, _D, _D, ctypes.c_long, _D, _D, _D, _D, _D]
+            self._c.restype = ctypes.c_int
+        except CompilerUnavailable:
+            import casadi as ca
+
+            self._vm = ca.Function.load(str(load_model().root / "casadi" / f"{spec['function']}.casadi"))
+
+    def reset(self) -> None:
+        self.heading[0] = self.start[2]
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(q_ref(t), d(t)): arrays owned by this object."""
+        if self._vm is not None:
+            self.d[:] = self.ref.d(np.array([t]))[0]
+            q = self._vm(t, self.start, self.heading[0], self.p, self.d, self.ref.position(np.array([t]))[0])
+            self.q[:] = np.asarray(q, float).ravel()
+            self.heading[0] = self.q[2]
+            return self.q, self.d
+        if self._c(t, _ptr(self.start), _ptr(self.heading), _ptr(self.p), self.ref.n_pieces, _ptr(self._br),
+                   _ptr(self._cf), _ptr(self._pos), _ptr(self.d), _ptr(self.q)):  # fmt: skip
+            raise WmrsabError("the generated reference generator failed to evaluate")
+        return self.q, self.d
+
+    def along(self, ts: np.ndarray) -> np.ndarray:
+        """q_ref at the given increasing times, shape (len(ts), 3); the generator is left as it was."""
+        saved = self.heading[0]
+        self.reset()
+        out = np.array([self(float(t))[0].copy() for t in ts])
+        self.heading[0] = saved
+        return out
+
+
+class DiscreteController:
+    """step(t_k, xc_k, m_k, q_ref_k, d_k, T_c) -> (y_k, xc_{k+1}) with the loop's parameter vector p;
+    update(t_k, xc_k, m_k, T_c) adds q_ref(t_k) from the reference generator (when given ref)."""
+
+    def __init__(self, p: np.ndarray, ref: ReferenceData | None = None) -> None:
         spec = model_json()["controller"]
         sig = model_json()["functions"][spec["function"]]
         if [n for n, _ in sig["in"]] != list(INPUTS) or [n for n, _ in sig["out"]] != list(OUTPUTS):
@@ -66,10 +124,22 @@ class DiscreteController:
             import casadi as ca
 
             self._vm = ca.Function.load(str(model.root / "casadi" / f"{spec['function']}.casadi"))
+        self.generator = None if ref is None else ReferenceGenerator(p, ref)
 
     def initial_state(self, x0: dict[str, float]) -> np.ndarray:
-        """xc(0) from the continuous loop's initial state by name (the arc from its h1)."""
+        """xc(0) from the continuous loop's initial state by name (the arc from its h1); the
+        generator starts again."""
+        if self.generator is not None:
+            self.generator.reset()
         return self.initial_state_of(self.state_names, x0)
+
+    def update(self, t: float, xc: np.ndarray, m: np.ndarray, T_c: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(y_k, xc_{k+1}, q_ref(t_k)): the generator, then the step, as an export's wmrsab_step does."""
+        if self.generator is None:
+            raise WmrsabError("DiscreteController.update needs the reference (ref=)")
+        q_ref, d = self.generator(t)
+        y, nxt = self.step(t, xc, m, q_ref, d, T_c)
+        return y, nxt, q_ref
 
     @staticmethod
     def initial_state_of(names: tuple[str, ...], x0: dict[str, float]) -> np.ndarray:

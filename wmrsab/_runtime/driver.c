@@ -16,25 +16,34 @@
 
 typedef int (*eval_t)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
 typedef int (*work_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
-/* wmrsab_step of a `wmrsab export` folder (double precision): its structs are all doubles, in the
- * order of model.json's names, so arrays stand for them (software in the loop) */
-typedef int (*exported_step_t)(double* state, const double* params, double t_k, const double* m, double T_c,
-                               double* out);
+/* wmrsab_sil_step of a `wmrsab export` folder (double precision, software in the loop): the export's
+ * structs are all doubles in the order of model.json's names, so arrays stand for them. state: the
+ * controller's state, then the generator's last heading; out: the outputs, then q_ref(t_k). The
+ * export steps with its own parameters and reference (params.h). */
+typedef int (*exported_step_t)(double* state, double t_k, const double* m, double T_c, double* out);
 
 #define BLOWUP 1e9
 #define CHATTER_HZ 5.0 /* the sampled loop's chattering: the RMS of U above this frequency */
-#define ND 6       /* the reference data input d: the first three derivatives of x(t), y(t) of a path */
-#define PP_ORDER 5 /* coefficients per polynomial piece of each d component (degree 4) */
+#include "wmrsab_layout.h" /* the sizes model.json declares: written by derive/ */
+#define ND WMRSAB_ND /* the reference data input d: the first three derivatives of x(t), y(t) of a path */
+#ifndef WMRSAB_PP_ORDER
+#error "WMRSAB_PP_ORDER: compile with -DWMRSAB_PP_ORDER (wmrsab/_runtime/inputs.py PP_ORDER)"
+#endif
+#define PP_ORDER WMRSAB_PP_ORDER /* coefficients per polynomial piece of each d component */
+#define POS_ORDER (PP_ORDER + 1) /* and of the position, one degree higher */
+/* the sensor model writes x, y, theta, v, w (sensor_measure) */
+typedef char wmrsab_measures_five[(WMRSAB_N_MEASURED == 5 && WMRSAB_N_REFERENCE == 3) ? 1 : -1];
 
-/* d(t) from a piecewise polynomial: n pieces, breaks[n + 1], coefs[n][ND][PP_ORDER] (highest power
- * first, in t - breaks[i]); zeros when n == 0 (closed-form references need no data). */
-static void pp_eval(long n, const double* breaks, const double* coefs, double t, double* d) {
+/* ncomp values at t of a piecewise polynomial: n pieces, breaks[n + 1], coefs[n][ncomp][order]
+ * (highest power first, in t - breaks[i]); zeros when n == 0 (closed-form references need no data). */
+static void pp_values(long n, const double* breaks, const double* coefs, int ncomp, int order, double t,
+                      double* d) {
   long lo = 0, hi = n - 1, mid;
   int j, k;
   double u, v;
   const double* c;
   if (n <= 0) {
-    for (j = 0; j < ND; ++j) d[j] = 0.0;
+    for (j = 0; j < ncomp; ++j) d[j] = 0.0;
     return;
   }
   while (lo < hi) { /* the last piece whose start is <= t */
@@ -42,12 +51,17 @@ static void pp_eval(long n, const double* breaks, const double* coefs, double t,
     if (breaks[mid] <= t) lo = mid; else hi = mid - 1;
   }
   u = t - breaks[lo];
-  for (j = 0; j < ND; ++j) {
-    c = coefs + (lo * ND + j) * PP_ORDER;
+  for (j = 0; j < ncomp; ++j) {
+    c = coefs + (lo * ncomp + j) * order;
     v = c[0];
-    for (k = 1; k < PP_ORDER; ++k) v = v * u + c[k];
+    for (k = 1; k < order; ++k) v = v * u + c[k];
     d[j] = v;
   }
+}
+
+/* d(t): a path's derivatives (ND components of PP_ORDER coefficients) */
+static void pp_eval(long n, const double* breaks, const double* coefs, double t, double* d) {
+  pp_values(n, breaks, coefs, ND, PP_ORDER, t, d);
 }
 
 /* The work memory one generated function declares, and three state vectors of nx values. */
@@ -273,6 +287,27 @@ int wmrsab_measure(const double* cfg, double* st, long k, double T_c, const doub
   return 0;
 }
 
+/* q_ref(t) as the controller computes it (reference_posture, derive/reference.py): the path's
+ * derivatives d and position (zeros for closed-form shapes) from its pieces, the start q_ref(0), and
+ * *heading, the generator's last heading (it unwraps atan2), which it advances. d is written too. */
+struct Path {
+  long n;
+  const double *breaks, *coefs, *pos, *start;
+};
+
+static int reference_at(struct Work* g, const struct Path* path, const double* p, double t, double* heading,
+                        double* d, double* q_ref) {
+  double pos[WMRSAB_N_POSITION];
+  int flag;
+  pp_eval(path->n, path->breaks, path->coefs, t, d);
+  pp_values(path->n, path->breaks, path->pos, WMRSAB_N_POSITION, POS_ORDER, t, pos);
+  g->arg[0] = &t; g->arg[1] = path->start; g->arg[2] = heading; g->arg[3] = p; g->arg[4] = d; g->arg[5] = pos;
+  g->res[0] = q_ref;
+  flag = reference_posture(g->arg, g->res, g->iw, g->w, 0);
+  if (!flag) *heading = q_ref[2];
+  return flag;
+}
+
 /* The sampled loop: at t_k = k T_c the discrete controller (controller_step, derive/sampled.py)
  * reads the measured states of x (indices io[0..4]) and the reference robot (io[5..7]), returns y_k
  * and its next state; U_k (y[io[8..9]], or U_{k-1} with delay = 1, 0 before the first) is held over
@@ -285,26 +320,31 @@ int wmrsab_measure(const double* cfg, double* st, long k, double T_c, const doub
  * exported (NULL: the built-in step) an exported controller's wmrsab_step.
  * Returns the rows written after the first, or -1 when out of memory. */
 static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p, int np_ctrl, const double* c,
-                        long ncoef, int levels, long n_pp, const double* breaks, const double* coefs, double T_c,
+                        long ncoef, int levels, long n_pp, const double* breaks, const double* coefs,
+                        const double* pos_coefs, const double* start, double T_c,
                         long n_ctrl, long every, long sub, double rtol, double atol, const double* tol_scale,
                         const int* io, int nxc, const double* xc0, int ny, int delay, const double* sensor,
                         const double* noise, exported_step_t exported, double* out_x, double* out_xc,
                         double* out_y, int* level, double* info) {
-  struct Work m, w;
+  struct Work m, w, g;
+  const struct Path path = {n_pp, breaks, coefs, pos_coefs, start};
   const long long unit = 1LL << levels;
   const long long per_period = unit * sub;
   const double h_min = T_c / (double)sub / (double)unit;
   long long pos = 0;
   long k, rows = -1;
   int i, lv = *level, bad = 0;
-  double t, d[ND], meas[5], qref[3], rate[4], prev[4], held[2] = {0.0, 0.0}, sensor_state[5] = {0.0};
+  double t, d[ND], meas[WMRSAB_N_MEASURED], qref[WMRSAB_N_REFERENCE], rate[4], prev[4], held[2] = {0.0, 0.0};
+  double sensor_state[5] = {0.0}, heading = start[2];
   /* chattering: U through two first-order high-pass filters at CHATTER_HZ, mean square over [T/2, T] */
   const double tau = 1.0 / (2.0 * 3.141592653589793 * CHATTER_HZ), a_hp = tau / (tau + T_c);
   double hp1[2] = {0.0, 0.0}, hp2[2] = {0.0, 0.0}, u_prev[2] = {0.0, 0.0}, hp1_prev[2], ms[2] = {0.0, 0.0};
   long n_ms = 0;
   double *xc, *xcn, *y;
   if (work_open(&m, wk, nx)) return -1;
-  if (work_open(&w, controller_step_work, nxc > ny ? nxc : ny)) { work_close(&m); return -1; }
+  /* xcn and y hold an export's state and outputs too: the heading after xc, q_ref after y */
+  if (work_open(&w, controller_step_work, nxc + ny + WMRSAB_N_REFERENCE + 1)) { work_close(&m); return -1; }
+  if (work_open(&g, reference_posture_work, 0)) { work_close(&w); work_close(&m); return -1; }
   xc = w.x; xcn = w.xn; y = w.er;
   if (lv < 0) lv = 0;
   if (lv > levels) lv = levels;
@@ -323,23 +363,22 @@ static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p
       omega[1] = (m.x[io[3]] + b * m.x[io[4]]) / r_w;
       sensor_measure(sensor, sensor_state, k, T_c, pose, phi, omega, noise ? noise + 5 * k : NULL, meas);
     } else {
-      for (i = 0; i < 5; ++i) meas[i] = m.x[io[i]];
+      for (i = 0; i < WMRSAB_N_MEASURED; ++i) meas[i] = m.x[io[i]];
     }
-    for (i = 0; i < 3; ++i) qref[i] = m.x[io[5 + i]];
-    pp_eval(n_pp, breaks, coefs, t, d);
-    w.arg[0] = &t; w.arg[1] = xc; w.arg[2] = meas; w.arg[3] = qref; w.arg[4] = p; w.arg[5] = d; w.arg[6] = &T_c;
-    w.res[0] = y; w.res[1] = xcn;
-    if (exported) { /* the exported C: it advances its state in place; the measurement is m, q_ref, d */
-      double em[5 + 3 + ND];
-      memcpy(em, meas, sizeof meas);
-      memcpy(em + 5, qref, sizeof qref);
-      memcpy(em + 8, d, sizeof d);
+    if (exported) { /* the exported C: its own reference and parameters; it advances its state in place */
       memcpy(xcn, xc, sizeof(double) * nxc);
-      if (exported(xcn, p, t, em, T_c, y)) { info[3] = t; break; }
-    } else if (controller_step(w.arg, w.res, w.iw, w.w, 0)) {
-      info[3] = t;
-      break;
+      xcn[nxc] = heading;
+      if (exported(xcn, t, meas, T_c, y)) { info[3] = t; break; }
+      heading = xcn[nxc];
+      memcpy(qref, y + ny, sizeof qref);
+    } else {
+      if (reference_at(&g, &path, p, t, &heading, d, qref)) { info[3] = t; break; }
+      w.arg[0] = &t; w.arg[1] = xc; w.arg[2] = meas; w.arg[3] = qref; w.arg[4] = p; w.arg[5] = d; w.arg[6] = &T_c;
+      w.res[0] = y; w.res[1] = xcn;
+      if (controller_step(w.arg, w.res, w.iw, w.w, 0)) { info[3] = t; break; }
     }
+    /* the held loop's reference robot shows what the controller tracked: the generator's q_ref */
+    for (i = 0; i < WMRSAB_N_REFERENCE; ++i) m.x[io[5 + i]] = qref[i];
     for (i = 0; i < ny; ++i) if (!isfinite(y[i]) || fabs(y[i]) > BLOWUP) bad = 1;
     for (i = 0; i < nxc; ++i) if (!isfinite(xcn[i]) || fabs(xcn[i]) > BLOWUP) bad = 1;
     if (bad) { info[3] = t; break; }
@@ -381,6 +420,7 @@ static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p
   info[10] = n_ms ? sqrt(ms[0] / (double)n_ms) : NAN; /* RMS of U1, U2 above CHATTER_HZ, second half */
   info[11] = n_ms ? sqrt(ms[1] / (double)n_ms) : NAN;
   *level = lv;
+  work_close(&g);
   work_close(&w);
   work_close(&m);
   return rows;
@@ -449,14 +489,15 @@ static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double*
   }                                                                                      \
   long wmrsab_run_sampled_##name(int nx, const double* x0, double* p, int np_ctrl, const double* c, \
                                  long ncoef, int levels, long n_pp, const double* breaks,  \
-                                 const double* coefs, double T_c, long n_ctrl, long every, \
+                                 const double* coefs, const double* pos_coefs,             \
+                                 const double* start, double T_c, long n_ctrl, long every, \
                                  long sub, double rtol, double atol, const double* tol_scale, \
                                  const int* io, int nxc, const double* xc0, int ny, int delay, \
                                  const double* sensor, const double* noise, exported_step_t exported, \
                                  double* out_x, double* out_xc, double* out_y, int* level,  \
                                  double* info) {                                           \
     return run_sampled(step_##name, step_##name##_work, nx, x0, p, np_ctrl, c, ncoef, levels, n_pp, \
-                       breaks, coefs, T_c, n_ctrl, every, sub, rtol, atol, tol_scale, io, nxc, xc0, \
+                       breaks, coefs, pos_coefs, start, T_c, n_ctrl, every, sub, rtol, atol, tol_scale, io, nxc, xc0, \
                        ny, delay, sensor, noise, exported, out_x, out_xc, out_y, \
                        level, info);                                                       \
   }                                                                                      \
@@ -487,5 +528,21 @@ int wmrsab_controller_step(double t, const double* xc, const double* m, const do
   flag = controller_step(w.arg, w.res, w.iw, w.w, 0);
   FTZ_OFF();
   work_close(&w);
+  return flag;
+}
+
+/* q_ref(t) of the reference generator, for the loops that step in Python (MuJoCo): see reference_at.
+ * Returns non-zero if out of memory or the evaluation failed. */
+int wmrsab_reference_at(double t, const double* start, double* heading, const double* p, long n_pp,
+                        const double* breaks, const double* coefs, const double* pos_coefs, double* d,
+                        double* q_ref) {
+  struct Work g;
+  const struct Path path = {n_pp, breaks, coefs, pos_coefs, start};
+  int flag;
+  if (work_open(&g, reference_posture_work, 0)) return 2;
+  FTZ_ON();
+  flag = reference_at(&g, &path, p, t, heading, d, q_ref);
+  FTZ_OFF();
+  work_close(&g);
   return flag;
 }

@@ -1,7 +1,7 @@
-"""What the compiled driver is handed besides the parameters: a path's data d(t) as a piecewise
-polynomial (`ReferenceData`), and the limit beyond which a state counts as diverged. The lowest
-layer of the runtime: it imports nothing of wmrsab, so the engines, the reference and the results
-can all use it without a circle."""
+"""What the compiled driver is handed besides the parameters: a path's data d(t) and its position
+as piecewise polynomials (`ReferenceData`), and the limit beyond which a state counts as diverged.
+The lowest layer of the runtime: it imports only generated.py (for model.json's sizes), so the
+engines, the reference and the results can all use it without a circle."""
 
 from __future__ import annotations
 
@@ -9,10 +9,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wmrsab._runtime.generated import model_json
+
 BLOWUP = 1e9  # a state beyond this magnitude counts as diverged (as in the compiled driver)
 PATH_SHAPES = ("lemniscate", "waypoints", "file")  # shapes the loop follows as a path (path_mode = 1)
 DATA_SHAPES = ("waypoints", "file")  # shapes handed to the driver as data d(t)
-ND, PP_ORDER = 6, 5  # as in driver.c: d = [x', y', x'', y'', x''', y'''], degree-4 pieces
+ND = len(model_json()["reference_data"])  # d: a path's derivatives (driver.c: wmrsab_layout.h)
+N_POSITION = len(model_json()["controller"]["generator"]["position_data"])  # [x, y] less the start
+PP_ORDER = 5  # coefficients of d's pieces (degree 4: a quintic spline's derivative); driver.c gets it as a flag
+POS_ORDER = PP_ORDER + 1  # and of the position's
 
 
 @dataclass(frozen=True)
@@ -24,6 +29,7 @@ class ReferenceData:
     q0: tuple[float, float, float]
     breaks: np.ndarray = field(default_factory=lambda: np.zeros(1))
     coefs: np.ndarray = field(default_factory=lambda: np.zeros((0, ND, PP_ORDER)))
+    pos_coefs: np.ndarray = field(default_factory=lambda: np.zeros((0, N_POSITION, POS_ORDER)))  # less q0
     max_deviation: float | None = None  # waypoints: the path's largest distance from the polygon, m
     polygon: np.ndarray | None = None  # waypoints: the points as given; file: the CSV's (x, y) samples
     closed: bool = False
@@ -33,14 +39,21 @@ class ReferenceData:
         return len(self.coefs)
 
     def d(self, ts: np.ndarray) -> np.ndarray:
-        """d(t) at the given times, shape (len(ts), 6); zeros for closed-form shapes."""
+        """d(t) at the given times, shape (len(ts), ND); zeros for closed-form shapes."""
+        return self._values(self.coefs, ts)
+
+    def position(self, ts: np.ndarray) -> np.ndarray:
+        """A spline's [x, y](t) less the start q0, shape (len(ts), 2); zeros for closed-form shapes."""
+        return self._values(self.pos_coefs, ts)
+
+    def _values(self, coefs: np.ndarray, ts: np.ndarray) -> np.ndarray:
         ts = np.atleast_1d(np.asarray(ts, float))
         if self.n_pieces == 0:
-            return np.zeros((len(ts), ND))
+            return np.zeros((len(ts), coefs.shape[1]))
         idx = np.clip(np.searchsorted(self.breaks, ts, side="right") - 1, 0, self.n_pieces - 1)
         u = ts - self.breaks[idx]
-        c = self.coefs[idx]  # (n, ND, PP_ORDER)
+        c = coefs[idx]  # (n, components, order), highest power first
         out = c[:, :, 0].copy()
-        for k in range(1, PP_ORDER):
+        for k in range(1, c.shape[2]):
             out = out * u[:, None] + c[:, :, k]
         return out

@@ -90,7 +90,7 @@ def _bind(lib: ctypes.CDLL, loop: str):
     run = getattr(lib, f"wmrsab_run_sampled_{loop}")
     run.restype = ctypes.c_long
     run.argtypes = [
-        ctypes.c_int, _D, _D, ctypes.c_int, _D, ctypes.c_long, ctypes.c_int, ctypes.c_long, _D, _D,
+        ctypes.c_int, _D, _D, ctypes.c_int, _D, ctypes.c_long, ctypes.c_int, ctypes.c_long, _D, _D, _D, _D,
         ctypes.c_double, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_double, ctypes.c_double, _D,
         ctypes.POINTER(ctypes.c_int), ctypes.c_int, _D, ctypes.c_int, ctypes.c_int, _D, _D, ctypes.c_void_p,
         _D, _D, _D, ctypes.POINTER(ctypes.c_int), _D,
@@ -109,8 +109,8 @@ def run_sampled(
     """n_ctrl updates of period T_c from (x0, xc0); rows every `every` updates. a.h_max: the
     largest step between updates (T_c / a whole number). sensor: [counts, odometry, r_w, b] of the
     driver's sensor model (None: the exact states); noise: (n_ctrl + 1, 5) additions to x, y, theta
-    and the wheel speeds; exported: the address of an export's wmrsab_step (double precision) to
-    call instead of the built-in step (software in the loop)."""
+    and the wheel speeds; exported: the address of an export's wmrsab_sil_step (double precision)
+    to call instead of the built-in generator and step (software in the loop)."""
     if len(x0) != len(lay.state) or len(p) != len(lay.params) or len(xc0) != len(lay.controller_state):
         raise WmrsabError(f"loop {lay.loop}: sizes given differ from model.json's")
     run, stiff = _bind(eng.lib, lay.loop)
@@ -129,12 +129,14 @@ def run_sampled(
     ys = np.full((rows, len(lay.outputs)), np.nan)
     io = lay.driver_indices()
     br, cf = _pp(ref)
+    pos = np.ascontiguousarray(ref.pos_coefs if ref.n_pieces else np.zeros(1), float)
+    start = np.ascontiguousarray(ref.q0, float)
     level = ctypes.c_int(stats.start_level(a.levels))
     info = np.array([0.0, 0.0, np.inf, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.nan, np.nan])
     sub = round(T_c / a.h_max)
     done = run(
         len(x0), _ptr(x0), _ptr(p), len(p) - 2, _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf),
-        T_c, n_ctrl, every, sub, a.rtol, a.atol, _ptr(a.scale_for(len(x0))),
+        _ptr(pos), _ptr(start), T_c, n_ctrl, every, sub, a.rtol, a.atol, _ptr(a.scale_for(len(x0))),
         io.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), len(xc0), _ptr(xc0), len(lay.outputs), delay,
         None if sensor is None else _ptr(sensor), None if noise is None else _ptr(noise), exported, _ptr(xs), _ptr(xcs), _ptr(ys), ctypes.byref(level),
         _ptr(info),

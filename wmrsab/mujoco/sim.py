@@ -196,10 +196,20 @@ def _controller(sc: Scenario, ref: Any, exported: Path | None = None) -> tuple[A
     if exported is not None:
         from wmrsab.exported import ExportedController
 
-        control: Any = ExportedController(exported, parameter_vector(sc, model))
+        control: Any = ExportedController(exported, parameter_vector(sc, model), ref)
     else:
-        control = DiscreteController(parameter_vector(sc, model))
+        control = DiscreteController(parameter_vector(sc, model), ref)
     return control, control.initial_state(dict(zip(model.state, initial_state(sc, model, ref))))
+
+
+def _reference_path(sc: Scenario, ref: Any, points: int = 400) -> np.ndarray:
+    """[x, y] of the reference generator at `points` times over [0, T] (a separate generator)."""
+    from wmrsab._runtime.controller import ReferenceGenerator
+    from wmrsab._runtime.generated import load_model
+    from wmrsab.parameters import parameter_vector
+
+    gen = ReferenceGenerator(parameter_vector(sc, load_model()), ref)
+    return gen.along(np.linspace(0.0, sc.simulation.T, points))[:, :2]
 
 
 def _sensor(sc: Scenario, n_ctrl: int, T_c: float):
@@ -237,7 +247,7 @@ def run(
     refuse_unmodelled(sc)
     control_period = sc.controller.period or control_period
     mujoco = _mujoco()
-    from wmrsab.reference import build, trajectory
+    from wmrsab.reference import build
 
     sim = sc.simulation
     sub, n_ctrl, every = _steps(sim, control_period)
@@ -248,9 +258,8 @@ def run(
     ep_at, e_at = [out_at[f"e_p{i}"] for i in (1, 2, 3)], [out_at["e1"], out_at["e2"]]
     edot_at, arc = [out_at["edot1"], out_at["edot2"]], control.state_names.index("h1_odo")
     plant = _Plant(mujoco, sc, sub)
-    ref_q, _ = trajectory(sc, ref, control_period, n_ctrl)  # the scenario's reference, any shape
-    path_data = ref.d(control_period * np.arange(n_ctrl + 1))
-    camera = _fixed_camera(np.vstack([ref_q[:, :2], np.array(sc.initial.q[:2])[None, :]]))
+    seen = _reference_path(sc, ref)  # for the camera: where the reference goes
+    camera = _fixed_camera(np.vstack([seen, np.array(sc.initial.q[:2])[None, :]]))
     renderer = None
     frames: list[Path] = []
     rows: list[list[float]] = []
@@ -263,9 +272,8 @@ def run(
     for k in range(n_ctrl + 1):
         t = k * control_period
         x, y, theta, v, w = plant.measure()
-        q_ref = ref_q[k]
         m = np.array([x, y, theta, v, w]) if sensor is None else sensor(k, np.array([x, y, theta]), *plant.encoders())
-        out, xc_next = control.step(t, xc, m, q_ref, path_data[k], control_period)
+        out, xc_next, q_ref = control.update(t, xc, m, control_period)  # the controller's own q_ref(t_k)
         ep, e, edot = out[ep_at], out[e_at], out[edot_at]
         U, U_raw = out[U_at], out[raw_at]
         if open_loop is not None:
