@@ -202,3 +202,41 @@ def test_an_export_for_another_trajectory_is_refused_in_the_loop(exported):
     moved = wmrsab.paper_scenario(controller={"period": 0.001}, reference={"q0": [2.0, 0.5, 1.5707963267948966]})
     with pytest.raises(wmrsab.ScenarioError, match="another trajectory than this scenario"):
         wmrsab.simulate(moved, controller=exported)
+
+
+def test_the_exported_controller_is_re_entrant(exported):
+    """Two robots, two states: stepping them interleaved through one loaded library gives what each
+    gives alone (no hidden static state in the export)."""
+    import numpy as np
+
+    import wmrsab
+    from wmrsab.exported import ExportedController
+    from wmrsab.parameters import parameter_vector
+    from wmrsab.reference import build
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.001})
+    rows = np.loadtxt(exported / "replay.csv", delimiter=",", skiprows=2)[:300]
+    p, ref = parameter_vector(sc), build(sc)
+    robots = [ExportedController(exported, p, ref), ExportedController(exported, p, ref)]
+    shifted = rows.copy()
+    shifted[:, 1:4] += [0.2, -0.1, 0.05]  # the second robot elsewhere
+
+    def start(ctl, m):
+        return ctl.initial_state({"x": m[1], "y": m[2], "theta": m[3]})
+
+    def alone(ctl, data):
+        xc, out = start(ctl, data[0]), []
+        for row in data:
+            y, xc, q = ctl.update(row[0], xc, row[1:6], 0.001)
+            out.append(np.r_[y, q])
+        return np.array(out)
+
+    a, b = alone(robots[0], rows), alone(robots[1], shifted)
+    assert not np.array_equal(a, b)
+    xa, xb, both_a, both_b = start(robots[0], rows[0]), start(robots[1], shifted[0]), [], []
+    for ra, rb in zip(rows, shifted):
+        ya, xa, qa = robots[0].update(ra[0], xa, ra[1:6], 0.001)
+        yb, xb, qb = robots[1].update(rb[0], xb, rb[1:6], 0.001)
+        both_a.append(np.r_[ya, qa])
+        both_b.append(np.r_[yb, qb])
+    assert np.array_equal(np.array(both_a), a) and np.array_equal(np.array(both_b), b)

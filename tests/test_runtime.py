@@ -1,6 +1,7 @@
 """Compile cache, compiler fallback, and the wheel carrying generated/."""
 
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -55,6 +56,51 @@ def test_wheel_ships_generated_code(tmp_path):
     for f in ("manifest.json", "model.json", "wmrsab_model.c", "wmrsab_model.h", "casadi/step_derived.casadi"):
         assert f"wmrsab/_generated/{f}" in names
     assert "wmrsab/_runtime/driver.c" in names and "wmrsab/_generated/wmrsab_variants.h" in names
+    assert "wmrsab/_generated/wmrsab_layout.h" in names
     # every source module ships (a .gitignore pattern once dropped wmrsab/report/__init__.py)
     sources = {f"wmrsab/{p.relative_to(ROOT / 'wmrsab')}" for p in (ROOT / "wmrsab").rglob("*.py")}
     assert sources <= names, sorted(sources - names)
+
+
+def test_the_driver_sizes_are_model_json_s():
+    """driver.c reads its sizes from generated/wmrsab_layout.h (written by derive/ beside model.json),
+    the Python side from model.json: both say the same."""
+    import re
+
+    from wmrsab._runtime import inputs
+    from wmrsab._runtime.generated import generated_dir, model_json
+
+    text = (generated_dir() / "wmrsab_layout.h").read_text()
+    macros = {k: int(v) for k, v in re.findall(r"#define (WMRSAB_\w+) (\d+)", text)}
+    spec = model_json()["controller"]
+    assert macros == {
+        "WMRSAB_ND": len(model_json()["reference_data"]),
+        "WMRSAB_N_POSITION": len(spec["generator"]["position_data"]),
+        "WMRSAB_N_MEASURED": len(spec["measured"]),
+        "WMRSAB_N_REFERENCE": len(spec["reference"]),
+    }
+    assert inputs.ND == macros["WMRSAB_ND"] and inputs.N_POSITION == macros["WMRSAB_N_POSITION"]
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+def test_a_measurement_size_the_driver_does_not_model_stops_its_compilation(tmp_path):
+    """A derive/ change that measures a sixth quantity reaches driver.c through wmrsab_layout.h; the
+    sensor model writes five, so the driver does not compile, and the line names why."""
+    import subprocess
+
+    from wmrsab._runtime.compile import DRIVER, FAST_TANH, FLAGS
+    from wmrsab._runtime.generated import generated_dir
+
+    for name in ("wmrsab_model.h", "wmrsab_variants.h"):
+        shutil.copy(generated_dir() / name, tmp_path / name)
+    layout = (generated_dir() / "wmrsab_layout.h").read_text()
+    defines = [f for f in FLAGS if f.startswith("-D")]
+    cmd = ["gcc", "-fsyntax-only", *defines, "-include", str(FAST_TANH), f"-I{tmp_path}", str(DRIVER)]
+    (tmp_path / "wmrsab_layout.h").write_text(layout)
+    assert subprocess.run(cmd, capture_output=True, text=True).returncode == 0
+    (tmp_path / "wmrsab_layout.h").write_text(layout.replace("#define WMRSAB_N_MEASURED 5", "#define WMRSAB_N_MEASURED 6"))
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode != 0 and "wmrsab_measures_five" in proc.stderr
+    no_order = [c for c in cmd if not c.startswith("-DWMRSAB_PP_ORDER")]
+    proc = subprocess.run(no_order, capture_output=True, text=True)
+    assert proc.returncode != 0 and "WMRSAB_PP_ORDER" in proc.stderr

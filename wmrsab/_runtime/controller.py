@@ -170,7 +170,8 @@ class Sensor:
         self._c.restype = ctypes.c_int
         self.cfg = np.ascontiguousarray(settings, float)
         self.noise = None if noise is None else np.ascontiguousarray(noise, float)
-        self.memory, self.m, self.T_c = np.zeros(5), np.zeros(5), T_c
+        # the sensor's memory (driver.c sensor_measure: both wheels' last counts, the odometry pose)
+        self.memory, self.m, self.T_c = np.zeros(5), np.zeros(len(model_json()["controller"]["measured"])), T_c
 
     def __call__(self, k: int, pose: np.ndarray, phi: np.ndarray, omega: np.ndarray) -> np.ndarray:
         args = [np.ascontiguousarray(a, float) for a in (pose, phi, omega)]
