@@ -102,12 +102,13 @@ def constant_speed_posture(sinc_of=sinc) -> sp.Matrix:
 
 def path_posture() -> sp.Matrix:
     """A path p(t) = START + figure-eight + P_DATA, heading atan2(y', x') unwrapped next to the
-    generator's last heading (the step's own turn, |w_ref| T_c, is far below pi)."""
+    generator's last heading: the last heading plus the angle of p' turned back by it, which lies in
+    (-pi, pi] (one atan2, no wrap; the step's own turn, |w_ref| T_c, is far below pi)."""
     D = lemniscate_derivatives() + D_DATA
-    turn = sp.atan2(D[1], D[0]) - HEADING_BEFORE
+    c, s = sp.cos(HEADING_BEFORE), sp.sin(HEADING_BEFORE)
+    turn = sp.atan2(D[1] * c - D[0] * s, D[0] * c + D[1] * s)
     p = lemniscate()
-    return sp.Matrix([START[0] + p[0] + P_DATA[0], START[1] + p[1] + P_DATA[1],
-                      HEADING_BEFORE + sp.atan2(sp.sin(turn), sp.cos(turn))])  # fmt: skip
+    return sp.Matrix([START[0] + p[0] + P_DATA[0], START[1] + p[1] + P_DATA[1], HEADING_BEFORE + turn])
 
 
 def posture() -> sp.Matrix:
