@@ -79,7 +79,7 @@ def test_the_driver_sizes_are_model_json_s():
         "WMRSAB_N_MEASURED": len(spec["measured"]),
         "WMRSAB_N_REFERENCE": len(spec["reference"]),
     }
-    assert inputs.ND == macros["WMRSAB_ND"] and inputs.N_POSITION == macros["WMRSAB_N_POSITION"]
+    assert macros["WMRSAB_ND"] == inputs.ND and macros["WMRSAB_N_POSITION"] == inputs.N_POSITION
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
@@ -98,7 +98,9 @@ def test_a_measurement_size_the_driver_does_not_model_stops_its_compilation(tmp_
     cmd = ["gcc", "-fsyntax-only", *defines, "-include", str(FAST_TANH), f"-I{tmp_path}", str(DRIVER)]
     (tmp_path / "wmrsab_layout.h").write_text(layout)
     assert subprocess.run(cmd, capture_output=True, text=True).returncode == 0
-    (tmp_path / "wmrsab_layout.h").write_text(layout.replace("#define WMRSAB_N_MEASURED 5", "#define WMRSAB_N_MEASURED 6"))
+    (tmp_path / "wmrsab_layout.h").write_text(
+        layout.replace("#define WMRSAB_N_MEASURED 5", "#define WMRSAB_N_MEASURED 6")
+    )
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode != 0 and "wmrsab_measures_five" in proc.stderr
     no_order = [c for c in cmd if not c.startswith("-DWMRSAB_PP_ORDER")]
