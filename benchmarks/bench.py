@@ -411,7 +411,7 @@ def main(argv: list[str] | None = None) -> int:
     ):
         print(f"{name:<28}{t:>12.4f}{t / t_c:>20.1f}")
     print("index agreement, SciPy vs compiled (relative):")
-    for k in idx_c:
+    for k in idx_sp:  # (77)-(80); the compiled run's further indices (e2_wrapped) have no SciPy counterpart
         print(
             f"  {k}: compiled {idx_c[k]:.6g}  scipy {idx_sp[k]:.6g}  rel diff {abs(idx_c[k] - idx_sp[k]) / abs(idx_sp[k]):.1e}"
         )

@@ -184,6 +184,7 @@ def test_a_path_exports_its_reference_generator_and_replays_bit_for_bit(tmp_path
     reference = (out / "reference.h").read_text()
     info = json.loads((out / "wmrsab-export.json").read_text())
     assert ("WMRSAB_PATH_POS" in reference) == (example == "waypoints") == (info["path_pieces"] > 0)
+    assert ("bytes of read-only tables" in (out / "README.md").read_text()) == (example == "waypoints")
     assert "wmrsab_measurement" in (out / "wmrsab_controller.h").read_text()
     assert (
         "x_ref"

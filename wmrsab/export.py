@@ -327,8 +327,15 @@ m4: $(SRC)
 """
 
 
-def _readme(sc: Any, spec: dict, precision: str, period: float) -> str:
+def _readme(sc: Any, spec: dict, precision: str, period: float, ref: Any) -> str:
     gen = spec["generator"]
+    size = 4 if precision == "single" else 8
+    tables = (
+        f"the trajectory's {ref.n_pieces:,} spline pieces take {size * (ref.breaks.size + ref.coefs.size + ref.pos_coefs.size):,} "
+        "bytes of read-only tables"
+        if ref.n_pieces
+        else "the trajectory is a closed form: no tables"
+    )
     return f"""# The wmrsab controller, exported
 
 The discrete controller derived in `derive/sampled.py` (the Kanayama law (22), the SAB law (63)
@@ -342,7 +349,7 @@ figure-eight, from the spline's pieces for waypoints and files), exported by `wm
   (only `<math.h>`);
 - `params.h`: the scenario's parameters and gains (`WMRSAB_PARAMS`);
 - `reference.h`: its trajectory (`WMRSAB_REFERENCE`: the start and, for a path given as data, the
-  spline's pieces as read-only tables);
+  spline's pieces as read-only tables; here {tables});
 - `replay.csv`: {REPLAY_T:g} s of a simulated run at T_c = {period:g} s, every update: t, the
   measurement, and the simulated q_ref, U1, U2, U1_raw, U2_raw (exact states and no delay: the
   scenario's sensors and latency are the robot's, the step is the same);
@@ -434,7 +441,7 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     got = "\n".join(f"    got[{i}] = (double){c};" for i, c in enumerate(checked))
     (out / "harness.c").write_text(HARNESS.replace("@FIELDS@", fields).replace("@CHECKED@", got))
     (out / "Makefile").write_text(MAKEFILE)
-    (out / "README.md").write_text(_readme(sc, spec, precision, period))
+    (out / "README.md").write_text(_readme(sc, spec, precision, period, ref))
     run = simulate_sampled(replay_sc, "compiled", _reference(replay_sc))
     _write_replay(out / "replay.csv", run, spec, period)
     info = {
