@@ -241,3 +241,18 @@ def test_the_exported_controller_is_re_entrant(exported):
         both_a.append(np.r_[ya, qa])
         both_b.append(np.r_[yb, qb])
     assert np.array_equal(np.array(both_a), a) and np.array_equal(np.array(both_b), b)
+
+
+def test_an_interface_whose_sizes_differ_from_the_core_does_not_compile(exported, tmp_path):
+    """wmrsab_controller.c checks at compile time that model.json's sizes (its structs) are the
+    generated core's: a core with another state size stops the build, naming the check."""
+    from wmrsab._runtime.generated import model_json
+
+    folder = tmp_path / "edited"
+    shutil.copytree(exported, folder)
+    core = folder / "wmrsab_core.h"
+    text, n = core.read_text(), len(model_json()["controller"]["state"])
+    assert f"#define WMRSAB_CORE_CONTROLLER_STEP_XC {n}\n" in text
+    core.write_text(text.replace(f"_CONTROLLER_STEP_XC {n}\n", f"_CONTROLLER_STEP_XC {n + 1}\n"))
+    proc = _make(folder, "-B", "harness")
+    assert proc.returncode != 0 and "wmrsab_controller_step_xc_size" in proc.stderr

@@ -98,12 +98,17 @@ def _source(spec: dict, sizes: dict[str, int], params: tuple[str, ...], work: in
     )  # run_inputs.initial_state: h_d(0) = h(0) = [0, theta(0)], every other state 0
     init += f"  state->{gen['carried']} = reference->{gen['start'][2]};\n"
     meas = tuple(spec["measured"])
+    checks = "".join(
+        f"typedef char wmrsab_{fn}_{arg}_size[({_core_size(fn, arg)} == {ours}) ? 1 : -1];\n"
+        for fn, arg, ours in CORE_CHECKS
+    )
     return f"""/* wmrsab_controller.c: the interface around CasADi's generated core (wmrsab_core.c). */
 #include "wmrsab_controller.h"
 #include "wmrsab_core.h"
 
-/* the structs are copied field by field: no assumption about their layout */
-typedef char wmrsab_sizes_match[(WMRSAB_CORE_SZ_W <= {work}) ? 1 : -1];
+/* the structs are copied field by field: no assumption about their layout; the sizes agree */
+typedef char wmrsab_work_fits[(WMRSAB_CORE_SZ_W <= {work}) ? 1 : -1];
+{checks}
 
 /* ncomp values at t of pieces coefs[n][ncomp][order] after breaks[n + 1] (the driver's rule) */
 static void wmrsab_pieces(long n, const wmrsab_real* breaks, const wmrsab_real* coefs, int ncomp, int order,
@@ -386,9 +391,29 @@ def _core(out: Path, functions: list[Any], precision: str) -> int:
     gen.generate(str(out) + "/")
     work = max(f.sz_w() for f in functions)
     (out / "wmrsab_core.c").write_text(_used_parameters((out / "wmrsab_core.c").read_text()))
-    head = (out / "wmrsab_core.h").read_text()
-    (out / "wmrsab_core.h").write_text(head + f"\n#define WMRSAB_CORE_SZ_W {work}\n")
+    head = (out / "wmrsab_core.h").read_text() + f"\n#define WMRSAB_CORE_SZ_W {work}\n"
+    # the sizes of the core's own arguments, which wmrsab_controller.c checks against model.json's
+    for f in functions:
+        for i in range(f.n_in()):
+            head += f"#define {_core_size(f.name(), f.name_in(i))} {f.size1_in(i)}\n"
+        for i in range(f.n_out()):
+            head += f"#define {_core_size(f.name(), f.name_out(i))} {f.size1_out(i)}\n"
+    (out / "wmrsab_core.h").write_text(head)
     return work
+
+
+def _core_size(function: str, argument: str) -> str:
+    return f"WMRSAB_CORE_{function.upper()}_{argument.upper()}"
+
+
+# the interface's sizes (model.json) against the core's (CasADi's functions): a compile error if they differ
+CORE_CHECKS = (
+    ("controller_step", "xc", "WMRSAB_N_STATE"), ("controller_step", "m", "WMRSAB_N_MEASURED"),
+    ("controller_step", "q_ref", "WMRSAB_N_REFERENCE"), ("controller_step", "p", "WMRSAB_N_PARAMS"),
+    ("controller_step", "d", "WMRSAB_N_PATH"), ("controller_step", "y", "WMRSAB_N_OUTPUTS"),
+    ("reference_posture", "q_ref", "WMRSAB_N_REFERENCE"), ("reference_posture", "p", "WMRSAB_N_PARAMS"),
+    ("reference_posture", "d", "WMRSAB_N_PATH"), ("reference_posture", "p_pos", "WMRSAB_N_POSITION"),
+)  # fmt: skip
 
 
 def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
