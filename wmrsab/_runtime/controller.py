@@ -54,6 +54,9 @@ class ReferenceGenerator:
             self._c = _library().wmrsab_reference_at
             self._c.argtypes = [ctypes.c_double, _D, _D, _D, ctypes.c_long, _D, _D, _D, _D, _D]
             self._c.restype = ctypes.c_int
+            # every array lives as long as this object: their pointers are taken once (a call per period)
+            self._args = (_ptr(self.start), _ptr(self.heading), _ptr(self.p), ref.n_pieces, _ptr(self._br),
+                          _ptr(self._cf), _ptr(self._pos), _ptr(self.d), _ptr(self.q))  # fmt: skip
         except CompilerUnavailable:
             import casadi as ca
 
@@ -70,8 +73,7 @@ class ReferenceGenerator:
             self.q[:] = np.asarray(q, float).ravel()
             self.heading[0] = self.q[2]
             return self.q, self.d
-        if self._c(t, _ptr(self.start), _ptr(self.heading), _ptr(self.p), self.ref.n_pieces, _ptr(self._br),
-                   _ptr(self._cf), _ptr(self._pos), _ptr(self.d), _ptr(self.q)):  # fmt: skip
+        if self._c(t, *self._args):
             raise WmrsabError("the generated reference generator failed to evaluate")
         return self.q, self.d
 
@@ -116,10 +118,12 @@ class DiscreteController:
         self._vm = None
         try:
             self._c = _library().wmrsab_controller_step
-            self._c.argtypes = [ctypes.c_double, _D, _D, _D, _D, _D, ctypes.c_double, _D, _D]
+            # arrays go as addresses (c_void_p): once per period, data_as would cost more than the step
+            addr = ctypes.c_void_p
+            self._c.argtypes = [ctypes.c_double, addr, addr, addr, addr, addr, ctypes.c_double, addr, addr]
             self._c.restype = ctypes.c_int
-            self._out = (_ptr(self.y), _ptr(self.xc_next))
-            self._p = _ptr(self.p)
+            self._out = (self.y.ctypes.data, self.xc_next.ctypes.data)
+            self._p = self.p.ctypes.data
         except CompilerUnavailable:
             import casadi as ca
 
@@ -153,8 +157,8 @@ class DiscreteController:
             y, nxt = self._vm(t, xc, m, q_ref, self.p, d, T_c)
             self.y[:], self.xc_next[:] = np.asarray(y, float).ravel(), np.asarray(nxt, float).ravel()
             return self.y, self.xc_next
-        args = [np.ascontiguousarray(a, float) for a in (xc, m, q_ref, d)]
-        if self._c(t, *(_ptr(a) for a in args[:3]), self._p, _ptr(args[3]), T_c, *self._out):
+        xc, m, q_ref, d = (np.ascontiguousarray(a, float) for a in (xc, m, q_ref, d))  # alive over the call
+        if self._c(t, xc.ctypes.data, m.ctypes.data, q_ref.ctypes.data, self._p, d.ctypes.data, T_c, *self._out):
             raise WmrsabError("the generated controller step failed to evaluate")
         return self.y, self.xc_next
 
