@@ -294,3 +294,14 @@ def test_the_reference_generator_without_a_compiler_is_the_compiled_one(monkeypa
     monkeypatch.setattr(C, "_library", no_compiler)
     vm = C.ReferenceGenerator(parameter_vector(sc), ref).along(ts)
     np.testing.assert_allclose(vm, compiled, rtol=0, atol=1e-12)
+
+
+def test_reference_data_refuses_pieces_without_their_position():
+    """The driver reads the position pieces by the derivative pieces' count: a table short of them
+    is refused before it reaches C."""
+    from wmrsab.reference import ND, PP_ORDER, ReferenceData
+
+    with pytest.raises(ValueError, match="position pieces"):
+        ReferenceData("file", (0.0, 0.0, 0.0), np.arange(3.0), np.zeros((2, ND, PP_ORDER)))
+    with pytest.raises(ValueError, match="breaks"):
+        ReferenceData("file", (0.0, 0.0, 0.0), np.arange(2.0), np.zeros((2, ND, PP_ORDER)))

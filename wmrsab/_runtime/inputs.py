@@ -34,6 +34,17 @@ class ReferenceData:
     polygon: np.ndarray | None = None  # waypoints: the points as given; file: the CSV's (x, y) samples
     closed: bool = False
 
+    def __post_init__(self) -> None:
+        # the compiled driver reads these tables by their declared sizes: a mismatch would read past them
+        n = len(self.coefs)
+        if self.coefs.shape[1:] != (ND, PP_ORDER) or (n and len(self.breaks) != n + 1):
+            raise ValueError(f"ReferenceData: {n} pieces need breaks ({n + 1}) and coefs ({n}, {ND}, {PP_ORDER})")
+        if n and self.pos_coefs.shape != (n, N_POSITION, POS_ORDER):
+            raise ValueError(
+                f"ReferenceData: {n} pieces need position pieces ({n}, {N_POSITION}, {POS_ORDER}), "
+                f"got {self.pos_coefs.shape}"
+            )
+
     @property
     def n_pieces(self) -> int:
         return len(self.coefs)
