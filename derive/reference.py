@@ -115,9 +115,3 @@ def posture() -> sp.Matrix:
     """q_ref(t): the constant speeds' closed form unless path_on, else the path's."""
     const, path = constant_speed_posture(), path_posture()
     return sp.Matrix([sp.Piecewise((pv, path_on > sp.Rational(1, 2)), (cv, True)) for pv, cv in zip(path, const)])
-
-
-def generator_free_symbols() -> set[sp.Symbol]:
-    """The parameters the generator reads (beyond t, its start, its last heading and the path data)."""
-    inputs = {sym.t, HEADING_BEFORE, *START, *D_DATA, *P_DATA}
-    return posture().free_symbols - inputs
