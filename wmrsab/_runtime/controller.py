@@ -13,7 +13,7 @@ import ctypes
 
 import numpy as np
 
-from wmrsab._runtime.engine import _pp, _ptr
+from wmrsab._runtime.engine import _pp, _pp_position, _ptr
 from wmrsab._runtime.generated import load_model, model_json
 from wmrsab._runtime.inputs import ReferenceData
 from wmrsab.errors import CompilerUnavailable, StaleGeneratedCode, WmrsabError
@@ -48,7 +48,7 @@ class ReferenceGenerator:
         self.heading = np.array([ref.q0[2]])
         self.q, self.d = np.zeros(3), np.zeros(len(model_json()["reference_data"]))
         self._br, self._cf = _pp(ref)
-        self._pos = np.ascontiguousarray(ref.pos_coefs if ref.n_pieces else np.zeros(1), float)
+        self._pos = _pp_position(ref)
         self._vm = None
         try:
             self._c = _library().wmrsab_reference_at

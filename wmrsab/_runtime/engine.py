@@ -70,6 +70,12 @@ def _pp(ref: ReferenceData) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(ref.breaks, float), np.ascontiguousarray(ref.coefs, float)
 
 
+def _pp_position(ref: ReferenceData) -> np.ndarray:
+    """The path's position pieces as a contiguous array for the driver's reference generator (a
+    dummy when empty), beside _pp's breaks."""
+    return np.ascontiguousarray(ref.pos_coefs, float) if ref.n_pieces else np.zeros(1)
+
+
 class _Engine:
     def __init__(self, model: Model) -> None:
         self.model = model

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wmrsab._runtime.engine import Adaptive, CompiledEngine, StepStats, _pp, _ptr
+from wmrsab._runtime.engine import Adaptive, CompiledEngine, StepStats, _pp, _pp_position, _ptr
 from wmrsab._runtime.etd import ladder
 from wmrsab._runtime.generated import model_json
 from wmrsab._runtime.inputs import ReferenceData
@@ -129,7 +129,7 @@ def run_sampled(
     ys = np.full((rows, len(lay.outputs)), np.nan)
     io = lay.driver_indices()
     br, cf = _pp(ref)
-    pos = np.ascontiguousarray(ref.pos_coefs if ref.n_pieces else np.zeros(1), float)
+    pos = _pp_position(ref)
     start = np.ascontiguousarray(ref.q0, float)
     level = ctypes.c_int(stats.start_level(a.levels))
     info = np.array([0.0, 0.0, np.inf, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.nan, np.nan])
