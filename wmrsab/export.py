@@ -456,7 +456,9 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     work = _core(out, funcs, precision)
     sz_arg, sz_res = max(f.sz_arg() for f in funcs), max(f.sz_res() for f in funcs)
-    ref = _reference(sc)
+    from wmrsab.reference import build
+
+    ref = build(sc)
     (out / "wmrsab_controller.h").write_text(_header(spec, sizes, params, PRECISIONS[precision]))
     (out / "wmrsab_controller.c").write_text(_source(spec, sizes, params, work, sz_arg, sz_res))
     (out / "params.h").write_text(_params_h(sc, params, parameter_vector(sc, model)))
@@ -467,7 +469,7 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     (out / "harness.c").write_text(HARNESS.replace("@FIELDS@", fields).replace("@CHECKED@", got))
     (out / "Makefile").write_text(MAKEFILE)
     (out / "README.md").write_text(_readme(sc, spec, precision, period, ref))
-    run = simulate_sampled(replay_sc, "compiled", _reference(replay_sc))
+    run = simulate_sampled(replay_sc, "compiled", ref)  # the exported tables, which cover the replay's 2 s
     _write_replay(out / "replay.csv", run, spec, period)
     info = {
         "precision": precision, "period": period, "variant": sc.simulation.variant, "shape": sc.reference.shape,
@@ -569,12 +571,6 @@ def _used_parameters(c_source: str) -> str:
     return re.sub(
         r"^((?:static |CASADI_SYMBOL_EXPORT )?[\w ]+\**\s*\w+)\(([^()]*)\) \{$", touch, c_source, flags=re.MULTILINE
     )
-
-
-def _reference(sc: Any):
-    from wmrsab.reference import build
-
-    return build(sc)
 
 
 def _write_replay(path: Path, r: Any, spec: dict, period: float) -> None:
