@@ -97,9 +97,12 @@ def figure(s: dict[str, Any], path: Path, U_max: float) -> Path:
         ax.set_xlabel("control period T_c (ms)")
         ax.set_ylabel(labels[name])
         ax.grid(alpha=0.3)
-    handles, names = axes.flat[0].get_legend_handles_labels()
+    by_name: dict[str, Any] = {}  # every panel's labelled lines once (U_max is drawn on one panel only)
+    for ax in axes.flat:
+        for handle, name in zip(*ax.get_legend_handles_labels()):
+            by_name.setdefault(name, handle)
     axes.flat[-1].axis("off")
-    axes.flat[-1].legend(handles, names, loc="center", fontsize=9, title="main start")
+    axes.flat[-1].legend(list(by_name.values()), list(by_name), loc="center", fontsize=9, title="main start")
     fig.suptitle(
         "The discrete controller against its period: main start (indices, |U|, chattering); six starts of (76)"
     )
