@@ -1,6 +1,7 @@
 import contextlib
 import io
 import os
+import signal
 import subprocess
 import sys
 import warnings
@@ -59,3 +60,10 @@ def run_cli(
     finally:
         os.chdir(before)
     return subprocess.CompletedProcess(["wmrsab", *args], code, out.getvalue(), err.getvalue())
+
+
+# A non-interactive shell's `&` starts pytest with SIGINT ignored, and every child would inherit that
+# (Python then installs no KeyboardInterrupt handler, and the Ctrl-C tests' CLI runs never stop). A
+# handled SIGINT is reset to the default on exec: the children take Ctrl-C as at a terminal.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
