@@ -143,6 +143,9 @@ def plant_rows() -> list[Row]:
     for var in (var_d, var_p):
         rows += physical_rows(var)
     rows += reduction_rows(var_d, var_p)
+    from derive.traction import traction_rows  # it builds on plant, like these rows
+
+    rows += traction_rows(var_d) + traction_rows(var_p)
     return rows
 
 

@@ -12,7 +12,7 @@ import sympy as sp
 
 from derive import kinematics as K
 from derive import plant as P
-from derive import sab
+from derive import sab, traction
 from derive import symbols as sym
 from derive.parameters import declared, entry_of
 
@@ -56,7 +56,20 @@ OUTPUT_NAMES = (
     "hd_dot1", "hd_dot2", "hd_ddot1", "hd_ddot2",
     "tau_R1", "tau_R2",
     "v_ref", "w_ref",
+    *traction.NAMES,
 )  # fmt: skip
+
+# what the driver watches at every accepted step (its peaks |m| and the time each spends above 0):
+# the peaks of a run are these, never the output samples'; *_over > 0 is a limit exceeded
+TRACTION_MONITOR = ("mu_required", "mu_over", "castor_lift", "wheel_lift")
+MONITOR_NAMES = ("U1_raw", "U2_raw", "U1", "U2", "U_raw_over", "i1", "i2", *TRACTION_MONITOR)
+HELD_MONITOR_NAMES = ("U1", "U2", "i1", "i2", *TRACTION_MONITOR)
+
+
+def traction_monitor(ct: traction.Contact) -> list[sp.Expr]:
+    """TRACTION_MONITOR: mu_required, its excess over the ground's mu, and the lift of the castor
+    and of the less loaded wheel (their normal force < 0)."""
+    return [ct.mu_required, ct.mu_required - traction.mu, -ct.N_castor, -sp.Min(ct.N[0], ct.N[1], evaluate=False)]
 
 
 # the sign of (63) per channel as an input: held over one integration step by the adaptive integrator
@@ -70,6 +83,8 @@ class Loop:
     reduced: P.Reduced  # the plant's reduced dynamics the loop was built from
     rhs_held: sp.Matrix  # rhs with sign(s_i) of (63) replaced by SIGMA[i]: rhs = rhs_held at SIGMA = sign(s)
     switching: sp.Matrix  # s_1, s_2 of (63)
+    monitor: sp.Matrix  # MONITOR_NAMES
+    variant: P.Variant  # the plant matrices the loop was built from
 
 
 def disturbances() -> tuple[sp.Matrix, sp.Matrix]:
@@ -121,13 +136,16 @@ def build(variant: P.Variant) -> Loop:
     hddot_plant = plant[4:6, 0]
     tau_R = red.tau_R.subs({sym.vd: hddot_plant[0], sym.wd: hddot_plant[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
     Vk = K.lyapunov_k().subs(ep_sub)
+    ct = traction.along_loop(variant, hddot_plant, tau_R, td)
     outputs = sp.Matrix(
         [
             *ep_expr, *e, *edot, *U, *U_raw, sym.i1, sym.i2,
             Vk, Vt[0] + Vt[1],
             sp.sqrt(CH[0].theta_hat.dot(CH[0].theta_hat)), sp.sqrt(CH[1].theta_hat.dot(CH[1].theta_hat)),
             U[0] - hddot_plant[0], U[1] - hddot_plant[1],  # the true H of (34), U - h''
-            *H_hat, *hd_dot, *hd_ddot, *tau_R, sym.v_ref, sym.w_ref,
+            *H_hat, *hd_dot, *hd_ddot, *tau_R, sym.v_ref, sym.w_ref, *ct.as_column(),
         ]
     )  # fmt: skip
-    return Loop(rhs, outputs, red, rhs_held, sp.Matrix(S))
+    over = sp.Max(sp.Abs(U_raw[0]), sp.Abs(U_raw[1]), evaluate=False) - sym.U_max
+    monitor = sp.Matrix([*U_raw, *U, over, sym.i1, sym.i2, *traction_monitor(ct)])
+    return Loop(rhs, outputs, red, rhs_held, sp.Matrix(S), monitor, variant)

@@ -100,6 +100,7 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
         rhs = function(f"closed_loop_{name}", ins, [("xdot", loop.rhs)], R.bindings())
         lam = linear_part(rhs, n, len(CL.PARAMS), nd, f"stiff_{name}")
         outputs = function(f"outputs_{name}", ins, [("y", loop.outputs)], R.bindings())
+        out.append(function(f"monitor_{name}", ins, [("m", loop.monitor)], R.bindings()))
         held = (
             function(f"closed_loop_held_{name}", [*ins, ("sigma", CL.SIGMA)], [("xdot", loop.rhs_held)], R.bindings()),
             function(f"switching_{name}", ins, [("s", loop.switching)], R.bindings()),
@@ -121,7 +122,7 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     out.append(controller_step(loops["derived"]))
     out.append(reference_generator())
     for name, loop in loops.items():
-        out += held_functions(f"zoh_{name}", sampled.held_loop(loop))
+        out += held_functions(f"zoh_{name}", sampled.held_loop(loop), sampled.held_monitor(loop))
     # kinematic law (22) with h_d' and h_d'', at the reference's r = [v_ref, w_ref, v_ref', w_ref']
     ep_expr = K.posture_error()
     sub = dict(zip(K.ep, ep_expr))
@@ -213,16 +214,17 @@ def reference_generator() -> ca.Function:
     return function("reference_posture", ins, [("q_ref", R.posture())])
 
 
-def held_functions(name: str, rhs: sp.Matrix) -> list[ca.Function]:
-    """closed_loop_, stiff_, outputs_ (the state itself) and step_ (ETDRK4) of a plant with U held:
-    what the driver integrates between controller updates."""
+def held_functions(name: str, rhs: sp.Matrix, monitor: sp.Matrix) -> list[ca.Function]:
+    """closed_loop_, stiff_, outputs_ (the state itself), monitor_ and step_ (ETDRK4) of a plant with
+    U held: what the driver integrates between controller updates."""
     ins = [("t", (sym.t,)), ("x", sampled.ZOH_STATE), ("p", sampled.ZOH_PARAMS), ("d", tuple(R.D_DATA))]
     n, npar, nd = len(sampled.ZOH_STATE), len(sampled.ZOH_PARAMS), len(R.D_DATA)
     f = function(f"closed_loop_{name}", ins, [("xdot", rhs)], R.bindings())
     outputs = function(f"outputs_{name}", ins, [("y", sp.Matrix(sampled.ZOH_STATE))])
+    watch = function(f"monitor_{name}", ins, [("m", monitor)], R.bindings())
     step = etdrk4_step(f, n, npar, nd)
     step = ca.Function(f"step_{name}", step.sx_in(), step.call(step.sx_in()), step.name_in(), step.name_out())
-    return [f, linear_part(f, n, npar, nd, f"stiff_{name}"), outputs, step]
+    return [f, linear_part(f, n, npar, nd, f"stiff_{name}"), outputs, watch, step]
 
 
 def comparison_functions(cl: comparison.ComparisonLoop) -> list[ca.Function]:
@@ -231,14 +233,18 @@ def comparison_functions(cl: comparison.ComparisonLoop) -> list[ca.Function]:
     n, npar, nd = len(cl.state), len(cl.params), len(R.D_DATA)
     rhs = function(f"closed_loop_{cl.name}", ins, [("xdot", cl.rhs)], R.bindings())
     outputs = function(f"outputs_{cl.name}", ins, [("y", cl.outputs)], R.bindings())
+    watch = function(f"monitor_{cl.name}", ins, [("m", cl.outputs)], R.bindings())  # every output, densely
     step = etdrk4_step(rhs, n, npar, nd, block=())
     step = ca.Function(f"step_{cl.name}", step.sx_in(), step.call(step.sx_in()), step.name_in(), step.name_out())
-    return [rhs, linear_part(rhs, n, npar, nd, f"stiff_{cl.name}", block=()), outputs, step]
+    return [rhs, linear_part(rhs, n, npar, nd, f"stiff_{cl.name}", block=()), outputs, watch, step]
 
 
 def unused_parameters(loops: dict[str, CL.Loop]) -> list[str]:
     """Declared parameters that no emitted expression uses (a declaration with no use in the model)."""
-    used = set().union(*(lp.rhs.free_symbols | lp.outputs.free_symbols for lp in loops.values())) | R.free_symbols()
+    used = set().union(
+        *(lp.rhs.free_symbols | lp.outputs.free_symbols | lp.monitor.free_symbols for lp in loops.values())
+    )
+    used |= R.free_symbols()
     for cl in comparison.loops():
         used |= set(cl.params)
     return [str(p) for p in declared() if p not in used]
@@ -313,6 +319,12 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
         "parameters": [e.as_json() for e in TABLE],
         "outputs": list(CL.OUTPUT_NAMES),
         "variants": list(VARIANTS),
+        # what the driver watches at every accepted step of each loop (monitor_<loop>): peaks, time above 0
+        "monitors": {
+            **{v: list(CL.MONITOR_NAMES) for v in VARIANTS},
+            **{f"zoh_{v}": list(CL.HELD_MONITOR_NAMES) for v in VARIANTS},
+            **{cl.name: list(cl.output_names) for cl in comparison.loops()},
+        },
         "stiff_block": list(BLOCK),
         "reference_data": list(R.D_NAMES),  # the data input d: a path's derivatives at time t
         "comparison_loops": {

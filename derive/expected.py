@@ -15,6 +15,8 @@ EXPECTED: dict[str, str] = {
     "(68) Coriolis matrix C(q, q') against the Christoffel symbols of M": MISPRINT,
     "(73) wheel Jacobian J(q) from (1)-(4), (8), same wheel order as B (71)": MISPRINT,
     "(28) [printed plant] power balance: U.I = R|I|^2 + F(q').q' + B_m|w_m|^2 + d/dt(chassis + rotor kinetic + magnetic energy) + disturbance power, with K_b = K_m (SI units) and F the friction law (every term of plant.friction_terms) substituted": "FAILS",
+    "(27) [printed plant] contact forces, Newton-Euler force: m a_C = the wheels' F_x = tau_R/r_w (31), the lateral -lambda (27), the normal forces, gravity and -(F + tau_d)": FAILS,
+    "(27) [printed plant] contact forces, Newton-Euler moment: their moments about C = I_w w' e_z (no pitch or roll)": FAILS,
     "(35) lumped H as printed vs eliminating tau_R (31) and I (32) from (33)": MISPRINT,
     "(40) z3' = e'' with (34): e'' = h_d'' - h'' = h_d'' + H - U": MISPRINT,
     "(58) V2' of (57) with the printed virtual control (58) against (59)": MISPRINT,

@@ -101,6 +101,14 @@ TABLE: tuple[Entry, ...] = (
     param("r_w", "robot", 0.125, "m", "wheel radius", "positive"),
     param("f_v", "robot", 5.0, "N s/m", "viscous friction coefficient of (70), on q' in the world frame", "nonnegative"),
     param("f_c", "robot", 0.5, "N", "Coulomb friction coefficient of (70), on q' in the world frame", "nonnegative"),
+    # where the weight rests (derive/traction.py): not in the paper, which assumes rolling without slip
+    param("x_castor", "robot", 0.515, "m", "distance from O_p ahead to the load-carrying (front) castor's contact",
+          "positive"),
+    param("h_c", "robot", 0.175, "m", "height of the centre of mass C above the ground", "positive"),
+    # [ground]: the no-slip constraint (27) holds only while the ground can transmit what it needs
+    param("mu", "ground", 1.0, "-", "Coulomb friction coefficient between the driven wheels and the ground",
+          "positive"),
+    param("g", "ground", 9.81, "m/s^2", "gravitational acceleration", "positive"),
     # [motor]: Table 2, both motors alike
     param("U_max", "motor", 40.0, "V", "voltage limit (applied only with simulation.saturation)", "positive"),
     param("R_m", "motor", 1.6, "ohm", "armature resistance", "positive"),

@@ -23,6 +23,7 @@ import sympy as sp
 from derive import closed_loop as CL
 from derive import plant as P
 from derive import symbols as sym
+from derive import traction
 
 T_c = sp.Symbol("T_c", positive=True)  # the control period: an input of the step, not a parameter
 
@@ -87,3 +88,14 @@ def held_loop(loop: CL.Loop) -> sp.Matrix:
     plant = P.plant_rhs(loop.reduced).subs(P.friction_substitution()).subs(inputs)
     qr_dot = sp.Matrix([sym.v_ref * sp.cos(sym.th_r), sym.v_ref * sp.sin(sym.th_r), sym.w_ref])  # (10)
     return sp.Matrix([*plant, *qr_dot])
+
+
+def held_monitor(loop: CL.Loop) -> sp.Matrix:
+    """CL.HELD_MONITOR_NAMES of the plant with U_HOLD: what the driver watches between updates."""
+    td, tv = CL.disturbances()
+    inputs = {sym.U1: U_HOLD[0], sym.U2: U_HOLD[1], **dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
+    fric = P.friction_substitution()
+    hddot = P.plant_rhs(loop.reduced).subs(fric).subs(inputs)[4:6, 0]
+    tau = loop.reduced.tau_R.subs({sym.vd: hddot[0], sym.wd: hddot[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
+    ct = traction.along_loop(loop.variant, hddot, tau, td)
+    return sp.Matrix([*U_HOLD, sym.i1, sym.i2, *CL.traction_monitor(ct)])

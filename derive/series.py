@@ -11,7 +11,7 @@ class UndocumentedSeries(Exception):
     """A state or output without a unit and meaning (python -m derive exits 2 naming it)."""
 
 
-MUJOCO_EXTRA = ("slip_ratio",)  # columns only the MuJoCo plant writes
+MUJOCO_EXTRA = ("slip_ratio", "mu_used")  # columns only the MuJoCo plant writes
 
 # name (or a regular expression for a family) -> (unit, meaning)
 SERIES: dict[str, tuple[str, str]] = {
@@ -70,6 +70,15 @@ SERIES: dict[str, tuple[str, str]] = {
     r"ec0_[12]": ("-", "ASMDAC initial error e_c(0), channel 1 | 2"),
     r"theta_hat[0-2]": ("-", "ASGRC switching gain estimate theta_hat_j (93)"),
     "gamma_hat": ("-", "ASGRC gain gamma (93)"),
+    r"F_x[12]": ("N", "longitudinal ground force on the left | right wheel that rolling needs: tau_R / r_w"),
+    "F_lat": ("N", "lateral ground force on the axle that rolling needs: -lambda of (27), both wheels"),
+    r"N[12]": ("N", "normal force on the left | right wheel (weight and inertial force at the height h_c)"),
+    "N_castor": ("N", "normal force on the front castor (< 0: the front would lift)"),
+    "mu_required": (
+        "-",
+        "friction coefficient rolling without slip needs: the larger wheel's |tangential| / normal force",
+    ),
+    "mu_used": ("-", "MuJoCo: largest |tangential| / normal contact force of a wheel since the previous sample"),
     "slip_ratio": ("-", "MuJoCo: largest wheel slip ratio |r_w phi' - v| / |v| since the previous sample"),
 }
 

@@ -61,7 +61,14 @@ extern "C" {
 #define casadi_f35 CASADI_PREFIX(f35)
 #define casadi_f36 CASADI_PREFIX(f36)
 #define casadi_f37 CASADI_PREFIX(f37)
+#define casadi_f38 CASADI_PREFIX(f38)
+#define casadi_f39 CASADI_PREFIX(f39)
 #define casadi_f4 CASADI_PREFIX(f4)
+#define casadi_f40 CASADI_PREFIX(f40)
+#define casadi_f41 CASADI_PREFIX(f41)
+#define casadi_f42 CASADI_PREFIX(f42)
+#define casadi_f43 CASADI_PREFIX(f43)
+#define casadi_f44 CASADI_PREFIX(f44)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
@@ -153,23 +160,23 @@ CASADI_SYMBOL_EXPORT int wmrsab_model_casadi_real_size(void) { return (int) size
 
 static const casadi_int casadi_s0[3] = {1, 1, 1};
 static const casadi_int casadi_s1[3] = {39, 1, 1};
-static const casadi_int casadi_s2[3] = {62, 1, 1};
+static const casadi_int casadi_s2[3] = {66, 1, 1};
 static const casadi_int casadi_s3[3] = {6, 1, 1};
-static const casadi_int casadi_s4[21] = 
+static const casadi_int casadi_s4[3] = {11, 1, 1};
+static const casadi_int casadi_s5[21] = 
   {4, 4, 0, 4, 8, 11, 14, 0,
   1, 2, 3, 0, 1, 2, 3, 0,
   1, 2, 0, 1, 3};
-static const casadi_int casadi_s5[3] = {29, 1, 1};
-static const casadi_int casadi_s6[3] = {144, 1, 1};
-static const casadi_int casadi_s7[3] = {18, 1, 1};
-static const casadi_int casadi_s8[3] = {8, 1, 1};
-static const casadi_int casadi_s9[3] = {2, 1, 1};
-static const casadi_int casadi_s10[3] = {3, 1, 1};
-static const casadi_int casadi_s11[3] = {15, 1, 1};
-static const casadi_int casadi_s12[3] = {25, 1, 1};
-static const casadi_int casadi_s13[3] = {5, 1, 1};
-static const casadi_int casadi_s14[3] = {11, 1, 1};
-static const casadi_int casadi_s15[3] = {64, 1, 1};
+static const casadi_int casadi_s6[3] = {36, 1, 1};
+static const casadi_int casadi_s7[3] = {144, 1, 1};
+static const casadi_int casadi_s8[3] = {18, 1, 1};
+static const casadi_int casadi_s9[3] = {8, 1, 1};
+static const casadi_int casadi_s10[3] = {2, 1, 1};
+static const casadi_int casadi_s11[3] = {3, 1, 1};
+static const casadi_int casadi_s12[3] = {15, 1, 1};
+static const casadi_int casadi_s13[3] = {25, 1, 1};
+static const casadi_int casadi_s14[3] = {5, 1, 1};
+static const casadi_int casadi_s15[3] = {68, 1, 1};
 static const casadi_int casadi_s16[3] = {4, 1, 1};
 static const casadi_int casadi_s17[3] = {20, 1, 1};
 static const casadi_int casadi_s18[3] = {19, 1, 1};
@@ -178,8 +185,1248 @@ static const casadi_int casadi_s20[3] = {0, 1, 1};
 static const casadi_int casadi_s21[3] = {34, 1, 1};
 static const casadi_int casadi_s22[3] = {12, 1, 1};
 
-/* closed_loop_derived:(t,x[39],p[62],d[6])->(xdot[39]) */
+/* monitor_derived:(t,x[39],p[66],d[6])->(m[11]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77;
+  a00=arg[1]? arg[1][11] : 0;
+  a01=arg[1]? arg[1][3] : 0;
+  a02=(a00-a01);
+  a03=arg[1]? arg[1][15] : 0;
+  a04=arg[2]? arg[2][56] : 0;
+  a05=(a03*a04);
+  a02=(a02+a05);
+  a05=5.0000000000000000e-01;
+  a06=arg[2]? arg[2][55] : 0;
+  a07=(a05<a06);
+  a08=arg[3]? arg[3][0] : 0;
+  a09=arg[2]? arg[2][38] : 0;
+  a10=arg[2]? arg[2][40] : 0;
+  a11=(a09*a10);
+  a12=arg[0]? arg[0][0] : 0;
+  a13=(a12*a10);
+  a14=cos(a13);
+  a11=(a11*a14);
+  a11=(a08+a11);
+  a15=casadi_sq(a11);
+  a16=arg[3]? arg[3][1] : 0;
+  a17=arg[2]? arg[2][39] : 0;
+  a18=(a17*a10);
+  a19=casadi_sq(a14);
+  a18=(a18*a19);
+  a18=(a16+a18);
+  a19=(a17*a10);
+  a13=sin(a13);
+  a20=casadi_sq(a13);
+  a19=(a19*a20);
+  a18=(a18-a19);
+  a19=casadi_sq(a18);
+  a15=(a15+a19);
+  a19=-5.0000000000000000e-01;
+  a15=pow(a15,a19);
+  a20=arg[3]? arg[3][2] : 0;
+  a21=casadi_sq(a10);
+  a22=(a09*a21);
+  a22=(a22*a13);
+  a22=(a20-a22);
+  a22=(a22*a11);
+  a11=arg[3]? arg[3][3] : 0;
+  a23=-4.;
+  a24=(a23*a17);
+  a24=(a24*a21);
+  a24=(a24*a14);
+  a24=(a24*a13);
+  a24=(a11+a24);
+  a24=(a24*a18);
+  a22=(a22+a24);
+  a15=(a15*a22);
+  a22=arg[1]? arg[1][2] : 0;
+  a24=cos(a22);
+  a18=arg[1]? arg[1][10] : 0;
+  a13=cos(a18);
+  a14=(a24*a13);
+  a21=sin(a22);
+  a18=sin(a18);
+  a25=(a21*a18);
+  a14=(a14+a25);
+  a25=(a15*a14);
+  a25=(a07?a25:0);
+  a02=(a02+a25);
+  a25=arg[1]? arg[1][13] : 0;
+  a26=arg[2]? arg[2][19] : 0;
+  a27=(a25*a26);
+  a02=(a02+a27);
+  a28=arg[2]? arg[2][23] : 0;
+  a29=arg[1]? arg[1][4] : 0;
+  a30=(a25-a29);
+  a31=(a05<a06);
+  a32=(a09*a10);
+  a33=(a12*a10);
+  a34=cos(a33);
+  a32=(a32*a34);
+  a32=(a08+a32);
+  a32=casadi_sq(a32);
+  a35=(a17*a10);
+  a34=casadi_sq(a34);
+  a35=(a35*a34);
+  a35=(a16+a35);
+  a34=(a17*a10);
+  a33=sin(a33);
+  a33=casadi_sq(a33);
+  a34=(a34*a33);
+  a35=(a35-a34);
+  a35=casadi_sq(a35);
+  a32=(a32+a35);
+  a32=sqrt(a32);
+  a32=(a31?a32:0);
+  a31=(!a31);
+  a35=arg[2]? arg[2][36] : 0;
+  a31=(a31?a35:0);
+  a32=(a32+a31);
+  a31=(a32*a14);
+  a30=(a30+a31);
+  a35=(a00-a01);
+  a34=(a26*a35);
+  a30=(a30+a34);
+  a34=arg[2]? arg[2][21] : 0;
+  a33=(a00-a01);
+  a33=(a33+a27);
+  a27=(a34*a33);
+  a30=(a30+a27);
+  a27=arg[2]? arg[2][29] : 0;
+  a36=arg[1]? arg[1][8] : 0;
+  a37=arg[1]? arg[1][0] : 0;
+  a38=(a36-a37);
+  a39=(a38*a24);
+  a40=arg[1]? arg[1][9] : 0;
+  a41=arg[1]? arg[1][1] : 0;
+  a42=(a40-a41);
+  a43=(a42*a21);
+  a39=(a39+a43);
+  a43=(a27*a39);
+  a30=(a30+a43);
+  a44=(a28*a30);
+  a02=(a02+a44);
+  a44=arg[2]? arg[2][27] : 0;
+  a45=arg[2]? arg[2][53] : 0;
+  a46=0.;
+  a47=(a45==a46);
+  a48=casadi_sign(a30);
+  a48=(a47?a48:0);
+  a47=(!a47);
+  a49=1.0000000000000000e-300;
+  a50=casadi_fmax(a49,a45);
+  a30=(a30/a50);
+  a30=tanh(a30);
+  a47=(a47?a30:0);
+  a48=(a48+a47);
+  a48=(a44*a48);
+  a02=(a02+a48);
+  a48=1.;
+  a47=(a26*a34);
+  a47=(a48+a47);
+  a35=(a47*a35);
+  a02=(a02+a35);
+  a35=(a26+a34);
+  a30=(a31-a29);
+  a30=(a30+a43);
+  a30=(a35*a30);
+  a02=(a02+a30);
+  a30=(a29*a27);
+  a02=(a02-a30);
+  a30=arg[1]? arg[1][16] : 0;
+  a51=arg[2]? arg[2][57] : 0;
+  a52=(a30*a51);
+  a53=arg[2]? arg[2][32] : 0;
+  a54=(a53*a12);
+  a54=(a25-a54);
+  a52=(a52*a54);
+  a02=(a02+a52);
+  a52=arg[1]? arg[1][17] : 0;
+  a55=arg[2]? arg[2][58] : 0;
+  a56=(a52*a55);
+  a57=casadi_sq(a54);
+  a56=(a56*a57);
+  a02=(a02+a56);
+  a56=arg[1]? arg[1][18] : 0;
+  a57=arg[2]? arg[2][59] : 0;
+  a58=(a56*a57);
+  a59=casadi_sq(a54);
+  a59=(a59*a54);
+  a58=(a58*a59);
+  a02=(a02+a58);
+  a58=arg[1]? arg[1][19] : 0;
+  a59=arg[2]? arg[2][60] : 0;
+  a54=(a58*a59);
+  a60=(a00-a53);
+  a60=(a60-a01);
+  a54=(a54*a60);
+  a02=(a02+a54);
+  a54=arg[1]? arg[1][20] : 0;
+  a61=arg[2]? arg[2][61] : 0;
+  a62=(a54*a61);
+  a63=casadi_sq(a60);
+  a62=(a62*a63);
+  a02=(a02+a62);
+  a62=arg[1]? arg[1][21] : 0;
+  a63=arg[2]? arg[2][62] : 0;
+  a64=(a62*a63);
+  a65=casadi_sq(a60);
+  a65=(a65*a60);
+  a64=(a64*a65);
+  a02=(a02+a64);
+  a64=arg[1]? arg[1][22] : 0;
+  a65=arg[2]? arg[2][63] : 0;
+  a60=(a64*a65);
+  a66=arg[2]? arg[2][34] : 0;
+  a67=(a66+a29);
+  a31=(a31-a67);
+  a31=(a31+a43);
+  a60=(a60*a31);
+  a02=(a02+a60);
+  a60=arg[1]? arg[1][23] : 0;
+  a43=arg[2]? arg[2][64] : 0;
+  a67=(a60*a43);
+  a68=casadi_sq(a31);
+  a67=(a67*a68);
+  a02=(a02+a67);
+  a67=arg[1]? arg[1][24] : 0;
+  a68=arg[2]? arg[2][65] : 0;
+  a69=(a67*a68);
+  a70=casadi_sq(a31);
+  a70=(a70*a31);
+  a69=(a69*a70);
+  a02=(a02+a69);
+  a69=(a05<a06);
+  a70=(a09*a10);
+  a31=(a12*a10);
+  a71=cos(a31);
+  a70=(a70*a71);
+  a70=(a08+a70);
+  a72=(a23*a17);
+  a73=casadi_sq(a10);
+  a72=(a72*a73);
+  a72=(a72*a71);
+  a31=sin(a31);
+  a72=(a72*a31);
+  a72=(a11+a72);
+  a72=(a70*a72);
+  a73=(a09*a73);
+  a73=(a73*a31);
+  a73=(a20-a73);
+  a74=(a17*a10);
+  a71=casadi_sq(a71);
+  a74=(a74*a71);
+  a74=(a16+a74);
+  a71=(a17*a10);
+  a31=casadi_sq(a31);
+  a71=(a71*a31);
+  a74=(a74-a71);
+  a73=(a73*a74);
+  a72=(a72-a73);
+  a70=casadi_sq(a70);
+  a74=casadi_sq(a74);
+  a70=(a70+a74);
+  a72=(a72/a70);
+  a72=(a69?a72:0);
+  a69=(!a69);
+  a70=arg[2]? arg[2][37] : 0;
+  a69=(a69?a70:0);
+  a72=(a72+a69);
+  a69=(a32*a72);
+  a13=(a21*a13);
+  a18=(a24*a18);
+  a13=(a13-a18);
+  a69=(a69*a13);
+  a02=(a02+a69);
+  a69=(a32*a27);
+  a69=(a69*a14);
+  a02=(a02+a69);
+  a69=arg[1]? arg[1][5] : 0;
+  a18=(a69*a27);
+  a42=(a42*a24);
+  a38=(a38*a21);
+  a42=(a42-a38);
+  a18=(a18*a42);
+  a02=(a02+a18);
+  a18=(a32*a69);
+  a18=(a18*a13);
+  a02=(a02-a18);
+  if (res[0]!=0) res[0][0]=a02;
+  a18=arg[1]? arg[1][12] : 0;
+  a06=(a05<a06);
+  a38=(a09*a10);
+  a70=(a12*a10);
+  a74=cos(a70);
+  a38=(a38*a74);
+  a08=(a08+a38);
+  a38=casadi_sq(a08);
+  a73=(a17*a10);
+  a71=casadi_sq(a74);
+  a73=(a73*a71);
+  a16=(a16+a73);
+  a73=(a17*a10);
+  a70=sin(a70);
+  a31=casadi_sq(a70);
+  a73=(a73*a31);
+  a16=(a16-a73);
+  a73=casadi_sq(a16);
+  a38=(a38+a73);
+  a73=arg[3]? arg[3][5] : 0;
+  a75=4.;
+  a76=(a75*a17);
+  a77=casadi_sq(a10);
+  a77=(a77*a10);
+  a76=(a76*a77);
+  a31=(a31-a71);
+  a76=(a76*a31);
+  a73=(a73+a76);
+  a73=(a08*a73);
+  a76=arg[3]? arg[3][4] : 0;
+  a77=(a09*a77);
+  a77=(a77*a74);
+  a76=(a76-a77);
+  a76=(a76*a16);
+  a73=(a73-a76);
+  a73=(a38*a73);
+  a10=casadi_sq(a10);
+  a09=(a09*a10);
+  a09=(a09*a70);
+  a20=(a20-a09);
+  a09=(a20*a08);
+  a23=(a23*a17);
+  a23=(a23*a10);
+  a23=(a23*a74);
+  a23=(a23*a70);
+  a11=(a11+a23);
+  a23=(a11*a16);
+  a09=(a09+a23);
+  a09=(2.*a09);
+  a20=(a20*a16);
+  a08=(a08*a11);
+  a20=(a20-a08);
+  a09=(a09*a20);
+  a73=(a73+a09);
+  a38=casadi_sq(a38);
+  a73=(a73/a38);
+  a06=(a06?a73:0);
+  a06=(a18+a06);
+  a06=(a06-a22);
+  a73=arg[1]? arg[1][25] : 0;
+  a73=(a73*a04);
+  a06=(a06+a73);
+  a73=arg[1]? arg[1][14] : 0;
+  a38=arg[2]? arg[2][20] : 0;
+  a09=(a73*a38);
+  a06=(a06+a09);
+  a20=arg[2]? arg[2][24] : 0;
+  a08=(a72+a73);
+  a08=(a08-a69);
+  a11=arg[2]? arg[2][30] : 0;
+  a16=(a11*a42);
+  a23=arg[2]? arg[2][31] : 0;
+  a70=(a23*a13);
+  a16=(a16-a70);
+  a16=(a32*a16);
+  a08=(a08+a16);
+  a70=(a18-a22);
+  a74=(a38*a70);
+  a08=(a08+a74);
+  a74=arg[2]? arg[2][22] : 0;
+  a10=(a18-a22);
+  a10=(a10+a09);
+  a10=(a74*a10);
+  a08=(a08+a10);
+  a20=(a20*a08);
+  a06=(a06+a20);
+  a20=arg[2]? arg[2][28] : 0;
+  a10=(a45==a46);
+  a09=casadi_sign(a08);
+  a09=(a10?a09:0);
+  a10=(!a10);
+  a08=(a08/a50);
+  a08=tanh(a08);
+  a10=(a10?a08:0);
+  a09=(a09+a10);
+  a20=(a20*a09);
+  a06=(a06+a20);
+  a20=(a38*a74);
+  a20=(a48+a20);
+  a20=(a20*a70);
+  a06=(a06+a20);
+  a38=(a38+a74);
+  a74=(a72-a69);
+  a74=(a74+a16);
+  a38=(a38*a74);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][26] : 0;
+  a38=(a38*a51);
+  a74=arg[2]? arg[2][33] : 0;
+  a20=(a74*a12);
+  a73=(a73-a20);
+  a38=(a38*a73);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][27] : 0;
+  a38=(a38*a55);
+  a20=casadi_sq(a73);
+  a38=(a38*a20);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][28] : 0;
+  a38=(a38*a57);
+  a20=casadi_sq(a73);
+  a20=(a20*a73);
+  a38=(a38*a20);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][29] : 0;
+  a38=(a38*a59);
+  a18=(a18-a74);
+  a18=(a18-a22);
+  a38=(a38*a18);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][30] : 0;
+  a38=(a38*a61);
+  a22=casadi_sq(a18);
+  a38=(a38*a22);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][31] : 0;
+  a38=(a38*a63);
+  a22=casadi_sq(a18);
+  a22=(a22*a18);
+  a38=(a38*a22);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][32] : 0;
+  a38=(a38*a65);
+  a22=arg[2]? arg[2][35] : 0;
+  a22=(a72-a22);
+  a22=(a22-a69);
+  a22=(a22+a16);
+  a38=(a38*a22);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][33] : 0;
+  a38=(a38*a43);
+  a16=casadi_sq(a22);
+  a38=(a38*a16);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][34] : 0;
+  a38=(a38*a68);
+  a16=casadi_sq(a22);
+  a16=(a16*a22);
+  a38=(a38*a16);
+  a06=(a06+a38);
+  a38=(a15*a11);
+  a38=(a38*a42);
+  a38=(a07?a38:0);
+  a06=(a06+a38);
+  a38=(a15*a23);
+  a38=(a38*a13);
+  a38=(-a38);
+  a38=(a07?a38:0);
+  a06=(a06+a38);
+  a38=casadi_sq(a32);
+  a38=(a11*a38);
+  a38=(a38*a13);
+  a06=(a06-a38);
+  a38=(a32*a72);
+  a38=(a38*a23);
+  a38=(a38*a14);
+  a06=(a06+a38);
+  a38=(a32*a69);
+  a38=(a38*a11);
+  a38=(a38*a39);
+  a06=(a06-a38);
+  a38=(a32*a69);
+  a38=(a38*a23);
+  a38=(a38*a14);
+  a06=(a06-a38);
+  if (res[0]!=0) res[0][1]=a06;
+  a38=arg[2]? arg[2][52] : 0;
+  a23=arg[2]? arg[2][11] : 0;
+  a39=(-a23);
+  a11=casadi_fmin(a23,a02);
+  a11=casadi_fmax(a39,a11);
+  a11=(a38*a11);
+  a48=(a48-a38);
+  a02=(a48*a02);
+  a11=(a11+a02);
+  if (res[0]!=0) res[0][2]=a11;
+  a11=casadi_fmin(a23,a06);
+  a39=casadi_fmax(a39,a11);
+  a38=(a38*a39);
+  a48=(a48*a06);
+  a38=(a38+a48);
+  if (res[0]!=0) res[0][3]=a38;
+  a38=(a01-a00);
+  a48=(a29*a27);
+  a38=(a38+a48);
+  a48=(a29-a25);
+  a39=(a01-a00);
+  a11=(a26*a39);
+  a48=(a48+a11);
+  a37=(a37-a36);
+  a36=(a37*a24);
+  a41=(a41-a40);
+  a40=(a41*a21);
+  a36=(a36+a40);
+  a36=(a27*a36);
+  a48=(a48+a36);
+  a40=(a32*a14);
+  a48=(a48-a40);
+  a34=(a34*a33);
+  a48=(a48-a34);
+  a28=(a28*a48);
+  a38=(a38+a28);
+  a47=(a47*a39);
+  a38=(a38+a47);
+  a47=(a29+a36);
+  a47=(a47-a40);
+  a35=(a35*a47);
+  a38=(a38+a35);
+  a03=(a03*a04);
+  a38=(a38-a03);
+  a15=(a15*a14);
+  a15=(-a15);
+  a07=(a07?a15:0);
+  a38=(a38+a07);
+  a26=(a25*a26);
+  a38=(a38-a26);
+  a45=(a45==a46);
+  a26=casadi_sign(a48);
+  a26=(-a26);
+  a26=(a45?a26:0);
+  a45=(!a45);
+  a48=(a48/a50);
+  a48=tanh(a48);
+  a48=(-a48);
+  a45=(a45?a48:0);
+  a26=(a26+a45);
+  a44=(a44*a26);
+  a38=(a38-a44);
+  a30=(a30*a51);
+  a51=(a53*a12);
+  a51=(a51-a25);
+  a30=(a30*a51);
+  a38=(a38+a30);
+  a56=(a56*a57);
+  a57=casadi_sq(a51);
+  a57=(a57*a51);
+  a56=(a56*a57);
+  a38=(a38+a56);
+  a58=(a58*a59);
+  a53=(a53+a01);
+  a53=(a53-a00);
+  a58=(a58*a53);
+  a38=(a38+a58);
+  a62=(a62*a63);
+  a63=casadi_sq(a53);
+  a63=(a63*a53);
+  a62=(a62*a63);
+  a38=(a38+a62);
+  a64=(a64*a65);
+  a66=(a66+a29);
+  a66=(a66+a36);
+  a66=(a66-a40);
+  a64=(a64*a66);
+  a38=(a38+a64);
+  a67=(a67*a68);
+  a68=casadi_sq(a66);
+  a68=(a68*a66);
+  a67=(a67*a68);
+  a38=(a38+a67);
+  a67=(a32*a69);
+  a67=(a67*a13);
+  a38=(a38+a67);
+  a52=(a52*a55);
+  a51=casadi_sq(a51);
+  a52=(a52*a51);
+  a38=(a38-a52);
+  a54=(a54*a61);
+  a53=casadi_sq(a53);
+  a54=(a54*a53);
+  a38=(a38-a54);
+  a60=(a60*a43);
+  a66=casadi_sq(a66);
+  a60=(a60*a66);
+  a38=(a38-a60);
+  a72=(a32*a72);
+  a72=(a72*a13);
+  a38=(a38-a72);
+  a32=(a32*a27);
+  a32=(a32*a14);
+  a38=(a38-a32);
+  a27=(a69*a27);
+  a37=(a37*a21);
+  a41=(a41*a24);
+  a37=(a37-a41);
+  a27=(a27*a37);
+  a38=(a38-a27);
+  a38=casadi_fabs(a38);
+  a06=casadi_fabs(a06);
+  a38=casadi_fmax(a38,a06);
+  a38=(a38-a23);
+  if (res[0]!=0) res[0][4]=a38;
+  a38=arg[1]? arg[1][6] : 0;
+  if (res[0]!=0) res[0][5]=a38;
+  a23=arg[1]? arg[1][7] : 0;
+  if (res[0]!=0) res[0][6]=a23;
+  a06=10.;
+  a27=arg[2]? arg[2][4] : 0;
+  a37=(a05*a27);
+  a41=arg[2]? arg[2][41] : 0;
+  a32=arg[2]? arg[2][44] : 0;
+  a14=arg[2]? arg[2][51] : 0;
+  a12=(a12*a14);
+  a12=sin(a12);
+  a14=(a32*a12);
+  a72=(a41+a14);
+  a13=arg[2]? arg[2][6] : 0;
+  a60=arg[2]? arg[2][54] : 0;
+  a66=(a60==a46);
+  a43=(a29*a24);
+  a43=casadi_sign(a43);
+  a43=(a66?a43:0);
+  a66=(!a66);
+  a49=casadi_fmax(a49,a60);
+  a54=(a29/a49);
+  a54=(a54*a24);
+  a54=tanh(a54);
+  a66=(a66?a54:0);
+  a43=(a43+a66);
+  a66=(a13*a43);
+  a72=(a72+a66);
+  a54=arg[2]? arg[2][5] : 0;
+  a53=(a29*a54);
+  a53=(a53*a24);
+  a72=(a72+a53);
+  a61=(a29*a69);
+  a52=arg[2]? arg[2][3] : 0;
+  a61=(a61*a52);
+  a61=(a61*a21);
+  a72=(a72-a61);
+  a61=arg[2]? arg[2][1] : 0;
+  a51=(a61*a52);
+  a55=casadi_sq(a69);
+  a51=(a51*a55);
+  a51=(a51*a24);
+  a72=(a72-a51);
+  a51=arg[2]? arg[2][0] : 0;
+  a67=(2.*a51);
+  a67=(a67*a52);
+  a68=arg[2]? arg[2][18] : 0;
+  a64=casadi_sq(a68);
+  a67=(a67*a64);
+  a40=casadi_sq(a27);
+  a67=(a67*a40);
+  a36=arg[2]? arg[2][16] : 0;
+  a65=casadi_sq(a36);
+  a62=(a75*a65);
+  a63=casadi_sq(a51);
+  a62=(a62*a63);
+  a58=casadi_sq(a24);
+  a62=(a62*a58);
+  a75=(a75*a65);
+  a75=(a75*a63);
+  a65=casadi_sq(a21);
+  a75=(a75*a65);
+  a62=(a62+a75);
+  a75=arg[2]? arg[2][2] : 0;
+  a00=(a75*a52);
+  a01=casadi_sq(a68);
+  a01=(a01*a68);
+  a01=(a01*a68);
+  a00=(a00*a01);
+  a59=casadi_sq(a27);
+  a59=(a59*a27);
+  a59=(a59*a27);
+  a00=(a00*a59);
+  a00=(a00*a58);
+  a62=(a62+a00);
+  a00=(a75*a52);
+  a00=(a00*a01);
+  a00=(a00*a59);
+  a00=(a00*a65);
+  a62=(a62+a00);
+  a00=casadi_sq(a61);
+  a56=casadi_sq(a52);
+  a57=(a00*a56);
+  a57=(a57*a01);
+  a57=(a57*a59);
+  a57=(a57*a58);
+  a62=(a62+a57);
+  a56=(a00*a56);
+  a56=(a56*a01);
+  a56=(a56*a59);
+  a56=(a56*a65);
+  a62=(a62+a56);
+  a56=(2.*a75);
+  a56=(a56*a36);
+  a56=(a56*a64);
+  a56=(a56*a40);
+  a56=(a56*a58);
+  a62=(a62+a56);
+  a56=(2.*a75);
+  a56=(a56*a36);
+  a56=(a56*a64);
+  a56=(a56*a40);
+  a56=(a56*a65);
+  a62=(a62+a56);
+  a56=(2.*a36);
+  a56=(a56*a52);
+  a56=(a56*a00);
+  a56=(a56*a64);
+  a56=(a56*a40);
+  a56=(a56*a58);
+  a62=(a62+a56);
+  a56=(2.*a36);
+  a56=(a56*a52);
+  a56=(a56*a00);
+  a56=(a56*a64);
+  a56=(a56*a40);
+  a56=(a56*a65);
+  a62=(a62+a56);
+  a56=(2.*a36);
+  a56=(a56*a52);
+  a56=(a56*a63);
+  a56=(a56*a64);
+  a56=(a56*a40);
+  a56=(a56*a58);
+  a62=(a62+a56);
+  a56=(2.*a36);
+  a56=(a56*a52);
+  a56=(a56*a63);
+  a56=(a56*a64);
+  a56=(a56*a40);
+  a56=(a56*a65);
+  a62=(a62+a56);
+  a67=(a67/a62);
+  a56=(a36*a51);
+  a56=(a56/a68);
+  a56=(a56/a27);
+  a63=(a05*a75);
+  a63=(a63*a68);
+  a63=(a63*a27);
+  a63=(a63/a51);
+  a56=(a56+a63);
+  a63=(a05*a52);
+  a63=(a63*a68);
+  a63=(a63*a27);
+  a63=(a63*a00);
+  a63=(a63/a51);
+  a56=(a56+a63);
+  a63=arg[2]? arg[2][15] : 0;
+  a38=(a38*a63);
+  a59=(a05*a68);
+  a59=(a59*a27);
+  a59=(a59/a51);
+  a01=arg[2]? arg[2][43] : 0;
+  a57=arg[2]? arg[2][46] : 0;
+  a57=(a57*a12);
+  a30=(a01+a57);
+  a59=(a59*a30);
+  a38=(a38+a59);
+  a59=(a05*a68);
+  a59=(a59*a27);
+  a59=(a59/a51);
+  a25=(a69*a54);
+  a44=(a60==a46);
+  a26=casadi_sign(a69);
+  a26=(a44?a26:0);
+  a44=(!a44);
+  a45=(a69/a49);
+  a45=tanh(a45);
+  a44=(a44?a45:0);
+  a26=(a26+a44);
+  a26=(a13*a26);
+  a44=(a25+a26);
+  a59=(a59*a44);
+  a38=(a38+a59);
+  a59=(a19*a68);
+  a59=(a59*a27);
+  a14=(a41+a14);
+  a59=(a59*a14);
+  a59=(a59*a24);
+  a38=(a38+a59);
+  a14=(a19*a68);
+  a14=(a14*a27);
+  a45=arg[2]? arg[2][42] : 0;
+  a48=arg[2]? arg[2][45] : 0;
+  a50=(a48*a12);
+  a07=(a45+a50);
+  a14=(a14*a07);
+  a14=(a14*a21);
+  a38=(a38+a14);
+  a07=(a19*a68);
+  a07=(a07*a27);
+  a66=(a66+a53);
+  a07=(a07*a66);
+  a07=(a07*a24);
+  a38=(a38+a07);
+  a66=(a19*a68);
+  a66=(a66*a27);
+  a60=(a60==a46);
+  a46=(a29*a21);
+  a46=casadi_sign(a46);
+  a46=(a60?a46:0);
+  a60=(!a60);
+  a49=(a29/a49);
+  a49=(a49*a21);
+  a49=tanh(a49);
+  a60=(a60?a49:0);
+  a46=(a46+a60);
+  a60=(a13*a46);
+  a49=(a29*a54);
+  a49=(a49*a21);
+  a53=(a60+a49);
+  a66=(a66*a53);
+  a66=(a66*a21);
+  a38=(a38+a66);
+  a53=arg[2]? arg[2][17] : 0;
+  a15=(a69*a53);
+  a15=(a15*a51);
+  a15=(a15/a68);
+  a15=(a15/a27);
+  a38=(a38+a15);
+  a15=(a29*a53);
+  a15=(a15/a68);
+  a15=(a15/a27);
+  a15=(a15*a58);
+  a38=(a38-a15);
+  a03=(a29*a53);
+  a03=(a03/a68);
+  a03=(a03/a27);
+  a03=(a03*a65);
+  a38=(a38-a03);
+  a04=(a05*a61);
+  a04=(a04*a52);
+  a04=(a04*a68);
+  a04=(a04*a27);
+  a04=(a04*a55);
+  a04=(a04*a58);
+  a38=(a38+a04);
+  a35=(a05*a61);
+  a35=(a35*a52);
+  a35=(a35*a68);
+  a35=(a35*a27);
+  a35=(a35*a55);
+  a35=(a35*a65);
+  a38=(a38+a35);
+  a47=(a05*a29);
+  a47=(a47*a69);
+  a47=(a47*a61);
+  a47=(a47*a52);
+  a47=(a47*a68);
+  a47=(a47*a27);
+  a47=(a47/a51);
+  a47=(a47*a58);
+  a38=(a38+a47);
+  a47=(a05*a29);
+  a47=(a47*a69);
+  a47=(a47*a61);
+  a47=(a47*a52);
+  a47=(a47*a68);
+  a47=(a47*a27);
+  a47=(a47/a51);
+  a47=(a47*a65);
+  a38=(a38+a47);
+  a47=(a56*a38);
+  a23=(a23*a63);
+  a63=(a19*a68);
+  a63=(a63*a27);
+  a63=(a63/a51);
+  a63=(a63*a30);
+  a23=(a23+a63);
+  a63=(a19*a68);
+  a63=(a63*a27);
+  a63=(a63/a51);
+  a63=(a63*a44);
+  a23=(a23+a63);
+  a23=(a23+a59);
+  a23=(a23+a14);
+  a23=(a23+a07);
+  a23=(a23+a66);
+  a23=(a23-a15);
+  a23=(a23-a03);
+  a53=(a69*a53);
+  a53=(a53*a51);
+  a53=(a53/a68);
+  a53=(a53/a27);
+  a23=(a23-a53);
+  a23=(a23+a04);
+  a23=(a23+a35);
+  a35=(a19*a29);
+  a35=(a35*a69);
+  a35=(a35*a61);
+  a35=(a35*a52);
+  a35=(a35*a68);
+  a35=(a35*a27);
+  a35=(a35/a51);
+  a35=(a35*a58);
+  a23=(a23+a35);
+  a35=(a19*a29);
+  a35=(a35*a69);
+  a35=(a35*a61);
+  a35=(a35*a52);
+  a35=(a35*a68);
+  a35=(a35*a27);
+  a35=(a35/a51);
+  a35=(a35*a65);
+  a23=(a23+a35);
+  a56=(a56*a23);
+  a47=(a47+a56);
+  a67=(a67*a47);
+  a67=(a67*a24);
+  a72=(a72+a67);
+  a67=-2.;
+  a56=(a67*a61);
+  a56=(a56*a51);
+  a56=(a56*a52);
+  a56=(a56*a64);
+  a56=(a56*a40);
+  a56=(a56/a62);
+  a35=(a36/a68);
+  a35=(a35/a27);
+  a35=(a35*a58);
+  a04=(a36/a68);
+  a04=(a04/a27);
+  a04=(a04*a65);
+  a35=(a35+a04);
+  a04=(a05*a52);
+  a04=(a04*a68);
+  a04=(a04*a27);
+  a04=(a04*a58);
+  a35=(a35+a04);
+  a04=(a05*a52);
+  a04=(a04*a68);
+  a04=(a04*a27);
+  a04=(a04*a65);
+  a35=(a35+a04);
+  a35=(a35*a23);
+  a23=(a19*a52);
+  a23=(a23*a68);
+  a23=(a23*a27);
+  a23=(a23*a58);
+  a04=(a36/a68);
+  a04=(a04/a27);
+  a04=(a04*a58);
+  a36=(a36/a68);
+  a36=(a36/a27);
+  a36=(a36*a65);
+  a04=(a04+a36);
+  a23=(a23-a04);
+  a04=(a19*a52);
+  a04=(a04*a68);
+  a04=(a04*a27);
+  a04=(a04*a65);
+  a23=(a23+a04);
+  a23=(a23*a38);
+  a35=(a35+a23);
+  a56=(a56*a35);
+  a56=(a56*a21);
+  a72=(a72+a56);
+  a37=(a37*a72);
+  a37=(a37*a24);
+  a72=(a05*a27);
+  a50=(a45+a50);
+  a50=(a50+a60);
+  a50=(a50+a49);
+  a49=(a29*a69);
+  a49=(a49*a52);
+  a49=(a49*a24);
+  a50=(a50+a49);
+  a49=(a61*a52);
+  a49=(a49*a55);
+  a49=(a49*a21);
+  a50=(a50-a49);
+  a49=(2.*a51);
+  a49=(a49*a52);
+  a49=(a49*a64);
+  a49=(a49*a40);
+  a49=(a49/a62);
+  a49=(a49*a47);
+  a49=(a49*a21);
+  a50=(a50+a49);
+  a49=(2.*a61);
+  a49=(a49*a51);
+  a49=(a49*a52);
+  a49=(a49*a64);
+  a49=(a49*a40);
+  a49=(a49/a62);
+  a49=(a49*a35);
+  a49=(a49*a24);
+  a50=(a50+a49);
+  a72=(a72*a50);
+  a72=(a72*a21);
+  a50=(a37+a72);
+  a49=(a19*a27);
+  a49=(a49/a51);
+  a01=(a01+a57);
+  a57=(a69*a61);
+  a57=(a57*a52);
+  a57=(a57*a58);
+  a58=(a69*a61);
+  a58=(a58*a52);
+  a58=(a58*a65);
+  a57=(a57+a58);
+  a57=(a29*a57);
+  a01=(a01+a57);
+  a01=(a01+a25);
+  a01=(a01+a26);
+  a26=(2.*a51);
+  a26=(a26*a64);
+  a26=(a26*a40);
+  a26=(a26/a62);
+  a00=(a52*a00);
+  a75=(a75+a00);
+  a26=(a26*a75);
+  a26=(a26*a35);
+  a01=(a01+a26);
+  a49=(a49*a01);
+  a50=(a50+a49);
+  a49=casadi_sq(a50);
+  a26=casadi_sq(a27);
+  a49=(a49/a26);
+  a75=(a05*a27);
+  a75=(a75/a51);
+  a75=(a75*a01);
+  a75=(a75+a37);
+  a75=(a75+a72);
+  a72=(a75/a27);
+  a72=(a72*a21);
+  a48=(a48*a12);
+  a45=(a45+a48);
+  a46=(a13*a46);
+  a45=(a45+a46);
+  a46=(a29*a69);
+  a46=(a46*a24);
+  a48=(2.*a51);
+  a48=(a48*a64);
+  a48=(a48*a40);
+  a48=(a48/a62);
+  a48=(a48*a47);
+  a48=(a48*a21);
+  a46=(a46+a48);
+  a46=(a52*a46);
+  a45=(a45+a46);
+  a72=(a72-a45);
+  a45=(a50/a27);
+  a45=(a45*a21);
+  a72=(a72+a45);
+  a45=(a29*a54);
+  a45=(a45*a21);
+  a72=(a72-a45);
+  a45=(a61*a52);
+  a45=(a45*a55);
+  a45=(a45*a21);
+  a72=(a72+a45);
+  a67=(a67*a61);
+  a67=(a67*a51);
+  a67=(a67*a52);
+  a67=(a67*a64);
+  a67=(a67*a40);
+  a67=(a67/a62);
+  a67=(a67*a35);
+  a67=(a67*a24);
+  a72=(a72+a67);
+  a72=(a72*a24);
+  a67=(a75/a27);
+  a67=(a67*a24);
+  a32=(a32*a12);
+  a41=(a41+a32);
+  a13=(a13*a43);
+  a41=(a41+a13);
+  a13=(2.*a51);
+  a13=(a13*a64);
+  a13=(a13*a40);
+  a13=(a13/a62);
+  a13=(a13*a47);
+  a13=(a13*a24);
+  a43=(a29*a69);
+  a43=(a43*a21);
+  a13=(a13-a43);
+  a13=(a52*a13);
+  a41=(a41+a13);
+  a67=(a67-a41);
+  a50=(a50/a27);
+  a50=(a50*a24);
+  a67=(a67+a50);
+  a54=(a29*a54);
+  a54=(a54*a24);
+  a67=(a67-a54);
+  a54=(a61*a52);
+  a54=(a54*a55);
+  a54=(a54*a24);
+  a67=(a67+a54);
+  a54=(2.*a61);
+  a54=(a54*a51);
+  a54=(a54*a52);
+  a54=(a54*a64);
+  a54=(a54*a40);
+  a54=(a54/a62);
+  a54=(a54*a35);
+  a54=(a54*a21);
+  a67=(a67+a54);
+  a67=(a67*a21);
+  a72=(a72-a67);
+  a72=casadi_sq(a72);
+  a67=arg[2]? arg[2][10] : 0;
+  a21=(a67*a52);
+  a54=arg[2]? arg[2][7] : 0;
+  a24=(a52/a54);
+  a50=(a61*a67);
+  a27=arg[2]? arg[2][8] : 0;
+  a41=(2.*a51);
+  a41=(a41*a64);
+  a41=(a41*a40);
+  a41=(a41/a62);
+  a41=(a41*a47);
+  a55=(a61*a55);
+  a41=(a41-a55);
+  a41=(a27*a41);
+  a50=(a50-a41);
+  a24=(a24*a50);
+  a21=(a21-a24);
+  a21=casadi_sq(a21);
+  a41=(a72/a21);
+  a55=(a05*a67);
+  a55=(a55*a52);
+  a47=(a19*a52);
+  a47=(a47/a54);
+  a47=(a47*a50);
+  a50=(a55+a47);
+  a19=(a19*a27);
+  a19=(a19*a52);
+  a19=(a19/a51);
+  a29=(a29*a69);
+  a61=(2.*a61);
+  a61=(a61*a51);
+  a61=(a61*a64);
+  a61=(a61*a40);
+  a61=(a61/a62);
+  a61=(a61*a35);
+  a29=(a29+a61);
+  a19=(a19*a29);
+  a50=(a50+a19);
+  a19=casadi_sq(a50);
+  a41=(a41*a19);
+  a49=(a49+a41);
+  a49=sqrt(a49);
+  a41=1.0000000000000000e-03;
+  a41=(a41*a67);
+  a41=(a41*a52);
+  a67=casadi_fmax(a41,a50);
+  a49=(a49/a67);
+  a75=casadi_sq(a75);
+  a75=(a75/a26);
+  a72=(a72/a21);
+  a55=(a55+a47);
+  a05=(a05*a27);
+  a05=(a05*a52);
+  a05=(a05/a51);
+  a05=(a05*a29);
+  a55=(a55+a05);
+  a05=casadi_sq(a55);
+  a72=(a72*a05);
+  a75=(a75+a72);
+  a75=sqrt(a75);
+  a41=casadi_fmax(a41,a55);
+  a75=(a75/a41);
+  a49=casadi_fmax(a49,a75);
+  a06=casadi_fmin(a06,a49);
+  if (res[0]!=0) res[0][7]=a06;
+  a49=arg[2]? arg[2][9] : 0;
+  a06=(a06-a49);
+  if (res[0]!=0) res[0][8]=a06;
+  a24=(-a24);
+  if (res[0]!=0) res[0][9]=a24;
+  a50=casadi_fmin(a50,a55);
+  a50=(-a50);
+  if (res[0]!=0) res[0][10]=a50;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f0(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int monitor_derived_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void monitor_derived_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_derived_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_derived_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_derived_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_derived_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real monitor_derived_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_derived_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "p";
+    case 3: return "d";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_derived_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "m";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_derived_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_derived_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int monitor_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* closed_loop_derived:(t,x[39],p[66],d[6])->(xdot[39]) */
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -200,14 +1447,14 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[0]!=0) res[0][3]=a00;
   a07=arg[2]? arg[2][0] : 0;
   a08=(2.*a07);
-  a09=arg[2]? arg[2][14] : 0;
+  a09=arg[2]? arg[2][18] : 0;
   a10=casadi_sq(a09);
   a08=(a08*a10);
   a11=arg[2]? arg[2][4] : 0;
   a12=casadi_sq(a11);
   a08=(a08*a12);
   a13=4.;
-  a14=arg[2]? arg[2][12] : 0;
+  a14=arg[2]? arg[2][16] : 0;
   a15=casadi_sq(a14);
   a16=(a13*a15);
   a17=casadi_sq(a07);
@@ -307,15 +1554,15 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a15=(a15/a07);
   a25=(a25+a15);
   a15=arg[1]? arg[1][6] : 0;
-  a24=arg[2]? arg[2][11] : 0;
+  a24=arg[2]? arg[2][15] : 0;
   a23=(a15*a24);
   a22=(a17*a09);
   a22=(a22*a11);
   a22=(a22/a07);
-  a26=arg[2]? arg[2][39] : 0;
-  a27=arg[2]? arg[2][42] : 0;
+  a26=arg[2]? arg[2][43] : 0;
+  a27=arg[2]? arg[2][46] : 0;
   a28=arg[0]? arg[0][0] : 0;
-  a29=arg[2]? arg[2][47] : 0;
+  a29=arg[2]? arg[2][51] : 0;
   a29=(a28*a29);
   a29=sin(a29);
   a27=(a27*a29);
@@ -328,7 +1575,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a27=arg[2]? arg[2][5] : 0;
   a30=(a06*a27);
   a31=arg[2]? arg[2][6] : 0;
-  a32=arg[2]? arg[2][50] : 0;
+  a32=arg[2]? arg[2][54] : 0;
   a33=0.;
   a34=(a32==a33);
   a35=casadi_sign(a06);
@@ -347,8 +1594,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a22=-5.0000000000000000e-01;
   a35=(a22*a09);
   a35=(a35*a11);
-  a34=arg[2]? arg[2][37] : 0;
-  a38=arg[2]? arg[2][40] : 0;
+  a34=arg[2]? arg[2][41] : 0;
+  a38=arg[2]? arg[2][44] : 0;
   a38=(a38*a29);
   a34=(a34+a38);
   a35=(a35*a34);
@@ -356,8 +1603,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a23=(a23+a35);
   a34=(a22*a09);
   a34=(a34*a11);
-  a38=arg[2]? arg[2][38] : 0;
-  a39=arg[2]? arg[2][41] : 0;
+  a38=arg[2]? arg[2][42] : 0;
+  a39=arg[2]? arg[2][45] : 0;
   a39=(a39*a29);
   a38=(a38+a39);
   a34=(a34*a38);
@@ -399,7 +1646,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(a03*a31);
   a03=(a03*a04);
   a23=(a23+a03);
-  a31=arg[2]? arg[2][13] : 0;
+  a31=arg[2]? arg[2][17] : 0;
   a27=(a06*a31);
   a27=(a27*a07);
   a27=(a27/a09);
@@ -539,21 +1786,21 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a16=(a16+a24);
   a08=(a08*a16);
   if (res[0]!=0) res[0][5]=a08;
-  a08=arg[2]? arg[2][48] : 0;
-  a16=arg[2]? arg[2][7] : 0;
+  a08=arg[2]? arg[2][52] : 0;
+  a16=arg[2]? arg[2][11] : 0;
   a24=(-a16);
   a23=arg[1]? arg[1][11] : 0;
   a20=arg[1]? arg[1][3] : 0;
   a12=(a23-a20);
   a14=arg[1]? arg[1][15] : 0;
-  a10=arg[2]? arg[2][52] : 0;
+  a10=arg[2]? arg[2][56] : 0;
   a14=(a14*a10);
   a12=(a12+a14);
-  a14=arg[2]? arg[2][51] : 0;
+  a14=arg[2]? arg[2][55] : 0;
   a37=(a17<a14);
   a25=arg[3]? arg[3][0] : 0;
-  a39=arg[2]? arg[2][34] : 0;
-  a21=arg[2]? arg[2][36] : 0;
+  a39=arg[2]? arg[2][38] : 0;
+  a21=arg[2]? arg[2][40] : 0;
   a32=(a39*a21);
   a31=(a28*a21);
   a05=cos(a31);
@@ -561,7 +1808,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a32=(a25+a32);
   a27=casadi_sq(a32);
   a03=arg[3]? arg[3][1] : 0;
-  a38=arg[2]? arg[2][35] : 0;
+  a38=arg[2]? arg[2][39] : 0;
   a34=(a38*a21);
   a35=casadi_sq(a05);
   a34=(a34*a35);
@@ -600,10 +1847,10 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a05=(a37?a05:0);
   a12=(a12+a05);
   a05=arg[1]? arg[1][13] : 0;
-  a35=arg[2]? arg[2][15] : 0;
+  a35=arg[2]? arg[2][19] : 0;
   a42=(a05*a35);
   a12=(a12+a42);
-  a43=arg[2]? arg[2][19] : 0;
+  a43=arg[2]? arg[2][23] : 0;
   a44=(a05-a00);
   a45=(a17<a14);
   a46=(a39*a21);
@@ -626,7 +1873,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a46=sqrt(a46);
   a46=(a45?a46:0);
   a45=(!a45);
-  a49=arg[2]? arg[2][32] : 0;
+  a49=arg[2]? arg[2][36] : 0;
   a45=(a45?a49:0);
   a46=(a46+a45);
   a45=(a46*a34);
@@ -634,12 +1881,12 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a49=(a23-a20);
   a48=(a35*a49);
   a44=(a44+a48);
-  a48=arg[2]? arg[2][17] : 0;
+  a48=arg[2]? arg[2][21] : 0;
   a47=(a23-a20);
   a47=(a47+a42);
   a47=(a48*a47);
   a44=(a44+a47);
-  a47=arg[2]? arg[2][25] : 0;
+  a47=arg[2]? arg[2][29] : 0;
   a42=arg[1]? arg[1][8] : 0;
   a50=arg[1]? arg[1][0] : 0;
   a42=(a42-a50);
@@ -653,8 +1900,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a44=(a44+a52);
   a43=(a43*a44);
   a12=(a12+a43);
-  a43=arg[2]? arg[2][23] : 0;
-  a53=arg[2]? arg[2][49] : 0;
+  a43=arg[2]? arg[2][27] : 0;
+  a53=arg[2]? arg[2][53] : 0;
   a54=(a53==a33);
   a55=casadi_sign(a44);
   a55=(a54?a55:0);
@@ -679,63 +1926,63 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a35=(a00*a47);
   a12=(a12-a35);
   a35=arg[1]? arg[1][16] : 0;
-  a55=arg[2]? arg[2][53] : 0;
+  a55=arg[2]? arg[2][57] : 0;
   a35=(a35*a55);
-  a54=arg[2]? arg[2][28] : 0;
+  a54=arg[2]? arg[2][32] : 0;
   a56=(a54*a28);
   a05=(a05-a56);
   a35=(a35*a05);
   a12=(a12+a35);
   a35=arg[1]? arg[1][17] : 0;
-  a56=arg[2]? arg[2][54] : 0;
+  a56=arg[2]? arg[2][58] : 0;
   a35=(a35*a56);
   a57=casadi_sq(a05);
   a35=(a35*a57);
   a12=(a12+a35);
   a35=arg[1]? arg[1][18] : 0;
-  a58=arg[2]? arg[2][55] : 0;
+  a58=arg[2]? arg[2][59] : 0;
   a35=(a35*a58);
   a59=casadi_sq(a05);
   a59=(a59*a05);
   a35=(a35*a59);
   a12=(a12+a35);
   a35=arg[1]? arg[1][19] : 0;
-  a60=arg[2]? arg[2][56] : 0;
+  a60=arg[2]? arg[2][60] : 0;
   a35=(a35*a60);
   a23=(a23-a54);
   a23=(a23-a20);
   a35=(a35*a23);
   a12=(a12+a35);
   a35=arg[1]? arg[1][20] : 0;
-  a20=arg[2]? arg[2][57] : 0;
+  a20=arg[2]? arg[2][61] : 0;
   a35=(a35*a20);
   a54=casadi_sq(a23);
   a35=(a35*a54);
   a12=(a12+a35);
   a35=arg[1]? arg[1][21] : 0;
-  a61=arg[2]? arg[2][58] : 0;
+  a61=arg[2]? arg[2][62] : 0;
   a35=(a35*a61);
   a62=casadi_sq(a23);
   a62=(a62*a23);
   a35=(a35*a62);
   a12=(a12+a35);
   a35=arg[1]? arg[1][22] : 0;
-  a63=arg[2]? arg[2][59] : 0;
+  a63=arg[2]? arg[2][63] : 0;
   a35=(a35*a63);
-  a64=arg[2]? arg[2][30] : 0;
+  a64=arg[2]? arg[2][34] : 0;
   a64=(a64+a00);
   a64=(a45-a64);
   a64=(a64+a52);
   a35=(a35*a64);
   a12=(a12+a35);
   a35=arg[1]? arg[1][23] : 0;
-  a65=arg[2]? arg[2][60] : 0;
+  a65=arg[2]? arg[2][64] : 0;
   a35=(a35*a65);
   a66=casadi_sq(a64);
   a35=(a35*a66);
   a12=(a12+a35);
   a35=arg[1]? arg[1][24] : 0;
-  a67=arg[2]? arg[2][61] : 0;
+  a67=arg[2]? arg[2][65] : 0;
   a35=(a35*a67);
   a68=casadi_sq(a64);
   a68=(a68*a64);
@@ -774,7 +2021,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a72=(a72/a69);
   a72=(a35?a72:0);
   a35=(!a35);
-  a69=arg[2]? arg[2][33] : 0;
+  a69=arg[2]? arg[2][37] : 0;
   a35=(a35?a69:0);
   a72=(a72+a35);
   a35=(a46*a72);
@@ -798,18 +2045,18 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a47=casadi_fmin(a16,a12);
   a47=casadi_fmax(a24,a47);
   a47=(a08*a47);
-  a42=arg[2]? arg[2][43] : 0;
+  a42=arg[2]? arg[2][47] : 0;
   a47=(a47-a42);
   a42=(a43-a08);
   a12=(a42*a12);
   a47=(a47+a12);
-  a12=arg[2]? arg[2][45] : 0;
+  a12=arg[2]? arg[2][49] : 0;
   a12=(a12*a29);
   a47=(a47-a12);
-  a12=arg[2]? arg[2][8] : 0;
+  a12=arg[2]? arg[2][12] : 0;
   a15=(a15*a12);
   a47=(a47-a15);
-  a15=arg[2]? arg[2][10] : 0;
+  a15=arg[2]? arg[2][14] : 0;
   a04=(a15/a09);
   a04=(a04/a11);
   a04=(a04*a18);
@@ -824,7 +2071,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a04=(a04/a09);
   a04=(a04/a11);
   a47=(a47+a04);
-  a04=arg[2]? arg[2][9] : 0;
+  a04=arg[2]? arg[2][13] : 0;
   a47=(a47/a04);
   if (res[0]!=0) res[0][6]=a47;
   a47=arg[1]? arg[1][12] : 0;
@@ -889,15 +2136,15 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a02=(a02*a10);
   a17=(a17+a02);
   a02=arg[1]? arg[1][14] : 0;
-  a14=arg[2]? arg[2][16] : 0;
+  a14=arg[2]? arg[2][20] : 0;
   a39=(a02*a14);
   a17=(a17+a39);
-  a22=arg[2]? arg[2][20] : 0;
+  a22=arg[2]? arg[2][24] : 0;
   a25=(a72+a02);
   a25=(a25-a06);
-  a32=arg[2]? arg[2][26] : 0;
+  a32=arg[2]? arg[2][30] : 0;
   a03=(a32*a51);
-  a30=arg[2]? arg[2][27] : 0;
+  a30=arg[2]? arg[2][31] : 0;
   a18=(a30*a69);
   a03=(a03-a18);
   a03=(a46*a03);
@@ -905,14 +2152,14 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a18=(a47-a01);
   a19=(a14*a18);
   a25=(a25+a19);
-  a19=arg[2]? arg[2][18] : 0;
+  a19=arg[2]? arg[2][22] : 0;
   a21=(a47-a01);
   a21=(a21+a39);
   a21=(a19*a21);
   a25=(a25+a21);
   a22=(a22*a25);
   a17=(a17+a22);
-  a22=arg[2]? arg[2][24] : 0;
+  a22=arg[2]? arg[2][28] : 0;
   a53=(a53==a33);
   a33=casadi_sign(a25);
   a33=(a53?a33:0);
@@ -934,7 +2181,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a17=(a17+a14);
   a14=arg[1]? arg[1][26] : 0;
   a14=(a14*a55);
-  a43=arg[2]? arg[2][29] : 0;
+  a43=arg[2]? arg[2][33] : 0;
   a28=(a43*a28);
   a02=(a02-a28);
   a14=(a14*a02);
@@ -969,7 +2216,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a17=(a17+a14);
   a14=arg[1]? arg[1][32] : 0;
   a14=(a14*a63);
-  a53=arg[2]? arg[2][31] : 0;
+  a53=arg[2]? arg[2][35] : 0;
   a53=(a72-a53);
   a53=(a53-a06);
   a53=(a53+a03);
@@ -1014,11 +2261,11 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a16=casadi_fmin(a16,a17);
   a24=casadi_fmax(a24,a16);
   a08=(a08*a24);
-  a24=arg[2]? arg[2][44] : 0;
+  a24=arg[2]? arg[2][48] : 0;
   a08=(a08-a24);
   a42=(a42*a17);
   a08=(a08+a42);
-  a42=arg[2]? arg[2][46] : 0;
+  a42=arg[2]? arg[2][50] : 0;
   a42=(a42*a29);
   a08=(a08-a42);
   a40=(a40*a12);
@@ -1042,7 +2289,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[0]!=0) res[0][12]=a72;
   if (res[0]!=0) res[0][13]=a49;
   if (res[0]!=0) res[0][14]=a18;
-  a72=arg[2]? arg[2][21] : 0;
+  a72=arg[2]? arg[2][25] : 0;
   a03=(a10*a72);
   a03=(a03*a44);
   if (res[0]!=0) res[0][15]=a03;
@@ -1082,7 +2329,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a72=(a72*a68);
   a72=(a72*a44);
   if (res[0]!=0) res[0][24]=a72;
-  a72=arg[2]? arg[2][22] : 0;
+  a72=arg[2]? arg[2][26] : 0;
   a10=(a10*a72);
   a10=(a10*a25);
   if (res[0]!=0) res[0][25]=a10;
@@ -1141,7 +2388,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f0(arg, res, iw, w, mem);
+  return casadi_f1(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_derived_checkout(void) {
@@ -1217,22 +2464,22 @@ CASADI_SYMBOL_EXPORT int closed_loop_derived_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* stiff_derived:(p[62],d0[6])->(L[4x4,14nz]) */
-static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* stiff_derived:(p[66],d0[6])->(L[4x4,14nz]) */
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
   casadi_real a36, a37, a38, a39;
   a00=arg[0]? arg[0][0] : 0;
   a01=(2.*a00);
-  a02=arg[0]? arg[0][14] : 0;
+  a02=arg[0]? arg[0][18] : 0;
   a03=casadi_sq(a02);
   a01=(a01*a03);
   a04=arg[0]? arg[0][4] : 0;
   a05=casadi_sq(a04);
   a01=(a01*a05);
   a06=4.;
-  a07=arg[0]? arg[0][12] : 0;
+  a07=arg[0]? arg[0][16] : 0;
   a08=casadi_sq(a07);
   a08=(a06*a08);
   a09=casadi_sq(a00);
@@ -1292,7 +2539,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a10=-5.0000000000000000e-01;
   a12=(a10*a02);
   a12=(a12*a04);
-  a14=arg[0]? arg[0][50] : 0;
+  a14=arg[0]? arg[0][54] : 0;
   a13=0.;
   a16=(a14==a13);
   a16=(!a16);
@@ -1304,7 +2551,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a20=arg[0]? arg[0][5] : 0;
   a16=(a16+a20);
   a12=(a12*a16);
-  a16=arg[0]? arg[0][13] : 0;
+  a16=arg[0]? arg[0][17] : 0;
   a21=(a16/a02);
   a21=(a21/a04);
   a22=(a12-a21);
@@ -1335,19 +2582,19 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=(a12+a22);
   a12=(a23*a12);
   if (res[0]!=0) res[0][1]=a12;
-  a12=arg[0]? arg[0][48] : 0;
-  a22=arg[0]? arg[0][7] : 0;
+  a12=arg[0]? arg[0][52] : 0;
+  a22=arg[0]? arg[0][11] : 0;
   a07=(-a22);
-  a05=arg[0]? arg[0][51] : 0;
+  a05=arg[0]? arg[0][55] : 0;
   a03=(a09<a05);
   a21=arg[1]? arg[1][0] : 0;
-  a24=arg[0]? arg[0][34] : 0;
-  a25=arg[0]? arg[0][36] : 0;
+  a24=arg[0]? arg[0][38] : 0;
+  a25=arg[0]? arg[0][40] : 0;
   a26=(a24*a25);
   a26=(a21+a26);
   a27=casadi_sq(a26);
   a28=arg[1]? arg[1][1] : 0;
-  a29=arg[0]? arg[0][35] : 0;
+  a29=arg[0]? arg[0][39] : 0;
   a30=(a29*a25);
   a30=(a28+a30);
   a31=casadi_sq(a30);
@@ -1360,7 +2607,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a26=(a26+a30);
   a27=(a27*a26);
   a03=(a03?a27:0);
-  a27=arg[0]? arg[0][19] : 0;
+  a27=arg[0]? arg[0][23] : 0;
   a26=(a09<a05);
   a30=(a24*a25);
   a30=(a21+a30);
@@ -1372,13 +2619,13 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a30=sqrt(a30);
   a30=(a26?a30:0);
   a26=(!a26);
-  a33=arg[0]? arg[0][32] : 0;
+  a33=arg[0]? arg[0][36] : 0;
   a26=(a26?a33:0);
   a30=(a30+a26);
   a26=(a27*a30);
   a03=(a03+a26);
-  a26=arg[0]? arg[0][23] : 0;
-  a33=arg[0]? arg[0][49] : 0;
+  a26=arg[0]? arg[0][27] : 0;
+  a33=arg[0]? arg[0][53] : 0;
   a34=(a33==a13);
   a35=casadi_sign(a30);
   a35=(a34?a35:0);
@@ -1390,12 +2637,12 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a35=(a35+a37);
   a35=(a26*a35);
   a03=(a03+a35);
-  a35=arg[0]? arg[0][15] : 0;
-  a37=arg[0]? arg[0][17] : 0;
+  a35=arg[0]? arg[0][19] : 0;
+  a37=arg[0]? arg[0][21] : 0;
   a35=(a35+a37);
   a37=(a35*a30);
   a03=(a03+a37);
-  a37=arg[0]? arg[0][25] : 0;
+  a37=arg[0]? arg[0][29] : 0;
   a38=(a30*a37);
   a03=(a03+a38);
   a38=casadi_fmin(a22,a03);
@@ -1423,11 +2670,11 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a38=(a03-a12);
   a34=(a38*a34);
   a39=(a39+a34);
-  a34=arg[0]? arg[0][10] : 0;
+  a34=arg[0]? arg[0][14] : 0;
   a37=(a34/a02);
   a37=(a37/a04);
   a39=(a39-a37);
-  a35=arg[0]? arg[0][9] : 0;
+  a35=arg[0]? arg[0][13] : 0;
   a39=(a39/a35);
   if (res[0]!=0) res[0][2]=a39;
   a37=(a37/a35);
@@ -1502,7 +2749,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a14=casadi_sq(a14);
   a20=(a20/a14);
   a10=(a10?a20:0);
-  a20=arg[0]? arg[0][20] : 0;
+  a20=arg[0]? arg[0][24] : 0;
   a09=(a09<a05);
   a24=(a24*a25);
   a21=(a21+a24);
@@ -1517,12 +2764,12 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a32=(a32/a21);
   a32=(a09?a32:0);
   a09=(!a09);
-  a21=arg[0]? arg[0][33] : 0;
+  a21=arg[0]? arg[0][37] : 0;
   a09=(a09?a21:0);
   a32=(a32+a09);
   a09=(a20*a32);
   a10=(a10+a09);
-  a09=arg[0]? arg[0][24] : 0;
+  a09=arg[0]? arg[0][28] : 0;
   a33=(a33==a13);
   a13=casadi_sign(a32);
   a13=(a33?a13:0);
@@ -1533,13 +2780,13 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a13=(a13+a28);
   a13=(a09*a13);
   a10=(a10+a13);
-  a13=arg[0]? arg[0][16] : 0;
-  a28=arg[0]? arg[0][18] : 0;
+  a13=arg[0]? arg[0][20] : 0;
+  a28=arg[0]? arg[0][22] : 0;
   a13=(a13+a28);
   a28=(a13*a32);
   a10=(a10+a28);
   a32=(a30*a32);
-  a28=arg[0]? arg[0][27] : 0;
+  a28=arg[0]? arg[0][31] : 0;
   a32=(a32*a28);
   a10=(a10+a32);
   a32=casadi_fmin(a22,a10);
@@ -1572,14 +2819,14 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=(a12-a00);
   a12=(a12/a35);
   if (res[0]!=0) res[0][7]=a12;
-  a12=arg[0]? arg[0][11] : 0;
+  a12=arg[0]? arg[0][15] : 0;
   a00=(a15*a12);
   a00=(a01*a00);
   if (res[0]!=0) res[0][8]=a00;
   a11=(a11*a12);
   a11=(a23*a11);
   if (res[0]!=0) res[0][9]=a11;
-  a11=arg[0]? arg[0][8] : 0;
+  a11=arg[0]? arg[0][12] : 0;
   a00=(a11/a35);
   a00=(-a00);
   if (res[0]!=0) res[0][10]=a00;
@@ -1596,7 +2843,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int stiff_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f1(arg, res, iw, w, mem);
+  return casadi_f2(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_derived_checkout(void) {
@@ -1647,7 +2894,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* stiff_derived_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_derived_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
@@ -1668,8 +2915,8 @@ CASADI_SYMBOL_EXPORT int stiff_derived_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* outputs_derived:(t,x[39],p[62],d[6])->(y[29]) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* outputs_derived:(t,x[39],p[66],d[6])->(y[36]) */
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -1677,7 +2924,8 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
   casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
   casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
-  casadi_real a84, a85, a86, a87, a88, a89, a90, a91, a92;
+  casadi_real a84, a85, a86, a87, a88, a89, a90, a91, a92, a93, a94, a95;
+  casadi_real a96, a97;
   a00=arg[1]? arg[1][8] : 0;
   a01=arg[1]? arg[1][0] : 0;
   a00=(a00-a01);
@@ -1706,11 +2954,11 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a10=(a09-a01);
   if (res[0]!=0) res[0][4]=a10;
   a11=5.0000000000000000e-01;
-  a12=arg[2]? arg[2][51] : 0;
+  a12=arg[2]? arg[2][55] : 0;
   a13=(a11<a12);
   a14=arg[3]? arg[3][0] : 0;
-  a15=arg[2]? arg[2][34] : 0;
-  a16=arg[2]? arg[2][36] : 0;
+  a15=arg[2]? arg[2][38] : 0;
+  a16=arg[2]? arg[2][40] : 0;
   a17=(a15*a16);
   a18=arg[0]? arg[0][0] : 0;
   a19=(a18*a16);
@@ -1719,7 +2967,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a17=(a14+a17);
   a17=casadi_sq(a17);
   a21=arg[3]? arg[3][1] : 0;
-  a22=arg[2]? arg[2][35] : 0;
+  a22=arg[2]? arg[2][39] : 0;
   a23=(a22*a16);
   a20=casadi_sq(a20);
   a23=(a23*a20);
@@ -1734,7 +2982,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a17=sqrt(a17);
   a17=(a13?a17:0);
   a13=(!a13);
-  a23=arg[2]? arg[2][32] : 0;
+  a23=arg[2]? arg[2][36] : 0;
   a13=(a13?a23:0);
   a17=(a17+a13);
   a13=cos(a00);
@@ -1745,7 +2993,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a20=(a17*a23);
   a19=arg[1]? arg[1][4] : 0;
   a24=(a20-a19);
-  a25=arg[2]? arg[2][25] : 0;
+  a25=arg[2]? arg[2][29] : 0;
   a26=(a25*a03);
   a24=(a24+a26);
   if (res[0]!=0) res[0][5]=a24;
@@ -1785,14 +3033,14 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a33=(a33/a28);
   a33=(a27?a33:0);
   a27=(!a27);
-  a28=arg[2]? arg[2][33] : 0;
+  a28=arg[2]? arg[2][37] : 0;
   a27=(a27?a28:0);
   a33=(a33+a27);
   a27=arg[1]? arg[1][5] : 0;
   a28=(a33-a27);
-  a36=arg[2]? arg[2][26] : 0;
+  a36=arg[2]? arg[2][30] : 0;
   a34=(a36*a04);
-  a30=arg[2]? arg[2][27] : 0;
+  a30=arg[2]? arg[2][31] : 0;
   a13=(a05*a13);
   a00=(a02*a00);
   a13=(a13-a00);
@@ -1801,12 +3049,12 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a34=(a17*a34);
   a28=(a28+a34);
   if (res[0]!=0) res[0][6]=a28;
-  a00=arg[2]? arg[2][48] : 0;
-  a29=arg[2]? arg[2][7] : 0;
+  a00=arg[2]? arg[2][52] : 0;
+  a29=arg[2]? arg[2][11] : 0;
   a37=(-a29);
   a38=(a06-a07);
   a39=arg[1]? arg[1][15] : 0;
-  a40=arg[2]? arg[2][52] : 0;
+  a40=arg[2]? arg[2][56] : 0;
   a41=(a39*a40);
   a38=(a38+a41);
   a42=(a11<a12);
@@ -1846,15 +3094,15 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a50=(a42?a50:0);
   a38=(a38+a50);
   a43=arg[1]? arg[1][13] : 0;
-  a47=arg[2]? arg[2][15] : 0;
+  a47=arg[2]? arg[2][19] : 0;
   a44=(a43*a47);
   a38=(a38+a44);
-  a45=arg[2]? arg[2][19] : 0;
+  a45=arg[2]? arg[2][23] : 0;
   a49=(a43-a19);
   a49=(a49+a20);
   a51=(a47*a08);
   a49=(a49+a51);
-  a51=arg[2]? arg[2][17] : 0;
+  a51=arg[2]? arg[2][21] : 0;
   a52=(a06-a07);
   a52=(a52+a44);
   a44=(a51*a52);
@@ -1862,8 +3110,8 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a49=(a49+a26);
   a45=(a45*a49);
   a38=(a38+a45);
-  a45=arg[2]? arg[2][23] : 0;
-  a44=arg[2]? arg[2][49] : 0;
+  a45=arg[2]? arg[2][27] : 0;
+  a44=arg[2]? arg[2][53] : 0;
   a53=0.;
   a54=(a44==a53);
   a55=casadi_sign(a49);
@@ -1888,63 +3136,63 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a47=(a19*a25);
   a38=(a38-a47);
   a24=arg[1]? arg[1][16] : 0;
-  a51=arg[2]? arg[2][53] : 0;
+  a51=arg[2]? arg[2][57] : 0;
   a55=(a24*a51);
-  a08=arg[2]? arg[2][28] : 0;
+  a08=arg[2]? arg[2][32] : 0;
   a54=(a08*a18);
   a54=(a43-a54);
   a55=(a55*a54);
   a38=(a38+a55);
   a58=arg[1]? arg[1][17] : 0;
-  a59=arg[2]? arg[2][54] : 0;
+  a59=arg[2]? arg[2][58] : 0;
   a60=(a58*a59);
   a61=casadi_sq(a54);
   a60=(a60*a61);
   a38=(a38+a60);
   a61=arg[1]? arg[1][18] : 0;
-  a62=arg[2]? arg[2][55] : 0;
+  a62=arg[2]? arg[2][59] : 0;
   a63=(a61*a62);
   a64=casadi_sq(a54);
   a64=(a64*a54);
   a63=(a63*a64);
   a38=(a38+a63);
   a64=arg[1]? arg[1][19] : 0;
-  a54=arg[2]? arg[2][56] : 0;
+  a54=arg[2]? arg[2][60] : 0;
   a65=(a64*a54);
   a06=(a06-a08);
   a06=(a06-a07);
   a65=(a65*a06);
   a38=(a38+a65);
   a07=arg[1]? arg[1][20] : 0;
-  a08=arg[2]? arg[2][57] : 0;
+  a08=arg[2]? arg[2][61] : 0;
   a66=(a07*a08);
   a67=casadi_sq(a06);
   a66=(a66*a67);
   a38=(a38+a66);
   a67=arg[1]? arg[1][21] : 0;
-  a68=arg[2]? arg[2][58] : 0;
+  a68=arg[2]? arg[2][62] : 0;
   a69=(a67*a68);
   a70=casadi_sq(a06);
   a70=(a70*a06);
   a69=(a69*a70);
   a38=(a38+a69);
   a70=arg[1]? arg[1][22] : 0;
-  a06=arg[2]? arg[2][59] : 0;
+  a06=arg[2]? arg[2][63] : 0;
   a71=(a70*a06);
-  a72=arg[2]? arg[2][30] : 0;
+  a72=arg[2]? arg[2][34] : 0;
   a72=(a72+a19);
   a72=(a20-a72);
   a72=(a72+a26);
   a71=(a71*a72);
   a38=(a38+a71);
   a73=arg[1]? arg[1][23] : 0;
-  a74=arg[2]? arg[2][60] : 0;
+  a74=arg[2]? arg[2][64] : 0;
   a75=(a73*a74);
   a76=casadi_sq(a72);
   a75=(a75*a76);
   a38=(a38+a75);
   a76=arg[1]? arg[1][24] : 0;
-  a77=arg[2]? arg[2][61] : 0;
+  a77=arg[2]? arg[2][65] : 0;
   a78=(a76*a77);
   a79=casadi_sq(a72);
   a79=(a79*a72);
@@ -2031,23 +3279,23 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a40=(a84*a40);
   a87=(a87+a40);
   a15=arg[1]? arg[1][14] : 0;
-  a35=arg[2]? arg[2][16] : 0;
+  a35=arg[2]? arg[2][20] : 0;
   a14=(a15*a35);
   a87=(a87+a14);
-  a31=arg[2]? arg[2][20] : 0;
+  a31=arg[2]? arg[2][24] : 0;
   a21=(a33+a15);
   a21=(a21-a27);
   a21=(a21+a34);
   a32=(a35*a10);
   a21=(a21+a32);
-  a32=arg[2]? arg[2][18] : 0;
+  a32=arg[2]? arg[2][22] : 0;
   a85=(a09-a01);
   a85=(a85+a14);
   a14=(a32*a85);
   a21=(a21+a14);
   a31=(a31*a21);
   a87=(a87+a31);
-  a31=arg[2]? arg[2][24] : 0;
+  a31=arg[2]? arg[2][28] : 0;
   a44=(a44==a53);
   a14=casadi_sign(a21);
   a14=(a44?a14:0);
@@ -2067,7 +3315,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a87=(a87+a35);
   a35=arg[1]? arg[1][26] : 0;
   a51=(a35*a51);
-  a28=arg[2]? arg[2][29] : 0;
+  a28=arg[2]? arg[2][33] : 0;
   a32=(a28*a18);
   a32=(a15-a32);
   a51=(a51*a32);
@@ -2102,7 +3350,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a87=(a87+a68);
   a32=arg[1]? arg[1][32] : 0;
   a06=(a32*a06);
-  a09=arg[2]? arg[2][31] : 0;
+  a09=arg[2]? arg[2][35] : 0;
   a09=(a33-a09);
   a09=(a09-a27);
   a09=(a09+a34);
@@ -2229,13 +3477,13 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a83=-2.;
   a84=arg[2]? arg[2][0] : 0;
   a57=(a83*a84);
-  a44=arg[2]? arg[2][14] : 0;
+  a44=arg[2]? arg[2][18] : 0;
   a32=casadi_sq(a44);
   a57=(a57*a32);
   a28=arg[2]? arg[2][4] : 0;
   a01=casadi_sq(a28);
   a57=(a57*a01);
-  a14=arg[2]? arg[2][12] : 0;
+  a14=arg[2]? arg[2][16] : 0;
   a10=casadi_sq(a14);
   a31=(a90*a10);
   a35=casadi_sq(a84);
@@ -2333,14 +3581,14 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a35=(a35*a07);
   a35=(a35/a84);
   a64=(a64+a35);
-  a35=arg[2]? arg[2][11] : 0;
+  a35=arg[2]? arg[2][15] : 0;
   a87=(a87*a35);
   a67=(a11*a44);
   a67=(a67*a28);
   a67=(a67/a84);
-  a70=arg[2]? arg[2][39] : 0;
-  a61=arg[2]? arg[2][42] : 0;
-  a58=arg[2]? arg[2][47] : 0;
+  a70=arg[2]? arg[2][43] : 0;
+  a61=arg[2]? arg[2][46] : 0;
+  a58=arg[2]? arg[2][51] : 0;
   a18=(a18*a58);
   a18=sin(a18);
   a61=(a61*a18);
@@ -2353,7 +3601,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a24=arg[2]? arg[2][5] : 0;
   a43=(a27*a24);
   a49=arg[2]? arg[2][6] : 0;
-  a21=arg[2]? arg[2][50] : 0;
+  a21=arg[2]? arg[2][54] : 0;
   a85=(a21==a53);
   a52=casadi_sign(a27);
   a52=(a85?a52:0);
@@ -2369,43 +3617,43 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a87=(a87+a67);
   a67=(a48*a44);
   a67=(a67*a28);
-  a15=arg[2]? arg[2][37] : 0;
-  a03=arg[2]? arg[2][40] : 0;
-  a03=(a03*a18);
-  a45=(a15+a03);
-  a67=(a67*a45);
+  a15=arg[2]? arg[2][41] : 0;
+  a03=arg[2]? arg[2][44] : 0;
+  a45=(a03*a18);
+  a36=(a15+a45);
+  a67=(a67*a36);
   a67=(a67*a02);
   a87=(a87+a67);
-  a45=(a48*a44);
-  a45=(a45*a28);
-  a36=arg[2]? arg[2][38] : 0;
-  a23=arg[2]? arg[2][41] : 0;
-  a23=(a23*a18);
-  a18=(a36+a23);
-  a45=(a45*a18);
-  a45=(a45*a05);
-  a87=(a87+a45);
-  a18=(a48*a44);
-  a18=(a18*a28);
-  a04=(a21==a53);
-  a37=(a19*a02);
-  a37=casadi_sign(a37);
-  a37=(a04?a37:0);
-  a04=(!a04);
-  a29=(a19/a56);
-  a29=(a29*a02);
-  a29=tanh(a29);
-  a04=(a04?a29:0);
-  a37=(a37+a04);
-  a37=(a49*a37);
-  a04=(a19*a24);
-  a04=(a04*a02);
-  a29=(a37+a04);
-  a18=(a18*a29);
-  a18=(a18*a02);
-  a87=(a87+a18);
+  a36=(a48*a44);
+  a36=(a36*a28);
+  a23=arg[2]? arg[2][42] : 0;
+  a04=arg[2]? arg[2][45] : 0;
+  a37=(a04*a18);
+  a29=(a23+a37);
+  a36=(a36*a29);
+  a36=(a36*a05);
+  a87=(a87+a36);
   a29=(a48*a44);
   a29=(a29*a28);
+  a30=(a21==a53);
+  a22=(a19*a02);
+  a22=casadi_sign(a22);
+  a22=(a30?a22:0);
+  a30=(!a30);
+  a91=(a19/a56);
+  a91=(a91*a02);
+  a91=tanh(a91);
+  a30=(a30?a91:0);
+  a22=(a22+a30);
+  a30=(a49*a22);
+  a91=(a19*a24);
+  a91=(a91*a02);
+  a92=(a30+a91);
+  a29=(a29*a92);
+  a29=(a29*a02);
+  a87=(a87+a29);
+  a92=(a48*a44);
+  a92=(a92*a28);
   a21=(a21==a53);
   a53=(a19*a05);
   a53=casadi_sign(a53);
@@ -2416,63 +3664,63 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a56=tanh(a56);
   a21=(a21?a56:0);
   a53=(a53+a21);
-  a49=(a49*a53);
-  a24=(a19*a24);
-  a24=(a24*a05);
-  a53=(a49+a24);
-  a29=(a29*a53);
-  a29=(a29*a05);
-  a87=(a87+a29);
-  a53=arg[2]? arg[2][13] : 0;
-  a21=(a27*a53);
-  a21=(a21*a84);
-  a21=(a21/a44);
-  a21=(a21/a28);
-  a87=(a87+a21);
-  a21=(a19*a53);
-  a21=(a21/a44);
-  a21=(a21/a28);
-  a21=(a21*a39);
-  a87=(a87-a21);
-  a56=(a19*a53);
-  a56=(a56/a44);
-  a56=(a56/a28);
-  a56=(a56*a10);
-  a87=(a87-a56);
-  a30=(a11*a73);
-  a30=(a30*a76);
-  a30=(a30*a44);
-  a30=(a30*a28);
-  a22=casadi_sq(a27);
-  a30=(a30*a22);
-  a30=(a30*a39);
-  a87=(a87+a30);
-  a91=(a11*a73);
-  a91=(a91*a76);
-  a91=(a91*a44);
-  a91=(a91*a28);
-  a91=(a91*a22);
-  a91=(a91*a10);
-  a87=(a87+a91);
-  a92=(a11*a19);
-  a92=(a92*a27);
-  a92=(a92*a73);
-  a92=(a92*a76);
-  a92=(a92*a44);
-  a92=(a92*a28);
-  a92=(a92/a84);
-  a92=(a92*a39);
+  a21=(a49*a53);
+  a56=(a19*a24);
+  a56=(a56*a05);
+  a89=(a21+a56);
+  a92=(a92*a89);
+  a92=(a92*a05);
   a87=(a87+a92);
-  a92=(a11*a19);
-  a92=(a92*a27);
-  a92=(a92*a73);
-  a92=(a92*a76);
-  a92=(a92*a44);
-  a92=(a92*a28);
-  a92=(a92/a84);
-  a92=(a92*a10);
-  a87=(a87+a92);
-  a92=(a64*a87);
+  a89=arg[2]? arg[2][17] : 0;
+  a88=(a27*a89);
+  a88=(a88*a84);
+  a88=(a88/a44);
+  a88=(a88/a28);
+  a87=(a87+a88);
+  a88=(a19*a89);
+  a88=(a88/a44);
+  a88=(a88/a28);
+  a88=(a88*a39);
+  a87=(a87-a88);
+  a93=(a19*a89);
+  a93=(a93/a44);
+  a93=(a93/a28);
+  a93=(a93*a10);
+  a87=(a87-a93);
+  a94=(a11*a73);
+  a94=(a94*a76);
+  a94=(a94*a44);
+  a94=(a94*a28);
+  a95=casadi_sq(a27);
+  a94=(a94*a95);
+  a94=(a94*a39);
+  a87=(a87+a94);
+  a96=(a11*a73);
+  a96=(a96*a76);
+  a96=(a96*a44);
+  a96=(a96*a28);
+  a96=(a96*a95);
+  a96=(a96*a10);
+  a87=(a87+a96);
+  a97=(a11*a19);
+  a97=(a97*a27);
+  a97=(a97*a73);
+  a97=(a97*a76);
+  a97=(a97*a44);
+  a97=(a97*a28);
+  a97=(a97/a84);
+  a97=(a97*a39);
+  a87=(a87+a97);
+  a97=(a11*a19);
+  a97=(a97*a27);
+  a97=(a97*a73);
+  a97=(a97*a76);
+  a97=(a97*a44);
+  a97=(a97*a28);
+  a97=(a97/a84);
+  a97=(a97*a10);
+  a87=(a87+a97);
+  a97=(a64*a87);
   a38=(a38*a35);
   a35=(a48*a44);
   a35=(a35*a28);
@@ -2485,39 +3733,39 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a35=(a35*a85);
   a38=(a38+a35);
   a38=(a38+a67);
-  a38=(a38+a45);
-  a38=(a38+a18);
+  a38=(a38+a36);
   a38=(a38+a29);
-  a38=(a38-a21);
-  a38=(a38-a56);
-  a53=(a27*a53);
-  a53=(a53*a84);
-  a53=(a53/a44);
-  a53=(a53/a28);
-  a38=(a38-a53);
-  a38=(a38+a30);
-  a38=(a38+a91);
-  a91=(a48*a19);
-  a91=(a91*a27);
-  a91=(a91*a73);
-  a91=(a91*a76);
-  a91=(a91*a44);
-  a91=(a91*a28);
-  a91=(a91/a84);
-  a91=(a91*a39);
-  a38=(a38+a91);
-  a91=(a48*a19);
-  a91=(a91*a27);
-  a91=(a91*a73);
-  a91=(a91*a76);
-  a91=(a91*a44);
-  a91=(a91*a28);
-  a91=(a91/a84);
-  a91=(a91*a10);
-  a38=(a38+a91);
+  a38=(a38+a92);
+  a38=(a38-a88);
+  a38=(a38-a93);
+  a89=(a27*a89);
+  a89=(a89*a84);
+  a89=(a89/a44);
+  a89=(a89/a28);
+  a38=(a38-a89);
+  a38=(a38+a94);
+  a38=(a38+a96);
+  a96=(a48*a19);
+  a96=(a96*a27);
+  a96=(a96*a73);
+  a96=(a96*a76);
+  a96=(a96*a44);
+  a96=(a96*a28);
+  a96=(a96/a84);
+  a96=(a96*a39);
+  a38=(a38+a96);
+  a96=(a48*a19);
+  a96=(a96*a27);
+  a96=(a96*a73);
+  a96=(a96*a76);
+  a96=(a96*a44);
+  a96=(a96*a28);
+  a96=(a96/a84);
+  a96=(a96*a10);
+  a38=(a38+a96);
   a64=(a64*a38);
-  a92=(a92+a64);
-  a57=(a57*a92);
+  a97=(a97+a64);
+  a57=(a57*a97);
   a81=(a81+a57);
   if (res[0]!=0) res[0][17]=a81;
   a00=(a00+a82);
@@ -2603,25 +3851,134 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=(a12-a16);
   if (res[0]!=0) res[0][24]=a12;
   a12=(a11*a28);
-  a15=(a15+a03);
-  a15=(a15+a37);
-  a15=(a15+a04);
-  a04=(a19*a27);
-  a04=(a04*a76);
-  a04=(a04*a05);
-  a15=(a15-a04);
-  a04=(a73*a76);
-  a04=(a04*a22);
-  a04=(a04*a02);
-  a15=(a15-a04);
+  a45=(a15+a45);
+  a45=(a45+a30);
+  a45=(a45+a91);
+  a91=(a19*a27);
+  a91=(a91*a76);
+  a91=(a91*a05);
+  a45=(a45-a91);
+  a91=(a73*a76);
+  a91=(a91*a95);
+  a91=(a91*a02);
+  a45=(a45-a91);
+  a91=(2.*a84);
+  a91=(a91*a76);
+  a91=(a91*a32);
+  a91=(a91*a01);
+  a91=(a91/a31);
+  a91=(a91*a97);
+  a91=(a91*a02);
+  a45=(a45+a91);
+  a91=(a83*a73);
+  a91=(a91*a84);
+  a91=(a91*a76);
+  a91=(a91*a32);
+  a91=(a91*a01);
+  a91=(a91/a31);
+  a91=(a91*a81);
+  a91=(a91*a05);
+  a45=(a45+a91);
+  a12=(a12*a45);
+  a12=(a12*a02);
+  a45=(a11*a28);
+  a37=(a23+a37);
+  a37=(a37+a21);
+  a37=(a37+a56);
+  a56=(a19*a27);
+  a56=(a56*a76);
+  a56=(a56*a02);
+  a37=(a37+a56);
+  a56=(a73*a76);
+  a56=(a56*a95);
+  a56=(a56*a05);
+  a37=(a37-a56);
+  a56=(2.*a84);
+  a56=(a56*a76);
+  a56=(a56*a32);
+  a56=(a56*a01);
+  a56=(a56/a31);
+  a56=(a56*a97);
+  a56=(a56*a05);
+  a37=(a37+a56);
+  a56=(2.*a73);
+  a56=(a56*a84);
+  a56=(a56*a76);
+  a56=(a56*a32);
+  a56=(a56*a01);
+  a56=(a56/a31);
+  a56=(a56*a81);
+  a56=(a56*a02);
+  a37=(a37+a56);
+  a45=(a45*a37);
+  a45=(a45*a05);
+  a37=(a12+a45);
+  a56=(a48*a28);
+  a56=(a56/a84);
+  a70=(a70+a61);
+  a61=(a27*a73);
+  a61=(a61*a76);
+  a61=(a61*a39);
+  a39=(a27*a73);
+  a39=(a39*a76);
+  a39=(a39*a10);
+  a61=(a61+a39);
+  a61=(a19*a61);
+  a70=(a70+a61);
+  a70=(a70+a43);
+  a70=(a70+a52);
+  a52=(2.*a84);
+  a52=(a52*a32);
+  a52=(a52*a01);
+  a52=(a52/a31);
+  a07=(a76*a07);
+  a90=(a90+a07);
+  a52=(a52*a90);
+  a52=(a52*a81);
+  a70=(a70+a52);
+  a56=(a56*a70);
+  a37=(a37+a56);
+  if (res[0]!=0) res[0][25]=a37;
+  a56=(a11*a28);
+  a56=(a56/a84);
+  a56=(a56*a70);
+  a56=(a56+a12);
+  a56=(a56+a45);
+  if (res[0]!=0) res[0][26]=a56;
+  if (res[0]!=0) res[0][27]=a17;
+  if (res[0]!=0) res[0][28]=a33;
+  a33=(a37/a28);
+  if (res[0]!=0) res[0][29]=a33;
+  a33=(a56/a28);
+  if (res[0]!=0) res[0][30]=a33;
+  a33=(a56/a28);
+  a33=(a33*a05);
+  a04=(a04*a18);
+  a23=(a23+a04);
+  a53=(a49*a53);
+  a23=(a23+a53);
+  a53=(a19*a27);
+  a53=(a53*a02);
   a04=(2.*a84);
-  a04=(a04*a76);
   a04=(a04*a32);
   a04=(a04*a01);
   a04=(a04/a31);
-  a04=(a04*a92);
-  a04=(a04*a02);
-  a15=(a15+a04);
+  a04=(a04*a97);
+  a04=(a04*a05);
+  a53=(a53+a04);
+  a53=(a76*a53);
+  a23=(a23+a53);
+  a33=(a33-a23);
+  a23=(a37/a28);
+  a23=(a23*a05);
+  a33=(a33+a23);
+  a23=(a19*a24);
+  a23=(a23*a05);
+  a33=(a33-a23);
+  a23=(a73*a76);
+  a23=(a23*a95);
+  a23=(a23*a05);
+  a33=(a33+a23);
   a83=(a83*a73);
   a83=(a83*a84);
   a83=(a83*a76);
@@ -2629,30 +3986,37 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a83=(a83*a01);
   a83=(a83/a31);
   a83=(a83*a81);
-  a83=(a83*a05);
-  a15=(a15+a83);
-  a12=(a12*a15);
-  a12=(a12*a02);
-  a15=(a11*a28);
-  a36=(a36+a23);
-  a36=(a36+a49);
-  a36=(a36+a24);
-  a24=(a19*a27);
-  a24=(a24*a76);
+  a83=(a83*a02);
+  a33=(a33+a83);
+  a33=(a33*a02);
+  a83=(a56/a28);
+  a83=(a83*a02);
+  a03=(a03*a18);
+  a15=(a15+a03);
+  a49=(a49*a22);
+  a15=(a15+a49);
+  a49=(2.*a84);
+  a49=(a49*a32);
+  a49=(a49*a01);
+  a49=(a49/a31);
+  a49=(a49*a97);
+  a49=(a49*a02);
+  a22=(a19*a27);
+  a22=(a22*a05);
+  a49=(a49-a22);
+  a49=(a76*a49);
+  a15=(a15+a49);
+  a83=(a83-a15);
+  a15=(a37/a28);
+  a15=(a15*a02);
+  a83=(a83+a15);
+  a24=(a19*a24);
   a24=(a24*a02);
-  a36=(a36+a24);
+  a83=(a83-a24);
   a24=(a73*a76);
-  a24=(a24*a22);
-  a24=(a24*a05);
-  a36=(a36-a24);
-  a24=(2.*a84);
-  a24=(a24*a76);
-  a24=(a24*a32);
-  a24=(a24*a01);
-  a24=(a24/a31);
-  a24=(a24*a92);
-  a24=(a24*a05);
-  a36=(a36+a24);
+  a24=(a24*a95);
+  a24=(a24*a02);
+  a83=(a83+a24);
   a24=(2.*a73);
   a24=(a24*a84);
   a24=(a24*a76);
@@ -2660,50 +4024,92 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a24=(a24*a01);
   a24=(a24/a31);
   a24=(a24*a81);
-  a24=(a24*a02);
-  a36=(a36+a24);
-  a15=(a15*a36);
-  a15=(a15*a05);
-  a05=(a12+a15);
-  a48=(a48*a28);
+  a24=(a24*a05);
+  a83=(a83+a24);
+  a83=(a83*a05);
+  a33=(a33-a83);
+  a83=(-a33);
+  if (res[0]!=0) res[0][31]=a83;
+  a83=arg[2]? arg[2][10] : 0;
+  a05=(a11*a83);
+  a05=(a05*a76);
+  a24=(a48*a76);
+  a02=arg[2]? arg[2][7] : 0;
+  a24=(a24/a02);
+  a15=(a73*a83);
+  a49=arg[2]? arg[2][8] : 0;
+  a22=(2.*a84);
+  a22=(a22*a32);
+  a22=(a22*a01);
+  a22=(a22/a31);
+  a22=(a22*a97);
+  a95=(a73*a95);
+  a22=(a22-a95);
+  a22=(a49*a22);
+  a15=(a15-a22);
+  a24=(a24*a15);
+  a22=(a05+a24);
+  a48=(a48*a49);
+  a48=(a48*a76);
   a48=(a48/a84);
-  a70=(a70+a61);
-  a61=(a27*a73);
-  a61=(a61*a76);
-  a61=(a61*a39);
-  a27=(a27*a73);
-  a27=(a27*a76);
-  a27=(a27*a10);
-  a61=(a61+a27);
-  a19=(a19*a61);
-  a70=(a70+a19);
-  a70=(a70+a43);
-  a70=(a70+a52);
-  a52=(2.*a84);
-  a52=(a52*a32);
-  a52=(a52*a01);
-  a52=(a52/a31);
-  a76=(a76*a07);
-  a90=(a90+a76);
-  a52=(a52*a90);
-  a52=(a52*a81);
-  a70=(a70+a52);
-  a48=(a48*a70);
-  a05=(a05+a48);
-  if (res[0]!=0) res[0][25]=a05;
-  a11=(a11*a28);
+  a19=(a19*a27);
+  a73=(2.*a73);
+  a73=(a73*a84);
+  a73=(a73*a32);
+  a73=(a73*a01);
+  a73=(a73/a31);
+  a73=(a73*a81);
+  a19=(a19+a73);
+  a48=(a48*a19);
+  a22=(a22+a48);
+  if (res[0]!=0) res[0][32]=a22;
+  a05=(a05+a24);
+  a11=(a11*a49);
+  a11=(a11*a76);
   a11=(a11/a84);
-  a11=(a11*a70);
-  a11=(a11+a12);
-  a11=(a11+a15);
-  if (res[0]!=0) res[0][26]=a11;
-  if (res[0]!=0) res[0][27]=a17;
-  if (res[0]!=0) res[0][28]=a33;
+  a11=(a11*a19);
+  a05=(a05+a11);
+  if (res[0]!=0) res[0][33]=a05;
+  a11=(a76/a02);
+  a11=(a11*a15);
+  if (res[0]!=0) res[0][34]=a11;
+  a11=10.;
+  a37=casadi_sq(a37);
+  a28=casadi_sq(a28);
+  a37=(a37/a28);
+  a33=casadi_sq(a33);
+  a19=(a83*a76);
+  a02=(a76/a02);
+  a02=(a02*a15);
+  a19=(a19-a02);
+  a19=casadi_sq(a19);
+  a02=(a33/a19);
+  a15=casadi_sq(a22);
+  a02=(a02*a15);
+  a37=(a37+a02);
+  a37=sqrt(a37);
+  a02=1.0000000000000000e-03;
+  a02=(a02*a83);
+  a02=(a02*a76);
+  a22=casadi_fmax(a02,a22);
+  a37=(a37/a22);
+  a56=casadi_sq(a56);
+  a56=(a56/a28);
+  a33=(a33/a19);
+  a19=casadi_sq(a05);
+  a33=(a33*a19);
+  a56=(a56+a33);
+  a56=sqrt(a56);
+  a02=casadi_fmax(a02,a05);
+  a56=(a56/a02);
+  a37=casadi_fmax(a37,a56);
+  a11=casadi_fmin(a11,a37);
+  if (res[0]!=0) res[0][35]=a11;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int outputs_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f2(arg, res, iw, w, mem);
+  return casadi_f3(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_derived_checkout(void) {
@@ -2758,7 +4164,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_derived_sparsity_in(casadi_int i)
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_derived_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s6;
     default: return 0;
   }
 }
@@ -2779,8 +4185,8 @@ CASADI_SYMBOL_EXPORT int outputs_derived_work_bytes(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-/* step_derived:(t,x[39],h,p[62],c[144],d[18],hold)->(x_next[39],err[39]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* step_derived:(t,x[39],h,p[66],c[144],d[18],hold)->(x_next[39],err[39]) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -2838,14 +4244,14 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a018=arg[4]? arg[4][48] : 0;
   a019=arg[3]? arg[3][0] : 0;
   a020=(2.*a019);
-  a021=arg[3]? arg[3][14] : 0;
+  a021=arg[3]? arg[3][18] : 0;
   a022=casadi_sq(a021);
   a020=(a020*a022);
   a023=arg[3]? arg[3][4] : 0;
   a024=casadi_sq(a023);
   a020=(a020*a024);
   a025=4.;
-  a026=arg[3]? arg[3][12] : 0;
+  a026=arg[3]? arg[3][16] : 0;
   a027=casadi_sq(a026);
   a028=(a025*a027);
   a029=casadi_sq(a019);
@@ -2945,15 +4351,15 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a036=(a036*a037);
   a036=(a036/a019);
   a038=(a038+a036);
-  a036=arg[3]? arg[3][11] : 0;
+  a036=arg[3]? arg[3][15] : 0;
   a037=(a015*a036);
   a035=(a029*a021);
   a035=(a035*a023);
   a035=(a035/a019);
-  a039=arg[3]? arg[3][39] : 0;
-  a040=arg[3]? arg[3][42] : 0;
+  a039=arg[3]? arg[3][43] : 0;
+  a040=arg[3]? arg[3][46] : 0;
   a041=arg[0]? arg[0][0] : 0;
-  a042=arg[3]? arg[3][47] : 0;
+  a042=arg[3]? arg[3][51] : 0;
   a043=(a041*a042);
   a043=sin(a043);
   a044=(a040*a043);
@@ -2966,7 +4372,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a045=arg[3]? arg[3][5] : 0;
   a046=(a013*a045);
   a047=arg[3]? arg[3][6] : 0;
-  a048=arg[3]? arg[3][50] : 0;
+  a048=arg[3]? arg[3][54] : 0;
   a049=0.;
   a050=(a048==a049);
   a051=casadi_sign(a013);
@@ -2985,8 +4391,8 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a035=-5.0000000000000000e-01;
   a051=(a035*a021);
   a051=(a051*a023);
-  a050=arg[3]? arg[3][37] : 0;
-  a054=arg[3]? arg[3][40] : 0;
+  a050=arg[3]? arg[3][41] : 0;
+  a054=arg[3]? arg[3][44] : 0;
   a055=(a054*a043);
   a055=(a050+a055);
   a051=(a051*a055);
@@ -2994,8 +4400,8 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a037=(a037+a051);
   a055=(a035*a021);
   a055=(a055*a023);
-  a056=arg[3]? arg[3][38] : 0;
-  a057=arg[3]? arg[3][41] : 0;
+  a056=arg[3]? arg[3][42] : 0;
+  a057=arg[3]? arg[3][45] : 0;
   a058=(a057*a043);
   a058=(a056+a058);
   a055=(a055*a058);
@@ -3038,7 +4444,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a060=(a060*a062);
   a060=(a060*a031);
   a037=(a037+a060);
-  a062=arg[3]? arg[3][13] : 0;
+  a062=arg[3]? arg[3][17] : 0;
   a059=(a013*a062);
   a059=(a059*a019);
   a059=(a059/a021);
@@ -3204,21 +4610,21 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a066=(a059*a060);
   a038=(a038+a066);
   a066=arg[4]? arg[4][56] : 0;
-  a058=arg[3]? arg[3][48] : 0;
-  a055=arg[3]? arg[3][7] : 0;
+  a058=arg[3]? arg[3][52] : 0;
+  a055=arg[3]? arg[3][11] : 0;
   a051=(-a055);
   a067=arg[1]? arg[1][11] : 0;
   a046=arg[1]? arg[1][3] : 0;
   a044=(a067-a046);
   a068=arg[1]? arg[1][15] : 0;
-  a069=arg[3]? arg[3][52] : 0;
+  a069=arg[3]? arg[3][56] : 0;
   a070=(a068*a069);
   a044=(a044+a070);
-  a070=arg[3]? arg[3][51] : 0;
+  a070=arg[3]? arg[3][55] : 0;
   a071=(a029<a070);
   a072=arg[5]? arg[5][0] : 0;
-  a073=arg[3]? arg[3][34] : 0;
-  a074=arg[3]? arg[3][36] : 0;
+  a073=arg[3]? arg[3][38] : 0;
+  a074=arg[3]? arg[3][40] : 0;
   a075=(a073*a074);
   a076=(a041*a074);
   a077=cos(a076);
@@ -3226,7 +4632,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a075=(a072+a075);
   a078=casadi_sq(a075);
   a079=arg[5]? arg[5][1] : 0;
-  a080=arg[3]? arg[3][35] : 0;
+  a080=arg[3]? arg[3][39] : 0;
   a081=(a080*a074);
   a082=casadi_sq(a077);
   a081=(a081*a082);
@@ -3265,10 +4671,10 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a077=(a071?a077:0);
   a044=(a044+a077);
   a077=arg[1]? arg[1][13] : 0;
-  a083=arg[3]? arg[3][15] : 0;
+  a083=arg[3]? arg[3][19] : 0;
   a087=(a077*a083);
   a044=(a044+a087);
-  a088=arg[3]? arg[3][19] : 0;
+  a088=arg[3]? arg[3][23] : 0;
   a089=(a077-a004);
   a090=(a029<a070);
   a091=(a073*a074);
@@ -3291,7 +4697,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a091=sqrt(a091);
   a091=(a090?a091:0);
   a090=(!a090);
-  a094=arg[3]? arg[3][32] : 0;
+  a094=arg[3]? arg[3][36] : 0;
   a090=(a090?a094:0);
   a091=(a091+a090);
   a090=(a091*a081);
@@ -3299,12 +4705,12 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a093=(a067-a046);
   a092=(a083*a093);
   a089=(a089+a092);
-  a092=arg[3]? arg[3][17] : 0;
+  a092=arg[3]? arg[3][21] : 0;
   a095=(a067-a046);
   a095=(a095+a087);
   a095=(a092*a095);
   a089=(a089+a095);
-  a095=arg[3]? arg[3][25] : 0;
+  a095=arg[3]? arg[3][29] : 0;
   a087=arg[1]? arg[1][8] : 0;
   a096=(a087-a000);
   a097=(a096*a006);
@@ -3317,8 +4723,8 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a089=(a089+a101);
   a102=(a088*a089);
   a044=(a044+a102);
-  a102=arg[3]? arg[3][23] : 0;
-  a103=arg[3]? arg[3][49] : 0;
+  a102=arg[3]? arg[3][27] : 0;
+  a103=arg[3]? arg[3][53] : 0;
   a104=(a103==a049);
   a105=arg[6]? arg[6][0] : 0;
   a106=(a077-a004);
@@ -3445,63 +4851,63 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a113=(a004*a095);
   a044=(a044-a113);
   a113=arg[1]? arg[1][16] : 0;
-  a124=arg[3]? arg[3][53] : 0;
+  a124=arg[3]? arg[3][57] : 0;
   a126=(a113*a124);
-  a127=arg[3]? arg[3][28] : 0;
+  a127=arg[3]? arg[3][32] : 0;
   a128=(a127*a041);
   a128=(a077-a128);
   a126=(a126*a128);
   a044=(a044+a126);
   a126=arg[1]? arg[1][17] : 0;
-  a129=arg[3]? arg[3][54] : 0;
+  a129=arg[3]? arg[3][58] : 0;
   a130=(a126*a129);
   a131=casadi_sq(a128);
   a130=(a130*a131);
   a044=(a044+a130);
   a130=arg[1]? arg[1][18] : 0;
-  a132=arg[3]? arg[3][55] : 0;
+  a132=arg[3]? arg[3][59] : 0;
   a133=(a130*a132);
   a134=casadi_sq(a128);
   a134=(a134*a128);
   a133=(a133*a134);
   a044=(a044+a133);
   a133=arg[1]? arg[1][19] : 0;
-  a135=arg[3]? arg[3][56] : 0;
+  a135=arg[3]? arg[3][60] : 0;
   a136=(a133*a135);
   a137=(a067-a127);
   a137=(a137-a046);
   a136=(a136*a137);
   a044=(a044+a136);
   a136=arg[1]? arg[1][20] : 0;
-  a138=arg[3]? arg[3][57] : 0;
+  a138=arg[3]? arg[3][61] : 0;
   a139=(a136*a138);
   a140=casadi_sq(a137);
   a139=(a139*a140);
   a044=(a044+a139);
   a139=arg[1]? arg[1][21] : 0;
-  a141=arg[3]? arg[3][58] : 0;
+  a141=arg[3]? arg[3][62] : 0;
   a142=(a139*a141);
   a143=casadi_sq(a137);
   a143=(a143*a137);
   a142=(a142*a143);
   a044=(a044+a142);
   a142=arg[1]? arg[1][22] : 0;
-  a144=arg[3]? arg[3][59] : 0;
+  a144=arg[3]? arg[3][63] : 0;
   a145=(a142*a144);
-  a146=arg[3]? arg[3][30] : 0;
+  a146=arg[3]? arg[3][34] : 0;
   a147=(a146+a004);
   a147=(a090-a147);
   a147=(a147+a101);
   a145=(a145*a147);
   a044=(a044+a145);
   a145=arg[1]? arg[1][23] : 0;
-  a148=arg[3]? arg[3][60] : 0;
+  a148=arg[3]? arg[3][64] : 0;
   a149=(a145*a148);
   a150=casadi_sq(a147);
   a149=(a149*a150);
   a044=(a044+a149);
   a149=arg[1]? arg[1][24] : 0;
-  a151=arg[3]? arg[3][61] : 0;
+  a151=arg[3]? arg[3][65] : 0;
   a152=(a149*a151);
   a153=casadi_sq(a147);
   a153=(a153*a147);
@@ -3540,7 +4946,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a157=(a157/a154);
   a157=(a152?a157:0);
   a152=(!a152);
-  a154=arg[3]? arg[3][33] : 0;
+  a154=arg[3]? arg[3][37] : 0;
   a152=(a152?a154:0);
   a157=(a157+a152);
   a152=(a091*a157);
@@ -3564,18 +4970,18 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a152=casadi_fmin(a055,a044);
   a152=casadi_fmax(a051,a152);
   a152=(a058*a152);
-  a096=arg[3]? arg[3][43] : 0;
+  a096=arg[3]? arg[3][47] : 0;
   a152=(a152-a096);
   a031=(a115-a058);
   a044=(a031*a044);
   a152=(a152+a044);
-  a044=arg[3]? arg[3][45] : 0;
+  a044=arg[3]? arg[3][49] : 0;
   a006=(a044*a043);
   a152=(a152-a006);
-  a006=arg[3]? arg[3][8] : 0;
+  a006=arg[3]? arg[3][12] : 0;
   a158=(a015*a006);
   a152=(a152-a158);
-  a158=arg[3]? arg[3][10] : 0;
+  a158=arg[3]? arg[3][14] : 0;
   a156=(a158/a021);
   a156=(a156/a023);
   a156=(a156*a030);
@@ -3590,7 +4996,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a030=(a030/a021);
   a030=(a030/a023);
   a152=(a152+a030);
-  a030=arg[3]? arg[3][9] : 0;
+  a030=arg[3]? arg[3][13] : 0;
   a152=(a152/a030);
   a032=arg[4]? arg[4][2] : 0;
   a155=(a032*a004);
@@ -3669,15 +5075,15 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a168=(a171*a069);
   a164=(a164+a168);
   a168=arg[1]? arg[1][14] : 0;
-  a172=arg[3]? arg[3][16] : 0;
+  a172=arg[3]? arg[3][20] : 0;
   a174=(a168*a172);
   a164=(a164+a174);
-  a165=arg[3]? arg[3][20] : 0;
+  a165=arg[3]? arg[3][24] : 0;
   a170=(a157+a168);
   a170=(a170-a013);
-  a169=arg[3]? arg[3][26] : 0;
+  a169=arg[3]? arg[3][30] : 0;
   a166=(a169*a100);
-  a167=arg[3]? arg[3][27] : 0;
+  a167=arg[3]? arg[3][31] : 0;
   a173=(a167*a159);
   a166=(a166-a173);
   a166=(a091*a166);
@@ -3685,14 +5091,14 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a173=(a163-a005);
   a175=(a172*a173);
   a170=(a170+a175);
-  a175=arg[3]? arg[3][18] : 0;
+  a175=arg[3]? arg[3][22] : 0;
   a176=(a163-a005);
   a176=(a176+a174);
   a176=(a175*a176);
   a170=(a170+a176);
   a176=(a165*a170);
   a164=(a164+a176);
-  a176=arg[3]? arg[3][24] : 0;
+  a176=arg[3]? arg[3][28] : 0;
   a174=(a103==a049);
   a177=(a029<a070);
   a178=(a073*a074);
@@ -3830,7 +5236,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a164=(a164+a108);
   a108=arg[1]? arg[1][26] : 0;
   a117=(a108*a124);
-  a116=arg[3]? arg[3][29] : 0;
+  a116=arg[3]? arg[3][33] : 0;
   a075=(a116*a041);
   a075=(a168-a075);
   a117=(a117*a075);
@@ -3865,7 +5271,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a164=(a164+a072);
   a072=arg[1]? arg[1][32] : 0;
   a082=(a072*a144);
-  a111=arg[3]? arg[3][31] : 0;
+  a111=arg[3]? arg[3][35] : 0;
   a107=(a157-a111);
   a107=(a107-a013);
   a107=(a107+a166);
@@ -3910,11 +5316,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a071=casadi_fmin(a055,a164);
   a051=casadi_fmax(a051,a071);
   a051=(a058*a051);
-  a071=arg[3]? arg[3][44] : 0;
+  a071=arg[3]? arg[3][48] : 0;
   a051=(a051-a071);
   a031=(a031*a164);
   a051=(a051+a031);
-  a031=arg[3]? arg[3][46] : 0;
+  a031=arg[3]? arg[3][50] : 0;
   a043=(a031*a043);
   a051=(a051-a043);
   a043=(a017*a006);
@@ -4365,7 +5771,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a228=(a043*a004);
   a228=(a046+a228);
   a195=(a101-a228);
-  a179=arg[3]? arg[3][21] : 0;
+  a179=arg[3]? arg[3][25] : 0;
   a180=(a069*a179);
   a180=(a180*a089);
   a221=(a043*a180);
@@ -4785,7 +6191,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a189=(a189?a281:0);
   a189=(a187+a189);
   a189=(a189-a078);
-  a281=arg[3]? arg[3][22] : 0;
+  a281=arg[3]? arg[3][26] : 0;
   a277=(a069*a281);
   a277=(a277*a170);
   a283=(a043*a277);
@@ -8206,7 +9612,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int step_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f3(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_derived_checkout(void) {
@@ -8259,8 +9665,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_derived_sparsity_in(casadi_int i) {
     case 1: return casadi_s1;
     case 2: return casadi_s0;
     case 3: return casadi_s2;
-    case 4: return casadi_s6;
-    case 5: return casadi_s7;
+    case 4: return casadi_s7;
+    case 5: return casadi_s8;
     case 6: return casadi_s0;
     default: return 0;
   }
@@ -8291,7 +9697,7 @@ CASADI_SYMBOL_EXPORT int step_derived_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* plant_derived:(x[8],U[2],tau_d[3],tau_v[2],p_plant[15])->(xdot[8]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -8675,7 +10081,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int plant_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int plant_derived_checkout(void) {
@@ -8721,18 +10127,18 @@ CASADI_SYMBOL_EXPORT const char* plant_derived_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* plant_derived_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s9;
-    case 2: return casadi_s10;
-    case 3: return casadi_s9;
-    case 4: return casadi_s11;
+    case 0: return casadi_s9;
+    case 1: return casadi_s10;
+    case 2: return casadi_s11;
+    case 3: return casadi_s10;
+    case 4: return casadi_s12;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* plant_derived_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
@@ -8753,8 +10159,1278 @@ CASADI_SYMBOL_EXPORT int plant_derived_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* closed_loop_printed:(t,x[39],p[62],d[6])->(xdot[39]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* monitor_printed:(t,x[39],p[66],d[6])->(m[11]) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76;
+  a00=arg[1]? arg[1][11] : 0;
+  a01=arg[1]? arg[1][3] : 0;
+  a02=(a00-a01);
+  a03=arg[1]? arg[1][15] : 0;
+  a04=arg[2]? arg[2][56] : 0;
+  a05=(a03*a04);
+  a02=(a02+a05);
+  a05=5.0000000000000000e-01;
+  a06=arg[2]? arg[2][55] : 0;
+  a07=(a05<a06);
+  a08=arg[3]? arg[3][0] : 0;
+  a09=arg[2]? arg[2][38] : 0;
+  a10=arg[2]? arg[2][40] : 0;
+  a11=(a09*a10);
+  a12=arg[0]? arg[0][0] : 0;
+  a13=(a12*a10);
+  a14=cos(a13);
+  a11=(a11*a14);
+  a11=(a08+a11);
+  a15=casadi_sq(a11);
+  a16=arg[3]? arg[3][1] : 0;
+  a17=arg[2]? arg[2][39] : 0;
+  a18=(a17*a10);
+  a19=casadi_sq(a14);
+  a18=(a18*a19);
+  a18=(a16+a18);
+  a19=(a17*a10);
+  a13=sin(a13);
+  a20=casadi_sq(a13);
+  a19=(a19*a20);
+  a18=(a18-a19);
+  a19=casadi_sq(a18);
+  a15=(a15+a19);
+  a19=-5.0000000000000000e-01;
+  a15=pow(a15,a19);
+  a20=arg[3]? arg[3][2] : 0;
+  a21=casadi_sq(a10);
+  a22=(a09*a21);
+  a22=(a22*a13);
+  a22=(a20-a22);
+  a22=(a22*a11);
+  a11=arg[3]? arg[3][3] : 0;
+  a23=-4.;
+  a24=(a23*a17);
+  a24=(a24*a21);
+  a24=(a24*a14);
+  a24=(a24*a13);
+  a24=(a11+a24);
+  a24=(a24*a18);
+  a22=(a22+a24);
+  a15=(a15*a22);
+  a22=arg[1]? arg[1][2] : 0;
+  a24=cos(a22);
+  a18=arg[1]? arg[1][10] : 0;
+  a13=cos(a18);
+  a14=(a24*a13);
+  a21=sin(a22);
+  a18=sin(a18);
+  a25=(a21*a18);
+  a14=(a14+a25);
+  a25=(a15*a14);
+  a25=(a07?a25:0);
+  a02=(a02+a25);
+  a25=arg[1]? arg[1][13] : 0;
+  a26=arg[2]? arg[2][19] : 0;
+  a27=(a25*a26);
+  a02=(a02+a27);
+  a28=arg[2]? arg[2][23] : 0;
+  a29=arg[1]? arg[1][4] : 0;
+  a30=(a25-a29);
+  a31=(a05<a06);
+  a32=(a09*a10);
+  a33=(a12*a10);
+  a34=cos(a33);
+  a32=(a32*a34);
+  a32=(a08+a32);
+  a32=casadi_sq(a32);
+  a35=(a17*a10);
+  a34=casadi_sq(a34);
+  a35=(a35*a34);
+  a35=(a16+a35);
+  a34=(a17*a10);
+  a33=sin(a33);
+  a33=casadi_sq(a33);
+  a34=(a34*a33);
+  a35=(a35-a34);
+  a35=casadi_sq(a35);
+  a32=(a32+a35);
+  a32=sqrt(a32);
+  a32=(a31?a32:0);
+  a31=(!a31);
+  a35=arg[2]? arg[2][36] : 0;
+  a31=(a31?a35:0);
+  a32=(a32+a31);
+  a31=(a32*a14);
+  a30=(a30+a31);
+  a35=(a00-a01);
+  a34=(a26*a35);
+  a30=(a30+a34);
+  a34=arg[2]? arg[2][21] : 0;
+  a33=(a00-a01);
+  a33=(a33+a27);
+  a27=(a34*a33);
+  a30=(a30+a27);
+  a27=arg[2]? arg[2][29] : 0;
+  a36=arg[1]? arg[1][8] : 0;
+  a37=arg[1]? arg[1][0] : 0;
+  a38=(a36-a37);
+  a39=(a38*a24);
+  a40=arg[1]? arg[1][9] : 0;
+  a41=arg[1]? arg[1][1] : 0;
+  a42=(a40-a41);
+  a43=(a42*a21);
+  a39=(a39+a43);
+  a43=(a27*a39);
+  a30=(a30+a43);
+  a44=(a28*a30);
+  a02=(a02+a44);
+  a44=arg[2]? arg[2][27] : 0;
+  a45=arg[2]? arg[2][53] : 0;
+  a46=0.;
+  a47=(a45==a46);
+  a48=casadi_sign(a30);
+  a48=(a47?a48:0);
+  a47=(!a47);
+  a49=1.0000000000000000e-300;
+  a50=casadi_fmax(a49,a45);
+  a30=(a30/a50);
+  a30=tanh(a30);
+  a47=(a47?a30:0);
+  a48=(a48+a47);
+  a48=(a44*a48);
+  a02=(a02+a48);
+  a48=1.;
+  a47=(a26*a34);
+  a47=(a48+a47);
+  a35=(a47*a35);
+  a02=(a02+a35);
+  a35=(a26+a34);
+  a30=(a31-a29);
+  a30=(a30+a43);
+  a30=(a35*a30);
+  a02=(a02+a30);
+  a30=(a29*a27);
+  a02=(a02-a30);
+  a30=arg[1]? arg[1][16] : 0;
+  a51=arg[2]? arg[2][57] : 0;
+  a52=(a30*a51);
+  a53=arg[2]? arg[2][32] : 0;
+  a54=(a53*a12);
+  a54=(a25-a54);
+  a52=(a52*a54);
+  a02=(a02+a52);
+  a52=arg[1]? arg[1][17] : 0;
+  a55=arg[2]? arg[2][58] : 0;
+  a56=(a52*a55);
+  a57=casadi_sq(a54);
+  a56=(a56*a57);
+  a02=(a02+a56);
+  a56=arg[1]? arg[1][18] : 0;
+  a57=arg[2]? arg[2][59] : 0;
+  a58=(a56*a57);
+  a59=casadi_sq(a54);
+  a59=(a59*a54);
+  a58=(a58*a59);
+  a02=(a02+a58);
+  a58=arg[1]? arg[1][19] : 0;
+  a59=arg[2]? arg[2][60] : 0;
+  a54=(a58*a59);
+  a60=(a00-a53);
+  a60=(a60-a01);
+  a54=(a54*a60);
+  a02=(a02+a54);
+  a54=arg[1]? arg[1][20] : 0;
+  a61=arg[2]? arg[2][61] : 0;
+  a62=(a54*a61);
+  a63=casadi_sq(a60);
+  a62=(a62*a63);
+  a02=(a02+a62);
+  a62=arg[1]? arg[1][21] : 0;
+  a63=arg[2]? arg[2][62] : 0;
+  a64=(a62*a63);
+  a65=casadi_sq(a60);
+  a65=(a65*a60);
+  a64=(a64*a65);
+  a02=(a02+a64);
+  a64=arg[1]? arg[1][22] : 0;
+  a65=arg[2]? arg[2][63] : 0;
+  a60=(a64*a65);
+  a66=arg[2]? arg[2][34] : 0;
+  a67=(a66+a29);
+  a31=(a31-a67);
+  a31=(a31+a43);
+  a60=(a60*a31);
+  a02=(a02+a60);
+  a60=arg[1]? arg[1][23] : 0;
+  a43=arg[2]? arg[2][64] : 0;
+  a67=(a60*a43);
+  a68=casadi_sq(a31);
+  a67=(a67*a68);
+  a02=(a02+a67);
+  a67=arg[1]? arg[1][24] : 0;
+  a68=arg[2]? arg[2][65] : 0;
+  a69=(a67*a68);
+  a70=casadi_sq(a31);
+  a70=(a70*a31);
+  a69=(a69*a70);
+  a02=(a02+a69);
+  a69=(a05<a06);
+  a70=(a09*a10);
+  a31=(a12*a10);
+  a71=cos(a31);
+  a70=(a70*a71);
+  a70=(a08+a70);
+  a72=(a23*a17);
+  a73=casadi_sq(a10);
+  a72=(a72*a73);
+  a72=(a72*a71);
+  a31=sin(a31);
+  a72=(a72*a31);
+  a72=(a11+a72);
+  a72=(a70*a72);
+  a73=(a09*a73);
+  a73=(a73*a31);
+  a73=(a20-a73);
+  a74=(a17*a10);
+  a71=casadi_sq(a71);
+  a74=(a74*a71);
+  a74=(a16+a74);
+  a71=(a17*a10);
+  a31=casadi_sq(a31);
+  a71=(a71*a31);
+  a74=(a74-a71);
+  a73=(a73*a74);
+  a72=(a72-a73);
+  a70=casadi_sq(a70);
+  a74=casadi_sq(a74);
+  a70=(a70+a74);
+  a72=(a72/a70);
+  a72=(a69?a72:0);
+  a69=(!a69);
+  a70=arg[2]? arg[2][37] : 0;
+  a69=(a69?a70:0);
+  a72=(a72+a69);
+  a69=(a32*a72);
+  a13=(a21*a13);
+  a18=(a24*a18);
+  a13=(a13-a18);
+  a69=(a69*a13);
+  a02=(a02+a69);
+  a69=(a32*a27);
+  a69=(a69*a14);
+  a02=(a02+a69);
+  a69=arg[1]? arg[1][5] : 0;
+  a18=(a69*a27);
+  a42=(a42*a24);
+  a38=(a38*a21);
+  a42=(a42-a38);
+  a18=(a18*a42);
+  a02=(a02+a18);
+  a18=(a32*a69);
+  a18=(a18*a13);
+  a02=(a02-a18);
+  if (res[0]!=0) res[0][0]=a02;
+  a18=arg[1]? arg[1][12] : 0;
+  a06=(a05<a06);
+  a38=(a09*a10);
+  a70=(a12*a10);
+  a74=cos(a70);
+  a38=(a38*a74);
+  a08=(a08+a38);
+  a38=casadi_sq(a08);
+  a73=(a17*a10);
+  a71=casadi_sq(a74);
+  a73=(a73*a71);
+  a16=(a16+a73);
+  a73=(a17*a10);
+  a70=sin(a70);
+  a31=casadi_sq(a70);
+  a73=(a73*a31);
+  a16=(a16-a73);
+  a73=casadi_sq(a16);
+  a38=(a38+a73);
+  a73=arg[3]? arg[3][5] : 0;
+  a75=4.;
+  a75=(a75*a17);
+  a76=casadi_sq(a10);
+  a76=(a76*a10);
+  a75=(a75*a76);
+  a31=(a31-a71);
+  a75=(a75*a31);
+  a73=(a73+a75);
+  a73=(a08*a73);
+  a75=arg[3]? arg[3][4] : 0;
+  a76=(a09*a76);
+  a76=(a76*a74);
+  a75=(a75-a76);
+  a75=(a75*a16);
+  a73=(a73-a75);
+  a73=(a38*a73);
+  a10=casadi_sq(a10);
+  a09=(a09*a10);
+  a09=(a09*a70);
+  a20=(a20-a09);
+  a09=(a20*a08);
+  a17=(a23*a17);
+  a17=(a17*a10);
+  a17=(a17*a74);
+  a17=(a17*a70);
+  a11=(a11+a17);
+  a17=(a11*a16);
+  a09=(a09+a17);
+  a09=(2.*a09);
+  a20=(a20*a16);
+  a08=(a08*a11);
+  a20=(a20-a08);
+  a09=(a09*a20);
+  a73=(a73+a09);
+  a38=casadi_sq(a38);
+  a73=(a73/a38);
+  a06=(a06?a73:0);
+  a06=(a18+a06);
+  a06=(a06-a22);
+  a73=arg[1]? arg[1][25] : 0;
+  a73=(a73*a04);
+  a06=(a06+a73);
+  a73=arg[1]? arg[1][14] : 0;
+  a38=arg[2]? arg[2][20] : 0;
+  a09=(a73*a38);
+  a06=(a06+a09);
+  a20=arg[2]? arg[2][24] : 0;
+  a08=(a72+a73);
+  a08=(a08-a69);
+  a11=arg[2]? arg[2][30] : 0;
+  a16=(a11*a42);
+  a17=arg[2]? arg[2][31] : 0;
+  a70=(a17*a13);
+  a16=(a16-a70);
+  a16=(a32*a16);
+  a08=(a08+a16);
+  a70=(a18-a22);
+  a74=(a38*a70);
+  a08=(a08+a74);
+  a74=arg[2]? arg[2][22] : 0;
+  a10=(a18-a22);
+  a10=(a10+a09);
+  a10=(a74*a10);
+  a08=(a08+a10);
+  a20=(a20*a08);
+  a06=(a06+a20);
+  a20=arg[2]? arg[2][28] : 0;
+  a10=(a45==a46);
+  a09=casadi_sign(a08);
+  a09=(a10?a09:0);
+  a10=(!a10);
+  a08=(a08/a50);
+  a08=tanh(a08);
+  a10=(a10?a08:0);
+  a09=(a09+a10);
+  a20=(a20*a09);
+  a06=(a06+a20);
+  a20=(a38*a74);
+  a20=(a48+a20);
+  a20=(a20*a70);
+  a06=(a06+a20);
+  a38=(a38+a74);
+  a74=(a72-a69);
+  a74=(a74+a16);
+  a38=(a38*a74);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][26] : 0;
+  a38=(a38*a51);
+  a74=arg[2]? arg[2][33] : 0;
+  a20=(a74*a12);
+  a73=(a73-a20);
+  a38=(a38*a73);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][27] : 0;
+  a38=(a38*a55);
+  a20=casadi_sq(a73);
+  a38=(a38*a20);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][28] : 0;
+  a38=(a38*a57);
+  a20=casadi_sq(a73);
+  a20=(a20*a73);
+  a38=(a38*a20);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][29] : 0;
+  a38=(a38*a59);
+  a18=(a18-a74);
+  a18=(a18-a22);
+  a38=(a38*a18);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][30] : 0;
+  a38=(a38*a61);
+  a22=casadi_sq(a18);
+  a38=(a38*a22);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][31] : 0;
+  a38=(a38*a63);
+  a22=casadi_sq(a18);
+  a22=(a22*a18);
+  a38=(a38*a22);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][32] : 0;
+  a38=(a38*a65);
+  a22=arg[2]? arg[2][35] : 0;
+  a22=(a72-a22);
+  a22=(a22-a69);
+  a22=(a22+a16);
+  a38=(a38*a22);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][33] : 0;
+  a38=(a38*a43);
+  a16=casadi_sq(a22);
+  a38=(a38*a16);
+  a06=(a06+a38);
+  a38=arg[1]? arg[1][34] : 0;
+  a38=(a38*a68);
+  a16=casadi_sq(a22);
+  a16=(a16*a22);
+  a38=(a38*a16);
+  a06=(a06+a38);
+  a38=(a15*a11);
+  a38=(a38*a42);
+  a38=(a07?a38:0);
+  a06=(a06+a38);
+  a38=(a15*a17);
+  a38=(a38*a13);
+  a38=(-a38);
+  a38=(a07?a38:0);
+  a06=(a06+a38);
+  a38=casadi_sq(a32);
+  a38=(a11*a38);
+  a38=(a38*a13);
+  a06=(a06-a38);
+  a38=(a32*a72);
+  a38=(a38*a17);
+  a38=(a38*a14);
+  a06=(a06+a38);
+  a38=(a32*a69);
+  a38=(a38*a11);
+  a38=(a38*a39);
+  a06=(a06-a38);
+  a38=(a32*a69);
+  a38=(a38*a17);
+  a38=(a38*a14);
+  a06=(a06-a38);
+  if (res[0]!=0) res[0][1]=a06;
+  a38=arg[2]? arg[2][52] : 0;
+  a17=arg[2]? arg[2][11] : 0;
+  a39=(-a17);
+  a11=casadi_fmin(a17,a02);
+  a11=casadi_fmax(a39,a11);
+  a11=(a38*a11);
+  a48=(a48-a38);
+  a02=(a48*a02);
+  a11=(a11+a02);
+  if (res[0]!=0) res[0][2]=a11;
+  a11=casadi_fmin(a17,a06);
+  a39=casadi_fmax(a39,a11);
+  a38=(a38*a39);
+  a48=(a48*a06);
+  a38=(a38+a48);
+  if (res[0]!=0) res[0][3]=a38;
+  a38=(a01-a00);
+  a48=(a29*a27);
+  a38=(a38+a48);
+  a48=(a29-a25);
+  a39=(a01-a00);
+  a11=(a26*a39);
+  a48=(a48+a11);
+  a37=(a37-a36);
+  a36=(a37*a24);
+  a41=(a41-a40);
+  a40=(a41*a21);
+  a36=(a36+a40);
+  a36=(a27*a36);
+  a48=(a48+a36);
+  a40=(a32*a14);
+  a48=(a48-a40);
+  a34=(a34*a33);
+  a48=(a48-a34);
+  a28=(a28*a48);
+  a38=(a38+a28);
+  a47=(a47*a39);
+  a38=(a38+a47);
+  a47=(a29+a36);
+  a47=(a47-a40);
+  a35=(a35*a47);
+  a38=(a38+a35);
+  a03=(a03*a04);
+  a38=(a38-a03);
+  a15=(a15*a14);
+  a15=(-a15);
+  a07=(a07?a15:0);
+  a38=(a38+a07);
+  a26=(a25*a26);
+  a38=(a38-a26);
+  a45=(a45==a46);
+  a26=casadi_sign(a48);
+  a26=(-a26);
+  a26=(a45?a26:0);
+  a45=(!a45);
+  a48=(a48/a50);
+  a48=tanh(a48);
+  a48=(-a48);
+  a45=(a45?a48:0);
+  a26=(a26+a45);
+  a44=(a44*a26);
+  a38=(a38-a44);
+  a30=(a30*a51);
+  a51=(a53*a12);
+  a51=(a51-a25);
+  a30=(a30*a51);
+  a38=(a38+a30);
+  a56=(a56*a57);
+  a57=casadi_sq(a51);
+  a57=(a57*a51);
+  a56=(a56*a57);
+  a38=(a38+a56);
+  a58=(a58*a59);
+  a53=(a53+a01);
+  a53=(a53-a00);
+  a58=(a58*a53);
+  a38=(a38+a58);
+  a62=(a62*a63);
+  a63=casadi_sq(a53);
+  a63=(a63*a53);
+  a62=(a62*a63);
+  a38=(a38+a62);
+  a64=(a64*a65);
+  a66=(a66+a29);
+  a66=(a66+a36);
+  a66=(a66-a40);
+  a64=(a64*a66);
+  a38=(a38+a64);
+  a67=(a67*a68);
+  a68=casadi_sq(a66);
+  a68=(a68*a66);
+  a67=(a67*a68);
+  a38=(a38+a67);
+  a67=(a32*a69);
+  a67=(a67*a13);
+  a38=(a38+a67);
+  a52=(a52*a55);
+  a51=casadi_sq(a51);
+  a52=(a52*a51);
+  a38=(a38-a52);
+  a54=(a54*a61);
+  a53=casadi_sq(a53);
+  a54=(a54*a53);
+  a38=(a38-a54);
+  a60=(a60*a43);
+  a66=casadi_sq(a66);
+  a60=(a60*a66);
+  a38=(a38-a60);
+  a72=(a32*a72);
+  a72=(a72*a13);
+  a38=(a38-a72);
+  a32=(a32*a27);
+  a32=(a32*a14);
+  a38=(a38-a32);
+  a27=(a69*a27);
+  a37=(a37*a21);
+  a41=(a41*a24);
+  a37=(a37-a41);
+  a27=(a27*a37);
+  a38=(a38-a27);
+  a38=casadi_fabs(a38);
+  a06=casadi_fabs(a06);
+  a38=casadi_fmax(a38,a06);
+  a38=(a38-a17);
+  if (res[0]!=0) res[0][4]=a38;
+  a38=arg[1]? arg[1][6] : 0;
+  if (res[0]!=0) res[0][5]=a38;
+  a17=arg[1]? arg[1][7] : 0;
+  if (res[0]!=0) res[0][6]=a17;
+  a06=10.;
+  a27=arg[2]? arg[2][4] : 0;
+  a37=(a05*a27);
+  a41=arg[2]? arg[2][41] : 0;
+  a32=arg[2]? arg[2][44] : 0;
+  a14=arg[2]? arg[2][51] : 0;
+  a12=(a12*a14);
+  a12=sin(a12);
+  a14=(a32*a12);
+  a72=(a41+a14);
+  a13=arg[2]? arg[2][6] : 0;
+  a60=arg[2]? arg[2][54] : 0;
+  a66=(a60==a46);
+  a43=(a29*a24);
+  a43=casadi_sign(a43);
+  a43=(a66?a43:0);
+  a66=(!a66);
+  a49=casadi_fmax(a49,a60);
+  a54=(a29/a49);
+  a54=(a54*a24);
+  a54=tanh(a54);
+  a66=(a66?a54:0);
+  a43=(a43+a66);
+  a66=(a13*a43);
+  a72=(a72+a66);
+  a54=arg[2]? arg[2][5] : 0;
+  a53=(a29*a54);
+  a53=(a53*a24);
+  a72=(a72+a53);
+  a61=(a29*a69);
+  a52=arg[2]? arg[2][3] : 0;
+  a61=(a61*a52);
+  a61=(a61*a21);
+  a72=(a72-a61);
+  a61=arg[2]? arg[2][1] : 0;
+  a51=(a61*a52);
+  a55=casadi_sq(a69);
+  a51=(a51*a55);
+  a51=(a51*a24);
+  a72=(a72-a51);
+  a67=arg[2]? arg[2][0] : 0;
+  a68=(2.*a67);
+  a68=(a68*a52);
+  a64=arg[2]? arg[2][18] : 0;
+  a40=casadi_sq(a64);
+  a68=(a68*a40);
+  a36=casadi_sq(a27);
+  a68=(a68*a36);
+  a65=arg[2]? arg[2][16] : 0;
+  a62=casadi_sq(a65);
+  a63=(a23*a62);
+  a58=casadi_sq(a67);
+  a63=(a63*a58);
+  a00=casadi_sq(a24);
+  a63=(a63*a00);
+  a23=(a23*a62);
+  a23=(a23*a58);
+  a62=casadi_sq(a21);
+  a23=(a23*a62);
+  a63=(a63+a23);
+  a23=arg[2]? arg[2][2] : 0;
+  a01=(a23*a52);
+  a59=casadi_sq(a64);
+  a59=(a59*a64);
+  a59=(a59*a64);
+  a01=(a01*a59);
+  a56=casadi_sq(a27);
+  a56=(a56*a27);
+  a56=(a56*a27);
+  a01=(a01*a56);
+  a01=(a01*a00);
+  a63=(a63+a01);
+  a01=(a23*a52);
+  a01=(a01*a59);
+  a01=(a01*a56);
+  a01=(a01*a62);
+  a63=(a63+a01);
+  a01=casadi_sq(a61);
+  a57=casadi_sq(a52);
+  a30=(a01*a57);
+  a30=(a30*a59);
+  a30=(a30*a56);
+  a25=casadi_sq(a21);
+  a25=(a25*a21);
+  a25=(a25*a21);
+  a30=(a30*a25);
+  a63=(a63-a30);
+  a30=(2.*a23);
+  a30=(a30*a65);
+  a30=(a30*a40);
+  a30=(a30*a36);
+  a30=(a30*a00);
+  a63=(a63+a30);
+  a30=(2.*a23);
+  a30=(a30*a65);
+  a30=(a30*a40);
+  a30=(a30*a36);
+  a30=(a30*a62);
+  a63=(a63+a30);
+  a30=(a01*a57);
+  a30=(a30*a59);
+  a30=(a30*a56);
+  a30=(a30*a00);
+  a30=(a30*a62);
+  a63=(a63-a30);
+  a30=-2.;
+  a25=(a30*a65);
+  a25=(a25*a52);
+  a25=(a25*a58);
+  a25=(a25*a40);
+  a25=(a25*a36);
+  a25=(a25*a00);
+  a63=(a63+a25);
+  a25=(a30*a65);
+  a25=(a25*a52);
+  a25=(a25*a58);
+  a25=(a25*a40);
+  a25=(a25*a36);
+  a25=(a25*a62);
+  a63=(a63+a25);
+  a01=(2.*a01);
+  a01=(a01*a57);
+  a01=(a01*a59);
+  a01=(a01*a56);
+  a56=casadi_sq(a21);
+  a56=(a56*a21);
+  a01=(a01*a56);
+  a01=(a01*a24);
+  a63=(a63+a01);
+  a68=(a68/a63);
+  a01=(a05*a23);
+  a01=(a01*a64);
+  a01=(a01*a27);
+  a01=(a01/a67);
+  a56=(a65*a67);
+  a56=(a56/a64);
+  a56=(a56/a27);
+  a59=(a01-a56);
+  a57=(a05*a61);
+  a57=(a57*a52);
+  a57=(a57*a64);
+  a57=(a57*a27);
+  a57=(a57*a62);
+  a59=(a59+a57);
+  a57=(a19*a61);
+  a57=(a57*a52);
+  a57=(a57*a64);
+  a57=(a57*a27);
+  a57=(a57*a24);
+  a57=(a57*a21);
+  a59=(a59+a57);
+  a57=arg[2]? arg[2][15] : 0;
+  a38=(a38*a57);
+  a25=(a05*a64);
+  a25=(a25*a27);
+  a25=(a25/a67);
+  a58=arg[2]? arg[2][43] : 0;
+  a44=arg[2]? arg[2][46] : 0;
+  a44=(a44*a12);
+  a26=(a58+a44);
+  a25=(a25*a26);
+  a38=(a38+a25);
+  a25=(a05*a64);
+  a25=(a25*a27);
+  a25=(a25/a67);
+  a45=(a69*a54);
+  a48=(a60==a46);
+  a50=casadi_sign(a69);
+  a50=(a48?a50:0);
+  a48=(!a48);
+  a07=(a69/a49);
+  a07=tanh(a07);
+  a48=(a48?a07:0);
+  a50=(a50+a48);
+  a50=(a13*a50);
+  a48=(a45+a50);
+  a25=(a25*a48);
+  a38=(a38+a25);
+  a25=(a19*a64);
+  a25=(a25*a27);
+  a14=(a41+a14);
+  a25=(a25*a14);
+  a25=(a25*a24);
+  a38=(a38+a25);
+  a14=(a19*a64);
+  a14=(a14*a27);
+  a07=arg[2]? arg[2][42] : 0;
+  a15=arg[2]? arg[2][45] : 0;
+  a03=(a15*a12);
+  a04=(a07+a03);
+  a14=(a14*a04);
+  a14=(a14*a21);
+  a38=(a38+a14);
+  a04=(a19*a64);
+  a04=(a04*a27);
+  a66=(a66+a53);
+  a04=(a04*a66);
+  a04=(a04*a24);
+  a38=(a38+a04);
+  a66=(a19*a64);
+  a66=(a66*a27);
+  a60=(a60==a46);
+  a46=(a29*a21);
+  a46=casadi_sign(a46);
+  a46=(a60?a46:0);
+  a60=(!a60);
+  a49=(a29/a49);
+  a49=(a49*a21);
+  a49=tanh(a49);
+  a60=(a60?a49:0);
+  a46=(a46+a60);
+  a60=(a13*a46);
+  a49=(a29*a54);
+  a49=(a49*a21);
+  a53=(a60+a49);
+  a66=(a66*a53);
+  a66=(a66*a21);
+  a38=(a38+a66);
+  a53=arg[2]? arg[2][17] : 0;
+  a35=(a29*a53);
+  a35=(a35/a64);
+  a35=(a35/a27);
+  a35=(a35*a00);
+  a38=(a38-a35);
+  a47=(a29*a53);
+  a47=(a47/a64);
+  a47=(a47/a27);
+  a47=(a47*a62);
+  a38=(a38-a47);
+  a39=(a69*a53);
+  a39=(a39*a67);
+  a39=(a39/a64);
+  a39=(a39/a27);
+  a38=(a38-a39);
+  a39=(a05*a61);
+  a39=(a39*a52);
+  a39=(a39*a64);
+  a39=(a39*a27);
+  a39=(a39*a55);
+  a39=(a39*a00);
+  a38=(a38+a39);
+  a28=(a19*a61);
+  a28=(a28*a52);
+  a28=(a28*a64);
+  a28=(a28*a27);
+  a28=(a28*a55);
+  a28=(a28*a24);
+  a28=(a28*a21);
+  a38=(a38+a28);
+  a34=(a05*a29);
+  a34=(a34*a69);
+  a34=(a34*a61);
+  a34=(a34*a52);
+  a34=(a34*a64);
+  a34=(a34*a27);
+  a34=(a34/a67);
+  a34=(a34*a62);
+  a38=(a38+a34);
+  a34=(a05*a29);
+  a34=(a34*a69);
+  a34=(a34*a61);
+  a34=(a34*a52);
+  a34=(a34*a64);
+  a34=(a34*a27);
+  a34=(a34/a67);
+  a34=(a34*a24);
+  a34=(a34*a21);
+  a38=(a38+a34);
+  a59=(a59*a38);
+  a01=(a01-a56);
+  a56=(a19*a61);
+  a56=(a56*a52);
+  a56=(a56*a64);
+  a56=(a56*a27);
+  a56=(a56*a62);
+  a01=(a01+a56);
+  a56=(a05*a61);
+  a56=(a56*a52);
+  a56=(a56*a64);
+  a56=(a56*a27);
+  a56=(a56*a24);
+  a56=(a56*a21);
+  a01=(a01+a56);
+  a17=(a17*a57);
+  a57=(a19*a64);
+  a57=(a57*a27);
+  a57=(a57/a67);
+  a57=(a57*a26);
+  a17=(a17+a57);
+  a57=(a19*a64);
+  a57=(a57*a27);
+  a57=(a57/a67);
+  a57=(a57*a48);
+  a17=(a17+a57);
+  a17=(a17+a25);
+  a17=(a17+a14);
+  a17=(a17+a04);
+  a17=(a17+a66);
+  a53=(a69*a53);
+  a53=(a53*a67);
+  a53=(a53/a64);
+  a53=(a53/a27);
+  a17=(a17+a53);
+  a17=(a17-a35);
+  a17=(a17-a47);
+  a17=(a17+a39);
+  a17=(a17+a28);
+  a28=(a19*a29);
+  a28=(a28*a69);
+  a28=(a28*a61);
+  a28=(a28*a52);
+  a28=(a28*a64);
+  a28=(a28*a27);
+  a28=(a28/a67);
+  a28=(a28*a62);
+  a17=(a17+a28);
+  a28=(a19*a29);
+  a28=(a28*a69);
+  a28=(a28*a61);
+  a28=(a28*a52);
+  a28=(a28*a64);
+  a28=(a28*a27);
+  a28=(a28/a67);
+  a28=(a28*a24);
+  a28=(a28*a21);
+  a17=(a17+a28);
+  a01=(a01*a17);
+  a59=(a59+a01);
+  a68=(a68*a59);
+  a68=(a68*a24);
+  a72=(a72+a68);
+  a30=(a30*a61);
+  a30=(a30*a67);
+  a30=(a30*a52);
+  a30=(a30*a40);
+  a30=(a30*a36);
+  a30=(a30/a63);
+  a68=(a65/a64);
+  a68=(a68/a27);
+  a68=(a68*a00);
+  a01=(a65/a64);
+  a01=(a01/a27);
+  a01=(a01*a62);
+  a68=(a68+a01);
+  a01=(a05*a52);
+  a01=(a01*a64);
+  a01=(a01*a27);
+  a01=(a01*a00);
+  a68=(a68+a01);
+  a01=(a05*a52);
+  a01=(a01*a64);
+  a01=(a01*a27);
+  a01=(a01*a62);
+  a68=(a68+a01);
+  a01=(a19*a61);
+  a01=(a01*a52);
+  a01=(a01*a64);
+  a01=(a01*a27);
+  a01=(a01/a67);
+  a01=(a01*a62);
+  a68=(a68+a01);
+  a28=(a05*a61);
+  a28=(a28*a52);
+  a28=(a28*a64);
+  a28=(a28*a27);
+  a28=(a28/a67);
+  a28=(a28*a24);
+  a28=(a28*a21);
+  a68=(a68+a28);
+  a68=(a68*a17);
+  a17=(a19*a52);
+  a17=(a17*a64);
+  a17=(a17*a27);
+  a17=(a17*a00);
+  a39=(a65/a64);
+  a39=(a39/a27);
+  a39=(a39*a00);
+  a65=(a65/a64);
+  a65=(a65/a27);
+  a65=(a65*a62);
+  a39=(a39+a65);
+  a17=(a17-a39);
+  a39=(a19*a52);
+  a39=(a39*a64);
+  a39=(a39*a27);
+  a39=(a39*a62);
+  a17=(a17+a39);
+  a17=(a17+a01);
+  a17=(a17+a28);
+  a17=(a17*a38);
+  a68=(a68+a17);
+  a30=(a30*a68);
+  a30=(a30*a21);
+  a72=(a72+a30);
+  a37=(a37*a72);
+  a37=(a37*a24);
+  a72=(a05*a27);
+  a03=(a07+a03);
+  a03=(a03+a60);
+  a03=(a03+a49);
+  a49=(a29*a69);
+  a49=(a49*a52);
+  a49=(a49*a24);
+  a03=(a03+a49);
+  a49=(a61*a52);
+  a49=(a49*a55);
+  a49=(a49*a24);
+  a03=(a03+a49);
+  a60=(2.*a67);
+  a60=(a60*a52);
+  a60=(a60*a40);
+  a60=(a60*a36);
+  a60=(a60/a63);
+  a60=(a60*a59);
+  a60=(a60*a21);
+  a03=(a03+a60);
+  a60=(2.*a61);
+  a60=(a60*a67);
+  a60=(a60*a52);
+  a60=(a60*a40);
+  a60=(a60*a36);
+  a60=(a60/a63);
+  a60=(a60*a68);
+  a60=(a60*a21);
+  a03=(a03+a60);
+  a72=(a72*a03);
+  a72=(a72*a21);
+  a03=(a37+a72);
+  a17=(a19*a27);
+  a17=(a17/a67);
+  a58=(a58+a44);
+  a44=(a69*a61);
+  a44=(a44*a52);
+  a44=(a44*a62);
+  a38=(a69*a61);
+  a38=(a38*a52);
+  a38=(a38*a24);
+  a38=(a38*a21);
+  a44=(a44+a38);
+  a44=(a29*a44);
+  a58=(a58+a44);
+  a58=(a58+a45);
+  a58=(a58+a50);
+  a23=(2.*a23);
+  a23=(a23*a67);
+  a23=(a23*a40);
+  a23=(a23*a36);
+  a23=(a23/a63);
+  a23=(a23*a68);
+  a58=(a58+a23);
+  a23=(2.*a67);
+  a23=(a23*a40);
+  a23=(a23*a36);
+  a23=(a23/a63);
+  a23=(a23*a59);
+  a50=(a61*a52);
+  a50=(a50*a62);
+  a62=(a61*a52);
+  a62=(a62*a24);
+  a62=(a62*a21);
+  a50=(a50-a62);
+  a23=(a23*a50);
+  a58=(a58+a23);
+  a17=(a17*a58);
+  a03=(a03+a17);
+  a17=casadi_sq(a03);
+  a23=casadi_sq(a27);
+  a17=(a17/a23);
+  a50=(a05*a27);
+  a50=(a50/a67);
+  a50=(a50*a58);
+  a50=(a50+a37);
+  a50=(a50+a72);
+  a72=(a50/a27);
+  a72=(a72*a21);
+  a15=(a15*a12);
+  a07=(a07+a15);
+  a46=(a13*a46);
+  a07=(a07+a46);
+  a46=(a29*a69);
+  a46=(a46*a24);
+  a15=(2.*a67);
+  a15=(a15*a40);
+  a15=(a15*a36);
+  a15=(a15/a63);
+  a15=(a15*a59);
+  a15=(a15*a21);
+  a46=(a46+a15);
+  a46=(a52*a46);
+  a07=(a07+a46);
+  a72=(a72-a07);
+  a07=(a03/a27);
+  a07=(a07*a21);
+  a72=(a72+a07);
+  a07=(a29*a54);
+  a07=(a07*a21);
+  a72=(a72-a07);
+  a72=(a72-a51);
+  a72=(a72+a30);
+  a72=(a72*a24);
+  a30=(a50/a27);
+  a30=(a30*a24);
+  a32=(a32*a12);
+  a41=(a41+a32);
+  a13=(a13*a43);
+  a41=(a41+a13);
+  a13=(2.*a67);
+  a13=(a13*a40);
+  a13=(a13*a36);
+  a13=(a13/a63);
+  a13=(a13*a59);
+  a13=(a13*a24);
+  a43=(a29*a69);
+  a43=(a43*a21);
+  a13=(a13-a43);
+  a13=(a52*a13);
+  a41=(a41+a13);
+  a30=(a30-a41);
+  a03=(a03/a27);
+  a03=(a03*a24);
+  a30=(a30+a03);
+  a54=(a29*a54);
+  a54=(a54*a24);
+  a30=(a30-a54);
+  a30=(a30+a49);
+  a30=(a30+a60);
+  a30=(a30*a21);
+  a72=(a72-a30);
+  a72=casadi_sq(a72);
+  a30=arg[2]? arg[2][10] : 0;
+  a21=(a30*a52);
+  a60=arg[2]? arg[2][7] : 0;
+  a49=(a52/a60);
+  a54=(a61*a30);
+  a24=arg[2]? arg[2][8] : 0;
+  a03=(2.*a67);
+  a03=(a03*a40);
+  a03=(a03*a36);
+  a03=(a03/a63);
+  a03=(a03*a59);
+  a55=(a61*a55);
+  a03=(a03-a55);
+  a03=(a24*a03);
+  a54=(a54-a03);
+  a49=(a49*a54);
+  a21=(a21-a49);
+  a21=casadi_sq(a21);
+  a03=(a72/a21);
+  a55=(a05*a30);
+  a55=(a55*a52);
+  a59=(a19*a52);
+  a59=(a59/a60);
+  a59=(a59*a54);
+  a54=(a55+a59);
+  a19=(a19*a24);
+  a19=(a19*a52);
+  a19=(a19/a67);
+  a29=(a29*a69);
+  a61=(2.*a61);
+  a61=(a61*a67);
+  a61=(a61*a40);
+  a61=(a61*a36);
+  a61=(a61/a63);
+  a61=(a61*a68);
+  a29=(a29+a61);
+  a19=(a19*a29);
+  a54=(a54+a19);
+  a19=casadi_sq(a54);
+  a03=(a03*a19);
+  a17=(a17+a03);
+  a17=sqrt(a17);
+  a03=1.0000000000000000e-03;
+  a03=(a03*a30);
+  a03=(a03*a52);
+  a30=casadi_fmax(a03,a54);
+  a17=(a17/a30);
+  a50=casadi_sq(a50);
+  a50=(a50/a23);
+  a72=(a72/a21);
+  a55=(a55+a59);
+  a05=(a05*a24);
+  a05=(a05*a52);
+  a05=(a05/a67);
+  a05=(a05*a29);
+  a55=(a55+a05);
+  a05=casadi_sq(a55);
+  a72=(a72*a05);
+  a50=(a50+a72);
+  a50=sqrt(a50);
+  a03=casadi_fmax(a03,a55);
+  a50=(a50/a03);
+  a17=casadi_fmax(a17,a50);
+  a06=casadi_fmin(a06,a17);
+  if (res[0]!=0) res[0][7]=a06;
+  a17=arg[2]? arg[2][9] : 0;
+  a06=(a06-a17);
+  if (res[0]!=0) res[0][8]=a06;
+  a49=(-a49);
+  if (res[0]!=0) res[0][9]=a49;
+  a54=casadi_fmin(a54,a55);
+  a54=(-a54);
+  if (res[0]!=0) res[0][10]=a54;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f6(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int monitor_printed_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void monitor_printed_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_printed_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_printed_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_printed_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_printed_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real monitor_printed_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_printed_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "p";
+    case 3: return "d";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_printed_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "m";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_printed_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_printed_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int monitor_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* closed_loop_printed:(t,x[39],p[66],d[6])->(xdot[39]) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -8775,14 +11451,14 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[0]!=0) res[0][3]=a00;
   a07=arg[2]? arg[2][0] : 0;
   a08=(2.*a07);
-  a09=arg[2]? arg[2][14] : 0;
+  a09=arg[2]? arg[2][18] : 0;
   a10=casadi_sq(a09);
   a08=(a08*a10);
   a11=arg[2]? arg[2][4] : 0;
   a12=casadi_sq(a11);
   a08=(a08*a12);
   a13=-4.;
-  a14=arg[2]? arg[2][12] : 0;
+  a14=arg[2]? arg[2][16] : 0;
   a15=casadi_sq(a14);
   a16=(a13*a15);
   a17=casadi_sq(a07);
@@ -8890,15 +11566,15 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a26=(a26*a04);
   a22=(a22+a26);
   a26=arg[1]? arg[1][6] : 0;
-  a17=arg[2]? arg[2][11] : 0;
+  a17=arg[2]? arg[2][15] : 0;
   a27=(a26*a17);
   a28=(a24*a09);
   a28=(a28*a11);
   a28=(a28/a07);
-  a29=arg[2]? arg[2][39] : 0;
-  a30=arg[2]? arg[2][42] : 0;
+  a29=arg[2]? arg[2][43] : 0;
+  a30=arg[2]? arg[2][46] : 0;
   a31=arg[0]? arg[0][0] : 0;
-  a32=arg[2]? arg[2][47] : 0;
+  a32=arg[2]? arg[2][51] : 0;
   a32=(a31*a32);
   a32=sin(a32);
   a30=(a30*a32);
@@ -8911,7 +11587,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a30=arg[2]? arg[2][5] : 0;
   a33=(a06*a30);
   a34=arg[2]? arg[2][6] : 0;
-  a35=arg[2]? arg[2][50] : 0;
+  a35=arg[2]? arg[2][54] : 0;
   a36=0.;
   a37=(a35==a36);
   a38=casadi_sign(a06);
@@ -8929,8 +11605,8 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a27=(a27+a28);
   a28=(a25*a09);
   a28=(a28*a11);
-  a38=arg[2]? arg[2][37] : 0;
-  a37=arg[2]? arg[2][40] : 0;
+  a38=arg[2]? arg[2][41] : 0;
+  a37=arg[2]? arg[2][44] : 0;
   a37=(a37*a32);
   a38=(a38+a37);
   a28=(a28*a38);
@@ -8938,8 +11614,8 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a27=(a27+a28);
   a38=(a25*a09);
   a38=(a38*a11);
-  a37=arg[2]? arg[2][38] : 0;
-  a41=arg[2]? arg[2][41] : 0;
+  a37=arg[2]? arg[2][42] : 0;
+  a41=arg[2]? arg[2][45] : 0;
   a41=(a41*a32);
   a37=(a37+a41);
   a38=(a38*a37);
@@ -8981,7 +11657,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(a03*a34);
   a03=(a03*a04);
   a27=(a27+a03);
-  a34=arg[2]? arg[2][13] : 0;
+  a34=arg[2]? arg[2][17] : 0;
   a30=(a00*a34);
   a30=(a30/a09);
   a30=(a30/a11);
@@ -9155,21 +11831,21 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a16=(a16+a17);
   a08=(a08*a16);
   if (res[0]!=0) res[0][5]=a08;
-  a08=arg[2]? arg[2][48] : 0;
-  a16=arg[2]? arg[2][7] : 0;
+  a08=arg[2]? arg[2][52] : 0;
+  a16=arg[2]? arg[2][11] : 0;
   a17=(-a16);
   a27=arg[1]? arg[1][11] : 0;
   a21=arg[1]? arg[1][3] : 0;
   a12=(a27-a21);
   a20=arg[1]? arg[1][15] : 0;
-  a10=arg[2]? arg[2][52] : 0;
+  a10=arg[2]? arg[2][56] : 0;
   a20=(a20*a10);
   a12=(a12+a20);
-  a20=arg[2]? arg[2][51] : 0;
+  a20=arg[2]? arg[2][55] : 0;
   a14=(a24<a20);
   a22=arg[3]? arg[3][0] : 0;
-  a15=arg[2]? arg[2][34] : 0;
-  a41=arg[2]? arg[2][36] : 0;
+  a15=arg[2]? arg[2][38] : 0;
+  a41=arg[2]? arg[2][40] : 0;
   a35=(a15*a41);
   a05=(a31*a41);
   a30=cos(a05);
@@ -9177,7 +11853,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a35=(a22+a35);
   a34=casadi_sq(a35);
   a03=arg[3]? arg[3][1] : 0;
-  a37=arg[2]? arg[2][35] : 0;
+  a37=arg[2]? arg[2][39] : 0;
   a38=(a37*a41);
   a28=casadi_sq(a30);
   a38=(a38*a28);
@@ -9215,10 +11891,10 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a30=(a14?a30:0);
   a12=(a12+a30);
   a30=arg[1]? arg[1][13] : 0;
-  a28=arg[2]? arg[2][15] : 0;
+  a28=arg[2]? arg[2][19] : 0;
   a29=(a30*a28);
   a12=(a12+a29);
-  a42=arg[2]? arg[2][19] : 0;
+  a42=arg[2]? arg[2][23] : 0;
   a43=(a30-a00);
   a44=(a24<a20);
   a45=(a15*a41);
@@ -9241,7 +11917,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a45=sqrt(a45);
   a45=(a44?a45:0);
   a44=(!a44);
-  a48=arg[2]? arg[2][32] : 0;
+  a48=arg[2]? arg[2][36] : 0;
   a44=(a44?a48:0);
   a45=(a45+a44);
   a44=(a45*a38);
@@ -9249,12 +11925,12 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a48=(a27-a21);
   a47=(a28*a48);
   a43=(a43+a47);
-  a47=arg[2]? arg[2][17] : 0;
+  a47=arg[2]? arg[2][21] : 0;
   a46=(a27-a21);
   a46=(a46+a29);
   a46=(a47*a46);
   a43=(a43+a46);
-  a46=arg[2]? arg[2][25] : 0;
+  a46=arg[2]? arg[2][29] : 0;
   a29=arg[1]? arg[1][8] : 0;
   a49=arg[1]? arg[1][0] : 0;
   a29=(a29-a49);
@@ -9268,8 +11944,8 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a43=(a43+a51);
   a42=(a42*a43);
   a12=(a12+a42);
-  a42=arg[2]? arg[2][23] : 0;
-  a52=arg[2]? arg[2][49] : 0;
+  a42=arg[2]? arg[2][27] : 0;
+  a52=arg[2]? arg[2][53] : 0;
   a53=(a52==a36);
   a54=casadi_sign(a43);
   a54=(a53?a54:0);
@@ -9294,63 +11970,63 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a28=(a00*a46);
   a12=(a12-a28);
   a28=arg[1]? arg[1][16] : 0;
-  a54=arg[2]? arg[2][53] : 0;
+  a54=arg[2]? arg[2][57] : 0;
   a28=(a28*a54);
-  a53=arg[2]? arg[2][28] : 0;
+  a53=arg[2]? arg[2][32] : 0;
   a55=(a53*a31);
   a30=(a30-a55);
   a28=(a28*a30);
   a12=(a12+a28);
   a28=arg[1]? arg[1][17] : 0;
-  a55=arg[2]? arg[2][54] : 0;
+  a55=arg[2]? arg[2][58] : 0;
   a28=(a28*a55);
   a56=casadi_sq(a30);
   a28=(a28*a56);
   a12=(a12+a28);
   a28=arg[1]? arg[1][18] : 0;
-  a57=arg[2]? arg[2][55] : 0;
+  a57=arg[2]? arg[2][59] : 0;
   a28=(a28*a57);
   a58=casadi_sq(a30);
   a58=(a58*a30);
   a28=(a28*a58);
   a12=(a12+a28);
   a28=arg[1]? arg[1][19] : 0;
-  a59=arg[2]? arg[2][56] : 0;
+  a59=arg[2]? arg[2][60] : 0;
   a28=(a28*a59);
   a27=(a27-a53);
   a27=(a27-a21);
   a28=(a28*a27);
   a12=(a12+a28);
   a28=arg[1]? arg[1][20] : 0;
-  a21=arg[2]? arg[2][57] : 0;
+  a21=arg[2]? arg[2][61] : 0;
   a28=(a28*a21);
   a53=casadi_sq(a27);
   a28=(a28*a53);
   a12=(a12+a28);
   a28=arg[1]? arg[1][21] : 0;
-  a60=arg[2]? arg[2][58] : 0;
+  a60=arg[2]? arg[2][62] : 0;
   a28=(a28*a60);
   a61=casadi_sq(a27);
   a61=(a61*a27);
   a28=(a28*a61);
   a12=(a12+a28);
   a28=arg[1]? arg[1][22] : 0;
-  a62=arg[2]? arg[2][59] : 0;
+  a62=arg[2]? arg[2][63] : 0;
   a28=(a28*a62);
-  a63=arg[2]? arg[2][30] : 0;
+  a63=arg[2]? arg[2][34] : 0;
   a63=(a63+a00);
   a63=(a44-a63);
   a63=(a63+a51);
   a28=(a28*a63);
   a12=(a12+a28);
   a28=arg[1]? arg[1][23] : 0;
-  a64=arg[2]? arg[2][60] : 0;
+  a64=arg[2]? arg[2][64] : 0;
   a28=(a28*a64);
   a65=casadi_sq(a63);
   a28=(a28*a65);
   a12=(a12+a28);
   a28=arg[1]? arg[1][24] : 0;
-  a66=arg[2]? arg[2][61] : 0;
+  a66=arg[2]? arg[2][65] : 0;
   a28=(a28*a66);
   a67=casadi_sq(a63);
   a67=(a67*a63);
@@ -9389,7 +12065,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a71=(a71/a68);
   a71=(a28?a71:0);
   a28=(!a28);
-  a68=arg[2]? arg[2][33] : 0;
+  a68=arg[2]? arg[2][37] : 0;
   a28=(a28?a68:0);
   a71=(a71+a28);
   a28=(a45*a71);
@@ -9413,18 +12089,18 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a46=casadi_fmin(a16,a12);
   a46=casadi_fmax(a17,a46);
   a46=(a08*a46);
-  a29=arg[2]? arg[2][43] : 0;
+  a29=arg[2]? arg[2][47] : 0;
   a46=(a46-a29);
   a29=(a42-a08);
   a12=(a29*a12);
   a46=(a46+a12);
-  a12=arg[2]? arg[2][45] : 0;
+  a12=arg[2]? arg[2][49] : 0;
   a12=(a12*a32);
   a46=(a46-a12);
-  a12=arg[2]? arg[2][8] : 0;
+  a12=arg[2]? arg[2][12] : 0;
   a26=(a26*a12);
   a46=(a46-a26);
-  a26=arg[2]? arg[2][10] : 0;
+  a26=arg[2]? arg[2][14] : 0;
   a04=(a26/a09);
   a04=(a04/a11);
   a04=(a04*a18);
@@ -9439,7 +12115,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a04=(a04/a09);
   a04=(a04/a11);
   a46=(a46-a04);
-  a04=arg[2]? arg[2][9] : 0;
+  a04=arg[2]? arg[2][13] : 0;
   a46=(a46/a04);
   if (res[0]!=0) res[0][6]=a46;
   a46=arg[1]? arg[1][12] : 0;
@@ -9505,15 +12181,15 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a02=(a02*a10);
   a24=(a24+a02);
   a02=arg[1]? arg[1][14] : 0;
-  a20=arg[2]? arg[2][16] : 0;
+  a20=arg[2]? arg[2][20] : 0;
   a15=(a02*a20);
   a24=(a24+a15);
-  a25=arg[2]? arg[2][20] : 0;
+  a25=arg[2]? arg[2][24] : 0;
   a22=(a71+a02);
   a22=(a22-a06);
-  a35=arg[2]? arg[2][26] : 0;
+  a35=arg[2]? arg[2][30] : 0;
   a03=(a35*a50);
-  a13=arg[2]? arg[2][27] : 0;
+  a13=arg[2]? arg[2][31] : 0;
   a18=(a13*a68);
   a03=(a03-a18);
   a03=(a45*a03);
@@ -9521,14 +12197,14 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a18=(a46-a01);
   a19=(a20*a18);
   a22=(a22+a19);
-  a19=arg[2]? arg[2][18] : 0;
+  a19=arg[2]? arg[2][22] : 0;
   a41=(a46-a01);
   a41=(a41+a15);
   a41=(a19*a41);
   a22=(a22+a41);
   a25=(a25*a22);
   a24=(a24+a25);
-  a25=arg[2]? arg[2][24] : 0;
+  a25=arg[2]? arg[2][28] : 0;
   a52=(a52==a36);
   a36=casadi_sign(a22);
   a36=(a52?a36:0);
@@ -9550,7 +12226,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a24=(a24+a20);
   a20=arg[1]? arg[1][26] : 0;
   a20=(a20*a54);
-  a42=arg[2]? arg[2][29] : 0;
+  a42=arg[2]? arg[2][33] : 0;
   a31=(a42*a31);
   a02=(a02-a31);
   a20=(a20*a02);
@@ -9585,7 +12261,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a24=(a24+a20);
   a20=arg[1]? arg[1][32] : 0;
   a20=(a20*a62);
-  a52=arg[2]? arg[2][31] : 0;
+  a52=arg[2]? arg[2][35] : 0;
   a52=(a71-a52);
   a52=(a52-a06);
   a52=(a52+a03);
@@ -9630,11 +12306,11 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a16=casadi_fmin(a16,a24);
   a17=casadi_fmax(a17,a16);
   a08=(a08*a17);
-  a17=arg[2]? arg[2][44] : 0;
+  a17=arg[2]? arg[2][48] : 0;
   a08=(a08-a17);
   a29=(a29*a24);
   a08=(a08+a29);
-  a29=arg[2]? arg[2][46] : 0;
+  a29=arg[2]? arg[2][50] : 0;
   a29=(a29*a32);
   a08=(a08-a29);
   a23=(a23*a12);
@@ -9658,7 +12334,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[0]!=0) res[0][12]=a71;
   if (res[0]!=0) res[0][13]=a48;
   if (res[0]!=0) res[0][14]=a18;
-  a71=arg[2]? arg[2][21] : 0;
+  a71=arg[2]? arg[2][25] : 0;
   a03=(a10*a71);
   a03=(a03*a43);
   if (res[0]!=0) res[0][15]=a03;
@@ -9698,7 +12374,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a71=(a71*a67);
   a71=(a71*a43);
   if (res[0]!=0) res[0][24]=a71;
-  a71=arg[2]? arg[2][22] : 0;
+  a71=arg[2]? arg[2][26] : 0;
   a10=(a10*a71);
   a10=(a10*a22);
   if (res[0]!=0) res[0][25]=a10;
@@ -9757,7 +12433,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_printed_checkout(void) {
@@ -9833,22 +12509,22 @@ CASADI_SYMBOL_EXPORT int closed_loop_printed_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* stiff_printed:(p[62],d0[6])->(L[4x4,14nz]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* stiff_printed:(p[66],d0[6])->(L[4x4,14nz]) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
   casadi_real a36, a37, a38, a39;
   a00=arg[0]? arg[0][0] : 0;
   a01=(2.*a00);
-  a02=arg[0]? arg[0][14] : 0;
+  a02=arg[0]? arg[0][18] : 0;
   a03=casadi_sq(a02);
   a01=(a01*a03);
   a04=arg[0]? arg[0][4] : 0;
   a05=casadi_sq(a04);
   a01=(a01*a05);
   a06=-4.;
-  a07=arg[0]? arg[0][12] : 0;
+  a07=arg[0]? arg[0][16] : 0;
   a08=casadi_sq(a07);
   a06=(a06*a08);
   a08=casadi_sq(a00);
@@ -9890,7 +12566,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a13=-5.0000000000000000e-01;
   a14=(a13*a02);
   a14=(a14*a04);
-  a15=arg[0]? arg[0][50] : 0;
+  a15=arg[0]? arg[0][54] : 0;
   a16=0.;
   a17=(a15==a16);
   a17=(!a17);
@@ -9902,7 +12578,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a21=arg[0]? arg[0][5] : 0;
   a17=(a17+a21);
   a14=(a14*a17);
-  a17=arg[0]? arg[0][13] : 0;
+  a17=arg[0]? arg[0][17] : 0;
   a22=(a17/a02);
   a22=(a22/a04);
   a23=(a14-a22);
@@ -9934,19 +12610,19 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a14=(a14+a23);
   a14=(a24*a14);
   if (res[0]!=0) res[0][1]=a14;
-  a14=arg[0]? arg[0][48] : 0;
-  a23=arg[0]? arg[0][7] : 0;
+  a14=arg[0]? arg[0][52] : 0;
+  a23=arg[0]? arg[0][11] : 0;
   a07=(-a23);
-  a05=arg[0]? arg[0][51] : 0;
+  a05=arg[0]? arg[0][55] : 0;
   a03=(a11<a05);
   a22=arg[1]? arg[1][0] : 0;
-  a08=arg[0]? arg[0][34] : 0;
-  a25=arg[0]? arg[0][36] : 0;
+  a08=arg[0]? arg[0][38] : 0;
+  a25=arg[0]? arg[0][40] : 0;
   a26=(a08*a25);
   a26=(a22+a26);
   a27=casadi_sq(a26);
   a28=arg[1]? arg[1][1] : 0;
-  a29=arg[0]? arg[0][35] : 0;
+  a29=arg[0]? arg[0][39] : 0;
   a30=(a29*a25);
   a30=(a28+a30);
   a31=casadi_sq(a30);
@@ -9959,7 +12635,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a26=(a26+a30);
   a27=(a27*a26);
   a03=(a03?a27:0);
-  a27=arg[0]? arg[0][19] : 0;
+  a27=arg[0]? arg[0][23] : 0;
   a26=(a11<a05);
   a30=(a08*a25);
   a30=(a22+a30);
@@ -9971,13 +12647,13 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a30=sqrt(a30);
   a30=(a26?a30:0);
   a26=(!a26);
-  a33=arg[0]? arg[0][32] : 0;
+  a33=arg[0]? arg[0][36] : 0;
   a26=(a26?a33:0);
   a30=(a30+a26);
   a26=(a27*a30);
   a03=(a03+a26);
-  a26=arg[0]? arg[0][23] : 0;
-  a33=arg[0]? arg[0][49] : 0;
+  a26=arg[0]? arg[0][27] : 0;
+  a33=arg[0]? arg[0][53] : 0;
   a34=(a33==a16);
   a35=casadi_sign(a30);
   a35=(a34?a35:0);
@@ -9989,12 +12665,12 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a35=(a35+a37);
   a35=(a26*a35);
   a03=(a03+a35);
-  a35=arg[0]? arg[0][15] : 0;
-  a37=arg[0]? arg[0][17] : 0;
+  a35=arg[0]? arg[0][19] : 0;
+  a37=arg[0]? arg[0][21] : 0;
   a35=(a35+a37);
   a37=(a35*a30);
   a03=(a03+a37);
-  a37=arg[0]? arg[0][25] : 0;
+  a37=arg[0]? arg[0][29] : 0;
   a38=(a30*a37);
   a03=(a03+a38);
   a38=casadi_fmin(a23,a03);
@@ -10022,11 +12698,11 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a38=(a03-a14);
   a34=(a38*a34);
   a39=(a39+a34);
-  a34=arg[0]? arg[0][10] : 0;
+  a34=arg[0]? arg[0][14] : 0;
   a37=(a34/a02);
   a37=(a37/a04);
   a39=(a39-a37);
-  a35=arg[0]? arg[0][9] : 0;
+  a35=arg[0]? arg[0][13] : 0;
   a39=(a39/a35);
   if (res[0]!=0) res[0][2]=a39;
   a37=(a37/a35);
@@ -10103,7 +12779,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a15=casadi_sq(a15);
   a21=(a21/a15);
   a13=(a13?a21:0);
-  a21=arg[0]? arg[0][20] : 0;
+  a21=arg[0]? arg[0][24] : 0;
   a11=(a11<a05);
   a08=(a08*a25);
   a22=(a22+a08);
@@ -10118,12 +12794,12 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a32=(a32/a22);
   a32=(a11?a32:0);
   a11=(!a11);
-  a22=arg[0]? arg[0][33] : 0;
+  a22=arg[0]? arg[0][37] : 0;
   a11=(a11?a22:0);
   a32=(a32+a11);
   a11=(a21*a32);
   a13=(a13+a11);
-  a11=arg[0]? arg[0][24] : 0;
+  a11=arg[0]? arg[0][28] : 0;
   a33=(a33==a16);
   a16=casadi_sign(a32);
   a16=(a33?a16:0);
@@ -10134,13 +12810,13 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a16=(a16+a28);
   a16=(a11*a16);
   a13=(a13+a16);
-  a16=arg[0]? arg[0][16] : 0;
-  a28=arg[0]? arg[0][18] : 0;
+  a16=arg[0]? arg[0][20] : 0;
+  a28=arg[0]? arg[0][22] : 0;
   a16=(a16+a28);
   a28=(a16*a32);
   a13=(a13+a28);
   a32=(a30*a32);
-  a28=arg[0]? arg[0][27] : 0;
+  a28=arg[0]? arg[0][31] : 0;
   a32=(a32*a28);
   a13=(a13+a32);
   a32=casadi_fmin(a23,a13);
@@ -10173,14 +12849,14 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a14=(a14+a00);
   a14=(a14/a35);
   if (res[0]!=0) res[0][7]=a14;
-  a14=arg[0]? arg[0][11] : 0;
+  a14=arg[0]? arg[0][15] : 0;
   a12=(a12*a14);
   a12=(a01*a12);
   if (res[0]!=0) res[0][8]=a12;
   a10=(a10*a14);
   a10=(a24*a10);
   if (res[0]!=0) res[0][9]=a10;
-  a10=arg[0]? arg[0][8] : 0;
+  a10=arg[0]? arg[0][12] : 0;
   a12=(a10/a35);
   a12=(-a12);
   if (res[0]!=0) res[0][10]=a12;
@@ -10197,7 +12873,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int stiff_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f8(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_printed_checkout(void) {
@@ -10248,7 +12924,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* stiff_printed_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_printed_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
@@ -10269,8 +12945,8 @@ CASADI_SYMBOL_EXPORT int stiff_printed_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* outputs_printed:(t,x[39],p[62],d[6])->(y[29]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* outputs_printed:(t,x[39],p[66],d[6])->(y[36]) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -10278,7 +12954,8 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
   casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
   casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
-  casadi_real a84, a85, a86, a87, a88, a89, a90, a91;
+  casadi_real a84, a85, a86, a87, a88, a89, a90, a91, a92, a93, a94, a95;
+  casadi_real a96, a97, a98;
   a00=arg[1]? arg[1][8] : 0;
   a01=arg[1]? arg[1][0] : 0;
   a00=(a00-a01);
@@ -10307,11 +12984,11 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a10=(a09-a01);
   if (res[0]!=0) res[0][4]=a10;
   a11=5.0000000000000000e-01;
-  a12=arg[2]? arg[2][51] : 0;
+  a12=arg[2]? arg[2][55] : 0;
   a13=(a11<a12);
   a14=arg[3]? arg[3][0] : 0;
-  a15=arg[2]? arg[2][34] : 0;
-  a16=arg[2]? arg[2][36] : 0;
+  a15=arg[2]? arg[2][38] : 0;
+  a16=arg[2]? arg[2][40] : 0;
   a17=(a15*a16);
   a18=arg[0]? arg[0][0] : 0;
   a19=(a18*a16);
@@ -10320,7 +12997,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a17=(a14+a17);
   a17=casadi_sq(a17);
   a21=arg[3]? arg[3][1] : 0;
-  a22=arg[2]? arg[2][35] : 0;
+  a22=arg[2]? arg[2][39] : 0;
   a23=(a22*a16);
   a20=casadi_sq(a20);
   a23=(a23*a20);
@@ -10335,7 +13012,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a17=sqrt(a17);
   a17=(a13?a17:0);
   a13=(!a13);
-  a23=arg[2]? arg[2][32] : 0;
+  a23=arg[2]? arg[2][36] : 0;
   a13=(a13?a23:0);
   a17=(a17+a13);
   a13=cos(a00);
@@ -10346,7 +13023,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a20=(a17*a23);
   a19=arg[1]? arg[1][4] : 0;
   a24=(a20-a19);
-  a25=arg[2]? arg[2][25] : 0;
+  a25=arg[2]? arg[2][29] : 0;
   a26=(a25*a03);
   a24=(a24+a26);
   if (res[0]!=0) res[0][5]=a24;
@@ -10386,14 +13063,14 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a33=(a33/a28);
   a33=(a27?a33:0);
   a27=(!a27);
-  a28=arg[2]? arg[2][33] : 0;
+  a28=arg[2]? arg[2][37] : 0;
   a27=(a27?a28:0);
   a33=(a33+a27);
   a27=arg[1]? arg[1][5] : 0;
   a28=(a33-a27);
-  a36=arg[2]? arg[2][26] : 0;
+  a36=arg[2]? arg[2][30] : 0;
   a34=(a36*a04);
-  a30=arg[2]? arg[2][27] : 0;
+  a30=arg[2]? arg[2][31] : 0;
   a13=(a05*a13);
   a00=(a02*a00);
   a13=(a13-a00);
@@ -10402,12 +13079,12 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a34=(a17*a34);
   a28=(a28+a34);
   if (res[0]!=0) res[0][6]=a28;
-  a00=arg[2]? arg[2][48] : 0;
-  a29=arg[2]? arg[2][7] : 0;
+  a00=arg[2]? arg[2][52] : 0;
+  a29=arg[2]? arg[2][11] : 0;
   a37=(-a29);
   a38=(a06-a07);
   a39=arg[1]? arg[1][15] : 0;
-  a40=arg[2]? arg[2][52] : 0;
+  a40=arg[2]? arg[2][56] : 0;
   a41=(a39*a40);
   a38=(a38+a41);
   a42=(a11<a12);
@@ -10447,15 +13124,15 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a50=(a42?a50:0);
   a38=(a38+a50);
   a43=arg[1]? arg[1][13] : 0;
-  a47=arg[2]? arg[2][15] : 0;
+  a47=arg[2]? arg[2][19] : 0;
   a44=(a43*a47);
   a38=(a38+a44);
-  a45=arg[2]? arg[2][19] : 0;
+  a45=arg[2]? arg[2][23] : 0;
   a49=(a43-a19);
   a49=(a49+a20);
   a51=(a47*a08);
   a49=(a49+a51);
-  a51=arg[2]? arg[2][17] : 0;
+  a51=arg[2]? arg[2][21] : 0;
   a52=(a06-a07);
   a52=(a52+a44);
   a44=(a51*a52);
@@ -10463,8 +13140,8 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a49=(a49+a26);
   a45=(a45*a49);
   a38=(a38+a45);
-  a45=arg[2]? arg[2][23] : 0;
-  a44=arg[2]? arg[2][49] : 0;
+  a45=arg[2]? arg[2][27] : 0;
+  a44=arg[2]? arg[2][53] : 0;
   a53=0.;
   a54=(a44==a53);
   a55=casadi_sign(a49);
@@ -10489,63 +13166,63 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a47=(a19*a25);
   a38=(a38-a47);
   a24=arg[1]? arg[1][16] : 0;
-  a51=arg[2]? arg[2][53] : 0;
+  a51=arg[2]? arg[2][57] : 0;
   a55=(a24*a51);
-  a08=arg[2]? arg[2][28] : 0;
+  a08=arg[2]? arg[2][32] : 0;
   a54=(a08*a18);
   a54=(a43-a54);
   a55=(a55*a54);
   a38=(a38+a55);
   a58=arg[1]? arg[1][17] : 0;
-  a59=arg[2]? arg[2][54] : 0;
+  a59=arg[2]? arg[2][58] : 0;
   a60=(a58*a59);
   a61=casadi_sq(a54);
   a60=(a60*a61);
   a38=(a38+a60);
   a61=arg[1]? arg[1][18] : 0;
-  a62=arg[2]? arg[2][55] : 0;
+  a62=arg[2]? arg[2][59] : 0;
   a63=(a61*a62);
   a64=casadi_sq(a54);
   a64=(a64*a54);
   a63=(a63*a64);
   a38=(a38+a63);
   a64=arg[1]? arg[1][19] : 0;
-  a54=arg[2]? arg[2][56] : 0;
+  a54=arg[2]? arg[2][60] : 0;
   a65=(a64*a54);
   a06=(a06-a08);
   a06=(a06-a07);
   a65=(a65*a06);
   a38=(a38+a65);
   a07=arg[1]? arg[1][20] : 0;
-  a08=arg[2]? arg[2][57] : 0;
+  a08=arg[2]? arg[2][61] : 0;
   a66=(a07*a08);
   a67=casadi_sq(a06);
   a66=(a66*a67);
   a38=(a38+a66);
   a67=arg[1]? arg[1][21] : 0;
-  a68=arg[2]? arg[2][58] : 0;
+  a68=arg[2]? arg[2][62] : 0;
   a69=(a67*a68);
   a70=casadi_sq(a06);
   a70=(a70*a06);
   a69=(a69*a70);
   a38=(a38+a69);
   a70=arg[1]? arg[1][22] : 0;
-  a06=arg[2]? arg[2][59] : 0;
+  a06=arg[2]? arg[2][63] : 0;
   a71=(a70*a06);
-  a72=arg[2]? arg[2][30] : 0;
+  a72=arg[2]? arg[2][34] : 0;
   a72=(a72+a19);
   a72=(a20-a72);
   a72=(a72+a26);
   a71=(a71*a72);
   a38=(a38+a71);
   a73=arg[1]? arg[1][23] : 0;
-  a74=arg[2]? arg[2][60] : 0;
+  a74=arg[2]? arg[2][64] : 0;
   a75=(a73*a74);
   a76=casadi_sq(a72);
   a75=(a75*a76);
   a38=(a38+a75);
   a76=arg[1]? arg[1][24] : 0;
-  a77=arg[2]? arg[2][61] : 0;
+  a77=arg[2]? arg[2][65] : 0;
   a78=(a76*a77);
   a79=casadi_sq(a72);
   a79=(a79*a72);
@@ -10632,23 +13309,23 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a40=(a84*a40);
   a87=(a87+a40);
   a15=arg[1]? arg[1][14] : 0;
-  a35=arg[2]? arg[2][16] : 0;
+  a35=arg[2]? arg[2][20] : 0;
   a14=(a15*a35);
   a87=(a87+a14);
-  a31=arg[2]? arg[2][20] : 0;
+  a31=arg[2]? arg[2][24] : 0;
   a21=(a33+a15);
   a21=(a21-a27);
   a21=(a21+a34);
   a22=(a35*a10);
   a21=(a21+a22);
-  a22=arg[2]? arg[2][18] : 0;
+  a22=arg[2]? arg[2][22] : 0;
   a85=(a09-a01);
   a85=(a85+a14);
   a14=(a22*a85);
   a21=(a21+a14);
   a31=(a31*a21);
   a87=(a87+a31);
-  a31=arg[2]? arg[2][24] : 0;
+  a31=arg[2]? arg[2][28] : 0;
   a44=(a44==a53);
   a14=casadi_sign(a21);
   a14=(a44?a14:0);
@@ -10668,7 +13345,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a87=(a87+a35);
   a35=arg[1]? arg[1][26] : 0;
   a51=(a35*a51);
-  a28=arg[2]? arg[2][29] : 0;
+  a28=arg[2]? arg[2][33] : 0;
   a22=(a28*a18);
   a22=(a15-a22);
   a51=(a51*a22);
@@ -10703,7 +13380,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a87=(a87+a68);
   a22=arg[1]? arg[1][32] : 0;
   a06=(a22*a06);
-  a09=arg[2]? arg[2][31] : 0;
+  a09=arg[2]? arg[2][35] : 0;
   a09=(a33-a09);
   a09=(a09-a27);
   a09=(a09+a34);
@@ -10830,13 +13507,13 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a83=-2.;
   a84=arg[2]? arg[2][0] : 0;
   a57=(a83*a84);
-  a44=arg[2]? arg[2][14] : 0;
+  a44=arg[2]? arg[2][18] : 0;
   a22=casadi_sq(a44);
   a57=(a57*a22);
   a28=arg[2]? arg[2][4] : 0;
   a01=casadi_sq(a28);
   a57=(a57*a01);
-  a14=arg[2]? arg[2][12] : 0;
+  a14=arg[2]? arg[2][16] : 0;
   a10=casadi_sq(a14);
   a31=(a32*a10);
   a35=casadi_sq(a84);
@@ -10940,14 +13617,14 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a64=(a64*a02);
   a64=(a64*a05);
   a70=(a70+a64);
-  a64=arg[2]? arg[2][11] : 0;
+  a64=arg[2]? arg[2][15] : 0;
   a87=(a87*a64);
   a61=(a11*a44);
   a61=(a61*a28);
   a61=(a61/a84);
-  a35=arg[2]? arg[2][39] : 0;
-  a58=arg[2]? arg[2][42] : 0;
-  a24=arg[2]? arg[2][47] : 0;
+  a35=arg[2]? arg[2][43] : 0;
+  a58=arg[2]? arg[2][46] : 0;
+  a24=arg[2]? arg[2][51] : 0;
   a18=(a18*a24);
   a18=sin(a18);
   a58=(a58*a18);
@@ -10960,7 +13637,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a43=arg[2]? arg[2][5] : 0;
   a49=(a27*a43);
   a21=arg[2]? arg[2][6] : 0;
-  a85=arg[2]? arg[2][50] : 0;
+  a85=arg[2]? arg[2][54] : 0;
   a52=(a85==a53);
   a15=casadi_sign(a27);
   a15=(a52?a15:0);
@@ -10976,43 +13653,43 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a87=(a87+a61);
   a61=(a48*a44);
   a61=(a61*a28);
-  a03=arg[2]? arg[2][37] : 0;
-  a45=arg[2]? arg[2][40] : 0;
-  a45=(a45*a18);
-  a36=(a03+a45);
-  a61=(a61*a36);
+  a03=arg[2]? arg[2][41] : 0;
+  a45=arg[2]? arg[2][44] : 0;
+  a36=(a45*a18);
+  a23=(a03+a36);
+  a61=(a61*a23);
   a61=(a61*a02);
   a87=(a87+a61);
-  a36=(a48*a44);
-  a36=(a36*a28);
-  a23=arg[2]? arg[2][38] : 0;
-  a04=arg[2]? arg[2][41] : 0;
-  a04=(a04*a18);
-  a18=(a23+a04);
-  a36=(a36*a18);
-  a36=(a36*a05);
-  a87=(a87+a36);
-  a18=(a48*a44);
-  a18=(a18*a28);
-  a37=(a85==a53);
-  a29=(a19*a02);
-  a29=casadi_sign(a29);
-  a29=(a37?a29:0);
-  a37=(!a37);
-  a30=(a19/a56);
-  a30=(a30*a02);
-  a30=tanh(a30);
-  a37=(a37?a30:0);
-  a29=(a29+a37);
-  a29=(a21*a29);
-  a37=(a19*a43);
-  a37=(a37*a02);
-  a30=(a29+a37);
-  a18=(a18*a30);
-  a18=(a18*a02);
-  a87=(a87+a18);
+  a23=(a48*a44);
+  a23=(a23*a28);
+  a04=arg[2]? arg[2][42] : 0;
+  a37=arg[2]? arg[2][45] : 0;
+  a29=(a37*a18);
+  a30=(a04+a29);
+  a23=(a23*a30);
+  a23=(a23*a05);
+  a87=(a87+a23);
   a30=(a48*a44);
   a30=(a30*a28);
+  a90=(a85==a53);
+  a91=(a19*a02);
+  a91=casadi_sign(a91);
+  a91=(a90?a91:0);
+  a90=(!a90);
+  a89=(a19/a56);
+  a89=(a89*a02);
+  a89=tanh(a89);
+  a90=(a90?a89:0);
+  a91=(a91+a90);
+  a90=(a21*a91);
+  a89=(a19*a43);
+  a89=(a89*a02);
+  a88=(a90+a89);
+  a30=(a30*a88);
+  a30=(a30*a02);
+  a87=(a87+a30);
+  a88=(a48*a44);
+  a88=(a88*a28);
   a85=(a85==a53);
   a53=(a19*a05);
   a53=casadi_sign(a53);
@@ -11023,64 +13700,64 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a56=tanh(a56);
   a85=(a85?a56:0);
   a53=(a53+a85);
-  a21=(a21*a53);
-  a43=(a19*a43);
-  a43=(a43*a05);
-  a53=(a21+a43);
-  a30=(a30*a53);
-  a30=(a30*a05);
-  a87=(a87+a30);
-  a53=arg[2]? arg[2][13] : 0;
-  a85=(a19*a53);
-  a85=(a85/a44);
-  a85=(a85/a28);
-  a85=(a85*a39);
-  a87=(a87-a85);
-  a56=(a19*a53);
-  a56=(a56/a44);
-  a56=(a56/a28);
-  a56=(a56*a10);
-  a87=(a87-a56);
-  a90=(a27*a53);
-  a90=(a90*a84);
-  a90=(a90/a44);
-  a90=(a90/a28);
-  a87=(a87-a90);
-  a90=(a11*a73);
-  a90=(a90*a76);
-  a90=(a90*a44);
-  a90=(a90*a28);
-  a91=casadi_sq(a27);
-  a90=(a90*a91);
-  a90=(a90*a39);
-  a87=(a87+a90);
-  a89=(a48*a73);
-  a89=(a89*a76);
-  a89=(a89*a44);
-  a89=(a89*a28);
-  a89=(a89*a91);
-  a89=(a89*a02);
-  a89=(a89*a05);
-  a87=(a87+a89);
-  a88=(a11*a19);
-  a88=(a88*a27);
-  a88=(a88*a73);
-  a88=(a88*a76);
-  a88=(a88*a44);
-  a88=(a88*a28);
-  a88=(a88/a84);
-  a88=(a88*a10);
-  a87=(a87+a88);
-  a88=(a11*a19);
-  a88=(a88*a27);
-  a88=(a88*a73);
-  a88=(a88*a76);
-  a88=(a88*a44);
-  a88=(a88*a28);
-  a88=(a88/a84);
-  a88=(a88*a02);
+  a85=(a21*a53);
+  a56=(a19*a43);
+  a56=(a56*a05);
+  a92=(a85+a56);
+  a88=(a88*a92);
   a88=(a88*a05);
   a87=(a87+a88);
+  a92=arg[2]? arg[2][17] : 0;
+  a93=(a19*a92);
+  a93=(a93/a44);
+  a93=(a93/a28);
+  a93=(a93*a39);
+  a87=(a87-a93);
+  a94=(a19*a92);
+  a94=(a94/a44);
+  a94=(a94/a28);
+  a94=(a94*a10);
+  a87=(a87-a94);
+  a95=(a27*a92);
+  a95=(a95*a84);
+  a95=(a95/a44);
+  a95=(a95/a28);
+  a87=(a87-a95);
+  a95=(a11*a73);
+  a95=(a95*a76);
+  a95=(a95*a44);
+  a95=(a95*a28);
+  a96=casadi_sq(a27);
+  a95=(a95*a96);
+  a95=(a95*a39);
+  a87=(a87+a95);
+  a97=(a48*a73);
+  a97=(a97*a76);
+  a97=(a97*a44);
+  a97=(a97*a28);
+  a97=(a97*a96);
+  a97=(a97*a02);
+  a97=(a97*a05);
+  a87=(a87+a97);
+  a98=(a11*a19);
+  a98=(a98*a27);
+  a98=(a98*a73);
+  a98=(a98*a76);
+  a98=(a98*a44);
+  a98=(a98*a28);
+  a98=(a98/a84);
+  a98=(a98*a10);
+  a87=(a87+a98);
+  a98=(a11*a19);
+  a98=(a98*a27);
+  a98=(a98*a73);
+  a98=(a98*a76);
+  a98=(a98*a44);
+  a98=(a98*a28);
+  a98=(a98/a84);
+  a98=(a98*a02);
+  a98=(a98*a05);
+  a87=(a87+a98);
   a70=(a70*a87);
   a07=(a07-a67);
   a67=(a48*a73);
@@ -11108,37 +13785,37 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a64=(a64*a52);
   a38=(a38+a64);
   a38=(a38+a61);
-  a38=(a38+a36);
-  a38=(a38+a18);
+  a38=(a38+a23);
   a38=(a38+a30);
-  a53=(a27*a53);
-  a53=(a53*a84);
-  a53=(a53/a44);
-  a53=(a53/a28);
-  a38=(a38+a53);
-  a38=(a38-a85);
-  a38=(a38-a56);
-  a38=(a38+a90);
-  a38=(a38+a89);
-  a89=(a48*a19);
-  a89=(a89*a27);
-  a89=(a89*a73);
-  a89=(a89*a76);
-  a89=(a89*a44);
-  a89=(a89*a28);
-  a89=(a89/a84);
-  a89=(a89*a10);
-  a38=(a38+a89);
-  a89=(a48*a19);
-  a89=(a89*a27);
-  a89=(a89*a73);
-  a89=(a89*a76);
-  a89=(a89*a44);
-  a89=(a89*a28);
-  a89=(a89/a84);
-  a89=(a89*a02);
-  a89=(a89*a05);
-  a38=(a38+a89);
+  a38=(a38+a88);
+  a92=(a27*a92);
+  a92=(a92*a84);
+  a92=(a92/a44);
+  a92=(a92/a28);
+  a38=(a38+a92);
+  a38=(a38-a93);
+  a38=(a38-a94);
+  a38=(a38+a95);
+  a38=(a38+a97);
+  a97=(a48*a19);
+  a97=(a97*a27);
+  a97=(a97*a73);
+  a97=(a97*a76);
+  a97=(a97*a44);
+  a97=(a97*a28);
+  a97=(a97/a84);
+  a97=(a97*a10);
+  a38=(a38+a97);
+  a97=(a48*a19);
+  a97=(a97*a27);
+  a97=(a97*a73);
+  a97=(a97*a76);
+  a97=(a97*a44);
+  a97=(a97*a28);
+  a97=(a97/a84);
+  a97=(a97*a02);
+  a97=(a97*a05);
+  a38=(a38+a97);
   a07=(a07*a38);
   a70=(a70+a07);
   a57=(a57*a70);
@@ -11186,19 +13863,19 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a38=(a38*a44);
   a38=(a38*a28);
   a38=(a38*a39);
-  a89=(a14/a44);
-  a89=(a89/a28);
-  a89=(a89*a39);
+  a97=(a14/a44);
+  a97=(a97/a28);
+  a97=(a97*a39);
   a14=(a14/a44);
   a14=(a14/a28);
   a14=(a14*a10);
-  a89=(a89+a14);
-  a38=(a38-a89);
-  a89=(a48*a76);
-  a89=(a89*a44);
-  a89=(a89*a28);
-  a89=(a89*a10);
-  a38=(a38+a89);
+  a97=(a97+a14);
+  a38=(a38-a97);
+  a97=(a48*a76);
+  a97=(a97*a44);
+  a97=(a97*a28);
+  a97=(a97*a10);
+  a38=(a38+a97);
   a38=(a38+a57);
   a38=(a38+a07);
   a38=(a38*a87);
@@ -11244,25 +13921,25 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=(a12-a16);
   if (res[0]!=0) res[0][24]=a12;
   a12=(a11*a28);
-  a03=(a03+a45);
-  a03=(a03+a29);
-  a03=(a03+a37);
-  a37=(a19*a27);
-  a37=(a37*a76);
-  a37=(a37*a05);
-  a03=(a03-a37);
-  a37=(a73*a76);
-  a37=(a37*a91);
-  a37=(a37*a02);
-  a03=(a03-a37);
-  a37=(2.*a84);
-  a37=(a37*a76);
-  a37=(a37*a22);
-  a37=(a37*a01);
-  a37=(a37/a31);
-  a37=(a37*a70);
-  a37=(a37*a02);
-  a03=(a03+a37);
+  a36=(a03+a36);
+  a36=(a36+a90);
+  a36=(a36+a89);
+  a89=(a19*a27);
+  a89=(a89*a76);
+  a89=(a89*a05);
+  a36=(a36-a89);
+  a89=(a73*a76);
+  a89=(a89*a96);
+  a89=(a89*a02);
+  a36=(a36-a89);
+  a90=(2.*a84);
+  a90=(a90*a76);
+  a90=(a90*a22);
+  a90=(a90*a01);
+  a90=(a90/a31);
+  a90=(a90*a70);
+  a90=(a90*a02);
+  a36=(a36+a90);
   a83=(a83*a73);
   a83=(a83*a84);
   a83=(a83*a76);
@@ -11271,54 +13948,54 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a83=(a83/a31);
   a83=(a83*a81);
   a83=(a83*a05);
-  a03=(a03+a83);
-  a12=(a12*a03);
+  a36=(a36+a83);
+  a12=(a12*a36);
   a12=(a12*a02);
-  a03=(a11*a28);
-  a23=(a23+a04);
-  a23=(a23+a21);
-  a23=(a23+a43);
-  a43=(a19*a27);
-  a43=(a43*a76);
-  a43=(a43*a02);
-  a23=(a23+a43);
-  a43=(a73*a76);
-  a43=(a43*a91);
-  a43=(a43*a02);
-  a23=(a23+a43);
-  a43=(2.*a84);
-  a43=(a43*a76);
-  a43=(a43*a22);
-  a43=(a43*a01);
-  a43=(a43/a31);
-  a43=(a43*a70);
-  a43=(a43*a05);
-  a23=(a23+a43);
-  a43=(2.*a73);
-  a43=(a43*a84);
-  a43=(a43*a76);
-  a43=(a43*a22);
-  a43=(a43*a01);
-  a43=(a43/a31);
-  a43=(a43*a81);
-  a43=(a43*a05);
-  a23=(a23+a43);
-  a03=(a03*a23);
-  a03=(a03*a05);
-  a23=(a12+a03);
-  a48=(a48*a28);
-  a48=(a48/a84);
+  a36=(a11*a28);
+  a29=(a04+a29);
+  a29=(a29+a85);
+  a29=(a29+a56);
+  a56=(a19*a27);
+  a56=(a56*a76);
+  a56=(a56*a02);
+  a29=(a29+a56);
+  a56=(a73*a76);
+  a56=(a56*a96);
+  a56=(a56*a02);
+  a29=(a29+a56);
+  a85=(2.*a84);
+  a85=(a85*a76);
+  a85=(a85*a22);
+  a85=(a85*a01);
+  a85=(a85/a31);
+  a85=(a85*a70);
+  a85=(a85*a05);
+  a29=(a29+a85);
+  a85=(2.*a73);
+  a85=(a85*a84);
+  a85=(a85*a76);
+  a85=(a85*a22);
+  a85=(a85*a01);
+  a85=(a85/a31);
+  a85=(a85*a81);
+  a85=(a85*a05);
+  a29=(a29+a85);
+  a36=(a36*a29);
+  a36=(a36*a05);
+  a29=(a12+a36);
+  a90=(a48*a28);
+  a90=(a90/a84);
   a35=(a35+a58);
   a58=(a27*a73);
   a58=(a58*a76);
   a58=(a58*a10);
-  a27=(a27*a73);
-  a27=(a27*a76);
-  a27=(a27*a02);
-  a27=(a27*a05);
-  a58=(a58+a27);
-  a19=(a19*a58);
-  a35=(a35+a19);
+  a16=(a27*a73);
+  a16=(a16*a76);
+  a16=(a16*a02);
+  a16=(a16*a05);
+  a58=(a58+a16);
+  a58=(a19*a58);
+  a35=(a35+a58);
   a35=(a35+a49);
   a35=(a35+a15);
   a32=(2.*a32);
@@ -11333,30 +14010,166 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a32=(a32*a01);
   a32=(a32/a31);
   a32=(a32*a70);
-  a70=(a73*a76);
-  a70=(a70*a10);
-  a73=(a73*a76);
-  a73=(a73*a02);
-  a73=(a73*a05);
-  a70=(a70-a73);
-  a32=(a32*a70);
+  a15=(a73*a76);
+  a15=(a15*a10);
+  a10=(a73*a76);
+  a10=(a10*a02);
+  a10=(a10*a05);
+  a15=(a15-a10);
+  a32=(a32*a15);
   a35=(a35+a32);
-  a48=(a48*a35);
-  a23=(a23+a48);
-  if (res[0]!=0) res[0][25]=a23;
-  a11=(a11*a28);
-  a11=(a11/a84);
-  a11=(a11*a35);
-  a11=(a11+a12);
-  a11=(a11+a03);
-  if (res[0]!=0) res[0][26]=a11;
+  a90=(a90*a35);
+  a29=(a29+a90);
+  if (res[0]!=0) res[0][25]=a29;
+  a90=(a11*a28);
+  a90=(a90/a84);
+  a90=(a90*a35);
+  a90=(a90+a12);
+  a90=(a90+a36);
+  if (res[0]!=0) res[0][26]=a90;
   if (res[0]!=0) res[0][27]=a17;
   if (res[0]!=0) res[0][28]=a33;
+  a33=(a29/a28);
+  if (res[0]!=0) res[0][29]=a33;
+  a33=(a90/a28);
+  if (res[0]!=0) res[0][30]=a33;
+  a33=(a90/a28);
+  a33=(a33*a05);
+  a37=(a37*a18);
+  a04=(a04+a37);
+  a53=(a21*a53);
+  a04=(a04+a53);
+  a53=(a19*a27);
+  a53=(a53*a02);
+  a37=(2.*a84);
+  a37=(a37*a22);
+  a37=(a37*a01);
+  a37=(a37/a31);
+  a37=(a37*a70);
+  a37=(a37*a05);
+  a53=(a53+a37);
+  a53=(a76*a53);
+  a04=(a04+a53);
+  a33=(a33-a04);
+  a04=(a29/a28);
+  a04=(a04*a05);
+  a33=(a33+a04);
+  a04=(a19*a43);
+  a04=(a04*a05);
+  a33=(a33-a04);
+  a33=(a33-a89);
+  a33=(a33+a83);
+  a33=(a33*a02);
+  a83=(a90/a28);
+  a83=(a83*a02);
+  a45=(a45*a18);
+  a03=(a03+a45);
+  a21=(a21*a91);
+  a03=(a03+a21);
+  a21=(2.*a84);
+  a21=(a21*a22);
+  a21=(a21*a01);
+  a21=(a21/a31);
+  a21=(a21*a70);
+  a21=(a21*a02);
+  a91=(a19*a27);
+  a91=(a91*a05);
+  a21=(a21-a91);
+  a21=(a76*a21);
+  a03=(a03+a21);
+  a83=(a83-a03);
+  a03=(a29/a28);
+  a03=(a03*a02);
+  a83=(a83+a03);
+  a43=(a19*a43);
+  a43=(a43*a02);
+  a83=(a83-a43);
+  a83=(a83+a56);
+  a83=(a83+a85);
+  a83=(a83*a05);
+  a33=(a33-a83);
+  a83=(-a33);
+  if (res[0]!=0) res[0][31]=a83;
+  a83=arg[2]? arg[2][10] : 0;
+  a05=(a11*a83);
+  a05=(a05*a76);
+  a85=(a48*a76);
+  a56=arg[2]? arg[2][7] : 0;
+  a85=(a85/a56);
+  a43=(a73*a83);
+  a02=arg[2]? arg[2][8] : 0;
+  a03=(2.*a84);
+  a03=(a03*a22);
+  a03=(a03*a01);
+  a03=(a03/a31);
+  a03=(a03*a70);
+  a96=(a73*a96);
+  a03=(a03-a96);
+  a03=(a02*a03);
+  a43=(a43-a03);
+  a85=(a85*a43);
+  a03=(a05+a85);
+  a48=(a48*a02);
+  a48=(a48*a76);
+  a48=(a48/a84);
+  a19=(a19*a27);
+  a73=(2.*a73);
+  a73=(a73*a84);
+  a73=(a73*a22);
+  a73=(a73*a01);
+  a73=(a73/a31);
+  a73=(a73*a81);
+  a19=(a19+a73);
+  a48=(a48*a19);
+  a03=(a03+a48);
+  if (res[0]!=0) res[0][32]=a03;
+  a05=(a05+a85);
+  a11=(a11*a02);
+  a11=(a11*a76);
+  a11=(a11/a84);
+  a11=(a11*a19);
+  a05=(a05+a11);
+  if (res[0]!=0) res[0][33]=a05;
+  a11=(a76/a56);
+  a11=(a11*a43);
+  if (res[0]!=0) res[0][34]=a11;
+  a11=10.;
+  a29=casadi_sq(a29);
+  a28=casadi_sq(a28);
+  a29=(a29/a28);
+  a33=casadi_sq(a33);
+  a19=(a83*a76);
+  a56=(a76/a56);
+  a56=(a56*a43);
+  a19=(a19-a56);
+  a19=casadi_sq(a19);
+  a56=(a33/a19);
+  a43=casadi_sq(a03);
+  a56=(a56*a43);
+  a29=(a29+a56);
+  a29=sqrt(a29);
+  a56=1.0000000000000000e-03;
+  a56=(a56*a83);
+  a56=(a56*a76);
+  a03=casadi_fmax(a56,a03);
+  a29=(a29/a03);
+  a90=casadi_sq(a90);
+  a90=(a90/a28);
+  a33=(a33/a19);
+  a19=casadi_sq(a05);
+  a33=(a33*a19);
+  a90=(a90+a33);
+  a90=sqrt(a90);
+  a56=casadi_fmax(a56,a05);
+  a90=(a90/a56);
+  a29=casadi_fmax(a29,a90);
+  a11=casadi_fmin(a11,a29);
+  if (res[0]!=0) res[0][35]=a11;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int outputs_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_printed_checkout(void) {
@@ -11411,7 +14224,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_printed_sparsity_in(casadi_int i)
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_printed_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s6;
     default: return 0;
   }
 }
@@ -11432,8 +14245,8 @@ CASADI_SYMBOL_EXPORT int outputs_printed_work_bytes(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-/* step_printed:(t,x[39],h,p[62],c[144],d[18],hold)->(x_next[39],err[39]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* step_printed:(t,x[39],h,p[66],c[144],d[18],hold)->(x_next[39],err[39]) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -11492,14 +14305,14 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a018=arg[4]? arg[4][48] : 0;
   a019=arg[3]? arg[3][0] : 0;
   a020=(2.*a019);
-  a021=arg[3]? arg[3][14] : 0;
+  a021=arg[3]? arg[3][18] : 0;
   a022=casadi_sq(a021);
   a020=(a020*a022);
   a023=arg[3]? arg[3][4] : 0;
   a024=casadi_sq(a023);
   a020=(a020*a024);
   a025=-4.;
-  a026=arg[3]? arg[3][12] : 0;
+  a026=arg[3]? arg[3][16] : 0;
   a027=casadi_sq(a026);
   a028=(a025*a027);
   a029=casadi_sq(a019);
@@ -11607,15 +14420,15 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a029=(a029*a006);
   a029=(a029*a031);
   a038=(a038+a029);
-  a029=arg[3]? arg[3][11] : 0;
+  a029=arg[3]? arg[3][15] : 0;
   a041=(a015*a029);
   a042=(a037*a021);
   a042=(a042*a023);
   a042=(a042/a019);
-  a043=arg[3]? arg[3][39] : 0;
-  a044=arg[3]? arg[3][42] : 0;
+  a043=arg[3]? arg[3][43] : 0;
+  a044=arg[3]? arg[3][46] : 0;
   a045=arg[0]? arg[0][0] : 0;
-  a046=arg[3]? arg[3][47] : 0;
+  a046=arg[3]? arg[3][51] : 0;
   a047=(a045*a046);
   a047=sin(a047);
   a048=(a044*a047);
@@ -11628,7 +14441,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a049=arg[3]? arg[3][5] : 0;
   a050=(a013*a049);
   a051=arg[3]? arg[3][6] : 0;
-  a052=arg[3]? arg[3][50] : 0;
+  a052=arg[3]? arg[3][54] : 0;
   a053=0.;
   a054=(a052==a053);
   a055=casadi_sign(a013);
@@ -11646,8 +14459,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a041=(a041+a042);
   a042=(a040*a021);
   a042=(a042*a023);
-  a055=arg[3]? arg[3][37] : 0;
-  a054=arg[3]? arg[3][40] : 0;
+  a055=arg[3]? arg[3][41] : 0;
+  a054=arg[3]? arg[3][44] : 0;
   a058=(a054*a047);
   a058=(a055+a058);
   a042=(a042*a058);
@@ -11655,8 +14468,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a041=(a041+a042);
   a058=(a040*a021);
   a058=(a058*a023);
-  a059=arg[3]? arg[3][38] : 0;
-  a060=arg[3]? arg[3][41] : 0;
+  a059=arg[3]? arg[3][42] : 0;
+  a060=arg[3]? arg[3][45] : 0;
   a061=(a060*a047);
   a061=(a059+a061);
   a058=(a058*a061);
@@ -11699,7 +14512,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a063=(a063*a065);
   a063=(a063*a031);
   a041=(a041+a063);
-  a065=arg[3]? arg[3][13] : 0;
+  a065=arg[3]? arg[3][17] : 0;
   a062=(a004*a065);
   a062=(a062/a021);
   a062=(a062/a023);
@@ -11899,21 +14712,21 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a035=(a062*a063);
   a036=(a036+a035);
   a035=arg[4]? arg[4][56] : 0;
-  a061=arg[3]? arg[3][48] : 0;
-  a058=arg[3]? arg[3][7] : 0;
+  a061=arg[3]? arg[3][52] : 0;
+  a058=arg[3]? arg[3][11] : 0;
   a042=(-a058);
   a067=arg[1]? arg[1][11] : 0;
   a050=arg[1]? arg[1][3] : 0;
   a048=(a067-a050);
   a069=arg[1]? arg[1][15] : 0;
-  a070=arg[3]? arg[3][52] : 0;
+  a070=arg[3]? arg[3][56] : 0;
   a071=(a069*a070);
   a048=(a048+a071);
-  a071=arg[3]? arg[3][51] : 0;
+  a071=arg[3]? arg[3][55] : 0;
   a072=(a037<a071);
   a073=arg[5]? arg[5][0] : 0;
-  a074=arg[3]? arg[3][34] : 0;
-  a075=arg[3]? arg[3][36] : 0;
+  a074=arg[3]? arg[3][38] : 0;
+  a075=arg[3]? arg[3][40] : 0;
   a076=(a074*a075);
   a077=(a045*a075);
   a078=cos(a077);
@@ -11921,7 +14734,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a076=(a073+a076);
   a079=casadi_sq(a076);
   a080=arg[5]? arg[5][1] : 0;
-  a081=arg[3]? arg[3][35] : 0;
+  a081=arg[3]? arg[3][39] : 0;
   a082=(a081*a075);
   a083=casadi_sq(a078);
   a082=(a082*a083);
@@ -11959,10 +14772,10 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a078=(a072?a078:0);
   a048=(a048+a078);
   a078=arg[1]? arg[1][13] : 0;
-  a084=arg[3]? arg[3][15] : 0;
+  a084=arg[3]? arg[3][19] : 0;
   a087=(a078*a084);
   a048=(a048+a087);
-  a088=arg[3]? arg[3][19] : 0;
+  a088=arg[3]? arg[3][23] : 0;
   a089=(a078-a004);
   a090=(a037<a071);
   a091=(a074*a075);
@@ -11985,7 +14798,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a091=sqrt(a091);
   a091=(a090?a091:0);
   a090=(!a090);
-  a094=arg[3]? arg[3][32] : 0;
+  a094=arg[3]? arg[3][36] : 0;
   a090=(a090?a094:0);
   a091=(a091+a090);
   a090=(a091*a082);
@@ -11993,12 +14806,12 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a093=(a067-a050);
   a092=(a084*a093);
   a089=(a089+a092);
-  a092=arg[3]? arg[3][17] : 0;
+  a092=arg[3]? arg[3][21] : 0;
   a095=(a067-a050);
   a095=(a095+a087);
   a095=(a092*a095);
   a089=(a089+a095);
-  a095=arg[3]? arg[3][25] : 0;
+  a095=arg[3]? arg[3][29] : 0;
   a087=arg[1]? arg[1][8] : 0;
   a096=(a087-a000);
   a097=(a096*a006);
@@ -12011,8 +14824,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a089=(a089+a101);
   a102=(a088*a089);
   a048=(a048+a102);
-  a102=arg[3]? arg[3][23] : 0;
-  a103=arg[3]? arg[3][49] : 0;
+  a102=arg[3]? arg[3][27] : 0;
+  a103=arg[3]? arg[3][53] : 0;
   a104=(a103==a053);
   a105=arg[6]? arg[6][0] : 0;
   a106=(a078-a004);
@@ -12139,63 +14952,63 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a113=(a004*a095);
   a048=(a048-a113);
   a113=arg[1]? arg[1][16] : 0;
-  a124=arg[3]? arg[3][53] : 0;
+  a124=arg[3]? arg[3][57] : 0;
   a126=(a113*a124);
-  a127=arg[3]? arg[3][28] : 0;
+  a127=arg[3]? arg[3][32] : 0;
   a128=(a127*a045);
   a128=(a078-a128);
   a126=(a126*a128);
   a048=(a048+a126);
   a126=arg[1]? arg[1][17] : 0;
-  a129=arg[3]? arg[3][54] : 0;
+  a129=arg[3]? arg[3][58] : 0;
   a130=(a126*a129);
   a131=casadi_sq(a128);
   a130=(a130*a131);
   a048=(a048+a130);
   a130=arg[1]? arg[1][18] : 0;
-  a132=arg[3]? arg[3][55] : 0;
+  a132=arg[3]? arg[3][59] : 0;
   a133=(a130*a132);
   a134=casadi_sq(a128);
   a134=(a134*a128);
   a133=(a133*a134);
   a048=(a048+a133);
   a133=arg[1]? arg[1][19] : 0;
-  a135=arg[3]? arg[3][56] : 0;
+  a135=arg[3]? arg[3][60] : 0;
   a136=(a133*a135);
   a137=(a067-a127);
   a137=(a137-a050);
   a136=(a136*a137);
   a048=(a048+a136);
   a136=arg[1]? arg[1][20] : 0;
-  a138=arg[3]? arg[3][57] : 0;
+  a138=arg[3]? arg[3][61] : 0;
   a139=(a136*a138);
   a140=casadi_sq(a137);
   a139=(a139*a140);
   a048=(a048+a139);
   a139=arg[1]? arg[1][21] : 0;
-  a141=arg[3]? arg[3][58] : 0;
+  a141=arg[3]? arg[3][62] : 0;
   a142=(a139*a141);
   a143=casadi_sq(a137);
   a143=(a143*a137);
   a142=(a142*a143);
   a048=(a048+a142);
   a142=arg[1]? arg[1][22] : 0;
-  a144=arg[3]? arg[3][59] : 0;
+  a144=arg[3]? arg[3][63] : 0;
   a145=(a142*a144);
-  a146=arg[3]? arg[3][30] : 0;
+  a146=arg[3]? arg[3][34] : 0;
   a147=(a146+a004);
   a147=(a090-a147);
   a147=(a147+a101);
   a145=(a145*a147);
   a048=(a048+a145);
   a145=arg[1]? arg[1][23] : 0;
-  a148=arg[3]? arg[3][60] : 0;
+  a148=arg[3]? arg[3][64] : 0;
   a149=(a145*a148);
   a150=casadi_sq(a147);
   a149=(a149*a150);
   a048=(a048+a149);
   a149=arg[1]? arg[1][24] : 0;
-  a151=arg[3]? arg[3][61] : 0;
+  a151=arg[3]? arg[3][65] : 0;
   a152=(a149*a151);
   a153=casadi_sq(a147);
   a153=(a153*a147);
@@ -12234,7 +15047,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a157=(a157/a154);
   a157=(a152?a157:0);
   a152=(!a152);
-  a154=arg[3]? arg[3][33] : 0;
+  a154=arg[3]? arg[3][37] : 0;
   a152=(a152?a154:0);
   a157=(a157+a152);
   a152=(a091*a157);
@@ -12258,18 +15071,18 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a152=casadi_fmin(a058,a048);
   a152=casadi_fmax(a042,a152);
   a152=(a061*a152);
-  a096=arg[3]? arg[3][43] : 0;
+  a096=arg[3]? arg[3][47] : 0;
   a152=(a152-a096);
   a031=(a115-a061);
   a048=(a031*a048);
   a152=(a152+a048);
-  a048=arg[3]? arg[3][45] : 0;
+  a048=arg[3]? arg[3][49] : 0;
   a006=(a048*a047);
   a152=(a152-a006);
-  a006=arg[3]? arg[3][8] : 0;
+  a006=arg[3]? arg[3][12] : 0;
   a158=(a015*a006);
   a152=(a152-a158);
-  a158=arg[3]? arg[3][10] : 0;
+  a158=arg[3]? arg[3][14] : 0;
   a156=(a158/a021);
   a156=(a156/a023);
   a156=(a156*a030);
@@ -12284,7 +15097,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a030=(a030/a021);
   a030=(a030/a023);
   a152=(a152-a030);
-  a030=arg[3]? arg[3][9] : 0;
+  a030=arg[3]? arg[3][13] : 0;
   a152=(a152/a030);
   a032=arg[4]? arg[4][2] : 0;
   a155=(a032*a004);
@@ -12364,15 +15177,15 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a168=(a171*a070);
   a164=(a164+a168);
   a168=arg[1]? arg[1][14] : 0;
-  a172=arg[3]? arg[3][16] : 0;
+  a172=arg[3]? arg[3][20] : 0;
   a175=(a168*a172);
   a164=(a164+a175);
-  a165=arg[3]? arg[3][20] : 0;
+  a165=arg[3]? arg[3][24] : 0;
   a170=(a157+a168);
   a170=(a170-a013);
-  a169=arg[3]? arg[3][26] : 0;
+  a169=arg[3]? arg[3][30] : 0;
   a166=(a169*a100);
-  a167=arg[3]? arg[3][27] : 0;
+  a167=arg[3]? arg[3][31] : 0;
   a174=(a167*a159);
   a166=(a166-a174);
   a166=(a091*a166);
@@ -12380,14 +15193,14 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a174=(a163-a005);
   a176=(a172*a174);
   a170=(a170+a176);
-  a176=arg[3]? arg[3][18] : 0;
+  a176=arg[3]? arg[3][22] : 0;
   a177=(a163-a005);
   a177=(a177+a175);
   a177=(a176*a177);
   a170=(a170+a177);
   a177=(a165*a170);
   a164=(a164+a177);
-  a177=arg[3]? arg[3][24] : 0;
+  a177=arg[3]? arg[3][28] : 0;
   a175=(a103==a053);
   a178=(a037<a071);
   a179=(a074*a075);
@@ -12525,7 +15338,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a164=(a164+a108);
   a108=arg[1]? arg[1][26] : 0;
   a117=(a108*a124);
-  a116=arg[3]? arg[3][29] : 0;
+  a116=arg[3]? arg[3][33] : 0;
   a076=(a116*a045);
   a076=(a168-a076);
   a117=(a117*a076);
@@ -12560,7 +15373,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a164=(a164+a073);
   a073=arg[1]? arg[1][32] : 0;
   a083=(a073*a144);
-  a111=arg[3]? arg[3][31] : 0;
+  a111=arg[3]? arg[3][35] : 0;
   a107=(a157-a111);
   a107=(a107-a013);
   a107=(a107+a166);
@@ -12605,11 +15418,11 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a072=casadi_fmin(a058,a164);
   a042=casadi_fmax(a042,a072);
   a042=(a061*a042);
-  a072=arg[3]? arg[3][44] : 0;
+  a072=arg[3]? arg[3][48] : 0;
   a042=(a042-a072);
   a031=(a031*a164);
   a042=(a042+a031);
-  a031=arg[3]? arg[3][46] : 0;
+  a031=arg[3]? arg[3][50] : 0;
   a047=(a031*a047);
   a042=(a042-a047);
   a047=(a017*a006);
@@ -13100,7 +15913,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a229=(a047*a004);
   a229=(a050+a229);
   a198=(a101-a229);
-  a181=arg[3]? arg[3][21] : 0;
+  a181=arg[3]? arg[3][25] : 0;
   a180=(a070*a181);
   a180=(a180*a089);
   a224=(a047*a180);
@@ -13520,7 +16333,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a190=(a190?a282:0);
   a190=(a188+a190);
   a190=(a190-a079);
-  a282=arg[3]? arg[3][22] : 0;
+  a282=arg[3]? arg[3][26] : 0;
   a278=(a070*a282);
   a278=(a278*a170);
   a284=(a047*a278);
@@ -17021,7 +19834,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int step_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f10(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_printed_checkout(void) {
@@ -17074,8 +19887,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_printed_sparsity_in(casadi_int i) {
     case 1: return casadi_s1;
     case 2: return casadi_s0;
     case 3: return casadi_s2;
-    case 4: return casadi_s6;
-    case 5: return casadi_s7;
+    case 4: return casadi_s7;
+    case 5: return casadi_s8;
     case 6: return casadi_s0;
     default: return 0;
   }
@@ -17106,7 +19919,7 @@ CASADI_SYMBOL_EXPORT int step_printed_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* plant_printed:(x[8],U[2],tau_d[3],tau_v[2],p_plant[15])->(xdot[8]) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -17532,7 +20345,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int plant_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f11(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int plant_printed_checkout(void) {
@@ -17578,18 +20391,18 @@ CASADI_SYMBOL_EXPORT const char* plant_printed_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* plant_printed_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s9;
-    case 2: return casadi_s10;
-    case 3: return casadi_s9;
-    case 4: return casadi_s11;
+    case 0: return casadi_s9;
+    case 1: return casadi_s10;
+    case 2: return casadi_s11;
+    case 3: return casadi_s10;
+    case 4: return casadi_s12;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* plant_printed_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
@@ -17610,8 +20423,8 @@ CASADI_SYMBOL_EXPORT int plant_printed_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* controller_step:(t,xc[25],m[5],q_ref[3],p[62],d[6],T_c)->(y[11],xc_next[25]) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* controller_step:(t,xc[25],m[5],q_ref[3],p[66],d[6],T_c)->(y[11],xc_next[25]) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -17619,22 +20432,22 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
   casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
   casadi_real a72, a73, a74, a75;
-  a00=arg[4]? arg[4][48] : 0;
-  a01=arg[4]? arg[4][7] : 0;
+  a00=arg[4]? arg[4][52] : 0;
+  a01=arg[4]? arg[4][11] : 0;
   a02=(-a01);
   a03=arg[1]? arg[1][0] : 0;
   a04=arg[1]? arg[1][24] : 0;
   a05=(a03-a04);
   a06=arg[1]? arg[1][4] : 0;
-  a07=arg[4]? arg[4][52] : 0;
+  a07=arg[4]? arg[4][56] : 0;
   a08=(a06*a07);
   a05=(a05+a08);
   a08=5.0000000000000000e-01;
-  a09=arg[4]? arg[4][51] : 0;
+  a09=arg[4]? arg[4][55] : 0;
   a10=(a08<a09);
   a11=arg[5]? arg[5][0] : 0;
-  a12=arg[4]? arg[4][34] : 0;
-  a13=arg[4]? arg[4][36] : 0;
+  a12=arg[4]? arg[4][38] : 0;
+  a13=arg[4]? arg[4][40] : 0;
   a14=(a12*a13);
   a15=arg[0]? arg[0][0] : 0;
   a16=(a15*a13);
@@ -17643,7 +20456,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a14=(a11+a14);
   a18=casadi_sq(a14);
   a19=arg[5]? arg[5][1] : 0;
-  a20=arg[4]? arg[4][35] : 0;
+  a20=arg[4]? arg[4][39] : 0;
   a21=(a20*a13);
   a22=casadi_sq(a17);
   a21=(a21*a22);
@@ -17686,10 +20499,10 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a28=(a10?a28:0);
   a05=(a05+a28);
   a28=arg[1]? arg[1][2] : 0;
-  a29=arg[4]? arg[4][15] : 0;
+  a29=arg[4]? arg[4][19] : 0;
   a30=(a28*a29);
   a05=(a05+a30);
-  a31=arg[4]? arg[4][19] : 0;
+  a31=arg[4]? arg[4][23] : 0;
   a32=arg[2]? arg[2][3] : 0;
   a33=(a28-a32);
   a34=(a08<a09);
@@ -17713,7 +20526,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a35=sqrt(a35);
   a35=(a34?a35:0);
   a34=(!a34);
-  a38=arg[4]? arg[4][32] : 0;
+  a38=arg[4]? arg[4][36] : 0;
   a34=(a34?a38:0);
   a35=(a35+a34);
   a34=(a35*a17);
@@ -17721,12 +20534,12 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a38=(a03-a04);
   a37=(a29*a38);
   a33=(a33+a37);
-  a37=arg[4]? arg[4][17] : 0;
+  a37=arg[4]? arg[4][21] : 0;
   a36=(a03-a04);
   a36=(a36+a30);
   a36=(a37*a36);
   a33=(a33+a36);
-  a36=arg[4]? arg[4][25] : 0;
+  a36=arg[4]? arg[4][29] : 0;
   a30=arg[3]? arg[3][0] : 0;
   a39=arg[2]? arg[2][0] : 0;
   a40=(a30-a39);
@@ -17740,8 +20553,8 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a33=(a33+a45);
   a31=(a31*a33);
   a05=(a05+a31);
-  a31=arg[4]? arg[4][23] : 0;
-  a46=arg[4]? arg[4][49] : 0;
+  a31=arg[4]? arg[4][27] : 0;
+  a46=arg[4]? arg[4][53] : 0;
   a47=0.;
   a48=(a46==a47);
   a49=casadi_sign(a33);
@@ -17768,63 +20581,63 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a49=(a32*a36);
   a05=(a05-a49);
   a49=arg[1]? arg[1][5] : 0;
-  a33=arg[4]? arg[4][53] : 0;
+  a33=arg[4]? arg[4][57] : 0;
   a51=(a49*a33);
-  a52=arg[4]? arg[4][28] : 0;
+  a52=arg[4]? arg[4][32] : 0;
   a53=(a52*a15);
   a53=(a28-a53);
   a51=(a51*a53);
   a05=(a05+a51);
   a51=arg[1]? arg[1][6] : 0;
-  a54=arg[4]? arg[4][54] : 0;
+  a54=arg[4]? arg[4][58] : 0;
   a55=(a51*a54);
   a56=casadi_sq(a53);
   a55=(a55*a56);
   a05=(a05+a55);
   a55=arg[1]? arg[1][7] : 0;
-  a56=arg[4]? arg[4][55] : 0;
+  a56=arg[4]? arg[4][59] : 0;
   a57=(a55*a56);
   a58=casadi_sq(a53);
   a58=(a58*a53);
   a57=(a57*a58);
   a05=(a05+a57);
   a57=arg[1]? arg[1][8] : 0;
-  a58=arg[4]? arg[4][56] : 0;
+  a58=arg[4]? arg[4][60] : 0;
   a53=(a57*a58);
   a59=(a03-a52);
   a59=(a59-a04);
   a53=(a53*a59);
   a05=(a05+a53);
   a53=arg[1]? arg[1][9] : 0;
-  a60=arg[4]? arg[4][57] : 0;
+  a60=arg[4]? arg[4][61] : 0;
   a61=(a53*a60);
   a62=casadi_sq(a59);
   a61=(a61*a62);
   a05=(a05+a61);
   a61=arg[1]? arg[1][10] : 0;
-  a62=arg[4]? arg[4][58] : 0;
+  a62=arg[4]? arg[4][62] : 0;
   a63=(a61*a62);
   a64=casadi_sq(a59);
   a64=(a64*a59);
   a63=(a63*a64);
   a05=(a05+a63);
   a63=arg[1]? arg[1][11] : 0;
-  a64=arg[4]? arg[4][59] : 0;
+  a64=arg[4]? arg[4][63] : 0;
   a59=(a63*a64);
-  a65=arg[4]? arg[4][30] : 0;
+  a65=arg[4]? arg[4][34] : 0;
   a66=(a65+a32);
   a34=(a34-a66);
   a34=(a34+a45);
   a59=(a59*a34);
   a05=(a05+a59);
   a59=arg[1]? arg[1][12] : 0;
-  a45=arg[4]? arg[4][60] : 0;
+  a45=arg[4]? arg[4][64] : 0;
   a66=(a59*a45);
   a67=casadi_sq(a34);
   a66=(a66*a67);
   a05=(a05+a66);
   a66=arg[1]? arg[1][13] : 0;
-  a67=arg[4]? arg[4][61] : 0;
+  a67=arg[4]? arg[4][65] : 0;
   a68=(a66*a67);
   a69=casadi_sq(a34);
   a69=(a69*a34);
@@ -17863,7 +20676,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a71=(a71/a69);
   a71=(a68?a71:0);
   a68=(!a68);
-  a69=arg[4]? arg[4][33] : 0;
+  a69=arg[4]? arg[4][37] : 0;
   a68=(a68?a69:0);
   a71=(a71+a68);
   a68=(a35*a71);
@@ -17955,15 +20768,15 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a09=(a69*a07);
   a08=(a08+a09);
   a09=arg[1]? arg[1][3] : 0;
-  a12=arg[4]? arg[4][16] : 0;
+  a12=arg[4]? arg[4][20] : 0;
   a22=(a09*a12);
   a08=(a08+a22);
-  a11=arg[4]? arg[4][20] : 0;
+  a11=arg[4]? arg[4][24] : 0;
   a14=(a71+a09);
   a14=(a14-a68);
-  a19=arg[4]? arg[4][26] : 0;
+  a19=arg[4]? arg[4][30] : 0;
   a25=(a19*a44);
-  a23=arg[4]? arg[4][27] : 0;
+  a23=arg[4]? arg[4][31] : 0;
   a26=(a23*a16);
   a25=(a25-a26);
   a25=(a35*a25);
@@ -17971,14 +20784,14 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a26=(a27-a24);
   a13=(a12*a26);
   a14=(a14+a13);
-  a13=arg[4]? arg[4][18] : 0;
+  a13=arg[4]? arg[4][22] : 0;
   a20=(a27-a24);
   a20=(a20+a22);
   a20=(a13*a20);
   a14=(a14+a20);
   a11=(a11*a14);
   a08=(a08+a11);
-  a11=arg[4]? arg[4][24] : 0;
+  a11=arg[4]? arg[4][28] : 0;
   a46=(a46==a47);
   a47=casadi_sign(a14);
   a47=(a46?a47:0);
@@ -18000,7 +20813,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a08=(a08+a31);
   a31=arg[1]? arg[1][15] : 0;
   a47=(a31*a33);
-  a46=arg[4]? arg[4][29] : 0;
+  a46=arg[4]? arg[4][33] : 0;
   a14=(a46*a15);
   a14=(a09-a14);
   a47=(a47*a14);
@@ -18035,7 +20848,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a08=(a08+a34);
   a34=arg[1]? arg[1][21] : 0;
   a72=(a34*a64);
-  a14=arg[4]? arg[4][31] : 0;
+  a14=arg[4]? arg[4][35] : 0;
   a73=(a71-a14);
   a73=(a73-a68);
   a73=(a73+a25);
@@ -18135,7 +20948,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a44=(a09+a44);
   if (res[1]!=0) res[1][3]=a44;
   a44=(a07*a11);
-  a48=arg[4]? arg[4][21] : 0;
+  a48=arg[4]? arg[4][25] : 0;
   a44=(a44*a48);
   a21=(a28-a32);
   a21=(a21+a38);
@@ -18221,7 +21034,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a66=(a66+a59);
   if (res[1]!=0) res[1][13]=a66;
   a07=(a07*a11);
-  a66=arg[4]? arg[4][22] : 0;
+  a66=arg[4]? arg[4][26] : 0;
   a07=(a07*a66);
   a59=(a71+a09);
   a59=(a59-a68);
@@ -18313,7 +21126,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int controller_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f10(arg, res, iw, w, mem);
+  return casadi_f12(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int controller_step_checkout(void) {
@@ -18363,9 +21176,9 @@ CASADI_SYMBOL_EXPORT const char* controller_step_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* controller_step_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s12;
-    case 2: return casadi_s13;
-    case 3: return casadi_s10;
+    case 1: return casadi_s13;
+    case 2: return casadi_s14;
+    case 3: return casadi_s11;
     case 4: return casadi_s2;
     case 5: return casadi_s3;
     case 6: return casadi_s0;
@@ -18375,8 +21188,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* controller_step_sparsity_in(casadi_int i)
 
 CASADI_SYMBOL_EXPORT const casadi_int* controller_step_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
-    case 1: return casadi_s12;
+    case 0: return casadi_s4;
+    case 1: return casadi_s13;
     default: return 0;
   }
 }
@@ -18397,28 +21210,28 @@ CASADI_SYMBOL_EXPORT int controller_step_work_bytes(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-/* reference_posture:(t,q_ref0[3],theta_ref_prev,p[62],d[6],p_pos[2])->(q_ref[3]) */
-static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* reference_posture:(t,q_ref0[3],theta_ref_prev,p[66],d[6],p_pos[2])->(q_ref[3]) */
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17;
   a00=5.0000000000000000e-01;
-  a01=arg[3]? arg[3][51] : 0;
+  a01=arg[3]? arg[3][55] : 0;
   a02=(a00<a01);
   a03=arg[5]? arg[5][0] : 0;
   a04=arg[1]? arg[1][0] : 0;
   a03=(a03+a04);
-  a05=arg[3]? arg[3][34] : 0;
+  a05=arg[3]? arg[3][38] : 0;
   a06=arg[0]? arg[0][0] : 0;
-  a07=arg[3]? arg[3][36] : 0;
+  a07=arg[3]? arg[3][40] : 0;
   a08=(a06*a07);
   a09=sin(a08);
   a10=(a05*a09);
   a03=(a03+a10);
   a03=(a02?a03:0);
   a02=(!a02);
-  a10=arg[3]? arg[3][32] : 0;
+  a10=arg[3]? arg[3][36] : 0;
   a11=(a06*a10);
-  a12=arg[3]? arg[3][33] : 0;
+  a12=arg[3]? arg[3][37] : 0;
   a13=(a06*a12);
   a14=casadi_fabs(a13);
   a15=2.0000000000000001e-04;
@@ -18454,7 +21267,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a02=arg[5]? arg[5][1] : 0;
   a04=arg[1]? arg[1][1] : 0;
   a02=(a02+a04);
-  a11=arg[3]? arg[3][35] : 0;
+  a11=arg[3]? arg[3][39] : 0;
   a08=cos(a08);
   a16=(a11*a08);
   a16=(a16*a09);
@@ -18504,7 +21317,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int reference_posture(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f11(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int reference_posture_checkout(void) {
@@ -18552,18 +21365,18 @@ CASADI_SYMBOL_EXPORT const char* reference_posture_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* reference_posture_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s10;
+    case 1: return casadi_s11;
     case 2: return casadi_s0;
     case 3: return casadi_s2;
     case 4: return casadi_s3;
-    case 5: return casadi_s9;
+    case 5: return casadi_s10;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* reference_posture_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -18584,8 +21397,8 @@ CASADI_SYMBOL_EXPORT int reference_posture_work_bytes(casadi_int *sz_arg, casadi
   return 0;
 }
 
-/* closed_loop_zoh_derived:(t,x[11],p[64],d[6])->(xdot[11]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* closed_loop_zoh_derived:(t,x[11],p[68],d[6])->(xdot[11]) */
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -18603,14 +21416,14 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   if (res[0]!=0) res[0][3]=a00;
   a06=arg[2]? arg[2][0] : 0;
   a07=(2.*a06);
-  a08=arg[2]? arg[2][14] : 0;
+  a08=arg[2]? arg[2][18] : 0;
   a09=casadi_sq(a08);
   a07=(a07*a09);
   a10=arg[2]? arg[2][4] : 0;
   a11=casadi_sq(a10);
   a07=(a07*a11);
   a12=4.;
-  a13=arg[2]? arg[2][12] : 0;
+  a13=arg[2]? arg[2][16] : 0;
   a14=casadi_sq(a13);
   a15=(a12*a14);
   a16=casadi_sq(a06);
@@ -18710,15 +21523,15 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a12=(a12/a06);
   a23=(a23+a12);
   a12=arg[1]? arg[1][6] : 0;
-  a22=arg[2]? arg[2][11] : 0;
+  a22=arg[2]? arg[2][15] : 0;
   a21=(a12*a22);
   a20=(a16*a08);
   a20=(a20*a10);
   a20=(a20/a06);
-  a24=arg[2]? arg[2][39] : 0;
-  a25=arg[2]? arg[2][42] : 0;
+  a24=arg[2]? arg[2][43] : 0;
+  a25=arg[2]? arg[2][46] : 0;
   a26=arg[0]? arg[0][0] : 0;
-  a27=arg[2]? arg[2][47] : 0;
+  a27=arg[2]? arg[2][51] : 0;
   a27=(a26*a27);
   a27=sin(a27);
   a25=(a25*a27);
@@ -18731,7 +21544,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a25=arg[2]? arg[2][5] : 0;
   a28=(a05*a25);
   a29=arg[2]? arg[2][6] : 0;
-  a30=arg[2]? arg[2][50] : 0;
+  a30=arg[2]? arg[2][54] : 0;
   a31=0.;
   a32=(a30==a31);
   a33=casadi_sign(a05);
@@ -18750,8 +21563,8 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a20=-5.0000000000000000e-01;
   a33=(a20*a08);
   a33=(a33*a10);
-  a32=arg[2]? arg[2][37] : 0;
-  a35=arg[2]? arg[2][40] : 0;
+  a32=arg[2]? arg[2][41] : 0;
+  a35=arg[2]? arg[2][44] : 0;
   a35=(a35*a27);
   a32=(a32+a35);
   a33=(a33*a32);
@@ -18759,8 +21572,8 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a21=(a21+a33);
   a32=(a20*a08);
   a32=(a32*a10);
-  a35=arg[2]? arg[2][38] : 0;
-  a36=arg[2]? arg[2][41] : 0;
+  a35=arg[2]? arg[2][42] : 0;
+  a36=arg[2]? arg[2][45] : 0;
   a36=(a36*a27);
   a35=(a35+a36);
   a32=(a32*a35);
@@ -18802,7 +21615,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a02=(a02*a29);
   a02=(a02*a01);
   a21=(a21+a02);
-  a01=arg[2]? arg[2][13] : 0;
+  a01=arg[2]? arg[2][17] : 0;
   a29=(a05*a01);
   a29=(a29*a06);
   a29=(a29/a08);
@@ -18942,16 +21755,16 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a15=(a15+a22);
   a07=(a07*a15);
   if (res[0]!=0) res[0][5]=a07;
-  a07=arg[2]? arg[2][62] : 0;
-  a15=arg[2]? arg[2][43] : 0;
+  a07=arg[2]? arg[2][66] : 0;
+  a15=arg[2]? arg[2][47] : 0;
   a07=(a07-a15);
-  a15=arg[2]? arg[2][45] : 0;
+  a15=arg[2]? arg[2][49] : 0;
   a15=(a15*a27);
   a07=(a07-a15);
-  a15=arg[2]? arg[2][8] : 0;
+  a15=arg[2]? arg[2][12] : 0;
   a12=(a12*a15);
   a07=(a07-a12);
-  a12=arg[2]? arg[2][10] : 0;
+  a12=arg[2]? arg[2][14] : 0;
   a22=(a12/a08);
   a22=(a22/a10);
   a22=(a22*a17);
@@ -18966,13 +21779,13 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a22=(a22/a08);
   a22=(a22/a10);
   a07=(a07+a22);
-  a22=arg[2]? arg[2][9] : 0;
+  a22=arg[2]? arg[2][13] : 0;
   a07=(a07/a22);
   if (res[0]!=0) res[0][6]=a07;
-  a07=arg[2]? arg[2][63] : 0;
-  a17=arg[2]? arg[2][44] : 0;
+  a07=arg[2]? arg[2][67] : 0;
+  a17=arg[2]? arg[2][48] : 0;
   a07=(a07-a17);
-  a17=arg[2]? arg[2][46] : 0;
+  a17=arg[2]? arg[2][50] : 0;
   a17=(a17*a27);
   a07=(a07-a17);
   a31=(a31*a15);
@@ -18985,11 +21798,11 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a07=(a07-a05);
   a07=(a07/a22);
   if (res[0]!=0) res[0][7]=a07;
-  a07=arg[2]? arg[2][51] : 0;
+  a07=arg[2]? arg[2][55] : 0;
   a22=(a16<a07);
   a05=arg[3]? arg[3][0] : 0;
-  a10=arg[2]? arg[2][34] : 0;
-  a08=arg[2]? arg[2][36] : 0;
+  a10=arg[2]? arg[2][38] : 0;
+  a08=arg[2]? arg[2][40] : 0;
   a06=(a10*a08);
   a12=(a26*a08);
   a00=cos(a12);
@@ -18997,7 +21810,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a06=(a05+a06);
   a06=casadi_sq(a06);
   a31=arg[3]? arg[3][1] : 0;
-  a15=arg[2]? arg[2][35] : 0;
+  a15=arg[2]? arg[2][39] : 0;
   a17=(a15*a08);
   a00=casadi_sq(a00);
   a17=(a17*a00);
@@ -19012,7 +21825,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a06=sqrt(a06);
   a06=(a22?a06:0);
   a22=(!a22);
-  a17=arg[2]? arg[2][32] : 0;
+  a17=arg[2]? arg[2][36] : 0;
   a22=(a22?a17:0);
   a06=(a06+a22);
   a22=arg[1]? arg[1][10] : 0;
@@ -19058,7 +21871,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a07=(a07/a05);
   a07=(a16?a07:0);
   a16=(!a16);
-  a05=arg[2]? arg[2][33] : 0;
+  a05=arg[2]? arg[2][37] : 0;
   a16=(a16?a05:0);
   a07=(a07+a16);
   if (res[0]!=0) res[0][10]=a07;
@@ -19066,7 +21879,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f12(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_zoh_derived_checkout(void) {
@@ -19112,7 +21925,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_zoh_derived_name_out(casadi_int i) 
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_zoh_derived_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s14;
+    case 1: return casadi_s4;
     case 2: return casadi_s15;
     case 3: return casadi_s3;
     default: return 0;
@@ -19121,7 +21934,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_zoh_derived_sparsity_in(casad
 
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_zoh_derived_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -19142,20 +21955,20 @@ CASADI_SYMBOL_EXPORT int closed_loop_zoh_derived_work_bytes(casadi_int *sz_arg, 
   return 0;
 }
 
-/* stiff_zoh_derived:(p[64],d0[6])->(L[4x4,14nz]) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* stiff_zoh_derived:(p[68],d0[6])->(L[4x4,14nz]) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
   a00=arg[0]? arg[0][0] : 0;
   a01=(2.*a00);
-  a02=arg[0]? arg[0][14] : 0;
+  a02=arg[0]? arg[0][18] : 0;
   a03=casadi_sq(a02);
   a01=(a01*a03);
   a04=arg[0]? arg[0][4] : 0;
   a05=casadi_sq(a04);
   a01=(a01*a05);
   a06=4.;
-  a07=arg[0]? arg[0][12] : 0;
+  a07=arg[0]? arg[0][16] : 0;
   a08=casadi_sq(a07);
   a06=(a06*a08);
   a08=casadi_sq(a00);
@@ -19215,7 +22028,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a09=-5.0000000000000000e-01;
   a11=(a09*a02);
   a11=(a11*a04);
-  a13=arg[0]? arg[0][50] : 0;
+  a13=arg[0]? arg[0][54] : 0;
   a12=0.;
   a15=(a13==a12);
   a15=(!a15);
@@ -19227,7 +22040,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a18=arg[0]? arg[0][5] : 0;
   a15=(a15+a18);
   a11=(a11*a15);
-  a15=arg[0]? arg[0][13] : 0;
+  a15=arg[0]? arg[0][17] : 0;
   a19=(a15/a02);
   a19=(a19/a04);
   a20=(a11-a19);
@@ -19258,10 +22071,10 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a11=(a11+a20);
   a11=(a21*a11);
   if (res[0]!=0) res[0][1]=a11;
-  a11=arg[0]? arg[0][10] : 0;
+  a11=arg[0]? arg[0][14] : 0;
   a20=(a11/a02);
   a20=(a20/a04);
-  a07=arg[0]? arg[0][9] : 0;
+  a07=arg[0]? arg[0][13] : 0;
   a05=(a20/a07);
   a05=(-a05);
   if (res[0]!=0) res[0][2]=a05;
@@ -19310,14 +22123,14 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a00=(a00/a07);
   a00=(-a00);
   if (res[0]!=0) res[0][7]=a00;
-  a00=arg[0]? arg[0][11] : 0;
+  a00=arg[0]? arg[0][15] : 0;
   a04=(a14*a00);
   a04=(a01*a04);
   if (res[0]!=0) res[0][8]=a04;
   a10=(a10*a00);
   a10=(a21*a10);
   if (res[0]!=0) res[0][9]=a10;
-  a10=arg[0]? arg[0][8] : 0;
+  a10=arg[0]? arg[0][12] : 0;
   a04=(a10/a07);
   a04=(-a04);
   if (res[0]!=0) res[0][10]=a04;
@@ -19334,7 +22147,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int stiff_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_zoh_derived_checkout(void) {
@@ -19385,7 +22198,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* stiff_zoh_derived_sparsity_in(casadi_int 
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_zoh_derived_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
@@ -19406,8 +22219,8 @@ CASADI_SYMBOL_EXPORT int stiff_zoh_derived_work_bytes(casadi_int *sz_arg, casadi
   return 0;
 }
 
-/* outputs_zoh_derived:(t,x[11],p[64],d[6])->(y[11]) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* outputs_zoh_derived:(t,x[11],p[68],d[6])->(y[11]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[1]? arg[1][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -19435,7 +22248,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_zoh_derived_checkout(void) {
@@ -19481,7 +22294,7 @@ CASADI_SYMBOL_EXPORT const char* outputs_zoh_derived_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_zoh_derived_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s14;
+    case 1: return casadi_s4;
     case 2: return casadi_s15;
     case 3: return casadi_s3;
     default: return 0;
@@ -19490,7 +22303,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_zoh_derived_sparsity_in(casadi_in
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_zoh_derived_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -19511,8 +22324,686 @@ CASADI_SYMBOL_EXPORT int outputs_zoh_derived_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* step_zoh_derived:(t,x[11],h,p[64],c[144],d[18],hold)->(x_next[11],err[11]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* monitor_zoh_derived:(t,x[11],p[68],d[6])->(m[8]) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55;
+  a00=arg[2]? arg[2][66] : 0;
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[2]? arg[2][67] : 0;
+  if (res[0]!=0) res[0][1]=a00;
+  a00=arg[1]? arg[1][6] : 0;
+  if (res[0]!=0) res[0][2]=a00;
+  a01=arg[1]? arg[1][7] : 0;
+  if (res[0]!=0) res[0][3]=a01;
+  a02=10.;
+  a03=5.0000000000000000e-01;
+  a04=arg[2]? arg[2][4] : 0;
+  a05=(a03*a04);
+  a06=arg[2]? arg[2][41] : 0;
+  a07=arg[2]? arg[2][44] : 0;
+  a08=arg[0]? arg[0][0] : 0;
+  a09=arg[2]? arg[2][51] : 0;
+  a08=(a08*a09);
+  a08=sin(a08);
+  a09=(a07*a08);
+  a10=(a06+a09);
+  a11=arg[2]? arg[2][6] : 0;
+  a12=arg[2]? arg[2][54] : 0;
+  a13=0.;
+  a14=(a12==a13);
+  a15=arg[1]? arg[1][4] : 0;
+  a16=arg[1]? arg[1][2] : 0;
+  a17=cos(a16);
+  a18=(a15*a17);
+  a18=casadi_sign(a18);
+  a18=(a14?a18:0);
+  a14=(!a14);
+  a19=1.0000000000000000e-300;
+  a19=casadi_fmax(a19,a12);
+  a20=(a15/a19);
+  a20=(a20*a17);
+  a20=tanh(a20);
+  a14=(a14?a20:0);
+  a18=(a18+a14);
+  a14=(a11*a18);
+  a10=(a10+a14);
+  a20=arg[2]? arg[2][5] : 0;
+  a21=(a15*a20);
+  a21=(a21*a17);
+  a10=(a10+a21);
+  a22=arg[1]? arg[1][5] : 0;
+  a23=(a15*a22);
+  a24=arg[2]? arg[2][3] : 0;
+  a23=(a23*a24);
+  a16=sin(a16);
+  a23=(a23*a16);
+  a10=(a10-a23);
+  a23=arg[2]? arg[2][1] : 0;
+  a25=(a23*a24);
+  a26=casadi_sq(a22);
+  a25=(a25*a26);
+  a25=(a25*a17);
+  a10=(a10-a25);
+  a25=arg[2]? arg[2][0] : 0;
+  a27=(2.*a25);
+  a27=(a27*a24);
+  a28=arg[2]? arg[2][18] : 0;
+  a29=casadi_sq(a28);
+  a27=(a27*a29);
+  a30=casadi_sq(a04);
+  a27=(a27*a30);
+  a31=4.;
+  a32=arg[2]? arg[2][16] : 0;
+  a33=casadi_sq(a32);
+  a34=(a31*a33);
+  a35=casadi_sq(a25);
+  a34=(a34*a35);
+  a36=casadi_sq(a17);
+  a34=(a34*a36);
+  a31=(a31*a33);
+  a31=(a31*a35);
+  a33=casadi_sq(a16);
+  a31=(a31*a33);
+  a34=(a34+a31);
+  a31=arg[2]? arg[2][2] : 0;
+  a37=(a31*a24);
+  a38=casadi_sq(a28);
+  a38=(a38*a28);
+  a38=(a38*a28);
+  a37=(a37*a38);
+  a39=casadi_sq(a04);
+  a39=(a39*a04);
+  a39=(a39*a04);
+  a37=(a37*a39);
+  a37=(a37*a36);
+  a34=(a34+a37);
+  a37=(a31*a24);
+  a37=(a37*a38);
+  a37=(a37*a39);
+  a37=(a37*a33);
+  a34=(a34+a37);
+  a37=casadi_sq(a23);
+  a40=casadi_sq(a24);
+  a41=(a37*a40);
+  a41=(a41*a38);
+  a41=(a41*a39);
+  a41=(a41*a36);
+  a34=(a34+a41);
+  a40=(a37*a40);
+  a40=(a40*a38);
+  a40=(a40*a39);
+  a40=(a40*a33);
+  a34=(a34+a40);
+  a40=(2.*a31);
+  a40=(a40*a32);
+  a40=(a40*a29);
+  a40=(a40*a30);
+  a40=(a40*a36);
+  a34=(a34+a40);
+  a40=(2.*a31);
+  a40=(a40*a32);
+  a40=(a40*a29);
+  a40=(a40*a30);
+  a40=(a40*a33);
+  a34=(a34+a40);
+  a40=(2.*a32);
+  a40=(a40*a24);
+  a40=(a40*a37);
+  a40=(a40*a29);
+  a40=(a40*a30);
+  a40=(a40*a36);
+  a34=(a34+a40);
+  a40=(2.*a32);
+  a40=(a40*a24);
+  a40=(a40*a37);
+  a40=(a40*a29);
+  a40=(a40*a30);
+  a40=(a40*a33);
+  a34=(a34+a40);
+  a40=(2.*a32);
+  a40=(a40*a24);
+  a40=(a40*a35);
+  a40=(a40*a29);
+  a40=(a40*a30);
+  a40=(a40*a36);
+  a34=(a34+a40);
+  a40=(2.*a32);
+  a40=(a40*a24);
+  a40=(a40*a35);
+  a40=(a40*a29);
+  a40=(a40*a30);
+  a40=(a40*a33);
+  a34=(a34+a40);
+  a27=(a27/a34);
+  a40=(a32*a25);
+  a40=(a40/a28);
+  a40=(a40/a04);
+  a35=(a03*a31);
+  a35=(a35*a28);
+  a35=(a35*a04);
+  a35=(a35/a25);
+  a40=(a40+a35);
+  a35=(a03*a24);
+  a35=(a35*a28);
+  a35=(a35*a04);
+  a35=(a35*a37);
+  a35=(a35/a25);
+  a40=(a40+a35);
+  a35=arg[2]? arg[2][15] : 0;
+  a00=(a00*a35);
+  a39=(a03*a28);
+  a39=(a39*a04);
+  a39=(a39/a25);
+  a38=arg[2]? arg[2][43] : 0;
+  a41=arg[2]? arg[2][46] : 0;
+  a41=(a41*a08);
+  a42=(a38+a41);
+  a39=(a39*a42);
+  a00=(a00+a39);
+  a39=(a03*a28);
+  a39=(a39*a04);
+  a39=(a39/a25);
+  a43=(a22*a20);
+  a44=(a12==a13);
+  a45=casadi_sign(a22);
+  a45=(a44?a45:0);
+  a44=(!a44);
+  a46=(a22/a19);
+  a46=tanh(a46);
+  a44=(a44?a46:0);
+  a45=(a45+a44);
+  a45=(a11*a45);
+  a44=(a43+a45);
+  a39=(a39*a44);
+  a00=(a00+a39);
+  a39=-5.0000000000000000e-01;
+  a46=(a39*a28);
+  a46=(a46*a04);
+  a09=(a06+a09);
+  a46=(a46*a09);
+  a46=(a46*a17);
+  a00=(a00+a46);
+  a09=(a39*a28);
+  a09=(a09*a04);
+  a47=arg[2]? arg[2][42] : 0;
+  a48=arg[2]? arg[2][45] : 0;
+  a49=(a48*a08);
+  a50=(a47+a49);
+  a09=(a09*a50);
+  a09=(a09*a16);
+  a00=(a00+a09);
+  a50=(a39*a28);
+  a50=(a50*a04);
+  a14=(a14+a21);
+  a50=(a50*a14);
+  a50=(a50*a17);
+  a00=(a00+a50);
+  a14=(a39*a28);
+  a14=(a14*a04);
+  a12=(a12==a13);
+  a13=(a15*a16);
+  a13=casadi_sign(a13);
+  a13=(a12?a13:0);
+  a12=(!a12);
+  a19=(a15/a19);
+  a19=(a19*a16);
+  a19=tanh(a19);
+  a12=(a12?a19:0);
+  a13=(a13+a12);
+  a12=(a11*a13);
+  a19=(a15*a20);
+  a19=(a19*a16);
+  a21=(a12+a19);
+  a14=(a14*a21);
+  a14=(a14*a16);
+  a00=(a00+a14);
+  a21=arg[2]? arg[2][17] : 0;
+  a51=(a22*a21);
+  a51=(a51*a25);
+  a51=(a51/a28);
+  a51=(a51/a04);
+  a00=(a00+a51);
+  a51=(a15*a21);
+  a51=(a51/a28);
+  a51=(a51/a04);
+  a51=(a51*a36);
+  a00=(a00-a51);
+  a52=(a15*a21);
+  a52=(a52/a28);
+  a52=(a52/a04);
+  a52=(a52*a33);
+  a00=(a00-a52);
+  a53=(a03*a23);
+  a53=(a53*a24);
+  a53=(a53*a28);
+  a53=(a53*a04);
+  a53=(a53*a26);
+  a53=(a53*a36);
+  a00=(a00+a53);
+  a54=(a03*a23);
+  a54=(a54*a24);
+  a54=(a54*a28);
+  a54=(a54*a04);
+  a54=(a54*a26);
+  a54=(a54*a33);
+  a00=(a00+a54);
+  a55=(a03*a15);
+  a55=(a55*a22);
+  a55=(a55*a23);
+  a55=(a55*a24);
+  a55=(a55*a28);
+  a55=(a55*a04);
+  a55=(a55/a25);
+  a55=(a55*a36);
+  a00=(a00+a55);
+  a55=(a03*a15);
+  a55=(a55*a22);
+  a55=(a55*a23);
+  a55=(a55*a24);
+  a55=(a55*a28);
+  a55=(a55*a04);
+  a55=(a55/a25);
+  a55=(a55*a33);
+  a00=(a00+a55);
+  a55=(a40*a00);
+  a01=(a01*a35);
+  a35=(a39*a28);
+  a35=(a35*a04);
+  a35=(a35/a25);
+  a35=(a35*a42);
+  a01=(a01+a35);
+  a35=(a39*a28);
+  a35=(a35*a04);
+  a35=(a35/a25);
+  a35=(a35*a44);
+  a01=(a01+a35);
+  a01=(a01+a46);
+  a01=(a01+a09);
+  a01=(a01+a50);
+  a01=(a01+a14);
+  a01=(a01-a51);
+  a01=(a01-a52);
+  a21=(a22*a21);
+  a21=(a21*a25);
+  a21=(a21/a28);
+  a21=(a21/a04);
+  a01=(a01-a21);
+  a01=(a01+a53);
+  a01=(a01+a54);
+  a54=(a39*a15);
+  a54=(a54*a22);
+  a54=(a54*a23);
+  a54=(a54*a24);
+  a54=(a54*a28);
+  a54=(a54*a04);
+  a54=(a54/a25);
+  a54=(a54*a36);
+  a01=(a01+a54);
+  a54=(a39*a15);
+  a54=(a54*a22);
+  a54=(a54*a23);
+  a54=(a54*a24);
+  a54=(a54*a28);
+  a54=(a54*a04);
+  a54=(a54/a25);
+  a54=(a54*a33);
+  a01=(a01+a54);
+  a40=(a40*a01);
+  a55=(a55+a40);
+  a27=(a27*a55);
+  a27=(a27*a17);
+  a10=(a10+a27);
+  a27=-2.;
+  a40=(a27*a23);
+  a40=(a40*a25);
+  a40=(a40*a24);
+  a40=(a40*a29);
+  a40=(a40*a30);
+  a40=(a40/a34);
+  a54=(a32/a28);
+  a54=(a54/a04);
+  a54=(a54*a36);
+  a53=(a32/a28);
+  a53=(a53/a04);
+  a53=(a53*a33);
+  a54=(a54+a53);
+  a53=(a03*a24);
+  a53=(a53*a28);
+  a53=(a53*a04);
+  a53=(a53*a36);
+  a54=(a54+a53);
+  a53=(a03*a24);
+  a53=(a53*a28);
+  a53=(a53*a04);
+  a53=(a53*a33);
+  a54=(a54+a53);
+  a54=(a54*a01);
+  a01=(a39*a24);
+  a01=(a01*a28);
+  a01=(a01*a04);
+  a01=(a01*a36);
+  a53=(a32/a28);
+  a53=(a53/a04);
+  a53=(a53*a36);
+  a32=(a32/a28);
+  a32=(a32/a04);
+  a32=(a32*a33);
+  a53=(a53+a32);
+  a01=(a01-a53);
+  a53=(a39*a24);
+  a53=(a53*a28);
+  a53=(a53*a04);
+  a53=(a53*a33);
+  a01=(a01+a53);
+  a01=(a01*a00);
+  a54=(a54+a01);
+  a40=(a40*a54);
+  a40=(a40*a16);
+  a10=(a10+a40);
+  a05=(a05*a10);
+  a05=(a05*a17);
+  a10=(a03*a04);
+  a49=(a47+a49);
+  a49=(a49+a12);
+  a49=(a49+a19);
+  a19=(a15*a22);
+  a19=(a19*a24);
+  a19=(a19*a17);
+  a49=(a49+a19);
+  a19=(a23*a24);
+  a19=(a19*a26);
+  a19=(a19*a16);
+  a49=(a49-a19);
+  a19=(2.*a25);
+  a19=(a19*a24);
+  a19=(a19*a29);
+  a19=(a19*a30);
+  a19=(a19/a34);
+  a19=(a19*a55);
+  a19=(a19*a16);
+  a49=(a49+a19);
+  a19=(2.*a23);
+  a19=(a19*a25);
+  a19=(a19*a24);
+  a19=(a19*a29);
+  a19=(a19*a30);
+  a19=(a19/a34);
+  a19=(a19*a54);
+  a19=(a19*a17);
+  a49=(a49+a19);
+  a10=(a10*a49);
+  a10=(a10*a16);
+  a49=(a05+a10);
+  a19=(a39*a04);
+  a19=(a19/a25);
+  a38=(a38+a41);
+  a41=(a22*a23);
+  a41=(a41*a24);
+  a41=(a41*a36);
+  a36=(a22*a23);
+  a36=(a36*a24);
+  a36=(a36*a33);
+  a41=(a41+a36);
+  a41=(a15*a41);
+  a38=(a38+a41);
+  a38=(a38+a43);
+  a38=(a38+a45);
+  a45=(2.*a25);
+  a45=(a45*a29);
+  a45=(a45*a30);
+  a45=(a45/a34);
+  a37=(a24*a37);
+  a31=(a31+a37);
+  a45=(a45*a31);
+  a45=(a45*a54);
+  a38=(a38+a45);
+  a19=(a19*a38);
+  a49=(a49+a19);
+  a19=casadi_sq(a49);
+  a45=casadi_sq(a04);
+  a19=(a19/a45);
+  a31=(a03*a04);
+  a31=(a31/a25);
+  a31=(a31*a38);
+  a31=(a31+a05);
+  a31=(a31+a10);
+  a10=(a31/a04);
+  a10=(a10*a16);
+  a48=(a48*a08);
+  a47=(a47+a48);
+  a13=(a11*a13);
+  a47=(a47+a13);
+  a13=(a15*a22);
+  a13=(a13*a17);
+  a48=(2.*a25);
+  a48=(a48*a29);
+  a48=(a48*a30);
+  a48=(a48/a34);
+  a48=(a48*a55);
+  a48=(a48*a16);
+  a13=(a13+a48);
+  a13=(a24*a13);
+  a47=(a47+a13);
+  a10=(a10-a47);
+  a47=(a49/a04);
+  a47=(a47*a16);
+  a10=(a10+a47);
+  a47=(a15*a20);
+  a47=(a47*a16);
+  a10=(a10-a47);
+  a47=(a23*a24);
+  a47=(a47*a26);
+  a47=(a47*a16);
+  a10=(a10+a47);
+  a27=(a27*a23);
+  a27=(a27*a25);
+  a27=(a27*a24);
+  a27=(a27*a29);
+  a27=(a27*a30);
+  a27=(a27/a34);
+  a27=(a27*a54);
+  a27=(a27*a17);
+  a10=(a10+a27);
+  a10=(a10*a17);
+  a27=(a31/a04);
+  a27=(a27*a17);
+  a07=(a07*a08);
+  a06=(a06+a07);
+  a11=(a11*a18);
+  a06=(a06+a11);
+  a11=(2.*a25);
+  a11=(a11*a29);
+  a11=(a11*a30);
+  a11=(a11/a34);
+  a11=(a11*a55);
+  a11=(a11*a17);
+  a18=(a15*a22);
+  a18=(a18*a16);
+  a11=(a11-a18);
+  a11=(a24*a11);
+  a06=(a06+a11);
+  a27=(a27-a06);
+  a49=(a49/a04);
+  a49=(a49*a17);
+  a27=(a27+a49);
+  a20=(a15*a20);
+  a20=(a20*a17);
+  a27=(a27-a20);
+  a20=(a23*a24);
+  a20=(a20*a26);
+  a20=(a20*a17);
+  a27=(a27+a20);
+  a20=(2.*a23);
+  a20=(a20*a25);
+  a20=(a20*a24);
+  a20=(a20*a29);
+  a20=(a20*a30);
+  a20=(a20/a34);
+  a20=(a20*a54);
+  a20=(a20*a16);
+  a27=(a27+a20);
+  a27=(a27*a16);
+  a10=(a10-a27);
+  a10=casadi_sq(a10);
+  a27=arg[2]? arg[2][10] : 0;
+  a16=(a27*a24);
+  a20=arg[2]? arg[2][7] : 0;
+  a17=(a24/a20);
+  a49=(a23*a27);
+  a04=arg[2]? arg[2][8] : 0;
+  a06=(2.*a25);
+  a06=(a06*a29);
+  a06=(a06*a30);
+  a06=(a06/a34);
+  a06=(a06*a55);
+  a26=(a23*a26);
+  a06=(a06-a26);
+  a06=(a04*a06);
+  a49=(a49-a06);
+  a17=(a17*a49);
+  a16=(a16-a17);
+  a16=casadi_sq(a16);
+  a06=(a10/a16);
+  a26=(a03*a27);
+  a26=(a26*a24);
+  a55=(a39*a24);
+  a55=(a55/a20);
+  a55=(a55*a49);
+  a49=(a26+a55);
+  a39=(a39*a04);
+  a39=(a39*a24);
+  a39=(a39/a25);
+  a15=(a15*a22);
+  a23=(2.*a23);
+  a23=(a23*a25);
+  a23=(a23*a29);
+  a23=(a23*a30);
+  a23=(a23/a34);
+  a23=(a23*a54);
+  a15=(a15+a23);
+  a39=(a39*a15);
+  a49=(a49+a39);
+  a39=casadi_sq(a49);
+  a06=(a06*a39);
+  a19=(a19+a06);
+  a19=sqrt(a19);
+  a06=1.0000000000000000e-03;
+  a06=(a06*a27);
+  a06=(a06*a24);
+  a27=casadi_fmax(a06,a49);
+  a19=(a19/a27);
+  a31=casadi_sq(a31);
+  a31=(a31/a45);
+  a10=(a10/a16);
+  a26=(a26+a55);
+  a03=(a03*a04);
+  a03=(a03*a24);
+  a03=(a03/a25);
+  a03=(a03*a15);
+  a26=(a26+a03);
+  a03=casadi_sq(a26);
+  a10=(a10*a03);
+  a31=(a31+a10);
+  a31=sqrt(a31);
+  a06=casadi_fmax(a06,a26);
+  a31=(a31/a06);
+  a19=casadi_fmax(a19,a31);
+  a02=casadi_fmin(a02,a19);
+  if (res[0]!=0) res[0][4]=a02;
+  a19=arg[2]? arg[2][9] : 0;
+  a02=(a02-a19);
+  if (res[0]!=0) res[0][5]=a02;
+  a17=(-a17);
+  if (res[0]!=0) res[0][6]=a17;
+  a49=casadi_fmin(a49,a26);
+  a49=(-a49);
+  if (res[0]!=0) res[0][7]=a49;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f17(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int monitor_zoh_derived_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void monitor_zoh_derived_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_zoh_derived_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_zoh_derived_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_zoh_derived_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_zoh_derived_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real monitor_zoh_derived_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_zoh_derived_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "p";
+    case 3: return "d";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_zoh_derived_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "m";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_zoh_derived_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s4;
+    case 2: return casadi_s15;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_zoh_derived_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int monitor_zoh_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_zoh_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* step_zoh_derived:(t,x[11],h,p[68],c[144],d[18],hold)->(x_next[11],err[11]) */
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -19554,14 +23045,14 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a018=arg[4]? arg[4][48] : 0;
   a019=arg[3]? arg[3][0] : 0;
   a020=(2.*a019);
-  a021=arg[3]? arg[3][14] : 0;
+  a021=arg[3]? arg[3][18] : 0;
   a022=casadi_sq(a021);
   a020=(a020*a022);
   a023=arg[3]? arg[3][4] : 0;
   a024=casadi_sq(a023);
   a020=(a020*a024);
   a025=4.;
-  a026=arg[3]? arg[3][12] : 0;
+  a026=arg[3]? arg[3][16] : 0;
   a027=casadi_sq(a026);
   a028=(a025*a027);
   a029=casadi_sq(a019);
@@ -19661,15 +23152,15 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a036=(a036*a037);
   a036=(a036/a019);
   a038=(a038+a036);
-  a036=arg[3]? arg[3][11] : 0;
+  a036=arg[3]? arg[3][15] : 0;
   a037=(a015*a036);
   a035=(a029*a021);
   a035=(a035*a023);
   a035=(a035/a019);
-  a039=arg[3]? arg[3][39] : 0;
-  a040=arg[3]? arg[3][42] : 0;
+  a039=arg[3]? arg[3][43] : 0;
+  a040=arg[3]? arg[3][46] : 0;
   a041=arg[0]? arg[0][0] : 0;
-  a042=arg[3]? arg[3][47] : 0;
+  a042=arg[3]? arg[3][51] : 0;
   a043=(a041*a042);
   a043=sin(a043);
   a044=(a040*a043);
@@ -19682,7 +23173,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a045=arg[3]? arg[3][5] : 0;
   a046=(a013*a045);
   a047=arg[3]? arg[3][6] : 0;
-  a048=arg[3]? arg[3][50] : 0;
+  a048=arg[3]? arg[3][54] : 0;
   a049=0.;
   a050=(a048==a049);
   a051=casadi_sign(a013);
@@ -19701,8 +23192,8 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a035=-5.0000000000000000e-01;
   a051=(a035*a021);
   a051=(a051*a023);
-  a050=arg[3]? arg[3][37] : 0;
-  a054=arg[3]? arg[3][40] : 0;
+  a050=arg[3]? arg[3][41] : 0;
+  a054=arg[3]? arg[3][44] : 0;
   a055=(a054*a043);
   a055=(a050+a055);
   a051=(a051*a055);
@@ -19710,8 +23201,8 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a037=(a037+a051);
   a055=(a035*a021);
   a055=(a055*a023);
-  a056=arg[3]? arg[3][38] : 0;
-  a057=arg[3]? arg[3][41] : 0;
+  a056=arg[3]? arg[3][42] : 0;
+  a057=arg[3]? arg[3][45] : 0;
   a058=(a057*a043);
   a058=(a056+a058);
   a055=(a055*a058);
@@ -19754,7 +23245,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a006=(a006*a061);
   a006=(a006*a031);
   a037=(a037+a006);
-  a031=arg[3]? arg[3][13] : 0;
+  a031=arg[3]? arg[3][17] : 0;
   a061=(a013*a031);
   a061=(a061*a019);
   a061=(a061/a021);
@@ -19920,16 +23411,16 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a064=(a061*a006);
   a038=(a038+a064);
   a064=arg[4]? arg[4][56] : 0;
-  a058=arg[3]? arg[3][62] : 0;
-  a055=arg[3]? arg[3][43] : 0;
+  a058=arg[3]? arg[3][66] : 0;
+  a055=arg[3]? arg[3][47] : 0;
   a051=(a058-a055);
-  a065=arg[3]? arg[3][45] : 0;
+  a065=arg[3]? arg[3][49] : 0;
   a046=(a065*a043);
   a051=(a051-a046);
-  a046=arg[3]? arg[3][8] : 0;
+  a046=arg[3]? arg[3][12] : 0;
   a044=(a015*a046);
   a051=(a051-a044);
-  a044=arg[3]? arg[3][10] : 0;
+  a044=arg[3]? arg[3][14] : 0;
   a066=(a044/a021);
   a066=(a066/a023);
   a066=(a066*a030);
@@ -19944,7 +23435,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a030=(a030/a021);
   a030=(a030/a023);
   a051=(a051+a030);
-  a030=arg[3]? arg[3][9] : 0;
+  a030=arg[3]? arg[3][13] : 0;
   a051=(a051/a030);
   a032=arg[4]? arg[4][2] : 0;
   a067=(a032*a004);
@@ -19961,10 +23452,10 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a067=(a064*a051);
   a038=(a038+a067);
   a067=arg[4]? arg[4][60] : 0;
-  a071=arg[3]? arg[3][63] : 0;
-  a072=arg[3]? arg[3][44] : 0;
+  a071=arg[3]? arg[3][67] : 0;
+  a072=arg[3]? arg[3][48] : 0;
   a073=(a071-a072);
-  a074=arg[3]? arg[3][46] : 0;
+  a074=arg[3]? arg[3][50] : 0;
   a043=(a074*a043);
   a073=(a073-a043);
   a043=(a017*a046);
@@ -21573,11 +25064,11 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a021=(a021+a074);
   if (res[0]!=0) res[0][7]=a021;
   a074=arg[1]? arg[1][8] : 0;
-  a082=arg[3]? arg[3][51] : 0;
+  a082=arg[3]? arg[3][55] : 0;
   a088=(a029<a082);
   a086=arg[5]? arg[5][0] : 0;
-  a093=arg[3]? arg[3][34] : 0;
-  a042=arg[3]? arg[3][36] : 0;
+  a093=arg[3]? arg[3][38] : 0;
+  a042=arg[3]? arg[3][40] : 0;
   a072=(a093*a042);
   a032=(a041*a042);
   a070=cos(a032);
@@ -21585,7 +25076,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a072=(a086+a072);
   a072=casadi_sq(a072);
   a069=arg[5]? arg[5][1] : 0;
-  a068=arg[3]? arg[3][35] : 0;
+  a068=arg[3]? arg[3][39] : 0;
   a083=(a068*a042);
   a070=casadi_sq(a070);
   a083=(a083*a070);
@@ -21600,7 +25091,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a072=sqrt(a072);
   a072=(a088?a072:0);
   a088=(!a088);
-  a083=arg[3]? arg[3][32] : 0;
+  a083=arg[3]? arg[3][36] : 0;
   a088=(a088?a083:0);
   a072=(a072+a088);
   a088=arg[1]? arg[1][10] : 0;
@@ -21669,7 +25160,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a114=(a114/a086);
   a114=(a119?a114:0);
   a119=(!a119);
-  a086=arg[3]? arg[3][33] : 0;
+  a086=arg[3]? arg[3][37] : 0;
   a119=(a119?a086:0);
   a114=(a114+a119);
   a119=(a043*a114);
@@ -22096,7 +25587,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_zoh_derived_checkout(void) {
@@ -22146,11 +25637,11 @@ CASADI_SYMBOL_EXPORT const char* step_zoh_derived_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* step_zoh_derived_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s14;
+    case 1: return casadi_s4;
     case 2: return casadi_s0;
     case 3: return casadi_s15;
-    case 4: return casadi_s6;
-    case 5: return casadi_s7;
+    case 4: return casadi_s7;
+    case 5: return casadi_s8;
     case 6: return casadi_s0;
     default: return 0;
   }
@@ -22158,8 +25649,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_zoh_derived_sparsity_in(casadi_int i
 
 CASADI_SYMBOL_EXPORT const casadi_int* step_zoh_derived_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
-    case 1: return casadi_s14;
+    case 0: return casadi_s4;
+    case 1: return casadi_s4;
     default: return 0;
   }
 }
@@ -22180,8 +25671,8 @@ CASADI_SYMBOL_EXPORT int step_zoh_derived_work_bytes(casadi_int *sz_arg, casadi_
   return 0;
 }
 
-/* closed_loop_zoh_printed:(t,x[11],p[64],d[6])->(xdot[11]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* closed_loop_zoh_printed:(t,x[11],p[68],d[6])->(xdot[11]) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -22199,14 +25690,14 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   if (res[0]!=0) res[0][3]=a00;
   a06=arg[2]? arg[2][0] : 0;
   a07=(2.*a06);
-  a08=arg[2]? arg[2][14] : 0;
+  a08=arg[2]? arg[2][18] : 0;
   a09=casadi_sq(a08);
   a07=(a07*a09);
   a10=arg[2]? arg[2][4] : 0;
   a11=casadi_sq(a10);
   a07=(a07*a11);
   a12=-4.;
-  a13=arg[2]? arg[2][12] : 0;
+  a13=arg[2]? arg[2][16] : 0;
   a14=casadi_sq(a13);
   a15=(a12*a14);
   a16=casadi_sq(a06);
@@ -22314,15 +25805,15 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a25=(a25*a01);
   a21=(a21+a25);
   a25=arg[1]? arg[1][6] : 0;
-  a16=arg[2]? arg[2][11] : 0;
+  a16=arg[2]? arg[2][15] : 0;
   a26=(a25*a16);
   a27=(a23*a08);
   a27=(a27*a10);
   a27=(a27/a06);
-  a28=arg[2]? arg[2][39] : 0;
-  a29=arg[2]? arg[2][42] : 0;
+  a28=arg[2]? arg[2][43] : 0;
+  a29=arg[2]? arg[2][46] : 0;
   a30=arg[0]? arg[0][0] : 0;
-  a31=arg[2]? arg[2][47] : 0;
+  a31=arg[2]? arg[2][51] : 0;
   a31=(a30*a31);
   a31=sin(a31);
   a29=(a29*a31);
@@ -22335,7 +25826,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a29=arg[2]? arg[2][5] : 0;
   a32=(a05*a29);
   a33=arg[2]? arg[2][6] : 0;
-  a34=arg[2]? arg[2][50] : 0;
+  a34=arg[2]? arg[2][54] : 0;
   a35=0.;
   a36=(a34==a35);
   a37=casadi_sign(a05);
@@ -22353,8 +25844,8 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a26=(a26+a27);
   a27=(a24*a08);
   a27=(a27*a10);
-  a37=arg[2]? arg[2][37] : 0;
-  a36=arg[2]? arg[2][40] : 0;
+  a37=arg[2]? arg[2][41] : 0;
+  a36=arg[2]? arg[2][44] : 0;
   a36=(a36*a31);
   a37=(a37+a36);
   a27=(a27*a37);
@@ -22362,8 +25853,8 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a26=(a26+a27);
   a37=(a24*a08);
   a37=(a37*a10);
-  a36=arg[2]? arg[2][38] : 0;
-  a39=arg[2]? arg[2][41] : 0;
+  a36=arg[2]? arg[2][42] : 0;
+  a39=arg[2]? arg[2][45] : 0;
   a39=(a39*a31);
   a36=(a36+a39);
   a37=(a37*a36);
@@ -22405,7 +25896,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a03=(a03*a33);
   a03=(a03*a01);
   a26=(a26+a03);
-  a33=arg[2]? arg[2][13] : 0;
+  a33=arg[2]? arg[2][17] : 0;
   a29=(a00*a33);
   a29=(a29/a08);
   a29=(a29/a10);
@@ -22579,16 +26070,16 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a15=(a15+a16);
   a07=(a07*a15);
   if (res[0]!=0) res[0][5]=a07;
-  a07=arg[2]? arg[2][62] : 0;
-  a15=arg[2]? arg[2][43] : 0;
+  a07=arg[2]? arg[2][66] : 0;
+  a15=arg[2]? arg[2][47] : 0;
   a07=(a07-a15);
-  a15=arg[2]? arg[2][45] : 0;
+  a15=arg[2]? arg[2][49] : 0;
   a15=(a15*a31);
   a07=(a07-a15);
-  a15=arg[2]? arg[2][8] : 0;
+  a15=arg[2]? arg[2][12] : 0;
   a25=(a25*a15);
   a07=(a07-a25);
-  a25=arg[2]? arg[2][10] : 0;
+  a25=arg[2]? arg[2][14] : 0;
   a16=(a25/a08);
   a16=(a16/a10);
   a16=(a16*a17);
@@ -22603,13 +26094,13 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a16=(a16/a08);
   a16=(a16/a10);
   a07=(a07-a16);
-  a16=arg[2]? arg[2][9] : 0;
+  a16=arg[2]? arg[2][13] : 0;
   a07=(a07/a16);
   if (res[0]!=0) res[0][6]=a07;
-  a07=arg[2]? arg[2][63] : 0;
-  a17=arg[2]? arg[2][44] : 0;
+  a07=arg[2]? arg[2][67] : 0;
+  a17=arg[2]? arg[2][48] : 0;
   a07=(a07-a17);
-  a17=arg[2]? arg[2][46] : 0;
+  a17=arg[2]? arg[2][50] : 0;
   a17=(a17*a31);
   a07=(a07-a17);
   a22=(a22*a15);
@@ -22622,11 +26113,11 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a07=(a07+a05);
   a07=(a07/a16);
   if (res[0]!=0) res[0][7]=a07;
-  a07=arg[2]? arg[2][51] : 0;
+  a07=arg[2]? arg[2][55] : 0;
   a16=(a23<a07);
   a05=arg[3]? arg[3][0] : 0;
-  a10=arg[2]? arg[2][34] : 0;
-  a08=arg[2]? arg[2][36] : 0;
+  a10=arg[2]? arg[2][38] : 0;
+  a08=arg[2]? arg[2][40] : 0;
   a06=(a10*a08);
   a25=(a30*a08);
   a00=cos(a25);
@@ -22634,7 +26125,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a06=(a05+a06);
   a06=casadi_sq(a06);
   a22=arg[3]? arg[3][1] : 0;
-  a15=arg[2]? arg[2][35] : 0;
+  a15=arg[2]? arg[2][39] : 0;
   a17=(a15*a08);
   a00=casadi_sq(a00);
   a17=(a17*a00);
@@ -22649,7 +26140,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a06=sqrt(a06);
   a06=(a16?a06:0);
   a16=(!a16);
-  a17=arg[2]? arg[2][32] : 0;
+  a17=arg[2]? arg[2][36] : 0;
   a16=(a16?a17:0);
   a06=(a06+a16);
   a16=arg[1]? arg[1][10] : 0;
@@ -22694,7 +26185,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a07=(a07/a05);
   a07=(a23?a07:0);
   a23=(!a23);
-  a05=arg[2]? arg[2][33] : 0;
+  a05=arg[2]? arg[2][37] : 0;
   a23=(a23?a05:0);
   a07=(a07+a23);
   if (res[0]!=0) res[0][10]=a07;
@@ -22702,7 +26193,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f19(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_zoh_printed_checkout(void) {
@@ -22748,7 +26239,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_zoh_printed_name_out(casadi_int i) 
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_zoh_printed_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s14;
+    case 1: return casadi_s4;
     case 2: return casadi_s15;
     case 3: return casadi_s3;
     default: return 0;
@@ -22757,7 +26248,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_zoh_printed_sparsity_in(casad
 
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_zoh_printed_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -22778,20 +26269,20 @@ CASADI_SYMBOL_EXPORT int closed_loop_zoh_printed_work_bytes(casadi_int *sz_arg, 
   return 0;
 }
 
-/* stiff_zoh_printed:(p[64],d0[6])->(L[4x4,14nz]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* stiff_zoh_printed:(p[68],d0[6])->(L[4x4,14nz]) */
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   a00=arg[0]? arg[0][0] : 0;
   a01=(2.*a00);
-  a02=arg[0]? arg[0][14] : 0;
+  a02=arg[0]? arg[0][18] : 0;
   a03=casadi_sq(a02);
   a01=(a01*a03);
   a04=arg[0]? arg[0][4] : 0;
   a05=casadi_sq(a04);
   a01=(a01*a05);
   a06=-4.;
-  a07=arg[0]? arg[0][12] : 0;
+  a07=arg[0]? arg[0][16] : 0;
   a08=casadi_sq(a07);
   a06=(a06*a08);
   a08=casadi_sq(a00);
@@ -22833,7 +26324,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a13=-5.0000000000000000e-01;
   a14=(a13*a02);
   a14=(a14*a04);
-  a15=arg[0]? arg[0][50] : 0;
+  a15=arg[0]? arg[0][54] : 0;
   a16=0.;
   a17=(a15==a16);
   a17=(!a17);
@@ -22845,7 +26336,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a20=arg[0]? arg[0][5] : 0;
   a17=(a17+a20);
   a14=(a14*a17);
-  a17=arg[0]? arg[0][13] : 0;
+  a17=arg[0]? arg[0][17] : 0;
   a21=(a17/a02);
   a21=(a21/a04);
   a22=(a14-a21);
@@ -22877,10 +26368,10 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a14=(a14+a22);
   a14=(a23*a14);
   if (res[0]!=0) res[0][1]=a14;
-  a14=arg[0]? arg[0][10] : 0;
+  a14=arg[0]? arg[0][14] : 0;
   a22=(a14/a02);
   a22=(a22/a04);
-  a07=arg[0]? arg[0][9] : 0;
+  a07=arg[0]? arg[0][13] : 0;
   a05=(a22/a07);
   a05=(-a05);
   if (res[0]!=0) res[0][2]=a05;
@@ -22929,14 +26420,14 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a00=(a00/a04);
   a00=(a00/a07);
   if (res[0]!=0) res[0][7]=a00;
-  a00=arg[0]? arg[0][11] : 0;
+  a00=arg[0]? arg[0][15] : 0;
   a12=(a12*a00);
   a12=(a01*a12);
   if (res[0]!=0) res[0][8]=a12;
   a10=(a10*a00);
   a10=(a23*a10);
   if (res[0]!=0) res[0][9]=a10;
-  a10=arg[0]? arg[0][8] : 0;
+  a10=arg[0]? arg[0][12] : 0;
   a12=(a10/a07);
   a12=(-a12);
   if (res[0]!=0) res[0][10]=a12;
@@ -22953,7 +26444,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int stiff_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_zoh_printed_checkout(void) {
@@ -23004,7 +26495,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* stiff_zoh_printed_sparsity_in(casadi_int 
 
 CASADI_SYMBOL_EXPORT const casadi_int* stiff_zoh_printed_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
@@ -23025,8 +26516,8 @@ CASADI_SYMBOL_EXPORT int stiff_zoh_printed_work_bytes(casadi_int *sz_arg, casadi
   return 0;
 }
 
-/* outputs_zoh_printed:(t,x[11],p[64],d[6])->(y[11]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* outputs_zoh_printed:(t,x[11],p[68],d[6])->(y[11]) */
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[1]? arg[1][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -23054,7 +26545,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_zoh_printed_checkout(void) {
@@ -23100,7 +26591,7 @@ CASADI_SYMBOL_EXPORT const char* outputs_zoh_printed_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_zoh_printed_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s14;
+    case 1: return casadi_s4;
     case 2: return casadi_s15;
     case 3: return casadi_s3;
     default: return 0;
@@ -23109,7 +26600,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_zoh_printed_sparsity_in(casadi_in
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_zoh_printed_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -23130,8 +26621,716 @@ CASADI_SYMBOL_EXPORT int outputs_zoh_printed_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* step_zoh_printed:(t,x[11],h,p[64],c[144],d[18],hold)->(x_next[11],err[11]) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* monitor_zoh_printed:(t,x[11],p[68],d[6])->(m[8]) */
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58;
+  a00=arg[2]? arg[2][66] : 0;
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[2]? arg[2][67] : 0;
+  if (res[0]!=0) res[0][1]=a00;
+  a00=arg[1]? arg[1][6] : 0;
+  if (res[0]!=0) res[0][2]=a00;
+  a01=arg[1]? arg[1][7] : 0;
+  if (res[0]!=0) res[0][3]=a01;
+  a02=10.;
+  a03=5.0000000000000000e-01;
+  a04=arg[2]? arg[2][4] : 0;
+  a05=(a03*a04);
+  a06=arg[2]? arg[2][41] : 0;
+  a07=arg[2]? arg[2][44] : 0;
+  a08=arg[0]? arg[0][0] : 0;
+  a09=arg[2]? arg[2][51] : 0;
+  a08=(a08*a09);
+  a08=sin(a08);
+  a09=(a07*a08);
+  a10=(a06+a09);
+  a11=arg[2]? arg[2][6] : 0;
+  a12=arg[2]? arg[2][54] : 0;
+  a13=0.;
+  a14=(a12==a13);
+  a15=arg[1]? arg[1][4] : 0;
+  a16=arg[1]? arg[1][2] : 0;
+  a17=cos(a16);
+  a18=(a15*a17);
+  a18=casadi_sign(a18);
+  a18=(a14?a18:0);
+  a14=(!a14);
+  a19=1.0000000000000000e-300;
+  a19=casadi_fmax(a19,a12);
+  a20=(a15/a19);
+  a20=(a20*a17);
+  a20=tanh(a20);
+  a14=(a14?a20:0);
+  a18=(a18+a14);
+  a14=(a11*a18);
+  a10=(a10+a14);
+  a20=arg[2]? arg[2][5] : 0;
+  a21=(a15*a20);
+  a21=(a21*a17);
+  a10=(a10+a21);
+  a22=arg[1]? arg[1][5] : 0;
+  a23=(a15*a22);
+  a24=arg[2]? arg[2][3] : 0;
+  a23=(a23*a24);
+  a16=sin(a16);
+  a23=(a23*a16);
+  a10=(a10-a23);
+  a23=arg[2]? arg[2][1] : 0;
+  a25=(a23*a24);
+  a26=casadi_sq(a22);
+  a25=(a25*a26);
+  a25=(a25*a17);
+  a10=(a10-a25);
+  a27=arg[2]? arg[2][0] : 0;
+  a28=(2.*a27);
+  a28=(a28*a24);
+  a29=arg[2]? arg[2][18] : 0;
+  a30=casadi_sq(a29);
+  a28=(a28*a30);
+  a31=casadi_sq(a04);
+  a28=(a28*a31);
+  a32=-4.;
+  a33=arg[2]? arg[2][16] : 0;
+  a34=casadi_sq(a33);
+  a35=(a32*a34);
+  a36=casadi_sq(a27);
+  a35=(a35*a36);
+  a37=casadi_sq(a17);
+  a35=(a35*a37);
+  a32=(a32*a34);
+  a32=(a32*a36);
+  a34=casadi_sq(a16);
+  a32=(a32*a34);
+  a35=(a35+a32);
+  a32=arg[2]? arg[2][2] : 0;
+  a38=(a32*a24);
+  a39=casadi_sq(a29);
+  a39=(a39*a29);
+  a39=(a39*a29);
+  a38=(a38*a39);
+  a40=casadi_sq(a04);
+  a40=(a40*a04);
+  a40=(a40*a04);
+  a38=(a38*a40);
+  a38=(a38*a37);
+  a35=(a35+a38);
+  a38=(a32*a24);
+  a38=(a38*a39);
+  a38=(a38*a40);
+  a38=(a38*a34);
+  a35=(a35+a38);
+  a38=casadi_sq(a23);
+  a41=casadi_sq(a24);
+  a42=(a38*a41);
+  a42=(a42*a39);
+  a42=(a42*a40);
+  a43=casadi_sq(a16);
+  a43=(a43*a16);
+  a43=(a43*a16);
+  a42=(a42*a43);
+  a35=(a35-a42);
+  a42=(2.*a32);
+  a42=(a42*a33);
+  a42=(a42*a30);
+  a42=(a42*a31);
+  a42=(a42*a37);
+  a35=(a35+a42);
+  a42=(2.*a32);
+  a42=(a42*a33);
+  a42=(a42*a30);
+  a42=(a42*a31);
+  a42=(a42*a34);
+  a35=(a35+a42);
+  a42=(a38*a41);
+  a42=(a42*a39);
+  a42=(a42*a40);
+  a42=(a42*a37);
+  a42=(a42*a34);
+  a35=(a35-a42);
+  a42=-2.;
+  a43=(a42*a33);
+  a43=(a43*a24);
+  a43=(a43*a36);
+  a43=(a43*a30);
+  a43=(a43*a31);
+  a43=(a43*a37);
+  a35=(a35+a43);
+  a43=(a42*a33);
+  a43=(a43*a24);
+  a43=(a43*a36);
+  a43=(a43*a30);
+  a43=(a43*a31);
+  a43=(a43*a34);
+  a35=(a35+a43);
+  a38=(2.*a38);
+  a38=(a38*a41);
+  a38=(a38*a39);
+  a38=(a38*a40);
+  a40=casadi_sq(a16);
+  a40=(a40*a16);
+  a38=(a38*a40);
+  a38=(a38*a17);
+  a35=(a35+a38);
+  a28=(a28/a35);
+  a38=(a03*a32);
+  a38=(a38*a29);
+  a38=(a38*a04);
+  a38=(a38/a27);
+  a40=(a33*a27);
+  a40=(a40/a29);
+  a40=(a40/a04);
+  a39=(a38-a40);
+  a41=(a03*a23);
+  a41=(a41*a24);
+  a41=(a41*a29);
+  a41=(a41*a04);
+  a41=(a41*a34);
+  a39=(a39+a41);
+  a41=-5.0000000000000000e-01;
+  a43=(a41*a23);
+  a43=(a43*a24);
+  a43=(a43*a29);
+  a43=(a43*a04);
+  a43=(a43*a17);
+  a43=(a43*a16);
+  a39=(a39+a43);
+  a43=arg[2]? arg[2][15] : 0;
+  a00=(a00*a43);
+  a36=(a03*a29);
+  a36=(a36*a04);
+  a36=(a36/a27);
+  a44=arg[2]? arg[2][43] : 0;
+  a45=arg[2]? arg[2][46] : 0;
+  a45=(a45*a08);
+  a46=(a44+a45);
+  a36=(a36*a46);
+  a00=(a00+a36);
+  a36=(a03*a29);
+  a36=(a36*a04);
+  a36=(a36/a27);
+  a47=(a22*a20);
+  a48=(a12==a13);
+  a49=casadi_sign(a22);
+  a49=(a48?a49:0);
+  a48=(!a48);
+  a50=(a22/a19);
+  a50=tanh(a50);
+  a48=(a48?a50:0);
+  a49=(a49+a48);
+  a49=(a11*a49);
+  a48=(a47+a49);
+  a36=(a36*a48);
+  a00=(a00+a36);
+  a36=(a41*a29);
+  a36=(a36*a04);
+  a09=(a06+a09);
+  a36=(a36*a09);
+  a36=(a36*a17);
+  a00=(a00+a36);
+  a09=(a41*a29);
+  a09=(a09*a04);
+  a50=arg[2]? arg[2][42] : 0;
+  a51=arg[2]? arg[2][45] : 0;
+  a52=(a51*a08);
+  a53=(a50+a52);
+  a09=(a09*a53);
+  a09=(a09*a16);
+  a00=(a00+a09);
+  a53=(a41*a29);
+  a53=(a53*a04);
+  a14=(a14+a21);
+  a53=(a53*a14);
+  a53=(a53*a17);
+  a00=(a00+a53);
+  a14=(a41*a29);
+  a14=(a14*a04);
+  a12=(a12==a13);
+  a13=(a15*a16);
+  a13=casadi_sign(a13);
+  a13=(a12?a13:0);
+  a12=(!a12);
+  a19=(a15/a19);
+  a19=(a19*a16);
+  a19=tanh(a19);
+  a12=(a12?a19:0);
+  a13=(a13+a12);
+  a12=(a11*a13);
+  a19=(a15*a20);
+  a19=(a19*a16);
+  a21=(a12+a19);
+  a14=(a14*a21);
+  a14=(a14*a16);
+  a00=(a00+a14);
+  a21=arg[2]? arg[2][17] : 0;
+  a54=(a15*a21);
+  a54=(a54/a29);
+  a54=(a54/a04);
+  a54=(a54*a37);
+  a00=(a00-a54);
+  a55=(a15*a21);
+  a55=(a55/a29);
+  a55=(a55/a04);
+  a55=(a55*a34);
+  a00=(a00-a55);
+  a56=(a22*a21);
+  a56=(a56*a27);
+  a56=(a56/a29);
+  a56=(a56/a04);
+  a00=(a00-a56);
+  a56=(a03*a23);
+  a56=(a56*a24);
+  a56=(a56*a29);
+  a56=(a56*a04);
+  a56=(a56*a26);
+  a56=(a56*a37);
+  a00=(a00+a56);
+  a57=(a41*a23);
+  a57=(a57*a24);
+  a57=(a57*a29);
+  a57=(a57*a04);
+  a57=(a57*a26);
+  a57=(a57*a17);
+  a57=(a57*a16);
+  a00=(a00+a57);
+  a58=(a03*a15);
+  a58=(a58*a22);
+  a58=(a58*a23);
+  a58=(a58*a24);
+  a58=(a58*a29);
+  a58=(a58*a04);
+  a58=(a58/a27);
+  a58=(a58*a34);
+  a00=(a00+a58);
+  a58=(a03*a15);
+  a58=(a58*a22);
+  a58=(a58*a23);
+  a58=(a58*a24);
+  a58=(a58*a29);
+  a58=(a58*a04);
+  a58=(a58/a27);
+  a58=(a58*a17);
+  a58=(a58*a16);
+  a00=(a00+a58);
+  a39=(a39*a00);
+  a38=(a38-a40);
+  a40=(a41*a23);
+  a40=(a40*a24);
+  a40=(a40*a29);
+  a40=(a40*a04);
+  a40=(a40*a34);
+  a38=(a38+a40);
+  a40=(a03*a23);
+  a40=(a40*a24);
+  a40=(a40*a29);
+  a40=(a40*a04);
+  a40=(a40*a17);
+  a40=(a40*a16);
+  a38=(a38+a40);
+  a01=(a01*a43);
+  a43=(a41*a29);
+  a43=(a43*a04);
+  a43=(a43/a27);
+  a43=(a43*a46);
+  a01=(a01+a43);
+  a43=(a41*a29);
+  a43=(a43*a04);
+  a43=(a43/a27);
+  a43=(a43*a48);
+  a01=(a01+a43);
+  a01=(a01+a36);
+  a01=(a01+a09);
+  a01=(a01+a53);
+  a01=(a01+a14);
+  a21=(a22*a21);
+  a21=(a21*a27);
+  a21=(a21/a29);
+  a21=(a21/a04);
+  a01=(a01+a21);
+  a01=(a01-a54);
+  a01=(a01-a55);
+  a01=(a01+a56);
+  a01=(a01+a57);
+  a57=(a41*a15);
+  a57=(a57*a22);
+  a57=(a57*a23);
+  a57=(a57*a24);
+  a57=(a57*a29);
+  a57=(a57*a04);
+  a57=(a57/a27);
+  a57=(a57*a34);
+  a01=(a01+a57);
+  a57=(a41*a15);
+  a57=(a57*a22);
+  a57=(a57*a23);
+  a57=(a57*a24);
+  a57=(a57*a29);
+  a57=(a57*a04);
+  a57=(a57/a27);
+  a57=(a57*a17);
+  a57=(a57*a16);
+  a01=(a01+a57);
+  a38=(a38*a01);
+  a39=(a39+a38);
+  a28=(a28*a39);
+  a28=(a28*a17);
+  a10=(a10+a28);
+  a42=(a42*a23);
+  a42=(a42*a27);
+  a42=(a42*a24);
+  a42=(a42*a30);
+  a42=(a42*a31);
+  a42=(a42/a35);
+  a28=(a33/a29);
+  a28=(a28/a04);
+  a28=(a28*a37);
+  a38=(a33/a29);
+  a38=(a38/a04);
+  a38=(a38*a34);
+  a28=(a28+a38);
+  a38=(a03*a24);
+  a38=(a38*a29);
+  a38=(a38*a04);
+  a38=(a38*a37);
+  a28=(a28+a38);
+  a38=(a03*a24);
+  a38=(a38*a29);
+  a38=(a38*a04);
+  a38=(a38*a34);
+  a28=(a28+a38);
+  a38=(a41*a23);
+  a38=(a38*a24);
+  a38=(a38*a29);
+  a38=(a38*a04);
+  a38=(a38/a27);
+  a38=(a38*a34);
+  a28=(a28+a38);
+  a57=(a03*a23);
+  a57=(a57*a24);
+  a57=(a57*a29);
+  a57=(a57*a04);
+  a57=(a57/a27);
+  a57=(a57*a17);
+  a57=(a57*a16);
+  a28=(a28+a57);
+  a28=(a28*a01);
+  a01=(a41*a24);
+  a01=(a01*a29);
+  a01=(a01*a04);
+  a01=(a01*a37);
+  a56=(a33/a29);
+  a56=(a56/a04);
+  a56=(a56*a37);
+  a33=(a33/a29);
+  a33=(a33/a04);
+  a33=(a33*a34);
+  a56=(a56+a33);
+  a01=(a01-a56);
+  a56=(a41*a24);
+  a56=(a56*a29);
+  a56=(a56*a04);
+  a56=(a56*a34);
+  a01=(a01+a56);
+  a01=(a01+a38);
+  a01=(a01+a57);
+  a01=(a01*a00);
+  a28=(a28+a01);
+  a42=(a42*a28);
+  a42=(a42*a16);
+  a10=(a10+a42);
+  a05=(a05*a10);
+  a05=(a05*a17);
+  a10=(a03*a04);
+  a52=(a50+a52);
+  a52=(a52+a12);
+  a52=(a52+a19);
+  a19=(a15*a22);
+  a19=(a19*a24);
+  a19=(a19*a17);
+  a52=(a52+a19);
+  a19=(a23*a24);
+  a19=(a19*a26);
+  a19=(a19*a17);
+  a52=(a52+a19);
+  a12=(2.*a27);
+  a12=(a12*a24);
+  a12=(a12*a30);
+  a12=(a12*a31);
+  a12=(a12/a35);
+  a12=(a12*a39);
+  a12=(a12*a16);
+  a52=(a52+a12);
+  a12=(2.*a23);
+  a12=(a12*a27);
+  a12=(a12*a24);
+  a12=(a12*a30);
+  a12=(a12*a31);
+  a12=(a12/a35);
+  a12=(a12*a28);
+  a12=(a12*a16);
+  a52=(a52+a12);
+  a10=(a10*a52);
+  a10=(a10*a16);
+  a52=(a05+a10);
+  a01=(a41*a04);
+  a01=(a01/a27);
+  a44=(a44+a45);
+  a45=(a22*a23);
+  a45=(a45*a24);
+  a45=(a45*a34);
+  a00=(a22*a23);
+  a00=(a00*a24);
+  a00=(a00*a17);
+  a00=(a00*a16);
+  a45=(a45+a00);
+  a45=(a15*a45);
+  a44=(a44+a45);
+  a44=(a44+a47);
+  a44=(a44+a49);
+  a32=(2.*a32);
+  a32=(a32*a27);
+  a32=(a32*a30);
+  a32=(a32*a31);
+  a32=(a32/a35);
+  a32=(a32*a28);
+  a44=(a44+a32);
+  a32=(2.*a27);
+  a32=(a32*a30);
+  a32=(a32*a31);
+  a32=(a32/a35);
+  a32=(a32*a39);
+  a49=(a23*a24);
+  a49=(a49*a34);
+  a34=(a23*a24);
+  a34=(a34*a17);
+  a34=(a34*a16);
+  a49=(a49-a34);
+  a32=(a32*a49);
+  a44=(a44+a32);
+  a01=(a01*a44);
+  a52=(a52+a01);
+  a01=casadi_sq(a52);
+  a32=casadi_sq(a04);
+  a01=(a01/a32);
+  a49=(a03*a04);
+  a49=(a49/a27);
+  a49=(a49*a44);
+  a49=(a49+a05);
+  a49=(a49+a10);
+  a10=(a49/a04);
+  a10=(a10*a16);
+  a51=(a51*a08);
+  a50=(a50+a51);
+  a13=(a11*a13);
+  a50=(a50+a13);
+  a13=(a15*a22);
+  a13=(a13*a17);
+  a51=(2.*a27);
+  a51=(a51*a30);
+  a51=(a51*a31);
+  a51=(a51/a35);
+  a51=(a51*a39);
+  a51=(a51*a16);
+  a13=(a13+a51);
+  a13=(a24*a13);
+  a50=(a50+a13);
+  a10=(a10-a50);
+  a50=(a52/a04);
+  a50=(a50*a16);
+  a10=(a10+a50);
+  a50=(a15*a20);
+  a50=(a50*a16);
+  a10=(a10-a50);
+  a10=(a10-a25);
+  a10=(a10+a42);
+  a10=(a10*a17);
+  a42=(a49/a04);
+  a42=(a42*a17);
+  a07=(a07*a08);
+  a06=(a06+a07);
+  a11=(a11*a18);
+  a06=(a06+a11);
+  a11=(2.*a27);
+  a11=(a11*a30);
+  a11=(a11*a31);
+  a11=(a11/a35);
+  a11=(a11*a39);
+  a11=(a11*a17);
+  a18=(a15*a22);
+  a18=(a18*a16);
+  a11=(a11-a18);
+  a11=(a24*a11);
+  a06=(a06+a11);
+  a42=(a42-a06);
+  a52=(a52/a04);
+  a52=(a52*a17);
+  a42=(a42+a52);
+  a20=(a15*a20);
+  a20=(a20*a17);
+  a42=(a42-a20);
+  a42=(a42+a19);
+  a42=(a42+a12);
+  a42=(a42*a16);
+  a10=(a10-a42);
+  a10=casadi_sq(a10);
+  a42=arg[2]? arg[2][10] : 0;
+  a16=(a42*a24);
+  a12=arg[2]? arg[2][7] : 0;
+  a19=(a24/a12);
+  a20=(a23*a42);
+  a17=arg[2]? arg[2][8] : 0;
+  a52=(2.*a27);
+  a52=(a52*a30);
+  a52=(a52*a31);
+  a52=(a52/a35);
+  a52=(a52*a39);
+  a26=(a23*a26);
+  a52=(a52-a26);
+  a52=(a17*a52);
+  a20=(a20-a52);
+  a19=(a19*a20);
+  a16=(a16-a19);
+  a16=casadi_sq(a16);
+  a52=(a10/a16);
+  a26=(a03*a42);
+  a26=(a26*a24);
+  a39=(a41*a24);
+  a39=(a39/a12);
+  a39=(a39*a20);
+  a20=(a26+a39);
+  a41=(a41*a17);
+  a41=(a41*a24);
+  a41=(a41/a27);
+  a15=(a15*a22);
+  a23=(2.*a23);
+  a23=(a23*a27);
+  a23=(a23*a30);
+  a23=(a23*a31);
+  a23=(a23/a35);
+  a23=(a23*a28);
+  a15=(a15+a23);
+  a41=(a41*a15);
+  a20=(a20+a41);
+  a41=casadi_sq(a20);
+  a52=(a52*a41);
+  a01=(a01+a52);
+  a01=sqrt(a01);
+  a52=1.0000000000000000e-03;
+  a52=(a52*a42);
+  a52=(a52*a24);
+  a42=casadi_fmax(a52,a20);
+  a01=(a01/a42);
+  a49=casadi_sq(a49);
+  a49=(a49/a32);
+  a10=(a10/a16);
+  a26=(a26+a39);
+  a03=(a03*a17);
+  a03=(a03*a24);
+  a03=(a03/a27);
+  a03=(a03*a15);
+  a26=(a26+a03);
+  a03=casadi_sq(a26);
+  a10=(a10*a03);
+  a49=(a49+a10);
+  a49=sqrt(a49);
+  a52=casadi_fmax(a52,a26);
+  a49=(a49/a52);
+  a01=casadi_fmax(a01,a49);
+  a02=casadi_fmin(a02,a01);
+  if (res[0]!=0) res[0][4]=a02;
+  a01=arg[2]? arg[2][9] : 0;
+  a02=(a02-a01);
+  if (res[0]!=0) res[0][5]=a02;
+  a19=(-a19);
+  if (res[0]!=0) res[0][6]=a19;
+  a20=casadi_fmin(a20,a26);
+  a20=(-a20);
+  if (res[0]!=0) res[0][7]=a20;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f22(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int monitor_zoh_printed_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void monitor_zoh_printed_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_zoh_printed_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_zoh_printed_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_zoh_printed_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_zoh_printed_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real monitor_zoh_printed_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_zoh_printed_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "p";
+    case 3: return "d";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_zoh_printed_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "m";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_zoh_printed_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s4;
+    case 2: return casadi_s15;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_zoh_printed_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int monitor_zoh_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_zoh_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* step_zoh_printed:(t,x[11],h,p[68],c[144],d[18],hold)->(x_next[11],err[11]) */
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -23173,14 +27372,14 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a018=arg[4]? arg[4][48] : 0;
   a019=arg[3]? arg[3][0] : 0;
   a020=(2.*a019);
-  a021=arg[3]? arg[3][14] : 0;
+  a021=arg[3]? arg[3][18] : 0;
   a022=casadi_sq(a021);
   a020=(a020*a022);
   a023=arg[3]? arg[3][4] : 0;
   a024=casadi_sq(a023);
   a020=(a020*a024);
   a025=-4.;
-  a026=arg[3]? arg[3][12] : 0;
+  a026=arg[3]? arg[3][16] : 0;
   a027=casadi_sq(a026);
   a028=(a025*a027);
   a029=casadi_sq(a019);
@@ -23288,15 +27487,15 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a029=(a029*a006);
   a029=(a029*a031);
   a038=(a038+a029);
-  a029=arg[3]? arg[3][11] : 0;
+  a029=arg[3]? arg[3][15] : 0;
   a041=(a015*a029);
   a042=(a037*a021);
   a042=(a042*a023);
   a042=(a042/a019);
-  a043=arg[3]? arg[3][39] : 0;
-  a044=arg[3]? arg[3][42] : 0;
+  a043=arg[3]? arg[3][43] : 0;
+  a044=arg[3]? arg[3][46] : 0;
   a045=arg[0]? arg[0][0] : 0;
-  a046=arg[3]? arg[3][47] : 0;
+  a046=arg[3]? arg[3][51] : 0;
   a047=(a045*a046);
   a047=sin(a047);
   a048=(a044*a047);
@@ -23309,7 +27508,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a049=arg[3]? arg[3][5] : 0;
   a050=(a013*a049);
   a051=arg[3]? arg[3][6] : 0;
-  a052=arg[3]? arg[3][50] : 0;
+  a052=arg[3]? arg[3][54] : 0;
   a053=0.;
   a054=(a052==a053);
   a055=casadi_sign(a013);
@@ -23327,8 +27526,8 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a041=(a041+a042);
   a042=(a040*a021);
   a042=(a042*a023);
-  a055=arg[3]? arg[3][37] : 0;
-  a054=arg[3]? arg[3][40] : 0;
+  a055=arg[3]? arg[3][41] : 0;
+  a054=arg[3]? arg[3][44] : 0;
   a058=(a054*a047);
   a058=(a055+a058);
   a042=(a042*a058);
@@ -23336,8 +27535,8 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a041=(a041+a042);
   a058=(a040*a021);
   a058=(a058*a023);
-  a059=arg[3]? arg[3][38] : 0;
-  a060=arg[3]? arg[3][41] : 0;
+  a059=arg[3]? arg[3][42] : 0;
+  a060=arg[3]? arg[3][45] : 0;
   a061=(a060*a047);
   a061=(a059+a061);
   a058=(a058*a061);
@@ -23380,7 +27579,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a063=(a063*a065);
   a063=(a063*a031);
   a041=(a041+a063);
-  a065=arg[3]? arg[3][13] : 0;
+  a065=arg[3]? arg[3][17] : 0;
   a062=(a004*a065);
   a062=(a062/a021);
   a062=(a062/a023);
@@ -23580,16 +27779,16 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a035=(a062*a063);
   a036=(a036+a035);
   a035=arg[4]? arg[4][56] : 0;
-  a031=arg[3]? arg[3][62] : 0;
-  a006=arg[3]? arg[3][43] : 0;
+  a031=arg[3]? arg[3][66] : 0;
+  a006=arg[3]? arg[3][47] : 0;
   a061=(a031-a006);
-  a058=arg[3]? arg[3][45] : 0;
+  a058=arg[3]? arg[3][49] : 0;
   a042=(a058*a047);
   a061=(a061-a042);
-  a042=arg[3]? arg[3][8] : 0;
+  a042=arg[3]? arg[3][12] : 0;
   a067=(a015*a042);
   a061=(a061-a067);
-  a067=arg[3]? arg[3][10] : 0;
+  a067=arg[3]? arg[3][14] : 0;
   a050=(a067/a021);
   a050=(a050/a023);
   a050=(a050*a030);
@@ -23604,7 +27803,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a030=(a030/a021);
   a030=(a030/a023);
   a061=(a061-a030);
-  a030=arg[3]? arg[3][9] : 0;
+  a030=arg[3]? arg[3][13] : 0;
   a061=(a061/a030);
   a032=arg[4]? arg[4][2] : 0;
   a048=(a032*a004);
@@ -23621,10 +27820,10 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a048=(a035*a061);
   a036=(a036+a048);
   a048=arg[4]? arg[4][60] : 0;
-  a072=arg[3]? arg[3][63] : 0;
-  a073=arg[3]? arg[3][44] : 0;
+  a072=arg[3]? arg[3][67] : 0;
+  a073=arg[3]? arg[3][48] : 0;
   a074=(a072-a073);
-  a075=arg[3]? arg[3][46] : 0;
+  a075=arg[3]? arg[3][50] : 0;
   a047=(a075*a047);
   a074=(a074-a047);
   a047=(a017*a042);
@@ -25353,11 +29552,11 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a021=(a021+a075);
   if (res[0]!=0) res[0][7]=a021;
   a075=arg[1]? arg[1][8] : 0;
-  a083=arg[3]? arg[3][51] : 0;
+  a083=arg[3]? arg[3][55] : 0;
   a089=(a037<a083);
   a087=arg[5]? arg[5][0] : 0;
-  a086=arg[3]? arg[3][34] : 0;
-  a046=arg[3]? arg[3][36] : 0;
+  a086=arg[3]? arg[3][38] : 0;
+  a046=arg[3]? arg[3][40] : 0;
   a073=(a086*a046);
   a032=(a045*a046);
   a071=cos(a032);
@@ -25365,7 +29564,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a073=(a087+a073);
   a073=casadi_sq(a073);
   a070=arg[5]? arg[5][1] : 0;
-  a069=arg[3]? arg[3][35] : 0;
+  a069=arg[3]? arg[3][39] : 0;
   a085=(a069*a046);
   a071=casadi_sq(a071);
   a085=(a085*a071);
@@ -25380,7 +29579,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a073=sqrt(a073);
   a073=(a089?a073:0);
   a089=(!a089);
-  a085=arg[3]? arg[3][32] : 0;
+  a085=arg[3]? arg[3][36] : 0;
   a089=(a089?a085:0);
   a073=(a073+a089);
   a089=arg[1]? arg[1][10] : 0;
@@ -25448,7 +29647,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a117=(a117/a087);
   a117=(a119?a117:0);
   a119=(!a119);
-  a087=arg[3]? arg[3][33] : 0;
+  a087=arg[3]? arg[3][37] : 0;
   a119=(a119?a087:0);
   a117=(a117+a119);
   a119=(a047*a117);
@@ -25875,7 +30074,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_zoh_printed_checkout(void) {
@@ -25925,11 +30124,11 @@ CASADI_SYMBOL_EXPORT const char* step_zoh_printed_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* step_zoh_printed_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s14;
+    case 1: return casadi_s4;
     case 2: return casadi_s0;
     case 3: return casadi_s15;
-    case 4: return casadi_s6;
-    case 5: return casadi_s7;
+    case 4: return casadi_s7;
+    case 5: return casadi_s8;
     case 6: return casadi_s0;
     default: return 0;
   }
@@ -25937,8 +30136,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_zoh_printed_sparsity_in(casadi_int i
 
 CASADI_SYMBOL_EXPORT const casadi_int* step_zoh_printed_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
-    case 1: return casadi_s14;
+    case 0: return casadi_s4;
+    case 1: return casadi_s4;
     default: return 0;
   }
 }
@@ -25960,7 +30159,7 @@ CASADI_SYMBOL_EXPORT int step_zoh_printed_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* kinematic_law:(q[3],q_ref[3],hdot[2],r[4],p_kin[3])->(e_p[3],hd_dot[2],hd_ddot[2]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
   a00=arg[1]? arg[1][0] : 0;
@@ -26081,7 +30280,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int kinematic_law(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int kinematic_law_checkout(void) {
@@ -26129,20 +30328,20 @@ CASADI_SYMBOL_EXPORT const char* kinematic_law_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* kinematic_law_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
-    case 1: return casadi_s10;
-    case 2: return casadi_s9;
+    case 0: return casadi_s11;
+    case 1: return casadi_s11;
+    case 2: return casadi_s10;
     case 3: return casadi_s16;
-    case 4: return casadi_s10;
+    case 4: return casadi_s11;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* kinematic_law_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
-    case 1: return casadi_s9;
-    case 2: return casadi_s9;
+    case 0: return casadi_s11;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
     default: return 0;
   }
 }
@@ -26163,17 +30362,17 @@ CASADI_SYMBOL_EXPORT int kinematic_law_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* reference:(t,theta_ref,p[62],d[6])->(r[4],q_ref_dot[3]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* reference:(t,theta_ref,p[66],d[6])->(r[4],q_ref_dot[3]) */
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25;
   a00=5.0000000000000000e-01;
-  a01=arg[2]? arg[2][51] : 0;
+  a01=arg[2]? arg[2][55] : 0;
   a02=(a00<a01);
   a03=arg[3]? arg[3][0] : 0;
-  a04=arg[2]? arg[2][34] : 0;
-  a05=arg[2]? arg[2][36] : 0;
+  a04=arg[2]? arg[2][38] : 0;
+  a05=arg[2]? arg[2][40] : 0;
   a06=(a04*a05);
   a07=arg[0]? arg[0][0] : 0;
   a08=(a07*a05);
@@ -26182,7 +30381,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a06=(a03+a06);
   a10=casadi_sq(a06);
   a11=arg[3]? arg[3][1] : 0;
-  a12=arg[2]? arg[2][35] : 0;
+  a12=arg[2]? arg[2][39] : 0;
   a13=(a12*a05);
   a14=casadi_sq(a09);
   a13=(a13*a14);
@@ -26197,7 +30396,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a15=sqrt(a10);
   a15=(a02?a15:0);
   a02=(!a02);
-  a17=arg[2]? arg[2][32] : 0;
+  a17=arg[2]? arg[2][36] : 0;
   a02=(a02?a17:0);
   a15=(a15+a02);
   if (res[0]!=0) res[0][0]=a15;
@@ -26220,7 +30419,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a21=(a21/a10);
   a21=(a15?a21:0);
   a15=(!a15);
-  a08=arg[2]? arg[2][33] : 0;
+  a08=arg[2]? arg[2][37] : 0;
   a15=(a15?a08:0);
   a21=(a21+a15);
   if (res[0]!=0) res[0][1]=a21;
@@ -26314,7 +30513,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int reference(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int reference_checkout(void) {
@@ -26371,7 +30570,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* reference_sparsity_in(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* reference_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s16;
-    case 1: return casadi_s10;
+    case 1: return casadi_s11;
     default: return 0;
   }
 }
@@ -26393,7 +30592,7 @@ CASADI_SYMBOL_EXPORT int reference_work_bytes(casadi_int *sz_arg, casadi_int* sz
 }
 
 /* inverse_dynamics_derived:(theta,hdot[2],hddot[2],p_plant[15])->(U[2],I[2],phidot[2]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -26761,7 +30960,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_derived_checkout(void) {
@@ -26809,18 +31008,18 @@ CASADI_SYMBOL_EXPORT const char* inverse_dynamics_derived_name_out(casadi_int i)
 CASADI_SYMBOL_EXPORT const casadi_int* inverse_dynamics_derived_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s9;
-    case 2: return casadi_s9;
-    case 3: return casadi_s11;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s12;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* inverse_dynamics_derived_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s9;
-    case 1: return casadi_s9;
-    case 2: return casadi_s9;
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
     default: return 0;
   }
 }
@@ -26842,7 +31041,7 @@ CASADI_SYMBOL_EXPORT int inverse_dynamics_derived_work_bytes(casadi_int *sz_arg,
 }
 
 /* inverse_dynamics_printed:(theta,hdot[2],hddot[2],p_plant[15])->(U[2],I[2],phidot[2]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -27222,7 +31421,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int inverse_dynamics_printed_checkout(void) {
@@ -27270,18 +31469,18 @@ CASADI_SYMBOL_EXPORT const char* inverse_dynamics_printed_name_out(casadi_int i)
 CASADI_SYMBOL_EXPORT const casadi_int* inverse_dynamics_printed_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s9;
-    case 2: return casadi_s9;
-    case 3: return casadi_s11;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s12;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* inverse_dynamics_printed_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s9;
-    case 1: return casadi_s9;
-    case 2: return casadi_s9;
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
     default: return 0;
   }
 }
@@ -27303,7 +31502,7 @@ CASADI_SYMBOL_EXPORT int inverse_dynamics_printed_work_bytes(casadi_int *sz_arg,
 }
 
 /* sab_law:(t,z1[2],e[2],edot[2],hd_ddot[2],theta_hat[20],p_sab[25])->(U[2],theta_hat_dot[20],V3_track) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30;
@@ -27662,7 +31861,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int sab_law(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int sab_law_checkout(void) {
@@ -27713,19 +31912,19 @@ CASADI_SYMBOL_EXPORT const char* sab_law_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* sab_law_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s9;
-    case 2: return casadi_s9;
-    case 3: return casadi_s9;
-    case 4: return casadi_s9;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s10;
+    case 4: return casadi_s10;
     case 5: return casadi_s17;
-    case 6: return casadi_s12;
+    case 6: return casadi_s13;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* sab_law_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s9;
+    case 0: return casadi_s10;
     case 1: return casadi_s17;
     case 2: return casadi_s0;
     default: return 0;
@@ -27749,7 +31948,7 @@ CASADI_SYMBOL_EXPORT int sab_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
 }
 
 /* closed_loop_asmdac:(t,x[19],p[39],d[6])->(xdot[19]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -28399,7 +32598,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f25(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac_checkout(void) {
@@ -28476,12 +32675,12 @@ CASADI_SYMBOL_EXPORT int closed_loop_asmdac_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* stiff_asmdac:(p[39],d0[6])->(L[]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac_checkout(void) {
@@ -28554,7 +32753,7 @@ CASADI_SYMBOL_EXPORT int stiff_asmdac_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* outputs_asmdac:(t,x[19],p[39],d[6])->(y[11]) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -28938,7 +33137,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f27(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac_checkout(void) {
@@ -28993,7 +33192,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_sparsity_in(casadi_int i) 
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -29014,8 +33213,469 @@ CASADI_SYMBOL_EXPORT int outputs_asmdac_work_bytes(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
+/* monitor_asmdac:(t,x[19],p[39],d[6])->(m[11]) */
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52;
+  a00=arg[1]? arg[1][6] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a00=(a00-a01);
+  a01=arg[1]? arg[1][2] : 0;
+  a02=cos(a01);
+  a03=(a00*a02);
+  a04=arg[1]? arg[1][7] : 0;
+  a05=arg[1]? arg[1][1] : 0;
+  a04=(a04-a05);
+  a05=sin(a01);
+  a06=(a04*a05);
+  a03=(a03+a06);
+  if (res[0]!=0) res[0][0]=a03;
+  a06=(a04*a02);
+  a07=(a00*a05);
+  a06=(a06-a07);
+  if (res[0]!=0) res[0][1]=a06;
+  a07=arg[1]? arg[1][8] : 0;
+  a01=(a07-a01);
+  if (res[0]!=0) res[0][2]=a01;
+  a01=5.0000000000000000e-01;
+  a08=arg[2]? arg[2][33] : 0;
+  a09=(a01<a08);
+  a10=arg[3]? arg[3][0] : 0;
+  a11=arg[2]? arg[2][9] : 0;
+  a12=arg[2]? arg[2][11] : 0;
+  a13=(a11*a12);
+  a14=arg[0]? arg[0][0] : 0;
+  a15=(a14*a12);
+  a16=cos(a15);
+  a13=(a13*a16);
+  a13=(a10+a13);
+  a13=casadi_sq(a13);
+  a17=arg[3]? arg[3][1] : 0;
+  a18=arg[2]? arg[2][10] : 0;
+  a19=(a18*a12);
+  a16=casadi_sq(a16);
+  a19=(a19*a16);
+  a19=(a17+a19);
+  a16=(a18*a12);
+  a15=sin(a15);
+  a15=casadi_sq(a15);
+  a16=(a16*a15);
+  a19=(a19-a16);
+  a19=casadi_sq(a19);
+  a13=(a13+a19);
+  a13=sqrt(a13);
+  a13=(a09?a13:0);
+  a09=(!a09);
+  a19=arg[2]? arg[2][7] : 0;
+  a09=(a09?a19:0);
+  a13=(a13+a09);
+  a09=cos(a07);
+  a19=(a02*a09);
+  a07=sin(a07);
+  a16=(a05*a07);
+  a19=(a19+a16);
+  a16=(a13*a19);
+  a15=arg[1]? arg[1][4] : 0;
+  a20=(a16-a15);
+  a21=arg[1]? arg[1][9] : 0;
+  a22=arg[2]? arg[2][28] : 0;
+  a23=(a21*a22);
+  a20=(a20+a23);
+  if (res[0]!=0) res[0][3]=a20;
+  a20=(a01<a08);
+  a24=(a11*a12);
+  a25=(a14*a12);
+  a26=cos(a25);
+  a24=(a24*a26);
+  a24=(a10+a24);
+  a27=arg[3]? arg[3][3] : 0;
+  a28=-4.;
+  a29=(a28*a18);
+  a30=casadi_sq(a12);
+  a29=(a29*a30);
+  a29=(a29*a26);
+  a25=sin(a25);
+  a29=(a29*a25);
+  a29=(a27+a29);
+  a29=(a24*a29);
+  a31=arg[3]? arg[3][2] : 0;
+  a30=(a11*a30);
+  a30=(a30*a25);
+  a30=(a31-a30);
+  a32=(a18*a12);
+  a26=casadi_sq(a26);
+  a32=(a32*a26);
+  a32=(a17+a32);
+  a26=(a18*a12);
+  a25=casadi_sq(a25);
+  a26=(a26*a25);
+  a32=(a32-a26);
+  a30=(a30*a32);
+  a29=(a29-a30);
+  a24=casadi_sq(a24);
+  a32=casadi_sq(a32);
+  a24=(a24+a32);
+  a29=(a29/a24);
+  a29=(a20?a29:0);
+  a20=(!a20);
+  a24=arg[2]? arg[2][8] : 0;
+  a20=(a20?a24:0);
+  a29=(a29+a20);
+  a20=arg[1]? arg[1][5] : 0;
+  a24=(a29-a20);
+  a32=arg[2]? arg[2][29] : 0;
+  a30=(a13*a32);
+  a30=(a30*a06);
+  a24=(a24+a30);
+  a26=arg[2]? arg[2][30] : 0;
+  a25=(a13*a26);
+  a09=(a05*a09);
+  a07=(a02*a07);
+  a09=(a09-a07);
+  a25=(a25*a09);
+  a24=(a24-a25);
+  if (res[0]!=0) res[0][4]=a24;
+  a24=arg[2]? arg[2][37] : 0;
+  a07=(a01*a24);
+  a33=arg[2]? arg[2][38] : 0;
+  a07=(a07*a33);
+  a34=arg[1]? arg[1][10] : 0;
+  a35=arg[2]? arg[2][31] : 0;
+  a36=arg[1]? arg[1][13] : 0;
+  a37=arg[2]? arg[2][22] : 0;
+  a38=(a14*a37);
+  a38=(-a38);
+  a38=exp(a38);
+  a39=(a36*a38);
+  a39=(a39+a16);
+  a39=(a39+a23);
+  a39=(a35*a39);
+  a34=(a34+a39);
+  a39=1.;
+  a39=(a39-a35);
+  a40=(a01<a08);
+  a41=(a11*a12);
+  a42=(a14*a12);
+  a43=cos(a42);
+  a41=(a41*a43);
+  a41=(a10+a41);
+  a44=casadi_sq(a41);
+  a45=(a18*a12);
+  a46=casadi_sq(a43);
+  a45=(a45*a46);
+  a45=(a17+a45);
+  a46=(a18*a12);
+  a42=sin(a42);
+  a47=casadi_sq(a42);
+  a46=(a46*a47);
+  a45=(a45-a46);
+  a46=casadi_sq(a45);
+  a44=(a44+a46);
+  a46=-5.0000000000000000e-01;
+  a44=pow(a44,a46);
+  a47=casadi_sq(a12);
+  a48=(a11*a47);
+  a48=(a48*a42);
+  a48=(a31-a48);
+  a48=(a48*a41);
+  a41=(a28*a18);
+  a41=(a41*a47);
+  a41=(a41*a43);
+  a41=(a41*a42);
+  a41=(a27+a41);
+  a41=(a41*a45);
+  a48=(a48+a41);
+  a44=(a44*a48);
+  a48=(a44*a19);
+  a48=(a40?a48:0);
+  a41=(a36*a37);
+  a41=(a41*a38);
+  a48=(a48+a41);
+  a41=(a13*a29);
+  a41=(a41*a09);
+  a48=(a48+a41);
+  a41=arg[2]? arg[2][20] : 0;
+  a41=(a41*a22);
+  a45=0.;
+  a42=casadi_fmax(a45,a03);
+  a41=(a41*a42);
+  a48=(a48+a41);
+  a41=(a13*a20);
+  a41=(a41*a09);
+  a48=(a48-a41);
+  a41=arg[2]? arg[2][19] : 0;
+  a41=(a21*a41);
+  a41=(a41*a22);
+  a48=(a48-a41);
+  a41=(a21*a22);
+  a41=(a41*a42);
+  a48=(a48-a41);
+  a21=(a21*a22);
+  a00=(a00*a02);
+  a04=(a04*a05);
+  a00=(a00+a04);
+  a00=(-a00);
+  a45=casadi_fmax(a45,a00);
+  a21=(a21*a45);
+  a48=(a48-a21);
+  a21=arg[2]? arg[2][21] : 0;
+  a21=(a21*a22);
+  a21=(a21*a45);
+  a48=(a48-a21);
+  a48=(a39*a48);
+  a34=(a34+a48);
+  a48=arg[2]? arg[2][35] : 0;
+  a21=casadi_sq(a20);
+  a21=(a48*a21);
+  a34=(a34-a21);
+  a21=arg[2]? arg[2][23] : 0;
+  a45=arg[1]? arg[1][12] : 0;
+  a22=(a16-a15);
+  a22=(a22+a23);
+  a36=(a36*a38);
+  a22=(a22-a36);
+  a36=casadi_sq(a22);
+  a00=(a29-a20);
+  a04=arg[1]? arg[1][14] : 0;
+  a05=(a04*a38);
+  a00=(a00-a05);
+  a00=(a00+a30);
+  a00=(a00-a25);
+  a05=casadi_sq(a00);
+  a36=(a36+a05);
+  a36=sqrt(a36);
+  a05=(a45*a36);
+  a02=(a21<=a05);
+  a41=1.0000000000000000e-300;
+  a41=casadi_fmax(a41,a36);
+  a36=(a45/a41);
+  a36=(a36*a22);
+  a36=(a02?a36:0);
+  a02=(!a02);
+  a42=casadi_sq(a45);
+  a43=(a42/a21);
+  a43=(a43*a22);
+  a02=(a02?a43:0);
+  a36=(a36+a02);
+  a34=(a34+a36);
+  a07=(a07*a34);
+  a46=(a46*a33);
+  a34=arg[2]? arg[2][34] : 0;
+  a46=(a46/a34);
+  a36=arg[2]? arg[2][36] : 0;
+  a02=casadi_sq(a48);
+  a02=(a24*a02);
+  a36=(a36+a02);
+  a46=(a46*a36);
+  a02=arg[1]? arg[1][11] : 0;
+  a43=(a04*a38);
+  a43=(a29+a43);
+  a43=(a43+a30);
+  a43=(a43-a25);
+  a35=(a35*a43);
+  a02=(a02+a35);
+  a08=(a01<a08);
+  a35=(a11*a12);
+  a14=(a14*a12);
+  a43=cos(a14);
+  a35=(a35*a43);
+  a10=(a10+a35);
+  a35=casadi_sq(a10);
+  a47=(a18*a12);
+  a49=casadi_sq(a43);
+  a47=(a47*a49);
+  a17=(a17+a47);
+  a47=(a18*a12);
+  a14=sin(a14);
+  a50=casadi_sq(a14);
+  a47=(a47*a50);
+  a17=(a17-a47);
+  a47=casadi_sq(a17);
+  a35=(a35+a47);
+  a47=arg[3]? arg[3][5] : 0;
+  a51=4.;
+  a51=(a51*a18);
+  a52=casadi_sq(a12);
+  a52=(a52*a12);
+  a51=(a51*a52);
+  a50=(a50-a49);
+  a51=(a51*a50);
+  a47=(a47+a51);
+  a47=(a10*a47);
+  a51=arg[3]? arg[3][4] : 0;
+  a52=(a11*a52);
+  a52=(a52*a43);
+  a51=(a51-a52);
+  a51=(a51*a17);
+  a47=(a47-a51);
+  a47=(a35*a47);
+  a12=casadi_sq(a12);
+  a11=(a11*a12);
+  a11=(a11*a14);
+  a31=(a31-a11);
+  a11=(a31*a10);
+  a28=(a28*a18);
+  a28=(a28*a12);
+  a28=(a28*a43);
+  a28=(a28*a14);
+  a27=(a27+a28);
+  a28=(a27*a17);
+  a11=(a11+a28);
+  a11=(2.*a11);
+  a31=(a31*a17);
+  a10=(a10*a27);
+  a31=(a31-a10);
+  a11=(a11*a31);
+  a47=(a47+a11);
+  a35=casadi_sq(a35);
+  a47=(a47/a35);
+  a08=(a08?a47:0);
+  a04=(a04*a37);
+  a04=(a04*a38);
+  a08=(a08+a04);
+  a04=(a44*a32);
+  a04=(a04*a06);
+  a04=(a40?a04:0);
+  a08=(a08+a04);
+  a44=(a44*a26);
+  a44=(a44*a09);
+  a44=(-a44);
+  a40=(a40?a44:0);
+  a08=(a08+a40);
+  a40=casadi_sq(a13);
+  a40=(a32*a40);
+  a40=(a40*a09);
+  a08=(a08-a40);
+  a40=(a13*a29);
+  a40=(a40*a26);
+  a40=(a40*a19);
+  a08=(a08+a40);
+  a40=(a13*a20);
+  a40=(a40*a32);
+  a40=(a40*a03);
+  a08=(a08-a40);
+  a13=(a13*a20);
+  a13=(a13*a26);
+  a13=(a13*a19);
+  a08=(a08-a13);
+  a39=(a39*a08);
+  a02=(a02+a39);
+  a15=(a15*a20);
+  a15=(a15*a48);
+  a15=(a15*a24);
+  a15=(a15/a36);
+  a02=(a02+a15);
+  a05=(a21<=a05);
+  a45=(a45/a41);
+  a45=(a45*a00);
+  a45=(a05?a45:0);
+  a05=(!a05);
+  a42=(a42/a21);
+  a42=(a42*a00);
+  a05=(a05?a42:0);
+  a45=(a45+a05);
+  a02=(a02+a45);
+  a46=(a46*a02);
+  a46=(a07+a46);
+  if (res[0]!=0) res[0][5]=a46;
+  a01=(a01*a33);
+  a01=(a01/a34);
+  a01=(a01*a36);
+  a01=(a01*a02);
+  a07=(a07+a01);
+  if (res[0]!=0) res[0][6]=a07;
+  if (res[0]!=0) res[0][7]=a22;
+  if (res[0]!=0) res[0][8]=a00;
+  a16=(a16+a23);
+  if (res[0]!=0) res[0][9]=a16;
+  a29=(a29+a30);
+  a29=(a29-a25);
+  if (res[0]!=0) res[0][10]=a29;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f32(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asmdac_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void monitor_asmdac_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_asmdac_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_asmdac_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_asmdac_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_asmdac_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real monitor_asmdac_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_asmdac_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "p";
+    case 3: return "d";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_asmdac_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "m";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_asmdac_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s18;
+    case 2: return casadi_s1;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_asmdac_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asmdac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
 /* step_asmdac:(t,x[19],h,p[39],c[0],d[18],hold)->(x_next[19],err[19]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -31680,7 +36340,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac_checkout(void) {
@@ -31734,7 +36394,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_sparsity_in(casadi_int i) {
     case 2: return casadi_s0;
     case 3: return casadi_s1;
     case 4: return casadi_s20;
-    case 5: return casadi_s7;
+    case 5: return casadi_s8;
     case 6: return casadi_s0;
     default: return 0;
   }
@@ -31765,7 +36425,7 @@ CASADI_SYMBOL_EXPORT int step_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* closed_loop_asgrc:(t,x[18],p[34],d[6])->(xdot[18]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -32264,7 +36924,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f29(arg, res, iw, w, mem);
+  return casadi_f34(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asgrc_checkout(void) {
@@ -32310,7 +36970,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_asgrc_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asgrc_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s7;
+    case 1: return casadi_s8;
     case 2: return casadi_s21;
     case 3: return casadi_s3;
     default: return 0;
@@ -32319,7 +36979,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asgrc_sparsity_in(casadi_int 
 
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asgrc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s7;
+    case 0: return casadi_s8;
     default: return 0;
   }
 }
@@ -32341,12 +37001,12 @@ CASADI_SYMBOL_EXPORT int closed_loop_asgrc_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* stiff_asgrc:(p[34],d0[6])->(L[]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f30(arg, res, iw, w, mem);
+  return casadi_f35(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asgrc_checkout(void) {
@@ -32419,7 +37079,7 @@ CASADI_SYMBOL_EXPORT int stiff_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* outputs_asgrc:(t,x[18],p[34],d[6])->(y[11]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
   a00=arg[1]? arg[1][6] : 0;
@@ -32606,7 +37266,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f36(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asgrc_checkout(void) {
@@ -32652,7 +37312,7 @@ CASADI_SYMBOL_EXPORT const char* outputs_asgrc_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asgrc_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s7;
+    case 1: return casadi_s8;
     case 2: return casadi_s21;
     case 3: return casadi_s3;
     default: return 0;
@@ -32661,7 +37321,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_asgrc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asgrc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -32682,8 +37342,272 @@ CASADI_SYMBOL_EXPORT int outputs_asgrc_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
+/* monitor_asgrc:(t,x[18],p[34],d[6])->(m[11]) */
+static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
+  a00=arg[1]? arg[1][6] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a00=(a00-a01);
+  a01=arg[1]? arg[1][2] : 0;
+  a02=cos(a01);
+  a03=(a00*a02);
+  a04=arg[1]? arg[1][7] : 0;
+  a05=arg[1]? arg[1][1] : 0;
+  a04=(a04-a05);
+  a05=sin(a01);
+  a06=(a04*a05);
+  a03=(a03+a06);
+  if (res[0]!=0) res[0][0]=a03;
+  a04=(a04*a02);
+  a00=(a00*a05);
+  a04=(a04-a00);
+  if (res[0]!=0) res[0][1]=a04;
+  a04=arg[1]? arg[1][8] : 0;
+  a00=(a04-a01);
+  if (res[0]!=0) res[0][2]=a00;
+  a00=arg[1]? arg[1][3] : 0;
+  a05=arg[1]? arg[1][9] : 0;
+  a02=(a00-a05);
+  if (res[0]!=0) res[0][3]=a02;
+  a03=(a01-a04);
+  if (res[0]!=0) res[0][4]=a03;
+  a06=arg[1]? arg[1][4] : 0;
+  a07=5.0000000000000000e-01;
+  a08=arg[2]? arg[2][31] : 0;
+  a09=(a07<a08);
+  a10=arg[3]? arg[3][0] : 0;
+  a11=arg[2]? arg[2][9] : 0;
+  a12=arg[2]? arg[2][11] : 0;
+  a13=(a11*a12);
+  a14=arg[0]? arg[0][0] : 0;
+  a15=(a14*a12);
+  a16=cos(a15);
+  a13=(a13*a16);
+  a13=(a10+a13);
+  a13=casadi_sq(a13);
+  a17=arg[3]? arg[3][1] : 0;
+  a18=arg[2]? arg[2][10] : 0;
+  a19=(a18*a12);
+  a16=casadi_sq(a16);
+  a19=(a19*a16);
+  a19=(a17+a19);
+  a16=(a18*a12);
+  a15=sin(a15);
+  a15=casadi_sq(a15);
+  a16=(a16*a15);
+  a19=(a19-a16);
+  a19=casadi_sq(a19);
+  a13=(a13+a19);
+  a13=sqrt(a13);
+  a13=(a09?a13:0);
+  a09=(!a09);
+  a19=arg[2]? arg[2][7] : 0;
+  a09=(a09?a19:0);
+  a13=(a13+a09);
+  a09=(a06-a13);
+  if (res[0]!=0) res[0][5]=a09;
+  a19=arg[1]? arg[1][5] : 0;
+  a08=(a07<a08);
+  a16=(a11*a12);
+  a14=(a14*a12);
+  a15=cos(a14);
+  a16=(a16*a15);
+  a10=(a10+a16);
+  a16=arg[3]? arg[3][3] : 0;
+  a20=-4.;
+  a20=(a20*a18);
+  a21=casadi_sq(a12);
+  a20=(a20*a21);
+  a20=(a20*a15);
+  a14=sin(a14);
+  a20=(a20*a14);
+  a16=(a16+a20);
+  a16=(a10*a16);
+  a20=arg[3]? arg[3][2] : 0;
+  a11=(a11*a21);
+  a11=(a11*a14);
+  a20=(a20-a11);
+  a11=(a18*a12);
+  a15=casadi_sq(a15);
+  a11=(a11*a15);
+  a17=(a17+a11);
+  a18=(a18*a12);
+  a14=casadi_sq(a14);
+  a18=(a18*a14);
+  a17=(a17-a18);
+  a20=(a20*a17);
+  a16=(a16-a20);
+  a10=casadi_sq(a10);
+  a17=casadi_sq(a17);
+  a10=(a10+a17);
+  a16=(a16/a10);
+  a16=(a08?a16:0);
+  a08=(!a08);
+  a10=arg[2]? arg[2][8] : 0;
+  a08=(a08?a10:0);
+  a16=(a16+a08);
+  a08=(a19-a16);
+  if (res[0]!=0) res[0][6]=a08;
+  a10=arg[2]? arg[2][33] : 0;
+  a17=(a07*a10);
+  a05=(a05-a00);
+  a00=arg[2]? arg[2][24] : 0;
+  a06=(a06-a13);
+  a13=arg[2]? arg[2][28] : 0;
+  a13=(a13*a02);
+  a06=(a06+a13);
+  a13=casadi_sq(a06);
+  a19=(a19-a16);
+  a16=arg[2]? arg[2][29] : 0;
+  a16=(a16*a03);
+  a19=(a19+a16);
+  a16=casadi_sq(a19);
+  a13=(a13+a16);
+  a13=sqrt(a13);
+  a16=(a00<=a13);
+  a20=1.0000000000000000e-300;
+  a20=casadi_fmax(a20,a13);
+  a18=(a06/a20);
+  a14=arg[1]? arg[1][13] : 0;
+  a12=arg[1]? arg[1][10] : 0;
+  a14=(a14+a12);
+  a12=arg[1]? arg[1][11] : 0;
+  a02=casadi_sq(a02);
+  a03=casadi_sq(a03);
+  a02=(a02+a03);
+  a09=casadi_sq(a09);
+  a02=(a02+a09);
+  a08=casadi_sq(a08);
+  a02=(a02+a08);
+  a08=sqrt(a02);
+  a12=(a12*a08);
+  a14=(a14+a12);
+  a12=arg[1]? arg[1][12] : 0;
+  a12=(a12*a02);
+  a14=(a14+a12);
+  a18=(a18*a14);
+  a18=(a16?a18:0);
+  a16=(!a16);
+  a12=(a06/a00);
+  a12=(a12*a14);
+  a16=(a16?a12:0);
+  a18=(a18+a16);
+  a05=(a05-a18);
+  a18=arg[2]? arg[2][26] : 0;
+  a18=(a18*a06);
+  a05=(a05-a18);
+  a17=(a17*a05);
+  a18=-5.0000000000000000e-01;
+  a18=(a18*a10);
+  a06=arg[2]? arg[2][32] : 0;
+  a18=(a18/a06);
+  a04=(a04-a01);
+  a13=(a00<=a13);
+  a20=(a19/a20);
+  a20=(a20*a14);
+  a20=(a13?a20:0);
+  a13=(!a13);
+  a00=(a19/a00);
+  a00=(a00*a14);
+  a13=(a13?a00:0);
+  a20=(a20+a13);
+  a04=(a04-a20);
+  a20=arg[2]? arg[2][27] : 0;
+  a20=(a20*a19);
+  a04=(a04-a20);
+  a18=(a18*a04);
+  a18=(a17+a18);
+  if (res[0]!=0) res[0][7]=a18;
+  a07=(a07*a10);
+  a07=(a07/a06);
+  a07=(a07*a04);
+  a17=(a17+a07);
+  if (res[0]!=0) res[0][8]=a17;
+  if (res[0]!=0) res[0][9]=a05;
+  if (res[0]!=0) res[0][10]=a04;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f37(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asgrc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void monitor_asgrc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_asgrc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_asgrc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_asgrc_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_asgrc_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real monitor_asgrc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_asgrc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "p";
+    case 3: return "d";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_asgrc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "m";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_asgrc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s8;
+    case 2: return casadi_s21;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_asgrc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asgrc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
 /* step_asgrc:(t,x[18],h,p[34],c[0],d[18],hold)->(x_next[18],err[18]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -34844,7 +39768,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f38(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_asgrc_checkout(void) {
@@ -34894,11 +39818,11 @@ CASADI_SYMBOL_EXPORT const char* step_asgrc_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* step_asgrc_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s7;
+    case 1: return casadi_s8;
     case 2: return casadi_s0;
     case 3: return casadi_s21;
     case 4: return casadi_s20;
-    case 5: return casadi_s7;
+    case 5: return casadi_s8;
     case 6: return casadi_s0;
     default: return 0;
   }
@@ -34906,8 +39830,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_asgrc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* step_asgrc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s7;
-    case 1: return casadi_s7;
+    case 0: return casadi_s8;
+    case 1: return casadi_s8;
     default: return 0;
   }
 }
@@ -34929,7 +39853,7 @@ CASADI_SYMBOL_EXPORT int step_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* closed_loop_asmdac_kinematic:(t,x[11],p[12],d[6])->(xdot[11]) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18;
   a00=5.0000000000000000e-01;
@@ -35081,7 +40005,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f33(arg, res, iw, w, mem);
+  return casadi_f39(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic_checkout(void) {
@@ -35127,7 +40051,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_asmdac_kinematic_name_out(casadi_in
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_kinematic_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s14;
+    case 1: return casadi_s4;
     case 2: return casadi_s22;
     case 3: return casadi_s3;
     default: return 0;
@@ -35136,7 +40060,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_kinematic_sparsity_in(
 
 CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_asmdac_kinematic_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -35158,12 +40082,12 @@ CASADI_SYMBOL_EXPORT int closed_loop_asmdac_kinematic_work_bytes(casadi_int *sz_
 }
 
 /* stiff_asmdac_kinematic:(p[12],d0[6])->(L[]) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f34(arg, res, iw, w, mem);
+  return casadi_f40(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic_checkout(void) {
@@ -35236,7 +40160,7 @@ CASADI_SYMBOL_EXPORT int stiff_asmdac_kinematic_work_bytes(casadi_int *sz_arg, c
 }
 
 /* outputs_asmdac_kinematic:(t,x[11],p[12],d[6])->(y[5]) */
-static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
   a00=arg[1]? arg[1][3] : 0;
@@ -35357,7 +40281,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f35(arg, res, iw, w, mem);
+  return casadi_f41(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic_checkout(void) {
@@ -35403,7 +40327,7 @@ CASADI_SYMBOL_EXPORT const char* outputs_asmdac_kinematic_name_out(casadi_int i)
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_kinematic_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s14;
+    case 1: return casadi_s4;
     case 2: return casadi_s22;
     case 3: return casadi_s3;
     default: return 0;
@@ -35412,7 +40336,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_kinematic_sparsity_in(casa
 
 CASADI_SYMBOL_EXPORT const casadi_int* outputs_asmdac_kinematic_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s13;
+    case 0: return casadi_s14;
     default: return 0;
   }
 }
@@ -35433,8 +40357,206 @@ CASADI_SYMBOL_EXPORT int outputs_asmdac_kinematic_work_bytes(casadi_int *sz_arg,
   return 0;
 }
 
+/* monitor_asmdac_kinematic:(t,x[11],p[12],d[6])->(m[5]) */
+static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16;
+  a00=arg[1]? arg[1][3] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a00=(a00-a01);
+  a01=arg[1]? arg[1][2] : 0;
+  a02=cos(a01);
+  a03=(a00*a02);
+  a04=arg[1]? arg[1][4] : 0;
+  a05=arg[1]? arg[1][1] : 0;
+  a04=(a04-a05);
+  a05=sin(a01);
+  a06=(a04*a05);
+  a03=(a03+a06);
+  if (res[0]!=0) res[0][0]=a03;
+  a04=(a04*a02);
+  a00=(a00*a05);
+  a04=(a04-a00);
+  if (res[0]!=0) res[0][1]=a04;
+  a00=arg[1]? arg[1][5] : 0;
+  a01=(a00-a01);
+  if (res[0]!=0) res[0][2]=a01;
+  a01=5.0000000000000000e-01;
+  a03=arg[2]? arg[2][11] : 0;
+  a06=(a01<a03);
+  a07=arg[3]? arg[3][0] : 0;
+  a08=arg[2]? arg[2][2] : 0;
+  a09=arg[2]? arg[2][4] : 0;
+  a10=(a08*a09);
+  a11=arg[0]? arg[0][0] : 0;
+  a12=(a11*a09);
+  a13=cos(a12);
+  a10=(a10*a13);
+  a10=(a07+a10);
+  a10=casadi_sq(a10);
+  a14=arg[3]? arg[3][1] : 0;
+  a15=arg[2]? arg[2][3] : 0;
+  a16=(a15*a09);
+  a13=casadi_sq(a13);
+  a16=(a16*a13);
+  a16=(a14+a16);
+  a13=(a15*a09);
+  a12=sin(a12);
+  a12=casadi_sq(a12);
+  a13=(a13*a12);
+  a16=(a16-a13);
+  a16=casadi_sq(a16);
+  a10=(a10+a16);
+  a10=sqrt(a10);
+  a10=(a06?a10:0);
+  a06=(!a06);
+  a16=arg[2]? arg[2][0] : 0;
+  a06=(a06?a16:0);
+  a10=(a10+a06);
+  a06=cos(a00);
+  a16=(a02*a06);
+  a00=sin(a00);
+  a13=(a05*a00);
+  a16=(a16+a13);
+  a16=(a10*a16);
+  a13=arg[1]? arg[1][6] : 0;
+  a12=arg[2]? arg[2][8] : 0;
+  a13=(a13*a12);
+  a16=(a16+a13);
+  if (res[0]!=0) res[0][3]=a16;
+  a01=(a01<a03);
+  a03=(a08*a09);
+  a11=(a11*a09);
+  a16=cos(a11);
+  a03=(a03*a16);
+  a07=(a07+a03);
+  a03=arg[3]? arg[3][3] : 0;
+  a13=-4.;
+  a13=(a13*a15);
+  a12=casadi_sq(a09);
+  a13=(a13*a12);
+  a13=(a13*a16);
+  a11=sin(a11);
+  a13=(a13*a11);
+  a03=(a03+a13);
+  a03=(a07*a03);
+  a13=arg[3]? arg[3][2] : 0;
+  a08=(a08*a12);
+  a08=(a08*a11);
+  a13=(a13-a08);
+  a08=(a15*a09);
+  a16=casadi_sq(a16);
+  a08=(a08*a16);
+  a14=(a14+a08);
+  a15=(a15*a09);
+  a11=casadi_sq(a11);
+  a15=(a15*a11);
+  a14=(a14-a15);
+  a13=(a13*a14);
+  a03=(a03-a13);
+  a07=casadi_sq(a07);
+  a14=casadi_sq(a14);
+  a07=(a07+a14);
+  a03=(a03/a07);
+  a03=(a01?a03:0);
+  a01=(!a01);
+  a07=arg[2]? arg[2][1] : 0;
+  a01=(a01?a07:0);
+  a03=(a03+a01);
+  a01=arg[2]? arg[2][9] : 0;
+  a01=(a10*a01);
+  a01=(a01*a04);
+  a03=(a03+a01);
+  a01=arg[2]? arg[2][10] : 0;
+  a10=(a10*a01);
+  a05=(a05*a06);
+  a02=(a02*a00);
+  a05=(a05-a02);
+  a10=(a10*a05);
+  a03=(a03-a10);
+  if (res[0]!=0) res[0][4]=a03;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f42(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asmdac_kinematic_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void monitor_asmdac_kinematic_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_asmdac_kinematic_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void monitor_asmdac_kinematic_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_asmdac_kinematic_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int monitor_asmdac_kinematic_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real monitor_asmdac_kinematic_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_asmdac_kinematic_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "p";
+    case 3: return "d";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* monitor_asmdac_kinematic_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "m";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_asmdac_kinematic_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s4;
+    case 2: return casadi_s22;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* monitor_asmdac_kinematic_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s14;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asmdac_kinematic_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int monitor_asmdac_kinematic_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
 /* step_asmdac_kinematic:(t,x[11],h,p[12],c[0],d[18],hold)->(x_next[11],err[11]) */
-static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -36122,7 +41244,7 @@ static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f36(arg, res, iw, w, mem);
+  return casadi_f43(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int step_asmdac_kinematic_checkout(void) {
@@ -36172,11 +41294,11 @@ CASADI_SYMBOL_EXPORT const char* step_asmdac_kinematic_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_kinematic_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s14;
+    case 1: return casadi_s4;
     case 2: return casadi_s0;
     case 3: return casadi_s22;
     case 4: return casadi_s20;
-    case 5: return casadi_s7;
+    case 5: return casadi_s8;
     case 6: return casadi_s0;
     default: return 0;
   }
@@ -36184,8 +41306,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_kinematic_sparsity_in(casadi_
 
 CASADI_SYMBOL_EXPORT const casadi_int* step_asmdac_kinematic_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
-    case 1: return casadi_s14;
+    case 0: return casadi_s4;
+    case 1: return casadi_s4;
     default: return 0;
   }
 }
@@ -36207,7 +41329,7 @@ CASADI_SYMBOL_EXPORT int step_asmdac_kinematic_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* lyapunov_k:(e_p[3],kb)->(V_k) */
-static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2;
   a0=5.0000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
@@ -36229,7 +41351,7 @@ static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int lyapunov_k(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f37(arg, res, iw, w, mem);
+  return casadi_f44(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int lyapunov_k_checkout(void) {
@@ -36272,7 +41394,7 @@ CASADI_SYMBOL_EXPORT const char* lyapunov_k_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* lyapunov_k_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     case 1: return casadi_s0;
     default: return 0;
   }

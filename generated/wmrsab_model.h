@@ -17,6 +17,24 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
+int monitor_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int monitor_derived_checkout(void);
+void monitor_derived_release(int mem);
+void monitor_derived_incref(void);
+void monitor_derived_decref(void);
+casadi_int monitor_derived_n_in(void);
+casadi_int monitor_derived_n_out(void);
+casadi_real monitor_derived_default_in(casadi_int i);
+const char* monitor_derived_name_in(casadi_int i);
+const char* monitor_derived_name_out(casadi_int i);
+const casadi_int* monitor_derived_sparsity_in(casadi_int i);
+const casadi_int* monitor_derived_sparsity_out(casadi_int i);
+int monitor_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int monitor_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define monitor_derived_SZ_ARG 4
+#define monitor_derived_SZ_RES 1
+#define monitor_derived_SZ_IW 0
+#define monitor_derived_SZ_W 0
 int closed_loop_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int closed_loop_derived_checkout(void);
 void closed_loop_derived_release(int mem);
@@ -107,6 +125,24 @@ int plant_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define plant_derived_SZ_RES 1
 #define plant_derived_SZ_IW 0
 #define plant_derived_SZ_W 0
+int monitor_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int monitor_printed_checkout(void);
+void monitor_printed_release(int mem);
+void monitor_printed_incref(void);
+void monitor_printed_decref(void);
+casadi_int monitor_printed_n_in(void);
+casadi_int monitor_printed_n_out(void);
+casadi_real monitor_printed_default_in(casadi_int i);
+const char* monitor_printed_name_in(casadi_int i);
+const char* monitor_printed_name_out(casadi_int i);
+const casadi_int* monitor_printed_sparsity_in(casadi_int i);
+const casadi_int* monitor_printed_sparsity_out(casadi_int i);
+int monitor_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int monitor_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define monitor_printed_SZ_ARG 4
+#define monitor_printed_SZ_RES 1
+#define monitor_printed_SZ_IW 0
+#define monitor_printed_SZ_W 0
 int closed_loop_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int closed_loop_printed_checkout(void);
 void closed_loop_printed_release(int mem);
@@ -287,6 +323,24 @@ int outputs_zoh_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 #define outputs_zoh_derived_SZ_RES 1
 #define outputs_zoh_derived_SZ_IW 0
 #define outputs_zoh_derived_SZ_W 0
+int monitor_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int monitor_zoh_derived_checkout(void);
+void monitor_zoh_derived_release(int mem);
+void monitor_zoh_derived_incref(void);
+void monitor_zoh_derived_decref(void);
+casadi_int monitor_zoh_derived_n_in(void);
+casadi_int monitor_zoh_derived_n_out(void);
+casadi_real monitor_zoh_derived_default_in(casadi_int i);
+const char* monitor_zoh_derived_name_in(casadi_int i);
+const char* monitor_zoh_derived_name_out(casadi_int i);
+const casadi_int* monitor_zoh_derived_sparsity_in(casadi_int i);
+const casadi_int* monitor_zoh_derived_sparsity_out(casadi_int i);
+int monitor_zoh_derived_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int monitor_zoh_derived_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define monitor_zoh_derived_SZ_ARG 4
+#define monitor_zoh_derived_SZ_RES 1
+#define monitor_zoh_derived_SZ_IW 0
+#define monitor_zoh_derived_SZ_W 0
 int step_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int step_zoh_derived_checkout(void);
 void step_zoh_derived_release(int mem);
@@ -359,6 +413,24 @@ int outputs_zoh_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 #define outputs_zoh_printed_SZ_RES 1
 #define outputs_zoh_printed_SZ_IW 0
 #define outputs_zoh_printed_SZ_W 0
+int monitor_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int monitor_zoh_printed_checkout(void);
+void monitor_zoh_printed_release(int mem);
+void monitor_zoh_printed_incref(void);
+void monitor_zoh_printed_decref(void);
+casadi_int monitor_zoh_printed_n_in(void);
+casadi_int monitor_zoh_printed_n_out(void);
+casadi_real monitor_zoh_printed_default_in(casadi_int i);
+const char* monitor_zoh_printed_name_in(casadi_int i);
+const char* monitor_zoh_printed_name_out(casadi_int i);
+const casadi_int* monitor_zoh_printed_sparsity_in(casadi_int i);
+const casadi_int* monitor_zoh_printed_sparsity_out(casadi_int i);
+int monitor_zoh_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int monitor_zoh_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define monitor_zoh_printed_SZ_ARG 4
+#define monitor_zoh_printed_SZ_RES 1
+#define monitor_zoh_printed_SZ_IW 0
+#define monitor_zoh_printed_SZ_W 0
 int step_zoh_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int step_zoh_printed_checkout(void);
 void step_zoh_printed_release(int mem);
@@ -521,6 +593,24 @@ int outputs_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
 #define outputs_asmdac_SZ_RES 1
 #define outputs_asmdac_SZ_IW 0
 #define outputs_asmdac_SZ_W 0
+int monitor_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int monitor_asmdac_checkout(void);
+void monitor_asmdac_release(int mem);
+void monitor_asmdac_incref(void);
+void monitor_asmdac_decref(void);
+casadi_int monitor_asmdac_n_in(void);
+casadi_int monitor_asmdac_n_out(void);
+casadi_real monitor_asmdac_default_in(casadi_int i);
+const char* monitor_asmdac_name_in(casadi_int i);
+const char* monitor_asmdac_name_out(casadi_int i);
+const casadi_int* monitor_asmdac_sparsity_in(casadi_int i);
+const casadi_int* monitor_asmdac_sparsity_out(casadi_int i);
+int monitor_asmdac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int monitor_asmdac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define monitor_asmdac_SZ_ARG 4
+#define monitor_asmdac_SZ_RES 1
+#define monitor_asmdac_SZ_IW 0
+#define monitor_asmdac_SZ_W 0
 int step_asmdac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int step_asmdac_checkout(void);
 void step_asmdac_release(int mem);
@@ -593,6 +683,24 @@ int outputs_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define outputs_asgrc_SZ_RES 1
 #define outputs_asgrc_SZ_IW 0
 #define outputs_asgrc_SZ_W 0
+int monitor_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int monitor_asgrc_checkout(void);
+void monitor_asgrc_release(int mem);
+void monitor_asgrc_incref(void);
+void monitor_asgrc_decref(void);
+casadi_int monitor_asgrc_n_in(void);
+casadi_int monitor_asgrc_n_out(void);
+casadi_real monitor_asgrc_default_in(casadi_int i);
+const char* monitor_asgrc_name_in(casadi_int i);
+const char* monitor_asgrc_name_out(casadi_int i);
+const casadi_int* monitor_asgrc_sparsity_in(casadi_int i);
+const casadi_int* monitor_asgrc_sparsity_out(casadi_int i);
+int monitor_asgrc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int monitor_asgrc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define monitor_asgrc_SZ_ARG 4
+#define monitor_asgrc_SZ_RES 1
+#define monitor_asgrc_SZ_IW 0
+#define monitor_asgrc_SZ_W 0
 int step_asgrc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int step_asgrc_checkout(void);
 void step_asgrc_release(int mem);
@@ -665,6 +773,24 @@ int outputs_asmdac_kinematic_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 #define outputs_asmdac_kinematic_SZ_RES 1
 #define outputs_asmdac_kinematic_SZ_IW 0
 #define outputs_asmdac_kinematic_SZ_W 0
+int monitor_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int monitor_asmdac_kinematic_checkout(void);
+void monitor_asmdac_kinematic_release(int mem);
+void monitor_asmdac_kinematic_incref(void);
+void monitor_asmdac_kinematic_decref(void);
+casadi_int monitor_asmdac_kinematic_n_in(void);
+casadi_int monitor_asmdac_kinematic_n_out(void);
+casadi_real monitor_asmdac_kinematic_default_in(casadi_int i);
+const char* monitor_asmdac_kinematic_name_in(casadi_int i);
+const char* monitor_asmdac_kinematic_name_out(casadi_int i);
+const casadi_int* monitor_asmdac_kinematic_sparsity_in(casadi_int i);
+const casadi_int* monitor_asmdac_kinematic_sparsity_out(casadi_int i);
+int monitor_asmdac_kinematic_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int monitor_asmdac_kinematic_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define monitor_asmdac_kinematic_SZ_ARG 4
+#define monitor_asmdac_kinematic_SZ_RES 1
+#define monitor_asmdac_kinematic_SZ_IW 0
+#define monitor_asmdac_kinematic_SZ_W 0
 int step_asmdac_kinematic(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int step_asmdac_kinematic_checkout(void);
 void step_asmdac_kinematic_release(int mem);

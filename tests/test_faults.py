@@ -235,7 +235,7 @@ def test_an_unwritable_cache_falls_back_with_one_warning(tmp_path):
     f.write_text("[simulation]\nT = 1.0\n")
     proc = cli("simulate", "--scenario", str(f), "--out", str(tmp_path / "o"), env={"WMRSAB_CACHE": str(blocker)})
     assert proc.returncode == 0, proc.stderr
-    warnings = [ln for ln in proc.stderr.splitlines() if "warning" in ln]
+    warnings = [ln for ln in proc.stderr.splitlines() if "warning" in ln and "no-slip" not in ln]  # traction apart
     assert len(warnings) == 1 and str(blocker) in warnings[0]
 
 

@@ -91,7 +91,11 @@ def test_a_run_within_U_max_prints_no_warning(tmp_path):
     )
     proc = _cli("simulate", "--scenario", str(scenario), "--out", str(tmp_path / "out"))
     assert proc.returncode == 0, proc.stderr
-    assert "peak |U| demanded" in proc.stdout and "warning" not in proc.stderr
+    assert "peak |U| demanded" in proc.stdout and "U_max" not in proc.stderr
+    # the start from rest asks a current step the ground cannot transmit: that is said, in one line
+    assert [ln for ln in proc.stderr.splitlines() if "warning" in ln] == [
+        ln for ln in proc.stderr.splitlines() if "leaves the no-slip model" in ln
+    ]
 
 
 @pytest.fixture

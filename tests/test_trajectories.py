@@ -229,8 +229,8 @@ def test_an_infeasible_reference_is_a_one_line_warning(tmp_path):
     scenario = tmp_path / "fast.toml"
     scenario.write_text('[reference]\nshape = "lemniscate"\nOmega = 1.5\n[simulation]\nT = 2.0\n')
     proc = _cli("simulate", "--scenario", str(scenario), "--out", str(tmp_path / "out"))
-    warnings = [ln for ln in proc.stderr.splitlines() if "warning" in ln]
-    # one line for the reference's own demand, one for what the law then asked
+    warnings = [ln for ln in proc.stderr.splitlines() if "warning" in ln and "no-slip" not in ln]
+    # one line for the reference's own demand, one for what the law then asked (and one for traction)
     assert len(warnings) == 2 and all("U_max = 40 V" in w for w in warnings), proc.stderr
     assert "the reference alone needs" in warnings[0] and "the law asks for up to" in warnings[1]
 

@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 from wmrsab.validation import validate
 
-__all__ = ['Robot', 'Motor', 'Gains', 'Reference', 'Disturbance', 'Simulation', 'Initial', 'Controller', 'Asmdac', 'Asgrc', 'Scenario']
+__all__ = ['Robot', 'Ground', 'Motor', 'Gains', 'Reference', 'Disturbance', 'Simulation', 'Initial', 'Controller', 'Asmdac', 'Asgrc', 'Scenario']
 
 
 @dataclass(frozen=True)
@@ -33,9 +33,26 @@ class Robot:
     """viscous friction coefficient of (70), on q' in the world frame (N s/m)"""
     f_c: float = 0.5
     """Coulomb friction coefficient of (70), on q' in the world frame (N)"""
+    x_castor: float = 0.515
+    """distance from O_p ahead to the load-carrying (front) castor's contact (m)"""
+    h_c: float = 0.175
+    """height of the centre of mass C above the ground (m)"""
 
     def __post_init__(self) -> None:
         validate("robot", self)
+
+
+@dataclass(frozen=True)
+class Ground:
+    """[ground] of a scenario."""
+
+    mu: float = 1.0
+    """Coulomb friction coefficient between the driven wheels and the ground"""
+    g: float = 9.81
+    """gravitational acceleration (m/s^2)"""
+
+    def __post_init__(self) -> None:
+        validate("ground", self)
 
 
 @dataclass(frozen=True)
@@ -302,6 +319,7 @@ class Scenario:
     """One run: every section of the parameter table."""
 
     robot: Robot = field(default_factory=Robot)
+    ground: Ground = field(default_factory=Ground)
     motor: Motor = field(default_factory=Motor)
     gains: Gains = field(default_factory=Gains)
     reference: Reference = field(default_factory=Reference)

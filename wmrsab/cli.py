@@ -107,8 +107,18 @@ def _say_actuators(r, label: str = "") -> None:
     a = r.actuators()
     print(
         f"{label}peak |U| demanded {a['peak_abs_U']:.4g} V, applied {a['peak_abs_U_applied']:.4g} V; "
-        f"U_max = {a['U_max']:g} V"
+        f"U_max = {a['U_max']:g} V ({a['peaks_at']})"
     )
+    if "peak_mu_required" in a:
+        print(f"{label}traction: rolling without slip needs mu up to {a['peak_mu_required']:.3g}; mu = {a['mu']:g}")
+        if a["exceeds_mu"]:
+            lift = f", a wheel would lift for {a['time_wheel_lift']:.3g} s" if a.get("time_wheel_lift") else ""
+            print(
+                f"wmrsab: warning: {label}the run leaves the no-slip model (27): it needs more friction than "
+                f"ground.mu = {a['mu']:g} for {a['time_above_mu']:.3g} s (peak mu_required "
+                f"{a['peak_mu_required']:.3g}{lift}); a real robot slips there",
+                file=sys.stderr,
+            )
     if a["exceeds_U_max"]:
         how = (
             "clipped to +-U_max"

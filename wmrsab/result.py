@@ -128,14 +128,25 @@ class Result:
         return pd.DataFrame(self.columns, index=pd.Index(self.t, name="t"))
 
     def actuators(self) -> dict[str, Any]:
-        """actuator_summary of this run: the law's demand and the applied voltages against U_max."""
-        return actuator_summary(
+        """The law's demand and the applied voltages against U_max, and (where the plant has them)
+        the traction the rolling constraint needs against the ground's mu. From every integrator
+        step where the run watched them ("peaks_at": "every step"), else from the output samples."""
+        sampled = actuator_summary(
             self.t,
             np.c_[self["U1_raw"], self["U2_raw"]],
             np.c_[self["U1"], self["U2"]],
             np.c_[self["i1"], self["i2"]],
             self.scenario.motor.U_max,
         )
+        dense = self.extra.get("dense") or {}
+        if "peak_abs_U" not in dense:
+            return {**sampled, "peaks_at": "output samples"}
+        out = {**sampled, **dense, "peaks_at": "every step"}
+        out["exceeds_U_max"] = bool(out["time_above_U_max"] > 0 or out["peak_abs_U"] > out["U_max"])
+        if "peak_mu_required" in dense:
+            out["mu"] = float(self.scenario.ground.mu)
+            out["exceeds_mu"] = bool(out["time_above_mu"] > 0 or out["peak_mu_required"] > out["mu"])
+        return out
 
     def diagnostics(self) -> dict[str, Any]:
         """Actuator demand against U_max; for the proposed law also Lyapunov rises and H against Ĥ."""

@@ -66,6 +66,9 @@ def read_run(folder: str | Path) -> dict[str, Any]:
     mujoco = summary.get("plant") == "mujoco"
     state = () if mujoco else tuple(n for n in load_model().state if n in columns)
     extra = {k: summary[k] for k in ("control_period", "max_slip_ratio", "t_diverged") if k in summary}
+    dense = summary.get("dense")
+    if isinstance(dense, dict) and all(isinstance(v, (int, float)) for v in dense.values()):
+        extra["dense"] = {k: float(v) for k, v in dense.items()}  # else the peaks come from the samples
     return {
         "scenario": sc, "t": t, "columns": columns, "status": summary.get("status", "ok"),
         "message": summary.get("message", ""), "indices": indices,

@@ -120,6 +120,7 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any 
         "chatter_rms": max(raw.chatter) if status == "ok" else math.nan,
         "steps_accepted": stats.accepted, "steps_rejected": stats.rejected, "steps_forced": stats.forced,
         "h_smallest": stats.h_smallest, **({"t_diverged": stats.t_fail} if status != "ok" else {}),
+        "dense": raw.peaks.summary(raw.demand),
     }  # fmt: skip
     return from_arrays(
         sc, t, np.hstack([raw.states, raw.controller]), (*lay.state, *lay.controller_state), raw.outputs,

@@ -8,7 +8,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from wmrsab._runtime.engine import Adaptive, StepStats, engine
+from wmrsab._runtime.engine import Adaptive, Peaks, StepStats, engine
 from wmrsab._runtime.generated import load_model
 from wmrsab._runtime.inputs import BLOWUP
 from wmrsab.errors import WmrsabError
@@ -133,7 +133,7 @@ def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Sce
     sim = sc.simulation
     a = adaptive_settings(eng, variant, sim)
     c = eng.step_ladder(variant, p, ref, a)
-    stats = StepStats()
+    stats = StepStats(peaks=Peaks(eng.model.monitors[variant]))
     n_out = round(sim.T / sim.sample)
     sub = round(sim.sample / sim.h_max)
     per_call = max(1, CHUNK_STEPS // sub)
@@ -163,6 +163,7 @@ def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Sce
         "steps_forced": stats.forced,
         "h_smallest": stats.h_smallest,
         **({"t_diverged": t_diverged} if status != "ok" else {}),
+        "dense": stats.peaks.summary() if stats.peaks else {},
     }
     return blocks, times, status, message, extra
 
@@ -174,6 +175,7 @@ def _run_fixed(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Scenar
     blocks, times = [x0[None, :]], [np.array([0.0])]
     status, message = "ok", "completed"
     x, steps = x0, 0
+    peaks = Peaks(eng.model.monitors[variant])
     for t0, t1, h in phases:
         n_out = round((t1 - t0) / sim.sample)
         if n_out <= 0:
@@ -184,7 +186,7 @@ def _run_fixed(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Scenar
         for k0 in range(0, n_out, per_call):
             k1 = min(n_out, k0 + per_call)
             tk = t0 + k0 * sim.sample
-            raw = eng.run(variant, x, p, tk, h, k1 - k0, sub, ref)
+            raw = eng.run(variant, x, p, tk, h, k1 - k0, sub, ref, peaks)
             blocks.append(raw.states[1:])
             times.append(t0 + sim.sample * np.arange(k0 + 1, k0 + len(raw.states)))
             x = raw.states[-1]
@@ -197,7 +199,7 @@ def _run_fixed(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Scenar
             steps += (len(raw.states) - 1) * sub
         if status != "ok":
             break
-    extra = {"integrator": "fixed", "steps_accepted": steps}
+    extra = {"integrator": "fixed", "steps_accepted": steps, "dense": peaks.summary()}
     if status != "ok":
         extra["t_diverged"] = t_diverged
     return blocks, times, status, message, extra

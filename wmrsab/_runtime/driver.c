@@ -93,10 +93,50 @@ static int work_open(struct Work* m, work_t wk, int nx) {
   return 1;
 }
 
+/* What a run watches at every accepted step (monitor_<loop>, derive/closed_loop.py MONITOR_NAMES):
+ * peaks[2 j] = max |m_j|, peaks[2 j + 1] += h over the steps that end with m_j > 0 (a limit
+ * exceeded, for the *_over entries). The peaks of a run are these, never the output samples'.
+ * peaks == NULL: nothing is watched. The caller's peaks accumulate over chunked calls. */
+struct Monitor {
+  eval_t f;
+  struct Work w;
+  int n;
+  double* peaks;
+};
+
+static int monitor_open(struct Monitor* mo, eval_t f, work_t wk, const casadi_int* sp, double* peaks) {
+  mo->f = f;
+  mo->n = (int)sp[0];
+  mo->peaks = peaks;
+  if (!peaks) return 0;
+  return work_open(&mo->w, wk, mo->n);
+}
+
+static void monitor_close(struct Monitor* mo) {
+  if (mo->peaks) work_close(&mo->w);
+}
+
+/* m at (t, x) after a step of length h (h = 0: the first state, peaks only). Non-zero if the
+ * evaluation failed. */
+static int monitor_at(struct Monitor* mo, double t, const double* x, const double* p, const double* d, double h) {
+  int j;
+  double a, *m = mo->w.x;
+  if (!mo->peaks) return 0;
+  mo->w.arg[0] = &t; mo->w.arg[1] = x; mo->w.arg[2] = p; mo->w.arg[3] = d;
+  mo->w.res[0] = m;
+  if (mo->f(mo->w.arg, mo->w.res, mo->w.iw, mo->w.w, 0)) return 1;
+  for (j = 0; j < mo->n; ++j) {
+    a = fabs(m[j]);
+    if (a > mo->peaks[2 * j] || isnan(a)) mo->peaks[2 * j] = a;
+    if (m[j] > 0.0) mo->peaks[2 * j + 1] += h;
+  }
+  return 0;
+}
+
 /* Returns the number of samples written after the initial one (n_out when the run completed);
  * *bad_step receives the index of the failing step, or -1. */
-static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, const double* c,
-                long n_pp, const double* breaks, const double* coefs,
+static long run(eval_t f, work_t wk, struct Monitor* mo, int nx, const double* x0, const double* p,
+                const double* c, long n_pp, const double* breaks, const double* coefs,
                 double t0, double h, long n_out, long sub, double* out, long* bad_step) {
   double dd[3 * ND];
   const double hold = 0.0; /* the sign of (63) at every stage: the loop as derived */
@@ -106,6 +146,8 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
   int i, ok = 1;
   *bad_step = -1;
   if (work_open(&m, wk, nx)) return -1;
+  pp_eval(n_pp, breaks, coefs, t0, dd);
+  if (monitor_at(mo, t0, x0, p, dd, 0.0)) { work_close(&m); *bad_step = 0; return 0; }
   double *x = m.x, *xn = m.xn;
   const casadi_real** arg = m.arg;
   casadi_real** res = m.res;
@@ -126,7 +168,7 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
       for (i = 0; i < nx; ++i) {
         if (!isfinite(xn[i]) || fabs(xn[i]) > BLOWUP) { ok = 0; break; }
       }
-      if (!ok) { *bad_step = n; break; }
+      if (!ok || monitor_at(mo, t + h, xn, p, dd + 2 * ND, h)) { ok = 0; *bad_step = n; break; }
       memcpy(x, xn, sizeof(double) * nx);
     }
     if (!ok) break;
@@ -152,7 +194,7 @@ static long run(eval_t f, work_t wk, int nx, const double* x0, const double* p, 
 /* Advance x from smallest-step position *pos to end (positions in units of h_min from t0) by
  * error-controlled steps; *lv carries the level. Returns 0, or 1 on a failed evaluation or a
  * non-finite or blown-up state (info[3] = its time). */
-static int adaptive_segment(eval_t f, struct Work* m, int nx, const double* p, const double* c, long ncoef,
+static int adaptive_segment(eval_t f, struct Work* m, struct Monitor* mo, int nx, const double* p, const double* c, long ncoef,
                             int levels, long n_pp, const double* breaks, const double* coefs, double t0,
                             double h_min, long long* pos, long long end, double rtol, double atol,
                             const double* tol_scale, int* level, double* info) {
@@ -197,7 +239,7 @@ static int adaptive_segment(eval_t f, struct Work* m, int nx, const double* p, c
       for (i = 0; i < nx; ++i) {
         if (!isfinite(xn[i]) || fabs(xn[i]) > BLOWUP) { ok = 0; break; }
       }
-      if (!ok) { info[3] = t; break; }
+      if (!ok || monitor_at(mo, t + h, xn, p, dd + 2 * ND, h)) { ok = 0; info[3] = t; break; }
       memcpy(x, xn, sizeof(double) * nx);
       *pos += len;
       info[0] += 1.0;
@@ -213,7 +255,7 @@ static int adaptive_segment(eval_t f, struct Work* m, int nx, const double* p, c
   return ok ? 0 : 1;
 }
 
-static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const double* p, const double* c,
+static long run_adaptive(eval_t f, work_t wk, struct Monitor* mo, int nx, const double* x0, const double* p, const double* c,
                          long ncoef, int levels, long n_pp, const double* breaks, const double* coefs,
                          double t0, double h_max, long n_out, long sub, double rtol, double atol,
                          const double* tol_scale, double* out, int* level, double* info) {
@@ -230,8 +272,13 @@ static long run_adaptive(eval_t f, work_t wk, int nx, const double* x0, const do
   memcpy(m.x, x0, sizeof(double) * nx);
   memcpy(out, x0, sizeof(double) * nx);
   FTZ_ON();
+  {
+    double d0[ND];
+    pp_eval(n_pp, breaks, coefs, t0, d0);
+    if (monitor_at(mo, t0, x0, p, d0, 0.0)) { info[3] = t0; n_out = 0; }
+  }
   for (k = 1; k <= n_out; ++k) {
-    if (adaptive_segment(f, &m, nx, p, c, ncoef, levels, n_pp, breaks, coefs, t0, h_min, &pos, per_sample * k,
+    if (adaptive_segment(f, &m, mo, nx, p, c, ncoef, levels, n_pp, breaks, coefs, t0, h_min, &pos, per_sample * k,
                          rtol, atol, tol_scale, &lv, info))
       break;
     memcpy(out + k * nx, m.x, sizeof(double) * nx);
@@ -315,11 +362,13 @@ static int reference_at(struct Work* g, const struct Path* path, const double* p
  * error-controlled steps landing on t_{k+1}. The indices (77)-(80) are the trapezoidal integrals of
  * the controller's e_p (y[io[12..14]]), e (io[15..16]) and e' (io[17..18]) over the updates, in
  * info[5..8]; info[0..4] as run_adaptive; info[10..11] the RMS of U1, U2 above CHATTER_HZ over
- * [T/2, T] (two first-order high-pass filters). Rows every `every` updates: x, xc and y. sensor (NULL:
+ * [T/2, T] (two first-order high-pass filters); info[12..13] the peaks of |U1_raw|, |U2_raw| over the
+ * updates, info[14] the time their larger one spent above info[15] (U_max, set by the caller); mo
+ * watches the plant between updates. Rows every `every` updates: x, xc and y. sensor (NULL:
  * the exact states) is the cfg of sensor_measure, noise its (n_ctrl + 1) x 5 additions (or NULL);
  * exported (NULL: the built-in step) an exported controller's wmrsab_step.
  * Returns the rows written after the first, or -1 when out of memory. */
-static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p, int np_ctrl, const double* c,
+static long run_sampled(eval_t f, work_t wk, struct Monitor* mo, int nx, const double* x0, double* p, int np_ctrl, const double* c,
                         long ncoef, int levels, long n_pp, const double* breaks, const double* coefs,
                         const double* pos_coefs, const double* start, double T_c,
                         long n_ctrl, long every, long sub, double rtol, double atol, const double* tol_scale,
@@ -382,6 +431,11 @@ static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p
     for (i = 0; i < ny; ++i) if (!isfinite(y[i]) || fabs(y[i]) > BLOWUP) bad = 1;
     for (i = 0; i < nxc; ++i) if (!isfinite(xcn[i]) || fabs(xcn[i]) > BLOWUP) bad = 1;
     if (bad) { info[3] = t; break; }
+    for (i = 0; i < 2; ++i) {
+      double a = fabs(y[io[10 + i]]);
+      if (a > info[12 + i]) info[12 + i] = a;
+    }
+    if (k < n_ctrl && (fabs(y[io[10]]) > info[15] || fabs(y[io[11]]) > info[15])) info[14] += T_c;
     rate[0] = y[io[12]] * y[io[12]] + y[io[13]] * y[io[13]];
     rate[1] = y[io[14]] * y[io[14]];
     rate[2] = y[io[15]] * y[io[15]] + y[io[16]] * y[io[16]];
@@ -410,7 +464,9 @@ static long run_sampled(eval_t f, work_t wk, int nx, const double* x0, double* p
     } else {
       p[np_ctrl] = y[io[8]]; p[np_ctrl + 1] = y[io[9]];
     }
-    if (adaptive_segment(f, &m, nx, p, c, ncoef, levels, n_pp, breaks, coefs, 0.0, h_min, &pos, per_period * (k + 1),
+    pp_eval(n_pp, breaks, coefs, t, d);
+    if (monitor_at(mo, t, m.x, p, d, 0.0)) { info[3] = t; break; } /* the new U from t_k on */
+    if (adaptive_segment(f, &m, mo, nx, p, c, ncoef, levels, n_pp, breaks, coefs, 0.0, h_min, &pos, per_period * (k + 1),
                          rtol, atol, tol_scale, &lv, info))
       break;
     memcpy(xc, xcn, sizeof(double) * nxc);
@@ -469,23 +525,40 @@ static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double*
   return flag ? -1 : (long)nrow;
 }
 
+/* Every run of a loop watches monitor_<loop> at every accepted step when peaks is not NULL (see
+ * struct Monitor): 2 values per entry of model.json "monitors". */
+#define MONITOR_OPEN(name, mo, peaks)                                                                 \
+  if (monitor_open(&mo, monitor_##name, monitor_##name##_work, monitor_##name##_sparsity_out(0), peaks)) \
+    return -1
+
 #define VARIANT(name)                                                                      \
+  int wmrsab_monitor_size_##name(void) { return (int)monitor_##name##_sparsity_out(0)[0]; } \
   long wmrsab_run_##name(int nx, const double* x0, const double* p, const double* c,     \
                          long n_pp, const double* breaks, const double* coefs,           \
                          double t0, double h, long n_out, long sub, double* out,         \
-                         long* bad_step) {                                               \
-    return run(step_##name, step_##name##_work, nx, x0, p, c, n_pp, breaks, coefs, t0, h, \
-               n_out, sub, out, bad_step);                                               \
+                         long* bad_step, double* peaks) {                                \
+    struct Monitor mo;                                                                   \
+    long r;                                                                              \
+    MONITOR_OPEN(name, mo, peaks);                                                       \
+    r = run(step_##name, step_##name##_work, &mo, nx, x0, p, c, n_pp, breaks, coefs, t0, h, \
+            n_out, sub, out, bad_step);                                                  \
+    monitor_close(&mo);                                                                  \
+    return r;                                                                            \
   }                                                                                      \
   long wmrsab_run_adaptive_##name(int nx, const double* x0, const double* p, const double* c, \
                                   long ncoef, int levels, long n_pp, const double* breaks, \
                                   const double* coefs, double t0, double h_max, long n_out, \
                                   long sub, double rtol, double atol,                      \
                                   const double* tol_scale, double* out, int* level,        \
-                                  double* info) {                                          \
-    return run_adaptive(step_##name, step_##name##_work, nx, x0, p, c, ncoef, levels, n_pp, \
-                        breaks, coefs, t0, h_max, n_out, sub, rtol, atol, tol_scale, out,    \
-                        level, info);                                                      \
+                                  double* info, double* peaks) {                           \
+    struct Monitor mo;                                                                   \
+    long r;                                                                              \
+    MONITOR_OPEN(name, mo, peaks);                                                       \
+    r = run_adaptive(step_##name, step_##name##_work, &mo, nx, x0, p, c, ncoef, levels, n_pp, \
+                     breaks, coefs, t0, h_max, n_out, sub, rtol, atol, tol_scale, out,    \
+                     level, info);                                                       \
+    monitor_close(&mo);                                                                  \
+    return r;                                                                            \
   }                                                                                      \
   long wmrsab_run_sampled_##name(int nx, const double* x0, double* p, int np_ctrl, const double* c, \
                                  long ncoef, int levels, long n_pp, const double* breaks,  \
@@ -495,11 +568,15 @@ static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double*
                                  const int* io, int nxc, const double* xc0, int ny, int delay, \
                                  const double* sensor, const double* noise, exported_step_t exported, \
                                  double* out_x, double* out_xc, double* out_y, int* level,  \
-                                 double* info) {                                           \
-    return run_sampled(step_##name, step_##name##_work, nx, x0, p, np_ctrl, c, ncoef, levels, n_pp, \
-                       breaks, coefs, pos_coefs, start, T_c, n_ctrl, every, sub, rtol, atol, tol_scale, io, nxc, xc0, \
-                       ny, delay, sensor, noise, exported, out_x, out_xc, out_y, \
-                       level, info);                                                       \
+                                 double* info, double* peaks) {                            \
+    struct Monitor mo;                                                                   \
+    long r;                                                                              \
+    MONITOR_OPEN(name, mo, peaks);                                                       \
+    r = run_sampled(step_##name, step_##name##_work, &mo, nx, x0, p, np_ctrl, c, ncoef, levels, n_pp, \
+                    breaks, coefs, pos_coefs, start, T_c, n_ctrl, every, sub, rtol, atol, tol_scale, io, nxc, xc0, \
+                    ny, delay, sensor, noise, exported, out_x, out_xc, out_y, level, info); \
+    monitor_close(&mo);                                                                  \
+    return r;                                                                            \
   }                                                                                      \
   long wmrsab_stiff_##name(const double* p, const double* d0, double* L, long cap) {       \
     return linear_part(stiff_##name, stiff_##name##_work, stiff_##name##_sparsity_out(0), p, d0, \

@@ -20,6 +20,50 @@ from wmrsab.errors import CompilerUnavailable, StaleGeneratedCode, WmrsabError
 _D = ctypes.POINTER(ctypes.c_double)
 
 
+class Peaks:
+    """What a loop's monitor (model.json "monitors") saw at every accepted step, carried across
+    chunked calls: peak |m| and the time spent with m > 0, per name."""
+
+    def __init__(self, names: tuple[str, ...]) -> None:
+        self.names = names
+        self.values = np.zeros(2 * len(names))  # driver.c struct Monitor: [peak, time] per name
+
+    def peak(self, name: str) -> float:
+        return float(self.values[2 * self.names.index(name)])
+
+    def time_above(self, name: str) -> float:
+        return float(self.values[2 * self.names.index(name) + 1])
+
+    def summary(self, demand: tuple[float, float, float] | None = None) -> dict[str, float]:
+        """The run's actuator and traction figures from what was watched (the names of
+        derive/closed_loop.py MONITOR_NAMES); demand: the sampled loop's (peak |U1_raw|, |U2_raw|,
+        time above U_max) over its updates, which its plant's monitor cannot see."""
+        have = set(self.names)
+        out: dict[str, float] = {}
+        if demand is not None:
+            out["peak_abs_U"], out["time_above_U_max"] = max(demand[:2]), demand[2]
+        elif {"U1_raw", "U2_raw", "U_raw_over"} <= have:
+            out["peak_abs_U"] = max(self.peak("U1_raw"), self.peak("U2_raw"))
+            out["time_above_U_max"] = self.time_above("U_raw_over")
+        if {"U1", "U2"} <= have:
+            out["peak_abs_U_applied"] = max(self.peak("U1"), self.peak("U2"))
+        if {"i1", "i2"} <= have:
+            out["peak_abs_I"] = max(self.peak("i1"), self.peak("i2"))
+        if {"mu_required", "mu_over", "castor_lift", "wheel_lift"} <= have:
+            out["peak_mu_required"] = self.peak("mu_required")
+            out["time_above_mu"] = self.time_above("mu_over")
+            out["time_castor_lift"] = self.time_above("castor_lift")
+            out["time_wheel_lift"] = self.time_above("wheel_lift")
+        return out
+
+    def add(self, m: np.ndarray, h: float) -> None:
+        """One evaluation m after a step of length h (as driver.c monitor_at)."""
+        a = np.abs(m)
+        peaks = self.values[0::2]
+        self.values[0::2] = np.where(np.isnan(a) | (a > peaks), a, peaks)
+        self.values[1::2] += np.where(m > 0, h, 0.0)
+
+
 @dataclass(frozen=True)
 class RawRun:
     states: np.ndarray  # (n_done + 1, nx)
@@ -54,6 +98,7 @@ class StepStats:
     t_fail: float = float("nan")
     forced: int = 0  # steps at the smallest size accepted above tolerance (the step floor)
     trace: list[tuple[float, float]] | None = None  # the VM mirror appends (t, h) of each accepted step
+    peaks: Peaks | None = None  # the monitor's peaks, when watched
 
     def start_level(self, levels: int) -> int:
         return levels // 2 if self.level < 0 else self.level
@@ -135,13 +180,14 @@ class CompiledEngine(_Engine):
                 ctypes.c_long,
                 _D,
                 ctypes.POINTER(ctypes.c_long),
+                _D,
             ]
             ad = getattr(self.lib, f"wmrsab_run_adaptive_{v}")
             ad.restype = ctypes.c_long
             ad.argtypes = [
                 ctypes.c_int, _D, _D, _D, ctypes.c_long, ctypes.c_int, ctypes.c_long, _D, _D,
                 ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_long, ctypes.c_double, ctypes.c_double,
-                _D, _D, ctypes.POINTER(ctypes.c_int), _D,
+                _D, _D, ctypes.POINTER(ctypes.c_int), _D, _D,
             ]  # fmt: skip
             stiff = getattr(self.lib, f"wmrsab_stiff_{v}")
             stiff.restype = ctypes.c_long
@@ -168,14 +214,14 @@ class CompiledEngine(_Engine):
 
     def run(
         self, variant: str, x0: np.ndarray, p: np.ndarray, t0: float, h: float, n_out: int, sub: int,
-        ref: ReferenceData,
+        ref: ReferenceData, peaks: Peaks | None = None,
     ) -> RawRun:  # fmt: skip
         out, x0, p, br, cf = self._buffers(variant, x0, p, n_out, ref)
         c = self.step_coefficients(variant, p, h, ref)
         bad = ctypes.c_long(-1)
         done = getattr(self.lib, f"wmrsab_run_{variant}")(
             len(x0), _ptr(x0), _ptr(p), _ptr(c), ref.n_pieces, _ptr(br), _ptr(cf), t0, h, n_out, sub, _ptr(out),
-            ctypes.byref(bad),
+            ctypes.byref(bad), None if peaks is None else _ptr(peaks.values),
         )  # fmt: skip
         if done < 0:
             raise WmrsabError("the compiled driver could not allocate its work memory")
@@ -193,6 +239,7 @@ class CompiledEngine(_Engine):
         done = getattr(self.lib, f"wmrsab_run_adaptive_{variant}")(
             len(x0), _ptr(x0), _ptr(p), _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf), t0, a.h_max,
             n_out, sub, a.rtol, a.atol, _ptr(scale), _ptr(out), ctypes.byref(level), _ptr(info),
+            None if stats.peaks is None else _ptr(stats.peaks.values),
         )  # fmt: skip
         if done < 0:
             raise WmrsabError("the compiled driver could not allocate its work memory")
@@ -228,12 +275,22 @@ class VMEngine(_Engine):
         super().__init__(model)
         self._step = {v: ca.Function.load(str(model.root / "casadi" / f"step_{v}.casadi")) for v in model.loops}
         self._out = {v: ca.Function.load(str(model.root / "casadi" / f"outputs_{v}.casadi")) for v in model.loops}
+        self._mon = {v: ca.Function.load(str(model.root / "casadi" / f"monitor_{v}.casadi")) for v in model.loops}
         self._acc: dict = {}
+
+    def _watch(self, variant: str, peaks: Peaks | None, ts: np.ndarray, xs: np.ndarray, p, ref, h: float) -> None:
+        """The monitor at the states xs (columns) at times ts, each after a step of length h."""
+        if peaks is None or len(ts) == 0:
+            return
+        m = np.asarray(self._mon[variant].map(len(ts))(ts.reshape(1, -1), xs, p, ref.d(ts).T), float)
+        for j in range(m.shape[1]):
+            peaks.add(m[:, j], h)
 
     def run(
         self, variant: str, x0: np.ndarray, p: np.ndarray, t0: float, h: float, n_out: int, sub: int,
-        ref: ReferenceData,
+        ref: ReferenceData, peaks: Peaks | None = None,
     ) -> RawRun:  # fmt: skip
+        self._watch(variant, peaks, np.array([t0]), np.asarray(x0, float).reshape(-1, 1), p, ref, 0.0)
         key = (variant, sub)
         if key not in self._acc:
             self._acc[key] = self._step[variant].mapaccum("acc", sub, [1], [0])
@@ -248,7 +305,10 @@ class VMEngine(_Engine):
             block = np.asarray(acc(ts, x, h, p, c, d, 0.0)[0])  # the sign at every stage, as compiled
             bad = ~np.all(np.isfinite(block) & (np.abs(block) <= BLOWUP), axis=0)
             if bad.any():
-                return RawRun(np.array(xs), False, k * sub + int(np.argmax(bad)))
+                first = int(np.argmax(bad))
+                self._watch(variant, peaks, ts[:first] + h, block[:, :first], p, ref, h)
+                return RawRun(np.array(xs), False, k * sub + first)
+            self._watch(variant, peaks, ts + h, block, p, ref, h)
             x = block[:, -1]
             xs.append(x)
         return RawRun(np.array(xs), True, -1)
@@ -266,6 +326,7 @@ class VMEngine(_Engine):
         x = np.asarray(x0, float)
         xs = [x]
         scale = a.scale_for(len(x))
+        self._watch(variant, stats.peaks, np.array([t0]), x.reshape(-1, 1), p, ref, 0.0)
         for k in range(1, n_out + 1):
             end = per_sample * k
             while pos < end:
@@ -288,6 +349,7 @@ class VMEngine(_Engine):
                         stats.level, stats.t_fail = lv, t
                         return RawRun(np.array(xs), False, -1)
                     x, pos = xn, pos + length
+                    self._watch(variant, stats.peaks, np.array([t + h]), x.reshape(-1, 1), p, ref, h)
                     stats.accepted += 1
                     if stats.trace is not None:
                         stats.trace.append((t, h))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 
@@ -96,6 +96,7 @@ class Model:
     plant_state: tuple[str, ...] = ()
     currents: tuple[str, ...] = ()  # the armature currents (simulation.current_tol)
     reference_data: tuple[str, ...] = ()  # the data input d of every loop (a path's derivatives)
+    monitors: dict[str, tuple[str, ...]] = field(default_factory=dict)  # loop -> what its runs watch per step
 
     @property
     def loops(self) -> tuple[str, ...]:
@@ -152,4 +153,5 @@ def load_model() -> Model:
         plant_state=tuple(m["plant_state"]),
         currents=tuple(m["armature_currents"]),
         reference_data=tuple(m["reference_data"]),
+        monitors={k: tuple(v) for k, v in m["monitors"].items()},
     )

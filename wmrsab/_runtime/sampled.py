@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wmrsab._runtime.engine import Adaptive, CompiledEngine, StepStats, _pp, _pp_position, _ptr
+from wmrsab._runtime.engine import Adaptive, CompiledEngine, Peaks, StepStats, _pp, _pp_position, _ptr
 from wmrsab._runtime.etd import ladder
 from wmrsab._runtime.generated import model_json
 from wmrsab._runtime.inputs import ReferenceData
@@ -74,6 +74,8 @@ class SampledRun:
     completed: bool
     updates: int  # controller updates done
     chatter: tuple[float, float]  # RMS of U1, U2 above 5 Hz over [T/2, T] (driver.c CHATTER_HZ)
+    peaks: Peaks  # the plant's monitor at every accepted step between updates
+    demand: tuple[float, float, float]  # peak |U1_raw|, |U2_raw| over the updates, time above U_max
 
 
 def _checked(a: np.ndarray | None, size: int) -> np.ndarray | None:
@@ -93,7 +95,7 @@ def _bind(lib: ctypes.CDLL, loop: str):
         ctypes.c_int, _D, _D, ctypes.c_int, _D, ctypes.c_long, ctypes.c_int, ctypes.c_long, _D, _D, _D, _D,
         ctypes.c_double, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_double, ctypes.c_double, _D,
         ctypes.POINTER(ctypes.c_int), ctypes.c_int, _D, ctypes.c_int, ctypes.c_int, _D, _D, ctypes.c_void_p,
-        _D, _D, _D, ctypes.POINTER(ctypes.c_int), _D,
+        _D, _D, _D, ctypes.POINTER(ctypes.c_int), _D, _D,
     ]  # fmt: skip
     stiff = getattr(lib, f"wmrsab_stiff_{loop}")
     stiff.restype = ctypes.c_long
@@ -132,14 +134,16 @@ def run_sampled(
     pos = _pp_position(ref)
     start = np.ascontiguousarray(ref.q0, float)
     level = ctypes.c_int(stats.start_level(a.levels))
-    info = np.array([0.0, 0.0, np.inf, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.nan, np.nan])
+    info = np.array([0.0, 0.0, np.inf, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.nan, np.nan, 0.0, 0.0, 0.0, 0.0])
+    info[15] = p[lay.params.index("U_max")]  # the demand's limit: the driver times the updates above it
+    peaks = Peaks(model_json()["monitors"][lay.loop])
     sub = round(T_c / a.h_max)
     done = run(
         len(x0), _ptr(x0), _ptr(p), len(p) - 2, _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf),
         _ptr(pos), _ptr(start), T_c, n_ctrl, every, sub, a.rtol, a.atol, _ptr(a.scale_for(len(x0))),
         io.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), len(xc0), _ptr(xc0), len(lay.outputs), delay,
         None if sensor is None else _ptr(sensor), None if noise is None else _ptr(noise), exported, _ptr(xs), _ptr(xcs), _ptr(ys), ctypes.byref(level),
-        _ptr(info),
+        _ptr(info), _ptr(peaks.values),
     )  # fmt: skip
     if done < -1 or (done == -1 and math.isnan(info[3])):
         raise WmrsabError("the compiled sampled loop could not allocate its work memory")
@@ -156,5 +160,5 @@ def run_sampled(
     kept = done + 1
     return SampledRun(
         xs[:kept], xcs[:kept], ys[:kept], info[5:9].copy(), int(info[9]) == n_ctrl, int(info[9]),
-        (float(info[10]), float(info[11])),
+        (float(info[10]), float(info[11])), peaks, (float(info[12]), float(info[13]), float(info[14])),
     )  # fmt: skip

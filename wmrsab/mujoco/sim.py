@@ -45,6 +45,10 @@ IMPLEMENTS = frozenset(
         "robot.r_w",
         "robot.f_v",
         "robot.f_c",
+        "robot.x_castor",
+        "robot.h_c",
+        "ground.mu",
+        "ground.g",
         "motor.U_max",
         "motor.R_m",
         "motor.L_m",
@@ -67,7 +71,9 @@ def refuse_unmodelled(sc: Scenario) -> None:
     from wmrsab.errors import ScenarioError
     from wmrsab.scenario import non_default, refuse_unmodelled_keys
 
-    refuse_unmodelled_keys(sc, ("robot", "motor", "disturbance"), IMPLEMENTS, "the MuJoCo plant (--plant mujoco)")
+    refuse_unmodelled_keys(
+        sc, ("robot", "ground", "motor", "disturbance"), IMPLEMENTS, "the MuJoCo plant (--plant mujoco)"
+    )
     if sc.simulation.variant != "derived":
         raise ScenarioError("simulation.variant: the MuJoCo plant is the derived (physical) robot only")
     from wmrsab.scenario import STEP_KEYS
@@ -97,7 +103,7 @@ def _yaw(quat: np.ndarray) -> float:
 
 SERIES = (
     "t", "x", "y", "theta", "x_ref", "y_ref", "theta_ref", "e_p1", "e_p2", "e_p3", "e1", "e2", "edot1", "edot2",
-    "U1", "U2", "U1_raw", "U2_raw", "i1", "i2", "v", "w", "h1", "slip_ratio",
+    "U1", "U2", "U1_raw", "U2_raw", "i1", "i2", "v", "w", "h1", "slip_ratio", "N1", "N2", "mu_used",
 )  # fmt: skip
 
 
@@ -110,14 +116,68 @@ class _Plant:
         self.mujoco, self.sub, self.dt = mujoco, sub, TIMESTEP
         self.m = mujoco.MjModel.from_xml_string(mjcf(sc))
         self.d = mujoco.MjData(self.m)
-        mujoco.mj_forward(self.m, self.d)  # positions of every body before the first step (frame at t = 0)
         self.wheels = (self.m.joint("left").dofadr[0], self.m.joint("right").dofadr[0])
+        self.settle()
+        mujoco.mj_forward(self.m, self.d)  # positions of every body before the first step (frame at t = 0)
         mot = sc.motor
         self.motor, self.dist, self.r_w = mot, sc.disturbance, sc.robot.r_w
         self.decay = math.exp(-mot.R_m / mot.L_m * TIMESTEP)
         self.emf, self.torque_per_amp = mot.K_b / mot.r_g, mot.K_m / mot.r_g
         self.i_arm = [0.0, 0.0]
         self.theta_prev = self.theta = sc.initial.q[2]  # theta unwrapped
+        self.wheel_geoms = tuple(int(self.m.body(f"wheel_{n}").geomadr[0]) for n in ("left", "right"))
+        self.ground = int(self.m.geom("ground").id)
+        self.peak_I = 0.0
+        self.peak_mu_used = 0.0  # the largest |tangential| / normal of a wheel contact, every step
+        self.mu_window = 0.0  # the same since the previous output sample
+        self._force = np.zeros(6)
+
+    def wheel_contacts(self) -> np.ndarray:
+        """[[normal, |tangential|], ...] of the ground's force on the left and right wheel now (0 if
+        none): each wheel's contact points summed as world-frame vectors (a cylinder on a plane
+        touches at more than one point, whose lateral parts may oppose)."""
+        total = np.zeros((2, 3))
+        d = self.d
+        for c in range(d.ncon):
+            con = d.contact[c]
+            pair = (int(con.geom1), int(con.geom2))
+            for n, geom in enumerate(self.wheel_geoms):
+                if geom in pair and self.ground in pair:
+                    self.mujoco.mj_contactForce(self.m, d, c, self._force)
+                    world = con.frame.reshape(3, 3).T @ self._force[:3]  # the force on geom2, world frame
+                    total[n] += world if pair[1] == geom else -world
+        return np.c_[total[:, 2], np.hypot(total[:, 0], total[:, 1])]
+
+    def watch(self) -> None:
+        """The dense peaks after one MuJoCo step: |i| and the friction the wheel contacts use."""
+        self.peak_I = max(self.peak_I, abs(self.i_arm[0]), abs(self.i_arm[1]))
+        for normal, tangential in self.wheel_contacts():
+            if normal > 0:
+                self.mu_window = max(self.mu_window, tangential / normal)
+        self.peak_mu_used = max(self.peak_mu_used, self.mu_window)
+
+    def settle(self, steps: int = 300) -> None:
+        """Let the robot sink into its soft contacts at rest before t = 0: placed touching, it would
+        otherwise land and pitch onto the castor in the first steps, its wheels sliding (mu used 1).
+        The plane motion is held: x, y, yaw and the wheels are reset after every step."""
+        d, qpos0 = self.d, self.d.qpos.copy()
+        plane = [0, 1, 5, *self.wheels]  # the free joint's x, y, yaw velocities and the wheel speeds
+        for _ in range(steps):
+            self.mujoco.mj_step(self.m, d)
+            d.qvel[plane] = 0.0
+            d.qpos[:2] = qpos0[:2]
+            d.qpos[7:] = qpos0[7:]
+            w, x, y, z = d.qpos[3:7]  # keep pitch and roll, restore the heading
+            yaw = _yaw(d.qpos[3:7])
+            target = _yaw(qpos0[3:7])
+            half = (target - yaw) / 2
+            dq = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
+            q = np.array([w, x, y, z])
+            d.qpos[3:7] = np.array([  # dq * q: a turn about the world z axis
+                dq[0] * q[0] - dq[3] * q[3], dq[0] * q[1] - dq[3] * q[2],
+                dq[0] * q[2] + dq[3] * q[1], dq[0] * q[3] + dq[3] * q[0],
+            ])  # fmt: skip
+        d.time = 0.0
 
     def measure(self) -> tuple[float, float, float, float, float]:
         """x, y, theta (unwrapped), v, w of O_p."""
@@ -162,6 +222,7 @@ class _Plant:
             d.qfrc_applied[1] = -(dist.a1[1] + dist.b1[1] * sn)
             d.qfrc_applied[5] = -(dist.a1[2] + dist.b1[2] * sn)
             self.mujoco.mj_step(self.m, d)
+            self.watch()
 
 
 def _steps(sim: Any, control_period: float) -> tuple[int, int, int]:
@@ -268,6 +329,7 @@ def run(
     status, message, t_diverged = "ok", "completed", math.nan
     slip_window = 0.0
     held = np.zeros(2)
+    demand = np.zeros(3)  # peak |U_raw| and |U| over the updates, time the demand spent above U_max
     sensor = _sensor(sc, n_ctrl, control_period)
     for k in range(n_ctrl + 1):
         t = k * control_period
@@ -282,14 +344,19 @@ def run(
         if prev_rates is not None:
             J += 0.5 * control_period * (rates + prev_rates)
         prev_rates = rates
+        demand[:2] = np.maximum(demand[:2], [np.max(np.abs(U_raw)), np.max(np.abs(U))])
+        if k < n_ctrl and np.max(np.abs(U_raw)) > sc.motor.U_max:
+            demand[2] += control_period
         why = _divergence(U_raw, x, y, plant.unstable())
         if why is not None:
             status, message, t_diverged = "diverged", f"diverged at t = {t:.4g} s ({why})", t
             break
         if k % every == 0:
             # the largest slip since the previous sample: the series, its plot and max_slip_ratio agree
-            rows.append([t, x, y, theta, *q_ref, *ep, *e, *edot, *U, *U_raw, *plant.i_arm, v, w, xc[arc], slip_window])
-            slip_window = 0.0
+            normal = plant.wheel_contacts()[:, 0]
+            rows.append([t, x, y, theta, *q_ref, *ep, *e, *edot, *U, *U_raw, *plant.i_arm, v, w, xc[arc], slip_window,
+                         *normal, plant.mu_window])  # fmt: skip
+            slip_window = plant.mu_window = 0.0
         if renderer is None and frames_at and frame_dir is not None:
             renderer = _renderer(mujoco, plant.m)
         if renderer is not None and any(abs(t - ft) < control_period / 2 for ft in frames_at):
@@ -305,9 +372,13 @@ def run(
         # wheel slip |r_w phi' - v| / |v| (undefined near standstill: 0 there)
         slip_now = abs(plant.wheel_speed() - v_new) / abs(v_new) if abs(v_new) > 0.05 else 0.0
         slip_window = max(slip_window, slip_now)
+    dense = {  # the peaks at every update (U) and every MuJoCo step (i, the friction the wheels use)
+        "peak_abs_U": float(demand[0]), "peak_abs_U_applied": float(demand[1]), "time_above_U_max": float(demand[2]),
+        "peak_abs_I": plant.peak_I, "peak_mu_used": plant.peak_mu_used,
+    }  # fmt: skip
     extra = {
         "frames": [str(f) for f in frames], "mujoco": mujoco.__version__, "control_period": control_period,
-        **({"t_diverged": t_diverged} if status != "ok" else {}),
+        **({"t_diverged": t_diverged} if status != "ok" else {}), "dense": dense,
     }  # fmt: skip
     return _result(sc, np.array(rows), J, Status(status), message, extra)
 

@@ -66,7 +66,7 @@ def run_summary(r: Result) -> dict:
             "plant": "mujoco", "status": r.status, "message": r.message, "initial_q": list(r.scenario.initial.q),
             "indices": indices, "control_period": r.extra["control_period"],
             "max_slip_ratio": r.extra["max_slip_ratio"], **diverged, "actuators": r.actuators(),
-            "mujoco": r.extra["mujoco"],
+            "mujoco": r.extra["mujoco"], "dense": r.extra.get("dense", {}),
         }  # fmt: skip
     from wmrsab.reference import feasibility
 
@@ -80,6 +80,7 @@ def run_summary(r: Result) -> dict:
         "indices": indices,
         **diverged,
         "diagnostics": r.diagnostics(),
+        "dense": r.extra.get("dense", {}),  # the peaks at every integrator step (Result.actuators)
     }
 
 

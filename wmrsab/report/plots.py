@@ -315,6 +315,34 @@ def slip_figure(r: Result, path: Path) -> Path:
     )  # fmt: skip
 
 
+def traction_figure(r: Result, path: Path, plant: str) -> Path:
+    """|U|(t) against U_max above mu_required(t) against the ground's mu: where the run leaves the
+    drive's and the no-slip model's limits. The curves are the output samples; the titles give
+    the peaks watched at every step."""
+    a = r.actuators()
+    fig, (top, bottom) = subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    top.plot(r.t, np.maximum(np.abs(r["U1_raw"]), np.abs(r["U2_raw"])), lw=1, label="max(|U1|, |U2|) demanded")
+    top.axhline(a["U_max"], color="r", ls="--", lw=0.8, label=f"U_max = {a['U_max']:g} V")
+    clip_spikes(top, r.t, np.maximum(np.abs(r["U1_raw"]), np.abs(r["U2_raw"])), (a["U_max"],))
+    top.set_ylabel("|U| (V)")
+    top.set_title(f"Voltage demand: peak {a['peak_abs_U']:.3g} V ({a['peaks_at']}) — {plant}", fontsize=10)
+    mu = float(r.scenario.ground.mu)
+    bottom.plot(r.t, r["mu_required"], lw=1, color="C1", label="mu_required (no slip)")
+    bottom.axhline(mu, color="r", ls="--", lw=0.8, label=f"ground mu = {mu:g}")
+    bottom.set_yscale("log")
+    bottom.set_ylabel("friction coefficient (-)")
+    peak = a.get("peak_mu_required", float(np.nanmax(r["mu_required"])))
+    above = a.get("time_above_mu", float("nan"))
+    bottom.set_title(
+        f"Traction the rolling constraint (27) needs: peak {peak:.3g}, above mu for {above:.3g} s", fontsize=10
+    )
+    bottom.set_xlabel("t (s)")
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
 def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Path]:
     """Figs 4-7 analogues and the diagnostics of one run (of the MuJoCo plant: and its slip)."""
     if r.engine == "mujoco":
@@ -323,6 +351,8 @@ def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Pat
     if r.scenario.controller.period > 0:  # a sampled run: said in every title, and only its outputs drawn
         return paper_figures(r, out, prefix, f"{plant}, controller every {r.scenario.controller.period * 1e3:g} ms")
     files = paper_figures(r, out, prefix, plant)
+    if "mu_required" in r.columns:
+        files.append(traction_figure(r, out / f"{prefix}traction.png", plant))
     files.append(
         _series(
             r,

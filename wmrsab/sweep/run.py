@@ -37,6 +37,13 @@ def run_row(run: int, sc: Scenario) -> dict[str, Any]:
     return row_of(run, simulate(sc))
 
 
+def mujoco_batch(batch: list[tuple[int, Scenario]]) -> list[dict[str, Any]]:
+    """run_batch on the MuJoCo plant (the tune's verification): the same row of each run."""
+    from wmrsab.mujoco.sim import run as mujoco_run
+
+    return [{**row_of(run, mujoco_run(sc)), "plant": "mujoco"} for run, sc in batch]
+
+
 def row_of(run: int, r: Any) -> dict[str, Any]:
     """The row of a finished run (a Result of the proposed loop)."""
     pos = np.hypot(r["e_p1"], r["e_p2"])
@@ -61,6 +68,9 @@ def row_of(run: int, r: Any) -> dict[str, Any]:
         "peak_abs_U_applied": act["peak_abs_U_applied"],
         "peak_abs_I": act["peak_abs_I"],
         "time_above_U_max": act["time_above_U_max"],
+        # traction (derive/traction.py): NaN where the plant has no no-slip model (MuJoCo, comparisons)
+        "peak_mu_required": act.get("peak_mu_required", math.nan),
+        "time_above_mu": act.get("time_above_mu", math.nan),
         "control_energy": energy,
         "final_position_error": float(pos[-1]),
         "final_heading_error": float(head[-1]),
@@ -75,9 +85,12 @@ def run_batch(batch: list[tuple[int, Scenario]]) -> list[dict[str, Any]]:
     return [run_row(run, sc) for run, sc in batch]
 
 
-def stream_rows(batches: list, workers: int, scheduler: str | None = None) -> Iterator[list[dict[str, Any]]]:
-    """The rows of each batch as it finishes, on local processes or a Dask cluster."""
-    with Runner(run_batch, workers, scheduler) as runner:
+def stream_rows(
+    batches: list, workers: int, scheduler: str | None = None, unit: Callable = run_batch
+) -> Iterator[list[dict[str, Any]]]:
+    """The rows of each batch as it finishes, on local processes or a Dask cluster (unit: run_batch,
+    or mujoco_batch)."""
+    with Runner(unit, workers, scheduler) as runner:
         for b in batches:
             runner.submit(b)
         try:

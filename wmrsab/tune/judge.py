@@ -18,7 +18,9 @@ from wmrsab.tune.spec import TuneSpec
 # what the optimiser is told for a diverged candidate: worse than any finite objective it can
 # meet, finite so that every sampler ranks it (the tables keep NaN)
 DIVERGED_VALUE = 1e9
-CASE_METRICS = ("e1", "e2", "e3", "e4", "peak_abs_U", "settling_time", "control_energy", "status")
+CASE_METRICS = (
+    "e1", "e2", "e3", "e4", "peak_abs_U", "peak_mu_required", "settling_time", "control_energy", "status",
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,7 @@ def _metric(row: dict[str, Any], name: str, horizon: float) -> float:
 
 def judge(spec: TuneSpec, rows: list[dict[str, Any]]) -> Verdict:
     """rows: one per case, in case order."""
-    cases = [{k: r[k] for k in CASE_METRICS} for r in rows]
+    cases = [{k: r.get(k, math.nan) for k in CASE_METRICS} for r in rows]
     diverged = sum(r["status"] != "ok" for r in rows)
     objectives = []
     for name in spec.minimize:
@@ -66,10 +68,19 @@ def judge(spec: TuneSpec, rows: list[dict[str, Any]]) -> Verdict:
     if con.peak_abs_U is not None:
         over = []
         for r, c in zip(rows, spec.cases):
-            limit = c.scenario.motor.U_max if con.peak_abs_U == "U_max" else float(con.peak_abs_U)
-            peak = float(r["peak_abs_U"])
+            limit = (c.scenario.motor.U_max if con.peak_abs_U == "U_max" else float(con.peak_abs_U)) - con.margin
+            peak = float(r["peak_abs_U"])  # at every integrator step (or controller update), not the samples
             over.append(peak - limit if math.isfinite(peak) and r["status"] == "ok" else DIVERGED_VALUE)
         violations["peak_abs_U"] = max(over)
+    if con.mu_required is not None:
+        over = []
+        for r, c in zip(rows, spec.cases):
+            limit = c.scenario.ground.mu if con.mu_required == "mu" else float(con.mu_required)
+            need = float(r.get("peak_mu_required", math.nan))
+            if r.get("plant") == "mujoco" and r["status"] == "ok":
+                continue  # no no-slip model there: the 3D contacts slip instead, seen in the tracking
+            over.append(need - limit if math.isfinite(need) and r["status"] == "ok" else DIVERGED_VALUE)
+        violations["mu_required"] = max(over, default=0.0)
     if not con.diverged:
         violations["diverged"] = float(diverged)
     if con.settled_by is not None:

@@ -97,14 +97,16 @@ def case_cells(case: dict[str, Any]) -> list[str]:
     ok = case["status"] == "ok"
     cells = [cell(case[k]) if ok else "–" for k in INDEX_NAMES]
     cells.append(cell(case["peak_abs_U"], ".3g") if ok else "–")
+    cells.append(cell(case.get("peak_mu_required"), ".3g") if ok else "–")
     t = case["settling_time"]
     cells.append(("never" if math.isnan(t) else cell(t, ".3g")) if ok else "–")
     return [*cells, str(case["status"])]
 
 
 def case_table(spec: TuneSpec, runs: dict[str, Verdict]) -> str:
-    """Every case: e1-e4, peak |U| and settling time of each named candidate."""
-    head = ["case", "gains", *INDEX_NAMES, "peak abs U (V)", "settling (s)", "status"]
+    """Every case: e1-e4, peak |U|, the traction needed, and settling time of each named candidate
+    (the peaks at every step; mu_required '–' on the MuJoCo plant, whose contacts slip instead)."""
+    head = ["case", "gains", *INDEX_NAMES, "peak abs U (V)", "peak mu_required", "settling (s)", "status"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for j, case in enumerate(spec.cases):
         for name, v in runs.items():

@@ -6,7 +6,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-from wmrsab.result import INDEX_NAMES
 from wmrsab.tune import output, plots
 from wmrsab.tune.judge import objective_names
 from wmrsab.tune.verify import TOLERANCE, pareto
@@ -45,15 +44,22 @@ def _setting_text(spec) -> str:
 
 def _check_table(outcome) -> str:
     names = objective_names(outcome.spec)
-    head = ["trial", *names, *(f"refined {n}" for n in names), "largest change", "refined status", "verdict"]
+    head = ["trial", *names, *(f"refined {n}" for n in names), "largest change", "refined status"]
+    head += [*(f"MuJoCo {n}" for n in names), "MuJoCo status", "verdict"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c in outcome.checks:
         cells = [
-            str(c.number),
+            str(c.number) if c.number >= 0 else "polish",
             *(output.cell(v) for v in c.objectives),
             *(output.cell(v) for v in c.refined.objectives),
         ]
-        cells += [f"{max(c.change):.2%}", c.refined.status, c.reason]
+        cells += [f"{max(c.change):.2%}", c.refined.status]
+        mj = c.mujoco
+        cells += [
+            *(output.cell(v) for v in (mj.objectives if mj else [None] * len(names))),
+            mj.status if mj else "not run",
+        ]
+        cells.append(c.reason)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -64,39 +70,21 @@ def _results(spec, params) -> list[Any]:
     return [simulate(c.scenario if params is None else spec.candidate(params, c.scenario)) for c in spec.cases]
 
 
-def _mujoco(spec, params) -> str:
-    """The best candidate from the base's start on the MuJoCo plant beside the analytic plant."""
+def _mujoco(spec, best) -> str:
+    """What the verification found on the MuJoCo plant (every case), in words."""
+    from wmrsab.tune.verify import MUJOCO_TOLERANCE, mujoco_available
+
     if not spec.mujoco:
-        return "Not run ([tune] mujoco = false)."
-    from wmrsab.errors import WmrsabError
-    from wmrsab.simulate import simulate
-
-    sc = spec.candidate(params)
-    try:
-        from wmrsab.mujoco.sim import run as mujoco_run
-
-        mj = mujoco_run(sc)
-    except WmrsabError as exc:
-        return f"Not run: {exc}."
-    an = simulate(sc)
-    act_mj, act_an = mj.actuators() if "U1_raw" in mj.columns else {}, an.actuators()
-    rows = ["| plant | " + " | ".join(INDEX_NAMES) + " | peak abs U (V) | status |", "|---|---|---|---|---|---|---|"]
-    for name, r, act in (("analytic", an, act_an), ("MuJoCo", mj, act_mj)):
-        rows.append(
-            f"| {name} | " + " | ".join(output.cell(r.indices.get(k)) for k in INDEX_NAMES)
-            + f" | {output.cell(act.get('peak_abs_U'))} | {r.status} |"
-        )  # fmt: skip
-    diff = ", ".join(
-        f"{k} {mj.indices[k] / an.indices[k] - 1:+.1%}"
-        for k in INDEX_NAMES
-        if an.indices.get(k) and mj.indices.get(k) is not None and math.isfinite(mj.indices[k])
-    )
-    q = "[" + ", ".join(f"{v:.4g}" for v in sc.initial.q) + "]"
+        return "Not run ([tune] mujoco = false).\n"
+    if not mujoco_available():
+        return 'Not run: the MuJoCo plant needs the mujoco package (pip install "wmrsab[mujoco]").\n'
+    names = objective_names(spec)
+    moved = ", ".join(f"{n} {c:+.1%}" for n, c in zip(names, best.mujoco_change))
     return (
-        f"The best candidate from the base's start q(0) = {q}, on the analytic plant and on the MuJoCo plant "
-        "(controller sampled at its 2 ms period, wheel contact and slip of the 3D model):\n\n"
-        + "\n".join(rows)
-        + f"\n\nMuJoCo against analytic: {diff or 'not comparable'}.\n"
+        f"The best candidate ran on every case on the MuJoCo plant (controller sampled at its 2 ms period, the "
+        f"3D model's wheel contacts, which slip where the ground's mu cannot hold them): {best.mujoco.status}; "
+        f"objective against the analytic plant {moved} (refused above {MUJOCO_TOLERANCE:.0%}). "
+        "Its cases are the 'tuned, MuJoCo' rows of the table above.\n"
     )
 
 
@@ -141,14 +129,15 @@ def _comparison_text(outcome) -> str:
 def write(outcome, out: Path) -> list[Path]:
     spec, best = outcome.spec, outcome.best
     names = objective_names(spec)
+    which = f"trial {best.number}" if best.number >= 0 else "the polish (Nelder-Mead from the best trial)"
     header = (
-        f"wmrsab tune of {spec.source}: trial {best.number}, {', '.join(f'{n} = {v:.6g}' for n, v in zip(names, best.objectives))}\n"
+        f"wmrsab tune of {spec.source}: {which}, {', '.join(f'{n} = {v:.6g}' for n, v in zip(names, best.objectives))}\n"
         f"verified one refinement finer with saturation on (objective moved {max(best.change):.2%})"
     )
     files = [output.write(out / "best.toml", output.best_toml(spec, best.params, header))]
     best_runs, base_runs = _results(spec, best.params), _results(spec, None)
     files += figures(outcome, out, best_runs, base_runs)
-    outcome.mujoco = _mujoco(spec, best.params)
+    outcome.mujoco = _mujoco(spec, best)
     tuner = outcome.frame[outcome.frame["study"] == "tuner"]
     counts = tuner["status"].value_counts().to_dict()
     lines = [
@@ -162,7 +151,7 @@ def write(outcome, out: Path) -> list[Path]:
         f"{len(tuner)} trials: "
         + ", ".join(f"{k} {v}" for k, v in counts.items())
         + f"; {outcome.seconds:.0f} s on {__import__('os').cpu_count()} cores.\n",
-        f"Best (trial {best.number}), written to `best.toml`:\n",
+        f"Best ({which}), written to `best.toml`:\n",
         "\n".join(f"- `{k}` = {v:.6g}" for k, v in best.params.items()) + "\n",
         output.aggregate_table(spec, {"tuned": best.refined, f"{outcome.base_label}": outcome.base}).replace(
             "| tuned |", "| tuned (refined re-run) |"
@@ -170,8 +159,19 @@ def write(outcome, out: Path) -> list[Path]:
         + "\n",
         _comparison_text(outcome),
         "### Every case: tuned beside " + outcome.base_label + "\n",
-        output.case_table(spec, {"tuned": best.refined, outcome.base_label: outcome.base}) + "\n",
-        f"(The tuned rows are the refined re-run with saturation on; the {outcome.base_label} rows the spec's own settings.)\n",
+        output.case_table(
+            spec,
+            {
+                "tuned": best.refined,
+                **({"tuned, MuJoCo": best.mujoco} if best.mujoco else {}),
+                outcome.base_label: outcome.base,
+            },
+        )
+        + "\n",
+        (
+            f"(The tuned rows are the refined re-run with saturation on; the {outcome.base_label} rows the spec's "
+            "own settings; every peak is the largest at any integrator step or controller update.)\n"
+        ),
         "![paths](cases_paths.png)\n\n![voltages](cases_voltages.png)\n\n![history](history.png)\n",
     ]
     if len(names) == 2:

@@ -101,6 +101,11 @@ def _run(spec: TuneSpec, out: Path, folder: Folder, workers: int, scheduler, pro
     frame = output.trials_frame(spec, studies, {c.number: c for c in checks})
     output.write_trials(frame, out)
     best = next((c for c in checks if c.passed), None)
+    if best is not None and spec.polish:
+        polished = _polish(spec, best, workers, scheduler)
+        checks.append(polished)
+        if polished.passed and polished.objectives[0] < best.objectives[0]:
+            best = polished
     random_best = math.nan
     if RANDOM in studies:
         random_best = best_value(studies[RANDOM].get_trials(deepcopy=False))
@@ -110,6 +115,19 @@ def _run(spec: TuneSpec, out: Path, folder: Folder, workers: int, scheduler, pro
         raise NoFeasibleCandidate(_no_feasible(spec, frame, checks, out))
     report.write(outcome, out)
     return outcome
+
+
+POLISHED = -1  # the number of the polished candidate's Check (it is no trial of the study)
+
+
+def _polish(spec: TuneSpec, best: Check, workers: int, scheduler) -> Check:
+    """Nelder-Mead from the best verified candidate (tune/polish.py), then verified like it."""
+    from wmrsab.tune.polish import polish
+    from wmrsab.tune.verify import check
+
+    params, verdict, _ = polish(spec, dict(best.params or {}), spec.polish)
+    (c,) = check(spec, [(Candidate(POLISHED, params), verdict.objectives)], workers, scheduler)
+    return c
 
 
 def _no_feasible(spec: TuneSpec, frame, checks: list[Check], out: Path) -> str:

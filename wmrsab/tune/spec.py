@@ -22,7 +22,9 @@ constraints, read from TOML and checked before anything runs.
     aggregate = "mean"                # over the cases: mean, max or cvar
     level = 0.8                       # cvar only: the mean of the worst (1 - level) share of cases
     [constraints]
-    peak_abs_U = "U_max"              # peak demanded |U| <= the case's U_max, or a number in V
+    peak_abs_U = "U_max"              # peak demanded |U| (at every step) <= the case's U_max, or a number in V
+    margin = 2.0                      # ... less this many volts (default 0)
+    mu_required = "mu"                # the traction rolling needs <= the case's ground.mu, or a number
     diverged = false                  # no case may diverge (the default)
     settled_by = 60.0                 # every case settled (5 cm / 0.05 rad for good) by this time
     saturation = true                 # judge every case with U clipped at U_max (default: the base's)
@@ -30,9 +32,10 @@ constraints, read from TOML and checked before anything runs.
     trials = 300
     batch = 24                        # candidates asked and run together (on every core)
     seed = 0
-    sampler = "tpe"                   # or "random"
+    sampler = "cmaes"                 # the default for one objective (from the base's gains); "tpe" (two), "random"
     baseline = true                   # also run random search with the same budget (for the figures)
-    mujoco = true                     # run the best candidate on the MuJoCo plant from the base's start
+    mujoco = true                     # verify the reported candidates on every case on the MuJoCo plant
+    polish = 200                      # then Nelder-Mead from the best verified one, this many evaluations (default 0)
 """
 
 from __future__ import annotations
@@ -60,7 +63,7 @@ from wmrsab.sweep.spec import Field, apply, parse_field, seeded_draws
 
 METRICS = ("e1", "e2", "e3", "e4", "settling_time", "control_energy", "peak_abs_U")
 AGGREGATES = ("mean", "max", "cvar")
-SAMPLERS = ("tpe", "random")
+SAMPLERS = ("cmaes", "tpe", "random")
 NAMED_STARTS = {"paper-76": PAPER_STARTS_76}
 MAX_CASE_RUNS = 10_000_000  # trials x cases beyond this is refused (WMRSAB_ALLOW_LARGE=1 lifts it)
 
@@ -89,11 +92,15 @@ class Constraints:
     peak_abs_U: float | str | None  # "U_max", a limit in V, or None (no limit)
     diverged: bool  # True: divergence allowed (not a constraint)
     settled_by: float | None
+    margin: float = 0.0  # V below the peak_abs_U limit
+    mu_required: float | str | None = None  # "mu" (each case's ground.mu), a number, or None
 
     def names(self) -> tuple[str, ...]:
         out = []
         if self.peak_abs_U is not None:
             out.append("peak_abs_U")
+        if self.mu_required is not None:
+            out.append("mu_required")
         if not self.diverged:
             out.append("diverged")
         if self.settled_by is not None:
@@ -119,6 +126,7 @@ class TuneSpec:
     mujoco: bool
     digest: str
     startup: int = 20  # random trials before TPE models (from the spec file's trials; --trials keeps it)
+    polish: int = 0  # Nelder-Mead evaluations after the search (0: none)
 
     def candidate(self, params: dict[str, Any], base: Any | None = None) -> Any:
         """base (the spec's base by default) with the searched fields set to params."""
@@ -318,7 +326,9 @@ def _objective(where: str, data: dict[str, Any]) -> tuple[tuple[str, ...], str, 
 
 
 def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
-    c = _table(where, data, "constraints", {"peak_abs_U", "diverged", "settled_by", "saturation"})
+    c = _table(
+        where, data, "constraints", {"peak_abs_U", "margin", "mu_required", "diverged", "settled_by", "saturation"}
+    )
     peak = c.get("peak_abs_U")
     if peak is not None and peak != "U_max":
         peak = _float(f"{where} [constraints] peak_abs_U", peak)
@@ -336,7 +346,20 @@ def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
             raise ScenarioError(
                 f"{where} [constraints] settled_by: must be within [0, T = {base.simulation.T:g}] s, got {settled:g}"
             )
-    return Constraints(peak, div, settled)
+    margin = _float(f"{where} [constraints] margin", c.get("margin", 0.0))
+    if "margin" in c and peak is None:
+        raise ScenarioError(f"{where} [constraints] margin: applies to a peak_abs_U limit; set peak_abs_U too")
+    if margin < 0 or (isinstance(peak, float) and margin >= peak):
+        raise ScenarioError(f"{where} [constraints] margin: must be >= 0 V and below the limit, got {margin:g}")
+    mu = c.get("mu_required")
+    if isinstance(mu, str):
+        if mu != "mu":
+            raise ScenarioError(f'{where} [constraints] mu_required: a number or "mu" (each case\'s ground.mu)')
+    elif mu is not None:
+        mu = _float(f"{where} [constraints] mu_required", mu)
+        if mu <= 0:
+            raise ScenarioError(f'{where} [constraints] mu_required: must be > 0 or "mu", got {mu:g}')
+    return Constraints(peak, div, settled, margin, mu)
 
 
 def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> TuneSpec:
@@ -367,13 +390,22 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
     cases = _cases(where, data, base, root)
     minimize, agg, level = _objective(where, data)
     constraints = _constraints(where, data, base)
-    t = _table(where, data, "tune", {"trials", "batch", "seed", "sampler", "baseline", "mujoco"})
+    t = _table(where, data, "tune", {"trials", "batch", "seed", "sampler", "baseline", "mujoco", "polish"})
+    polish = _int(f"{where} [tune] polish", t.get("polish", 0), 0, 100_000)
+    if (
+        polish
+        and len(data.get("objective", {}).get("minimize", [None])) != 1
+        and not isinstance(data.get("objective", {}).get("minimize"), str)
+    ):
+        raise ScenarioError(f"{where} [tune] polish: polishes one objective; the spec minimises two")
     trials = _int(f"{where} [tune] trials", t.get("trials", 100), 1)
     batch = _int(f"{where} [tune] batch", t.get("batch", 24), 1, 10_000)
     seed = _int(f"{where} [tune] seed", t.get("seed", 0), 0, 2**31 - 1)
-    sampler = t.get("sampler", "tpe")
+    sampler = t.get("sampler", "cmaes" if len(minimize) == 1 else "tpe")
     if sampler not in SAMPLERS:
         raise ScenarioError(f"{where} [tune] sampler: one of {', '.join(SAMPLERS)}, got {sampler!r}")
+    if sampler == "cmaes" and len(minimize) > 1:
+        raise ScenarioError(f'{where} [tune] sampler: "cmaes" minimises one objective; use "tpe" for two')
     baseline = t.get("baseline", True)
     if not isinstance(baseline, bool):
         raise ScenarioError(f"{where} [tune] baseline: true or false, got {baseline!r}")
@@ -386,7 +418,8 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
             "cases": [[c.label, c.scenario.to_dict()] for c in cases],
             "search": [[s.name, s.low, s.high, s.log, s.integer] for s in search],
             "objective": [minimize, agg, level],
-            "constraints": [constraints.peak_abs_U, constraints.diverged, constraints.settled_by],
+            "constraints": [constraints.peak_abs_U, constraints.diverged, constraints.settled_by]
+            + ([constraints.margin, constraints.mu_required] if constraints.margin or constraints.mu_required else []),
             "tune": [batch, seed, sampler],
         },
         sort_keys=True,
@@ -410,6 +443,7 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
         mujoco,
         digest,
         min(20, max(5, trials // 10)),
+        polish,
     )
 
 

@@ -157,6 +157,14 @@ def sampler(spec: TuneSpec, kind: str, number: int):
     seed = int(np.random.SeedSequence([spec.seed, number, 0 if kind == TUNER else 1]).generate_state(1)[0] % 2**31)
     if kind == RANDOM or spec.sampler == "random":
         return optuna.samplers.RandomSampler(seed=seed)
+    if spec.sampler == "cmaes":
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # x0 and the seed: Optuna warns about nothing we rely on
+            return optuna.samplers.CmaEsSampler(
+                x0=spec.base_params() if spec.base_in_bounds() else None, seed=seed, n_startup_trials=0,
+                popsize=max(spec.batch, 2),  # one generation per batch (see _Pipeline._generations)
+                warn_independent_sampling=False,
+            )  # fmt: skip
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # constraints_func is marked experimental
         return optuna.samplers.TPESampler(
@@ -191,14 +199,16 @@ def _units(runs: list, workers: int) -> list[list]:
 
 
 def evaluate(
-    spec: TuneSpec, cands: list[Candidate], workers: int, scheduler: str | None
+    spec: TuneSpec, cands: list[Candidate], workers: int, scheduler: str | None, mujoco: bool = False
 ) -> Iterator[tuple[Candidate, Verdict]]:
-    """Each candidate's verdict as soon as all its cases have run (in whatever order they finish)."""
-    from wmrsab.sweep.run import stream_rows
+    """Each candidate's verdict as soon as all its cases have run (in whatever order they finish);
+    mujoco: on the MuJoCo plant (one case per unit: a run takes seconds)."""
+    from wmrsab.sweep.run import mujoco_batch, run_batch, stream_rows
 
     runs = case_runs(spec, cands)
     got: dict[int, dict[int, dict]] = {}
-    for rows in stream_rows(_units(runs, workers if scheduler is None else 8), workers, scheduler):
+    units = [[r] for r in runs] if mujoco else _units(runs, workers if scheduler is None else 8)
+    for rows in stream_rows(units, workers, scheduler, mujoco_batch if mujoco else run_batch):
         for k, verdict in judged(spec, rows, got):
             yield cands[k], verdict
 
@@ -222,7 +232,32 @@ def verdict_of(trial) -> dict[str, Any]:
     return trial.user_attrs.get(VERDICT, {})
 
 
-def _tell(study, storage, number: int, v: Verdict) -> None:
+PENALTY = 100.0  # CMA-ES's told value: the objective + PENALTY x the violations relative to their limits
+
+
+def _violation_scale(spec: TuneSpec, name: str) -> float:
+    """What a violation is measured against: the limit itself (1 % over a 40 V limit is 0.01)."""
+    con, base = spec.constraints, spec.base
+    if name == "peak_abs_U":
+        return base.motor.U_max if con.peak_abs_U == "U_max" else float(con.peak_abs_U)  # type: ignore[arg-type]
+    if name == "mu_required":
+        return base.ground.mu if con.mu_required == "mu" else float(con.mu_required)  # type: ignore[arg-type]
+    if name == "settled_by":
+        return base.simulation.T
+    return 1.0  # diverged: a count of cases
+
+
+def told_values(spec: TuneSpec, kind: str, v: Verdict) -> tuple[float, ...]:
+    """What the sampler is told. TPE and random search take the constraints apart (constraints_func);
+    CMA-ES has none, so it is told an exact penalty: the objective plus PENALTY times the summed
+    relative violations (zero where feasible, so the feasible optimum is the same)."""
+    if kind == RANDOM or spec.sampler != "cmaes":
+        return v.told
+    excess = sum(max(0.0, x) / _violation_scale(spec, k) for k, x in v.violations.items())
+    return (v.told[0] + PENALTY * min(excess, 1e6),)
+
+
+def _tell(study, storage, number: int, v: Verdict, told: tuple[float, ...]) -> None:
     study_id = storage.get_study_id_from_name(study.study_name)
     trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, number)
     record = {
@@ -233,7 +268,7 @@ def _tell(study, storage, number: int, v: Verdict) -> None:
     }
     with journal_write():
         storage.set_trial_user_attr(trial_id, VERDICT, record)  # one journal line per trial, then the tell
-        study.tell(number, list(v.told))
+        study.tell(number, list(told))
 
 
 def open_study(storage, spec: TuneSpec, kind: str):
@@ -269,6 +304,11 @@ class _Pipeline:
     def batch_of(self, number: int) -> int:
         return number // self.spec.batch
 
+    def _generations(self) -> bool:
+        """CMA-ES: a batch is a generation, asked only once the one before is told (asked early, it
+        would be drawn from the generation before and half of every batch wasted)."""
+        return self.kind == TUNER and self.spec.sampler == "cmaes"
+
     def _ask_until(self, end: int) -> None:
         """Create trials up to number end - 1 (the base's values first when the study is new)."""
         from optuna.trial import TrialState
@@ -297,7 +337,8 @@ class _Pipeline:
         while not wanted <= set(self.ready):
             self.ready.update(judged(self.spec, self.runner.next_done(), self.rows))
         for number in sorted(wanted):
-            _tell(self.study, self.storage, number, self.ready.pop(number))
+            v = self.ready.pop(number)
+            _tell(self.study, self.storage, number, v, told_values(self.spec, self.kind, v))
 
     def run(self) -> None:
         from optuna.trial import TrialState
@@ -317,7 +358,8 @@ class _Pipeline:
             for number, params in sorted(running.items()):  # asked before a kill or a dead worker: again
                 if self.batch_of(number) <= b + 1:
                     self._submit(number, params)
-            self._ask_until(min((b + 2) * B, self.target))  # batch b + 1, while b runs
+            if not self._generations():
+                self._ask_until(min((b + 2) * B, self.target))  # batch b + 1, while b runs
             self._collect({n for n in running if self.batch_of(n) == b})
 
 

@@ -1,7 +1,10 @@
 """Trust the result: every candidate that would be reported is run again one refinement finer
 (rtol and atol / 10 and h_max / 2, or the fixed steps halved) and with saturation on. One whose
 objective moves by more than 1 % or which then breaks a constraint is flagged and never reported
-as best: the optimiser must not be rewarded for integration error."""
+as best: the optimiser must not be rewarded for integration error. With [tune] mujoco, one that
+passes is run on every case on the MuJoCo plant too, and refused when a case diverges there,
+breaks a constraint (its peaks at every update and step) or moves the objective by more than
+MUJOCO_TOLERANCE: gains that hold only on the no-slip model are not reported."""
 
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ from wmrsab.tune.study import Candidate, evaluate, verdict_of
 
 TOLERANCE = 0.01  # largest relative move of an objective under refinement
 MAX_CHECKED = 12  # candidates re-run at most (single objective: best first until one passes)
+MUJOCO_TOLERANCE = 0.10  # largest relative difference of an objective on the MuJoCo plant
 
 
 @dataclass(frozen=True)
@@ -25,10 +29,20 @@ class Check:
     objectives: tuple[float, ...]
     refined: Verdict
     change: tuple[float, ...]  # relative change of each objective
+    mujoco: Verdict | None = None  # every case on the MuJoCo plant (None: not run)
+
+    @property
+    def mujoco_change(self) -> tuple[float, ...]:
+        if self.mujoco is None:
+            return ()
+        return tuple(_change(a, b) for a, b in zip(self.objectives, self.mujoco.objectives))
 
     @property
     def passed(self) -> bool:
-        return self.refined.feasible and all(c <= TOLERANCE for c in self.change)
+        on_mujoco = self.mujoco is None or (
+            self.mujoco.feasible and all(c <= MUJOCO_TOLERANCE for c in self.mujoco_change)
+        )
+        return self.refined.feasible and all(c <= TOLERANCE for c in self.change) and on_mujoco
 
     @property
     def reason(self) -> str:
@@ -41,6 +55,12 @@ class Check:
         moved = [f"{c:.2%}" for c in self.change if not c <= TOLERANCE]
         if moved:
             why.append(f"objective moved {', '.join(moved)} (> {TOLERANCE:.0%})")
+        if self.mujoco is not None and not self.mujoco.feasible:
+            broken = [k for k, v in self.mujoco.violations.items() if v > 0]
+            why.append(f"MuJoCo plant {self.mujoco.status} ({', '.join(broken) or 'diverged'})")
+        off = [f"{c:.1%}" for c in self.mujoco_change if not c <= MUJOCO_TOLERANCE]
+        if off:
+            why.append(f"objective {', '.join(off)} off on the MuJoCo plant (> {MUJOCO_TOLERANCE:.0%})")
         return "; ".join(why)
 
 
@@ -67,7 +87,19 @@ def check(spec: TuneSpec, cands: list[tuple[Candidate, tuple[float, ...]]], work
         obj = objectives[cand.number]
         change = tuple(_change(a, b) for a, b in zip(obj, verdict.objectives))
         out[cand.number] = Check(cand.number, cand.params, obj, verdict, change)
+    if spec.mujoco and mujoco_available():
+        good = [c for c, _ in cands if out[c.number].passed]
+        for cand, verdict in evaluate(spec, good, workers, scheduler, mujoco=True):
+            out[cand.number] = replace(out[cand.number], mujoco=verdict)
     return [out[c.number] for c, _ in cands]
+
+
+def mujoco_available() -> bool:
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def pareto(points: list[tuple[int, tuple[float, ...]]]) -> list[int]:
