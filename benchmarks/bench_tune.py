@@ -1,5 +1,6 @@
-"""nox -s bench-tune: the tuner against random search at equal budget (three seeds), the tune's
-throughput against a plain sweep of the same runs, and the wall time of the report's tune.
+"""nox -s bench-tune: the samplers at equal budget (three seeds): CMA-ES (the default), TPE, random,
+CMA-ES with a Nelder-Mead polish in the same budget, and a plain Nelder-Mead from the base's gains;
+the tune's throughput against a plain sweep of the same runs; the wall time of the report's tune.
 
 All on the report's spec (wmrsab/report/tuning.py = examples/tune-actuator-limit.toml): the six
 starts of (76), U_max = 40 V, saturation on, 300 trials of 6 full 100 s runs each.
@@ -20,6 +21,7 @@ from wmrsab.report.tuning import spec as report_spec
 from wmrsab.sweep.run import timed_rate
 from wmrsab.sweep.spec import Sweep
 from wmrsab.tune import run
+from wmrsab.tune.polish import polish
 from wmrsab.tune.study import TUNER, Candidate, Folder, best_value, case_runs, run_study, verdict_of
 
 
@@ -45,6 +47,11 @@ def same_runs_as_a_sweep(spec, trials, folder: Path, workers: int) -> float:
     return timed_rate(sweep, folder, workers=workers)
 
 
+METHODS = ("cmaes", "tpe", "random", "cmaes + polish", "nelder-mead")
+POLISH = 60  # evaluations of the polish in "cmaes + polish" (of the same budget)
+cmaes_best: dict[int, object] = {}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--trials", type=int, default=300)
@@ -55,38 +62,51 @@ def main() -> None:
     n_cases = len(base.cases)
     tmp = Path(tempfile.mkdtemp(prefix="wmrsab-bench-tune-"))
     print(f"# bench-tune: {args.trials} trials x {n_cases} cases (100 s runs), {args.workers} workers\n")
-    print("## Tuner (TPE) against random search, equal budget\n")
-    print("| seed | sampler | feasible trials | best feasible mean e1 | search time (s) | case-runs/s |")
-    print("|---|---|---|---|---|---|")
-    results: dict[str, list[float]] = {"tpe": [], "random": []}
-    feasible: dict[str, list[int]] = {"tpe": [], "random": []}
+    print("## Samplers at equal budget (case-runs), best verified-grade mean e1 (feasible on the analytic plant)\n")
+    print("| seed | method | feasible evaluations | best feasible mean e1 | time (s) |")
+    print("|---|---|---|---|---|")
+    budget = args.trials  # evaluations of a candidate (each runs every case)
+    results: dict[str, list[float]] = {m: [] for m in METHODS}
     first_tpe = None
     for seed in args.seeds:
-        for sampler in ("tpe", "random"):
-            spec = replace(base, seed=seed, sampler=sampler)
-            trials, secs = search(spec, tmp / f"{sampler}-{seed}", args.workers)
-            best = best_value(trials)
-            n_ok = sum(verdict_of(t).get("status") == "ok" for t in trials)
-            results[sampler].append(best)
-            feasible[sampler].append(n_ok)
-            rate = len(trials) * n_cases / secs
-            if sampler == "tpe" and first_tpe is None:
-                first_tpe = (spec, trials, rate)
-            print(f"| {seed} | {sampler} | {n_ok} / {len(trials)} | {best:.4g} | {secs:.1f} | {rate:.1f} |")
-    tpe, rnd = results["tpe"], results["random"]
-    found = [b for b in rnd if math.isfinite(b)]
-    print(
-        f"\nMean over {len(args.seeds)} seeds: TPE best {sum(tpe) / len(tpe):.4g} with "
-        f"{sum(feasible['tpe']) / len(tpe):.1f} feasible trials; random search found a feasible candidate in "
-        f"{len(found)} of {len(rnd)} seeds"
-        + (f" (mean best {sum(found) / len(found):.4g})" if found else "")
-        + f", {sum(feasible['random']) / len(rnd):.1f} feasible trials on average."
-    )
-    wins = sum(1 for a, b in zip(tpe, rnd) if math.isfinite(a) and (not math.isfinite(b) or a < b))
-    print(f"TPE better in {wins} of {len(tpe)} seeds.")
-    margins = [b / a - 1 for a, b in zip(tpe, rnd) if math.isfinite(a) and math.isfinite(b)]
-    if margins:
-        print("Where both found one, random's best is " + ", ".join(f"{m:+.1%}" for m in margins) + " of TPE's.")
+        for method in METHODS:
+            t0 = time.perf_counter()
+            if method in ("cmaes", "tpe", "random"):
+                spec = replace(base, seed=seed, sampler=method, batch=10 if method == "cmaes" else base.batch)
+                trials, secs = search(spec, tmp / f"{method}-{seed}", args.workers)
+                best = best_value(trials)
+                n_ok = sum(verdict_of(t).get("status") == "ok" for t in trials)
+                if method == "tpe" and first_tpe is None:
+                    first_tpe = (spec, trials, len(trials) * n_cases / secs)
+                if method == "cmaes":
+                    cmaes_best[seed] = min(
+                        (t for t in trials if verdict_of(t).get("status") == "ok"),
+                        key=lambda t: verdict_of(t)["objectives"][0],
+                        default=None,
+                    )
+            elif method == "cmaes + polish":  # the CMA-ES budget less the polish's, then the polish
+                spec = replace(base, seed=seed, sampler="cmaes", batch=10, trials=budget - POLISH)
+                trials, _ = search(spec, tmp / f"cp-{seed}", args.workers)
+                ok = [t for t in trials if verdict_of(t).get("status") == "ok"]
+                start = min(ok, key=lambda t: verdict_of(t)["objectives"][0]) if ok else None
+                if start is None:
+                    best, n_ok = math.nan, 0
+                else:
+                    _, v, _ = polish(spec, dict(start.params), POLISH)
+                    best, n_ok = v.objectives[0], len(ok)
+            else:  # Nelder-Mead from the base's gains, the same penalty, the whole budget
+                spec = replace(base, seed=seed, sampler="cmaes")
+                _, v, _ = polish(spec, spec.base_params(), budget)
+                best, n_ok = (v.objectives[0] if v.feasible else math.nan), int(v.feasible)
+            secs = time.perf_counter() - t0
+            results[method].append(best)
+            print(f"| {seed} | {method} | {n_ok} | {best:.4g} | {secs:.1f} |")
+    print()
+    print("| method | median best mean e1 | worst | seeds with a feasible candidate |\n|---|---|---|---|")
+    for method, vals in results.items():
+        found = sorted(v for v in vals if math.isfinite(v))
+        med = found[len(found) // 2] if found else math.nan
+        print(f"| {method} | {med:.4g} | {max(found) if found else math.nan:.4g} | {len(found)} of {len(vals)} |")
 
     print("\n## Throughput: the tune's case-runs against a plain sweep of the same runs\n")
     spec, trials, tune_rate = first_tpe

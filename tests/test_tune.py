@@ -69,16 +69,19 @@ def _write(tmp_path: Path, spec: dict, name="spec.toml") -> Path:
     return path
 
 
-def test_a_small_tune_improves_on_its_start_point(tmp_path):
+@pytest.mark.parametrize(("sampler", "trials", "gain"), [("tpe", 20, 0.8), ("cmaes", 32, 0.8)])
+def test_a_small_tune_improves_on_its_start_point(tmp_path, sampler, trials, gain):
     """With a limit the start point meets (150 V), the best candidate has a lower objective (the
     rate index e4 (80)) than the start (Table 3's gains, trial 0) and meets the limit on every
-    case, refined too. (On e1 over 20 s Table 3's aggressive gains are hard to beat in 20 trials.)"""
-    out = run(from_dict(small(peak=150.0, objective={"minimize": ["e4"]}), "t"), tmp_path / "t", workers=2)
+    case, refined too. (On e1 over 20 s Table 3's aggressive gains are hard to beat in 20 trials.)
+    CMA-ES (a generation per batch of 8) needs four generations for what TPE finds in 20 trials."""
+    spec = small(trials=trials, peak=150.0, objective={"minimize": ["e4"]}, tune={"sampler": sampler})
+    out = run(from_dict(spec, "t"), tmp_path / "t", workers=2)
     t = out.frame[out.frame["study"] == "tuner"].set_index("trial")
     start = t.loc[0]
     assert (start["gains.k3"], start["gains.kb"], start["gains.kc"]) == (70.0, 7.0, 7.0)
     assert start["status"] == "ok"
-    assert out.best.objectives[0] < 0.8 * start["mean_e4"]
+    assert out.best.objectives[0] < gain * start["mean_e4"]
     assert all(c["peak_abs_U"] <= 150.0 for c in out.best.refined.cases)
     assert out.best.passed
 
@@ -129,11 +132,13 @@ def _told(journal: Path) -> int:
     return n
 
 
-@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGINT])
-def test_an_interrupted_tune_resumes_without_losing_or_repeating_a_trial(tmp_path, how):
+@pytest.mark.parametrize(
+    ("how", "sampler"), [(signal.SIGKILL, "tpe"), (signal.SIGINT, "tpe"), (signal.SIGKILL, "cmaes")]
+)
+def test_an_interrupted_tune_resumes_without_losing_or_repeating_a_trial(tmp_path, how, sampler):
     """kill -9 (or Ctrl-C) mid-tune, rerun: trials 0..N-1 once each, with the parameters an
     uninterrupted tune of the same seed asks."""
-    spec = _write(tmp_path, small(trials=32, peak=150.0, tune={"batch": 4}))
+    spec = _write(tmp_path, small(trials=32, peak=150.0, tune={"batch": 4, "sampler": sampler}))
     out = tmp_path / "o"
     proc = subprocess.Popen(
         _cli(spec, out), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True
@@ -168,7 +173,8 @@ def test_an_interrupted_tune_resumes_without_losing_or_repeating_a_trial(tmp_pat
         told = open_study(folder.storage(), load_spec(spec), "tuner").get_trials(deepcopy=False)
     finally:
         folder.close()
-    assert all("constraints" in t.system_attrs for t in told)
+    if sampler == "tpe":  # its constraint values survive the resume (CMA-ES is told a penalty instead)
+        assert all("constraints" in t.system_attrs for t in told)
     whole = tune(load_spec(spec), tmp_path / "whole", workers=2)
     cols = ["trial", "gains.k3", "gains.kb", "gains.kc", "mean_e1"]
     pd.testing.assert_frame_equal(
@@ -357,13 +363,14 @@ def test_an_orphan_told_after_reopening_keeps_its_constraint_values(tmp_path):
     from wmrsab.tune.judge import Verdict
     from wmrsab.tune.study import Folder, _tell, distributions, open_study
 
-    spec = from_dict(small(), "t")
+    spec = from_dict(small(tune={"sampler": "tpe"}), "t")
     folder = Folder(tmp_path / "o", spec)
     try:
         storage = folder.storage()
         number = open_study(storage, spec, "tuner").ask(distributions(spec)).number
         again = open_study(storage, spec, "tuner")  # as a new process would
-        _tell(again, storage, number, Verdict((1.0,), {"peak_abs_U": 3.0}, "infeasible", []))
+        v = Verdict((1.0,), {"peak_abs_U": 3.0}, "infeasible", [])
+        _tell(again, storage, number, v, v.told)
         (t,) = again.get_trials(deepcopy=False)
         assert t.system_attrs["constraints"] == [3.0]
     finally:

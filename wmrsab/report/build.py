@@ -254,6 +254,16 @@ def _title_section(r: Runs) -> str:
     )
 
 
+def _paper_runs(r: Runs) -> dict[str, Any]:
+    """The paper's own runs (Table 3's gains, saturation off) by name."""
+    return {
+        "main " + _q(r.base.initial.q): r.main,
+        **{f"start {k}": s for k, s in r.starts.items()},
+        "Table 5 proposed": r.comparison.proposed_main,
+        "Table 7 proposed": r.comparison.proposed_near,
+    }
+
+
 def _paper_section(r: Runs) -> str:
     """The paper beside the reproduction: Tables 5 and 7, the disturbance study, the claims, actuators, (45)."""
     base, main, starts, comparison = r.base, r.main, r.starts, r.comparison
@@ -278,17 +288,14 @@ def _paper_section(r: Runs) -> str:
         + "\n\n### The paper's claims, checked\n\n"
         + paper_check.claims_table(claims)
         + "\n\n### Actuators: what the law asks and what a motor can give\n\n"
-        "Peak voltage demanded by (63) and applied, peak armature current, and the time the demand spends above "
-        f"U_max = {base.motor.U_max:g} V (at the {base.simulation.sample:g} s output samples). Saturation is off "
-        "in the paper's runs (U applied as computed).\n\n"
-        + paper_check.actuator_rows(
-            {
-                "main " + _q(base.initial.q): main,
-                **{f"start {k}": r for k, r in starts.items()},
-                "Table 5 proposed": comparison.proposed_main,
-                "Table 7 proposed": comparison.proposed_near,
-            }
-        )
+        "Peak voltage demanded by (63) and applied, peak armature current, the time the demand spends above "
+        f"U_max = {base.motor.U_max:g} V, and the friction coefficient rolling without slip needs (derive/traction.py: "
+        "the contact forces of (27) against the normal forces; peak and time above the ground's mu). Every peak is "
+        f"the largest at any integrator step, not at the {base.simulation.sample:g} s output samples. Saturation is "
+        "off in the paper's runs (U applied as computed).\n\n"
+        + paper_check.actuator_rows(_paper_runs(r))
+        + "\n\n"
+        + paper_check.traction_text(_paper_runs(r), base.ground.mu)
         + "\n\nThe same starts with saturation on (U clipped at ±U_max), beside the unclipped indices:\n\n"
         + _clipped_table(clipped, {"main " + _q(base.initial.q): main, **starts})
         + "\n\n### The assumption behind (66)\n\n"

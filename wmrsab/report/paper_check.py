@@ -553,15 +553,54 @@ def _ratio_at(f: dict[str, Any], s: float) -> float:
 
 
 def actuator_rows(runs: dict[str, Any]) -> str:
-    """Peak |U| demanded and applied, peak armature current and time above U_max for named runs."""
-    lines = [
-        "| run | status | peak \\|U\\| demanded (V) | peak \\|U\\| applied (V) | peak \\|I\\| (A) | U_max (V) | exceeds U_max | time above U_max (s) |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    """Peak |U| demanded and applied, peak armature current and time above U_max for named runs, and
+    the traction the no-slip model needs (peak mu_required, time above the ground's mu): every peak
+    the largest at any integrator step, not at the output samples."""
+    head = (
+        "| run | status | peak \\|U\\| demanded (V) | peak \\|U\\| applied (V) | peak \\|I\\| (A) | U_max (V) | "
+        "time above U_max (s) | peak mu_required | time above mu (s) | a wheel would lift (s) |"
+    )
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in runs.items():
         d = r.diagnostics()
+        mu = (
+            f"{d['peak_mu_required']:.3g} | {d['time_above_mu']:.3g} | {d['time_wheel_lift']:.3g}"
+            if "peak_mu_required" in d
+            else "– | – | –"
+        )
         lines.append(
             f"| {name} | {r.status} | {d['peak_abs_U']:.4g} | {d['peak_abs_U_applied']:.4g} | {d['peak_abs_I']:.4g} | "
-            f"{d['U_max']:g} | {'yes' if d['exceeds_U_max'] else 'no'} | {d['time_above_U_max']:.3g} |"
+            f"{d['U_max']:g} | {d['time_above_U_max']:.3g} | {mu} |"
         )
     return "\n".join(lines)
+
+
+def standstill_traction(sc: Any) -> dict[str, float]:
+    """At rest on level ground: each wheel's normal force (the lever rule of derive/traction.py),
+    the current and the voltage (no back EMF) whose torque the ground can just hold at mu."""
+    rb, m, g = sc.robot, sc.motor, sc.ground
+    N = (rb.m_c * g.g * (1 - rb.d / rb.x_castor)) / 2
+    current = g.mu * N * rb.r_w / (m.K_m / m.r_g)
+    return {"N": N, "current": current, "voltage": m.R_m * current, "ratio": m.U_max / (m.R_m * current)}
+
+
+def traction_text(runs: dict[str, Any], mu: float) -> str:
+    """Where the paper's own runs leave the no-slip model (27), from their dense traction figures."""
+    left = {k: r.diagnostics() for k, r in runs.items()}
+    left = {k: d for k, d in left.items() if d.get("exceeds_mu")}
+    if not left:
+        return f"Every run stays within the ground's mu = {mu:g}: the no-slip model holds throughout.\n"
+    longest = max(left, key=lambda k: left[k]["time_above_mu"])
+    sc = next(iter(runs.values())).scenario
+    st = standstill_traction(sc)
+    return (
+        f"{len(left)} of {len(runs)} runs need more friction than the ground's mu = {mu:g} (ground.mu): rolling without "
+        "slip (27) asks for it, a real robot's wheels would slip there, and the analytic plant is then a model of a "
+        f"robot that does not exist. The longest is {longest}: {left[longest]['time_above_mu']:.3g} s above mu, "
+        f"peak mu_required {left[longest]['peak_mu_required']:.3g}. The excess comes at the start, where the law's "
+        f"first voltages drive the motors from rest: at standstill {st['voltage']:.3g} V already gives the "
+        f"{st['current']:.3g} A whose torque the {st['N']:.3g} N on a wheel holds at mu = {mu:g} "
+        f"(K_m / r_g = {sc.motor.K_m / sc.motor.r_g:.3g} N m/A, r_w = {sc.robot.r_w:g} m), and U_max = "
+        f"{sc.motor.U_max:g} V gives {st['ratio']:.3g} times that. The MuJoCo section shows the same robot "
+        "slipping there.\n"
+    )

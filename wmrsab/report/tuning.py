@@ -61,8 +61,12 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
     u_max = tuned_spec.base.motor.U_max
     tuned = best.refined.cases
     paper = [row_of(0, r) for r in paper_starts.values()]
-    head = "| start | gains | " + " | ".join(INDEX_NAMES) + " | peak abs U (V) | settling (s) | status |"
-    lines = [head, "|" + "---|" * 9]
+    head = (
+        "| start | gains | "
+        + " | ".join(INDEX_NAMES)
+        + " | peak abs U (V) | peak mu_required | settling (s) | status |"
+    )
+    lines = [head, "|" + "---|" * 10]
     for j, q in enumerate(PAPER_STARTS_76):
         label = "[" + ", ".join(f"{v:.3g}" for v in q) + "]"
         lines.append(_row(label, "tuned, saturation on", tuned[j]))
@@ -124,7 +128,5 @@ def _random_text(outcome) -> str:
 
 
 def _mujoco_line(text: str) -> str:
-    for line in text.splitlines():
-        if line.startswith(("MuJoCo against analytic", "Not run")):
-            return line
-    return "see tune/tune.md"
+    """The verification's sentence on the MuJoCo plant (its first line)."""
+    return text.strip().splitlines()[0] if text.strip() else "see tune/tune.md"

@@ -19,7 +19,8 @@ from wmrsab.tune.spec import TuneSpec
 # meet, finite so that every sampler ranks it (the tables keep NaN)
 DIVERGED_VALUE = 1e9
 CASE_METRICS = (
-    "e1", "e2", "e3", "e4", "peak_abs_U", "peak_mu_required", "settling_time", "control_energy", "status",
+    "e1", "e2", "e3", "e4", "peak_abs_U", "peak_mu_required", "time_above_mu", "settling_time", "control_energy",
+    "status",
 )  # fmt: skip
 
 
@@ -81,6 +82,14 @@ def judge(spec: TuneSpec, rows: list[dict[str, Any]]) -> Verdict:
                 continue  # no no-slip model there: the 3D contacts slip instead, seen in the tracking
             over.append(need - limit if math.isfinite(need) and r["status"] == "ok" else DIVERGED_VALUE)
         violations["mu_required"] = max(over, default=0.0)
+    if con.time_above_mu is not None:
+        over = []
+        for r in rows:
+            slip = float(r.get("time_above_mu", math.nan))
+            if r.get("plant") == "mujoco" and r["status"] == "ok":
+                continue  # as for mu_required
+            over.append(slip - con.time_above_mu if math.isfinite(slip) and r["status"] == "ok" else DIVERGED_VALUE)
+        violations["time_above_mu"] = max(over, default=0.0)
     if not con.diverged:
         violations["diverged"] = float(diverged)
     if con.settled_by is not None:

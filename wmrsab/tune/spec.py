@@ -25,6 +25,7 @@ constraints, read from TOML and checked before anything runs.
     peak_abs_U = "U_max"              # peak demanded |U| (at every step) <= the case's U_max, or a number in V
     margin = 2.0                      # ... less this many volts (default 0)
     mu_required = "mu"                # the traction rolling needs <= the case's ground.mu, or a number
+    time_above_mu = 0.25              # or: at most this long (s) above the case's ground.mu (a slip tolerated)
     diverged = false                  # no case may diverge (the default)
     settled_by = 60.0                 # every case settled (5 cm / 0.05 rad for good) by this time
     saturation = true                 # judge every case with U clipped at U_max (default: the base's)
@@ -94,6 +95,7 @@ class Constraints:
     settled_by: float | None
     margin: float = 0.0  # V below the peak_abs_U limit
     mu_required: float | str | None = None  # "mu" (each case's ground.mu), a number, or None
+    time_above_mu: float | None = None  # s: the longest a case may need more than its ground.mu
 
     def names(self) -> tuple[str, ...]:
         out = []
@@ -101,6 +103,8 @@ class Constraints:
             out.append("peak_abs_U")
         if self.mu_required is not None:
             out.append("mu_required")
+        if self.time_above_mu is not None:
+            out.append("time_above_mu")
         if not self.diverged:
             out.append("diverged")
         if self.settled_by is not None:
@@ -327,7 +331,10 @@ def _objective(where: str, data: dict[str, Any]) -> tuple[tuple[str, ...], str, 
 
 def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
     c = _table(
-        where, data, "constraints", {"peak_abs_U", "margin", "mu_required", "diverged", "settled_by", "saturation"}
+        where,
+        data,
+        "constraints",
+        {"peak_abs_U", "margin", "mu_required", "time_above_mu", "diverged", "settled_by", "saturation"},
     )
     peak = c.get("peak_abs_U")
     if peak is not None and peak != "U_max":
@@ -359,7 +366,14 @@ def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
         mu = _float(f"{where} [constraints] mu_required", mu)
         if mu <= 0:
             raise ScenarioError(f'{where} [constraints] mu_required: must be > 0 or "mu", got {mu:g}')
-    return Constraints(peak, div, settled, margin, mu)
+    slip = c.get("time_above_mu")
+    if slip is not None:
+        slip = _float(f"{where} [constraints] time_above_mu", slip)
+        if not 0 <= slip <= base.simulation.T:
+            raise ScenarioError(
+                f"{where} [constraints] time_above_mu: must be within [0, T = {base.simulation.T:g}] s, got {slip:g}"
+            )
+    return Constraints(peak, div, settled, margin, mu, slip)
 
 
 def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> TuneSpec:
@@ -419,7 +433,11 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
             "search": [[s.name, s.low, s.high, s.log, s.integer] for s in search],
             "objective": [minimize, agg, level],
             "constraints": [constraints.peak_abs_U, constraints.diverged, constraints.settled_by]
-            + ([constraints.margin, constraints.mu_required] if constraints.margin or constraints.mu_required else []),
+            + (
+                [constraints.margin, constraints.mu_required, constraints.time_above_mu]
+                if constraints.margin or constraints.mu_required or constraints.time_above_mu is not None
+                else []
+            ),
             "tune": [batch, seed, sampler],
         },
         sort_keys=True,

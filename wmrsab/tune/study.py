@@ -244,6 +244,8 @@ def _violation_scale(spec: TuneSpec, name: str) -> float:
         return base.ground.mu if con.mu_required == "mu" else float(con.mu_required)  # type: ignore[arg-type]
     if name == "settled_by":
         return base.simulation.T
+    if name == "time_above_mu":
+        return max(float(con.time_above_mu or 0.0), 0.1)  # s
     return 1.0  # diverged: a count of cases
 
 

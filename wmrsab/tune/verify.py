@@ -20,6 +20,7 @@ from wmrsab.tune.study import Candidate, evaluate, verdict_of
 TOLERANCE = 0.01  # largest relative move of an objective under refinement
 MAX_CHECKED = 12  # candidates re-run at most (single objective: best first until one passes)
 MUJOCO_TOLERANCE = 0.10  # largest relative difference of an objective on the MuJoCo plant
+MAX_MUJOCO = 3  # candidates run on the MuJoCo plant at most (every case takes seconds there)
 
 
 @dataclass(frozen=True)
@@ -78,8 +79,15 @@ def _change(a: float, b: float) -> float:
     return abs(b - a) / max(abs(a), 1e-12)
 
 
-def check(spec: TuneSpec, cands: list[tuple[Candidate, tuple[float, ...]]], workers: int, scheduler: str | None):
-    """Re-run the candidates (with their coarse objectives) refined; one Check each, in their order."""
+def check(
+    spec: TuneSpec,
+    cands: list[tuple[Candidate, tuple[float, ...]]],
+    workers: int,
+    scheduler: str | None,
+    mujoco_limit: int = MAX_MUJOCO,
+):
+    """Re-run the candidates (with their coarse objectives) refined, and the first mujoco_limit that
+    pass on the MuJoCo plant; one Check each, in their order."""
     fine = refined_spec(spec)
     objectives = {c.number: obj for c, obj in cands}
     out = {}
@@ -88,7 +96,7 @@ def check(spec: TuneSpec, cands: list[tuple[Candidate, tuple[float, ...]]], work
         change = tuple(_change(a, b) for a, b in zip(obj, verdict.objectives))
         out[cand.number] = Check(cand.number, cand.params, obj, verdict, change)
     if spec.mujoco and mujoco_available():
-        good = [c for c, _ in cands if out[c.number].passed]
+        good = [c for c, _ in cands if out[c.number].passed][: max(mujoco_limit, 0)]
         for cand, verdict in evaluate(spec, good, workers, scheduler, mujoco=True):
             out[cand.number] = replace(out[cand.number], mujoco=verdict)
     return [out[c.number] for c, _ in cands]
@@ -129,7 +137,8 @@ def select(spec: TuneSpec, trials: list, workers: int, scheduler: str | None) ->
     step = 3  # a few at a time: usually the first passes
     for i in range(0, len(ranked), step):
         chunk = ranked[i : i + step]
-        checks += check(spec, [(Candidate(n, params[n]), objs[n]) for n in chunk], workers, scheduler)
+        left = MAX_MUJOCO - sum(c.mujoco is not None for c in checks)
+        checks += check(spec, [(Candidate(n, params[n]), objs[n]) for n in chunk], workers, scheduler, left)
         if any(c.passed for c in checks):
             break
     return checks
