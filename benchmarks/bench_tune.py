@@ -2,8 +2,10 @@
 CMA-ES with a Nelder-Mead polish in the same budget, and a plain Nelder-Mead from the base's gains;
 the tune's throughput against a plain sweep of the same runs; the wall time of the report's tune.
 
-All on the report's spec (wmrsab/report/tuning.py = examples/tune-actuator-limit.toml): the six
-starts of (76), U_max = 40 V, saturation on, 300 trials of 6 full 100 s runs each.
+The samplers on the nominal problem of issue 31 (the six starts of (76), the nominal plant, U_max =
+40 V on the peak at every step, saturation on, eight gains, 300 trials of 6 full 100 s runs: 1,800
+case-runs); the whole tune on the report's spec (examples/tune-actuator-limit.toml, with traction and
+model draws).
 """
 
 from __future__ import annotations
@@ -47,6 +49,22 @@ def same_runs_as_a_sweep(spec, trials, folder: Path, workers: int) -> float:
     return timed_rate(sweep, folder, workers=workers)
 
 
+def nominal_spec():
+    """Six starts, nominal plant, 40 V, saturation on: the report's search space and objective."""
+    from wmrsab.report.tuning import GAINS
+    from wmrsab.tune import from_dict
+
+    data = {
+        "base": {"simulation": {"saturation": True}},
+        "cases": {"starts": "paper-76"},
+        "search": {k: {"low": lo, "high": hi, "log": True} for k, (lo, hi) in GAINS.items()},
+        "objective": {"minimize": ["e1"], "aggregate": "mean"},
+        "constraints": {"peak_abs_U": "U_max", "diverged": False, "settled_by": 100.0},
+        "tune": {"trials": 300, "batch": 24, "seed": 0},
+    }
+    return from_dict(data, "the nominal problem (bench-tune)")
+
+
 METHODS = ("cmaes", "tpe", "random", "cmaes + polish", "nelder-mead")
 POLISH = 60  # evaluations of the polish in "cmaes + polish" (of the same budget)
 cmaes_best: dict[int, object] = {}
@@ -58,7 +76,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args()
-    base = replace(report_spec(), trials=args.trials, baseline=False, mujoco=False)
+    base = replace(nominal_spec(), trials=args.trials, baseline=False, mujoco=False, polish=0)
     n_cases = len(base.cases)
     tmp = Path(tempfile.mkdtemp(prefix="wmrsab-bench-tune-"))
     print(f"# bench-tune: {args.trials} trials x {n_cases} cases (100 s runs), {args.workers} workers\n")

@@ -2,6 +2,7 @@
 bad input."""
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -375,3 +376,58 @@ def test_an_orphan_told_after_reopening_keeps_its_constraint_values(tmp_path):
         assert t.system_attrs["constraints"] == [3.0]
     finally:
         folder.close()
+
+
+def _row(**over):
+    row = {"e1": 1.0, "e2": 0.0, "e3": 0.0, "e4": 0.0, "peak_abs_U": 30.0, "peak_mu_required": 0.5,
+           "time_above_mu": 0.0, "settling_time": 10.0, "control_energy": 1.0, "status": "ok"}  # fmt: skip
+    return {**row, **over}
+
+
+def test_the_traction_and_margin_constraints_are_judged_per_case():
+    """peak_abs_U against U_max less the margin, mu_required against each case's ground.mu, and
+    time_above_mu: the largest excess over the cases; a MuJoCo row has no traction to judge."""
+    from wmrsab.tune.judge import judge
+
+    spec = from_dict(
+        small(constraints={"peak_abs_U": "U_max", "margin": 2.0, "mu_required": "mu", "time_above_mu": 0.2}), "t"
+    )
+    v = judge(spec, [_row(peak_abs_U=39.0, peak_mu_required=1.3), _row(time_above_mu=0.5)])
+    assert v.violations["peak_abs_U"] == pytest.approx(1.0)  # 39 V against 40 - 2
+    assert v.violations["mu_required"] == pytest.approx(0.3)
+    assert v.violations["time_above_mu"] == pytest.approx(0.3)
+    assert v.status == "infeasible"
+    mujoco = judge(spec, [_row(peak_mu_required=math.nan, time_above_mu=math.nan, plant="mujoco")] * 2)
+    assert mujoco.violations["mu_required"] == 0.0 and mujoco.violations["time_above_mu"] == 0.0
+    missing = judge(spec, [_row(peak_mu_required=math.nan)] * 2)  # an analytic row without it
+    assert missing.violations["mu_required"] > 1e8
+
+
+def test_cma_es_is_told_an_exact_penalty():
+    """Feasible: the objective itself; infeasible: plus 100 x the violation relative to its limit."""
+    from wmrsab.tune.judge import judge
+    from wmrsab.tune.study import PENALTY, TUNER, told_values
+
+    spec = from_dict(small(constraints={"peak_abs_U": "U_max", "mu_required": "mu"}), "t")
+    ok = judge(spec, [_row(), _row()])
+    assert told_values(spec, TUNER, ok) == ok.objectives
+    bad = judge(spec, [_row(peak_abs_U=44.0), _row(peak_mu_required=1.5)])
+    assert told_values(spec, TUNER, bad)[0] == pytest.approx(1.0 + PENALTY * (4.0 / 40.0 + 0.5 / 1.0))
+    tpe = from_dict(small(tune={"sampler": "tpe"}), "t")
+    assert told_values(tpe, TUNER, bad) == bad.told  # TPE takes the constraints apart
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"constraints": {"mu_required": "grip"}}, "mu_required"),
+        ({"constraints": {"mu_required": -1.0}}, "mu_required"),
+        ({"constraints": {"peak_abs_U": 40.0, "margin": 50.0}}, "margin"),
+        ({"constraints": {"time_above_mu": 500.0}}, "time_above_mu"),
+        ({"tune": {"sampler": "cmaes"}, "objective": {"minimize": ["e1", "e4"]}}, "cmaes"),
+        ({"tune": {"polish": -3}}, "polish"),
+    ],
+)
+def test_bad_traction_and_sampler_keys_name_the_field(change, needle):
+    with pytest.raises(ScenarioError, match=needle):
+        from_dict(small(**change), "t")

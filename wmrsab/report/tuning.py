@@ -56,10 +56,12 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
         outcome = run(tuned_spec, out)
     except NoFeasibleCandidate as exc:
         return f"## Gains within the actuator limit\n\nThe tune found no candidate to report: {exc}.\n"
-    best, base = outcome.best, outcome.base
+    best = outcome.best
     assert best is not None and best.params is not None  # run() raises NoFeasibleCandidate otherwise
     u_max = tuned_spec.base.motor.U_max
-    tuned = best.refined.cases
+    nominal = nominal_spec(tuned_spec)  # the six starts on the nominal plant, whatever the tune's cases
+    tuned = _rows(nominal, best.params)
+    base_rows = _rows(nominal, None)
     paper = [row_of(0, r) for r in paper_starts.values()]
     head = (
         "| start | gains | "
@@ -70,32 +72,35 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
     for j, q in enumerate(PAPER_STARTS_76):
         label = "[" + ", ".join(f"{v:.3g}" for v in q) + "]"
         lines.append(_row(label, "tuned, saturation on", tuned[j]))
-        lines.append(_row("", "Table 3, saturation on", base.cases[j]))
+        lines.append(_row("", "Table 3, saturation on", base_rows[j]))
         lines.append(_row("", "Table 3, saturation off (paper)", paper[j]))
     both = [k for k, p in enumerate(paper) if p["status"] == "ok" and tuned[k]["status"] == "ok"]
     e1_ratio = np.mean([tuned[k]["e1"] / paper[k]["e1"] for k in both]) if both else math.nan
     settle_t = np.mean([tuned[k]["settling_time"] for k in both]) if both else math.nan
     settle_p = np.nanmean([paper[k]["settling_time"] for k in both]) if both else math.nan
     peak_p = max(p["peak_abs_U"] for p in paper)
-    diverged_clipped = sum(c["status"] != "ok" for c in base.cases)
+    diverged_clipped = sum(c["status"] != "ok" for c in base_rows)
     params = ", ".join(f"{k.split('.')[1]} = {v:.4g}" for k, v in best.params.items())
     text = [
         "## Gains within the actuator limit\n",
         (
             f"Table 3's gains ask for up to {peak_p:.3g} V from the {u_max:g} V drive of Table 2 on the six starts "
             f"of (76); with saturation on, {diverged_clipped} of the six diverge. `wmrsab tune` searched the eight "
-            f"gains ({outcome.spec.trials} trials, TPE, seed {outcome.spec.seed}; bounds in `tune/tune.md`) for the "
-            "lowest mean e1 over the six starts with the default disturbance and saturation on, subject to: every "
-            f"start settled by T, none diverged, peak demanded |U| <= {u_max:g} V. Best (trial {best.number}): "
-            f"{params}.\n"
+            f"gains ({outcome.spec.trials} trials, {outcome.spec.sampler}, seed {outcome.spec.seed}"
+            f"{f', then a {outcome.spec.polish}-evaluation Nelder-Mead polish' if outcome.spec.polish else ''}; bounds "
+            f"in `tune/tune.md`) for the lowest mean e1 over {_case_words(outcome.spec)} with the default "
+            f"disturbance and saturation on, subject to, on every case: {_constraint_words(outcome.spec)}. "
+            f"Best ({'trial ' + str(best.number) if best.number >= 0 else 'the polish'}): {params}.\n"
         ),
         "\n".join(lines) + "\n",
         (
-            f"The tuned rows are the re-run one refinement finer (objective moved {max(best.change):.2%}). "
+            f"The rows are the six starts on the nominal plant (the tune's own cases are in `tune/tune.md`; its "
+            f"verification one refinement finer moved the objective {max(best.change):.2%}). "
             f"{sum(math.isfinite(c['settling_time']) for c in tuned)} of the six settle, "
-            f"{sum(c['status'] != 'ok' for c in tuned)} diverge, and the peak demand is "
-            f"{max(c['peak_abs_U'] for c in tuned):.3g} V.\n"
+            f"{sum(c['status'] != 'ok' for c in tuned)} diverge, and the peak demand (at every step) is "
+            f"{max(c['peak_abs_U'] for c in tuned):.4g} V.\n"
         ),
+        _survival_text(nominal, best.params, u_max),
         f"**What the tighter voltage costs**: on the {len(both)} starts where Table 3's gains (unclipped, as in the "
         f"paper) complete, the tuned e1 is on average {e1_ratio:.3g} times theirs, and the robot settles after "
         f"{settle_t:.3g} s instead of {settle_p:.3g} s (means over those starts); e2, e3 and e4 are "
@@ -103,9 +108,124 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
         + " times theirs.\n",
         _random_text(outcome),
         "![tuned paths](tune/cases_paths.png)\n![tuned voltages](tune/cases_voltages.png)\n![history](tune/history.png)\n",
-        "On the MuJoCo plant from the main start (`tune/tune.md`): " + _mujoco_line(outcome.mujoco) + "\n",
+        "On the MuJoCo plant (`tune/tune.md`): " + _mujoco_line(outcome.mujoco) + "\n",
     ]
     return "\n".join(text)
+
+
+def nominal_spec(tuned_spec):
+    """The tune's spec with the six starts on the nominal plant as its cases."""
+    from dataclasses import replace
+
+    from wmrsab.scenario import with_changes
+    from wmrsab.tune.spec import Case
+
+    cases = tuple(Case(f"q0 {list(q)}", with_changes(tuned_spec.base, {"initial": {"q": q}})) for q in PAPER_STARTS_76)
+    return replace(tuned_spec, cases=cases)
+
+
+def _rows(spec, params) -> list[dict[str, Any]]:
+    """The sweep row of each case of spec with params (None: the base's gains)."""
+    from wmrsab.simulate import simulate
+    from wmrsab.sweep.run import row_of
+
+    return [row_of(j, simulate(c.scenario if params is None else spec.candidate(params, c.scenario)))
+            for j, c in enumerate(spec.cases)]  # fmt: skip
+
+
+SURVIVAL_DRAWS, SURVIVAL_SEED = 20, 2026  # fresh draws: not the tune's own (its seed is the spec's)
+SURVIVAL_FIELDS = ("robot.m_c", "robot.I_w", "robot.f_v", "robot.f_c", "motor.R_m", "motor.K_b", "motor.K_m",
+                   "motor.J_m", "motor.B_m")  # fmt: skip
+
+
+def survival(spec, params, u_max: float, workers: int | None = None) -> dict[str, Any]:
+    """The tuned gains where a robot runs them: the six starts at a 1 kHz controller, on the MuJoCo
+    plant, and on SURVIVAL_DRAWS seeded +-20 % draws of every plant parameter (each draw counted
+    when all six starts settle by T within u_max)."""
+    import os
+
+    from wmrsab.sweep.run import run_batch
+    from wmrsab.sweep.spec import apply, seeded_draws
+    from wmrsab.tune.study import Candidate, case_runs, evaluate
+    from wmrsab.tune.verify import mujoco_available
+
+    workers = workers or os.cpu_count() or 1
+    kilo = replace_cases(spec, lambda sc: _with(sc, {"controller": {"period": 0.001}}))
+    at_1khz = run_batch(case_runs(kilo, [Candidate(0, params)]))
+    mj = None
+    if mujoco_available():
+        mj = next(v for _, v in evaluate(spec, [Candidate(0, params)], workers, None, mujoco=True))
+    fields = {f: {"percent": 20} for f in SURVIVAL_FIELDS}
+    draws = seeded_draws("survival", fields, SURVIVAL_DRAWS, SURVIVAL_SEED, spec.base, ("robot", "motor"))
+    held = 0
+    for draw in draws:
+        drawn = replace_cases(spec, lambda sc, draw=draw: apply(sc, draw, "survival"))
+        rows = run_batch(case_runs(drawn, [Candidate(0, params)]))
+        held += all(r["status"] == "ok" and math.isfinite(r["settling_time"]) and r["peak_abs_U"] <= u_max
+                    for r in rows)  # fmt: skip
+    return {"at_1khz": at_1khz, "mujoco": mj, "draws_held": held}
+
+
+def replace_cases(spec, change):
+    from dataclasses import replace
+
+    from wmrsab.tune.spec import Case
+
+    return replace(spec, cases=tuple(Case(c.label, change(c.scenario)) for c in spec.cases))
+
+
+def _with(sc, changes):
+    from wmrsab.scenario import with_changes
+
+    return with_changes(sc, changes)
+
+
+def _survival_text(spec, params, u_max: float) -> str:
+    s = survival(spec, params, u_max)
+    kilo = s["at_1khz"]
+    mj = s["mujoco"]
+    settle = "all settle" if all(r["status"] == "ok" for r in kilo) else "do not all complete"
+    lines = [
+        (
+            f"Where a robot runs them: at a 1 kHz controller the six starts {settle}, peak demand "
+            f"{max(r['peak_abs_U'] for r in kilo):.4g} V; on {SURVIVAL_DRAWS} fresh seeded draws of every plant "
+            f"parameter within +-20 % (seed {SURVIVAL_SEED}: not the tune's), {s['draws_held']} keep all six "
+            f"starts settled within {u_max:g} V."
+        )
+    ]
+    if mj is None:
+        lines.append('The MuJoCo plant was not available (pip install "wmrsab[mujoco]").')
+    else:
+        ok = sum(c["status"] == "ok" for c in mj.cases)
+        off = [abs(m["e1"] / a["e1"] - 1) for m, a in zip(mj.cases, _rows(spec, params)) if m["status"] == "ok"]
+        lines.append(
+            f"On the MuJoCo plant {ok} of the six complete"
+            + (f", e1 within {max(off):.1%} of the analytic plant's" if off else "")
+            + f", peak demand {max(c['peak_abs_U'] for c in mj.cases if c['status'] == 'ok'):.4g} V"
+            if ok
+            else "On the MuJoCo plant none of the six completes"
+        )
+    return " ".join(lines) + "\n"
+
+
+def _case_words(spec) -> str:
+    n = len(spec.cases)
+    return "the six starts" if n == 6 else f"{n} cases (the six starts on each of {n // 6} seeded plant draws)"
+
+
+def _constraint_words(spec) -> str:
+    con = spec.constraints
+    out = ["settled by T" if con.settled_by == spec.base.simulation.T else f"settled by {con.settled_by:g} s"]
+    if not con.diverged:
+        out.append("none diverged")
+    if con.peak_abs_U is not None:
+        limit = spec.base.motor.U_max if con.peak_abs_U == "U_max" else con.peak_abs_U
+        out.append(f"peak demanded |U| (at every step) <= {limit - con.margin:g} V")
+    if con.mu_required is not None:
+        out.append("mu_required <= the ground's mu")
+    if con.time_above_mu is not None:
+        out.append(f"at most {con.time_above_mu:g} s needing more friction than the ground's mu")
+    return ", ".join(out)
 
 
 def _mean_ratio(tuned, paper, both, key) -> float:

@@ -76,7 +76,7 @@ def _mujoco(spec, best) -> str:
 
     if not spec.mujoco:
         return "Not run ([tune] mujoco = false).\n"
-    if not mujoco_available():
+    if not mujoco_available() or best.mujoco is None:
         return 'Not run: the MuJoCo plant needs the mujoco package (pip install "wmrsab[mujoco]").\n'
     names = objective_names(spec)
     moved = ", ".join(f"{n} {c:+.1%}" for n, c in zip(names, best.mujoco_change))

@@ -31,6 +31,7 @@ class Check:
     refined: Verdict
     change: tuple[float, ...]  # relative change of each objective
     mujoco: Verdict | None = None  # every case on the MuJoCo plant (None: not run)
+    mujoco_owed: bool = False  # it should have run there, but the MuJoCo budget was spent: not passed
 
     @property
     def mujoco_change(self) -> tuple[float, ...]:
@@ -43,7 +44,7 @@ class Check:
         on_mujoco = self.mujoco is None or (
             self.mujoco.feasible and all(c <= MUJOCO_TOLERANCE for c in self.mujoco_change)
         )
-        return self.refined.feasible and all(c <= TOLERANCE for c in self.change) and on_mujoco
+        return self.refined.feasible and all(c <= TOLERANCE for c in self.change) and on_mujoco and not self.mujoco_owed
 
     @property
     def reason(self) -> str:
@@ -59,6 +60,8 @@ class Check:
         if self.mujoco is not None and not self.mujoco.feasible:
             broken = [k for k, v in self.mujoco.violations.items() if v > 0]
             why.append(f"MuJoCo plant {self.mujoco.status} ({', '.join(broken) or 'diverged'})")
+        if self.mujoco_owed:
+            why.append(f"not run on the MuJoCo plant (at most {MAX_MUJOCO} candidates are)")
         off = [f"{c:.1%}" for c in self.mujoco_change if not c <= MUJOCO_TOLERANCE]
         if off:
             why.append(f"objective {', '.join(off)} off on the MuJoCo plant (> {MUJOCO_TOLERANCE:.0%})")
@@ -96,7 +99,10 @@ def check(
         change = tuple(_change(a, b) for a, b in zip(obj, verdict.objectives))
         out[cand.number] = Check(cand.number, cand.params, obj, verdict, change)
     if spec.mujoco and mujoco_available():
-        good = [c for c, _ in cands if out[c.number].passed][: max(mujoco_limit, 0)]
+        passing = [c for c, _ in cands if out[c.number].passed]
+        good = passing[: max(mujoco_limit, 0)]
+        for cand in passing[len(good) :]:
+            out[cand.number] = replace(out[cand.number], mujoco_owed=True)
         for cand, verdict in evaluate(spec, good, workers, scheduler, mujoco=True):
             out[cand.number] = replace(out[cand.number], mujoco=verdict)
     return [out[c.number] for c, _ in cands]
