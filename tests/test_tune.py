@@ -431,3 +431,34 @@ def test_cma_es_is_told_an_exact_penalty():
 def test_bad_traction_and_sampler_keys_name_the_field(change, needle):
     with pytest.raises(ScenarioError, match=needle):
         from_dict(small(**change), "t")
+
+
+def test_the_verification_refuses_a_candidate_that_fails_on_the_mujoco_plant(monkeypatch):
+    """check(): a candidate that passes the refined re-run but diverges on MuJoCo (or moves the
+    objective by more than 10 % there) is not passed; one past the MuJoCo budget is owed, not passed."""
+    from wmrsab.tune import verify
+    from wmrsab.tune.judge import Verdict
+    from wmrsab.tune.study import Candidate
+
+    spec = from_dict(small(tune={"mujoco": True}), "t")
+    good = Verdict((1.0,), {"peak_abs_U": -1.0}, "ok", [])
+
+    def fake(spec, cands, workers, scheduler, mujoco=False):
+        for c in cands:
+            if not mujoco:
+                yield c, good
+            elif c.number == 1:
+                yield c, Verdict((float("nan"),), {"peak_abs_U": 1e9}, "diverged", [])
+            elif c.number == 2:
+                yield c, Verdict((1.2,), {"peak_abs_U": -1.0}, "ok", [])
+            else:
+                yield c, Verdict((1.05,), {"peak_abs_U": -1.0}, "ok", [])
+
+    monkeypatch.setattr(verify, "evaluate", fake)
+    monkeypatch.setattr(verify, "mujoco_available", lambda: True)
+    cands = [(Candidate(n, {"gains.k3": 50.0}), (1.0,)) for n in (1, 2, 3, 4)]
+    c1, c2, c3, c4 = verify.check(spec, cands, 1, None, mujoco_limit=3)
+    assert not c1.passed and "MuJoCo plant diverged" in c1.reason
+    assert not c2.passed and "off on the MuJoCo plant" in c2.reason  # 20 % off
+    assert c3.passed and c3.mujoco_change == (pytest.approx(0.05),)
+    assert not c4.passed and c4.mujoco_owed and "not run on the MuJoCo plant" in c4.reason

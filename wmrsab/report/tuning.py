@@ -24,13 +24,26 @@ GAINS = {  # bounds: a decade or more around Table 3 on each side
     "gains.kb": (0.5, 50.0),
     "gains.kc": (0.5, 50.0),
 }
+# the plant parameters a robot's data sheet gets wrong: +-20 % each, two seeded draws per start
+UNCERTAIN = ("robot.m_c", "robot.I_w", "robot.f_v", "robot.f_c", "motor.R_m", "motor.K_b", "motor.K_m",
+             "motor.J_m", "motor.B_m")  # fmt: skip
 SPEC: dict[str, Any] = {
     "base": {"simulation": {"saturation": True}},
-    "cases": {"starts": "paper-76"},
+    "cases": {
+        "starts": "paper-76",
+        "uncertainty": {"samples": 2, "seed": 1, "fields": {f: {"percent": 20} for f in UNCERTAIN}},
+    },
     "search": {k: {"low": lo, "high": hi, "log": True} for k, (lo, hi) in GAINS.items()},
     "objective": {"minimize": ["e1"], "aggregate": "mean"},
-    "constraints": {"peak_abs_U": "U_max", "diverged": False, "settled_by": 100.0},
-    "tune": {"trials": 300, "batch": 24, "seed": 0},
+    # worst case over the draws: every constraint holds on every case
+    "constraints": {
+        "peak_abs_U": "U_max",
+        "margin": 1.0,
+        "time_above_mu": 0.25,
+        "diverged": False,
+        "settled_by": 100.0,
+    },
+    "tune": {"trials": 300, "batch": 10, "seed": 0, "polish": 60},
 }
 
 
@@ -52,12 +65,22 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
     from wmrsab.tune import NoFeasibleCandidate, run
 
     tuned_spec = spec(variant)
+    refused = ""
     try:
         outcome = run(tuned_spec, out)
+        best = outcome.best
     except NoFeasibleCandidate as exc:
-        return f"## Gains within the actuator limit\n\nThe tune found no candidate to report: {exc}.\n"
-    best = outcome.best
-    assert best is not None and best.params is not None  # run() raises NoFeasibleCandidate otherwise
+        outcome = exc.outcome
+        # the best that held on the analytic plant, refused by the MuJoCo verification: shown, flagged
+        best = next((c for c in (outcome.checks if outcome else []) if c.mujoco is not None), None)
+        if best is None:
+            return f"## Gains within the actuator limit\n\nThe tune found no candidate to report: {exc}.\n"
+        refused = (
+            f"**Refused by the verification on the MuJoCo plant** ({best.reason}): no `best.toml` is written "
+            f"(`wmrsab tune` exits 6: {exc}). The candidate below held every constraint on the analytic plant, "
+            "refined too; its figures show where a robot leaves the no-slip model.\n"
+        )
+    assert best is not None and best.params is not None
     u_max = tuned_spec.base.motor.U_max
     nominal = nominal_spec(tuned_spec)  # the six starts on the nominal plant, whatever the tune's cases
     tuned = _rows(nominal, best.params)
@@ -92,6 +115,7 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
             f"disturbance and saturation on, subject to, on every case: {_constraint_words(outcome.spec)}. "
             f"Best ({'trial ' + str(best.number) if best.number >= 0 else 'the polish'}): {params}.\n"
         ),
+        refused,
         "\n".join(lines) + "\n",
         (
             f"The rows are the six starts on the nominal plant (the tune's own cases are in `tune/tune.md`; its "
@@ -243,7 +267,8 @@ def _random_text(outcome) -> str:
     rnd_best = f"best {best:.4g}" if math.isfinite(best) else "none"
     return (
         f"Random search with the same budget found {n_ok} feasible candidates of {len(rnd)} ({rnd_best}); "
-        f"the tuner {int((tpe['status'] == 'ok').sum())} (best {outcome.best.objectives[0]:.4g}).\n"
+        f"the tuner {int((tpe['status'] == 'ok').sum())}"
+        + (f" (best verified {outcome.best.objectives[0]:.4g}).\n" if outcome.best else ".\n")
     )
 
 

@@ -118,4 +118,29 @@ def cases(spec, tuned: list[Any], base: list[Any], labels: tuple[str, str], fold
         if j == 0:
             ax.legend(fontsize=7)
     paths.append(_save(fig, folder / "cases_voltages.png"))
+    if all("mu_required" in r.columns for r in tuned):
+        paths.append(_traction(spec, tuned, labels[0], folder / "cases_traction.png", shown))
     return paths
+
+
+def _traction(spec, tuned: list[Any], label: str, path: Path, shown: int) -> Path:
+    """Each case's max(|U1|, |U2|) against U_max beside mu_required against the ground's mu (the
+    tuned gains): where the no-slip model holds."""
+    fig, axes = subplots(shown, 2, figsize=(9, 1.9 * shown + 0.6), squeeze=False, sharex=True)
+    for j in range(shown):
+        r = tuned[j]
+        top, bottom = axes[j]
+        top.plot(r.t, np.maximum(np.abs(r["U1_raw"]), np.abs(r["U2_raw"])), "C0", lw=0.8)
+        top.axhline(r.scenario.motor.U_max, color="r", ls="--", lw=0.8, label="U_max" if j == 0 else None)
+        top.set_ylabel("|U| (V)", fontsize=7)
+        bottom.semilogy(r.t, np.maximum(r["mu_required"], 1e-4), "C1", lw=0.8)
+        bottom.axhline(r.scenario.ground.mu, color="r", ls="--", lw=0.8, label="ground mu" if j == 0 else None)
+        bottom.set_ylabel("mu_required", fontsize=7)
+        top.set_title(spec.cases[j].label, fontsize=7)
+        if j == 0:
+            top.legend(fontsize=7)
+            bottom.legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    fig.suptitle(f"{label}: voltage demand and the traction rolling without slip needs", fontsize=9)
+    return _save(fig, path)

@@ -25,7 +25,13 @@ def _setting_text(spec) -> str:
     parts = []
     if con.peak_abs_U is not None:
         limit = "U_max of each case" if con.peak_abs_U == "U_max" else f"{con.peak_abs_U:g} V"
-        parts.append(f"peak demanded |U| <= {limit}")
+        less = f" less {con.margin:g} V" if con.margin else ""
+        parts.append(f"peak demanded |U| (at every integrator step) <= {limit}{less}")
+    if con.mu_required is not None:
+        limit = "the ground's mu of each case" if con.mu_required == "mu" else f"{con.mu_required:g}"
+        parts.append(f"mu_required (the traction rolling without slip needs) <= {limit}")
+    if con.time_above_mu is not None:
+        parts.append(f"at most {con.time_above_mu:g} s needing more traction than the ground's mu")
     if not con.diverged:
         parts.append("no case diverges")
     if con.settled_by is not None:
@@ -38,7 +44,8 @@ def _setting_text(spec) -> str:
     return (
         f"Minimise {' and '.join(spec.minimize)}, aggregated over the {len(spec.cases)} cases by {agg}, subject to "
         f"{'; '.join(parts) or 'no constraint'}; runs judged {' and '.join(how[s] for s in sorted(sat))}. "
-        f"{spec.trials} trials in batches of {spec.batch}, sampler {spec.sampler}, seed {spec.seed}."
+        f"{spec.trials} trials in batches of {spec.batch}, sampler {spec.sampler}, seed {spec.seed}"
+        + (f", then a {spec.polish}-evaluation Nelder-Mead polish." if spec.polish else ".")
     )
 
 
@@ -172,7 +179,10 @@ def write(outcome, out: Path) -> list[Path]:
             f"(The tuned rows are the refined re-run with saturation on; the {outcome.base_label} rows the spec's "
             "own settings; every peak is the largest at any integrator step or controller update.)\n"
         ),
-        "![paths](cases_paths.png)\n\n![voltages](cases_voltages.png)\n\n![history](history.png)\n",
+        (
+            "![paths](cases_paths.png)\n\n![voltages](cases_voltages.png)\n\n![traction](cases_traction.png)\n\n"
+            "![history](history.png)\n"
+        ),
     ]
     if len(names) == 2:
         lines.append("![pareto](pareto.png)\n")
@@ -204,6 +214,10 @@ def write_failure(outcome, out: Path) -> Path:
         "",
     ]
     if outcome.checks:
-        text += ["Feasible trials that failed the refined re-run:\n", _check_table(outcome), ""]
+        text += [
+            "Feasible trials that failed the verification (refined re-run, MuJoCo plant):\n",
+            _check_table(outcome),
+            "",
+        ]
     text.append("![history](history.png)\n")
     return output.write(out / "tune.md", "\n".join(text))

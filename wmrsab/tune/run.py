@@ -22,6 +22,7 @@ class NoFeasibleCandidate(WmrsabError):
     """The tune ran, but no trial met the constraints (or none survived the refined re-run)."""
 
     exit_code = 6
+    outcome: Any = None
 
 
 @dataclass
@@ -112,7 +113,9 @@ def _run(spec: TuneSpec, out: Path, folder: Folder, workers: int, scheduler, pro
     outcome = Outcome(spec, frame, base, checks, best, random_best, time.perf_counter() - t0)
     if best is None:
         report.write_failure(outcome, out)
-        raise NoFeasibleCandidate(_no_feasible(spec, frame, checks, out))
+        exc = NoFeasibleCandidate(_no_feasible(spec, frame, checks, out))
+        exc.outcome = outcome  # what was tried (the report shows a candidate refused on MuJoCo)
+        raise exc
     report.write(outcome, out)
     return outcome
 
@@ -135,7 +138,7 @@ def _no_feasible(spec: TuneSpec, frame, checks: list[Check], out: Path) -> str:
     if checks:
         c = checks[0]
         return (
-            f"no feasible trial of {len(tuner)} passed the refined re-run (best: trial {c.number}, {c.reason}); "
+            f"no feasible trial of {len(tuner)} passed the verification (best: trial {c.number}, {c.reason}); "
             f"see {out / 'tune.md'}"
         )
     cols = [c for c in frame if c.startswith("violation_")]

@@ -109,9 +109,12 @@ def check(
 
 
 def mujoco_available() -> bool:
+    """Whether the MuJoCo plant can run (imported as the plant imports it: offscreen GL first)."""
+    from wmrsab.mujoco.sim import MujocoUnavailable, _mujoco
+
     try:
-        import mujoco  # noqa: F401
-    except ImportError:
+        _mujoco()
+    except MujocoUnavailable:
         return False
     return True
 
