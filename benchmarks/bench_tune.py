@@ -75,6 +75,7 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=300)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--samplers-only", action="store_true", help="only the sampler table")
     args = ap.parse_args()
     base = replace(nominal_spec(), trials=args.trials, baseline=False, mujoco=False, polish=0)
     n_cases = len(base.cases)
@@ -126,6 +127,9 @@ def main() -> None:
         med = found[len(found) // 2] if found else math.nan
         print(f"| {method} | {med:.4g} | {max(found) if found else math.nan:.4g} | {len(found)} of {len(vals)} |")
 
+    if args.samplers_only:
+        shutil.rmtree(tmp, ignore_errors=True)
+        return
     print("\n## Throughput: the tune's case-runs against a plain sweep of the same runs\n")
     spec, trials, tune_rate = first_tpe
     sweep_rate = same_runs_as_a_sweep(spec, trials, tmp / "sweep", args.workers)
