@@ -584,6 +584,14 @@ def standstill_traction(sc: Any) -> dict[str, float]:
     return {"N": N, "current": current, "voltage": m.R_m * current, "ratio": m.U_max / (m.R_m * current)}
 
 
+def _when_above(runs: dict[str, Any], mu: float) -> str:
+    """When the runs need more than mu, read at the output samples (the dense time above is in the table)."""
+    last = [float(r.t[r["mu_required"] > mu].max()) for r in runs.values() if np.any(r["mu_required"] > mu)]
+    if not last:
+        return "No output sample is above mu (the excess falls between samples)."
+    return f"The last output sample above mu is at t = {max(last):.3g} s over all these runs."
+
+
 def traction_text(runs: dict[str, Any], mu: float) -> str:
     """Where the paper's own runs leave the no-slip model (27), from their dense traction figures."""
     left = {k: r.diagnostics() for k, r in runs.items()}
@@ -597,8 +605,8 @@ def traction_text(runs: dict[str, Any], mu: float) -> str:
         f"{len(left)} of {len(runs)} runs need more friction than the ground's mu = {mu:g} (ground.mu): rolling without "
         "slip (27) asks for it, a real robot's wheels would slip there, and the analytic plant is then a model of a "
         f"robot that does not exist. The longest is {longest}: {left[longest]['time_above_mu']:.3g} s above mu, "
-        f"peak mu_required {left[longest]['peak_mu_required']:.3g}. The excess comes at the start, where the law's "
-        f"first voltages drive the motors from rest: at standstill {st['voltage']:.3g} V already gives the "
+        f"peak mu_required {left[longest]['peak_mu_required']:.3g}. {_when_above(runs, mu)} That is the start, where "
+        f"the law's first voltages drive the motors from rest: at standstill {st['voltage']:.3g} V already gives the "
         f"{st['current']:.3g} A whose torque the {st['N']:.3g} N on a wheel holds at mu = {mu:g} "
         f"(K_m / r_g = {sc.motor.K_m / sc.motor.r_g:.3g} N m/A, r_w = {sc.robot.r_w:g} m), and U_max = "
         f"{sc.motor.U_max:g} V gives {st['ratio']:.3g} times that. The MuJoCo section shows the same robot "
