@@ -111,11 +111,10 @@ def main() -> None:
                 if start is None:
                     best, n_ok = math.nan, 0
                 else:
-                    _, v, _ = polish(spec, dict(start.params), POLISH)
+                    _, v = polish(spec, dict(start.params), POLISH)
                     best, n_ok = v.objectives[0], len(ok)
             else:  # Nelder-Mead from the base's gains, the same penalty, the whole budget
-                spec = replace(base, seed=seed, sampler="cmaes")
-                _, v, _ = polish(spec, spec.base_params(), budget)
+                _, v = polish(base, base.base_params(), budget)
                 best, n_ok = (v.objectives[0] if v.feasible else math.nan), int(v.feasible)
             secs = time.perf_counter() - t0
             results[method].append(best)

@@ -100,6 +100,11 @@ def saturate(u: sp.Expr) -> sp.Expr:
     return sym.sat_on * clipped + (1 - sym.sat_on) * u
 
 
+def wheel_torques(red: P.Reduced, hddot: sp.Matrix, fric: dict, inputs: dict) -> sp.Matrix:
+    """tau_R of (31) along a plant whose accelerations are hddot, with its friction and inputs."""
+    return red.tau_R.subs({sym.vd: hddot[0], sym.wd: hddot[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
+
+
 def build(variant: P.Variant) -> Loop:
     red = P.reduce(variant)
     ep_expr = K.posture_error()
@@ -134,7 +139,7 @@ def build(variant: P.Variant) -> Loop:
     rhs = sp.Matrix([*plant, *qr_dot, *hd_dot, *e, *th_dot, *idx_rates])
     rhs_held = sp.Matrix([*plant_held, *qr_dot, *hd_dot, *e, *th_dot, *idx_rates])
     hddot_plant = plant[4:6, 0]
-    tau_R = red.tau_R.subs({sym.vd: hddot_plant[0], sym.wd: hddot_plant[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
+    tau_R = wheel_torques(red, hddot_plant, fric, inputs)
     Vk = K.lyapunov_k().subs(ep_sub)
     ct = traction.along_loop(variant, hddot_plant, tau_R, td)
     outputs = sp.Matrix(

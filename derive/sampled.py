@@ -80,22 +80,26 @@ ZOH_PARAMS = (*CL.PARAMS, *U_HOLD)
 ZOH_PARAM_NAMES = tuple(str(v) for v in ZOH_PARAMS)
 
 
+def _held_plant(loop: CL.Loop) -> tuple[sp.Matrix, dict, dict, sp.Matrix]:
+    """The loop's plant rates with U_HOLD, the disturbances (74)-(75) and friction (70); and the
+    friction substitution, the inputs and tau_d it was built with."""
+    td, tv = CL.disturbances()
+    inputs = {sym.U1: U_HOLD[0], sym.U2: U_HOLD[1], **dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
+    fric = P.friction_substitution()
+    return P.plant_rhs(loop.reduced).subs(fric).subs(inputs), fric, inputs, td
+
+
 def held_loop(loop: CL.Loop) -> sp.Matrix:
     """The plant of the loop with the voltages U_HOLD (already saturated by the controller), the
     disturbances (74)-(75) and friction (70), and the reference robot (10): smooth between updates."""
-    td, tv = CL.disturbances()
-    inputs = {sym.U1: U_HOLD[0], sym.U2: U_HOLD[1], **dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
-    plant = P.plant_rhs(loop.reduced).subs(P.friction_substitution()).subs(inputs)
+    plant = _held_plant(loop)[0]
     qr_dot = sp.Matrix([sym.v_ref * sp.cos(sym.th_r), sym.v_ref * sp.sin(sym.th_r), sym.w_ref])  # (10)
     return sp.Matrix([*plant, *qr_dot])
 
 
 def held_monitor(loop: CL.Loop) -> sp.Matrix:
     """CL.HELD_MONITOR_NAMES of the plant with U_HOLD: what the driver watches between updates."""
-    td, tv = CL.disturbances()
-    inputs = {sym.U1: U_HOLD[0], sym.U2: U_HOLD[1], **dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
-    fric = P.friction_substitution()
-    hddot = P.plant_rhs(loop.reduced).subs(fric).subs(inputs)[4:6, 0]
-    tau = loop.reduced.tau_R.subs({sym.vd: hddot[0], sym.wd: hddot[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
-    ct = traction.along_loop(loop.variant, hddot, tau, td)
+    plant, fric, inputs, td = _held_plant(loop)
+    hddot = plant[4:6, 0]
+    ct = traction.along_loop(loop.variant, hddot, CL.wheel_torques(loop.reduced, hddot, fric, inputs), td)
     return sp.Matrix([*U_HOLD, sym.i1, sym.i2, *CL.traction_monitor(ct)])

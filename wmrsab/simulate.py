@@ -133,7 +133,8 @@ def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Sce
     sim = sc.simulation
     a = adaptive_settings(eng, variant, sim)
     c = eng.step_ladder(variant, p, ref, a)
-    stats = StepStats(peaks=Peaks(eng.model.monitors[variant]))
+    peaks = Peaks(eng.model.monitors[variant])
+    stats = StepStats(peaks=peaks)
     n_out = round(sim.T / sim.sample)
     sub = round(sim.sample / sim.h_max)
     per_call = max(1, CHUNK_STEPS // sub)
@@ -163,7 +164,7 @@ def _run_adaptive(eng: Any, variant: str, x0: np.ndarray, p: np.ndarray, sc: Sce
         "steps_forced": stats.forced,
         "h_smallest": stats.h_smallest,
         **({"t_diverged": t_diverged} if status != "ok" else {}),
-        "dense": stats.peaks.summary() if stats.peaks else {},
+        "dense": peaks.summary(),
     }
     return blocks, times, status, message, extra
 

@@ -532,7 +532,6 @@ static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double*
     return -1
 
 #define VARIANT(name)                                                                      \
-  int wmrsab_monitor_size_##name(void) { return (int)monitor_##name##_sparsity_out(0)[0]; } \
   long wmrsab_run_##name(int nx, const double* x0, const double* p, const double* c,     \
                          long n_pp, const double* breaks, const double* coefs,           \
                          double t0, double h, long n_out, long sub, double* out,         \

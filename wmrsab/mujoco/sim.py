@@ -131,6 +131,7 @@ class _Plant:
         self.peak_mu_used = 0.0  # the largest |tangential| / normal of a wheel contact, every step
         self.mu_window = 0.0  # the same since the previous output sample
         self._force = np.zeros(6)
+        self.contacts = self.wheel_contacts()  # as of the last step (watch), read by the samples
 
     def wheel_contacts(self) -> np.ndarray:
         """[[normal, |tangential|], ...] of the ground's force on the left and right wheel now (0 if
@@ -151,7 +152,8 @@ class _Plant:
     def watch(self) -> None:
         """The dense peaks after one MuJoCo step: |i| and the friction the wheel contacts use."""
         self.peak_I = max(self.peak_I, abs(self.i_arm[0]), abs(self.i_arm[1]))
-        for normal, tangential in self.wheel_contacts():
+        self.contacts = self.wheel_contacts()
+        for normal, tangential in self.contacts:
             if normal > 0:
                 self.mu_window = max(self.mu_window, tangential / normal)
         self.peak_mu_used = max(self.peak_mu_used, self.mu_window)
@@ -162,17 +164,15 @@ class _Plant:
         The plane motion is held: x, y, yaw and the wheels are reset after every step."""
         d, qpos0 = self.d, self.d.qpos.copy()
         plane = [0, 1, 5, *self.wheels]  # the free joint's x, y, yaw velocities and the wheel speeds
+        heading = _yaw(qpos0[3:7])
         for _ in range(steps):
             self.mujoco.mj_step(self.m, d)
             d.qvel[plane] = 0.0
             d.qpos[:2] = qpos0[:2]
             d.qpos[7:] = qpos0[7:]
-            w, x, y, z = d.qpos[3:7]  # keep pitch and roll, restore the heading
-            yaw = _yaw(d.qpos[3:7])
-            target = _yaw(qpos0[3:7])
-            half = (target - yaw) / 2
+            q = d.qpos[3:7].copy()  # keep pitch and roll, restore the heading
+            half = (heading - _yaw(q)) / 2
             dq = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
-            q = np.array([w, x, y, z])
             d.qpos[3:7] = np.array([  # dq * q: a turn about the world z axis
                 dq[0] * q[0] - dq[3] * q[3], dq[0] * q[1] - dq[3] * q[2],
                 dq[0] * q[2] + dq[3] * q[1], dq[0] * q[3] + dq[3] * q[0],
@@ -353,9 +353,8 @@ def run(
             break
         if k % every == 0:
             # the largest slip since the previous sample: the series, its plot and max_slip_ratio agree
-            normal = plant.wheel_contacts()[:, 0]
             rows.append([t, x, y, theta, *q_ref, *ep, *e, *edot, *U, *U_raw, *plant.i_arm, v, w, xc[arc], slip_window,
-                         *normal, plant.mu_window])  # fmt: skip
+                         *plant.contacts[:, 0], plant.mu_window])  # fmt: skip
             slip_window = plant.mu_window = 0.0
         if renderer is None and frames_at and frame_dir is not None:
             renderer = _renderer(mujoco, plant.m)

@@ -124,7 +124,7 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
             f"{sum(c['status'] != 'ok' for c in tuned)} diverge, and the peak demand (at every step) is "
             f"{max(c['peak_abs_U'] for c in tuned):.4g} V.\n"
         ),
-        _survival_text(nominal, best.params, u_max),
+        _survival_text(nominal, best.params, u_max, tuned),
         f"**What the tighter voltage costs**: on the {len(both)} starts where Table 3's gains (unclipped, as in the "
         f"paper) complete, the tuned e1 is on average {e1_ratio:.3g} times theirs, and the robot settles after "
         f"{settle_t:.3g} s instead of {settle_p:.3g} s (means over those starts); e2, e3 and e4 are "
@@ -149,17 +149,14 @@ def nominal_spec(tuned_spec):
 
 
 def _rows(spec, params) -> list[dict[str, Any]]:
-    """The sweep row of each case of spec with params (None: the base's gains)."""
-    from wmrsab.simulate import simulate
-    from wmrsab.sweep.run import row_of
+    """The sweep row of each case of spec with params (None: the base's gains), in this process."""
+    from wmrsab.sweep.run import run_batch
+    from wmrsab.tune.study import Candidate, case_runs
 
-    return [row_of(j, simulate(c.scenario if params is None else spec.candidate(params, c.scenario)))
-            for j, c in enumerate(spec.cases)]  # fmt: skip
+    return run_batch(case_runs(spec, [Candidate(0, params)]))
 
 
 SURVIVAL_DRAWS, SURVIVAL_SEED = 20, 2026  # fresh draws: not the tune's own (its seed is the spec's)
-SURVIVAL_FIELDS = ("robot.m_c", "robot.I_w", "robot.f_v", "robot.f_c", "motor.R_m", "motor.K_b", "motor.K_m",
-                   "motor.J_m", "motor.B_m")  # fmt: skip
 
 
 def survival(spec, params, u_max: float, workers: int | None = None) -> dict[str, Any]:
@@ -168,23 +165,22 @@ def survival(spec, params, u_max: float, workers: int | None = None) -> dict[str
     when all six starts settle by T within u_max)."""
     import os
 
-    from wmrsab.sweep.run import run_batch
+    from wmrsab.scenario import with_changes
     from wmrsab.sweep.spec import apply, seeded_draws
-    from wmrsab.tune.study import Candidate, case_runs, evaluate
+    from wmrsab.tune.study import Candidate, evaluate
     from wmrsab.tune.verify import mujoco_available
 
     workers = workers or os.cpu_count() or 1
-    kilo = replace_cases(spec, lambda sc: _with(sc, {"controller": {"period": 0.001}}))
-    at_1khz = run_batch(case_runs(kilo, [Candidate(0, params)]))
+    at_1khz = _rows(replace_cases(spec, lambda sc: with_changes(sc, {"controller": {"period": 0.001}})), params)
     mj = None
     if mujoco_available():
         mj = next(v for _, v in evaluate(spec, [Candidate(0, params)], workers, None, mujoco=True))
-    fields = {f: {"percent": 20} for f in SURVIVAL_FIELDS}
+    fields = {f: {"percent": 20} for f in UNCERTAIN}
     draws = seeded_draws("survival", fields, SURVIVAL_DRAWS, SURVIVAL_SEED, spec.base, ("robot", "motor"))
     held = 0
     for draw in draws:
         drawn = replace_cases(spec, lambda sc, draw=draw: apply(sc, draw, "survival"))
-        rows = run_batch(case_runs(drawn, [Candidate(0, params)]))
+        rows = _rows(drawn, params)
         held += all(r["status"] == "ok" and math.isfinite(r["settling_time"]) and r["peak_abs_U"] <= u_max
                     for r in rows)  # fmt: skip
     return {"at_1khz": at_1khz, "mujoco": mj, "draws_held": held}
@@ -198,13 +194,8 @@ def replace_cases(spec, change):
     return replace(spec, cases=tuple(Case(c.label, change(c.scenario)) for c in spec.cases))
 
 
-def _with(sc, changes):
-    from wmrsab.scenario import with_changes
-
-    return with_changes(sc, changes)
-
-
-def _survival_text(spec, params, u_max: float) -> str:
+def _survival_text(spec, params, u_max: float, nominal_rows: list[dict[str, Any]]) -> str:
+    """survival() in words; nominal_rows: the analytic rows of spec's cases with params (computed)."""
     s = survival(spec, params, u_max)
     kilo = s["at_1khz"]
     mj = s["mujoco"]
@@ -221,7 +212,7 @@ def _survival_text(spec, params, u_max: float) -> str:
         lines.append('The MuJoCo plant was not available (pip install "wmrsab[mujoco]").')
     else:
         ok = sum(c["status"] == "ok" for c in mj.cases)
-        off = [abs(m["e1"] / a["e1"] - 1) for m, a in zip(mj.cases, _rows(spec, params)) if m["status"] == "ok"]
+        off = [abs(m["e1"] / a["e1"] - 1) for m, a in zip(mj.cases, nominal_rows) if m["status"] == "ok"]
         lines.append(
             f"On the MuJoCo plant {ok} of the six complete"
             + (f", e1 within {max(off):.1%} of the analytic plant's" if off else "")

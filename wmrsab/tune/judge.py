@@ -74,22 +74,12 @@ def judge(spec: TuneSpec, rows: list[dict[str, Any]]) -> Verdict:
             over.append(peak - limit if math.isfinite(peak) and r["status"] == "ok" else DIVERGED_VALUE)
         violations["peak_abs_U"] = max(over)
     if con.mu_required is not None:
-        over = []
-        for r, c in zip(rows, spec.cases):
-            limit = c.scenario.ground.mu if con.mu_required == "mu" else float(con.mu_required)
-            need = float(r.get("peak_mu_required", math.nan))
-            if r.get("plant") == "mujoco" and r["status"] == "ok":
-                continue  # no no-slip model there: the 3D contacts slip instead, seen in the tracking
-            over.append(need - limit if math.isfinite(need) and r["status"] == "ok" else DIVERGED_VALUE)
-        violations["mu_required"] = max(over, default=0.0)
+        violations["mu_required"] = _traction_excess(
+            rows, spec, "peak_mu_required",
+            lambda c: c.scenario.ground.mu if con.mu_required == "mu" else float(con.mu_required),
+        )  # fmt: skip
     if con.time_above_mu is not None:
-        over = []
-        for r in rows:
-            slip = float(r.get("time_above_mu", math.nan))
-            if r.get("plant") == "mujoco" and r["status"] == "ok":
-                continue  # as for mu_required
-            over.append(slip - con.time_above_mu if math.isfinite(slip) and r["status"] == "ok" else DIVERGED_VALUE)
-        violations["time_above_mu"] = max(over, default=0.0)
+        violations["time_above_mu"] = _traction_excess(rows, spec, "time_above_mu", lambda c: con.time_above_mu)
     if not con.diverged:
         violations["diverged"] = float(diverged)
     if con.settled_by is not None:
@@ -105,6 +95,19 @@ def judge(spec: TuneSpec, rows: list[dict[str, Any]]) -> Verdict:
     else:
         status = "ok"
     return Verdict(tuple(objectives), violations, status, cases)
+
+
+def _traction_excess(rows: list[dict[str, Any]], spec: TuneSpec, key: str, limit_of) -> float:
+    """The largest row[key] - limit_of(case) over the cases (DIVERGED_VALUE for a failed or missing
+    one). A MuJoCo row has no no-slip model to judge: its 3D contacts slip instead, which shows in
+    its tracking; it is left out (0 when every row is)."""
+    over = []
+    for r, c in zip(rows, spec.cases):
+        if r.get("plant") == "mujoco" and r["status"] == "ok":
+            continue
+        value = float(r.get(key, math.nan))
+        over.append(value - limit_of(c) if math.isfinite(value) and r["status"] == "ok" else DIVERGED_VALUE)
+    return max(over, default=0.0)
 
 
 def objective_names(spec: TuneSpec) -> tuple[str, ...]:

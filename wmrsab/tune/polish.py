@@ -2,7 +2,7 @@
 
 The objective is smooth in the log of the gains away from the constraints' edges, so a local
 method gains what a global sampler leaves at the end of its budget. It minimises the same exact
-penalty CMA-ES is told (study.told_values), in the searched fields scaled to [0, 1] (log fields in
+penalty CMA-ES is told (study.penalised), in the searched fields scaled to [0, 1] (log fields in
 their log), clipped to the bounds; every evaluation runs every case in this process (a few
 hundred ms) and the result is a candidate like any other: it is reported only if it passes the
 verification (verify.select).
@@ -11,14 +11,13 @@ verification (verify.select).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from wmrsab.tune.judge import Verdict, judge
 from wmrsab.tune.spec import TuneSpec
-from wmrsab.tune.study import TUNER, Candidate, case_runs, told_values
+from wmrsab.tune.study import Candidate, case_runs, penalised
 
 
 def _to_unit(spec: TuneSpec, params: dict[str, Any]) -> np.ndarray:
@@ -44,25 +43,19 @@ def judge_here(spec: TuneSpec, params: dict[str, Any]) -> Verdict:
     return judge(spec, run_batch(case_runs(spec, [Candidate(0, params)])))
 
 
-def polish(
-    spec: TuneSpec, start: dict[str, Any], evaluations: int, tick: Callable[[int, float], None] | None = None
-) -> tuple[dict[str, Any], Verdict, int]:
-    """(the best feasible parameters found, their verdict, evaluations used), from start. The
-    start itself is the answer when nothing better and feasible is found."""
+def polish(spec: TuneSpec, start: dict[str, Any], evaluations: int) -> tuple[dict[str, Any], Verdict]:
+    """(the best feasible parameters found, their verdict) in `evaluations` runs of every case, from
+    start. The start itself is the answer when nothing better and feasible is found."""
     from scipy.optimize import minimize
 
     best: list[Any] = [start, judge_here(spec, start)]
-    used = [1]
 
     def f(u: np.ndarray) -> float:
         params = _from_unit(spec, u)
         v = judge_here(spec, params)
-        used[0] += 1
         if v.feasible and v.objectives[0] < best[1].objectives[0]:
             best[:] = [params, v]
-        if tick:
-            tick(used[0], best[1].objectives[0])
-        return _penalised(spec, v)
+        return penalised(spec, v)
 
     u0 = _to_unit(spec, start)
     simplex = np.vstack([u0] + [np.clip(u0 + 0.05 * np.eye(len(u0))[k], 0, 1) for k in range(len(u0))])
@@ -70,11 +63,4 @@ def polish(
         f, u0, method="Nelder-Mead",
         options={"maxfev": max(evaluations - 1, 1), "initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-6},
     )  # fmt: skip
-    return best[0], best[1], used[0]
-
-
-def _penalised(spec: TuneSpec, v: Verdict) -> float:
-    """The exact penalty whatever the spec's sampler (told_values applies it for CMA-ES only)."""
-    from dataclasses import replace
-
-    return told_values(replace(spec, sampler="cmaes"), TUNER, v)[0]
+    return best[0], best[1]

@@ -128,7 +128,7 @@ def _polish(spec: TuneSpec, best: Check, workers: int, scheduler) -> Check:
     from wmrsab.tune.polish import polish
     from wmrsab.tune.verify import check
 
-    params, verdict, _ = polish(spec, dict(best.params or {}), spec.polish)
+    params, verdict = polish(spec, dict(best.params or {}), spec.polish)
     (c,) = check(spec, [(Candidate(POLISHED, params), verdict.objectives)], workers, scheduler)
     return c
 

@@ -346,13 +346,7 @@ def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
     div = c.get("diverged", False)
     if not isinstance(div, bool):
         raise ScenarioError(f"{where} [constraints] diverged: true (allowed) or false (refused), got {div!r}")
-    settled = c.get("settled_by")
-    if settled is not None:
-        settled = _float(f"{where} [constraints] settled_by", settled)
-        if not 0 <= settled <= base.simulation.T:
-            raise ScenarioError(
-                f"{where} [constraints] settled_by: must be within [0, T = {base.simulation.T:g}] s, got {settled:g}"
-            )
+    settled = _time_within(where, c, "settled_by", base.simulation.T)
     margin = _float(f"{where} [constraints] margin", c.get("margin", 0.0))
     if "margin" in c and peak is None:
         raise ScenarioError(f"{where} [constraints] margin: applies to a peak_abs_U limit; set peak_abs_U too")
@@ -366,14 +360,19 @@ def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
         mu = _float(f"{where} [constraints] mu_required", mu)
         if mu <= 0:
             raise ScenarioError(f'{where} [constraints] mu_required: must be > 0 or "mu", got {mu:g}')
-    slip = c.get("time_above_mu")
-    if slip is not None:
-        slip = _float(f"{where} [constraints] time_above_mu", slip)
-        if not 0 <= slip <= base.simulation.T:
-            raise ScenarioError(
-                f"{where} [constraints] time_above_mu: must be within [0, T = {base.simulation.T:g}] s, got {slip:g}"
-            )
+    slip = _time_within(where, c, "time_above_mu", base.simulation.T)
     return Constraints(peak, div, settled, margin, mu, slip)
+
+
+def _time_within(where: str, c: dict[str, Any], key: str, T: float) -> float | None:
+    """[constraints] key as a time in [0, T] s, or None when it is not set."""
+    v = c.get(key)
+    if v is None:
+        return None
+    v = _float(f"{where} [constraints] {key}", v)
+    if not 0 <= v <= T:
+        raise ScenarioError(f"{where} [constraints] {key}: must be within [0, T = {T:g}] s, got {v:g}")
+    return v
 
 
 def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> TuneSpec:
@@ -406,11 +405,7 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
     constraints = _constraints(where, data, base)
     t = _table(where, data, "tune", {"trials", "batch", "seed", "sampler", "baseline", "mujoco", "polish"})
     polish = _int(f"{where} [tune] polish", t.get("polish", 0), 0, 100_000)
-    if (
-        polish
-        and len(data.get("objective", {}).get("minimize", [None])) != 1
-        and not isinstance(data.get("objective", {}).get("minimize"), str)
-    ):
+    if polish and len(minimize) != 1:
         raise ScenarioError(f"{where} [tune] polish: polishes one objective; the spec minimises two")
     trials = _int(f"{where} [tune] trials", t.get("trials", 100), 1)
     batch = _int(f"{where} [tune] batch", t.get("batch", 24), 1, 10_000)

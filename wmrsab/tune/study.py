@@ -249,14 +249,19 @@ def _violation_scale(spec: TuneSpec, name: str) -> float:
     return 1.0  # diverged: a count of cases
 
 
+def penalised(spec: TuneSpec, v: Verdict) -> float:
+    """The exact penalty of one objective: it plus PENALTY times the summed relative violations
+    (zero where feasible, so the feasible optimum is the same)."""
+    excess = sum(max(0.0, x) / _violation_scale(spec, k) for k, x in v.violations.items())
+    return v.told[0] + PENALTY * min(excess, 1e6)
+
+
 def told_values(spec: TuneSpec, kind: str, v: Verdict) -> tuple[float, ...]:
     """What the sampler is told. TPE and random search take the constraints apart (constraints_func);
-    CMA-ES has none, so it is told an exact penalty: the objective plus PENALTY times the summed
-    relative violations (zero where feasible, so the feasible optimum is the same)."""
+    CMA-ES has none, so it is told the penalised objective."""
     if kind == RANDOM or spec.sampler != "cmaes":
         return v.told
-    excess = sum(max(0.0, x) / _violation_scale(spec, k) for k, x in v.violations.items())
-    return (v.told[0] + PENALTY * min(excess, 1e6),)
+    return (penalised(spec, v),)
 
 
 def _tell(study, storage, number: int, v: Verdict, told: tuple[float, ...]) -> None:
