@@ -325,7 +325,10 @@ def traction_figure(r: Result, path: Path, plant: str) -> Path:
     top.axhline(a["U_max"], color="r", ls="--", lw=0.8, label=f"U_max = {a['U_max']:g} V")
     clip_spikes(top, r.t, np.maximum(np.abs(r["U1_raw"]), np.abs(r["U2_raw"])), (a["U_max"],))
     top.set_ylabel("|U| (V)")
-    top.set_title(f"Voltage demand: peak {a['peak_abs_U']:.3g} V ({a['peaks_at']}) — {plant}", fontsize=10)
+    top.set_title(
+        f"Voltage demand: peak {a['peak_abs_U']:.3g} V ({a['peaks_at']}; curve: the output samples) — {plant}",
+        fontsize=10,
+    )
     mu = float(r.scenario.ground.mu)
     bottom.plot(r.t, r["mu_required"], lw=1, color="C1", label="mu_required (no slip)")
     bottom.axhline(mu, color="r", ls="--", lw=0.8, label=f"ground mu = {mu:g}")

@@ -129,18 +129,18 @@ def _traction(spec, tuned: list[Any], label: str, path: Path, shown: int) -> Pat
     fig, axes = subplots(shown, 2, figsize=(9, 1.9 * shown + 0.6), squeeze=False, sharex=True)
     for j in range(shown):
         r = tuned[j]
-        top, bottom = axes[j]
-        top.plot(r.t, np.maximum(np.abs(r["U1_raw"]), np.abs(r["U2_raw"])), "C0", lw=0.8)
-        top.axhline(r.scenario.motor.U_max, color="r", ls="--", lw=0.8, label="U_max" if j == 0 else None)
-        top.set_ylabel("|U| (V)", fontsize=7)
-        bottom.semilogy(r.t, np.maximum(r["mu_required"], 1e-4), "C1", lw=0.8)
-        bottom.axhline(r.scenario.ground.mu, color="r", ls="--", lw=0.8, label="ground mu" if j == 0 else None)
-        bottom.set_ylabel("mu_required", fontsize=7)
-        top.set_title(spec.cases[j].label, fontsize=7)
+        left, right = axes[j]
+        left.plot(r.t, np.maximum(np.abs(r["U1_raw"]), np.abs(r["U2_raw"])), "C0", lw=0.8)
+        left.axhline(r.scenario.motor.U_max, color="r", ls="--", lw=0.8, label="U_max" if j == 0 else None)
+        left.set_ylabel("max |U| demanded (V)", fontsize=7)
+        right.semilogy(r.t, np.maximum(r["mu_required"], 1e-4), "C1", lw=0.8)
+        right.axhline(r.scenario.ground.mu, color="r", ls="--", lw=0.8, label="ground mu" if j == 0 else None)
+        right.set_ylabel("mu_required (-)", fontsize=7)
+        left.set_title(spec.cases[j].label, fontsize=7)
         if j == 0:
-            top.legend(fontsize=7)
-            bottom.legend(fontsize=7)
+            left.legend(fontsize=7)
+            right.legend(fontsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
-    fig.suptitle(f"{label}: voltage demand and the traction rolling without slip needs", fontsize=9)
+    fig.suptitle(f"{label}: voltage demand and the traction rolling without slip needs (output samples)", fontsize=9)
     return _save(fig, path)
