@@ -100,6 +100,24 @@ def saturate(u: sp.Expr) -> sp.Expr:
     return sym.sat_on * clipped + (1 - sym.sat_on) * u
 
 
+def opposing_voltages(plant_u: sp.Matrix, inputs: dict) -> list[sp.Expr]:
+    """E_i = U_i - L i_i' - R i_i of the plant's motor rows (33): the back-EMF and the voltage
+    disturbance (75), all that the applied voltage works against beside R i."""
+    rows = {sym.U1: plant_u[6], sym.U2: plant_u[7]}
+    E = [sp.expand(u - sym.L_m * row - sym.R_m * cur) for (u, row), cur in zip(rows.items(), (sym.i1, sym.i2))]
+    if any(e.has(sym.U1, sym.U2) for e in E):
+        raise ValueError("the motor rows of the plant are not linear in U with unit gain over L")
+    return [e.subs(inputs) for e in E]
+
+
+def drive(u: sp.Expr, E: sp.Expr) -> sp.Expr:
+    """The voltage the drive applies for a demand u: with simulation.current_limit, u clipped to
+    E +- R I_max (then L i' = U - R i - E points inward at |i| = I_max, so |i| <= I_max holds from
+    rest); then the supply's clip at U_max (saturate), which lowers |i| further."""
+    limited = sp.Max(E - sym.R_m * sym.I_max, sp.Min(E + sym.R_m * sym.I_max, u))
+    return saturate(sym.cl_on * limited + (1 - sym.cl_on) * u)
+
+
 def wheel_torques(red: P.Reduced, hddot: sp.Matrix, fric: dict, inputs: dict) -> sp.Matrix:
     """tau_R of (31) along a plant whose accelerations are hddot, with its friction and inputs."""
     return red.tau_R.subs({sym.vd: hddot[0], sym.wd: hddot[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
@@ -122,13 +140,15 @@ def build(variant: P.Variant) -> Loop:
         th_dot.extend(sab.adaptation_law(c).subs(sub))
         Vt.append(sab.V3_tracking(c).subs(sub))
         H_hat.append(c.theta_hat.dot(sab.regressor(c)).subs(sub))
-    U = sp.Matrix([saturate(u) for u in U_raw])
     td, tv = disturbances()
-    inputs = {sym.U1: U[0], sym.U2: U[1], **dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
+    disturbed = {**dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
     fric = P.friction_substitution()
     plant_u = P.plant_rhs(red).subs(fric)
+    E = opposing_voltages(plant_u, disturbed)
+    U = sp.Matrix([drive(u, e) for u, e in zip(U_raw, E)])
+    inputs = {sym.U1: U[0], sym.U2: U[1], **disturbed}
     plant = plant_u.subs(inputs)
-    plant_held = plant_u.subs({**inputs, sym.U1: saturate(U_held[0]), sym.U2: saturate(U_held[1])})
+    plant_held = plant_u.subs({**inputs, sym.U1: drive(U_held[0], E[0]), sym.U2: drive(U_held[1], E[1])})
     qr_dot = sp.Matrix([sym.v_ref * sp.cos(sym.th_r), sym.v_ref * sp.sin(sym.th_r), sym.w_ref])  # (10)
     idx_rates = [
         ep_expr[0] ** 2 + ep_expr[1] ** 2,

@@ -33,7 +33,7 @@ NOMINAL = dict(zip((sym.b, sym.d, sym.I_w, sym.m_c, sym.r_w), symbols("", "nomin
 HDD = sp.Matrix([sym.vd, sym.wd])
 # the scenario keys the torque plant leaves out by design (the runtime refuses any other key of
 # [robot] or [disturbance] that is not an input of these loops)
-NOT_MODELLED = ("motor.*", "disturbance.a2", "disturbance.b2", "simulation.saturation")
+NOT_MODELLED = ("motor.*", "disturbance.a2", "disturbance.b2", "simulation.saturation", "simulation.current_limit")
 
 
 def torque_plant_hddot(red: P.Reduced) -> sp.Matrix:

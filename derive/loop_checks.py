@@ -36,7 +36,7 @@ def _sample_params(rng: np.random.Generator, path: bool, symbols=None) -> np.nda
             p.append(1.0)
         elif e.rule == "path_mode":
             p.append(1.0 if path else 0.0)
-        elif e.rule in ("switching_width", "friction_width") or e.key == "saturation":
+        elif e.rule in ("switching_width", "friction_width") or e.key in ("saturation", "current_limit"):
             p.append(0.0)
         else:
             k = list(e.symbol_names()).index(str(sym))
@@ -221,6 +221,38 @@ def saturation_row(L: _Loop) -> Row:
     )
 
 
+def current_limit_row(L: _Loop) -> Row:
+    """With the current limit on, the applied U is the demand clipped to E +- R I_max, E the voltage
+    the motor row of plant_<variant> opposes at U = 0 (E = -(L i' + R i)): independent of the loop's
+    own E. I_max set small enough that both bounds are hit at the seeded points."""
+    from derive.plant_inputs import plant_params
+
+    scale = ca.SX.sym("i_scale")
+    on, i_max = L.P[_index(CL.PARAM_NAMES, "cl_on")], L.P[_index(CL.PARAM_NAMES, "I_max")]
+    limit = 0.01 + 0.5 * ca.fabs(scale)
+    n_plant = L.f_plant.size1_in(0)
+    w = L.p("w_dist")
+    tau_d = ca.vertcat(*[L.p(f"a1_{k}") + L.p(f"b1_{k}") * ca.sin(w * L.t) for k in (1, 2, 3)])
+    tau_v = ca.vertcat(*[L.p(f"a2_{k}") + L.p(f"b2_{k}") * ca.sin(w * L.t) for k in (1, 2)])
+    pp = ca.vertcat(*[L.p(str(sym)) for sym in plant_params()])
+    at_rest_voltage = L.f_plant(L.X[:n_plant], ca.SX.zeros(2), tau_d, tau_v, pp)
+    R, Lm = L.p("R_m"), L.p("L_m")
+    gaps = []
+    for i in (1, 2):
+        E = -(Lm * at_rest_voltage[_index(CL.STATE_NAMES, f"i{i}")] + R * L.x(f"i{i}"))
+        applied = ca.substitute(ca.substitute(L.out(f"U{i}"), on, ca.SX(1)), i_max, limit)
+        demand = L.out(f"U{i}_raw")
+        expected = ca.fmin(ca.fmax(demand, E - R * limit), E + R * limit)
+        gaps.append(_agree(f"current_limit_check{i}", applied, expected, L, [scale], seed=7))
+    return _row(
+        "(33)",
+        f"[{L.name} loop] with simulation.current_limit on, the applied U_i is the demand of (63) clipped to "
+        "E_i +- R I_max, E_i = -(L i_i' + R i_i) of the plant at U = 0 (so |i_i| <= I_max is invariant)",
+        max(gaps),
+        "the drive's current limit of the emitted loop does not keep |i| <= I_max: check derive/closed_loop.drive",
+    )
+
+
 def named_outputs_row(L: _Loop) -> Row:
     """Every output that bears a state's name is that state (e.g. i1, i2): not a swapped or other one."""
     both = [n for n in CL.OUTPUT_NAMES if n in CL.STATE_NAMES]
@@ -355,7 +387,15 @@ def loop_rows(funcs: list[ca.Function]) -> list[Row]:
     rows = []
     for name in ("derived", "printed"):
         L = _Loop(name, by_name)
-        rows += [v3_row(L), vk_row(L), hdd_row(L), plant_rows_match(L), saturation_row(L), named_outputs_row(L)]
+        rows += [
+            v3_row(L),
+            vk_row(L),
+            hdd_row(L),
+            plant_rows_match(L),
+            saturation_row(L),
+            current_limit_row(L),
+            named_outputs_row(L),
+        ]
         rows.append(inverse_dynamics_row(name, by_name))
         rows += sampled_rows(L, by_name["controller_step"])  # one controller for both plant variants
         rows.append(held_row(L, by_name[f"closed_loop_zoh_{name}"]))

@@ -111,6 +111,9 @@ TABLE: tuple[Entry, ...] = (
     param("g", "ground", 9.81, "m/s^2", "gravitational acceleration", "positive"),
     # [motor]: Table 2, both motors alike
     param("U_max", "motor", 40.0, "V", "voltage limit (applied only with simulation.saturation)", "positive"),
+    # not in Table 2: the drive's current limit, what keeps a voltage-driven wheel within traction
+    param("I_max", "motor", 1.5, "A", "armature current limit of the drive (applied only with simulation.current_limit)",
+          "positive"),
     param("R_m", "motor", 1.6, "ohm", "armature resistance", "positive"),
     param("L_m", "motor", 0.001, "H", "armature inductance", "positive"),
     param("K_b", "motor", 0.26, "V s/rad", "back-EMF constant", "positive"),
@@ -181,6 +184,7 @@ TABLE: tuple[Entry, ...] = (
     setting("sample", "simulation", 0.05, "s", "output period (a whole multiple of h and h_start)", "positive"),
     setting("variant", "simulation", "derived", "-", "plant matrices: derived, or (67)-(73) as printed", type="choice", choices=("derived", "printed")),
     param("saturation", "simulation", False, "-", "clip U at +-U_max (the paper applies U directly)", type="bool", symbols=("sat_on",)),
+    param("current_limit", "simulation", False, "-", "the drive holds |i| <= I_max: it lowers the applied U (the paper has no current limit)", type="bool", symbols=("cl_on",)),
     setting("switching", "simulation", "sign", "-", "the sign of (63): 'sign' as printed, or 'smooth' = tanh(s/eps_s)", type="choice", choices=("sign", "smooth")),
     setting("eps_s", "simulation", 0.01, "-", "width of the smoothed sign of (63) (switching = 'smooth')", "positive"),
     setting("friction_sign", "simulation", "sign", "-", "the sign of (70): 'sign', or 'smooth' = tanh(q'/eps_f)", type="choice", choices=("sign", "smooth")),

@@ -53,7 +53,8 @@ def outputs(loop: CL.Loop) -> sp.Matrix:
     """U_k (saturated when the scenario says so), the law's demand U_raw and the errors at t_k, as
     the loop outputs them."""
     out = [loop.outputs[CL.OUTPUT_NAMES.index(n), 0] for n in OUTPUT_NAMES]
-    return sp.Matrix(out).subs(sym.h1, ARC)
+    # the controller clips at U_max only: the current limit is the drive's, applied between updates
+    return sp.Matrix(out).subs({sym.h1: ARC, sym.cl_on: 0})
 
 
 def step(loop: CL.Loop) -> tuple[sp.Matrix, sp.Matrix]:
@@ -84,9 +85,12 @@ def _held_plant(loop: CL.Loop) -> tuple[sp.Matrix, dict, dict, sp.Matrix]:
     """The loop's plant rates with U_HOLD, the disturbances (74)-(75) and friction (70); and the
     friction substitution, the inputs and tau_d it was built with."""
     td, tv = CL.disturbances()
-    inputs = {sym.U1: U_HOLD[0], sym.U2: U_HOLD[1], **dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
+    disturbed = {**dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
     fric = P.friction_substitution()
-    return P.plant_rhs(loop.reduced).subs(fric).subs(inputs), fric, inputs, td
+    plant_u = P.plant_rhs(loop.reduced).subs(fric)
+    E = CL.opposing_voltages(plant_u, disturbed)
+    inputs = {sym.U1: CL.drive(U_HOLD[0], E[0]), sym.U2: CL.drive(U_HOLD[1], E[1]), **disturbed}
+    return plant_u.subs(inputs), fric, inputs, td
 
 
 def held_loop(loop: CL.Loop) -> sp.Matrix:
@@ -102,4 +106,4 @@ def held_monitor(loop: CL.Loop) -> sp.Matrix:
     plant, fric, inputs, td = _held_plant(loop)
     hddot = plant[4:6, 0]
     ct = traction.along_loop(loop.variant, hddot, CL.wheel_torques(loop.reduced, hddot, fric, inputs), td)
-    return sp.Matrix([*U_HOLD, sym.i1, sym.i2, *CL.traction_monitor(ct)])
+    return sp.Matrix([inputs[sym.U1], inputs[sym.U2], sym.i1, sym.i2, *CL.traction_monitor(ct)])

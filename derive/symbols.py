@@ -66,3 +66,5 @@ w_dist = symbol("w_dist")
 
 U_max = symbol("U_max")
 sat_on = symbol("sat_on")  # 1: clip U at +-U_max, 0: apply U as computed
+I_max = symbol("I_max")
+cl_on = symbol("cl_on")  # 1: the drive keeps |i| <= I_max, 0: no current limit

@@ -28,8 +28,8 @@ def test_every_outcome_is_the_recorded_one(rows, emitted):
 
 def test_the_loop_checks_run_on_both_variants(emitted):
     loop = loop_rows(emitted)
-    assert len(loop) == 22 and all(r.group == "loop" for r in loop)  # 10 per plant variant, 2 of the generator
-    assert sum("derived loop]" in r.checked or "[derived" in r.checked for r in loop) == 10
+    assert len(loop) == 24 and all(r.group == "loop" for r in loop)  # 11 per plant variant, 2 of the generator
+    assert sum("derived loop]" in r.checked or "[derived" in r.checked for r in loop) == 11
     assert sum(r.checked.startswith("[reference generator]") for r in loop) == 2
     assert not [r.id for r in loop if r.status != checks.HOLDS]
 
@@ -116,6 +116,27 @@ def test_the_saturation_row_fails_on_a_clip_to_zero_and_U_max(emitted):
         _set_output(L, f"U{i}", sat * ca.fmin(ca.fmax(raw, 0), umax) + (1 - sat) * raw)
     row = saturation_row(L)
     assert row.status == "FAILS" and "symmetric clip" in row.consequence
+
+
+@pytest.mark.parametrize("mutation", ["no back-EMF", "twice I_max"])
+def test_the_current_limit_row_fails_on_a_drive_that_does_not_hold_I_max(emitted, mutation):
+    import casadi as ca
+
+    from derive import closed_loop as CL
+    from derive.loop_checks import current_limit_row
+
+    L = _loop(emitted)
+    assert current_limit_row(L).status == checks.HOLDS
+    on, i_max, R = (L.P[list(CL.PARAM_NAMES).index(n)] for n in ("cl_on", "I_max", "R_m"))
+    for i in (1, 2):
+        raw, applied = L.out(f"U{i}_raw"), L.out(f"U{i}")
+        if mutation == "no back-EMF":  # the clip about 0 V, as if the wheel stood still
+            mutated = on * ca.fmin(ca.fmax(raw, -R * i_max), R * i_max) + (1 - on) * raw
+        else:  # a drive that limits at 2 I_max
+            mutated = ca.substitute(applied, i_max, 2 * i_max)
+        _set_output(L, f"U{i}", mutated)
+    row = current_limit_row(L)
+    assert row.status == "FAILS" and "I_max" in row.consequence
 
 
 def test_the_named_outputs_row_fails_on_swapped_currents(emitted):

@@ -61,6 +61,8 @@ class Motor:
 
     U_max: float = 40.0
     """voltage limit (applied only with simulation.saturation) (V)"""
+    I_max: float = 1.5
+    """armature current limit of the drive (applied only with simulation.current_limit) (A)"""
     R_m: float = 1.6
     """armature resistance (ohm)"""
     L_m: float = 0.001
@@ -201,6 +203,8 @@ class Simulation:
     """plant matrices: derived, or (67)-(73) as printed"""
     saturation: bool = False
     """clip U at +-U_max (the paper applies U directly)"""
+    current_limit: bool = False
+    """the drive holds |i| <= I_max: it lowers the applied U (the paper has no current limit)"""
     switching: Literal['sign', 'smooth'] = 'sign'
     """the sign of (63): 'sign' as printed, or 'smooth' = tanh(s/eps_s)"""
     eps_s: float = 0.01

@@ -50,6 +50,7 @@ IMPLEMENTS = frozenset(
         "ground.mu",
         "ground.g",
         "motor.U_max",
+        "motor.I_max",
         "motor.R_m",
         "motor.L_m",
         "motor.K_b",
@@ -124,6 +125,7 @@ class _Plant:
         self.decay = math.exp(-mot.R_m / mot.L_m * TIMESTEP)
         self.emf, self.torque_per_amp = mot.K_b / mot.r_g, mot.K_m / mot.r_g
         self.i_arm = [0.0, 0.0]
+        self.current_limit, self.saturation = sc.simulation.current_limit, sc.simulation.saturation
         self.theta_prev = self.theta = sc.initial.q[2]  # theta unwrapped
         self.wheel_geoms = tuple(int(self.m.body(f"wheel_{n}").geomadr[0]) for n in ("left", "right"))
         self.ground = int(self.m.geom("ground").id)
@@ -204,15 +206,24 @@ class _Plant:
     def unstable(self) -> bool:
         return self.d.warning[self.mujoco.mjtWarning.mjWARN_BADQACC].number > 0  # MuJoCo reset the state
 
+    def applied(self, U: float, E: float) -> float:
+        """The drive's voltage for the controller's U against E (back-EMF and (75)): with
+        simulation.current_limit, clipped to E +- R I_max, then at U_max (derive/closed_loop.drive)."""
+        if not self.current_limit:
+            return U
+        mot = self.motor
+        U = min(max(U, E - mot.R_m * mot.I_max), E + mot.R_m * mot.I_max)
+        return min(max(U, -mot.U_max), mot.U_max) if self.saturation else U
+
     def hold(self, U: np.ndarray, t: float) -> None:
         """U (and the voltage disturbance (75)) held over one control period of MuJoCo steps."""
         d, dist, mot = self.d, self.dist, self.motor
         tau_v = [a + bb * math.sin(dist.w * t) for a, bb in zip(dist.a2, dist.b2)]
-        u = [float(U[0]) - tau_v[0], float(U[1]) - tau_v[1]]
         for j in range(self.sub):
             # armature currents exact over the step with the wheel speeds frozen
             for n, dof in enumerate(self.wheels):
-                i_ss = (u[n] - self.emf * d.qvel[dof]) / mot.R_m
+                emf = self.emf * d.qvel[dof]
+                i_ss = (self.applied(float(U[n]), emf + tau_v[n]) - tau_v[n] - emf) / mot.R_m
                 self.i_arm[n] = i_ss + (self.i_arm[n] - i_ss) * self.decay
                 d.ctrl[n] = self.torque_per_amp * self.i_arm[n]
             # chassis disturbance (74) as a generalised force on the free joint: world-frame force
