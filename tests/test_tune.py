@@ -332,6 +332,19 @@ def test_the_report_s_tune_is_the_example_spec():
     assert load_spec(ROOT / "examples" / "tune-actuator-limit.toml").digest == spec().digest
 
 
+def test_the_report_sets_table_3_beside_the_tuned_gains_whatever_the_tune_starts_from():
+    """The spec starts CMA-ES elsewhere (Table 3 diverges under the current limit); its comparison
+    rows still run Table 3's own values."""
+    from wmrsab.report.tuning import spec, table3
+
+    sp = spec()
+    assert sp.base.simulation.current_limit and sp.base.gains.gamma[0] != 500.0
+    assert table3(sp) == {
+        "gains.k1": 0.4, "gains.k2": 0.4, "gains.k3": 70.0, "gains.gamma": 500.0, "gains.rho": 0.01,
+        "gains.ka": 0.1, "gains.kb": 7.0, "gains.kc": 7.0,
+    }  # fmt: skip
+
+
 def test_a_dead_worker_is_one_line_and_exit_5_and_the_rerun_retries_its_trials(tmp_path):
     psutil = pytest.importorskip("psutil")
     spec = _write(tmp_path, small(trials=48, peak=150.0, tune={"batch": 4}))

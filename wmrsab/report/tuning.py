@@ -1,5 +1,5 @@
 """The report's section "Gains within the actuator limit": a tune on the six starts of (76) with
-U_max = 40 V and saturation on, beside Table 3's gains (examples/tune-actuator-limit.toml is the
+U_max = 40 V and saturation on, the drive's current limit on (within traction), beside Table 3's gains (examples/tune-actuator-limit.toml is the
 same spec as a file; a test keeps the two equal)."""
 
 from __future__ import annotations
@@ -14,21 +14,28 @@ from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import PAPER_STARTS_76
 from wmrsab.tune.output import case_cells
 
-GAINS = {  # bounds: a decade or more around Table 3 on each side
+GAINS = {  # bounds: a decade or more around Table 3 and the start below on each side
     "gains.k1": (0.05, 5.0),
     "gains.k2": (0.05, 5.0),
-    "gains.k3": (1.0, 300.0),
-    "gains.gamma": (10.0, 5000.0),
+    "gains.k3": (0.1, 300.0),
+    "gains.gamma": (0.01, 5000.0),
     "gains.rho": (0.001, 1.0),
     "gains.ka": (0.01, 2.0),
-    "gains.kb": (0.5, 50.0),
-    "gains.kc": (0.5, 50.0),
+    "gains.kb": (0.05, 50.0),
+    "gains.kc": (0.05, 50.0),
 }
+# where CMA-ES starts: Table 3's gains diverge under the current limit from four of the six starts
+# (its gamma = 500 winds up); these settle all six (the best of a 300-trial CMA-ES tune of the six
+# nominal starts from Table 3 with I_max = 1.5 A, rounded: docs/modelling.md)
+START = {"k1": 0.0743, "k2": 2.55, "k3": 47.2, "gamma": 0.0103, "rho": 0.00265, "ka": 0.0324, "kb": 1.03, "kc": 1.41}
+# the drive's current limit: 2/3 of the 1.8 A a wheel holds at rest on mu = 1, so that the +-20 %
+# draws of K_m and m_c stay within traction too
+I_MAX = 1.2
 # the plant parameters a robot's data sheet gets wrong: +-20 % each, two seeded draws per start
 UNCERTAIN = ("robot.m_c", "robot.I_w", "robot.f_v", "robot.f_c", "motor.R_m", "motor.K_b", "motor.K_m",
              "motor.J_m", "motor.B_m")  # fmt: skip
 SPEC: dict[str, Any] = {
-    "base": {"simulation": {"saturation": True}},
+    "base": {"simulation": {"saturation": True, "current_limit": True}, "motor": {"I_max": I_MAX}, "gains": START},
     "cases": {
         "starts": "paper-76",
         "uncertainty": {"samples": 2, "seed": 1, "fields": {f: {"percent": 20} for f in UNCERTAIN}},
@@ -39,7 +46,7 @@ SPEC: dict[str, Any] = {
     "constraints": {
         "peak_abs_U": "U_max",
         "margin": 1.0,
-        "time_above_mu": 0.25,
+        "mu_required": "mu",
         "diverged": False,
         "settled_by": 100.0,
     },
@@ -50,7 +57,7 @@ SPEC: dict[str, Any] = {
 def spec(variant: str = "derived"):
     from wmrsab.tune import from_dict
 
-    data = {**SPEC, "base": {"simulation": {**SPEC["base"]["simulation"], "variant": variant}}}
+    data = {**SPEC, "base": {**SPEC["base"], "simulation": {**SPEC["base"]["simulation"], "variant": variant}}}
     return from_dict(data, "the report's tune (examples/tune-actuator-limit.toml)")
 
 
@@ -82,9 +89,10 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
         )
     assert best is not None and best.params is not None
     u_max = tuned_spec.base.motor.U_max
+    limits = "limits on" if tuned_spec.base.simulation.current_limit else "saturation on"
     nominal = nominal_spec(tuned_spec)  # the six starts on the nominal plant, whatever the tune's cases
     tuned = _rows(nominal, best.params)
-    base_rows = _rows(nominal, None)
+    base_rows = _rows(nominal, table3(tuned_spec))
     paper = [row_of(0, r) for r in paper_starts.values()]
     head = (
         "| start | gains | "
@@ -94,8 +102,8 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
     lines = [head, "|" + "---|" * 10]
     for j, q in enumerate(PAPER_STARTS_76):
         label = "[" + ", ".join(f"{v:.3g}" for v in q) + "]"
-        lines.append(_row(label, "tuned, saturation on", tuned[j]))
-        lines.append(_row("", "Table 3, saturation on", base_rows[j]))
+        lines.append(_row(label, f"tuned, {limits}", tuned[j]))
+        lines.append(_row("", f"Table 3, {limits}", base_rows[j]))
         lines.append(_row("", "Table 3, saturation off (paper)", paper[j]))
     both = [k for k, p in enumerate(paper) if p["status"] == "ok" and tuned[k]["status"] == "ok"]
     e1_ratio = np.mean([tuned[k]["e1"] / paper[k]["e1"] for k in both]) if both else math.nan
@@ -108,11 +116,11 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
         "## Gains within the actuator limit\n",
         (
             f"Table 3's gains ask for up to {peak_p:.3g} V from the {u_max:g} V drive of Table 2 on the six starts "
-            f"of (76); with saturation on, {diverged_clipped} of the six diverge. `wmrsab tune` searched the eight "
+            f"of (76); with the drive's limits on ({_limit_words(tuned_spec)}), {diverged_clipped} of the six diverge. `wmrsab tune` searched the eight "
             f"gains ({outcome.spec.trials} trials, {outcome.spec.sampler}, seed {outcome.spec.seed}"
             f"{f', then a {outcome.spec.polish}-evaluation Nelder-Mead polish' if outcome.spec.polish else ''}; bounds "
             f"in `tune/tune.md`) for the lowest mean e1 over {_case_words(outcome.spec)} with the default "
-            f"disturbance and saturation on, subject to, on every case: {_constraint_words(outcome.spec)}. "
+            f"disturbance and the drive's limits on, subject to, on every case: {_constraint_words(outcome.spec)}. "
             f"Best ({'trial ' + str(best.number) if best.number >= 0 else 'the polish'}): {params}.\n"
         ),
         refused,
@@ -125,7 +133,7 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
             f"{max(c['peak_abs_U'] for c in tuned):.4g} V.\n"
         ),
         _survival_text(nominal, best.params, u_max, tuned),
-        f"**What the tighter voltage costs**: on the {len(both)} starts where Table 3's gains (unclipped, as in the "
+        f"**What the drive's limits cost**: on the {len(both)} starts where Table 3's gains (unclipped, as in the "
         f"paper) complete, the tuned e1 is on average {e1_ratio:.3g} times theirs, and the robot settles after "
         f"{settle_t:.3g} s instead of {settle_p:.3g} s (means over those starts); e2, e3 and e4 are "
         + ", ".join(f"{_mean_ratio(tuned, paper, both, k):.3g}" for k in ("e2", "e3", "e4"))
@@ -135,6 +143,24 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
         "On the MuJoCo plant (`tune/tune.md`): " + _mujoco_line(outcome.mujoco) + "\n",
     ]
     return "\n".join(text)
+
+
+def _limit_words(spec) -> str:
+    sim, mot = spec.base.simulation, spec.base.motor
+    words = [f"U clipped at {mot.U_max:g} V"] if sim.saturation else []
+    words += [f"the current at {mot.I_max:g} A"] if sim.current_limit else []
+    return " and ".join(words) or "none"
+
+
+def table3(spec) -> dict[str, float]:
+    """Table 3's value of every searched field (the parameter table's defaults; one per channel)."""
+    from wmrsab.validation import default_of, entry
+
+    out = {}
+    for s in spec.search:
+        value = default_of(entry(*s.name.split(".")))
+        out[s.name] = float(value[0] if isinstance(value, tuple) else value)
+    return out
 
 
 def nominal_spec(tuned_spec):
@@ -177,13 +203,14 @@ def survival(spec, params, u_max: float, workers: int | None = None) -> dict[str
         mj = next(v for _, v in evaluate(spec, [Candidate(0, params)], workers, None, mujoco=True))
     fields = {f: {"percent": 20} for f in UNCERTAIN}
     draws = seeded_draws("survival", fields, SURVIVAL_DRAWS, SURVIVAL_SEED, spec.base, ("robot", "motor"))
-    held = 0
+    held = gripped = 0
     for draw in draws:
         drawn = replace_cases(spec, lambda sc, draw=draw: apply(sc, draw, "survival"))
         rows = _rows(drawn, params)
         held += all(r["status"] == "ok" and math.isfinite(r["settling_time"]) and r["peak_abs_U"] <= u_max
                     for r in rows)  # fmt: skip
-    return {"at_1khz": at_1khz, "mujoco": mj, "draws_held": held}
+        gripped += all(r["peak_mu_required"] <= spec.base.ground.mu for r in rows)
+    return {"at_1khz": at_1khz, "mujoco": mj, "draws_held": held, "draws_within_mu": gripped}
 
 
 def replace_cases(spec, change):
@@ -205,7 +232,8 @@ def _survival_text(spec, params, u_max: float, nominal_rows: list[dict[str, Any]
             f"Where a robot runs them: at a 1 kHz controller the six starts {settle}, peak demand "
             f"{max(r['peak_abs_U'] for r in kilo):.4g} V; on {SURVIVAL_DRAWS} fresh seeded draws of every plant "
             f"parameter within +-20 % (seed {SURVIVAL_SEED}: not the tune's), {s['draws_held']} keep all six "
-            f"starts settled within {u_max:g} V."
+            f"starts settled within {u_max:g} V, and {s['draws_within_mu']} keep all six within the ground's mu "
+            f"(peak mu_required at 1 kHz {max(r['peak_mu_required'] for r in kilo):.3g})."
         )
     ]
     if mj is None:
