@@ -475,3 +475,58 @@ def test_the_verification_refuses_a_candidate_that_fails_on_the_mujoco_plant(mon
     assert not c2.passed and "off on the MuJoCo plant" in c2.reason  # 20 % off
     assert c3.passed and c3.mujoco_change == (pytest.approx(0.05),)
     assert not c4.passed and c4.mujoco_owed and "not run on the MuJoCo plant" in c4.reason
+
+
+def test_the_verification_refuses_a_candidate_that_fails_under_the_sampled_controller(monkeypatch):
+    """check() with [tune] period: a candidate that passes the refined re-run but diverges with the
+    controller sampled (or moves the objective by more than 5 % there) is not passed, and is not
+    run on the MuJoCo plant; the sampled cases are the spec's at that period."""
+    from wmrsab.tune import verify
+    from wmrsab.tune.judge import Verdict
+    from wmrsab.tune.study import Candidate
+
+    spec = from_dict(small(tune={"mujoco": True, "period": 0.01}), "t")
+    good = Verdict((1.0,), {"peak_abs_U": -1.0}, "ok", [])
+    seen = {}
+
+    def fake(spec, cands, workers, scheduler, mujoco=False):
+        sampled = spec.cases[0].scenario.controller.period > 0
+        seen.setdefault("periods", set()).update(c.scenario.controller.period for c in spec.cases)
+        for c in cands:
+            seen.setdefault("mujoco", []).extend([c.number] if mujoco else [])
+            if sampled and c.number == 1:
+                yield c, Verdict((float("nan"),), {"peak_abs_U": 1e9}, "diverged", [])
+            elif sampled and c.number == 2:
+                yield c, Verdict((1.08,), {"peak_abs_U": -1.0}, "ok", [])
+            elif sampled:
+                yield c, Verdict((1.02,), {"peak_abs_U": -1.0}, "ok", [])
+            else:
+                yield c, good
+
+    monkeypatch.setattr(verify, "evaluate", fake)
+    monkeypatch.setattr(verify, "mujoco_available", lambda: True)
+    cands = [(Candidate(n, {"gains.k3": 50.0}), (1.0,)) for n in (1, 2, 3)]
+    c1, c2, c3 = verify.check(spec, cands, 1, None)
+    assert not c1.passed and "sampled controller diverged" in c1.reason
+    assert not c2.passed and "off under the sampled controller" in c2.reason  # 8 % off
+    assert c3.passed and c3.sampled_change == (pytest.approx(0.02),)
+    assert seen["mujoco"] == [3] and seen["periods"] == {0.0, 0.01}
+
+
+@pytest.mark.parametrize(
+    "period, message",
+    [(-1.0, "control period in s"), ("fast", "control period in s"), (0.03, "must divide simulation.sample")],
+)
+def test_a_verification_period_the_cases_cannot_run_is_one_line(period, message):
+    with pytest.raises(ScenarioError, match=r"\[tune\] period") as exc:
+        from_dict(small(tune={"period": period}), "t")
+    assert message in str(exc.value)
+
+
+def test_a_tune_with_a_period_writes_the_sampled_rows(tmp_path):
+    spec = small(trials=8, peak=300.0, tune={"period": 0.01})
+    out = tmp_path / "o"
+    run(from_dict(spec, "t"), out)
+    text = (out / "tune.md").read_text()
+    assert "## With the sampled controller" in text and "| tuned, sampled at 10 ms |" in text
+    assert "| sampled mean_e1 |" in text  # the verification table's column

@@ -52,6 +52,8 @@ def _setting_text(spec) -> str:
 def _check_table(outcome) -> str:
     names = objective_names(outcome.spec)
     head = ["trial", *names, *(f"refined {n}" for n in names), "largest change", "refined status"]
+    if outcome.spec.period > 0:
+        head += [*(f"sampled {n}" for n in names), "sampled status"]
     head += [*(f"MuJoCo {n}" for n in names), "MuJoCo status", "verdict"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c in outcome.checks:
@@ -61,6 +63,12 @@ def _check_table(outcome) -> str:
             *(output.cell(v) for v in c.refined.objectives),
         ]
         cells += [f"{max(c.change):.2%}", c.refined.status]
+        if outcome.spec.period > 0:
+            sv = c.sampled
+            cells += [
+                *(output.cell(v) for v in (sv.objectives if sv else [None] * len(names))),
+                sv.status if sv else "not run",
+            ]
         mj = c.mujoco
         cells += [
             *(output.cell(v) for v in (mj.objectives if mj else [None] * len(names))),
@@ -75,6 +83,25 @@ def _results(spec, params) -> list[Any]:
     from wmrsab.simulate import simulate
 
     return [simulate(c.scenario if params is None else spec.candidate(params, c.scenario)) for c in spec.cases]
+
+
+def sampled_label(spec) -> str:
+    return f"tuned, sampled at {1000 * spec.period:g} ms"
+
+
+def _sampled(spec, best) -> str:
+    """What the verification found with the controller sampled at [tune] period, in words."""
+    from wmrsab.tune.verify import SAMPLED_TOLERANCE
+
+    if spec.period <= 0 or best.sampled is None:
+        return ""
+    moved = ", ".join(f"{n} {c:+.1%}" for n, c in zip(objective_names(spec), best.sampled_change))
+    return (
+        f"The best candidate ran on every case with the controller sampled at {1000 * spec.period:g} ms "
+        f"(derive/sampled.py: forward Euler, U held over the period): {best.sampled.status}; objective against "
+        f"the continuous law {moved} (refused above {SAMPLED_TOLERANCE:.0%}). Its cases are the "
+        f"'{sampled_label(spec)}' rows of the table above.\n"
+    )
 
 
 def _mujoco(spec, best) -> str:
@@ -170,6 +197,7 @@ def write(outcome, out: Path) -> list[Path]:
             spec,
             {
                 "tuned": best.refined,
+                **({sampled_label(spec): best.sampled} if best.sampled else {}),
                 **({"tuned, MuJoCo": best.mujoco} if best.mujoco else {}),
                 outcome.base_label: outcome.base,
             },
@@ -194,6 +222,7 @@ def write(outcome, out: Path) -> list[Path]:
             "flagged and not reported as best.\n"
         ),
         _check_table(outcome) + "\n",
+        *(["## With the sampled controller\n", _sampled(spec, best)] if spec.period > 0 else []),
         "## On the MuJoCo plant\n",
         outcome.mujoco,
     ]
@@ -215,7 +244,7 @@ def write_failure(outcome, out: Path) -> Path:
     ]
     if outcome.checks:
         text += [
-            "Feasible trials that failed the verification (refined re-run, MuJoCo plant):\n",
+            "Feasible trials that failed the verification (refined re-run, sampled controller, MuJoCo plant):\n",
             _check_table(outcome),
             "",
         ]

@@ -37,6 +37,8 @@ constraints, read from TOML and checked before anything runs.
     baseline = true                   # also run random search with the same budget (for the figures)
     mujoco = true                     # verify the reported candidates on every case on the MuJoCo plant
     polish = 200                      # then Nelder-Mead from the best verified one, this many evaluations (default 0)
+    period = 0.001                    # verify the reported candidates on every case with the controller sampled at
+                                      # this period (s; default 0: not run; a base that runs sampled is its own)
 """
 
 from __future__ import annotations
@@ -131,6 +133,7 @@ class TuneSpec:
     digest: str
     startup: int = 20  # random trials before TPE models (from the spec file's trials; --trials keeps it)
     polish: int = 0  # Nelder-Mead evaluations after the search (0: none)
+    period: float = 0.0  # the sampled controller's period of the verification (0: not run)
 
     def candidate(self, params: dict[str, Any], base: Any | None = None) -> Any:
         """base (the spec's base by default) with the searched fields set to params."""
@@ -403,7 +406,8 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
     cases = _cases(where, data, base, root)
     minimize, agg, level = _objective(where, data)
     constraints = _constraints(where, data, base)
-    t = _table(where, data, "tune", {"trials", "batch", "seed", "sampler", "baseline", "mujoco", "polish"})
+    t = _table(where, data, "tune", {"trials", "batch", "seed", "sampler", "baseline", "mujoco", "polish", "period"})
+    period = _verify_period(where, t.get("period", 0.0), cases)
     polish = _int(f"{where} [tune] polish", t.get("polish", 0), 0, 100_000)
     if polish and len(minimize) != 1:
         raise ScenarioError(f"{where} [tune] polish: polishes one objective; the spec minimises two")
@@ -457,7 +461,31 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
         digest,
         min(20, max(5, trials // 10)),
         polish,
+        period,
     )
+
+
+def _verify_period(where: str, value: Any, cases: tuple[Case, ...]) -> float:
+    """[tune] period: a control period every case accepts (it divides the output sample, ...)."""
+    from wmrsab.sampled import check_sampled
+    from wmrsab.scenario import with_changes
+
+    name = f"{where} [tune] period"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ScenarioError(f"{name}: a control period in s (>= 0; 0: no sampled verification), got {value!r}")
+    if value == 0:
+        return 0.0
+    for c in cases:
+        if c.scenario.controller.period > 0:
+            raise ScenarioError(
+                f"{name}: case {c.label} already runs the sampled controller (controller.period = "
+                f"{c.scenario.controller.period:g} s): its trials are the sampled loop; leave [tune] period out"
+            )
+        try:
+            check_sampled(with_changes(c.scenario, {"controller": {"period": float(value)}}))
+        except ScenarioError as exc:
+            raise ScenarioError(f"{name} = {value:g} (case {c.label}): {exc}") from None
+    return float(value)
 
 
 def check_budget(where: str, trials: int, cases: int) -> None:

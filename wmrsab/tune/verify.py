@@ -4,7 +4,9 @@ objective moves by more than 1 % or which then breaks a constraint is flagged an
 as best: the optimiser must not be rewarded for integration error. With [tune] mujoco, one that
 passes is run on every case on the MuJoCo plant too, and refused when a case diverges there,
 breaks a constraint (its peaks at every update and step) or moves the objective by more than
-MUJOCO_TOLERANCE: gains that hold only on the no-slip model are not reported."""
+MUJOCO_TOLERANCE: gains that hold only on the no-slip model are not reported. With [tune] period,
+one that passes the refined re-run is first run on every case with the controller sampled at that
+period (derive/sampled.py: what a robot runs) and refused the same way (SAMPLED_TOLERANCE)."""
 
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ TOLERANCE = 0.01  # largest relative move of an objective under refinement
 MAX_CHECKED = 12  # candidates re-run at most (single objective: best first until one passes)
 MUJOCO_TOLERANCE = 0.10  # largest relative difference of an objective on the MuJoCo plant
 MAX_MUJOCO = 3  # candidates run on the MuJoCo plant at most (every case takes seconds there)
+SAMPLED_TOLERANCE = 0.05  # largest relative move of an objective under the sampled controller
 
 
 @dataclass(frozen=True)
@@ -32,6 +35,19 @@ class Check:
     change: tuple[float, ...]  # relative change of each objective
     mujoco: Verdict | None = None  # every case on the MuJoCo plant (None: not run)
     mujoco_owed: bool = False  # it should have run there, but the MuJoCo budget was spent: not passed
+    sampled: Verdict | None = None  # every case with the controller sampled at [tune] period (None: not run)
+
+    @property
+    def sampled_change(self) -> tuple[float, ...]:
+        if self.sampled is None:
+            return ()
+        return tuple(_change(a, b) for a, b in zip(self.objectives, self.sampled.objectives))
+
+    @property
+    def sampled_holds(self) -> bool:
+        return self.sampled is None or (
+            self.sampled.feasible and all(c <= SAMPLED_TOLERANCE for c in self.sampled_change)
+        )
 
     @property
     def mujoco_change(self) -> tuple[float, ...]:
@@ -44,7 +60,8 @@ class Check:
         on_mujoco = self.mujoco is None or (
             self.mujoco.feasible and all(c <= MUJOCO_TOLERANCE for c in self.mujoco_change)
         )
-        return self.refined.feasible and all(c <= TOLERANCE for c in self.change) and on_mujoco and not self.mujoco_owed
+        refined = self.refined.feasible and all(c <= TOLERANCE for c in self.change)
+        return refined and self.sampled_holds and on_mujoco and not self.mujoco_owed
 
     @property
     def reason(self) -> str:
@@ -57,6 +74,14 @@ class Check:
         moved = [f"{c:.2%}" for c in self.change if not c <= TOLERANCE]
         if moved:
             why.append(f"objective moved {', '.join(moved)} (> {TOLERANCE:.0%})")
+        if self.sampled is not None and not self.sampled.feasible:
+            broken = [k for k, v in self.sampled.violations.items() if v > 0]
+            why.append(f"sampled controller {self.sampled.status} ({', '.join(broken) or 'diverged'})")
+        off_sampled = [f"{c:.1%}" for c in self.sampled_change if not c <= SAMPLED_TOLERANCE]
+        if off_sampled:
+            why.append(
+                f"objective {', '.join(off_sampled)} off under the sampled controller (> {SAMPLED_TOLERANCE:.0%})"
+            )
         if self.mujoco is not None and not self.mujoco.feasible:
             broken = [k for k, v in self.mujoco.violations.items() if v > 0]
             why.append(f"MuJoCo plant {self.mujoco.status} ({', '.join(broken) or 'diverged'})")
@@ -74,6 +99,14 @@ def refined_spec(spec: TuneSpec) -> TuneSpec:
         for c in spec.cases
     )
     return replace(spec, cases=cases)
+
+
+def sampled_spec(spec: TuneSpec) -> TuneSpec:
+    """Every case with the controller sampled at [tune] period (checked when the spec was read)."""
+    from wmrsab.scenario import with_changes
+
+    period = {"controller": {"period": spec.period}}
+    return replace(spec, cases=tuple(Case(c.label, with_changes(c.scenario, period)) for c in spec.cases))
 
 
 def _change(a: float, b: float) -> float:
@@ -98,6 +131,10 @@ def check(
         obj = objectives[cand.number]
         change = tuple(_change(a, b) for a, b in zip(obj, verdict.objectives))
         out[cand.number] = Check(cand.number, cand.params, obj, verdict, change)
+    if spec.period > 0:
+        passing = [c for c, _ in cands if out[c.number].passed]
+        for cand, verdict in evaluate(sampled_spec(spec), passing, workers, scheduler):
+            out[cand.number] = replace(out[cand.number], sampled=verdict)
     if spec.mujoco and mujoco_available():
         passing = [c for c, _ in cands if out[c.number].passed]
         good = passing[: max(mujoco_limit, 0)]
