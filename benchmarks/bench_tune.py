@@ -1,5 +1,6 @@
-"""nox -s bench-tune: the samplers at equal budget (three seeds): CMA-ES (the default), TPE, random,
-CMA-ES with a Nelder-Mead polish in the same budget, and a plain Nelder-Mead from the base's gains;
+"""nox -s bench-tune: the samplers at equal budget (three seeds): CMA-ES alone, TPE, random, CMA-ES
+with a Nelder-Mead polish in the same budget (the default pipeline: trials then trials // 4 polish
+evaluations, here 240 + 60), and a plain Nelder-Mead from the base's gains;
 the tune's throughput against a plain sweep of the same runs; the wall time of the report's tune.
 
 The samplers on the nominal problem of issue 31 (the six starts of (76), the nominal plant, U_max =
@@ -49,9 +50,22 @@ def same_runs_as_a_sweep(spec, trials, folder: Path, workers: int) -> float:
     return timed_rate(sweep, folder, workers=workers)
 
 
+# the search space of issue 31's problem: a decade or more around Table 3 (the report's tune, with
+# the current limit, reaches lower gamma, k3, kb and kc)
+GAINS = {
+    "gains.k1": (0.05, 5.0),
+    "gains.k2": (0.05, 5.0),
+    "gains.k3": (1.0, 300.0),
+    "gains.gamma": (10.0, 5000.0),
+    "gains.rho": (0.001, 1.0),
+    "gains.ka": (0.01, 2.0),
+    "gains.kb": (0.5, 50.0),
+    "gains.kc": (0.5, 50.0),
+}
+
+
 def nominal_spec():
-    """Six starts, nominal plant, 40 V, saturation on: the report's search space and objective."""
-    from wmrsab.report.tuning import GAINS
+    """Six starts, nominal plant, 40 V, saturation on (no current limit), eight gains."""
     from wmrsab.tune import from_dict
 
     data = {
@@ -60,13 +74,13 @@ def nominal_spec():
         "search": {k: {"low": lo, "high": hi, "log": True} for k, (lo, hi) in GAINS.items()},
         "objective": {"minimize": ["e1"], "aggregate": "mean"},
         "constraints": {"peak_abs_U": "U_max", "diverged": False, "settled_by": 100.0},
-        "tune": {"trials": 300, "batch": 24, "seed": 0},
+        "tune": {"trials": 300, "batch": 24, "seed": 0, "polish": 0},
     }
     return from_dict(data, "the nominal problem (bench-tune)")
 
 
-METHODS = ("cmaes", "tpe", "random", "cmaes + polish", "nelder-mead")
-POLISH = 60  # evaluations of the polish in "cmaes + polish" (of the same budget)
+METHODS = ("cmaes + polish (default)", "cmaes alone", "tpe", "random", "nelder-mead")
+POLISH = 60  # evaluations of the polish (of the same budget): the default's trials // 4 of 240 trials
 cmaes_best: dict[int, object] = {}
 
 
@@ -90,20 +104,21 @@ def main() -> None:
     for seed in args.seeds:
         for method in METHODS:
             t0 = time.perf_counter()
-            if method in ("cmaes", "tpe", "random"):
-                spec = replace(base, seed=seed, sampler=method, batch=10 if method == "cmaes" else base.batch)
+            if method in ("cmaes alone", "tpe", "random"):
+                sampler = method.split()[0]
+                spec = replace(base, seed=seed, sampler=sampler, batch=10 if sampler == "cmaes" else base.batch)
                 trials, secs = search(spec, tmp / f"{method}-{seed}", args.workers)
                 best = best_value(trials)
                 n_ok = sum(verdict_of(t).get("status") == "ok" for t in trials)
                 if method == "tpe" and first_tpe is None:
                     first_tpe = (spec, trials, len(trials) * n_cases / secs)
-                if method == "cmaes":
+                if sampler == "cmaes":
                     cmaes_best[seed] = min(
                         (t for t in trials if verdict_of(t).get("status") == "ok"),
                         key=lambda t: verdict_of(t)["objectives"][0],
                         default=None,
                     )
-            elif method == "cmaes + polish":  # the CMA-ES budget less the polish's, then the polish
+            elif method == "cmaes + polish (default)":  # the CMA-ES budget less the polish's, then the polish
                 spec = replace(base, seed=seed, sampler="cmaes", batch=10, trials=budget - POLISH)
                 trials, _ = search(spec, tmp / f"cp-{seed}", args.workers)
                 ok = [t for t in trials if verdict_of(t).get("status") == "ok"]

@@ -53,7 +53,8 @@ def test_the_controller_objects_need_nothing_but_libm(exported):
     undefined = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip() and not line.endswith(":")}
     undefined -= {"wmrsab_controller_step", "wmrsab_reference_posture"}  # the core, defined in the other object
     assert not undefined & {"malloc", "calloc", "realloc", "free", "printf", "fopen"}, undefined
-    assert undefined <= {"fmax", "fmin", "pow", "sincos", "sin", "cos", "sqrt", "tanh", "fabs", "exp", "atan2"}
+    allowed = {"fmax", "fmin", "pow", "sincos", "sin", "cos", "sqrt", "tanh", "fabs", "exp", "atan2", "remainder"}
+    assert undefined <= allowed
 
 
 def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
@@ -76,12 +77,16 @@ def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
     monkeypatch.setattr(ex, "SINGLE_TOLERANCE", 0.0)  # any move is then said, in one warning line
     with pytest.warns(RuntimeWarning, match=r"in single precision e\d moves by .* against the double"):
         ex.single_in_the_loop(paper_scenario(simulation={"T": 20.0}), out, 0.002)
-    strict = _make(out, "-B", "check")
+    strict = _make(out, "-B", "check", "TOL=1e-12")
     assert strict.returncode != 0  # not within 1e-12: single precision
-    loose = _make(out, "check", "TOL=1e-2")
-    assert loose.returncode == 0, loose.stdout + loose.stderr
-    error = float(loose.stdout.split("1 + |value|: ")[1].split()[0])
-    assert 1e-8 < error < 1e-2  # measured 5.7e-4 over 2 s at 1 kHz
+    own = _make(out, "check")  # the precision's own tolerance: 10 x the error measured at export
+    assert own.returncode == 0, own.stdout + own.stderr
+    error = float(own.stdout.split("1 + |value|: ")[1].split()[0])
+    assert 1e-8 < error < 1e-2  # measured 8.0e-5 over 2 s at 2 ms
+    assert (
+        info["replay_tolerance"] >= 10 * error
+        and f"TOL ?= {info['replay_tolerance']:.2g}" in (out / "Makefile").read_text()
+    )
 
 
 def test_a_tuned_scenario_exports_its_gains_as_is(tmp_path):
@@ -256,3 +261,148 @@ def test_an_interface_whose_sizes_differ_from_the_core_does_not_compile(exported
     core.write_text(text.replace(f"_CONTROLLER_STEP_XC {n}\n", f"_CONTROLLER_STEP_XC {n + 1}\n"))
     proc = _make(folder, "-B", "harness")
     assert proc.returncode != 0 and "wmrsab_controller_step_xc_size" in proc.stderr
+
+
+# ---------------------------------------------------------------- the step's guard (wmrsab_status)
+
+
+def _raw(exported):
+    """An ExportedController of the paper scenario at 1 ms (it builds the library) and its rows."""
+    import numpy as np
+
+    import wmrsab
+    from wmrsab.exported import ExportedController
+    from wmrsab.parameters import parameter_vector
+    from wmrsab.reference import build
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.001})
+    rows = np.loadtxt(exported / "replay.csv", delimiter=",", skiprows=2)
+    return ExportedController(exported, parameter_vector(sc), build(sc)), rows
+
+
+def _step(ctl, t, m, T_c=0.001, params=None):
+    """wmrsab_step on the controller's own state: (status, the state's bytes after, the outputs)."""
+    import ctypes
+
+    for n, v in zip(ctl.measured, m):
+        setattr(ctl._m, n, v)
+    status = ctl._step(ctypes.byref(ctl._state), ctypes.byref(params or ctl.params), ctypes.byref(ctl.ref), t,
+                       ctypes.byref(ctl._m), T_c, ctypes.byref(ctl._out))  # fmt: skip
+    return status, bytes(ctl._state), [getattr(ctl._out, f) for f, _ in ctl._out._fields_]
+
+
+def _start(ctl, row):
+    ctl.initial_state({"x": row[1], "y": row[2], "theta": row[3]})
+
+
+@pytest.mark.parametrize(
+    "bad, status",
+    [
+        ({"m": 3, "value": float("nan")}, "WMRSAB_BAD_MEASUREMENT"),  # v
+        ({"m": 0, "value": float("inf")}, "WMRSAB_BAD_MEASUREMENT"),  # x
+        ({"m": 2, "value": float("-inf")}, "WMRSAB_BAD_MEASUREMENT"),  # theta
+        ({"t": float("nan")}, "WMRSAB_BAD_TIME"),
+        ({"t": "repeat"}, "WMRSAB_BAD_TIME"),
+        ({"t": "back"}, "WMRSAB_BAD_TIME"),
+        ({"T_c": 0.0}, "WMRSAB_BAD_PERIOD"),
+        ({"T_c": -0.001}, "WMRSAB_BAD_PERIOD"),
+        ({"T_c": float("nan")}, "WMRSAB_BAD_PERIOD"),
+        ({"gain": float("nan")}, "WMRSAB_BAD_OUTPUT"),
+    ],
+)
+def test_a_bad_input_is_refused_the_state_kept_and_zero_volts_out(exported, bad, status):
+    """Refused with its status, the state byte for byte as before, every output 0; the steps after
+    are those of a run that never saw the bad sample (it used to poison the estimates for good)."""
+    import copy
+
+    import numpy as np
+
+    from wmrsab.exported import STATUSES
+
+    ctl, rows = _raw(exported)
+    names = [n for n, _ in STATUSES]
+    _start(ctl, rows[0])
+    for row in rows[:50]:
+        assert _step(ctl, row[0], row[1:6])[0] == 0
+    before = bytes(ctl._state)
+    t, m, T_c, params = rows[50][0], list(rows[50][1:6]), 0.001, None
+    if "m" in bad:
+        m[bad["m"]] = bad["value"]
+    if bad.get("t") == "repeat":
+        t = rows[49][0]
+    elif bad.get("t") == "back":
+        t = rows[40][0]
+    elif "t" in bad:
+        t = bad["t"]
+    T_c = bad.get("T_c", T_c)
+    if "gain" in bad:
+        params = copy.copy(ctl.params)
+        params.k3_1 = bad["gain"]
+    got, after, out = _step(ctl, t, m, T_c, params)
+    assert names[got] == status and after == before and out == [0.0] * len(out)
+    resumed = [_step(ctl, row[0], row[1:6])[2] for row in rows[51:]]
+    fresh, _ = _raw(exported)
+    _start(fresh, rows[0])
+    for row in rows[:50]:
+        _step(fresh, row[0], row[1:6])
+    skipped = [_step(fresh, row[0], row[1:6])[2] for row in rows[51:]]
+    assert np.all(np.isfinite(resumed)) and resumed == skipped
+
+
+def test_check_params_names_the_first_field_out_of_the_table_s_range(exported):
+    import copy
+
+    ctl, _ = _raw(exported)
+    lib = ctl._lib
+    import ctypes
+
+    lib.wmrsab_param_name.restype = ctypes.c_char_p
+    assert lib.wmrsab_check_params(ctypes.byref(ctl.params)) == 0
+    for field, value in (("gamma_2", -1.0), ("kb", float("nan")), ("sat_on", 0.5), ("B_m", -1e-9), ("U_max", 0.0)):
+        p = copy.copy(ctl.params)
+        setattr(p, field, value)
+        k = lib.wmrsab_check_params(ctypes.byref(p))
+        assert k > 0 and lib.wmrsab_param_name(k - 1).decode() == field, (field, k)
+
+
+@pytest.fixture(scope="module")
+def long_run(tmp_path_factory):
+    """The paper scenario's sampled loop at 10 ms over 300 s (every update a sample) and its export."""
+    import wmrsab
+
+    text = "[controller]\nperiod = 0.01\n[simulation]\nT = 300.0\nsample = 0.01\nh_max = 0.01\n"
+    folder = _export(tmp_path_factory.mktemp("long"), text=text, name="long")
+    sc = wmrsab.load(folder.parent / "long.toml")
+    return folder, sc, wmrsab.simulate(sc)
+
+
+@pytest.mark.parametrize("start_wrapped", [False, True])
+def test_the_step_takes_the_heading_in_any_branch(long_run, start_wrapped):
+    """theta wrapped to (-pi, pi] (as an IMU gives it), from a start given either way, over 300 s
+    (the main start's heading crosses pi at once and the robot turns 4.8 times): the voltages of the
+    simulation, which feeds theta unwrapped: within 1e-9 relative from the unwrapped start (the
+    wrapped angles' rounding, amplified by the law: measured 1.9e-10), 1e-6 from the wrapped one (the
+    controller's headings 2 pi lower, rounded otherwise: 8.4e-8). Without the unwrap the first
+    crossing of pi is a 2 pi step of the heading error (|U| about 1.3e4 V, issue 32)."""
+    import numpy as np
+
+    from wmrsab.exported import ExportedController
+    from wmrsab.parameters import parameter_vector
+    from wmrsab.reference import build
+
+    folder, sc, r = long_run
+    ctl = ExportedController(folder, parameter_vector(sc), build(sc))
+    theta = np.angle(np.exp(1j * r["theta"]))
+    assert np.max(np.abs(np.diff(np.unwrap(theta)) - np.diff(r["theta"]))) < 1e-9
+    assert np.ptp(r["theta"]) > 6 * np.pi  # the run leaves (-pi, pi] for good
+    q0 = {"x": r["x"][0], "y": r["y"][0], "theta": theta[0] if start_wrapped else r["theta"][0]}
+    xc = ctl.initial_state(q0)
+    got = []
+    for k in range(len(r.t) - 1):  # the last sample is at T: no update there
+        m = [r["x"][k], r["y"][k], theta[k], r["v"][k], r["w"][k]]
+        y, xc, _ = ctl.update(r.t[k], xc, np.array(m), 0.01)
+        got.append(y[:2])
+    got = np.array(got)
+    want = np.c_[r["U1"], r["U2"]][: len(got)]
+    err = np.max(np.abs(got - want) / (1 + np.abs(want)))
+    assert err < (1e-6 if start_wrapped else 1e-9), err

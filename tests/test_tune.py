@@ -530,3 +530,12 @@ def test_a_tune_with_a_period_writes_the_sampled_rows(tmp_path):
     text = (out / "tune.md").read_text()
     assert "## With the sampled controller" in text and "| tuned, sampled at 10 ms |" in text
     assert "| sampled mean_e1 |" in text  # the verification table's column
+
+
+def test_cma_es_polishes_a_quarter_of_its_trials_by_default_and_nothing_else_does():
+    """The default that wins at equal budget (docs/benchmark.md: 240 trials + 60 evaluations)."""
+    assert from_dict(small(trials=240), "t").polish == 60
+    assert from_dict(small(trials=240, tune={"sampler": "tpe"}), "t").polish == 0
+    assert from_dict(small(trials=240, tune={"polish": 7}), "t").polish == 7
+    two = small(trials=240, objective={"minimize": ["e1", "peak_abs_U"]})
+    assert from_dict(two, "t").polish == 0

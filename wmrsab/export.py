@@ -17,9 +17,15 @@ import numpy as np
 
 from wmrsab._runtime.inputs import POS_ORDER, PP_ORDER
 from wmrsab.errors import ScenarioError, WmrsabError
-from wmrsab.exported import MARKER
+from wmrsab.exported import GUARD, MARKER, STATUSES
 
 PRECISIONS = {"double": "double", "single": "float"}
+# make check's default tolerance per precision (the replay is the double-precision simulation's):
+# double is the simulation's own arithmetic; single is REPLAY_MARGIN times the error the export
+# measured on this replay (float's error grows as T_c shrinks: 8.0e-5 at 2 ms, 5.7e-4 at 1 ms,
+# 5.6e-3 at 0.1 ms on the paper scenario)
+DOUBLE_REPLAY_TOLERANCE = 1e-12
+REPLAY_MARGIN = 10.0
 REPLAY_T = 2.0  # s of the simulated run the replay holds (every update)
 
 
@@ -36,7 +42,8 @@ def _struct(type_name: str, fields: tuple[str, ...], doc: str) -> str:
 
 def _header(spec: dict, sizes: dict[str, int], params: tuple[str, ...], real: str) -> str:
     gen = spec["generator"]
-    state = (*spec["state"], gen["carried"])
+    state = (*spec["state"], gen["carried"], *GUARD)
+    statuses = ",\n".join(f"  {name} = {k} /* {why} */" for k, (name, why) in enumerate(STATUSES))
     return f"""/* wmrsab_controller.h: the discrete controller of derive/sampled.py and its reference generator
  * (derive/reference.py), exported by `wmrsab export`. Call wmrsab_init once, then wmrsab_step every
  * control period T_c. No allocation, no globals, no I/O; re-entrant (each robot its own
@@ -56,7 +63,7 @@ typedef {real} wmrsab_real;
 #define WMRSAB_PP_ORDER {PP_ORDER} /* coefficients per piece of each path derivative (highest power first) */
 #define WMRSAB_POS_ORDER {POS_ORDER} /* and of each position component */
 
-{_struct("wmrsab_state", state, "the controller's own state: its integrators (forward Euler), and the reference generator's last heading")}
+{_struct("wmrsab_state", state, "the controller's own state: its integrators (forward Euler), the reference generator's last heading, and the step's guard: the last accepted heading (unwrapped) and time")}
 {_struct("wmrsab_params", params, "the scenario's parameters and gains (params.h holds one)")}
 /* the trajectory: its start q_ref(0) and, for a path given as data (waypoints, a file), the spline's
  * pieces: breaks[n_pieces + 1], d_coefs[n_pieces][WMRSAB_N_PATH][WMRSAB_PP_ORDER] (x', y', x'', y'',
@@ -76,16 +83,52 @@ typedef struct {{
 void wmrsab_init(wmrsab_state* state, const wmrsab_params* params, const wmrsab_reference* reference,
                  const wmrsab_real q0[3]);
 
+/* What wmrsab_step returns. On any value but WMRSAB_OK the state is left exactly as it was and every
+ * field of *out is 0 (U1 = U2 = 0 V: the safe output; hold it, or stop the robot): one bad sample
+ * never poisons the next periods. */
+typedef enum {{
+{statuses}
+}} wmrsab_status;
+
 /* One period: q_ref(t_k) from the reference, the outputs at t_k, and the state advanced to t_k+1.
- * Returns 0, or non-zero when the evaluation failed. */
+ * theta may be given in any branch (wrapped to (-pi, pi] as an IMU gives it, or unwrapped): the step
+ * unwraps it against the last accepted heading. t_k must increase from step to step. Returns a
+ * wmrsab_status. */
 int wmrsab_step(wmrsab_state* state, const wmrsab_params* params, const wmrsab_reference* reference,
                 wmrsab_real t_k, const wmrsab_measurement* m, wmrsab_real T_c, wmrsab_output* out);
+
+/* 0 when every field of *params is inside the parameter table's range (finite; > 0, >= 0 or a 0/1
+ * switch where the table says so), else 1 + the index of the first that is not; its name is
+ * wmrsab_param_name(index). Check once before the first step. */
+int wmrsab_check_params(const wmrsab_params* params);
+const char* wmrsab_param_name(int index);
 
 #endif
 """
 
 
-def _source(spec: dict, sizes: dict[str, int], params: tuple[str, ...], work: int, sz_arg: int, sz_res: int) -> str:
+def _param_conditions(params: tuple[str, ...]) -> list[str]:
+    """The C condition on p[i] that the parameter table's range of each field asks (model.json)."""
+    from wmrsab._runtime.generated import model_json
+
+    by_symbol = {s: e for e in model_json()["parameters"] for s in e.get("symbols", [])}
+    out = []
+    for i, name in enumerate(params):
+        e = by_symbol[name]
+        x = f"p[{i}]"
+        if e["type"] == "bool" or e.get("rule") in ("taylor_mask", "path_mode"):
+            out.append(f"({x} == 0 || {x} == 1)")
+        else:
+            bound = {"positive": f"{x} > 0", "nonnegative": f"{x} >= 0", "negative": f"{x} < 0"}.get(e["domain"])
+            if bound and e["section"] == "reference":  # a path's parameters are 0 for a circle or a line
+                bound = f"({bound} || p[{params.index('path_on')}] == 0)"
+            out.append(f"isfinite({x})" + (f" && {bound}" if bound else ""))
+    return out
+
+
+def _source(
+    spec: dict, sizes: dict[str, int], params: tuple[str, ...], work: int, sz_arg: int, sz_res: int, real: str
+) -> str:
     def copy(dst: str, src: str, names) -> str:
         return "".join(f"  {dst}[{i}] = {src}->{n};\n" for i, n in enumerate(names))
 
@@ -97,12 +140,23 @@ def _source(spec: dict, sizes: dict[str, int], params: tuple[str, ...], work: in
         f"  state->{n} = {'q0[2]' if n == 'h_d2' else '0'};\n" for n in spec["state"]
     )  # run_inputs.initial_state: h_d(0) = h(0) = [0, theta(0)], every other state 0
     init += f"  state->{gen['carried']} = reference->{gen['start'][2]};\n"
+    init += "  state->theta_unwrapped = q0[2];\n  state->t_last = -(wmrsab_real)INFINITY;\n"
     meas = tuple(spec["measured"])
+    theta = meas.index("theta")
+    finite = " && ".join(f"isfinite(m->{n})" for n in meas)
+    remainder = "remainderf" if real == "float" else "remainder"
+    out_fields = (*spec["outputs"], *spec["reference"])
+    zero = "".join(f"  out->{n} = 0;\n" for n in out_fields)
+    conditions = _param_conditions(params)
+    param_checks = "".join(f"  if (!({c})) return {i + 1};\n" for i, c in enumerate(conditions))
+    names = ",\n".join(f'  "{n}"' for n in params)
+    meas_copy = "".join(f"  meas[{i}] = {'theta_u' if i == theta else 'm->' + n};\n" for i, n in enumerate(meas))
     checks = "".join(
         f"typedef char wmrsab_{fn}_{arg}_size[({_core_size(fn, arg)} == {ours}) ? 1 : -1];\n"
         for fn, arg, ours in CORE_CHECKS
     )
     return f"""/* wmrsab_controller.c: the interface around CasADi's generated core (wmrsab_core.c). */
+#include <math.h>
 #include "wmrsab_controller.h"
 #include "wmrsab_core.h"
 
@@ -134,6 +188,24 @@ static void wmrsab_pieces(long n, const wmrsab_real* breaks, const wmrsab_real* 
   }}
 }}
 
+static const char* const wmrsab_param_names[WMRSAB_N_PARAMS] = {{
+{names}
+}};
+
+const char* wmrsab_param_name(int index) {{
+  return (index >= 0 && index < WMRSAB_N_PARAMS) ? wmrsab_param_names[index] : "";
+}}
+
+int wmrsab_check_params(const wmrsab_params* params) {{
+  wmrsab_real p[WMRSAB_N_PARAMS];
+{copy("p", "params", params)}{param_checks}  return 0;
+}}
+
+/* a refusal: every output 0 (the safe output), the state untouched */
+static int wmrsab_refuse(wmrsab_output* out, wmrsab_status status) {{
+{zero}  return (int)status;
+}}
+
 void wmrsab_init(wmrsab_state* state, const wmrsab_params* params, const wmrsab_reference* reference,
                  const wmrsab_real q0[3]) {{
   (void)params;
@@ -143,25 +215,33 @@ int wmrsab_step(wmrsab_state* state, const wmrsab_params* params, const wmrsab_r
                 wmrsab_real t_k, const wmrsab_measurement* m, wmrsab_real T_c, wmrsab_output* out) {{
   wmrsab_real xc[WMRSAB_N_STATE], xn[WMRSAB_N_STATE], meas[WMRSAB_N_MEASURED], q_ref[WMRSAB_N_REFERENCE];
   wmrsab_real p[WMRSAB_N_PARAMS], y[WMRSAB_N_OUTPUTS], d[WMRSAB_N_PATH], pos[WMRSAB_N_POSITION], w[{work}];
-  wmrsab_real start[WMRSAB_N_REFERENCE], heading = state->{gen["carried"]};
+  wmrsab_real start[WMRSAB_N_REFERENCE], heading = state->{gen["carried"]}, theta_u;
   const wmrsab_real* arg[{max(7, sz_arg)}];
   wmrsab_real* res[{max(2, sz_res)}];
-  int flag;
+  int i;
+  if (!(isfinite(T_c) && T_c > 0)) return wmrsab_refuse(out, WMRSAB_BAD_PERIOD);
+  if (!(isfinite(t_k) && t_k > state->t_last)) return wmrsab_refuse(out, WMRSAB_BAD_TIME);
+  if (!({finite})) return wmrsab_refuse(out, WMRSAB_BAD_MEASUREMENT);
+  /* theta in any branch: the nearest to the last accepted heading (turns of less than pi per period) */
+  theta_u = state->theta_unwrapped + {remainder}(m->theta - state->theta_unwrapped, (wmrsab_real)6.283185307179586);
 {copy("p", "params", params)}{copy("start", "reference", gen["start"])}  /* the reference generator (reference_posture) */
   wmrsab_pieces(reference->n_pieces, reference->breaks, reference->d_coefs, WMRSAB_N_PATH, WMRSAB_PP_ORDER, t_k, d);
   wmrsab_pieces(reference->n_pieces, reference->breaks, reference->pos_coefs, WMRSAB_N_POSITION, WMRSAB_POS_ORDER,
                 t_k, pos);
   arg[0] = &t_k; arg[1] = start; arg[2] = &heading; arg[3] = p; arg[4] = d; arg[5] = pos;
   res[0] = q_ref;
-  flag = wmrsab_reference_posture(arg, res, 0, w, 0);
-  if (flag) return flag;
+  if (wmrsab_reference_posture(arg, res, 0, w, 0)) return wmrsab_refuse(out, WMRSAB_EVAL_FAILED);
   /* the controller (controller_step) */
-{copy("xc", "state", spec["state"])}{copy("meas", "m", meas)}  arg[0] = &t_k; arg[1] = xc; arg[2] = meas; arg[3] = q_ref; arg[4] = p; arg[5] = d; arg[6] = &T_c;
+{copy("xc", "state", spec["state"])}{meas_copy}  arg[0] = &t_k; arg[1] = xc; arg[2] = meas; arg[3] = q_ref; arg[4] = p; arg[5] = d; arg[6] = &T_c;
   res[0] = y; res[1] = xn;
-  flag = wmrsab_controller_step(arg, res, 0, w, 0);
-  if (flag) return flag;
+  if (wmrsab_controller_step(arg, res, 0, w, 0)) return wmrsab_refuse(out, WMRSAB_EVAL_FAILED);
+  for (i = 0; i < WMRSAB_N_OUTPUTS; ++i) if (!isfinite(y[i])) return wmrsab_refuse(out, WMRSAB_BAD_OUTPUT);
+  for (i = 0; i < WMRSAB_N_STATE; ++i) if (!isfinite(xn[i])) return wmrsab_refuse(out, WMRSAB_BAD_OUTPUT);
+  for (i = 0; i < WMRSAB_N_REFERENCE; ++i) if (!isfinite(q_ref[i])) return wmrsab_refuse(out, WMRSAB_BAD_OUTPUT);
 {back("out", "y", spec["outputs"])}{back("out", "q_ref", spec["reference"])}{back("state", "xn", spec["state"])}  state->{gen["carried"]} = q_ref[2];
-  return 0;
+  state->theta_unwrapped = theta_u;
+  state->t_last = t_k;
+  return WMRSAB_OK;
 }}
 """
 
@@ -272,7 +352,7 @@ int main(int argc, char** argv) {
   wmrsab_measurement m;
   wmrsab_output out;
   long k = 0;
-  int i, n;
+  int i, n, status;
   if (argc < 2 || !(f = fopen(argv[1], "r"))) { fprintf(stderr, "usage: harness replay.csv [tol]\n"); return 2; }
   if (!fgets(line, sizeof line, f) || sscanf(line, "# T_c = %lf", &T_c) != 1) { fprintf(stderr, "no T_c line\n"); return 2; }
   if (!fgets(line, sizeof line, f)) return 2; /* the header */
@@ -282,8 +362,8 @@ int main(int argc, char** argv) {
 @FIELDS@
     if (k < MAX_ROWS) { rows[k] = m; times[k] = v[0]; }
     if (k == 0) start(&st, &m);
-    if (wmrsab_step(&st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, (wmrsab_real)v[0], &m, (wmrsab_real)T_c, &out)) {
-      fprintf(stderr, "step %ld failed\n", k);
+    if ((status = wmrsab_step(&st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, (wmrsab_real)v[0], &m, (wmrsab_real)T_c, &out))) {
+      fprintf(stderr, "step %ld refused: wmrsab_status %d\n", k, status);
       return 1;
     }
 @CHECKED@
@@ -294,6 +374,7 @@ int main(int argc, char** argv) {
     ++k;
   }
   fclose(f);
+  if (k == 0) { fprintf(stderr, "replay.csv holds no step\n"); return 1; }
   printf("%ld steps, largest error of U and q_ref relative to 1 + |value|: %.3e (tolerance %.1e)\n", k, worst, tol);
   if (k > 0) time_steps(k < MAX_ROWS ? k : MAX_ROWS, (wmrsab_real)T_c);
   return worst <= tol ? 0 : 1;
@@ -304,6 +385,8 @@ MAKEFILE = """# make: the harness; make check: replay the simulated run; make sa
 CC ?= gcc
 CFLAGS ?= -std=c99 -Wall -Wextra -Werror -pedantic -O2
 SRC = wmrsab_controller.c wmrsab_core.c
+# the replay's tolerance (relative to 1 + |value|) for this precision: @TOL_WHY@
+TOL ?= @TOL@
 
 harness: harness.c $(SRC) wmrsab_controller.h wmrsab_core.h params.h reference.h
 \t$(CC) $(CFLAGS) -o $@ harness.c $(SRC) -lm
@@ -360,17 +443,28 @@ figure-eight, from the spline's pieces for waypoints and files), exported by `wm
   scenario's sensors and latency are the robot's, the step is the same);
 - `harness.c`: steps the controller through the replay and checks U and q_ref (`make check`).
 
-State ({len(spec["state"]) + 1}): {", ".join(spec["state"])}, {gen["carried"]} (the generator's last heading).
+State ({len(spec["state"]) + 1 + len(GUARD)}): {", ".join(spec["state"])}, {gen["carried"]} (the generator's last heading),
+{", ".join(GUARD)} (the step's guard: the last accepted heading, unwrapped, and time).
 Measured: {", ".join(spec["measured"])}. Outputs: {", ".join(spec["outputs"])}, {", ".join(spec["reference"])}.
 
     wmrsab_state st;
     wmrsab_output out;
+    if (wmrsab_check_params(&WMRSAB_PARAMS)) {{ /* 1 + the index of a field out of range */ }}
     wmrsab_init(&st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, q0);      /* q0: the robot's pose at t = 0 */
     /* every T_c: read the sensors into a wmrsab_measurement m, then */
-    wmrsab_step(&st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, t_k, &m, T_c, &out);  /* apply out.U1, out.U2 */
+    if (wmrsab_step(&st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, t_k, &m, T_c, &out) != WMRSAB_OK) {{
+      /* refused: the state is unchanged and out is all 0 (U1 = U2 = 0 V) */
+    }}
+    /* apply out.U1, out.U2 until t_k + T_c */
 
-The generator unwraps the heading atan2(y', x') next to its last value, so the reference may turn
-by less than pi per period (|w_ref| T_c < pi).
+`wmrsab_step` returns a `wmrsab_status`:
+{chr(10).join(f"- `{name}` ({k}): {why}" for k, (name, why) in enumerate(STATUSES))}
+
+On any refusal the state is left exactly as it was and every output is 0: one bad sample (a NaN
+from a sensor, a repeated time stamp) does not poison the next periods. theta may be given in any
+branch (wrapped to (-pi, pi], as an IMU gives it, or unwrapped): the step takes the branch nearest
+its last accepted heading, so the robot may turn by less than pi per period. The generator unwraps
+the heading atan2(y', x') next to its last value the same way (|w_ref| T_c < pi).
 
     make check        # gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2, then the replay
     make sanitize     # the same under AddressSanitizer and UndefinedBehaviorSanitizer
@@ -460,14 +554,14 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
 
     ref = build(sc)
     (out / "wmrsab_controller.h").write_text(_header(spec, sizes, params, PRECISIONS[precision]))
-    (out / "wmrsab_controller.c").write_text(_source(spec, sizes, params, work, sz_arg, sz_res))
+    (out / "wmrsab_controller.c").write_text(_source(spec, sizes, params, work, sz_arg, sz_res, PRECISIONS[precision]))
     (out / "params.h").write_text(_params_h(sc, params, parameter_vector(sc, model)))
     (out / "reference.h").write_text(_reference_h(sc, spec, ref))
     fields = "\n".join(f"    m.{n} = (wmrsab_real)v[{1 + i}];" for i, n in enumerate(spec["measured"]))
     checked = [f"out.{n}" for n in (*spec["reference"], "U1", "U2", "U1_raw", "U2_raw")]
     got = "\n".join(f"    got[{i}] = (double){c};" for i, c in enumerate(checked))
     (out / "harness.c").write_text(HARNESS.replace("@FIELDS@", fields).replace("@CHECKED@", got))
-    (out / "Makefile").write_text(MAKEFILE)
+    _makefile(out, DOUBLE_REPLAY_TOLERANCE, "the simulation's own arithmetic (double)")
     (out / "README.md").write_text(_readme(sc, spec, precision, period, ref))
     run = simulate_sampled(replay_sc, "compiled", ref)  # the exported tables, which cover the replay's 2 s
     _write_replay(out / "replay.csv", run, spec, period)
@@ -477,6 +571,11 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     }  # fmt: skip
     (out / MARKER).write_text(json.dumps(info, indent=1) + "\n")  # an export from here on (the loop run below)
     info["measured"] = measure(out)
+    error = info["measured"].get("replay_error")
+    if precision == "single" and error is not None:
+        tol = _round_up(max(REPLAY_MARGIN * error, DOUBLE_REPLAY_TOLERANCE))
+        _makefile(out, tol, f"{REPLAY_MARGIN:g} times the error of float measured at export ({error:.2e})")
+        info["replay_tolerance"] = tol
     if precision == "single":
         info["single_in_the_loop"] = single_in_the_loop(sc, out, period)
         info["measured"]["lines"].append(info["single_in_the_loop"]["line"])
@@ -484,6 +583,18 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
         fh.write("\n## Measured at export, on the exporting machine\n\n" + "\n".join(info["measured"]["lines"]) + "\n")
     (out / MARKER).write_text(json.dumps(info, indent=1) + "\n")
     return info
+
+
+def _round_up(x: float) -> float:
+    """x rounded up to two significant digits (a tolerance never below what it bounds)."""
+    import math
+
+    scale = 10.0 ** (math.floor(math.log10(x)) - 1)
+    return math.ceil(x / scale * (1 - 1e-12)) * scale
+
+
+def _makefile(out: Path, tol: float, why: str) -> None:
+    (out / "Makefile").write_text(MAKEFILE.replace("@TOL@", f"{tol:.2g}").replace("@TOL_WHY@", why))
 
 
 def measure(out: Path) -> dict[str, Any]:
@@ -498,6 +609,8 @@ def measure(out: Path) -> dict[str, Any]:
         return result
     check = subprocess.run(["make", "-C", str(out), "check", "TOL=1"], capture_output=True, text=True, timeout=600)
     for line in check.stdout.splitlines():
+        if "1 + |value|: " in line:
+            result["replay_error"] = float(line.split("1 + |value|: ")[1].split()[0])
         if "step" in line:  # the replay's error (whatever the precision) and the step's time
             lines.append(f"- host{'' if check.returncode == 0 else ' (failed)'}: {line.split(' (tolerance')[0]}")
     if shutil.which("arm-none-eabi-gcc"):

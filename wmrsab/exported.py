@@ -12,6 +12,18 @@ import numpy as np
 from wmrsab.errors import ScenarioError, WmrsabError
 
 MARKER = "wmrsab-export.json"  # names a folder as an export (one that exists and is not is refused)
+# the exported step's own guard state, after the controller's and the generator's: the last accepted
+# heading (unwrapped: theta is read in any branch) and time (t_k must increase)
+GUARD = ("theta_unwrapped", "t_last")
+# what wmrsab_step returns (wmrsab_status): on any but ok the state is unchanged and the output zero
+STATUSES = (
+    ("WMRSAB_OK", "the step ran; apply out.U1, out.U2 until the next period"),
+    ("WMRSAB_EVAL_FAILED", "the generated core reported an error"),
+    ("WMRSAB_BAD_MEASUREMENT", "x, y, theta, v or w is not finite"),
+    ("WMRSAB_BAD_PERIOD", "T_c is not finite or not > 0"),
+    ("WMRSAB_BAD_TIME", "t_k is not finite or not after the last accepted step's"),
+    ("WMRSAB_BAD_OUTPUT", "a voltage, an error or the next state is not finite (a NaN gain, a blow-up)"),
+)
 
 
 class ExportedController:
@@ -52,7 +64,7 @@ class ExportedController:
             return type(name, (ctypes.Structure,), {"_fields_": [(f, real) for f in fields]})
 
         self._carried = gen["carried"]
-        self._State = struct("State", (*self.state_names, self._carried))
+        self._State = struct("State", (*self.state_names, self._carried, *GUARD))
         Params = struct("Params", p_names())  # the field order of wmrsab_params: model.json's parameters
         ptr = ctypes.POINTER(real)
         Reference = type(
@@ -101,9 +113,11 @@ class ExportedController:
             setattr(self._state, n, v)
         for n, v in zip(self.measured, m):
             setattr(self._m, n, v)
-        if self._step(ctypes.byref(self._state), ctypes.byref(self.params), ctypes.byref(self.ref), t,
-                      ctypes.byref(self._m), T_c, ctypes.byref(self._out)):  # fmt: skip
-            raise WmrsabError("the exported controller step failed to evaluate")
+        status = self._step(ctypes.byref(self._state), ctypes.byref(self.params), ctypes.byref(self.ref), t,
+                            ctypes.byref(self._m), T_c, ctypes.byref(self._out))  # fmt: skip
+        if status:
+            name, why = STATUSES[status] if 0 < status < len(STATUSES) else (str(status), "unknown status")
+            raise WmrsabError(f"the exported controller refused the step at t = {t:.6g} s: {name} ({why})")
         y = np.array([getattr(self._out, n) for n in self.outputs], float)
         q_ref = np.array([getattr(self._out, n) for n in self.reference], float)
         return y, np.array([getattr(self._state, n) for n in self.state_names], float), q_ref
@@ -111,16 +125,29 @@ class ExportedController:
 
 # what ExportedController adds to an export to call it: its parameters and trajectory, and a step
 # on arrays for the compiled driver (double precision: the structs are all doubles, in order)
-SIL_SOURCE = """#include "params.h"
+SIL_SOURCE = """#include <math.h>
+#include "params.h"
 #include "reference.h"
 void wmrsab_sil_params(wmrsab_params* p);
 void wmrsab_sil_reference(wmrsab_reference* r);
 int wmrsab_sil_step(wmrsab_real* state, double t, const wmrsab_real* m, double T_c, wmrsab_real* out);
 void wmrsab_sil_params(wmrsab_params* p) { *p = WMRSAB_PARAMS; }
 void wmrsab_sil_reference(wmrsab_reference* r) { *r = WMRSAB_REFERENCE; }
+/* state: the controller's and the generator's fields (the driver's array). The guard starts from
+ * this step's measurement (the analytic plant's heading is unwrapped and its clock increases), so the
+ * driver need not carry it; tests/test_export.py checks the guard through wmrsab_step itself. */
 int wmrsab_sil_step(wmrsab_real* state, double t, const wmrsab_real* m, double T_c, wmrsab_real* out) {
-  return wmrsab_step((wmrsab_state*)(void*)state, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, (wmrsab_real)t,
-                     (const wmrsab_measurement*)(const void*)m, (wmrsab_real)T_c, (wmrsab_output*)(void*)out);
+  wmrsab_state st;
+  const wmrsab_measurement* meas = (const wmrsab_measurement*)(const void*)m;
+  wmrsab_real* fields = (wmrsab_real*)(void*)&st;
+  int i, status;
+  for (i = 0; i < WMRSAB_N_STATE + 1; ++i) fields[i] = state[i];
+  st.theta_unwrapped = meas->theta;
+  st.t_last = -(wmrsab_real)INFINITY;
+  status = wmrsab_step(&st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, (wmrsab_real)t, meas, (wmrsab_real)T_c,
+                       (wmrsab_output*)(void*)out);
+  for (i = 0; i < WMRSAB_N_STATE + 1; ++i) state[i] = fields[i];
+  return status;
 }
 """
 

@@ -36,7 +36,8 @@ constraints, read from TOML and checked before anything runs.
     sampler = "cmaes"                 # the default for one objective (from the base's gains); "tpe" (two), "random"
     baseline = true                   # also run random search with the same budget (for the figures)
     mujoco = true                     # verify the reported candidates on every case on the MuJoCo plant
-    polish = 200                      # then Nelder-Mead from the best verified one, this many evaluations (default 0)
+    polish = 200                      # then Nelder-Mead from the best verified one, this many evaluations
+                                      # (default: trials // 4 with CMA-ES and one objective, else 0)
     period = 0.001                    # verify the reported candidates on every case with the controller sampled at
                                       # this period (s; default 0: not run; a base that runs sampled is its own)
 """
@@ -408,10 +409,13 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
     constraints = _constraints(where, data, base)
     t = _table(where, data, "tune", {"trials", "batch", "seed", "sampler", "baseline", "mujoco", "polish", "period"})
     period = _verify_period(where, t.get("period", 0.0), cases)
-    polish = _int(f"{where} [tune] polish", t.get("polish", 0), 0, 100_000)
+    trials = _int(f"{where} [tune] trials", t.get("trials", 100), 1)
+    sampler_named = t.get("sampler", "cmaes" if len(minimize) == 1 else "tpe")
+    # CMA-ES then a quarter as many polish evaluations: what wins at equal budget (docs/benchmark.md)
+    polish_default = trials // 4 if sampler_named == "cmaes" and len(minimize) == 1 else 0
+    polish = _int(f"{where} [tune] polish", t.get("polish", polish_default), 0, 100_000)
     if polish and len(minimize) != 1:
         raise ScenarioError(f"{where} [tune] polish: polishes one objective; the spec minimises two")
-    trials = _int(f"{where} [tune] trials", t.get("trials", 100), 1)
     batch = _int(f"{where} [tune] batch", t.get("batch", 24), 1, 10_000)
     seed = _int(f"{where} [tune] seed", t.get("seed", 0), 0, 2**31 - 1)
     sampler = t.get("sampler", "cmaes" if len(minimize) == 1 else "tpe")
