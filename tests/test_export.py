@@ -172,10 +172,39 @@ def test_the_analytic_sampled_loop_runs_the_exported_c_bit_for_bit(exported, tmp
 
 def test_controller_is_refused_without_a_period_and_for_a_folder_that_is_no_export(tmp_path, exported):
     proc = run_cli("simulate", "--controller", exported, "--out", tmp_path / "o")
-    assert proc.returncode == 1 and "controller.period > 0" in proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 2 and "controller.period > 0" in proc.stderr.strip().splitlines()[-1]
     pytest.importorskip("mujoco")
     proc = run_cli("simulate", "--plant", "mujoco", "--controller", tmp_path, "--out", tmp_path / "o")
-    assert proc.returncode == 1 and "not an export folder" in proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 2 and "not an export folder" in proc.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize(
+    "marker, needle",
+    [
+        ("{not json", "not readable as JSON"),
+        ("[]", "precision must be"),
+        ('{"precision": "quad"}', "precision must be"),
+        ('{"precision": "single"}', "is not a single build"),  # forged: it segfaulted the loop
+    ],
+)
+def test_damaged_or_forged_export_metadata_is_one_line_and_exit_2(tmp_path, exported, marker, needle):
+    folder = tmp_path / "copy"
+    shutil.copytree(exported, folder)
+    (folder / "wmrsab-export.json").write_text(marker)
+    scenario = tmp_path / "s.toml"
+    scenario.write_text("[controller]\nperiod = 0.001\n[simulation]\nT = 1.0\n")
+    proc = run_cli("simulate", "--scenario", scenario, "--controller", folder, "--out", tmp_path / "o")
+    assert proc.returncode == 2 and needle in proc.stderr.strip().splitlines()[-1], proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_a_relative_export_folder_builds_and_runs(tmp_path, exported):
+    """gcc runs in the folder: a relative --controller (or --out) path used to fail to link."""
+    shutil.copytree(exported, tmp_path / "exp")
+    scenario = tmp_path / "s.toml"
+    scenario.write_text("[controller]\nperiod = 0.001\n[simulation]\nT = 1.0\n")
+    proc = run_cli("simulate", "--scenario", "s.toml", "--controller", "exp", "--out", "o", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
 
 
 @pytest.mark.parametrize("example", ["figure-eight", "waypoints"])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shlex
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -274,7 +275,8 @@ def cmd_export(args) -> int:
 
     sc = _scenario(args)
     info = export(sc, Path(args.out), precision=args.precision)
-    print(f"wrote {args.out} ({info['precision']} precision, T_c = {info['period']:g} s): make -C {args.out} check")
+    hint = f"make -C {shlex.quote(str(args.out))} check"  # a folder with spaces stays one argument
+    print(f"wrote {args.out} ({info['precision']} precision, T_c = {info['period']:g} s): {hint}")
     return 0
 
 

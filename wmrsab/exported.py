@@ -38,10 +38,10 @@ class ExportedController:
 
         from wmrsab._runtime.generated import model_json
 
-        folder = Path(folder)
+        folder = Path(folder).resolve()  # gcc runs in the folder: every path absolute
         if not (folder / MARKER).is_file():
-            raise WmrsabError(f"--controller {folder}: not an export folder (no {MARKER}); run wmrsab export")
-        info = json.loads((folder / MARKER).read_text())
+            raise ScenarioError(f"--controller {folder}: not an export folder (no {MARKER}); run wmrsab export")
+        info = read_marker(folder)
         spec = model_json()["controller"]
         gen = spec["generator"]
         self.state_names, self.measured = tuple(spec["state"]), tuple(spec["measured"])
@@ -150,6 +150,28 @@ int wmrsab_sil_step(wmrsab_real* state, double t, const wmrsab_real* m, double T
   return status;
 }
 """
+
+
+def read_marker(folder: Path) -> dict[str, Any]:
+    """The export's wmrsab-export.json, checked against the build it describes: one line otherwise."""
+    where = folder / MARKER
+    try:
+        info = json.loads(where.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ScenarioError(f"--controller {where}: not readable as JSON ({exc}); export the folder again") from None
+    precision = info.get("precision") if isinstance(info, dict) else None
+    if precision not in ("double", "single"):
+        raise ScenarioError(f"--controller {where}: precision must be 'double' or 'single', got {precision!r}")
+    try:
+        header = (folder / "wmrsab_controller.h").read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"--controller {folder}: no readable wmrsab_controller.h ({exc})") from None
+    real = {"double": "double", "single": "float"}[precision]
+    if f"typedef {real} wmrsab_real;" not in header:
+        raise ScenarioError(
+            f"--controller {where}: says {precision} precision, but wmrsab_controller.h is not a {precision} build"
+        )
+    return info
 
 
 def _same_reference(exported: Any, start_names: list[str], ref: Any, real: Any) -> bool:

@@ -89,7 +89,7 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any 
 
         ext = ExportedController(controller, p[:-2], ref)
         if ext.precision != "double":
-            raise WmrsabError(f"--controller {controller}: the analytic plant runs a double-precision export only")
+            raise ScenarioError(f"--controller {controller}: the analytic plant runs a double-precision export only")
         exported = ext.address("wmrsab_sil_step")
         xc0 = ext.initial_state(x_by_name)
     sub = max(1, math.ceil(T_c / sim.h_max - 1e-9))

@@ -11,7 +11,7 @@ import numpy as np
 from wmrsab._runtime.engine import Adaptive, Peaks, StepStats, engine
 from wmrsab._runtime.generated import load_model
 from wmrsab._runtime.inputs import BLOWUP
-from wmrsab.errors import WmrsabError
+from wmrsab.errors import ScenarioError
 from wmrsab.parameters import RULES, parameter_values, parameter_vector
 from wmrsab.reference import ReferenceData
 from wmrsab.reference import build as build_reference
@@ -51,7 +51,7 @@ def simulate(sc: Scenario, *, backend: str = "auto", controller: Any = None) -> 
     if is_sampled(sc):
         return simulate_sampled(sc, backend, ref, controller)
     if controller is not None:
-        raise WmrsabError("--controller: an exported controller runs sampled; set controller.period > 0")
+        raise ScenarioError("--controller: an exported controller runs sampled; set controller.period > 0")
     first = _simulate(sc, backend, ref)
     sim = sc.simulation
     if first.status == "ok" or not sim.refine_on_divergence or sim.integrator == "adaptive":

@@ -15,7 +15,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Self
 
-from wmrsab.errors import WmrsabError
+from wmrsab.errors import ScenarioError, WmrsabError
 
 _ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
@@ -89,6 +89,10 @@ class Runner:
             self._client = Client(self.scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
             raise WmrsabError(f"cannot reach the Dask scheduler at {self.scheduler}: {exc}") from None
+        except (ValueError, TypeError, KeyError) as exc:  # Dask's parse of the address
+            raise ScenarioError(
+                f"--scheduler {self.scheduler}: not a Dask scheduler address ({exc}); e.g. tcp://host:8786"
+            ) from None
         self._completed = as_completed()
 
     def submit(self, unit: Any) -> None:

@@ -69,6 +69,12 @@ METRICS = ("e1", "e2", "e3", "e4", "settling_time", "control_energy", "peak_abs_
 AGGREGATES = ("mean", "max", "cvar")
 SAMPLERS = ("cmaes", "tpe", "random")
 NAMED_STARTS = {"paper-76": PAPER_STARTS_76}
+# fields whose values must also fit the rest of the scenario: a continuous search cannot hold them
+UNSEARCHABLE = {
+    "controller.period": "cannot be searched (it must divide simulation.sample); sweep a list of periods, or set "
+    "[tune] period to verify at one",
+}
+MAX_INTEGER = 2.0**53  # an integer field's bounds: exact in a double, and in the trials table's int64
 MAX_CASE_RUNS = 10_000_000  # trials x cases beyond this is refused (WMRSAB_ALLOW_LARGE=1 lifts it)
 
 
@@ -193,6 +199,8 @@ def _search(where: str, table: Any, base: Any) -> tuple[Search, ...]:
     for name, spec in table.items():
         at = f'{where} [search] "{name}"'
         f = parse_field(f"{where} [search]", name, base)
+        if f.name in UNSEARCHABLE:
+            raise ScenarioError(f"{at}: {UNSEARCHABLE[f.name]}")
         if not isinstance(spec, dict):
             raise ScenarioError(f"{at}: expected a table {{ low = ..., high = ..., log = false }}")
         extra = set(spec) - {"low", "high", "log"}
@@ -210,6 +218,9 @@ def _search(where: str, table: Any, base: Any) -> tuple[Search, ...]:
         integer = e["type"] == "int"
         if integer and not (low.is_integer() and high.is_integer()):
             raise ScenarioError(f"{at}: {name} is an integer field; low and high must be whole numbers")
+        if integer and max(abs(low), abs(high)) > MAX_INTEGER:  # the trials table stores int64
+            raise ScenarioError(f"{at}: {name} is an integer field; low and high must be within +-2^53, got "
+                                f"[{low:g}, {high:g}]")  # fmt: skip
         for bound, v in (("low", low), ("high", high)):
             value = int(v) if integer else v
             try:  # the parameter table's allowed range: for gains, the signs derive/ assumes for V' <= 0
