@@ -42,3 +42,69 @@ def test_a_search_the_trials_cannot_hold_is_refused_before_any_run(search, needl
     with pytest.raises(ScenarioError, match=re.escape(needle)) as exc:
         from_dict(_spec(search), "spec.toml")
     assert str(exc.value).startswith("spec.toml [search]") and "\n" not in str(exc.value)
+
+
+@pytest.fixture(scope="module")
+def a_tune(tmp_path_factory):
+    """A finished two-trial tune (T = 2 s): its folder."""
+    from wmrsab.tune import from_dict, run
+
+    out = tmp_path_factory.mktemp("tune") / "t"
+    spec = _spec({"gains.k3": {"low": 30.0, "high": 90.0}})
+    spec["constraints"] = {"peak_abs_U": 1e6}
+    run(from_dict(spec, "t"), out)
+    return out, spec
+
+
+@pytest.mark.parametrize(
+    "damage, needle",
+    [
+        (lambda b: b.replace(b"\n", b"\n{garbled\n", 1), "line 2 is not JSON"),
+        (lambda b: b + b"junk appended\n", "is not JSON"),
+        (lambda b: b + b'{"op_code": 99, "worker_id": "x"}\n', "is not an Optuna journal operation"),
+        (lambda b: b + bytes(range(256)) + b"\n", "is not JSON"),
+    ],
+)
+def test_resuming_a_tune_whose_journal_is_damaged_is_one_line_and_exit_2(tmp_path, a_tune, damage, needle):
+    import shutil
+
+    folder, spec = a_tune
+    out = tmp_path / "t"
+    shutil.copytree(folder, out)
+    journal = out / "journal.log"
+    journal.write_bytes(damage(journal.read_bytes()))
+    toml = tmp_path / "spec.toml"
+    toml.write_text(_toml(spec))
+    proc = run_cli("tune", toml, "--out", out, "--trials", "3")
+    last = proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 2 and needle in last and "journal.log: damaged" in last, proc.stderr
+    assert "Traceback" not in proc.stderr and (out / "trials.parquet").is_file()
+
+
+def _toml(spec: dict) -> str:
+    lines = []
+    for table, body in spec.items():
+        if table == "search":
+            for field, bounds in body.items():
+                lines.append(f'[search."{field}"]')
+                lines += [f"{k} = {v!r}" for k, v in bounds.items()]
+            continue
+        nested = {k: v for k, v in body.items() if isinstance(v, dict)}
+        flat = {k: v for k, v in body.items() if not isinstance(v, dict)}
+        if flat:
+            lines.append(f"[{table}]")
+            lines += [f"{k} = {_value(v)}" for k, v in flat.items()]
+        for k, v in nested.items():
+            lines.append(f"[{table}.{k}]")
+            lines += [f"{kk} = {_value(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _value(v) -> str:
+    import json
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, list):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    return json.dumps(v) if isinstance(v, str) else repr(v)

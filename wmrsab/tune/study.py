@@ -88,7 +88,38 @@ class Folder:
                     fh.truncate(keep)
         for stale in self.out.glob("journal.log.lock*"):
             stale.unlink(missing_ok=True)
-        return optuna.storages.JournalStorage(JournalFileBackend(str(self.journal)))
+        if self.journal.exists():
+            _check_journal(self.journal)
+        storage = optuna.storages.JournalStorage(JournalFileBackend(str(self.journal)))
+        try:  # Optuna replays the journal here: a line it cannot apply stops it with an assertion
+            storage.get_all_studies()
+        except Exception as exc:  # noqa: BLE001 (Optuna raises what its replay meets; the cause is the file)
+            raise _damaged(self.journal, f"Optuna cannot replay it: {type(exc).__name__}: {exc}") from None
+        return storage
+
+
+_JOURNAL_OPS = range(10)  # optuna.storages.journal JournalOperation: CREATE_STUDY .. SET_TRIAL_SYSTEM_ATTR
+
+
+def _damaged(journal: Path, why: str) -> ScenarioError:
+    return ScenarioError(
+        f"{journal}: damaged, a tune cannot resume from it ({why}); move it away to start the study over "
+        "(trials.parquet keeps the trials computed so far)"
+    )
+
+
+def _check_journal(journal: Path) -> None:
+    """Every line an Optuna journal operation (a JSON object with a known op_code): one line naming
+    the first that is not."""
+    import json
+
+    for n, line in enumerate(journal.read_bytes().splitlines(), 1):
+        try:
+            op = json.loads(line)
+        except ValueError:
+            raise _damaged(journal, f"line {n} is not JSON") from None
+        if not isinstance(op, dict) or op.get("op_code") not in _JOURNAL_OPS or "worker_id" not in op:
+            raise _damaged(journal, f"line {n} is not an Optuna journal operation")
 
 
 _CREATE_TRIAL, _SET_TRIAL_PARAM = 4, 5  # optuna.storages.journal JournalOperation codes
