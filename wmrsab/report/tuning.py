@@ -50,7 +50,7 @@ SPEC: dict[str, Any] = {
         "diverged": False,
         "settled_by": 100.0,
     },
-    "tune": {"trials": 300, "batch": 10, "seed": 0, "polish": 60},
+    "tune": {"trials": 300, "batch": 10, "seed": 0, "polish": 60, "period": 0.001},
 }
 
 
@@ -140,9 +140,20 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
         + " times theirs.\n",
         _random_text(outcome),
         "![tuned paths](tune/cases_paths.png)\n![tuned voltages](tune/cases_voltages.png)\n![history](tune/history.png)\n",
+        _sampled_line(outcome.spec, best),
         "On the MuJoCo plant (`tune/tune.md`): " + _mujoco_line(outcome.mujoco) + "\n",
     ]
     return "\n".join(text)
+
+
+def _sampled_line(spec, best) -> str:
+    if spec.period <= 0 or best.sampled is None:
+        return ""
+    moved = ", ".join(f"{c:+.2%}" for c in best.sampled_change)
+    return (
+        f"The verification ran every case with the controller sampled at {1000 * spec.period:g} ms too "
+        f"(`tune/tune.md`): {best.sampled.status}, mean e1 {moved} against the continuous law.\n"
+    )
 
 
 def _limit_words(spec) -> str:
