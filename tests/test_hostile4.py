@@ -108,3 +108,48 @@ def _value(v) -> str:
     if isinstance(v, list):
         return "[" + ", ".join(_value(x) for x in v) + "]"
     return json.dumps(v) if isinstance(v, str) else repr(v)
+
+
+@pytest.fixture(scope="module")
+def a_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("run") / "r"
+    scenario = folder.parent / "s.toml"
+    scenario.write_text("[simulation]\nT = 2.0\n")
+    proc = run_cli("simulate", "--scenario", scenario, "--out", folder)
+    assert proc.returncode == 0, proc.stderr
+    return folder
+
+
+def _drop_column(text: str, name: str) -> str:
+    rows = [r.split(",") for r in text.splitlines()]
+    k = rows[0].index(name)
+    return "\n".join(",".join(r[:k] + r[k + 1 :]) for r in rows) + "\n"
+
+
+def _damaged_copy(tmp_path, a_run, name: str, change) -> object:
+    import shutil
+
+    folder = tmp_path / "r"
+    shutil.copytree(a_run, folder)
+    path = folder / name
+    path.write_text(change(path.read_text()))
+    return folder
+
+
+@pytest.mark.parametrize(
+    "name, change, needle",
+    [
+        ("indices.json", lambda s: "[]", "expected a JSON object"),
+        ("indices.json", lambda s: s.replace('"status": "ok"', '"status": "fine"'), "status must be one of"),
+        ("series.csv", lambda s: s + "\n".join(s.splitlines()[1:4]) + "\n", "t must be finite and increasing"),
+        ("series.csv", lambda s: _drop_column(s, "U1"), "which the figures draw"),
+    ],
+)  # fmt: skip
+def test_plot_on_a_damaged_run_folder_is_one_line(tmp_path, a_run, name, change, needle):
+    """indices.json [] or a status that is none, rows appended (t going backwards: it was loaded
+    and plotted), a column the figures need cut away: one line and exit 1, never a traceback."""
+    folder = _damaged_copy(tmp_path, a_run, name, change)
+    proc = run_cli("plot", folder, "--out", tmp_path / "figs")
+    last = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ""
+    assert proc.returncode == 1 and needle in last, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr

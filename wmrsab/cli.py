@@ -265,7 +265,11 @@ def cmd_plot(args) -> int:
     r = Result.load(args.folder)
     out = Path(args.out) if args.out else Path(args.folder)
     _check_out(out)
-    for f in r.plot(out):
+    try:
+        files = r.plot(out)
+    except KeyError as exc:  # a column the figures draw is not in the folder's series
+        raise WmrsabError(f"{Path(args.folder) / 'series.csv'}: {exc.args[0]}, which the figures draw") from None
+    for f in files:
         print(f"wrote {f}")
     return 0
 

@@ -18,6 +18,7 @@ import numpy as np
 from wmrsab.errors import ScenarioError, WmrsabError
 
 NEEDED = ("series.csv", "indices.json", "scenario.json")
+STATUSES = ("ok", "diverged")  # wmrsab.result.Status values
 
 
 def _json(path: Path) -> Any:
@@ -38,7 +39,14 @@ def _series(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         raise WmrsabError(
             f"{path}: the header names {len(header)} columns starting with t, the rows have {data.shape[1]}"
         )
-    return data[:, 0], {name: data[:, k] for k, name in enumerate(header) if k}
+    t = data[:, 0]
+    if len(t) == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        bad = int(np.argmax(np.diff(t) <= 0)) + 2 if len(t) > 1 and np.any(np.diff(t) <= 0) else None
+        raise WmrsabError(
+            f"{path}: t must be finite and increasing from row to row"
+            + (f" (row {bad} does not come after the one before it: rows appended?)" if bad else "")
+        )
+    return t, {name: data[:, k] for k, name in enumerate(header) if k}
 
 
 def read_run(folder: str | Path) -> dict[str, Any]:
@@ -53,6 +61,11 @@ def read_run(folder: str | Path) -> dict[str, Any]:
     if missing:
         raise WmrsabError(f"{folder}: not a run folder (no {', '.join(missing)})")
     summary = _json(folder / "indices.json")
+    if not isinstance(summary, dict):
+        raise WmrsabError(f"{folder / 'indices.json'}: expected a JSON object, got {type(summary).__name__}")
+    status = summary.get("status", "ok")
+    if status not in STATUSES:
+        raise WmrsabError(f"{folder / 'indices.json'}: status must be one of {', '.join(STATUSES)}, got {status!r}")
     try:
         sc = with_changes(Scenario(), _json(folder / "scenario.json"), origin=str(folder / "scenario.json"))
     except ScenarioError as exc:
@@ -70,7 +83,7 @@ def read_run(folder: str | Path) -> dict[str, Any]:
     if isinstance(dense, dict) and all(isinstance(v, (int, float)) for v in dense.values()):
         extra["dense"] = {k: float(v) for k, v in dense.items()}  # else the peaks come from the samples
     return {
-        "scenario": sc, "t": t, "columns": columns, "status": summary.get("status", "ok"),
+        "scenario": sc, "t": t, "columns": columns, "status": status,
         "message": summary.get("message", ""), "indices": indices,
         "plant": "MuJoCo" if mujoco else f"analytic ({sc.simulation.variant})",
         "engine": "mujoco" if mujoco else summary.get("engine", ""), "reference": ref, "extra": extra,
