@@ -153,3 +153,31 @@ def test_plot_on_a_damaged_run_folder_is_one_line(tmp_path, a_run, name, change,
     last = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ""
     assert proc.returncode == 1 and needle in last, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("plant", ["analytic", "mujoco"])
+@pytest.mark.parametrize(
+    "change",
+    [
+        "[gains]\nk3 = 1e300\n",
+        "[controller]\nnoise_pose = [1e6, 1e6, 1e6]\n",
+        "[controller]\nnoise_speed = [1e300, 1e300]\n",
+    ],
+)
+def test_a_sampled_run_that_diverges_at_its_first_update_exits_4_with_its_files(tmp_path, plant, change):
+    """It raised ValueError (zero-size array) on the analytic plant and IndexError on MuJoCo, with
+    only series.csv written: now the start is its one sample and every file is written."""
+    if plant == "mujoco":
+        pytest.importorskip("mujoco")
+    scenario = tmp_path / "s.toml"
+    text = "[simulation]\nT = 1.0\n" + change
+    text = (
+        text.replace("[controller]\n", "[controller]\nperiod = 0.01\n")
+        if "[controller]" in text
+        else (text + "[controller]\nperiod = 0.01\n")
+    )
+    scenario.write_text(text)
+    proc = run_cli("simulate", "--plant", plant, "--scenario", scenario, "--out", tmp_path / "o")
+    assert proc.returncode == 4 and "diverged at t = 0 s" in proc.stdout, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert {p.name for p in (tmp_path / "o").iterdir()} >= {"series.csv", "indices.json", "scenario.json"}

@@ -3,6 +3,7 @@ controllers on the torque plant, the controller on the MuJoCo plant."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
@@ -47,17 +48,25 @@ class Status(StrEnum):
     DIVERGED = "diverged"
 
 
+def _peak(values: Any) -> float:
+    """The largest |value|, NaN when there is none (a run that diverged at its first update)."""
+    a = np.abs(np.asarray(values, float))
+    a = a[~np.isnan(a)]
+    return float(a.max()) if a.size else math.nan
+
+
 def actuator_summary(t: np.ndarray, demanded: np.ndarray, applied: np.ndarray, current: np.ndarray, U_max: float):
     """What the law asked of the motors against what they can give: peak |U| demanded and applied,
     peak armature current, and the time the demand spent above U_max (at the output samples).
     exceeds_U_max is its own flag: a run's status is only ever 'ok' or 'diverged'."""
-    dem = np.nanmax(np.abs(demanded), axis=1)
+    demanded = np.abs(np.asarray(demanded, float))
+    dem = np.where(np.isnan(demanded), -np.inf, demanded).max(axis=1) if demanded.size else np.zeros(0)
     above = dem > U_max
     dt = np.diff(t, append=t[-1]) if len(t) > 1 else np.zeros(len(t))
     return {
-        "peak_abs_U": float(np.nanmax(dem)),
-        "peak_abs_U_applied": float(np.nanmax(np.abs(applied))),
-        "peak_abs_I": float(np.nanmax(np.abs(current))),
+        "peak_abs_U": _peak(demanded),
+        "peak_abs_U_applied": _peak(applied),
+        "peak_abs_I": _peak(current),
         "U_max": float(U_max),
         "exceeds_U_max": bool(above.any()),
         "time_above_U_max": float(np.sum(dt[above])),

@@ -361,12 +361,13 @@ def run(
         why = _divergence(U_raw, x, y, plant.unstable())
         if why is not None:
             status, message, t_diverged = "diverged", f"diverged at t = {t:.4g} s ({why})", t
-            break
-        if k % every == 0:
+        if k % every == 0 or (why is not None and not rows):  # a run diverged at once keeps its start
             # the largest slip since the previous sample: the series, its plot and max_slip_ratio agree
             rows.append([t, x, y, theta, *q_ref, *ep, *e, *edot, *U, *U_raw, *plant.i_arm, v, w, xc[arc], slip_window,
                          *plant.contacts[:, 0], plant.mu_window])  # fmt: skip
             slip_window = plant.mu_window = 0.0
+        if why is not None:
+            break
         if renderer is None and frames_at and frame_dir is not None:
             renderer = _renderer(mujoco, plant.m)
         if renderer is not None and any(abs(t - ft) < control_period / 2 for ft in frames_at):

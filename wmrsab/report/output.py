@@ -93,7 +93,10 @@ def write_run(r: Result, out: Path, figures: bool = True) -> list[Path]:
     (out / "indices.json").write_text(json.dumps(run_summary(r), indent=1) + "\n")
     (out / "scenario.json").write_text(json.dumps(r.scenario.to_dict(), indent=1) + "\n")
     files += [out / "indices.json", out / "scenario.json"]
-    if figures:
+    if figures and len(r.t) == 0:
+        warnings.warn(f"figures skipped for {out}: the run has no sample (it diverged at its first update)",
+                      RuntimeWarning, stacklevel=2)  # fmt: skip
+    elif figures:
         try:
             files += plots.figures(r, out)
         except (ValueError, OverflowError, FloatingPointError) as exc:  # e.g. values beyond what a plot can draw
