@@ -1,0 +1,68 @@
+"""Reported quantities against answers computed by hand (issue 34): each on synthetic input with a
+known value, including its edges (whole-turn boundaries, signs, an empty run)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from wmrsab.result import HEADING_SETTLED, actuator_summary, turns_off, wrap, wrapped_e2
+
+TWO_PI = 2 * math.pi
+
+
+@pytest.mark.parametrize(
+    "last, turns",
+    [
+        (0.0, 0),
+        (0.04, 0),  # settled on the reference
+        (TWO_PI - 0.01, 1),  # just below a whole turn: truncation would say 0
+        (-TWO_PI + 0.01, -1),
+        (TWO_PI + 0.01, 1),
+        (2 * TWO_PI - 0.01, 2),
+        (TWO_PI - HEADING_SETTLED - 0.01, 0),  # not within HEADING_SETTLED of a turn: not settled there
+        (math.pi, 0),
+        (-math.pi, 0),
+        (math.nan, 0),
+    ],
+)
+def test_turns_off_counts_whole_turns_at_and_near_their_boundaries(last, turns):
+    assert turns_off(np.array([1.0, 2.0, last])) == turns
+
+
+def test_wrap_maps_into_minus_pi_to_pi_and_keeps_the_angle():
+    a = np.array([0.0, math.pi - 1e-9, math.pi + 1e-9, -math.pi + 1e-9, 3 * TWO_PI + 0.5, -3 * TWO_PI - 0.5])
+    w = wrap(a)
+    assert np.all(w > -math.pi) and np.all(w <= math.pi)
+    assert np.allclose(np.cos(w), np.cos(a)) and np.allclose(np.sin(w), np.sin(a))
+    assert w[4] == pytest.approx(0.5) and w[5] == pytest.approx(-0.5)
+
+
+def test_wrapped_e2_is_the_trapezoid_of_the_wrapped_square():
+    """e_p3 = 2 pi + 0.1 throughout: wrapped it is 0.1, so (78) of it over [0, T] is 0.01 exactly;
+    a ramp 0 -> 0.3 over two samples: the trapezoid of 0, 0.0225, 0.09 with dt = 1."""
+    t = np.linspace(0.0, 10.0, 11)
+    assert wrapped_e2(t, np.full(11, TWO_PI + 0.1), 10.0) == pytest.approx(0.01)
+    ramp = wrapped_e2(np.array([0.0, 1.0, 2.0]), np.array([0.0, 0.15, 0.3]), 2.0)
+    assert ramp == pytest.approx((0.5 * (0 + 0.0225) + 0.5 * (0.0225 + 0.09)) / 2.0)
+
+
+def test_actuator_summary_times_the_samples_above_U_max():
+    """Samples at 0, 1, 2, 3 s; the demand above 40 V at 1 s and 2 s (either channel, either sign):
+    2 s above (each sample counts until the next), peaks the largest magnitudes."""
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    demanded = np.array([[10.0, -5.0], [-41.0, 0.0], [0.0, 45.0], [39.0, -39.0]])
+    applied = np.clip(demanded, -40, 40)
+    current = np.array([[1.0, -2.0], [0.5, 0.0], [-3.0, 0.0], [0.0, 0.0]])
+    s = actuator_summary(t, demanded, applied, current, 40.0)
+    assert s["time_above_U_max"] == 2.0 and s["exceeds_U_max"]
+    assert (s["peak_abs_U"], s["peak_abs_U_applied"], s["peak_abs_I"]) == (45.0, 40.0, 3.0)
+
+
+def test_an_empty_or_all_nan_run_has_no_peak_and_no_time_above():
+    """A run that diverged at its first update: NaN peaks, not a crash (it raised ValueError)."""
+    s = actuator_summary(np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), 40.0)
+    assert math.isnan(s["peak_abs_U"]) and s["time_above_U_max"] == 0.0 and not s["exceeds_U_max"]
+    nan = np.full((1, 2), np.nan)
+    s = actuator_summary(np.zeros(1), nan, nan, nan, 40.0)
+    assert math.isnan(s["peak_abs_I"]) and not s["exceeds_U_max"]
