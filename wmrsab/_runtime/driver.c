@@ -430,11 +430,19 @@ static long run_sampled(eval_t f, work_t wk, struct Monitor* mo, int nx, const d
     for (i = 0; i < WMRSAB_N_REFERENCE; ++i) m.x[io[5 + i]] = qref[i];
     for (i = 0; i < ny; ++i) if (!isfinite(y[i]) || fabs(y[i]) > BLOWUP) bad = 1;
     for (i = 0; i < nxc; ++i) if (!isfinite(xcn[i]) || fabs(xcn[i]) > BLOWUP) bad = 1;
-    for (i = 0; i < 2; ++i) { /* the demand that diverged counts too (non-finite: infinite) */
+    if (bad && k > 0) { info[3] = t; break; } /* the rows and peaks stop at the last good update */
+    for (i = 0; i < 2; ++i) { /* non-finite counts as infinite: a first update that diverged */
       double a = isfinite(y[io[10 + i]]) ? fabs(y[io[10 + i]]) : INFINITY;
       if (a > info[12 + i]) info[12 + i] = a;
     }
-    if (bad) { info[3] = t; break; }
+    if (bad) { /* at the first update: its row is the start, with the outputs that diverged */
+      ++rows;
+      memcpy(out_x, m.x, sizeof(double) * nx);
+      memcpy(out_xc, xc, sizeof(double) * nxc);
+      memcpy(out_y, y, sizeof(double) * ny);
+      info[3] = t;
+      break;
+    }
     if (k < n_ctrl && (fabs(y[io[10]]) > info[15] || fabs(y[io[11]]) > info[15])) info[14] += T_c;
     rate[0] = y[io[12]] * y[io[12]] + y[io[13]] * y[io[13]];
     rate[1] = y[io[14]] * y[io[14]];
@@ -472,7 +480,7 @@ static long run_sampled(eval_t f, work_t wk, struct Monitor* mo, int nx, const d
     memcpy(xc, xcn, sizeof(double) * nxc);
   }
   FTZ_OFF();
-  if (rows < 0 && k == 0) { /* diverged at its first update: the start is its one sample, outputs NaN */
+  if (rows < 0 && k == 0) { /* failed before its first outputs: the start is its one sample, outputs NaN */
     rows = 0;
     memcpy(out_x, x0, sizeof(double) * nx);
     memcpy(out_xc, xc0, sizeof(double) * nxc);
