@@ -87,6 +87,18 @@ def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
         info["replay_tolerance"] >= 10 * error
         and f"TOL ?= {info['replay_tolerance']:.2g}" in (out / "Makefile").read_text()
     )
+    # float means float: the single build calls only float libm, and no double helper on the M4F
+    assert _make(out, "controller.o").returncode == 0
+    nm = subprocess.run(["nm", "-u", str(out / "controller.o"), str(out / "wmrsab_core.o")], capture_output=True,
+                        text=True)  # fmt: skip
+    undefined = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip() and not line.endswith(":")}
+    undefined -= {"wmrsab_controller_step", "wmrsab_reference_posture", "memset"}
+    assert undefined and all(name.endswith("f") for name in undefined), undefined
+    if shutil.which("arm-none-eabi-gcc"):
+        assert _make(out, "m4").returncode == 0
+        arm = subprocess.run(["arm-none-eabi-nm", "-u", str(out / "wmrsab_core.m4.o"),
+                              str(out / "wmrsab_controller.m4.o")], capture_output=True, text=True)  # fmt: skip
+        assert "__aeabi_d" not in arm.stdout and " sin\n" not in arm.stdout, arm.stdout
 
 
 def test_a_tuned_scenario_exports_its_gains_as_is(tmp_path):

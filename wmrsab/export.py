@@ -10,6 +10,7 @@ simulation, a Makefile and a README. Every size and name comes from generated/mo
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -484,7 +485,8 @@ def _core(out: Path, functions: list[Any], precision: str) -> int:
         gen.add(ca.Function(f"wmrsab_{f.name()}", f.sx_in(), f.call(f.sx_in()), f.name_in(), f.name_out()))
     gen.generate(str(out) + "/")
     work = max(f.sz_w() for f in functions)
-    (out / "wmrsab_core.c").write_text(_used_parameters((out / "wmrsab_core.c").read_text()))
+    core = _used_parameters((out / "wmrsab_core.c").read_text())
+    (out / "wmrsab_core.c").write_text(_float_maths(core) if precision == "single" else core)
     head = (out / "wmrsab_core.h").read_text() + f"\n#define WMRSAB_CORE_SZ_W {work}\n"
     # the sizes of the core's own arguments, which wmrsab_controller.c checks against model.json's
     for f in functions:
@@ -494,6 +496,27 @@ def _core(out: Path, functions: list[Any], precision: str) -> int:
             head += f"#define {_core_size(f.name(), f.name_out(i))} {f.size1_out(i)}\n"
     (out / "wmrsab_core.h").write_text(head)
     return work
+
+
+_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][-+]?\d+)?|\d+[eE][-+]?\d+)(?![\w.])")
+_LIBM = re.compile(
+    r"\b(sin|cos|tan|asin|acos|atan|atan2|sinh|cosh|tanh|exp|log|pow|sqrt|fabs|fmax|fmin|floor|ceil|erf)\("
+)
+FLOAT_MIN, FLOAT_MAX = 1.1754943508222875e-38, 3.4028234663852886e38
+
+
+def _float_literal(m: re.Match) -> str:
+    """A float literal, unless float cannot hold it (e.g. a 1e-300 guard: it was 0 in float before too)."""
+    v = abs(float(m.group(1)))
+    return m.group(1) + ("f" if v == 0 or FLOAT_MIN <= v <= FLOAT_MAX else "")
+
+
+def _float_maths(core: str) -> str:
+    """The single-precision core in float arithmetic only: the libm calls renamed to their float
+    forms (sinf, cosf, powf, ...; <tgmath.h> would do it, but newlib's lacks the complex long double
+    names) and every floating literal a float: a double one promotes the whole expression to double,
+    which a Cortex-M4F runs in software."""
+    return _LITERAL.sub(_float_literal, _LIBM.sub(lambda m: m.group(1) + "f(", core))
 
 
 def _core_size(function: str, argument: str) -> str:
