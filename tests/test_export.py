@@ -447,3 +447,17 @@ def test_the_step_takes_the_heading_in_any_branch(long_run, start_wrapped):
     want = np.c_[r["U1"], r["U2"]][: len(got)]
     err = np.max(np.abs(got - want) / (1 + np.abs(want)))
     assert err < (1e-6 if start_wrapped else 1e-9), err
+
+
+def test_every_interface_field_states_its_unit_and_the_wheels_are_named(exported):
+    """Units and conventions in the interface, from model.json: each field of the state, the
+    parameters, the measurement and the output carries '[unit] meaning'; the header names the wheels."""
+    import re
+
+    header = (exported / "wmrsab_controller.h").read_text()
+    assert "Motor 1 drives the left wheel, whose speed is (v - b w) / r_w" in header
+    for struct in ("wmrsab_state", "wmrsab_params", "wmrsab_measurement", "wmrsab_output"):
+        body = header.split(f"}} {struct};")[0].rsplit("typedef struct {", 1)[1]
+        fields = [line for line in body.splitlines() if "wmrsab_real" in line]
+        assert fields and all(re.search(r"/\* \[[^\]]+\] \S", line) for line in fields), struct
+    assert "theta; /* [rad] robot heading, in any branch" in header

@@ -36,8 +36,33 @@ def _c_name(name: str) -> str:
     return name
 
 
-def _struct(type_name: str, fields: tuple[str, ...], doc: str) -> str:
-    body = "".join(f"  wmrsab_real {_c_name(f)};\n" for f in fields)
+def _field_notes() -> dict[str, str]:
+    """'[unit] meaning' of every name the interface uses, from model.json (series and parameters)."""
+    from wmrsab._runtime.generated import model_json
+
+    m = model_json()
+    notes = {n: f"[{v['unit']}] {v['meaning']}" for n, v in m["series"].items()}
+    for e in m["parameters"]:
+        for sym in e.get("symbols", []):
+            notes.setdefault(sym, f"[{e['unit']}] {e['section']}.{e['key']}: {e['meaning']}")
+    notes.update(GUARD_NOTES)
+    return notes
+
+
+MEASURED_NOTES = {"theta": "[rad] robot heading, in any branch (wrapped to (-pi, pi] or unwrapped)"}
+GUARD_NOTES = {
+    "theta_ref_prev": "[rad] the reference generator's last heading (it unwraps atan2 next to it)",
+    "theta_unwrapped": "[rad] the last accepted measured heading, unwrapped (theta is read in any branch)",
+    "t_last": "[s] the last accepted t_k (-inf before the first step): t_k must increase",
+}
+
+
+def _struct(type_name: str, fields: tuple[str, ...], doc: str, overrides: dict[str, str] | None = None) -> str:
+    notes = {**_field_notes(), **(overrides or {})}
+    body = "".join(
+        f"  wmrsab_real {_c_name(f)};" + (f" /* {notes[f].replace('*/', '* /')} */" if f in notes else "") + "\n"
+        for f in fields
+    )
     return f"/* {doc} */\ntypedef struct {{\n{body}}} {type_name};\n"
 
 
@@ -45,12 +70,17 @@ def _header(spec: dict, sizes: dict[str, int], params: tuple[str, ...], real: st
     gen = spec["generator"]
     state = (*spec["state"], gen["carried"], *GUARD)
     statuses = ",\n".join(f"  {name} = {k} /* {why} */" for k, (name, why) in enumerate(STATUSES))
+    from wmrsab._runtime.generated import model_json
+
+    wheels = model_json()["wheel_convention"]
     return f"""/* wmrsab_controller.h: the discrete controller of derive/sampled.py and its reference generator
  * (derive/reference.py), exported by `wmrsab export`. Call wmrsab_init once, then wmrsab_step every
  * control period T_c. No allocation, no globals, no I/O; re-entrant (each robot its own
  * wmrsab_state). Only <math.h>. */
 #ifndef WMRSAB_CONTROLLER_H
 #define WMRSAB_CONTROLLER_H
+/* Wheels and motors: {wheels}. Motor 1 drives the left wheel, whose speed is (v - b w) / r_w; motor 2
+ * the right, (v + b w) / r_w. Units are SI, in [brackets] beside each field. */
 
 typedef {real} wmrsab_real;
 
@@ -77,7 +107,7 @@ typedef struct {{
   const wmrsab_real* pos_coefs;
 }} wmrsab_reference;
 
-{_struct("wmrsab_measurement", tuple(spec["measured"]), "what the controller reads at t_k: the measured pose and speeds")}
+{_struct("wmrsab_measurement", tuple(spec["measured"]), "what the controller reads at t_k: the pose of O_p (the axle midpoint) in the world frame of the reference, theta from the x axis counter-clockwise in any branch, and the chassis speeds v (forward, at O_p) and w (counter-clockwise)", MEASURED_NOTES)}
 {_struct("wmrsab_output", (*spec["outputs"], *spec["reference"]), "U to hold until t_k+1 (saturated when the scenario says so), the law's demand, the errors, and q_ref(t_k)")}
 /* h_d(0) = [0, theta(0)], z1 = 0, Theta_hat = 0, the arc 0, the generator at the start's heading:
  * as the simulation starts. q0: the robot's pose [x, y, theta] at t = 0. */
