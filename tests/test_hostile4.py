@@ -181,3 +181,37 @@ def test_a_sampled_run_that_diverges_at_its_first_update_exits_4_with_its_files(
     assert proc.returncode == 4 and "diverged at t = 0 s" in proc.stdout, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr
     assert {p.name for p in (tmp_path / "o").iterdir()} >= {"series.csv", "indices.json", "scenario.json"}
+
+
+def test_an_export_whose_path_tables_are_large_says_their_size_in_one_line(tmp_path, monkeypatch):
+    """A 200,001-row logged path wrote a 170 MB reference.h in 2.5 min without a word: the size of
+    the tables is said first (here with the threshold lowered to the waypoint example's tables)."""
+    import shutil
+
+    import wmrsab
+    from wmrsab import export as ex
+
+    if not shutil.which("gcc"):
+        pytest.skip("needs gcc")
+    monkeypatch.setattr(ex, "LARGE_TABLE_BYTES", 1000)
+    sc = wmrsab.with_changes(wmrsab.load(ROOT / "examples" / "waypoints.toml"), {"controller": {"period": 0.01}})
+    with pytest.warns(RuntimeWarning, match=r"spline pieces take [\d.]+ MB of read-only tables in reference.h"):
+        ex.export(sc, tmp_path / "exp")
+
+
+def test_a_period_that_does_not_fit_the_scenario_names_the_file(tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text("[controller]\nperiod = 0.03\n")
+    proc = run_cli("simulate", "--scenario", scenario, "--out", tmp_path / "o")
+    last = proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 2 and last.startswith(f"wmrsab: error: {scenario}: controller.period: must divide")
+
+
+def test_a_vanishing_corner_deviation_is_said_in_a_short_number(tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(
+        '[reference]\nshape = "waypoints"\npoints = [[0, 0], [2, 0], [2, 2]]\ncorner_deviation = 1e-300\n'
+    )
+    proc = run_cli("simulate", "--scenario", scenario, "--out", tmp_path / "o")
+    last = proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 2 and "spline pieces" in last and len(last) < 400, last

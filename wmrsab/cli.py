@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import shlex
 import sys
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from wmrsab.errors import WmrsabError
+from wmrsab.errors import ScenarioError, WmrsabError
 
 
 def _table(title: str, rows: Mapping[str, Mapping[str, float | None]], diverged: tuple[str, ...] = ()) -> None:
@@ -161,6 +162,19 @@ def _check_out(path: Path) -> None:
         raise WmrsabError(f"--out {path}: cannot write there ({exc.strerror or exc})") from None
 
 
+@contextlib.contextmanager
+def _naming(source) -> Iterator[None]:
+    """A scenario error raised while the run checks its keys against each other (e.g. the control
+    period against the output sample) names the scenario file, as the file's own checks do."""
+    try:
+        yield
+    except ScenarioError as exc:
+        msg = str(exc)
+        if source and not msg.startswith(str(source)):
+            raise ScenarioError(f"{source}: {msg}") from None
+        raise
+
+
 def cmd_simulate(args) -> int:
     from wmrsab.report.output import write_run
     from wmrsab.simulate import simulate
@@ -173,7 +187,8 @@ def cmd_simulate(args) -> int:
 
         _warn_if_infeasible(sc)
         _say_reference(sc)
-        mj = run(sc, controller=args.controller)
+        with _naming(args.scenario):
+            mj = run(sc, controller=args.controller)
         write_run(mj, out)
         _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, MuJoCo plant", {"proposed": mj.indices})
         _say_actuators(mj)
@@ -182,7 +197,8 @@ def cmd_simulate(args) -> int:
         return 0 if mj.status == "ok" else 4
     _warn_if_infeasible(sc)
     _say_reference(sc)
-    r = simulate(sc, controller=args.controller)
+    with _naming(args.scenario):
+        r = simulate(sc, controller=args.controller)
     write_run(r, out)
     _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, {sc.simulation.variant} plant", {"proposed": r.indices})
     _say_actuators(r)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +28,7 @@ PRECISIONS = {"double": "double", "single": "float"}
 # 5.6e-3 at 0.1 ms on the paper scenario)
 DOUBLE_REPLAY_TOLERANCE = 1e-12
 REPLAY_MARGIN = 10.0
+LARGE_TABLE_BYTES = 1_000_000  # reference.h's tables above this: said in one line
 REPLAY_T = 2.0  # s of the simulated run the replay holds (every update)
 
 
@@ -609,6 +611,14 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     (out / "wmrsab_controller.h").write_text(_header(spec, sizes, params, PRECISIONS[precision]))
     (out / "wmrsab_controller.c").write_text(_source(spec, sizes, params, work, sz_arg, sz_res, PRECISIONS[precision]))
     (out / "params.h").write_text(_params_h(sc, params, parameter_vector(sc, model)))
+    table_bytes = (4 if precision == "single" else 8) * (ref.breaks.size + ref.coefs.size + ref.pos_coefs.size)
+    if table_bytes > LARGE_TABLE_BYTES:  # a long logged file: say so before the write takes minutes
+        warnings.warn(
+            f"export: the trajectory's {ref.n_pieces:,} spline pieces take {table_bytes / 1e6:.3g} MB of read-only "
+            "tables in reference.h (a firmware target may not hold them; a shorter or resampled path is smaller)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     (out / "reference.h").write_text(_reference_h(sc, spec, ref))
     fields = "\n".join(f"    m.{n} = (wmrsab_real)v[{1 + i}];" for i, n in enumerate(spec["measured"]))
     checked = [f"out.{n}" for n in (*spec["reference"], "U1", "U2", "U1_raw", "U2_raw")]

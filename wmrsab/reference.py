@@ -126,7 +126,7 @@ def _waypoints(ref: Any, T: float) -> ReferenceData:
     pieces = n * laps
     if pieces > MAX_PATH_PIECES and os.environ.get("WMRSAB_ALLOW_LARGE") != "1":
         raise ScenarioError(
-            f"{where}: the path needs {n:,} spline pieces x {laps:,} laps = {pieces:.3g}, over the limit of "
+            f"{where}: the path needs {_count(n)} spline pieces x {_count(laps)} laps = {pieces:.3g}, over the limit of "
             f"{MAX_PATH_PIECES:.3g} (a path {length:.3g} m long at speed * T = {ref.speed * T:.3g} m; "
             "set WMRSAB_ALLOW_LARGE=1 or pass --allow-large to run it anyway)"
         )
@@ -218,6 +218,12 @@ def _file(ref: Any, T: float) -> ReferenceData:
     out = ReferenceData("file", q0, breaks, coefs, _less_start(pos, q0), polygon=arr[:, 1:])
     _check_speed(out, T, f"reference.path: {path}")
     return out
+
+
+def _count(n: int) -> str:
+    """A count for a message: digits when short, else three significant figures (a 1e-300 corner
+    deviation asks for a 300-digit number of pieces)."""
+    return f"{n:,}" if n < 10**9 else f"{float(n):.3g}"
 
 
 def build(sc: Any) -> ReferenceData:
