@@ -66,3 +66,30 @@ def test_an_empty_or_all_nan_run_has_no_peak_and_no_time_above():
     nan = np.full((1, 2), np.nan)
     s = actuator_summary(np.zeros(1), nan, nan, nan, 40.0)
     assert math.isnan(s["peak_abs_I"]) and not s["exceeds_U_max"]
+
+
+def test_one_controller_step_is_forward_euler_of_its_states_and_odometry():
+    """xc_{k+1} = xc_k + T_c f(t_k, xc_k, m_k): the odometry arc advances by T_c v_k (the
+    measurement at t_k, not a semi-implicit v_{k+1}) and z1 by T_c e(t_k), at any state."""
+    import wmrsab
+    from wmrsab._runtime.controller import DiscreteController
+    from wmrsab.parameters import parameter_vector
+    from wmrsab.reference import build
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.01})
+    ctl = DiscreteController(parameter_vector(sc), build(sc))
+    rng = np.random.default_rng(7)
+    names = ctl.state_names
+    for _ in range(5):
+        xc = rng.uniform(-1.0, 1.0, len(names))
+        m = np.array([*rng.uniform(-2, 2, 2), rng.uniform(-3, 3), rng.uniform(0.05, 0.5), rng.uniform(-1, 1)])
+        T_c = float(rng.uniform(0.001, 0.02))
+        t = float(rng.uniform(0, 50))
+        y, nxt, _ = ctl.update(t, xc, m, T_c)
+        out = dict(zip(ctl.outputs, y))
+        v = m[ctl.measured.index("v")]
+        k = names.index("h1_odo")
+        assert nxt[k] == pytest.approx(xc[k] + T_c * v, rel=1e-15, abs=1e-15)
+        for i in (1, 2):
+            z = names.index(f"z1_{i}")
+            assert nxt[z] == pytest.approx(xc[z] + T_c * out[f"e{i}"], rel=1e-14, abs=1e-15)
