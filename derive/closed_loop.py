@@ -118,6 +118,30 @@ def drive(u: sp.Expr, E: sp.Expr) -> sp.Expr:
     return saturate(sym.cl_on * limited + (1 - sym.cl_on) * u)
 
 
+@dataclass(frozen=True)
+class Driven:
+    """A plant before its voltages are set: its rates with friction (70) in and U free, the friction
+    substitution, the disturbances (74)-(75) as inputs, tau_d, and E of each motor row (the drive)."""
+
+    rates: sp.Matrix
+    fric: dict
+    disturbed: dict
+    tau_d: sp.Matrix
+    E: list[sp.Expr]
+
+    def with_demand(self, demand: list[sp.Expr]) -> dict:
+        """The plant's inputs when the law demands these voltages: the drive's U and (74)-(75)."""
+        return {sym.U1: drive(demand[0], self.E[0]), sym.U2: drive(demand[1], self.E[1]), **self.disturbed}
+
+
+def driven(red: P.Reduced) -> Driven:
+    td, tv = disturbances()
+    disturbed = {**dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
+    fric = P.friction_substitution()
+    rates = P.plant_rhs(red).subs(fric)
+    return Driven(rates, fric, disturbed, td, opposing_voltages(rates, disturbed))
+
+
 def wheel_torques(red: P.Reduced, hddot: sp.Matrix, fric: dict, inputs: dict) -> sp.Matrix:
     """tau_R of (31) along a plant whose accelerations are hddot, with its friction and inputs."""
     return red.tau_R.subs({sym.vd: hddot[0], sym.wd: hddot[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
@@ -140,15 +164,12 @@ def build(variant: P.Variant) -> Loop:
         th_dot.extend(sab.adaptation_law(c).subs(sub))
         Vt.append(sab.V3_tracking(c).subs(sub))
         H_hat.append(c.theta_hat.dot(sab.regressor(c)).subs(sub))
-    td, tv = disturbances()
-    disturbed = {**dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
-    fric = P.friction_substitution()
-    plant_u = P.plant_rhs(red).subs(fric)
-    E = opposing_voltages(plant_u, disturbed)
-    U = sp.Matrix([drive(u, e) for u, e in zip(U_raw, E)])
-    inputs = {sym.U1: U[0], sym.U2: U[1], **disturbed}
-    plant = plant_u.subs(inputs)
-    plant_held = plant_u.subs({**inputs, sym.U1: drive(U_held[0], E[0]), sym.U2: drive(U_held[1], E[1])})
+    dp = driven(red)
+    td, fric = dp.tau_d, dp.fric
+    inputs = dp.with_demand(U_raw)
+    U = sp.Matrix([inputs[sym.U1], inputs[sym.U2]])
+    plant = dp.rates.subs(inputs)
+    plant_held = dp.rates.subs(dp.with_demand(U_held))
     qr_dot = sp.Matrix([sym.v_ref * sp.cos(sym.th_r), sym.v_ref * sp.sin(sym.th_r), sym.w_ref])  # (10)
     idx_rates = [
         ep_expr[0] ** 2 + ep_expr[1] ** 2,

@@ -180,18 +180,21 @@ def hdd_row(L: _Loop) -> Row:
     )
 
 
-def plant_rows_match(L: _Loop) -> Row:
-    """The loop's plant rows are the plant function at the loop's own U, tau_d, tau_v."""
+def _plant_at(L: _Loop, U: ca.SX) -> ca.SX:
+    """plant_<variant>(x, U, tau_d (74), tau_v (75), its parameters) at the loop's state and time."""
     from derive.plant_inputs import plant_params  # the plant function's parameter order
 
-    n_plant = L.f_plant.size1_in(0)
-    U = ca.vertcat(L.out("U1"), L.out("U2"))
     w = L.p("w_dist")
     tau_d = ca.vertcat(*[L.p(f"a1_{k}") + L.p(f"b1_{k}") * ca.sin(w * L.t) for k in (1, 2, 3)])
     tau_v = ca.vertcat(*[L.p(f"a2_{k}") + L.p(f"b2_{k}") * ca.sin(w * L.t) for k in (1, 2)])
     pp = ca.vertcat(*[L.p(str(sym)) for sym in plant_params()])
-    lhs = L.f[:n_plant]
-    rhs = L.f_plant(L.X[:n_plant], U, tau_d, tau_v, pp)
+    return L.f_plant(L.X[: L.f_plant.size1_in(0)], U, tau_d, tau_v, pp)
+
+
+def plant_rows_match(L: _Loop) -> Row:
+    """The loop's plant rows are the plant function at the loop's own U, tau_d, tau_v."""
+    lhs = L.f[: L.f_plant.size1_in(0)]
+    rhs = _plant_at(L, ca.vertcat(L.out("U1"), L.out("U2")))
     gap = _agree("plant_check", lhs, rhs, L, seed=4)
     return _row(
         "(34)",
@@ -225,17 +228,10 @@ def current_limit_row(L: _Loop) -> Row:
     """With the current limit on, the applied U is the demand clipped to E +- R I_max, E the voltage
     the motor row of plant_<variant> opposes at U = 0 (E = -(L i' + R i)): independent of the loop's
     own E. I_max set small enough that both bounds are hit at the seeded points."""
-    from derive.plant_inputs import plant_params
-
     scale = ca.SX.sym("i_scale")
     on, i_max = L.P[_index(CL.PARAM_NAMES, "cl_on")], L.P[_index(CL.PARAM_NAMES, "I_max")]
     limit = 0.01 + 0.5 * ca.fabs(scale)
-    n_plant = L.f_plant.size1_in(0)
-    w = L.p("w_dist")
-    tau_d = ca.vertcat(*[L.p(f"a1_{k}") + L.p(f"b1_{k}") * ca.sin(w * L.t) for k in (1, 2, 3)])
-    tau_v = ca.vertcat(*[L.p(f"a2_{k}") + L.p(f"b2_{k}") * ca.sin(w * L.t) for k in (1, 2)])
-    pp = ca.vertcat(*[L.p(str(sym)) for sym in plant_params()])
-    at_rest_voltage = L.f_plant(L.X[:n_plant], ca.SX.zeros(2), tau_d, tau_v, pp)
+    at_rest_voltage = _plant_at(L, ca.SX.zeros(2))
     R, Lm = L.p("R_m"), L.p("L_m")
     gaps = []
     for i in (1, 2):

@@ -21,7 +21,6 @@ from __future__ import annotations
 import sympy as sp
 
 from derive import closed_loop as CL
-from derive import plant as P
 from derive import symbols as sym
 from derive import traction
 
@@ -84,13 +83,9 @@ ZOH_PARAM_NAMES = tuple(str(v) for v in ZOH_PARAMS)
 def _held_plant(loop: CL.Loop) -> tuple[sp.Matrix, dict, dict, sp.Matrix]:
     """The loop's plant rates with U_HOLD, the disturbances (74)-(75) and friction (70); and the
     friction substitution, the inputs and tau_d it was built with."""
-    td, tv = CL.disturbances()
-    disturbed = {**dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
-    fric = P.friction_substitution()
-    plant_u = P.plant_rhs(loop.reduced).subs(fric)
-    E = CL.opposing_voltages(plant_u, disturbed)
-    inputs = {sym.U1: CL.drive(U_HOLD[0], E[0]), sym.U2: CL.drive(U_HOLD[1], E[1]), **disturbed}
-    return plant_u.subs(inputs), fric, inputs, td
+    dp = CL.driven(loop.reduced)
+    inputs = dp.with_demand(list(U_HOLD))
+    return dp.rates.subs(inputs), dp.fric, inputs, dp.tau_d
 
 
 def held_loop(loop: CL.Loop) -> sp.Matrix:

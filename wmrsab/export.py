@@ -19,9 +19,8 @@ import numpy as np
 
 from wmrsab._runtime.inputs import POS_ORDER, PP_ORDER
 from wmrsab.errors import ScenarioError, WmrsabError
-from wmrsab.exported import GUARD, MARKER, STATUSES
+from wmrsab.exported import GUARD, MARKER, PRECISIONS, STATUSES
 
-PRECISIONS = {"double": "double", "single": "float"}
 # make check's default tolerance per precision (the replay is the double-precision simulation's):
 # double is the simulation's own arithmetic; single is REPLAY_MARGIN times the error the export
 # measured on this replay (float's error grows as T_c shrinks: 8.0e-5 at 2 ms, 5.7e-4 at 1 ms,

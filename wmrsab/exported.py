@@ -12,6 +12,7 @@ import numpy as np
 from wmrsab.errors import ScenarioError, WmrsabError
 
 MARKER = "wmrsab-export.json"  # names a folder as an export (one that exists and is not is refused)
+PRECISIONS = {"double": "double", "single": "float"}  # --precision: the C type of wmrsab_real
 # the exported step's own guard state, after the controller's and the generator's: the last accepted
 # heading (unwrapped: theta is read in any branch) and time (t_k must increase)
 GUARD = ("theta_unwrapped", "t_last")
@@ -160,14 +161,13 @@ def read_marker(folder: Path) -> dict[str, Any]:
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise ScenarioError(f"--controller {where}: not readable as JSON ({exc}); export the folder again") from None
     precision = info.get("precision") if isinstance(info, dict) else None
-    if precision not in ("double", "single"):
+    if precision not in PRECISIONS:
         raise ScenarioError(f"--controller {where}: precision must be 'double' or 'single', got {precision!r}")
     try:
         header = (folder / "wmrsab_controller.h").read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"--controller {folder}: no readable wmrsab_controller.h ({exc})") from None
-    real = {"double": "double", "single": "float"}[precision]
-    if f"typedef {real} wmrsab_real;" not in header:
+    if f"typedef {PRECISIONS[precision]} wmrsab_real;" not in header:
         raise ScenarioError(
             f"--controller {where}: says {precision} precision, but wmrsab_controller.h is not a {precision} build"
         )

@@ -355,6 +355,15 @@ static int reference_at(struct Work* g, const struct Path* path, const double* p
   return flag;
 }
 
+/* row r of the sampled loop's output: the plant state x, the controller's xc and its outputs y (NULL: NaN) */
+static void put_row(long r, int nx, int nxc, int ny, const double* x, const double* xc, const double* y,
+                    double* out_x, double* out_xc, double* out_y) {
+  int i;
+  memcpy(out_x + r * nx, x, sizeof(double) * nx);
+  memcpy(out_xc + r * nxc, xc, sizeof(double) * nxc);
+  for (i = 0; i < ny; ++i) out_y[r * ny + i] = y ? y[i] : NAN;
+}
+
 /* The sampled loop: at t_k = k T_c the discrete controller (controller_step, derive/sampled.py)
  * reads the measured states of x (indices io[0..4]) and the reference robot (io[5..7]), returns y_k
  * and its next state; U_k (y[io[8..9]], or U_{k-1} with delay = 1, 0 before the first) is held over
@@ -436,10 +445,7 @@ static long run_sampled(eval_t f, work_t wk, struct Monitor* mo, int nx, const d
       if (a > info[12 + i]) info[12 + i] = a;
     }
     if (bad) { /* at the first update: its row is the start, with the outputs that diverged */
-      ++rows;
-      memcpy(out_x, m.x, sizeof(double) * nx);
-      memcpy(out_xc, xc, sizeof(double) * nxc);
-      memcpy(out_y, y, sizeof(double) * ny);
+      put_row(++rows, nx, nxc, ny, m.x, xc, y, out_x, out_xc, out_y);
       info[3] = t;
       break;
     }
@@ -459,12 +465,7 @@ static long run_sampled(eval_t f, work_t wk, struct Monitor* mo, int nx, const d
       if (2 * k >= n_ctrl) ms[i] += hp2[i] * hp2[i];
     }
     if (2 * k >= n_ctrl) ++n_ms;
-    if (k % every == 0) {
-      ++rows;
-      memcpy(out_x + rows * nx, m.x, sizeof(double) * nx);
-      memcpy(out_xc + rows * nxc, xc, sizeof(double) * nxc);
-      memcpy(out_y + rows * ny, y, sizeof(double) * ny);
-    }
+    if (k % every == 0) put_row(++rows, nx, nxc, ny, m.x, xc, y, out_x, out_xc, out_y);
     if (k == n_ctrl) break;
     if (delay) {
       p[np_ctrl] = held[0]; p[np_ctrl + 1] = held[1];
@@ -480,12 +481,8 @@ static long run_sampled(eval_t f, work_t wk, struct Monitor* mo, int nx, const d
     memcpy(xc, xcn, sizeof(double) * nxc);
   }
   FTZ_OFF();
-  if (rows < 0 && k == 0) { /* failed before its first outputs: the start is its one sample, outputs NaN */
-    rows = 0;
-    memcpy(out_x, x0, sizeof(double) * nx);
-    memcpy(out_xc, xc0, sizeof(double) * nxc);
-    for (i = 0; i < ny; ++i) out_y[i] = NAN;
-  }
+  if (rows < 0 && k == 0) /* failed before its first outputs: the start is its one sample, outputs NaN */
+    put_row(++rows, nx, nxc, ny, x0, xc0, NULL, out_x, out_xc, out_y);
   info[9] = (double)k; /* updates done (n_ctrl when the run completed) */
   info[10] = n_ms ? sqrt(ms[0] / (double)n_ms) : NAN; /* RMS of U1, U2 above CHATTER_HZ, second half */
   info[11] = n_ms ? sqrt(ms[1] / (double)n_ms) : NAN;

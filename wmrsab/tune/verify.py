@@ -37,60 +37,55 @@ class Check:
     mujoco_owed: bool = False  # it should have run there, but the MuJoCo budget was spent: not passed
     sampled: Verdict | None = None  # every case with the controller sampled at [tune] period (None: not run)
 
-    @property
-    def sampled_change(self) -> tuple[float, ...]:
-        if self.sampled is None:
-            return ()
-        return tuple(_change(a, b) for a, b in zip(self.objectives, self.sampled.objectives))
+    def _moved(self, leg: Verdict | None) -> tuple[float, ...]:
+        """Relative change of each objective on a verification leg (empty when it did not run)."""
+        return () if leg is None else tuple(_change(a, b) for a, b in zip(self.objectives, leg.objectives))
+
+    def _holds(self, leg: Verdict | None, tolerance: float) -> bool:
+        return leg is None or (leg.feasible and all(c <= tolerance for c in self._moved(leg)))
 
     @property
-    def sampled_holds(self) -> bool:
-        return self.sampled is None or (
-            self.sampled.feasible and all(c <= SAMPLED_TOLERANCE for c in self.sampled_change)
-        )
+    def sampled_change(self) -> tuple[float, ...]:
+        return self._moved(self.sampled)
 
     @property
     def mujoco_change(self) -> tuple[float, ...]:
-        if self.mujoco is None:
-            return ()
-        return tuple(_change(a, b) for a, b in zip(self.objectives, self.mujoco.objectives))
+        return self._moved(self.mujoco)
 
     @property
     def passed(self) -> bool:
-        on_mujoco = self.mujoco is None or (
-            self.mujoco.feasible and all(c <= MUJOCO_TOLERANCE for c in self.mujoco_change)
-        )
         refined = self.refined.feasible and all(c <= TOLERANCE for c in self.change)
-        return refined and self.sampled_holds and on_mujoco and not self.mujoco_owed
+        on_robot = self._holds(self.sampled, SAMPLED_TOLERANCE) and self._holds(self.mujoco, MUJOCO_TOLERANCE)
+        return refined and on_robot and not self.mujoco_owed
 
     @property
     def reason(self) -> str:
         if self.passed:
             return "passed"
-        why = []
-        if not self.refined.feasible:
-            broken = [k for k, v in self.refined.violations.items() if v > 0]
-            why.append(f"refined run {self.refined.status} ({', '.join(broken) or 'diverged'})")
+        why = [*_broken("refined run", self.refined)]
         moved = [f"{c:.2%}" for c in self.change if not c <= TOLERANCE]
         if moved:
             why.append(f"objective moved {', '.join(moved)} (> {TOLERANCE:.0%})")
-        if self.sampled is not None and not self.sampled.feasible:
-            broken = [k for k, v in self.sampled.violations.items() if v > 0]
-            why.append(f"sampled controller {self.sampled.status} ({', '.join(broken) or 'diverged'})")
-        off_sampled = [f"{c:.1%}" for c in self.sampled_change if not c <= SAMPLED_TOLERANCE]
-        if off_sampled:
-            why.append(
-                f"objective {', '.join(off_sampled)} off under the sampled controller (> {SAMPLED_TOLERANCE:.0%})"
-            )
-        if self.mujoco is not None and not self.mujoco.feasible:
-            broken = [k for k, v in self.mujoco.violations.items() if v > 0]
-            why.append(f"MuJoCo plant {self.mujoco.status} ({', '.join(broken) or 'diverged'})")
+        why += _broken("sampled controller", self.sampled)
+        why += _off(self.sampled_change, SAMPLED_TOLERANCE, "under the sampled controller")
+        why += _broken("MuJoCo plant", self.mujoco)
         if self.mujoco_owed:
             why.append(f"not run on the MuJoCo plant (at most {MAX_MUJOCO} candidates are)")
-        off = [f"{c:.1%}" for c in self.mujoco_change if not c <= MUJOCO_TOLERANCE]
-        if off:
-            why.append(f"objective {', '.join(off)} off on the MuJoCo plant (> {MUJOCO_TOLERANCE:.0%})")
+        why += _off(self.mujoco_change, MUJOCO_TOLERANCE, "on the MuJoCo plant")
         return "; ".join(why)
+
+
+def _broken(leg: str, v: Verdict | None) -> list[str]:
+    """'<leg> <status> (<the constraints it broke>)' when the leg ran and was infeasible."""
+    if v is None or v.feasible:
+        return []
+    broken = [k for k, x in v.violations.items() if x > 0]
+    return [f"{leg} {v.status} ({', '.join(broken) or 'diverged'})"]
+
+
+def _off(changes: tuple[float, ...], tolerance: float, where: str) -> list[str]:
+    off = [f"{c:.1%}" for c in changes if not c <= tolerance]
+    return [f"objective {', '.join(off)} off {where} (> {tolerance:.0%})"] if off else []
 
 
 def refined_spec(spec: TuneSpec) -> TuneSpec:
