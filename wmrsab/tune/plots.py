@@ -127,6 +127,7 @@ def _traction(spec, tuned: list[Any], label: str, path: Path, shown: int) -> Pat
     """Each case's max(|U1|, |U2|) against U_max beside mu_required against the ground's mu (the
     tuned gains): where the no-slip model holds."""
     fig, axes = subplots(shown, 2, figsize=(9, 1.9 * shown + 0.6), squeeze=False, sharex=True)
+    fig.set_layout_engine("constrained")  # room for the suptitle above the first case's title
     for j in range(shown):
         r = tuned[j]
         left, right = axes[j]
