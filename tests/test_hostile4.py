@@ -207,6 +207,38 @@ def test_a_period_that_does_not_fit_the_scenario_names_the_file(tmp_path):
     assert proc.returncode == 2 and last.startswith(f"wmrsab: error: {scenario}: controller.period: must divide")
 
 
+def test_a_sweep_whose_period_does_not_fit_names_the_spec_and_the_run_before_running(tmp_path):
+    """Run 0 was refused mid-sweep naming neither the spec nor the run."""
+    spec = tmp_path / "s.toml"
+    spec.write_text('[base.simulation]\nT = 2.0\n[grid]\n"controller.period" = [0.01, 0.03]\n')
+    proc = run_cli("sweep", spec, "--out", tmp_path / "o")
+    last = proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 2 and f"{spec} (run 1): controller.period: must divide" in last, proc.stderr
+    assert not (tmp_path / "o" / "results.parquet").exists()
+
+
+def test_a_sampled_sweep_run_that_diverges_at_its_first_update_is_a_row(tmp_path):
+    """It raised ValueError (zero-size array) in result.py, as the single run did."""
+    import pandas as pd
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        '[base.simulation]\nT = 1.0\n[base.controller]\nperiod = 0.01\n[grid]\n"gains.k3" = [1e300, 70.0]\n'
+    )
+    proc = run_cli("sweep", spec, "--out", tmp_path / "o")
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+    rows = pd.read_parquet(tmp_path / "o" / "results.parquet").sort_values("run")
+    assert list(rows["status"]) == ["diverged", "ok"]
+
+
+def test_compare_s_refusal_of_a_sampled_scenario_names_the_file(tmp_path):
+    scenario = tmp_path / "c.toml"
+    scenario.write_text("[simulation]\nT = 2.0\n[controller]\nperiod = 0.01\n")
+    proc = run_cli("compare", "--scenario", scenario, "--out", tmp_path / "o")
+    last = proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 2 and last.startswith(f"wmrsab: error: {scenario}: controller.period:"), proc.stderr
+
+
 def test_a_vanishing_corner_deviation_is_said_in_a_short_number(tmp_path):
     scenario = tmp_path / "s.toml"
     scenario.write_text(

@@ -4,6 +4,7 @@ bad input."""
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -539,3 +540,85 @@ def test_cma_es_polishes_a_quarter_of_its_trials_by_default_and_nothing_else_doe
     assert from_dict(small(trials=240, tune={"polish": 7}), "t").polish == 7
     two = small(trials=240, objective={"minimize": ["e1", "peak_abs_U"]})
     assert from_dict(two, "t").polish == 0
+
+
+def _chance_spec(share, samples=4):
+    return from_dict(
+        small(
+            cases={
+                "starts": TWO_STARTS,
+                "uncertainty": {
+                    "samples": samples,
+                    "seed": 1,
+                    "nominal": True,
+                    "fields": {"motor.K_m": {"percent": 20}},
+                },
+            },
+            constraints={"peak_abs_U": "U_max", "mu_required": "mu", "on_draws": share},
+        ),
+        "t",
+    )
+
+
+def test_the_chance_form_drops_the_worst_draws_and_never_the_base_plant():
+    """on_draws = 0.75 of 4 draws: the base plant's two starts and three draws' must meet the
+    constraints; the draw that breaks them worst is left out, objective included."""
+    from wmrsab.tune.judge import judge
+
+    spec = _chance_spec(0.75)
+    assert [c.draw for c in spec.cases] == [None, 0, 1, 2, 3] * 2  # starts x (nominal, draws)
+    rows = [_row() for _ in spec.cases]
+    for i, c in enumerate(spec.cases):
+        if c.draw == 2:
+            rows[i] = _row(peak_abs_U=90.0, e1=50.0)  # far out on both starts
+        if c.draw == 0 and i < 5:
+            rows[i] = _row(peak_abs_U=41.0)  # a little out on one start
+    v = judge(spec, rows)
+    assert v.dropped == (2,) and v.status == "infeasible"
+    assert v.violations["peak_abs_U"] == pytest.approx(1.0)  # draw 0's, not draw 2's 50 V
+    assert v.objectives[0] == pytest.approx(1.0)  # draw 2's e1 left out
+    assert spec.digest != _chance_spec(1.0).digest  # a resume under another share is refused
+    worst_case = judge(_chance_spec(1.0), rows)
+    assert worst_case.dropped == () and worst_case.violations["peak_abs_U"] == pytest.approx(50.0)
+    assert worst_case.objectives[0] > 1.0
+    rows = [_row(peak_mu_required=1.2) if c.draw is None else r for r, c in zip(rows, spec.cases)]
+    assert judge(_chance_spec(0.25), rows).violations["mu_required"] == pytest.approx(0.2)  # the base: always
+
+
+def test_a_draw_that_diverges_can_be_the_one_left_out():
+    from wmrsab.tune.judge import judge
+
+    spec = _chance_spec(0.75)
+    rows = [_row(status="diverged", peak_abs_U=math.nan) if c.draw == 3 else _row() for c in spec.cases]
+    assert judge(spec, rows).status == "ok" and judge(_chance_spec(1.0), rows).status == "diverged"
+
+
+@pytest.mark.parametrize(
+    ("constraints", "uncertainty", "needle"),
+    [
+        ({"on_draws": 0.0}, True, "on_draws: a share in (0, 1]"),
+        ({"on_draws": 1.5}, True, "on_draws: a share in (0, 1]"),
+        ({"on_draws": 0.5}, False, "on_draws: a share of the plant draws; add [cases.uncertainty]"),
+    ],
+)
+def test_bad_chance_forms_name_the_field(constraints, uncertainty, needle):
+    cases = {"starts": TWO_STARTS}
+    if uncertainty:
+        cases["uncertainty"] = {"samples": 2, "fields": {"motor.K_m": {"percent": 20}}}
+    with pytest.raises(ScenarioError, match=re.escape(needle)):
+        from_dict(small(cases=cases, constraints={"peak_abs_U": "U_max", **constraints}), "t")
+    bad = {"samples": 2, "nominal": "yes", "fields": {"motor.K_m": {"percent": 20}}}
+    with pytest.raises(ScenarioError, match=r"uncertainty\]\.nominal: true"):
+        from_dict(small(cases={"uncertainty": bad}), "t")
+
+
+def test_a_case_that_never_settles_is_a_horizon_late_and_worse_than_a_few_volts_over():
+    """At 1 s late (as it was) CMA-ES's penalty drove tunes into gains that never settle."""
+    from wmrsab.tune.judge import judge
+    from wmrsab.tune.study import TUNER, told_values
+
+    spec = from_dict(small(constraints={"peak_abs_U": "U_max", "settled_by": 15.0}), "t")  # T = 20 s
+    never = judge(spec, [_row(settling_time=math.nan), _row()])
+    assert never.violations["settled_by"] == pytest.approx(2 * 20.0 - 15.0)
+    volts = judge(spec, [_row(peak_abs_U=42.0), _row()])
+    assert told_values(spec, TUNER, never)[0] > told_values(spec, TUNER, volts)[0]

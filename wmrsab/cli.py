@@ -240,7 +240,8 @@ def cmd_compare(args) -> int:
     if out is not None:
         _check_out(out)
     tick = None if args.json else (lambda what: print(f"running {what} ...", file=sys.stderr))
-    c = compare(sc, progress=tick)
+    with _naming(args.scenario):
+        c = compare(sc, progress=tick)
     if out is not None:
         comparison_report.write(c, out)
     from wmrsab.report.paper_check import PRINTED, ratios

@@ -28,27 +28,38 @@ GAINS = {  # bounds: a decade or more around Table 3 and the start below on each
 # (its gamma = 500 winds up); these settle all six (the best of a 300-trial CMA-ES tune of the six
 # nominal starts from Table 3 with I_max = 1.5 A, rounded: docs/modelling.md)
 START = {"k1": 0.0743, "k2": 2.55, "k3": 47.2, "gamma": 0.0103, "rho": 0.00265, "ka": 0.0324, "kb": 1.03, "kc": 1.41}
-# the drive's current limit: 2/3 of the 1.8 A a wheel holds at rest on mu = 1, so that the +-20 %
-# draws of K_m and m_c stay within traction too
-I_MAX = 1.2
-# the plant parameters a robot's data sheet gets wrong: +-20 % each, two seeded draws per start
+# the drive's current limit: the parameter table's I_max (1.5 A, 0.82 of the 1.8 A a wheel holds at
+# rest on mu = 1). No fixed limit serves the whole +-20 % band: the strongest motor on the lightest
+# robot slips at rest above 1.2 A, and for the weakest (K_m -20 %) 600 trials found no gains at 1.2 A
+# (docs/modelling.md); hence the chance form below
+I_MAX = 1.5
+# the plant parameters a robot's data sheet gets wrong: +-20 % each
 UNCERTAIN = ("robot.m_c", "robot.I_w", "robot.f_v", "robot.f_c", "motor.R_m", "motor.K_b", "motor.K_m",
              "motor.J_m", "motor.B_m")  # fmt: skip
 SPEC: dict[str, Any] = {
     "base": {"simulation": {"saturation": True, "current_limit": True}, "motor": {"I_max": I_MAX}, "gains": START},
     "cases": {
         "starts": "paper-76",
-        "uncertainty": {"samples": 2, "seed": 1, "fields": {f: {"percent": 20} for f in UNCERTAIN}},
+        # the nominal plant and four draws of a Latin hypercube: four iid draws (seed 1) held no motor
+        # weaker than K_m -2 %, so the tuned gains failed on half of the fresh draws, all weak ones
+        "uncertainty": {
+            "samples": 4,
+            "seed": 1,
+            "design": "lhs",
+            "nominal": True,
+            "fields": {f: {"percent": 20} for f in UNCERTAIN},
+        },
     },
     "search": {k: {"low": lo, "high": hi, "log": True} for k, (lo, hi) in GAINS.items()},
     "objective": {"minimize": ["e1"], "aggregate": "mean"},
-    # worst case over the draws: every constraint holds on every case
+    # a chance form: every constraint on every case of the nominal plant and of 3 of the 4 draws
     "constraints": {
         "peak_abs_U": "U_max",
         "margin": 1.0,
         "mu_required": "mu",
         "diverged": False,
         "settled_by": 100.0,
+        "on_draws": 0.75,
     },
     "tune": {"trials": 300, "batch": 10, "seed": 0, "polish": 60, "period": 0.001},
 }
@@ -120,7 +131,7 @@ def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -
             f"gains ({outcome.spec.trials} trials, {outcome.spec.sampler}, seed {outcome.spec.seed}"
             f"{f', then a {outcome.spec.polish}-evaluation Nelder-Mead polish' if outcome.spec.polish else ''}; bounds "
             f"in `tune/tune.md`) for the lowest mean e1 over {_case_words(outcome.spec)} with the default "
-            f"disturbance and the drive's limits on, subject to, on every case: {_constraint_words(outcome.spec)}. "
+            f"disturbance and the drive's limits on, subject to: {_constraint_words(outcome.spec)}. "
             f"Best ({'trial ' + str(best.number) if best.number >= 0 else 'the polish'}): {params}.\n"
         ),
         refused,
@@ -227,9 +238,7 @@ def survival(spec, params, u_max: float, workers: int | None = None) -> dict[str
 def replace_cases(spec, change):
     from dataclasses import replace
 
-    from wmrsab.tune.spec import Case
-
-    return replace(spec, cases=tuple(Case(c.label, change(c.scenario)) for c in spec.cases))
+    return replace(spec, cases=tuple(replace(c, scenario=change(c.scenario)) for c in spec.cases))
 
 
 def _survival_text(spec, params, u_max: float, nominal_rows: list[dict[str, Any]]) -> str:
@@ -264,7 +273,11 @@ def _survival_text(spec, params, u_max: float, nominal_rows: list[dict[str, Any]
 
 def _case_words(spec) -> str:
     n = len(spec.cases)
-    return "the six starts" if n == 6 else f"{n} cases (the six starts on each of {n // 6} seeded plant draws)"
+    draws = len({c.draw for c in spec.cases if c.draw is not None})
+    nominal = any(c.draw is None for c in spec.cases)
+    if not draws:
+        return "the six starts" if n == 6 else f"{n} cases"
+    return f"{n} cases (the six starts on {'the nominal plant and ' if nominal else ''}{draws} seeded plant draws)"
 
 
 def _constraint_words(spec) -> str:
@@ -279,6 +292,10 @@ def _constraint_words(spec) -> str:
         out.append("mu_required <= the ground's mu")
     if con.time_above_mu is not None:
         out.append(f"at most {con.time_above_mu:g} s needing more friction than the ground's mu")
+    draws = len({c.draw for c in spec.cases if c.draw is not None})
+    if con.on_draws < 1 and draws:
+        keep = math.ceil(con.on_draws * draws - 1e-9)
+        return ", ".join(out) + f" (on the nominal plant and on {keep} of the {draws} draws: a chance form)"
     return ", ".join(out)
 
 

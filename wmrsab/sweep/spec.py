@@ -11,6 +11,7 @@
     [monte_carlo]                   # each grid point times `runs` seeded draws
     runs = 20
     seed = 1
+    design = "lhs"                  # a Latin hypercube (every field's tails reached); default "random"
     [monte_carlo.fields]
     "robot.m_c" = { uniform = [28, 36] }
     "robot.I_w" = { normal = [8.0, 0.5] }   # mean, standard deviation
@@ -27,9 +28,10 @@ import itertools
 import json
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -112,7 +114,12 @@ def _number(where: str, v: Any) -> float:
     return float(v)
 
 
-def _distribution(where: str, f: Field, spec: Any, base: Scenario):
+class _Distribution(NamedTuple):
+    draw: Callable[[np.random.Generator], float]  # one pseudo-random draw (the "random" design)
+    quantile: Callable[[float], float]  # the inverse CDF (the "lhs" design maps strata through it)
+
+
+def _distribution(where: str, f: Field, spec: Any, base: Scenario) -> _Distribution:
     if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in DISTRIBUTIONS:
         raise ScenarioError(
             f"{where}: expected one of {{uniform = [low, high]}}, {{normal = [mean, std]}}, {{percent = p}}"
@@ -125,35 +132,60 @@ def _distribution(where: str, f: Field, spec: Any, base: Scenario):
         centre = f.base_value(base)
         if isinstance(centre, tuple):
             raise ScenarioError(f"{where}: percent needs a scalar field; name one component, e.g. {f.name}[0]")
-        lo, hi = centre * (1 - p / 100), centre * (1 + p / 100)
-        return lambda rng: rng.uniform(min(lo, hi), max(lo, hi))
+        lo, hi = sorted((centre * (1 - p / 100), centre * (1 + p / 100)))
+        return _Distribution(lambda rng: rng.uniform(lo, hi), lambda u: lo + (hi - lo) * u)
     if not isinstance(arg, list) or len(arg) != 2:
         raise ScenarioError(f"{where}: {kind} expects a list of two numbers")
     a, b = (_number(where, x) for x in arg)
     if kind == "uniform":
         if a > b or not math.isfinite(b - a):
             raise ScenarioError(f"{where}: uniform needs finite low <= high, got [{a}, {b}]")
-        return lambda rng: rng.uniform(a, b)
+        return _Distribution(lambda rng: rng.uniform(a, b), lambda u: a + (b - a) * u)
     if b < 0:
         raise ScenarioError(f"{where}: normal needs std >= 0, got {b}")
-    return lambda rng: rng.normal(a, b)
+    return _Distribution(lambda rng: rng.normal(a, b), lambda u: a + b * _normal_quantile(u))
+
+
+def _normal_quantile(u: float) -> float:
+    from scipy.special import ndtri
+
+    return float(ndtri(u))
+
+
+# "random": independent pseudo-random draws; "lhs": a Latin hypercube (scipy.stats.qmc), each field's
+# range cut into n equal-probability strata with one draw in each, so that a few draws still reach
+# both tails of every field (n random draws of nine fields often leave one tail of some field unseen)
+DESIGNS = ("random", "lhs")
 
 
 def seeded_draws(
-    where: str, dists: Any, n: int, seed: int, base: Scenario, sections: tuple[str, ...] | None = None
+    where: str,
+    dists: Any,
+    n: int,
+    seed: int,
+    base: Scenario,
+    sections: tuple[str, ...] | None = None,
+    design: str = "random",
 ) -> list[dict[Field, float]]:
     """n seeded draws of the fields of a `fields = {"section.key" = {distribution}}` table;
-    sections: the sections a field may belong to (None: any)."""
+    sections: the sections a field may belong to (None: any); design: one of DESIGNS."""
     if not isinstance(dists, dict) or not dists:
         raise ScenarioError(f"{where}: fields must list at least one distribution")
+    if design not in DESIGNS:
+        raise ScenarioError(f"{where}: design must be one of {', '.join(map(repr, DESIGNS))}, got {design!r}")
     samplers = []
     for name, spec in dists.items():
         f = parse_field(f"{where} fields", name, base)
         if sections is not None and f.section not in sections:
             raise ScenarioError(f'{where} fields "{name}": only fields of [{"], [".join(sections)}] may be drawn here')
         samplers.append((f, _distribution(f'{where} fields "{name}"', f, spec, base)))
+    if design == "lhs":
+        from scipy.stats import qmc
+
+        unit = qmc.LatinHypercube(d=len(samplers), seed=np.random.default_rng(seed)).random(n)
+        return [{f: float(d.quantile(u)) for (f, d), u in zip(samplers, row)} for row in unit]
     rng = np.random.default_rng(seed)
-    return [{f: float(draw(rng)) for f, draw in samplers} for _ in range(n)]
+    return [{f: float(d.draw(rng)) for f, d in samplers} for _ in range(n)]
 
 
 @dataclass(frozen=True)
@@ -241,10 +273,10 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Swe
     draws: list[dict[Field, Any]] = [{}]
     if "monte_carlo" in data:
         mc = data["monte_carlo"]
-        extra = set(mc) - {"runs", "seed", "fields"} if isinstance(mc, dict) else {"?"}
+        extra = set(mc) - {"runs", "seed", "fields", "design"} if isinstance(mc, dict) else {"?"}
         if extra:
             raise ScenarioError(
-                f"{where} [monte_carlo]: unknown key(s) {', '.join(sorted(extra))} (known: runs, seed, fields)"
+                f"{where} [monte_carlo]: unknown key(s) {', '.join(sorted(extra))} (known: design, runs, seed, fields)"
             )
         runs, seed = mc.get("runs"), mc.get("seed", 0)
         if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
@@ -252,7 +284,9 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Swe
         if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
             raise ScenarioError(f"{where} [monte_carlo]: seed must be an integer in 0..2^63-1, got {seed!r}")
         _check_count(where, "[monte_carlo] runs", runs * _grid_size(grid))
-        draws = seeded_draws(f"{where} [monte_carlo]", mc.get("fields"), runs, seed, base)
+        draws = seeded_draws(
+            f"{where} [monte_carlo]", mc.get("fields"), runs, seed, base, design=mc.get("design", "random")
+        )
     names = [f for f, _ in grid] + list(draws[0])
     _check_overlaps(where, names)
     values, scenarios = [], []
@@ -262,6 +296,7 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Swe
             run = k * len(draws) + j
             scenarios.append(apply(base, chosen, f"{where} (run {run})"))
             values.append({f.name: v for f, v in chosen.items()})
+    _check_periods(where, scenarios)
     _check_references(where, scenarios)
     canon = json.dumps({"base": base.to_dict(), "values": values}, sort_keys=True, default=list)
     digest = hashlib.sha256(canon.encode()).hexdigest()[:16]
@@ -271,6 +306,19 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Swe
     return Sweep(
         where, base, tuple(names), tuple(values), tuple(scenarios), digest, kinds, grid_lists, heatmap_index, files
     )
+
+
+def _check_periods(where: str, scenarios: list[Scenario]) -> None:
+    """A sampled run's period against the rest of its scenario, before any run starts: the
+    message names the spec and the run (found when run 0 was refused mid-sweep naming neither)."""
+    from wmrsab.sampled import check_sampled, is_sampled
+
+    for run, sc in enumerate(scenarios):
+        if is_sampled(sc):
+            try:
+                check_sampled(sc)
+            except ScenarioError as exc:
+                raise ScenarioError(f"{where} (run {run}): {exc}") from None
 
 
 def _file_hashes(scenarios: list[Scenario]) -> tuple[tuple[str, str], ...]:

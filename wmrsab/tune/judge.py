@@ -30,6 +30,7 @@ class Verdict:
     violations: dict[str, float]  # constraint name -> value (<= 0 satisfied)
     status: str  # ok | infeasible | diverged
     cases: list[dict[str, Any]]  # per case: CASE_METRICS
+    dropped: tuple[int, ...] = ()  # the plant draws left out under on_draws < 1
 
     @property
     def told(self) -> tuple[float, ...]:
@@ -57,57 +58,101 @@ def _metric(row: dict[str, Any], name: str, horizon: float) -> float:
 
 
 def judge(spec: TuneSpec, rows: list[dict[str, Any]]) -> Verdict:
-    """rows: one per case, in case order."""
+    """rows: one per case, in case order. The objectives and constraints are judged on the counted
+    cases: every case, or under [constraints] on_draws < 1 the base plant's cases and those of the
+    plant draws that meet the constraints best (`counted`)."""
+    per_case = [_case_violations(spec, r, c) for r, c in zip(rows, spec.cases)]
+    counted, dropped = _counted(spec, per_case)
     cases = [{k: r.get(k, math.nan) for k in CASE_METRICS} for r in rows]
-    diverged = sum(r["status"] != "ok" for r in rows)
+    diverged = sum(rows[i]["status"] != "ok" for i in counted)
     objectives = []
     for name in spec.minimize:
-        vals = np.array([_metric(r, name, c.scenario.simulation.T) for r, c in zip(rows, spec.cases)])
+        vals = np.array([_metric(rows[i], name, spec.cases[i].scenario.simulation.T) for i in counted])
         objectives.append(aggregate(vals, spec.aggregate, spec.level) if not diverged else math.nan)
-    con = spec.constraints
     violations: dict[str, float] = {}
-    if con.peak_abs_U is not None:
-        over = []
-        for r, c in zip(rows, spec.cases):
-            limit = (c.scenario.motor.U_max if con.peak_abs_U == "U_max" else float(con.peak_abs_U)) - con.margin
-            peak = float(r["peak_abs_U"])  # at every integrator step (or controller update), not the samples
-            over.append(peak - limit if math.isfinite(peak) and r["status"] == "ok" else DIVERGED_VALUE)
-        violations["peak_abs_U"] = max(over)
-    if con.mu_required is not None:
-        violations["mu_required"] = _traction_excess(
-            rows, spec, "peak_mu_required",
-            lambda c: c.scenario.ground.mu if con.mu_required == "mu" else float(con.mu_required),
-        )  # fmt: skip
-    if con.time_above_mu is not None:
-        violations["time_above_mu"] = _traction_excess(rows, spec, "time_above_mu", lambda c: con.time_above_mu)
-    if not con.diverged:
-        violations["diverged"] = float(diverged)
-    if con.settled_by is not None:
-        late = []
-        for r, c in zip(rows, spec.cases):
-            t = float(r["settling_time"])
-            late.append((t if math.isfinite(t) else c.scenario.simulation.T + 1.0) - con.settled_by)
-        violations["settled_by"] = max(late)
+    for name in spec.constraints.names():
+        values = [v for i in counted if (v := per_case[i][name]) is not None]
+        violations[name] = float(sum(values)) if name == "diverged" else max(values, default=0.0)
     if diverged:
         status = "diverged"
     elif any(v > 0 for v in violations.values()):
         status = "infeasible"
     else:
         status = "ok"
-    return Verdict(tuple(objectives), violations, status, cases)
+    return Verdict(tuple(objectives), violations, status, cases, dropped)
 
 
-def _traction_excess(rows: list[dict[str, Any]], spec: TuneSpec, key: str, limit_of) -> float:
-    """The largest row[key] - limit_of(case) over the cases (DIVERGED_VALUE for a failed or missing
-    one). A MuJoCo row has no no-slip model to judge: its 3D contacts slip instead, which shows in
-    its tracking; it is left out (0 when every row is)."""
-    over = []
-    for r, c in zip(rows, spec.cases):
-        if r.get("plant") == "mujoco" and r["status"] == "ok":
-            continue
-        value = float(r.get(key, math.nan))
-        over.append(value - limit_of(c) if math.isfinite(value) and r["status"] == "ok" else DIVERGED_VALUE)
-    return max(over, default=0.0)
+def _case_violations(spec: TuneSpec, r: dict[str, Any], c: Any) -> dict[str, float | None]:
+    """Each constraint's value on one case (<= 0 met; None: not judged there)."""
+    con = spec.constraints
+    ok = r["status"] == "ok"
+    out: dict[str, float | None] = {}
+    if con.peak_abs_U is not None:
+        limit = (c.scenario.motor.U_max if con.peak_abs_U == "U_max" else float(con.peak_abs_U)) - con.margin
+        peak = float(r["peak_abs_U"])  # at every integrator step (or controller update), not the samples
+        out["peak_abs_U"] = peak - limit if math.isfinite(peak) and ok else DIVERGED_VALUE
+    if con.mu_required is not None:
+        mu = c.scenario.ground.mu if con.mu_required == "mu" else float(con.mu_required)
+        out["mu_required"] = _traction_excess(r, "peak_mu_required", mu)
+    if con.time_above_mu is not None:
+        out["time_above_mu"] = _traction_excess(r, "time_above_mu", con.time_above_mu)
+    if not con.diverged:
+        out["diverged"] = float(not ok)
+    if con.settled_by is not None:
+        t, T = float(r["settling_time"]), c.scenario.simulation.T
+        # never settled: a whole horizon late, so that CMA-ES's penalty prefers a case that settles
+        # (at 1 s late, as it was, gains that never settle undercut a few volts over the limit)
+        out["settled_by"] = (t if math.isfinite(t) else 2 * T) - con.settled_by
+    return out
+
+
+def _counted(spec: TuneSpec, per_case: list[dict[str, float | None]]) -> tuple[list[int], tuple[int, ...]]:
+    """The cases judged, and the plant draws left out: with on_draws = 1 every case; else the
+    cases of the base plant and of the ceil(on_draws n) draws (of n) whose constraints are met best,
+    ranked by the sum of their cases' violations, each relative to its constraint's scale."""
+    share = spec.constraints.on_draws
+    draws = sorted({c.draw for c in spec.cases if c.draw is not None})
+    if share >= 1 or not draws:
+        return list(range(len(spec.cases))), ()
+
+    def badness(d: int) -> float:
+        return sum(
+            max(v, 0.0) / violation_scale(spec, name)
+            for i, c in enumerate(spec.cases)
+            if c.draw == d
+            for name, v in per_case[i].items()
+            if v is not None
+        )
+
+    keep = math.ceil(share * len(draws) - 1e-9)
+    ranked = sorted(draws, key=lambda d: (badness(d), d))
+    kept = set(ranked[:keep])
+    counted = [i for i, c in enumerate(spec.cases) if c.draw is None or c.draw in kept]
+    return counted, tuple(sorted(ranked[keep:]))
+
+
+def violation_scale(spec: TuneSpec, name: str) -> float:
+    """What a violation is measured against: the limit itself (1 % over a 40 V limit is 0.01)."""
+    con, base = spec.constraints, spec.base
+    if name == "peak_abs_U":
+        return base.motor.U_max if con.peak_abs_U == "U_max" else float(con.peak_abs_U)  # type: ignore[arg-type]
+    if name == "mu_required":
+        return base.ground.mu if con.mu_required == "mu" else float(con.mu_required)  # type: ignore[arg-type]
+    if name == "settled_by":
+        return base.simulation.T
+    if name == "time_above_mu":
+        return max(float(con.time_above_mu or 0.0), 0.1)  # s
+    return 1.0  # diverged: a count of cases
+
+
+def _traction_excess(r: dict[str, Any], key: str, limit: float) -> float | None:
+    """r[key] - limit (DIVERGED_VALUE for a failed or missing value). A MuJoCo row has no no-slip
+    model to judge: its 3D contacts slip instead, which shows in its tracking; it is not judged
+    (None)."""
+    if r.get("plant") == "mujoco" and r["status"] == "ok":
+        return None
+    value = float(r.get(key, math.nan))
+    return value - limit if math.isfinite(value) and r["status"] == "ok" else DIVERGED_VALUE
 
 
 def objective_names(spec: TuneSpec) -> tuple[str, ...]:

@@ -36,6 +36,13 @@ def _setting_text(spec) -> str:
         parts.append("no case diverges")
     if con.settled_by is not None:
         parts.append(f"every case settled (5 cm / 0.05 rad for good) by t = {con.settled_by:g} s")
+    draws = sorted({c.draw for c in spec.cases if c.draw is not None})
+    if con.on_draws < 1:
+        keep = math.ceil(con.on_draws * len(draws) - 1e-9)
+        parts.append(
+            f"these on every case of the base plant and of at least {keep} of the {len(draws)} plant draws "
+            f"(on_draws = {con.on_draws:g}: the draws that meet them worst are left out, objective included)"
+        )
     sat = {c.scenario.simulation.saturation for c in spec.cases}
     how = {True: "with saturation on", False: "with saturation off"}
     agg = spec.aggregate + (
@@ -160,6 +167,20 @@ def _comparison_text(outcome) -> str:
     )
 
 
+def _dropped_text(spec, best) -> str:
+    """Under a chance form, the plant draws the tuned gains are not judged on, in each run."""
+    if spec.constraints.on_draws >= 1:
+        return ""
+    runs = {"the refined re-run": best.refined, "the sampled controller": best.sampled, "MuJoCo": best.mujoco}
+    said = [
+        f"{name}: {', '.join(f'draw {d}' for d in v.dropped) or 'none'}" for name, v in runs.items() if v is not None
+    ]
+    return (
+        f"Left out under on_draws = {spec.constraints.on_draws:g} (their rows are in the table below; the "
+        f"constraints and the objective hold without them): {'; '.join(said)}.\n"
+    )
+
+
 def write(outcome, out: Path) -> list[Path]:
     spec, best = outcome.spec, outcome.best
     names = objective_names(spec)
@@ -192,6 +213,7 @@ def write(outcome, out: Path) -> list[Path]:
         )
         + "\n",
         _comparison_text(outcome),
+        _dropped_text(spec, best),
         "### Every case: tuned beside " + outcome.base_label + "\n",
         output.case_table(
             spec,

@@ -12,6 +12,8 @@ constraints, read from TOML and checked before anything runs.
     [cases.uncertainty]               # optional Monte Carlo model error on the plant
     samples = 4
     seed = 1
+    design = "lhs"                    # a Latin hypercube: every field's tails reached; default "random"
+    nominal = true                    # also the base's plant (always judged in full); default false
     fields = { "robot.m_c" = { percent = 10 }, "motor.R_m" = { normal = [1.6, 0.1] } }
     [search."gains.k3"]               # any numeric field; an integer field is searched as integers
     low = 5.0
@@ -28,6 +30,8 @@ constraints, read from TOML and checked before anything runs.
     time_above_mu = 0.25              # or: at most this long (s) above the case's ground.mu (a slip tolerated)
     diverged = false                  # no case may diverge (the default)
     settled_by = 60.0                 # every case settled (5 cm / 0.05 rad for good) by this time
+    on_draws = 0.8                    # a chance form: the constraints hold on the base plant's cases and on
+                                      # all cases of at least this share of the plant draws (default 1: all)
     saturation = true                 # judge every case with U clipped at U_max (default: the base's)
     [tune]
     trials = 300
@@ -95,6 +99,7 @@ class Search:
 class Case:
     label: str
     scenario: Any
+    draw: int | None = None  # the [cases.uncertainty] plant draw it runs on (None: the base's plant)
 
 
 @dataclass(frozen=True)
@@ -105,6 +110,7 @@ class Constraints:
     margin: float = 0.0  # V below the peak_abs_U limit
     mu_required: float | str | None = None  # "mu" (each case's ground.mu), a number, or None
     time_above_mu: float | None = None  # s: the longest a case may need more than its ground.mu
+    on_draws: float = 1.0  # the share of plant draws whose cases must meet every constraint (1: all)
 
     def names(self) -> tuple[str, ...]:
         out = []
@@ -280,32 +286,38 @@ def _scalings(where: str, v: Any) -> list[tuple[str, float | None]]:
     return [(f"dist x{_float(f'{where}[{i}]', s):g}", float(s)) for i, s in enumerate(v)]
 
 
-def _uncertainty(where: str, u: Any, base: Any) -> list[tuple[str, dict[Field, float]]]:
+def _uncertainty(where: str, u: Any, base: Any) -> list[tuple[str, int | None, dict[Field, float]]]:
     if u is None:
-        return [("", {})]
+        return [("", None, {})]
     if not isinstance(u, dict):
         raise ScenarioError(f"{where}: must be a table (samples, seed, fields)")
-    extra = set(u) - {"samples", "seed", "fields"}
+    known = {"samples", "seed", "fields", "design", "nominal"}
+    extra = set(u) - known
     if extra:
-        raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(extra))} (known: fields, samples, seed)")
+        raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(extra))} (known: {', '.join(sorted(known))})")
     n = _int(f"{where}.samples", u.get("samples"), 1)
     seed = _int(f"{where}.seed", u.get("seed", 0), 0, 2**63 - 1)
-    draws = seeded_draws(where, u.get("fields"), n, seed, base, ("robot", "motor", "disturbance"))
-    return [(f"draw {k}", draw) for k, draw in enumerate(draws)]
+    nominal = u.get("nominal", False)
+    if not isinstance(nominal, bool):
+        raise ScenarioError(f"{where}.nominal: true (also run the base's plant) or false, got {nominal!r}")
+    draws = seeded_draws(
+        where, u.get("fields"), n, seed, base, ("robot", "motor", "disturbance"), u.get("design", "random")
+    )
+    return [("nominal", None, {})] * nominal + [(f"draw {k}", k, draw) for k, draw in enumerate(draws)]
 
 
 def _cases(where: str, data: dict[str, Any], base: Any, root: Path) -> tuple[Case, ...]:
     c = _table(where, data, "cases", {"starts", "references", "disturbance", "uncertainty"})
     if "cases" in data and not c:
         raise ScenarioError(f"{where}: [cases] is empty; name starts, references, disturbance or uncertainty")
-    dims: list[list[tuple[str, Any]]] = [
+    dims: list[list[tuple[Any, ...]]] = [
         _starts(f"{where} [cases] starts", c.get("starts"), base),
         _references(f"{where} [cases] references", c.get("references"), root),
         _scalings(f"{where} [cases] disturbance", c.get("disturbance")),
         _uncertainty(f"{where} [cases.uncertainty]", c.get("uncertainty"), base),
     ]
     out = []
-    for (ls, q), (lr, ref), (ld, scale), (lu, draw) in itertools.product(*dims):
+    for (ls, q), (lr, ref), (ld, scale), (lu, k, draw) in itertools.product(*dims):
         label = ", ".join(x for x in (ls, lr, ld, lu) if x) or "base"
         at = f"{where} [cases] {label}"
         sc = with_changes(base, {"initial": {"q": q}}, origin=at)
@@ -316,7 +328,7 @@ def _cases(where: str, data: dict[str, Any], base: Any, root: Path) -> tuple[Cas
             sc = undisturbed(sc, scale)
         if draw:
             sc = apply(sc, draw, at)
-        out.append(Case(label, sc))
+        out.append(Case(label, sc, k))
     return tuple(out)
 
 
@@ -349,7 +361,7 @@ def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
         where,
         data,
         "constraints",
-        {"peak_abs_U", "margin", "mu_required", "time_above_mu", "diverged", "settled_by", "saturation"},
+        {"peak_abs_U", "margin", "mu_required", "time_above_mu", "diverged", "settled_by", "saturation", "on_draws"},
     )
     peak = c.get("peak_abs_U")
     if peak is not None and peak != "U_max":
@@ -376,7 +388,10 @@ def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
         if mu <= 0:
             raise ScenarioError(f'{where} [constraints] mu_required: must be > 0 or "mu", got {mu:g}')
     slip = _time_within(where, c, "time_above_mu", base.simulation.T)
-    return Constraints(peak, div, settled, margin, mu, slip)
+    share = _float(f"{where} [constraints] on_draws", c.get("on_draws", 1.0))
+    if not 0 < share <= 1:
+        raise ScenarioError(f"{where} [constraints] on_draws: a share in (0, 1], got {share:g}")
+    return Constraints(peak, div, settled, margin, mu, slip, share)
 
 
 def _time_within(where: str, c: dict[str, Any], key: str, T: float) -> float | None:
@@ -418,6 +433,8 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
     cases = _cases(where, data, base, root)
     minimize, agg, level = _objective(where, data)
     constraints = _constraints(where, data, base)
+    if constraints.on_draws < 1 and all(c.draw is None for c in cases):
+        raise ScenarioError(f"{where} [constraints] on_draws: a share of the plant draws; add [cases.uncertainty]")
     t = _table(where, data, "tune", {"trials", "batch", "seed", "sampler", "baseline", "mujoco", "polish", "period"})
     period = _verify_period(where, t.get("period", 0.0), cases)
     trials = _int(f"{where} [tune] trials", t.get("trials", 100), 1)
@@ -451,7 +468,8 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
                 [constraints.margin, constraints.mu_required, constraints.time_above_mu]
                 if constraints.margin or constraints.mu_required or constraints.time_above_mu is not None
                 else []
-            ),
+            )
+            + ([constraints.on_draws] if constraints.on_draws < 1 else []),  # older specs keep their digest
             "tune": [batch, seed, sampler],
         },
         sort_keys=True,

@@ -29,7 +29,7 @@ import numpy as np
 
 from wmrsab import folder
 from wmrsab.errors import ScenarioError, WmrsabError
-from wmrsab.tune.judge import Verdict, judge
+from wmrsab.tune.judge import Verdict, judge, violation_scale
 from wmrsab.tune.spec import TuneSpec
 
 TUNER, RANDOM = "tuner", "random"
@@ -266,24 +266,10 @@ def verdict_of(trial) -> dict[str, Any]:
 PENALTY = 100.0  # CMA-ES's told value: the objective + PENALTY x the violations relative to their limits
 
 
-def _violation_scale(spec: TuneSpec, name: str) -> float:
-    """What a violation is measured against: the limit itself (1 % over a 40 V limit is 0.01)."""
-    con, base = spec.constraints, spec.base
-    if name == "peak_abs_U":
-        return base.motor.U_max if con.peak_abs_U == "U_max" else float(con.peak_abs_U)  # type: ignore[arg-type]
-    if name == "mu_required":
-        return base.ground.mu if con.mu_required == "mu" else float(con.mu_required)  # type: ignore[arg-type]
-    if name == "settled_by":
-        return base.simulation.T
-    if name == "time_above_mu":
-        return max(float(con.time_above_mu or 0.0), 0.1)  # s
-    return 1.0  # diverged: a count of cases
-
-
 def penalised(spec: TuneSpec, v: Verdict) -> float:
     """The exact penalty of one objective: it plus PENALTY times the summed relative violations
     (zero where feasible, so the feasible optimum is the same)."""
-    excess = sum(max(0.0, x) / _violation_scale(spec, k) for k, x in v.violations.items())
+    excess = sum(max(0.0, x) / violation_scale(spec, k) for k, x in v.violations.items())
     return v.told[0] + PENALTY * min(excess, 1e6)
 
 

@@ -16,7 +16,7 @@ from typing import Any
 
 from wmrsab.simulate import refined
 from wmrsab.tune.judge import Verdict
-from wmrsab.tune.spec import Case, TuneSpec
+from wmrsab.tune.spec import TuneSpec
 from wmrsab.tune.study import Candidate, evaluate, verdict_of
 
 TOLERANCE = 0.01  # largest relative move of an objective under refinement
@@ -90,7 +90,7 @@ def _off(changes: tuple[float, ...], tolerance: float, where: str) -> list[str]:
 
 def refined_spec(spec: TuneSpec) -> TuneSpec:
     cases = tuple(
-        Case(c.label, replace(c.scenario, simulation=replace(refined(c.scenario.simulation), saturation=True)))
+        replace(c, scenario=replace(c.scenario, simulation=replace(refined(c.scenario.simulation), saturation=True)))
         for c in spec.cases
     )
     return replace(spec, cases=cases)
@@ -101,7 +101,7 @@ def sampled_spec(spec: TuneSpec) -> TuneSpec:
     from wmrsab.scenario import with_changes
 
     period = {"controller": {"period": spec.period}}
-    return replace(spec, cases=tuple(Case(c.label, with_changes(c.scenario, period)) for c in spec.cases))
+    return replace(spec, cases=tuple(replace(c, scenario=with_changes(c.scenario, period)) for c in spec.cases))
 
 
 def _change(a: float, b: float) -> float:
@@ -175,7 +175,7 @@ def select(spec: TuneSpec, trials: list, workers: int, scheduler: str | None) ->
         return check(spec, [(Candidate(n, params[n]), objs[n]) for n in front], workers, scheduler)
     ranked = sorted(objs, key=lambda n: objs[n][0])[:MAX_CHECKED]
     checks: list[Check] = []
-    step = 3  # a few at a time: usually the first passes
+    step = 1  # one at a time: usually the first passes, and each runs every case on MuJoCo too
     for i in range(0, len(ranked), step):
         chunk = ranked[i : i + step]
         left = MAX_MUJOCO - sum(c.mujoco is not None for c in checks)
