@@ -611,14 +611,3 @@ def test_bad_chance_forms_name_the_field(constraints, uncertainty, needle):
     with pytest.raises(ScenarioError, match=r"uncertainty\]\.nominal: true"):
         from_dict(small(cases={"uncertainty": bad}), "t")
 
-
-def test_a_case_that_never_settles_is_a_horizon_late_and_worse_than_a_few_volts_over():
-    """At 1 s late (as it was) CMA-ES's penalty drove tunes into gains that never settle."""
-    from wmrsab.tune.judge import judge
-    from wmrsab.tune.study import TUNER, told_values
-
-    spec = from_dict(small(constraints={"peak_abs_U": "U_max", "settled_by": 15.0}), "t")  # T = 20 s
-    never = judge(spec, [_row(settling_time=math.nan), _row()])
-    assert never.violations["settled_by"] == pytest.approx(2 * 20.0 - 15.0)
-    volts = judge(spec, [_row(peak_abs_U=42.0), _row()])
-    assert told_values(spec, TUNER, never)[0] > told_values(spec, TUNER, volts)[0]

@@ -25,9 +25,11 @@ GAINS = {  # bounds: a decade or more around Table 3 and the start below on each
     "gains.kc": (0.05, 50.0),
 }
 # where CMA-ES starts: Table 3's gains diverge under the current limit from four of the six starts
-# (its gamma = 500 winds up); these settle all six (the best of a 300-trial CMA-ES tune of the six
-# nominal starts from Table 3 with I_max = 1.5 A, rounded: docs/modelling.md)
-START = {"k1": 0.0743, "k2": 2.55, "k3": 47.2, "gamma": 0.0103, "rho": 0.00265, "ka": 0.0324, "kb": 1.03, "kc": 1.41}
+# (its gamma = 500 winds up). These meet this spec's constraints: the best of a 300-trial tune of
+# this spec (then 60 polish evaluations) from the best of a nominal 300-trial tune with I_max =
+# 1.5 A (k1 .0743, k2 2.55, k3 47.2, gamma .0103, rho .00265, ka .0324, kb 1.03, kc 1.41), rounded;
+# from that start CMA-ES's penalty led it to gains that never settle (docs/modelling.md)
+START = {"k1": 0.109, "k2": 4.37, "k3": 31.5, "gamma": 0.0852, "rho": 0.0119, "ka": 0.0368, "kb": 0.666, "kc": 0.984}
 # the drive's current limit: the parameter table's I_max (1.5 A, 0.82 of the 1.8 A a wheel holds at
 # rest on mu = 1). No fixed limit serves the whole +-20 % band: the strongest motor on the lightest
 # robot slips at rest above 1.2 A, and for the weakest (K_m -20 %) 600 trials found no gains at 1.2 A

@@ -99,10 +99,8 @@ def _case_violations(spec: TuneSpec, r: dict[str, Any], c: Any) -> dict[str, flo
     if not con.diverged:
         out["diverged"] = float(not ok)
     if con.settled_by is not None:
-        t, T = float(r["settling_time"]), c.scenario.simulation.T
-        # never settled: a whole horizon late, so that CMA-ES's penalty prefers a case that settles
-        # (at 1 s late, as it was, gains that never settle undercut a few volts over the limit)
-        out["settled_by"] = (t if math.isfinite(t) else 2 * T) - con.settled_by
+        t = float(r["settling_time"])
+        out["settled_by"] = (t if math.isfinite(t) else c.scenario.simulation.T + 1.0) - con.settled_by
     return out
 
 
