@@ -611,3 +611,20 @@ def test_bad_chance_forms_name_the_field(constraints, uncertainty, needle):
     with pytest.raises(ScenarioError, match=r"uncertainty\]\.nominal: true"):
         from_dict(small(cases={"uncertainty": bad}), "t")
 
+
+def test_tune_md_s_constraint_columns_carry_units_and_say_diverged():
+    """They printed -0.794 and -31.5 with no unit, and a diverged candidate's 1e9 placeholder."""
+    from wmrsab.tune.judge import judge
+    from wmrsab.tune.output import aggregate_table
+
+    spec = from_dict(small(constraints={"peak_abs_U": "U_max", "mu_required": "mu", "settled_by": 15.0}), "t")
+    ok = judge(spec, [_row(peak_abs_U=39.0), _row()])
+    failed = judge(spec, [_row(status="diverged", peak_abs_U=math.nan, peak_mu_required=math.nan), _row()])
+    table = aggregate_table(spec, {"tuned": ok, "other": failed})
+    head = table.splitlines()[0]
+    assert (
+        "peak_abs_U excess (V)" in head and "mu_required excess (mu)" in head and "settled_by excess (s late)" in head
+    )
+    assert "| tuned | 1 | -1 |" in table  # 39 V against 40 V
+    other = next(line for line in table.splitlines() if line.startswith("| other"))
+    assert other.count("diverged") >= 3 and "1e+09" not in table
