@@ -185,6 +185,22 @@ def test_a_run_folder_loads_back_and_redraws(tmp_path):
     assert all(d["unit"] and d["meaning"] for d in docs.values())
 
 
+@pytest.mark.parametrize("period", [0.0, 0.01])
+def test_result_save_is_the_inverse_of_result_load(tmp_path, period):
+    """A folder for Result.load needed the CLI or an internal function (issue 35)."""
+    sc = wmrsab.paper_scenario(simulation={"T": 5.0}, controller={"period": period})
+    r = wmrsab.simulate(sc)
+    files = r.save(tmp_path / "run")
+    assert {f.name for f in files} == {"series.csv", "indices.json", "scenario.json"}
+    back = wmrsab.Result.load(tmp_path / "run")
+    assert back.scenario == sc and back.status == r.status and back.message == r.message
+    assert back.indices == pytest.approx(r.indices, rel=1e-9)
+    for name in r.series_names:
+        np.testing.assert_allclose(back[name], r[name], rtol=1e-9, atol=1e-12, err_msg=name)
+    back.save(tmp_path / "again")  # and round again: the same files
+    assert (tmp_path / "again" / "series.csv").read_text() == (tmp_path / "run" / "series.csv").read_text()
+
+
 def test_wmrsab_plot_redraws_a_folder_and_refuses_one_that_is_not_a_run(tmp_path):
     proc = _cli("simulate", "--out", str(tmp_path / "run"))
     assert proc.returncode == 0, proc.stderr

@@ -184,6 +184,18 @@ class Result:
         pieces = read_run(folder)
         return cls(**{**pieces, "status": Status(pieces["status"])})
 
+    def save(self, folder: str | Path) -> list[Path]:
+        """Write this run as a run folder (series.csv with columns.json, indices.json, scenario.json;
+        folder created), the inverse of `Result.load`; figures are `plot`'s. Returns the files.
+
+            r = wmrsab.simulate(sc)
+            r.save("run")
+            again = Result.load("run")  # the same series, indices, status and scenario
+        """
+        from wmrsab.run_folder import write_files
+
+        return write_files(self, Path(folder))
+
     def plot(self, out: str | Path) -> list[Path]:
         """Draw the paper's figures of this run (Figs 4-7 analogues, and for the proposed law on the
         analytic plant also the Lyapunov functions and H against its estimate) as PNG files into the

@@ -1,8 +1,9 @@
-"""A run folder read back: what `Result.load(DIR)` and `wmrsab plot DIR` build a Result from.
+"""A run folder, written and read back: what `Result.save(DIR)` and `wmrsab simulate` write, and
+`Result.load(DIR)` and `wmrsab plot DIR` build a Result from.
 
-A folder written by `wmrsab simulate` (either plant) holds series.csv, indices.json and
-scenario.json; the Result rebuilt from them has the same series, indices, status and scenario, and
-redraws the same figures.
+A run folder (either plant) holds series.csv (with columns.json: each column's unit), indices.json
+and scenario.json; the Result rebuilt from them has the same series, indices, status and scenario,
+and redraws the same figures.
 """
 
 from __future__ import annotations
@@ -11,11 +12,14 @@ import csv
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from wmrsab.errors import ScenarioError, WmrsabError
+
+if TYPE_CHECKING:
+    from wmrsab.result import Result
 
 NEEDED = ("series.csv", "indices.json", "scenario.json")
 STATUSES = ("ok", "diverged")  # wmrsab.result.Status values
@@ -89,3 +93,68 @@ def read_run(folder: str | Path) -> dict[str, Any]:
         "engine": "mujoco" if mujoco else summary.get("engine", ""), "reference": ref, "extra": extra,
         "state_names": state,
     }  # fmt: skip
+
+
+def write_files(r: Result, out: Path) -> list[Path]:
+    """series.csv (and columns.json), indices.json and scenario.json of one run into out (created),
+    written even when the run diverged."""
+    out.mkdir(parents=True, exist_ok=True)
+    files = [write_series(r, out / "series.csv")]
+    (out / "indices.json").write_text(json.dumps(run_summary(r), indent=1) + "\n")
+    (out / "scenario.json").write_text(json.dumps(r.scenario.to_dict(), indent=1) + "\n")
+    return [*files, out / "indices.json", out / "scenario.json"]
+
+
+def write_series(r: Result, path: Path) -> Path:
+    return write_columns(r.to_columns(), path)
+
+
+def write_columns(cols: dict[str, np.ndarray], path: Path) -> Path:
+    """Named equal-length series as one CSV with a header row, and beside it columns.json: the unit
+    and meaning of each column (from generated/model.json)."""
+    np.savetxt(
+        path, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols), comments="", fmt="%.10g"
+    )
+    (path.parent / "columns.json").write_text(json.dumps(column_docs(list(cols)), indent=1) + "\n")
+    return path
+
+
+def column_docs(names: list[str]) -> dict[str, dict[str, str]]:
+    """Unit and meaning of each series name, as declared in derive/series.py."""
+    from wmrsab._runtime.generated import model_json
+    from wmrsab.errors import StaleGeneratedCode
+
+    docs = model_json().get("series", {})
+    missing = [n for n in names if n not in docs]
+    if missing:
+        raise StaleGeneratedCode(
+            f"generated/model.json documents no series {', '.join(missing)} (run python -m derive)"
+        )
+    return {n: docs[n] for n in names}
+
+
+def run_summary(r: Result) -> dict:
+    """indices.json of one run of either plant (what `Result.load` reads back)."""
+    indices = {k: (None if not np.isfinite(v) else v) for k, v in r.indices.items()}
+    diverged = {"t_diverged": r.extra["t_diverged"]} if "t_diverged" in r.extra else {}
+    if r.engine == "mujoco":
+        return {
+            "plant": "mujoco", "status": r.status, "message": r.message, "initial_q": list(r.scenario.initial.q),
+            "indices": indices, "control_period": r.extra["control_period"],
+            "max_slip_ratio": r.extra["max_slip_ratio"], **diverged, "actuators": r.actuators(),
+            "mujoco": r.extra["mujoco"], "dense": r.extra.get("dense", {}),
+        }  # fmt: skip
+    from wmrsab.reference import feasibility
+
+    return {
+        "status": r.status,
+        "reference": {"shape": r.scenario.reference.shape, "feasibility": feasibility(r.scenario, r.reference)},
+        "message": r.message,
+        "engine": r.engine,
+        "variant": r.scenario.simulation.variant,
+        "initial_q": list(r.scenario.initial.q),
+        "indices": indices,
+        **diverged,
+        "diagnostics": r.diagnostics(),
+        "dense": r.extra.get("dense", {}),  # the peaks at every integrator step (Result.actuators)
+    }

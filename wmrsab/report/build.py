@@ -12,8 +12,9 @@ from wmrsab._runtime.generated import load_model
 from wmrsab.compare.runs import compare
 from wmrsab.report import comparison as comparison_report
 from wmrsab.report import paper_check, plots, robustness, sampling, trajectories, tuning
-from wmrsab.report.output import index_cell, index_table, run_summary, write_run
+from wmrsab.report.output import index_cell, index_table, write_run
 from wmrsab.result import Result, relative_change
+from wmrsab.run_folder import run_summary
 from wmrsab.scenario import PAPER_STARTS_76, Scenario, undisturbed, with_changes
 from wmrsab.simulate import refined, simulate
 
