@@ -225,6 +225,25 @@ def test_the_refined_rerun_flags_a_candidate_that_exploits_a_coarse_step():
             assert "objective moved" in c.reason
 
 
+def test_the_refined_rerun_clips_at_u_max_also_for_a_base_without_saturation():
+    """The refined re-run judges with U clipped at U_max whatever the base sets (issue 34: dropping
+    that for a base without saturation let a candidate whose demand the drive cannot give pass)."""
+    from wmrsab.tune.study import evaluate
+    from wmrsab.tune.verify import refined_spec
+
+    unclipped = small()
+    unclipped["base"]["simulation"]["saturation"] = False
+    unclipped["cases"] = {"starts": [[4.0, -3.0, 1.5707963267948966]]}  # Table 3 asks 260 V there
+    del unclipped["constraints"]  # no voltage constraint: only the re-run can tell
+    spec = from_dict(unclipped, "t")
+    assert not any(c.scenario.simulation.saturation for c in spec.cases)
+    assert all(c.scenario.simulation.saturation for c in refined_spec(spec).cases)
+    params = {"gains.k3": 70.0, "gains.kb": 7.0, "gains.kc": 7.0}  # Table 3's
+    _, verdict = next(iter(evaluate(spec, [Candidate(0, params)], 2, None)))
+    (c,) = check(spec, [(Candidate(0, params), verdict.objectives)], 2, None)
+    assert not c.passed and ("objective moved" in c.reason or "diverged" in c.reason), (c.change, c.reason)
+
+
 @pytest.mark.parametrize(
     ("change", "needle"),
     [
