@@ -93,3 +93,59 @@ def test_one_controller_step_is_forward_euler_of_its_states_and_odometry():
         for i in (1, 2):
             z = names.index(f"z1_{i}")
             assert nxt[z] == pytest.approx(xc[z] + T_c * out[f"e{i}"], rel=1e-14, abs=1e-15)
+
+
+def _sensor(counts=0, odometry=False, noise=None, T_c=0.01):
+    from wmrsab._runtime.controller import Sensor
+
+    r_w, b = 0.125, 0.1
+    return Sensor(np.array([counts, 1.0 if odometry else 0.0, r_w, b]), noise, T_c), r_w, b
+
+
+@pytest.mark.parametrize("slot", range(5))
+def test_each_noise_slot_reaches_its_own_channel_in_its_own_unit(slot):
+    """Slots 0-2 add to x, y, theta (m, m, rad); 3 and 4 to the left and right wheel speeds
+    (rad/s), which reach v = r (wR + wL) / 2 and w = r (wR - wL) / (2 b): by hand."""
+    n = 0.3
+    noise = np.zeros((2, 5))
+    noise[1, slot] = n
+    clean, r_w, b = _sensor()
+    noisy, _, _ = _sensor(noise=noise)
+    pose, phi, omega = np.array([1.0, 2.0, 0.5]), np.array([3.0, 4.0]), np.array([1.6, 2.4])
+    for k in (0, 1):
+        want = clean(k, pose, phi, omega).copy()
+        got = noisy(k, pose, phi, omega).copy()
+    expected = want.copy()
+    if slot < 3:
+        expected[slot] += n
+    else:
+        sign = -1.0 if slot == 3 else 1.0  # slot 3: the left wheel
+        expected[3] += r_w * n / 2
+        expected[4] += sign * r_w * n / (2 * b)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(want, [*pose, r_w * (1.6 + 2.4) / 2, r_w * (2.4 - 1.6) / (2 * b)], atol=1e-15)
+
+
+def test_encoder_speeds_are_count_differences_over_the_period_by_hand():
+    counts, T_c = 1000, 0.01
+    enc, r_w, b = _sensor(counts=counts, T_c=T_c)
+    pose = np.zeros(3)
+    first = enc(0, pose, np.array([0.01, 0.02]), np.zeros(2)).copy()
+    assert first[3] == 0.0 and first[4] == 0.0  # at rest at t = 0
+    phi = np.array([0.01 + 0.0158, 0.02 + 0.0241])
+    m = enc(1, pose, phi, np.zeros(2))
+    step = 2 * math.pi / counts
+    wl = (math.floor(phi[0] / step) - math.floor(0.01 / step)) * step / T_c
+    wr = (math.floor(phi[1] / step) - math.floor(0.02 / step)) * step / T_c
+    assert m[3] == pytest.approx(r_w * (wl + wr) / 2, abs=1e-12)
+    assert m[4] == pytest.approx(r_w * (wr - wl) / (2 * b), abs=1e-12)
+
+
+def test_the_noise_array_is_sigma_times_the_seeded_normals_in_slot_order():
+    import wmrsab
+    from wmrsab.sampled import sensor_noise
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.01, "noise_pose": [0.1, 0.2, 0.3], "noise_speed": [4.0, 5.0]})
+    got = sensor_noise(sc, 7)
+    z = np.random.default_rng(sc.controller.seed).standard_normal((8, 5))
+    np.testing.assert_array_equal(got, z * np.array([0.1, 0.2, 0.3, 4.0, 5.0]))
