@@ -293,6 +293,10 @@ def test_no_feasible_trial_is_one_line_naming_the_least_violating_trial(tmp_path
     assert "no feasible trial in 8" in line and "least violating: trial" in line and "peak_abs_U" in line
     assert len(pd.read_parquet(tmp_path / "o" / "trials.parquet")) == 8
     assert (tmp_path / "o" / "tune.md").exists() and not (tmp_path / "o" / "best.toml").exists()
+    # piped, it says each batch as it ends (it printed nothing until the tune ended): 8 trials in
+    # batches of 8, so one line per study
+    said = [ln for ln in proc.stderr.splitlines() if " trials, best feasible " in ln]
+    assert said == ["tuner: 8/8 trials, best feasible -"], proc.stderr
 
 
 def test_two_tunes_on_one_folder_and_another_spec_are_refused(tmp_path):

@@ -379,14 +379,22 @@ def cmd_tune(args) -> int:
         TextColumn("best feasible {task.fields[best]}"),
         TimeElapsedColumn(),
     )
-    # redrawn per finished batch, not by a thread: the workers are forked (sweep/run.py)
-    with Progress(*columns, auto_refresh=False) as bar:
+    # redrawn per finished batch, not by a thread: the workers are forked (sweep/run.py); piped (no
+    # terminal to redraw on) one plain line per batch instead, so a log shows the tune as it goes
+    piped = not sys.stderr.isatty()
+    with Progress(*columns, auto_refresh=False, disable=piped) as bar:
         jobs: dict[str, Any] = {}
 
         def tick(kind: str, done: int, total: int, best: float) -> None:
-            if kind not in jobs:
-                jobs[kind] = bar.add_task(kind if kind == "tuner" else "random search", total=total, best="-")
+            label = kind if kind == "tuner" else "random search"
             shown = f"{best:.4g}" if math.isfinite(best) else "-"
+            if piped:
+                if done and jobs.get(kind) != done:  # each batch once (the start says nothing yet)
+                    print(f"{label}: {done}/{total} trials, best feasible {shown}", file=sys.stderr, flush=True)
+                    jobs[kind] = done
+                return
+            if kind not in jobs:
+                jobs[kind] = bar.add_task(label, total=total, best="-")
             bar.update(jobs[kind], completed=done, total=total, best=shown, refresh=True)
 
         outcome = run(spec, out, trials=args.trials, workers=args.workers, scheduler=args.scheduler, progress=tick)
