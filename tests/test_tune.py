@@ -651,3 +651,20 @@ def test_tune_md_s_constraint_columns_carry_units_and_say_diverged():
     assert "| tuned | 1 | -1 |" in table  # 39 V against 40 V
     other = next(line for line in table.splitlines() if line.startswith("| other"))
     assert other.count("diverged") >= 3 and "1e+09" not in table
+
+
+def test_the_history_figure_names_its_sampler_and_its_objective_with_unit(monkeypatch, tmp_path):
+    """It said 'tuner (TPE)' under CMA-ES and labelled its axis with a column name (issue 35)."""
+    from wmrsab.tune import plots as tune_plots
+
+    kept = {}
+    monkeypatch.setattr(tune_plots, "_save", lambda fig, path: kept.setdefault(path.name, fig) and path)
+    frame = pd.DataFrame(
+        {"study": ["tuner"] * 3 + ["random"] * 3, "trial": [0, 1, 2] * 2, "status": ["ok", "infeasible", "ok"] * 2,
+         "mean_e1": [2.0, 9.0, 1.5, 3.0, 9.0, 2.5]}
+    )  # fmt: skip
+    tune_plots.history(frame, "mean_e1", 2.2, "base gains (ok)", tmp_path / "history.png", "cmaes")
+    ax = kept["history.png"].axes[0]
+    assert ax.get_ylabel() == "best feasible mean e1 (77), m²"
+    labels = ax.get_legend_handles_labels()[1]
+    assert labels[0] == "tuner (CMA-ES)" and "random search, same budget" in labels

@@ -19,14 +19,31 @@ def _best_so_far(frame, name: str) -> tuple[np.ndarray, np.ndarray]:
     return f["trial"].to_numpy() + 1, np.where(np.isfinite(best), best, np.nan)
 
 
-def history(frame, name: str, base_value: float | None, base_label: str, path: Path) -> Path:
+# an objective's words on an axis: the index with its equation and unit (e3 and e4 sum task errors
+# of both channels, m and rad, as the paper prints them)
+OBJECTIVE_WORDS = {
+    "e1": "e1 (77), m²", "e2": "e2 (78), rad²", "e3": "e3 (79)", "e4": "e4 (80)",
+    "settling_time": "settling time, s", "control_energy": "control energy", "peak_abs_U": "peak |U|, V",
+}  # fmt: skip
+SAMPLER_WORDS = {"cmaes": "CMA-ES", "tpe": "TPE", "random": "random search"}
+
+
+def objective_words(name: str) -> str:
+    """'mean_e1' -> 'mean e1 (77), m²'."""
+    how, _, metric = name.partition("_")
+    return f"{how} {OBJECTIVE_WORDS.get(metric, metric)}"
+
+
+def history(frame, name: str, base_value: float | None, base_label: str, path: Path, sampler: str = "tpe") -> Path:
     """Best feasible objective against the number of trials, for the tuner and random search."""
     fig, ax = subplots(1, 1, figsize=(7, 4))
     for kind, style in (("tuner", "C0-"), ("random", "C1--")):
         f = frame[frame["study"] == kind]
         if len(f):
             n, best = _best_so_far(f, name)
-            label = "tuner (TPE)" if kind == "tuner" else "random search, same budget"
+            label = (
+                f"tuner ({SAMPLER_WORDS.get(sampler, sampler)})" if kind == "tuner" else "random search, same budget"
+            )
             if np.isnan(best).all():  # nothing to draw: say so rather than show an empty legend line
                 label += ": no feasible trial"
             ax.step(n, best, style, where="post", label=label)
@@ -35,7 +52,7 @@ def history(frame, name: str, base_value: float | None, base_label: str, path: P
     if base_value is not None and math.isfinite(base_value):
         ax.axhline(base_value, color="k", ls=":", lw=1, label=base_label)
     ax.set_xlabel("trials")
-    ax.set_ylabel(f"best feasible {name}")
+    ax.set_ylabel(f"best feasible {objective_words(name)}")
     ax.set_yscale("log")
     ax.set_title("Optimisation history (dots: feasible trials)")
     ax.legend()

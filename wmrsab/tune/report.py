@@ -141,7 +141,7 @@ def figures(outcome, out: Path, best_runs=None, base_runs=None) -> list[Path]:
     names = objective_names(spec)
     base_obj = outcome.base.objectives
     label = f"{outcome.base_label} gains ({outcome.base.status})"
-    files = [plots.history(frame, names[0], base_obj[0], label, out / "history.png")]
+    files = [plots.history(frame, names[0], base_obj[0], label, out / "history.png", spec.sampler)]
     if len(names) == 2:
         limit = spec.base.motor.U_max  # marked on a peak |U| axis whether or not it is a constraint
         if isinstance(spec.constraints.peak_abs_U, float):
