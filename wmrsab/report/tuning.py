@@ -221,7 +221,7 @@ def survival(spec, params, u_max: float, workers: int | None = None) -> dict[str
     from wmrsab.tune.verify import mujoco_available
 
     workers = workers or os.cpu_count() or 1
-    at_1khz = _rows(replace_cases(spec, lambda sc: with_changes(sc, {"controller": {"period": 0.001}})), params)
+    at_1khz = _rows(spec.with_cases(lambda sc: with_changes(sc, {"controller": {"period": 0.001}})), params)
     mj = None
     if mujoco_available():
         mj = next(v for _, v in evaluate(spec, [Candidate(0, params)], workers, None, mujoco=True))
@@ -229,18 +229,12 @@ def survival(spec, params, u_max: float, workers: int | None = None) -> dict[str
     draws = seeded_draws("survival", fields, SURVIVAL_DRAWS, SURVIVAL_SEED, spec.base, ("robot", "motor"))
     held = gripped = 0
     for draw in draws:
-        drawn = replace_cases(spec, lambda sc, draw=draw: apply(sc, draw, "survival"))
+        drawn = spec.with_cases(lambda sc, draw=draw: apply(sc, draw, "survival"))
         rows = _rows(drawn, params)
         held += all(r["status"] == "ok" and math.isfinite(r["settling_time"]) and r["peak_abs_U"] <= u_max
                     for r in rows)  # fmt: skip
         gripped += all(r["peak_mu_required"] <= spec.base.ground.mu for r in rows)
     return {"at_1khz": at_1khz, "mujoco": mj, "draws_held": held, "draws_within_mu": gripped}
-
-
-def replace_cases(spec, change):
-    from dataclasses import replace
-
-    return replace(spec, cases=tuple(replace(c, scenario=change(c.scenario)) for c in spec.cases))
 
 
 def _survival_text(spec, params, u_max: float, nominal_rows: list[dict[str, Any]]) -> str:
@@ -275,7 +269,7 @@ def _survival_text(spec, params, u_max: float, nominal_rows: list[dict[str, Any]
 
 def _case_words(spec) -> str:
     n = len(spec.cases)
-    draws = len({c.draw for c in spec.cases if c.draw is not None})
+    draws = len(spec.plant_draws())
     nominal = any(c.draw is None for c in spec.cases)
     if not draws:
         return "the six starts" if n == 6 else f"{n} cases"
@@ -294,10 +288,11 @@ def _constraint_words(spec) -> str:
         out.append("mu_required <= the ground's mu")
     if con.time_above_mu is not None:
         out.append(f"at most {con.time_above_mu:g} s needing more friction than the ground's mu")
-    draws = len({c.draw for c in spec.cases if c.draw is not None})
+    draws = len(spec.plant_draws())
     if con.on_draws < 1 and draws:
-        keep = math.ceil(con.on_draws * draws - 1e-9)
-        return ", ".join(out) + f" (on the nominal plant and on {keep} of the {draws} draws: a chance form)"
+        return (
+            ", ".join(out) + f" (on the nominal plant and on {spec.draws_kept()} of the {draws} draws: a chance form)"
+        )
     return ", ".join(out)
 
 

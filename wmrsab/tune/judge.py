@@ -108,9 +108,8 @@ def _counted(spec: TuneSpec, per_case: list[dict[str, float | None]]) -> tuple[l
     """The cases judged, and the plant draws left out: with on_draws = 1 every case; else the
     cases of the base plant and of the ceil(on_draws n) draws (of n) whose constraints are met best,
     ranked by the sum of their cases' violations, each relative to its constraint's scale."""
-    share = spec.constraints.on_draws
-    draws = sorted({c.draw for c in spec.cases if c.draw is not None})
-    if share >= 1 or not draws:
+    draws = spec.plant_draws()
+    if spec.constraints.on_draws >= 1 or not draws:
         return list(range(len(spec.cases))), ()
 
     def badness(d: int) -> float:
@@ -122,7 +121,7 @@ def _counted(spec: TuneSpec, per_case: list[dict[str, float | None]]) -> tuple[l
             if v is not None
         )
 
-    keep = math.ceil(share * len(draws) - 1e-9)
+    keep = spec.draws_kept()
     ranked = sorted(draws, key=lambda d: (badness(d), d))
     kept = set(ranked[:keep])
     counted = [i for i, c in enumerate(spec.cases) if c.draw is None or c.draw in kept]

@@ -36,11 +36,10 @@ def _setting_text(spec) -> str:
         parts.append("no case diverges")
     if con.settled_by is not None:
         parts.append(f"every case settled (5 cm / 0.05 rad for good) by t = {con.settled_by:g} s")
-    draws = sorted({c.draw for c in spec.cases if c.draw is not None})
     if con.on_draws < 1:
-        keep = math.ceil(con.on_draws * len(draws) - 1e-9)
         parts.append(
-            f"these on every case of the base plant and of at least {keep} of the {len(draws)} plant draws "
+            f"these on every case of the base plant and of at least {spec.draws_kept()} of the "
+            f"{len(spec.plant_draws())} plant draws "
             f"(on_draws = {con.on_draws:g}: the draws that meet them worst are left out, objective included)"
         )
     sat = {c.scenario.simulation.saturation for c in spec.cases}

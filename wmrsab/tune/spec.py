@@ -148,6 +148,18 @@ class TuneSpec:
     polish: int = 0  # Nelder-Mead evaluations after the search (0: none)
     period: float = 0.0  # the sampled controller's period of the verification (0: not run)
 
+    def plant_draws(self) -> tuple[int, ...]:
+        """The [cases.uncertainty] draws the cases run on (empty: the base's plant only)."""
+        return tuple(sorted({c.draw for c in self.cases if c.draw is not None}))
+
+    def draws_kept(self) -> int:
+        """How many plant draws must meet every constraint: ceil(on_draws n) of the n."""
+        return math.ceil(self.constraints.on_draws * len(self.plant_draws()) - 1e-9)
+
+    def with_cases(self, change: Any) -> TuneSpec:
+        """This spec with change(scenario) applied to every case's scenario (labels, draws kept)."""
+        return replace(self, cases=tuple(replace(c, scenario=change(c.scenario)) for c in self.cases))
+
     def candidate(self, params: dict[str, Any], base: Any | None = None) -> Any:
         """base (the spec's base by default) with the searched fields set to params."""
         return apply(base or self.base, {s.field: params[s.name] for s in self.search}, f"{self.source} candidate")

@@ -89,11 +89,7 @@ def _off(changes: tuple[float, ...], tolerance: float, where: str) -> list[str]:
 
 
 def refined_spec(spec: TuneSpec) -> TuneSpec:
-    cases = tuple(
-        replace(c, scenario=replace(c.scenario, simulation=replace(refined(c.scenario.simulation), saturation=True)))
-        for c in spec.cases
-    )
-    return replace(spec, cases=cases)
+    return spec.with_cases(lambda sc: replace(sc, simulation=replace(refined(sc.simulation), saturation=True)))
 
 
 def sampled_spec(spec: TuneSpec) -> TuneSpec:
@@ -101,7 +97,7 @@ def sampled_spec(spec: TuneSpec) -> TuneSpec:
     from wmrsab.scenario import with_changes
 
     period = {"controller": {"period": spec.period}}
-    return replace(spec, cases=tuple(replace(c, scenario=with_changes(c.scenario, period)) for c in spec.cases))
+    return spec.with_cases(lambda sc: with_changes(sc, period))
 
 
 def _change(a: float, b: float) -> float:
