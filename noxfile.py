@@ -40,17 +40,21 @@ def docs(session: nox.Session) -> None:
 @nox.session
 def export(session: nox.Session) -> None:
     """`wmrsab export` of examples/sampled-1khz.toml into a temporary folder, replayed, sanitized and,
-    when Debian's gcc-arm-none-eabi is installed, built for a Cortex-M4F (code size, stack use)."""
+    when Debian's gcc-arm-none-eabi is installed, built for a Cortex-M4F (code size, stack use); then
+    the exported step in both precisions held for 8 h of simulated time at 1 kHz
+    (benchmarks/export_hours.py, about 4 min: `nox -s export -- --hours 1` for less)."""
     import shutil
 
-    session.install(".")
-    out = session.create_tmp() + "/controller"
+    session.install(".[mujoco]")  # the single export measures itself in the MuJoCo loop
+    tmp = session.create_tmp()
+    out = tmp + "/controller"
     session.run("wmrsab", "export", "--scenario", "examples/sampled-1khz.toml", "--out", out)
     session.run("make", "-C", out, "check", "sanitize", external=True)
     if shutil.which("arm-none-eabi-gcc"):
         session.run("make", "-C", out, "m4", external=True)
     else:
         session.log("no arm-none-eabi-gcc: the Cortex-M4F build is skipped (apt-get install gcc-arm-none-eabi)")
+    session.run("python", "benchmarks/export_hours.py", "--out", tmp + "/hours", *session.posargs)
 
 
 @nox.session

@@ -63,6 +63,10 @@ def to_casadi(expr: sp.Expr, env: Mapping[sp.Symbol, ca.SX], memo: dict | None =
                 out = 1 / ca.power(conv(base), float(-ex))
             elif ex == sp.Rational(1, 2):
                 out = ca.sqrt(conv(base))
+            elif ex == sp.Rational(
+                -1, 2
+            ):  # |p'|^-1 of a path: a float target's sqrt is one instruction, pow a library call
+                out = 1 / ca.sqrt(conv(base))
             else:
                 out = ca.power(conv(base), conv(ex))
         elif isinstance(e, (sp.sin, sp.cos)) and _angle_difference(e.args[0]):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import casadi as ca
@@ -19,6 +20,7 @@ from derive import symbols as sym
 from derive.casadi_bridge import UnboundSymbol, matrix_to_casadi
 from derive.gate import unexpected
 from derive.integrator import BLOCK, COEFFICIENTS, etdrk4_step, linear_part
+from derive.long_run_checks import long_run_rows
 from derive.loop_checks import loop_rows
 from derive.parameters import TABLE, declared, ordered
 from derive.parameters import markdown as parameters_markdown
@@ -120,7 +122,9 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
     # the controller as a robot runs it: one forward-Euler step per control period, and each plant
     # with the voltages held between updates (sampled.py)
     out.append(controller_step(loops["derived"]))
+    out.append(controller_increment(loops["derived"]))
     out.append(reference_generator())
+    out.append(function("clock_frequency", [("p", CL.PARAMS)], [("nu", sp.Matrix([sampled.clock_frequency()]))]))
     for name, loop in loops.items():
         out += held_functions(f"zoh_{name}", sampled.held_loop(loop), sampled.held_monitor(loop))
     # kinematic law (22) with h_d' and h_d'', at the reference's r = [v_ref, w_ref, v_ref', w_ref']
@@ -188,6 +192,16 @@ def controller_step(loop: CL.Loop) -> ca.Function:
     ins = [("t", (sym.t,)), ("xc", sampled.STATE), ("m", sampled.MEASURED), ("q_ref", sampled.REFERENCE),
            ("p", CL.PARAMS), ("d", tuple(R.D_DATA)), ("T_c", (sampled.T_c,))]  # fmt: skip
     return function("controller_step", ins, [("y", U), ("xc_next", nxt)], R.bindings())
+
+
+def controller_increment(loop: CL.Loop) -> ca.Function:
+    """controller_increment(...) -> (U_k, T_c f(t_k, xc_k, m_k)): controller_step's outputs and the
+    increment its states take, not yet added: the export adds it by a compensated sum, so that in
+    float a slow integrator (Theta_hat adapting by less than an ulp per period) keeps moving."""
+    U, nxt = sampled.step(loop)
+    ins = [("t", (sym.t,)), ("xc", sampled.STATE), ("m", sampled.MEASURED), ("q_ref", sampled.REFERENCE),
+           ("p", CL.PARAMS), ("d", tuple(R.D_DATA)), ("T_c", (sampled.T_c,))]  # fmt: skip
+    return function("controller_increment", ins, [("y", U), ("dxc", nxt - sp.Matrix(sampled.STATE))], R.bindings())
 
 
 def layout_header() -> str:
@@ -288,6 +302,18 @@ def input_hashes() -> dict[str, str]:
     return {p.name: _sha(p) for p in sorted(DERIVE_DIR.glob("*.py"))}
 
 
+def _read_by(funcs: list[ca.Function], names: tuple[str, ...]) -> list[str]:
+    """The loop parameters that any output of the named functions depends on (structurally: the
+    others are not in their expression graphs, so no value of theirs can change an output)."""
+    by_name = {f.name(): f for f in funcs}
+    read = set()
+    for n in names:
+        f = by_name[n]
+        outs = [f.name_out(i) for i in range(f.n_out())]
+        read |= {i for i, dep in enumerate(f.which_depends("p", outs, 1, False)) if dep}
+    return [name for i, name in enumerate(CL.PARAM_NAMES) if i in read]
+
+
 def write_all(out: Path) -> tuple[list[str], list[str]]:
     """Regenerate everything into out/. Returns the files written and the gate's failures."""
     out.mkdir(parents=True, exist_ok=True)
@@ -339,6 +365,11 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
         "series": documented(_series_names(comparison.loops())),
         "controller": {  # the discrete controller step (sampled.py): its state, measurement and outputs
             "function": "controller_step",
+            # the export's form: the same outputs, and the states' increments for a compensated sum
+            "increment": "controller_increment",
+            # the parameters it and the generator read (the export's parameter struct): the others
+            # (robot, motors, disturbances) are the simulation's, absent from their expression graphs
+            "params": _read_by(funcs, ("controller_increment", "reference_posture", "clock_frequency")),
             "state": list(sampled.STATE_NAMES),
             "measured": list(sampled.MEASURED_NAMES),
             "reference": list(sampled.REFERENCE_NAMES),
@@ -350,6 +381,8 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
                 "start": [str(v) for v in R.START],
                 "carried": str(R.HEADING_BEFORE),
                 "position_data": list(R.P_NAMES),
+                # nu: step and generator repeat after 2 pi / nu (0: never); the export's clock stays within it
+                "clock_frequency": "clock_frequency",
             },
             # the plant between updates, U held: one loop per plant variant, U_hold its last parameters
             "held_loops": {
@@ -370,7 +403,7 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
     }
     (out / "model.json").write_text(json.dumps(model, indent=1) + "\n")
     (out / "PARAMETERS.md").write_text(parameters_markdown())
-    rows = checks.all_rows() + loop_rows(funcs)
+    rows = checks.all_rows() + [replace(r, group="law") for r in long_run_rows(loops["derived"])] + loop_rows(funcs)
     (out / "VERIFICATION.md").write_text(checks.markdown(rows))
     failures = unexpected(rows) + [
         f"parameter {name} is declared in derive/parameters.py but used by no emitted function"

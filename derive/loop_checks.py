@@ -289,12 +289,12 @@ def inverse_dynamics_row(name: str, by_name: dict[str, ca.Function]) -> Row:
     )
 
 
-def _sampled_call(L: _Loop, step: ca.Function) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+def _sampled_call(L: _Loop, step: ca.Function, T_c: ca.SX | None = None) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
     """The emitted controller step at the loop's state: its measurement and state read from X
     (the controller's arc is the plant's h1), a symbolic period T_c; returns (U, xc, xc_next, T_c)."""
     from derive import sampled
 
-    T_c = ca.SX.sym("T_c")
+    T_c = ca.SX.sym("T_c") if T_c is None else T_c
     arc = {str(sampled.ARC): "h1"}
     xc = ca.vertcat(*[L.x(arc.get(n, n)) for n in sampled.STATE_NAMES])
     m = ca.vertcat(*[L.x(n) for n in sampled.MEASURED_NAMES])
@@ -322,12 +322,25 @@ def held_row(L: _Loop, held: ca.Function) -> Row:
     )
 
 
-def sampled_rows(L: _Loop, step: ca.Function) -> list[Row]:
+def sampled_rows(L: _Loop, step: ca.Function, increment: ca.Function | None = None) -> list[Row]:
     """The discrete controller against the continuous loop it discretises: the same voltages at
-    the same state, and forward Euler of the loop's own rates (consistent: order 1 as T_c -> 0)."""
+    the same state, and forward Euler of the loop's own rates (consistent: order 1 as T_c -> 0);
+    and the export's form of it (increment): the same outputs, its increment xc_{k+1} - xc_k."""
     from derive import sampled
 
     U, xc, nxt, T_c = _sampled_call(L, step)
+    rows = []
+    if increment is not None:
+        U_i, dxc = _sampled_call(L, increment, T_c)[0::2]
+        rows.append(
+            _row(
+                "(65)",
+                f"[sampled, {L.name} loop] controller_increment (the export's) gives controller_step's outputs and "
+                "its increment xc_{k+1} - xc_k, which the export adds by a compensated sum",
+                _agree("sampled_increment", ca.vertcat(U_i, dxc), ca.vertcat(U, nxt - xc), L, extra=[T_c], seed=10),
+                "the exported controller applies another law, or integrates otherwise, than the one simulated",
+            )
+        )
     loop_U = ca.vertcat(*[L.out(n) for n in sampled.OUTPUT_NAMES])
     law_rates = ca.vertcat(*[L.f[_index(CL.STATE_NAMES, n)] for n in sampled.STATE_NAMES[:-1]], L.x("v"))
     return [
@@ -346,6 +359,7 @@ def sampled_rows(L: _Loop, step: ca.Function) -> list[Row]:
             _agree("sampled_euler", (nxt - xc) / T_c, law_rates, L, extra=[T_c], seed=9),
             "the discrete controller does not converge to the continuous one as the period shrinks",
         ),
+        *rows,
     ]
 
 
@@ -393,7 +407,7 @@ def loop_rows(funcs: list[ca.Function]) -> list[Row]:
             named_outputs_row(L),
         ]
         rows.append(inverse_dynamics_row(name, by_name))
-        rows += sampled_rows(L, by_name["controller_step"])  # one controller for both plant variants
+        rows += sampled_rows(L, by_name["controller_step"], by_name["controller_increment"])  # one for both variants
         rows.append(held_row(L, by_name[f"closed_loop_zoh_{name}"]))
     rows += generator_rows(L, by_name["reference_posture"], by_name["reference"])  # one generator for both
     return [Row(**{**r.__dict__, "group": "loop"}) for r in rows]

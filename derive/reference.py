@@ -115,3 +115,12 @@ def posture() -> sp.Matrix:
     """q_ref(t): the constant speeds' closed form unless path_on, else the path's."""
     const, path = constant_speed_posture(), path_posture()
     return sp.Matrix([sp.Piecewise((pv, path_on > sp.Rational(1, 2)), (cv, True)) for pv, cv in zip(path, const)])
+
+
+def frequency() -> sp.Expr:
+    """The angular frequency nu of a trajectory in closed form, whose period is 2 pi / nu: |w| for
+    the constant speeds (a line's is 0: no period) and |Omega| for the figure-eight. The export's
+    step keeps its clock within one period, so that float time stays exact for hours;
+    long_run_checks proves q_ref and the reference speeds periodic in it. (A path given as data has
+    none: the caller ignores this.)"""
+    return sp.Piecewise((sp.Abs(Omega), path_on > sp.Rational(1, 2)), (sp.Abs(sym.w_const), True))

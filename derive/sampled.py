@@ -21,6 +21,7 @@ from __future__ import annotations
 import sympy as sp
 
 from derive import closed_loop as CL
+from derive import reference as R
 from derive import symbols as sym
 from derive import traction
 
@@ -60,6 +61,15 @@ def step(loop: CL.Loop) -> tuple[sp.Matrix, sp.Matrix]:
     """(the outputs y_k, xc_{k+1}): one forward-Euler step of the controller."""
     xc = sp.Matrix(STATE)
     return outputs(loop), xc + T_c * rates(loop)
+
+
+def clock_frequency() -> sp.Expr:
+    """nu [rad/s] such that the step and the reference generator repeat after 2 pi / nu in t, or 0
+    when they do not: a Taylor expansion point e0 != 0 makes the law read e0 t (sab.regressor), which
+    grows. The export keeps its clock within [0, 2 pi / nu) when nu > 0 and the path is a closed
+    form (its period from nu, to the last bit); long_run_checks proves the periodicity."""
+    moving = sum(sp.Abs(e) for e in sym.e0)
+    return sp.Piecewise((0, moving > 0), (R.frequency(), True))
 
 
 def check_free_of_the_plant(loop: CL.Loop) -> None:

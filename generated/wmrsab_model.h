@@ -251,6 +251,24 @@ int controller_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 #define controller_step_SZ_RES 2
 #define controller_step_SZ_IW 0
 #define controller_step_SZ_W 0
+int controller_increment(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int controller_increment_checkout(void);
+void controller_increment_release(int mem);
+void controller_increment_incref(void);
+void controller_increment_decref(void);
+casadi_int controller_increment_n_in(void);
+casadi_int controller_increment_n_out(void);
+casadi_real controller_increment_default_in(casadi_int i);
+const char* controller_increment_name_in(casadi_int i);
+const char* controller_increment_name_out(casadi_int i);
+const casadi_int* controller_increment_sparsity_in(casadi_int i);
+const casadi_int* controller_increment_sparsity_out(casadi_int i);
+int controller_increment_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int controller_increment_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define controller_increment_SZ_ARG 7
+#define controller_increment_SZ_RES 2
+#define controller_increment_SZ_IW 0
+#define controller_increment_SZ_W 0
 int reference_posture(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int reference_posture_checkout(void);
 void reference_posture_release(int mem);
@@ -269,6 +287,24 @@ int reference_posture_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define reference_posture_SZ_RES 1
 #define reference_posture_SZ_IW 0
 #define reference_posture_SZ_W 0
+int clock_frequency(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int clock_frequency_checkout(void);
+void clock_frequency_release(int mem);
+void clock_frequency_incref(void);
+void clock_frequency_decref(void);
+casadi_int clock_frequency_n_in(void);
+casadi_int clock_frequency_n_out(void);
+casadi_real clock_frequency_default_in(casadi_int i);
+const char* clock_frequency_name_in(casadi_int i);
+const char* clock_frequency_name_out(casadi_int i);
+const casadi_int* clock_frequency_sparsity_in(casadi_int i);
+const casadi_int* clock_frequency_sparsity_out(casadi_int i);
+int clock_frequency_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int clock_frequency_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define clock_frequency_SZ_ARG 1
+#define clock_frequency_SZ_RES 1
+#define clock_frequency_SZ_IW 0
+#define clock_frequency_SZ_W 0
 int closed_loop_zoh_derived(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int closed_loop_zoh_derived_checkout(void);
 void closed_loop_zoh_derived_release(int mem);

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 from conftest import run_cli
 
+CORE = ("wmrsab_controller_increment", "wmrsab_reference_posture", "wmrsab_clock_frequency")
 pytestmark = pytest.mark.skipif(not (shutil.which("gcc") and shutil.which("make")), reason="needs gcc and make")
 
 
@@ -32,11 +33,14 @@ def exported(tmp_path_factory) -> Path:
     return _export(tmp_path_factory.mktemp("export"))
 
 
-def test_the_export_builds_pedantically_and_replays_the_simulation_bit_for_bit(exported):
+def test_the_export_builds_pedantically_and_replays_the_simulation_to_rounding(exported):
+    """Not bit for bit since the step keeps its values bounded (its clock within the period, the arc
+    and whole turns taken out): the sums round otherwise than the simulation's (measured 2.3e-13)."""
     proc = _make(exported, "-B", "check")  # -B: rebuilt here, not the build the export measured
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "-std=c99 -Wall -Wextra -Werror -pedantic -O2" in proc.stdout
-    assert "2001 steps, largest error of U and q_ref relative to 1 + |value|: 0.000e+00" in proc.stdout
+    assert "2001 steps, largest error of U and q_ref relative to 1 + |value|: " in proc.stdout
+    assert float(proc.stdout.split("1 + |value|: ")[1].split()[0]) < 1e-12
 
 
 def test_the_export_is_clean_under_address_and_undefined_behaviour_sanitizers(exported):
@@ -51,9 +55,10 @@ def test_the_controller_objects_need_nothing_but_libm(exported):
         ["nm", "-u", str(exported / "controller.o"), str(exported / "wmrsab_core.o")], capture_output=True, text=True
     )
     undefined = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip() and not line.endswith(":")}
-    undefined -= {"wmrsab_controller_step", "wmrsab_reference_posture"}  # the core, defined in the other object
+    undefined -= set(CORE)  # the core, defined in the other object
     assert not undefined & {"malloc", "calloc", "realloc", "free", "printf", "fopen"}, undefined
-    allowed = {"fmax", "fmin", "pow", "sincos", "sin", "cos", "sqrt", "tanh", "fabs", "exp", "atan2", "remainder"}
+    allowed = {"fmax", "fmin", "pow", "sincos", "sin", "cos", "sqrt", "tanh", "fabs", "exp", "atan2", "remainder", "fma",
+               "floor", "memset"}  # fmt: skip
     assert undefined <= allowed
 
 
@@ -72,8 +77,10 @@ def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
     from wmrsab import export as ex
     from wmrsab.scenario import paper_scenario
 
-    with pytest.raises(wmrsab.WmrsabError, match="double-precision export only"):
-        wmrsab.simulate(paper_scenario(controller={"period": 0.002}, simulation={"T": 2.0}), controller=out)
+    # and on the analytic plant (software in the loop, the float step on its own state)
+    sc = paper_scenario(controller={"period": 0.002}, simulation={"T": 20.0})
+    builtin, sil = wmrsab.simulate(sc), wmrsab.simulate(sc, controller=out)
+    assert sil.status == "ok" and abs(sil.indices["e1"] / builtin.indices["e1"] - 1) < 1e-5
     monkeypatch.setattr(ex, "SINGLE_TOLERANCE", 0.0)  # any move is then said, in one warning line
     with pytest.warns(RuntimeWarning, match=r"in single precision e\d moves by .* against the double"):
         ex.single_in_the_loop(paper_scenario(simulation={"T": 20.0}), out, 0.002)
@@ -92,7 +99,7 @@ def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
     nm = subprocess.run(["nm", "-u", str(out / "controller.o"), str(out / "wmrsab_core.o")], capture_output=True,
                         text=True)  # fmt: skip
     undefined = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip() and not line.endswith(":")}
-    undefined -= {"wmrsab_controller_step", "wmrsab_reference_posture", "memset"}
+    undefined -= {*CORE, "memset"}
     assert undefined and all(name.endswith("f") for name in undefined), undefined
     if shutil.which("arm-none-eabi-gcc"):
         assert _make(out, "m4").returncode == 0
@@ -136,7 +143,8 @@ def test_bad_export_requests_are_one_line(tmp_path, args, code, needle):
 def test_the_export_readme_states_the_measured_step_time(exported):
     readme = (exported / "README.md").read_text()
     assert "## Measured at export" in readme and "step time: median" in readme
-    assert "largest error of U and q_ref relative to 1 + |value|: 0.000e+00" in readme
+    assert float(readme.split("relative to 1 + |value|: ")[1].split()[0]) < 1e-12
+    assert "worst" in readme.split("step time: median")[1].splitlines()[0]  # the slowest of any replay too
 
 
 @pytest.mark.skipif(not shutil.which("arm-none-eabi-gcc"), reason="no arm-none-eabi-gcc (Debian: gcc-arm-none-eabi)")
@@ -145,12 +153,45 @@ def test_the_export_cross_compiles_for_a_cortex_m4f_and_states_size_and_stack(ex
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "wmrsab_core.m4.o" in proc.stdout and "wmrsab_step" in proc.stdout
     readme = (exported / "README.md").read_text()
-    assert "Cortex-M4F" in readme and "stack (bytes, -fstack-usage)" in readme
+    assert "Cortex-M4F" in readme
+    # the chain's total, and every call outside the export: a double build on the M4F needs libgcc's soft float
+    chain = readme.split("- stack, the deepest chain from wmrsab_step (-fcallgraph-info): ")[1].splitlines()[0]
+    total = int(chain.split(" bytes")[0].replace(",", ""))
+    parts = chain.split("(")[1].split(")")[0].split(" + ")
+    assert parts[0].startswith("wmrsab_step ") and total == sum(
+        int(p.rsplit(" ", 1)[1].replace(",", "")) for p in parts
+    )
+    calls = readme.split("- calls outside the export (arm-none-eabi-nm -u): ")[1].splitlines()[0].split(", ")
+    assert "__aeabi_dmul" in calls and "memset" in calls and "sin" in calls
 
 
-def test_the_mujoco_plant_runs_the_exported_c_bit_for_bit_with_the_built_in_step(tmp_path):
+def test_the_stack_chain_is_the_deepest_path_of_the_call_graph(tmp_path):
+    """stack_chain on a hand-made graph: step (100) calls a (40, which calls c: 70) and b (90): the
+    deepest chain is step, a, c = 210 bytes (b's 90 is shallower than a + c); libm's frame unknown."""
+    # (a mutant summing every callee instead of the deepest gives 300; one stopping at step's own, 100)
+    from wmrsab.export import stack_chain
+
+    def node(title, n=None):
+        label = f"{title}\\nf.c:1:1" + (f"\\n{n} bytes (static)" if n is not None else "")
+        return f'node: {{ title: "{title}" label: "{label}" }}\n'
+
+    def edge(a, b):
+        return f'edge: {{ sourcename: "{a}" targetname: "{b}" }}\n'
+
+    (tmp_path / "x.m4.ci").write_text(
+        node("wmrsab_step", 100) + node("f.c:a", 40) + node("b", 90) + node("sinf") + edge("wmrsab_step", "f.c:a")
+        + edge("wmrsab_step", "b") + edge("f.c:a", "c") + edge("b", "sinf")
+    )  # fmt: skip
+    (tmp_path / "y.m4.ci").write_text(node("c", 70))
+    total, chain, outside = stack_chain(tmp_path)
+    assert (total, chain) == (210, [("wmrsab_step", 100), ("a", 40), ("c", 70)])
+    assert outside == ["sinf"]  # below b, off the deepest chain: said, not counted
+
+
+def test_the_mujoco_plant_runs_the_exported_c_as_the_built_in_step(tmp_path):
     """Software in the loop: the export's own C (init, step, its params.h) at the same period gives
-    the same run as the built-in controller, every sample of every series, in double precision."""
+    the built-in controller's run, every sample of every series, to rounding in double precision
+    (not bit for bit: the step's bounded sums round otherwise)."""
     pytest.importorskip("mujoco")
     import numpy as np
 
@@ -162,24 +203,26 @@ def test_the_mujoco_plant_runs_the_exported_c_bit_for_bit_with_the_built_in_step
     export(sc, tmp_path / "ctrl")
     built_in, exported = run(sc), run(sc, controller=tmp_path / "ctrl")
     assert built_in.status == exported.status == "ok"
-    assert built_in.indices == exported.indices
-    assert all(np.array_equal(built_in[c], exported[c]) for c in built_in.columns)
+    assert all(abs(exported.indices[k] / v - 1) < 1e-9 for k, v in built_in.indices.items())
+    assert all(np.allclose(built_in[c], exported[c], rtol=1e-9, atol=1e-9) for c in built_in.columns)
     other = wmrsab.paper_scenario(controller={"period": 0.002}, simulation={"T": 10.0}, gains={"k3": 35.0})
     with pytest.raises(wmrsab.ScenarioError, match="other parameters than this scenario"):
         run(other, controller=tmp_path / "ctrl")
 
 
-def test_the_analytic_sampled_loop_runs_the_exported_c_bit_for_bit(exported, tmp_path):
+def test_the_analytic_sampled_loop_runs_the_exported_c_as_the_built_in_step(exported, tmp_path):
     """The compiled driver calls the export's wmrsab_step instead of the built-in step: the whole
-    paper run at 1 kHz (100 s) is the same, every sample of every series."""
+    paper run at 1 kHz (100 s) is the same to rounding, every sample of every series (the indices
+    measured within 2.3e-13 relative; the loop's feedback keeps the rounding from growing)."""
     import numpy as np
 
     import wmrsab
 
     sc = wmrsab.paper_scenario(controller={"period": 0.001})
     built_in, sil = wmrsab.simulate(sc), wmrsab.simulate(sc, controller=exported)
-    assert built_in.status == sil.status == "ok" and built_in.indices == sil.indices
-    assert all(np.array_equal(built_in[c], sil[c]) for c in built_in.columns)
+    assert built_in.status == sil.status == "ok"
+    assert all(abs(sil.indices[k] / v - 1) < 1e-11 for k, v in built_in.indices.items()), sil.indices
+    assert all(np.allclose(built_in[c], sil[c], rtol=1e-9, atol=1e-9) for c in built_in.columns)
 
 
 def test_controller_is_refused_without_a_period_and_for_a_folder_that_is_no_export(tmp_path, exported):
@@ -220,7 +263,7 @@ def test_a_relative_export_folder_builds_and_runs(tmp_path, exported):
 
 
 @pytest.mark.parametrize("example", ["figure-eight", "waypoints"])
-def test_a_path_exports_its_reference_generator_and_replays_bit_for_bit(tmp_path, example):
+def test_a_path_exports_its_reference_generator_and_replays_to_rounding(tmp_path, example):
     """The export computes q_ref(t_k) itself: the figure-eight in closed form, a waypoint path from
     the spline's pieces as read-only tables (reference.h); the replay checks q_ref and U."""
     from pathlib import Path
@@ -238,7 +281,7 @@ def test_a_path_exports_its_reference_generator_and_replays_bit_for_bit(tmp_path
     )
     proc = _make(out, "-B", "check")
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "largest error of U and q_ref relative to 1 + |value|: 0.000e+00" in proc.stdout
+    assert float(proc.stdout.split("1 + |value|: ")[1].split()[0]) < 1e-12
     sanitized = _make(out, "sanitize")
     assert sanitized.returncode == 0 and "runtime error" not in sanitized.stderr
 
@@ -298,10 +341,10 @@ def test_an_interface_whose_sizes_differ_from_the_core_does_not_compile(exported
     shutil.copytree(exported, folder)
     core = folder / "wmrsab_core.h"
     text, n = core.read_text(), len(model_json()["controller"]["state"])
-    assert f"#define WMRSAB_CORE_CONTROLLER_STEP_XC {n}\n" in text
-    core.write_text(text.replace(f"_CONTROLLER_STEP_XC {n}\n", f"_CONTROLLER_STEP_XC {n + 1}\n"))
+    assert f"#define WMRSAB_CORE_CONTROLLER_INCREMENT_XC {n}\n" in text
+    core.write_text(text.replace(f"_CONTROLLER_INCREMENT_XC {n}\n", f"_CONTROLLER_STEP_XC {n + 1}\n"))
     proc = _make(folder, "-B", "harness")
-    assert proc.returncode != 0 and "wmrsab_controller_step_xc_size" in proc.stderr
+    assert proc.returncode != 0 and "wmrsab_controller_increment_xc_size" in proc.stderr
 
 
 # ---------------------------------------------------------------- the step's guard (wmrsab_status)
@@ -322,12 +365,14 @@ def _raw(exported):
 
 
 def _step(ctl, t, m, T_c=0.001, params=None):
-    """wmrsab_step on the controller's own state: (status, the state's bytes after, the outputs)."""
+    """wmrsab_step on the controller's own state at step k = t / T_c (or k given as an int): (status,
+    the state's bytes after, the outputs)."""
     import ctypes
 
     for n, v in zip(ctl.measured, m):
         setattr(ctl._m, n, v)
-    status = ctl._step(ctypes.byref(ctl._state), ctypes.byref(params or ctl.params), ctypes.byref(ctl.ref), t,
+    k = t if isinstance(t, int) else round(t / 0.001)
+    status = ctl._step(ctypes.byref(ctl._state), ctypes.byref(params or ctl.params), ctypes.byref(ctl.ref), k,
                        ctypes.byref(ctl._m), T_c, ctypes.byref(ctl._out))  # fmt: skip
     return status, bytes(ctl._state), [getattr(ctl._out, f) for f, _ in ctl._out._fields_]
 
@@ -342,7 +387,6 @@ def _start(ctl, row):
         ({"m": 3, "value": float("nan")}, "WMRSAB_BAD_MEASUREMENT"),  # v
         ({"m": 0, "value": float("inf")}, "WMRSAB_BAD_MEASUREMENT"),  # x
         ({"m": 2, "value": float("-inf")}, "WMRSAB_BAD_MEASUREMENT"),  # theta
-        ({"t": float("nan")}, "WMRSAB_BAD_TIME"),
         ({"t": "repeat"}, "WMRSAB_BAD_TIME"),
         ({"t": "back"}, "WMRSAB_BAD_TIME"),
         ({"T_c": 0.0}, "WMRSAB_BAD_PERIOD"),
@@ -373,8 +417,6 @@ def test_a_bad_input_is_refused_the_state_kept_and_zero_volts_out(exported, bad,
         t = rows[49][0]
     elif bad.get("t") == "back":
         t = rows[40][0]
-    elif "t" in bad:
-        t = bad["t"]
     T_c = bad.get("T_c", T_c)
     if "gain" in bad:
         params = copy.copy(ctl.params)
@@ -399,7 +441,7 @@ def test_check_params_names_the_first_field_out_of_the_table_s_range(exported):
 
     lib.wmrsab_param_name.restype = ctypes.c_char_p
     assert lib.wmrsab_check_params(ctypes.byref(ctl.params)) == 0
-    for field, value in (("gamma_2", -1.0), ("kb", float("nan")), ("sat_on", 0.5), ("B_m", -1e-9), ("U_max", 0.0)):
+    for field, value in (("gamma_2", -1.0), ("kb", float("nan")), ("sat_on", 0.5), ("eps_s", -1e-9), ("U_max", 0.0)):
         p = copy.copy(ctl.params)
         setattr(p, field, value)
         k = lib.wmrsab_check_params(ctypes.byref(p))
@@ -417,36 +459,45 @@ def long_run(tmp_path_factory):
     return folder, sc, wmrsab.simulate(sc)
 
 
-@pytest.mark.parametrize("start_wrapped", [False, True])
-def test_the_step_takes_the_heading_in_any_branch(long_run, start_wrapped):
-    """theta wrapped to (-pi, pi] (as an IMU gives it), from a start given either way, over 300 s
-    (the main start's heading crosses pi at once and the robot turns 4.8 times): the voltages of the
-    simulation, which feeds theta unwrapped: within 1e-9 relative from the unwrapped start (the
-    wrapped angles' rounding, amplified by the law: measured 1.9e-10), 1e-6 from the wrapped one (the
-    controller's headings 2 pi lower, rounded otherwise: 8.4e-8). Without the unwrap the first
-    crossing of pi is a 2 pi step of the heading error (|U| about 1.3e4 V, issue 32)."""
+def _voltages(folder, sc, r, theta, theta0):
+    """U from the export fed the run's measurements with the heading theta, from the start theta0."""
     import numpy as np
 
     from wmrsab.exported import ExportedController
     from wmrsab.parameters import parameter_vector
     from wmrsab.reference import build
 
-    folder, sc, r = long_run
     ctl = ExportedController(folder, parameter_vector(sc), build(sc))
-    theta = np.angle(np.exp(1j * r["theta"]))
-    assert np.max(np.abs(np.diff(np.unwrap(theta)) - np.diff(r["theta"]))) < 1e-9
-    assert np.ptp(r["theta"]) > 6 * np.pi  # the run leaves (-pi, pi] for good
-    q0 = {"x": r["x"][0], "y": r["y"][0], "theta": theta[0] if start_wrapped else r["theta"][0]}
-    xc = ctl.initial_state(q0)
+    xc = ctl.initial_state({"x": r["x"][0], "y": r["y"][0], "theta": theta0})
     got = []
     for k in range(len(r.t) - 1):  # the last sample is at T: no update there
         m = [r["x"][k], r["y"][k], theta[k], r["v"][k], r["w"][k]]
         y, xc, _ = ctl.update(r.t[k], xc, np.array(m), 0.01)
         got.append(y[:2])
-    got = np.array(got)
+    return np.array(got)
+
+
+@pytest.mark.parametrize("start_wrapped", [False, True])
+def test_the_step_takes_the_heading_in_any_branch(long_run, start_wrapped):
+    """theta wrapped to (-pi, pi] (as an IMU gives it), from a start given either way, over 300 s
+    (the main start's heading crosses pi at once and the robot turns 4.8 times): the voltages the
+    export gives the unwrapped heading, within 1e-6 relative (the wrapped angles' rounding, 4e-15 rad,
+    grows through the chain of integrators e -> z1 -> Theta_hat_0 (a gain of about gamma t^2 / 2):
+    measured 2.0e-8 and 6.5e-8), and the simulation's within 1e-5 (the export's bounded sums round
+    otherwise than the simulation's growing ones, through the same chain: measured 1.5e-7). Without the unwrap the first crossing of pi is a 2 pi
+    step of the heading error (|U| about 1.3e4 V, issue 32)."""
+    import numpy as np
+
+    folder, sc, r = long_run
+    theta = np.angle(np.exp(1j * r["theta"]))
+    assert np.max(np.abs(np.diff(np.unwrap(theta)) - np.diff(r["theta"]))) < 1e-9
+    assert np.ptp(r["theta"]) > 6 * np.pi  # the run leaves (-pi, pi] for good
+    unwrapped = _voltages(folder, sc, r, r["theta"], r["theta"][0])
+    got = _voltages(folder, sc, r, theta, theta[0] if start_wrapped else r["theta"][0])
+    err = np.max(np.abs(got - unwrapped) / (1 + np.abs(unwrapped)))
+    assert err < 1e-6, err
     want = np.c_[r["U1"], r["U2"]][: len(got)]
-    err = np.max(np.abs(got - want) / (1 + np.abs(want)))
-    assert err < (1e-6 if start_wrapped else 1e-9), err
+    assert np.max(np.abs(unwrapped - want) / (1 + np.abs(want))) < 1e-5
 
 
 def test_every_interface_field_states_its_unit_and_the_wheels_are_named(exported):
@@ -461,3 +512,163 @@ def test_every_interface_field_states_its_unit_and_the_wheels_are_named(exported
         fields = [line for line in body.splitlines() if "wmrsab_real" in line]
         assert fields and all(re.search(r"/\* \[[^\]]+\] \S", line) for line in fields), struct
     assert "theta; /* [rad] robot heading, in any branch" in header
+
+
+# ---------------------------------------------------------------- hours in single precision (issue 32, item 3)
+
+
+@pytest.fixture(scope="module")
+def single_10ms(tmp_path_factory):
+    pytest.importorskip("mujoco")  # the single export measures itself in the MuJoCo loop
+    text = "[controller]\nperiod = 0.01\n[simulation]\nT = 20.0\n"
+    return _export(tmp_path_factory.mktemp("single10"), "--precision", "single", text=text, name="single10")
+
+
+def test_single_precision_holds_its_indices_for_an_hour(single_10ms):
+    """The float step on the analytic plant for 1 h at 10 ms (software in the loop, its own state):
+    the indices over the last tenth within 1 % of the built-in double controller's (measured 1.6e-4
+    at most). Before the step kept its values bounded, float time stopped telling 10 ms steps apart
+    after 23 h, and e1 had grown x34 by 3,000 s (issue 32). nox -s export runs 8 h at 1 ms."""
+    import wmrsab
+    from wmrsab.result import window_indices
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.01}, simulation={"T": 3600.0, "sample": 0.1, "h_max": 0.01})
+    built_in, single = wmrsab.simulate(sc), wmrsab.simulate(sc, controller=single_10ms)
+    assert built_in.status == single.status == "ok"
+    want, got = window_indices(built_in, 3240.0), window_indices(single, 3240.0)
+    moved = {k: abs(got[k] / want[k] - 1) for k in want}
+    assert max(moved.values()) < 0.01, moved
+
+
+def test_the_float_step_keeps_every_value_bounded_and_the_arc_exact(single_10ms):
+    """After 1,000 s (200 m, 1.6 turns of the reference): the clock within one period, the arc out of
+    h_d1 and h1_odo, the headings within (-pi, pi]; the odometry's whole arc (arc_base + its
+    compensation + h1_odo) within 1 mm of the double simulation's (a float sum of 10 ms steps was
+    0.6 m off at 1,000 s, and 1.85 m at 3,000 s)."""
+    import math
+
+    import numpy as np
+
+    import wmrsab
+    from wmrsab.exported import ExportedController
+    from wmrsab.parameters import parameter_vector
+    from wmrsab.reference import build
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.01}, simulation={"T": 1000.0, "sample": 0.01, "h_max": 0.01})
+    r = wmrsab.simulate(sc)
+    ctl = ExportedController(single_10ms, parameter_vector(sc), build(sc))
+    xc = ctl.initial_state({"x": r["x"][0], "y": r["y"][0], "theta": r["theta"][0]})
+    for k in range(len(r.t) - 1):
+        xc = ctl.update(r.t[k], xc, np.array([r[n][k] for n in ctl.measured]), 0.01)[1]
+    st = ctl._state
+    arc = float(st.arc_base) + float(st.arc_base_lo)
+    assert abs(arc - r["h1_odo"][-1]) < 1e-3 and r["h1_odo"][-1] > 190, (arc, r["h1_odo"][-1])
+    assert 0 <= st.tau < 2 * math.pi / 0.1 and st.k_last == len(r.t) - 2
+    assert st.h1_odo == 0 and abs(st.h_d1) < 1.0
+    # the robot's heading is 100 rad on: the measured one within (-pi, pi], the others a tracking error off it
+    assert abs(st.theta_unwrapped) <= math.pi + 1e-6 and r["theta_ref"][-1] > 100
+    assert all(abs(getattr(st, n)) < 2 * math.pi for n in ("h_d2", "theta_ref_prev"))
+
+
+def test_a_skipped_period_advances_the_clock_by_its_own_k(exported):
+    """k, not a time: periods 0..49, then 52 (two missed): q_ref is the generator's at 52 T_c."""
+    ctl, rows = _raw(exported)
+    _start(ctl, rows[0])
+    for k in range(50):
+        assert _step(ctl, k, rows[k][1:6])[0] == 0
+    status, _, out = _step(ctl, 52, rows[52][1:6])
+    names = [f for f, _ in ctl._out._fields_]
+    got = [out[names.index(n)] for n in ctl.reference]
+    import math
+
+    want = rows[52][6:9]
+    assert status == 0 and abs(got[0] - want[0]) < 1e-12 and abs(got[1] - want[1]) < 1e-12
+    assert abs(math.remainder(got[2] - want[2], 2 * math.pi)) < 1e-12
+    assert _step(ctl, 52, rows[52][1:6])[0] != 0  # the same k again: refused (WMRSAB_BAD_TIME)
+
+
+def test_window_indices_are_the_run_s_own_over_the_whole_run():
+    """window_indices from 0 at samples every update is the driver's trapezoid over the updates."""
+    import wmrsab
+    from wmrsab.result import window_indices
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.01}, simulation={"T": 20.0, "sample": 0.01, "h_max": 0.01})
+    r = wmrsab.simulate(sc)
+    got = window_indices(r, 0.0)
+    assert all(abs(got[k] / r.indices[k] - 1) < 1e-12 for k in got), (got, r.indices)
+    late = window_indices(r, 18.0)
+    assert all(late[k] < got[k] for k in got)  # the start's large errors are out of the last tenth
+
+
+def test_the_parameter_struct_holds_only_what_the_controller_reads(exported):
+    """wmrsab_params is model.json's controller.params (36 of the 68): no robot, motor or disturbance
+    field; and no value of a left-out one changes the exported functions' outputs (seeded points)."""
+    import casadi as ca
+    import numpy as np
+
+    from wmrsab._runtime.generated import load_model, model_json
+
+    spec = model_json()["controller"]
+    header = (exported / "wmrsab_controller.h").read_text()
+    body = header.split("} wmrsab_params;")[0].rsplit("typedef struct {", 1)[1]
+    fields = [line.split()[1].rstrip(";") for line in body.splitlines() if "wmrsab_real" in line]
+    assert fields == spec["params"] and not {"m_c", "R_m", "L_m", "a1_1", "w_dist", "mu"} & set(fields)
+    model = load_model()
+    names = list(model.params)
+    out_of_struct = [i for i, n in enumerate(names) if n not in fields]
+    assert len(out_of_struct) >= 30
+    rng = np.random.default_rng(3)
+    for fn in (spec["increment"], spec["generator"]["function"], spec["generator"]["clock_frequency"]):
+        f = ca.Function.load(str(model.root / "casadi" / f"{fn}.casadi"))
+        args = [rng.uniform(0.2, 1.5, f.size1_in(i)) for i in range(f.n_in())]
+        base = [np.asarray(v) for v in f(*args)] if f.n_out() > 1 else [np.asarray(f(*args))]
+        moved = [a.copy() for a in args]
+        moved[f.index_in("p")][out_of_struct] *= 3.0
+        again = [np.asarray(v) for v in f(*moved)] if f.n_out() > 1 else [np.asarray(f(*moved))]
+        assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(base, again)), fn
+
+
+def test_the_exported_sensor_model_is_the_simulation_s(tmp_path):
+    """wmrsab_sensors.h (the optional measurement path) against the simulation's sensor (driver.c
+    through Sensor): encoder counts of 81,920 per wheel turn and odometry, 60 updates of seeded
+    wheel angles and poses; the same measurement to the last bit (double). It builds pedantically."""
+    import ctypes
+    import math
+
+    import numpy as np
+
+    from wmrsab._runtime.controller import Sensor
+
+    text = '[controller]\nperiod = 0.01\ncounts = 81920\npose = "odometry"\n'
+    out = _export(tmp_path, text=text, name="sensed")
+    (out / "sensed.c").write_text(
+        '#include "wmrsab_sensors.h"\n'
+        "int measure(void* mem, long k, double T_c, const double* pose, const long* counts, double* m);\n"
+        "int measure(void* mem, long k, double T_c, const double* pose, const long* counts, double* m) {\n"
+        "  wmrsab_sensor_measure(WMRSAB_SENSOR_CONFIG, (wmrsab_sensor_memory*)mem, k, T_c, pose, counts, 0, 0, m);\n"
+        "  return (int)sizeof(wmrsab_sensor_memory);\n}\n"
+    )
+    lib_path = out / "libsensed.so"
+    cmd = ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-shared", "-fPIC", "-o",
+           str(lib_path), str(out / "sensed.c"), "-lm"]  # fmt: skip
+    built = subprocess.run(cmd, capture_output=True, text=True)
+    assert built.returncode == 0, built.stderr
+    lib = ctypes.CDLL(str(lib_path))
+    D = ctypes.POINTER(ctypes.c_double)
+    lib.measure.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_double, D, ctypes.POINTER(ctypes.c_long), D]
+    mem = ctypes.create_string_buffer(64)
+    import wmrsab
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.01, "counts": 81920, "pose": "odometry"})
+    settings = np.array([81920.0, 1.0, sc.robot.r_w, sc.robot.b])
+    sim = Sensor(settings, None, 0.01)
+    rng = np.random.default_rng(5)
+    phi = np.zeros(2)
+    for k in range(60):
+        phi += rng.uniform(0.05, 0.2, 2)
+        pose = rng.uniform(-1, 1, 3)
+        want = sim(k, pose, phi.copy(), np.zeros(2)).copy()
+        counts = (ctypes.c_long * 2)(*(math.floor(a * 81920 / (2 * math.pi)) for a in phi))
+        m = np.zeros(5)
+        lib.measure(mem, k, 0.01, pose.ctypes.data_as(D), counts, m.ctypes.data_as(D))
+        assert np.array_equal(m, want), (k, m, want)

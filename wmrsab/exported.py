@@ -13,16 +13,27 @@ from wmrsab.errors import ScenarioError, WmrsabError
 
 MARKER = "wmrsab-export.json"  # names a folder as an export (one that exists and is not is refused)
 PRECISIONS = {"double": "double", "single": "float"}  # --precision: the C type of wmrsab_real
-# the exported step's own guard state, after the controller's and the generator's: the last accepted
-# heading (unwrapped: theta is read in any branch) and time (t_k must increase)
-GUARD = ("theta_unwrapped", "t_last")
+# the exported step's own state, after the controller's and the generator's: the last accepted heading
+# (theta is read in any branch), what keeps float exact for hours (the arc and the whole turns taken
+# out of the growing states, and the clock within the reference's period, each with its compensation),
+# then the counters (the last accepted step k: k must increase)
+GUARD = ("theta_unwrapped", "arc_base", "arc_base_lo", "turns", "tau", "tau_lo")
+COUNTERS = (("k_last", "unsigned long"), ("started", "int"))
+
+
+def compensations(state: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+    """The compensation of each controller state (a compensated sum: what the state cannot hold),
+    after GUARD in wmrsab_state."""
+    return tuple(f"{n}_lo" for n in state)
+
+
 # what wmrsab_step returns (wmrsab_status): on any but ok the state is unchanged and the output zero
 STATUSES = (
     ("WMRSAB_OK", "the step ran; apply out.U1, out.U2 until the next period"),
     ("WMRSAB_EVAL_FAILED", "the generated core reported an error"),
     ("WMRSAB_BAD_MEASUREMENT", "x, y, theta, v or w is not finite"),
     ("WMRSAB_BAD_PERIOD", "T_c is not finite or not > 0"),
-    ("WMRSAB_BAD_TIME", "t_k is not finite or not after the last accepted step's"),
+    ("WMRSAB_BAD_TIME", "k is not after the last accepted step's (t_k = k T_c: each period its own k)"),
     ("WMRSAB_BAD_OUTPUT", "a voltage, an error or the next state is not finite (a NaN gain, a blow-up)"),
 )
 
@@ -49,7 +60,7 @@ class ExportedController:
         self.reference, self.outputs = tuple(spec["reference"]), tuple(spec["outputs"])
         real = ctypes.c_double if info["precision"] == "double" else ctypes.c_float
         lib_path = folder / "libwmrsab_controller.so"
-        (folder / "sil.c").write_text(SIL_SOURCE)
+        (folder / "sil.c").write_text(sil_source(spec))
         cmd = ["gcc", "-std=c99", "-O2", "-shared", "-fPIC", "-o", str(lib_path), "wmrsab_controller.c", "wmrsab_core.c",
                "sil.c", "-lm"]  # fmt: skip
         try:
@@ -65,8 +76,23 @@ class ExportedController:
             return type(name, (ctypes.Structure,), {"_fields_": [(f, real) for f in fields]})
 
         self._carried = gen["carried"]
-        self._State = struct("State", (*self.state_names, self._carried, *GUARD))
-        Params = struct("Params", p_names())  # the field order of wmrsab_params: model.json's parameters
+        self._State = type(
+            "State", (ctypes.Structure,),
+            {"_fields_": [(f, real) for f in (*self.state_names, self._carried, *GUARD, *compensations(self.state_names))]
+             + [("k_last", ctypes.c_ulong), ("started", ctypes.c_int)]},
+        )  # fmt: skip
+        lib.wmrsab_sil_state_size.restype = ctypes.c_size_t
+        if lib.wmrsab_sil_state_size() != ctypes.sizeof(self._State):
+            raise ScenarioError(
+                f"--controller {folder}: its wmrsab_state is not this version's; export the folder again"
+            )
+        names = info.get("params")
+        if not (isinstance(names, list) and names and set(names) <= set(p_names())):
+            raise ScenarioError(
+                f"--controller {folder / MARKER}: no list of the parameters it reads; export the folder again"
+            )
+        self.param_names = tuple(names)
+        Params = struct("Params", self.param_names)  # the field order of wmrsab_params: what the controller reads
         ptr = ctypes.POINTER(real)
         Reference = type(
             "Reference", (ctypes.Structure,),
@@ -77,8 +103,11 @@ class ExportedController:
         self.params, self.ref = Params(), Reference()
         lib.wmrsab_sil_params(ctypes.byref(self.params))
         lib.wmrsab_sil_reference(ctypes.byref(self.ref))
-        exported = np.array([getattr(self.params, f) for f in p_names()])
-        if len(exported) != len(p) or not np.array_equal(exported, np.asarray(p, real)):
+        exported = np.array([getattr(self.params, f) for f in self.param_names])
+        ours = dict(zip(p_names(), np.asarray(p, float)))
+        if len(p) != len(p_names()) or not np.array_equal(
+            exported, np.asarray([ours[n] for n in self.param_names], real)
+        ):
             raise ScenarioError(
                 f"--controller {folder}: the export carries other parameters than this scenario; export this scenario"
             )
@@ -88,10 +117,17 @@ class ExportedController:
             )
         self._init, self._step = lib.wmrsab_init, lib.wmrsab_step
         self._step.restype = ctypes.c_int
-        self._step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, real, ctypes.c_void_p, real,
-                               ctypes.c_void_p]  # fmt: skip
+        self._step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_ulong, ctypes.c_void_p,
+                               real, ctypes.c_void_p]  # fmt: skip
+        D = ctypes.POINTER(ctypes.c_double)
+        lib.wmrsab_sil_begin.argtypes = [ctypes.c_void_p, D]
+        lib.wmrsab_sil_full.argtypes = [ctypes.c_void_p, D]
+        lib.wmrsab_sil_step.argtypes = [ctypes.c_void_p, D, ctypes.c_double, D, ctypes.c_double, D]
+        lib.wmrsab_sil_step.restype = ctypes.c_int
         self._real, self.precision = real, info["precision"]
         self._state, self._m, self._out = self._State(), self._Meas(), self._Out()
+        self._full = np.zeros(len(self.state_names) + 1)
+        self._y = np.zeros(len(self.outputs) + len(self.reference))
 
     def address(self, symbol: str) -> int:
         """The address of one of the export's functions (for the compiled driver)."""
@@ -99,57 +135,88 @@ class ExportedController:
 
         return int(ctypes.cast(getattr(self._lib, symbol), ctypes.c_void_p).value or 0)
 
-    def initial_state(self, x0: dict[str, float]) -> np.ndarray:
+    def context(self) -> int:
+        """The address of the export's own wmrsab_state (the compiled driver steps it in place)."""
         import ctypes
 
-        q0 = (self._real * 3)(x0["x"], x0["y"], x0["theta"])
-        self._init(ctypes.byref(self._state), ctypes.byref(self.params), ctypes.byref(self.ref), q0)
-        return np.array([getattr(self._state, n) for n in self.state_names], float)
+        return ctypes.addressof(self._state)
+
+    def initial_state(self, x0: dict[str, float]) -> np.ndarray:
+        """wmrsab_init from the pose x0; the controller's state as the simulation carries it."""
+        q0 = np.array([x0["x"], x0["y"], x0["theta"]], float)
+        self._lib.wmrsab_sil_begin(self.context(), _dp(q0))
+        self._lib.wmrsab_sil_full(self.context(), _dp(self._full))
+        return self._full[: len(self.state_names)].copy()
 
     def update(self, t: float, xc: np.ndarray, m: np.ndarray, T_c: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(y_k, xc_{k+1}, q_ref(t_k)), as DiscreteController.update; the export carries its heading."""
-        import ctypes
-
-        for n, v in zip(self.state_names, xc):
-            setattr(self._state, n, v)
-        for n, v in zip(self.measured, m):
-            setattr(self._m, n, v)
-        status = self._step(ctypes.byref(self._state), ctypes.byref(self.params), ctypes.byref(self.ref), t,
-                            ctypes.byref(self._m), T_c, ctypes.byref(self._out))  # fmt: skip
+        """(y_k, xc_{k+1}, q_ref(t_k)), as DiscreteController.update, at step k = t / T_c. The export
+        carries its own state, as firmware does (xc, the caller's copy, is not read back): the values
+        returned have its arc and turns added back, as the simulation carries them."""
+        m = np.ascontiguousarray(m, float)
+        status = self._lib.wmrsab_sil_step(self.context(), _dp(self._full), t, _dp(m), T_c, _dp(self._y))
         if status:
             name, why = STATUSES[status] if 0 < status < len(STATUSES) else (str(status), "unknown status")
             raise WmrsabError(f"the exported controller refused the step at t = {t:.6g} s: {name} ({why})")
-        y = np.array([getattr(self._out, n) for n in self.outputs], float)
-        q_ref = np.array([getattr(self._out, n) for n in self.reference], float)
-        return y, np.array([getattr(self._state, n) for n in self.state_names], float), q_ref
+        ny = len(self.outputs)
+        return self._y[:ny].copy(), self._full[: len(self.state_names)].copy(), self._y[ny:].copy()
 
 
-# what ExportedController adds to an export to call it: its parameters and trajectory, and a step
-# on arrays for the compiled driver (double precision: the structs are all doubles, in order)
-SIL_SOURCE = """#include <math.h>
+def _dp(a: np.ndarray) -> Any:
+    import ctypes
+
+    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+
+def sil_source(spec: dict) -> str:
+    """What ExportedController adds to an export to call it from the loops: its parameters and
+    trajectory, and a step on double arrays (any precision) on the caller's wmrsab_state."""
+    state, measured, outputs = spec["state"], spec["measured"], spec["outputs"]
+    arc = "".join(f"  full[{state.index(n)}] += arc;\n" for n in ("h_d1", "h1_odo"))
+    lo = "".join(f"  full[{i}] += (double)st->{c};\n" for i, c in enumerate(compensations(state)))
+    heading = f"  full[{state.index('h_d2')}] += turn;\n  full[{len(state)}] += turn;\n"
+    theta_ref = len(outputs) + spec["reference"].index("theta_ref")
+    meas = "".join(f"  meas.{n} = (wmrsab_real)m[{i}];\n" for i, n in enumerate(measured))
+    return f"""#include <math.h>
+#include <stddef.h>
 #include "params.h"
 #include "reference.h"
+size_t wmrsab_sil_state_size(void);
+void wmrsab_sil_begin(wmrsab_state* st, const double q0[3]);
+void wmrsab_sil_full(const wmrsab_state* st, double* full);
+int wmrsab_sil_step(wmrsab_state* st, double* full, double t, const double* m, double T_c, double* out);
 void wmrsab_sil_params(wmrsab_params* p);
 void wmrsab_sil_reference(wmrsab_reference* r);
-int wmrsab_sil_step(wmrsab_real* state, double t, const wmrsab_real* m, double T_c, wmrsab_real* out);
-void wmrsab_sil_params(wmrsab_params* p) { *p = WMRSAB_PARAMS; }
-void wmrsab_sil_reference(wmrsab_reference* r) { *r = WMRSAB_REFERENCE; }
-/* state: the controller's and the generator's fields (the driver's array). The guard starts from
- * this step's measurement (the analytic plant's heading is unwrapped and its clock increases), so the
- * driver need not carry it; tests/test_export.py checks the guard through wmrsab_step itself. */
-int wmrsab_sil_step(wmrsab_real* state, double t, const wmrsab_real* m, double T_c, wmrsab_real* out) {
-  wmrsab_state st;
-  const wmrsab_measurement* meas = (const wmrsab_measurement*)(const void*)m;
-  wmrsab_real* fields = (wmrsab_real*)(void*)&st;
+void wmrsab_sil_params(wmrsab_params* p) {{ *p = WMRSAB_PARAMS; }}
+void wmrsab_sil_reference(wmrsab_reference* r) {{ *r = WMRSAB_REFERENCE; }}
+size_t wmrsab_sil_state_size(void) {{ return sizeof(wmrsab_state); }}
+void wmrsab_sil_begin(wmrsab_state* st, const double q0[3]) {{
+  wmrsab_real q[3];
+  q[0] = (wmrsab_real)q0[0]; q[1] = (wmrsab_real)q0[1]; q[2] = (wmrsab_real)q0[2];
+  wmrsab_init(st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, q);
+}}
+/* the controller's state then the generator's heading, as the simulation carries them: the arc and
+ * the whole turns the step took out added back (in double) */
+void wmrsab_sil_full(const wmrsab_state* st, double* full) {{
+  const wmrsab_real* fields = (const wmrsab_real*)(const void*)st;
+  double arc = (double)st->arc_base + (double)st->arc_base_lo, turn = 6.283185307179586 * (double)st->turns;
+  int i;
+  for (i = 0; i < WMRSAB_N_STATE + 1; ++i) full[i] = (double)fields[i];
+{lo}{arc}{heading}}}
+/* one period at t = k T_c on the caller's state; full: the state after it (wmrsab_sil_full); out:
+ * the outputs, then q_ref (its heading whole, as the generator carries it on) */
+int wmrsab_sil_step(wmrsab_state* st, double* full, double t, const double* m, double T_c, double* out) {{
+  wmrsab_measurement meas;
+  wmrsab_output o;
+  const wmrsab_real* got = (const wmrsab_real*)(const void*)&o;
   int i, status;
-  for (i = 0; i < WMRSAB_N_STATE + 1; ++i) fields[i] = state[i];
-  st.theta_unwrapped = meas->theta;
-  st.t_last = -(wmrsab_real)INFINITY;
-  status = wmrsab_step(&st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, (wmrsab_real)t, meas, (wmrsab_real)T_c,
-                       (wmrsab_output*)(void*)out);
-  for (i = 0; i < WMRSAB_N_STATE + 1; ++i) state[i] = fields[i];
-  return status;
-}
+{meas}  status = wmrsab_step(st, &WMRSAB_PARAMS, &WMRSAB_REFERENCE, (unsigned long)llround(t / T_c), &meas,
+                       (wmrsab_real)T_c, &o);
+  if (status) return status;
+  wmrsab_sil_full(st, full);
+  for (i = 0; i < WMRSAB_N_OUTPUTS + WMRSAB_N_REFERENCE; ++i) out[i] = (double)got[i];
+  out[{theta_ref}] = full[WMRSAB_N_STATE]; /* q_ref's heading is the generator's carried one, whole */
+  return 0;
+}}
 """
 
 

@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 
 INDEX_NAMES = ("e1", "e2", "e3", "e4")
+# the outputs whose squares each of (77)-(80) integrates (the driver's trapezoid over the updates)
+INDEX_TERMS = {"e1": ("e_p1", "e_p2"), "e2": ("e_p3",), "e3": ("e1", "e2"), "e4": ("edot1", "edot2")}
 WRAPPED_E2 = "e2_wrapped"  # (78) with e_p3 wrapped to (-pi, pi], at the output samples
 
 
@@ -26,6 +28,21 @@ def wrapped_e2(t: np.ndarray, e_p3: np.ndarray, T: float) -> float:
     that; a robot that settles a whole turn off then has a large e2 but tracks as well, since the
     law (22) depends on sin(e_p3) only."""
     return float(np.trapezoid(wrap(e_p3) ** 2, t) / T)
+
+
+def window_indices(r: Any, start: float) -> dict[str, float]:
+    """(77)-(80) over [start, T] of a run, as means over that window (the full run's are over
+    [0, T]), by the trapezoidal rule at the output samples: the last tenth of a long run says how it
+    holds, which the whole run's mean hides under its start."""
+    t = np.asarray(r.t, float)
+    keep = t >= start - 1e-9 * max(1.0, abs(start))
+    if keep.sum() < 2:
+        raise ValueError(f"window_indices: fewer than two samples in [{start:g}, {t[-1]:g}] s")
+    width = t[keep][-1] - t[keep][0]
+    return {
+        k: float(np.trapezoid(sum(np.asarray(r[n], float)[keep] ** 2 for n in terms), t[keep]) / width)
+        for k, terms in INDEX_TERMS.items()
+    }
 
 
 HEADING_SETTLED = 0.05  # rad: a final heading error this close to a multiple of 2 pi counts as settled there

@@ -66,7 +66,7 @@ def check_sampled(sc: Any) -> None:
 
 
 def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any = None) -> Result:
-    """The sampled loop; controller: a `wmrsab export` folder whose C (double precision) runs in
+    """The sampled loop; controller: a `wmrsab export` folder whose C (either precision) runs in
     the loop instead of the built-in step, with its own parameters (software in the loop)."""
     from wmrsab._runtime.controller import DiscreteController
     from wmrsab._runtime.sampled import SampledLayout, run_sampled
@@ -88,9 +88,7 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any 
         from wmrsab.exported import ExportedController
 
         ext = ExportedController(controller, p[:-2], ref)
-        if ext.precision != "double":
-            raise ScenarioError(f"--controller {controller}: the analytic plant runs a double-precision export only")
-        exported = ext.address("wmrsab_sil_step")
+        exported = (ext.address("wmrsab_sil_step"), ext.context())
         xc0 = ext.initial_state(x_by_name)
     sub = max(1, math.ceil(T_c / sim.h_max - 1e-9))
     a = Adaptive(T_c / sub, sim.levels, sim.rtol, sim.atol, tol_scale=tolerance_scale(lay.state, sim, model.currents))

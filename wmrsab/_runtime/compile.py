@@ -18,6 +18,7 @@ from wmrsab.errors import CompilerUnavailable
 FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno", "-fno-semantic-interposition", f"-DWMRSAB_PP_ORDER={PP_ORDER}")
 DRIVER = Path(__file__).resolve().parent / "driver.c"
 FAST_TANH = DRIVER.with_name("fast_tanh.h")  # included before every source (see the header)
+SENSORS = DRIVER.with_name("sensors.h")  # the sensor model, which an export copies
 
 
 def cache_root() -> Path:
@@ -99,7 +100,7 @@ def compiled_library(generated: Path) -> Path:
     compiler = find_compiler()
     c_src, header = generated / "wmrsab_model.c", generated / "wmrsab_model.h"
     headers = [generated / "wmrsab_variants.h", generated / "wmrsab_layout.h"]
-    key = library_key([c_src, header, *headers, DRIVER, FAST_TANH], compiler)
+    key = library_key([c_src, header, *headers, DRIVER, FAST_TANH, SENSORS], compiler)
     target = cache_root() / key / "libwmrsab.so"
     if _verified(target):
         return target

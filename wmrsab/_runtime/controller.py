@@ -169,20 +169,23 @@ class Sensor:
     counts, an odometry pose, seeded noise). None of it in Python: one model for every plant."""
 
     def __init__(self, settings: np.ndarray, noise: np.ndarray | None, T_c: float) -> None:
-        self._c = _library().wmrsab_measure
-        self._c.argtypes = [_D, _D, ctypes.c_long, ctypes.c_double, _D, _D, _D, _D, _D]
+        lib = _library()
+        self._c = lib.wmrsab_measure
+        self._c.argtypes = [_D, ctypes.c_void_p, ctypes.c_long, ctypes.c_double, _D, _D, _D, _D, _D]
         self._c.restype = ctypes.c_int
         self.cfg = np.ascontiguousarray(settings, float)
         self.noise = None if noise is None else np.ascontiguousarray(noise, float)
-        # the sensor's memory (driver.c sensor_measure: both wheels' last counts, the odometry pose)
-        self.memory, self.m, self.T_c = np.zeros(5), np.zeros(len(model_json()["controller"]["measured"])), T_c
+        # the sensor's memory (sensors.h wmrsab_sensor_memory: both wheels' last counts, the odometry pose)
+        lib.wmrsab_sensor_memory_size.restype = ctypes.c_size_t
+        self.memory = ctypes.create_string_buffer(lib.wmrsab_sensor_memory_size())
+        self.m, self.T_c = np.zeros(len(model_json()["controller"]["measured"])), T_c
 
     def __call__(self, k: int, pose: np.ndarray, phi: np.ndarray, omega: np.ndarray) -> np.ndarray:
         args = [np.ascontiguousarray(a, float) for a in (pose, phi, omega)]
         noise = None if self.noise is None else _ptr(self.noise[k])
         self._c(
             _ptr(self.cfg),
-            _ptr(self.memory),
+            ctypes.addressof(self.memory),
             k,
             self.T_c,
             *(_ptr(a) for a in args),

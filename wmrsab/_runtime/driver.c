@@ -16,15 +16,16 @@
 
 typedef int (*eval_t)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
 typedef int (*work_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
-/* wmrsab_sil_step of a `wmrsab export` folder (double precision, software in the loop): the export's
- * structs are all doubles in the order of model.json's names, so arrays stand for them. state: the
- * controller's state, then the generator's last heading; out: the outputs, then q_ref(t_k). The
- * export steps with its own parameters and reference (params.h). */
-typedef int (*exported_step_t)(double* state, double t_k, const double* m, double T_c, double* out);
+/* wmrsab_sil_step of a `wmrsab export` folder (software in the loop, any precision): it steps the
+ * export's own wmrsab_state (ctx, which the caller owns) at t_k, with its own parameters and reference
+ * (params.h), and writes, in double and in the order of model.json's names, state: the controller's
+ * state, then the generator's last heading; out: the outputs, then q_ref(t_k). */
+typedef int (*exported_step_t)(void* ctx, double* state, double t_k, const double* m, double T_c, double* out);
 
 #define BLOWUP 1e9
 #define CHATTER_HZ 5.0 /* the sampled loop's chattering: the RMS of U above this frequency */
 #include "wmrsab_layout.h" /* the sizes model.json declares: written by derive/ */
+#include "sensors.h"       /* the sensor model, shared with an export (wmrsab_sensors.h) */
 #define ND WMRSAB_ND /* the reference data input d: the first three derivatives of x(t), y(t) of a path */
 #ifndef WMRSAB_PP_ORDER
 #error "WMRSAB_PP_ORDER: compile with -DWMRSAB_PP_ORDER (wmrsab/_runtime/inputs.py PP_ORDER)"
@@ -291,46 +292,23 @@ static long run_adaptive(eval_t f, work_t wk, struct Monitor* mo, int nx, const 
 }
 
 /* What the controller measures at update k (the order of model.json's controller "measured":
- * x, y, theta, v, w). cfg: counts per wheel revolution (0: exact wheel speeds), pose source (0: the
- * true pose, 1: odometry from q(0)), r_w, b. st: the sensor's memory, 5 values (the last counts of
- * both wheels, the odometry pose), set at k = 0. pose: the true [x, y, theta]; phi: the wheel
- * angles (1 = left, 2 = right); omega: the true wheel speeds; noise: 5 values added to x, y, theta
- * and both wheel speeds (NULL: none). Wheel speeds come from count differences over the period,
- * the chassis speeds from the wheel speeds, an odometry pose by Euler from them. */
-static void sensor_measure(const double* cfg, double* st, long k, double T_c, const double* pose,
+ * x, y, theta, v, w): sensors.h's model (the one an export ships), fed the counts the encoders
+ * give for the true wheel angles phi (1 = left, 2 = right). cfg: counts per wheel revolution (0:
+ * the true wheel speeds omega), pose source (0: the true pose, 1: odometry from q(0)), r_w, b. */
+static void sensor_measure(const double* cfg, wmrsab_sensor_memory* st, long k, double T_c, const double* pose,
                            const double* phi, const double* omega, const double* noise, double* m) {
-  const double two_pi = 6.283185307179586, counts = cfg[0], r_w = cfg[2], b = cfg[3];
-  double om[2], n;
+  long counts[2] = {0, 0};
   int i;
-  for (i = 0; i < 2; ++i) {
-    if (counts > 0) {
-      n = floor(phi[i] * counts / two_pi);
-      om[i] = k == 0 ? 0.0 : (n - st[i]) * two_pi / (counts * T_c); /* at rest at t = 0 */
-      st[i] = n;
-    } else {
-      om[i] = omega[i];
-    }
-    if (noise) om[i] += noise[3 + i];
-  }
-  m[3] = r_w * 0.5 * (om[1] + om[0]);
-  m[4] = r_w * (om[1] - om[0]) / (2.0 * b);
-  if (cfg[1] > 0) { /* odometry: the start is known, the rest is dead reckoning */
-    if (k == 0) {
-      st[2] = pose[0]; st[3] = pose[1]; st[4] = pose[2];
-    } else {
-      st[2] += T_c * m[3] * cos(st[4]);
-      st[3] += T_c * m[3] * sin(st[4]);
-      st[4] += T_c * m[4];
-    }
-    m[0] = st[2]; m[1] = st[3]; m[2] = st[4];
-  } else {
-    for (i = 0; i < 3; ++i) m[i] = pose[i] + (noise ? noise[i] : 0.0);
-  }
+  if (cfg[0] > 0)
+    for (i = 0; i < 2; ++i) counts[i] = (long)floor(phi[i] * cfg[0] / 6.283185307179586);
+  wmrsab_sensor_measure(cfg, st, k, T_c, pose, counts, omega, noise, m);
 }
 
-int wmrsab_measure(const double* cfg, double* st, long k, double T_c, const double* pose, const double* phi,
+size_t wmrsab_sensor_memory_size(void) { return sizeof(wmrsab_sensor_memory); }
+
+int wmrsab_measure(const double* cfg, void* st, long k, double T_c, const double* pose, const double* phi,
                    const double* omega, const double* noise, double* m) {
-  sensor_measure(cfg, st, k, T_c, pose, phi, omega, noise, m);
+  sensor_measure(cfg, (wmrsab_sensor_memory*)st, k, T_c, pose, phi, omega, noise, m);
   return 0;
 }
 
@@ -382,7 +360,7 @@ static long run_sampled(eval_t f, work_t wk, struct Monitor* mo, int nx, const d
                         const double* pos_coefs, const double* start, double T_c,
                         long n_ctrl, long every, long sub, double rtol, double atol, const double* tol_scale,
                         const int* io, int nxc, const double* xc0, int ny, int delay, const double* sensor,
-                        const double* noise, exported_step_t exported, double* out_x, double* out_xc,
+                        const double* noise, exported_step_t exported, void* exported_ctx, double* out_x, double* out_xc,
                         double* out_y, int* level, double* info) {
   struct Work m, w, g;
   const struct Path path = {n_pp, breaks, coefs, pos_coefs, start};
@@ -393,7 +371,8 @@ static long run_sampled(eval_t f, work_t wk, struct Monitor* mo, int nx, const d
   long k, rows = -1;
   int i, lv = *level, bad = 0;
   double t, d[ND], meas[WMRSAB_N_MEASURED], qref[WMRSAB_N_REFERENCE], rate[4], prev[4], held[2] = {0.0, 0.0};
-  double sensor_state[5] = {0.0}, heading = start[2];
+  wmrsab_sensor_memory sensor_state = {{0, 0}, 0.0, 0.0, 0.0};
+  double heading = start[2];
   /* chattering: U through two first-order high-pass filters at CHATTER_HZ, mean square over [T/2, T] */
   const double tau = 1.0 / (2.0 * 3.141592653589793 * CHATTER_HZ), a_hp = tau / (tau + T_c);
   double hp1[2] = {0.0, 0.0}, hp2[2] = {0.0, 0.0}, u_prev[2] = {0.0, 0.0}, hp1_prev[2], ms[2] = {0.0, 0.0};
@@ -419,14 +398,14 @@ static long run_sampled(eval_t f, work_t wk, struct Monitor* mo, int nx, const d
       phi[1] = (m.x[io[19]] + b * m.x[io[2]]) / r_w;
       omega[0] = (m.x[io[3]] - b * m.x[io[4]]) / r_w;
       omega[1] = (m.x[io[3]] + b * m.x[io[4]]) / r_w;
-      sensor_measure(sensor, sensor_state, k, T_c, pose, phi, omega, noise ? noise + 5 * k : NULL, meas);
+      sensor_measure(sensor, &sensor_state, k, T_c, pose, phi, omega, noise ? noise + 5 * k : NULL, meas);
     } else {
       for (i = 0; i < WMRSAB_N_MEASURED; ++i) meas[i] = m.x[io[i]];
     }
     if (exported) { /* the exported C: its own reference and parameters; it advances its state in place */
       memcpy(xcn, xc, sizeof(double) * nxc);
       xcn[nxc] = heading;
-      if (exported(xcn, t, meas, T_c, y)) { info[3] = t; break; }
+      if (exported(exported_ctx, xcn, t, meas, T_c, y)) { info[3] = t; break; }
       heading = xcn[nxc];
       memcpy(qref, y + ny, sizeof qref);
     } else {
@@ -577,6 +556,7 @@ static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double*
                                  long sub, double rtol, double atol, const double* tol_scale, \
                                  const int* io, int nxc, const double* xc0, int ny, int delay, \
                                  const double* sensor, const double* noise, exported_step_t exported, \
+                                 void* exported_ctx,                                       \
                                  double* out_x, double* out_xc, double* out_y, int* level,  \
                                  double* info, double* peaks) {                            \
     struct Monitor mo;                                                                   \
@@ -584,7 +564,7 @@ static long linear_part(eval_t f, work_t wk, const casadi_int* sp, const double*
     MONITOR_OPEN(name, mo, peaks);                                                       \
     r = run_sampled(step_##name, step_##name##_work, &mo, nx, x0, p, np_ctrl, c, ncoef, levels, n_pp, \
                     breaks, coefs, pos_coefs, start, T_c, n_ctrl, every, sub, rtol, atol, tol_scale, io, nxc, xc0, \
-                    ny, delay, sensor, noise, exported, out_x, out_xc, out_y, level, info); \
+                    ny, delay, sensor, noise, exported, exported_ctx, out_x, out_xc, out_y, level, info); \
     monitor_close(&mo);                                                                  \
     return r;                                                                            \
   }                                                                                      \

@@ -95,7 +95,7 @@ def _bind(lib: ctypes.CDLL, loop: str):
         ctypes.c_int, _D, _D, ctypes.c_int, _D, ctypes.c_long, ctypes.c_int, ctypes.c_long, _D, _D, _D, _D,
         ctypes.c_double, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_double, ctypes.c_double, _D,
         ctypes.POINTER(ctypes.c_int), ctypes.c_int, _D, ctypes.c_int, ctypes.c_int, _D, _D, ctypes.c_void_p,
-        _D, _D, _D, ctypes.POINTER(ctypes.c_int), _D, _D,
+        ctypes.c_void_p, _D, _D, _D, ctypes.POINTER(ctypes.c_int), _D, _D,
     ]  # fmt: skip
     stiff = getattr(lib, f"wmrsab_stiff_{loop}")
     stiff.restype = ctypes.c_long
@@ -106,13 +106,13 @@ def _bind(lib: ctypes.CDLL, loop: str):
 def run_sampled(
     eng: CompiledEngine, lay: SampledLayout, x0: np.ndarray, p: np.ndarray, xc0: np.ndarray, ref: ReferenceData,
     T_c: float, n_ctrl: int, every: int, a: Adaptive, delay: int, stats: StepStats,
-    sensor: np.ndarray | None = None, noise: np.ndarray | None = None, exported: int | None = None,
+    sensor: np.ndarray | None = None, noise: np.ndarray | None = None, exported: tuple[int, int] | None = None,
 ) -> SampledRun:  # fmt: skip
     """n_ctrl updates of period T_c from (x0, xc0); rows every `every` updates. a.h_max: the
     largest step between updates (T_c / a whole number). sensor: [counts, odometry, r_w, b] of the
     driver's sensor model (None: the exact states); noise: (n_ctrl + 1, 5) additions to x, y, theta
-    and the wheel speeds; exported: the address of an export's wmrsab_sil_step (double precision)
-    to call instead of the built-in generator and step (software in the loop)."""
+    and the wheel speeds; exported: the addresses of an export's wmrsab_sil_step and of the
+    wmrsab_state it steps, to call instead of the built-in generator and step (software in the loop)."""
     if len(x0) != len(lay.state) or len(p) != len(lay.params) or len(xc0) != len(lay.controller_state):
         raise WmrsabError(f"loop {lay.loop}: sizes given differ from model.json's")
     run, stiff = _bind(eng.lib, lay.loop)
@@ -142,7 +142,7 @@ def run_sampled(
         len(x0), _ptr(x0), _ptr(p), len(p) - 2, _ptr(c), c.shape[1], a.levels, ref.n_pieces, _ptr(br), _ptr(cf),
         _ptr(pos), _ptr(start), T_c, n_ctrl, every, sub, a.rtol, a.atol, _ptr(a.scale_for(len(x0))),
         io.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), len(xc0), _ptr(xc0), len(lay.outputs), delay,
-        None if sensor is None else _ptr(sensor), None if noise is None else _ptr(noise), exported, _ptr(xs), _ptr(xcs), _ptr(ys), ctypes.byref(level),
+        None if sensor is None else _ptr(sensor), None if noise is None else _ptr(noise), *(exported or (None, None)), _ptr(xs), _ptr(xcs), _ptr(ys), ctypes.byref(level),
         _ptr(info), _ptr(peaks.values),
     )  # fmt: skip
     if done < -1 or (done == -1 and math.isnan(info[3])):
