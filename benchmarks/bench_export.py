@@ -2,7 +2,9 @@
 exported C (the folder's own harness, this machine's clock), against the same generated step
 called from Python through ctypes (the built-in controller of the MuJoCo loop: the baseline) and
 through the CasADi virtual machine (the peer a CasADi user reaches first); then the Cortex-M4F
-code size and stack use when Debian's gcc-arm-none-eabi is installed.
+code size, stack chain and outside calls when Debian's gcc-arm-none-eabi is installed, and the
+step's instruction count on an emulated Cortex-M4F (QEMU, processor in the loop) when
+qemu-system-arm is too.
 
     python benchmarks/bench_export.py [--repeat N]
 """
@@ -68,11 +70,12 @@ def _export(out: Path, precision: str) -> dict:
     return export(paper_scenario(controller={"period": 1e-3}), out, precision)
 
 
-def _harness_ns(lines: list[str]) -> tuple[float, float]:
+def _harness_ns(lines: list[str]) -> tuple[float, float, float]:
+    """(median, slowest step, worst of any replay) of the harness's step time."""
     for line in lines:
-        found = re.search(r"median (\d+) ns, worst (\d+) ns", line)
+        found = re.search(r"median (\d+) ns, slowest step (\d+) ns .*; worst (\d+) ns", line)
         if found:
-            return float(found.group(1)), float(found.group(2))
+            return float(found.group(1)), float(found.group(2)), float(found.group(3))
     raise RuntimeError("the export's harness printed no step time: " + "; ".join(lines))
 
 
@@ -84,17 +87,20 @@ def export_table(repeat: int) -> list[str]:
     base = host["double"][0]
     lines = [
         "the exported controller (paper scenario, 1 kHz): one period, reference generator and step",
-        f"{'call':<34}{'median (ns)':>12}{'worst (ns)':>12}{'ratio':>8}",
+        f"{'call':<34}{'median (ns)':>12}{'slowest (ns)':>13}{'worst (ns)':>12}{'ratio':>8}",
     ]
-    for p, (med, worst) in host.items():
-        lines.append(f"{'exported C, ' + p + ' (harness)':<34}{med:>12.0f}{worst:>12.0f}{med / base:>8.2f}")
+    for p, (med, slowest, worst) in host.items():
+        name = "exported C, " + p + " (harness)"
+        lines.append(f"{name:<34}{med:>12.0f}{slowest:>13.0f}{worst:>12.0f}{med / base:>8.2f}")
     for name, t in python.items():
-        lines.append(f"{'generated step via ' + name:<34}{t * 1e9:>12.0f}{'':>12}{t * 1e9 / base:>8.1f}")
+        lines.append(f"{'generated step via ' + name:<34}{t * 1e9:>12.0f}{'':>25}{t * 1e9 / base:>8.1f}")
+    lines.append("(slowest: the slowest step's fastest of 20 replays; worst: the slowest of any replay)")
     for p, info in infos.items():
         m4 = [
             line
             for line in info["measured"]["lines"]
-            if "Cortex-M4F" in line or "stack" in line or line.startswith("      ")
+            if any(w in line for w in ("Cortex-M4F", "stack", "calls outside", "library functions"))
+            or line.startswith("      ")
         ]
         lines.append(f"{p} precision, Cortex-M4F:" if m4 else f"{p} precision: no Cortex-M4F build")
         lines += [f"  {line.strip()}" for line in m4[1:]] if m4 else []

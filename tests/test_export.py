@@ -672,3 +672,51 @@ def test_the_exported_sensor_model_is_the_simulation_s(tmp_path):
         m = np.zeros(5)
         lib.measure(mem, k, 0.01, pose.ctypes.data_as(D), counts, m.ctypes.data_as(D))
         assert np.array_equal(m, want), (k, m, want)
+
+
+# ---------------------------------------------------------------- processor in the loop (issue 32, item 6)
+
+
+def _pil_or_skip():
+    from wmrsab.pil import missing_tools
+
+    why = missing_tools()
+    if why:
+        pytest.skip(why)
+
+
+@pytest.fixture(scope="module")
+def single_1khz(tmp_path_factory):
+    pytest.importorskip("mujoco")  # the single export measures itself in the MuJoCo loop
+    text = "[controller]\nperiod = 0.001\n[simulation]\nT = 5.0\n"
+    return _export(tmp_path_factory.mktemp("single1k"), "--precision", "single", text=text, name="single1k")
+
+
+def test_the_paper_scenario_runs_at_1khz_with_the_step_on_an_emulated_cortex_m4f(single_1khz):
+    """PIL: the paper scenario (100 s at 1 kHz) with the float step on QEMU's mps2-an386, the plant
+    here: the indices within SINGLE_TOLERANCE (1 %) of the host's float build (measured 1.7e-7), and
+    the step's cost in instructions (measured median 4,520, at most 4,880)."""
+    _pil_or_skip()
+    import wmrsab
+    from wmrsab.export import SINGLE_TOLERANCE
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.001})
+    host, board = wmrsab.simulate(sc, controller=single_1khz), wmrsab.simulate(sc, controller=single_1khz, pil=True)
+    assert host.status == board.status == "ok"
+    moved = {k: abs(board.indices[k] / host.indices[k] - 1) for k in ("e1", "e2", "e3", "e4")}
+    assert max(moved.values()) < SINGLE_TOLERANCE, moved
+    n = board.extra["pil_instructions"]
+    assert n["steps"] == 100_001 and 1_000 < n["median"] <= n["max"] < 100_000, n
+    assert "instructions per step (median)" in (single_1khz / "README.md").read_text()
+
+
+def test_pil_from_the_command_line_and_its_refusals(single_1khz, tmp_path):
+    _pil_or_skip()
+    f = tmp_path / "short.toml"
+    f.write_text("[controller]\nperiod = 0.001\n[simulation]\nT = 1.0\n")
+    proc = run_cli("simulate", "--scenario", f, "--controller", single_1khz, "--pil", "--out", tmp_path / "o")
+    assert proc.returncode == 0, proc.stderr
+    assert "on the emulated Cortex-M4F:" in proc.stdout and "instructions per step (median)" in proc.stdout
+    proc = run_cli("simulate", "--scenario", f, "--pil", "--out", tmp_path / "o2")
+    assert proc.returncode == 2 and "--pil: give --controller DIR" in proc.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in proc.stderr

@@ -182,6 +182,8 @@ def cmd_simulate(args) -> int:
     sc = _scenario(args)
     out = Path(args.out)
     _check_out(out)
+    if args.pil and (args.controller is None or args.plant == "mujoco"):
+        raise ScenarioError("--pil: give --controller DIR, on the analytic plant (the MuJoCo loop runs the host build)")
     if args.plant == "mujoco":
         from wmrsab.mujoco.sim import run
 
@@ -198,8 +200,13 @@ def cmd_simulate(args) -> int:
     _warn_if_infeasible(sc)
     _say_reference(sc)
     with _naming(args.scenario):
-        r = simulate(sc, controller=args.controller)
+        r = simulate(sc, controller=args.controller, pil=args.pil)
     write_run(r, out)
+    if args.pil:
+        n = r.extra.get("pil_instructions", {})
+        if n:
+            print(f"on the emulated Cortex-M4F: {n['median']:,.0f} instructions per step (median), {n['max']:,.0f} "
+                  f"at most, over {n['steps']:,} steps (QEMU -icount, to {n['resolution']} instructions; not cycles)")  # fmt: skip
     _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, {sc.simulation.variant} plant", {"proposed": r.indices})
     _say_actuators(r)
     _say_turns(r)
@@ -465,6 +472,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--controller", type=Path, metavar="EXPORT_DIR",
         help="run the C of a `wmrsab export` folder in the loop (software in the loop; a sampled run)",
+    )  # fmt: skip
+    s.add_argument(
+        "--pil", action="store_true",
+        help="with --controller: run the export's step on an emulated Cortex-M4F (QEMU mps2-an386), the plant "
+        "here; says the step's instruction count (needs qemu-system-arm and gcc-arm-none-eabi)",
     )  # fmt: skip
     s.add_argument("--allow-large", action="store_true", help="lift the limits on steps and stored samples")
     s.set_defaults(func=cmd_simulate)

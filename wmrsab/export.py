@@ -784,6 +784,10 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
         )
     (out / "reference.h").write_text(_reference_h(sc, spec, ref))
     (out / "wmrsab_sensors.h").write_text(_sensors_h(sc, precision))
+    from wmrsab.pil import write_firmware
+
+    n_reals = 2 * len(spec["state"]) + 1 + len(GUARD)  # wmrsab_state's real fields, before its counters
+    write_firmware(out, spec, n_reals)
     fields = "\n".join(f"    m.{n} = (wmrsab_real)v[{1 + i}];" for i, n in enumerate(spec["measured"]))
     checked = [f"out.{n}" for n in (*spec["reference"], "U1", "U2", "U1_raw", "U2_raw")]
     got = "\n".join(f"    got[{i}] = (double){c};" for i, c in enumerate(checked))
@@ -805,6 +809,10 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
         tol = _round_up(max(REPLAY_MARGIN * error, DOUBLE_REPLAY_TOLERANCE))
         _makefile(out, tol, f"{REPLAY_MARGIN:g} times the error of float measured at export ({error:.2e})")
         info["replay_tolerance"] = tol
+    from wmrsab.pil import pil_in_the_loop
+
+    info["pil"] = pil_in_the_loop(replay_sc, out)  # the replay's 2 s with the step on the emulated board
+    info["measured"]["lines"].append(info["pil"]["line"])
     if precision == "single":
         info["single_in_the_loop"] = single_in_the_loop(sc, out, period)
         info["measured"]["lines"].append(info["single_in_the_loop"]["line"])
@@ -823,7 +831,9 @@ def _round_up(x: float) -> float:
 
 
 def _makefile(out: Path, tol: float, why: str) -> None:
-    (out / "Makefile").write_text(MAKEFILE.replace("@TOL@", f"{tol:.2g}").replace("@TOL_WHY@", why))
+    from wmrsab.pil import MAKE_TARGET
+
+    (out / "Makefile").write_text(MAKEFILE.replace("@TOL@", f"{tol:.2g}").replace("@TOL_WHY@", why) + MAKE_TARGET)
 
 
 def measure(out: Path) -> dict[str, Any]:

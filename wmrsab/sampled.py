@@ -65,7 +65,7 @@ def check_sampled(sc: Any) -> None:
         )
 
 
-def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any = None) -> Result:
+def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any = None, pil: bool = False) -> Result:
     """The sampled loop; controller: a `wmrsab export` folder whose C (either precision) runs in
     the loop instead of the built-in step, with its own parameters (software in the loop)."""
     from wmrsab._runtime.controller import DiscreteController
@@ -83,21 +83,36 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any 
     x0 = np.array([x_by_name[n] for n in lay.state])
     xc0 = DiscreteController.initial_state_of(lay.controller_state, x_by_name)
     p = np.r_[parameter_vector(sc, model), 0.0, 0.0]
-    exported = None
+    exported: tuple[int, int | None] | None = None
     if controller is not None:
         from wmrsab.exported import ExportedController
 
-        ext = ExportedController(controller, p[:-2], ref)
-        exported = (ext.address("wmrsab_sil_step"), ext.context())
-        xc0 = ext.initial_state(x_by_name)
+        if pil:  # the step on the emulated Cortex-M4F, the plant here
+            from wmrsab.pil import PilController
+
+            board = PilController(controller, p[:-2], ref)
+            exported = (board.address(), None)
+            xc0 = board.initial_state(x_by_name)
+        else:
+            ext = ExportedController(controller, p[:-2], ref)
+            exported = (ext.address("wmrsab_sil_step"), ext.context())
+            xc0 = ext.initial_state(x_by_name)
+    elif pil:
+        raise ScenarioError("--pil: runs an exported controller on the emulated board; give --controller DIR")
     sub = max(1, math.ceil(T_c / sim.h_max - 1e-9))
     a = Adaptive(T_c / sub, sim.levels, sim.rtol, sim.atol, tol_scale=tolerance_scale(lay.state, sim, model.currents))
     stats = StepStats()
     n_ctrl, every = round(sim.T / T_c), round(sim.sample / T_c)
-    raw = run_sampled(
-        eng, lay, x0, p, xc0, ref, T_c, n_ctrl, every, a, sc.controller.delay, stats,
-        sensor=sensor_settings(sc), noise=sensor_noise(sc, n_ctrl), exported=exported,
-    )  # fmt: skip
+    try:
+        raw = run_sampled(
+            eng, lay, x0, p, xc0, ref, T_c, n_ctrl, every, a, sc.controller.delay, stats,
+            sensor=sensor_settings(sc), noise=sensor_noise(sc, n_ctrl), exported=exported,
+        )  # fmt: skip
+    finally:
+        if pil:
+            board.close()
+    if pil and board.error is not None and "refused the step" not in str(board.error):
+        raise WmrsabError(f"--pil: {board.error}") from None  # the board failed, not the loop
     t = sim.sample * np.arange(len(raw.states))
     status, message = "ok", "completed"
     if not raw.completed:
@@ -119,6 +134,7 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any 
         "steps_accepted": stats.accepted, "steps_rejected": stats.rejected, "steps_forced": stats.forced,
         "h_smallest": stats.h_smallest, **({"t_diverged": stats.t_fail} if status != "ok" else {}),
         "dense": raw.peaks.summary(raw.demand),
+        **({"pil_instructions": board.instructions()} if pil else {}),
     }  # fmt: skip
     return from_arrays(
         sc, t, np.hstack([raw.states, raw.controller]), (*lay.state, *lay.controller_state), raw.outputs,

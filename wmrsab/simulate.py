@@ -33,7 +33,7 @@ __all__ = [
 ]  # fmt: skip
 
 
-def simulate(sc: Scenario, *, backend: str = "auto", controller: Any = None) -> Result:
+def simulate(sc: Scenario, *, backend: str = "auto", controller: Any = None, pil: bool = False) -> Result:
     """Run one scenario over [0, T]. A run that diverges keeps its series up to that point.
 
     The default integrator is error-controlled (steps h_max / 2^k on a dyadic grid through every
@@ -49,8 +49,8 @@ def simulate(sc: Scenario, *, backend: str = "auto", controller: Any = None) -> 
     from wmrsab.sampled import is_sampled, simulate_sampled
 
     if is_sampled(sc):
-        return simulate_sampled(sc, backend, ref, controller)
-    if controller is not None:
+        return simulate_sampled(sc, backend, ref, controller, pil)
+    if controller is not None or pil:
         raise ScenarioError("--controller: an exported controller runs sampled; set controller.period > 0")
     first = _simulate(sc, backend, ref)
     sim = sc.simulation

@@ -106,7 +106,7 @@ def _bind(lib: ctypes.CDLL, loop: str):
 def run_sampled(
     eng: CompiledEngine, lay: SampledLayout, x0: np.ndarray, p: np.ndarray, xc0: np.ndarray, ref: ReferenceData,
     T_c: float, n_ctrl: int, every: int, a: Adaptive, delay: int, stats: StepStats,
-    sensor: np.ndarray | None = None, noise: np.ndarray | None = None, exported: tuple[int, int] | None = None,
+    sensor: np.ndarray | None = None, noise: np.ndarray | None = None, exported: tuple[int, int | None] | None = None,
 ) -> SampledRun:  # fmt: skip
     """n_ctrl updates of period T_c from (x0, xc0); rows every `every` updates. a.h_max: the
     largest step between updates (T_c / a whole number). sensor: [counts, odometry, r_w, b] of the
