@@ -1,5 +1,5 @@
 """`wmrsab export`: the discrete controller as dependency-free C that builds pedantically, carries
-no allocation, and replays a simulated run bit for bit (double) or within a stated error (single)."""
+no allocation, and replays a simulated run to rounding (double) or within a stated error (single)."""
 
 from __future__ import annotations
 
@@ -74,16 +74,16 @@ def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
     assert set(moved) == {"e1", "e2", "e3", "e4"} and max(moved.values()) < 0.5
     assert "single precision in the loop (MuJoCo, T = 20 s)" in (out / "README.md").read_text()
     import wmrsab
-    from wmrsab import export as ex
+    from wmrsab import export_measure
     from wmrsab.scenario import paper_scenario
 
     # and on the analytic plant (software in the loop, the float step on its own state)
     sc = paper_scenario(controller={"period": 0.002}, simulation={"T": 20.0})
     builtin, sil = wmrsab.simulate(sc), wmrsab.simulate(sc, controller=out)
     assert sil.status == "ok" and abs(sil.indices["e1"] / builtin.indices["e1"] - 1) < 1e-5
-    monkeypatch.setattr(ex, "SINGLE_TOLERANCE", 0.0)  # any move is then said, in one warning line
+    monkeypatch.setattr(export_measure, "SINGLE_TOLERANCE", 0.0)  # any move is then said, in one warning line
     with pytest.warns(RuntimeWarning, match=r"in single precision e\d moves by .* against the double"):
-        ex.single_in_the_loop(paper_scenario(simulation={"T": 20.0}), out, 0.002)
+        export_measure.single_in_the_loop(paper_scenario(simulation={"T": 20.0}), out, 0.002)
     strict = _make(out, "-B", "check", "TOL=1e-12")
     assert strict.returncode != 0  # not within 1e-12: single precision
     own = _make(out, "check")  # the precision's own tolerance: 10 x the error measured at export
@@ -720,3 +720,35 @@ def test_pil_from_the_command_line_and_its_refusals(single_1khz, tmp_path):
     proc = run_cli("simulate", "--scenario", f, "--pil", "--out", tmp_path / "o2")
     assert proc.returncode == 2 and "--pil: give --controller DIR" in proc.stderr.strip().splitlines()[-1]
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("keep, needle", [(2, "holds no step"), (1500, "holds 1498 of its 2001 steps")])
+def test_a_replay_cut_short_or_empty_fails_make_check(exported, tmp_path, keep, needle):
+    """The replay says how many steps it holds: make check fails on a file cut short (it passed on
+    whatever rows were left, and on none)."""
+    folder = tmp_path / "cut"
+    shutil.copytree(exported, folder)
+    lines = (folder / "replay.csv").read_text().splitlines(keepends=True)
+    (folder / "replay.csv").write_text("".join(lines[:keep]))
+    proc = _make(folder, "check")
+    assert proc.returncode != 0 and needle in proc.stderr, proc.stderr
+
+
+def test_the_readme_s_firmware_main_loop_compiles(exported, tmp_path):
+    """The export README's main loop, as printed, with the board's functions declared: it builds
+    with the harness's pedantic flags (a doc that drifts from the interface fails here)."""
+    readme = (exported / "README.md").read_text()
+    block = readme.split("A firmware main loop", 1)[1].split("\n\n", 1)[1].split("\n\n`wmrsab_step` returns")[0]
+    code = "\n".join(line[4:] for line in block.splitlines())
+    stubs = (
+        '#include "wmrsab_controller.h"\nenum { LEFT, RIGHT };\n'
+        "void read_pose(wmrsab_real* x, wmrsab_real* y, wmrsab_real* theta);\n"
+        "void read_encoders(long* left, long* right);\nvoid set_pwm(int motor, wmrsab_real duty);\n"
+        "wmrsab_real supply_voltage(void);\nint control_start(void);\nvoid control_tick(unsigned long k);\n"
+    )
+    (exported / "main_loop.c").write_text(stubs + code + "\n")
+    proc = subprocess.run(
+        ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", "-o", str(tmp_path / "m.o"),
+         str(exported / "main_loop.c")], capture_output=True, text=True,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr + code
