@@ -3,7 +3,9 @@
 import pytest
 import sympy as sp
 
-from derive import checks, emit, gate, sab
+from derive import checks, emit, gate, sab, sampled
+from derive import symbols as sym
+from derive.long_run_checks import arc_row, heading_row, long_run_rows, time_row
 from derive.loop_checks import loop_rows
 
 # Which row is a misprint and which must hold is recorded once, in derive/expected.py; the gate
@@ -16,20 +18,41 @@ def rows():
 
 
 @pytest.fixture(scope="module")
-def emitted():
-    return emit.functions(emit._loops())
+def loops():
+    return emit._loops()
 
 
-def test_every_outcome_is_the_recorded_one(rows, emitted):
+@pytest.fixture(scope="module")
+def emitted(loops):
+    return emit.functions(loops)
+
+
+def test_every_outcome_is_the_recorded_one(rows, loops, emitted):
     """The gate of `python -m derive`: the message names every row that differs."""
-    failures = gate.unexpected(rows + loop_rows(emitted))
+    failures = gate.unexpected(rows + long_run_rows(loops["derived"]) + loop_rows(emitted))
     assert not failures, "\n".join(failures)
+
+
+def test_the_long_run_rows_fail_on_a_step_that_reads_the_arc_a_heading_or_time_alone(loops):
+    """The rows that license the export's bounded values (issue 32) hold on the step and fail on a
+    step whose output reads h1_odo alone, whose next state reads theta alone, or reads t."""
+    U, nxt = sampled.step(loops["derived"])
+    assert arc_row(U, nxt).status == heading_row(U, nxt).status == time_row(U, nxt).status == checks.HOLDS
+    arc_u = U.copy()
+    arc_u[0] += sp.Rational(1, 1000) * sampled.ARC
+    assert arc_row(arc_u, nxt).status == "FAILS"
+    turn_x = nxt.copy()
+    turn_x[2] += sp.Rational(1, 1000) * sym.theta
+    assert heading_row(U, turn_x).status == "FAILS"
+    timed = U.copy()
+    timed[1] += sp.Rational(1, 1000) * sym.t
+    assert time_row(timed, nxt).status == "FAILS"
 
 
 def test_the_loop_checks_run_on_both_variants(emitted):
     loop = loop_rows(emitted)
-    assert len(loop) == 24 and all(r.group == "loop" for r in loop)  # 11 per plant variant, 2 of the generator
-    assert sum("derived loop]" in r.checked or "[derived" in r.checked for r in loop) == 11
+    assert len(loop) == 26 and all(r.group == "loop" for r in loop)  # 12 per plant variant, 2 of the generator
+    assert sum("derived loop]" in r.checked or "[derived" in r.checked for r in loop) == 12
     assert sum(r.checked.startswith("[reference generator]") for r in loop) == 2
     assert not [r.id for r in loop if r.status != checks.HOLDS]
 
