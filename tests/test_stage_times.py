@@ -10,6 +10,7 @@ is checked against SciPy's DOP853 of the plain-Python model fed the same path da
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -71,7 +72,9 @@ def test_the_fixed_driver_on_a_spline_path_matches_dop853():
 
 MUTANT = """
 import sys, wmrsab._runtime.compile as c
+from wmrsab._runtime.generated import load_model
 c.DRIVER = type(c.DRIVER)(sys.argv[1])
+c.compiled_library(load_model().root)  # the mutant must build: a fallback engine would hide it
 sys.path.insert(0, sys.argv[2])
 from test_stage_times import adaptive_vs_fixed_gap
 print(adaptive_vs_fixed_gap())
@@ -88,8 +91,10 @@ def test_the_stage_time_check_fails_on_a_driver_that_reads_the_midpoint_data_at_
     mutant.write_text(
         head + "static int adaptive_segment(" + tail.replace(right, "pp_eval(n_pp, breaks, coefs, t + h, dd + ND);", 1)
     )
-    for header in ("fast_tanh.h",):  # the driver's own includes, beside it
-        (tmp_path / header).write_text((ROOT / "wmrsab" / "_runtime" / header).read_text())
+    runtime = ROOT / "wmrsab" / "_runtime"
+    own = {"fast_tanh.h", *(h for h in re.findall(r'#include "([^"]+)"', source) if (runtime / h).is_file())}
+    for header in own:  # the driver's own includes (fast_tanh.h, sensors.h), beside it
+        (tmp_path / header).write_text((runtime / header).read_text())
     proc = subprocess.run(
         [sys.executable, "-c", MUTANT, str(mutant), str(Path(__file__).parent)],
         capture_output=True, text=True, timeout=600, env={**os.environ, "WMRSAB_CACHE": str(tmp_path / "cache")},
