@@ -35,7 +35,7 @@ def exported(tmp_path_factory) -> Path:
 
 def test_the_export_builds_pedantically_and_replays_the_simulation_to_rounding(exported):
     """Not bit for bit since the step keeps its values bounded (its clock within the period, the arc
-    and whole turns taken out): the sums round otherwise than the simulation's (measured 2.3e-13)."""
+    and whole turns taken out): the sums round otherwise than the simulation's (measured 1.7e-13)."""
     proc = _make(exported, "-B", "check")  # -B: rebuilt here, not the build the export measured
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "-std=c99 -Wall -Wextra -Werror -pedantic -O2" in proc.stdout
@@ -89,7 +89,7 @@ def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
     own = _make(out, "check")  # the precision's own tolerance: 10 x the error measured at export
     assert own.returncode == 0, own.stdout + own.stderr
     error = float(own.stdout.split("1 + |value|: ")[1].split()[0])
-    assert 1e-8 < error < 1e-2  # measured 8.0e-5 over 2 s at 2 ms
+    assert 1e-8 < error < 1e-2  # measured 1.8e-5 over 2 s at 2 ms (8.0e-5 before the step kept its values bounded)
     assert (
         info["replay_tolerance"] >= 10 * error
         and f"TOL ?= {info['replay_tolerance']:.2g}" in (out / "Makefile").read_text()
@@ -213,7 +213,7 @@ def test_the_mujoco_plant_runs_the_exported_c_as_the_built_in_step(tmp_path):
 def test_the_analytic_sampled_loop_runs_the_exported_c_as_the_built_in_step(exported, tmp_path):
     """The compiled driver calls the export's wmrsab_step instead of the built-in step: the whole
     paper run at 1 kHz (100 s) is the same to rounding, every sample of every series (the indices
-    measured within 2.3e-13 relative; the loop's feedback keeps the rounding from growing)."""
+    measured within 2.2e-13 relative; the loop's feedback keeps the rounding from growing)."""
     import numpy as np
 
     import wmrsab
@@ -526,8 +526,8 @@ def single_10ms(tmp_path_factory):
 
 def test_single_precision_holds_its_indices_for_an_hour(single_10ms):
     """The float step on the analytic plant for 1 h at 10 ms (software in the loop, its own state):
-    the indices over the last tenth within 1 % of the built-in double controller's (measured 1.6e-4
-    at most). Before the step kept its values bounded, float time stopped telling 10 ms steps apart
+    the indices over the last tenth within 1 % of the built-in double controller's (measured 2.8e-3 at
+    most, on e4 from 0.1 s samples of a chattering signal; e1 4.5e-5). Before the step kept its values bounded, float time stopped telling 10 ms steps apart
     after 23 h, and e1 had grown x34 by 3,000 s (issue 32). nox -s export runs 8 h at 1 ms."""
     import wmrsab
     from wmrsab.result import window_indices
@@ -543,8 +543,8 @@ def test_single_precision_holds_its_indices_for_an_hour(single_10ms):
 def test_the_float_step_keeps_every_value_bounded_and_the_arc_exact(single_10ms):
     """After 1,000 s (200 m, 1.6 turns of the reference): the clock within one period, the arc out of
     h_d1 and h1_odo, the headings within (-pi, pi]; the odometry's whole arc (arc_base + its
-    compensation + h1_odo) within 1 mm of the double simulation's (a float sum of 10 ms steps was
-    0.6 m off at 1,000 s, and 1.85 m at 3,000 s)."""
+    compensation + h1_odo) within 1 mm of the double simulation's (without the compensation 2.2 mm
+    off, measured on that mutant; the issue measured the old float arc 1.85 m off at 3,000 s)."""
     import math
 
     import numpy as np

@@ -26,9 +26,9 @@ from wmrsab.export_texts import HARNESS, MAKEFILE, REPLAY_T, readme
 from wmrsab.exported import GUARD, MARKER, PRECISIONS
 
 # make check's default tolerance per precision (the replay is the double-precision simulation's):
-# double is the simulation's own arithmetic; single is REPLAY_MARGIN times the error the export
-# measured on this replay (float's error grows as T_c shrinks: 8.0e-5 at 2 ms, 5.7e-4 at 1 ms,
-# 5.6e-3 at 0.1 ms on the paper scenario)
+# double is the simulation's own arithmetic, to rounding (1.7e-13 measured); single is REPLAY_MARGIN
+# times the error the export measured on this replay (1.8e-5 at 2 ms, 1.9e-5 at 1 ms on the paper
+# scenario; 8.0e-5 and 5.7e-4 before the step kept its values bounded)
 DOUBLE_REPLAY_TOLERANCE = 1e-12
 REPLAY_MARGIN = 10.0
 LARGE_TABLE_BYTES = 1_000_000  # reference.h's tables above this: said in one line
