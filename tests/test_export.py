@@ -517,11 +517,16 @@ def test_every_interface_field_states_its_unit_and_the_wheels_are_named(exported
 # ---------------------------------------------------------------- hours in single precision (issue 32, item 3)
 
 
+def _single(tmp_path_factory, period: float, T: float, name: str) -> Path:
+    """A single-precision export of the paper scenario at this period (its own check over T)."""
+    pytest.importorskip("mujoco")  # the single export measures itself in the MuJoCo loop
+    text = f"[controller]\nperiod = {period!r}\n[simulation]\nT = {T!r}\n"
+    return _export(tmp_path_factory.mktemp(name), "--precision", "single", text=text, name=name)
+
+
 @pytest.fixture(scope="module")
 def single_10ms(tmp_path_factory):
-    pytest.importorskip("mujoco")  # the single export measures itself in the MuJoCo loop
-    text = "[controller]\nperiod = 0.01\n[simulation]\nT = 20.0\n"
-    return _export(tmp_path_factory.mktemp("single10"), "--precision", "single", text=text, name="single10")
+    return _single(tmp_path_factory, 0.01, 20.0, "single10")
 
 
 def test_single_precision_holds_its_indices_for_an_hour(single_10ms):
@@ -687,9 +692,7 @@ def _pil_or_skip():
 
 @pytest.fixture(scope="module")
 def single_1khz(tmp_path_factory):
-    pytest.importorskip("mujoco")  # the single export measures itself in the MuJoCo loop
-    text = "[controller]\nperiod = 0.001\n[simulation]\nT = 5.0\n"
-    return _export(tmp_path_factory.mktemp("single1k"), "--precision", "single", text=text, name="single1k")
+    return _single(tmp_path_factory, 0.001, 5.0, "single1k")
 
 
 def test_the_paper_scenario_runs_at_1khz_with_the_step_on_an_emulated_cortex_m4f(single_1khz):
@@ -752,3 +755,37 @@ def test_the_readme_s_firmware_main_loop_compiles(exported, tmp_path):
          str(exported / "main_loop.c")], capture_output=True, text=True,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr + code
+
+
+def test_a_refused_step_is_one_named_error_on_the_host_and_on_the_board(exported, single_1khz):
+    """A NaN measurement in the loops' update: StepRefused naming the status, from the host build and
+    (where QEMU is) from the emulated board, whose session then goes on."""
+    import numpy as np
+
+    from wmrsab.exported import StepRefused
+
+    ctl, rows = _raw(exported)
+    ctl.initial_state({"x": rows[0][1], "y": rows[0][2], "theta": rows[0][3]})
+    bad = np.array([rows[0][1], rows[0][2], rows[0][3], float("nan"), 0.0])
+    with pytest.raises(
+        StepRefused, match="the exported controller refused the step at t = 0 s: WMRSAB_BAD_MEASUREMENT"
+    ):
+        ctl.update(0.0, np.zeros(0), bad, 0.001)
+    from wmrsab.pil import PilController, missing_tools
+
+    if missing_tools():
+        return
+    import wmrsab
+    from wmrsab.parameters import parameter_vector
+    from wmrsab.reference import build
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.001})
+    board = PilController(single_1khz, parameter_vector(sc), build(sc))
+    try:
+        board.initial_state({"x": rows[0][1], "y": rows[0][2], "theta": rows[0][3]})
+        with pytest.raises(StepRefused, match="the board refused the step at t = 0 s: WMRSAB_BAD_MEASUREMENT"):
+            board.update(0.0, np.zeros(0), bad, 0.001)
+        y, _, _ = board.update(0.0, np.zeros(0), rows[0][1:6], 0.001)  # the same k again, now valid
+        assert np.all(np.isfinite(y))
+    finally:
+        board.close()

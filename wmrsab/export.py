@@ -23,7 +23,7 @@ from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.export_c import core, header, params_h, reference_h, sensors_h, source
 from wmrsab.export_measure import SINGLE_TOLERANCE, measure, single_in_the_loop, stack_chain
 from wmrsab.export_texts import HARNESS, MAKEFILE, REPLAY_T, readme
-from wmrsab.exported import GUARD, MARKER, PRECISIONS
+from wmrsab.exported import MARKER, PRECISIONS, state_reals
 
 # make check's default tolerance per precision (the replay is the double-precision simulation's):
 # double is the simulation's own arithmetic, to rounding (1.7e-13 measured); single is REPLAY_MARGIN
@@ -94,8 +94,7 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     (out / "wmrsab_sensors.h").write_text(sensors_h(sc, precision))
     from wmrsab.pil import write_firmware
 
-    n_reals = 2 * len(spec["state"]) + 1 + len(GUARD)  # wmrsab_state's real fields, before its counters
-    write_firmware(out, spec, n_reals)
+    write_firmware(out, spec, len(state_reals(spec)))
     fields = "\n".join(f"    m.{n} = (wmrsab_real)v[{1 + i}];" for i, n in enumerate(spec["measured"]))
     checked = [f"out.{n}" for n in (*spec["reference"], "U1", "U2", "U1_raw", "U2_raw")]
     got = "\n".join(f"    got[{i}] = (double){c};" for i, c in enumerate(checked))

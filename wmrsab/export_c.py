@@ -12,7 +12,7 @@ import numpy as np
 
 from wmrsab._runtime.inputs import POS_ORDER, PP_ORDER
 from wmrsab.errors import WmrsabError
-from wmrsab.exported import COUNTERS, GUARD, PRECISIONS, STATUSES, compensations
+from wmrsab.exported import COUNTERS, GUARD, PRECISIONS, STATUSES, compensations, state_reals
 
 
 def _c_name(name: str) -> str:
@@ -65,7 +65,7 @@ def _struct(
 
 def header(spec: dict, sizes: dict[str, int], params: tuple[str, ...], real: str) -> str:
     gen = spec["generator"]
-    state = (*spec["state"], gen["carried"], *GUARD, *compensations(spec["state"]))
+    state = state_reals(spec)
     statuses = ",\n".join(f"  {name} = {k} /* {why} */" for k, (name, why) in enumerate(STATUSES))
     from wmrsab._runtime.generated import model_json
 

@@ -27,6 +27,22 @@ def compensations(state: tuple[str, ...] | list[str]) -> tuple[str, ...]:
     return tuple(f"{n}_lo" for n in state)
 
 
+def state_reals(spec: dict) -> tuple[str, ...]:
+    """wmrsab_state's real fields, in order (COUNTERS follow them): the controller's state, the
+    generator's last heading, GUARD, and each state's compensation. spec: model.json's controller."""
+    return (*spec["state"], spec["generator"]["carried"], *GUARD, *compensations(spec["state"]))
+
+
+class StepRefused(WmrsabError):
+    """An exported step returned a refusal (a wmrsab_status other than WMRSAB_OK)."""
+
+
+def refusal(who: str, status: int, t: float) -> StepRefused:
+    """The one-line error for a refused step: the status's name and why."""
+    name, why = STATUSES[status] if 0 < status < len(STATUSES) else (str(status), "unknown status")
+    return StepRefused(f"{who} refused the step at t = {t:.6g} s: {name} ({why})")
+
+
 # what wmrsab_step returns (wmrsab_status): on any but ok the state is unchanged and the output zero
 STATUSES = (
     ("WMRSAB_OK", "the step ran; apply out.U1, out.U2 until the next period"),
@@ -76,10 +92,11 @@ class ExportedController:
             return type(name, (ctypes.Structure,), {"_fields_": [(f, real) for f in fields]})
 
         self._carried = gen["carried"]
+        self.state_reals = state_reals(spec)
+        counters = {"unsigned long": ctypes.c_ulong, "int": ctypes.c_int}
         self._State = type(
             "State", (ctypes.Structure,),
-            {"_fields_": [(f, real) for f in (*self.state_names, self._carried, *GUARD, *compensations(self.state_names))]
-             + [("k_last", ctypes.c_ulong), ("started", ctypes.c_int)]},
+            {"_fields_": [(f, real) for f in self.state_reals] + [(n, counters[c]) for n, c in COUNTERS]},
         )  # fmt: skip
         lib.wmrsab_sil_state_size.restype = ctypes.c_size_t
         if lib.wmrsab_sil_state_size() != ctypes.sizeof(self._State):
@@ -145,8 +162,17 @@ class ExportedController:
         """wmrsab_init from the pose x0; the controller's state as the simulation carries it."""
         q0 = np.array([x0["x"], x0["y"], x0["theta"]], float)
         self._lib.wmrsab_sil_begin(self.context(), _dp(q0))
+        return self.full_state()[: len(self.state_names)].copy()
+
+    def full_state(self, reals: np.ndarray | None = None) -> np.ndarray:
+        """The export's state as the simulation carries it (the controller's, then the generator's
+        heading; the arc and the turns added back), after setting its real fields to reals (in the
+        order of state_reals: a board's state) when given."""
+        if reals is not None:
+            for name, v in zip(self.state_reals, reals):
+                setattr(self._state, name, v)
         self._lib.wmrsab_sil_full(self.context(), _dp(self._full))
-        return self._full[: len(self.state_names)].copy()
+        return self._full.copy()
 
     def update(self, t: float, xc: np.ndarray, m: np.ndarray, T_c: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(y_k, xc_{k+1}, q_ref(t_k)), as DiscreteController.update, at step k = t / T_c. The export
@@ -155,8 +181,7 @@ class ExportedController:
         m = np.ascontiguousarray(m, float)
         status = self._lib.wmrsab_sil_step(self.context(), _dp(self._full), t, _dp(m), T_c, _dp(self._y))
         if status:
-            name, why = STATUSES[status] if 0 < status < len(STATUSES) else (str(status), "unknown status")
-            raise WmrsabError(f"the exported controller refused the step at t = {t:.6g} s: {name} ({why})")
+            raise refusal("the exported controller", status, t)
         ny = len(self.outputs)
         return self._y[:ny].copy(), self._full[: len(self.state_names)].copy(), self._y[ny:].copy()
 

@@ -210,9 +210,7 @@ class PilController:
             raise WmrsabError(f"--pil: the board's program does not build: {first}")
         self.real = np.float32 if self.host.precision == "single" else np.float64
         self._n_out = len(self.host.outputs) + len(self.host.reference)
-        from wmrsab.exported import COUNTERS
-
-        self._n_state = len(self.host._state._fields_) - len(COUNTERS)  # the real fields; the counters follow
+        self._n_state = len(self.host.state_reals)  # the state's real fields, which the board sends
         self._reply = 8 + np.dtype(self.real).itemsize * (self._n_out + self._n_state)
         import os
         import tempfile
@@ -249,33 +247,23 @@ class PilController:
         self.ticks.append(int(ticks))
         return int(status), values[: self._n_out], values[self._n_out :]
 
-    def _full(self, reals: np.ndarray) -> np.ndarray:
-        """The board's state as the simulation carries it, through the host build's wmrsab_sil_full."""
-        st = self.host._state
-        for (name, _), v in zip(st._fields_, reals):
-            setattr(st, name, v)
-        full = np.zeros(len(self.host.state_names) + 1)
-        self.host._lib.wmrsab_sil_full(ctypes.addressof(st), full.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
-        return full
-
     def initial_state(self, x0: dict[str, float]) -> np.ndarray:
         q0 = np.array([x0["x"], x0["y"], x0["theta"]], self.real)
         _, _, reals = self._exchange(q0.tobytes())
         self.ticks.clear()
-        self._last = self._full(reals)
+        self._last = self.host.full_state(reals)
         return self._last[: len(self.host.state_names)].copy()
 
     def update(self, t: float, xc: np.ndarray, m: np.ndarray, T_c: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(y_k, xc_{k+1}, q_ref(t_k)) from the board, at step k = t / T_c."""
-        from wmrsab.exported import STATUSES
+        from wmrsab.exported import refusal
 
         k = round(t / T_c)
         payload = np.array([k], "<u4").tobytes() + np.array([T_c, *m], self.real).tobytes()
         status, out, reals = self._exchange(payload)
         if status:
-            name, why = STATUSES[status] if 0 < status < len(STATUSES) else (str(status), "unknown status")
-            raise WmrsabError(f"the board refused the step at t = {t:.6g} s: {name} ({why})")
-        full = self._last = self._full(reals)
+            raise refusal("the board", status, t)
+        full = self._last = self.host.full_state(reals)
         ny = len(self.host.outputs)
         q_ref = out[ny:].copy()
         q_ref[self.host.reference.index("theta_ref")] = full[len(self.host.state_names)]  # the heading, whole

@@ -85,14 +85,18 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any 
     p = np.r_[parameter_vector(sc, model), 0.0, 0.0]
     exported: tuple[int, int | None] | None = None
     if controller is not None:
-        from wmrsab.exported import ExportedController
+        from wmrsab.exported import ExportedController, StepRefused
 
         if pil:  # the step on the emulated Cortex-M4F, the plant here
             from wmrsab.pil import PilController
 
             board = PilController(controller, p[:-2], ref)
             exported = (board.address(), None)
-            xc0 = board.initial_state(x_by_name)
+            try:
+                xc0 = board.initial_state(x_by_name)
+            except BaseException:
+                board.close()  # QEMU is running: stop it
+                raise
         else:
             ext = ExportedController(controller, p[:-2], ref)
             exported = (ext.address("wmrsab_sil_step"), ext.context())
@@ -111,7 +115,7 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any 
     finally:
         if pil:
             board.close()
-    if pil and board.error is not None and "refused the step" not in str(board.error):
+    if pil and board.error is not None and not isinstance(board.error, StepRefused):
         raise WmrsabError(f"--pil: {board.error}") from None  # the board failed, not the loop
     t = sim.sample * np.arange(len(raw.states))
     status, message = "ok", "completed"
