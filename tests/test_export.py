@@ -233,19 +233,26 @@ def test_controller_is_refused_without_a_period_and_for_a_folder_that_is_no_expo
     assert proc.returncode == 2 and "not an export folder" in proc.stderr.strip().splitlines()[-1]
 
 
+def _with(**changes):
+    return lambda text: json.dumps({**json.loads(text), **changes})
+
+
 @pytest.mark.parametrize(
-    "marker, needle",
+    "change, needle",
     [
-        ("{not json", "not readable as JSON"),
-        ("[]", "precision must be"),
-        ('{"precision": "quad"}', "precision must be"),
-        ('{"precision": "single"}', "is not a single build"),  # forged: it segfaulted the loop
+        (lambda text: "{not json", "damaged, not JSON"),
+        (lambda text: "[]", "damaged, the file: must be object"),
+        (_with(precision="quad"), "precision: must be one of double, single, got 'quad'"),
+        (_with(params="p"), "params: must be array"),
+        (_with(complete=False), "complete: must be True, got False"),  # an export that failed or was stopped
+        (_with(precision="single"), "is not a single build"),  # forged: it segfaulted the loop
     ],
 )
-def test_damaged_or_forged_export_metadata_is_one_line_and_exit_2(tmp_path, exported, marker, needle):
+def test_damaged_or_forged_export_metadata_is_one_line_and_exit_2(tmp_path, exported, change, needle):
     folder = tmp_path / "copy"
     shutil.copytree(exported, folder)
-    (folder / "wmrsab-export.json").write_text(marker)
+    marker = folder / "wmrsab-export.json"
+    marker.write_text(change(marker.read_text()))
     scenario = tmp_path / "s.toml"
     scenario.write_text("[controller]\nperiod = 0.001\n[simulation]\nT = 1.0\n")
     proc = run_cli("simulate", "--scenario", scenario, "--controller", folder, "--out", tmp_path / "o")
@@ -789,3 +796,20 @@ def test_a_refused_step_is_one_named_error_on_the_host_and_on_the_board(exported
         assert np.all(np.isfinite(y))
     finally:
         board.close()
+
+
+def test_an_export_that_failed_can_be_exported_over(tmp_path, monkeypatch):
+    """A failed or stopped export used to leave a folder without its marker, which every later export
+    into it refused ("exists and is not an export folder"); it now says complete: false."""
+    from wmrsab import export as export_module
+    from wmrsab.scenario import Scenario, with_changes
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("stopped here")
+
+    monkeypatch.setattr(export_module, "reference_h", broken)
+    sc = with_changes(Scenario(), {"controller": {"period": 0.002}})
+    for _ in range(2):  # the second meets the same fault, not a refusal of the folder
+        with pytest.raises(RuntimeError, match="stopped here"):
+            export_module.export(sc, tmp_path / "e")
+    assert json.loads((tmp_path / "e" / "wmrsab-export.json").read_text())["complete"] is False

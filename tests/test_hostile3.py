@@ -80,7 +80,7 @@ def test_parts_of_another_spec_are_not_adopted_when_sweep_json_is_gone(tmp_path)
     assert cli("sweep", str(_sweep_spec(tmp_path, [35.0, 70.0])), "--out", str(out), "--workers", "1").returncode == 0
     (out / "sweep.json").unlink()
     proc = cli("sweep", str(_sweep_spec(tmp_path, [1.0, 2.0])), "--out", str(out), "--workers", "1")
-    assert proc.returncode == 2 and "rows of another sweep spec" in one_line(proc)
+    assert proc.returncode == 2 and "rows of another spec" in one_line(proc)
 
 
 def test_a_bad_reference_in_a_sweep_is_refused_before_any_run_naming_spec_and_run(tmp_path):

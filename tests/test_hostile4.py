@@ -61,7 +61,7 @@ def a_tune(tmp_path_factory):
     [
         (lambda b: b.replace(b"\n", b"\n{garbled\n", 1), "line 2 is not JSON"),
         (lambda b: b + b"junk appended\n", "is not JSON"),
-        (lambda b: b + b'{"op_code": 99, "worker_id": "x"}\n', "is not an Optuna journal operation"),
+        (lambda b: b + b'{"op_code": 99, "worker_id": "x"}\n', "op_code: must be at most 9, got 99"),
         (lambda b: b + bytes(range(256)) + b"\n", "is not JSON"),
     ],
 )
@@ -139,19 +139,19 @@ def _damaged_copy(tmp_path, a_run, name: str, change) -> object:
 @pytest.mark.parametrize(
     "name, change, needle",
     [
-        ("indices.json", lambda s: "[]", "expected a JSON object"),
-        ("indices.json", lambda s: s.replace('"status": "ok"', '"status": "fine"'), "status must be one of"),
-        ("series.csv", lambda s: s + "\n".join(s.splitlines()[1:4]) + "\n", "t must be finite and increasing"),
-        ("series.csv", lambda s: _drop_column(s, "U1"), "which the figures draw"),
+        ("indices.json", lambda s: "[]", "damaged, the file: must be object, got []"),
+        ("indices.json", lambda s: s.replace('"status": "ok"', '"status": "fine"'), "status: must be one of ok, diverged"),
+        ("series.csv", lambda s: s + "\n".join(s.splitlines()[1:4]) + "\n", "t does not increase at row"),
+        ("series.csv", lambda s: _drop_column(s, "U1"), "damaged, no series 'U1' in this proposed run, which the figures draw"),
     ],
 )  # fmt: skip
 def test_plot_on_a_damaged_run_folder_is_one_line(tmp_path, a_run, name, change, needle):
     """indices.json [] or a status that is none, rows appended (t going backwards: it was loaded
-    and plotted), a column the figures need cut away: one line and exit 1, never a traceback."""
+    and plotted), a column the figures need cut away: one line and exit 2, never a traceback."""
     folder = _damaged_copy(tmp_path, a_run, name, change)
     proc = run_cli("plot", folder, "--out", tmp_path / "figs")
     last = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ""
-    assert proc.returncode == 1 and needle in last, proc.stdout + proc.stderr
+    assert proc.returncode == 2 and needle in last, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr
 
 

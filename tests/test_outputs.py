@@ -208,7 +208,7 @@ def test_wmrsab_plot_redraws_a_folder_and_refuses_one_that_is_not_a_run(tmp_path
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "figs" / "fig4_path.png").is_file()
     proc = _cli("plot", str(tmp_path))
-    assert proc.returncode == 1 and proc.stderr.strip().splitlines() == [
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
         f"wmrsab: error: {tmp_path}: not a run folder (no series.csv, indices.json, scenario.json)"
     ]
 

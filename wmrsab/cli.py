@@ -12,7 +12,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.errors import DamagedFile, ScenarioError, WmrsabError
 
 
 def _table(title: str, rows: Mapping[str, Mapping[str, float | None]], diverged: tuple[str, ...] = ()) -> None:
@@ -292,7 +292,9 @@ def cmd_plot(args) -> int:
     try:
         files = r.plot(out)
     except KeyError as exc:  # a column the figures draw is not in the folder's series
-        raise WmrsabError(f"{Path(args.folder) / 'series.csv'}: {exc.args[0]}, which the figures draw") from None
+        raise DamagedFile(
+            f"{Path(args.folder) / 'series.csv'}: damaged, {exc.args[0]}, which the figures draw"
+        ) from None
     for f in files:
         print(f"wrote {f}")
     return 0

@@ -21,3 +21,8 @@ class StaleGeneratedCode(WmrsabError):
 
 class CompilerUnavailable(WmrsabError):
     """No working C compiler (the runtime then falls back to the CasADi virtual machine)."""
+
+
+class DamagedFile(ScenarioError):
+    """A file wmrsab wrote and reads back (a run folder, a journal, a sweep part, an export's
+    metadata) is missing, unreadable or not of its shape."""

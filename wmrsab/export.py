@@ -72,6 +72,9 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     if tuple(spec["measured"][:3]) != ("x", "y", "theta"):
         raise WmrsabError("export: the harness takes q0 from the measured x, y, theta; model.json measures otherwise")
     out.mkdir(parents=True, exist_ok=True)
+    # marked an export, unfinished, before anything else is written: an export that fails or is stopped
+    # can be exported over, and --controller refuses it
+    (out / MARKER).write_text(json.dumps({"precision": precision, "complete": False}, indent=1) + "\n")
     work = core(out, funcs, precision)
     sz_arg, sz_res = max(f.sz_arg() for f in funcs), max(f.sz_res() for f in funcs)
     from wmrsab.reference import build
@@ -107,9 +110,10 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     _write_replay(out / "replay.csv", run, spec, period)
     info = {
         "precision": precision, "period": period, "variant": sc.simulation.variant, "shape": sc.reference.shape,
-        "path_pieces": ref.n_pieces, "replay_status": run.status, "params": list(params),
+        "path_pieces": ref.n_pieces, "replay_status": run.status, "params": list(params), "complete": True,
     }  # fmt: skip
-    (out / MARKER).write_text(json.dumps(info, indent=1) + "\n")  # an export from here on (the loop run below)
+    # its sources are whole from here on (the loops below run them); the measurements follow
+    (out / MARKER).write_text(json.dumps(info, indent=1) + "\n")
     info["measured"] = measure(out)
     error = info["measured"].get("replay_error")
     if precision == "single" and error is not None:

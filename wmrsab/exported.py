@@ -3,13 +3,13 @@ and the export command in the import order: it reads an export, it writes none."
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.readback import Shape, read_json
 
 MARKER = "wmrsab-export.json"  # names a folder as an export (one that exists and is not is refused)
 PRECISIONS = {"double": "double", "single": "float"}  # --precision: the C type of wmrsab_real
@@ -103,10 +103,10 @@ class ExportedController:
             raise ScenarioError(
                 f"--controller {folder}: its wmrsab_state is not this version's; export the folder again"
             )
-        names = info.get("params")
-        if not (isinstance(names, list) and names and set(names) <= set(p_names())):
+        names = info["params"]
+        if not set(names) <= set(p_names()):
             raise ScenarioError(
-                f"--controller {folder / MARKER}: no list of the parameters it reads; export the folder again"
+                f"--controller {folder / MARKER}: reads parameters this version has not; export the folder again"
             )
         self.param_names = tuple(names)
         Params = struct("Params", self.param_names)  # the field order of wmrsab_params: what the controller reads
@@ -245,16 +245,21 @@ int wmrsab_sil_step(wmrsab_state* st, double* full, double t, const double* m, d
 """
 
 
+MARKER_SHAPE = Shape(
+    {"type": "object", "properties": {
+        "precision": {"enum": list(PRECISIONS)}, "period": {"type": "number", "exclusiveMinimum": 0},
+        "complete": {"const": True}, "params": {"type": "array", "items": {"type": "string"}, "minItems": 1}},
+     "required": ["precision", "period", "complete", "params"]},
+    "export the folder again (wmrsab export)",
+)  # fmt: skip
+
+
 def read_marker(folder: Path) -> dict[str, Any]:
-    """The export's wmrsab-export.json, checked against the build it describes: one line otherwise."""
+    """The export's wmrsab-export.json, checked against the build it describes: one line otherwise.
+    An export that failed or was stopped says complete: false."""
     where = folder / MARKER
-    try:
-        info = json.loads(where.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ScenarioError(f"--controller {where}: not readable as JSON ({exc}); export the folder again") from None
-    precision = info.get("precision") if isinstance(info, dict) else None
-    if precision not in PRECISIONS:
-        raise ScenarioError(f"--controller {where}: precision must be 'double' or 'single', got {precision!r}")
+    info = read_json(where, MARKER_SHAPE)
+    precision = info["precision"]
     try:
         header = (folder / "wmrsab_controller.h").read_text()
     except (OSError, UnicodeDecodeError) as exc:

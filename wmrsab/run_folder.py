@@ -8,7 +8,6 @@ and redraws the same figures.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from pathlib import Path
@@ -16,41 +15,29 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.errors import DamagedFile, ScenarioError
+from wmrsab.readback import NUMBER_OR_NULL, Shape, read_json, read_series
 
 if TYPE_CHECKING:
     from wmrsab.result import Result
 
 NEEDED = ("series.csv", "indices.json", "scenario.json")
 STATUSES = ("ok", "diverged")  # wmrsab.result.Status values
-
-
-def _json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise WmrsabError(f"{path}: unreadable ({exc})") from None
-
-
-def _series(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    try:
-        with path.open(newline="") as fh:
-            header = next(csv.reader(fh))
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except (OSError, StopIteration, ValueError, UnicodeDecodeError) as exc:
-        raise WmrsabError(f"{path}: unreadable as a series file ({exc or 'empty'})") from None
-    if data.shape[1] != len(header) or header[0] != "t":
-        raise WmrsabError(
-            f"{path}: the header names {len(header)} columns starting with t, the rows have {data.shape[1]}"
-        )
-    t = data[:, 0]
-    if len(t) == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-        bad = int(np.argmax(np.diff(t) <= 0)) + 2 if len(t) > 1 and np.any(np.diff(t) <= 0) else None
-        raise WmrsabError(
-            f"{path}: t must be finite and increasing from row to row"
-            + (f" (row {bad} does not come after the one before it: rows appended?)" if bad else "")
-        )
-    return t, {name: data[:, k] for k, name in enumerate(header) if k}
+_NUMBERS = {"type": "object", "additionalProperties": NUMBER_OR_NULL}
+INDICES = Shape(
+    {
+        "type": "object",
+        "properties": {
+            "status": {"enum": list(STATUSES)}, "message": {"type": "string"}, "plant": {"enum": ["mujoco"]},
+            "engine": {"type": "string"}, "indices": _NUMBERS, "dense": _NUMBERS, "t_diverged": NUMBER_OR_NULL,
+            "control_period": {"type": "number", "exclusiveMinimum": 0}, "max_slip_ratio": NUMBER_OR_NULL,
+            "initial_q": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+        },
+        "required": ["status", "indices"],
+    },
+    "write the run again (wmrsab simulate --out DIR)",
+)  # fmt: skip
+SCENARIO = Shape({"type": "object"}, "write the run again (wmrsab simulate --out DIR)")
 
 
 def read_run(folder: str | Path) -> dict[str, Any]:
@@ -63,29 +50,25 @@ def read_run(folder: str | Path) -> dict[str, Any]:
     folder = Path(folder)
     missing = [name for name in NEEDED if not (folder / name).is_file()]
     if missing:
-        raise WmrsabError(f"{folder}: not a run folder (no {', '.join(missing)})")
-    summary = _json(folder / "indices.json")
-    if not isinstance(summary, dict):
-        raise WmrsabError(f"{folder / 'indices.json'}: expected a JSON object, got {type(summary).__name__}")
-    status = summary.get("status", "ok")
-    if status not in STATUSES:
-        raise WmrsabError(f"{folder / 'indices.json'}: status must be one of {', '.join(STATUSES)}, got {status!r}")
+        raise DamagedFile(f"{folder}: not a run folder (no {', '.join(missing)})")
+    summary = read_json(folder / "indices.json", INDICES)
+    status = summary["status"]
+    changes = read_json(folder / "scenario.json", SCENARIO)
     try:
-        sc = with_changes(Scenario(), _json(folder / "scenario.json"), origin=str(folder / "scenario.json"))
+        sc = with_changes(Scenario(), changes, origin=str(folder / "scenario.json"))
     except ScenarioError as exc:
-        raise WmrsabError(str(exc)) from None
-    t, columns = _series(folder / "series.csv")
+        raise DamagedFile(f"{exc}; write the run again (wmrsab simulate --out DIR)") from None
+    t, columns = read_series(folder / "series.csv")
     try:
         ref = build(sc)
     except ScenarioError:
         ref = None  # e.g. a path file since moved: the series still hold the reference robot
-    indices = {k: (math.nan if v is None else float(v)) for k, v in summary.get("indices", {}).items()}
+    indices = {k: (math.nan if v is None else float(v)) for k, v in summary["indices"].items()}
     mujoco = summary.get("plant") == "mujoco"
     state = () if mujoco else tuple(n for n in load_model().state if n in columns)
     extra = {k: summary[k] for k in ("control_period", "max_slip_ratio", "t_diverged") if k in summary}
-    dense = summary.get("dense")
-    if isinstance(dense, dict) and all(isinstance(v, (int, float)) for v in dense.values()):
-        extra["dense"] = {k: float(v) for k, v in dense.items()}  # else the peaks come from the samples
+    if summary.get("dense"):
+        extra["dense"] = {k: math.nan if v is None else float(v) for k, v in summary["dense"].items()}
     return {
         "scenario": sc, "t": t, "columns": columns, "status": status,
         "message": summary.get("message", ""), "indices": indices,

@@ -20,6 +20,7 @@ import numpy as np
 
 from wmrsab import folder
 from wmrsab.errors import ScenarioError
+from wmrsab.readback import Shape, read_json, read_parquet, refuse
 from wmrsab.result import HEADING_SETTLED, INDEX_NAMES, WRAPPED_E2
 from wmrsab.scenario import Scenario
 from wmrsab.sweep.spec import Sweep
@@ -102,6 +103,20 @@ def stream_rows(
 
 
 PART_KEY = b"wmrsab_sweep_digest"  # Parquet metadata: the digest of the spec a part's rows belong to
+SWEEP_META = Shape(
+    {"type": "object", "properties": {
+        "digest": {"type": "string"}, "runs": {"type": "integer", "minimum": 0}, "source": {"type": ["string", "null"]},
+        "fields": {"type": "array", "items": {"type": "string"}},
+        "files": {"type": "object", "additionalProperties": {"type": "string"}}},
+     "required": ["digest", "files"]},
+    "remove the folder or use another --out",
+)  # fmt: skip
+
+
+def pa_types_integer(t: Any) -> bool:
+    import pyarrow as pa
+
+    return bool(pa.types.is_integer(t))
 
 
 class Store:
@@ -120,18 +135,13 @@ class Store:
         }
         folder.create(out)
         if meta.exists():
-            try:
-                old = json.loads(meta.read_text())
-            except (ValueError, UnicodeDecodeError, OSError) as exc:
-                raise ScenarioError(f"{meta}: damaged ({exc}); remove the folder or use another --out") from None
-            if not isinstance(old, dict):
-                raise ScenarioError(f"{meta}: damaged (not a JSON object); remove the folder or use another --out")
-            if old.get("digest") != sweep.digest:
+            old = read_json(meta, SWEEP_META)
+            if old["digest"] != sweep.digest:
                 raise ScenarioError(
                     f"{out}: holds results of a different sweep spec ({old.get('source')}); use another --out"
                 )
             for path, digest in sweep.files:
-                if old.get("files", {}).get(path) != digest:
+                if old["files"].get(path) != digest:
                     raise ScenarioError(
                         f"{out}: {path} changed since this sweep's rows were computed; its rows would mix two "
                         "trajectories (restore the file, or use another --out)"
@@ -145,26 +155,21 @@ class Store:
         """An exclusive lock on the folder for this process: a second sweep into it is refused."""
         return folder.lock(self.out, "sweep")
 
-    def _own(self, part: Path) -> None:
+    def _read(self, part: Path, columns: list[str] | None = None):
         """A part written for this spec (its digest in the Parquet metadata), or one line saying not."""
-        import pyarrow.parquet as pq
-
-        try:
-            meta = pq.read_metadata(part).metadata or {}
-        except (OSError, ValueError) as exc:  # pyarrow raises ArrowInvalid (a ValueError) for a truncated file
-            raise ScenarioError(f"{part}: damaged ({exc}); delete it and rerun to recompute its runs") from None
-        if meta.get(PART_KEY, b"").decode() != self.sweep.digest:
-            raise ScenarioError(
-                f"{part}: rows of another sweep spec (or of an older wmrsab); use another --out, or delete the part"
-            )
+        remedy = "delete the part and rerun to recompute its runs (or use another --out)"
+        table = read_parquet(part, PART_KEY, self.sweep.digest, remedy, columns)
+        if "run" not in table.column_names or not pa_types_integer(table.schema.field("run").type):
+            raise refuse(part, "no integer column run", Shape({}, remedy))
+        runs = table.column("run").to_numpy(zero_copy_only=False)
+        if runs.size and (runs.min() < 0 or runs.max() >= len(self.sweep)):
+            raise refuse(part, f"run numbers outside 0..{len(self.sweep) - 1}", Shape({}, remedy))
+        return table
 
     def done(self) -> set[int]:
-        import pyarrow.parquet as pq
-
         runs: set[int] = set()
         for part in sorted(self.parts.glob("part-*.parquet")):
-            self._own(part)
-            runs.update(pq.read_table(part, columns=["run"]).column("run").to_pylist())
+            runs.update(self._read(part, ["run"]).column("run").to_pylist())
         return runs
 
     def write(self, rows: list[dict[str, Any]]) -> None:
@@ -188,15 +193,17 @@ class Store:
         they are not read back (that took 40-65 ms of a 200-run sweep's end, measured)."""
         import numpy as np
         import pyarrow as pa
-        import pyarrow.parquet as pq
 
         parts = sorted(self.parts.glob("part-*.parquet"))
-        for p in parts if not only_written else []:
-            self._own(p)
-        tables = self.written if only_written else [pq.read_table(p) for p in parts]
+        tables = self.written if only_written else [self._read(p) for p in parts]
         if not tables:
             return None
-        table = pa.concat_tables(tables, promote_options="default")
+        try:
+            table = pa.concat_tables(tables, promote_options="default")
+        except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:  # a part whose columns another part types otherwise
+            raise refuse(
+                self.parts, f"its parts disagree on their columns ({exc})", Shape({}, "use another --out")
+            ) from None
         runs = table.column("run").to_numpy()
         # one row per run whatever happened (a part rewritten after an interruption repeats rows):
         # the last of each run, in run order

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from wmrsab import folder
-from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.errors import DamagedFile, ScenarioError, WmrsabError
+from wmrsab.readback import Shape, read_json, read_json_lines, refuse
 from wmrsab.tune.judge import Verdict, judge, violation_scale
 from wmrsab.tune.spec import TuneSpec
 
@@ -57,12 +58,11 @@ class Folder:
         meta = out / "tune.json"
         if meta.exists():
             try:
-                old = json.loads(meta.read_text())
-                digest = old["digest"]
-            except (ValueError, UnicodeDecodeError, OSError, KeyError, TypeError) as exc:
+                old = read_json(meta, TUNE_META)
+            except DamagedFile:
                 self.close()
-                raise ScenarioError(f"{meta}: damaged ({exc}); remove the folder or use another --out") from None
-            if digest != spec.digest:
+                raise
+            if old["digest"] != spec.digest:
                 self.close()
                 raise ScenarioError(f"{out}: holds a tune of a different spec ({old.get('source')}); use another --out")
         else:
@@ -81,15 +81,18 @@ class Folder:
 
         if self.journal.exists():
             data = self.journal.read_bytes()
-            keep = data.rfind(b"\n") + 1
-            keep = _before_an_unfinished_ask(data[:keep], len(self.spec.search))
+            keep = data.rfind(b"\n") + 1  # a last line cut short by a kill
             if keep < len(data):
                 with self.journal.open("r+b") as fh:
                     fh.truncate(keep)
+            ops = read_json_lines(self.journal, JOURNAL_OP)
+            cut = _before_an_unfinished_ask(ops, len(self.spec.search))
+            if cut < len(ops):
+                lines = self.journal.read_bytes().splitlines(keepends=True)
+                with self.journal.open("r+b") as fh:
+                    fh.truncate(sum(len(line) for line in lines[:cut]))
         for stale in self.out.glob("journal.log.lock*"):
             stale.unlink(missing_ok=True)
-        if self.journal.exists():
-            _check_journal(self.journal)
         storage = optuna.storages.JournalStorage(JournalFileBackend(str(self.journal)))
         try:  # Optuna replays the journal here: a line it cannot apply stops it with an assertion
             storage.get_all_studies()
@@ -98,54 +101,42 @@ class Folder:
         return storage
 
 
-_JOURNAL_OPS = range(10)  # optuna.storages.journal JournalOperation: CREATE_STUDY .. SET_TRIAL_SYSTEM_ATTR
+TUNE_META = Shape(
+    {"type": "object", "properties": {"digest": {"type": "string"}, "source": {"type": ["string", "null"]}},
+     "required": ["digest"]},
+    "remove the folder or use another --out",
+)  # fmt: skip
+JOURNAL_OP = Shape(  # optuna.storages.journal JournalOperation: CREATE_STUDY (0) .. SET_TRIAL_SYSTEM_ATTR (9)
+    {"type": "object", "properties": {"op_code": {"type": "integer", "minimum": 0, "maximum": 9},
+     "worker_id": {"type": "string"}}, "required": ["op_code", "worker_id"]},
+    "a tune cannot resume from it: move it away to start the study over (trials.parquet keeps the trials "
+    "computed so far)",
+)  # fmt: skip
 
 
-def _damaged(journal: Path, why: str) -> ScenarioError:
-    return ScenarioError(
-        f"{journal}: damaged, a tune cannot resume from it ({why}); move it away to start the study over "
-        "(trials.parquet keeps the trials computed so far)"
-    )
-
-
-def _check_journal(journal: Path) -> None:
-    """Every line an Optuna journal operation (a JSON object with a known op_code): one line naming
-    the first that is not."""
-    import json
-
-    for n, line in enumerate(journal.read_bytes().splitlines(), 1):
-        try:
-            op = json.loads(line)
-        except ValueError:
-            raise _damaged(journal, f"line {n} is not JSON") from None
-        if not isinstance(op, dict) or op.get("op_code") not in _JOURNAL_OPS or "worker_id" not in op:
-            raise _damaged(journal, f"line {n} is not an Optuna journal operation")
+def _damaged(journal: Path, why: str) -> DamagedFile:
+    return refuse(journal, why, JOURNAL_OP)
 
 
 _CREATE_TRIAL, _SET_TRIAL_PARAM = 4, 5  # optuna.storages.journal JournalOperation codes
 
 
-def _before_an_unfinished_ask(data: bytes, n_params: int) -> int:
-    """The journal's length without an ask that a kill -9 cut short: Optuna writes a new trial and
-    then its parameters one line each, so a kill between them leaves a trial with only some. When
-    the journal ends with such a trial (its lines only), dropping them restores the state before
-    that ask, and the resumed tune asks it again with the same seed: the same parameters."""
-    lines = data.splitlines(keepends=True)
-    try:
-        ops = [json.loads(line) for line in lines]
-    except ValueError:
-        return len(data)
-    creates = [i for i, op in enumerate(ops) if op.get("op_code") == _CREATE_TRIAL]
+def _before_an_unfinished_ask(ops: list[dict[str, Any]], n_params: int) -> int:
+    """How many of the journal's operations to keep without an ask that a kill -9 cut short: Optuna
+    writes a new trial and then its parameters one line each, so a kill between them leaves a trial
+    with only some. When the journal ends with such a trial (its lines only), dropping them restores
+    the state before that ask, and the resumed tune asks it again with the same seed: the same
+    parameters."""
+    creates = [i for i, op in enumerate(ops) if op["op_code"] == _CREATE_TRIAL]
     if not creates:
-        return len(data)
+        return len(ops)
     last, trial_id = creates[-1], len(creates) - 1  # the journal numbers trials in creation order
     after = ops[last + 1 :]
     if any(op.get("trial_id") != trial_id for op in after):
-        return len(data)  # another trial written after it: not a cut-short ask
-    params = len(ops[last].get("params", {})) + sum(op.get("op_code") == _SET_TRIAL_PARAM for op in after)
-    if params >= n_params:
-        return len(data)
-    return sum(len(line) for line in lines[:last])
+        return len(ops)  # another trial written after it: not a cut-short ask
+    params = ops[last].get("params")
+    given = (len(params) if isinstance(params, dict) else 0) + sum(op["op_code"] == _SET_TRIAL_PARAM for op in after)
+    return len(ops) if given >= n_params else last
 
 
 @contextlib.contextmanager
