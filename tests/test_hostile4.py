@@ -15,7 +15,7 @@ def test_a_malformed_scheduler_address_is_one_line_and_exit_2(tmp_path, address,
     spec = ROOT / "examples" / ("sweep-ics.toml" if command == "sweep" else "tune-pareto.toml")
     proc = run_cli(command, spec, "--out", tmp_path / "o", "--scheduler", address)
     last = proc.stderr.strip().splitlines()[-1]
-    assert proc.returncode == 2 and f"--scheduler {address}: not a Dask scheduler address" in last, proc.stderr
+    assert proc.returncode == 2 and f"--scheduler {address!r}: not a Dask scheduler address" in last, proc.stderr
     assert "Traceback" not in proc.stderr
 
 

@@ -102,8 +102,12 @@ def test_results_keep_one_row_per_run_the_last_written_in_run_order(tmp_path):
 
     sw = from_dict({"base": SHORT, "grid": {"gains.k3": [35, 70, 105]}}, "t")
     store = Store(tmp_path / "s", sw)
-    store.write([{"run": 2, "e1": 2.0}, {"run": 0, "e1": 0.0}, {"run": 1, "e1": 1.0}])
-    store.write([{"run": 1, "e1": 10.0}])  # a part rewritten after an interruption repeats a run
+
+    def row(run: int, e1: float) -> dict:  # the columns every part holds (a part without them is refused)
+        return {"run": run, "status": "ok", "e1": e1, "e2": 0.0, "e3": 0.0, "e4": 0.0}
+
+    store.write([row(2, 2.0), row(0, 0.0), row(1, 1.0)])
+    store.write([row(1, 10.0)])  # a part rewritten after an interruption repeats a run
     for table in (store.results(), store.results(only_written=True)):
         frame = table.to_pandas()
         assert frame["run"].tolist() == [0, 1, 2] and frame["e1"].tolist() == [0.0, 10.0, 2.0]

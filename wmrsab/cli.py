@@ -168,9 +168,11 @@ def _naming(source) -> Iterator[None]:
     period against the output sample) names the scenario file, as the file's own checks do."""
     try:
         yield
+    except DamagedFile:
+        raise  # names its own file
     except ScenarioError as exc:
         msg = str(exc)
-        if source and not msg.startswith(str(source)):
+        if source and not msg.startswith(str(source)) and not msg.startswith("--controller"):
             raise ScenarioError(f"{source}: {msg}") from None
         raise
 
@@ -319,6 +321,14 @@ def _not_positive(args, *names: str) -> bool:
     return False
 
 
+def _check_scheduler(args) -> None:
+    """A --scheduler address is parsed before the spec is read or a folder made."""
+    if args.scheduler is not None:
+        from wmrsab.sweep.workers import scheduler_address
+
+        scheduler_address(args.scheduler)
+
+
 def cmd_sweep(args) -> int:
     from rich.progress import (
         BarColumn,
@@ -335,6 +345,7 @@ def cmd_sweep(args) -> int:
 
     if _not_positive(args, "workers"):
         return 2
+    _check_scheduler(args)
     spec = load_spec(args.spec)
     out = Path(args.out)
     _check_out(out)
@@ -378,6 +389,7 @@ def cmd_tune(args) -> int:
 
     if _not_positive(args, "workers", "trials"):
         return 2
+    _check_scheduler(args)
     spec = load_spec(args.spec)
     out = Path(args.out)
     _check_out(out)
@@ -561,8 +573,13 @@ def main(argv: list[str] | None = None) -> int:
     (so that tests and other programs can call it in-process)."""
     import warnings
 
-    with warnings.catch_warnings():
+    import numpy as np
+
+    # a run that diverges fills its series with inf and NaN, which its status reports; numpy's own
+    # floating-point warnings about them ("invalid value encountered", "All-NaN slice") are not news
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.showwarning = _one_line_warning
+        warnings.filterwarnings("ignore", r"(All-NaN (slice|axis)|Mean of empty slice)", RuntimeWarning)
         saved = os.environ.get("WMRSAB_ALLOW_LARGE")
         try:
             return _main(sys.argv[1:] if argv is None else argv)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -124,27 +125,40 @@ def read_json_lines(path: Path, shape: Shape) -> list[Any]:
     return values
 
 
+def _ends_a_line(path: Path) -> bool:
+    with path.open("rb") as fh:
+        fh.seek(0, 2)
+        if fh.tell() == 0:
+            return True
+        fh.seek(-1, 2)
+        return fh.read(1) == b"\n"
+
+
 def read_series(path: Path, needed: tuple[str, ...] = ("t",)) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """A series.csv: a header of names (t first, each once) and finite-or-NaN rows of as many
     numbers, t finite and increasing from row to row; its t and its other columns by name."""
     try:
         with path.open(newline="", encoding="utf-8") as fh:
             header = next(csv.reader(fh))
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        if not _ends_a_line(path):
+            raise refuse(path, "its last line is cut short (no line end)")
+        with warnings.catch_warnings():  # a header alone: "input contained no data", said below
+            warnings.simplefilter("ignore", UserWarning)
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except FileNotFoundError:
         raise _missing(path) from None
     except (OSError, StopIteration, ValueError, UnicodeDecodeError) as exc:
         raise refuse(path, f"unreadable as a series file ({exc or 'empty'})") from None
     if not header or header[0] != "t" or len(set(header)) != len(header):
         raise refuse(path, "the header must name t first and each column once")
+    if data.shape[0] == 0:
+        raise refuse(path, "a header and no rows")
     if data.shape[1] != len(header):
         raise refuse(path, f"the header names {len(header)} columns, the rows have {data.shape[1]}")
     missing = [n for n in needed if n not in header]
     if missing:
         raise refuse(path, f"no column {', '.join(missing)}")
     t = data[:, 0]
-    if len(t) == 0:
-        raise refuse(path, "no rows")
     if not np.all(np.isfinite(t)):
         raise refuse(path, f"t is not finite in row {int(np.argmin(np.isfinite(t))) + 2}")
     back = np.diff(t) <= 0
@@ -159,11 +173,15 @@ def read_parquet(path: Path, key: bytes, digest: str, remedy: str, columns: list
     import pyarrow.parquet as pq
 
     try:
-        meta = pq.read_metadata(path).metadata or {}
+        info = pq.read_metadata(path)
+        meta, names = info.metadata or {}, info.schema.to_arrow_schema().names
     except (OSError, ValueError) as exc:  # pyarrow raises ArrowInvalid (a ValueError) for a truncated file
         raise refuse(path, str(exc), Shape({}, remedy)) from None
     if meta.get(key, b"").decode(errors="replace") != digest:
         raise DamagedFile(f"{path}: rows of another spec (or of an older wmrsab); {remedy}")
+    missing = [c for c in columns or () if c not in names]
+    if missing:
+        raise refuse(path, f"no column {', '.join(missing)}", Shape({}, remedy))
     try:
         return pq.read_table(path, columns=columns)
     except (OSError, ValueError, KeyError) as exc:

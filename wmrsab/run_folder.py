@@ -59,6 +59,13 @@ def read_run(folder: str | Path) -> dict[str, Any]:
     except ScenarioError as exc:
         raise DamagedFile(f"{exc}; write the run again (wmrsab simulate --out DIR)") from None
     t, columns = read_series(folder / "series.csv")
+    T, end = sc.simulation.T, float(t[-1])
+    if abs(t[0]) > 1e-9 * T or end > T * (1 + 1e-9) or (status == "ok" and end < T * (1 - 1e-9)):
+        span = "[0, T]" if status == "ok" else "[0, T] or less"
+        raise DamagedFile(
+            f"{folder / 'series.csv'}: damaged, its t spans [{t[0]:g}, {end:g}] s, a run that "
+            f"{'ended' if status == 'ok' else 'diverged'} spans {span} (T = {T:g} s in scenario.json): rows cut away?"
+        )
     try:
         ref = build(sc)
     except ScenarioError:

@@ -24,7 +24,7 @@ from wmrsab.readback import Shape, read_json, read_parquet, refuse
 from wmrsab.result import HEADING_SETTLED, INDEX_NAMES, WRAPPED_E2
 from wmrsab.scenario import Scenario
 from wmrsab.sweep.spec import Sweep
-from wmrsab.sweep.workers import Runner, SweepWorkerLost
+from wmrsab.sweep.workers import Runner, SweepWorkerLost, scheduler_address
 
 SETTLE_POSITION = 0.05  # m: settled once |(e_p1, e_p2)| stays below this ...
 SETTLE_HEADING = HEADING_SETTLED  # rad: ... and |e_p3| (wrapped) below this
@@ -161,6 +161,9 @@ class Store:
         table = read_parquet(part, PART_KEY, self.sweep.digest, remedy, columns)
         if "run" not in table.column_names or not pa_types_integer(table.schema.field("run").type):
             raise refuse(part, "no integer column run", Shape({}, remedy))
+        missing = [c for c in ("status", *INDEX_NAMES) if columns is None and c not in table.column_names]
+        if missing:
+            raise refuse(part, f"no column {', '.join(missing)}", Shape({}, remedy))
         runs = table.column("run").to_numpy(zero_copy_only=False)
         if runs.size and (runs.min() < 0 or runs.max() >= len(self.sweep)):
             raise refuse(part, f"run numbers outside 0..{len(self.sweep) - 1}", Shape({}, remedy))
@@ -236,6 +239,8 @@ def execute(
     progress: Callable[[int, int], None] | None = None,
 ) -> Any:
     """Run the runs of sweep that DIR lacks; return all rows (a pandas DataFrame)."""
+    if scheduler is not None:
+        scheduler_address(scheduler)
     store = Store(out, sweep)
     held = store.lock()
     try:

@@ -53,6 +53,37 @@ def _context():
     return ctx
 
 
+NETWORK_PROTOCOLS = ("tcp", "tls", "ws", "wss", "ucx")  # Dask's comm backends that reach another machine
+
+
+def scheduler_address(address: str) -> str:
+    """address, checked as Dask parses it (protocol://host:port) before anything is computed or
+    connects: one line and exit 2 for an empty one, an unknown protocol, no host or a port outside
+    1..65535 (which Dask tried to reach for 10 s, or ran locally for an empty one)."""
+    try:
+        from distributed.comm import parse_address, parse_host_port
+    except ImportError:
+        raise WmrsabError('--scheduler needs dask.distributed: pip install "wmrsab[dask]"') from None
+
+    def bad(why: object) -> ScenarioError:
+        return ScenarioError(f"--scheduler {address!r}: not a Dask scheduler address ({why}); e.g. tcp://host:8786")
+
+    if not address.strip():
+        raise bad("empty")
+    try:
+        protocol, location = parse_address(address)
+        host, port = parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        raise bad(exc) from None
+    if protocol not in NETWORK_PROTOCOLS:
+        raise bad(f"protocol {protocol!r}: one of {', '.join(NETWORK_PROTOCOLS)}")
+    if not host:
+        raise bad("no host")
+    if not 1 <= int(port) <= 65535:
+        raise bad(f"port {port}: 1..65535")
+    return address
+
+
 class Runner:
     """with Runner(fn, workers, scheduler) as r: r.submit(unit); rows = r.next_done().
     workers <= 1 without a scheduler: units run in this process, one per next_done()."""
@@ -67,7 +98,7 @@ class Runner:
         self._saved: dict[str, str | None] = {}
 
     def __enter__(self) -> Self:
-        if self.scheduler:
+        if self.scheduler is not None:
             self._connect()
         elif self.workers > 1:
             # one BLAS thread per worker of a fork server (as Dask's nanny does): spinning BLAS
@@ -81,6 +112,8 @@ class Runner:
         return self
 
     def _connect(self) -> None:
+        assert self.scheduler is not None
+        scheduler_address(self.scheduler)
         try:
             from distributed import Client, as_completed
         except ImportError:
@@ -89,7 +122,7 @@ class Runner:
             self._client = Client(self.scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
             raise WmrsabError(f"cannot reach the Dask scheduler at {self.scheduler}: {exc}") from None
-        except (ValueError, TypeError, KeyError) as exc:  # Dask's parse of the address
+        except (ValueError, TypeError, KeyError) as exc:  # what Dask's own parse still refuses
             raise ScenarioError(
                 f"--scheduler {self.scheduler}: not a Dask scheduler address ({exc}); e.g. tcp://host:8786"
             ) from None

@@ -11,6 +11,7 @@ from typing import Any
 
 from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.sweep.run import SweepWorkerLost
+from wmrsab.sweep.workers import scheduler_address
 from wmrsab.tune import output, report
 from wmrsab.tune.judge import Verdict
 from wmrsab.tune.spec import TuneSpec, check_budget, load_spec
@@ -64,6 +65,8 @@ def run(
             raise ScenarioError(f"--trials must be >= 1, got {trials}")
         check_budget(spec.source, trials, len(spec.cases))
         spec = replace(spec, trials=trials)
+    if scheduler is not None:
+        scheduler_address(scheduler)
     out = Path(out)
     workers = workers or os.cpu_count() or 1
     folder = Folder(out, spec)

@@ -77,6 +77,8 @@ NAMED_STARTS = {"paper-76": PAPER_STARTS_76}
 UNSEARCHABLE = {
     "controller.period": "cannot be searched (it must divide simulation.sample); sweep a list of periods, or set "
     "[tune] period to verify at one",
+    "simulation.T": "cannot be searched (it must be a whole multiple of simulation.sample); sweep a list of horizons",
+    "simulation.sample": "cannot be searched (T must be a whole multiple of it and a period divide it); sweep a list",
 }
 MAX_INTEGER = 2.0**53  # an integer field's bounds: exact in a double, and in the trials table's int64
 MAX_CASE_RUNS = 10_000_000  # trials x cases beyond this is refused (WMRSAB_ALLOW_LARGE=1 lifts it)
@@ -443,6 +445,7 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
         base = with_changes(base, {"simulation": {"saturation": sat}}, origin=f"{where} [constraints]")
     search = _search(where, data.get("search"), base)
     cases = _cases(where, data, base, root)
+    _check_periods(where, cases)
     minimize, agg, level = _objective(where, data)
     constraints = _constraints(where, data, base)
     if constraints.on_draws < 1 and all(c.draw is None for c in cases):
@@ -508,6 +511,19 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
         polish,
         period,
     )
+
+
+def _check_periods(where: str, cases: tuple[Case, ...]) -> None:
+    """A sampled case's period fits the rest of its scenario (it divides the output sample, ...),
+    checked here and named by the spec and case: the first trial found it, naming no file."""
+    from wmrsab.sampled import check_sampled
+
+    for c in cases:
+        if c.scenario.controller.period > 0:
+            try:
+                check_sampled(c.scenario)
+            except ScenarioError as exc:
+                raise ScenarioError(f"{where} (case {c.label}): {exc}") from None
 
 
 def _verify_period(where: str, value: Any, cases: tuple[Case, ...]) -> float:

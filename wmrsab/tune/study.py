@@ -86,6 +86,7 @@ class Folder:
                 with self.journal.open("r+b") as fh:
                     fh.truncate(keep)
             ops = read_json_lines(self.journal, JOURNAL_OP)
+            _check_trial_ids(self.journal, ops)
             cut = _before_an_unfinished_ask(ops, len(self.spec.search))
             if cut < len(ops):
                 lines = self.journal.read_bytes().splitlines(keepends=True)
@@ -119,6 +120,17 @@ def _damaged(journal: Path, why: str) -> DamagedFile:
 
 
 _CREATE_TRIAL, _SET_TRIAL_PARAM = 4, 5  # optuna.storages.journal JournalOperation codes
+
+
+def _check_trial_ids(journal: Path, ops: list[dict[str, Any]]) -> None:
+    """Every operation on a trial names one created before it (Optuna's replay skips one that does
+    not, silently: a line that is not what the tune wrote)."""
+    created = 0
+    for n, op in enumerate(ops, 1):
+        if op["op_code"] == _CREATE_TRIAL:
+            created += 1
+        elif "trial_id" in op and not (isinstance(op["trial_id"], int) and 0 <= op["trial_id"] < created):
+            raise _damaged(journal, f"line {n}, trial_id: {op['trial_id']!r} names no trial created before it")
 
 
 def _before_an_unfinished_ask(ops: list[dict[str, Any]], n_params: int) -> int:
