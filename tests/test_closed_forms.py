@@ -149,3 +149,153 @@ def test_the_noise_array_is_sigma_times_the_seeded_normals_in_slot_order():
     got = sensor_noise(sc, 7)
     z = np.random.default_rng(sc.controller.seed).standard_normal((8, 5))
     np.testing.assert_array_equal(got, z * np.array([0.1, 0.2, 0.3, 4.0, 5.0]))
+
+
+CHATTER_HZ = 5.0  # driver.c: the corner of the chattering filter
+
+
+def _chatter_closed_form(A: float, f: float, T_c: float, n: int) -> float:
+    """The steady-state RMS over k >= (n - 1) / 2 of A sin(2 pi f k T_c) through two backward-Euler
+    high-pass filters H(z) = a (1 - 1/z) / (1 - a/z), a = tau / (tau + T_c): amplitude A |H|^2, phase
+    2 arg H, by hand (the start's transient decays as a^k, below 1e-100 in the window)."""
+    tau = 1 / (2 * math.pi * CHATTER_HZ)
+    a = tau / (tau + T_c)
+    z = np.exp(1j * 2 * math.pi * f * T_c)
+    H = a * (1 - 1 / z) / (1 - a / z)
+    k = np.arange(n)
+    k = k[2 * k >= n - 1]
+    y = A * abs(H) ** 2 * np.sin(2 * math.pi * f * k * T_c + 2 * np.angle(H))
+    return float(np.sqrt(np.mean(y**2)))
+
+
+@pytest.mark.parametrize("f", [0.5, CHATTER_HZ, 50.0, 240.0])
+def test_chatter_rms_is_the_filters_closed_form_on_a_sine(f):
+    """chatter_rms on a sine, below, at and above the corner, against the filters' response by hand;
+    a changed coefficient (a = T_c / (tau + T_c) divides it by about 3,000) or one stage fails."""
+    from wmrsab._runtime.controller import chatter_rms
+
+    T_c, n, A = 0.001, 20001, 3.0
+    u = A * np.sin(2 * math.pi * f * np.arange(n) * T_c)
+    assert chatter_rms(u, T_c) == pytest.approx(_chatter_closed_form(A, f, T_c, n), rel=1e-9)
+
+
+def test_chatter_rms_at_the_corner_tends_to_a_quarter_of_the_power():
+    """Two first-order stages at their corner pass 1/2 of the amplitude (1/sqrt 2 each) as T_c -> 0:
+    RMS A / (2 sqrt 2). A constant U has no chattering at all (the filters start at rest)."""
+    from wmrsab._runtime.controller import chatter_rms
+
+    T_c, A = 1e-4, 2.0
+    n = round(20 / T_c) + 1
+    u = A * np.sin(2 * math.pi * CHATTER_HZ * np.arange(n) * T_c)
+    assert chatter_rms(u, T_c) == pytest.approx(A / (2 * math.sqrt(2)), rel=2e-3)
+    assert chatter_rms(np.full(1001, 7.0), 0.01) == 0.0
+
+
+def test_chatter_rms_of_a_sampled_run_is_its_voltages_through_the_filter():
+    """The sampled loop's chatter_rms is the filter on its own U1 at every update (one sample per
+    update: output sample = period)."""
+    import wmrsab
+    from wmrsab._runtime.controller import chatter_rms
+
+    T_c = 0.01
+    sc = wmrsab.paper_scenario(controller={"period": T_c}, simulation={"T": 4.0, "sample": T_c, "h_max": T_c})
+    r = wmrsab.simulate(sc)
+    assert r.extra["chatter_rms"] == pytest.approx(max(chatter_rms(r["U1"], T_c), chatter_rms(r["U2"], T_c)), rel=1e-12)
+
+
+def _synthetic_run(t, e_p1, e_p3=None, U1=None, status="ok", dense=None):
+    """A Result with hand-made series (everything else zero): what row_of reads."""
+    import wmrsab
+    from wmrsab.result import Result, Status
+
+    zero = np.zeros_like(t)
+    cols = dict.fromkeys(("e_p2", "U2", "U1_raw", "U2_raw", "i1", "i2"), zero)
+    cols.update(e_p1=np.asarray(e_p1, float), e_p3=zero if e_p3 is None else np.asarray(e_p3, float))
+    cols["U1"] = zero if U1 is None else np.asarray(U1, float)
+    cols["U1_raw"] = cols["U1"]
+    indices = dict.fromkeys(("e1", "e2", "e3", "e4", "e2_wrapped"), 0.0)
+    extra = {"dense": dense} if dense else {}
+    return Result(wmrsab.paper_scenario(), t, cols, Status(status), "", indices=indices, extra=extra)
+
+
+@pytest.mark.parametrize(
+    "e_p1, settled",
+    [
+        ([0.2, 0.1, 0.06, 0.04, 0.01, 0.0], 3.0),  # below 0.05 m from t = 3 s on
+        ([0.2, 0.01, 0.06, 0.04, 0.01, 0.0], 3.0),  # a dip in and out again does not count
+        ([0.01, 0.0, 0.0, 0.0, 0.0, 0.0], 0.0),  # inside from the start
+        ([0.2, 0.1, 0.06, 0.04, 0.01, 0.06], math.nan),  # outside at the end: not settled
+        ([0.2, -0.1, 0.049, -0.049, 0.0, 0.0], 2.0),  # |e| by its magnitude, signs either way
+        ([0.2, 0.1, 0.05, 0.04, 0.0, 0.0], 2.0),  # the boundary itself is inside
+    ],
+)
+def test_settling_time_is_the_first_sample_after_the_last_one_outside(e_p1, settled):
+    from wmrsab.sweep.run import row_of
+
+    row = row_of(0, _synthetic_run(np.arange(6.0), e_p1))
+    assert row["settling_time"] == settled or (math.isnan(settled) and math.isnan(row["settling_time"]))
+
+
+def test_settling_time_counts_the_heading_modulo_whole_turns():
+    from wmrsab.sweep.run import SETTLE_HEADING, row_of
+
+    t = np.arange(4.0)
+    heading = [1.0, 2 * math.pi + 2 * SETTLE_HEADING, 2 * math.pi + SETTLE_HEADING / 2, -2 * math.pi]
+    assert row_of(0, _synthetic_run(t, np.zeros(4), e_p3=heading))["settling_time"] == 2.0
+    diverged = row_of(0, _synthetic_run(t, np.zeros(4), status="diverged"))
+    assert math.isnan(diverged["settling_time"]) and math.isnan(diverged["control_energy"])
+
+
+def test_control_energy_is_the_trapezoid_of_the_squared_applied_voltages():
+    """U1 = 2 t on [0, 3] s (U2 = 0): the trapezoid at the samples t = 0, 1, 2, 3 is
+    sum (4 t_k^2 + 4 t_{k+1}^2) / 2 = 2 (0 + 1) + 2 (1 + 4) + 2 (4 + 9) = 38 (the integral is 36)."""
+    from wmrsab.sweep.run import row_of
+
+    t = np.arange(4.0)
+    assert row_of(0, _synthetic_run(t, np.zeros(4), U1=2 * t))["control_energy"] == 38.0
+
+
+def test_dense_peaks_replace_the_samples_and_flag_a_peak_between_them():
+    """A run that watched every step reports its peaks from there: a peak of 50 V between samples
+    that never exceed 40 V sets exceeds_U_max, with no time above at the samples."""
+    dense = {"peak_abs_U": 50.0, "peak_abs_U_applied": 50.0, "peak_abs_I": 1.0, "time_above_U_max": 0.0}
+    t = np.arange(4.0)
+    a = _synthetic_run(t, np.zeros(4), U1=[0.0, 39.0, -39.0, 0.0], dense=dense).actuators()
+    assert a["peaks_at"] == "every step" and a["peak_abs_U"] == 50.0 and a["exceeds_U_max"]
+    b = _synthetic_run(t, np.zeros(4), U1=[0.0, 39.0, -39.0, 0.0]).actuators()
+    assert b["peaks_at"] == "output samples" and b["peak_abs_U"] == 39.0 and not b["exceeds_U_max"]
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_between_updates_the_plant_sees_the_held_voltage_and_nothing_else(delay):
+    """One period of the sampled loop, k to k + 1, is the held loop (closed_loop_zoh) integrated with U
+    held at U_k (delay 0) or U_{k-1} (delay 1; 0 before the first update): DOP853 at 1e-12 from the
+    run's own state at t_k lands on its state at t_{k+1}. Holding the other voltage fails it."""
+    import casadi as ca
+    from scipy.integrate import solve_ivp
+
+    import wmrsab
+    from wmrsab._runtime.generated import load_model
+    from wmrsab._runtime.sampled import SampledLayout
+    from wmrsab.parameters import parameter_vector
+
+    T_c = 0.01
+    sim = {"T": 0.1, "sample": T_c, "h_max": T_c / 4, "rtol": 1e-10, "atol": 1e-10}
+    sc = wmrsab.paper_scenario(controller={"period": T_c, "delay": delay}, simulation=sim)
+    r = wmrsab.simulate(sc)
+    model, lay = load_model(), SampledLayout.of(sc.simulation.variant)
+    f = ca.Function.load(str(model.root / "casadi" / f"closed_loop_{lay.loop}.casadi"))
+    p = np.r_[parameter_vector(sc, model), 0.0, 0.0]
+    X = np.column_stack([r[n] for n in lay.state])
+    U = np.c_[r["U1"], r["U2"]]
+    d = np.zeros(f.size1_in(3))
+    for k in (0, 1, 4, 8):
+        held = U[k] if delay == 0 else (U[k - 1] if k else np.zeros(2))
+        for hold, lands in ((held, True), (U[k + 1] if delay == 0 else U[k], False)):
+            p[-2:] = hold
+            sol = solve_ivp(
+                lambda t, x: np.asarray(f(t, x, p, d)).ravel(), (r.t[k], r.t[k + 1]), X[k], method="DOP853",
+                rtol=1e-12, atol=1e-12,
+            )  # fmt: skip
+            close = np.allclose(sol.y[:, -1], X[k + 1], rtol=1e-6, atol=1e-8)
+            assert close == lands, (k, hold, np.max(np.abs(sol.y[:, -1] - X[k + 1])))

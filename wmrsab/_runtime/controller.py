@@ -193,3 +193,12 @@ class Sensor:
             _ptr(self.m),
         )
         return self.m
+
+
+def chatter_rms(u: np.ndarray, T_c: float) -> float:
+    """The RMS above driver.c's CHATTER_HZ of the samples u_0 .. u_n of one U over their second half,
+    as the sampled loop reports chatter_rms: the same compiled filter, on any sequence."""
+    u = np.ascontiguousarray(u, float)
+    f = _library().wmrsab_chatter_rms
+    f.argtypes, f.restype = [_D, ctypes.c_long, ctypes.c_double], ctypes.c_double
+    return float(f(_ptr(u), len(u), T_c))

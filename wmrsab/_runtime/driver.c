@@ -304,6 +304,34 @@ static void sensor_measure(const double* cfg, wmrsab_sensor_memory* st, long k, 
   wmrsab_sensor_measure(cfg, st, k, T_c, pose, counts, omega, noise, m);
 }
 
+/* The chattering of a sampled U: u_k through two first-order high-pass filters in series, each
+ * y_k = a (y_{k-1} + x_k - x_{k-1}) with a = tau / (tau + T_c), tau = 1 / (2 pi CHATTER_HZ) (backward
+ * Euler of s tau / (1 + s tau)); from rest at k = 0 (y_0 = 0), so a constant U has none. */
+struct Chatter {
+  double hp1, hp2, u_prev;
+};
+
+static double chatter_step(struct Chatter* c, long k, double T_c, double u) {
+  const double tau = 1.0 / (2.0 * 3.141592653589793 * CHATTER_HZ), a = tau / (tau + T_c);
+  const double hp1_prev = c->hp1;
+  c->hp1 = k == 0 ? 0.0 : a * (c->hp1 + u - c->u_prev);
+  c->hp2 = k == 0 ? 0.0 : a * (c->hp2 + c->hp1 - hp1_prev);
+  c->u_prev = u;
+  return c->hp2;
+}
+
+/* the RMS above CHATTER_HZ of u_0 .. u_{n-1} over k >= (n - 1) / 2, as the sampled loop reports it */
+double wmrsab_chatter_rms(const double* u, long n, double T_c) {
+  struct Chatter c = {0.0, 0.0, 0.0};
+  double ms = 0.0;
+  long k, m = 0;
+  for (k = 0; k < n; ++k) {
+    const double above = chatter_step(&c, k, T_c, u[k]);
+    if (2 * k >= n - 1) { ms += above * above; ++m; }
+  }
+  return m ? sqrt(ms / (double)m) : NAN;
+}
+
 size_t wmrsab_sensor_memory_size(void) { return sizeof(wmrsab_sensor_memory); }
 
 int wmrsab_measure(const double* cfg, void* st, long k, double T_c, const double* pose, const double* phi,
@@ -373,9 +401,8 @@ static long run_sampled(eval_t f, work_t wk, struct Monitor* mo, int nx, const d
   double t, d[ND], meas[WMRSAB_N_MEASURED], qref[WMRSAB_N_REFERENCE], rate[4], prev[4], held[2] = {0.0, 0.0};
   wmrsab_sensor_memory sensor_state = {{0, 0}, 0.0, 0.0, 0.0};
   double heading = start[2];
-  /* chattering: U through two first-order high-pass filters at CHATTER_HZ, mean square over [T/2, T] */
-  const double tau = 1.0 / (2.0 * 3.141592653589793 * CHATTER_HZ), a_hp = tau / (tau + T_c);
-  double hp1[2] = {0.0, 0.0}, hp2[2] = {0.0, 0.0}, u_prev[2] = {0.0, 0.0}, hp1_prev[2], ms[2] = {0.0, 0.0};
+  struct Chatter chatter[2] = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}}; /* U1, U2: mean square above CHATTER_HZ, [T/2, T] */
+  double ms[2] = {0.0, 0.0};
   long n_ms = 0;
   double *xc, *xcn, *y;
   if (work_open(&m, wk, nx)) return -1;
@@ -437,11 +464,8 @@ static long run_sampled(eval_t f, work_t wk, struct Monitor* mo, int nx, const d
       for (i = 0; i < 4; ++i) info[5 + i] += 0.5 * T_c * (rate[i] + prev[i]);
     memcpy(prev, rate, sizeof rate);
     for (i = 0; i < 2; ++i) {
-      hp1_prev[i] = hp1[i];
-      hp1[i] = k == 0 ? 0.0 : a_hp * (hp1[i] + y[io[8 + i]] - u_prev[i]);
-      hp2[i] = k == 0 ? 0.0 : a_hp * (hp2[i] + hp1[i] - hp1_prev[i]);
-      u_prev[i] = y[io[8 + i]];
-      if (2 * k >= n_ctrl) ms[i] += hp2[i] * hp2[i];
+      const double above = chatter_step(&chatter[i], k, T_c, y[io[8 + i]]);
+      if (2 * k >= n_ctrl) ms[i] += above * above;
     }
     if (2 * k >= n_ctrl) ++n_ms;
     if (k % every == 0) put_row(++rows, nx, nxc, ny, m.x, xc, y, out_x, out_xc, out_y);
