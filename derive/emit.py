@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing
+import os
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -91,8 +94,11 @@ def function(
     return ca.Function(name, sx_in, out, [n for n, _ in inputs], [n for n, _ in outputs])
 
 
-def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
-    """Every emitted function. Parameters are inputs, never constants."""
+def functions(
+    loops: dict[str, CL.Loop], comparisons: Callable[[], list[ca.Function]] | None = None
+) -> list[ca.Function]:
+    """Every emitted function. Parameters are inputs, never constants. comparisons: the comparison
+    controllers' functions when computed elsewhere (write_all's second process)."""
     out: list[ca.Function] = []
     T = ("t", (sym.t,))
     n = len(CL.STATE)
@@ -173,8 +179,10 @@ def functions(loops: dict[str, CL.Loop]) -> list[ca.Function]:
             [("U", law), ("theta_hat_dot", adapt), ("V3_track", V3t)],
         )
     )  # fmt: skip
-    for cl in comparison.loops():
-        out += comparison_functions(cl)
+    if comparisons is None:
+        out += [f for cl in comparison.loops() for f in comparison_functions(cl)]
+    else:
+        out += comparisons()
     out.append(
         function("lyapunov_k", [("e_p", tuple(K.ep)), ("kb", (sym.k_b,))], [("V_k", sp.Matrix([K.lyapunov_k()]))])
     )
@@ -314,11 +322,48 @@ def _read_by(funcs: list[ca.Function], names: tuple[str, ...]) -> list[str]:
     return [name for i, name in enumerate(CL.PARAM_NAMES) if i in read]
 
 
+def _beside() -> tuple[list, list[ca.Function]]:
+    """What needs none of the plant loops: the SymPy model's rows and the comparison controllers'
+    functions (together about 60 % of the work)."""
+    return checks.all_rows(), [f for cl in comparison.loops() for f in comparison_functions(cl)]
+
+
+class _Now:
+    """_beside() computed here, when no second process can be had."""
+
+    def __init__(self) -> None:
+        self.value = _beside()
+
+    def get(self) -> tuple[list, list[ca.Function]]:
+        return self.value
+
+
+def _computed_beside():
+    """_beside() in a forked process while this one builds, emits and checks the plant loops: they
+    share nothing but their inputs, and a second core does one while the first does the other. Rows
+    are strings and functions serialize: the same rows and functions, in the same order, as computed
+    here. WMRSAB_DERIVE_SERIAL=1, or no fork, computes them here."""
+    if os.environ.get("WMRSAB_DERIVE_SERIAL") == "1" or "fork" not in multiprocessing.get_all_start_methods():
+        return None, _Now()
+    pool = multiprocessing.get_context("fork").Pool(1)
+    return pool, pool.apply_async(_beside)
+
+
 def write_all(out: Path) -> tuple[list[str], list[str]]:
     """Regenerate everything into out/. Returns the files written and the gate's failures."""
     out.mkdir(parents=True, exist_ok=True)
+    pool, beside = _computed_beside()
+    try:
+        return _write_all(out, beside)
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+
+
+def _write_all(out: Path, beside) -> tuple[list[str], list[str]]:
     loops = _loops()
-    funcs = functions(loops)
+    funcs = functions(loops, lambda: beside.get()[1])
     gen = ca.CodeGenerator(f"{C_NAME}.c", {"with_header": True, "casadi_real": "double", "casadi_int": "long long int"})
     for f in funcs:
         gen.add(f)
@@ -403,7 +448,8 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
     }
     (out / "model.json").write_text(json.dumps(model, indent=1) + "\n")
     (out / "PARAMETERS.md").write_text(parameters_markdown())
-    rows = checks.all_rows() + [replace(r, group="law") for r in long_run_rows(loops["derived"])] + loop_rows(funcs)
+    rows = [replace(r, group="law") for r in long_run_rows(loops["derived"])] + loop_rows(funcs)
+    rows = beside.get()[0] + rows
     (out / "VERIFICATION.md").write_text(checks.markdown(rows))
     failures = unexpected(rows) + [
         f"parameter {name} is declared in derive/parameters.py but used by no emitted function"

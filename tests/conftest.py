@@ -15,11 +15,17 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="session", autouse=True)
 def private_compile_cache(tmp_path_factory):
-    """Tests (and the processes they start) never write to the real ~/.cache/wmrsab."""
+    """Tests (and the processes they start) never write to the real ~/.cache/wmrsab, and build the
+    compiled library once per run."""
     import os
 
     saved = os.environ.get("WMRSAB_CACHE")
-    os.environ["WMRSAB_CACHE"] = str(tmp_path_factory.mktemp("wmrsab-cache"))
+    # one cache for the whole run: pytest-xdist's workers share their parent folder, and the compile's
+    # lock builds the library once for all of them
+    root = tmp_path_factory.getbasetemp()
+    shared = root.parent if os.environ.get("PYTEST_XDIST_WORKER") else root
+    (shared / "wmrsab-cache").mkdir(exist_ok=True)
+    os.environ["WMRSAB_CACHE"] = str(shared / "wmrsab-cache")
     yield
     if saved is None:
         os.environ.pop("WMRSAB_CACHE", None)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import os
 import shutil
@@ -9,6 +11,7 @@ import subprocess
 import tempfile
 import time
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 from wmrsab._runtime.inputs import PP_ORDER
@@ -108,6 +111,31 @@ def compiled_library(generated: Path) -> Path:
     if _verified(target):
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
+    with _build_lock(target.parent):  # processes that start at once (a sweep's, a test run's workers) build once
+        if _verified(target):
+            return target
+        _build(compiler, generated, c_src, target)
+    return target
+
+
+@contextlib.contextmanager
+def _build_lock(folder: Path) -> Iterator[None]:
+    """An exclusive lock on the cache folder of one key while its library is built; where locks
+    cannot be taken (a file system without them) each process builds its own, as before."""
+    try:
+        fh = (folder / ".build.lock").open("a")
+    except OSError:
+        yield
+        return
+    try:
+        with contextlib.suppress(OSError):
+            fcntl.flock(fh, fcntl.LOCK_EX)
+        yield
+    finally:
+        fh.close()
+
+
+def _build(compiler: str, generated: Path, c_src: Path, target: Path) -> None:
     _clean_stale_builds(target.parent)
     fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".so.tmp")
     os.close(fd)
@@ -126,4 +154,3 @@ def compiled_library(generated: Path) -> Path:
     stamp_tmp.write_text(_digest(Path(tmp)) + "\n")
     os.replace(tmp, target)
     os.replace(stamp_tmp, stamp)
-    return target
