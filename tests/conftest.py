@@ -73,3 +73,11 @@ def run_cli(
 # handled SIGINT is reset to the default on exec: the children take Ctrl-C as at a terminal.
 if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def pytest_collection_modifyitems(config, items):
+    """A slow test says why it must be slow (@pytest.mark.slow(reason=...)): the tier it leaves is
+    the one a contributor runs before every commit."""
+    bare = [item.nodeid for item in items if (m := item.get_closest_marker("slow")) and not m.kwargs.get("reason")]
+    if bare:
+        raise pytest.UsageError(f"slow without a reason: {', '.join(bare)}")

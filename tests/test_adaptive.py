@@ -27,6 +27,7 @@ def _worst(a: dict, b: dict) -> float:
 
 
 @pytest.mark.parametrize("switching", ["sign", "smooth"])
+@pytest.mark.slow(reason="a converged fixed-step reference at 100 s")
 def test_defaults_are_within_1e_4_of_a_converged_fixed_step(switching):
     sim = {"T": 20.0, "switching": switching, "friction_sign": switching}
     r = wmrsab.simulate(wmrsab.paper_scenario(simulation=sim))

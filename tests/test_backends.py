@@ -26,6 +26,7 @@ def _points(rng, n, model):
 
 
 @pytest.mark.parametrize("variant", ["derived", "printed"])
+@pytest.mark.slow(reason="the CasADi virtual machine runs the loop interpreted")
 def test_closed_loop_three_back_ends_agree(variant, rng):
     model = load_model()
     loop = CL.build(P.derived_variant() if variant == "derived" else P.printed_variant())

@@ -48,6 +48,7 @@ def test_non_finite_initial_posture(tmp_path):
     assert proc.returncode == 2 and "initial.q" in proc.stderr
 
 
+@pytest.mark.smoke
 def test_simulate_writes_indices_series_and_figures(tmp_path):
     f = tmp_path / "short.toml"
     f.write_text("[simulation]\nT = 5.0\n")

@@ -26,6 +26,7 @@ TWO_PI = 2 * math.pi
         (math.nan, 0),
     ],
 )
+@pytest.mark.smoke
 def test_turns_off_counts_whole_turns_at_and_near_their_boundaries(last, turns):
     assert turns_off(np.array([1.0, 2.0, last])) == turns
 
@@ -169,6 +170,7 @@ def _chatter_closed_form(A: float, f: float, T_c: float, n: int) -> float:
 
 
 @pytest.mark.parametrize("f", [0.5, CHATTER_HZ, 50.0, 240.0])
+@pytest.mark.smoke
 def test_chatter_rms_is_the_filters_closed_form_on_a_sine(f):
     """chatter_rms on a sine, below, at and above the corner, against the filters' response by hand;
     a changed coefficient (a = T_c / (tau + T_c) divides it by about 3,000) or one stage fails."""

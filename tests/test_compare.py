@@ -145,6 +145,7 @@ def test_asgrc_converges_from_a_near_start():
     assert r.status == "ok" and np.max(np.abs(np.c_[r["e1"], r["e2"]][r.t > 50])) < 0.1
 
 
+@pytest.mark.slow(reason="the comparisons at 100 s, twice")
 def test_comparison_indices_are_stable_when_the_step_is_halved():
     for kind, g, ic in (
         ("asmdac", Asmdac(), (-2.0, 5.0, 7 * math.pi / 4)),
@@ -157,6 +158,7 @@ def test_comparison_indices_are_stable_when_the_step_is_halved():
                 assert abs(a[k] - b[k]) <= 1e-3 * abs(b[k]), (kind, k, a[k], b[k])
 
 
+@pytest.mark.smoke
 def test_compare_json_has_exactly_the_documented_shape(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "wmrsab.cli", "compare", "--json", "--out", str(tmp_path)],

@@ -27,6 +27,7 @@ def emitted(loops):
     return emit.functions(loops)
 
 
+@pytest.mark.slow(reason="the whole derivation and its gate (derive --check's work)")
 def test_every_outcome_is_the_recorded_one(rows, loops, emitted):
     """The gate of `python -m derive`: the message names every row that differs."""
     failures = gate.unexpected(rows + long_run_rows(loops["derived"]) + loop_rows(emitted))
@@ -49,6 +50,7 @@ def test_the_long_run_rows_fail_on_a_step_that_reads_the_arc_a_heading_or_time_a
     assert time_row(timed, nxt).status == "FAILS"
 
 
+@pytest.mark.smoke
 def test_the_loop_checks_run_on_both_variants(emitted):
     loop = loop_rows(emitted)
     assert len(loop) == 26 and all(r.group == "loop" for r in loop)  # 12 per plant variant, 2 of the generator
@@ -261,6 +263,7 @@ def test_the_generator_rows_catch_a_wrong_reference_posture(emitted, mutation, f
 
 
 @pytest.mark.parametrize("mutation", ["no half angle", "no unwrap"])
+@pytest.mark.slow(reason="rebuilds the generator's rows per mutant")
 def test_the_symbolic_generator_rows_catch_a_wrong_closed_form(monkeypatch, mutation):
     import sympy as sp
 

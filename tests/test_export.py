@@ -33,6 +33,7 @@ def exported(tmp_path_factory) -> Path:
     return _export(tmp_path_factory.mktemp("export"))
 
 
+@pytest.mark.slow(reason="an export built under -Wall -pedantic and replayed")
 def test_the_export_builds_pedantically_and_replays_the_simulation_to_rounding(exported):
     """Not bit for bit since the step keeps its values bounded (its clock within the period, the arc
     and whole turns taken out): the sums round otherwise than the simulation's (measured 1.7e-13)."""
@@ -62,6 +63,7 @@ def test_the_controller_objects_need_nothing_but_libm(exported):
     assert undefined <= allowed
 
 
+@pytest.mark.slow(reason="a single-precision export, its builds and its loops")
 def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
     pytest.importorskip("mujoco")
     out = _export(
@@ -188,6 +190,7 @@ def test_the_stack_chain_is_the_deepest_path_of_the_call_graph(tmp_path):
     assert outside == ["sinf"]  # below b, off the deepest chain: said, not counted
 
 
+@pytest.mark.slow(reason="the MuJoCo plant twice")
 def test_the_mujoco_plant_runs_the_exported_c_as_the_built_in_step(tmp_path):
     """Software in the loop: the export's own C (init, step, its params.h) at the same period gives
     the built-in controller's run, every sample of every series, to rounding in double precision
@@ -270,6 +273,7 @@ def test_a_relative_export_folder_builds_and_runs(tmp_path, exported):
 
 
 @pytest.mark.parametrize("example", ["figure-eight", "waypoints"])
+@pytest.mark.slow(reason="an export and a replay per path shape")
 def test_a_path_exports_its_reference_generator_and_replays_to_rounding(tmp_path, example):
     """The export computes q_ref(t_k) itself: the figure-eight in closed form, a waypoint path from
     the spline's pieces as read-only tables (reference.h); the replay checks q_ref and U."""
@@ -536,6 +540,7 @@ def single_10ms(tmp_path_factory):
     return _single(tmp_path_factory, 0.01, 20.0, "single10")
 
 
+@pytest.mark.slow(reason="an hour of simulated time at 10 ms in float")
 def test_single_precision_holds_its_indices_for_an_hour(single_10ms):
     """The float step on the analytic plant for 1 h at 10 ms (software in the loop, its own state):
     the indices over the last tenth within 1 % of the built-in double controller's (measured 2.8e-3 at
@@ -582,6 +587,7 @@ def test_the_float_step_keeps_every_value_bounded_and_the_arc_exact(single_10ms)
     assert all(abs(getattr(st, n)) < 2 * math.pi for n in ("h_d2", "theta_ref_prev"))
 
 
+@pytest.mark.smoke
 def test_a_skipped_period_advances_the_clock_by_its_own_k(exported):
     """k, not a time: periods 0..49, then 52 (two missed): q_ref is the generator's at 52 T_c."""
     ctl, rows = _raw(exported)
@@ -702,6 +708,7 @@ def single_1khz(tmp_path_factory):
     return _single(tmp_path_factory, 0.001, 5.0, "single1k")
 
 
+@pytest.mark.slow(reason="QEMU runs the step on an emulated Cortex-M4F")
 def test_the_paper_scenario_runs_at_1khz_with_the_step_on_an_emulated_cortex_m4f(single_1khz):
     """PIL: the paper scenario (100 s at 1 kHz) with the float step on QEMU's mps2-an386, the plant
     here: the indices within SINGLE_TOLERANCE (1 %) of the host's float build (measured 1.7e-7), and

@@ -176,7 +176,7 @@ def test_a_sweep_into_a_locked_folder_is_refused(tmp_path):
     assert cli("sweep", str(spec), "--out", str(tmp_path / "o")).returncode == 0  # released: it runs
 
 
-@pytest.mark.slow
+@pytest.mark.slow(reason="two 300-run sweeps race for one folder")
 def test_two_sweeps_on_one_folder_never_duplicate_rows(tmp_path):
     spec = tmp_path / "spec.toml"
     starts = ", ".join(str(k / 100) for k in range(300))
@@ -209,7 +209,7 @@ def test_a_damaged_sweep_json_is_one_line(tmp_path):
     assert proc.returncode == 2 and "sweep.json: damaged" in one_line(proc)
 
 
-@pytest.mark.slow  # a compile of the generated C
+@pytest.mark.slow(reason="a compile of the generated C")
 def test_a_truncated_library_in_the_cache_is_rebuilt(tmp_path, monkeypatch):
     from wmrsab._runtime.compile import compiled_library
     from wmrsab._runtime.generated import load_model
@@ -228,6 +228,7 @@ def test_a_truncated_library_in_the_cache_is_rebuilt(tmp_path, monkeypatch):
     assert proc.stdout.strip() == "ok", proc.stderr
 
 
+@pytest.mark.slow(reason="a compile of the generated C")
 def test_an_unwritable_cache_falls_back_with_one_warning(tmp_path):
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
@@ -282,7 +283,7 @@ def test_any_value_of_any_key_validates_or_is_one_scenario_error(key, value):
         assert "\n" not in str(exc)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(reason="kills a running sweep and waits for its workers")
 def test_kill_9_of_a_sweep_leaves_no_worker_behind(tmp_path):
     import signal
 
@@ -306,7 +307,7 @@ def test_kill_9_of_a_sweep_leaves_no_worker_behind(tmp_path):
     pytest.fail("processes of the killed sweep are still running")
 
 
-@pytest.mark.slow
+@pytest.mark.slow(reason="a long compiled run, interrupted")
 def test_ctrl_c_ends_a_long_compiled_run_promptly(tmp_path):
     import signal
 

@@ -158,7 +158,7 @@ def test_a_closed_pipe_ends_quietly(command, tmp_path):
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
 
 
-@pytest.mark.slow
+@pytest.mark.slow(reason="a sweep interrupted while its workers run")
 def test_ctrl_c_on_a_sweep_stops_the_workers_at_once_and_keeps_what_finished(tmp_path):
     import signal
     import time
@@ -218,7 +218,7 @@ def test_a_deleted_working_folder_is_one_line(tmp_path):
     assert proc.returncode == 1 and "the working folder no longer exists" in one_line(proc)
 
 
-@pytest.mark.slow  # a compile of the generated C
+@pytest.mark.slow(reason="a compile of the generated C")
 def test_a_garbage_library_with_a_matching_hash_is_one_line(tmp_path):
     from wmrsab._runtime.compile import _digest, compiled_library
     from wmrsab._runtime.generated import generated_dir

@@ -234,6 +234,7 @@ def _column(name, values):
         (lambda out: (out / "parts" / "part-9999999.parquet").write_text("junk"), "part-9999999.parquet: damaged"),
     ],
 )  # fmt: skip
+@pytest.mark.smoke
 def test_a_damaged_sweep_folder_is_one_line_naming_the_file(tmp_path, a_sweep, damage, needle):
     from wmrsab.sweep.run import Store
 
@@ -342,6 +343,7 @@ OWN_PARSERS = {
 PARSING = re.compile(r"pq\.read_|pd\.read_|json\.loads?\(|np\.loadtxt|csv\.reader|tomllib\.load")
 
 
+@pytest.mark.smoke
 def test_every_file_read_back_goes_through_the_one_reader():
     from conftest import ROOT
 

@@ -64,7 +64,7 @@ T = 40.0
 """
 
 
-@pytest.mark.slow
+@pytest.mark.slow(reason="the README's worked example: a derivation, a compile and a run")
 def test_readme_worked_example_adds_rolling_resistance_end_to_end(tmp_path):
     root = _copy(tmp_path)
     param_line, term_line = (b.rstrip("\n") + "\n" for b in _blocks("python")[:2])
@@ -132,7 +132,7 @@ MUTATIONS = {
 }
 
 
-@pytest.mark.slow
+@pytest.mark.slow(reason="a derivation per mutation")
 @pytest.mark.parametrize("name", list(MUTATIONS))
 def test_the_gate_refuses_a_mutation_naming_the_check(tmp_path, name):
     path, old, new, caught_by = MUTATIONS[name]
@@ -150,7 +150,7 @@ def test_the_gate_refuses_a_mutation_naming_the_check(tmp_path, name):
     assert probe.returncode != 0 and "differing from derive/expected.py" in probe.stderr
 
 
-@pytest.mark.slow  # a derivation up to the failing function
+@pytest.mark.slow(reason="a derivation up to the failing function")
 def test_an_undeclared_symbol_is_one_line_naming_it_and_the_function(tmp_path):
     root = _copy(tmp_path)
     _edit(

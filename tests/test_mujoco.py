@@ -43,6 +43,7 @@ def test_open_loop_voltage_step_reaches_the_analytic_steady_speed():
     assert ol["mujoco_v"] == pytest.approx(ol["analytic_v"], rel=2e-3)
 
 
+@pytest.mark.slow(reason="100 s on both plants")
 def test_closed_loop_converges_from_the_main_start_and_matches_the_analytic_run():
     sc = wmrsab.paper_scenario()
     r = mujoco_sim.run(sc)
@@ -55,6 +56,7 @@ def test_closed_loop_converges_from_the_main_start_and_matches_the_analytic_run(
         assert r.indices[k] == pytest.approx(a.indices[k], rel=0.01)
 
 
+@pytest.mark.slow(reason="100 s on both plants")
 def test_at_the_same_period_the_analytic_and_mujoco_loops_agree_within_what_the_3d_plant_explains():
     """Both plants run the same discrete step every 2 ms from the main start. Measured: e1 and e2
     agree to 7e-5 and 4e-5; e3 and e4 (the task errors h_d - h and their rate) differ by 0.9 % and
@@ -80,6 +82,7 @@ def test_without_mujoco_the_command_says_how_to_get_it(tmp_path):
     assert 'pip install "wmrsab[mujoco]"' in proc.stderr and "Traceback" not in proc.stderr
 
 
+@pytest.mark.smoke
 def test_simulate_plant_mujoco_writes_indices_and_figures(tmp_path):
     f = tmp_path / "short.toml"
     f.write_text("[simulation]\nT = 5.0\n")

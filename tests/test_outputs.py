@@ -446,6 +446,7 @@ def test_every_command_s_help_lists_exit_codes_and_an_example():
     assert "Lagrangian" in _cli("reproduce", "--help").stdout  # what --variant does
 
 
+@pytest.mark.smoke
 def test_a_sampled_run_s_figures_say_the_control_period(drawn, tmp_path):
     """The figures of a sampled run are not mistaken for the continuous law's: every title names
     the period, and only what the controller outputs is drawn (no Lyapunov or H panels)."""

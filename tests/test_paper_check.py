@@ -19,6 +19,7 @@ from wmrsab.report import paper_check as PC
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.mark.smoke
 def test_ratio_cells_are_reproduced_over_printed():
     tables = {
         "table5": {"proposed": {"e1": 2.0, "e2": 1.0, "e3": 5e-5, "e4": None}, "ASMDAC": dict.fromkeys(PC.INDEX, 1.0)},
@@ -90,12 +91,13 @@ def test_sweep_rows_keep_status_and_exceeds_apart(tmp_path):
     assert sorted(rows["exceeds_U_max"]) == [False, True]
 
 
-@pytest.mark.slow
+@pytest.mark.slow(reason="a whole reproduce, its tune at 20 trials (the README's reproduce runs all 300)")
 def test_reproduce_writes_printed_vs_reproduced_first_and_links_every_figure(tmp_path):
     out = tmp_path / "report"
     proc = subprocess.run(
-        [sys.executable, "-m", "wmrsab.cli", "reproduce", "--out", str(out)], cwd=ROOT, capture_output=True, text=True
-    )
+        [sys.executable, "-m", "wmrsab.cli", "reproduce", "--out", str(out), "--tune-trials", "20"],
+        cwd=ROOT, capture_output=True, text=True,
+    )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     text = (out / "report.md").read_text()
     first = re.findall(r"^## (.*)$", text, flags=re.MULTILINE)[0]
@@ -135,6 +137,7 @@ def test_reproduce_writes_printed_vs_reproduced_first_and_links_every_figure(tmp
     assert not [p for p in out.rglob("*") if re.search(r"[\[\] ]", p.name)]
     phases = [ln for ln in proc.stderr.splitlines() if ln.startswith("reproduce: ")]
     assert len(phases) >= 10 and "reproduce: MuJoCo plant: four starts" in phases
+    assert "(20 trials," in text  # the report says the tune's budget it ran with
 
 
 def test_one_result_type_for_every_plant_and_controller():

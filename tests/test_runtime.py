@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SHORT = "import wmrsab; r = wmrsab.simulate(wmrsab.paper_scenario(simulation={'T': 1.0})); print(r.engine, r.status)"
 
 
-@pytest.mark.slow  # compiles of the generated C
+@pytest.mark.slow(reason="compiles of the generated C")
 def test_concurrent_first_compiles_publish_one_library(tmp_path):
     env = {**os.environ, "WMRSAB_CACHE": str(tmp_path)}
     procs = [

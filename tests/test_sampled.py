@@ -49,6 +49,7 @@ def test_period_0_is_the_continuous_loop():
     assert r.indices == ref.indices and "V_k" in r.columns and "h1_odo" not in r.columns
 
 
+@pytest.mark.smoke
 def test_a_one_period_delay_runs_differs_and_vanishes_as_the_period_does():
     plain, late = _sampled(1e-2), _sampled(1e-2, delay=1)
     assert plain.status == late.status == "ok"
@@ -173,6 +174,7 @@ def test_sensor_keys_that_cannot_act_are_refused(tmp_path, text, key):
     assert key in line, line
 
 
+@pytest.mark.slow(reason="the MuJoCo plant with encoders")
 def test_the_mujoco_plant_reads_its_own_wheels_through_the_same_sensor_model():
     """On the reference (no start-up slip) the MuJoCo run with encoders differs from the exact one,
     and both converge (e1 2.8e-4 and 2.9e-4 at T = 20 s, measured)."""

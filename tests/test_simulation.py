@@ -55,7 +55,7 @@ def test_indices_move_less_than_0p1_percent_when_the_step_is_halved():
         assert abs(a[k] - b[k]) <= 1e-3 * abs(b[k]), (k, a[k], b[k])
 
 
-@pytest.mark.slow  # an explicit solver on the stiff loop, in Python: 15 s
+@pytest.mark.slow(reason="an explicit solver on the stiff loop, in Python")
 def test_matches_scipy_dop853():
     """Same model (CasADi-compiled RHS), independent integrator: DOP853 at rtol 1e-10, 20 s.
 

@@ -81,7 +81,7 @@ print(adaptive_vs_fixed_gap())
 """
 
 
-@pytest.mark.slow  # a compile of a mutant driver
+@pytest.mark.slow(reason="a compile of a mutant driver")
 def test_the_stage_time_check_fails_on_a_driver_that_reads_the_midpoint_data_at_t_plus_h(tmp_path):
     source = (ROOT / "wmrsab" / "_runtime" / "driver.c").read_text()
     head, tail = source.split("static int adaptive_segment(", 1)

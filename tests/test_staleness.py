@@ -39,7 +39,7 @@ def test_check_names_stale_files_after_an_unregenerated_edit(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
-@pytest.mark.slow  # a full derivation
+@pytest.mark.slow(reason="a full derivation")
 def test_check_names_output_files_that_differ_from_a_fresh_generation(tmp_path):
     root = _copy_tree(tmp_path)
     edited = root / "generated" / "numpy_model.py"
@@ -84,6 +84,7 @@ def test_runtime_refuses_edited_generated_code(tmp_path):
     assert "wmrsab_model.c does not match" in proc.stderr
 
 
+@pytest.mark.smoke
 def test_runtime_refuses_a_derive_edit(tmp_path):
     root = _copy_tree(tmp_path)
     (root / "derive" / "sab.py").write_text((root / "derive" / "sab.py").read_text() + "\n# edit\n")

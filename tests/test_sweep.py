@@ -212,6 +212,7 @@ def test_a_killed_dask_worker_does_not_lose_rows(cluster, tmp_path):
         assert victim not in c.run(os.getpid).values()  # the worker really died (its nanny restarted it)
 
 
+@pytest.mark.slow(reason="waits for a killed worker to be noticed")
 def test_a_dead_local_worker_is_one_clear_error_and_a_rerun_finishes(tmp_path):
     psutil = pytest.importorskip("psutil")
     from wmrsab.sweep import SweepWorkerLost
@@ -242,6 +243,7 @@ def test_a_dead_local_worker_is_one_clear_error_and_a_rerun_finishes(tmp_path):
     assert sorted(rows["run"]) == list(range(40))
 
 
+@pytest.mark.slow(reason="waits for a killed worker to be noticed")
 def test_a_dead_worker_forked_by_the_cli_is_one_clear_error_and_a_rerun_finishes(tmp_path):
     """The CLI runs no thread (its progress bar redraws per batch), so its workers are forked
     directly, not from a fork server; the test above runs the sweep in a thread (the fork server)."""

@@ -26,6 +26,7 @@ def _numbers(**over):
     return {**base, **over}
 
 
+@pytest.mark.smoke
 def test_at_rest_the_weight_rests_on_the_castor_by_the_lever_rule():
     """h' = 0, h'' = 0, no torque, no friction: N_castor = m g d / x_castor, the wheels share the rest."""
     c = traction.contact(P.derived_variant(), sp.Matrix([0, 0]), sp.Matrix([0, 0]), sp.zeros(3, 1))

@@ -251,6 +251,7 @@ def test_a_sweep_varies_a_shape_parameter(tmp_path):
 
 
 @pytest.mark.parametrize("shape", ["circle", "line", "lemniscate", "waypoints", "file"])
+@pytest.mark.smoke
 def test_the_reference_generator_is_the_reference_robot_of_every_shape(shape):
     """q_ref(t_k) as the controller computes it (reference_posture: closed forms, or the spline's
     position pieces) against the reference robot (10) integrated by RK4 at 10 ms; and the spline's

@@ -72,6 +72,7 @@ def _write(tmp_path: Path, spec: dict, name="spec.toml") -> Path:
 
 
 @pytest.mark.parametrize(("sampler", "trials", "gain"), [("tpe", 20, 0.8), ("cmaes", 32, 0.8)])
+@pytest.mark.smoke
 def test_a_small_tune_improves_on_its_start_point(tmp_path, sampler, trials, gain):
     """With a limit the start point meets (150 V), the best candidate has a lower objective (the
     rate index e4 (80)) than the start (Table 3's gains, trial 0) and meets the limit on every
@@ -137,6 +138,7 @@ def _told(journal: Path) -> int:
 @pytest.mark.parametrize(
     ("how", "sampler"), [(signal.SIGKILL, "tpe"), (signal.SIGINT, "tpe"), (signal.SIGKILL, "cmaes")]
 )
+@pytest.mark.slow(reason="kills a tune and resumes it")
 def test_an_interrupted_tune_resumes_without_losing_or_repeating_a_trial(tmp_path, how, sampler):
     """kill -9 (or Ctrl-C) mid-tune, rerun: trials 0..N-1 once each, with the parameters an
     uninterrupted tune of the same seed asks."""
@@ -369,6 +371,7 @@ def test_the_report_sets_table_3_beside_the_tuned_gains_whatever_the_tune_starts
     }  # fmt: skip
 
 
+@pytest.mark.slow(reason="waits for a killed worker to be noticed")
 def test_a_dead_worker_is_one_line_and_exit_5_and_the_rerun_retries_its_trials(tmp_path):
     psutil = pytest.importorskip("psutil")
     spec = _write(tmp_path, small(trials=48, peak=150.0, tune={"batch": 4}))

@@ -220,7 +220,7 @@ def cmd_reproduce(args) -> int:
     from wmrsab.report.build import reproduce
 
     _check_out(Path(args.out))
-    report = reproduce(Path(args.out), variant=args.variant or "derived")
+    report = reproduce(Path(args.out), variant=args.variant or "derived", tune_trials=args.tune_trials)
     print(f"wrote {report}")
     return 0
 
@@ -501,6 +501,11 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["derived", "printed"],
         help="plant matrices of every run: derived from the Lagrangian (default) or (67)-(73) as printed",
     )
+    r.add_argument(
+        "--tune-trials", type=int, metavar="N",
+        help="the report's tune with N trials instead of its spec's 300 (most of the reproduce time; the report "
+        "says N): a quicker report, e.g. to check its structure",
+    )  # fmt: skip
     r.set_defaults(func=cmd_reproduce)
     c = _command(sub, "compare", "Tables 5 and 7, Figs 11 and 12: proposed vs ASMDAC and ASGRC", (0, 1, 2, 3, 130, 141))
     c.add_argument("--scenario", type=Path, help="scenario TOML for the shared robot, reference and disturbance")

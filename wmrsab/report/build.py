@@ -130,10 +130,11 @@ class Runs:
     sampled: str
 
 
-def reproduce(out: Path, variant: str = "derived") -> Path:
-    """Every scenario of Section 4 run into out/, then report.md written from the runs."""
+def reproduce(out: Path, variant: str = "derived", tune_trials: int | None = None) -> Path:
+    """Every scenario of Section 4 run into out/, then report.md written from the runs. tune_trials:
+    the report's tune with fewer trials than its spec's 300 (a quicker report; the report says how many)."""
     out.mkdir(parents=True, exist_ok=True)
-    runs = _run_all(out, with_changes(Scenario(), {"simulation": {"variant": variant}}), variant)
+    runs = _run_all(out, with_changes(Scenario(), {"simulation": {"variant": variant}}), variant, tune_trials)
     sections = [
         _title_section(runs), _paper_section(runs), _main_section(runs), _starts_section(runs),
         _stability_section(runs), runs.within, comparison_report.section(runs.comparison, "compare"), runs.beyond,
@@ -145,7 +146,7 @@ def reproduce(out: Path, variant: str = "derived") -> Path:
     return report
 
 
-def _run_all(out: Path, base: Any, variant: str) -> Runs:
+def _run_all(out: Path, base: Any, variant: str, tune_trials: int | None = None) -> Runs:
     """The runs of the report, phase by phase, with a progress bar (one line per phase on a pipe)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -222,7 +223,7 @@ def _run_all(out: Path, base: Any, variant: str) -> Runs:
         bar.advance(job)
 
         phase("gains within the actuator limit (wmrsab tune)")
-        within = tuning.section(out / "tune", starts, variant)
+        within = tuning.section(out / "tune", starts, variant, trials=tune_trials)
         bar.advance(job)
 
         phase("MuJoCo plant: four starts")

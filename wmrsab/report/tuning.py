@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from wmrsab.errors import ScenarioError
 from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import PAPER_STARTS_76
 from wmrsab.tune.output import case_cells
@@ -78,13 +79,20 @@ def _row(start: str, gains: str, case: dict[str, Any]) -> str:
     return "| " + " | ".join([start, gains, *case_cells(case)]) + " |"
 
 
-def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived") -> str:
+def section(out: Path, paper_starts: dict[str, Any], variant: str = "derived", trials: int | None = None) -> str:
     """Run (or resume) the tune into out/ and return the markdown section. paper_starts: the
-    report's Results of the six starts with Table 3's gains and saturation off (as the paper)."""
+    report's Results of the six starts with Table 3's gains and saturation off (as the paper).
+    trials: fewer than the spec's (and a polish of at most a quarter of them)."""
+    from dataclasses import replace
+
     from wmrsab.sweep.run import row_of
     from wmrsab.tune import NoFeasibleCandidate, run
 
     tuned_spec = spec(variant)
+    if trials is not None:
+        if trials < 1:
+            raise ScenarioError(f"--tune-trials must be >= 1, got {trials}")
+        tuned_spec = replace(tuned_spec, trials=trials, polish=min(tuned_spec.polish, trials // 4))
     refused = ""
     try:
         outcome = run(tuned_spec, out)
