@@ -284,3 +284,23 @@ def test_settling_counts_a_heading_error_of_2_pi_as_settled():
     row = run_row(0, with_changes(Scenario(), {"initial": {"q": [0.0, 3.0, 0.0]}}))
     assert row["final_heading_error"] < 0.05 and row["final_position_error"] < 0.05
     assert row["settling_time"] < 100.0
+
+
+@pytest.mark.parametrize("period", [0.0, 0.01])
+@pytest.mark.parametrize("saturation", [True, False])
+def test_a_sweep_honours_saturation_and_the_period_of_its_base(tmp_path, saturation, period):
+    """Every branch a user can take: a base that sets saturation and one that does not, continuous
+    and sampled. Table 3's gains from (4, -3, pi/2) ask for well over U_max: with saturation the
+    applied voltage stays at U_max, without it the law's demand is applied as asked."""
+    base = {"simulation": {"T": 2.0, "saturation": saturation}, "initial": {"q": [4.0, -3.0, 1.5707963267948966]}}
+    if period:
+        base["controller"] = {"period": period}
+    sw = from_dict({"base": base, "grid": {"gains.k3": [35.0, 70.0]}}, "t")
+    rows = execute(sw, tmp_path / "s", workers=1)
+    assert len(rows) == 2 and set(rows["status"]) == {"ok"}
+    assert rows["exceeds_U_max"].all() and (rows["peak_abs_U"] > 40.0).all()
+    if saturation:
+        assert (rows["peak_abs_U_applied"] <= 40.0 + 1e-9).all()
+    else:
+        assert (rows["peak_abs_U_applied"] == rows["peak_abs_U"]).all()
+    assert rows["chatter_rms"].notna().all() == bool(period)  # the sampled loop's own figure

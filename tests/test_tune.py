@@ -671,3 +671,23 @@ def test_the_history_figure_names_its_sampler_and_its_objective_with_unit(monkey
     assert ax.get_ylabel() == "best feasible mean e1 (77), m²"
     labels = ax.get_legend_handles_labels()[1]
     assert labels[0] == "tuner (CMA-ES)" and "random search, same budget" in labels
+
+
+@pytest.mark.parametrize("period", [0.0, 0.01])
+@pytest.mark.parametrize("saturation", [True, False])
+def test_a_tune_runs_on_every_base_a_user_can_give(tmp_path, saturation, period):
+    """A base that sets saturation and one that does not, continuous and sampled: the cases keep it,
+    the refined re-run clips at U_max either way (as the drive does), and a best.toml comes out."""
+    from wmrsab.tune.verify import refined_spec
+
+    spec_dict = small(trials=4)
+    spec_dict["base"]["simulation"].update(T=2.0, saturation=saturation)
+    if period:
+        spec_dict["base"]["controller"] = {"period": period}
+    spec_dict["constraints"] = {"peak_abs_U": 1e6}
+    spec = from_dict(spec_dict, "t")
+    assert all(c.scenario.simulation.saturation == saturation for c in spec.cases)
+    assert all(c.scenario.controller.period == period for c in spec.cases)
+    assert all(c.scenario.simulation.saturation for c in refined_spec(spec).cases)
+    outcome = run(spec, tmp_path / "t")
+    assert (tmp_path / "t" / "best.toml").is_file() and outcome.best is not None
