@@ -301,3 +301,20 @@ def test_between_updates_the_plant_sees_the_held_voltage_and_nothing_else(delay)
             )  # fmt: skip
             close = np.allclose(sol.y[:, -1], X[k + 1], rtol=1e-6, atol=1e-8)
             assert close == lands, (k, hold, np.max(np.abs(sol.y[:, -1] - X[k + 1])))
+
+
+def test_odometry_is_forward_euler_of_the_measured_speeds_by_hand():
+    """Dead reckoning from the known start: x_k = x_{k-1} + T_c v_k cos(theta_{k-1}), the same for y
+    with sin, theta_k = theta_{k-1} + T_c w_k (the heading of the step before: forward Euler, as
+    documented). The semi-implicit order (theta first, then x, y with the new heading) fails it."""
+    T_c = 0.01
+    odo, r_w, b = _sensor(odometry=True, T_c=T_c)
+    start = np.array([1.0, 2.0, 0.5])
+    m0 = odo(0, start, np.zeros(2), np.zeros(2)).copy()
+    np.testing.assert_array_equal(m0[:3], start)
+    x, y, th = start
+    for k, omega in ((1, np.array([1.6, 2.4])), (2, np.array([3.0, 1.0]))):
+        m = odo(k, np.zeros(3), np.zeros(2), omega).copy()  # the true pose is not read
+        v, w = r_w * (omega[0] + omega[1]) / 2, r_w * (omega[1] - omega[0]) / (2 * b)
+        x, y, th = x + T_c * v * math.cos(th), y + T_c * v * math.sin(th), th + T_c * w
+        np.testing.assert_allclose(m[:3], [x, y, th], rtol=0, atol=1e-15)
