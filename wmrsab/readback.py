@@ -68,40 +68,40 @@ def _reason(err: Any) -> str:
     return err.message if len(err.message) <= 120 else err.message[:117] + "..."
 
 
-def refuse(path: Path, why: str, shape: Shape | None = None) -> DamagedFile:
+def refuse(path: Path, why: str, remedy: str = "") -> DamagedFile:
     """The one line for a file that is not what its writer wrote."""
     why = " ".join(why.split())  # one line, whatever a library's message holds
-    return DamagedFile(f"{path}: damaged, {why}" + (f"; {shape.remedy}" if shape and shape.remedy else ""))
+    return DamagedFile(f"{path}: damaged, {why}" + (f"; {remedy}" if remedy else ""))
 
 
-def _missing(path: Path, shape: Shape | None = None) -> DamagedFile:
-    return DamagedFile(f"{path}: missing" + (f"; {shape.remedy}" if shape and shape.remedy else ""))
+def _missing(path: Path, remedy: str = "") -> DamagedFile:
+    return DamagedFile(f"{path}: missing" + (f"; {remedy}" if remedy else ""))
 
 
-def read_text(path: Path, shape: Shape | None = None) -> str:
+def read_text(path: Path, remedy: str = "") -> str:
     try:
         return path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise _missing(path, shape) from None
+        raise _missing(path, remedy) from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise refuse(path, f"unreadable ({exc})", shape) from None
+        raise refuse(path, f"unreadable ({exc})", remedy) from None
 
 
 def check(path: Path, value: Any, shape: Shape) -> Any:
     """value (read from path) if it has the shape, else one line naming the field."""
     bad = _first_error(shape.schema, value)
     if bad:
-        raise refuse(path, bad, shape)
+        raise refuse(path, bad, shape.remedy)
     return value
 
 
 def read_json(path: Path, shape: Shape) -> Any:
     """A JSON file of the shape: its value."""
-    text = read_text(path, shape)
+    text = read_text(path, shape.remedy)
     try:
         value = json.loads(text)
     except ValueError as exc:
-        raise refuse(path, f"not JSON ({exc})", shape) from None
+        raise refuse(path, f"not JSON ({exc})", shape.remedy) from None
     return check(path, value, shape)
 
 
@@ -111,16 +111,16 @@ def read_json_lines(path: Path, shape: Shape) -> list[Any]:
     try:
         lines = path.read_bytes().splitlines()
     except OSError as exc:
-        raise refuse(path, f"unreadable ({exc})", shape) from None
+        raise refuse(path, f"unreadable ({exc})", shape.remedy) from None
     values = []
     for n, line in enumerate(lines, 1):
         try:
             value = json.loads(line)
         except ValueError:
-            raise refuse(path, f"line {n} is not JSON", shape) from None
+            raise refuse(path, f"line {n} is not JSON", shape.remedy) from None
         bad = _first_error(shape.schema, value)
         if bad:
-            raise refuse(path, f"line {n}, {bad}", shape)
+            raise refuse(path, f"line {n}, {bad}", shape.remedy)
         values.append(value)
     return values
 
@@ -134,7 +134,7 @@ def _ends_a_line(path: Path) -> bool:
         return fh.read(1) == b"\n"
 
 
-def read_series(path: Path, needed: tuple[str, ...] = ("t",)) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def read_series(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """A series.csv: a header of names (t first, each once) and finite-or-NaN rows of as many
     numbers, t finite and increasing from row to row; its t and its other columns by name."""
     try:
@@ -155,9 +155,6 @@ def read_series(path: Path, needed: tuple[str, ...] = ("t",)) -> tuple[np.ndarra
         raise refuse(path, "a header and no rows")
     if data.shape[1] != len(header):
         raise refuse(path, f"the header names {len(header)} columns, the rows have {data.shape[1]}")
-    missing = [n for n in needed if n not in header]
-    if missing:
-        raise refuse(path, f"no column {', '.join(missing)}")
     t = data[:, 0]
     if not np.all(np.isfinite(t)):
         raise refuse(path, f"t is not finite in row {int(np.argmin(np.isfinite(t))) + 2}")
@@ -167,22 +164,25 @@ def read_series(path: Path, needed: tuple[str, ...] = ("t",)) -> tuple[np.ndarra
     return t, {name: data[:, k] for k, name in enumerate(header) if k}
 
 
-def read_parquet(path: Path, key: bytes, digest: str, remedy: str, columns: list[str] | None = None):
+def read_parquet(
+    path: Path, key: bytes, digest: str, remedy: str, columns: list[str] | None = None, required: tuple[str, ...] = ()
+):
     """A Parquet file written with `key: digest` in its metadata (whose rows these are), as a pyarrow
-    table (of columns, when given); one line when it is damaged, another's, or lacks a column."""
+    table (of columns, when given); one line when it is damaged, another's, or lacks a column it is
+    read for or must hold (required)."""
     import pyarrow.parquet as pq
 
     try:
         info = pq.read_metadata(path)
         meta, names = info.metadata or {}, info.schema.to_arrow_schema().names
     except (OSError, ValueError) as exc:  # pyarrow raises ArrowInvalid (a ValueError) for a truncated file
-        raise refuse(path, str(exc), Shape({}, remedy)) from None
+        raise refuse(path, str(exc), remedy) from None
     if meta.get(key, b"").decode(errors="replace") != digest:
         raise DamagedFile(f"{path}: rows of another spec (or of an older wmrsab); {remedy}")
-    missing = [c for c in columns or () if c not in names]
+    missing = [c for c in dict.fromkeys([*(columns or ()), *required]) if c not in names]
     if missing:
-        raise refuse(path, f"no column {', '.join(missing)}", Shape({}, remedy))
+        raise refuse(path, f"no column {', '.join(missing)}", remedy)
     try:
         return pq.read_table(path, columns=columns)
     except (OSError, ValueError, KeyError) as exc:
-        raise refuse(path, str(exc), Shape({}, remedy)) from None
+        raise refuse(path, str(exc), remedy) from None

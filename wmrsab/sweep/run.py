@@ -113,12 +113,6 @@ SWEEP_META = Shape(
 )  # fmt: skip
 
 
-def pa_types_integer(t: Any) -> bool:
-    import pyarrow as pa
-
-    return bool(pa.types.is_integer(t))
-
-
 class Store:
     """DIR/parts/*.parquet; refuses a folder written by another spec."""
 
@@ -156,17 +150,18 @@ class Store:
         return folder.lock(self.out, "sweep")
 
     def _read(self, part: Path, columns: list[str] | None = None):
-        """A part written for this spec (its digest in the Parquet metadata), or one line saying not."""
+        """A part written for this spec (its digest in the Parquet metadata), with an integer run in
+        range and, read whole, the status and index columns every row has; or one line saying not."""
+        import pyarrow as pa
+
         remedy = "delete the part and rerun to recompute its runs (or use another --out)"
-        table = read_parquet(part, PART_KEY, self.sweep.digest, remedy, columns)
-        if "run" not in table.column_names or not pa_types_integer(table.schema.field("run").type):
-            raise refuse(part, "no integer column run", Shape({}, remedy))
-        missing = [c for c in ("status", *INDEX_NAMES) if columns is None and c not in table.column_names]
-        if missing:
-            raise refuse(part, f"no column {', '.join(missing)}", Shape({}, remedy))
+        required = ("run",) if columns else ("run", "status", *INDEX_NAMES)
+        table = read_parquet(part, PART_KEY, self.sweep.digest, remedy, columns, required)
+        if not pa.types.is_integer(table.schema.field("run").type):
+            raise refuse(part, "no integer column run", remedy)
         runs = table.column("run").to_numpy(zero_copy_only=False)
         if runs.size and (runs.min() < 0 or runs.max() >= len(self.sweep)):
-            raise refuse(part, f"run numbers outside 0..{len(self.sweep) - 1}", Shape({}, remedy))
+            raise refuse(part, f"run numbers outside 0..{len(self.sweep) - 1}", remedy)
         return table
 
     def done(self) -> set[int]:
@@ -204,9 +199,7 @@ class Store:
         try:
             table = pa.concat_tables(tables, promote_options="default")
         except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:  # a part whose columns another part types otherwise
-            raise refuse(
-                self.parts, f"its parts disagree on their columns ({exc})", Shape({}, "use another --out")
-            ) from None
+            raise refuse(self.parts, f"its parts disagree on their columns ({exc})", "use another --out") from None
         runs = table.column("run").to_numpy()
         # one row per run whatever happened (a part rewritten after an interruption repeats rows):
         # the last of each run, in run order

@@ -111,9 +111,7 @@ class Runner:
             )
         return self
 
-    def _connect(self) -> None:
-        assert self.scheduler is not None
-        scheduler_address(self.scheduler)
+    def _connect(self) -> None:  # its address was parsed where the work came in (sweep.execute, tune.run)
         try:
             from distributed import Client, as_completed
         except ImportError:

@@ -88,8 +88,8 @@ class Folder:
             ops = read_json_lines(self.journal, JOURNAL_OP)
             _check_trial_ids(self.journal, ops)
             cut = _before_an_unfinished_ask(ops, len(self.spec.search))
-            if cut < len(ops):
-                lines = self.journal.read_bytes().splitlines(keepends=True)
+            if cut < len(ops):  # the bytes read above, less the cut-short last line: the lines just checked
+                lines = data[:keep].splitlines(keepends=True)
                 with self.journal.open("r+b") as fh:
                     fh.truncate(sum(len(line) for line in lines[:cut]))
         for stale in self.out.glob("journal.log.lock*"):
@@ -116,7 +116,7 @@ JOURNAL_OP = Shape(  # optuna.storages.journal JournalOperation: CREATE_STUDY (0
 
 
 def _damaged(journal: Path, why: str) -> DamagedFile:
-    return refuse(journal, why, JOURNAL_OP)
+    return refuse(journal, why, JOURNAL_OP.remedy)
 
 
 _CREATE_TRIAL, _SET_TRIAL_PARAM = 4, 5  # optuna.storages.journal JournalOperation codes
