@@ -354,3 +354,9 @@ def test_every_file_read_back_goes_through_the_one_reader():
         if path.name != "readback.py" and PARSING.search(path.read_text())
     )
     assert elsewhere == sorted(OWN_PARSERS), "parse it with wmrsab.readback (a Shape beside its writer)"
+
+
+def test_reproduce_refuses_a_tune_budget_below_one_before_any_run(tmp_path):
+    proc = run_cli("reproduce", "--out", tmp_path / "r", "--tune-trials", "0")
+    assert proc.returncode == 2 and proc.stderr == "wmrsab: error: --tune-trials must be >= 1\n", proc.stderr
+    assert not (tmp_path / "r").exists()  # it checked before the first of the report's runs

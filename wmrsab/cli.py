@@ -219,6 +219,8 @@ def cmd_simulate(args) -> int:
 def cmd_reproduce(args) -> int:
     from wmrsab.report.build import reproduce
 
+    if _not_positive(args, "tune_trials"):  # before any run, not when the tune's section is reached
+        return 2
     _check_out(Path(args.out))
     report = reproduce(Path(args.out), variant=args.variant or "derived", tune_trials=args.tune_trials)
     print(f"wrote {report}")
@@ -316,7 +318,7 @@ def _not_positive(args, *names: str) -> bool:
     """Says so in one line when a count option is below 1."""
     for name in names:
         if getattr(args, name) is not None and getattr(args, name) < 1:
-            print(f"wmrsab: error: --{name} must be >= 1", file=sys.stderr)
+            print(f"wmrsab: error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
             return True
     return False
 
