@@ -43,6 +43,31 @@ def test_open_loop_voltage_step_reaches_the_analytic_steady_speed():
     assert ol["mujoco_v"] == pytest.approx(ol["analytic_v"], rel=2e-3)
 
 
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},  # saturation off, no current limit: U as demanded
+        {"simulation": {"saturation": True, "current_limit": True}, "motor": {"I_max": 1.2}},
+    ],
+)
+def test_the_compiled_hold_is_the_python_loop_step_for_step(monkeypatch, changes):
+    """hold.c (where it builds) and _Plant.hold_python give the same run bit for bit: every series,
+    index and dense peak (the current limit binds in the second case)."""
+    from wmrsab.mujoco import stepper
+
+    if stepper.library(mujoco.__file__, mujoco.__version__) is None:
+        pytest.skip("hold.c does not build here (the Python loop runs)")
+    sc = wmrsab.with_changes(wmrsab.paper_scenario(simulation={"T": 3.0}, initial={"q": [1.0, -1.0, 1.0]}), changes)
+    fast = mujoco_sim.run(sc)
+    monkeypatch.setenv("WMRSAB_MUJOCO_PYTHON", "1")
+    slow = mujoco_sim.run(sc)
+    assert fast.status == slow.status == "ok"
+    assert np.array_equal(fast.to_pandas().to_numpy(), slow.to_pandas().to_numpy())
+    assert fast.indices == slow.indices and fast.extra["dense"] == slow.extra["dense"]
+    if changes:
+        assert fast.extra["dense"]["peak_abs_I"] == pytest.approx(1.2, rel=1e-6)
+
+
 @pytest.mark.slow(reason="100 s on both plants")
 def test_closed_loop_converges_from_the_main_start_and_matches_the_analytic_run():
     sc = wmrsab.paper_scenario()

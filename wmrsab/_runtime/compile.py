@@ -41,12 +41,12 @@ def find_compiler() -> str:
     raise CompilerUnavailable("no C compiler found (set CC, or install gcc)")
 
 
-def library_key(sources: list[Path], compiler: str) -> str:
+def library_key(sources: list[Path], compiler: str, flags: tuple[str, ...] = FLAGS) -> str:
     h = hashlib.sha256()
     for src in sources:
         h.update(src.name.encode())
         h.update(src.read_bytes())
-    h.update(" ".join((compiler, *FLAGS)).encode())
+    h.update(" ".join((compiler, *flags)).encode())
     return h.hexdigest()[:24]
 
 
@@ -96,25 +96,35 @@ def _writable_cache() -> Path:
 
 def compiled_library(generated: Path) -> Path:
     """Path of the shared library for these generated sources, building it if needed.
-
     Several processes may start at once: each builds into its own temporary file and publishes it
     with os.replace, so a reader never sees a half-written library. A library whose bytes do not
     match the hash written beside it (truncated, damaged) is rebuilt, never loaded."""
-    compiler = find_compiler()
     c_src, header = generated / "wmrsab_model.c", generated / "wmrsab_model.h"
     headers = [generated / "wmrsab_variants.h", generated / "wmrsab_layout.h"]
-    key = library_key([c_src, header, *headers, DRIVER, FAST_TANH, SENSORS], compiler)
-    target = cache_root() / key / "libwmrsab.so"
+    return cached_library(
+        [c_src, header, *headers, DRIVER, FAST_TANH, SENSORS],
+        FLAGS,
+        ("-include", str(FAST_TANH), f"-I{generated}", str(c_src), str(DRIVER), "-lm"),
+        "libwmrsab.so",
+    )
+
+
+def cached_library(sources: list[Path], flags: tuple[str, ...], args: tuple[str, ...], name: str) -> Path:
+    """The library `name` built by `compiler *flags *args` from sources, from the cache or built once
+    (keyed by the sources' bytes, the compiler and flags: the arguments name the inputs)."""
+    compiler = find_compiler()
+    key = library_key(sources, compiler, flags)
+    target = cache_root() / key / name
     if _verified(target):
         return target
-    target = _writable_cache() / key / "libwmrsab.so"
+    target = _writable_cache() / key / name
     if _verified(target):
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
     with _build_lock(target.parent):  # processes that start at once (a sweep's, a test run's workers) build once
         if _verified(target):
             return target
-        _build(compiler, generated, c_src, target)
+        _build(compiler, [*flags, *args], target)
     return target
 
 
@@ -135,11 +145,11 @@ def _build_lock(folder: Path) -> Iterator[None]:
         fh.close()
 
 
-def _build(compiler: str, generated: Path, c_src: Path, target: Path) -> None:
+def _build(compiler: str, args: list[str], target: Path) -> None:
     _clean_stale_builds(target.parent)
     fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".so.tmp")
     os.close(fd)
-    cmd = [compiler, *FLAGS, "-include", str(FAST_TANH), f"-I{generated}", str(c_src), str(DRIVER), "-o", tmp, "-lm"]
+    cmd = [compiler, *args, "-o", tmp]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     except OSError as exc:

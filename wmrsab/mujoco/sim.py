@@ -14,6 +14,7 @@ part of the model, see wmrsab/mujoco/model.py).
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
 from pathlib import Path
@@ -134,6 +135,7 @@ class _Plant:
         self.mu_window = 0.0  # the same since the previous output sample
         self._force = np.zeros(6)
         self.contacts = self.wheel_contacts()  # as of the last step (watch), read by the samples
+        self.fast = _fast_hold(mujoco, self, sc)  # hold.c, or None: the Python loop below
 
     def wheel_contacts(self) -> np.ndarray:
         """[[normal, |tangential|], ...] of the ground's force on the left and right wheel now (0 if
@@ -141,21 +143,26 @@ class _Plant:
         touches at more than one point, whose lateral parts may oppose)."""
         total = np.zeros((2, 3))
         d = self.d
-        for c in range(d.ncon):
-            con = d.contact[c]
-            pair = (int(con.geom1), int(con.geom2))
-            for n, geom in enumerate(self.wheel_geoms):
-                if geom in pair and self.ground in pair:
-                    self.mujoco.mj_contactForce(self.m, d, c, self._force)
-                    world = con.frame.reshape(3, 3).T @ self._force[:3]  # the force on geom2, world frame
-                    total[n] += world if pair[1] == geom else -world
-        return np.c_[total[:, 2], np.hypot(total[:, 0], total[:, 1])]
+        if d.ncon:
+            # the contact list's arrays, read once: indexing d.contact[c] builds a struct per contact,
+            # which was half of a MuJoCo run's time
+            con = d.contact
+            geom1, geom2, frames = con.geom1.tolist(), con.geom2.tolist(), con.frame
+            for c, pair in enumerate(zip(geom1, geom2)):
+                if self.ground not in pair:
+                    continue
+                for n, geom in enumerate(self.wheel_geoms):
+                    if geom in pair:
+                        self.mujoco.mj_contactForce(self.m, d, c, self._force)
+                        world = frames[c].reshape(3, 3).T @ self._force[:3]  # the force on geom2, world frame
+                        total[n] += world if pair[1] == geom else -world
+        return np.column_stack((total[:, 2], np.hypot(total[:, 0], total[:, 1])))
 
     def watch(self) -> None:
         """The dense peaks after one MuJoCo step: |i| and the friction the wheel contacts use."""
         self.peak_I = max(self.peak_I, abs(self.i_arm[0]), abs(self.i_arm[1]))
         self.contacts = self.wheel_contacts()
-        for normal, tangential in self.contacts:
+        for normal, tangential in self.contacts.tolist():
             if normal > 0:
                 self.mu_window = max(self.mu_window, tangential / normal)
         self.peak_mu_used = max(self.peak_mu_used, self.mu_window)
@@ -217,8 +224,23 @@ class _Plant:
 
     def hold(self, U: np.ndarray, t: float) -> None:
         """U (and the voltage disturbance (75)) held over one control period of MuJoCo steps."""
-        d, dist, mot = self.d, self.dist, self.motor
+        dist = self.dist
         tau_v = [a + bb * math.sin(dist.w * t) for a, bb in zip(dist.a2, dist.b2)]
+        if self.fast is None:
+            self.hold_python(U, tau_v, t)
+            return
+        lib, cfg, st, u, tv = self.fast
+        st.mu_window = self.mu_window  # the run resets it at every sample
+        u[0], u[1] = float(U[0]), float(U[1])
+        tv[0], tv[1] = tau_v
+        lib.wmrsab_mujoco_hold(self.m._address, self.d._address, cfg, st, u, tv, t)
+        self.i_arm = [st.i_arm[0], st.i_arm[1]]
+        self.peak_I, self.mu_window, self.peak_mu_used = st.peak_I, st.mu_window, st.peak_mu_used
+        self.contacts = np.array(st.contacts).reshape(2, 2)
+
+    def hold_python(self, U: np.ndarray, tau_v: list[float], t: float) -> None:
+        """hold's MuJoCo steps in Python (the reference of hold.c, which runs them where it builds)."""
+        d, dist, mot = self.d, self.dist, self.motor
         for j in range(self.sub):
             # armature currents exact over the step with the wheel speeds frozen
             for n, dof in enumerate(self.wheels):
@@ -234,6 +256,28 @@ class _Plant:
             d.qfrc_applied[5] = -(dist.a1[2] + dist.b1[2] * sn)
             self.mujoco.mj_step(self.m, d)
             self.watch()
+
+
+def _fast_hold(mujoco, plant: _Plant, sc: Scenario):
+    """hold.c's library with the plant's constants and a state it advances, or None where it does not
+    build (WMRSAB_MUJOCO_PYTHON=1 asks for the Python loop)."""
+    from wmrsab.mujoco import stepper
+
+    if os.environ.get("WMRSAB_MUJOCO_PYTHON") == "1":
+        return None
+    lib = stepper.library(mujoco.__file__, mujoco.__version__)
+    if lib is None:
+        return None
+    mot, dist = plant.motor, plant.dist
+    cfg = stepper.Config(
+        decay=plant.decay, emf=plant.emf, torque_per_amp=plant.torque_per_amp, R_m=mot.R_m, I_max=mot.I_max,
+        U_max=mot.U_max, dt=plant.dt, w=dist.w, a1=(ctypes.c_double * 3)(*dist.a1), b1=(ctypes.c_double * 3)(*dist.b1),
+        current_limit=int(plant.current_limit), saturation=int(plant.saturation), sub=plant.sub,
+        dof=(ctypes.c_int * 2)(*plant.wheels), wheel_geom=(ctypes.c_int * 2)(*plant.wheel_geoms), ground=plant.ground,
+    )  # fmt: skip
+    state = stepper.State(peak_I=plant.peak_I, mu_window=plant.mu_window, peak_mu_used=plant.peak_mu_used)
+    state.i_arm[0], state.i_arm[1] = plant.i_arm
+    return lib, cfg, state, (ctypes.c_double * 2)(), (ctypes.c_double * 2)()
 
 
 def _steps(sim: Any, control_period: float) -> tuple[int, int, int]:
@@ -293,13 +337,20 @@ def _sensor(sc: Scenario, n_ctrl: int, T_c: float):
     return None if settings is None else Sensor(settings, sensor_noise(sc, n_ctrl), T_c)
 
 
-def _divergence(U_raw: np.ndarray, x: float, y: float, unstable: bool) -> str | None:
-    """Why the loop has diverged, or None. The demand, not the clipped voltage: with saturation on, a
-    law whose states blow up still applies only U_max (a run demanding 1.5e14 V was reported 'ok')."""
+def _peak(values: list[float]) -> float:
+    """max |v| over values, NaN if any is NaN (as np.max): per update, in Python floats (numpy's
+    reductions on two numbers were a sixth of a MuJoCo run)."""
+    return math.nan if any(map(math.isnan, values)) else max(abs(v) for v in values)
+
+
+def _divergence(U_raw: list[float], peak: float, x: float, y: float, unstable: bool) -> str | None:
+    """Why the loop has diverged, or None; peak: max |U_raw|. The demand, not the clipped voltage: with
+    saturation on, a law whose states blow up still applies only U_max (a run demanding 1.5e14 V was
+    reported 'ok')."""
     if unstable:
         return "MuJoCo reported an unstable acceleration"
-    if not (np.all(np.isfinite(U_raw)) and np.max(np.abs(U_raw)) < BLOWUP_VOLTS and abs(x) < 1e3 and abs(y) < 1e3):
-        return f"|U| = {np.max(np.abs(U_raw)):.3g} V demanded"
+    if not (all(map(math.isfinite, U_raw)) and peak < BLOWUP_VOLTS and abs(x) < 1e3 and abs(y) < 1e3):
+        return f"|U| = {peak:.3g} V demanded"
     return None
 
 
@@ -355,10 +406,12 @@ def run(
         if prev_rates is not None:
             J += 0.5 * control_period * (rates + prev_rates)
         prev_rates = rates
-        demand[:2] = np.maximum(demand[:2], [np.max(np.abs(U_raw)), np.max(np.abs(U))])
-        if k < n_ctrl and np.max(np.abs(U_raw)) > sc.motor.U_max:
+        raw = U_raw.tolist()
+        peak_raw, peak_applied = _peak(raw), _peak(U.tolist())
+        demand[:2] = np.maximum(demand[:2], [peak_raw, peak_applied])
+        if k < n_ctrl and peak_raw > sc.motor.U_max:
             demand[2] += control_period
-        why = _divergence(U_raw, x, y, plant.unstable())
+        why = _divergence(raw, peak_raw, x, y, plant.unstable())
         if why is not None:
             status, message, t_diverged = "diverged", f"diverged at t = {t:.4g} s ({why})", t
         if k % every == 0 or (why is not None and not rows):  # a run diverged at once keeps its start
