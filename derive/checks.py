@@ -517,22 +517,30 @@ def time_varying_reference_rows() -> list[Row]:
 GROUPS = ("plant", "law", "loop", "comparison")
 
 
-def all_rows() -> list[Row]:
-    """Every check on the SymPy model; the checks on the emitted loop are in loop_checks."""
+ROW_PARTS = ("kinematic", "time_varying_reference", "generator", "plant", "controller", "comparison")
+
+
+def rows_of(parts: tuple[str, ...] = ROW_PARTS) -> dict[str, list[Row]]:
+    """The rows of each named part of all_rows (tagged with its group): parts can be computed in
+    separate processes and joined in ROW_PARTS' order."""
     from derive.comparison_checks import comparison_rows  # it builds on this module
     from derive.generator_checks import generator_rows
 
-    def tag(rows: list[Row], group: str) -> list[Row]:
-        return [replace(r, group=group) for r in rows]
+    makers = {
+        "kinematic": (kinematic_rows, "law"),
+        "time_varying_reference": (time_varying_reference_rows, "law"),
+        "generator": (generator_rows, "law"),
+        "plant": (plant_rows, "plant"),
+        "controller": (controller_rows, "law"),
+        "comparison": (comparison_rows, "comparison"),
+    }
+    return {part: [replace(r, group=makers[part][1]) for r in makers[part][0]()] for part in parts}
 
-    return (
-        tag(kinematic_rows(), "law")
-        + tag(time_varying_reference_rows(), "law")
-        + tag(generator_rows(), "law")
-        + tag(plant_rows(), "plant")
-        + tag(controller_rows(), "law")
-        + tag(comparison_rows(), "comparison")
-    )
+
+def all_rows() -> list[Row]:
+    """Every check on the SymPy model; the checks on the emitted loop are in loop_checks."""
+    rows = rows_of()
+    return [r for part in ROW_PARTS for r in rows[part]]
 
 
 def markdown(rows: list[Row]) -> str:

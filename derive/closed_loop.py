@@ -96,7 +96,8 @@ def disturbances() -> tuple[sp.Matrix, sp.Matrix]:
 
 
 def saturate(u: sp.Expr) -> sp.Expr:
-    clipped = sp.Max(-sym.U_max, sp.Min(sym.U_max, u))
+    # unevaluated: sympy's Max/Min compare their arguments pairwise, seconds on these expressions
+    clipped = sp.Max(-sym.U_max, sp.Min(sym.U_max, u, evaluate=False), evaluate=False)
     return sym.sat_on * clipped + (1 - sym.sat_on) * u
 
 
@@ -107,14 +108,14 @@ def opposing_voltages(plant_u: sp.Matrix, inputs: dict) -> list[sp.Expr]:
     E = [sp.expand(u - sym.L_m * row - sym.R_m * cur) for (u, row), cur in zip(rows.items(), (sym.i1, sym.i2))]
     if any(e.has(sym.U1, sym.U2) for e in E):
         raise ValueError("the motor rows of the plant are not linear in U with unit gain over L")
-    return [e.subs(inputs) for e in E]
+    return [e.xreplace(inputs) for e in E]
 
 
 def drive(u: sp.Expr, E: sp.Expr) -> sp.Expr:
     """The voltage the drive applies for a demand u: with simulation.current_limit, u clipped to
     E +- R I_max (then L i' = U - R i - E points inward at |i| = I_max, so |i| <= I_max holds from
     rest); then the supply's clip at U_max (saturate), which lowers |i| further."""
-    limited = sp.Max(E - sym.R_m * sym.I_max, sp.Min(E + sym.R_m * sym.I_max, u))
+    limited = sp.Max(E - sym.R_m * sym.I_max, sp.Min(E + sym.R_m * sym.I_max, u, evaluate=False), evaluate=False)
     return saturate(sym.cl_on * limited + (1 - sym.cl_on) * u)
 
 
@@ -138,38 +139,41 @@ def driven(red: P.Reduced) -> Driven:
     td, tv = disturbances()
     disturbed = {**dict(zip(P.tau_d, td)), **dict(zip(P.tau_v, tv))}
     fric = P.friction_substitution()
-    rates = P.plant_rhs(red).subs(fric)
+    rates = P.plant_rhs(red).xreplace(fric)
     return Driven(rates, fric, disturbed, td, opposing_voltages(rates, disturbed))
 
 
 def wheel_torques(red: P.Reduced, hddot: sp.Matrix, fric: dict, inputs: dict) -> sp.Matrix:
     """tau_R of (31) along a plant whose accelerations are hddot, with its friction and inputs."""
-    return red.tau_R.subs({sym.vd: hddot[0], sym.wd: hddot[1], P.LAMBDA: 0}).subs(fric).subs(inputs)
+    # friction and inputs into the small tau_R first, the large accelerations (which hold neither)
+    # last: the same expression, without walking the accelerations twice
+    at = red.tau_R.subs(P.LAMBDA, 0).subs(fric).subs(inputs)
+    return at.xreplace({sym.vd: hddot[0], sym.wd: hddot[1]})
 
 
 def build(variant: P.Variant) -> Loop:
     red = P.reduce(variant)
     ep_expr = K.posture_error()
     ep_sub = dict(zip(K.ep, ep_expr))
-    hd_dot = K.kinematic_law().subs(ep_sub)
-    hd_ddot = K.desired_acceleration().subs(ep_sub)
+    hd_dot = K.kinematic_law().xreplace(ep_sub)
+    hd_ddot = K.desired_acceleration().xreplace(ep_sub)
     e = sp.Matrix([h_d[0] - sym.h1, h_d[1] - sym.theta])
     edot = hd_dot - P.hdot
     U_raw, U_held, S, th_dot, Vt, H_hat = [], [], [], [], [], []
     for i, c in enumerate(CH):
         sub = {c.z2: e[i], c.z3: edot[i], c.hdd_d: hd_ddot[i]}
-        U_raw.append(sab.control_law(c, sign_fn=lambda z: P.smooth_sign(z, sym.eps_s)).subs(sub))
-        U_held.append(sab.control_law(c, sign_fn=lambda z, i=i: P.smooth_sign(z, sym.eps_s, SIGMA[i])).subs(sub))
-        S.append(sab.sliding_variable(c).subs(sub))
-        th_dot.extend(sab.adaptation_law(c).subs(sub))
-        Vt.append(sab.V3_tracking(c).subs(sub))
-        H_hat.append(c.theta_hat.dot(sab.regressor(c)).subs(sub))
+        U_raw.append(sab.control_law(c, sign_fn=lambda z: P.smooth_sign(z, sym.eps_s)).xreplace(sub))
+        U_held.append(sab.control_law(c, sign_fn=lambda z, i=i: P.smooth_sign(z, sym.eps_s, SIGMA[i])).xreplace(sub))
+        S.append(sab.sliding_variable(c).xreplace(sub))
+        th_dot.extend(sab.adaptation_law(c).xreplace(sub))
+        Vt.append(sab.V3_tracking(c).xreplace(sub))
+        H_hat.append(c.theta_hat.dot(sab.regressor(c)).xreplace(sub))
     dp = driven(red)
     td, fric = dp.tau_d, dp.fric
     inputs = dp.with_demand(U_raw)
     U = sp.Matrix([inputs[sym.U1], inputs[sym.U2]])
-    plant = dp.rates.subs(inputs)
-    plant_held = dp.rates.subs(dp.with_demand(U_held))
+    plant = dp.rates.xreplace(inputs)
+    plant_held = dp.rates.xreplace(dp.with_demand(U_held))
     qr_dot = sp.Matrix([sym.v_ref * sp.cos(sym.th_r), sym.v_ref * sp.sin(sym.th_r), sym.w_ref])  # (10)
     idx_rates = [
         ep_expr[0] ** 2 + ep_expr[1] ** 2,
@@ -181,7 +185,7 @@ def build(variant: P.Variant) -> Loop:
     rhs_held = sp.Matrix([*plant_held, *qr_dot, *hd_dot, *e, *th_dot, *idx_rates])
     hddot_plant = plant[4:6, 0]
     tau_R = wheel_torques(red, hddot_plant, fric, inputs)
-    Vk = K.lyapunov_k().subs(ep_sub)
+    Vk = K.lyapunov_k().xreplace(ep_sub)
     ct = traction.along_loop(variant, hddot_plant, tau_R, td)
     outputs = sp.Matrix(
         [

@@ -322,10 +322,18 @@ def _read_by(funcs: list[ca.Function], names: tuple[str, ...]) -> list[str]:
     return [name for i, name in enumerate(CL.PARAM_NAMES) if i in read]
 
 
-def _beside() -> tuple[list, list[ca.Function]]:
-    """What needs none of the plant loops: the SymPy model's rows and the comparison controllers'
-    functions (together about 60 % of the work)."""
-    return checks.all_rows(), [f for cl in comparison.loops() for f in comparison_functions(cl)]
+HERE_PARTS = (
+    "kinematic",
+    "time_varying_reference",
+    "controller",
+)  # rows this process computes while the forked one computes the rest
+
+
+def _beside() -> tuple[dict[str, list], list[ca.Function]]:
+    """What needs none of the plant loops: most of the SymPy model's rows (by part) and the
+    comparison controllers' functions."""
+    parts = tuple(p for p in checks.ROW_PARTS if p not in HERE_PARTS)
+    return checks.rows_of(parts), [f for cl in comparison.loops() for f in comparison_functions(cl)]
 
 
 class _Now:
@@ -363,6 +371,10 @@ def write_all(out: Path) -> tuple[list[str], list[str]]:
 
 def _write_all(out: Path, beside) -> tuple[list[str], list[str]]:
     loops = _loops()
+    # before the functions, which wait for the forked process's comparison functions: this process
+    # works while that one still does
+    long_run = [replace(r, group="law") for r in long_run_rows(loops["derived"])]
+    here = checks.rows_of(HERE_PARTS)
     funcs = functions(loops, lambda: beside.get()[1])
     gen = ca.CodeGenerator(f"{C_NAME}.c", {"with_header": True, "casadi_real": "double", "casadi_int": "long long int"})
     for f in funcs:
@@ -448,8 +460,9 @@ def _write_all(out: Path, beside) -> tuple[list[str], list[str]]:
     }
     (out / "model.json").write_text(json.dumps(model, indent=1) + "\n")
     (out / "PARAMETERS.md").write_text(parameters_markdown())
-    rows = [replace(r, group="law") for r in long_run_rows(loops["derived"])] + loop_rows(funcs)
-    rows = beside.get()[0] + rows
+    rows = long_run + loop_rows(funcs)
+    model_rows = {**beside.get()[0], **here}
+    rows = [r for part in checks.ROW_PARTS for r in model_rows[part]] + rows
     (out / "VERIFICATION.md").write_text(checks.markdown(rows))
     failures = unexpected(rows) + [
         f"parameter {name} is declared in derive/parameters.py but used by no emitted function"

@@ -46,7 +46,7 @@ def rates(loop: CL.Loop) -> sp.Matrix:
     measurement and the controller's arc (the plant's h1 replaced by ARC)."""
     first = len(sym.PLANT_STATE) + len(REFERENCE)
     rows = loop.rhs[first : first + len(LAW_STATES), 0]
-    return sp.Matrix([*rows, sym.v]).subs(sym.h1, ARC)
+    return sp.Matrix([*rows, sym.v]).xreplace({sym.h1: ARC})
 
 
 def outputs(loop: CL.Loop) -> sp.Matrix:
@@ -54,13 +54,21 @@ def outputs(loop: CL.Loop) -> sp.Matrix:
     the loop outputs them."""
     out = [loop.outputs[CL.OUTPUT_NAMES.index(n), 0] for n in OUTPUT_NAMES]
     # the controller clips at U_max only: the current limit is the drive's, applied between updates
-    return sp.Matrix(out).subs({sym.h1: ARC, sym.cl_on: 0})
+    return sp.Matrix(out).xreplace({sym.h1: ARC, sym.cl_on: 0})
+
+
+_STEPS: dict[int, tuple[CL.Loop, tuple[sp.Matrix, sp.Matrix]]] = {}
 
 
 def step(loop: CL.Loop) -> tuple[sp.Matrix, sp.Matrix]:
-    """(the outputs y_k, xc_{k+1}): one forward-Euler step of the controller."""
-    xc = sp.Matrix(STATE)
-    return outputs(loop), xc + T_c * rates(loop)
+    """(the outputs y_k, xc_{k+1}): one forward-Euler step of the controller; built once per loop
+    object (the emitter, its checks and the long-run rows each ask for it)."""
+    hit = _STEPS.get(id(loop))
+    if hit is None or hit[0] is not loop:
+        xc = sp.Matrix(STATE)
+        hit = _STEPS[id(loop)] = (loop, (outputs(loop), xc + T_c * rates(loop)))
+    U, nxt = hit[1]
+    return U.copy(), nxt.copy()  # copies: a caller may edit its matrices
 
 
 def clock_frequency() -> sp.Expr:
@@ -95,7 +103,7 @@ def _held_plant(loop: CL.Loop) -> tuple[sp.Matrix, dict, dict, sp.Matrix]:
     friction substitution, the inputs and tau_d it was built with."""
     dp = CL.driven(loop.reduced)
     inputs = dp.with_demand(list(U_HOLD))
-    return dp.rates.subs(inputs), dp.fric, inputs, dp.tau_d
+    return dp.rates.xreplace(inputs), dp.fric, inputs, dp.tau_d
 
 
 def held_loop(loop: CL.Loop) -> sp.Matrix:

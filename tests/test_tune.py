@@ -673,14 +673,18 @@ def test_the_history_figure_names_its_sampler_and_its_objective_with_unit(monkey
     assert labels[0] == "tuner (CMA-ES)" and "random search, same budget" in labels
 
 
+@pytest.mark.parametrize("mujoco", [False, True])
 @pytest.mark.parametrize("period", [0.0, 0.01])
 @pytest.mark.parametrize("saturation", [True, False])
-def test_a_tune_runs_on_every_base_a_user_can_give(tmp_path, saturation, period):
-    """A base that sets saturation and one that does not, continuous and sampled: the cases keep it,
-    the refined re-run clips at U_max either way (as the drive does), and a best.toml comes out."""
-    from wmrsab.tune.verify import refined_spec
+def test_a_tune_runs_on_every_base_a_user_can_give(tmp_path, saturation, period, mujoco):
+    """A base that sets saturation and one that does not, continuous and sampled, verified on the
+    MuJoCo plant or not: the cases keep it, the refined re-run clips at U_max either way (as the
+    drive does), the MuJoCo verification runs every case, and a best.toml comes out."""
+    from wmrsab.tune.verify import mujoco_available, refined_spec
 
-    spec_dict = small(trials=4)
+    if mujoco and not mujoco_available():
+        pytest.skip("needs the MuJoCo plant")
+    spec_dict = small(trials=4, tune={"mujoco": mujoco})
     spec_dict["base"]["simulation"].update(T=2.0, saturation=saturation)
     if period:
         spec_dict["base"]["controller"] = {"period": period}
@@ -691,3 +695,7 @@ def test_a_tune_runs_on_every_base_a_user_can_give(tmp_path, saturation, period)
     assert all(c.scenario.simulation.saturation for c in refined_spec(spec).cases)
     outcome = run(spec, tmp_path / "t")
     assert (tmp_path / "t" / "best.toml").is_file() and outcome.best is not None
+    verified = outcome.best.mujoco
+    assert (verified is not None) == mujoco
+    if mujoco:  # every case ran on MuJoCo
+        assert len(verified.cases) == len(spec.cases) and all(c["status"] == "ok" for c in verified.cases)
