@@ -81,3 +81,6 @@ def pytest_collection_modifyitems(config, items):
     bare = [item.nodeid for item in items if (m := item.get_closest_marker("slow")) and not m.kwargs.get("reason")]
     if bare:
         raise pytest.UsageError(f"slow without a reason: {', '.join(bare)}")
+    # the longest first: pytest-xdist hands the tests out in this order, and a long test handed out
+    # last (the whole reproduce, minutes) keeps one core busy after the other has finished
+    items.sort(key=lambda item: (item.get_closest_marker("first") is None, item.get_closest_marker("slow") is None))

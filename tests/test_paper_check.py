@@ -91,6 +91,7 @@ def test_sweep_rows_keep_status_and_exceeds_apart(tmp_path):
     assert sorted(rows["exceeds_U_max"]) == [False, True]
 
 
+@pytest.mark.first
 @pytest.mark.slow(reason="a whole reproduce, its tune at 20 trials (the README's reproduce runs all 300)")
 def test_reproduce_writes_printed_vs_reproduced_first_and_links_every_figure(tmp_path):
     out = tmp_path / "report"

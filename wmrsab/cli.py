@@ -12,7 +12,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from wmrsab.errors import DamagedFile, ScenarioError, WmrsabError
+from wmrsab.errors import DamagedFile, NamesItsSource, ScenarioError, WmrsabError
 
 
 def _table(title: str, rows: Mapping[str, Mapping[str, float | None]], diverged: tuple[str, ...] = ()) -> None:
@@ -168,11 +168,11 @@ def _naming(source) -> Iterator[None]:
     period against the output sample) names the scenario file, as the file's own checks do."""
     try:
         yield
-    except DamagedFile:
-        raise  # names its own file
+    except NamesItsSource:
+        raise  # a damaged file, an export folder: the message names it
     except ScenarioError as exc:
         msg = str(exc)
-        if source and not msg.startswith(str(source)) and not msg.startswith("--controller"):
+        if source and not msg.startswith(str(source)):
             raise ScenarioError(f"{source}: {msg}") from None
         raise
 

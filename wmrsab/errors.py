@@ -23,6 +23,15 @@ class CompilerUnavailable(WmrsabError):
     """No working C compiler (the runtime then falls back to the CasADi virtual machine)."""
 
 
-class DamagedFile(ScenarioError):
+class NamesItsSource(ScenarioError):
+    """An input error whose message starts with the file or folder at fault (the CLI names no other)."""
+
+
+class DamagedFile(NamesItsSource):
     """A file wmrsab wrote and reads back (a run folder, a journal, a sweep part, an export's
     metadata) is missing, unreadable or not of its shape."""
+
+
+class ControllerFolderError(NamesItsSource):
+    """A `--controller` export folder that cannot run this scenario (not an export, another
+    version's, another scenario's)."""

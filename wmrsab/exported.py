@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from wmrsab.errors import ScenarioError, WmrsabError
+from wmrsab.errors import ControllerFolderError, WmrsabError
 from wmrsab.readback import Shape, read_json
 
 MARKER = "wmrsab-export.json"  # names a folder as an export (one that exists and is not is refused)
@@ -68,7 +68,7 @@ class ExportedController:
 
         folder = Path(folder).resolve()  # gcc runs in the folder: every path absolute
         if not (folder / MARKER).is_file():
-            raise ScenarioError(f"--controller {folder}: not an export folder (no {MARKER}); run wmrsab export")
+            raise ControllerFolderError(f"--controller {folder}: not an export folder (no {MARKER}); run wmrsab export")
         info = read_marker(folder)
         spec = model_json()["controller"]
         gen = spec["generator"]
@@ -100,12 +100,12 @@ class ExportedController:
         )  # fmt: skip
         lib.wmrsab_sil_state_size.restype = ctypes.c_size_t
         if lib.wmrsab_sil_state_size() != ctypes.sizeof(self._State):
-            raise ScenarioError(
+            raise ControllerFolderError(
                 f"--controller {folder}: its wmrsab_state is not this version's; export the folder again"
             )
         names = info["params"]
         if not set(names) <= set(p_names()):
-            raise ScenarioError(
+            raise ControllerFolderError(
                 f"--controller {folder / MARKER}: reads parameters this version has not; export the folder again"
             )
         self.param_names = tuple(names)
@@ -125,11 +125,11 @@ class ExportedController:
         if len(p) != len(p_names()) or not np.array_equal(
             exported, np.asarray([ours[n] for n in self.param_names], real)
         ):
-            raise ScenarioError(
+            raise ControllerFolderError(
                 f"--controller {folder}: the export carries other parameters than this scenario; export this scenario"
             )
         if not _same_reference(self.ref, gen["start"], ref, real):
-            raise ScenarioError(
+            raise ControllerFolderError(
                 f"--controller {folder}: the export carries another trajectory than this scenario; export this scenario"
             )
         self._init, self._step = lib.wmrsab_init, lib.wmrsab_step
@@ -263,9 +263,9 @@ def read_marker(folder: Path) -> dict[str, Any]:
     try:
         header = (folder / "wmrsab_controller.h").read_text()
     except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"--controller {folder}: no readable wmrsab_controller.h ({exc})") from None
+        raise ControllerFolderError(f"--controller {folder}: no readable wmrsab_controller.h ({exc})") from None
     if f"typedef {PRECISIONS[precision]} wmrsab_real;" not in header:
-        raise ScenarioError(
+        raise ControllerFolderError(
             f"--controller {where}: says {precision} precision, but wmrsab_controller.h is not a {precision} build"
         )
     return info
