@@ -699,3 +699,24 @@ def test_a_tune_runs_on_every_base_a_user_can_give(tmp_path, saturation, period,
     assert (verified is not None) == mujoco
     if mujoco:  # every case ran on MuJoCo
         assert len(verified.cases) == len(spec.cases) and all(c["status"] == "ok" for c in verified.cases)
+
+
+def test_a_polish_that_finds_no_better_point_is_not_verified_again(tmp_path, monkeypatch):
+    """The polish returns its start when nothing better is feasible: that start is the best trial,
+    verified already, so no second verification runs (it cost the report's tune 30 MuJoCo runs) and
+    tune.md says so."""
+    from wmrsab.tune import verify
+
+    checked: list[int] = []
+    real = verify.check
+
+    def counting(spec, cands, *args, **kwargs):
+        checked.extend(c.number for c, _ in cands)
+        return real(spec, cands, *args, **kwargs)
+
+    monkeypatch.setattr(verify, "check", counting)
+    spec = from_dict(small(trials=12, peak=1e6, tune={"polish": 1}), "t")  # one evaluation: the start itself
+    outcome = run(spec, tmp_path / "t")
+    assert outcome.best is not None and outcome.best.number >= 0
+    assert checked and all(n >= 0 for n in checked), checked  # the polish (-1) never re-verified
+    assert "polish found no better feasible point than trial" in (tmp_path / "t" / "tune.md").read_text()

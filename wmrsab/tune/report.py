@@ -55,6 +55,16 @@ def _setting_text(spec) -> str:
     )
 
 
+def _polish_line(outcome) -> str:
+    """The polish's outcome when it left no row in the table (it found no better feasible point)."""
+    if not outcome.spec.polish or any(c.number < 0 for c in outcome.checks):
+        return ""
+    return (
+        f"The {outcome.spec.polish}-evaluation polish found no better feasible point than trial "
+        f"{outcome.best.number}: nothing further to verify.\n"
+    )
+
+
 def _check_table(outcome) -> str:
     names = objective_names(outcome.spec)
     head = ["trial", *names, *(f"refined {n}" for n in names), "largest change", "refined status"]
@@ -243,6 +253,7 @@ def write(outcome, out: Path) -> list[Path]:
             "flagged and not reported as best.\n"
         ),
         _check_table(outcome) + "\n",
+        _polish_line(outcome),
         *(["## With the sampled controller\n", _sampled(spec, best)] if spec.period > 0 else []),
         "## On the MuJoCo plant\n",
         outcome.mujoco,

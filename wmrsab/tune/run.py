@@ -107,9 +107,10 @@ def _run(spec: TuneSpec, out: Path, folder: Folder, workers: int, scheduler, pro
     best = next((c for c in checks if c.passed), None)
     if best is not None and spec.polish:
         polished = _polish(spec, best, workers, scheduler)
-        checks.append(polished)
-        if polished.passed and polished.objectives[0] < best.objectives[0]:
-            best = polished
+        if polished is not None:
+            checks.append(polished)
+            if polished.passed and polished.objectives[0] < best.objectives[0]:
+                best = polished
     random_best = math.nan
     if RANDOM in studies:
         random_best = best_value(studies[RANDOM].get_trials(deepcopy=False))
@@ -126,12 +127,15 @@ def _run(spec: TuneSpec, out: Path, folder: Folder, workers: int, scheduler, pro
 POLISHED = -1  # the number of the polished candidate's Check (it is no trial of the study)
 
 
-def _polish(spec: TuneSpec, best: Check, workers: int, scheduler) -> Check:
-    """Nelder-Mead from the best verified candidate (tune/polish.py), then verified like it."""
+def _polish(spec: TuneSpec, best: Check, workers: int, scheduler) -> Check | None:
+    """Nelder-Mead from the best verified candidate (tune/polish.py), then verified like it; None
+    when it found no better feasible point (the best, already verified, stays: nothing new to run)."""
     from wmrsab.tune.polish import polish
     from wmrsab.tune.verify import check
 
     params, verdict = polish(spec, dict(best.params or {}), spec.polish)
+    if params == best.params:
+        return None
     (c,) = check(spec, [(Candidate(POLISHED, params), verdict.objectives)], workers, scheduler)
     return c
 
