@@ -49,7 +49,13 @@ def _edit(path: Path, anchor: str, new: str, after: bool = True) -> None:
 
 
 def _derive(root: Path, tmp: Path) -> subprocess.CompletedProcess:
-    return _run([sys.executable, "-m", "derive"], root, tmp)
+    """`python -m derive` in one process: the tests keep both cores busy already, and the forked second
+    process repeats some of the first one's work (26 s on one core against 2 x 18 s; .ci/run's
+    derive --check and test_staleness run the forked path)."""
+    return subprocess.run(
+        [sys.executable, "-m", "derive"],
+        cwd=root, env={**_env(root, tmp), "WMRSAB_DERIVE_SERIAL": "1"}, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
 
 
 CALM = """[disturbance]
@@ -162,7 +168,8 @@ def test_an_undeclared_symbol_is_one_line_naming_it_and_the_function(tmp_path):
     proc = _derive(root, tmp_path)
     assert proc.returncode == 2
     (line,) = proc.stderr.strip().splitlines()
-    assert "c_xx" in line and "closed_loop_derived" in line and "derive/parameters.py" in line
+    # the first function built that reads it: the comparison loop in one process, the plant loop when forked
+    assert re.search(r"closed_loop_(derived|asmdac): symbol c_xx is neither", line) and "derive/parameters.py" in line
 
 
 def test_runtime_refuses_a_checkout_whose_generated_code_differs(tmp_path):

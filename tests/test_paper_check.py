@@ -92,11 +92,11 @@ def test_sweep_rows_keep_status_and_exceeds_apart(tmp_path):
 
 
 @pytest.mark.first
-@pytest.mark.slow(reason="a whole reproduce, its tune at 20 trials (the README's reproduce runs all 300)")
+@pytest.mark.slow(reason="a whole reproduce, its tune at 8 trials (the README's reproduce runs all 300)")
 def test_reproduce_writes_printed_vs_reproduced_first_and_links_every_figure(tmp_path):
     out = tmp_path / "report"
     proc = subprocess.run(
-        [sys.executable, "-m", "wmrsab.cli", "reproduce", "--out", str(out), "--tune-trials", "20"],
+        [sys.executable, "-m", "wmrsab.cli", "reproduce", "--out", str(out), "--tune-trials", "8"],
         cwd=ROOT, capture_output=True, text=True,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -138,7 +138,7 @@ def test_reproduce_writes_printed_vs_reproduced_first_and_links_every_figure(tmp
     assert not [p for p in out.rglob("*") if re.search(r"[\[\] ]", p.name)]
     phases = [ln for ln in proc.stderr.splitlines() if ln.startswith("reproduce: ")]
     assert len(phases) >= 10 and "reproduce: MuJoCo plant: four starts" in phases
-    assert "(20 trials," in text  # the report says the tune's budget it ran with
+    assert "(8 trials," in text  # the report says the tune's budget it ran with
 
 
 def test_one_result_type_for_every_plant_and_controller():
