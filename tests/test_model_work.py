@@ -49,13 +49,7 @@ def _edit(path: Path, anchor: str, new: str, after: bool = True) -> None:
 
 
 def _derive(root: Path, tmp: Path) -> subprocess.CompletedProcess:
-    """`python -m derive` in one process: the tests keep both cores busy already, and the forked second
-    process repeats some of the first one's work (26 s on one core against 2 x 18 s; .ci/run's
-    derive --check and test_staleness run the forked path)."""
-    return subprocess.run(
-        [sys.executable, "-m", "derive"],
-        cwd=root, env={**_env(root, tmp), "WMRSAB_DERIVE_SERIAL": "1"}, capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+    return _run([sys.executable, "-m", "derive"], root, tmp)
 
 
 CALM = """[disturbance]
