@@ -95,10 +95,7 @@ def _writable_cache() -> Path:
 
 
 def compiled_library(generated: Path) -> Path:
-    """Path of the shared library for these generated sources, building it if needed.
-    Several processes may start at once: each builds into its own temporary file and publishes it
-    with os.replace, so a reader never sees a half-written library. A library whose bytes do not
-    match the hash written beside it (truncated, damaged) is rebuilt, never loaded."""
+    """Path of the shared library for these generated sources, building it if needed."""
     c_src, header = generated / "wmrsab_model.c", generated / "wmrsab_model.h"
     headers = [generated / "wmrsab_variants.h", generated / "wmrsab_layout.h"]
     return cached_library(
@@ -111,7 +108,11 @@ def compiled_library(generated: Path) -> Path:
 
 def cached_library(sources: list[Path], flags: tuple[str, ...], args: tuple[str, ...], name: str) -> Path:
     """The library `name` built by `compiler *flags *args` from sources, from the cache or built once
-    (keyed by the sources' bytes, the compiler and flags: the arguments name the inputs)."""
+    (keyed by the sources' bytes, the compiler and flags: the arguments name the inputs).
+
+    Several processes may start at once: each builds into its own temporary file and publishes it
+    with os.replace, so a reader never sees a half-written library. A library whose bytes do not
+    match the hash written beside it (truncated, damaged) is rebuilt, never loaded."""
     compiler = find_compiler()
     key = library_key(sources, compiler, flags)
     target = cache_root() / key / name
