@@ -208,6 +208,28 @@ def test_a_kill_inside_an_ask_resumes_with_the_parameters_an_uninterrupted_tune_
     )
 
 
+def test_a_kill_between_the_asks_of_a_cma_es_generation_resumes_with_the_same_trials(tmp_path):
+    """CMA-ES asks a generation (a batch) at once. A kill -9 after trial 9's ask, before trial 10's
+    (seen in CI): the resume told trial 9 and only then asked 10 and 11, from a study the
+    uninterrupted tune never had, and every later trial differed."""
+    spec = load_spec(_write(tmp_path, small(trials=16, peak=150.0, tune={"batch": 4, "sampler": "cmaes"})))
+    whole = tune(spec, tmp_path / "whole", workers=2)
+    lines = (tmp_path / "whole" / "journal.log").read_bytes().splitlines(keepends=True)
+    ops = [json.loads(line) for line in lines]
+    creates = [i for i, op in enumerate(ops) if op["op_code"] == 4]
+    cut = max(i for i in range(creates[9], creates[10]) if ops[i]["op_code"] == 5)  # trial 9's last parameter
+    out = tmp_path / "cut"
+    out.mkdir()
+    (out / "journal.log").write_bytes(b"".join(lines[: cut + 1]))
+    (out / "tune.json").write_bytes((tmp_path / "whole" / "tune.json").read_bytes())
+    resumed = tune(spec, out, workers=2)
+    cols = ["trial", "gains.k3", "gains.kb", "gains.kc", "mean_e1"]
+    pd.testing.assert_frame_equal(
+        resumed[cols].sort_values("trial").reset_index(drop=True),
+        whole[cols].sort_values("trial").reset_index(drop=True),
+    )
+
+
 def test_the_refined_rerun_flags_a_candidate_that_exploits_a_coarse_step():
     """A fixed 250 ms step: the sign law of (63) chatters at the step, so e4 (80) is the step's
     (halving it moves e4 by 99 %, measured). The same candidate on the adaptive default passes."""

@@ -385,8 +385,10 @@ class _Pipeline:
             for number, params in sorted(running.items()):  # asked before a kill or a dead worker: again
                 if self.batch_of(number) <= b + 1:
                     self._submit(number, params)
-            if not self._generations():
-                self._ask_until(min((b + 2) * B, self.target))  # batch b + 1, while b runs
+            # batch b + 1 while b runs; CMA-ES: the rest of b, cut short by a kill (asked after a
+            # tell of b's first trial, the rest would see a study the uninterrupted tune never had)
+            ahead = 1 if self._generations() else 2
+            self._ask_until(min((b + ahead) * B, self.target))
             self._collect({n for n in running if self.batch_of(n) == b})
 
 
