@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -43,28 +44,55 @@ def test_open_loop_voltage_step_reaches_the_analytic_steady_speed():
     assert ol["mujoco_v"] == pytest.approx(ol["analytic_v"], rel=2e-3)
 
 
-@pytest.mark.parametrize(
-    "changes",
-    [
-        {},  # saturation off, no current limit: U as demanded
-        {"simulation": {"saturation": True, "current_limit": True}, "motor": {"I_max": 1.2}},
-    ],
-)
-def test_the_compiled_hold_is_the_python_loop_step_for_step(monkeypatch, changes):
-    """hold.c (where it builds) and _Plant.hold_python give the same run bit for bit: every series,
-    index and dense peak (the current limit binds in the second case)."""
+LOOPS = {
+    "as demanded": ({}, None),  # saturation off, no current limit: U as demanded
+    "current limit": ({"simulation": {"saturation": True, "current_limit": True}, "motor": {"I_max": 1.2}}, None),
+    "delay, 5 ms": ({"controller": {"period": 0.005, "delay": 1}}, None),
+    # the sensor model diverges in tens of ms on this plant (the slipping wheels' speeds are fed back),
+    # so these compare a few updates and every peak up to the divergence
+    "encoders, odometry": ({"controller": {"period": 0.002, "counts": 4096, "pose": "odometry"}}, None),
+    "noise": ({"controller": {"period": 0.002, "noise_pose": [1e-3, 2e-3, 3e-3], "noise_speed": [0.01, 0.02]}}, None),
+    "open loop": ({}, (3.0, 2.0)),
+}
+
+
+@pytest.mark.parametrize("name", list(LOOPS))
+def test_the_compiled_loop_is_the_python_loop_step_for_step(monkeypatch, name):
+    """loop.c and hold.c (where they build) give the run of the Python loop bit for bit: every series,
+    index, dense peak, message and frame (the current limit binds in the second case), also with
+    the Python loop calling hold.c (an exported controller's way)."""
     from wmrsab.mujoco import stepper
 
     if stepper.library(mujoco.__file__, mujoco.__version__) is None:
         pytest.skip("hold.c does not build here (the Python loop runs)")
+    changes, open_loop = LOOPS[name]
     sc = wmrsab.with_changes(wmrsab.paper_scenario(simulation={"T": 3.0}, initial={"q": [1.0, -1.0, 1.0]}), changes)
-    fast = mujoco_sim.run(sc)
+    drawn: list[tuple[int, float, int]] = []
+    monkeypatch.setattr(mujoco_sim, "_renderer", lambda mujoco, m: object())  # frames without GL: what is drawn when
+    monkeypatch.setattr(
+        mujoco_sim, "_frame", lambda mj, r, d, folder, t, cam, trail: drawn.append((t, d.time, len(trail))) or folder
+    )
+
+    def run():
+        drawn.clear()
+        r = mujoco_sim.run(sc, frames_at=(0.0, 0.5, 1.0), frame_dir=Path("unused"), open_loop=open_loop)
+        return r, list(drawn)
+
+    fast, fast_frames = run()
+    with monkeypatch.context() as m:
+        m.setattr(mujoco_sim.Loop, "compiled", lambda self, frames, frame: None)
+        runs = [run()]
     monkeypatch.setenv("WMRSAB_MUJOCO_PYTHON", "1")
-    slow = mujoco_sim.run(sc)
-    assert fast.status == slow.status == "ok"
-    assert np.array_equal(fast.to_pandas().to_numpy(), slow.to_pandas().to_numpy())
-    assert fast.indices == slow.indices and fast.extra["dense"] == slow.extra["dense"]
-    if changes:
+    runs.append(run())
+    assert fast.extra["loop"] == "compiled" and [r.extra["loop"] for r, _ in runs] == ["python", "python"]
+    for slow, slow_frames in runs:
+        assert fast.status == slow.status and fast.message == slow.message
+        assert np.array_equal(fast.to_pandas().to_numpy(), slow.to_pandas().to_numpy())
+        assert json.dumps(fast.indices) == json.dumps(slow.indices)  # NaN where diverged
+        assert fast.extra["dense"] == slow.extra["dense"] and fast_frames == slow_frames
+    if fast.status == "ok":
+        assert [t for t, _, _ in fast_frames] == [0.0, 0.5, 1.0]
+    if name == "current limit":
         assert fast.extra["dense"]["peak_abs_I"] == pytest.approx(1.2, rel=1e-6)
 
 

@@ -1,23 +1,10 @@
-/* One control period of the MuJoCo plant with the voltages held: the inner loop of
- * wmrsab/mujoco/sim.py's _Plant.hold and _Plant.watch in C, operation for operation (that Python is
- * the reference: tests/test_mujoco.py runs both). Per MuJoCo step: the armature currents exact over
+/* One control period of the MuJoCo plant with the voltages held: wmrsab/mujoco/sim.py's
+ * _Plant.hold_python and _Plant.watch in C, operation for operation (that Python is the reference:
+ * tests/test_mujoco.py runs both). loop.c calls it once per period. Per MuJoCo step: the armature currents exact over
  * the step with the wheel speeds frozen, the wheel torques, the chassis disturbance (74) at O_p,
  * mj_step, then the dense peaks (|i| and the friction the wheel contacts use). */
 #include <math.h>
-#include <mujoco/mujoco.h>
-
-typedef struct {
-  double decay, emf, torque_per_amp, R_m, I_max, U_max, dt, w;
-  double a1[3], b1[3];
-  int current_limit, saturation, sub;
-  int dof[2], wheel_geom[2], ground;
-} wmrsab_hold_cfg;
-
-typedef struct {
-  double i_arm[2];
-  double peak_I, mu_window, peak_mu_used;
-  double contacts[4]; /* [normal, |tangential|] of the left, then the right wheel */
-} wmrsab_hold_state;
+#include "hold.h"
 
 static double applied(const wmrsab_hold_cfg *c, double U, double E) {
   if (!c->current_limit) return U;

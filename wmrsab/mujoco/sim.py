@@ -10,6 +10,8 @@ Per MuJoCo step: the armature currents L i' = U - R i - K_b phi'/r_g are advance
 step with the wheel speeds frozen (L/R = 0.6 ms is shorter than the step), the wheel torques
 K_m i / r_g drive the hinge joints, and the chassis disturbance (74) acts at O_p (friction (70) is
 part of the model, see wmrsab/mujoco/model.py).
+The loop runs in C (loop.c and hold.c, built against the MuJoCo package) where it builds; the
+Python loop (Loop.python, _Plant.hold_python) is its reference and its fallback.
 """
 
 from __future__ import annotations
@@ -17,11 +19,13 @@ from __future__ import annotations
 import ctypes
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from wmrsab._runtime.engine import _ptr
 from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.result import INDEX_NAMES, WRAPPED_E2, Result, Status, wrapped_e2
 from wmrsab.scenario import Scenario
@@ -277,6 +281,7 @@ def _fast_hold(mujoco, plant: _Plant, sc: Scenario):
     )  # fmt: skip
     state = stepper.State(peak_I=plant.peak_I, mu_window=plant.mu_window, peak_mu_used=plant.peak_mu_used)
     state.i_arm[0], state.i_arm[1] = plant.i_arm
+    state.contacts[:] = plant.contacts.ravel().tolist()  # [normal, |tangential|] left, then right
     return lib, cfg, state, (ctypes.c_double * 2)(), (ctypes.c_double * 2)()
 
 
@@ -354,6 +359,19 @@ def _divergence(U_raw: list[float], peak: float, x: float, y: float, unstable: b
     return None
 
 
+@dataclass
+class _Loop:
+    """What the loop over the updates leaves, in the Python loop and in loop.c alike."""
+
+    rows: np.ndarray  # the sample rows, SERIES' columns
+    J: np.ndarray  # the trapezoidal integrals of the indices (77)-(80)
+    demand: np.ndarray  # peak |U_raw|, peak |U| over the updates, time the demand spent above U_max
+    status: str = "ok"
+    message: str = "completed"
+    t_diverged: float = math.nan
+    compiled: bool = False  # loop.c ran it (else the Python loop)
+
+
 def run(
     sc: Scenario,
     control_period: float = CONTROL_PERIOD,
@@ -366,7 +384,8 @@ def run(
     open_loop: constant voltages instead of the controller (for the plant-to-plant check);
     controller: a `wmrsab export` folder whose C runs in the loop instead of the built-in step. The
     scenario's controller.period, when set, replaces control_period; controller.delay holds each
-    U one period longer, as on the analytic plant."""
+    U one period longer, as on the analytic plant. The loop runs in C (loop.c) where it builds and
+    the controller is the built-in compiled step; else in Python, the same operations."""
     refuse_unmodelled(sc)
     control_period = sc.controller.period or control_period
     mujoco = _mujoco()
@@ -376,75 +395,165 @@ def run(
     sub, n_ctrl, every = _steps(sim, control_period)
     ref = build(sc)
     control, xc = _controller(sc, ref, controller)
-    out_at = {n: i for i, n in enumerate(control.outputs)}
-    U_at, raw_at = [out_at["U1"], out_at["U2"]], [out_at["U1_raw"], out_at["U2_raw"]]
-    ep_at, e_at = [out_at[f"e_p{i}"] for i in (1, 2, 3)], [out_at["e1"], out_at["e2"]]
-    edot_at, arc = [out_at["edot1"], out_at["edot2"]], control.state_names.index("h1_odo")
     plant = _Plant(mujoco, sc, sub)
     seen = _reference_path(sc, ref)  # for the camera: where the reference goes
     camera = _fixed_camera(np.vstack([seen, np.array(sc.initial.q[:2])[None, :]]))
-    renderer = None
     frames: list[Path] = []
-    rows: list[list[float]] = []
-    J = np.zeros(4)
-    prev_rates: np.ndarray | None = None
-    status, message, t_diverged = "ok", "completed", math.nan
-    slip_window = 0.0
-    held = np.zeros(2)
-    demand = np.zeros(3)  # peak |U_raw| and |U| over the updates, time the demand spent above U_max
-    sensor = _sensor(sc, n_ctrl, control_period)
-    for k in range(n_ctrl + 1):
-        t = k * control_period
-        x, y, theta, v, w = plant.measure()
-        m = np.array([x, y, theta, v, w]) if sensor is None else sensor(k, np.array([x, y, theta]), *plant.encoders())
-        out, xc_next, q_ref = control.update(t, xc, m, control_period)  # the controller's own q_ref(t_k)
-        ep, e, edot = out[ep_at], out[e_at], out[edot_at]
-        U, U_raw = out[U_at], out[raw_at]
-        if open_loop is not None:
-            U = U_raw = np.array(open_loop, float)
-        rates = np.array([ep[0] ** 2 + ep[1] ** 2, ep[2] ** 2, e @ e, edot @ edot])
-        if prev_rates is not None:
-            J += 0.5 * control_period * (rates + prev_rates)
-        prev_rates = rates
-        raw = U_raw.tolist()
-        peak_raw, peak_applied = _peak(raw), _peak(U.tolist())
-        demand[:2] = np.maximum(demand[:2], [peak_raw, peak_applied])
-        if k < n_ctrl and peak_raw > sc.motor.U_max:
-            demand[2] += control_period
-        why = _divergence(raw, peak_raw, x, y, plant.unstable())
-        if why is not None:
-            status, message, t_diverged = "diverged", f"diverged at t = {t:.4g} s ({why})", t
-        if k % every == 0 or (why is not None and not rows):  # a run diverged at once keeps its start
-            # the largest slip since the previous sample: the series, its plot and max_slip_ratio agree
-            rows.append([t, x, y, theta, *q_ref, *ep, *e, *edot, *U, *U_raw, *plant.i_arm, v, w, xc[arc], slip_window,
-                         *plant.contacts[:, 0], plant.mu_window])  # fmt: skip
-            slip_window = plant.mu_window = 0.0
-        if why is not None:
-            break
-        if renderer is None and frames_at and frame_dir is not None:
-            renderer = _renderer(mujoco, plant.m)
-        if renderer is not None and any(abs(t - ft) < control_period / 2 for ft in frames_at):
-            trail = [(row[1], row[2]) for row in rows[:: max(1, len(rows) // 200)]]
-            frames.append(_frame(mujoco, renderer, plant.d, frame_dir, t, camera, trail))  # type: ignore[arg-type]
-        if k == n_ctrl:
-            break
-        if sc.controller.delay:
-            U, held = held, U.copy()  # U_k waits one period: U_{k-1} (0 before the first) is applied
-        plant.hold(U, t)
-        xc = xc_next.copy()  # the controller's own states at t_{k+1} (forward Euler, derive/sampled.py)
-        v_new = plant.forward_speed()  # with the heading measured at t
-        # wheel slip |r_w phi' - v| / |v| (undefined near standstill: 0 there)
-        slip_now = abs(plant.wheel_speed() - v_new) / abs(v_new) if abs(v_new) > 0.05 else 0.0
-        slip_window = max(slip_window, slip_now)
+    renderer = _renderer(mujoco, plant.m) if frames_at and frame_dir is not None else None
+    at = _frame_updates(frames_at, control_period, n_ctrl) if renderer is not None else set()
+
+    def frame(k: int, rows: Any) -> None:  # the robot now, its trail so far as blue dots
+        trail = [(row[1], row[2]) for row in rows[:: max(1, len(rows) // 200)]]
+        frames.append(_frame(mujoco, renderer, plant.d, frame_dir, k * control_period, camera, trail))  # type: ignore[arg-type]
+
+    loop = Loop(plant, control, xc, _sensor(sc, n_ctrl, control_period), sc, control_period, n_ctrl, every, open_loop)
+    done = loop.compiled(at, frame) if plant.fast is not None else None
+    done = done or loop.python(at, frame)
     dense = {  # the peaks at every update (U) and every MuJoCo step (i, the friction the wheels use)
-        "peak_abs_U": float(demand[0]), "peak_abs_U_applied": float(demand[1]), "time_above_U_max": float(demand[2]),
-        "peak_abs_I": plant.peak_I, "peak_mu_used": plant.peak_mu_used,
+        "peak_abs_U": float(done.demand[0]), "peak_abs_U_applied": float(done.demand[1]),
+        "time_above_U_max": float(done.demand[2]), "peak_abs_I": float(plant.peak_I), "peak_mu_used": float(plant.peak_mu_used),
     }  # fmt: skip
     extra = {
         "frames": [str(f) for f in frames], "mujoco": mujoco.__version__, "control_period": control_period,
-        **({"t_diverged": t_diverged} if status != "ok" else {}), "dense": dense,
+        "loop": "compiled" if done.compiled else "python",
+        **({"t_diverged": done.t_diverged} if done.status != "ok" else {}), "dense": dense,
     }  # fmt: skip
-    return _result(sc, np.array(rows), J, Status(status), message, extra)
+    return _result(sc, done.rows, done.J, Status(done.status), done.message, extra)
+
+
+def _frame_updates(frames_at: tuple[float, ...], period: float, n_ctrl: int) -> set[int]:
+    """The updates nearest the frame times (within half a period)."""
+    near = {k for ft in frames_at for k in (math.floor(ft / period), math.ceil(ft / period))}
+    return {k for k in near if 0 <= k <= n_ctrl and any(abs(k * period - ft) < period / 2 for ft in frames_at)}
+
+
+def _row_count(n_ctrl: int, every: int) -> int:
+    return n_ctrl // every + 2  # every sample, and a run diverged at once keeps its start
+
+
+class Loop:
+    """The updates k = 0 .. n_ctrl of one run: in Python (the reference) or in loop.c."""
+
+    def __init__(self, plant, control, xc, sensor, sc: Scenario, period: float, n_ctrl: int, every: int, open_loop):
+        self.plant, self.control, self.xc, self.sensor, self.sc = plant, control, xc, sensor, sc
+        self.period, self.n_ctrl, self.every, self.open_loop = period, n_ctrl, every, open_loop
+        out_at = {n: i for i, n in enumerate(control.outputs)}
+        self.U_at, self.raw_at = [out_at["U1"], out_at["U2"]], [out_at["U1_raw"], out_at["U2_raw"]]
+        self.ep_at, self.e_at = [out_at[f"e_p{i}"] for i in (1, 2, 3)], [out_at["e1"], out_at["e2"]]
+        self.edot_at, self.arc = [out_at["edot1"], out_at["edot2"]], control.state_names.index("h1_odo")
+
+    def python(self, frames: set[int], frame) -> _Loop:
+        plant, control, sc, period, n_ctrl = self.plant, self.control, self.sc, self.period, self.n_ctrl
+        xc, sensor = self.xc, self.sensor
+        rows: list[list[float]] = []
+        J = np.zeros(4)
+        prev_rates: np.ndarray | None = None
+        done = _Loop(np.zeros((0, len(SERIES))), J, np.zeros(3))
+        slip_window = 0.0
+        held = np.zeros(2)
+        demand = done.demand
+        for k in range(n_ctrl + 1):
+            t = k * period
+            x, y, theta, v, w = plant.measure()
+            m = (
+                np.array([x, y, theta, v, w])
+                if sensor is None
+                else sensor(k, np.array([x, y, theta]), *plant.encoders())
+            )
+            out, xc_next, q_ref = control.update(t, xc, m, period)  # the controller's own q_ref(t_k)
+            ep, e, edot = out[self.ep_at].tolist(), out[self.e_at].tolist(), out[self.edot_at].tolist()
+            U, U_raw = out[self.U_at], out[self.raw_at]
+            if self.open_loop is not None:
+                U = U_raw = np.array(self.open_loop, float)
+            # products, not powers or dot products: loop.c's operations
+            rates = np.array([ep[0] * ep[0] + ep[1] * ep[1], ep[2] * ep[2], e[0] * e[0] + e[1] * e[1],
+                              edot[0] * edot[0] + edot[1] * edot[1]])  # fmt: skip
+            if prev_rates is not None:
+                J += 0.5 * period * (rates + prev_rates)
+            prev_rates = rates
+            raw = U_raw.tolist()
+            peak_raw, peak_applied = _peak(raw), _peak(U.tolist())
+            demand[:2] = np.maximum(demand[:2], [peak_raw, peak_applied])
+            if k < n_ctrl and peak_raw > sc.motor.U_max:
+                demand[2] += period
+            why = _divergence(raw, peak_raw, x, y, plant.unstable())
+            if why is not None:
+                done.status, done.message, done.t_diverged = "diverged", f"diverged at t = {t:.4g} s ({why})", t
+            if k % self.every == 0 or (why is not None and not rows):  # a run diverged at once keeps its start
+                # the largest slip since the previous sample: the series, its plot and max_slip_ratio agree
+                rows.append([t, x, y, theta, *q_ref, *ep, *e, *edot, *U, *U_raw, *plant.i_arm, v, w, xc[self.arc],
+                             slip_window, *plant.contacts[:, 0], plant.mu_window])  # fmt: skip
+                slip_window = plant.mu_window = 0.0
+            if why is not None:
+                break
+            if k in frames:
+                frame(k, rows)
+            if k == n_ctrl:
+                break
+            if sc.controller.delay:
+                U, held = held, U.copy()  # U_k waits one period: U_{k-1} (0 before the first) is applied
+            plant.hold(U, t)
+            xc = xc_next.copy()  # the controller's own states at t_{k+1} (forward Euler, derive/sampled.py)
+            v_new = plant.forward_speed()  # with the heading measured at t
+            # wheel slip |r_w phi' - v| / |v| (undefined near standstill: 0 there)
+            slip_now = abs(plant.wheel_speed() - v_new) / abs(v_new) if abs(v_new) > 0.05 else 0.0
+            slip_window = max(slip_window, slip_now)
+        done.rows = np.array(rows)
+        return done
+
+    def compiled(self, frames: set[int], frame) -> _Loop | None:
+        """loop.c over the updates (pausing at the frames), or None where it does not apply: a
+        controller that is not the built-in compiled step (an export's, the CasADi VM)."""
+        from wmrsab._runtime.controller import DiscreteController
+        from wmrsab.mujoco import stepper
+
+        control, plant, sc = self.control, self.plant, self.sc
+        if type(control) is not DiscreteController or control._vm is not None or control.generator is None:
+            return None
+        lib, cfg, hold_state = plant.fast[0], plant.fast[1], plant.fast[2]
+        gen, dist, sensor = control.generator, sc.disturbance, self.sensor
+        xc = np.ascontiguousarray(self.xc, float).copy()
+        noise = None if sensor is None or sensor.noise is None else sensor.noise
+        c = stepper.LoopConfig(
+            step=ctypes.cast(control._c, ctypes.c_void_p), reference=ctypes.cast(gen._c, ctypes.c_void_p),
+            measure=None if sensor is None else ctypes.cast(sensor._c, ctypes.c_void_p),
+            p=_ptr(control.p), start=_ptr(gen.start), breaks=_ptr(gen._br), coefs=_ptr(gen._cf), pos=_ptr(gen._pos),
+            n_pieces=gen.ref.n_pieces, heading=_ptr(gen.heading), path_d=_ptr(gen.d), q_ref=_ptr(gen.q),
+            y=_ptr(control.y), xc=_ptr(xc), xc_next=_ptr(control.xc_next),
+            sensor_cfg=None if sensor is None else _ptr(sensor.cfg),
+            sensor_memory=None if sensor is None else ctypes.addressof(sensor.memory),
+            noise=None if noise is None else _ptr(noise), noise_stride=0 if noise is None else noise.shape[1],
+            U_at=(ctypes.c_int * 2)(*self.U_at), raw_at=(ctypes.c_int * 2)(*self.raw_at),
+            ep_at=(ctypes.c_int * 3)(*self.ep_at), e_at=(ctypes.c_int * 2)(*self.e_at),
+            edot_at=(ctypes.c_int * 2)(*self.edot_at), arc=self.arc, n_xc=len(xc),
+            qpos_wheel=(ctypes.c_int * 2)(*(plant.m.joint(n).qposadr[0] for n in ("left", "right"))),
+            T_c=self.period, U_max=sc.motor.U_max, blowup=BLOWUP_VOLTS, r_w=plant.r_w, w=dist.w,
+            a2=(ctypes.c_double * 2)(*dist.a2), b2=(ctypes.c_double * 2)(*dist.b2),
+            open_U=(ctypes.c_double * 2)(*(self.open_loop or (0.0, 0.0))), n_ctrl=self.n_ctrl, every=self.every,
+            delay=int(bool(sc.controller.delay)), open_loop=int(self.open_loop is not None),
+        )  # fmt: skip
+        s = stepper.LoopState(theta=plant.theta, theta_prev=plant.theta_prev)
+        rows = np.zeros((_row_count(self.n_ctrl, self.every), len(SERIES)))
+        done = _Loop(rows, np.zeros(4), np.zeros(3), compiled=True)
+        stops = sorted(frames) + [self.n_ctrl]
+        for stop in stops:
+            code = lib.wmrsab_mujoco_periods(
+                plant.m._address, plant.d._address, cfg, hold_state, c, s, rows.ctypes.data, len(rows), stop
+            )
+            if code == stepper.FAILED:
+                raise WmrsabError("the generated controller step failed to evaluate")
+            if code == stepper.DIVERGED:
+                t = s.k * self.period
+                why = "MuJoCo reported an unstable acceleration" if s.why == 1 else f"|U| = {s.peak_raw:.3g} V demanded"
+                done.status, done.message, done.t_diverged = "diverged", f"diverged at t = {t:.4g} s ({why})", t
+                break
+            if s.k in frames:
+                frame(s.k, rows[: s.n_rows])
+            if code == stepper.FINISHED:
+                break
+        plant.peak_I, plant.peak_mu_used = hold_state.peak_I, hold_state.peak_mu_used
+        done.rows, done.J, done.demand = rows[: s.n_rows].copy(), np.array(s.J), np.array(s.demand)
+        return done
 
 
 def _result(sc: Scenario, rows: np.ndarray, J: np.ndarray, status: Status, message: str, extra: dict) -> Result:
