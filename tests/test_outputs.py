@@ -378,6 +378,20 @@ def test_the_heat_map_index_comes_from_the_spec_and_marks_U_max(drawn, tmp_path)
         from_dict({**table, "plots": {"index": "e9"}}, "test heat map")
 
 
+def test_a_blow_up_to_1e300_volts_is_labelled_by_a_few_decades(drawn, tmp_path):
+    """The symlog voltage axis of a run that asks 1e300 V: every other decade up to it was labelled
+    (300 labels and their minor ticks a panel, 25 s a figure); now at most about five a side."""
+    from wmrsab.report.output import write_run
+
+    r = wmrsab.simulate(wmrsab.paper_scenario(gains={"k3": 1e300}, controller={"period": 0.01}, simulation={"T": 1.0}))
+    assert r.status == "diverged"
+    write_run(r, tmp_path / "o")
+    for ax in drawn["fig7_voltages.png"].axes[:2]:
+        assert ax.get_yscale() == "symlog"
+        ticks = ax.get_yticks()
+        assert 5 <= len(ticks) <= 15 and max(ticks) >= 1e299 and not len(ax.yaxis.get_minorticklocs())
+
+
 def test_mujoco_slip_has_one_definition_and_a_diverged_run_is_flagged_on_every_figure(drawn, tmp_path):
     pytest.importorskip("mujoco")
     from wmrsab.mujoco.sim import run

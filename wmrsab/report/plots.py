@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullLocator
 
 from wmrsab.scenario import follows_paper_reference
 
@@ -198,10 +199,13 @@ def _series(
                     ax.set_ylim(bottom=0.1 * limit)
                 elif peak > 10 * limit:
                     ax.set_yscale("symlog", linthresh=limit)
-                    decades = [
-                        10.0**k for k in range(math.ceil(math.log10(limit)) + 1, math.ceil(math.log10(peak)) + 1, 2)
-                    ]
+                    # at most about five decades labelled a side, no minor ticks: a 1e300 V blow-up
+                    # labelled every other decade drew 300 labels a panel (25 s a figure)
+                    first, last = math.ceil(math.log10(limit)) + 1, math.ceil(math.log10(peak))
+                    step = max(2, math.ceil((last - first + 1) / 5))
+                    decades = [10.0**k for k in [*range(first, last, step), last] if k >= first]
                     ax.set_yticks([-d for d in reversed(decades)] + [-limit, 0.0, limit] + decades)
+                    ax.yaxis.set_minor_locator(NullLocator())
             elif robust:
                 clip_spikes(ax, r.t, y, hlines)
         for h in hlines:
