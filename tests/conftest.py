@@ -33,6 +33,42 @@ def private_compile_cache(tmp_path_factory):
         os.environ["WMRSAB_CACHE"] = saved
 
 
+def seeded_cache(folder: Path) -> Path:
+    """A private compile cache at folder holding the run's built library (copied from the shared
+    cache, built there first if need be): a test that damages a cached library then compiles only
+    the rebuild it is about."""
+    import shutil
+
+    from wmrsab._runtime.compile import cache_root, compiled_library
+    from wmrsab._runtime.generated import load_model
+
+    lib = compiled_library(load_model().root)  # in the run's shared cache
+    target = folder / "wmrsab" / lib.relative_to(cache_root())
+    target.parent.mkdir(parents=True, exist_ok=True)
+    for built in (lib, lib.with_suffix(".sha256")):
+        shutil.copy2(built, target.parent / built.name)
+    return folder
+
+
+def computed_once(tmp_path_factory, name: str, compute):
+    """compute() once per test run, however many pytest-xdist workers ask: the first computes it
+    under a lock and pickles it into the run's shared folder, the others read it (a derivation of
+    many seconds was repeated by every worker)."""
+    import fcntl
+    import pickle
+
+    root = tmp_path_factory.getbasetemp()
+    shared = root.parent if os.environ.get("PYTEST_XDIST_WORKER") else root
+    path = shared / f"{name}.pickle"
+    with (shared / f"{name}.lock").open("a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if path.exists():
+            return pickle.loads(path.read_bytes())
+        value = compute()
+        path.write_bytes(pickle.dumps(value))
+        return value
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)

@@ -2,6 +2,7 @@
 
 import pytest
 import sympy as sp
+from conftest import computed_once
 
 from derive import checks, emit, gate, sab, sampled
 from derive import symbols as sym
@@ -13,8 +14,8 @@ from derive.loop_checks import loop_rows
 
 
 @pytest.fixture(scope="module")
-def rows():
-    return checks.all_rows()
+def rows(tmp_path_factory):
+    return computed_once(tmp_path_factory, "derive-rows", checks.all_rows)
 
 
 @pytest.fixture(scope="module")

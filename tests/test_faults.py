@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import run_cli
+from conftest import run_cli, seeded_cache
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -214,7 +214,7 @@ def test_a_truncated_library_in_the_cache_is_rebuilt(tmp_path, monkeypatch):
     from wmrsab._runtime.compile import compiled_library
     from wmrsab._runtime.generated import load_model
 
-    monkeypatch.setenv("WMRSAB_CACHE", str(tmp_path))
+    monkeypatch.setenv("WMRSAB_CACHE", str(seeded_cache(tmp_path)))
     lib = compiled_library(load_model().root)
     stale = lib.parent / "old-build.so.tmp"
     stale.write_bytes(b"half")

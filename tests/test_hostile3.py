@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import run_cli
+from conftest import run_cli, seeded_cache
 
 ROOT = Path(__file__).resolve().parent.parent
 CSV = ROOT / "examples" / "logged-path.csv"
@@ -223,7 +223,7 @@ def test_a_garbage_library_with_a_matching_hash_is_one_line(tmp_path):
     from wmrsab._runtime.compile import _digest, compiled_library
     from wmrsab._runtime.generated import generated_dir
 
-    env = {"WMRSAB_CACHE": str(tmp_path / "cache")}
+    env = {"WMRSAB_CACHE": str(seeded_cache(tmp_path / "cache"))}
     probe = cli("simulate", "--scenario", str(_short(tmp_path)), "--out", str(tmp_path / "o"), env=env)
     assert probe.returncode == 0, probe.stderr
     old = os.environ.get("WMRSAB_CACHE")
