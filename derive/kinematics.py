@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import sympy as sp
 
 from derive import symbols as sym
@@ -25,6 +27,11 @@ def posture_error_rates(v: sp.Expr, w: sp.Expr) -> sp.Matrix:
     """(18)-(20) derived: d/dt of (17) with q' = S(theta)[v, w] and q_ref' = S(theta_ref)[v_r, w_r].
 
     Returned in terms of the error symbols ep (the substitution is exact, see check (21))."""
+    return _posture_error_rates(v, w).copy()  # a copy: callers may change their Matrix
+
+
+@functools.cache  # the laws and checks ask for it eleven times, with two (v, w) pairs
+def _posture_error_rates(v: sp.Expr, w: sp.Expr) -> sp.Matrix:
     qdot = sp.Matrix([v * sp.cos(sym.theta), v * sp.sin(sym.theta), w])
     qrdot = sp.Matrix([sym.v_ref * sp.cos(sym.th_r), sym.v_ref * sp.sin(sym.th_r), sym.w_ref])
     E = posture_error()

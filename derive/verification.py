@@ -59,10 +59,19 @@ def is_zero(expr: sp.Expr | sp.Matrix, seed: int = 0) -> tuple[bool, str]:
             val = complex(f(*[pt[x] for x in syms]))
             if abs(val) > 1e-9:
                 return False, "numeric counter-example"
-        if sp.count_ops(e) < 400 and sp.simplify(sp.expand_trig(sp.expand(e))) == 0:
+        if sp.count_ops(e) < 400 and _vanishes(e):
             continue
         symbolic = False
     return True, "symbolic" if symbolic else "numeric, 20 seeded points"
+
+
+def _vanishes(e: sp.Expr) -> bool:
+    """e is identically zero, shown symbolically. Expanding (trig and power rules included) to 0
+    proves it and is cheap; only what that leaves goes to simplify, which decides as before."""
+    x = sp.expand_trig(sp.expand(e))
+    if sp.expand(x) == 0:
+        return True
+    return sp.simplify(x) == 0
 
 
 def compare(eq: str, what: str, printed, derived, consequence: str) -> Row:
