@@ -4,15 +4,32 @@ docs_dir: docs
 strict: true
 theme:
   name: material
+  font: false  # system fonts: the site loads nothing from the network
+  features:
+    - navigation.sections
 nav:
   - Home: index.md
-  - Model work: model-work.md
-  - Modelling choices: modelling.md
-  - Numerics: numerics.md
-  - Sampled controller: sampled.md
-  - Export: export.md
-  - Benchmark: benchmark.md
+  - README: readme.md
+  - Getting started: getting-started.md
+  - Guides:
+      - Tuning gains: tuning.md
+      - Firmware: firmware.md
+      - Model work: model-work.md
+  - Using it:
+      - Commands and exit codes: cli.md
+      - Sweeps: sweeps.md
+      - Trajectories: trajectories.md
+      - Scenario keys: parameters.md
+  - Background:
+      - Modelling choices: modelling.md
+      - Numerics: numerics.md
+      - Sampled controller: sampled.md
+      - Export: export.md
+      - Benchmark: benchmark.md
   - API: api.md
+  - Contributing: contributing.md
+hooks:
+  - docs/hooks.py
 plugins:
   - search
   - mkdocstrings:
@@ -27,3 +44,16 @@ plugins:
 markdown_extensions:
   - tables
   - admonition
+  - pymdownx.arithmatex:
+      generic: true
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
+extra_css:
+  - assets/katex/katex.min.css
+extra_javascript:
+  - assets/katex/katex.min.js
+  - assets/katex/contrib/auto-render.min.js
+  - javascripts/katex-init.js
+exclude_docs: |
+  hooks.py

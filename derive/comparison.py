@@ -4,7 +4,7 @@ Both controllers neglect the actuators and command wheel torques, so they run on
 (same M, C, friction (70), chassis disturbance tau_d (74)) without motor electrics or rotors:
 the torque plant below. The motor voltage disturbance tau_v (75) has no counterpart there.
 
-Readings the paper leaves open (stated in README and the report):
+Readings the paper leaves open (stated in docs/modelling.md and the report):
 - ASMDAC: M0, C0, B0 are the reduced nominal model S^T M S, S^T (M S' + C S), S^T B in the
   task coordinates h = [h1, theta] of (30), with the controller's own copy of Table 1; its e_dot is
   e_c = eta2 - h' of (86), its h'' (needed by (85)) is the plant's acceleration.

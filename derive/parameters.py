@@ -136,7 +136,7 @@ TABLE: tuple[Entry, ...] = (
     param("e0", "gains", (0.0, 0.0), "rad or m", "Taylor expansion point of e in (41), per channel", shape=2),
     param("edot0", "gains", (0.0, 0.0), "rad/s or m/s", "Taylor expansion point of e' in (41), per channel", shape=2),
     # [reference]: the reference robot (10)-(12), moving with v_ref(t), w_ref(t) along one of the shapes
-    setting("shape", "reference", "circle", "-", "the reference trajectory (see README, 'Trajectories')", type="choice",
+    setting("shape", "reference", "circle", "-", "the reference trajectory (see docs/trajectories.md)", type="choice",
             choices=SHAPES),
     param("v_ref", "reference", 0.2, "m/s", "reference linear speed (circle, line)", symbols=("v_const",),
           shapes=("circle", "line")),

@@ -753,7 +753,9 @@ def test_a_replay_cut_short_or_empty_fails_make_check(exported, tmp_path, keep, 
 
 def test_the_readme_s_firmware_main_loop_compiles(exported, tmp_path):
     """The export README's main loop, as printed, with the board's functions declared: it builds
-    with the harness's pedantic flags (a doc that drifts from the interface fails here)."""
+    with the harness's pedantic flags (a doc that drifts from the interface fails here), the firmware
+    guide shows it, and a double build's period is a double (a float literal told the step
+    0.00100000005 s)."""
     readme = (exported / "README.md").read_text()
     block = readme.split("A firmware main loop", 1)[1].split("\n\n", 1)[1].split("\n\n`wmrsab_step` returns")[0]
     code = "\n".join(line[4:] for line in block.splitlines())
@@ -763,6 +765,9 @@ def test_the_readme_s_firmware_main_loop_compiles(exported, tmp_path):
         "void read_encoders(long* left, long* right);\nvoid set_pwm(int motor, wmrsab_real duty);\n"
         "wmrsab_real supply_voltage(void);\nint control_start(void);\nvoid control_tick(unsigned long k);\n"
     )
+    page = (Path(__file__).parents[1] / "docs" / "firmware.md").read_text()
+    assert "#define T_C 0.001 " in block
+    assert block in page, "docs/firmware.md does not show the export's main loop (1 ms, double)"
     (exported / "main_loop.c").write_text(stubs + code + "\n")
     proc = subprocess.run(
         ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", "-o", str(tmp_path / "m.o"),

@@ -742,3 +742,43 @@ def test_a_polish_that_finds_no_better_point_is_not_verified_again(tmp_path, mon
     assert outcome.best is not None and outcome.best.number >= 0
     assert checked and all(n >= 0 for n in checked), checked  # the polish (-1) never re-verified
     assert "polish found no better feasible point than trial" in (tmp_path / "t" / "tune.md").read_text()
+
+
+@pytest.mark.parametrize(("sampler", "first_other"), [("cmaes", None), ("random", None), ("tpe", 8)])
+def test_an_extended_tune_is_the_straight_tune_for_cma_es_and_random_and_differs_after_the_old_budget_for_tpe(
+    tmp_path, sampler, first_other
+):
+    """As docs/tuning.md says: `--trials 16` over an 8-trial tune asks what a straight 16-trial tune
+    asks with CMA-ES (a generation is asked once the one before is told) and random search (each
+    trial seeded by its number); TPE's trials differ from the old budget on (a straight tune asks
+    each batch while the one before still runs, the extension once it is told)."""
+    cols = ["trial", "gains.k3", "gains.kb", "gains.kc"]
+    frames = []
+    for trials, out in [(8, "ext"), (16, "ext"), (16, "whole")]:
+        spec = _write(tmp_path, small(trials=trials, peak=150.0, tune={"batch": 4, "sampler": sampler, "polish": 0}))
+        f = tune(load_spec(spec), tmp_path / out, workers=2)
+        frames.append(f[f["study"] == "tuner"][cols].sort_values("trial").reset_index(drop=True))
+    extended, whole = frames[1], frames[2]
+    assert list(extended["trial"]) == list(range(16))
+    same = (extended - whole).abs().max(axis=1) == 0
+    assert (None if same.all() else int(extended["trial"][~same].iloc[0])) == first_other
+
+
+def test_the_journal_opens_read_only_with_optunas_own_storage(tmp_path):
+    """As docs/tuning.md shows (and as optuna-dashboard opens it): Optuna's JournalStorage loads the
+    tuner study with every trial, and reading it leaves the journal byte for byte as it was."""
+    import hashlib
+
+    import optuna
+    from optuna.storages.journal import JournalFileBackend
+
+    out = tmp_path / "o"
+    tune(load_spec(_write(tmp_path, small(trials=8, peak=150.0, tune={"batch": 4}))), out, workers=2)
+    journal = out / "journal.log"
+    before = hashlib.sha256(journal.read_bytes()).hexdigest()
+    storage = optuna.storages.JournalStorage(JournalFileBackend(str(journal)))
+    study = optuna.load_study(study_name="tuner", storage=storage)
+    assert [t.number for t in study.trials] == list(range(8))
+    assert set(study.trials[0].params) == {"gains.k3", "gains.kb", "gains.kc"}
+    assert "verdict" in study.trials[0].user_attrs
+    assert hashlib.sha256(journal.read_bytes()).hexdigest() == before

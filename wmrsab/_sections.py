@@ -122,7 +122,7 @@ class Reference:
     """[reference] of a scenario."""
 
     shape: Literal['circle', 'line', 'lemniscate', 'waypoints', 'file'] = 'circle'
-    """the reference trajectory (see README, 'Trajectories')"""
+    """the reference trajectory (see docs/trajectories.md)"""
     v_ref: float = 0.2
     """reference linear speed (circle, line) (m/s)"""
     w_ref: float = 0.1

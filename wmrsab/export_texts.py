@@ -209,7 +209,7 @@ A firmware main loop (the step every T_c from a timer interrupt or an RTOS task;
     #include "wmrsab_sensors.h"  /* optional: counts to wheel and chassis speeds, odometry */
     #include "params.h"          /* WMRSAB_PARAMS */
     #include "reference.h"       /* WMRSAB_REFERENCE */
-    #define T_C {period!r}f       /* s: the period the controller was exported and verified at */
+    #define T_C {period!r}{"f" if precision == "single" else ""}       /* s: the period the controller was exported and verified at */
     static wmrsab_state st;
     static wmrsab_sensor_memory sensors;
 

@@ -31,7 +31,7 @@ def section(out: Path, base: Any) -> str:
     intro = (
         "## Beyond the paper: other trajectories\n\n"
         "The same controllers, gains and disturbances on references the paper does not run (the figure-eight "
-        "in closed form, a closed waypoint path as a C^4 spline; see the README, 'Trajectories'). The circle row "
+        "in closed form, a closed waypoint path as a C^4 spline; see docs/trajectories.md). The circle row "
         f"is the paper's circle from the near start {list(ASGRC_START)} for scale. ASMDAC and ASGRC run on the "
         "torque-input plant, as in Tables 5 and 7.\n"
     )
