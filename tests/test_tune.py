@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -578,7 +579,7 @@ def test_a_tune_with_a_period_writes_the_sampled_rows(tmp_path):
     run(from_dict(spec, "t"), out)
     text = (out / "tune.md").read_text()
     assert "## With the sampled controller" in text and "| tuned, sampled at 10 ms |" in text
-    assert "| sampled mean_e1 |" in text  # the verification table's column
+    assert "| sampled mean e1 (77), m² |" in text  # the verification table's column, with its unit
 
 
 def test_cma_es_polishes_a_quarter_of_its_trials_by_default_and_nothing_else_does():
@@ -782,3 +783,122 @@ def test_the_journal_opens_read_only_with_optunas_own_storage(tmp_path):
     assert set(study.trials[0].params) == {"gains.k3", "gains.kb", "gains.kc"}
     assert "verdict" in study.trials[0].user_attrs
     assert hashlib.sha256(journal.read_bytes()).hexdigest() == before
+
+
+def test_settled_by_is_seconds_late_and_a_case_never_settled_is_counted_apart():
+    """The settled_by excess is in seconds, over the cases that settle; a case that never settles is
+    the `unsettled` count (it was T + 1 s - settled_by, a flag mixed with seconds)."""
+    from wmrsab.tune.judge import judge
+
+    spec = from_dict(small(constraints={"settled_by": 15.0}), "t")
+    v = judge(spec, [_row(settling_time=17.5), _row(settling_time=12.0)])
+    assert v.violations == {
+        "peak_abs_U": pytest.approx(-10.0),
+        "diverged": 0.0,
+        "settled_by": pytest.approx(2.5),
+        "unsettled": 0.0,
+    }
+    v = judge(spec, [_row(settling_time=math.nan), _row(settling_time=12.0)])
+    assert v.violations["settled_by"] == pytest.approx(-3.0) and v.violations["unsettled"] == 1.0
+    assert v.status == "infeasible"
+    v = judge(spec, [_row(settling_time=math.nan), _row(settling_time=math.nan)])
+    assert v.violations["settled_by"] == 0.0 and v.violations["unsettled"] == 2.0
+
+
+def _two_objective_outcome(tmp_path, constraints):
+    """A two-objective tune (e1 against peak |U|) on an 80 V drive over a k3 range: its front runs
+    from about 62 V (k3 near 12) to 360 V, e1 falling as the voltage rises."""
+    from wmrsab.tune.run import NoFeasibleCandidate
+
+    spec = small(trials=16, objective={"minimize": ["e1", "peak_abs_U"], "aggregate": "max"}, tune={"batch": 8})
+    spec["constraints"] = constraints
+    spec["search"] = {"gains.k3": {"low": 0.5, "high": 400.0, "log": True}}
+    spec["base"]["motor"] = {"U_max": 80.0}
+    try:
+        return run(from_dict(spec, "t"), tmp_path / "o", workers=2), None
+    except NoFeasibleCandidate as exc:
+        return exc.outcome, exc
+
+
+def test_a_pareto_best_toml_is_the_lowest_e1_front_point_within_u_max(tmp_path):
+    """Without a voltage constraint the front's lowest-e1 end asks for more than the drive's 40 V:
+    best.toml is the best verified front point within every case's U_max instead."""
+    from wmrsab.tune.verify import within_drive
+
+    outcome, failed = _two_objective_outcome(tmp_path, {"diverged": False})
+    assert failed is None
+    passed = [c for c in outcome.checks if c.passed]
+    assert any(not within_drive(outcome.spec, c.refined.cases) for c in passed)  # the front goes beyond
+    assert within_drive(outcome.spec, outcome.best.refined.cases)
+    inside = [c for c in passed if within_drive(outcome.spec, c.refined.cases)]
+    assert outcome.best.objectives[0] == min(c.objectives[0] for c in inside)
+    head = (tmp_path / "o" / "best.toml").read_text().splitlines()[0]
+    assert f"trial {outcome.best.number}" in head
+
+
+def test_a_pareto_front_beyond_u_max_everywhere_is_refused_in_one_line(tmp_path, monkeypatch):
+    import importlib
+
+    monkeypatch.setattr(importlib.import_module("wmrsab.tune.run"), "within_drive", lambda spec, cases: False)
+    _, failed = _two_objective_outcome(tmp_path, {"diverged": False})
+    assert failed is not None and failed.exit_code == 6
+    assert str(failed).startswith("no point of the verified Pareto front stays within each case's U_max")
+    assert "\n" not in str(failed) and not (tmp_path / "o" / "best.toml").exists()
+
+
+def test_the_pareto_figure_has_units_and_a_limit_line_only_where_the_spec_has_one(tmp_path, monkeypatch):
+    from wmrsab.report import plots as report_plots
+    from wmrsab.tune import plots as tune_plots
+
+    figures = {}
+    save = report_plots._save
+    monkeypatch.setattr(tune_plots, "_save", lambda fig, path: figures.setdefault(path.name, fig) and save(fig, path))
+    _two_objective_outcome(tmp_path, {"diverged": False})
+    ax = figures["pareto.png"].axes[0]
+    assert ax.get_xlabel() == "max peak |U|, V" and ax.get_ylabel() == "max e1 (77), m²"
+    labels = [h.get_label() for h in ax.get_legend_handles_labels()[0]]
+    assert not any("limit" in lab or "constraint" in lab for lab in labels)
+    assert not any("no point" in lab for lab in labels)  # said on the axes, not as an empty legend entry
+    figures.clear()
+    _two_objective_outcome(tmp_path / "limited", {"diverged": False, "peak_abs_U": "U_max"})
+    labels = [h.get_label() for h in figures["pareto.png"].axes[0].get_legend_handles_labels()[0]]
+    assert "constraint: peak |U| <= 80 V" in labels
+
+
+def test_with_no_feasible_trial_the_history_and_tune_md_show_the_least_violating_trials(tmp_path, monkeypatch):
+    from wmrsab.report import plots as report_plots
+    from wmrsab.tune import plots as tune_plots
+    from wmrsab.tune.run import NoFeasibleCandidate
+
+    figures = {}
+    save = report_plots._save
+    monkeypatch.setattr(tune_plots, "_save", lambda fig, path: figures.setdefault(path.name, fig) and save(fig, path))
+    with pytest.raises(NoFeasibleCandidate):
+        run(from_dict(small(trials=8, peak=1.0), "t"), tmp_path / "o", workers=2)
+    ax = figures["history.png"].axes[0]
+    assert ax.get_ylabel() == "least total violation so far (relative to the limits)"
+    line = ax.get_lines()[0].get_ydata()
+    assert np.isfinite(line).all() and (np.diff(line) <= 0).all() and line[-1] > 0
+    text = (tmp_path / "o" / "tune.md").read_text()
+    assert "least-violating trials" in text and "| peak_abs_U excess (V) |" in text
+    frame = pd.read_parquet(tmp_path / "o" / "trials.parquet")
+    least = frame[frame["study"] == "tuner"].sort_values(["violation_peak_abs_U", "trial"]).iloc[0]
+    assert f"| {int(least['trial'])} | {least['violation_peak_abs_U']:.3g} |" in text
+
+
+def test_optunas_views_of_the_feasible_trials_are_drawn_seeded_and_named_in_tune_md(tmp_path):
+    from wmrsab.tune import views
+
+    outcome = run(from_dict(small(trials=16, peak=150.0), "t"), tmp_path / "o", workers=2)
+    names = [f.name for f in outcome.files]
+    assert {"importance.png", "slice.png", "parallel.png"} <= set(names)
+    text = (tmp_path / "o" / "tune.md").read_text()
+    assert "Optuna's views of the" in text and "valued by their mean e1 (77), m²" in text
+    assert "![slice](slice.png)" in text
+    again = tmp_path / "again"
+    again.mkdir()
+    views.draw(outcome.spec, outcome.frame, again)  # PED-ANOVA is deterministic: the same ranking
+    assert (again / "importance.png").read_bytes() == (tmp_path / "o" / "importance.png").read_bytes()
+    few = outcome.frame.assign(status="infeasible")
+    assert views.draw(outcome.spec, few, again) == ([], views.draw(outcome.spec, few, again)[1])
+    assert "not drawn: 0 feasible trial(s)" in views.draw(outcome.spec, few, again)[1]

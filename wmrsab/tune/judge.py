@@ -72,7 +72,8 @@ def judge(spec: TuneSpec, rows: list[dict[str, Any]]) -> Verdict:
     violations: dict[str, float] = {}
     for name in spec.constraints.names():
         values = [v for i in counted if (v := per_case[i][name]) is not None]
-        violations[name] = float(sum(values)) if name == "diverged" else max(values, default=0.0)
+        counts = name in ("diverged", "unsettled")  # cases, summed; the others the worst case's excess
+        violations[name] = float(sum(values)) if counts else max(values, default=0.0)
     if diverged:
         status = "diverged"
     elif any(v > 0 for v in violations.values()):
@@ -100,7 +101,9 @@ def _case_violations(spec: TuneSpec, r: dict[str, Any], c: Any) -> dict[str, flo
         out["diverged"] = float(not ok)
     if con.settled_by is not None:
         t = float(r["settling_time"])
-        out["settled_by"] = (t if math.isfinite(t) else c.scenario.simulation.T + 1.0) - con.settled_by
+        # seconds late where the case settles; one that never settles (or diverges) is counted apart
+        out["settled_by"] = t - con.settled_by if math.isfinite(t) and ok else None
+        out["unsettled"] = float(not (math.isfinite(t) and ok))
     return out
 
 
@@ -139,7 +142,7 @@ def violation_scale(spec: TuneSpec, name: str) -> float:
         return base.simulation.T
     if name == "time_above_mu":
         return max(float(con.time_above_mu or 0.0), 0.1)  # s
-    return 1.0  # diverged: a count of cases
+    return 1.0  # diverged, unsettled: a count of cases
 
 
 def _traction_excess(r: dict[str, Any], key: str, limit: float) -> float | None:
@@ -150,6 +153,20 @@ def _traction_excess(r: dict[str, Any], key: str, limit: float) -> float | None:
         return None
     value = float(r.get(key, math.nan))
     return value - limit if math.isfinite(value) and r["status"] == "ok" else DIVERGED_VALUE
+
+
+# an objective's words and unit, on an axis or a table's head (e3 and e4 sum the task errors of
+# both channels, m and rad, as the paper prints them)
+OBJECTIVE_WORDS = {
+    "e1": "e1 (77), m²", "e2": "e2 (78), rad²", "e3": "e3 (79), m² + rad²", "e4": "e4 (80), (m² + rad²)/s²",
+    "settling_time": "settling time, s", "control_energy": "control energy, V² s", "peak_abs_U": "peak |U|, V",
+}  # fmt: skip
+
+
+def objective_words(name: str) -> str:
+    """'mean_e1' -> 'mean e1 (77), m²'."""
+    how, _, metric = name.partition("_")
+    return f"{how} {OBJECTIVE_WORDS.get(metric, metric)}"
 
 
 def objective_names(spec: TuneSpec) -> tuple[str, ...]:

@@ -9,7 +9,7 @@ from typing import Any
 from wmrsab.folder import atomic_write
 from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import entries, non_default
-from wmrsab.tune.judge import CASE_METRICS, DIVERGED_VALUE, Verdict, objective_names
+from wmrsab.tune.judge import CASE_METRICS, DIVERGED_VALUE, Verdict, objective_names, objective_words
 from wmrsab.tune.spec import TuneSpec
 from wmrsab.tune.study import verdict_of
 
@@ -117,10 +117,11 @@ def case_table(spec: TuneSpec, runs: dict[str, Verdict]) -> str:
 # the unit of each constraint's value (its excess over the limit; <= 0 met)
 CONSTRAINT_UNITS = {
     "peak_abs_U": "V", "mu_required": "mu", "time_above_mu": "s", "diverged": "cases", "settled_by": "s late",
+    "unsettled": "cases",
 }  # fmt: skip
 
 
-def _violation_cell(v: float | None) -> str:
+def violation_cell(v: float | None) -> str:
     """A constraint's value; the placeholder the sampler is told for a failed case said as such."""
     if v is not None and v >= DIVERGED_VALUE:
         return "diverged"
@@ -131,13 +132,18 @@ def aggregate_table(spec: TuneSpec, runs: dict[str, Verdict]) -> str:
     """The objective(s) and each constraint's excess over its limit (in its unit; <= 0 met)."""
     names = objective_names(spec)
     keys = list(dict.fromkeys(k for v in runs.values() for k in v.violations))
-    head = ["gains", *names, *(f"{k} excess ({CONSTRAINT_UNITS.get(k, '-')})" for k in keys), "status"]
+    head = [
+        "gains",
+        *(objective_words(n) for n in names),
+        *(f"{k} excess ({CONSTRAINT_UNITS.get(k, '-')})" for k in keys),
+        "status",
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, v in runs.items():
         cells = [
             name,
             *(cell(x) for x in v.objectives),
-            *(_violation_cell(v.violations.get(k)) for k in keys),
+            *(violation_cell(v.violations.get(k)) for k in keys),
             v.status,
         ]
         lines.append("| " + " | ".join(cells) + " |")

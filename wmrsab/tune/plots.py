@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from wmrsab.report.plots import _save, subplots
+from wmrsab.tune.judge import objective_words
 
 
 def _best_so_far(frame, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -19,23 +20,17 @@ def _best_so_far(frame, name: str) -> tuple[np.ndarray, np.ndarray]:
     return f["trial"].to_numpy() + 1, np.where(np.isfinite(best), best, np.nan)
 
 
-# an objective's words on an axis: the index with its equation and unit (e3 and e4 sum task errors
-# of both channels, m and rad, as the paper prints them)
-OBJECTIVE_WORDS = {
-    "e1": "e1 (77), m²", "e2": "e2 (78), rad²", "e3": "e3 (79)", "e4": "e4 (80)",
-    "settling_time": "settling time, s", "control_energy": "control energy", "peak_abs_U": "peak |U|, V",
-}  # fmt: skip
 SAMPLER_WORDS = {"cmaes": "CMA-ES", "tpe": "TPE", "random": "random search"}
 
 
-def objective_words(name: str) -> str:
-    """'mean_e1' -> 'mean e1 (77), m²'."""
-    how, _, metric = name.partition("_")
-    return f"{how} {OBJECTIVE_WORDS.get(metric, metric)}"
-
-
-def history(frame, name: str, base_value: float | None, base_label: str, path: Path, sampler: str = "tpe") -> Path:
-    """Best feasible objective against the number of trials, for the tuner and random search."""
+def history(
+    frame, name: str, base_value: float | None, base_label: str, path: Path, sampler: str = "tpe", excess=None
+) -> Path:
+    """Best feasible objective against the number of trials, for the tuner and random search; with
+    no feasible trial, the least total relative violation so far (excess: one value per row of
+    frame), so that a failed tune still shows how near it came."""
+    if excess is not None and not (frame["status"] == "ok").any():
+        return _violation_history(frame, excess, path, sampler)
     fig, ax = subplots(1, 1, figsize=(7, 4))
     for kind, style in (("tuner", "C0-"), ("random", "C1--")):
         f = frame[frame["study"] == kind]
@@ -59,6 +54,26 @@ def history(frame, name: str, base_value: float | None, base_label: str, path: P
     return _save(fig, path)
 
 
+def _violation_history(frame, excess, path: Path, sampler: str) -> Path:
+    fig, ax = subplots(1, 1, figsize=(7, 4))
+    for kind, style in (("tuner", "C0-"), ("random", "C1--")):
+        rows = frame["study"] == kind
+        if not rows.any():
+            continue
+        f = frame[rows].assign(excess=excess[rows]).sort_values("trial")
+        values = f["excess"].to_numpy(dtype=float)
+        least = np.fmin.accumulate(np.where(np.isfinite(values), values, np.inf))
+        label = f"tuner ({SAMPLER_WORDS.get(sampler, sampler)})" if kind == "tuner" else "random search, same budget"
+        ax.step(f["trial"] + 1, np.where(np.isfinite(least), least, np.nan), style, where="post", label=label)
+        ax.plot(f["trial"] + 1, values, ".", color=style[:2], alpha=0.25, ms=4)
+    ax.set_xlabel("trials")
+    ax.set_ylabel("least total violation so far (relative to the limits)")
+    ax.set_yscale("log")
+    ax.set_title("No feasible trial: how near the search came (dots: every trial)")
+    ax.legend()
+    return _save(fig, path)
+
+
 def pareto(
     frame, names: tuple[str, str], front: list[int], base: tuple[float, ...], base_label: str, limit, path: Path
 ) -> Path:
@@ -72,12 +87,12 @@ def pareto(
     ax.plot(g[names[1]], g[names[0]], "C3-o", ms=5, label="feasible Pareto front")
     if all(math.isfinite(v) for v in base):
         ax.plot(base[1], base[0], "k*", ms=14, label=base_label)
-    else:
-        ax.plot([], [], "k*", ms=14, label=f"{base_label}: a case diverged, no point")
-    if "peak_abs_U" in names[1]:
-        ax.axvline(limit, color="r", ls="--", lw=1, label=f"limit {limit:g} V")
-    ax.set_xlabel(names[1])
-    ax.set_ylabel(names[0])
+    else:  # said on the axes: a legend entry would show a marker drawn nowhere
+        ax.text(0.02, 0.02, f"{base_label}: a case diverged, no point", transform=ax.transAxes, fontsize=8)
+    if limit is not None and "peak_abs_U" in names[1]:  # only a limit the spec constrains
+        ax.axvline(limit, color="r", ls="--", lw=1, label=f"constraint: peak |U| <= {limit:g} V")
+    ax.set_xlabel(objective_words(names[1]))
+    ax.set_ylabel(objective_words(names[0]))
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.legend()

@@ -6,8 +6,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from wmrsab.tune import output, plots
-from wmrsab.tune.judge import objective_names
+from wmrsab.tune import output, plots, views
+from wmrsab.tune.judge import objective_names, objective_words, violation_scale
 from wmrsab.tune.verify import TOLERANCE, pareto
 
 
@@ -66,7 +66,7 @@ def _polish_line(outcome) -> str:
 
 
 def _check_table(outcome) -> str:
-    names = objective_names(outcome.spec)
+    names = [objective_words(n) for n in objective_names(outcome.spec)]
     head = ["trial", *names, *(f"refined {n}" for n in names), "largest change", "refined status"]
     if outcome.spec.period > 0:
         head += [*(f"sampled {n}" for n in names), "sampled status"]
@@ -150,17 +150,62 @@ def figures(outcome, out: Path, best_runs=None, base_runs=None) -> list[Path]:
     names = objective_names(spec)
     base_obj = outcome.base.objectives
     label = f"{outcome.base_label} gains ({outcome.base.status})"
-    files = [plots.history(frame, names[0], base_obj[0], label, out / "history.png", spec.sampler)]
+    files = [plots.history(frame, names[0], base_obj[0], label, out / "history.png", spec.sampler, excess(spec, frame))]
     if len(names) == 2:
-        limit = spec.base.motor.U_max  # marked on a peak |U| axis whether or not it is a constraint
-        if isinstance(spec.constraints.peak_abs_U, float):
-            limit = spec.constraints.peak_abs_U
+        limit = None  # a limit line only where the spec has one
+        if spec.constraints.peak_abs_U == "U_max":
+            limit = spec.base.motor.U_max
+        elif spec.constraints.peak_abs_U is not None:
+            limit = float(spec.constraints.peak_abs_U)
         files.append(
             plots.pareto(frame, (names[0], names[1]), _front(outcome), base_obj, label, limit, out / "pareto.png")
         )
     if best_runs is not None:
         files += plots.cases(spec, best_runs, base_runs, ("tuned", outcome.base_label), out)
-    return files
+    drawn, outcome.views = views.draw(spec, frame, out)
+    return files + drawn
+
+
+def excess(spec, frame):
+    """Each trial's violations summed, each relative to its limit (0: feasible; NaN: none recorded)."""
+    cols = [c for c in frame if c.startswith("violation_")]
+    if not cols:
+        return frame["trial"] * float("nan")
+    total = 0.0
+    for c in cols:
+        total = total + frame[c].clip(lower=0) / violation_scale(spec, c[len("violation_") :])
+    return total
+
+
+def _least_violating(spec, frame, n: int = 5) -> str:
+    """The n trials nearest to feasible: each constraint's excess in its unit, and the total."""
+    tuner = frame[frame["study"] == "tuner"].assign(total=excess(spec, frame))
+    tuner = tuner[tuner["total"].notna()].sort_values(["total", "trial"]).head(n)
+    if not len(tuner):
+        return ""
+    cols = [c for c in frame if c.startswith("violation_")]
+    head = [
+        "trial",
+        *(
+            f"{c[len('violation_') :]} excess ({output.CONSTRAINT_UNITS.get(c[len('violation_') :], '-')})"
+            for c in cols
+        ),
+        "total (relative)",
+        "status",
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for _, r in tuner.iterrows():
+        cells = [
+            str(int(r["trial"])),
+            *(output.violation_cell(r[c]) for c in cols),
+            f"{r['total']:.3g}",
+            str(r["status"]),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return (
+        f"The {len(tuner)} least-violating trials (an excess > 0 breaks its constraint by that much, in its unit; "
+        "the total sums them relative to their limits):\n\n" + "\n".join(lines) + "\n"
+    )
 
 
 def _comparison_text(outcome) -> str:
@@ -245,6 +290,7 @@ def write(outcome, out: Path) -> list[Path]:
     ]
     if len(names) == 2:
         lines.append("![pareto](pareto.png)\n")
+    lines.append(outcome.views + "".join(f"\n![{f.stem}]({f.name})\n" for f in files if f.name in views.VIEWS))
     lines += [
         "## Verification\n",
         (
@@ -274,6 +320,7 @@ def write_failure(outcome, out: Path) -> Path:
         f"{len(tuner)} trials: " + ", ".join(f"{k} {v}" for k, v in tuner["status"].value_counts().to_dict().items()),
         "",
     ]
+    text.append(_least_violating(spec, outcome.frame))
     if outcome.checks:
         text += [
             "Feasible trials that failed the verification (refined re-run, sampled controller, MuJoCo plant):\n",

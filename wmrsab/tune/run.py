@@ -16,7 +16,7 @@ from wmrsab.tune import output, report
 from wmrsab.tune.judge import Verdict
 from wmrsab.tune.spec import TuneSpec, check_budget, load_spec
 from wmrsab.tune.study import RANDOM, TUNER, Candidate, Folder, Progress, best_value, evaluate, open_study, run_study
-from wmrsab.tune.verify import Check, select
+from wmrsab.tune.verify import Check, select, within_drive
 
 
 class NoFeasibleCandidate(WmrsabError):
@@ -36,6 +36,7 @@ class Outcome:
     random_best: float
     seconds: float
     mujoco: str = ""
+    views: str = ""  # what Optuna's views show, or why they were not drawn (tune.md)
     files: list[Path] = field(default_factory=list)
 
     @property
@@ -104,7 +105,7 @@ def _run(spec: TuneSpec, out: Path, folder: Folder, workers: int, scheduler, pro
     checks = select(spec, trials, workers, scheduler)
     frame = output.trials_frame(spec, studies, {c.number: c for c in checks})
     output.write_trials(frame, out)
-    best = next((c for c in checks if c.passed), None)
+    best = next((c for c in checks if c.passed and _reportable(spec, c)), None)
     if best is not None and spec.polish:
         polished = _polish(spec, best, workers, scheduler)
         if polished is not None:
@@ -122,6 +123,12 @@ def _run(spec: TuneSpec, out: Path, folder: Folder, workers: int, scheduler, pro
         raise exc
     report.write(outcome, out)
     return outcome
+
+
+def _reportable(spec: TuneSpec, c: Check) -> bool:
+    """With two objectives best.toml is a verified front point within every case's U_max (the front's
+    lowest-e1 end may ask a 40 V drive for kilovolts when the spec does not constrain the voltage)."""
+    return len(spec.minimize) == 1 or within_drive(spec, c.refined.cases)
 
 
 POLISHED = -1  # the number of the polished candidate's Check (it is no trial of the study)
@@ -142,6 +149,14 @@ def _polish(spec: TuneSpec, best: Check, workers: int, scheduler) -> Check | Non
 
 def _no_feasible(spec: TuneSpec, frame, checks: list[Check], out: Path) -> str:
     tuner = frame[frame["study"] == TUNER]
+    if any(c.passed for c in checks):  # two objectives: the verified front asks more than U_max
+        peaks = [max(float(r["peak_abs_U"]) for r in c.refined.cases) for c in checks if c.passed]
+        u_max = max(case.scenario.motor.U_max for case in spec.cases)
+        return (
+            f"no point of the verified Pareto front stays within each case's U_max (the lowest peak demanded "
+            f'|U| on it: {min(peaks):.4g} V, U_max {u_max:g} V): add [constraints] peak_abs_U = "U_max" or '
+            f"widen [search]; the front is in {out / 'tune.md'}"
+        )
     if checks:
         c = checks[0]
         return (

@@ -125,7 +125,7 @@ class Constraints:
         if not self.diverged:
             out.append("diverged")
         if self.settled_by is not None:
-            out.append("settled_by")
+            out += ["settled_by", "unsettled"]  # seconds late among the settled; cases never settled
         return tuple(out)
 
 

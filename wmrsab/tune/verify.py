@@ -157,6 +157,28 @@ def pareto(points: list[tuple[int, tuple[float, ...]]]) -> list[int]:
     return [n for _, n in sorted(front)]
 
 
+def within_drive(spec: TuneSpec, cases: list[dict[str, Any]]) -> bool:
+    """Every case completed with its peak demanded |U| within that case's U_max: a front point a
+    drive can follow, whether or not the spec constrains the voltage."""
+    return len(cases) == len(spec.cases) and all(
+        row["status"] == "ok" and float(row["peak_abs_U"]) <= case.scenario.motor.U_max
+        for row, case in zip(cases, spec.cases)
+    )
+
+
+def _front_to_check(spec: TuneSpec, front: list[int], cases: dict[int, list]) -> list[int]:
+    """At most MAX_CHECKED points evenly along the front, and always its best point within the
+    drive's U_max (the one best.toml is to be), wherever it lies."""
+    chosen = front
+    if len(front) > MAX_CHECKED:
+        step = (len(front) - 1) / (MAX_CHECKED - 1)
+        chosen = [front[round(i * step)] for i in range(MAX_CHECKED)]
+    inside = next((n for n in front if within_drive(spec, cases[n])), None)
+    if inside is not None and inside not in chosen:
+        chosen = sorted([*chosen, inside], key=front.index)
+    return chosen
+
+
 def select(spec: TuneSpec, trials: list, workers: int, scheduler: str | None) -> list[Check]:
     """The checks of the candidates a report would show: the best feasible trials in order until one
     passes (one objective), or the feasible Pareto front (two)."""
@@ -164,10 +186,8 @@ def select(spec: TuneSpec, trials: list, workers: int, scheduler: str | None) ->
     objs = {t.number: tuple(verdict_of(t)["objectives"]) for t in feasible}
     params = {t.number: dict(t.params) for t in feasible}
     if len(spec.minimize) == 2:
-        front = pareto(list(objs.items()))
-        if len(front) > MAX_CHECKED:  # evenly along the front
-            step = (len(front) - 1) / (MAX_CHECKED - 1)
-            front = [front[round(i * step)] for i in range(MAX_CHECKED)]
+        cases = {t.number: verdict_of(t).get("cases", []) for t in feasible}
+        front = _front_to_check(spec, pareto(list(objs.items())), cases)
         return check(spec, [(Candidate(n, params[n]), objs[n]) for n in front], workers, scheduler)
     ranked = sorted(objs, key=lambda n: objs[n][0])[:MAX_CHECKED]
     checks: list[Check] = []
