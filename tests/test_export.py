@@ -53,7 +53,9 @@ def test_the_export_is_clean_under_address_and_undefined_behaviour_sanitizers(ex
 def test_the_controller_objects_need_nothing_but_libm(exported):
     assert _make(exported, "controller.o").returncode == 0
     nm = subprocess.run(
-        ["nm", "-u", str(exported / "controller.o"), str(exported / "wmrsab_core.o")], capture_output=True, text=True
+        ["nm", "-u", str(exported / "build" / "controller.o"), str(exported / "build" / "wmrsab_core.o")],
+        capture_output=True,
+        text=True,
     )
     undefined = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip() and not line.endswith(":")}
     undefined -= set(CORE)  # the core, defined in the other object
@@ -98,15 +100,15 @@ def test_single_precision_builds_and_states_its_error(tmp_path, monkeypatch):
     )
     # float means float: the single build calls only float libm, and no double helper on the M4F
     assert _make(out, "controller.o").returncode == 0
-    nm = subprocess.run(["nm", "-u", str(out / "controller.o"), str(out / "wmrsab_core.o")], capture_output=True,
+    nm = subprocess.run(["nm", "-u", str(out / "build" / "controller.o"), str(out / "build" / "wmrsab_core.o")], capture_output=True,
                         text=True)  # fmt: skip
     undefined = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip() and not line.endswith(":")}
     undefined -= {*CORE, "memset"}
     assert undefined and all(name.endswith("f") for name in undefined), undefined
     if shutil.which("arm-none-eabi-gcc"):
         assert _make(out, "m4").returncode == 0
-        arm = subprocess.run(["arm-none-eabi-nm", "-u", str(out / "wmrsab_core.m4.o"),
-                              str(out / "wmrsab_controller.m4.o")], capture_output=True, text=True)  # fmt: skip
+        arm = subprocess.run(["arm-none-eabi-nm", "-u", str(out / "build" / "wmrsab_core.m4.o"),
+                              str(out / "build" / "wmrsab_controller.m4.o")], capture_output=True, text=True)  # fmt: skip
         assert "__aeabi_d" not in arm.stdout and " sin\n" not in arm.stdout, arm.stdout
 
 
@@ -180,11 +182,12 @@ def test_the_stack_chain_is_the_deepest_path_of_the_call_graph(tmp_path):
     def edge(a, b):
         return f'edge: {{ sourcename: "{a}" targetname: "{b}" }}\n'
 
-    (tmp_path / "x.m4.ci").write_text(
+    (tmp_path / "build").mkdir()
+    (tmp_path / "build" / "x.m4.ci").write_text(
         node("wmrsab_step", 100) + node("f.c:a", 40) + node("b", 90) + node("sinf") + edge("wmrsab_step", "f.c:a")
         + edge("wmrsab_step", "b") + edge("f.c:a", "c") + edge("b", "sinf")
     )  # fmt: skip
-    (tmp_path / "y.m4.ci").write_text(node("c", 70))
+    (tmp_path / "build" / "y.m4.ci").write_text(node("c", 70))
     total, chain, outside = stack_chain(tmp_path)
     assert (total, chain) == (210, [("wmrsab_step", 100), ("a", 40), ("c", 70)])
     assert outside == ["sinf"]  # below b, off the deepest chain: said, not counted
@@ -768,10 +771,10 @@ def test_the_readme_s_firmware_main_loop_compiles(exported, tmp_path):
     page = (Path(__file__).parents[1] / "docs" / "firmware.md").read_text()
     assert "#define T_C 0.001 " in block
     assert block in page, "docs/firmware.md does not show the export's main loop (1 ms, double)"
-    (exported / "main_loop.c").write_text(stubs + code + "\n")
+    (tmp_path / "main_loop.c").write_text(stubs + code + "\n")
     proc = subprocess.run(
         ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", "-o", str(tmp_path / "m.o"),
-         str(exported / "main_loop.c")], capture_output=True, text=True,
+         "-I", str(exported), str(tmp_path / "main_loop.c")], capture_output=True, text=True,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr + code
 
@@ -825,3 +828,27 @@ def test_an_export_that_failed_can_be_exported_over(tmp_path, monkeypatch):
         with pytest.raises(RuntimeError, match="stopped here"):
             export_module.export(sc, tmp_path / "e")
     assert json.loads((tmp_path / "e" / "wmrsab-export.json").read_text())["complete"] is False
+
+
+BUILD_OUTPUTS = {".o", ".so", ".su", ".ci", ".elf"}
+
+
+def test_build_outputs_go_to_build_and_the_top_holds_the_sources(exported, tmp_path):
+    """make's targets and the software-in-the-loop build write only under build/ (the folder mixed
+    the harness binary, *.m4.o and *.su with its sources); make clean removes them."""
+    folder = tmp_path / "ctrl"
+    shutil.copytree(exported, folder)
+    shutil.rmtree(folder / "build", ignore_errors=True)  # what the export itself built there
+    exported = folder
+    targets = ["harness", "controller.o"] + (["m4"] if shutil.which("arm-none-eabi-gcc") else [])
+    for target in targets:
+        proc = _make(exported, target)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+    _raw(exported)  # the software-in-the-loop controller: builds build/libwmrsab_controller.so
+    top = {p.name for p in exported.iterdir()}
+    assert not {n for n in top if Path(n).suffix in BUILD_OUTPUTS or n in {"harness", "harness-san", "sil.c"}}, top
+    built = {p.name for p in (exported / "build").iterdir()}
+    assert {"harness", "controller.o", "wmrsab_core.o", "libwmrsab_controller.so", "sil.c"} <= built, built
+    if "m4" in targets:
+        assert {"wmrsab_core.m4.o", "wmrsab_core.m4.su", "wmrsab_core.m4.ci"} <= built, built
+    assert _make(exported, "clean").returncode == 0 and not (exported / "build").exists()

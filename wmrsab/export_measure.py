@@ -61,7 +61,7 @@ def stack_chain(out: Path, root: str = "wmrsab_step") -> tuple[int, list[tuple[s
     edge = re.compile(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"')
     frame: dict[str, int | None] = {}
     calls: dict[str, set[str]] = {}
-    for ci in sorted(out.glob("*.m4.ci")):
+    for ci in sorted((out / "build").glob("*.m4.ci")):  # written beside the objects, by make m4
         text = ci.read_text()
         for title, label in node.findall(text):
             m = re.search(r"(\d+) bytes", label)

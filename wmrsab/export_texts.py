@@ -120,37 +120,47 @@ int main(int argc, char** argv) {
 """
 
 MAKEFILE = """# make: the harness; make check: replay the simulated run; make sanitize: the same with ASan/UBSan
+# every build output goes to build/ (the folder's other files are the sources); make clean removes it
 CC ?= gcc
 CFLAGS ?= -std=c99 -Wall -Wextra -Werror -pedantic -O2
 SRC = wmrsab_controller.c wmrsab_core.c
+B = build
 # the replay's tolerance (relative to 1 + |value|) for this precision: @TOL_WHY@
 TOL ?= @TOL@
 
-harness: harness.c $(SRC) wmrsab_controller.h wmrsab_core.h params.h reference.h
+$(B)/harness: harness.c $(SRC) wmrsab_controller.h wmrsab_core.h params.h reference.h
+\tmkdir -p $(B)
 \t$(CC) $(CFLAGS) -o $@ harness.c $(SRC) -lm
+harness: $(B)/harness
 
-check: harness
-\t./harness replay.csv $(TOL)
+check: $(B)/harness
+\t./$(B)/harness replay.csv $(TOL)
 
 sanitize: harness.c $(SRC)
-\t$(CC) $(CFLAGS) -g -fsanitize=address,undefined -fno-sanitize-recover=all -o harness-san harness.c $(SRC) -lm
-\t./harness-san replay.csv $(TOL)
+\tmkdir -p $(B)
+\t$(CC) $(CFLAGS) -g -fsanitize=address,undefined -fno-sanitize-recover=all -o $(B)/harness-san harness.c $(SRC) -lm
+\t./$(B)/harness-san replay.csv $(TOL)
 
 controller.o: $(SRC)
-\t$(CC) $(CFLAGS) -c -o wmrsab_core.o wmrsab_core.c
-\t$(CC) $(CFLAGS) -c -o controller.o wmrsab_controller.c
+\tmkdir -p $(B)
+\t$(CC) $(CFLAGS) -c -o $(B)/wmrsab_core.o wmrsab_core.c
+\t$(CC) $(CFLAGS) -c -o $(B)/controller.o wmrsab_controller.c
 
 # the controller for a Cortex-M4F (Debian's gcc-arm-none-eabi): code size and stack use
 ARM_CC ?= arm-none-eabi-gcc
 ARM_FLAGS = -std=c99 -Wall -Wextra -Werror -pedantic -O2 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16 -mfloat-abi=hard -mthumb
 m4: $(SRC)
-\t$(ARM_CC) $(ARM_FLAGS) -fstack-usage -fcallgraph-info=su -c -o wmrsab_core.m4.o wmrsab_core.c
-\t$(ARM_CC) $(ARM_FLAGS) -fstack-usage -fcallgraph-info=su -c -o wmrsab_controller.m4.o wmrsab_controller.c
-\tarm-none-eabi-size wmrsab_core.m4.o wmrsab_controller.m4.o
-\tcat wmrsab_core.m4.su wmrsab_controller.m4.su
-\tarm-none-eabi-nm -u wmrsab_core.m4.o wmrsab_controller.m4.o
+\tmkdir -p $(B)
+\t$(ARM_CC) $(ARM_FLAGS) -fstack-usage -fcallgraph-info=su -c -o $(B)/wmrsab_core.m4.o wmrsab_core.c
+\t$(ARM_CC) $(ARM_FLAGS) -fstack-usage -fcallgraph-info=su -c -o $(B)/wmrsab_controller.m4.o wmrsab_controller.c
+\tarm-none-eabi-size $(B)/wmrsab_core.m4.o $(B)/wmrsab_controller.m4.o
+\tcat $(B)/wmrsab_core.m4.su $(B)/wmrsab_controller.m4.su
+\tarm-none-eabi-nm -u $(B)/wmrsab_core.m4.o $(B)/wmrsab_controller.m4.o
 
-.PHONY: check sanitize m4
+clean:
+\trm -rf $(B)
+
+.PHONY: harness check sanitize controller.o m4 clean
 """
 
 
@@ -184,7 +194,9 @@ figure-eight, from the spline's pieces for waypoints and files), exported by `wm
 - `wmrsab_sensors.h` (optional): the sensor model the simulation validated (encoder counts to wheel
   and chassis speeds, odometry) and the scenario's settings for it;
 - `pil/`: a bare-metal program for QEMU's mps2-an386 (Cortex-M4F): `make pil`, then
-  `wmrsab simulate --controller DIR --pil` runs the step on the emulated board, the plant on the host.
+  `wmrsab simulate --controller DIR --pil` runs the step on the emulated board, the plant on the host;
+- `build/`: everything built from these sources (the harness, the objects, the Cortex-M4F objects
+  with their stack usage, `pil.elf`, the library `--controller` loads); `make clean` removes it.
 
 State: {", ".join(spec["state"])} (the controller's; h_d1 and h1_odo less arc_base, h_d2 less
 `turns` whole turns), {gen["carried"]} (the generator's last heading), {", ".join(GUARD)} (the last

@@ -75,10 +75,15 @@ class ExportedController:
         self.state_names, self.measured = tuple(spec["state"]), tuple(spec["measured"])
         self.reference, self.outputs = tuple(spec["reference"]), tuple(spec["outputs"])
         real = ctypes.c_double if info["precision"] == "double" else ctypes.c_float
-        lib_path = folder / "libwmrsab_controller.so"
-        (folder / "sil.c").write_text(sil_source(spec))
-        cmd = ["gcc", "-std=c99", "-O2", "-shared", "-fPIC", "-o", str(lib_path), "wmrsab_controller.c", "wmrsab_core.c",
-               "sil.c", "-lm"]  # fmt: skip
+        build = folder / "build"  # the export's build outputs, apart from its sources
+        lib_path = build / "libwmrsab_controller.so"
+        try:
+            build.mkdir(exist_ok=True)
+            (build / "sil.c").write_text(sil_source(spec))
+        except OSError as exc:
+            raise WmrsabError(f"--controller {folder}: cannot write {build} ({exc.strerror or exc})") from None
+        cmd = ["gcc", "-std=c99", "-O2", "-shared", "-fPIC", "-I.", "-o", str(lib_path), "wmrsab_controller.c",
+               "wmrsab_core.c", "build/sil.c", "-lm"]  # fmt: skip
         try:
             built = subprocess.run(cmd, cwd=folder, capture_output=True, text=True, timeout=600)
         except OSError as exc:

@@ -141,8 +141,9 @@ int main(void) {
 
 MAKE_TARGET = """
 # processor in the loop: the step on QEMU's mps2-an386 (Cortex-M4F); wmrsab simulate --controller . --pil
-pil: pil.elf
-pil.elf: pil/pil.c pil/startup.c pil/mps2.ld $(SRC) wmrsab_controller.h wmrsab_core.h params.h reference.h
+pil: $(B)/pil.elf
+$(B)/pil.elf: pil/pil.c pil/startup.c pil/mps2.ld $(SRC) wmrsab_controller.h wmrsab_core.h params.h reference.h
+\tmkdir -p $(B)
 \t$(ARM_CC) $(ARM_FLAGS) -ffreestanding -nostartfiles -I. -T pil/mps2.ld -Wl,--gc-sections -o $@ pil/startup.c \\
 \t\tpil/pil.c $(SRC) -lm
 .PHONY: pil
@@ -218,7 +219,7 @@ class PilController:
         self._pipes = Path(tempfile.mkdtemp(prefix="wmrsab-pil-"))  # QEMU's working folder: the board opens these
         for name in ("to_board", "from_board"):
             os.mkfifo(self._pipes / name)
-        self._board = subprocess.Popen([*QEMU, str(folder / "pil.elf")], cwd=self._pipes, stdin=subprocess.DEVNULL,
+        self._board = subprocess.Popen([*QEMU, str(folder / "build" / "pil.elf")], cwd=self._pipes, stdin=subprocess.DEVNULL,
                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
         self._tx = open(self._pipes / "to_board", "wb", buffering=0)  # noqa: SIM115 - open for the run, closed in close()
         self._rx = open(self._pipes / "from_board", "rb", buffering=0)  # noqa: SIM115
