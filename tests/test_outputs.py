@@ -12,10 +12,10 @@ import pytest
 from conftest import run_cli
 
 import wmrsab
+from wmrsab import figures as plots
 from wmrsab import reference
 from wmrsab.errors import ScenarioError
 from wmrsab.reference import build, trajectory
-from wmrsab.report import plots
 
 ROOM = [[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]]
 
@@ -102,16 +102,13 @@ def test_a_run_within_U_max_prints_no_warning(tmp_path):
 def drawn(monkeypatch):
     """The figures the plot functions save, kept for inspection."""
     figures: dict[str, object] = {}
-    save = plots._save
+    save = plots.save
 
     def keep(fig, path):
         figures[path.name] = fig
         return save(fig, path)
 
-    monkeypatch.setattr(plots, "_save", keep)
-    from wmrsab.sweep import plots as sweep_plots
-
-    monkeypatch.setattr(sweep_plots, "_save", keep)  # imported there by name
+    monkeypatch.setattr(plots, "save", keep)  # every figure of the package is saved through it
     return figures
 
 

@@ -681,10 +681,11 @@ def test_tune_md_s_constraint_columns_carry_units_and_say_diverged():
 
 def test_the_history_figure_names_its_sampler_and_its_objective_with_unit(monkeypatch, tmp_path):
     """It said 'tuner (TPE)' under CMA-ES and labelled its axis with a column name (issue 35)."""
+    from wmrsab import figures
     from wmrsab.tune import plots as tune_plots
 
     kept = {}
-    monkeypatch.setattr(tune_plots, "_save", lambda fig, path: kept.setdefault(path.name, fig) and path)
+    monkeypatch.setattr(figures, "save", lambda fig, path: kept.setdefault(path.name, fig) and path)
     frame = pd.DataFrame(
         {"study": ["tuner"] * 3 + ["random"] * 3, "trial": [0, 1, 2] * 2, "status": ["ok", "infeasible", "ok"] * 2,
          "mean_e1": [2.0, 9.0, 1.5, 3.0, 9.0, 2.5]}
@@ -847,12 +848,11 @@ def test_a_pareto_front_beyond_u_max_everywhere_is_refused_in_one_line(tmp_path,
 
 
 def test_the_pareto_figure_has_units_and_a_limit_line_only_where_the_spec_has_one(tmp_path, monkeypatch):
-    from wmrsab.report import plots as report_plots
-    from wmrsab.tune import plots as tune_plots
+    from wmrsab import figures as shared
 
     figures = {}
-    save = report_plots._save
-    monkeypatch.setattr(tune_plots, "_save", lambda fig, path: figures.setdefault(path.name, fig) and save(fig, path))
+    save = shared.save
+    monkeypatch.setattr(shared, "save", lambda fig, path: figures.setdefault(path.name, fig) and save(fig, path))
     _two_objective_outcome(tmp_path, {"diverged": False})
     ax = figures["pareto.png"].axes[0]
     assert ax.get_xlabel() == "max peak |U|, V" and ax.get_ylabel() == "max e1 (77), m²"
@@ -866,13 +866,12 @@ def test_the_pareto_figure_has_units_and_a_limit_line_only_where_the_spec_has_on
 
 
 def test_with_no_feasible_trial_the_history_and_tune_md_show_the_least_violating_trials(tmp_path, monkeypatch):
-    from wmrsab.report import plots as report_plots
-    from wmrsab.tune import plots as tune_plots
+    from wmrsab import figures as shared
     from wmrsab.tune.run import NoFeasibleCandidate
 
     figures = {}
-    save = report_plots._save
-    monkeypatch.setattr(tune_plots, "_save", lambda fig, path: figures.setdefault(path.name, fig) and save(fig, path))
+    save = shared.save
+    monkeypatch.setattr(shared, "save", lambda fig, path: figures.setdefault(path.name, fig) and save(fig, path))
     with pytest.raises(NoFeasibleCandidate):
         run(from_dict(small(trials=8, peak=1.0), "t"), tmp_path / "o", workers=2)
     ax = figures["history.png"].axes[0]

@@ -217,12 +217,12 @@ class Result:
         """Draw the paper's figures of this run (Figs 4-7 analogues, and for the proposed law on the
         analytic plant also the Lyapunov functions and H against its estimate) as PNG files into the
         folder `out` (created); returns their paths."""
-        from wmrsab.report import plots
+        from wmrsab import figures
 
         out = Path(out)
         if "H_hat1" in self.columns or self.engine == "mujoco" or "h1_odo" in self.columns:
-            return plots.figures(self, out)  # as `wmrsab simulate` draws them
-        return plots.paper_figures(self, out, plant=f"{self.plant} plant")
+            return figures.figures(self, out)  # as `wmrsab simulate` draws them
+        return figures.paper_figures(self, out, plant=f"{self.plant} plant")
 
 
 def relative_change(a: dict, b: dict) -> dict[str, float]:

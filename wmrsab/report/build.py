@@ -8,10 +8,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from wmrsab import figures
 from wmrsab._runtime.generated import load_model
 from wmrsab.compare.runs import compare
 from wmrsab.report import comparison as comparison_report
-from wmrsab.report import paper_check, plots, robustness, sampling, trajectories, tuning
+from wmrsab.report import paper_check, robustness, sampling, trajectories, tuning
 from wmrsab.report.output import index_cell, index_table, write_run
 from wmrsab.result import Result, relative_change
 from wmrsab.run_folder import run_summary
@@ -180,7 +181,7 @@ def _run_all(out: Path, base: Any, variant: str, tune_trials: int | None = None)
             (out / "fig8_runs").mkdir(exist_ok=True)
             (out / "fig8_runs" / f"{_file_name(q)}.json").write_text(json.dumps(run_summary(r), indent=1) + "\n")
             bar.advance(job)
-        plots.path_xy(
+        figures.path_xy(
             list(starts.values()), list(starts), out / "fig8_paths.png", "Tracking from the six starts of (76) (Fig 8)"
         )
 

@@ -6,8 +6,8 @@ import json
 import math
 from pathlib import Path
 
+from wmrsab import figures
 from wmrsab.compare.runs import Comparison
-from wmrsab.report import plots
 from wmrsab.report.output import index_table
 
 
@@ -33,7 +33,7 @@ def write(c: Comparison, out: Path) -> list[Path]:
     }
     files[0].write_text(json.dumps(body, indent=1) + "\n")
     files.append(
-        plots.comparison_figure(
+        figures.comparison_figure(
             c.proposed_main,
             c.asmdac,
             "ASMDAC",
@@ -43,7 +43,7 @@ def write(c: Comparison, out: Path) -> list[Path]:
         )
     )
     files.append(
-        plots.comparison_figure(
+        figures.comparison_figure(
             c.proposed_near,
             c.asgrc,
             "ASGRC",

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
+from wmrsab import figures
 from wmrsab.mujoco import SLIP_FLAG
 from wmrsab.mujoco.checks import open_loop_check
 from wmrsab.mujoco.sim import CONTROL_PERIOD, run
-from wmrsab.report import plots
 from wmrsab.report.output import write_run
 from wmrsab.result import INDEX_NAMES
 from wmrsab.scenario import Scenario, with_changes
@@ -29,14 +29,14 @@ def _gap(a, b, keys: tuple[str, ...]) -> float:
 def contact_sheet(frames: list[Path], times: tuple[float, ...], path: Path) -> Path:
     from matplotlib.image import imread
 
-    fig, axes = plots.subplots(2, math.ceil(len(frames) / 2), figsize=(12, 6))
+    fig, axes = figures.subplots(2, math.ceil(len(frames) / 2), figsize=(12, 6))
     for ax in axes.flat:
         ax.axis("off")
     for ax, f, t in zip(axes.flat, frames, times):
         ax.imshow(imread(f))
         ax.set_title(f"t = {t:g} s", fontsize=9)
     fig.suptitle("MuJoCo plant, main start, fixed camera: red discs = reference path, blue dots = robot trail")
-    return plots._save(fig, path)
+    return figures.save(fig, path)
 
 
 def section(out: Path, base: Scenario) -> str:
@@ -50,7 +50,7 @@ def section(out: Path, base: Scenario) -> str:
         mj_runs.append(mj)
         an_runs.append(an)
         rows.append((q, mj, an))
-    plots.path_xy(
+    figures.path_xy(
         mj_runs,
         [f"q(0) = [{q[0]:g}, {q[1]:g}, {q[2]:.3g}]" for q in FIG10_STARTS],
         out / "fig10_mujoco_paths.png",

@@ -29,7 +29,7 @@ def index_table(rows: Mapping[str, Mapping[str, float | None]], label: str = "ru
 
 def write_run(r: Result, out: Path, figures: bool = True) -> list[Path]:
     """Everything about one run; the series are written even when the run diverged."""
-    from wmrsab.report import plots
+    from wmrsab import figures as drawing
 
     files = write_files(r, out)
     if figures and len(r.t) == 0:
@@ -37,7 +37,7 @@ def write_run(r: Result, out: Path, figures: bool = True) -> list[Path]:
                       RuntimeWarning, stacklevel=2)  # fmt: skip
     elif figures:
         try:
-            files += plots.figures(r, out)
+            files += drawing.figures(r, out)
         except (ValueError, OverflowError, FloatingPointError) as exc:  # e.g. values beyond what a plot can draw
             warnings.warn(f"figures skipped for {out}: {exc}", RuntimeWarning, stacklevel=2)
     return files

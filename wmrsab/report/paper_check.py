@@ -130,7 +130,7 @@ COLOURS = {"proposed": "C0", "ASMDAC": "C1", "ASGRC": "C2"}
 def study_figure(rows: list[dict[str, Any]], path: Path) -> Path:
     from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
 
-    from wmrsab.report.plots import subplots
+    from wmrsab.figures import subplots
     from wmrsab.sweep.plots import INDEX_UNITS
 
     fig, axes = subplots(2, 4, figsize=(15, 7.5))
@@ -426,7 +426,8 @@ def approximation_error(r: Any) -> dict[str, Any]:
 def approximation_figure(r: Any, path: Path) -> Path:
     """|eps| of (45) for the ideal Theta (fitted over the run) against rho, per channel, with
     |H - Ĥ| for contrast: the quantity (45) bounds is eps, not H - Ĥ."""
-    from wmrsab.report.plots import _save, subplots
+    from wmrsab import figures
+    from wmrsab.figures import subplots
 
     rho = r.scenario.gains.rho
     fig, axes = subplots(2, 1, figsize=(7, 5), sharex=True)
@@ -440,7 +441,7 @@ def approximation_figure(r: Any, path: Path) -> Path:
         ax.legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel("t (s)")
     axes[0].set_title("The approximation error of (45) against its assumed bound rho", fontsize=10)
-    return _save(fig, path)
+    return figures.save(fig, path)
 
 
 def _hit_range(hits: list[float]) -> str:

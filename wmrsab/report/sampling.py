@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from wmrsab.report import plots
+from wmrsab import figures
 from wmrsab.scenario import PAPER_STARTS_76, with_changes
 from wmrsab.sweep.run import INDICES, execute
 from wmrsab.sweep.spec import from_dict
@@ -66,7 +66,7 @@ def _chatter(rows: pd.DataFrame, starts: list[list[float]]) -> list[tuple[float,
 def figure(s: dict[str, Any], path: Path, U_max: float) -> Path:
     """e1-e4, peak |U| and chattering of the main start against the period; the continuous run as a
     line; and how many of the six starts settle."""
-    fig, axes = plots.subplots(2, 4, figsize=(15, 6.5))
+    fig, axes = figures.subplots(2, 4, figsize=(15, 6.5))
     panels = [*INDICES, "peak_abs_U", "chatter_rms", "settled"]
     labels = {
         "e1": "e1 (77)", "e2": "e2 (78)", "e3": "e3 (79)", "e4": "e4 (80)", "peak_abs_U": "peak |U| demanded (V)",
@@ -90,7 +90,7 @@ def figure(s: dict[str, Any], path: Path, U_max: float) -> Path:
         if name in INDICES:
             ax.axhline(s["continuous"][0][name], color="k", lw=0.8, ls=":", label="continuous law")
         if name == "peak_abs_U":
-            plots.draw_limit(ax, U_max, f"U_max = {U_max:g} V")
+            figures.draw_limit(ax, U_max, f"U_max = {U_max:g} V")
         if name in ("peak_abs_U", "chatter_rms"):
             ax.set_yscale("log")  # they span decades across the periods
         ax.set_xscale("log")
@@ -106,7 +106,7 @@ def figure(s: dict[str, Any], path: Path, U_max: float) -> Path:
     fig.suptitle(
         "The discrete controller against its period: main start (indices, |U|, chattering); six starts of (76)"
     )
-    return plots._save(fig, path)
+    return figures.save(fig, path)
 
 
 def section(s: dict[str, Any], folder: str, U_max: float) -> str:

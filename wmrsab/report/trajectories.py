@@ -6,9 +6,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from wmrsab import figures
 from wmrsab.compare.runs import ASGRC_START, run_comparison
 from wmrsab.reference import feasibility
-from wmrsab.report import plots
 from wmrsab.report.output import index_table
 from wmrsab.scenario import with_changes
 from wmrsab.simulate import simulate
@@ -43,9 +43,9 @@ def section(out: Path, base: Any) -> str:
         am = run_comparison("asmdac", sc)
         ag = run_comparison("asgrc", sc)
         stem = label.replace(" ", "_")
-        plots.comparison_figure(prop, am, "ASMDAC", ("e_p1", "e_p2", "e_p3"), out / f"{stem}_asmdac.png",
+        figures.comparison_figure(prop, am, "ASMDAC", ("e_p1", "e_p2", "e_p3"), out / f"{stem}_asmdac.png",
                                 f"{label}: proposed vs ASMDAC")  # fmt: skip
-        plots.comparison_figure(prop, ag, "ASGRC", ("e_p1", "e_p2", "e_p3"), out / f"{stem}_asgrc.png",
+        figures.comparison_figure(prop, ag, "ASGRC", ("e_p1", "e_p2", "e_p3"), out / f"{stem}_asgrc.png",
                                 f"{label}: proposed vs ASGRC")  # fmt: skip
         rows: dict[str, Mapping[str, float | None]] = {
             "proposed": dict(prop.indices),

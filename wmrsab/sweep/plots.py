@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from wmrsab.report.plots import _save, subplots
+from wmrsab import figures as shared  # the helpers every figure shares
+from wmrsab.figures import subplots
 from wmrsab.sweep.run import INDICES
 from wmrsab.sweep.spec import Sweep
 
@@ -90,7 +91,7 @@ def heatmap(frame, fx: str, fy: str, index: str, path: Path, values: dict[str, l
     fig.colorbar(im, ax=ax, label=f"log10 {index}")
     note = "\n*: a run of the cell asks for more than U_max" if above.any() else ""
     ax.set_title(f"{index} over {_label(fx)} and {_label(fy)}{note}", fontsize=9)
-    return _save(fig, path)
+    return shared.save(fig, path)
 
 
 def _marker_size(cells, fx: str, fy: str) -> float:
@@ -148,7 +149,7 @@ def basin(frame, fx: str, fy: str, path: Path, base=None) -> Path:
         ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     per = int(cells["runs"].max())
     ax.set_title("Basin of convergence over the starts" + (f" (worst of {per} runs per start)" if per > 1 else ""))
-    return _save(fig, path)
+    return shared.save(fig, path)
 
 
 INDEX_UNITS = {"e1": "m²", "e2": "rad²", "e3": "m² + rad²", "e4": "(m² + rad²)/s²"}  # of (77)-(80)
@@ -177,7 +178,7 @@ def distributions(frame, path: Path, kinds: tuple[str, ...] = ("monte_carlo",)) 
     names: dict[tuple[str, ...], str] = {("monte_carlo",): "seeded Monte Carlo draws", ("grid",): "grid points"}
     what = names.get(kinds, "grid x Monte Carlo runs")
     fig.suptitle(f"Indices (77)-(80) over the {len(frame)} runs ({what})")
-    return _save(fig, path)
+    return shared.save(fig, path)
 
 
 def figures(sweep: Sweep, frame, out: Path, index: str | None = None) -> list[Path]:

@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from wmrsab.report.plots import _save, subplots
+from wmrsab import figures as shared  # the helpers every figure shares
+from wmrsab.figures import subplots
 from wmrsab.tune.judge import objective_words
 
 
@@ -51,7 +52,7 @@ def history(
     ax.set_yscale("log")
     ax.set_title("Optimisation history (dots: feasible trials)")
     ax.legend()
-    return _save(fig, path)
+    return shared.save(fig, path)
 
 
 def _violation_history(frame, excess, path: Path, sampler: str) -> Path:
@@ -71,7 +72,7 @@ def _violation_history(frame, excess, path: Path, sampler: str) -> Path:
     ax.set_yscale("log")
     ax.set_title("No feasible trial: how near the search came (dots: every trial)")
     ax.legend()
-    return _save(fig, path)
+    return shared.save(fig, path)
 
 
 def pareto(
@@ -97,7 +98,7 @@ def pareto(
     ax.set_yscale("log")
     ax.legend()
     ax.set_title("Two objectives: every trial and the feasible front")
-    return _save(fig, path)
+    return shared.save(fig, path)
 
 
 def cases(spec, tuned: list[Any], base: list[Any], labels: tuple[str, str], folder: Path) -> list[Path]:
@@ -124,7 +125,7 @@ def cases(spec, tuned: list[Any], base: list[Any], labels: tuple[str, str], fold
     ax.set_ylabel("y (m)")
     ax.set_title(f"Paths: {labels[0]} (solid) and {labels[1]} (dashed); reference grey")
     ax.legend(fontsize=7, loc="best")
-    paths = [_save(fig, folder / "cases_paths.png")]
+    paths = [shared.save(fig, folder / "cases_paths.png")]
     n = len(tuned)
     shown = min(n, 12)
     cols = min(3, shown)
@@ -149,7 +150,7 @@ def cases(spec, tuned: list[Any], base: list[Any], labels: tuple[str, str], fold
         ax.set_ylabel("demanded U (V)")
         if j == 0:
             ax.legend(fontsize=7)
-    paths.append(_save(fig, folder / "cases_voltages.png"))
+    paths.append(shared.save(fig, folder / "cases_voltages.png"))
     if all("mu_required" in r.columns for r in tuned):
         paths.append(_traction(spec, tuned, labels[0], folder / "cases_traction.png", shown))
     return paths
@@ -176,4 +177,4 @@ def _traction(spec, tuned: list[Any], label: str, path: Path, shown: int) -> Pat
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     fig.suptitle(f"{label}: voltage demand and the traction rolling without slip needs (output samples)", fontsize=9)
-    return _save(fig, path)
+    return shared.save(fig, path)

@@ -1,4 +1,5 @@
-"""Figures in the manner of the paper's Figs 4-8 (PNG, non-interactive backend)."""
+"""The figures of a run in the manner of the paper's Figs 4-8, and the helpers every figure of the
+package shares (report/, sweep/, tune/ and Result.plot draw with them): PNG, no pyplot."""
 
 from __future__ import annotations
 
@@ -49,7 +50,8 @@ def subplots(*grid: int, figsize: tuple[float, float], **kw):
     return fig, fig.subplots(*grid, **kw)
 
 
-def _save(fig, path: Path) -> Path:
+def save(fig, path: Path) -> Path:
+    """Write fig to path (PNG, 110 dpi), laid out tight unless it has its own layout engine."""
     if fig.get_layout_engine() is None:
         fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -152,7 +154,7 @@ def path_xy(results: Sequence[Run], labels: Sequence[str], path: Path, title: st
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best", framealpha=0.8)
     ax.set_title(title + "\n(o: robot start)", fontsize=10)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def _series(
@@ -240,7 +242,7 @@ def _series(
     if caption:
         fig.text(0.01, 0.005, caption, fontsize=7, ha="left", va="bottom")
         fig.tight_layout(rect=(0, 0.03, 1, 1))
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def clip_spikes(ax, t: np.ndarray, y: np.ndarray, hlines: Sequence[float]) -> None:
@@ -347,7 +349,7 @@ def traction_figure(r: Result, path: Path, plant: str) -> Path:
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Path]:
@@ -384,7 +386,7 @@ def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Pat
         dx.grid(alpha=0.3)
     axes[-1].set_xlabel("t (s)")
     axes[0].set_title(f"Lumped dynamics H (35) and its Taylor estimate (42) — {plant}", fontsize=10)
-    files.append(_save(fig, out / f"{prefix}H_vs_estimate.png"))
+    files.append(save(fig, out / f"{prefix}H_vs_estimate.png"))
     return files
 
 
@@ -448,4 +450,4 @@ def comparison_figure(
     axt.set_xlabel("t (s)")
     axt.grid(alpha=0.3)
     axt.legend(fontsize=7, loc="lower right")
-    return _save(fig, path)
+    return save(fig, path)
