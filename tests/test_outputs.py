@@ -347,9 +347,15 @@ def test_the_disturbance_study_figure_has_one_legend_and_units(monkeypatch, tmp_
     fig = kept["fig"]
     (legend,) = fig.legends
     assert [t.get_text() for t in legend.get_texts()] == [
-        "proposed (runs)", "proposed printed", "ASMDAC (runs)", "ASMDAC printed", "ASGRC (runs)", "ASGRC printed"
+        "proposed at s = 0", "proposed (runs)", "proposed printed", "ASMDAC at s = 0", "ASMDAC (runs)",
+        "ASMDAC printed", "ASGRC at s = 0", "ASGRC (runs)", "ASGRC printed",
     ]  # fmt: skip
     assert all("(" in ax.get_ylabel() for ax in fig.axes)  # every index with its unit
+    # s = 0 is a level, not a point placed at a made-up s on the log axis (it was drawn at 3e-4)
+    for ax in fig.axes:
+        xs = [x for line in ax.get_lines() if line.get_label().endswith("(runs)") for x in line.get_xdata()]
+        assert min(xs) == min(s for s in PC.SCALES if s > 0)
+        assert any(line.get_label().endswith("at s = 0") and line.get_linestyle() == ":" for line in ax.get_lines())
     # a span under a decade on a linear axis, the e3 span of three decades on a log one
     assert fig.axes[0].get_yscale() == "linear" and fig.axes[2].get_yscale() == "log"
 

@@ -695,6 +695,18 @@ def test_the_history_figure_names_its_sampler_and_its_objective_with_unit(monkey
     assert ax.get_ylabel() == "best feasible mean e1 (77), m²"
     labels = ax.get_legend_handles_labels()[1]
     assert labels[0] == "tuner (CMA-ES)" and "random search, same budget" in labels
+    # plain tick labels on the log axis (it read '2x10^0'), and the trials before the first feasible one
+    fig = kept["history.png"]
+    fig.canvas.draw()
+    texts = [t.get_text() for t in ax.get_yticklabels(minor=True) + ax.get_yticklabels()]
+    assert any(texts) and not any("times" in t or "^" in t for t in texts), texts
+    assert "tuner: no feasible trial yet" not in labels  # trial 0 is feasible
+    frame.loc[0, "status"] = "infeasible"  # the tuner's first feasible trial is now trial 2
+    kept.clear()
+    tune_plots.history(frame, "mean_e1", 2.2, "base gains (ok)", tmp_path / "history.png", "cmaes")
+    ax = kept["history.png"].axes[0]
+    (span,) = [p for p in ax.patches if p.get_label() == "tuner: no feasible trial yet"]
+    assert span.get_x() == 0.5 and span.get_width() == 2.0  # trials 1 and 2 (numbered from 1 on the axis)
 
 
 @pytest.mark.parametrize("mujoco", [False, True])
@@ -901,3 +913,43 @@ def test_optunas_views_of_the_feasible_trials_are_drawn_seeded_and_named_in_tune
     few = outcome.frame.assign(status="infeasible")
     assert views.draw(outcome.spec, few, again) == ([], views.draw(outcome.spec, few, again)[1])
     assert "not drawn: 0 feasible trial(s)" in views.draw(outcome.spec, few, again)[1]
+
+
+class _FakeRun:
+    """What the case figures read of a run: t, q, q_ref, the demanded voltages, the scenario."""
+
+    def __init__(self, scenario, q, u1, u2):
+        self.scenario, self.q = scenario, q
+        self.t = np.linspace(0.0, 20.0, len(q))
+        ang = self.t * 0.1
+        self.q_ref = np.column_stack([2 * np.cos(ang), 2 * np.sin(ang), ang])
+        self.series = {"U1_raw": u1, "U2_raw": u2}
+        self.columns = list(self.series)
+
+    def __getitem__(self, name):
+        return self.series[name]
+
+
+def test_the_case_figures_tell_the_wheels_apart_mark_a_run_leaving_the_view_and_say_a_cut_peak(monkeypatch, tmp_path):
+    from wmrsab import figures
+    from wmrsab.tune import plots as tune_plots
+
+    kept = {}
+    monkeypatch.setattr(figures, "save", lambda fig, path: kept.setdefault(path.name, fig) and path)
+    spec = from_dict(small(), "t")
+    n = 50
+    calm = np.column_stack([np.linspace(0, 2, n), np.zeros(n), np.zeros(n)])
+    away = np.column_stack([np.linspace(0, 2, n), np.geomspace(0.01, 1e6, n), np.zeros(n)])  # runs off
+    tuned = [_FakeRun(c.scenario, calm, np.full(n, 30.0), np.full(n, -20.0)) for c in spec.cases]
+    base = [_FakeRun(c.scenario, away, np.full(n, 1290.0), np.full(n, 5.0)) for c in spec.cases]
+    tune_plots.cases(spec, tuned, base, ("tuned", "Table 3"), tmp_path)
+    ax = kept["cases_voltages.png"].axes[0]
+    colours = {line.get_label(): line.get_color() for line in ax.get_lines()}
+    assert colours["tuned U1 (left)"] != colours["tuned U2 (right)"]
+    assert "Table 3 peaks at 1.29e+03 V, off the axis" in ax.get_title()
+    paths = kept["cases_paths.png"].axes[0]
+    ref = next(line for line in paths.get_lines() if line.get_label() == "reference")
+    drawn_paths = [line for line in paths.get_lines() if line is not ref and line.get_marker() in ("None", "")]
+    assert drawn_paths and ref.get_zorder() > max(line.get_zorder() for line in drawn_paths)
+    (mark,) = [line for line in paths.get_lines() if line.get_label() == "leaves the view (diverged)"]
+    assert paths.get_ylim()[0] <= mark.get_ydata()[0] <= paths.get_ylim()[1]

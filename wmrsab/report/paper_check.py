@@ -134,17 +134,21 @@ def study_figure(rows: list[dict[str, Any]], path: Path) -> Path:
     from wmrsab.sweep.plots import INDEX_UNITS
 
     fig, axes = subplots(2, 4, figsize=(15, 7.5))
-    xpos = {s: (s if s > 0 else SCALES[1] / 3) for s in SCALES}  # s = 0 drawn left of the smallest s
     handles: dict[str, Any] = {}
     for i, tab in enumerate(PRINTED):
         for j, k in enumerate(INDEX):
             ax = axes[i, j]
             for ctrl, printed in PRINTED[tab].items():
-                pts = [(xpos[r["s"]], r[k]) for r in rows if r["table"] == tab and r["controller"] == ctrl]
+                pts = [(r["s"], r[k]) for r in rows if r["table"] == tab and r["controller"] == ctrl]
                 pts = [(x, y) for x, y in pts if y is not None and math.isfinite(y)]
+                colour = COLOURS[ctrl]  # the same controller, the same colour in every panel
+                # s = 0 has no place on a log axis: a dotted level in the controller's colour
+                for _, y in (p for p in pts if p[0] == 0):
+                    zero = ax.axhline(y, color=colour, ls=":", lw=1.2, label=f"{ctrl} at s = 0")
+                    handles.setdefault(zero.get_label(), zero)
+                pts = [p for p in pts if p[0] > 0]
                 if not pts:
                     continue
-                colour = COLOURS[ctrl]  # the same controller, the same colour in every panel
                 (line,) = ax.plot(*zip(*pts), "o-", ms=3, lw=1, color=colour, label=f"{ctrl} (runs)")
                 handles.setdefault(line.get_label(), line)
                 if printed[k] is not None:
@@ -164,7 +168,7 @@ def study_figure(rows: list[dict[str, Any]], path: Path) -> Path:
             ax.grid(alpha=0.3, which="both")
     fig.suptitle(
         "Indices (77)-(80) against the disturbance amplitudes of (74)-(75) scaled by s "
-        "(s = 1: the documented defaults; the leftmost point of each line: s = 0)",
+        "(s = 1: the documented defaults; dotted: the undisturbed run, s = 0)",
         fontsize=11,
     )
     fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=len(handles), fontsize=8)

@@ -47,12 +47,32 @@ def history(
             ax.plot(f["trial"][ok] + 1, f[name][ok], ".", color=style[:2], alpha=0.25, ms=4)
     if base_value is not None and math.isfinite(base_value):
         ax.axhline(base_value, color="k", ls=":", lw=1, label=base_label)
+    tuner = frame[frame["study"] == "tuner"]
+    feasible = tuner["trial"][tuner["status"] == "ok"]
+    if len(feasible) and feasible.min() > 0:  # the trials before the first feasible one, shown as such
+        ax.axvspan(0.5, feasible.min() + 0.5, color="0.85", zorder=0, label="tuner: no feasible trial yet")
     ax.set_xlabel("trials")
     ax.set_ylabel(f"best feasible {objective_words(name)}")
     ax.set_yscale("log")
+    plain_log_ticks(ax.yaxis)
     ax.set_title("Optimisation history (dots: feasible trials)")
     ax.legend()
     return shared.save(fig, path)
+
+
+def plain_log_ticks(axis) -> None:
+    """A log axis labelled in plain numbers (1.5, 2, 3), minor ticks too when it spans under two
+    decades: the default labels a short span '2x10^0' or not at all."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
+    lo, hi = axis.get_view_interval()
+    axis.set_major_formatter(plain)
+    if lo > 0 and hi / lo < 100:
+        axis.set_minor_locator(LogLocator(subs=(2.0, 3.0, 5.0)))
+        axis.set_minor_formatter(plain)
+    else:
+        axis.set_minor_formatter(NullFormatter())
 
 
 def _violation_history(frame, excess, path: Path, sampler: str) -> Path:
@@ -111,19 +131,27 @@ def cases(spec, tuned: list[Any], base: list[Any], labels: tuple[str, str], fold
     seen = set()
     for r in tuned:
         key = tuple(np.round(r.q_ref[:: max(1, len(r.q_ref) // 50), :2].ravel(), 6))
-        if key not in seen:
+        if key not in seen:  # on top of the paths, dashed, so that the runs do not hide it
+            ax.plot(r.q_ref[:, 0], r.q_ref[:, 1], "k--", lw=1.0, zorder=5, label=None if seen else "reference")
             seen.add(key)
-            ax.plot(r.q_ref[:, 0], r.q_ref[:, 1], "k-", lw=2, alpha=0.4)
     pts = np.vstack([r.q[:, :2] for r in tuned] + [r.q_ref[:, :2] for r in tuned])
     pts = pts[np.isfinite(pts).all(axis=1)]
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     pad = 0.1 * max(hi - lo) + 0.5
     ax.set_xlim(lo[0] - pad, hi[0] + pad)  # the tuned runs and the reference; a diverged base run leaves it
     ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    left = False
+    for r in [*tuned, *base]:  # a run that leaves the view (a diverged base): marked where it does
+        xy = r.q[:, :2]
+        inside = np.isfinite(xy).all(axis=1) & (np.abs(xy - (lo + hi) / 2) <= (hi - lo) / 2 + pad).all(axis=1)
+        if not inside.all() and inside.any():
+            last = xy[np.flatnonzero(inside)[-1]]
+            ax.plot(*last, "kx", ms=8, mew=2, zorder=6, label=None if left else "leaves the view (diverged)")
+            left = True
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"Paths: {labels[0]} (solid) and {labels[1]} (dashed); reference grey")
+    ax.set_title(f"Paths: {labels[0]} (solid) and {labels[1]} (dashed); reference black dashed")
     ax.legend(fontsize=7, loc="best")
     paths = [shared.save(fig, folder / "cases_paths.png")]
     n = len(tuned)
@@ -138,14 +166,20 @@ def cases(spec, tuned: list[Any], base: list[Any], labels: tuple[str, str], fold
             continue
         a, b = tuned[j], base[j]
         u_max = a.scenario.motor.U_max
-        for name, style in (("U1_raw", "-"), ("U2_raw", "-")):
-            ax.plot(a.t, a[name], f"C0{style}", lw=0.8, label=f"{labels[0]}" if name == "U1_raw" else None)
-            ax.plot(b.t, b[name], "C1", lw=0.6, alpha=0.6, label=f"{labels[1]}" if name == "U1_raw" else None)
+        for name, tuned_colour, base_colour in (("U1_raw", "C0", "C1"), ("U2_raw", "C2", "C3")):
+            wheel = "U1 (left)" if name == "U1_raw" else "U2 (right)"
+            ax.plot(a.t, a[name], color=tuned_colour, lw=0.8, label=f"{labels[0]} {wheel}")
+            ax.plot(b.t, b[name], color=base_colour, ls="--", lw=0.6, alpha=0.7, label=f"{labels[1]} {wheel}")
         for s in (1, -1):
-            ax.axhline(s * u_max, color="r", ls="--", lw=0.8, label="±U_max" if s == 1 else None)
+            ax.axhline(s * u_max, color="r", ls=":", lw=0.8, label="±U_max" if s == 1 else None)
         lim = 1.6 * u_max
-        ax.set_ylim(-lim, lim)  # the base's peaks run off the top: the table gives them
-        ax.set_title(spec.cases[j].label, fontsize=8)
+        ax.set_ylim(-lim, lim)  # the base's peaks may run off it: said in the title
+        beyond = [
+            f"{lab} peaks at {peak:.3g} V, off the axis"
+            for lab, r in zip(labels, (a, b))
+            if (peak := float(np.nanmax(np.abs(np.concatenate([r["U1_raw"], r["U2_raw"]]))))) > lim
+        ]
+        ax.set_title("\n".join([spec.cases[j].label, *beyond]), fontsize=8)
         ax.set_xlabel("t (s)")
         ax.set_ylabel("demanded U (V)")
         if j == 0:
