@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -316,6 +317,12 @@ def test_the_comparison_figure_has_no_empty_panel_and_names_each_quantity(drawn,
     assert all(ax.get_lines() for ax in axes)  # no empty grid slot
     labels = {ax.get_ylabel() for ax in axes}
     assert {"ė_1 (m/s)", "ė_2 (rad/s)", "e_p3 (rad)", "proposed: U (V)"} <= labels
+    assert all(ax.get_legend() is not None for ax in axes)  # the ė panels had none
+    # the torque panel is scaled to the torques (about 5 N m), not to the 130 N m stall torque
+    torque = next(ax for ax in axes if ax.get_ylabel() == "ASMDAC: wheel torque (N m)")
+    peak = max(np.nanmax(np.abs(line.get_ydata())) for line in torque.get_lines() if len(line.get_ydata()))
+    assert torque.get_ylim()[1] < 2 * peak
+    assert any("off the axis" in lab for lab in _labels(torque))
 
 
 def test_the_eps_figure_draws_what_45_bounds_against_rho(drawn, tmp_path):
@@ -330,6 +337,35 @@ def test_the_eps_figure_draws_what_45_bounds_against_rho(drawn, tmp_path):
         assert not np.allclose(eps, diff)  # the bounded quantity is not |H - Ĥ|
     plots.figures(r, tmp_path / "f")
     assert "H_1 - Ĥ_1 (V)" in {ax.get_ylabel() for ax in drawn["H_vs_estimate.png"].axes}
+    # the legend typeset, not the raw 'Θ̂_i^T Y_i'
+    legend = _labels(drawn["H_vs_estimate.png"].axes[0])
+    assert legend == [r"true $H_1 = U_1 - \ddot h_1$", r"estimate $\hat H_1 = \hat\Theta_1^T Y_1$"]
+
+
+class _SlipRun:
+    status = "ok"
+
+    def __init__(self):
+        self.t = np.linspace(0.0, 100.0, 2001)
+        self.slip = np.where(self.t < 0.2, 5.84, 0.01 + 0.002 * np.sin(self.t))  # a start-up spike, then rolling
+
+    def __getitem__(self, name):
+        return {"slip_ratio": self.slip}[name]
+
+
+def test_the_slip_figure_s_legend_leaves_the_flag_line_visible_and_the_report_says_a_ratio(drawn, tmp_path):
+    from wmrsab.report import mujoco as report_mujoco
+
+    plots.slip_figure(_SlipRun(), tmp_path / "slip.png")
+    fig = drawn["slip.png"]
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    box = ax.get_legend().get_window_extent()
+    flag = next(line for line in ax.get_lines() if line.get_label().startswith("ratio 0.1"))
+    y = ax.transData.transform((50.0, flag.get_ydata()[0]))[1]
+    assert not (box.y0 <= y <= box.y1), "the legend covers the 0.1 line"
+    source = Path(report_mujoco.__file__).read_text()
+    assert "(> 10 %)" not in source and "(above {SLIP_FLAG:g})" in source
 
 
 def test_the_disturbance_study_figure_has_one_legend_and_units(monkeypatch, tmp_path):
@@ -475,3 +511,41 @@ def test_a_sampled_run_s_figures_say_the_control_period(drawn, tmp_path):
     for name, fig in drawn.items():
         title = fig._suptitle.get_text() if fig._suptitle else fig.axes[0].get_title()
         assert "controller every 1 ms" in title, (name, title)
+
+
+def test_the_sampling_figure_draws_small_indices_on_log_axes_and_each_series_divergence_apart(drawn, tmp_path):
+    """e3, e4 span decades across the periods: on a linear axis they were squashed to 0; the two
+    series' 'diverged' marks sat on one another."""
+    import pandas as pd
+
+    from wmrsab.report import sampling
+
+    starts = [[-2.0, 5.0, 1.0], [1.0, 1.0, 0.0]]
+    periods = [1e-4, 1e-3, 1e-2, 5e-2]
+
+    def rows(diverged_at):
+        out = []
+        for p in periods:
+            for q in starts:
+                ok = p < diverged_at
+                out.append({"controller.period": p, "initial.q[0]": q[0], "initial.q[1]": q[1], "initial.q[2]": q[2],
+                            "status": "ok" if ok else "diverged", "e1": 2.0 + p, "e2": 1.0, "e3": 1e-4 * (1 + 1e4 * p),
+                            "e4": 1e-3 * (1 + 1e4 * p), "peak_abs_U": 30.0, "chatter_rms": 0.01 + p,
+                            "settling_time": 50.0 if ok else math.nan})  # fmt: skip
+        return pd.DataFrame(out)
+
+    s = {
+        "rows": {"exact states": rows(5e-2), "encoders and pose noise": rows(1e-2)},
+        "continuous": {0: {"e1": 2.0, "e2": 1.0, "e3": 1e-4, "e4": 1e-3}},
+        "starts": starts,
+    }
+    sampling.figure(s, tmp_path / "sampling.png", 40.0)
+    axes = drawn["sampling.png"].axes
+    by_label = {ax.get_ylabel(): ax for ax in axes}
+    assert by_label["e3 (79)"].get_yscale() == "log" and by_label["e4 (80)"].get_yscale() == "log"
+    assert by_label["e2 (78)"].get_yscale() == "linear"  # a constant: nothing to spread
+    e1 = by_label["e1 (77)"]
+    marks = {line.get_label(): line for line in e1.get_lines() if line.get_label().startswith("diverged")}
+    assert set(marks) == {"diverged: exact states", "diverged: encoders and pose noise"}
+    heights = {float(line.get_ydata()[0]) for line in marks.values()}
+    assert len(heights) == 2  # one row each, not drawn over one another

@@ -213,7 +213,8 @@ def _series(
         for h in hlines:
             ax.axhline(h, color="r", ls="--", lw=0.8, label=hline_label if h == hlines[0] else None)
         if (hlines and hline_label) or line_label:
-            ax.legend(fontsize=7, loc="upper right")
+            # a ratio's flag level sits high on its log axis: "best" keeps the legend off that line
+            ax.legend(fontsize=7, loc="best" if ratio else "upper right")
         if zoom > 0:
             late = y[(r.t > zoom) & np.isfinite(y)]
             if len(late):
@@ -375,8 +376,8 @@ def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Pat
     fig, axes = subplots(4, 1, figsize=(7, 7.5), sharex=True)
     for i in (1, 2):
         ax, dx = axes[2 * i - 2], axes[2 * i - 1]
-        ax.plot(r.t, r[f"H{i}"], lw=1, label=f"true H_{i} = U_{i} - ḧ_{i}")
-        ax.plot(r.t, r[f"H_hat{i}"], lw=1, ls="--", label=f"estimate Ĥ_{i} = Θ̂_i^T Y_i")
+        ax.plot(r.t, r[f"H{i}"], lw=1, label=rf"true $H_{i} = U_{i} - \ddot h_{i}$")
+        ax.plot(r.t, r[f"H_hat{i}"], lw=1, ls="--", label=rf"estimate $\hat H_{i} = \hat\Theta_{i}^T Y_{i}$")
         ax.set_ylabel(f"H_{i} (V)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -388,6 +389,9 @@ def figures(r: Result, out: Path, prefix: str = "", plant: str = "") -> list[Pat
     axes[0].set_title(f"Lumped dynamics H (35) and its Taylor estimate (42) — {plant}", fontsize=10)
     files.append(save(fig, out / f"{prefix}H_vs_estimate.png"))
     return files
+
+
+STALL_IN_VIEW = 4.0  # the stall torque is drawn when the torques reach at least this fraction of it
 
 
 def comparison_figure(
@@ -429,8 +433,7 @@ def comparison_figure(
                          ha="right", va="bottom")  # fmt: skip
             axk.set_ylabel(shown.get(name, name))
             axk.grid(alpha=0.3)
-            if k == 0:
-                axk.legend(fontsize=7)
+            axk.legend(fontsize=6)  # every panel: the reader of one panel needs no other
             if k == len(names) - 1:
                 axk.set_xlabel("t (s)")
     motor = proposed.scenario.motor  # type: ignore[attr-defined]
@@ -445,7 +448,11 @@ def comparison_figure(
     for i in (1, 2):
         axt.plot(other.t, other[f"tau{i}"], lw=1, label=f"tau_{i}")
     stall = stall_torque(motor)
-    draw_limit(axt, stall, f"± wheel torque at U_max, stalled = {stall:.3g} N m")
+    peak = max(float(np.nanmax(np.abs(other[f"tau{i}"]), initial=0.0)) for i in (1, 2))
+    if peak >= stall / STALL_IN_VIEW:
+        draw_limit(axt, stall, f"± wheel torque at U_max, stalled = {stall:.3g} N m")
+    else:  # drawn, its lines would flatten torques many times smaller: said instead
+        axt.plot([], [], " ", label=f"stall torque at U_max {stall:.3g} N m, off the axis")
     axt.set_ylabel(f"{other_label}: wheel torque (N m)")
     axt.set_xlabel("t (s)")
     axt.grid(alpha=0.3)

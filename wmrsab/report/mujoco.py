@@ -88,7 +88,9 @@ def section(out: Path, base: Scenario) -> str:
             act = r.actuators()
             ratio = mj.extra["max_slip_ratio"]
             slip = (
-                (f"**{ratio:.3g} (> 10 %)**" if ratio > SLIP_FLAG else f"{ratio:.3g}")
+                (
+                    f"**{ratio:.3g} (above {SLIP_FLAG:g})**" if ratio > SLIP_FLAG else f"{ratio:.3g}"
+                )  # a ratio, as the flag
                 if name == "MuJoCo"
                 else "0 (rolls)"
             )

@@ -73,7 +73,7 @@ def figure(s: dict[str, Any], path: Path, U_max: float) -> Path:
         "chatter_rms": "RMS of U above 5 Hz (V)", "settled": "starts of (76) settled (of 6)",
     }  # fmt: skip
     for ax, name in zip(axes.flat, panels):
-        for (kind, rows), style in zip(s["rows"].items(), ("-o", "--s")):
+        for n_series, ((kind, rows), style) in enumerate(zip(s["rows"].items(), ("-o", "--s"))):
             which = _start_of(rows, s["starts"])
             if name == "settled":
                 y = rows[which > 0].groupby("controller.period")["settling_time"].apply(lambda v: int(v.notna().sum()))
@@ -83,16 +83,18 @@ def figure(s: dict[str, Any], path: Path, U_max: float) -> Path:
             ok = main[main["status"] == "ok"]  # a diverged run's demand is the blow-up's, not the law's
             ax.plot(ok["controller.period"] * 1e3, ok[name], style, ms=4, label=kind)
             gone = main[main["status"] != "ok"]
-            if len(gone):  # at the top of the panel, whatever its scale
-                first = name == "e1" and kind == next(iter(s["rows"]))
-                ax.plot(gone["controller.period"] * 1e3, [0.95] * len(gone), "x", color="C3", ms=7,
-                        transform=ax.get_xaxis_transform(), label="diverged" if first else None)  # fmt: skip
+            if len(gone):  # near the top of the panel, whatever its scale; one row per series
+                ax.plot(gone["controller.period"] * 1e3, [0.95 - 0.08 * n_series] * len(gone), "x+"[n_series % 2],
+                        color=f"C{3 + n_series}", ms=7, mew=1.5, transform=ax.get_xaxis_transform(),
+                        label=f"diverged: {kind}" if name == "e1" else None)  # fmt: skip
         if name in INDICES:
             ax.axhline(s["continuous"][0][name], color="k", lw=0.8, ls=":", label="continuous law")
         if name == "peak_abs_U":
             figures.draw_limit(ax, U_max, f"U_max = {U_max:g} V")
-        if name in ("peak_abs_U", "chatter_rms"):
-            ax.set_yscale("log")  # they span decades across the periods
+        values = [y for line in ax.get_lines() for y in np.asarray(line.get_ydata(), float)
+                  if line.get_transform() == ax.transData and np.isfinite(y)]  # fmt: skip
+        if name != "settled" and values and min(values) > 0 and max(values) / min(values) > 10:
+            ax.set_yscale("log")  # they span decades across the periods (e3, e4 squashed to 0 on a linear axis)
         ax.set_xscale("log")
         ax.set_xlabel("control period T_c (ms)")
         ax.set_ylabel(labels[name])
