@@ -128,7 +128,7 @@ def cases(spec, tuned: list[Any], base: list[Any], labels: tuple[str, str], fold
         ax.plot(a.q[:, 0], a.q[:, 1], f"C{j % 10}-", lw=1.3, label=spec.cases[j].label if j < 10 else None)
         ax.plot(b.q[:, 0], b.q[:, 1], f"C{j % 10}--", lw=0.8, alpha=0.7)
         ax.plot(a.q[0, 0], a.q[0, 1], f"C{j % 10}o")
-    seen = set()
+    seen: set[tuple[float, ...]] = set()
     for r in tuned:
         key = tuple(np.round(r.q_ref[:: max(1, len(r.q_ref) // 50), :2].ravel(), 6))
         if key not in seen:  # on top of the paths, dashed, so that the runs do not hide it
