@@ -123,3 +123,42 @@ def test_the_readme_is_two_screens_and_its_python_example_runs(tmp_path, monkeyp
 
     again = wmrsab.Result.load(tmp_path / "run")
     assert again.indices["e1"] == scope["r"].indices["e1"]
+
+
+PUBLIC = [
+    "wmrsab.simulate:simulate", "wmrsab.simulate:refined", "wmrsab.result:Result", "wmrsab.scenario:load",
+    "wmrsab.scenario:with_changes", "wmrsab.scenario:paper_scenario", "wmrsab.compare.runs:compare",
+    "wmrsab.compare.runs:run_comparison", "wmrsab.sweep.spec:load_spec", "wmrsab.sweep.run:execute",
+    "wmrsab.tune.spec:load_spec", "wmrsab.tune.run:tune", "wmrsab.tune.run:run", "wmrsab.export:export",
+    "wmrsab.mujoco.sim:run",
+]  # fmt: skip
+
+
+def _public(name: str):
+    import importlib
+
+    module, attr = name.split(":")
+    return importlib.import_module(module), getattr(importlib.import_module(module), attr)
+
+
+@pytest.mark.parametrize("name", PUBLIC)
+def test_every_public_function_states_its_arguments_returns_and_an_example_that_runs(name, monkeypatch):
+    """The API reference is generated from these docstrings: each states what it takes, what it
+    returns, what it raises where it can, and an example, which runs here (as a doctest) unless
+    marked to skip (a tune, an export, MuJoCo: minutes, or an extra)."""
+    import doctest
+
+    import wmrsab
+
+    monkeypatch.chdir(ROOT)  # the examples name files of the repository
+    module, obj = _public(name)
+    doc = obj.__doc__ or ""
+    assert ("Args:" in doc or "Attributes:" in doc) and ("Returns:" in doc or "Attributes:" in doc), name
+    assert "Example:" in doc, name
+    globs = {**vars(module), "wmrsab": wmrsab, "Path": Path}
+    (test,) = doctest.DocTestFinder(recurse=False).find(obj, name, globs=globs)
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
+    with monkeypatch.context() as m:
+        m.setattr("sys.stdout", __import__("io").StringIO())
+        result = runner.run(test)
+    assert result.failed == 0, f"{name}: its example fails"

@@ -35,7 +35,28 @@ LARGE_TABLE_BYTES = 1_000_000  # reference.h's tables above this: said in one li
 
 
 def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
-    """Write the export folder; returns what export.json records."""
+    """Write the discrete controller of sc as dependency-free C into out (docs/export.md lists every
+    file), build and replay it where a compiler is there, and record what it measured.
+
+    Args:
+        sc: the scenario whose parameters, gains, trajectory and `controller.period` (> 0) the export
+            carries (a tuned `best.toml` exports as it is).
+        out: the folder (created; an earlier export in it is replaced, any other folder refused).
+        precision: "double" or "single" (the C type of every value).
+
+    Returns:
+        What `wmrsab-export.json` records: precision, period, the parameters the step reads, the
+        replay's error, the step's time, the Cortex-M4F build's size and stack.
+
+    Raises:
+        ScenarioError: a scenario without a period, or one the export cannot carry.
+        WmrsabError: an out that is not an export folder.
+
+    Example:
+        >>> info = export(wmrsab.paper_scenario(controller={"period": 0.001}), Path("ctrl"))  # doctest: +SKIP
+        >>> info["precision"]  # doctest: +SKIP
+        'double'
+    """
     import casadi as ca
 
     from wmrsab._runtime.generated import load_model, model_json

@@ -92,8 +92,33 @@ def actuator_summary(t: np.ndarray, demanded: np.ndarray, applied: np.ndarray, c
 
 @dataclass(repr=False)
 class Result:
-    """Named time series of one run, its indices (77)-(80) (None where a controller does not define
-    one) and its status. Series are read by name: r["e_p1"], r.q, r.q_ref, r.to_pandas()."""
+    """One run of any back end (analytic, sampled, MuJoCo, exported controller, comparison
+    controller): its named time series at the output samples, its indices (77)-(80) and its status.
+
+    Attributes:
+        scenario: the scenario that ran (a `Scenario`; `r.scenario.gains.k3`, ...).
+        t: the output sample times, s (every `simulation.sample` from 0 to T; shorter if it diverged).
+        columns: every series by name (`generated/model.json`'s outputs and states; their units in
+            `columns.json` of a run folder); read one as `r["U1"]`.
+        status: `Status.OK`, or `Status.DIVERGED` (its series are kept up to the divergence).
+        message: what happened, in one line ("completed", or why it diverged).
+        indices: e1-e4 of (77)-(80) over [0, T] and `e2_wrapped`; None where a controller does not
+            define one (a diverged run's are None).
+        controller: "proposed", "ASMDAC" or "ASGRC".
+        plant: which plant, in words: "analytic (derived)", "analytic (printed), controller every
+            0.001 s", "MuJoCo", or a comparison controller's torque plant.
+        engine: what ran it: the compiled library, CasADi's virtual machine, "mujoco".
+        reference: the reference data the run followed (a `ReferenceData`).
+        extra: what a back end adds (dense peaks, `chatter_rms`, `loop`, the MuJoCo slip, ...).
+        state_names: the integrated states among the columns, in their order.
+
+    Example:
+        >>> r = wmrsab.simulate(wmrsab.paper_scenario())
+        >>> r.status.name, round(r.indices["e1"], 3)
+        ('OK', 1.972)
+        >>> r["U1"].shape == r.t.shape
+        True
+    """
 
     scenario: Any
     t: np.ndarray

@@ -53,7 +53,24 @@ COMPARISON_SECTIONS = ("asmdac", "asgrc")  # read by `wmrsab compare` only
 
 
 def with_changes(base: Any, changes: dict[str, dict[str, Any]], origin: str = "") -> Any:
-    """A copy of base with the given {section: {key: value}} applied; unknown names are refused."""
+    """A copy of base with the given {section: {key: value}} applied; unknown names are refused.
+
+    Args:
+        base: the scenario to change.
+        changes: `{section: {key: value}}`, e.g. `{"gains": {"k3": [35, 35]}}`; a vector key also
+            takes one number for every component where the table says "broadcast".
+        origin: what the changes came from, named in an error (a file, a sweep run).
+
+    Returns:
+        The changed scenario (the base is left as it was).
+
+    Raises:
+        ScenarioError: an unknown section or key, or a value out of its range.
+
+    Example:
+        >>> sc = wmrsab.with_changes(wmrsab.paper_scenario(), {"simulation": {"T": 20.0}})
+        >>> sc.simulation.T
+        20.0"""
     where = f"{origin}: " if origin else ""
     sections = {}
     if not isinstance(changes, dict):
@@ -134,7 +151,23 @@ def check_size(sc: Any, n_values: int) -> None:
 
 
 def load(path: str | Path, base: Any = None) -> Any:
-    """Read a scenario TOML file (only the keys it changes)."""
+    """Read a scenario TOML file (only the keys it changes).
+
+    Args:
+        path: the TOML file; a reference CSV it names is read relative to it.
+        base: the scenario its keys change (the paper's by default).
+
+    Returns:
+        The scenario, every value checked against the parameter table.
+
+    Raises:
+        ScenarioError: a syntax error, an unknown section or key, a wrong type, a non-finite or
+            non-physical value: one line naming the file and the field.
+
+    Example:
+        >>> sc = wmrsab.scenario.load("examples/sampled-1khz.toml")
+        >>> sc.controller.period
+        0.001"""
     path = Path(path)
     data = read_toml(path, "scenario file")
     resolve_path_key(data, path.parent, str(path))  # relative to the scenario file
@@ -202,8 +235,23 @@ PAPER_STARTS_76: tuple[Triple, ...] = (
 
 
 def paper_scenario(*, ic: Triple | None = None, **overrides: dict[str, Any]) -> Any:
-    """The paper's main scenario (Section 4); `ic` replaces the initial posture, and keyword
-    sections (e.g. gains={"k3": 35}) replace single keys."""
+    """The paper's main scenario (Section 4): Tables 1-3, the circle from q_ref(0) = [2, 0, pi/2],
+    the start q(0) = [-2, 5, 7 pi/4], the disturbances (74)-(75), T = 100 s.
+
+    Args:
+        ic: the initial posture [x, y, theta] (m, m, rad) instead of the main start.
+        **overrides: sections to change, `{key: value}` each (e.g. `gains={"k3": 35}`).
+
+    Returns:
+        The scenario.
+
+    Raises:
+        ScenarioError: an unknown key or a value out of its range.
+
+    Example:
+        >>> sc = wmrsab.paper_scenario(ic=(1.0, -1.0, 1.5707963), gains={"k3": 35})
+        >>> sc.gains.k3
+        (35.0, 35.0)"""
     sc = with_changes(Scenario(), overrides) if overrides else Scenario()
     if ic is not None:
         sc = with_changes(sc, {"initial": {"q": tuple(float(v) for v in ic)}})

@@ -34,7 +34,29 @@ __all__ = [
 
 
 def simulate(sc: Scenario, *, backend: str = "auto", controller: Any = None, pil: bool = False) -> Result:
-    """Run one scenario over [0, T]. A run that diverges keeps its series up to that point.
+    """Run one scenario over [0, T] in compiled code. A run that diverges keeps its series up to that point.
+
+    Args:
+        sc: the scenario (`wmrsab.paper_scenario()`, `wmrsab.scenario.load(FILE)`, `with_changes`).
+            `controller.period > 0` runs the discrete controller, U held over each period.
+        backend: "auto" (the compiled library, built once into the cache; CasADi's virtual machine
+            after one warning when no C compiler works), "compiled" (refuse to fall back) or "vm"
+            (the virtual machine: slower, the same functions).
+        controller: a `wmrsab export` folder whose C runs in the loop (software in the loop).
+        pil: with `controller`, run the export on an emulated Cortex-M4F (QEMU).
+
+    Returns:
+        The run's `Result` (status `ok` or `diverged`).
+
+    Raises:
+        ScenarioError: a value the run cannot take (one line naming the field; exit 2 on the CLI).
+        StaleGeneratedCode: generated/ does not match its manifest (exit 3).
+        CompilerUnavailable: no C compiler to build the library, with backend="compiled".
+
+    Example:
+        >>> r = wmrsab.simulate(wmrsab.paper_scenario(ic=(1.0, -1.0, 1.5707963)))
+        >>> r.status.name
+        'OK'
 
     The default integrator is error-controlled (steps h_max / 2^k on a dyadic grid through every
     sample time; steps at the floor h_max / 2^levels that miss the tolerance are accepted and named
@@ -69,7 +91,19 @@ def simulate(sc: Scenario, *, backend: str = "auto", controller: Any = None, pil
 
 def refined(sim: Any) -> Any:
     """The integrator settings one refinement finer: the adaptive step's tolerances / 10 and h_max / 2,
-    or both fixed steps halved."""
+    or both fixed steps halved.
+
+    Args:
+        sim: a scenario's `[simulation]` section (`sc.simulation`).
+
+    Returns:
+        The section one refinement finer; a scenario with it:
+        `dataclasses.replace(sc, simulation=refined(sc.simulation))`.
+
+    Example:
+        >>> sim = wmrsab.paper_scenario().simulation
+        >>> refined(sim).rtol == sim.rtol / 10 and refined(sim).h_max == sim.h_max / 2
+        True"""
     if sim.integrator == "adaptive":
         return replace(sim, rtol=sim.rtol / 10, atol=sim.atol / 10, h_max=sim.h_max / 2)
     return replace(sim, h=sim.h / 2, h_start=sim.h_start / 2)

@@ -79,7 +79,22 @@ def _initial(kind: str, sc: Scenario, gains: Any, p: np.ndarray, ref: ReferenceD
 
 def run_comparison(kind: str, sc: Scenario, gains: Any = None, h: float = 0.002) -> Result:
     """One torque-plant run of ASMDAC or ASGRC over [0, T] (classical RK4, step h); kind
-    "asmdac_kinematic" runs ASMDAC's kinematic law (82)-(84) alone, with perfect velocity tracking."""
+    "asmdac_kinematic" runs ASMDAC's kinematic law (82)-(84) alone, with perfect velocity tracking.
+
+    Args:
+        kind: "asmdac", "asgrc" or "asmdac_kinematic".
+        sc: the scenario: robot, reference, disturbance (74), start, T.
+        gains: the controller's gains instead of the scenario's `[asmdac]` / `[asgrc]`.
+        h: the RK4 step, s.
+
+    Returns:
+        The run's `Result` (its series include the wheel torques `tau1`, `tau2`).
+
+    Example:
+        >>> r = wmrsab.compare.run_comparison("asgrc", wmrsab.paper_scenario(ic=(1.0, -1.0, 1.5707963)))
+        >>> r.controller
+        'ASGRC'
+    """
     section = "asmdac" if kind == "asmdac_kinematic" else kind
     gains = getattr(sc, section) if gains is None else gains
     sim = sc.simulation
@@ -157,7 +172,27 @@ def compare(
     h: float = 0.002,
     progress=None,
 ) -> Comparison:
-    """Both comparisons of Section 4, each also with its step halved."""
+    """Both comparisons of Section 4, each also with its step halved: Table 5 (the proposed law against
+    ASMDAC from the main start) and Table 7 (against ASGRC from [1, -1, pi/2]).
+
+    Args:
+        sc: the scenario (the paper's by default); its `[asmdac]` and `[asgrc]` sections are the
+            comparison controllers' gains (Tables 4 and 6).
+        asmdac, asgrc: gains replacing the scenario's.
+        h: the torque plants' RK4 step, s.
+        progress: called with each finished run's name.
+
+    Returns:
+        A `Comparison`: its runs, the reproduced tables beside the paper's printed values, their ratio.
+
+    Raises:
+        ScenarioError: a scenario the comparison cannot run (a controller period, a key the torque
+            plant does not model).
+
+    Example:
+        >>> c = wmrsab.compare.compare()
+        >>> sorted(c.tables()["table5"])
+        ['ASMDAC', 'proposed']"""
     sc = sc or Scenario()
     if sc.controller.period > 0:
         raise ScenarioError(

@@ -380,7 +380,30 @@ def run(
     open_loop: tuple[float, float] | None = None,
     controller: Path | None = None,
 ) -> Result:
-    """One run over [0, T] on the MuJoCo plant; optional offscreen frames at the given times.
+    """One run over [0, T] on the MuJoCo plant (the 3D robot of docs/modelling.md: wheel contacts that
+    slip where the ground cannot hold them), the controller sampled; optional offscreen frames.
+
+    Args:
+        sc: the scenario (the keys of Table 1, Table 2, (70), (74) and (75); another key set to a
+            non-default value is refused).
+        control_period: s, a multiple of MuJoCo's 1 ms step (the scenario's `controller.period` wins).
+        frames_at: times at which to render a frame (PNG into frame_dir).
+        frame_dir: where the frames go.
+        open_loop: (U1, U2) held constant instead of the controller.
+        controller: a `wmrsab export` folder whose C runs in the loop.
+
+    Returns:
+        The run's `Result` (`extra` holds the slip ratio's peak and which loop ran).
+
+    Raises:
+        MujocoUnavailable: the mujoco package is not installed (`pip install "wmrsab[mujoco]"`).
+        ScenarioError: a key the MuJoCo plant does not model.
+
+    Example:
+        >>> r = run(wmrsab.paper_scenario(simulation={"T": 10.0}))  # doctest: +SKIP
+        >>> r.plant  # doctest: +SKIP
+        'MuJoCo'
+
     open_loop: constant voltages instead of the controller (for the plant-to-plant check);
     controller: a `wmrsab export` folder whose C runs in the loop instead of the built-in step. The
     scenario's controller.period, when set, replaces control_period; controller.delay holds each

@@ -231,7 +231,28 @@ def execute(
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Any:
-    """Run the runs of sweep that DIR lacks; return all rows (a pandas DataFrame)."""
+    """Run the runs of sweep that out lacks (a rerun resumes), in batches on every core or a Dask
+    cluster, and return every row.
+
+    Args:
+        sweep: a `Sweep` (`load_spec(FILE)` or `from_dict`).
+        out: the folder: `results.parquet`, `parts/` (one Parquet file per finished batch), `sweep.json`.
+        workers: local worker processes (default: every core).
+        scheduler: a Dask scheduler address (`tcp://HOST:8786`) to run on instead.
+        progress: called with (runs done, runs in all) as batches finish.
+
+    Returns:
+        A pandas DataFrame, one row per run: the swept fields, e1-e4, status, the peaks, settling
+        time, control energy, traction (the column list: docs/sweeps.md).
+
+    Raises:
+        ScenarioError: the folder holds another spec's rows, or a CSV a run reads changed since.
+        SweepWorkerLost: a local worker died (the finished batches are saved; rerun to finish).
+        KeyboardInterrupt: Ctrl-C (the finished batches are saved).
+
+    Example:
+        >>> rows = execute(load_spec("examples/sweep-ics.toml"), Path("sweep-ics"))  # doctest: +SKIP
+        >>> rows.groupby("gains.k3")["e1"].mean()  # doctest: +SKIP"""
     if scheduler is not None:
         scheduler_address(scheduler)
     store = Store(out, sweep)

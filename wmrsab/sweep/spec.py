@@ -364,5 +364,24 @@ def _check_references(where: str, scenarios: list[Scenario]) -> None:
 
 
 def load_spec(path: str | Path) -> Sweep:
+    """Read a sweep spec (the module's docstring shows every table) and expand it into its runs.
+
+    Args:
+        path: the spec's TOML file; a base scenario or a CSV it names is read relative to it.
+
+    Returns:
+        The `Sweep`: one scenario per run (`scenarios`) and its swept values (`values`), every run
+        checked before any of them runs.
+
+    Raises:
+        ScenarioError: a syntax error, an unknown table or field, overlapping fields, a field other
+            fields constrain (`simulation.T`, `simulation.sample`, `controller.period`), a bad reference:
+            one line naming the spec, the field and (for a run) its number.
+
+    Example:
+        >>> sweep = load_spec("examples/sweep-ics.toml")
+        >>> len(sweep.scenarios)  # the six starts of (76) x k3 in {35, 70, 140}
+        18
+    """
     path = Path(path)
     return from_dict(read_toml(path, "sweep spec"), str(path), path.parent)

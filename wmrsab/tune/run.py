@@ -46,7 +46,24 @@ class Outcome:
 
 def tune(spec: TuneSpec | str | Path, out: str | Path, **options: Any) -> Any:
     """Run (or resume) a tune into out; return its trials as a pandas DataFrame (trials.parquet).
-    options: trials, workers, scheduler, progress (as for run)."""
+
+    Args:
+        spec: a `TuneSpec` or the path of a spec file.
+        out: the folder: `journal.log` (the Optuna study), `trials.parquet`, `best.toml`, `tune.md`,
+            the figures.
+        **options: as for `run`: trials, workers, scheduler, progress.
+
+    Returns:
+        Every trial of both studies (tuner and random baseline): searched fields, objectives,
+        `violation_<constraint>`, status, per-case metrics, the verification.
+
+    Raises:
+        NoFeasibleCandidate: no trial met the constraints, or none passed the verification (exit 6;
+            its `outcome` holds what was tried).
+
+    Example:
+        >>> trials = tune("examples/tune-actuator-limit.toml", "tune-out", trials=48)  # doctest: +SKIP
+        >>> trials[trials["status"] == "ok"].sort_values("mean_e1").head()  # doctest: +SKIP"""
     return run(spec, out, **options).frame
 
 
@@ -59,6 +76,30 @@ def run(
     scheduler: str | None = None,
     progress: Progress | None = None,
 ) -> Outcome:
+    """Run (or resume) a tune into out: the search, the verification of its candidates, the polish,
+    and everything it writes.
+
+    Args:
+        spec: a `TuneSpec` or the path of a spec file.
+        out: the output folder (a rerun resumes from its journal; another spec there is refused).
+        trials: the budget instead of the spec's `[tune] trials` (larger than before: extends it).
+        workers: local worker processes (default: every core).
+        scheduler: a Dask scheduler address to run the cases on.
+        progress: called as batches finish (the CLI's progress bar).
+
+    Returns:
+        The `Outcome`: the trials frame, the base's verdict, every verification check, the best
+        candidate, the files written.
+
+    Raises:
+        NoFeasibleCandidate: no reportable candidate (exit 6).
+        ScenarioError: bad spec or options (exit 2).
+        SweepWorkerLost: a worker died (the finished trials are saved; rerun to resume).
+
+    Example:
+        >>> outcome = run("examples/tune-pareto.toml", "tune-pareto", trials=48)  # doctest: +SKIP
+        >>> outcome.best.params  # doctest: +SKIP
+    """
     if not isinstance(spec, TuneSpec):
         spec = load_spec(spec)
     if trials is not None:

@@ -560,5 +560,23 @@ def check_budget(where: str, trials: int, cases: int) -> None:
 
 
 def load_spec(path: str | Path) -> TuneSpec:
+    """Read a tune spec (the module's docstring shows every table; docs/tuning.md explains them).
+
+    Args:
+        path: the spec's TOML file; a base scenario it names is read relative to it.
+
+    Returns:
+        The `TuneSpec`: its cases (starts x references x disturbances x plant draws), the searched
+        fields, objective, constraints and budget, every value checked.
+
+    Raises:
+        ScenarioError: an unknown table or field, a bound outside the parameter table's range, an
+            empty case set, an objective or constraint that names nothing: one line naming the field.
+
+    Example:
+        >>> spec = load_spec("examples/tune-actuator-limit.toml")
+        >>> len(spec.cases), spec.sampler
+        (30, 'cmaes')
+    """
     path = Path(path)
     return from_dict(read_toml(path, "tune spec"), str(path), path.parent)
