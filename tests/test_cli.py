@@ -83,3 +83,32 @@ def test_main_in_process_leaves_warnings_and_the_environment_as_it_found_them(tm
     assert main(["simulate", "--allow-large", "--ic", "1", "-1", "1.5707963", "--out", str(tmp_path / "o")]) == 0
     assert warnings.showwarning is before and "WMRSAB_ALLOW_LARGE" not in os.environ
     assert "peak |U| demanded" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("extra", [[], ["--scenario", str(ROOT / "examples" / "sampled-1khz.toml")]])
+def test_a_run_is_planned_once_and_its_feasibility_computed_once(tmp_path, monkeypatch, extra):
+    """`wmrsab simulate` builds the reference, the parameter vector and the initial state once (the
+    plan) and computes what tracking the reference would demand once, for the warning before the run
+    and the run folder's summary (each was built two to four times across the way through a run)."""
+    import wmrsab.plan as plan_module
+    import wmrsab.reference as reference_module
+    from wmrsab import cli
+
+    counts = {"build": 0, "build_reference": 0, "feasibility": 0, "parameter_vector": 0, "initial_state": 0}
+
+    def counted(module, name):
+        original = getattr(module, name)
+
+        def wrapper(*a, **k):
+            counts[name] += 1
+            return original(*a, **k)
+
+        monkeypatch.setattr(module, name, wrapper)
+
+    counted(plan_module, "parameter_vector")
+    counted(plan_module, "initial_state")
+    counted(plan_module, "build_reference")
+    counted(reference_module, "build")  # any other caller, importing it where it runs
+    counted(reference_module, "feasibility")
+    assert cli.main(["simulate", *extra, "--out", str(tmp_path / "run")]) == 0
+    assert counts == {"build": 0, "build_reference": 1, "feasibility": 1, "parameter_vector": 1, "initial_state": 1}

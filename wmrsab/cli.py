@@ -48,6 +48,13 @@ def _say_turns(r) -> None:
 
 
 def _scenario(args):
+    """The scenario of the command line, its reference and size checked before anything runs."""
+    return _planned(args).scenario
+
+
+def _planned(args):
+    """The run the command line asks for, planned once (wmrsab.plan): its scenario from --scenario,
+    --ic and --variant, the size and the reference over [0, T] checked (one line naming the file)."""
     from wmrsab.scenario import Scenario, load, with_changes
 
     sc = load(args.scenario) if args.scenario else Scenario()
@@ -63,39 +70,23 @@ def _scenario(args):
             )
     if getattr(args, "variant", None):
         sc = with_changes(sc, {"simulation": {"variant": args.variant}}, origin="--variant")
-    _check_reference(sc, str(args.scenario) if args.scenario else "default scenario")
-    return sc
+    return _plan_checked(sc, str(args.scenario) if args.scenario else "default scenario")
 
 
-def _check_work(sc, origin: str) -> None:
-    from wmrsab._runtime.generated import load_model
+def _plan_checked(sc, origin: str):
+    """plan(sc), whose checks (the size limits, the reference: v_ref > 0, a readable path) name origin."""
     from wmrsab.errors import ScenarioError
-    from wmrsab.scenario import check_size
+    from wmrsab.plan import plan
 
-    model = load_model()
     try:
-        check_size(sc, len(model.state) + len(model.outputs))
+        return plan(sc)
     except ScenarioError as exc:
         raise ScenarioError(f"{origin}: {exc}") from None
 
 
-def _check_reference(sc, origin: str) -> None:
-    """The reference over [0, T] is valid (v_ref > 0, a readable path) before anything runs."""
-    from wmrsab.errors import ScenarioError
-    from wmrsab.reference import build
-
-    _check_work(sc, origin)
-    try:
-        build(sc)
-    except ScenarioError as exc:
-        raise ScenarioError(f"{origin}: {exc}") from None
-
-
-def _warn_if_infeasible(sc) -> None:
+def _warn_if_infeasible(pl) -> None:
     """One line when tracking the reference exactly, undisturbed, would already need more than U_max."""
-    from wmrsab.reference import feasibility
-
-    f = feasibility(sc)
+    f = pl.feasibility
     if f["reference_exceeds_U_max"]:
         print(
             f"wmrsab: warning: the reference alone needs up to {f['peak_abs_U_needed']:.3g} V "
@@ -134,11 +125,9 @@ def _say_actuators(r, label: str = "") -> None:
         )
 
 
-def _say_reference(sc) -> None:
+def _say_reference(pl) -> None:
     """Where a waypoint path starts and how far it cuts the polygon's corners."""
-    from wmrsab.reference import build
-
-    ref = build(sc)
+    sc, ref = pl.scenario, pl.reference
     if ref.shape == "waypoints":
         x, y, th = ref.q0
         print(
@@ -179,9 +168,10 @@ def _naming(source) -> Iterator[None]:
 
 def cmd_simulate(args) -> int:
     from wmrsab.report.output import write_run
-    from wmrsab.simulate import simulate
+    from wmrsab.simulate import run_plan
 
-    sc = _scenario(args)
+    pl = _planned(args)  # once: the reference, parameters, initial state and feasibility the run and its files share
+    sc = pl.scenario
     out = Path(args.out)
     _check_out(out)
     if args.pil and (args.controller is None or args.plant == "mujoco"):
@@ -189,20 +179,20 @@ def cmd_simulate(args) -> int:
     if args.plant == "mujoco":
         from wmrsab.mujoco.sim import run
 
-        _warn_if_infeasible(sc)
-        _say_reference(sc)
+        _warn_if_infeasible(pl)
+        _say_reference(pl)
         with _naming(args.scenario):
-            mj = run(sc, controller=args.controller)
+            mj = run(sc, controller=args.controller, planned=pl)
         write_run(mj, out)
         _table(f"indices (77)-(80), T = {sc.simulation.T:g} s, MuJoCo plant", {"proposed": mj.indices})
         _say_actuators(mj)
         _say_turns(mj)
         print(f"{mj.status}: {mj.message}; largest wheel slip ratio {mj.extra['max_slip_ratio']:.3g}; wrote {out}")
         return 0 if mj.status == "ok" else 4
-    _warn_if_infeasible(sc)
-    _say_reference(sc)
+    _warn_if_infeasible(pl)
+    _say_reference(pl)
     with _naming(args.scenario):
-        r = simulate(sc, controller=args.controller, pil=args.pil)
+        r = run_plan(pl, controller=args.controller, pil=args.pil)
     write_run(r, out)
     if args.pil:
         n = r.extra.get("pil_instructions", {})

@@ -61,6 +61,7 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
 
     from wmrsab._runtime.generated import load_model, model_json
     from wmrsab.parameters import parameter_vector
+    from wmrsab.plan import plan
     from wmrsab.sampled import check_sampled, is_sampled, simulate_sampled
 
     if precision not in PRECISIONS:
@@ -127,7 +128,7 @@ def export(sc: Any, out: Path, precision: str = "double") -> dict[str, Any]:
     (out / "harness.c").write_text(harness)
     _makefile(out, DOUBLE_REPLAY_TOLERANCE, "the simulation's own arithmetic (double)")
     (out / "README.md").write_text(readme(sc, spec, precision, period, ref))
-    run = simulate_sampled(replay_sc, "compiled", ref)  # the exported tables, which cover the replay's 2 s
+    run = simulate_sampled(plan(replay_sc, ref), "compiled")  # the exported tables, which cover the replay's 2 s
     _write_replay(out / "replay.csv", run, spec, period)
     info = {
         "precision": precision, "period": period, "variant": sc.simulation.variant, "shape": sc.reference.shape,

@@ -111,6 +111,8 @@ class Result:
         reference: the reference data the run followed (a `ReferenceData`).
         extra: what a back end adds (dense peaks, `chatter_rms`, `loop`, the MuJoCo slip, ...).
         state_names: the integrated states among the columns, in their order.
+        plan: the `RunPlan` it ran (parameters, initial state, reference; None for a run loaded from
+            a folder).
 
     Example:
         >>> r = wmrsab.simulate(wmrsab.paper_scenario())
@@ -132,6 +134,7 @@ class Result:
     reference: Any = None
     extra: dict[str, Any] = field(default_factory=dict)
     state_names: tuple[str, ...] = ()  # the integrated states among the columns, in their order
+    plan: Any = field(default=None, repr=False, compare=False)  # the RunPlan it ran (None: loaded from a folder)
 
     @property
     def turns_off(self) -> int:

@@ -138,7 +138,10 @@ def run_summary(r: Result) -> dict:
 
     return {
         "status": r.status,
-        "reference": {"shape": r.scenario.reference.shape, "feasibility": feasibility(r.scenario, r.reference)},
+        "reference": {
+            "shape": r.scenario.reference.shape,
+            "feasibility": r.plan.feasibility if r.plan is not None else feasibility(r.scenario, r.reference),
+        },
         "message": r.message,
         "engine": r.engine,
         "variant": r.scenario.simulation.variant,

@@ -16,11 +16,9 @@ from typing import Any
 import numpy as np
 
 from wmrsab._runtime.engine import Adaptive, CompiledEngine, StepStats, engine
-from wmrsab._runtime.generated import load_model
 from wmrsab._runtime.inputs import BLOWUP
 from wmrsab.errors import ScenarioError, WmrsabError
-from wmrsab.parameters import parameter_vector
-from wmrsab.reference import ReferenceData
+from wmrsab.plan import RunPlan
 from wmrsab.result import INDEX_NAMES, WRAPPED_E2, Result, Status, from_arrays, wrapped_e2
 from wmrsab.validation import is_whole
 
@@ -65,24 +63,26 @@ def check_sampled(sc: Any) -> None:
         )
 
 
-def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any = None, pil: bool = False) -> Result:
-    """The sampled loop; controller: a `wmrsab export` folder whose C (either precision) runs in
-    the loop instead of the built-in step, with its own parameters (software in the loop)."""
+def simulate_sampled(pl: RunPlan, backend: str, controller: Any = None, pil: bool = False) -> Result:
+    """The sampled loop of a planned run; controller: a `wmrsab export` folder whose C (either
+    precision) runs in the loop instead of the built-in step, with its own parameters (software in
+    the loop)."""
     from wmrsab._runtime.controller import DiscreteController
     from wmrsab._runtime.sampled import SampledLayout, run_sampled
-    from wmrsab.run_inputs import initial_state, tolerance_scale
+    from wmrsab.run_inputs import tolerance_scale
 
+    sc, ref = pl.scenario, pl.reference
     check_sampled(sc)
     eng = engine(backend)
     if not isinstance(eng, CompiledEngine):
         raise WmrsabError("controller.period > 0: the sampled loop runs in compiled code only (no C compiler here)")
     sim, T_c = sc.simulation, sc.controller.period
-    model = load_model()
+    model = pl.model
     lay = SampledLayout.of(sim.variant)
-    x_by_name = dict(zip(model.state, initial_state(sc, model, ref)))
+    x_by_name = dict(zip(model.state, pl.x0))
     x0 = np.array([x_by_name[n] for n in lay.state])
     xc0 = DiscreteController.initial_state_of(lay.controller_state, x_by_name)
-    p = np.r_[parameter_vector(sc, model), 0.0, 0.0]
+    p = np.r_[pl.p, 0.0, 0.0]
     exported: tuple[int, int | None] | None = None
     if controller is not None:
         from wmrsab.exported import ExportedController, StepRefused
@@ -143,5 +143,5 @@ def simulate_sampled(sc: Any, backend: str, ref: ReferenceData, controller: Any 
     return from_arrays(
         sc, t, np.hstack([raw.states, raw.controller]), (*lay.state, *lay.controller_state), raw.outputs,
         lay.outputs, Status(status), message, indices=indices, engine=f"{eng.name}, sampled",
-        reference=ref, plant=f"analytic ({sim.variant}), controller every {T_c:g} s", extra=extra,
+        reference=ref, plant=f"analytic ({sim.variant}), controller every {T_c:g} s", extra=extra, plan=pl,
     )  # fmt: skip

@@ -13,8 +13,8 @@ from wmrsab._runtime.generated import load_model
 from wmrsab._runtime.inputs import BLOWUP
 from wmrsab.errors import ScenarioError
 from wmrsab.parameters import RULES, parameter_values, parameter_vector
+from wmrsab.plan import RunPlan, plan
 from wmrsab.reference import ReferenceData
-from wmrsab.reference import build as build_reference
 from wmrsab.result import (
     INDEX_NAMES,
     WRAPPED_E2,
@@ -25,7 +25,7 @@ from wmrsab.result import (
     wrapped_e2,
 )
 from wmrsab.run_inputs import initial_state, tolerance_scale
-from wmrsab.scenario import Scenario, check_size
+from wmrsab.scenario import Scenario
 
 __all__ = [
     "RULES", "initial_state", "integrate", "parameter_values", "parameter_vector", "refined", "simulate",
@@ -65,21 +65,24 @@ def simulate(sc: Scenario, *, backend: str = "auto", controller: Any = None, pil
     steps: if the finer run completes, the divergence was the integrator's (a stability limit of the
     fixed linear part when the robot turns fast) and the finer run is returned; if it diverges
     again, the finer run is returned with both messages."""
-    model = load_model()
-    check_size(sc, len(model.state) + len(model.outputs))
-    ref = build_reference(sc)
-    from wmrsab.sampled import is_sampled, simulate_sampled
+    return run_plan(plan(sc), backend=backend, controller=controller, pil=pil)
 
-    if is_sampled(sc):
-        return simulate_sampled(sc, backend, ref, controller, pil)
+
+def run_plan(pl: RunPlan, *, backend: str = "auto", controller: Any = None, pil: bool = False) -> Result:
+    """A planned run on the analytic plant: sampled when the scenario has a period, else continuous
+    (with the fixed step's one refinement on a numerical divergence). The Result carries the plan."""
+    from wmrsab.sampled import simulate_sampled
+
+    if pl.sampled:
+        return simulate_sampled(pl, backend, controller, pil)
     if controller is not None or pil:
         raise ScenarioError("--controller: an exported controller runs sampled; set controller.period > 0")
-    first = _simulate(sc, backend, ref)
-    sim = sc.simulation
+    first = _simulate(pl, backend)
+    sim = pl.scenario.simulation
     if first.status == "ok" or not sim.refine_on_divergence or sim.integrator == "adaptive":
         return first
     fine_sim = replace(sim, h=sim.h / 4, h_start=sim.h_start / 4, refine_on_divergence=False)
-    fine = _simulate(replace(sc, simulation=fine_sim), backend, ref)
+    fine = _simulate(pl.with_scenario(replace(pl.scenario, simulation=fine_sim)), backend)
     if fine.status == "ok":
         fine.message = (
             f"completed at h = {fine_sim.h:g} s after a numerical divergence at h = {sim.h:g} s ({first.message})"
@@ -112,14 +115,12 @@ def refined(sim: Any) -> Any:
 CHUNK_STEPS = 200_000  # about 0.3 s of compiled work per call
 
 
-def _simulate(sc: Scenario, backend: str, ref: ReferenceData) -> Result:
-    model = load_model()
+def _simulate(pl: RunPlan, backend: str) -> Result:
+    sc, model, ref, p = pl.scenario, pl.model, pl.reference, pl.p
     eng = engine(backend)
     sim = sc.simulation
-    p = parameter_vector(sc, model)
-    x0 = initial_state(sc, model, ref)
     variant = sim.variant
-    states, t, status, message, extra = integrate(sc, backend, ref, p, x0)
+    states, t, status, message, extra = integrate(sc, backend, ref, p, pl.x0)
     outputs = eng.outputs(variant, t, states, p, ref)
     indices = (
         indices_from_states(states, model.state, sim.T) if status == "ok" else dict.fromkeys(INDEX_NAMES, math.nan)
@@ -128,7 +129,7 @@ def _simulate(sc: Scenario, backend: str, ref: ReferenceData) -> Result:
     indices[WRAPPED_E2] = wrapped_e2(t, e_p3, sim.T) if status == "ok" else math.nan
     return from_arrays(
         sc, t, states, model.state, outputs, model.outputs, Status(status), message,
-        indices=indices, engine=eng.name, reference=ref, plant=f"analytic ({variant})", extra=extra,
+        indices=indices, engine=eng.name, reference=ref, plant=f"analytic ({variant})", extra=extra, plan=pl,
     )  # fmt: skip
 
 

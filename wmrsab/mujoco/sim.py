@@ -304,33 +304,27 @@ def _steps(sim: Any, control_period: float) -> tuple[int, int, int]:
     return sub, round(sim.T / control_period), round(sim.sample / control_period)
 
 
-def _controller(sc: Scenario, ref: Any, exported: Path | None = None) -> tuple[Any, np.ndarray]:
+def _controller(pl: Any, exported: Path | None = None) -> tuple[Any, np.ndarray]:
     """The discrete controller (derive/sampled.py) with the scenario's parameters, and its state at
     t = 0 (that of the analytic loop: h_d(0) = h(0), z1 = 0, Theta_hat = 0); or, exported: the
     C of a `wmrsab export` folder, built and called per period (software in the loop)."""
     from wmrsab._runtime.controller import DiscreteController
-    from wmrsab._runtime.generated import load_model
-    from wmrsab.parameters import parameter_vector
-    from wmrsab.run_inputs import initial_state
 
-    model = load_model()
     if exported is not None:
         from wmrsab.exported import ExportedController
 
-        control: Any = ExportedController(exported, parameter_vector(sc, model), ref)
+        control: Any = ExportedController(exported, pl.p, pl.reference)
     else:
-        control = DiscreteController(parameter_vector(sc, model), ref)
-    return control, control.initial_state(dict(zip(model.state, initial_state(sc, model, ref))))
+        control = DiscreteController(pl.p, pl.reference)
+    return control, control.initial_state(pl.x0_by_name)
 
 
-def _reference_path(sc: Scenario, ref: Any, points: int = 400) -> np.ndarray:
+def _reference_path(pl: Any, points: int = 400) -> np.ndarray:
     """[x, y] of the reference generator at `points` times over [0, T] (a separate generator)."""
     from wmrsab._runtime.controller import ReferenceGenerator
-    from wmrsab._runtime.generated import load_model
-    from wmrsab.parameters import parameter_vector
 
-    gen = ReferenceGenerator(parameter_vector(sc, load_model()), ref)
-    return gen.along(np.linspace(0.0, sc.simulation.T, points))[:, :2]
+    gen = ReferenceGenerator(pl.p, pl.reference)
+    return gen.along(np.linspace(0.0, pl.scenario.simulation.T, points))[:, :2]
 
 
 def _sensor(sc: Scenario, n_ctrl: int, T_c: float):
@@ -379,6 +373,7 @@ def run(
     frame_dir: Path | None = None,
     open_loop: tuple[float, float] | None = None,
     controller: Path | None = None,
+    planned: Any = None,
 ) -> Result:
     """One run over [0, T] on the MuJoCo plant (the 3D robot of docs/modelling.md: wheel contacts that
     slip where the ground cannot hold them), the controller sampled; optional offscreen frames.
@@ -391,6 +386,7 @@ def run(
         frame_dir: where the frames go.
         open_loop: (U1, U2) held constant instead of the controller.
         controller: a `wmrsab export` folder whose C runs in the loop.
+        planned: the `RunPlan` of sc, when the caller has made it (`wmrsab.plan.plan(sc)`).
 
     Returns:
         The run's `Result` (`extra` holds the slip ratio's peak and which loop ran).
@@ -412,14 +408,15 @@ def run(
     refuse_unmodelled(sc)
     control_period = sc.controller.period or control_period
     mujoco = _mujoco()
-    from wmrsab.reference import build
+    from wmrsab.plan import plan
 
     sim = sc.simulation
     sub, n_ctrl, every = _steps(sim, control_period)
-    ref = build(sc)
-    control, xc = _controller(sc, ref, controller)
+    pl = planned if planned is not None else plan(sc)
+    ref = pl.reference
+    control, xc = _controller(pl, controller)
     plant = _Plant(mujoco, sc, sub)
-    seen = _reference_path(sc, ref)  # for the camera: where the reference goes
+    seen = _reference_path(pl)  # for the camera: where the reference goes
     camera = _fixed_camera(np.vstack([seen, np.array(sc.initial.q[:2])[None, :]]))
     frames: list[Path] = []
     renderer = _renderer(mujoco, plant.m) if frames_at and frame_dir is not None else None
@@ -441,7 +438,9 @@ def run(
         "loop": "compiled" if done.compiled else "python",
         **({"t_diverged": done.t_diverged} if done.status != "ok" else {}), "dense": dense,
     }  # fmt: skip
-    return _result(sc, done.rows, done.J, Status(done.status), done.message, extra)
+    r = _result(sc, done.rows, done.J, Status(done.status), done.message, extra)
+    r.plan, r.reference = pl, ref
+    return r
 
 
 def _frame_updates(frames_at: tuple[float, ...], period: float, n_ctrl: int) -> set[int]:
