@@ -110,5 +110,8 @@ def test_a_run_is_planned_once_and_its_feasibility_computed_once(tmp_path, monke
     counted(plan_module, "build_reference")
     counted(reference_module, "build")  # any other caller, importing it where it runs
     counted(reference_module, "feasibility")
+    import wmrsab.figures
+
+    monkeypatch.setattr(wmrsab.figures, "_dense_start", lambda r, zoom: None)  # the zoom's own short re-run
     assert cli.main(["simulate", *extra, "--out", str(tmp_path / "run")]) == 0
     assert counts == {"build": 0, "build_reference": 1, "feasibility": 1, "parameter_vector": 1, "initial_state": 1}

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import ROOT, run_cli
 
 import wmrsab
 from wmrsab import figures as plots
@@ -549,3 +549,28 @@ def test_the_sampling_figure_draws_small_indices_on_log_axes_and_each_series_div
     assert set(marks) == {"diverged: exact states", "diverged: encoders and pose noise"}
     heights = {float(line.get_ydata()[0]) for line in marks.values()}
     assert len(heights) == 2  # one row each, not drawn over one another
+
+
+def test_a_sampled_run_s_zoom_draws_every_update_and_they_are_the_run_s_own(drawn, tmp_path):
+    """The 'first 5 s' column of a sampled run drew the 0.05 s output samples: the 1 kHz held steps and
+    the sensor noise were aliased. It now draws a re-run of those 5 s sampled at every update, whose
+    values at the output sample times are the run's own, exactly (the loop is deterministic)."""
+    sc = wmrsab.with_changes(wmrsab.scenario.load(ROOT / "examples" / "sampled-1khz.toml"), {"simulation": {"T": 12.0}})
+    r = wmrsab.simulate(sc)
+    plots.figures(r, tmp_path)
+    zoom = drawn["fig7_voltages.png"].axes[1]
+    assert "every update, T_c = 1 ms" in zoom.get_title()
+    (line,) = zoom.get_lines()[:1]
+    t, u = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
+    assert len(t) == 5001 and line.get_drawstyle() == "steps-post"
+    at_samples = np.isin(np.round(t, 9), np.round(r.t, 9))
+    np.testing.assert_array_equal(u[at_samples], r["U1"][r.t <= 5.0])
+    loaded = wmrsab.Result.load(_saved(r, tmp_path / "folder"))  # no plan: the output samples, said so
+    drawn.clear()
+    plots.figures(loaded, tmp_path / "again")
+    assert "output samples every 50 ms" in drawn["fig7_voltages.png"].axes[1].get_title()
+
+
+def _saved(r, folder):
+    r.save(folder)
+    return folder

@@ -172,10 +172,13 @@ def _series(
     line_label: str = "",
     robust: bool = False,
     ratio: bool = False,
+    zoom_run: Run | None = None,
 ) -> Path:
     """Stacked time series; zoom > 0 adds a right column with the first `zoom` seconds, so that a
     start-up spike does not squash the rest (the left column is then scaled to t > zoom). A blown-up
-    series (robust) is drawn on a log axis when it is a ratio (>= 0 by nature), else symlog."""
+    series (robust) is drawn on a log axis when it is a ratio (>= 0 by nature), else symlog.
+    zoom_run: the same run's first seconds sampled at every controller update (a sampled run's
+    output samples alias its held steps and its noise), drawn in the zoom column instead."""
     zoom = zoom if zoom > 0 and r.t[-1] > 2 * zoom else 0.0  # a short run needs no zoom column
     cols = 2 if zoom > 0 else 1
     fig, axes = subplots(
@@ -223,14 +226,21 @@ def _series(
                 pad = 0.1 * (hi - lo) or 1e-12
                 ax.set_ylim(lo - pad, hi + pad)
             zx = axes[k, 1]
-            early = r.t <= zoom
-            zx.plot(r.t[early], y[early], lw=1)
+            z = zoom_run if zoom_run is not None else r
+            early = z.t <= zoom
+            held = zoom_run is not None  # every controller update: U is held between them
+            zx.plot(z.t[early], z[name][early], lw=1, drawstyle="steps-post" if held else "default")
             for h in hlines:
                 zx.axhline(h, color="r", ls="--", lw=0.8)
             zx.grid(alpha=0.3)
             zx.set_ylabel(lab)
             if k == 0:
-                zx.set_title(f"first {zoom:g} s", fontsize=9)
+                every = (
+                    f"every update, T_c = {1e3 * zoom_run.t[1]:g} ms"
+                    if zoom_run is not None
+                    else (f"output samples every {1e3 * (r.t[1] - r.t[0]):g} ms" if len(r.t) > 1 else "output samples")
+                )
+                zx.set_title(f"first {zoom:g} s ({every})", fontsize=9)
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("t (s)")
@@ -262,6 +272,40 @@ def clip_spikes(ax, t: np.ndarray, y: np.ndarray, hlines: Sequence[float]) -> No
                 fontsize=7, va="top", color="r")  # fmt: skip
 
 
+ZOOM = 5.0  # s: the zoom column of the error and voltage figures
+DENSE_LIMIT = 50_000  # updates a zoom re-run may take (beyond: the output samples are drawn)
+
+
+def _dense_start(r: Run, zoom: float) -> Run | None:
+    """A sampled run's first zoom seconds again, one sample per controller update, so that the zoom
+    shows the held steps (the 0.05 s output samples alias a 1 kHz loop and its noise). The run is
+    deterministic (the noise seeded per update), so these are the same updates. None for a
+    continuous run, a run of an exported controller or loaded from a folder (no plan), a short
+    or diverged run, or one whose updates would exceed DENSE_LIMIT."""
+    pl, sc, extra = getattr(r, "plan", None), getattr(r, "scenario", None), getattr(r, "extra", {})
+    period = extra.get("control_period", 0.0)  # a sampled run's, and the MuJoCo plant's (always sampled)
+    if pl is None or sc is None or not period or _diverged(r) is not None or r.t[-1] <= 2 * zoom:
+        return None
+    if extra.get("controller_folder") or zoom / period > DENSE_LIMIT or r.t[1] - r.t[0] <= period:
+        return None
+    from wmrsab.scenario import with_changes
+
+    from wmrsab.errors import WmrsabError
+
+    h_max = min(sc.simulation.h_max, period)  # the same steps: one per period where h_max >= T_c
+    short = with_changes(sc, {"simulation": {"T": zoom, "sample": period, "h_max": h_max}})
+    try:
+        if getattr(r, "plant", "") == "MuJoCo":
+            from wmrsab.mujoco.sim import run
+
+            return run(short)
+        from wmrsab.simulate import simulate
+
+        return simulate(short)
+    except WmrsabError:  # a figure's extra: the zoom falls back to the output samples
+        return None
+
+
 def paper_figures(r: Run, out: Path, prefix: str = "", plant: str = "") -> list[Path]:
     """Figs 4-7 analogues of one run; `plant` names the plant or variant in every title."""
     out.mkdir(parents=True, exist_ok=True)
@@ -273,6 +317,7 @@ def paper_figures(r: Run, out: Path, prefix: str = "", plant: str = "") -> list[
         return f" (Fig {n})" if paper else ""
 
     files = [path_xy([r], ["robot"], out / f"{prefix}fig4_path.png", f"Tracking performance{fig(4)}{tag}")]
+    dense = _dense_start(r, ZOOM)
     files.append(
         _series(
             r,
@@ -290,7 +335,8 @@ def paper_figures(r: Run, out: Path, prefix: str = "", plant: str = "") -> list[
             ["e_1 (m)", "e_2 (rad)", "ė_1 (m/s)", "ė_2 (rad/s)"],
             out / f"{prefix}fig6_task_errors.png",
             f"Task-space errors e, ė{fig(6)}{tag}",
-            zoom=5.0,
+            zoom=ZOOM,
+            zoom_run=dense,
         )
     )
     umax = getattr(getattr(getattr(r, "scenario", None), "motor", None), "U_max", None)
@@ -303,8 +349,9 @@ def paper_figures(r: Run, out: Path, prefix: str = "", plant: str = "") -> list[
             f"Control efforts (63){fig(7)}{tag}",
             hlines=(umax, -umax) if umax else (),
             hline_label=f"±U_max = {umax:g} V" if umax else "",
-            zoom=5.0,
+            zoom=ZOOM,
             robust=_diverged(r) is not None,
+            zoom_run=dense,
         )
     )
     return files

@@ -139,6 +139,7 @@ def simulate_sampled(pl: RunPlan, backend: str, controller: Any = None, pil: boo
         "h_smallest": stats.h_smallest, **({"t_diverged": stats.t_fail} if status != "ok" else {}),
         "dense": raw.peaks.summary(raw.demand),
         **({"pil_instructions": board.instructions()} if pil else {}),
+        **({"controller_folder": str(controller)} if controller is not None else {}),
     }  # fmt: skip
     return from_arrays(
         sc, t, np.hstack([raw.states, raw.controller]), (*lay.state, *lay.controller_state), raw.outputs,

@@ -437,6 +437,7 @@ def run(
         "frames": [str(f) for f in frames], "mujoco": mujoco.__version__, "control_period": control_period,
         "loop": "compiled" if done.compiled else "python",
         **({"t_diverged": done.t_diverged} if done.status != "ok" else {}), "dense": dense,
+        **({"controller_folder": str(controller)} if controller is not None else {}),
     }  # fmt: skip
     r = _result(sc, done.rows, done.J, Status(done.status), done.message, extra)
     r.plan, r.reference = pl, ref
