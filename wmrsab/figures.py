@@ -288,9 +288,8 @@ def _dense_start(r: Run, zoom: float) -> Run | None:
         return None
     if extra.get("controller_folder") or zoom / period > DENSE_LIMIT or r.t[1] - r.t[0] <= period:
         return None
-    from wmrsab.scenario import with_changes
-
     from wmrsab.errors import WmrsabError
+    from wmrsab.scenario import with_changes
 
     h_max = min(sc.simulation.h_max, period)  # the same steps: one per period where h_max >= T_c
     short = with_changes(sc, {"simulation": {"T": zoom, "sample": period, "h_max": h_max}})
