@@ -816,6 +816,8 @@ def test_settled_by_is_seconds_late_and_a_case_never_settled_is_counted_apart():
     assert v.status == "infeasible"
     v = judge(spec, [_row(settling_time=math.nan), _row(settling_time=math.nan)])
     assert v.violations["settled_by"] == 0.0 and v.violations["unsettled"] == 2.0
+    # the sampler is told settled_by as one value, a never-settled case settling at T + 1 s (T = 20 s)
+    assert v.sampler_violations == {"peak_abs_U": pytest.approx(-10.0), "diverged": 0.0, "settled_by": 6.0}
 
 
 def _two_objective_outcome(tmp_path, constraints):

@@ -8,7 +8,7 @@ Constraint values follow Optuna's convention: <= 0 is satisfied, > 0 is the viol
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -31,6 +31,9 @@ class Verdict:
     status: str  # ok | infeasible | diverged
     cases: list[dict[str, Any]]  # per case: CASE_METRICS
     dropped: tuple[int, ...] = ()  # the plant draws left out under on_draws < 1
+    # what the sampler is told (its penalty, TPE's constraints): settled_by as one value, a case
+    # never settled counted as settling at T + 1 s; the reported violations split it (unsettled)
+    sampler_violations: dict[str, float] = field(default_factory=dict)
 
     @property
     def told(self) -> tuple[float, ...]:
@@ -62,25 +65,44 @@ def judge(spec: TuneSpec, rows: list[dict[str, Any]]) -> Verdict:
     cases: every case, or under [constraints] on_draws < 1 the base plant's cases and those of the
     plant draws that meet the constraints best (`counted`)."""
     per_case = [_case_violations(spec, r, c) for r, c in zip(rows, spec.cases)]
-    counted, dropped = _counted(spec, per_case)
+    told_case = [_sampler_case(spec, r, c, v) for r, c, v in zip(rows, spec.cases, per_case)]
+    counted, dropped = _counted(spec, told_case)
     cases = [{k: r.get(k, math.nan) for k in CASE_METRICS} for r in rows]
     diverged = sum(rows[i]["status"] != "ok" for i in counted)
     objectives = []
     for name in spec.minimize:
         vals = np.array([_metric(rows[i], name, spec.cases[i].scenario.simulation.T) for i in counted])
         objectives.append(aggregate(vals, spec.aggregate, spec.level) if not diverged else math.nan)
-    violations: dict[str, float] = {}
-    for name in spec.constraints.names():
-        values = [v for i in counted if (v := per_case[i][name]) is not None]
-        counts = name in ("diverged", "unsettled")  # cases, summed; the others the worst case's excess
-        violations[name] = float(sum(values)) if counts else max(values, default=0.0)
+    violations = _aggregate(spec.constraints.names(), per_case, counted)
+    told = _aggregate([n for n in spec.constraints.names() if n != "unsettled"], told_case, counted)
     if diverged:
         status = "diverged"
     elif any(v > 0 for v in violations.values()):
         status = "infeasible"
     else:
         status = "ok"
-    return Verdict(tuple(objectives), violations, status, cases, dropped)
+    return Verdict(tuple(objectives), violations, status, cases, dropped, told)
+
+
+def _aggregate(names, per_case: list[dict[str, float | None]], counted: list[int]) -> dict[str, float]:
+    """Each constraint over the counted cases: a count of cases summed, the others the worst excess."""
+    out: dict[str, float] = {}
+    for name in names:
+        values = [v for i in counted if (v := per_case[i][name]) is not None]
+        counts = name in ("diverged", "unsettled")
+        out[name] = float(sum(values)) if counts else max(values, default=0.0)
+    return out
+
+
+def _sampler_case(spec: TuneSpec, r: dict[str, Any], c: Any, reported: dict[str, float | None]) -> dict:
+    """One case's constraint values as the sampler is told them: settled_by in one value, a case that
+    never settles as settling at T + 1 s (the penalty's landscape: the unsettled count, 100 times
+    steeper, left CMA-ES with one feasible trial of 300 in the report's tune, against six)."""
+    told = {k: v for k, v in reported.items() if k != "unsettled"}
+    if spec.constraints.settled_by is not None:
+        t = float(r["settling_time"])
+        told["settled_by"] = (t if math.isfinite(t) else c.scenario.simulation.T + 1.0) - spec.constraints.settled_by
+    return told
 
 
 def _case_violations(spec: TuneSpec, r: dict[str, Any], c: Any) -> dict[str, float | None]:

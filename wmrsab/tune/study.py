@@ -180,7 +180,8 @@ def distributions(spec: TuneSpec) -> dict[str, Any]:
 
 
 def _constraints_of(trial) -> list[float]:
-    return list(verdict_of(trial).get("violations", {}).values()) or [0.0]
+    a = verdict_of(trial)
+    return list((a.get("sampler_violations") or a.get("violations", {})).values()) or [0.0]
 
 
 def sampler(spec: TuneSpec, kind: str, number: int):
@@ -272,7 +273,8 @@ PENALTY = 100.0  # CMA-ES's told value: the objective + PENALTY x the violations
 def penalised(spec: TuneSpec, v: Verdict) -> float:
     """The exact penalty of one objective: it plus PENALTY times the summed relative violations
     (zero where feasible, so the feasible optimum is the same)."""
-    excess = sum(max(0.0, x) / violation_scale(spec, k) for k, x in v.violations.items())
+    told = v.sampler_violations or v.violations
+    excess = sum(max(0.0, x) / violation_scale(spec, k) for k, x in told.items())
     return v.told[0] + PENALTY * min(excess, 1e6)
 
 
@@ -290,6 +292,7 @@ def _tell(study, storage, number: int, v: Verdict, told: tuple[float, ...]) -> N
     record = {
         "status": v.status,
         "violations": v.violations,
+        "sampler_violations": v.sampler_violations or v.violations,
         "objectives": [None if math.isnan(x) else x for x in v.objectives],
         "cases": v.cases,
     }
