@@ -193,10 +193,19 @@ def test_a_kill_inside_an_ask_resumes_with_the_parameters_an_uninterrupted_tune_
     them (seen in CI) left a trial with one parameter and the resume failed with KeyError. Here the
     journal of a finished tune is cut right after the first parameter of trial 12."""
     spec = load_spec(_write(tmp_path, small(trials=16, peak=150.0, tune={"batch": 4})))
+
+    def after_trial_12s_first_parameter(ops):
+        creates = [i for i, op in enumerate(ops) if op["op_code"] == 4]
+        return next(i for i in range(creates[12], len(ops)) if ops[i]["op_code"] == 5)
+
+    _assert_a_cut_journal_resumes_as_the_whole(tmp_path, spec, after_trial_12s_first_parameter)
+
+
+def _assert_a_cut_journal_resumes_as_the_whole(tmp_path, spec, cut_at) -> None:
+    """Tune spec whole, cut its journal after line cut_at(journal ops), resume: the same trials."""
     whole = tune(spec, tmp_path / "whole", workers=2)
     lines = (tmp_path / "whole" / "journal.log").read_bytes().splitlines(keepends=True)
-    creates = [i for i, line in enumerate(lines) if json.loads(line)["op_code"] == 4]
-    cut = next(i for i in range(creates[12], len(lines)) if json.loads(lines[i])["op_code"] == 5)
+    cut = cut_at([json.loads(line) for line in lines])
     out = tmp_path / "cut"
     out.mkdir()
     (out / "journal.log").write_bytes(b"".join(lines[: cut + 1]))
@@ -214,21 +223,12 @@ def test_a_kill_between_the_asks_of_a_cma_es_generation_resumes_with_the_same_tr
     (seen in CI): the resume told trial 9 and only then asked 10 and 11, from a study the
     uninterrupted tune never had, and every later trial differed."""
     spec = load_spec(_write(tmp_path, small(trials=16, peak=150.0, tune={"batch": 4, "sampler": "cmaes"})))
-    whole = tune(spec, tmp_path / "whole", workers=2)
-    lines = (tmp_path / "whole" / "journal.log").read_bytes().splitlines(keepends=True)
-    ops = [json.loads(line) for line in lines]
-    creates = [i for i, op in enumerate(ops) if op["op_code"] == 4]
-    cut = max(i for i in range(creates[9], creates[10]) if ops[i]["op_code"] == 5)  # trial 9's last parameter
-    out = tmp_path / "cut"
-    out.mkdir()
-    (out / "journal.log").write_bytes(b"".join(lines[: cut + 1]))
-    (out / "tune.json").write_bytes((tmp_path / "whole" / "tune.json").read_bytes())
-    resumed = tune(spec, out, workers=2)
-    cols = ["trial", "gains.k3", "gains.kb", "gains.kc", "mean_e1"]
-    pd.testing.assert_frame_equal(
-        resumed[cols].sort_values("trial").reset_index(drop=True),
-        whole[cols].sort_values("trial").reset_index(drop=True),
-    )
+
+    def after_trial_9s_last_parameter(ops):
+        creates = [i for i, op in enumerate(ops) if op["op_code"] == 4]
+        return max(i for i in range(creates[9], creates[10]) if ops[i]["op_code"] == 5)
+
+    _assert_a_cut_journal_resumes_as_the_whole(tmp_path, spec, after_trial_9s_last_parameter)
 
 
 def test_the_refined_rerun_flags_a_candidate_that_exploits_a_coarse_step():

@@ -121,6 +121,11 @@ CONSTRAINT_UNITS = {
 }  # fmt: skip
 
 
+def excess_head(name: str) -> str:
+    """A constraint's column head: its name and the unit of its excess."""
+    return f"{name} excess ({CONSTRAINT_UNITS.get(name, '-')})"
+
+
 def violation_cell(v: float | None) -> str:
     """A constraint's value; the placeholder the sampler is told for a failed case said as such."""
     if v is not None and v >= DIVERGED_VALUE:
@@ -135,7 +140,7 @@ def aggregate_table(spec: TuneSpec, runs: dict[str, Verdict]) -> str:
     head = [
         "gains",
         *(objective_words(n) for n in names),
-        *(f"{k} excess ({CONSTRAINT_UNITS.get(k, '-')})" for k in keys),
+        *(excess_head(k) for k in keys),
         "status",
     ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

@@ -184,15 +184,7 @@ def _least_violating(spec, frame, n: int = 5) -> str:
     if not len(tuner):
         return ""
     cols = [c for c in frame if c.startswith("violation_")]
-    head = [
-        "trial",
-        *(
-            f"{c[len('violation_') :]} excess ({output.CONSTRAINT_UNITS.get(c[len('violation_') :], '-')})"
-            for c in cols
-        ),
-        "total (relative)",
-        "status",
-    ]
+    head = ["trial", *(output.excess_head(c[len("violation_") :]) for c in cols), "total (relative)", "status"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for _, r in tuner.iterrows():
         cells = [

@@ -205,10 +205,11 @@ def _no_feasible(spec: TuneSpec, frame, checks: list[Check], out: Path) -> str:
             f"see {out / 'tune.md'}"
         )
     cols = [c for c in frame if c.startswith("violation_")]
-    excess = tuner[cols].clip(lower=0).sum(axis=1) if cols else None
-    if excess is None or not len(tuner):
+    # the same ranking as tune.md's least-violating table: the excesses relative to their limits
+    ranked = report.excess(spec, tuner).dropna() if cols else tuner["trial"].iloc[:0]
+    if not len(ranked):
         return f"no trial finished; see {out}"
-    row = tuner.loc[excess.idxmin()]
+    row = tuner.loc[ranked.idxmin()]
     what = ", ".join(f"{c[len('violation_') :]} {row[c]:+.3g}" for c in cols if row[c] > 0)
     return (
         f"no feasible trial in {len(tuner)} (least violating: trial {int(row['trial'])}, {what}); "
