@@ -297,7 +297,7 @@ def _dense_start(r: Run, zoom: float) -> Run | None:
         if getattr(r, "plant", "") == "MuJoCo":
             from wmrsab.mujoco.sim import run
 
-            return run(short)
+            return run(short, control_period=period)  # the period the run had, whoever chose it
         from wmrsab.simulate import simulate
 
         return simulate(short)
@@ -502,5 +502,5 @@ def comparison_figure(
     axt.set_ylabel(f"{other_label}: wheel torque (N m)")
     axt.set_xlabel("t (s)")
     axt.grid(alpha=0.3)
-    axt.legend(fontsize=7, loc="lower right")
+    axt.legend(fontsize=7, loc="best")  # off the curves: the torques swing over the whole panel
     return save(fig, path)
