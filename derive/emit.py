@@ -14,7 +14,7 @@ import casadi as ca
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
-from derive import checks, comparison, sab, sampled
+from derive import checks, comparison, linearised, sab, sampled
 from derive import closed_loop as CL
 from derive import kinematics as K
 from derive import plant as P
@@ -133,6 +133,7 @@ def functions(
     out.append(function("clock_frequency", [("p", CL.PARAMS)], [("nu", sp.Matrix([sampled.clock_frequency()]))]))
     for name, loop in loops.items():
         out += held_functions(f"zoh_{name}", sampled.held_loop(loop), sampled.held_monitor(loop))
+    out += linearised_functions(loops["derived"])
     # kinematic law (22) with h_d' and h_d'', at the reference's r = [v_ref, w_ref, v_ref', w_ref']
     ep_expr = K.posture_error()
     sub = dict(zip(K.ep, ep_expr))
@@ -210,6 +211,38 @@ def controller_increment(loop: CL.Loop) -> ca.Function:
     ins = [("t", (sym.t,)), ("xc", sampled.STATE), ("m", sampled.MEASURED), ("q_ref", sampled.REFERENCE),
            ("p", CL.PARAMS), ("d", tuple(R.D_DATA)), ("T_c", (sampled.T_c,))]  # fmt: skip
     return function("controller_increment", ins, [("y", U), ("dxc", nxt - sp.Matrix(sampled.STATE))], R.bindings())
+
+
+def _with_jacobians(f: ca.Function, name: str, jacobians: dict[str, tuple[str, str]]) -> ca.Function:
+    """f's outputs and, by name, the Jacobians of an output with respect to an input (CasADi's AD)."""
+    sx = [ca.SX.sym(f.name_in(i), f.size1_in(i)) for i in range(f.n_in())]
+    outs = f(*sx)
+    outs = list(outs) if isinstance(outs, (list, tuple)) else [outs]
+    of = {f.name_out(i): outs[i] for i in range(f.n_out())}
+    wrt = {f.name_in(i): sx[i] for i in range(f.n_in())}
+    jac = [ca.jacobian(of[o], wrt[i]) for o, i in jacobians.values()]
+    return ca.Function(name, sx, [*outs, *jac], f.name_in(), [*f.name_out(), *jacobians])
+
+
+def linearised_functions(loop: CL.Loop) -> list[ca.Function]:
+    """The loop in error coordinates with its Jacobian, its equilibrium, and the sampled loop's
+    parts with theirs (linearised.py): what wmrsab.analysis linearises, on the derived plant."""
+    ins = [("t", (sym.t,)), ("xi", linearised.STATE), ("p", CL.PARAMS), ("d", tuple(R.D_DATA))]
+    rates = function("error_loop", ins, [("xi_dot", linearised.error_rates(loop))], R.bindings())
+    held, jump, U = linearised.sampled_parts(loop)
+    parts = function(
+        "sampled_error_loop", [*ins, ("U_hold", sampled.U_HOLD)], [("F_h", held), ("c", jump), ("U", U)], R.bindings()
+    )
+    eq = function("error_equilibrium", [("p", CL.PARAMS), ("free", linearised.FREE)],
+                  [("xi", linearised.equilibrium(loop))])  # fmt: skip
+    return [
+        _with_jacobians(rates, "error_loop", {"A": ("xi_dot", "xi")}),
+        eq,
+        _with_jacobians(
+            parts, "sampled_error_loop",
+            {"A_h": ("F_h", "xi"), "B_h": ("F_h", "U_hold"), "G": ("U", "xi"), "C": ("c", "xi")},
+        ),
+    ]  # fmt: skip
 
 
 def layout_header() -> str:
@@ -446,6 +479,15 @@ def _write_all(out: Path, beside) -> tuple[list[str], list[str]]:
                 f"zoh_{v}": {"state": list(sampled.ZOH_STATE_NAMES), "params": list(sampled.ZOH_PARAM_NAMES)}
                 for v in VARIANTS
             },
+        },
+        # the loop in error coordinates at its equilibrium (linearised.py): the analysis's functions, its
+        # states, and the continuum of equilibria (the higher Taylor coefficients), which it leaves out
+        "linearised": {
+            "loop": "error_loop",
+            "equilibrium": "error_equilibrium",
+            "sampled": "sampled_error_loop",
+            "state": list(linearised.STATE_NAMES),
+            "free": list(linearised.FREE_NAMES),
         },
         "step_coefficients": list(COEFFICIENTS),
         "max_taylor_orders": list(sab.MAX_ORDERS),

@@ -485,6 +485,60 @@ int step_zoh_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
 #define step_zoh_printed_SZ_RES 2
 #define step_zoh_printed_SZ_IW 0
 #define step_zoh_printed_SZ_W 0
+int error_loop(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int error_loop_checkout(void);
+void error_loop_release(int mem);
+void error_loop_incref(void);
+void error_loop_decref(void);
+casadi_int error_loop_n_in(void);
+casadi_int error_loop_n_out(void);
+casadi_real error_loop_default_in(casadi_int i);
+const char* error_loop_name_in(casadi_int i);
+const char* error_loop_name_out(casadi_int i);
+const casadi_int* error_loop_sparsity_in(casadi_int i);
+const casadi_int* error_loop_sparsity_out(casadi_int i);
+int error_loop_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int error_loop_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define error_loop_SZ_ARG 4
+#define error_loop_SZ_RES 2
+#define error_loop_SZ_IW 0
+#define error_loop_SZ_W 0
+int error_equilibrium(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int error_equilibrium_checkout(void);
+void error_equilibrium_release(int mem);
+void error_equilibrium_incref(void);
+void error_equilibrium_decref(void);
+casadi_int error_equilibrium_n_in(void);
+casadi_int error_equilibrium_n_out(void);
+casadi_real error_equilibrium_default_in(casadi_int i);
+const char* error_equilibrium_name_in(casadi_int i);
+const char* error_equilibrium_name_out(casadi_int i);
+const casadi_int* error_equilibrium_sparsity_in(casadi_int i);
+const casadi_int* error_equilibrium_sparsity_out(casadi_int i);
+int error_equilibrium_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int error_equilibrium_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define error_equilibrium_SZ_ARG 2
+#define error_equilibrium_SZ_RES 1
+#define error_equilibrium_SZ_IW 0
+#define error_equilibrium_SZ_W 0
+int sampled_error_loop(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int sampled_error_loop_checkout(void);
+void sampled_error_loop_release(int mem);
+void sampled_error_loop_incref(void);
+void sampled_error_loop_decref(void);
+casadi_int sampled_error_loop_n_in(void);
+casadi_int sampled_error_loop_n_out(void);
+casadi_real sampled_error_loop_default_in(casadi_int i);
+const char* sampled_error_loop_name_in(casadi_int i);
+const char* sampled_error_loop_name_out(casadi_int i);
+const casadi_int* sampled_error_loop_sparsity_in(casadi_int i);
+const casadi_int* sampled_error_loop_sparsity_out(casadi_int i);
+int sampled_error_loop_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int sampled_error_loop_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define sampled_error_loop_SZ_ARG 5
+#define sampled_error_loop_SZ_RES 7
+#define sampled_error_loop_SZ_IW 0
+#define sampled_error_loop_SZ_W 0
 int kinematic_law(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int kinematic_law_checkout(void);
 void kinematic_law_release(int mem);

@@ -201,19 +201,21 @@ def test_an_export_whose_path_tables_are_large_says_their_size_in_one_line(tmp_p
 
 def test_a_period_that_does_not_fit_the_scenario_names_the_file(tmp_path):
     scenario = tmp_path / "s.toml"
-    scenario.write_text("[controller]\nperiod = 0.03\n")
+    scenario.write_text("[controller]\nperiod = 0.03\n[simulation]\nT = 0.02\nsample = 0.01\nh_max = 0.01\n")
     proc = run_cli("simulate", "--scenario", scenario, "--out", tmp_path / "o")
     last = proc.stderr.strip().splitlines()[-1]
-    assert proc.returncode == 2 and last.startswith(f"wmrsab: error: {scenario}: controller.period: must divide")
+    assert proc.returncode == 2 and last.startswith(
+        f"wmrsab: error: {scenario}: controller.period: must be <= simulation.T"
+    )
 
 
 def test_a_sweep_whose_period_does_not_fit_names_the_spec_and_the_run_before_running(tmp_path):
     """Run 0 was refused mid-sweep naming neither the spec nor the run."""
     spec = tmp_path / "s.toml"
-    spec.write_text('[base.simulation]\nT = 2.0\n[grid]\n"controller.period" = [0.01, 0.03]\n')
+    spec.write_text('[base.simulation]\nT = 2.0\n[grid]\n"controller.period" = [0.01, 3.0]\n')
     proc = run_cli("sweep", spec, "--out", tmp_path / "o")
     last = proc.stderr.strip().splitlines()[-1]
-    assert proc.returncode == 2 and f"{spec} (run 1): controller.period: must divide" in last, proc.stderr
+    assert proc.returncode == 2 and f"{spec} (run 1): controller.period: must be <= simulation.T" in last, proc.stderr
     assert not (tmp_path / "o" / "results.parquet").exists()
 
 

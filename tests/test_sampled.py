@@ -66,8 +66,15 @@ def test_the_series_hold_the_controller_state_and_outputs_with_units():
     assert not math.isnan(r.indices["e2_wrapped"])
 
 
+def test_a_period_that_does_not_divide_the_sample_samples_every_nearest_whole_number_of_periods():
+    """The report's fine period grid needs periods such as 3 ms beside the 50 ms sample."""
+    sc = wmrsab.paper_scenario(controller={"period": 0.003}, simulation={"T": 1.0})
+    r = wmrsab.simulate(sc)
+    assert r.status == "ok" and r.extra["output_sample"] == pytest.approx(0.051)  # 17 periods
+    assert np.allclose(np.diff(r.t), 0.051) and r.t[-1] <= 1.0 and r.extra["updates"] == 333
+
+
 BAD = {
-    "not_a_divisor": ("[controller]\nperiod = 0.003\n", "controller.period", "divide simulation.sample"),
     "above_T": (
         "[controller]\nperiod = 2.0\n[simulation]\nT = 1.0\nsample = 1.0\nh_max = 0.025\n",
         "controller.period",

@@ -565,7 +565,7 @@ def test_the_verification_refuses_a_candidate_that_fails_under_the_sampled_contr
 
 @pytest.mark.parametrize(
     "period, message",
-    [(-1.0, "control period in s"), ("fast", "control period in s"), (0.03, "must divide simulation.sample")],
+    [(-1.0, "control period in s"), ("fast", "control period in s"), (1000.0, "must be <= simulation.T")],
 )
 def test_a_verification_period_the_cases_cannot_run_is_one_line(period, message):
     with pytest.raises(ScenarioError, match=r"\[tune\] period") as exc:

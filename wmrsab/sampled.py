@@ -20,7 +20,6 @@ from wmrsab._runtime.inputs import BLOWUP
 from wmrsab.errors import ScenarioError, WmrsabError
 from wmrsab.plan import RunPlan
 from wmrsab.result import INDEX_NAMES, WRAPPED_E2, Result, Status, from_arrays, wrapped_e2
-from wmrsab.validation import is_whole
 
 
 def is_sampled(sc: Any) -> bool:
@@ -50,17 +49,18 @@ def check_sampled(sc: Any) -> None:
     period, sim = sc.controller.period, sc.simulation
     if period > sim.T:
         raise ScenarioError(f"controller.period: must be <= simulation.T = {sim.T:g} s, got {period:g} s")
-    per_sample = sim.sample / period
-    if not is_whole(per_sample) or round(per_sample) < 1:
-        raise ScenarioError(
-            f"controller.period: must divide simulation.sample = {sim.sample:g} s (the samples fall on updates), "
-            f"got {period:g} s"
-        )
     if sim.integrator != "adaptive":
         raise ScenarioError(
             "controller.period: the sampled loop crosses each period by the adaptive integrator; "
             "integrator = 'fixed' is not implemented for it"
         )
+
+
+def updates_and_sample(sim: Any, T_c: float) -> tuple[int, int]:
+    """(the updates within T, the updates per output sample): the samples fall on updates, every
+    whole number of periods nearest simulation.sample (at least one), so that a period need not
+    divide the sample (the report's fine period grid); the run ends at the last update within T."""
+    return math.floor(sim.T / T_c * (1 + 1e-12)), max(1, round(sim.sample / T_c))
 
 
 def simulate_sampled(pl: RunPlan, backend: str, controller: Any = None, pil: bool = False) -> Result:
@@ -106,7 +106,7 @@ def simulate_sampled(pl: RunPlan, backend: str, controller: Any = None, pil: boo
     sub = max(1, math.ceil(T_c / sim.h_max - 1e-9))
     a = Adaptive(T_c / sub, sim.levels, sim.rtol, sim.atol, tol_scale=tolerance_scale(lay.state, sim, model.currents))
     stats = StepStats()
-    n_ctrl, every = round(sim.T / T_c), round(sim.sample / T_c)
+    n_ctrl, every = updates_and_sample(sim, T_c)
     try:
         raw = run_sampled(
             eng, lay, x0, p, xc0, ref, T_c, n_ctrl, every, a, sc.controller.delay, stats,
@@ -117,7 +117,7 @@ def simulate_sampled(pl: RunPlan, backend: str, controller: Any = None, pil: boo
             board.close()
     if pil and board.error is not None and not isinstance(board.error, StepRefused):
         raise WmrsabError(f"--pil: {board.error}") from None  # the board failed, not the loop
-    t = sim.sample * np.arange(len(raw.states))
+    t = every * T_c * np.arange(len(raw.states))
     status, message = "ok", "completed"
     if not raw.completed:
         status = "diverged"
@@ -134,6 +134,7 @@ def simulate_sampled(pl: RunPlan, backend: str, controller: Any = None, pil: boo
     indices[WRAPPED_E2] = wrapped_e2(t, e_p3, sim.T) if status == "ok" else math.nan
     extra = {
         "integrator": "adaptive", "control_period": T_c, "delay": sc.controller.delay, "updates": raw.updates,
+        "output_sample": every * T_c,
         "chatter_rms": max(raw.chatter) if status == "ok" else math.nan,
         "steps_accepted": stats.accepted, "steps_rejected": stats.rejected, "steps_forced": stats.forced,
         "h_smallest": stats.h_smallest, **({"t_diverged": stats.t_fail} if status != "ok" else {}),

@@ -75,10 +75,10 @@ SAMPLERS = ("cmaes", "tpe", "random")
 NAMED_STARTS = {"paper-76": PAPER_STARTS_76}
 # fields whose values must also fit the rest of the scenario: a continuous search cannot hold them
 UNSEARCHABLE = {
-    "controller.period": "cannot be searched (it must divide simulation.sample); sweep a list of periods, or set "
-    "[tune] period to verify at one",
+    "controller.period": "cannot be searched (it is the drive's, not a gain); sweep a list of periods, or set [tune] "
+    "period to verify at one",
     "simulation.T": "cannot be searched (it must be a whole multiple of simulation.sample); sweep a list of horizons",
-    "simulation.sample": "cannot be searched (T must be a whole multiple of it and a period divide it); sweep a list",
+    "simulation.sample": "cannot be searched (T must be a whole multiple of it); sweep a list",
 }
 MAX_INTEGER = 2.0**53  # an integer field's bounds: exact in a double, and in the trials table's int64
 MAX_CASE_RUNS = 10_000_000  # trials x cases beyond this is refused (WMRSAB_ALLOW_LARGE=1 lifts it)
@@ -527,7 +527,7 @@ def _check_periods(where: str, cases: tuple[Case, ...]) -> None:
 
 
 def _verify_period(where: str, value: Any, cases: tuple[Case, ...]) -> float:
-    """[tune] period: a control period every case accepts (it divides the output sample, ...)."""
+    """[tune] period: a control period every case accepts (within T, the adaptive integrator, ...)."""
     from wmrsab.sampled import check_sampled
     from wmrsab.scenario import with_changes
 
