@@ -23,6 +23,7 @@ from derive import symbols as sym
 from derive.casadi_bridge import UnboundSymbol, matrix_to_casadi
 from derive.gate import unexpected
 from derive.integrator import BLOCK, COEFFICIENTS, etdrk4_step, linear_part
+from derive.linearised_checks import linearised_rows
 from derive.long_run_checks import long_run_rows
 from derive.loop_checks import loop_rows
 from derive.parameters import TABLE, declared, ordered
@@ -228,12 +229,14 @@ def linearised_functions(loop: CL.Loop) -> list[ca.Function]:
     """The loop in error coordinates with its Jacobian, its equilibrium, and the sampled loop's
     parts with theirs (linearised.py): what wmrsab.analysis linearises, on the derived plant."""
     ins = [("t", (sym.t,)), ("xi", linearised.STATE), ("p", CL.PARAMS), ("d", tuple(R.D_DATA))]
-    rates = function("error_loop", ins, [("xi_dot", linearised.error_rates(loop))], R.bindings())
+    heading = ("heading", (linearised.HEADING,))
+    rates = function("error_loop", [*ins, heading], [("xi_dot", linearised.error_rates(loop))], R.bindings())
     held, jump, U = linearised.sampled_parts(loop)
     parts = function(
-        "sampled_error_loop", [*ins, ("U_hold", sampled.U_HOLD)], [("F_h", held), ("c", jump), ("U", U)], R.bindings()
-    )
-    eq = function("error_equilibrium", [("p", CL.PARAMS), ("free", linearised.FREE)],
+        "sampled_error_loop", [*ins, ("U_hold", sampled.U_HOLD), heading], [("F_h", held), ("c", jump), ("U", U)],
+        R.bindings(),
+    )  # fmt: skip
+    eq = function("error_equilibrium", [("p", CL.PARAMS), ("free", linearised.FREE), heading],
                   [("xi", linearised.equilibrium(loop))])  # fmt: skip
     return [
         _with_jacobians(rates, "error_loop", {"A": ("xi_dot", "xi")}),
@@ -502,7 +505,7 @@ def _write_all(out: Path, beside) -> tuple[list[str], list[str]]:
     }
     (out / "model.json").write_text(json.dumps(model, indent=1) + "\n")
     (out / "PARAMETERS.md").write_text(parameters_markdown())
-    rows = long_run + loop_rows(funcs)
+    rows = long_run + loop_rows(funcs) + linearised_rows(funcs)
     model_rows = {**beside.get()[0], **here}
     rows = [r for part in checks.ROW_PARTS for r in model_rows[part]] + rows
     (out / "VERIFICATION.md").write_text(checks.markdown(rows))

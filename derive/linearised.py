@@ -37,6 +37,13 @@ from derive import plant as P
 from derive import sampled
 from derive import symbols as sym
 
+# The reference's heading, an input: the friction (70) acts on q' in the world frame, so its Coulomb
+# term f_c sgn(q') depends on the heading. On a line the heading is constant and the settled loop an
+# equilibrium; on a circle the Coulomb term's components switch sign every quarter turn and the
+# settled loop is a periodic orbit through the equilibria of each heading. With friction_sign =
+# 'sign' the term has no slope: the Jacobian is the same at every heading, only the steady voltages
+# and currents move (wmrsab.analysis measures the spread for 'smooth').
+HEADING = sp.Symbol("heading_ref", real=True)
 E_SYM = sp.symbols("e1 e2", real=True)  # e = h_d - [h1, theta]: the states e1, e2 of the error loop
 THETA_HAT = (*CL.CH[0].theta_hat, *CL.CH[1].theta_hat)
 STATE = (*K.ep, *E_SYM, sym.v, sym.w, sym.i1, sym.i2, CL.CH[0].z1, CL.CH[1].z1, *THETA_HAT)
@@ -59,13 +66,14 @@ def _error_map(X: dict[str, sp.Expr]) -> sp.Matrix:
 
 
 def _representative() -> dict[sp.Symbol, sp.Expr]:
-    """psi: a loop state with the error coordinates xi, the reference robot at the origin heading
-    along x, the arc at 0 (the loop's invariance makes any other choice give the same rates)."""
+    """psi: a loop state with the error coordinates xi, the reference robot at the origin with the
+    heading HEADING, the arc at 0 (the loop's invariance makes any other position and arc give the
+    same rates; the heading it cannot, see HEADING)."""
     e_p1, e_p2, e_p3 = K.ep
-    theta = -e_p3  # e_p3 = theta_ref - theta
+    theta = HEADING - e_p3  # e_p3 = theta_ref - theta
     c, s = sp.cos(theta), sp.sin(theta)
     return {
-        sym.x_r: sp.Integer(0), sym.y_r: sp.Integer(0), sym.th_r: sp.Integer(0),
+        sym.x_r: sp.Integer(0), sym.y_r: sp.Integer(0), sym.th_r: HEADING,
         sym.theta: theta, sym.x: -(c * e_p1 - s * e_p2), sym.y: -(s * e_p1 + c * e_p2),
         sym.h1: sp.Integer(0), CL.h_d[0]: E_SYM[0], CL.h_d[1]: E_SYM[1] + theta,
     }  # fmt: skip
@@ -89,7 +97,7 @@ def equilibrium(loop: CL.Loop) -> sp.Matrix:
     """xi* of the constant-speed shapes: the steady motion at v_const, w_const, Theta_hat_i0 = U_i
     (the law's constant term is all that is left of (63) there), FREE as given (free symbols)."""
     U, current, _ = P.inverse_dynamics(loop.reduced)
-    steady = {sym.theta: 0, sym.v: sym.v_const, sym.w: sym.w_const, sym.vd: 0, sym.wd: 0}
+    steady = {sym.theta: HEADING, sym.v: sym.v_const, sym.w: sym.w_const, sym.vd: 0, sym.wd: 0}
     U, current = U.xreplace(steady), current.xreplace(steady)
     values = {s: sp.Integer(0) for s in STATE}
     values.update({sym.v: sym.v_const, sym.w: sym.w_const, sym.i1: current[0], sym.i2: current[1]})
@@ -120,5 +128,5 @@ def sampled_parts(loop: CL.Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
     U = sp.Matrix([y[sampled.OUTPUT_NAMES.index(n), 0] for n in ("U1", "U2")])
     psi = {**_representative(), sampled.ARC: sp.Integer(0)}
     psi.pop(sym.h1)
-    measured_ref = {sym.x_r: 0, sym.y_r: 0, sym.th_r: 0}
+    measured_ref = {sym.x_r: 0, sym.y_r: 0, sym.th_r: HEADING}
     return tuple(m.xreplace(psi).xreplace(measured_ref) for m in (held, jump, U))  # type: ignore[return-value]

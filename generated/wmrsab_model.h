@@ -499,7 +499,7 @@ const casadi_int* error_loop_sparsity_in(casadi_int i);
 const casadi_int* error_loop_sparsity_out(casadi_int i);
 int error_loop_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int error_loop_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define error_loop_SZ_ARG 4
+#define error_loop_SZ_ARG 5
 #define error_loop_SZ_RES 2
 #define error_loop_SZ_IW 0
 #define error_loop_SZ_W 0
@@ -517,7 +517,7 @@ const casadi_int* error_equilibrium_sparsity_in(casadi_int i);
 const casadi_int* error_equilibrium_sparsity_out(casadi_int i);
 int error_equilibrium_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int error_equilibrium_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define error_equilibrium_SZ_ARG 2
+#define error_equilibrium_SZ_ARG 3
 #define error_equilibrium_SZ_RES 1
 #define error_equilibrium_SZ_IW 0
 #define error_equilibrium_SZ_W 0
@@ -535,7 +535,7 @@ const casadi_int* sampled_error_loop_sparsity_in(casadi_int i);
 const casadi_int* sampled_error_loop_sparsity_out(casadi_int i);
 int sampled_error_loop_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int sampled_error_loop_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define sampled_error_loop_SZ_ARG 5
+#define sampled_error_loop_SZ_ARG 6
 #define sampled_error_loop_SZ_RES 7
 #define sampled_error_loop_SZ_IW 0
 #define sampled_error_loop_SZ_W 0

@@ -30,6 +30,7 @@ from wmrsab.scenario import Scenario, with_changes
 SHAPES = ("circle", "line")  # the constant-speed shapes: the loop is autonomous in error coordinates
 DELAY_LIMIT = 100  # the delay margin is searched up to this many periods
 BOUND_GRID = np.geomspace(1e-4, 2.0, 240)  # s: the periods scanned for the first crossing of 1
+HEADINGS = 12  # the headings bounds_over_headings compares (the friction of (70) is world-frame)
 
 
 def _functions(model: Any) -> dict[str, Any]:
@@ -108,6 +109,7 @@ class Linearisation:
     G: np.ndarray = field(repr=False)
     C: np.ndarray = field(repr=False)
     at: str = "start"
+    heading: float = 0.0  # rad: the reference's heading the matrices are at (by default its start)
 
     @property
     def equilibrium(self) -> dict[str, float]:
@@ -130,15 +132,16 @@ class Linearisation:
         """The sampled loop's one-period map linearised, on [xi; U_{k-1}, ..., U_{k-delay}]."""
         import control as ct
 
-        held = ct.c2d(ct.ss(self.A_h, self.B_h, np.eye(len(self.names)), 0), T_c, method="zoh")
+        A_h, B_h, G, C = self.A_h, self.B_h, self.G, self.C
+        held = ct.c2d(ct.ss(A_h, B_h, np.eye(len(self.names)), 0), T_c, method="zoh")
         Phi, Gamma = np.asarray(held.A), np.asarray(held.B)
         n, m = Phi.shape[0], Gamma.shape[1]
         if delay == 0:
-            return Phi + Gamma @ self.G + T_c * self.C
+            return Phi + Gamma @ G + T_c * C
         M = np.zeros((n + m * delay, n + m * delay))
-        M[:n, :n] = Phi + T_c * self.C
+        M[:n, :n] = Phi + T_c * C
         M[:n, n + m * (delay - 1) :] = Gamma  # the voltages computed delay periods ago
-        M[n : n + m, :n] = self.G
+        M[n : n + m, :n] = G
         for j in range(1, delay):
             M[n + m * j : n + m * (j + 1), n + m * (j - 1) : n + m * j] = np.eye(m)
         return M
@@ -175,13 +178,15 @@ class Linearisation:
         return DELAY_LIMIT
 
 
-def linearise(sc: Scenario, at: str = "start") -> Linearisation:
+def linearise(sc: Scenario, at: str = "start", heading: float | None = None) -> Linearisation:
     """The loop of sc linearised at its equilibrium.
 
     Args:
         sc: a scenario on a circle or a line (the derived plant, e0 = e0' = 0).
         at: where on the continuum of the higher Taylor coefficients: "start" (their initial
             values, 0) or "settled" (where the continuous run of sc leaves them at T).
+        heading: the reference's heading (rad) to linearise at; its start's by default (the world-
+            frame Coulomb friction of (70) makes the slope depend on it: bounds_over_headings).
 
     Returns:
         The Linearisation (its modes, period map, spectral radius, period bound, delay margin).
@@ -215,17 +220,32 @@ def linearise(sc: Scenario, at: str = "start") -> Linearisation:
             raise ScenarioError(f"at = 'settled': the continuous run did not complete ({r.message})")
         free = np.array([float(r[n][-1]) for n in free_names])
     f = _functions(model)
-    p = plan(lin_sc).p
-    d = np.zeros(len(model.reference_data))
-    xi = np.asarray(f["equilibrium"](p, free), float).ravel()
-    A = np.asarray(f["loop"](0.0, xi, p, d)[1], float)
-    U = np.asarray(f["sampled"](0.0, xi, p, d, np.zeros(2))[2], float).ravel()
-    _, _, _, A_h, B_h, G, C = (np.asarray(v, float) for v in f["sampled"](0.0, xi, p, d, U))
+    pl = plan(lin_sc)
+    p, d = pl.p, np.zeros(len(model.reference_data))
     keep = [i for i, n in enumerate(names) if n not in free_names]
     k = np.ix_(keep, keep)
+
+    def at_heading(heading: float):
+        xi = np.asarray(f["equilibrium"](p, free, heading), float).ravel()
+        A = np.asarray(f["loop"](0.0, xi, p, d, heading)[1], float)
+        U = np.asarray(f["sampled"](0.0, xi, p, d, np.zeros(2), heading)[2], float).ravel()
+        _, _, _, A_h, B_h, G, C = (np.asarray(v, float) for v in f["sampled"](0.0, xi, p, d, U, heading))
+        return xi, A[k], (A_h[k], B_h[keep], G[:, keep], C[k])
+
+    heading = float(pl.reference.q0[2]) if heading is None else heading
+    xi, A, parts = at_heading(heading)
+    A_h, B_h, G, C = parts
     return Linearisation(
-        lin_sc, names, tuple(names[i] for i in keep), xi, A[k], A_h[k], B_h[keep], G[:, keep], C[k], at
-    )
+        lin_sc, names, tuple(names[i] for i in keep), xi, A, A_h, B_h, G, C, at=at, heading=heading
+    )  # fmt: skip
+
+
+def bounds_over_headings(sc: Scenario, n: int = HEADINGS) -> tuple[float, float]:
+    """(smallest, largest) period bound over n headings of the reference: the friction (70) acts
+    in the world frame, so on a circle the slope of the loop turns with the heading (a little)."""
+    start = linearise(sc).heading
+    bounds = [linearise(sc, heading=start + 2 * math.pi * (j + 0.1) / n).period_bound() for j in range(n)]
+    return min(bounds), max(bounds)
 
 
 def settled_plan(lin: Linearisation, offset: tuple[float, float, float] = (0.01, 0.0, 0.01), period: float = 0.0):
@@ -242,6 +262,6 @@ def settled_plan(lin: Linearisation, offset: tuple[float, float, float] = (0.01,
     eq = lin.equilibrium
     q_ref0 = (x["x_ref"], x["y_ref"], x["theta_ref"])
     x["x"], x["y"], x["theta"] = (r + o for r, o in zip(q_ref0, offset))
-    x.update({n: eq[n] for n in eq if n in x and n not in ("e_p1", "e_p2", "e_p3")})
-    x["h1"], x["h_d1"], x["h_d2"] = 0.0, -eq["e1"], x["theta"] + eq["e2"]  # e = h_d - [h1, theta]
+    x.update({n: eq[n] for n in eq if n in x})
+    x["h1"], x["h_d1"], x["h_d2"] = 0.0, eq["e1"], x["theta"] + eq["e2"]  # e = h_d - [h1, theta]
     return replace(pl, x0=np.array([x[n] for n in pl.model.state], float))

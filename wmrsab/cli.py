@@ -304,6 +304,21 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_analyse(args) -> int:
+    from wmrsab import analysis_view
+    from wmrsab.analysis import linearise
+
+    with _naming(args.scenario):
+        sc = _scenario(args)
+        lin = linearise(sc, at=args.at)
+    for line in analysis_view.lines(lin):
+        print(line)
+    out = Path(args.out)
+    _check_out(out)
+    print(f"wrote {analysis_view.figure(lin, out / 'spectral-radius.png')}")
+    return 0
+
+
 def _not_positive(args, *names: str) -> bool:
     """Says so in one line when a count option is below 1."""
     for name in names:
@@ -442,6 +457,7 @@ EXAMPLES = {
     "tune": "wmrsab tune examples/tune-actuator-limit.toml --out tuned",
     "plot": "wmrsab plot run --out figures                 # redraw a simulate folder's figures",
     "export": "wmrsab export --scenario examples/sampled-1khz.toml --out ctrl && make -C ctrl check",
+    "analyse": "wmrsab analyse --scenario examples/sampled-1khz.toml --out analysis",
 }
 
 
@@ -549,6 +565,19 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--precision", choices=["double", "single"], default="double", help="the C real type")
     ex.add_argument("--out", type=Path, required=True, help="the export folder (new, or an earlier export)")
     ex.set_defaults(func=cmd_export, ic=None)
+    an = _command(
+        sub, "analyse",
+        "the loop linearised at its equilibrium: modes, the sampled loop's period bound and delay margin",
+        (0, 1, 2, 3, 130, 141),
+    )  # fmt: skip
+    an.add_argument("--scenario", type=Path, help="scenario TOML on a circle or a line (its period: the margin's)")
+    an.add_argument("--variant", choices=["derived"], help="plant matrices (the derived plant only)")
+    an.add_argument(
+        "--at", choices=["start", "settled"], default="start",
+        help="the higher Taylor coefficients at their start (0) or where the continuous run leaves them",
+    )  # fmt: skip
+    an.add_argument("--out", default="wmrsab-analysis", help="folder of the figure (default: wmrsab-analysis)")
+    an.set_defaults(func=cmd_analyse, ic=None)
     return ap
 
 
