@@ -248,10 +248,16 @@ def bounds_over_headings(sc: Scenario, n: int = HEADINGS) -> tuple[float, float]
     return min(bounds), max(bounds)
 
 
-def settled_plan(lin: Linearisation, offset: tuple[float, float, float] = (0.01, 0.0, 0.01), period: float = 0.0):
+def settled_plan(
+    lin: Linearisation,
+    offset: tuple[float, float, float] = (0.01, 0.0, 0.01),
+    period: float = 0.0,
+    deviation: dict[str, float] | None = None,
+) -> Any:
     """A RunPlan of lin's scenario started at its equilibrium, the robot offset from q_ref(0) by
-    (dx, dy, dtheta) (m, m, rad): the speeds, currents and Taylor coefficients already settled, so
-    that the run stays where the linearisation holds. period > 0: the sampled controller's."""
+    (dx, dy, dtheta) (m, m, rad) and any other error-loop state moved by deviation: the speeds,
+    currents and Taylor coefficients already settled, so that the run stays where the linearisation
+    holds. period > 0: the sampled controller's."""
     from dataclasses import replace
 
     from wmrsab.plan import plan
@@ -259,9 +265,22 @@ def settled_plan(lin: Linearisation, offset: tuple[float, float, float] = (0.01,
     sc = lin.scenario if period == 0 else with_changes(lin.scenario, {"controller": {"period": period}})
     pl = plan(sc)
     x = pl.x0_by_name
-    eq = lin.equilibrium
+    eq = {n: v + (deviation or {}).get(n, 0.0) for n, v in lin.equilibrium.items()}
     q_ref0 = (x["x_ref"], x["y_ref"], x["theta_ref"])
     x["x"], x["y"], x["theta"] = (r + o for r, o in zip(q_ref0, offset))
     x.update({n: eq[n] for n in eq if n in x})
     x["h1"], x["h_d1"], x["h_d2"] = 0.0, eq["e1"], x["theta"] + eq["e2"]  # e = h_d - [h1, theta]
     return replace(pl, x0=np.array([x[n] for n in pl.model.state], float))
+
+
+def error_state(r: Any, row: int, names: tuple[str, ...]) -> np.ndarray:
+    """The error-loop states `names` of a sampled run's row (its controller's arc for e1)."""
+    th, dx, dy = r["theta"][row], r["x_ref"][row] - r["x"][row], r["y_ref"][row] - r["y"][row]
+    at = {
+        "e_p1": math.cos(th) * dx + math.sin(th) * dy,
+        "e_p2": -math.sin(th) * dx + math.cos(th) * dy,
+        "e_p3": r["theta_ref"][row] - th,
+        "e1": r["h_d1"][row] - r["h1_odo"][row],
+        "e2": r["h_d2"][row] - th,
+    }
+    return np.array([at[n] if n in at else r[n][row] for n in names], float)
