@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import wmrsab
 from wmrsab.errors import ScenarioError
 from wmrsab.tune import from_dict, load_spec, run, tune
 from wmrsab.tune.study import Candidate
@@ -955,3 +956,46 @@ def test_the_case_figures_tell_the_wheels_apart_mark_a_run_leaving_the_view_and_
     assert drawn_paths and ref.get_zorder() > max(line.get_zorder() for line in drawn_paths)
     (mark,) = [line for line in paths.get_lines() if line.get_label() == "leaves the view (diverged)"]
     assert paths.get_ylim()[0] <= mark.get_ydata()[0] <= paths.get_ylim()[1]
+
+
+def test_period_margin_keeps_the_linearised_period_bound_a_stated_multiple_of_the_period(tmp_path):
+    """[constraints] period_margin (issue 36): each trial's value is F - bound / T_c of its gains'
+    linearised loop (recomputed here), it decides feasibility, and best.toml keeps the margin."""
+    from wmrsab.analysis import linearise
+
+    T_c, F = 0.02, 3.0
+    spec = small(trials=16, peak=1e6, constraints={"period_margin": F, "delay_margin": 1}, tune={"period": T_c})
+    out = tmp_path / "o"
+    run(from_dict(spec, "t"), out)
+    df = pd.read_parquet(out / "trials.parquet")
+    df = df[df["study"] == "tuner"]
+    for _, t in df.head(4).iterrows():
+        gains = {k: float(t[f"gains.{k}"]) for k in ("k3", "kb", "kc")}
+        lin = linearise(wmrsab.paper_scenario(gains={**gains, "k3": [gains["k3"]] * 2}))
+        assert t["violation_period_margin"] == pytest.approx(F - lin.period_bound() / T_c, rel=1e-6, abs=1e-9)
+        m = lin.delay_margin(T_c)
+        assert t["violation_delay_margin"] == pytest.approx(1 - (-1 if m is None else m))
+    cut = df["violation_period_margin"] > 0
+    assert cut.any() and (df.loc[cut, "status"] != "ok").all() and (df["status"] == "ok").any()
+    best = wmrsab.load(out / "best.toml")
+    assert linearise(best).period_bound() >= F * T_c
+    assert "period bound at least 3 times the control period" in (out / "tune.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ({"constraints": {"period_margin": 2.0}}, "period_margin: needs a control period"),
+        ({"constraints": {"period_margin": 0.5}, "tune": {"period": 0.01}}, "period_margin: the period bound's"),
+        ({"constraints": {"delay_margin": -1}, "tune": {"period": 0.01}}, "delay_margin: whole periods"),
+        (
+            {"constraints": {"period_margin": 2.0}, "tune": {"period": 0.01},
+             "base": {"reference": {"shape": "lemniscate"}}},
+            "period_margin (case q0 [-2, 5, 5.5]): reference.shape",
+        ),
+    ],
+)  # fmt: skip
+def test_a_margin_the_tune_cannot_judge_is_one_line(extra, message):
+    with pytest.raises(ScenarioError) as exc:
+        from_dict(small(**extra), "t")
+    assert message in str(exc.value)

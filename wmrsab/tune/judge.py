@@ -126,6 +126,10 @@ def _case_violations(spec: TuneSpec, r: dict[str, Any], c: Any) -> dict[str, flo
         # seconds late where the case settles; one that never settles (or diverges) is counted apart
         out["settled_by"] = t - con.settled_by if math.isfinite(t) and ok else None
         out["unsettled"] = float(not (math.isfinite(t) and ok))
+    if con.period_margin is not None:  # the local period bound (wmrsab.analysis) in control periods
+        out["period_margin"] = con.period_margin - float(r.get("period_ratio", 0.0))
+    if con.delay_margin is not None:  # whole periods; -1 in the row: unstable without delay
+        out["delay_margin"] = float(con.delay_margin - r.get("delay_margin", -1.0))
     return out
 
 
@@ -164,6 +168,10 @@ def violation_scale(spec: TuneSpec, name: str) -> float:
         return base.simulation.T
     if name == "time_above_mu":
         return max(float(con.time_above_mu or 0.0), 0.1)  # s
+    if name == "period_margin":
+        return float(con.period_margin or 1.0)
+    if name == "delay_margin":
+        return max(1.0, float(con.delay_margin or 0))
     return 1.0  # diverged, unsettled: a count of cases
 
 

@@ -117,7 +117,7 @@ def case_table(spec: TuneSpec, runs: dict[str, Verdict]) -> str:
 # the unit of each constraint's value (its excess over the limit; <= 0 met)
 CONSTRAINT_UNITS = {
     "peak_abs_U": "V", "mu_required": "mu", "time_above_mu": "s", "diverged": "cases", "settled_by": "s late",
-    "unsettled": "cases",
+    "unsettled": "cases", "period_margin": "control periods short", "delay_margin": "periods short",
 }  # fmt: skip
 
 

@@ -38,9 +38,9 @@ def _from_unit(spec: TuneSpec, u: np.ndarray) -> dict[str, Any]:
 
 def judge_here(spec: TuneSpec, params: dict[str, Any]) -> Verdict:
     """Every case of one candidate, run in this process."""
-    from wmrsab.sweep.run import run_batch
+    from wmrsab.tune.margins import batch_function
 
-    return judge(spec, run_batch(case_runs(spec, [Candidate(0, params)])))
+    return judge(spec, batch_function(spec)(case_runs(spec, [Candidate(0, params)])))
 
 
 def polish(spec: TuneSpec, start: dict[str, Any], evaluations: int) -> tuple[dict[str, Any], Verdict]:

@@ -36,6 +36,13 @@ def _setting_text(spec) -> str:
         parts.append("no case diverges")
     if con.settled_by is not None:
         parts.append(f"every case settled (5 cm / 0.05 rad for good) by t = {con.settled_by:g} s")
+    if con.period_margin is not None:
+        parts.append(
+            f"the linearised sampled loop's period bound at least {con.period_margin:g} times the control period "
+            f"({spec.margin_period() * 1e3:g} ms unless a case has its own)"
+        )
+    if con.delay_margin is not None:
+        parts.append(f"a delay margin of at least {con.delay_margin} whole periods at that period")
     if con.on_draws < 1:
         parts.append(
             f"these on every case of the base plant and of at least {spec.draws_kept()} of the "

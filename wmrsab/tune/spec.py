@@ -113,6 +113,8 @@ class Constraints:
     mu_required: float | str | None = None  # "mu" (each case's ground.mu), a number, or None
     time_above_mu: float | None = None  # s: the longest a case may need more than its ground.mu
     on_draws: float = 1.0  # the share of plant draws whose cases must meet every constraint (1: all)
+    period_margin: float | None = None  # the local period bound >= this times the control period
+    delay_margin: int | None = None  # whole periods of delay the linearised loop tolerates at that period
 
     def names(self) -> tuple[str, ...]:
         out = []
@@ -126,6 +128,10 @@ class Constraints:
             out.append("diverged")
         if self.settled_by is not None:
             out += ["settled_by", "unsettled"]  # seconds late among the settled; cases never settled
+        if self.period_margin is not None:
+            out.append("period_margin")
+        if self.delay_margin is not None:
+            out.append("delay_margin")
         return tuple(out)
 
 
@@ -149,6 +155,13 @@ class TuneSpec:
     startup: int = 20  # random trials before TPE models (from the spec file's trials; --trials keeps it)
     polish: int = 0  # Nelder-Mead evaluations after the search (0: none)
     period: float = 0.0  # the sampled controller's period of the verification (0: not run)
+
+    def margin_period(self) -> float:
+        """The control period period_margin and delay_margin relate to: [tune] period, else the
+        cases' own (the first sampled case's; each case uses its own when it has one)."""
+        return self.period or next(
+            (c.scenario.controller.period for c in self.cases if c.scenario.controller.period), 0.0
+        )
 
     def plant_draws(self) -> tuple[int, ...]:
         """The [cases.uncertainty] draws the cases run on (empty: the base's plant only)."""
@@ -375,7 +388,18 @@ def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
         where,
         data,
         "constraints",
-        {"peak_abs_U", "margin", "mu_required", "time_above_mu", "diverged", "settled_by", "saturation", "on_draws"},
+        {
+            "peak_abs_U",
+            "margin",
+            "mu_required",
+            "time_above_mu",
+            "diverged",
+            "settled_by",
+            "saturation",
+            "on_draws",
+            "period_margin",
+            "delay_margin",
+        },
     )
     peak = c.get("peak_abs_U")
     if peak is not None and peak != "U_max":
@@ -405,7 +429,36 @@ def _constraints(where: str, data: dict[str, Any], base: Any) -> Constraints:
     share = _float(f"{where} [constraints] on_draws", c.get("on_draws", 1.0))
     if not 0 < share <= 1:
         raise ScenarioError(f"{where} [constraints] on_draws: a share in (0, 1], got {share:g}")
-    return Constraints(peak, div, settled, margin, mu, slip, share)
+    pm = c.get("period_margin")
+    if pm is not None:
+        pm = _float(f"{where} [constraints] period_margin", pm)
+        if pm < 1:
+            raise ScenarioError(
+                f"{where} [constraints] period_margin: the period bound's multiple of the control period, >= 1, got {pm:g}"
+            )
+    dm = c.get("delay_margin")
+    if dm is not None and (isinstance(dm, bool) or not isinstance(dm, int) or dm < 0):
+        raise ScenarioError(f"{where} [constraints] delay_margin: whole periods of delay, >= 0, got {dm!r}")
+    return Constraints(peak, div, settled, margin, mu, slip, share, pm, dm)
+
+
+def _check_margins(where: str, constraints: Constraints, cases: tuple[Case, ...], period: float) -> None:
+    """period_margin, delay_margin: a control period to relate to, and cases the analysis describes."""
+    from wmrsab.analysis import applicable
+
+    for key in ("period_margin", "delay_margin"):
+        if getattr(constraints, key) is None:
+            continue
+        for c in cases:
+            if not (c.scenario.controller.period or period):
+                raise ScenarioError(
+                    f"{where} [constraints] {key}: needs a control period: set [tune] period (or the cases' "
+                    "controller.period)"
+                )
+            try:
+                applicable(c.scenario)
+            except ScenarioError as exc:
+                raise ScenarioError(f"{where} [constraints] {key} (case {c.label}): {exc}") from None
 
 
 def _time_within(where: str, c: dict[str, Any], key: str, T: float) -> float | None:
@@ -452,6 +505,7 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
         raise ScenarioError(f"{where} [constraints] on_draws: a share of the plant draws; add [cases.uncertainty]")
     t = _table(where, data, "tune", {"trials", "batch", "seed", "sampler", "baseline", "mujoco", "polish", "period"})
     period = _verify_period(where, t.get("period", 0.0), cases)
+    _check_margins(where, constraints, cases, period)
     trials = _int(f"{where} [tune] trials", t.get("trials", 100), 1)
     sampler_named = t.get("sampler", "cmaes" if len(minimize) == 1 else "tpe")
     # CMA-ES then a quarter as many polish evaluations: what wins at equal budget (docs/benchmark.md)
@@ -484,7 +538,12 @@ def from_dict(data: dict[str, Any], where: str, root: Path | None = None) -> Tun
                 if constraints.margin or constraints.mu_required or constraints.time_above_mu is not None
                 else []
             )
-            + ([constraints.on_draws] if constraints.on_draws < 1 else []),  # older specs keep their digest
+            + ([constraints.on_draws] if constraints.on_draws < 1 else [])  # older specs keep their digest
+            + (
+                [constraints.period_margin, constraints.delay_margin]
+                if constraints.period_margin is not None or constraints.delay_margin is not None
+                else []
+            ),
             "tune": [batch, seed, sampler],
         },
         sort_keys=True,

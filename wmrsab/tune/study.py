@@ -238,12 +238,13 @@ def evaluate(
 ) -> Iterator[tuple[Candidate, Verdict]]:
     """Each candidate's verdict as soon as all its cases have run (in whatever order they finish);
     mujoco: on the MuJoCo plant (one case per unit: a run takes seconds)."""
-    from wmrsab.sweep.run import mujoco_batch, run_batch, stream_rows
+    from wmrsab.sweep.run import stream_rows
+    from wmrsab.tune.margins import batch_function
 
     runs = case_runs(spec, cands)
     got: dict[int, dict[int, dict]] = {}
     units = [[r] for r in runs] if mujoco else _units(runs, workers if scheduler is None else 8)
-    for rows in stream_rows(units, workers, scheduler, mujoco_batch if mujoco else run_batch):
+    for rows in stream_rows(units, workers, scheduler, batch_function(spec, mujoco)):
         for k, verdict in judged(spec, rows, got):
             yield cands[k], verdict
 
@@ -406,10 +407,10 @@ def run_study(
     progress: Progress | None = None,
 ) -> Any:
     """Bring study `kind` to `trials` finished trials (resuming); returns the Optuna study."""
-    from wmrsab.sweep.run import run_batch
     from wmrsab.sweep.workers import Runner
+    from wmrsab.tune.margins import batch_function
 
-    with Runner(run_batch, workers, scheduler) as runner:
+    with Runner(batch_function(spec), workers, scheduler) as runner:
         pipe = _Pipeline(storage, spec, kind, trials, runner, progress or (lambda *a: None))
         pipe.run()
     return pipe.study
