@@ -12,7 +12,7 @@ from wmrsab import figures
 from wmrsab._runtime.generated import load_model
 from wmrsab.compare.runs import compare
 from wmrsab.report import comparison as comparison_report
-from wmrsab.report import paper_check, robustness, sampling, trajectories, tuning
+from wmrsab.report import paper_check, robustness, sampling, sampling_edge, trajectories, tuning
 from wmrsab.report.output import index_cell, index_table, write_run
 from wmrsab.result import Result, relative_change
 from wmrsab.run_folder import run_summary
@@ -243,7 +243,13 @@ def _run_all(out: Path, base: Any, variant: str, tune_trials: int | None = None)
 def _sampled_section(out: Path, base: Any, variant: str) -> str:
     study = sampling.study(out, base, {"simulation": {"variant": variant}})
     sampling.figure(study, out / "sampling.png", base.motor.U_max)
-    return sampling.section(study, "sampling", base.motor.U_max)
+    text = sampling.section(study, "sampling", base.motor.U_max)
+    if variant != "derived":  # the linearisation is of the derived plant (wmrsab.analysis.applicable)
+        return text + "\nThe local period bound is of the derived plant only: not drawn for the printed one.\n\n"
+    with_variant = with_changes(base, {"simulation": {"variant": variant}})
+    edge = sampling_edge.study(with_variant, sampling.starts_of(with_variant))
+    sampling_edge.figure(edge, out / "sampling-edge.png")
+    return text + "\n" + sampling_edge.section(edge, "sampling")
 
 
 def _title_section(r: Runs) -> str:

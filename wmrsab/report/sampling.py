@@ -22,7 +22,7 @@ SENSED: dict[str, Any] = {"counts": 81920, "noise_pose": [0.005, 0.005, 0.005], 
 KINDS = {"exact states": {}, "encoders and pose noise": SENSED}
 
 
-def _starts(base: Any) -> list[list[float]]:
+def starts_of(base: Any) -> list[list[float]]:
     return [list(base.initial.q), *(list(q) for q in PAPER_STARTS_76)]
 
 
@@ -30,7 +30,7 @@ def study(out: Path, base: Any, base_changes: dict) -> dict[str, Any]:
     """Both sweeps (resumable, into out/) and the continuous runs they are set beside."""
     from wmrsab.simulate import simulate
 
-    starts = _starts(base)
+    starts = starts_of(base)
     rows = {}
     for kind, sensor in KINDS.items():
         # the sensor keys act on a sampled controller only: the base carries a period (the grid sets each)
