@@ -24,6 +24,7 @@ nav:
       - Modelling choices: modelling.md
       - Numerics: numerics.md
       - Sampled controller: sampled.md
+      - The linearised loop: analysis.md
       - Export: export.md
       - Benchmark: benchmark.md
   - API: api.md

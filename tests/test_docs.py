@@ -46,6 +46,16 @@ def test_the_getting_started_page_s_python_comments_are_the_run_s_values():
     assert peak and f"{r.diagnostics()['peak_abs_U']:.1f}" == peak.group(1)
 
 
+def test_the_analysis_page_shows_what_wmrsab_analyse_prints(tmp_path):
+    page = (DOCS / "analysis.md").read_text()
+    shown = [line for line in _block_after(page, "against the command)") if line]
+    proc = run_cli("analyse", "--scenario", ROOT / "examples" / "sampled-1khz.toml", "--out", tmp_path / "a")
+    assert proc.returncode == 0, proc.stderr
+    printed = [line.rstrip() for line in proc.stdout.splitlines() if line and not line.startswith("wrote ")]
+    assert shown == printed
+    assert (DOCS / "assets" / "analysis-spectral-radius.png").exists()
+
+
 def _site(tmp_path: Path) -> Path:
     import subprocess
     import sys
@@ -130,7 +140,7 @@ PUBLIC = [
     "wmrsab.scenario:with_changes", "wmrsab.scenario:paper_scenario", "wmrsab.compare.runs:compare",
     "wmrsab.compare.runs:run_comparison", "wmrsab.sweep.spec:load_spec", "wmrsab.sweep.run:execute",
     "wmrsab.tune.spec:load_spec", "wmrsab.tune.run:tune", "wmrsab.tune.run:run", "wmrsab.export:export",
-    "wmrsab.mujoco.sim:run",
+    "wmrsab.mujoco.sim:run", "wmrsab.analysis:linearise", "wmrsab.analysis:Linearisation",
 ]  # fmt: skip
 
 

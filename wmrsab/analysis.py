@@ -97,6 +97,14 @@ class Linearisation:
         xi: the equilibrium, every error-loop state (state_names).
         A: the continuous loop's Jacobian there; A_h, B_h: the plant with U held (rates, and in U);
             G: the voltages' slope in the states; C: the controller's forward-Euler rates' slope.
+        at: where on the Taylor continuum ("start" or "settled"); heading: the reference's (rad).
+
+    Example:
+        >>> lin = linearise(wmrsab.paper_scenario())
+        >>> print(lin.modes[0].describe())
+        λ = -0.1696 ± 0.08609j 1/s (time constant 5.9 s): e_p2 50%, e_p1 41%
+        >>> lin.spectral_radius(0.08) > 1  # above the bound
+        True
     """
 
     scenario: Scenario
@@ -197,9 +205,11 @@ def linearise(sc: Scenario, at: str = "start", heading: float | None = None) -> 
     Example:
         >>> import wmrsab
         >>> from wmrsab.analysis import linearise
-        >>> lin = linearise(wmrsab.paper_scenario())  # doctest: +SKIP
-        >>> round(lin.period_bound() * 1e3, 1)  # doctest: +SKIP
-        72.6
+        >>> lin = linearise(wmrsab.paper_scenario())
+        >>> round(lin.period_bound() * 1e3, 1)  # ms: the sampled loop is locally stable below it
+        73.5
+        >>> lin.delay_margin(0.01)  # whole periods of delay it tolerates at 10 ms
+        3
     """
     from wmrsab._runtime.generated import load_model
     from wmrsab.plan import plan
