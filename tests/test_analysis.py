@@ -81,6 +81,34 @@ def test_the_bound_shrinks_with_delay_and_the_margin_is_where_the_radius_crosses
     assert lin.delay_margin(1.1 * b0) is None
 
 
+def test_the_module_functions_are_the_linearisation_s():
+    from wmrsab.analysis import delay_margin, period_bound
+
+    sc = wmrsab.paper_scenario(controller={"period": 0.01})
+    assert period_bound(sc) == _paper().period_bound() and period_bound(sc, 1) == _paper().period_bound(1)
+    assert delay_margin(sc) == _paper().delay_margin(0.01)
+    with pytest.raises(ScenarioError, match=r"controller\.period"):
+        delay_margin(wmrsab.paper_scenario())
+
+
+@pytest.mark.parametrize("channel", [0, 1])
+def test_a_channel_s_delay_margin_is_where_a_delay_in_that_voltage_turns_the_loop_unstable(channel):
+    """python-control's margins of the loop broken at one voltage: the continuous loop with that
+    voltage delayed (an 8th-order Pade approximant) is stable at 0.9 x the delay margin, not at 1.1 x."""
+    import control as ct
+
+    lin = _paper()
+    L = lin.broken_at(channel)
+    closed = ct.feedback(L, 1)  # closing the broken loop gives the loop itself
+    assert np.allclose(np.sort_complex(closed.poles()), np.sort_complex(np.linalg.eigvals(lin.A)), rtol=1e-6)
+    tau = lin.channel_margins()[channel]["delay_margin"]
+    assert 0.001 < tau < 1.0
+    for factor, stable in ((0.9, True), (1.1, False)):
+        num, den = ct.pade(factor * tau, 8)
+        delayed = ct.feedback(L * ct.tf(num, den), 1)
+        assert (max(delayed.poles().real) < 0) == stable, factor
+
+
 def test_the_modes_are_named_slowest_the_posture_fastest_the_currents():
     lin = _paper()
     slow, fast = lin.modes[0], lin.modes[-1]

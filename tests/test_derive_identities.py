@@ -6,6 +6,7 @@ from conftest import computed_once
 
 from derive import checks, emit, gate, sab, sampled
 from derive import symbols as sym
+from derive.linearised_checks import linearised_rows
 from derive.long_run_checks import arc_row, heading_row, long_run_rows, time_row
 from derive.loop_checks import loop_rows
 
@@ -31,7 +32,8 @@ def emitted(loops):
 @pytest.mark.slow(reason="the whole derivation and its gate (derive --check's work)")
 def test_every_outcome_is_the_recorded_one(rows, loops, emitted):
     """The gate of `python -m derive`: the message names every row that differs."""
-    failures = gate.unexpected(rows + long_run_rows(loops["derived"]) + loop_rows(emitted))
+    rows = rows + long_run_rows(loops["derived"]) + loop_rows(emitted) + linearised_rows(emitted)
+    failures = gate.unexpected(rows)
     assert not failures, "\n".join(failures)
 
 

@@ -162,6 +162,34 @@ class Linearisation:
         n = M.shape[0]
         return float(np.max(np.abs(ct.ss(M, np.zeros((n, 1)), np.zeros((1, n)), 0, T_c).poles())))
 
+    def broken_at(self, channel: int) -> Any:
+        """The continuous loop broken at voltage `channel` (0: U1, left; 1: U2, right), the other
+        closed: python-control's StateSpace of L(s) for negative feedback (closing it gives A)."""
+        import control as ct
+
+        other = 1 - channel
+        A_cut = self.A_h + self.C + np.outer(self.B_h[:, other], self.G[other])
+        return ct.ss(A_cut, self.B_h[:, [channel]], -self.G[[channel]], 0)
+
+    def channel_margins(self) -> list[dict[str, float]]:
+        """Loop-at-a-time margins of the continuous loop (python-control's stability_margins), one
+        voltage's loop broken and the other closed: the gain margin (a factor on |L| at the phase
+        crossover; below 1, a reduction), the phase margin (deg) at the gain crossover (rad/s), and
+        the delay margin pm / w_gc (s) that one voltage tolerates before the loop turns unstable."""
+        import warnings
+
+        import control as ct
+
+        out = []
+        for k in (0, 1):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # python-control warns of the integrators' poles at 0
+                gm, pm, _, _, wgc, _ = ct.stability_margins(self.broken_at(k))
+            delay = math.radians(pm) / wgc if np.isfinite(pm) and np.isfinite(wgc) and wgc > 0 else math.inf
+            out.append({"gain_margin": float(gm), "phase_margin": float(pm), "crossover": float(wgc),
+                        "delay_margin": float(delay)})  # fmt: skip
+        return out
+
     def period_bound(self, delay: int = 0) -> float:
         """The period at which the spectral radius first reaches 1 (s): every shorter period on the
         scan is locally stable; inf if none up to the scan's end."""
@@ -248,6 +276,20 @@ def linearise(sc: Scenario, at: str = "start", heading: float | None = None) -> 
     return Linearisation(
         lin_sc, names, tuple(names[i] for i in keep), xi, A, A_h, B_h, G, C, at=at, heading=heading
     )  # fmt: skip
+
+
+def period_bound(sc: Scenario, delay: int = 0) -> float:
+    """The largest control period (s) at which sc's sampled loop is locally stable with delay whole
+    periods of delay: linearise(sc).period_bound(delay)."""
+    return linearise(sc).period_bound(delay)
+
+
+def delay_margin(sc: Scenario) -> int | None:
+    """The whole periods of delay sc's loop tolerates at its own control period (None: unstable
+    without delay). Raises ScenarioError for a continuous controller (period 0)."""
+    if sc.controller.period <= 0:
+        raise ScenarioError("controller.period: a delay margin is in periods of a sampled controller; got 0")
+    return linearise(sc).delay_margin(sc.controller.period)
 
 
 def bounds_over_headings(sc: Scenario, n: int = HEADINGS) -> tuple[float, float]:

@@ -47,6 +47,12 @@ def lines(lin: Linearisation) -> list[str]:
             f"({len(modes)} eigenvalues, largest real part {slow.eigenvalue.real:.4g} 1/s)"
         ),
     ]
+    for name, m in zip(("U1 (left)", "U2 (right)"), lin.channel_margins()):
+        out.append(
+            f"continuous loop broken at {name}, the other closed: phase margin {m['phase_margin']:.4g} deg at "
+            f"{m['crossover']:.4g} rad/s, so a delay margin of {m['delay_margin'] * 1e3:.4g} ms; gain margin "
+            f"{m['gain_margin']:.3g}"
+        )
     bound = lin.period_bound()
     out.append(f"period bound (spectral radius of the sampled loop reaches 1): {_ms(bound)}")
     for d in DELAYS[1:]:
