@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cache, cached_property
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -33,12 +34,14 @@ BOUND_GRID = np.geomspace(1e-4, 2.0, 240)  # s: the periods scanned for the firs
 HEADINGS = 12  # the headings bounds_over_headings compares (the friction of (70) is world-frame)
 
 
-def _functions(model: Any) -> dict[str, Any]:
-    """The emitted functions model.json's `linearised` names, by their role (loop, equilibrium, sampled)."""
+@cache
+def _functions(root: Path) -> dict[str, Any]:
+    """The emitted functions model.json's `linearised` names, by their role (loop, equilibrium,
+    sampled); loaded once per process (a tune's worker linearises every candidate)."""
     import casadi as ca
 
     info = model_json()["linearised"]
-    return {role: ca.Function.load(str(model.root / "casadi" / f"{info[role]}.casadi"))
+    return {role: ca.Function.load(str(root / "casadi" / f"{info[role]}.casadi"))
             for role in ("loop", "equilibrium", "sampled")}  # fmt: skip
 
 
@@ -257,7 +260,7 @@ def linearise(sc: Scenario, at: str = "start", heading: float | None = None) -> 
         if r.status != "ok":
             raise ScenarioError(f"at = 'settled': the continuous run did not complete ({r.message})")
         free = np.array([float(r[n][-1]) for n in free_names])
-    f = _functions(model)
+    f = _functions(model.root)
     pl = plan(lin_sc)
     p, d = pl.p, np.zeros(len(model.reference_data))
     keep = [i for i, n in enumerate(names) if n not in free_names]

@@ -308,13 +308,13 @@ def cmd_analyse(args) -> int:
     from wmrsab import analysis_view
     from wmrsab.analysis import linearise
 
+    out = Path(args.out)
+    _check_out(out)
     with _naming(args.scenario):
         sc = _scenario(args)
         lin = linearise(sc, at=args.at)
     for line in analysis_view.lines(lin):
         print(line)
-    out = Path(args.out)
-    _check_out(out)
     print(f"wrote {analysis_view.figure(lin, out / 'spectral-radius.png')}")
     return 0
 
