@@ -35,6 +35,12 @@ def lines(lin: Linearisation) -> list[str]:
             f"({len(lin.state_names) - len(lin.names)} states); {len(lin.names)} transverse states"
         ),
     ]
+    steady = max(abs(eq["thetahat1_0"]), abs(eq["thetahat2_0"]))
+    if steady > sc.motor.U_max:
+        out.append(
+            f"wmrsab: warning: the steady motion needs |U| = {steady:.4g} V, above U_max = {sc.motor.U_max:g} V: "
+            "with saturation on, the loop cannot settle at this equilibrium"
+        )
     if sc.simulation.switching == "sign":
         out.append("the sign term of (63) has no slope: a bounded ±rho switching, outside the linear loop")
     modes = lin.modes

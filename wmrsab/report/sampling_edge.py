@@ -38,28 +38,33 @@ def _edge(run, start_pos: float, high: float) -> dict[str, Any]:
     lo, hi = LOW, high
     first = run(lo)
     if not _converges(first, start_pos):
-        return {"lo": math.nan, "hi": lo, "failed": _failure(first), "runs": 1}
+        return {"lo": math.nan, "hi": lo, "failed": _failure(first), "edge_peak": math.nan, "runs": 1}
     last = run(hi)
     if _converges(last, start_pos):
-        return {"lo": hi, "hi": math.inf, "failed": None, "runs": 2}
-    failed, runs = _failure(last), 2
+        return {"lo": hi, "hi": math.inf, "failed": None, "edge_peak": _peak(last), "runs": 2}
+    failed, runs, edge_peak = _failure(last), 2, _peak(first)
     while hi / lo > EDGE_RATIO:
         mid = math.sqrt(lo * hi)
         r = run(mid)
         runs += 1
         if _converges(r, start_pos):
-            lo = mid
+            lo, edge_peak = mid, _peak(r)
         else:
             hi, failed = mid, _failure(r)
-    return {"lo": lo, "hi": hi, "failed": failed, "runs": runs}
+    return {"lo": lo, "hi": hi, "failed": failed, "edge_peak": edge_peak, "runs": runs}
+
+
+def _peak(r: Any) -> float:
+    """The law's largest demand |U_raw| over a run, at every update."""
+    return float(r.extra["dense"]["peak_abs_U"])
 
 
 def _failure(r: Any) -> dict[str, float | str]:
-    """What a run that does not converge shows: how it ends, and the law's largest demand."""
+    """How a run that does not converge ends (a diverged run's demand is the blow-up's, not the
+    law's: the edge's run says what the law asks)."""
     return {
         "status": r.status,
         "t_diverged": float(r.extra.get("t_diverged", math.nan)),
-        "peak_abs_U": float(r.extra["dense"]["peak_abs_U"]) if "dense" in r.extra else math.nan,
         "final_pos": _final_error(r)[0] if r.status == "ok" else math.nan,
     }
 
@@ -95,7 +100,7 @@ def study(base: Any, starts: list[list[float]]) -> dict[str, Any]:
         x0 = plan(sc).x0_by_name
         start_pos = math.hypot(x0["x_ref"] - q[0], x0["y_ref"] - q[1])
         edges[label] = {**_edge(big, start_pos, high), "bound": bound}
-    return {"bound": bound, "bound_delay_1": lin.period_bound(1), "edges": edges}
+    return {"bound": bound, "bound_delay_1": lin.period_bound(1), "edges": edges, "U_max": base.motor.U_max}
 
 
 def figure(s: dict[str, Any], path: Path) -> Path:
@@ -124,55 +129,55 @@ def figure(s: dict[str, Any], path: Path) -> Path:
     return figures.save(fig, path)
 
 
+def _row(name: str, e: dict[str, Any]) -> str:
+    f = e["failed"] or {}
+    ends = "–"
+    if f:
+        ends = (
+            f"diverged at t = {f['t_diverged']:.3g} s"
+            if f["status"] != "ok"
+            else f"ok, {f['final_pos'] * 100:.3g} cm off at T"
+        )
+    ratio = e["lo"] / e["bound"] if math.isfinite(e["lo"]) else math.nan
+    peak = "–" if not np.isfinite(e["edge_peak"]) else f"{e['edge_peak']:.3g}"
+    return f"| {name} | {e['bound'] * 1e3:.4g} | {e['lo'] * 1e3:.4g} | {e['hi'] * 1e3:.4g} | {ratio:.2f} | {peak} | {ends} |\n"
+
+
 def section(s: dict[str, Any], folder: str) -> str:
     bound = s["bound"]
-    lines = [
-        "### The local bound beside the simulated edge\n\n",
-        (
-            "`wmrsab analyse` linearises the sampled loop at its equilibrium (disturbances off, saturation inactive, the "
-            "higher Taylor coefficients held at 0; `docs/analysis.md`): the spectral radius of its one-period map reaches 1 "
-            f"at **T_c = {bound * 1e3:.4g} ms** (with one period of delay at {s['bound_delay_1'] * 1e3:.4g} ms). The "
-            f"simulated edge is the largest period at which a run converges (status ok, and at T within "
-            f"{SETTLE_POSITION * 100:g} cm / {SETTLE_HEADING:g} rad and below a tenth of its start's position error), "
-            f"bisected between {LOW * 1e3:g} ms and 1.5 x the bound until the bracket is within "
-            f"{(EDGE_RATIO - 1) * 100:.0f} %; the sampled output sample is the whole number of periods nearest 50 ms.\n\n"
-        ),
-        (
-            "| start | local bound (ms) | converges at (ms) | not at (ms) | edge / bound | the first period that fails: "
-            "how it ends | its peak \\|U\\| demanded (V) |\n"
-        ),
-        "|---|---|---|---|---|---|---|\n",
-    ]
-    for name, e in s["edges"].items():
-        f = e["failed"] or {}
-        ends = "–"
-        if f:
-            ends = (
-                f"diverged at t = {f['t_diverged']:.3g} s"
-                if f["status"] != "ok"
-                else f"ok, {f['final_pos'] * 100:.3g} cm off at T"
-            )
-        ratio = e["lo"] / e["bound"] if math.isfinite(e["lo"]) else math.nan
-        peak = f.get("peak_abs_U", math.nan)
-        lines.append(
-            f"| {name} | {e['bound'] * 1e3:.4g} | {e['lo'] * 1e3:.4g} | {e['hi'] * 1e3:.4g} | {ratio:.2f} | {ends} | "
-            f"{'–' if not np.isfinite(peak) else f'{peak:.3g}'} |\n"
-        )
+    intro = (
+        "`wmrsab analyse` linearises the sampled loop at its equilibrium (disturbances off, saturation inactive, the "
+        "higher Taylor coefficients held at 0; `docs/analysis.md`): the spectral radius of its one-period map reaches 1 "
+        f"at **T_c = {bound * 1e3:.4g} ms** (with one period of delay at {s['bound_delay_1'] * 1e3:.4g} ms). The "
+        "simulated edge is the largest period at which a run converges (status ok, and at T within "
+        f"{SETTLE_POSITION * 100:g} cm / {SETTLE_HEADING:g} rad and below a tenth of its start's position error), "
+        f"bisected between {LOW * 1e3:g} ms and 1.5 x the bound until the bracket is within "
+        f"{(EDGE_RATIO - 1) * 100:.0f} %; the sampled output sample is the whole number of periods nearest 50 ms.\n\n"
+    )
+    head = (
+        "| start | local bound (ms) | converges at (ms) | not at (ms) | edge / bound | peak \\|U\\| demanded at the edge "
+        "(V) | the first period that fails: how it ends |\n|---|---|---|---|---|---|---|\n"
+    )
     rows = list(s["edges"].values())
-    near, smooth = rows[0], rows[1]
-    large = rows[2:]
-    low_large = min((e["lo"] for e in large if math.isfinite(e["lo"])), default=math.nan)
-    lines.append(
+    near, smooth, large = rows[0], rows[1], [e for e in rows[2:] if math.isfinite(e["lo"])]
+    low = min(e["lo"] for e in large)
+    peaks = [e["edge_peak"] for e in large]
+    why = (
         f"\nFrom 1 cm off the settled loop the simulated edge is {near['lo'] / near['bound']:.2f}–"
         f"{near['hi'] / near['bound']:.2f} x the bound with the printed sign term of (63), and "
         f"{smooth['lo'] / smooth['bound']:.2f}–{smooth['hi'] / smooth['bound']:.2f} x its own bound with the smoothed "
         "one: the linearisation locates the edge of the linear loop, and the sign term (no slope, so outside the "
-        "linear loop), held over a period as rho sign(s_k), is what moves it below the bound (its run diverges late, "
-        "after a slow growth). From the large starts the edge is lower still "
-        f"(down to {low_large * 1e3:.4g} ms, {low_large / s['bound']:.2f} x the bound): those runs (with the report's disturbance, as "
-        "its table above) start from rest with Θ̂ = 0, metres and radians off, and the first period that fails diverges within the transient (the table: "
-        "within seconds, demanding far beyond U_max), where the speeds, currents and Θ̂_i0 are far from the steady "
-        "values the linearisation is taken at. The local bound is an upper limit for such starts, not a promise.\n\n"
-        f"![sampling edge]({folder}/sampling-edge.png)\n\n"
+        "linear loop), held over a period as rho sign(s_k), moves it below the bound (its run diverges late, after a "
+        f"slow growth). From the large starts the edge is lower still (down to {low * 1e3:.4g} ms, "
+        f"{low / bound:.2f} x the bound): those runs (with the report's disturbance, as the table above) start from "
+        "rest with Θ̂ = 0, metres and radians off; at their edge the law already asks for "
+        f"{min(peaks):.3g} to {max(peaks):.3g} V (U_max = {s['U_max']:g} V; {near['edge_peak']:.3g} V from 1 cm off), "
+        "and the first period that fails diverges within seconds, in the transient, where the speeds, currents and "
+        "Θ̂_i0 are far from the steady values the linearisation is taken at. The local bound is an upper limit for "
+        "such starts, not a promise.\n\n"
     )
-    return "".join(lines)
+    body = "".join(_row(name, e) for name, e in s["edges"].items())
+    return (
+        "### The local bound beside the simulated edge\n\n"
+        + intro + head + body + why + f"![sampling edge]({folder}/sampling-edge.png)\n\n"
+    )  # fmt: skip
