@@ -317,7 +317,7 @@ def test_a_well_formed_scheduler_address_passes(address):
         ({"search": {"simulation.T": {"low": 1.0, "high": 2.0}}}, '[search] "simulation.T": cannot be searched'),
         ({"search": {"simulation.sample": {"low": 0.01, "high": 0.05}}}, '"simulation.sample": cannot be searched'),
         # trial 0 found it, and the line named no file
-        ({"base": {"simulation": {"T": 1.0}, "controller": {"period": 0.003}}}, "spec.toml (case base): controller.period"),
+        ({"base": {"simulation": {"T": 1.0}, "controller": {"period": 2.0}}}, "spec.toml (case base): controller.period"),
     ],
 )  # fmt: skip
 def test_a_field_other_fields_constrain_is_refused_at_the_spec_check(change, needle):
