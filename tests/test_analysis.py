@@ -148,12 +148,11 @@ def test_wmrsab_analyse_prints_the_bound_and_margin_and_draws_the_figure(tmp_pat
 
 
 def test_a_steady_voltage_above_U_max_is_said():
-    from wmrsab.analysis_view import lines
+    from wmrsab.analysis_view import steady_above_U_max
 
-    lin = linearise(wmrsab.paper_scenario(motor={"U_max": 5.0}))
-    said = [line for line in lines(lin) if "above U_max" in line]
+    said = steady_above_U_max(linearise(wmrsab.paper_scenario(motor={"U_max": 5.0})))
     assert len(said) == 1 and "9.195 V" in said[0] and "U_max = 5 V" in said[0]
-    assert not [line for line in lines(_paper()) if "above U_max" in line]
+    assert not steady_above_U_max(_paper())
 
 
 def test_wmrsab_analyse_refuses_a_figure_eight_in_one_line(tmp_path):

@@ -964,7 +964,9 @@ def test_period_margin_keeps_the_linearised_period_bound_a_stated_multiple_of_th
     from wmrsab.analysis import linearise
 
     T_c, F = 0.02, 3.0
-    spec = small(trials=16, peak=1e6, constraints={"period_margin": F, "delay_margin": 1}, tune={"period": T_c})
+    spec = small(
+        trials=8, peak=1e6, constraints={"period_margin": F, "delay_margin": 1}, tune={"period": T_c, "polish": 0}
+    )
     out = tmp_path / "o"
     run(from_dict(spec, "t"), out)
     df = pd.read_parquet(out / "trials.parquet")

@@ -35,12 +35,7 @@ def lines(lin: Linearisation) -> list[str]:
             f"({len(lin.state_names) - len(lin.names)} states); {len(lin.names)} transverse states"
         ),
     ]
-    steady = max(abs(eq["thetahat1_0"]), abs(eq["thetahat2_0"]))
-    if steady > sc.motor.U_max:
-        out.append(
-            f"wmrsab: warning: the steady motion needs |U| = {steady:.4g} V, above U_max = {sc.motor.U_max:g} V: "
-            "with saturation on, the loop cannot settle at this equilibrium"
-        )
+    out += steady_above_U_max(lin)
     if sc.simulation.switching == "sign":
         out.append("the sign term of (63) has no slope: a bounded ±rho switching, outside the linear loop")
     modes = lin.modes
@@ -80,6 +75,20 @@ def lines(lin: Linearisation) -> list[str]:
     else:
         out.append("the scenario's controller is continuous ([controller] period = 0): no delay margin to state")
     return out
+
+
+def steady_above_U_max(lin: Linearisation) -> list[str]:
+    """A line when the steady voltage (Theta_hat_i0 at the equilibrium) exceeds U_max."""
+    eq, U_max = lin.equilibrium, lin.scenario.motor.U_max
+    steady = max(abs(eq["thetahat1_0"]), abs(eq["thetahat2_0"]))
+    if steady <= U_max:
+        return []
+    return [
+        (
+            f"wmrsab: warning: the steady motion needs |U| = {steady:.4g} V, above U_max = {U_max:g} V: with saturation "
+            "on, the loop cannot settle at this equilibrium"
+        )
+    ]
 
 
 def _ms(T: float) -> str:
