@@ -11,7 +11,7 @@ import pytest
 from conftest import run_cli
 
 import wmrsab
-from wmrsab.analysis import error_state, linearise, settled_plan
+from wmrsab.analysis import error_state, linear_scenario, linearise, settled_plan
 from wmrsab.errors import ScenarioError
 from wmrsab.sampled import simulate_sampled
 
@@ -69,6 +69,7 @@ def test_from_1_cm_and_0_01_rad_off_the_loop_settles_at_0_8_bound_and_grows_at_1
     assert grows.status == "diverged" or _pose_error(grows)[-1] > 10 * start, grows.message
 
 
+@pytest.mark.smoke
 def test_the_bound_shrinks_with_delay_and_the_margin_is_where_the_radius_crosses_1():
     lin = _paper()
     b0, b1, b2 = (lin.period_bound(d) for d in (0, 1, 2))
@@ -161,3 +162,27 @@ def test_wmrsab_analyse_refuses_a_figure_eight_in_one_line(tmp_path):
     proc = run_cli("analyse", "--scenario", sc, "--out", tmp_path / "a")
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and lines[0].startswith(f"wmrsab: error: {sc}: reference.shape")
+
+
+@pytest.mark.parametrize(("variant", "invariant"), [("derived", True), ("printed", False)])
+def test_the_printed_plant_is_refused_because_its_dynamics_turn_with_the_heading(variant, invariant):
+    """The reason the refusal gives, measured: with no disturbance and no Coulomb friction, the
+    printed plant's accelerations change when robot and reference turn together; the derived's do not."""
+    import casadi as ca
+
+    from wmrsab._runtime.generated import load_model
+    from wmrsab.plan import plan
+
+    model = load_model()
+    f = ca.Function.load(str(model.root / "casadi" / f"closed_loop_{variant}.casadi"))
+    sc = linear_scenario(wmrsab.paper_scenario(robot={"f_c": 0.0}, simulation={"variant": variant}))
+    p = plan(sc).p
+    names = list(model.state)
+    rates = []
+    for turn in (0.0, 1.0):
+        x = dict.fromkeys(names, 0.0)
+        x.update({"v": 0.2, "w": 0.1, "i1": 0.1, "i2": 0.2, "theta": 0.3 + turn, "theta_ref": 0.35 + turn})
+        x.update({"h_d2": x["theta"], "x_ref": 0.01 * np.cos(turn), "y_ref": 0.01 * np.sin(turn)})
+        out = np.asarray(f(0.0, [x[n] for n in names], p, np.zeros(len(model.reference_data))), float).ravel()
+        rates.append(out[[names.index("v"), names.index("w")]])
+    assert np.allclose(rates[0], rates[1], rtol=1e-12, atol=1e-12) == invariant
