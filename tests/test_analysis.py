@@ -110,6 +110,20 @@ def test_a_channel_s_delay_margin_is_where_a_delay_in_that_voltage_turns_the_loo
         assert (max(delayed.poles().real) < 0) == stable, factor
 
 
+def test_at_settled_takes_the_higher_coefficients_where_the_continuous_run_leaves_them():
+    sc = wmrsab.paper_scenario()
+    settled = linearise(sc, at="settled")
+    final = wmrsab.simulate(settled.scenario)  # the linearised scenario: no disturbance
+    eq = settled.equilibrium
+    for name in ("thetahat1_1", "thetahat1_4", "thetahat2_7"):  # orders 1, 1, 1: entries 1, 4 and 7 in use
+        assert eq[name] == pytest.approx(final[name][-1]) and eq[name] != 0
+    assert eq["thetahat1_2"] == 0  # a masked entry never moves
+    assert eq["thetahat1_0"] == _paper().equilibrium["thetahat1_0"]  # the constant term is the steady voltage
+    assert 0.8 < settled.period_bound() / _paper().period_bound() < 1.0  # the slope in z moves the bound a little
+    with pytest.raises(ScenarioError, match="at: "):
+        linearise(sc, at="end")
+
+
 def test_the_modes_are_named_slowest_the_posture_fastest_the_currents():
     lin = _paper()
     slow, fast = lin.modes[0], lin.modes[-1]

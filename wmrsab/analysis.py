@@ -195,7 +195,8 @@ class Linearisation:
 
     def period_bound(self, delay: int = 0) -> float:
         """The period at which the spectral radius first reaches 1 (s): every shorter period on the
-        scan is locally stable; inf if none up to the scan's end."""
+        scan is locally stable; inf if none up to the scan's end (2 s), 0 if it is above 1 already
+        at its start (0.1 ms: the continuous loop itself unstable, or a mode faster than that)."""
         from scipy.optimize import brentq
 
         below = None
