@@ -9,7 +9,8 @@ system in the error coordinates
 
 with e_p of (17), e = h_d - [h1, theta] of (37). Its rates are derived from the closed loop itself,
 never written anew: xi' = D phi(X) f(X) at a state X = psi(xi) with the reference robot at the
-origin (loop_checks proves the result independent of that choice at seeded states, time and pose).
+origin (linearised_checks proves the result independent of that choice at seeded states, times
+and poses, but for the reference's heading: HEADING).
 
 The equilibrium is the settled loop: no error, the reference speeds, the currents and voltages of
 the steady motion (the inverse dynamics at h'' = 0), z1 = 0, Theta_hat_i0 = U_i. The higher Taylor
@@ -17,7 +18,7 @@ coefficients Theta_hat_ij (j >= 1) are a continuum of equilibria: at e = e' = z1
 regressor entries vanish, so they neither move nor move anything. Their rows and columns of the
 Jacobian vanish there, which gives a zero eigenvalue each (eigenvalue 1 of a period map); the
 analysis removes them and linearises on the transverse states, at a stated point of the continuum
-(they change the slope of U in z, so where the loop settles on it matters; EQUILIBRIUM_FREE).
+(they change the slope of U in z, so where the loop settles on it matters; FREE).
 
 The sampled loop of sampled.py in the same coordinates: between updates the plant moves with U
 held (xi' = F_h(xi, U): the pose errors, the speeds, the currents, and e2 by -w) and the controller
@@ -40,9 +41,10 @@ from derive import symbols as sym
 # The reference's heading, an input: the friction (70) acts on q' in the world frame, so its Coulomb
 # term f_c sgn(q') depends on the heading. On a line the heading is constant and the settled loop an
 # equilibrium; on a circle the Coulomb term's components switch sign every quarter turn and the
-# settled loop is a periodic orbit through the equilibria of each heading. With friction_sign =
-# 'sign' the term has no slope: the Jacobian is the same at every heading, only the steady voltages
-# and currents move (wmrsab.analysis measures the spread for 'smooth').
+# settled loop is a periodic orbit through the equilibria of each heading. Even with friction_sign =
+# 'sign' the term's projection on the heading, f_c (|cos theta| + |sin theta|) at speed, has a slope
+# in theta: the Jacobian turns a little with the heading (wmrsab.analysis.bounds_over_headings
+# measures the bound's spread).
 HEADING = sp.Symbol("heading_ref", real=True)
 E_SYM = sp.symbols("e1 e2", real=True)  # e = h_d - [h1, theta]: the states e1, e2 of the error loop
 THETA_HAT = (*CL.CH[0].theta_hat, *CL.CH[1].theta_hat)
@@ -51,7 +53,6 @@ STATE_NAMES = tuple(str(s) for s in STATE)
 # the continuum of equilibria: the Taylor coefficients above the constant one, both channels
 FREE = tuple(s for c in CL.CH for s in c.theta_hat[1:])
 FREE_NAMES = tuple(str(s) for s in FREE)
-TRANSVERSE_NAMES = tuple(n for n in STATE_NAMES if n not in FREE_NAMES)
 
 
 def _error_map(X: dict[str, sp.Expr]) -> sp.Matrix:
@@ -126,7 +127,5 @@ def sampled_parts(loop: CL.Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
     jump = phi.jacobian(Z_ctrl) * sampled.rates(loop)
     y, _ = sampled.step(loop)
     U = sp.Matrix([y[sampled.OUTPUT_NAMES.index(n), 0] for n in ("U1", "U2")])
-    psi = {**_representative(), sampled.ARC: sp.Integer(0)}
-    psi.pop(sym.h1)
-    measured_ref = {sym.x_r: 0, sym.y_r: 0, sym.th_r: HEADING}
-    return tuple(m.xreplace(psi).xreplace(measured_ref) for m in (held, jump, U))  # type: ignore[return-value]
+    psi = {**_representative(), sampled.ARC: sp.Integer(0)}  # the measured pose and q_ref(t_k) too
+    return tuple(m.xreplace(psi) for m in (held, jump, U))  # type: ignore[return-value]

@@ -10,7 +10,8 @@ from scipy.linalg import expm
 
 from derive import closed_loop as CL
 from derive import linearised as LIN
-from derive.loop_checks import N_POINTS, RTOL, _sample_params, _sample_state
+from derive.loop_checks import N_POINTS, _sample_params, _sample_state
+from derive.loop_checks import _row as loop_row
 from derive.verification import HOLDS, Row
 
 FD_RTOL = 1e-5  # a central difference of step 1e-6 (relative) agrees to about 1e-8 on these rates
@@ -30,16 +31,8 @@ def _params(rng: np.random.Generator, k: int) -> np.ndarray:
     return p
 
 
-def _row(eq: str, what: str, gap: float, consequence: str, tol: float = RTOL) -> Row:
-    ok = gap <= tol
-    return Row(
-        eq,
-        f"{what} [emitted CasADi graph, {N_POINTS} seeded points (circle and line), largest relative gap {gap:.1e}]",
-        HOLDS if ok else "FAILS",
-        "",
-        "",
-        "" if ok else consequence,
-    )
+def _row(eq: str, what: str, gap: float, consequence: str) -> Row:
+    return loop_row(eq, what, gap, consequence, shapes="circle and line")
 
 
 def _gap(a, b) -> float:
@@ -124,8 +117,7 @@ def jacobian_row(by_name: dict[str, ca.Function]) -> Row:
             up[j] += h
             down[j] -= h
             diff = np.asarray(loop(0.0, up, p, _d(loop), head)[0]) - np.asarray(loop(0.0, down, p, _d(loop), head)[0])
-            fd[:, j] = diff.ravel()
-            fd[:, j] /= 2 * h
+            fd[:, j] = diff.ravel() / (2 * h)
         worst = max(worst, float(np.max(np.abs(A - fd)) / (1 + np.max(np.abs(A)))))
     ok = worst <= FD_RTOL
     return Row(

@@ -91,11 +91,11 @@ def _agree(name: str, lhs: ca.SX, rhs: ca.SX, loop: _Loop, extra: list[ca.SX] = 
     return worst
 
 
-def _row(eq: str, what: str, gap: float, consequence: str) -> Row:
+def _row(eq: str, what: str, gap: float, consequence: str, shapes: str = "circle and figure-eight") -> Row:
     ok = gap <= RTOL
     return Row(
         eq,
-        f"{what} [emitted CasADi graph, {N_POINTS} seeded points (circle and figure-eight), largest relative gap {gap:.1e}]",
+        f"{what} [emitted CasADi graph, {N_POINTS} seeded points ({shapes}), largest relative gap {gap:.1e}]",
         HOLDS if ok else "FAILS",
         "",
         "",

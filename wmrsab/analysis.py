@@ -121,6 +121,12 @@ class Linearisation:
     C: np.ndarray = field(repr=False)
     at: str = "start"
     heading: float = 0.0  # rad: the reference's heading the matrices are at (by default its start)
+    p: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # the functions' parameter input
+
+    def turned_to(self, heading: float) -> Linearisation:
+        """The same scenario and point of the Taylor continuum, linearised at another heading."""
+        free = np.array([self.equilibrium[n] for n in model_json()["linearised"]["free"]])
+        return _evaluate(self.scenario, self.p, free, heading, self.at)
 
     @property
     def equilibrium(self) -> dict[str, float]:
@@ -159,11 +165,7 @@ class Linearisation:
 
     def spectral_radius(self, T_c: float, delay: int = 0) -> float:
         """The largest |pole| of the sampled loop at T_c with delay periods of delay (< 1: stable)."""
-        import control as ct
-
-        M = self.period_map(T_c, delay)
-        n = M.shape[0]
-        return float(np.max(np.abs(ct.ss(M, np.zeros((n, 1)), np.zeros((1, n)), 0, T_c).poles())))
+        return float(np.max(np.abs(np.linalg.eigvals(self.period_map(T_c, delay)))))
 
     def broken_at(self, channel: int) -> Any:
         """The continuous loop broken at voltage `channel` (0: U1, left; 1: U2, right), the other
@@ -243,16 +245,13 @@ def linearise(sc: Scenario, at: str = "start", heading: float | None = None) -> 
         >>> lin.delay_margin(0.01)  # whole periods of delay it tolerates at 10 ms
         3
     """
-    from wmrsab._runtime.generated import load_model
     from wmrsab.plan import plan
 
     applicable(sc)
     if at not in ("start", "settled"):
         raise ScenarioError(f"at: 'start' or 'settled', got {at!r}")
     lin_sc = linear_scenario(sc)
-    model = load_model()
-    info = model_json()["linearised"]
-    names, free_names = tuple(info["state"]), tuple(info["free"])
+    free_names = model_json()["linearised"]["free"]
     free = np.zeros(len(free_names))
     if at == "settled":
         from wmrsab.simulate import simulate
@@ -261,24 +260,29 @@ def linearise(sc: Scenario, at: str = "start", heading: float | None = None) -> 
         if r.status != "ok":
             raise ScenarioError(f"at = 'settled': the continuous run did not complete ({r.message})")
         free = np.array([float(r[n][-1]) for n in free_names])
-    f = _functions(model.root)
     pl = plan(lin_sc)
-    p, d = pl.p, np.zeros(len(model.reference_data))
+    return _evaluate(lin_sc, pl.p, free, float(pl.reference.q0[2]) if heading is None else heading, at)
+
+
+def _evaluate(lin_sc: Scenario, p: np.ndarray, free: np.ndarray, heading: float, at: str) -> Linearisation:
+    """The emitted functions at the equilibrium of (p, the continuum point free, heading), the
+    continuum's rows and columns left out."""
+    from wmrsab._runtime.generated import load_model
+
+    model = load_model()
+    info = model_json()["linearised"]
+    names, free_names = tuple(info["state"]), set(info["free"])
+    f = _functions(model.root)
+    d = np.zeros(len(model.reference_data))
     keep = [i for i, n in enumerate(names) if n not in free_names]
     k = np.ix_(keep, keep)
-
-    def at_heading(heading: float):
-        xi = np.asarray(f["equilibrium"](p, free, heading), float).ravel()
-        A = np.asarray(f["loop"](0.0, xi, p, d, heading)[1], float)
-        U = np.asarray(f["sampled"](0.0, xi, p, d, np.zeros(2), heading)[2], float).ravel()
-        _, _, _, A_h, B_h, G, C = (np.asarray(v, float) for v in f["sampled"](0.0, xi, p, d, U, heading))
-        return xi, A[k], (A_h[k], B_h[keep], G[:, keep], C[k])
-
-    heading = float(pl.reference.q0[2]) if heading is None else heading
-    xi, A, parts = at_heading(heading)
-    A_h, B_h, G, C = parts
+    xi = np.asarray(f["equilibrium"](p, free, heading), float).ravel()
+    A = np.asarray(f["loop"](0.0, xi, p, d, heading)[1], float)
+    U = np.asarray(f["sampled"](0.0, xi, p, d, np.zeros(2), heading)[2], float).ravel()
+    _, _, _, A_h, B_h, G, C = (np.asarray(v, float) for v in f["sampled"](0.0, xi, p, d, U, heading))
     return Linearisation(
-        lin_sc, names, tuple(names[i] for i in keep), xi, A, A_h, B_h, G, C, at=at, heading=heading
+        lin_sc, names, tuple(names[i] for i in keep), xi, A[k], A_h[k], B_h[keep], G[:, keep], C[k], at=at,
+        heading=heading, p=p,
     )  # fmt: skip
 
 
@@ -296,11 +300,12 @@ def delay_margin(sc: Scenario) -> int | None:
     return linearise(sc).delay_margin(sc.controller.period)
 
 
-def bounds_over_headings(sc: Scenario, n: int = HEADINGS) -> tuple[float, float]:
-    """(smallest, largest) period bound over n headings of the reference: the friction (70) acts
-    in the world frame, so on a circle the slope of the loop turns with the heading (a little)."""
-    start = linearise(sc).heading
-    bounds = [linearise(sc, heading=start + 2 * math.pi * (j + 0.1) / n).period_bound() for j in range(n)]
+def bounds_over_headings(lin: Linearisation, n: int = HEADINGS) -> tuple[float, float]:
+    """(smallest, largest) period bound of lin's loop over n headings of the reference, at lin's
+    point of the Taylor continuum: the friction (70) acts in the world frame, so on a circle the
+    slope of the loop turns with the heading (a little)."""
+    turned = (lin.turned_to(lin.heading + 2 * math.pi * (j + 0.1) / n) for j in range(n))
+    bounds = [t.period_bound() for t in turned]
     return min(bounds), max(bounds)
 
 

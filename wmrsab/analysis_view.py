@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from wmrsab import figures
-from wmrsab.analysis import Linearisation, bounds_over_headings
+from wmrsab.analysis import HEADINGS, Linearisation, bounds_over_headings
 
 CURVE = np.geomspace(1e-4, 0.2, 160)  # s: the periods the figure draws
 DELAYS = (0, 1, 2)  # the delays drawn beside each other
@@ -59,9 +59,10 @@ def lines(lin: Linearisation) -> list[str]:
     for d in DELAYS[1:]:
         out.append(f"period bound with {d} period{'s' * (d > 1)} of delay: {_ms(lin.period_bound(d))}")
     if sc.reference.shape == "circle":
-        low, high = bounds_over_headings(sc)
+        low, high = bounds_over_headings(lin)
         out.append(
-            f"over 12 headings of the circle (the friction (70) acts in the world frame): {_ms(low)} to {_ms(high)}"
+            f"over {HEADINGS} headings of the circle (the friction (70) acts in the world frame): "
+            f"{_ms(low)} to {_ms(high)}"
         )
     T_c = period_of(lin)
     if T_c > 0:
