@@ -92,12 +92,12 @@ def study(base: Any, starts: list[list[float]]) -> dict[str, Any]:
     for i, q in enumerate(starts):
         label = f"{'main start' if i == 0 else f'(76) start {i}'} {tuple(round(v, 3) for v in q)}"
         sc = with_changes(base, {"initial": {"q": q}})
-        ref = plan(sc).reference
+        planned = plan(sc)
+        ref, x0 = planned.reference, planned.x0_by_name
 
         def big(T: float, sc: Any = sc, ref: Any = ref) -> Any:
             return simulate_sampled(plan(with_changes(sc, {"controller": {"period": T}}), ref), "compiled")
 
-        x0 = plan(sc).x0_by_name
         start_pos = math.hypot(x0["x_ref"] - q[0], x0["y_ref"] - q[1])
         edges[label] = {**_edge(big, start_pos, high), "bound": bound}
     return {"bound": bound, "bound_delay_1": lin.period_bound(1), "edges": edges, "U_max": base.motor.U_max}

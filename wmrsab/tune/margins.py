@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from functools import lru_cache, partial
+from functools import partial
 from typing import Any
 
 from wmrsab.scenario import Scenario
@@ -20,19 +20,29 @@ def _linear_key(sc: Scenario) -> str:
     return json.dumps(d, sort_keys=True, default=list)
 
 
-@lru_cache(maxsize=64)
-def _bound(key: str, sc: Scenario) -> tuple[float, Any]:
+_BOUNDS: dict[str, tuple[float, Any]] = {}  # _linear_key -> (period bound, Linearisation), in this process
+_KEPT = 64
+
+
+def _bound(sc: Scenario) -> tuple[float, Any]:
+    """sc's period bound and linearisation, computed once per _linear_key (not per case: the key,
+    not the scenario, is what the cache looks up)."""
     from wmrsab.analysis import linearise
 
-    lin = linearise(sc)
-    return lin.period_bound(), lin
+    key = _linear_key(sc)
+    if key not in _BOUNDS:
+        if len(_BOUNDS) >= _KEPT:
+            _BOUNDS.pop(next(iter(_BOUNDS)))  # the oldest: a tune moves on from its earlier candidates
+        lin = linearise(sc)
+        _BOUNDS[key] = (lin.period_bound(), lin)
+    return _BOUNDS[key]
 
 
 def margins(sc: Scenario, period: float) -> dict[str, float]:
     """period_ratio: the period bound over the case's control period (its own, else the tune's);
     delay_margin: the whole periods of delay it tolerates there (-1: unstable without delay)."""
     T_c = sc.controller.period or period
-    bound, lin = _bound(_linear_key(sc), sc)
+    bound, lin = _bound(sc)
     m = lin.delay_margin(T_c)
     return {"period_bound": bound, "period_ratio": bound / T_c, "delay_margin": -1.0 if m is None else float(m)}
 
