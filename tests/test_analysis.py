@@ -11,7 +11,7 @@ import pytest
 from conftest import run_cli
 
 import wmrsab
-from wmrsab.analysis import error_state, linear_scenario, linearise, settled_plan
+from wmrsab.analysis import linear_scenario, linearise, settled_plan
 from wmrsab.errors import ScenarioError
 from wmrsab.sampled import simulate_sampled
 
@@ -46,7 +46,8 @@ def test_the_period_map_is_the_slope_of_the_compiled_sampled_loop_over_one_perio
 
     def one_period(offset, deviation):
         r = simulate_sampled(settled_plan(lin, offset, period=T, deviation=deviation), "compiled")
-        return error_state(r, 0, lin.names), error_state(r, 1, lin.names)
+        # the run's own columns: e_p and e are the controller's outputs (exact sensing), the rest states
+        return tuple(np.array([r[n][row] for n in lin.names]) for row in (0, 1))
 
     moves = [((1e-5, 0, 0), {}), ((0, 1e-5, 0), {}), ((0, 0, 1e-5), {}), ((0, 0, 0), {"v": 1e-5}),
              ((0, 0, 0), {"i1": 1e-4}), ((0, 0, 0), {"z1_2": 1e-5}), ((0, 0, 0), {"thetahat1_0": 1e-4})]  # fmt: skip

@@ -332,16 +332,3 @@ def settled_plan(
     x.update({n: eq[n] for n in eq if n in x})
     x["h1"], x["h_d1"], x["h_d2"] = 0.0, eq["e1"], x["theta"] + eq["e2"]  # e = h_d - [h1, theta]
     return replace(pl, x0=np.array([x[n] for n in pl.model.state], float))
-
-
-def error_state(r: Any, row: int, names: tuple[str, ...]) -> np.ndarray:
-    """The error-loop states `names` of a sampled run's row (its controller's arc for e1)."""
-    th, dx, dy = r["theta"][row], r["x_ref"][row] - r["x"][row], r["y_ref"][row] - r["y"][row]
-    at = {
-        "e_p1": math.cos(th) * dx + math.sin(th) * dy,
-        "e_p2": -math.sin(th) * dx + math.cos(th) * dy,
-        "e_p3": r["theta_ref"][row] - th,
-        "e1": r["h_d1"][row] - r["h1_odo"][row],
-        "e2": r["h_d2"][row] - th,
-    }
-    return np.array([at[n] if n in at else r[n][row] for n in names], float)
